@@ -1,0 +1,352 @@
+"""Animation graphs, their segments and the expressions in them (paper 4.3, SPEC steps 6-7).
+
+A component's animation graph ``G_c(t)`` is the mean projection of its points' displacements on their
+axes. Its interpolant is the cubic Hermite spline through the samples with ``numpy.gradient`` tangents.
+The graph is cut into signed segments where it leaves or re-enters the neutral band ``|G| <= delta_c``;
+a signed segment that is large and long enough, and that starts at a crossing, is an expression.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.interpolate import CubicHermiteSpline
+
+# Points per batch when projecting a take onto its axes.
+_CHUNK_VALUES = 1 << 22
+ROOT_TOL = 1e-9  # roots within this many frames are one root (SPEC 7)
+TIE = 1e-9  # relative tolerance of ties (SPEC preamble)
+
+
+def animation_graphs(x_f: np.ndarray, x0: np.ndarray, axis: np.ndarray, label: np.ndarray, count: int) -> np.ndarray:
+    """``G_c(t) = mean_{n in c} u_n . D_n(t)`` for every component (SPEC step 6).
+
+    Parameters
+    ----------
+    x_f : (T, N, 3) float
+        The filtered (stabilised) take.
+    x0 : (N, 3) float
+        Neutral pose.
+    axis : (N, 3) float
+        Signed axes ``u_n``.
+    label : (N,) int
+        Component of each point, -1 for none.
+    count : int
+        Number of components ``C``.
+
+    Returns
+    -------
+    (T, C) float64
+    """
+    frames, points, _ = x_f.shape
+    sizes = np.bincount(label[label >= 0], minlength=count).astype(np.float64)
+    out = np.zeros((frames, count))
+    step = max(1, _CHUNK_VALUES // (3 * frames))
+    for lo in range(0, points, step):
+        lab = label[lo : lo + step]
+        keep = np.flatnonzero(lab >= 0)
+        if keep.size == 0:
+            continue
+        idx = lo + keep
+        proj = np.einsum("tnk,nk->tn", x_f[:, idx] - x0[idx], axis[idx])
+        weights = np.zeros((keep.size, count))
+        weights[np.arange(keep.size), lab[keep]] = 1.0 / sizes[lab[keep]]
+        out += proj @ weights
+    return out
+
+
+def pose_graph_values(displacement: np.ndarray, axis: np.ndarray, label: np.ndarray, count: int) -> np.ndarray:
+    """``G_c`` of one pose given as its displacement from neutral (N, 3) -> (C,)."""
+    return animation_graphs(displacement[None], np.zeros_like(displacement), axis, label, count)[0]
+
+
+def tangents(g: np.ndarray) -> np.ndarray:
+    """``numpy.gradient`` along time with first-order edges (the interpolant's tangents)."""
+    return np.gradient(g, axis=0, edge_order=1)
+
+
+def interpolant(g: np.ndarray) -> CubicHermiteSpline:
+    """The cubic Hermite interpolant of samples ``g`` (T, ...) at frames 0..T-1, never extrapolated."""
+    return CubicHermiteSpline(np.arange(g.shape[0], dtype=np.float64), g, tangents(g), axis=0, extrapolate=False)
+
+
+@dataclass(frozen=True)
+class Segment:
+    """A piece of a graph between two boundaries, wholly positive, negative or neutral.
+
+    ``start_crossing`` / ``end_crossing`` tell whether a boundary is a band crossing (else frame 0 or the
+    last known frame).
+    """
+
+    sign: int
+    start: float
+    end: float
+    start_crossing: bool
+    end_crossing: bool
+
+
+@dataclass(frozen=True)
+class Expression:
+    """A signed segment of one component that counts as an expression (SPEC step 7).
+
+    Attributes
+    ----------
+    component : int
+    sign : int
+        +1 or -1.
+    start, end : float
+        ``s_i`` and ``e_i`` (uncapped), in frames.
+    peak : float
+        ``t_i``, the extremum of ``|G|`` on the capped view ``[s_i, s_i + I~_i]``.
+    value : float
+        ``G(t_i)``, signed.
+    duration : float
+        ``I~_i = min(e_i - s_i, cap)``.
+    complete : bool
+        The capped view lies wholly in the known frames.
+    """
+
+    component: int
+    sign: int
+    start: float
+    end: float
+    peak: float
+    value: float
+    duration: float
+    complete: bool
+
+    def to_json(self) -> dict:
+        return {
+            "component": self.component,
+            "sign": self.sign,
+            "start": self.start,
+            "end": self.end,
+            "peak": self.peak,
+            "value": self.value,
+            "duration": self.duration,
+            "complete": self.complete,
+        }
+
+
+def _classes(g: np.ndarray, delta: float) -> np.ndarray:
+    """Per-sample class: +1 above ``delta``, -1 below ``-delta``, 0 inside the band.
+
+    A single sample exactly at the level between two samples of one signed class takes their class.
+    """
+    cls = np.where(g > delta, 1, np.where(g < -delta, -1, 0)).astype(np.int64)
+    if g.size >= 3:
+        inner = np.arange(1, g.size - 1)
+        at_level = (cls[inner] == 0) & (np.abs(g[inner]) == delta)
+        same = (cls[inner - 1] == cls[inner + 1]) & (cls[inner - 1] != 0)
+        side = np.sign(g[inner]) == cls[inner - 1]
+        if delta == 0.0:
+            side = np.ones_like(side)
+        lift = inner[at_level & same & side]
+        cls[lift] = cls[lift - 1]
+    return cls
+
+
+def _first_root(coef: np.ndarray, level: float, lo: float) -> float | None:
+    """Earliest root in ``[lo, 1]`` of the local cubic ``c0 x^3 + c1 x^2 + c2 x + c3`` minus ``level``."""
+    c = np.array(coef, dtype=np.float64)
+    c[3] -= level
+    if c[3] == 0.0 and lo <= 0.0:
+        return 0.0
+    nz = np.flatnonzero(c != 0.0)
+    if nz.size == 0:
+        return lo
+    roots = np.roots(c[nz[0] :])
+    scale = max(1.0, float(np.abs(c).max()))
+    real = roots[np.abs(roots.imag) <= 1e-6].real
+    out = []
+    for x in real:
+        for _ in range(3):  # Newton polish of a root np.roots found
+            f = ((c[0] * x + c[1]) * x + c[2]) * x + c[3]
+            d = (3 * c[0] * x + 2 * c[1]) * x + c[2]
+            if d == 0.0 or abs(f) <= 1e-16 * scale:
+                break
+            x = x - f / d
+        if lo - 1e-9 <= x <= 1.0 + 1e-9:
+            out.append(min(max(x, lo), 1.0))
+    if not out:
+        return None
+    return float(min(out))
+
+
+def _bisect_root(coef: np.ndarray, level: float, lo: float) -> float:
+    """Fallback: a root in ``[lo, 1]`` by bisection on a sign change (rounding cases only)."""
+    def f(x: float) -> float:
+        return float(((coef[0] * x + coef[1]) * x + coef[2]) * x + coef[3] - level)
+
+    a, b = lo, 1.0
+    fa = f(a)
+    for _ in range(200):
+        m = 0.5 * (a + b)
+        fm = f(m)
+        if (fm <= 0) == (fa <= 0):
+            a, fa = m, fm
+        else:
+            b = m
+    return 0.5 * (a + b)
+
+
+def _crossing(coef: np.ndarray, level: float, lo: float) -> float:
+    root = _first_root(coef, level, lo)
+    return _bisect_root(coef, level, lo) if root is None else root
+
+
+def segments(g: np.ndarray, spline: CubicHermiteSpline, delta: float, last: int | None = None) -> list[Segment]:
+    """Cut a graph into signed and neutral segments at the crossings of ``+-delta`` (SPEC step 7).
+
+    Parameters
+    ----------
+    g : (T,) float
+        Samples of one component's graph.
+    spline : CubicHermiteSpline
+        Its interpolant (1-D).
+    delta : float
+        Neutral band half-width ``delta_c``.
+    last : int | None
+        Last sample to segment (the horizon); default the last frame.
+
+    Returns
+    -------
+    list of Segment, in time order, covering ``[0, last]``.
+    """
+    last = g.size - 1 if last is None else int(last)
+    cls = _classes(g[: last + 1], delta)
+    coefs = spline.c
+    out: list[Segment] = []
+    cur_sign = int(cls[0])
+    cur_start = 0.0
+    cur_crossing = False
+
+    def close(at: float, next_sign: int) -> None:
+        nonlocal cur_sign, cur_start, cur_crossing
+        if at - cur_start <= ROOT_TOL and out and out[-1].sign == next_sign and cur_crossing:
+            # The segment in between vanished: the one before goes on.
+            prev = out.pop()
+            cur_sign, cur_start, cur_crossing = prev.sign, prev.start, prev.start_crossing
+            return
+        if at - cur_start <= ROOT_TOL:
+            cur_sign = next_sign
+            return
+        out.append(Segment(cur_sign, cur_start, at, cur_crossing, True))
+        cur_sign, cur_start, cur_crossing = next_sign, at, True
+
+    changes = np.flatnonzero(cls[1:] != cls[:-1])
+    for i in changes:
+        a, b = int(cls[i]), int(cls[i + 1])
+        coef = coefs[:, i]
+        if a == 0 or b == 0:
+            level = delta * (b if a == 0 else a)
+            close(float(i + _crossing(coef, level, 0.0)), b)
+        else:
+            x1 = _crossing(coef, delta * a, 0.0)
+            x2 = _crossing(coef, delta * b, x1)
+            if x2 - x1 <= ROOT_TOL:
+                close(float(i + x1), b)
+            else:
+                close(float(i + x1), 0)
+                close(float(i + x2), b)
+    if float(last) - cur_start > ROOT_TOL or not out:
+        out.append(Segment(cur_sign, cur_start, float(last), cur_crossing, False))
+    else:
+        prev = out.pop()
+        out.append(Segment(prev.sign, prev.start, float(last), prev.start_crossing, False))
+    # A crossing at frame 0 is not a crossing.
+    if out and out[0].start == 0.0 and out[0].start_crossing:
+        first = out[0]
+        out[0] = Segment(first.sign, 0.0, first.end, False, first.end_crossing)
+    return out
+
+
+def _derivative_roots(coef: np.ndarray, lo: float, hi: float, i: int) -> list[float]:
+    """Times in ``[lo, hi]`` where the local cubic on interval ``i`` has a horizontal tangent."""
+    a, b, c = 3.0 * coef[0], 2.0 * coef[1], coef[2]
+    xs: list[float] = []
+    if a == 0.0 and b == 0.0:
+        if c == 0.0:
+            xs = [0.0]  # flat piece: its start is the earliest extremum
+    elif a == 0.0:
+        xs = [-c / b]
+    else:
+        disc = b * b - 4 * a * c
+        if disc >= 0:
+            r = np.sqrt(disc)
+            q = -0.5 * (b + np.copysign(r, b))
+            xs = [q / a] + ([c / q] if q != 0 else [])
+    return [i + x for x in xs if 0.0 <= x <= 1.0 and lo <= i + x <= hi]
+
+
+def peak(spline: CubicHermiteSpline, lo: float, hi: float) -> tuple[float, float]:
+    """The extremum of ``|G|`` on ``[lo, hi]`` (derivative roots and the ends; ties: earliest).
+
+    Returns
+    -------
+    (t, G(t)) with G signed.
+    """
+    coefs = spline.c
+    n_int = coefs.shape[1]
+    times = [lo, hi]
+    for i in range(max(0, int(np.floor(lo))), min(n_int, int(np.floor(hi)) + 1)):
+        times += _derivative_roots(coefs[:, i], lo, hi, i)
+    times_a = np.array(sorted(set(times)))
+    values = spline(times_a)
+    mag = np.abs(values)
+    best = mag.max()
+    k = int(np.flatnonzero(mag >= best - TIE * best)[0])
+    return float(times_a[k]), float(values[k])
+
+
+@dataclass(frozen=True)
+class Thresholds:
+    """The thresholds of SPEC steps 7 and 9 (defaults as SPEC.md)."""
+
+    neutral_band: float = 0.05
+    max_expression_s: float = 2.0
+    amp_ratio: float = 0.1
+    min_frames: float = 3.0
+    trigger_ratio: float = 0.3
+
+    def to_json(self) -> dict:
+        return dict(self.__dict__)
+
+
+def expressions(
+    component: int,
+    g: np.ndarray,
+    spline: CubicHermiteSpline,
+    amplitude: float,
+    fps: float,
+    th: Thresholds,
+    last: int | None = None,
+) -> tuple[list[Segment], list[Expression]]:
+    """Segments and expressions of one component's graph (SPEC step 7).
+
+    Parameters
+    ----------
+    amplitude : float
+        ``A_c = max |G_c|`` (from the model when streaming).
+    last : int | None
+        Last known sample (a horizon); default the last frame.
+    """
+    last = g.size - 1 if last is None else int(last)
+    delta = th.neutral_band * amplitude
+    cap = th.max_expression_s * fps
+    segs = segments(g, spline, delta, last)
+    out = []
+    for seg in segs:
+        if seg.sign == 0 or not seg.start_crossing:
+            continue
+        length = seg.end - seg.start
+        duration = min(length, cap)
+        if duration < th.min_frames:
+            continue
+        t_i, value = peak(spline, seg.start, seg.start + duration)
+        if abs(value) < th.amp_ratio * amplitude:
+            continue
+        complete = seg.end_crossing or (length >= cap and seg.start + cap <= last)
+        out.append(Expression(component, seg.sign, seg.start, seg.end, t_i, value, duration, complete))
+    return segs, out

@@ -1,0 +1,258 @@
+"""The learned model (SPEC step 8) and every setting of the method, saved without pickle."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+
+from offline.errors import TakeError
+from offline.filtering import FilterSpec
+from offline.graph import Thresholds
+
+FORMAT = "facial-anticipation-model"
+VERSION = 1
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Every choice of SPEC steps 1-12, with SPEC.md's defaults.
+
+    Learning: ``stabilize`` (reference points, names or indices), ``neutral`` (frame, ``(a, b)`` range or
+    ``"median"``), ``filter``, ``static_ratio``, ``theta`` (degrees), ``linkage``, ``connectivity``, ``knn``
+    and the segment ``thresholds``. Choosing and blending: ``select``, ``vote_weight``, ``w1``, ``w2``,
+    ``eps_s``, ``ratio`` (rho) and ``max_gain``.
+    """
+
+    stabilize: tuple[str, ...] = ()
+    neutral: int | tuple[int, int] | str = 0
+    filter: FilterSpec = field(default_factory=FilterSpec)
+    static_ratio: float = 0.05
+    theta: float = 20.0
+    linkage: str = "seed"
+    connectivity: str = "any"
+    knn: int = 8
+    thresholds: Thresholds = field(default_factory=Thresholds)
+    select: str = "vote"
+    vote_weight: str = "difference"
+    w1: float = 1.0
+    w2: float = 1.0
+    eps_s: float = 0.1
+    ratio: float = 1.0 / 3.0
+    max_gain: float = 2.0
+
+    def __post_init__(self) -> None:
+        checks = [
+            (self.linkage in ("seed", "chain"), f"linkage must be 'seed' or 'chain', got {self.linkage!r}"),
+            (
+                self.connectivity in ("any", "mesh", "knn"),
+                f"connectivity must be 'any', 'mesh' or 'knn', got {self.connectivity!r}",
+            ),
+            (self.select in ("vote", "max"), f"select must be 'vote' or 'max', got {self.select!r}"),
+            (
+                self.vote_weight in ("difference", "literal"),
+                f"vote_weight must be 'difference' or 'literal', got {self.vote_weight!r}",
+            ),
+            (0 < self.ratio < 1, f"ratio must lie in (0, 1), got {self.ratio}"),
+            (0 <= self.theta <= 90, f"theta must lie in [0, 90] degrees, got {self.theta}"),
+            (0 <= self.static_ratio < 1, f"static_ratio must lie in [0, 1), got {self.static_ratio}"),
+            (self.max_gain > 0, f"max_gain must be positive, got {self.max_gain}"),
+            (self.eps_s > 0, f"eps must be positive, got {self.eps_s}"),
+            (self.knn >= 1, f"knn must be at least 1, got {self.knn}"),
+            (self.thresholds.neutral_band >= 0, "neutral_band must be at least 0"),
+            (self.thresholds.max_expression_s > 0, "max_expression must be positive"),
+        ]
+        for ok, message in checks:
+            if not ok:
+                raise ValueError(message)
+
+    def to_json(self) -> dict:
+        d = asdict(self)
+        d["filter"] = self.filter.to_json()
+        d["thresholds"] = self.thresholds.to_json()
+        d["stabilize"] = list(self.stabilize)
+        d["neutral"] = list(self.neutral) if isinstance(self.neutral, tuple) else self.neutral
+        return d
+
+    @classmethod
+    def from_json(cls, d: dict) -> Settings:
+        d = dict(d)
+        d["filter"] = FilterSpec.from_json(d["filter"])
+        d["thresholds"] = Thresholds(**d["thresholds"])
+        d["stabilize"] = tuple(d["stabilize"])
+        if isinstance(d["neutral"], list):
+            d["neutral"] = tuple(d["neutral"])
+        known = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in d.items() if k in known})
+
+
+@dataclass
+class Bank:
+    """Anticipation candidates: complete expressions and the whole face at their peaks.
+
+    Attributes
+    ----------
+    component, sign : (B,) int64
+    start, end, peak, value, duration : (B,) float64
+        ``s, e, t_i, G(t_i), I~_i``.
+    displacement : (B, N, 3) float64
+        ``X_f~(t_i) - X0``.
+    """
+
+    component: np.ndarray
+    sign: np.ndarray
+    start: np.ndarray
+    end: np.ndarray
+    peak: np.ndarray
+    value: np.ndarray
+    duration: np.ndarray
+    displacement: np.ndarray
+
+    @property
+    def size(self) -> int:
+        return int(self.component.size)
+
+    @classmethod
+    def empty(cls, points: int) -> Bank:
+        z = np.empty(0)
+        return cls(z.astype(np.int64), z.astype(np.int64), z, z, z, z, z, np.empty((0, points, 3)))
+
+
+@dataclass
+class Model:
+    """What SPEC step 8 keeps of a calibration take.
+
+    Attributes
+    ----------
+    x0 : (N, 3) float64
+        Neutral pose (stabilised, filtered).
+    axis : (N, 3) float64
+        Signed principal directions.
+    magnitude : (N,) float64
+        ``m_n``.
+    label : (N,) int64
+        Component of each point; -1 for static points and points left out of the analysis.
+    analysed : (N,) bool
+        False for points left out (missing in more than half of the calibration's frames).
+    strength, amplitude : (C,) float64
+        Seed ``m_n`` and ``A_c = max |G_c|``.
+    seeds : (C,) int64
+    reference : (K, 3) float64 | None
+        Stabilisation reference points in the neutral pose (raw, before filtering); None without.
+    reference_index : (K,) int64
+    fps : float
+    names : list[str] | None
+    units : str
+    frames : int
+        Length of the calibration take.
+    settings : Settings
+    bank : Bank
+    """
+
+    x0: np.ndarray
+    axis: np.ndarray
+    magnitude: np.ndarray
+    label: np.ndarray
+    analysed: np.ndarray
+    strength: np.ndarray
+    amplitude: np.ndarray
+    seeds: np.ndarray
+    reference: np.ndarray | None
+    reference_index: np.ndarray
+    fps: float
+    names: list[str] | None
+    units: str
+    frames: int
+    settings: Settings
+    bank: Bank
+
+    @property
+    def components(self) -> int:
+        return int(self.amplitude.size)
+
+    @property
+    def points(self) -> int:
+        return int(self.x0.shape[0])
+
+    def members(self, c: int) -> np.ndarray:
+        return np.flatnonzero(self.label == c)
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Write the model as ``.npz`` with its metadata as JSON inside (atomically, no pickle)."""
+        path = Path(path)
+        meta = {
+            "format": FORMAT,
+            "version": VERSION,
+            "fps": self.fps,
+            "names": self.names,
+            "units": self.units,
+            "frames": self.frames,
+            "settings": self.settings.to_json(),
+        }
+        arrays = {
+            "x0": self.x0,
+            "axis": self.axis,
+            "magnitude": self.magnitude,
+            "label": self.label,
+            "analysed": self.analysed,
+            "strength": self.strength,
+            "amplitude": self.amplitude,
+            "seeds": self.seeds,
+            "reference": self.reference if self.reference is not None else np.empty((0, 3)),
+            "reference_index": self.reference_index,
+            "meta": np.array(json.dumps(meta)),
+        }
+        for key in ("component", "sign", "start", "end", "peak", "value", "duration", "displacement"):
+            arrays[f"bank_{key}"] = getattr(self.bank, key)
+        fd, tmp = tempfile.mkstemp(suffix=".npz", dir=path.parent if str(path.parent) else ".")
+        os.close(fd)
+        try:
+            np.savez(tmp, **arrays)
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> Model:
+        """Read a model written by :meth:`save`; checks the format and version."""
+        source = str(path)
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                arrays = {k: data[k] for k in data.files}
+        except FileNotFoundError:
+            raise TakeError(source, "no such model file") from None
+        except (OSError, ValueError) as exc:
+            raise TakeError(source, f"not a model file ({exc})") from None
+        if "meta" not in arrays:
+            raise TakeError(source, "not a model file (no metadata)")
+        meta = json.loads(str(arrays["meta"]))
+        if meta.get("format") != FORMAT:
+            raise TakeError(source, f"not a model file (format {meta.get('format')!r})")
+        if meta.get("version") != VERSION:
+            raise TakeError(source, f"model format version {meta.get('version')}, this program reads {VERSION}")
+        bank = Bank(**{k: arrays[f"bank_{k}"] for k in
+                       ("component", "sign", "start", "end", "peak", "value", "duration", "displacement")})
+        reference = arrays["reference"] if arrays["reference"].size else None
+        return cls(
+            x0=arrays["x0"],
+            axis=arrays["axis"],
+            magnitude=arrays["magnitude"],
+            label=arrays["label"],
+            analysed=arrays["analysed"],
+            strength=arrays["strength"],
+            amplitude=arrays["amplitude"],
+            seeds=arrays["seeds"],
+            reference=reference,
+            reference_index=arrays["reference_index"],
+            fps=float(meta["fps"]),
+            names=meta["names"],
+            units=meta["units"],
+            frames=int(meta["frames"]),
+            settings=Settings.from_json(meta["settings"]),
+            bank=bank,
+        )

@@ -1,0 +1,373 @@
+"""The public API: learn a model from a take, anticipate a take (SPEC steps 1-13).
+
+>>> model = learn(take)                      # steps 1-8
+>>> result = anticipate(take, model)         # steps 9-13 (the take is its own calibration when model is None)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from scipy.interpolate import CubicHermiteSpline
+
+from offline.blend import Window, blend_window, gain, sample_take
+from offline.components import find_components, neighbours
+from offline.errors import TakeError
+from offline.filtering import apply_filter
+from offline.gaps import fill_gaps
+from offline.graph import (
+    Expression,
+    Segment,
+    animation_graphs,
+    expressions,
+    interpolant,
+    pose_graph_values,
+)
+from offline.model import Bank, Model, Settings
+from offline.pca import moving_points, neutral_pose, principal_directions
+from offline.search import Candidate, Choice, Trigger, automatic_triggers, choose, explicit_trigger, trigger_order
+from offline.stabilize import RigidMotion, check_references, kabsch, stabilise, unstabilise
+from offline.take import Take
+
+
+@dataclass
+class Analysis:
+    """A take seen through a model: everything steps 1-7 compute on it.
+
+    Attributes
+    ----------
+    x_f : (T, N, 3) float64
+        Filtered take, stabilised when the model stabilises (points left out of the analysis are 0).
+    motion : RigidMotion | None
+        Per-frame head motion that ``x_f`` was taken out of.
+    graphs : (T, C) float64
+        ``G_c`` at the frames.
+    splines : list of CubicHermiteSpline
+        ``G_c~``, one per component.
+    segments, expressions : per component, in time order.
+    analysed : (N,) bool
+        Points that took part (the others pass through as they came).
+    filled : list of (point, first, last)
+        Gaps filled by interpolation.
+    """
+
+    x_f: np.ndarray
+    motion: RigidMotion | None
+    graphs: np.ndarray
+    splines: list[CubicHermiteSpline]
+    segments: list[list[Segment]]
+    expressions: list[list[Expression]]
+    analysed: np.ndarray
+    filled: list[tuple[int, int, int]] = field(default_factory=list)
+
+    def all_expressions(self) -> list[Expression]:
+        return [x for per in self.expressions for x in per]
+
+
+@dataclass
+class Plan:
+    """One planned target: the trigger, what SPEC 10-11 chose, and the blend."""
+
+    trigger: Trigger
+    choice: Choice
+    window: Window
+    source: Candidate
+    displacement: np.ndarray
+
+
+@dataclass
+class Result:
+    """What :func:`anticipate` returns.
+
+    Attributes
+    ----------
+    positions : (T, N, 3) float64
+        The output take (same frame count as the input, mapped back to the take's head motion).
+    report : dict
+        SPEC step 13's JSON.
+    model : Model
+    analysis : Analysis
+    plans : list[Plan]
+    before : list of (K, N, 3) float64
+        Per plan, the output frames the window would have had without anticipation (``X_f`` there,
+        in the take's space), for plots.
+    """
+
+    positions: np.ndarray
+    report: dict
+    model: Model
+    analysis: Analysis
+    plans: list[Plan]
+    before: list[np.ndarray]
+
+
+def _settings(settings: Settings | None, overrides: dict) -> Settings:
+    settings = settings or Settings()
+    return replace(settings, **overrides) if overrides else settings
+
+
+def _fill(take: Take) -> tuple[np.ndarray, np.ndarray, list[tuple[int, int, int]]]:
+    """Positions with gaps filled and left-out points zeroed; the analysed mask; the filled gaps."""
+    x = take.positions
+    if np.isfinite(x).all():
+        return x, np.ones(take.points, dtype=bool), []
+    gaps = fill_gaps(x, take.fps, take.names, take.source)
+    work = gaps.positions
+    work[:, ~gaps.analysed] = 0.0
+    return work, gaps.analysed, list(gaps.filled)
+
+
+def _reference_indices(take: Take, refs: tuple[str, ...], analysed: np.ndarray) -> np.ndarray:
+    idx = take.resolve_points(list(refs))
+    bad = [take.point_name(int(n)) for n in idx if not analysed[n]]
+    if bad:
+        raise TakeError(take.source, f"stabilisation reference {', '.join(bad)} is missing in most frames")
+    return idx
+
+
+def _stabilise(x: np.ndarray, index: np.ndarray, reference: np.ndarray) -> tuple[np.ndarray, RigidMotion]:
+    motion = kabsch(x[:, index], reference)
+    return stabilise(x, motion), motion
+
+
+def _graph_parts(
+    x_f: np.ndarray, model_like: Model, fps: float
+) -> tuple[np.ndarray, list[CubicHermiteSpline], list[list[Segment]], list[list[Expression]]]:
+    graphs = animation_graphs(x_f, model_like.x0, model_like.axis, model_like.label, model_like.components)
+    if graphs.shape[0] < 2:
+        raise ValueError("a take needs at least 2 frames")
+    splines = [interpolant(graphs[:, c]) for c in range(model_like.components)]
+    segs, exprs = [], []
+    for c in range(model_like.components):
+        s, x = expressions(c, graphs[:, c], splines[c], float(model_like.amplitude[c]), fps,
+                           model_like.settings.thresholds)
+        segs.append(s)
+        exprs.append(x)
+    return graphs, splines, segs, exprs
+
+
+def _learn(take: Take, settings: Settings) -> tuple[Model, Analysis]:
+    x, analysed, filled = _fill(take)
+    reference = None
+    ref_index = np.empty(0, dtype=np.int64)
+    motion = None
+    if settings.stabilize:
+        ref_index = _reference_indices(take, settings.stabilize, analysed)
+        reference = neutral_pose(x[:, ref_index], settings.neutral)
+        check_references(reference, ", ".join(take.point_name(int(n)) for n in ref_index))
+        x, motion = _stabilise(x, ref_index, reference)
+    x_f = apply_filter(x, settings.filter)
+    del x
+    x0 = neutral_pose(x_f, settings.neutral)
+    dirs = principal_directions(x_f, x0)
+    moving = moving_points(dirs.magnitude, settings.static_ratio) & analysed
+    if moving.sum() < 2:
+        raise TakeError(take.source, f"fewer than 2 moving points ({int(moving.sum())} of {take.points} move)")
+    adjacency = neighbours(settings.connectivity, x0, take.faces, settings.knn)
+    comps = find_components(dirs.axis, dirs.magnitude, moving, settings.theta, settings.linkage, adjacency)
+    model = Model(
+        x0=x0,
+        axis=comps.axis,
+        magnitude=dirs.magnitude,
+        label=comps.label,
+        analysed=analysed,
+        strength=comps.strength,
+        amplitude=np.zeros(comps.count),
+        seeds=comps.seeds,
+        reference=reference,
+        reference_index=ref_index,
+        fps=take.fps,
+        names=take.names,
+        units=take.units,
+        frames=take.frames,
+        settings=settings,
+        bank=Bank.empty(take.points),
+    )
+    graphs = animation_graphs(x_f, x0, comps.axis, comps.label, comps.count)
+    model.amplitude = np.abs(graphs).max(axis=0) if graphs.size else np.zeros(comps.count)
+    graphs, splines, segs, exprs = _graph_parts(x_f, model, take.fps)
+    analysis = Analysis(x_f, motion, graphs, splines, segs, exprs, analysed, filled)
+    model.bank = bank_of(analysis, x0)
+    return model, analysis
+
+
+def bank_of(analysis: Analysis, x0: np.ndarray) -> Bank:
+    """Every complete expression of an analysed take, with the whole face at its peak (SPEC 8)."""
+    done = [x for x in analysis.all_expressions() if x.complete]
+    peaks = np.array([x.peak for x in done])
+    displacement = sample_take(analysis.x_f, peaks) - x0 if done else np.empty((0,) + x0.shape)
+    return Bank(
+        component=np.array([x.component for x in done], dtype=np.int64),
+        sign=np.array([x.sign for x in done], dtype=np.int64),
+        start=np.array([x.start for x in done], dtype=np.float64),
+        end=np.array([x.end for x in done], dtype=np.float64),
+        peak=peaks.astype(np.float64),
+        value=np.array([x.value for x in done], dtype=np.float64),
+        duration=np.array([x.duration for x in done], dtype=np.float64),
+        displacement=displacement,
+    )
+
+
+def learn(take: Take, settings: Settings | None = None, **overrides) -> Model:
+    """Learn a model from a calibration take (SPEC steps 1-8).
+
+    Parameters
+    ----------
+    take : Take
+    settings : Settings | None
+        Defaults as SPEC.md; keyword ``overrides`` replace single fields (``theta=15``).
+
+    Raises
+    ------
+    TakeError
+        The take cannot be analysed (a gap too long, fewer than 2 moving points, bad references).
+    """
+    return _learn(take, _settings(settings, overrides))[0]
+
+
+def check_fits(take: Take, model: Model) -> None:
+    """Raise TakeError when a take does not fit a model (point count, names)."""
+    if take.points != model.points:
+        raise TakeError(take.source, f"the take has {take.points} points, the model {model.points}")
+    if take.names is not None and model.names is not None and list(take.names) != list(model.names):
+        diff = next(i for i, (a, b) in enumerate(zip(take.names, model.names, strict=True)) if a != b)
+        raise TakeError(
+            take.source,
+            f"point {diff} is {take.names[diff]!r} in the take but {model.names[diff]!r} in the model",
+        )
+
+
+def analyse(take: Take, model: Model) -> Analysis:
+    """Steps 1-7 on a take with a model's neutral, axes, components, filter and thresholds."""
+    check_fits(take, model)
+    x, analysed, filled = _fill(take)
+    motion = None
+    if model.reference is not None:
+        missing = [take.point_name(int(n)) for n in model.reference_index if not analysed[n]]
+        if missing:
+            raise TakeError(take.source, f"stabilisation reference {', '.join(missing)} is missing in most frames")
+        x, motion = _stabilise(x, model.reference_index, model.reference)
+    x_f = apply_filter(x, model.settings.filter)
+    del x
+    graphs, splines, segs, exprs = _graph_parts(x_f, model, take.fps)
+    return Analysis(x_f, motion, graphs, splines, segs, exprs, analysed, filled)
+
+
+def pool_of(bank: Bank) -> list[Candidate]:
+    return [
+        Candidate(i, int(bank.component[i]), int(bank.sign[i]), float(bank.peak[i]), float(bank.value[i]),
+                  float(bank.duration[i]))
+        for i in range(bank.size)
+    ]
+
+
+def plan_targets(
+    analysis: Analysis, model: Model, frames: list[float] | None = None
+) -> tuple[list[Plan], list[dict]]:
+    """SPEC steps 9-11 and the gain of step 12: which windows get which anticipation.
+
+    Returns
+    -------
+    plans : list of Plan, in order of start.
+    skipped : list of dicts ``{frame, trigger, reason}``.
+    """
+    st = model.settings
+    skipped: list[dict] = []
+    if frames is None:
+        triggers = automatic_triggers(analysis.all_expressions(), model.amplitude, st.thresholds.trigger_ratio)
+    else:
+        triggers = []
+        for f in frames:
+            t = analysis.graphs.shape[0]
+            if not 0 <= f <= t - 1:
+                raise ValueError(f"frame {f} is outside the take's frames 0..{t - 1}")
+            at = np.array([float(sp(f)) for sp in analysis.splines])
+            hit = explicit_trigger(f, analysis.expressions, at, model.amplitude)
+            if hit is None:
+                skipped.append({"frame": f, "trigger": None, "reason": "no_expression"})
+            else:
+                triggers.append(Trigger(hit, f))
+    pool = pool_of(model.bank)
+    plans: list[Plan] = []
+    for trig in trigger_order(triggers, model.amplitude):
+        x = trig.expression
+        desc = {"component": x.component, "start": x.start, "end": x.end, "peak": x.peak}
+        if any(p.window.start <= x.start < p.window.end for p in plans):
+            skipped.append({"frame": trig.frame, "trigger": desc, "reason": "inside_window"})
+            continue
+        choice = choose(x, analysis.expressions, pool, model.fps, st.select, st.vote_weight, st.w1, st.w2, st.eps_s)
+        if choice.winner is None:
+            skipped.append({"frame": trig.frame, "trigger": desc, "reason": "no_candidate"})
+            continue
+        source = choice.picked[choice.winner][0]
+        displacement = model.bank.displacement[source.index]
+        g_source_all = pose_graph_values(displacement, model.axis, model.label, model.components)
+        ids = sorted(choice.own)
+        g_own = np.array([choice.own[q].value for q in ids])
+        g_source = g_source_all[ids]
+        alpha = gain(
+            st.ratio,
+            choice.own[choice.winner].value,
+            float(g_source_all[choice.winner]),
+            g_own,
+            g_source,
+            st.max_gain,
+        )
+        window = Window(start=x.start, duration=x.duration, rho=st.ratio, alpha=alpha)
+        plans.append(Plan(trig, choice, window, source, displacement))
+    return plans, skipped
+
+
+def anticipate(
+    take: Take,
+    model: Model | None = None,
+    frames: list[float] | None = None,
+    settings: Settings | None = None,
+    **overrides,
+) -> Result:
+    """Insert anticipation before the take's expressions (SPEC steps 1-13).
+
+    Parameters
+    ----------
+    take : Take
+    model : Model | None
+        A calibration model; None learns one from the take itself (the paper's algorithm, with the take's
+        own complete expressions as the pool).
+    frames : list of frames | None
+        Explicit targets (the paper's user-selected expressions); None plans every automatic trigger.
+    settings, overrides
+        Learning and choosing settings when ``model`` is None (see :class:`Settings`).
+
+    Returns
+    -------
+    Result
+    """
+    if model is None:
+        model, analysis = _learn(take, _settings(settings, overrides))
+    else:
+        if settings is not None or overrides:
+            model = replace(model, settings=_settings(settings or model.settings, overrides))
+        analysis = analyse(take, model)
+    plans, skipped = plan_targets(analysis, model, frames)
+    x_f = analysis.x_f
+    blended = [blend_window(x_f, p.window, p.displacement) for p in plans]
+    before = [x_f[f].copy() for f, _ in blended]
+    y = x_f.copy()
+    for f, frames_y in blended:
+        y[f] = frames_y
+    if analysis.motion is not None:
+        y = unstabilise(y, analysis.motion)
+        before = [unstabilise_frames(b, analysis.motion, f) for b, (f, _) in zip(before, blended, strict=True)]
+    if not analysis.analysed.all():
+        y[:, ~analysis.analysed] = take.positions[:, ~analysis.analysed]
+    from offline.report import build_report
+
+    report = build_report(take, model, analysis, plans, skipped)
+    return Result(y, report, model, analysis, plans, before)
+
+
+def unstabilise_frames(frames_y: np.ndarray, motion: RigidMotion, frames: np.ndarray) -> np.ndarray:
+    """Map stabilised frames (K, N, 3) at frame indices ``frames`` back to the take's head motion."""
+    sub = RigidMotion(motion.rotation[frames], motion.centroid[frames], motion.target_centroid)
+    return unstabilise(frames_y, sub)

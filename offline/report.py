@@ -1,0 +1,101 @@
+"""The JSON report of SPEC step 13, and the short human summary the CLI prints."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from offline.model import Model
+    from offline.pipeline import Analysis, Plan
+    from offline.take import Take
+
+
+def build_report(take: Take, model: Model, analysis: Analysis, plans: list[Plan], skipped: list[dict]) -> dict:
+    """SPEC step 13's report, with exactly its key names (and a few more)."""
+    components = [
+        {
+            "id": c,
+            "points": [int(n) for n in model.members(c)],
+            "strength": float(model.strength[c]),
+            "A": float(model.amplitude[c]),
+            "names": [model.names[int(n)] for n in model.members(c)] if model.names else None,
+        }
+        for c in range(model.components)
+    ]
+    exprs = [
+        {
+            "component": x.component,
+            "sign": x.sign,
+            "start": x.start,
+            "end": x.end,
+            "peak": x.peak,
+            "value": x.value,
+            "complete": x.complete,
+            "duration": x.duration,
+        }
+        for x in analysis.all_expressions()
+    ]
+    targets = []
+    for p in plans:
+        x = p.trigger.expression
+        targets.append(
+            {
+                "frame": p.trigger.frame,
+                "trigger": {"component": x.component, "start": x.start, "end": x.end, "peak": x.peak},
+                "window": [p.window.start, p.window.end],
+                "winner": p.choice.winner,
+                "source_frame": p.source.peak,
+                "alpha": p.window.alpha,
+                "candidates": [
+                    {
+                        "component": q,
+                        "expression_peak": p.choice.own[q].peak,
+                        "peak": cand.peak,
+                        "cost": cost,
+                    }
+                    for q, (cand, cost) in sorted(p.choice.picked.items())
+                ],
+                "scores": {str(q): v for q, v in sorted(p.choice.scores.items())},
+                "anticipation_end": p.window.anticipation_end,
+                "participants": sorted(p.choice.own),
+            }
+        )
+    return {
+        "frames": take.frames,
+        "points": take.points,
+        "fps": take.fps,
+        "source": take.source,
+        "components": components,
+        "expressions": exprs,
+        "targets": targets,
+        "skipped": skipped,
+        "static_points": [int(n) for n in range(model.points) if model.label[n] < 0 and model.analysed[n]],
+        "left_out_points": [int(n) for n in range(model.points) if not analysis.analysed[n]],
+        "filled_gaps": [list(map(int, g)) for g in analysis.filled],
+        "filter_reach": model.settings.filter.reach,
+        "settings": model.settings.to_json(),
+    }
+
+
+def summary(report: dict) -> str:
+    """A few lines for a person: components, expressions, each target with its window, winner and source."""
+    lines = [
+        f"{report['frames']} frames x {report['points']} points at {report['fps']:g} fps: "
+        f"{len(report['components'])} components, {len(report['expressions'])} expressions "
+        f"({sum(x['complete'] for x in report['expressions'])} complete), "
+        f"{len(report['targets'])} anticipations, {len(report['skipped'])} skipped"
+    ]
+    for t in report["targets"]:
+        s, e = t["window"]
+        lines.append(
+            f"  target at {s:8.2f}-{e:8.2f} (component {t['trigger']['component']}, peak {t['trigger']['peak']:.2f}): "
+            f"winner {t['winner']}, source frame {t['source_frame']:.2f}, alpha {t['alpha']:.3f}"
+        )
+    reasons: dict[str, int] = {}
+    for k in report["skipped"]:
+        reasons[k["reason"]] = reasons.get(k["reason"], 0) + 1
+        if k["frame"] is not None:
+            lines.append(f"  skipped frame {k['frame']}: {k['reason']}")
+    if reasons:
+        lines.append("  skipped triggers: " + ", ".join(f"{n} {r}" for r, n in sorted(reasons.items())))
+    return "\n".join(lines)
