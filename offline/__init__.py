@@ -1,0 +1,32 @@
+"""Anticipation for facial animation, on a whole take (Choi, Kim, Lee, CASA 2004).
+
+The public API::
+
+    from offline import learn, anticipate, read_take, write_take
+    take = read_take("take.c3d")
+    result = anticipate(take, stabilize=("ForeHead_M", "ForeHead_L", "ForeHead_R", "NoseTop"))
+    write_take("out.c3d", result.positions, take.fps, take.names, take.units)
+"""
+
+from offline.errors import TakeError
+from offline.model import Model, Settings
+from offline.pipeline import Result, analyse, anticipate, learn
+from offline.take import Take
+
+
+def read_take(path, fps=None):
+    """Read a take (.npz, .csv, .c3d); see :func:`offline.io.read_take`."""
+    from offline.io import read_take as _read
+
+    return _read(path, fps=fps)
+
+
+def write_take(path, positions, fps, names=None, units=""):
+    """Write a take atomically; the format follows the suffix; see :func:`offline.io.write_take`."""
+    from offline.io import write_take as _write
+
+    return _write(path, positions, fps, names, units)
+
+
+__all__ = ["Model", "Result", "Settings", "Take", "TakeError", "analyse", "anticipate", "learn", "read_take",
+           "write_take"]

@@ -1,0 +1,204 @@
+"""``python -m offline``: anticipation for a whole take, from the command line.
+
+Every option maps onto :class:`offline.model.Settings`; the CLI holds no logic of its own beyond reading,
+writing and printing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from importlib import resources
+from pathlib import Path
+
+from offline.errors import TakeError
+from offline.filtering import FilterSpec
+from offline.graph import Thresholds
+from offline.model import Settings
+from offline.pca import parse_neutral
+
+SAMPLE = "animface_cheeks_sample.npz"
+SAMPLE_REFS = "ForeHead_M,ForeHead_L,ForeHead_R,NoseTop"
+DEFAULT_OUT = Path("anticipation-out")
+
+
+def sample_path() -> Path:
+    """The bundled sample take (a trimmed real AnimFace capture, CC BY-SA 4.0)."""
+    return Path(str(resources.files("offline") / "data" / SAMPLE))
+
+
+def _floats(text: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+
+
+def add_settings_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of SPEC steps 1-12 (shared with ``python -m stream calibrate``)."""
+    d, th, fl = Settings(), Thresholds(), FilterSpec()
+    g = p.add_argument_group("learning (SPEC steps 1-8)")
+    g.add_argument("--stabilize", metavar="REFS", default=None,
+                   help="reference points for rigid stabilisation, names or indices, comma-separated "
+                        f"(default: none; for the bundled sample {SAMPLE_REFS})")
+    g.add_argument("--neutral", default="0", help="neutral pose: a frame, a range A:B (mean), or 'median' "
+                                                  "(default: %(default)s)")
+    g.add_argument("--filter", choices=["mrf", "gaussian", "none"], default=fl.kind,
+                   help="multiresolution (Bruderlin-Williams), gaussian or none (default: %(default)s)")
+    g.add_argument("--gains", type=_floats, default=fl.gains, metavar="G0,G1,...",
+                   help="mrf band gains (default: %(default)s = one pass of [1 4 6 4 1]/16)")
+    g.add_argument("--sigma", type=float, default=fl.sigma, help="gaussian sigma in frames (default: %(default)s)")
+    g.add_argument("--static-ratio", type=float, default=d.static_ratio,
+                   help="a point is static when m_n <= this * max m (default: %(default)s)")
+    g.add_argument("--theta", type=float, default=d.theta, metavar="DEG",
+                   help="largest angle between axes of one component, degrees (default: %(default)s)")
+    g.add_argument("--linkage", choices=["seed", "chain"], default=d.linkage,
+                   help="compare with the seed's axis or the neighbour's (default: %(default)s)")
+    g.add_argument("--connectivity", choices=["any", "mesh", "knn"], default=d.connectivity,
+                   help="which points may join a component (default: %(default)s)")
+    g.add_argument("--knn", type=int, default=d.knn, help="k for --connectivity knn (default: %(default)s)")
+    g.add_argument("--neutral-band", type=float, default=th.neutral_band,
+                   help="neutral band as a share of A_c; 0 is the paper's zero axis (default: %(default)s)")
+    g.add_argument("--max-expression", type=float, default=th.max_expression_s, metavar="SECONDS",
+                   help="cap on an expression's duration in decisions (default: %(default)s)")
+    g.add_argument("--amp-ratio", type=float, default=th.amp_ratio,
+                   help="an expression peaks at least this * A_c (default: %(default)s)")
+    g.add_argument("--min-frames", type=float, default=th.min_frames,
+                   help="an expression lasts at least this many frames (default: %(default)s)")
+    g.add_argument("--trigger-ratio", type=float, default=th.trigger_ratio,
+                   help="automatic targets peak at least this * A_c (default: %(default)s)")
+    c = p.add_argument_group("choosing and blending (SPEC steps 9-12)")
+    c.add_argument("--select", choices=["vote", "max"], default=d.select,
+                   help="Eq. 3 (vote) or Eq. 2 (max) across components (default: %(default)s)")
+    c.add_argument("--vote-weight", choices=["difference", "literal"], default=d.vote_weight,
+                   help="Eq. 3 weight |G(t_i) - G(t_j)| or the paper's printed ||G(t_i)| - |G(t_j)|| "
+                        "(default: %(default)s)")
+    c.add_argument("--w1", type=float, default=d.w1, help="Eq. 1 amplitude weight (default: %(default)s)")
+    c.add_argument("--w2", type=float, default=d.w2, help="Eq. 1 duration weight (default: %(default)s)")
+    c.add_argument("--eps", type=float, default=d.eps_s, metavar="SECONDS",
+                   help="Eq. 3 window: candidates closer than this vote together (default: %(default)s)")
+    c.add_argument("--ratio", type=float, default=d.ratio,
+                   help="anticipation's share of the expression's time and amplitude (default: 1/3)")
+    c.add_argument("--max-gain", type=float, default=d.max_gain,
+                   help="upper bound on the blend gain alpha (default: %(default)s)")
+
+
+def settings_from(args: argparse.Namespace, default_refs: str | None = None) -> Settings:
+    refs = args.stabilize if args.stabilize is not None else default_refs
+    stabilize = tuple(r.strip() for r in refs.split(",") if r.strip()) if refs else ()
+    return Settings(
+        stabilize=stabilize,
+        neutral=parse_neutral(args.neutral),
+        filter=FilterSpec(kind=args.filter, gains=tuple(args.gains), sigma=args.sigma),
+        static_ratio=args.static_ratio,
+        theta=args.theta,
+        linkage=args.linkage,
+        connectivity=args.connectivity,
+        knn=args.knn,
+        thresholds=Thresholds(
+            neutral_band=args.neutral_band,
+            max_expression_s=args.max_expression,
+            amp_ratio=args.amp_ratio,
+            min_frames=args.min_frames,
+            trigger_ratio=args.trigger_ratio,
+        ),
+        select=args.select,
+        vote_weight=args.vote_weight,
+        w1=args.w1,
+        w2=args.w2,
+        eps_s=args.eps,
+        ratio=args.ratio,
+        max_gain=args.max_gain,
+    )
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m offline",
+        description="Insert anticipation before the expressions of a facial take "
+                    "(Choi, Kim, Lee: Anticipation for Facial Animation, CASA 2004).",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="With no INPUT, runs on the bundled sample take and writes the output take, the report and "
+               f"the plots into ./{DEFAULT_OUT}/.\nFormats: .npz, .csv (AnimFace or OpenFace 2.x), .c3d; "
+               "the output format follows the output file's suffix.",
+    )
+    p.add_argument("input", nargs="?", metavar="INPUT", help="take to read (default: the bundled sample)")
+    p.add_argument("-o", "--output", metavar="OUTPUT", help="output take (.npz, .csv or .c3d)")
+    p.add_argument("--report", metavar="REPORT.json", help="write the JSON report (SPEC step 13)")
+    p.add_argument("--plots", metavar="DIR", help="write PNG plots into DIR")
+    p.add_argument("--frame", type=float, action="append", metavar="F",
+                   help="anticipate the expression at frame F (repeatable; default: every automatic trigger)")
+    p.add_argument("--fps", type=float, default=None,
+                   help="frame rate for files that do not carry one (default: from the file)")
+    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    add_settings_arguments(p)
+    return p
+
+
+def write_json(path: str | os.PathLike, data: dict) -> None:
+    """Write JSON atomically (temporary file, then rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(suffix=".json", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as fh:
+            json.dump(data, fh, indent=1)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    from offline.io import read_take, write_take
+    from offline.pipeline import anticipate
+    from offline.report import summary
+
+    def say(text: str) -> None:
+        if not args.quiet:
+            print(text, file=sys.stderr, flush=True)
+
+    demo = args.input is None
+    path = str(sample_path()) if demo else args.input
+    output, report_path, plots = args.output, args.report, args.plots
+    if demo:
+        output = output or str(DEFAULT_OUT / "sample_anticipated.npz")
+        report_path = report_path or str(DEFAULT_OUT / "report.json")
+        plots = plots or str(DEFAULT_OUT / "plots")
+    try:
+        settings = settings_from(args, SAMPLE_REFS if demo else None)
+        if output is not None:
+            suffix = Path(output).suffix.lower()
+            if suffix not in (".npz", ".csv", ".c3d"):
+                raise TakeError(output, f"unknown output format {suffix or '(no suffix)'!r}: use .npz, .csv or .c3d")
+        t0 = time.perf_counter()
+        say(f"reading {path}")
+        take = read_take(path, fps=args.fps)
+        say(f"analysing {take.frames} frames x {take.points} points at {take.fps:g} fps")
+        result = anticipate(take, frames=args.frame, settings=settings)
+        say(f"analysed in {time.perf_counter() - t0:.2f} s")
+        if output is not None:
+            Path(output).parent.mkdir(parents=True, exist_ok=True)
+            write_take(output, result.positions, take.fps, take.names, take.units)
+            say(f"wrote {output}")
+        if report_path is not None:
+            write_json(report_path, result.report)
+            say(f"wrote {report_path}")
+        if plots is not None:
+            from offline.plots import write_plots
+
+            files = write_plots(result, take, plots)
+            say(f"wrote {len(files)} plots into {plots}")
+    except (TakeError, ValueError) as exc:
+        print(f"python -m offline: error: {exc}", file=sys.stderr)
+        return 2
+    if not args.quiet:
+        print(summary(result.report))
+        if output is None and report_path is None and plots is None:
+            print("(nothing written: pass -o OUTPUT, --report or --plots)")
+    return 0

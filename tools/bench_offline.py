@@ -1,0 +1,366 @@
+"""Benchmark: end-to-end seconds and peak memory of ``offline.pipeline.anticipate`` on synthetic takes.
+
+Each size is measured beside a floor computed in the same run over the same array: one pass of the
+5-tap filter ``[1, 4, 6, 4, 1]/16`` along time plus the per-point 3x3 covariances (SPEC steps 2 and 4),
+written as the plainest numpy. Floors to beat (at the gated sizes, 10000 x 5023 by default): end-to-end
+at most 4x the floor's time, and a peak of traced memory at most 3x the input array (float64).
+
+Timing and memory are separate passes, since tracemalloc slows allocation-heavy code. Peak memory is
+what tracemalloc sees (numpy reports its buffers to it) above the level when the call starts, the
+returned result included; the input array is allocated before and not counted.
+
+    PYTHONPATH=. python tools/bench_offline.py --sizes 1500x41,10000x468,10000x5023 --json bench.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import os
+import platform
+import sys
+import time
+import tracemalloc
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import scipy
+from scipy import ndimage
+
+from offline.pipeline import anticipate
+from offline.take import Take
+
+FPS = 60.0
+W = np.array([1.0, 4.0, 6.0, 4.0, 1.0]) / 16.0
+TIME_FLOOR = 4.0  # end-to-end at most this many floors
+MEMORY_FLOOR = 3.0  # peak at most this many input arrays
+DEFAULT_SIZES = "1500x41,10000x468,10000x5023"
+DEFAULT_GATE = "10000x5023"
+# Frames written at once when building a take: bounds its temporaries.
+_BUILD_FRAMES = 256
+
+
+def parse_sizes(text: str) -> list[tuple[int, int]]:
+    """``"1500x41,10000x468"`` -> ``[(1500, 41), (10000, 468)]`` (frames x points)."""
+    out = []
+    for item in text.split(","):
+        item = item.strip().lower()
+        if not item:
+            continue
+        parts = item.split("x")
+        if len(parts) != 2 or not all(p.isdigit() for p in parts):
+            raise argparse.ArgumentTypeError(f"a size is FRAMESxPOINTS, e.g. 1500x41, got {item!r}")
+        frames, points = int(parts[0]), int(parts[1])
+        if frames < 60 or points < 2:
+            raise argparse.ArgumentTypeError(f"a size needs at least 60 frames and 2 points, got {item!r}")
+        out.append((frames, points))
+    if not out:
+        raise argparse.ArgumentTypeError(f"no sizes in {text!r}")
+    return out
+
+
+def size_name(frames: int, points: int) -> str:
+    return f"{frames}x{points}"
+
+
+# --- synthetic takes -------------------------------------------------------------------------------
+
+
+def _spread_centres(x0: np.ndarray, count: int, rng: np.random.Generator) -> np.ndarray:
+    """Indices of ``count`` points spread over the face (farthest-point sampling from a random start)."""
+    chosen = [int(rng.integers(x0.shape[0]))]
+    dist = np.linalg.norm(x0 - x0[chosen[0]], axis=1)
+    for _ in range(count - 1):
+        chosen.append(int(np.argmax(dist)))
+        dist = np.minimum(dist, np.linalg.norm(x0 - x0[chosen[-1]], axis=1))
+    return np.asarray(chosen, dtype=np.int64)
+
+
+def _distinct_axes(count: int, rng: np.random.Generator, min_deg: float = 30.0) -> np.ndarray:
+    """``count`` unit axes, pairwise at least ``min_deg`` apart as lines where rejection finds them."""
+    axes: list[np.ndarray] = []
+    cos_max = np.cos(np.deg2rad(min_deg))
+    for _ in range(20000):
+        if len(axes) == count:
+            break
+        u = rng.standard_normal(3)
+        u /= np.linalg.norm(u)
+        if all(abs(float(u @ v)) < cos_max for v in axes):
+            axes.append(u)
+    while len(axes) < count:  # crowded: accept what comes
+        u = rng.standard_normal(3)
+        axes.append(u / np.linalg.norm(u))
+    return np.array(axes)
+
+
+def _raised_cosine(frames: int, start: float, duration: float) -> tuple[slice, np.ndarray]:
+    """A bump ``0.5 (1 - cos(2 pi (t - start) / duration))`` on ``[start, start + duration]``, in frames."""
+    lo, hi = max(0, int(np.ceil(start))), min(frames, int(np.floor(start + duration)) + 1)
+    t = np.arange(lo, hi, dtype=np.float64)
+    return slice(lo, hi), 0.5 * (1.0 - np.cos(2.0 * np.pi * (t - start) / duration))
+
+
+def activations(frames: int, regions: int, fps: float, rng: np.random.Generator) -> np.ndarray:
+    """(T, R) float64: per region, a sequence of expressions (raised-cosine bumps of 0.3-1.5 s, either
+    sign) separated by rests, half of them led by a smaller bump of the opposite sign, so that every
+    region has expressions of both signs to choose anticipation from."""
+    a = np.zeros((frames, regions))
+    for r in range(regions):
+        t = rng.uniform(0.5, 1.5) * fps  # rest first: frame 0 is the neutral pose
+        while True:
+            sign = rng.choice((-1.0, 1.0))
+            amp = rng.uniform(0.5, 1.0)
+            if rng.random() < 0.5:
+                lead = rng.uniform(0.3, 0.8) * fps
+                if t + lead >= frames - 1:
+                    break
+                sl, bump = _raised_cosine(frames, t, lead)
+                a[sl, r] -= sign * amp * rng.uniform(0.2, 0.5) * bump
+                t += lead + rng.uniform(0.1, 0.4) * fps
+            duration = rng.uniform(0.3, 1.5) * fps
+            if t + duration >= frames - 1:
+                break
+            sl, bump = _raised_cosine(frames, t, duration)
+            a[sl, r] += sign * amp * bump
+            t += duration + rng.uniform(0.3, 1.5) * fps
+    return a
+
+
+def synthetic_take(
+    frames: int, points: int, seed: int = 0, fps: float = FPS, noise: float = 0.005
+) -> Take:
+    """A facial-like synthetic take.
+
+    A neutral face of ``points`` points on the front of an ellipsoid (cm), cut by position into 6-12
+    regions; each region moves along its own direction (each point's axis a few degrees off it, its
+    reach falling off from the region's centre) by its :func:`activations`, plus Gaussian noise of
+    ``noise`` cm.
+
+    Returns
+    -------
+    Take with positions (frames, points, 3) float64, built in frame blocks so that no temporary is the
+    size of the take.
+    """
+    rng = np.random.default_rng(seed)
+    u = rng.standard_normal((points, 3))
+    u[:, 2] = np.abs(u[:, 2]) + 0.3  # the front of the head
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    x0 = u * np.array([7.0, 9.0, 6.0]) + 0.05 * rng.standard_normal((points, 3))
+    regions = int(np.clip(points // 40, 6, 12))
+    centres = _spread_centres(x0, regions, rng)
+    region = np.argmin(np.linalg.norm(x0[:, None, :] - x0[centres][None], axis=2), axis=1)
+    axes = _distinct_axes(regions, rng)
+    axis = axes[region] + 0.05 * rng.standard_normal((points, 3))
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    dist = np.linalg.norm(x0 - x0[centres][region], axis=1)
+    radius = np.array([np.median(dist[region == r]) + 1e-9 for r in range(regions)])[region]
+    reach = rng.uniform(0.5, 1.5, regions)[region] * (0.4 + 0.6 * np.exp(-((dist / radius) ** 2)))
+    a = activations(frames, regions, fps, rng)
+    positions = np.empty((frames, points, 3))
+    for lo in range(0, frames, _BUILD_FRAMES):
+        hi = min(frames, lo + _BUILD_FRAMES)
+        block = positions[lo:hi]
+        np.multiply((a[lo:hi, region] * reach)[:, :, None], axis, out=block)
+        block += x0
+        block += noise * rng.standard_normal(block.shape)
+    return Take(positions, fps=fps, units="cm", source=f"synthetic {size_name(frames, points)} seed {seed}")
+
+
+# --- the floor -------------------------------------------------------------------------------------
+
+
+def floor_pass(x: np.ndarray) -> np.ndarray:
+    """One pass of ``[1, 4, 6, 4, 1]/16`` along time and the per-point covariances (plain numpy).
+
+    Parameters
+    ----------
+    x : (T, N, 3) float64
+
+    Returns
+    -------
+    (N, 3, 3) float64, covariances of ``D_n = X_f(t, n) - X_f(0, n)`` (mean removed, divisor T).
+    """
+    x_f = ndimage.correlate1d(x, W, axis=0, mode="reflect")
+    d = x_f - x_f[0]
+    del x_f
+    d -= d.mean(axis=0)
+    return np.einsum("tni,tnj->nij", d, d) / x.shape[0]
+
+
+# --- measuring -------------------------------------------------------------------------------------
+
+
+def best_time(run: Callable[[], object], repeat: int) -> float:
+    """Best wall time of ``repeat`` calls, in seconds (results dropped between calls)."""
+    best = np.inf
+    for _ in range(repeat):
+        gc.collect()
+        t0 = time.perf_counter()
+        out = run()
+        elapsed = time.perf_counter() - t0
+        del out
+        best = min(best, elapsed)
+    return float(best)
+
+
+def traced_peak(run: Callable[[], object]) -> tuple[int, object]:
+    """Peak bytes tracemalloc sees during one call, above the level at its start; and the call's result."""
+    gc.collect()
+    tracemalloc.start()
+    try:
+        tracemalloc.reset_peak()
+        base = tracemalloc.get_traced_memory()[0]
+        out = run()
+        peak = tracemalloc.get_traced_memory()[1] - base
+    finally:
+        tracemalloc.stop()
+    return int(peak), out
+
+
+@dataclass
+class Row:
+    """The figures of one size."""
+
+    size: str
+    frames: int
+    points: int
+    input_mb: float
+    floor_s: float
+    e2e_s: float
+    time_ratio: float
+    floor_peak_mb: float
+    peak_mb: float
+    memory_ratio: float
+    components: int
+    expressions: int
+    complete: int
+    targets: int
+    skipped: int
+    repeat: int
+    gated: bool
+    time_pass: bool
+    memory_pass: bool
+
+
+def bench_size(frames: int, points: int, repeat: int, seed: int, gated: bool, log: Callable[[str], None]) -> Row:
+    """Build one take, time floor and end-to-end, then trace their peaks; frees everything it made."""
+    t0 = time.perf_counter()
+    take = synthetic_take(frames, points, seed=seed)
+    input_bytes = take.positions.nbytes
+    log(f"{size_name(frames, points)}: built in {time.perf_counter() - t0:.1f} s "
+        f"({input_bytes / 1e6:.0f} MB); timing x{repeat}")
+    floor_s = best_time(lambda: floor_pass(take.positions), repeat)
+    e2e_s = best_time(lambda: anticipate(take), repeat)
+    log(f"{size_name(frames, points)}: floor {floor_s:.2f} s, end-to-end {e2e_s:.2f} s; tracing memory")
+    floor_peak, _ = traced_peak(lambda: floor_pass(take.positions))
+    peak, result = traced_peak(lambda: anticipate(take))
+    report = result.report  # type: ignore[attr-defined]
+    del result
+    exprs = report["expressions"]
+    row = Row(
+        size=size_name(frames, points),
+        frames=frames,
+        points=points,
+        input_mb=input_bytes / 1e6,
+        floor_s=floor_s,
+        e2e_s=e2e_s,
+        time_ratio=e2e_s / floor_s,
+        floor_peak_mb=floor_peak / 1e6,
+        peak_mb=peak / 1e6,
+        memory_ratio=peak / input_bytes,
+        components=len(report["components"]),
+        expressions=len(exprs),
+        complete=sum(1 for x in exprs if x["complete"]),
+        targets=len(report["targets"]),
+        skipped=len(report["skipped"]),
+        repeat=repeat,
+        gated=gated,
+        time_pass=e2e_s <= TIME_FLOOR * floor_s,
+        memory_pass=peak <= MEMORY_FLOOR * input_bytes,
+    )
+    del take, report, exprs
+    gc.collect()
+    return row
+
+
+def _verdict(ok: bool, gated: bool) -> str:
+    word = "PASS" if ok else "FAIL"
+    return word if gated else f"({word.lower()})"
+
+
+def format_table(rows: list[Row]) -> str:
+    """A fixed-width table, one row per size; verdicts in parentheses are not gated."""
+    head = ("size", "input MB", "floor s", "e2e s", "e2e/floor", f"<={TIME_FLOOR:g}x", "peak MB",
+            "peak/input", f"<={MEMORY_FLOOR:g}x", "comps", "exprs", "targets")
+    body = [
+        (
+            r.size,
+            f"{r.input_mb:.1f}",
+            f"{r.floor_s:.3f}",
+            f"{r.e2e_s:.3f}",
+            f"{r.time_ratio:.1f}",
+            _verdict(r.time_pass, r.gated),
+            f"{r.peak_mb:.1f}",
+            f"{r.memory_ratio:.2f}",
+            _verdict(r.memory_pass, r.gated),
+            str(r.components),
+            f"{r.expressions} ({r.complete})",
+            str(r.targets) if r.targets > 0 else "0 (!)",
+        )
+        for r in rows
+    ]
+    widths = [max(len(line[i]) for line in [head, *body]) for i in range(len(head))]
+    lines = ["  ".join(c.rjust(w) for c, w in zip(line, widths, strict=True)) for line in [head, *body]]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--sizes", type=parse_sizes, default=parse_sizes(DEFAULT_SIZES), metavar="TxN,...",
+                   help=f"frames x points per take (default: {DEFAULT_SIZES})")
+    p.add_argument("--repeat", type=int, default=None, metavar="N",
+                   help="best of N timings (default: 3, and 1 for takes of 100M values or more)")
+    p.add_argument("--gate", type=parse_sizes, default=parse_sizes(DEFAULT_GATE), metavar="TxN,...",
+                   help=f"sizes held to the floors (default: {DEFAULT_GATE}); others are for information")
+    p.add_argument("--seed", type=int, default=0, help="seed of the synthetic takes (default: %(default)s)")
+    p.add_argument("--json", metavar="OUT", default=None, help="also save the figures as JSON")
+    p.add_argument("--check", action="store_true", help="exit 1 when a gated size misses a floor or plans nothing")
+    args = p.parse_args(argv)
+    if args.repeat is not None and args.repeat < 1:
+        p.error(f"--repeat must be at least 1, got {args.repeat}")
+
+    def log(msg: str) -> None:
+        print(msg, file=sys.stderr, flush=True)
+
+    rows = []
+    for frames, points in args.sizes:
+        repeat = args.repeat or (1 if frames * points * 3 >= 100_000_000 else 3)
+        rows.append(bench_size(frames, points, repeat, args.seed, (frames, points) in args.gate, log))
+    print(format_table(rows))
+    print(f"floors: end-to-end <= {TIME_FLOOR:g}x (filter pass + covariances), peak <= {MEMORY_FLOOR:g}x the "
+          "input (float64); verdicts in parentheses are not gated; exprs (complete)")
+    failed = [r.size for r in rows if r.gated and not (r.time_pass and r.memory_pass and r.targets > 0)]
+    if args.json:
+        meta = {
+            "argv": sys.argv if argv is None else ["bench_offline.py", *argv],
+            "python": platform.python_version(),
+            "numpy": np.__version__,
+            "scipy": scipy.__version__,
+            "cpus": os.cpu_count(),
+            "seed": args.seed,
+            "fps": FPS,
+            "time_floor": TIME_FLOOR,
+            "memory_floor": MEMORY_FLOOR,
+        }
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump({"meta": meta, "rows": [asdict(r) for r in rows]}, fh, indent=2)
+            fh.write("\n")
+    return 1 if args.check and failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
