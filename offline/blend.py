@@ -43,7 +43,11 @@ def sample_take(x_f: np.ndarray, times: np.ndarray) -> np.ndarray:
     slope = np.gradient(part, axis=0, edge_order=1)[lo - ext_lo : hi - ext_lo]
     values = part[lo - ext_lo : hi - ext_lo]
     knots = np.arange(lo, hi, dtype=np.float64)
-    return CubicHermiteSpline(knots, values, slope, axis=0)(times)
+    out = CubicHermiteSpline(knots, values, slope, axis=0)(times)
+    # The interpolant passes through the samples: return them exactly (scipy rounds at the last knot).
+    exact = np.flatnonzero(times == np.round(times))
+    out[exact] = x_f[times[exact].astype(np.int64)]
+    return out
 
 
 def warp(u: np.ndarray, s: float, a: float, e: float) -> np.ndarray:

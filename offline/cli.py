@@ -193,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
             from offline.plots import write_plots
 
             files = write_plots(result, take, plots)
-            say(f"wrote {len(files)} plots into {plots}")
+            say(f"wrote {len(files)} files (PNG plots and a README.txt) into {plots}")
     except (TakeError, ValueError) as exc:
         print(f"python -m offline: error: {exc}", file=sys.stderr)
         return 2

@@ -477,6 +477,35 @@ def _check_c3d(file: Path, source: str) -> None:
     needed = (data_start - 1) * 512 + frames * (4 * n_points + n_analog) * value_bytes
     if size < needed:
         raise TakeError(source, f"the C3D file is truncated ({size} bytes, its header needs {needed})")
+    with open(file, "rb") as fh:
+        fh.seek((head[0] - 1) * 512)
+        groups = _c3d_groups(fh.read(param[2] * 512), order)
+    if groups is None or "USED" not in groups.get("POINT", ()) or "ANALOG" not in groups:
+        raise TakeError(source, "not a C3D file (its parameter section is damaged)")
+
+
+def _c3d_groups(section: bytes, order: str) -> dict[str, set[str]] | None:
+    """Group name -> parameter names of a C3D parameter section, or None when its chain of entries breaks."""
+    names: dict[int, str] = {}
+    params: dict[int, set[str]] = {}
+    pos = 4
+    while pos + 2 <= len(section) and section[pos] != 0:
+        length, group = struct.unpack_from("bb", section, pos)
+        end = pos + 2 + abs(length)
+        if end + 2 > len(section):
+            return None
+        name = section[pos + 2 : end].decode("latin-1").upper()
+        if group < 0:
+            names[-group] = name
+        else:
+            params.setdefault(group, set()).add(name)
+        (offset,) = struct.unpack_from(order + "H", section, end)
+        if offset == 0:
+            break
+        if offset < 2 or end + offset > len(section):
+            return None
+        pos = end + offset
+    return {name: params.get(gid, set()) for gid, name in names.items()}
 
 
 def _read_c3d(file: Path, source: str, fps: float | None) -> Take:

@@ -16,6 +16,7 @@ import numpy as np
 from matplotlib import colormaps
 from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
@@ -70,14 +71,23 @@ def output_graphs(result: Result) -> np.ndarray:
 def _save(fig: Figure, path: Path) -> Path:
     FigureCanvasAgg(fig)
     fig.savefig(path, dpi=DPI)
-    fig.clear()
+    # An object-API figure belongs to no pyplot registry: dropping the last reference closes it.
     return path
+
+
+def image_units(units: str) -> bool:
+    """Image coordinates (``px``, or an unnormalised "pixels ..."), whose y points down."""
+    return units == "px" or units.lower().startswith("pixel")
 
 
 def _face_axes(ax: Axes, units: str) -> None:
     ax.set_aspect("equal", adjustable="datalim")
-    if units == "px":
+    if image_units(units):
         ax.invert_yaxis()
+
+
+def _points(n: int) -> str:
+    return f"{n} pt" if n == 1 else f"{n} pts"
 
 
 def _marker_size(points: int) -> float:
@@ -106,13 +116,25 @@ def plot_components(model: Model, path: Path) -> Path:
     u = model.axis[moving, :2] * (model.magnitude[moving] * scale)[:, None]
     ax.quiver(x[moving], y[moving], u[:, 0], u[:, 1], color=_point_colours(model.label[moving]),
               angles="xy", scale_units="xy", scale=1.0, width=0.003, headwidth=4, zorder=3)
+    flat = np.linalg.norm(model.axis[moving, :2], axis=1) < 0.5  # moves mostly in depth: the arrow hides
+    ax.scatter(x[moving][flat], y[moving][flat], s=4 * size, facecolors="none", lw=0.8,
+               edgecolors=[colour(int(c)) for c in model.label[moving][flat]], zorder=2)
+    # quiver does not autoscale to its arrow tips
+    ax.update_datalim(np.column_stack([x[moving] + u[:, 0], y[moving] + u[:, 1]]))
+    ax.autoscale_view()
     for c in range(model.components):
         n = int(model.seeds[c])
         ax.annotate(str(c), (x[n], y[n]), xytext=(4, 4), textcoords="offset points", fontsize=9,
                     fontweight="bold", color=_ink(c), zorder=4,
                     bbox={"boxstyle": "round,pad=0.15", "fc": colour(c), "ec": "none"})
-    handles = [Patch(color=colour(c), label=f"{c}: {model.members(c).size} pts") for c in range(model.components)]
+    handles: list = [
+        Patch(color=colour(c), label=f"{c}: {_points(model.members(c).size)}")
+        for c in range(model.components)
+    ]
     handles.append(Line2D([], [], ls="", marker="o", color=STATIC, label=f"static ({int(static.sum())})"))
+    if flat.any():
+        ring = Line2D([], [], ls="", marker="o", ms=8, mfc="none", mec="k", label="moves mostly in z")
+        handles.append(ring)
     if out.any():
         handles.append(Line2D([], [], ls="", marker="x", color=STATIC, label=f"left out ({int(out.sum())})"))
     ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1), fontsize=8, title="component")
@@ -120,8 +142,11 @@ def plot_components(model: Model, path: Path) -> Path:
     unit = f" ({model.units})" if model.units else ""
     ax.set_xlabel(f"x{unit}")
     ax.set_ylabel(f"y{unit}")
-    ax.set_title(f"{model.components} components on the neutral face (front view, z dropped)\n"
-                 f"arrow: m_n along the axis u_n, drawn x{scale:.3g}; each id sits at its seed point", fontsize=10)
+    ax.set_title(
+        f"{model.components} components on the neutral face (front view, z dropped)\n"
+        f"arrow: m_n along the axis u_n, drawn x{scale:.3g}; each id sits at its seed point",
+        fontsize=10,
+    )
     return _save(fig, path)
 
 
@@ -142,14 +167,21 @@ def plot_graphs(result: Result, path: Path) -> Path:
         ax.plot(t, an.graphs[:, c], color=colour(c), lw=1.0)
         for x in an.expressions[c]:
             ax.plot(x.peak, x.value, "o", ms=5, mec="k", mew=0.8, mfc=colour(c) if x.complete else "white")
-        ax.set_ylabel(f"G_{c}", rotation=0, ha="right", va="center")
-        ax.text(0.005, 0.92, f"component {c} ({m.members(c).size} pts, A={m.amplitude[c]:.3g})",
-                transform=ax.transAxes, fontsize=8, va="top")
+        ax.set_ylabel(f"G_{c}\n{_points(m.members(c).size)}\nA={m.amplitude[c]:.3g}", rotation=0, ha="right",
+                      va="center", fontsize=8)
+        ax.tick_params(labelsize=7)
         ax.margins(x=0)
     axes[-1].set_xlabel("frame")
-    note = "" if shown.size == m.components else f"; the {shown.size} strongest of {m.components} shown"
-    fig.suptitle(f"Animation graphs{note}: band +-{band:g} A_c shaded, segment boundaries as lines, "
-                 "peaks filled = complete, hollow = incomplete", fontsize=10)
+    handles = [
+        Patch(color="0.88", label=f"neutral band ±{band:g} A_c"),
+        Line2D([], [], color="0.55", lw=0.5, label="segment boundary"),
+        Line2D([], [], ls="", marker="o", mec="k", mfc="0.5", label="peak, complete expression"),
+        Line2D([], [], ls="", marker="o", mec="k", mfc="white", label="peak, incomplete"),
+    ]
+    axes[0].legend(handles=handles, loc="lower right", bbox_to_anchor=(1.0, 1.0), ncols=4, fontsize=8,
+                   frameon=False, borderaxespad=0.2)
+    note = "" if shown.size == m.components else f" (the {shown.size} strongest of {m.components} components)"
+    fig.suptitle(f"Animation graphs G_c{note}", fontsize=10, x=0.02, ha="left")
     return _save(fig, path)
 
 
@@ -167,10 +199,15 @@ def plot_target(result: Result, i: int, after: np.ndarray, path: Path) -> Path:
     t = np.arange(lo, hi + 1)
     winner, trigger = plan.choice.winner, plan.trigger.expression.component
     shown = [winner] if trigger == winner else [winner, trigger]
+    others = [p.window for p in result.plans if p is not plan and p.window.start < hi and p.window.end > lo]
     fig = Figure(figsize=(9, 1.2 + 2.6 * len(shown)), layout="constrained")
     axes = fig.subplots(len(shown), 1, sharex=True, squeeze=False)[:, 0]
     for ax, c in zip(axes, shown, strict=True):
         ax.axvspan(w.start, w.anticipation_end, color=colour(c), alpha=0.12, lw=0)
+        for other in others:  # the output differs there too, for another target's sake
+            label = "another target's window" if other is others[0] else None
+            ax.axvspan(max(other.start, lo), min(other.end, hi), facecolor="none", edgecolor="0.8",
+                       hatch="//", lw=0, label=label)
         ax.plot(t, result.analysis.graphs[lo : hi + 1, c], color="0.4", ls="--", lw=1.2, label="before (X_f)")
         ax.plot(t, after[lo : hi + 1, c], color=colour(c), lw=1.8, label="after (output)")
         for when, name in ((w.start, "s"), (w.anticipation_end, "a"), (w.end, "e")):
@@ -182,7 +219,7 @@ def plot_target(result: Result, i: int, after: np.ndarray, path: Path) -> Path:
             role = "winner and trigger"
         ax.set_ylabel(f"G_{c} ({role})")
         ax.axhline(0.0, color="0.8", lw=0.6)
-        ax.legend(loc="lower right", fontsize=8)
+        ax.legend(loc="best", fontsize=8)
         ax.margins(x=0)
     axes[-1].set_xlabel("frame")
     fig.suptitle(f"Target {i}: window [{w.start:.1f}, {w.end:.1f}), a = {w.anticipation_end:.1f}, "
@@ -190,41 +227,63 @@ def plot_target(result: Result, i: int, after: np.ndarray, path: Path) -> Path:
     return _save(fig, path)
 
 
+def _exaggeration(original: np.ndarray, anticipated: np.ndarray, span: float) -> float:
+    """How much to magnify the output's difference from the original so that it shows (never below 1)."""
+    d = np.linalg.norm(anticipated[..., :2] - original[..., :2], axis=-1)
+    d_max = float(np.nanmax(d)) if np.isfinite(d).any() else 0.0
+    return max(1.0, 0.06 * span / d_max) if d_max > 0 else 1.0
+
+
 def plot_filmstrip(result: Result, i: int, units: str, path: Path) -> Path:
-    """Figures 9-10: the face at evenly spaced frames of plan ``i``'s window, original over anticipated."""
+    """Figures 9-10: the face at evenly spaced frames of plan ``i``'s window, original over anticipated.
+
+    Markers are too small a part of a face for the difference to show at true size, so the bottom row
+    draws ``original + k (anticipated - original)`` over the original (light grey), ``k`` in its label.
+    """
     plan, before = result.plans[i], result.before[i]
     frames = plan.window.frames(result.positions.shape[0])
     pick = np.unique(np.round(np.linspace(0, frames.size - 1, min(FILM_FRAMES, frames.size))).astype(int))
-    rows = (before[pick], result.positions[frames[pick]])
-    both = np.concatenate(rows, axis=1)[..., :2].reshape(-1, 2)
+    original = before[pick][..., :2]
+    anticipated = result.positions[frames[pick]][..., :2]
+    finite = original[np.isfinite(original).all(axis=-1)]
+    span = float(np.ptp(finite, axis=0).max()) if finite.size else 1.0
+    k = _exaggeration(original, anticipated, span)
+    shown = original + k * (anticipated - original)
+    both = np.concatenate([original, shown], axis=1).reshape(-1, 2)
     both = both[np.isfinite(both).all(axis=1)]
-    lo, hi = both.min(axis=0), both.max(axis=0)
+    lo, hi = (both.min(axis=0), both.max(axis=0)) if both.size else (np.zeros(2), np.ones(2))
     pad = 0.05 * float(max(hi - lo)) + 1e-12
     cols = max(1, pick.size)
-    fig = Figure(figsize=(1.2 + 2.3 * cols, 5.4), layout="constrained")
+    fig = Figure(figsize=(0.8 + 2.2 * cols, 5.2))
+    fig.subplots_adjust(left=0.8 / (0.8 + 2.2 * cols), right=0.99, bottom=0.02, top=0.86, wspace=0.05,
+                        hspace=0.08)
     axes = fig.subplots(2, cols, sharex=True, sharey=True, squeeze=False)
     size = _marker_size(result.model.points)
     colours = _point_colours(result.model.label)
-    for k in range(pick.size):
-        u = int(frames[pick[k]])
+    for j in range(pick.size):
+        u = int(frames[pick[j]])
+        top, bottom = axes[0, j], axes[1, j]
+        top.scatter(original[j, :, 0], original[j, :, 1], s=size, c=colours, lw=0)
+        bottom.scatter(original[j, :, 0], original[j, :, 1], s=size, c="0.82", lw=0)
+        segs = np.stack([original[j], shown[j]], axis=1)
+        bottom.add_collection(LineCollection(segs, colors="0.3", linewidths=0.6))
+        bottom.scatter(shown[j, :, 0], shown[j, :, 1], s=size, c=colours, lw=0)
         phase = "anticipation" if u < plan.window.anticipation_end else "replay"
-        for r, pose in enumerate(rows):
-            ax = axes[r, k]
-            if r == 1:  # the original, faint, under the anticipated pose
-                ax.scatter(rows[0][k, :, 0], rows[0][k, :, 1], s=size, c="0.85", lw=0)
-            ax.scatter(pose[k, :, 0], pose[k, :, 1], s=size, c=colours, lw=0)
-            ax.set_xlim(lo[0] - pad, hi[0] + pad)
-            ax.set_ylim(lo[1] - pad, hi[1] + pad)
-            ax.set_aspect("equal", adjustable="box")
-            ax.tick_params(labelsize=7)
-        axes[0, k].set_title(f"frame {u} ({phase})", fontsize=9)
-    if units == "px":
+        top.set_title(f"frame {u}\n({phase})", fontsize=9)
+    for ax in axes.flat:
+        ax.set_xlim(lo[0] - pad, hi[0] + pad)
+        ax.set_ylim(lo[1] - pad, hi[1] + pad)
+        ax.set_aspect("equal", adjustable="box")
+        ax.set_xticks([])
+        ax.set_yticks([])
+    if image_units(units):
         axes[0, 0].invert_yaxis()  # shared, so every panel follows
     axes[0, 0].set_ylabel("original (X_f)")
-    axes[1, 0].set_ylabel("anticipated\n(original in light grey)")
+    axes[1, 0].set_ylabel("anticipated" if k == 1.0 else f"anticipated\n(difference x{k:.3g})")
     w = plan.window
-    fig.suptitle(f"Target {i}: window [{w.start:.1f}, {w.end:.1f}), anticipation until {w.anticipation_end:.1f}, "
-                 f"winner component {plan.choice.winner}", fontsize=10)
+    fig.suptitle(f"Target {i}: window [{w.start:.1f}, {w.end:.1f}), anticipation until a = "
+                 f"{w.anticipation_end:.1f}, winner component {plan.choice.winner}, alpha = {w.alpha:.3g}",
+                 fontsize=10)
     return _save(fig, path)
 
 
@@ -243,7 +302,8 @@ def write_plots(result: Result, take: Take, directory: str | os.PathLike[str]) -
     -------
     list of Path
         ``components.png``, ``graphs.png``, then ``target_{i:02d}.png`` and ``filmstrip_{i:02d}.png`` for the
-        first :data:`MAX_TARGETS` plans, in order, and ``README.txt`` saying what each shows and what was left out.
+        first :data:`MAX_TARGETS` plans, in order, and ``README.txt`` saying what each shows and what was
+        left out.
 
     Raises
     ------
@@ -251,19 +311,22 @@ def write_plots(result: Result, take: Take, directory: str | os.PathLike[str]) -
         The result is not of this take (frame or point count).
     """
     if result.positions.shape != take.positions.shape:
-        raise ValueError(f"result positions have shape {result.positions.shape}, the take {take.positions.shape}")
+        raise ValueError(
+            f"result positions must have the take's shape {take.positions.shape}, "
+            f"got {result.positions.shape}"
+        )
     out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)
     written = [plot_components(result.model, out / "components.png"), plot_graphs(result, out / "graphs.png")]
     count = min(len(result.plans), MAX_TARGETS)
-    after = output_graphs(result) if count else None
+    after = output_graphs(result)
     for i in range(count):
         written.append(plot_target(result, i, after, out / f"target_{i:02d}.png"))
         written.append(plot_filmstrip(result, i, take.units, out / f"filmstrip_{i:02d}.png"))
     lines = [
         f"Figures of {take.source or 'a take'}: {take.frames} frames, {result.model.components} components, "
         f"{len(result.plans)} targets.",
-        "components.png: components on the neutral face, arrows along each moving point's axis (paper Fig. 1).",
+        "components.png: components on the neutral face, an arrow per moving point (paper Fig. 1).",
         "graphs.png: animation graphs with neutral band, segment boundaries and expression peaks (Fig. 3).",
         "target_NN.png: the winner's graph before/after the blend, with s, a, e (Fig. 5c).",
         "filmstrip_NN.png: the face across the window, original above, anticipated below (Figs. 9-10).",

@@ -128,9 +128,7 @@ def activations(frames: int, regions: int, fps: float, rng: np.random.Generator)
     return a
 
 
-def synthetic_take(
-    frames: int, points: int, seed: int = 0, fps: float = FPS, noise: float = 0.005
-) -> Take:
+def synthetic_take(frames: int, points: int, seed: int = 0, fps: float = FPS, noise: float = 0.005) -> Take:
     """A facial-like synthetic take.
 
     A neutral face of ``points`` points on the front of an ellipsoid (cm), cut by position into 6-12
@@ -244,13 +242,17 @@ class Row:
     memory_pass: bool
 
 
-def bench_size(frames: int, points: int, repeat: int, seed: int, gated: bool, log: Callable[[str], None]) -> Row:
+def bench_size(
+    frames: int, points: int, repeat: int, seed: int, gated: bool, log: Callable[[str], None]
+) -> Row:
     """Build one take, time floor and end-to-end, then trace their peaks; frees everything it made."""
     t0 = time.perf_counter()
     take = synthetic_take(frames, points, seed=seed)
     input_bytes = take.positions.nbytes
-    log(f"{size_name(frames, points)}: built in {time.perf_counter() - t0:.1f} s "
-        f"({input_bytes / 1e6:.0f} MB); timing x{repeat}")
+    log(
+        f"{size_name(frames, points)}: built in {time.perf_counter() - t0:.1f} s "
+        f"({input_bytes / 1e6:.0f} MB); timing x{repeat}"
+    )
     floor_s = best_time(lambda: floor_pass(take.positions), repeat)
     e2e_s = best_time(lambda: anticipate(take), repeat)
     log(f"{size_name(frames, points)}: floor {floor_s:.2f} s, end-to-end {e2e_s:.2f} s; tracing memory")
@@ -280,9 +282,7 @@ def bench_size(frames: int, points: int, repeat: int, seed: int, gated: bool, lo
         time_pass=e2e_s <= TIME_FLOOR * floor_s,
         memory_pass=peak <= MEMORY_FLOOR * input_bytes,
     )
-    del take, report, exprs
-    gc.collect()
-    return row
+    return row  # the take and the result go with this frame
 
 
 def _verdict(ok: bool, gated: bool) -> str:
@@ -292,8 +292,20 @@ def _verdict(ok: bool, gated: bool) -> str:
 
 def format_table(rows: list[Row]) -> str:
     """A fixed-width table, one row per size; verdicts in parentheses are not gated."""
-    head = ("size", "input MB", "floor s", "e2e s", "e2e/floor", f"<={TIME_FLOOR:g}x", "peak MB",
-            "peak/input", f"<={MEMORY_FLOOR:g}x", "comps", "exprs", "targets")
+    head = (
+        "size",
+        "input MB",
+        "floor s",
+        "e2e s",
+        "e2e/floor",
+        f"<={TIME_FLOOR:g}x",
+        "peak MB",
+        "peak/input",
+        f"<={MEMORY_FLOOR:g}x",
+        "comps",
+        "exprs",
+        "targets",
+    )
     body = [
         (
             r.size,
@@ -318,17 +330,37 @@ def format_table(rows: list[Row]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--sizes", type=parse_sizes, default=parse_sizes(DEFAULT_SIZES), metavar="TxN,...",
-                   help=f"frames x points per take (default: {DEFAULT_SIZES})")
-    p.add_argument("--repeat", type=int, default=None, metavar="N",
-                   help="best of N timings (default: 3, and 1 for takes of 100M values or more)")
-    p.add_argument("--gate", type=parse_sizes, default=parse_sizes(DEFAULT_GATE), metavar="TxN,...",
-                   help=f"sizes held to the floors (default: {DEFAULT_GATE}); others are for information")
+    p = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument(
+        "--sizes",
+        type=parse_sizes,
+        default=parse_sizes(DEFAULT_SIZES),
+        metavar="TxN,...",
+        help=f"frames x points per take (default: {DEFAULT_SIZES})",
+    )
+    p.add_argument(
+        "--repeat",
+        type=int,
+        default=None,
+        metavar="N",
+        help="best of N timings (default: 3, and 1 for takes of 100M values or more)",
+    )
+    p.add_argument(
+        "--gate",
+        type=parse_sizes,
+        default=parse_sizes(DEFAULT_GATE),
+        metavar="TxN,...",
+        help=f"sizes held to the floors (default: {DEFAULT_GATE}); others are for information",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the synthetic takes (default: %(default)s)")
     p.add_argument("--json", metavar="OUT", default=None, help="also save the figures as JSON")
-    p.add_argument("--check", action="store_true", help="exit 1 when a gated size misses a floor or plans nothing")
+    p.add_argument(
+        "--check",
+        action="store_true",
+        help="exit 1 when a gated size misses a floor or plans nothing",
+    )
     args = p.parse_args(argv)
     if args.repeat is not None and args.repeat < 1:
         p.error(f"--repeat must be at least 1, got {args.repeat}")
@@ -336,13 +368,17 @@ def main(argv: list[str] | None = None) -> int:
     def log(msg: str) -> None:
         print(msg, file=sys.stderr, flush=True)
 
+    load_before = os.getloadavg()
     rows = []
     for frames, points in args.sizes:
         repeat = args.repeat or (1 if frames * points * 3 >= 100_000_000 else 3)
         rows.append(bench_size(frames, points, repeat, args.seed, (frames, points) in args.gate, log))
+        gc.collect()
     print(format_table(rows))
-    print(f"floors: end-to-end <= {TIME_FLOOR:g}x (filter pass + covariances), peak <= {MEMORY_FLOOR:g}x the "
-          "input (float64); verdicts in parentheses are not gated; exprs (complete)")
+    print(
+        f"floors: end-to-end <= {TIME_FLOOR:g}x (filter pass + covariances), peak <= {MEMORY_FLOOR:g}x the "
+        "input (float64); verdicts in parentheses are not gated; exprs (complete)"
+    )
     failed = [r.size for r in rows if r.gated and not (r.time_pass and r.memory_pass and r.targets > 0)]
     if args.json:
         meta = {
@@ -351,6 +387,8 @@ def main(argv: list[str] | None = None) -> int:
             "numpy": np.__version__,
             "scipy": scipy.__version__,
             "cpus": os.cpu_count(),
+            "loadavg_before": load_before,
+            "loadavg_after": os.getloadavg(),
             "seed": args.seed,
             "fps": FPS,
             "time_floor": TIME_FLOOR,

@@ -1,0 +1,55 @@
+"""Smoke tests of tools/bench_offline.py: its synthetic takes, its floor, and one tiny run."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from offline.filtering import FilterSpec, apply_filter
+from offline.pca import covariances
+
+_PATH = Path(__file__).resolve().parents[1] / "tools" / "bench_offline.py"
+_spec = importlib.util.spec_from_file_location("bench_offline", _PATH)
+assert _spec is not None and _spec.loader is not None
+bench = importlib.util.module_from_spec(_spec)
+sys.modules["bench_offline"] = bench  # dataclasses look their module up
+_spec.loader.exec_module(bench)
+
+
+def test_synthetic_take_is_seeded_float64_and_starts_neutral():
+    a = bench.synthetic_take(600, 50, seed=3)
+    b = bench.synthetic_take(600, 50, seed=3)
+    assert a.positions.shape == (600, 50, 3)
+    assert a.positions.dtype == np.float64
+    np.testing.assert_array_equal(a.positions, b.positions)
+    assert a.fps == 60.0
+    # The first half second is rest: only noise around the neutral pose.
+    assert np.abs(a.positions[:30] - a.positions[0]).max() < 0.1
+
+
+def test_floor_does_the_pipelines_filter_and_covariance_work():
+    x = bench.synthetic_take(300, 20, seed=1).positions
+    x_f = apply_filter(x, FilterSpec())
+    np.testing.assert_allclose(bench.floor_pass(x), covariances(x_f, x_f[0]), rtol=1e-9, atol=1e-12)
+
+
+def test_parse_sizes_rejects_what_is_not_frames_by_points():
+    assert bench.parse_sizes("1500x41, 10000x468") == [(1500, 41), (10000, 468)]
+    with pytest.raises(Exception, match="FRAMESxPOINTS"):
+        bench.parse_sizes("1500-41")
+
+
+def test_main_prints_a_table_and_saves_figures(tmp_path, capsys):
+    out = tmp_path / "bench.json"
+    assert bench.main(["--sizes", "900x30", "--gate", "900x30", "--repeat", "1", "--json", str(out)]) == 0
+    table = capsys.readouterr().out
+    assert "900x30" in table and "e2e/floor" in table
+    rows = json.loads(out.read_text())["rows"]
+    assert len(rows) == 1 and rows[0]["size"] == "900x30"
+    assert rows[0]["targets"] > 0 and rows[0]["components"] >= 2
+    assert rows[0]["floor_s"] > 0 and rows[0]["peak_mb"] > 0
