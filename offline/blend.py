@@ -17,7 +17,8 @@ def sample_take(x_f: np.ndarray, times: np.ndarray) -> np.ndarray:
     """``X_f~(t)``: the per-coordinate cubic Hermite interpolant of a take at sub-frame times.
 
     Only the frames around ``times`` are touched, with the tangents ``numpy.gradient`` gives over the whole
-    take (central differences inside, first-order at frames 0 and T-1).
+    take (central differences inside, first-order at frames 0 and T-1). Times far apart are evaluated on
+    separate local pieces, so scattered peaks never build an interpolant of the whole take.
 
     Parameters
     ----------
@@ -30,12 +31,27 @@ def sample_take(x_f: np.ndarray, times: np.ndarray) -> np.ndarray:
     """
     times = np.atleast_1d(np.asarray(times, dtype=np.float64))
     frames = x_f.shape[0]
+    out = np.empty((times.size,) + x_f.shape[1:])
     if times.size == 0:
-        return np.empty((0,) + x_f.shape[1:])
+        return out
     if times.min() < 0 or times.max() > frames - 1:
         raise ValueError(f"times must lie in [0, {frames - 1}], got [{times.min()}, {times.max()}]")
     if frames == 1:
-        return np.repeat(x_f[:1], times.size, axis=0).astype(np.float64)
+        out[:] = x_f[0]
+        return out
+    order = np.argsort(times, kind="stable")
+    breaks = np.flatnonzero(np.diff(times[order]) > 8.0) + 1
+    for group in np.split(order, breaks):
+        out[group] = _sample_near(x_f, times[group])
+    # The interpolant passes through the samples: return them exactly (scipy rounds at the last knot).
+    exact = np.flatnonzero(times == np.round(times))
+    out[exact] = x_f[times[exact].astype(np.int64)]
+    return out
+
+
+def _sample_near(x_f: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """The interpolant at times that lie close together, from a local piece of the take."""
+    frames = x_f.shape[0]
     lo = max(0, int(np.floor(times.min())) - 1)
     hi = min(frames, int(np.floor(times.max())) + 3)
     ext_lo, ext_hi = max(0, lo - 1), min(frames, hi + 1)
@@ -43,11 +59,7 @@ def sample_take(x_f: np.ndarray, times: np.ndarray) -> np.ndarray:
     slope = np.gradient(part, axis=0, edge_order=1)[lo - ext_lo : hi - ext_lo]
     values = part[lo - ext_lo : hi - ext_lo]
     knots = np.arange(lo, hi, dtype=np.float64)
-    out = CubicHermiteSpline(knots, values, slope, axis=0)(times)
-    # The interpolant passes through the samples: return them exactly (scipy rounds at the last knot).
-    exact = np.flatnonzero(times == np.round(times))
-    out[exact] = x_f[times[exact].astype(np.int64)]
-    return out
+    return CubicHermiteSpline(knots, values, slope, axis=0)(times)
 
 
 def warp(u: np.ndarray, s: float, a: float, e: float) -> np.ndarray:

@@ -98,6 +98,9 @@ def apply_filter(x: np.ndarray, spec: FilterSpec) -> np.ndarray:
     x = np.asarray(x, dtype=np.float64)
     if spec.kind == "none" or spec.reach == 0:
         return x.copy()
+    if spec.kind == "mrf" and spec.reach == 2 and spec.gains[0] == 0.0:
+        # The default, one pass of w: G_0 + (0 - 1)(G_0 - G_1) = G_1, with no temporaries.
+        return ndimage.correlate1d(x, W, axis=0, mode="reflect")
     flat = x.reshape(x.shape[0], -1)
     out = np.empty_like(flat)
     step = max(1, _CHUNK_VALUES // max(1, x.shape[0]))

@@ -41,18 +41,21 @@ def animation_graphs(x_f: np.ndarray, x0: np.ndarray, axis: np.ndarray, label: n
     """
     frames, points, _ = x_f.shape
     sizes = np.bincount(label[label >= 0], minlength=count).astype(np.float64)
+    # Each point's weight in its component's mean; 0 for points in no component.
+    weight = np.where(label >= 0, 1.0 / np.where(label >= 0, sizes[np.maximum(label, 0)], 1.0), 0.0)
+    offset = np.einsum("nk,nk->n", x0, axis)
     out = np.zeros((frames, count))
     step = max(1, _CHUNK_VALUES // (3 * frames))
     for lo in range(0, points, step):
-        lab = label[lo : lo + step]
-        keep = np.flatnonzero(lab >= 0)
-        if keep.size == 0:
+        hi = min(points, lo + step)
+        lab = label[lo:hi]
+        if not (lab >= 0).any():
             continue
-        idx = lo + keep
-        proj = np.einsum("tnk,nk->tn", x_f[:, idx] - x0[idx], axis[idx])
-        weights = np.zeros((keep.size, count))
-        weights[np.arange(keep.size), lab[keep]] = 1.0 / sizes[lab[keep]]
-        out += proj @ weights
+        proj = np.einsum("tnk,nk->tn", x_f[:, lo:hi], axis[lo:hi]) - offset[lo:hi]
+        members = np.zeros((hi - lo, count))
+        rows = np.flatnonzero(lab >= 0)
+        members[rows, lab[rows]] = weight[lo + rows]
+        out += proj @ members
     return out
 
 

@@ -132,9 +132,10 @@ def _stabilise(x: np.ndarray, index: np.ndarray, reference: np.ndarray) -> tuple
 
 
 def _graph_parts(
-    x_f: np.ndarray, model_like: Model, fps: float
+    x_f: np.ndarray, model_like: Model, fps: float, graphs: np.ndarray | None = None
 ) -> tuple[np.ndarray, list[CubicHermiteSpline], list[list[Segment]], list[list[Expression]]]:
-    graphs = animation_graphs(x_f, model_like.x0, model_like.axis, model_like.label, model_like.components)
+    if graphs is None:
+        graphs = animation_graphs(x_f, model_like.x0, model_like.axis, model_like.label, model_like.components)
     if graphs.shape[0] < 2:
         raise ValueError("a take needs at least 2 frames")
     splines = [interpolant(graphs[:, c]) for c in range(model_like.components)]
@@ -186,7 +187,7 @@ def _learn(take: Take, settings: Settings) -> tuple[Model, Analysis]:
     )
     graphs = animation_graphs(x_f, x0, comps.axis, comps.label, comps.count)
     model.amplitude = np.abs(graphs).max(axis=0) if graphs.size else np.zeros(comps.count)
-    graphs, splines, segs, exprs = _graph_parts(x_f, model, take.fps)
+    graphs, splines, segs, exprs = _graph_parts(x_f, model, take.fps, graphs)
     analysis = Analysis(x_f, motion, graphs, splines, segs, exprs, analysed, filled)
     model.bank = bank_of(analysis, x0)
     return model, analysis
