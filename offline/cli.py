@@ -133,7 +133,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--frame", type=float, action="append", metavar="F",
                    help="anticipate the expression at frame F (repeatable; default: every automatic trigger)")
     p.add_argument("--fps", type=float, default=None,
-                   help="frame rate for files that do not carry one (default: from the file)")
+                   help="frame rate; overrides the file's own (e.g. OpenFace's fake 1 ms timestamps) (default: from the file)")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     add_settings_arguments(p)
     return p

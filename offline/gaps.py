@@ -90,8 +90,8 @@ def fill_gaps(
     Raises
     ------
     TakeError
-        On bad arguments, or when an analysed point has a gap longer than ``max_gap`` frames; the message names
-        the point and the frames of its first such gap.
+        On bad arguments, or when an analysed point has a gap longer than ``max_gap`` frames; the message
+        names the point and the frames of its first such gap.
     """
     positions = np.asarray(positions)
     if positions.ndim != 3 or positions.shape[2] != 3:
@@ -127,10 +127,8 @@ def fill_gaps(
         n, first, last = too_long[0]
         label = repr(names[n]) if names is not None else f"#{n}"
         where = f"frame {first}" if first == last else f"frames {first}-{last}"
-        more = f"; {len(too_long) - 1} more gaps are too long" if len(too_long) > 1 else ""
-        raise TakeError(
-            source,
-            f"point {label} is missing in {where} ({last - first + 1} frames; at most {max_gap} can be filled "
-            f"at {fps:g} fps){more}",
-        )
+        others = len(too_long) - 1
+        more = f"; {others} more {'gap is' if others == 1 else 'gaps are'} too long" if others else ""
+        size = f"{last - first + 1} frames; at most {max_gap} can be filled at {fps:g} fps"
+        raise TakeError(source, f"point {label} is missing in {where} ({size}){more}")
     return GapResult(positions=out, analysed=analysed, filled=filled, max_gap=max_gap)

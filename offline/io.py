@@ -15,6 +15,7 @@ import struct
 import zipfile
 import zlib
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -69,11 +70,17 @@ def read_take(path: str | os.PathLike[str], fps: float | None = None) -> Take:
         raise TakeError(source, "no such file")
     if not file.is_file():
         raise TakeError(source, "is not a regular file")
-    if fps is not None and not (isinstance(fps, int | float) and math.isfinite(fps) and fps > 0):
-        raise TakeError(source, f"fps must be a positive number, got {fps!r}")
+    given = None
+    if fps is not None:
+        try:
+            given = float(fps)
+        except (TypeError, ValueError):
+            given = math.nan
+        if not (math.isfinite(given) and given > 0):
+            raise TakeError(source, f"fps must be a positive number, got {fps!r}")
     reader = {".npz": _read_npz, ".csv": _read_csv, ".c3d": _read_c3d}[suffix]
     try:
-        return reader(file, source, None if fps is None else float(fps))
+        return reader(file, source, given)
     except TakeError:
         raise
     except _IO_ERRORS as exc:
@@ -92,8 +99,8 @@ def write_take(
     Parameters
     ----------
     path : str or path-like
-        Target file; its suffix (case-insensitive) picks the format. An existing file is replaced only once the
-        new one is complete.
+        Target file; its suffix (case-insensitive) picks the format. An existing file is replaced only once
+        the new one is complete.
     positions : (T, N, 3) float
         Point positions; non-finite values are missing samples (empty CSV cells, C3D residual -1).
     fps : float
@@ -167,7 +174,7 @@ def _units(raw: str) -> str:
 
 
 def _rate(value: float, dtype: np.dtype) -> float:
-    """A rate stored as float32 (npz, C3D) read back as the decimal it was written from (59.94, not 59.9399986)."""
+    """A float32 rate (npz, C3D) read as the decimal it was written from: 59.94, not 59.9399986."""
     if dtype == np.float32:
         return float(str(np.float32(value)))
     return float(value)
@@ -218,7 +225,8 @@ def _read_npz(file: Path, source: str, fps: float | None) -> Take:
         if "valid" in keys:
             valid = item("valid")
             if valid.shape != (frames,) or valid.dtype != np.bool_:
-                raise TakeError(source, f"'valid' must be a ({frames},) bool array, got {valid.dtype} {valid.shape}")
+                got = f"{valid.dtype} {valid.shape}"
+                raise TakeError(source, f"'valid' must be a ({frames},) bool array, got {got}")
             positions[~valid] = np.nan
 
         own_fps = None
@@ -236,7 +244,8 @@ def _read_npz(file: Path, source: str, fps: float | None) -> Take:
         if key is not None:
             value = item(key)
             if value.ndim != 1 or value.dtype.kind not in "US":
-                raise TakeError(source, f"{key!r} must be a 1-D string array, got {value.dtype} {value.shape}")
+                got = f"{value.dtype} {value.shape}"
+                raise TakeError(source, f"{key!r} must be a 1-D string array, got {got}")
             if value.shape[0] != points:
                 raise TakeError(source, f"{key!r} has {value.shape[0]} names for {points} points")
             names = [v.decode() if isinstance(v, bytes) else str(v) for v in value.tolist()]
@@ -259,8 +268,11 @@ def _read_npz(file: Path, source: str, fps: float | None) -> Take:
                 raise TakeError(source, f"'faces' must hold integer point indices, got dtype {faces.dtype}")
 
         used = {"positions", "valid", "fps", "names", "marker_names", "units", "faces"}
-        extra = {k: item(k) for k in keys if k not in used}
-        meta["extra"] = {k: v.item() for k, v in extra.items() if v.ndim == 0}
+        meta["extra"] = {}  # other scalar keys (a tracker's name, a video's name) for the record
+        for k in keys:
+            with contextlib.suppress(TakeError):
+                if k not in used and (value := item(k)).ndim == 0:
+                    meta["extra"][k] = value.item()
     return Take(positions, fps_used, names=names, units=units, faces=faces, source=source, meta=meta)
 
 
@@ -303,16 +315,47 @@ def _read_csv(file: Path, source: str, fps: float | None) -> Take:
     for row, line in zip(body, lines, strict=True):
         if len(row) != len(header):
             raise TakeError(source, f"line {line} has {len(row)} cells, the header has {len(header)}")
-    table = np.array(body, dtype=str)  # (T, columns)
+    cells = _Cells(np.array(body, dtype=str), header, lines, source)
     index = _columns(header, source)
     if {"X_0", "Y_0", "Z_0"} <= index.keys():
-        return _read_openface(table, header, index, lines, source, fps)
-    return _read_animface(table, header, index, lines, source, fps)
+        return _read_openface(cells, index, fps)
+    return _read_animface(cells, index, fps)
 
 
-def _read_animface(
-    table: np.ndarray, header: list[str], index: dict[str, int], lines: list[int], source: str, fps: float | None
-) -> Take:
+@dataclass(frozen=True)
+class _Cells:
+    """The body of a CSV file as text, with what error messages need."""
+
+    table: np.ndarray  # (T, columns) str
+    header: list[str]
+    lines: list[int]  # the file line of each row
+    source: str
+
+    def numbers(self, cols: list[int]) -> np.ndarray:
+        """Columns `cols` as (T, len(cols)) float64; empty cells and ``nan`` are NaN."""
+        cells = np.char.strip(self.table[:, cols])
+        cells = np.where(cells == "", "nan", cells)
+        try:
+            return cells.astype(np.float64)
+        except ValueError:
+            pass
+        for t, row in enumerate(cells):  # error path only: find the first offending cell for the message
+            for j, cell in enumerate(row):
+                try:
+                    float(cell)
+                except ValueError:
+                    where = f"line {self.lines[t]} (frame {t}), column {self.header[cols[j]]!r}"
+                    raise TakeError(self.source, f"{where}: {str(cell)!r} is not a number") from None
+        raise TakeError(self.source, "a cell is not a number")
+
+    def fps(self, col: int) -> tuple[float | None, str]:
+        """The rate of time column `col` when regular, else (None, why not)."""
+        times = self.numbers([col])[:, 0]
+        return _fps_from_times(times, _resolution(self.table[:, col]), self.header[col])
+
+
+def _read_animface(cells: _Cells, index: dict[str, int], fps: float | None) -> Take:
+    source = cells.source
     points: dict[str, dict[str, int]] = {}
     for name, col in index.items():
         if name in ("frame", "time_s"):
@@ -328,22 +371,17 @@ def _read_animface(
         if lacking:
             raise TakeError(source, f"point {base!r} has no {base}_{lacking[0]} column")
     cols = [axes[axis] for axes in points.values() for axis in "XYZ"]
-    positions = _numbers(table, cols, header, lines, source).reshape(len(table), len(points), 3)
+    positions = cells.numbers(cols).reshape(-1, len(points), 3)
     if "frame" in index:
-        _numbers(table, [index["frame"]], header, lines, source)  # only checked: frames are counted by rows
-    own, why = None, "no time_s column"
-    if "time_s" in index:
-        col = index["time_s"]
-        times = _numbers(table, [col], header, lines, source)[:, 0]
-        own, why = _fps_from_times(times, _resolution(table[:, col]), "time_s")
+        cells.numbers([index["frame"]])  # only checked: frames are counted by rows
+    own, why = cells.fps(index["time_s"]) if "time_s" in index else (None, "no time_s column")
     fps_used, fps_from = _pick_fps(source, own, fps, why)
     meta = {"format": "csv", "fps_from": fps_from}
     return Take(positions, fps_used, names=list(points), units="", source=source, meta=meta)
 
 
-def _read_openface(
-    table: np.ndarray, header: list[str], index: dict[str, int], lines: list[int], source: str, fps: float | None
-) -> Take:
+def _read_openface(cells: _Cells, index: dict[str, int], fps: float | None) -> Take:
+    source = cells.source
     count = 0
     while f"X_{count}" in index:
         count += 1
@@ -352,21 +390,17 @@ def _read_openface(
             if f"{axis}_{k}" not in index:
                 raise TakeError(source, f"OpenFace landmark column {axis}_{k} is missing")
     cols = [index[f"{axis}_{k}"] for k in range(count) for axis in "XYZ"]
-    positions = _numbers(table, cols, header, lines, source).reshape(len(table), count, 3)
+    positions = cells.numbers(cols).reshape(-1, count, 3)
     if "face_id" in index:
-        ids = _numbers(table, [index["face_id"]], header, lines, source)[:, 0]
+        ids = cells.numbers([index["face_id"]])[:, 0]
         faces = np.unique(ids[np.isfinite(ids)])
         if faces.size > 1:
             shown = ", ".join(f"{f:g}" for f in faces[:5])
             raise TakeError(source, f"holds {faces.size} faces (face_id {shown}); keep the rows of one face")
     if "success" in index:
-        success = _numbers(table, [index["success"]], header, lines, source)[:, 0]
+        success = cells.numbers([index["success"]])[:, 0]
         positions[(success == 0) | np.isnan(success)] = np.nan
-    own, why = None, "no timestamp column"
-    if "timestamp" in index:
-        col = index["timestamp"]
-        times = _numbers(table, [col], header, lines, source)[:, 0]
-        own, why = _fps_from_times(times, _resolution(table[:, col]), "timestamp")
+    own, why = cells.fps(index["timestamp"]) if "timestamp" in index else (None, "no timestamp column")
     fps_used, fps_from = _pick_fps(source, own, fps, why)
     names = [f"lm{k}" for k in range(count)]
     meta = {"format": "openface", "fps_from": fps_from}
@@ -383,26 +417,6 @@ def _columns(header: list[str], source: str) -> dict[str, int]:
             raise TakeError(source, f"column {name!r} appears twice")
         index[name] = col
     return index
-
-
-def _numbers(table: np.ndarray, cols: list[int], header: list[str], lines: list[int], source: str) -> np.ndarray:
-    """The cells of columns `cols` as (T, len(cols)) float64; empty cells and ``nan`` are NaN."""
-    cells = np.char.strip(table[:, cols])
-    cells = np.where(cells == "", "nan", cells)
-    try:
-        return cells.astype(np.float64)
-    except ValueError:
-        pass
-    for t, row in enumerate(cells):  # error path only: find the first offending cell for the message
-        for j, cell in enumerate(row):
-            try:
-                float(cell)
-            except ValueError:
-                column = header[cols[j]]
-                raise TakeError(
-                    source, f"line {lines[t]} (frame {t}), column {column!r}: {str(cell)!r} is not a number"
-                ) from None
-    raise TakeError(source, "a cell is not a number")
 
 
 def _resolution(cells: np.ndarray) -> float:
@@ -444,19 +458,23 @@ def _write_csv(tmp: Path, take: Take) -> None:
     names = take.names if take.names is not None else [f"p{n}" for n in range(take.points)]
     header = ["frame", "time_s"] + [f"{name}_{axis}" for name in names for axis in "XYZ"]
     flat = take.positions.reshape(take.frames, -1)
+    finite = np.isfinite(flat)
     with open(tmp, "w", newline="", encoding="utf-8") as fh:
-        writer = csv.writer(fh, lineterminator="\n")
-        writer.writerow(header)
-        for t, row in enumerate(flat.tolist()):
+        csv.writer(fh, lineterminator="\n").writerow(header)  # quotes names that need it
+        for t, (row, ok) in enumerate(zip(flat.tolist(), finite.tolist(), strict=True)):
             # repr is the shortest text that reads back to the same float; missing samples are empty cells
-            writer.writerow([t, repr(t / take.fps)] + [repr(v) if math.isfinite(v) else "" for v in row])
+            if all(ok):
+                cells = ",".join(map(repr, row))
+            else:
+                cells = ",".join(repr(v) if k else "" for v, k in zip(row, ok, strict=True))
+            fh.write(f"{t},{t / take.fps!r},{cells}\n")
 
 
 # ------------------------------------------------------------------------------------------------------- c3d
 
 
 def _check_c3d(file: Path, source: str) -> None:
-    """Reject a file whose header and size do not add up, before ezc3d reads it (it can crash on such files)."""
+    """Reject a file whose header, size or parameter chain do not add up: ezc3d can crash on such files."""
     size = file.stat().st_size
     with open(file, "rb") as fh:
         head = fh.read(512)
@@ -469,7 +487,7 @@ def _check_c3d(file: Path, source: str) -> None:
     order = ">" if param[3] == 86 else "<"
     n_points, n_analog, first, last = struct.unpack(order + "4H", head[2:10])
     (data_start,) = struct.unpack(order + "H", head[16:18])
-    if data_start < head[0] + param[2]:
+    if data_start <= head[0]:
         raise TakeError(source, "not a C3D file (its data would start inside its parameters)")
     sign_byte = {84: 15, 85: 13, 86: 12}[param[3]]  # the scale's sign bit: negative scale = float samples
     value_bytes = 4 if head[sign_byte] & 0x80 else 2
@@ -479,7 +497,7 @@ def _check_c3d(file: Path, source: str) -> None:
         raise TakeError(source, f"the C3D file is truncated ({size} bytes, its header needs {needed})")
     with open(file, "rb") as fh:
         fh.seek((head[0] - 1) * 512)
-        groups = _c3d_groups(fh.read(param[2] * 512), order)
+        groups = _c3d_groups(fh.read((data_start - head[0]) * 512), order)  # parameters end at the data
     if groups is None or "USED" not in groups.get("POINT", ()) or "ANALOG" not in groups:
         raise TakeError(source, "not a C3D file (its parameter section is damaged)")
 
@@ -495,16 +513,30 @@ def _c3d_groups(section: bytes, order: str) -> dict[str, set[str]] | None:
         if end + 2 > len(section):
             return None
         name = section[pos + 2 : end].decode("latin-1").upper()
-        if group < 0:
-            names[-group] = name
-        else:
-            params.setdefault(group, set()).add(name)
         (offset,) = struct.unpack_from(order + "H", section, end)
+        stop = end + offset if offset else len(section)
+        if offset and (offset < 2 or stop > len(section)):
+            return None
+        if group < 0:  # a group: its description must fit before the next entry
+            if end + 3 > stop or end + 3 + section[end + 2] > stop:
+                return None
+            names[-group] = name
+        else:  # type, dimensions, values and description must fit before the next entry
+            if end + 4 > stop:
+                return None
+            kind, ndim = struct.unpack_from("bB", section, end + 2)
+            values = end + 4 + ndim
+            if kind not in (-1, 1, 2, 4) or values >= stop:
+                return None
+            desc = values + abs(kind) * math.prod(section[end + 4 : values])
+            if desc >= stop or desc + 1 + section[desc] > stop:
+                return None
+            params.setdefault(group, set()).add(name)
         if offset == 0:
             break
-        if offset < 2 or end + offset > len(section):
-            return None
-        pos = end + offset
+        pos = stop
+    if not params.keys() <= names.keys():
+        return None  # a parameter of a group that does not exist
     return {name: params.get(gid, set()) for gid, name in names.items()}
 
 
@@ -541,7 +573,7 @@ def _read_c3d(file: Path, source: str, fps: float | None) -> Take:
     own = _rate(rate[0], np.dtype(np.float32)) if rate.size and rate[0] > 0 else None
     if own is None and c3d["header"]["points"]["frame_rate"] > 0:
         own = _rate(c3d["header"]["points"]["frame_rate"], np.dtype(np.float32))
-    fps_used, meta["fps_from"] = _pick_fps(source, own, fps, "no POINT:RATE")
+    fps_used, meta["fps_from"] = _pick_fps(source, own, fps, "no frame rate (POINT:RATE is 0)")
 
     units_value = params["UNITS"]["value"] if "UNITS" in params else []
     units = _units(str(units_value[0])) if len(units_value) else ""

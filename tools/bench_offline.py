@@ -329,6 +329,12 @@ def format_table(rows: list[Row]) -> str:
     return "\n".join(lines)
 
 
+def save_json(path: str, meta: dict, rows: list[Row]) -> None:
+    with open(path, "w", encoding="utf-8") as fh:
+        json.dump({"meta": meta, "rows": [asdict(r) for r in rows]}, fh, indent=2)
+        fh.write("\n")
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(
         description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
@@ -368,35 +374,32 @@ def main(argv: list[str] | None = None) -> int:
     def log(msg: str) -> None:
         print(msg, file=sys.stderr, flush=True)
 
-    load_before = os.getloadavg()
-    rows = []
+    meta = {
+        "argv": sys.argv if argv is None else ["bench_offline.py", *argv],
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "cpus": os.cpu_count(),
+        "loadavg_before": os.getloadavg(),
+        "seed": args.seed,
+        "fps": FPS,
+        "time_floor": TIME_FLOOR,
+        "memory_floor": MEMORY_FLOOR,
+    }
+    rows: list[Row] = []
     for frames, points in args.sizes:
         repeat = args.repeat or (1 if frames * points * 3 >= 100_000_000 else 3)
         rows.append(bench_size(frames, points, repeat, args.seed, (frames, points) in args.gate, log))
         gc.collect()
+        log(format_table(rows[-1:]))
+        if args.json:  # after every size, so a size killed for memory keeps the ones before it
+            save_json(args.json, {**meta, "loadavg_after": os.getloadavg()}, rows)
     print(format_table(rows))
     print(
         f"floors: end-to-end <= {TIME_FLOOR:g}x (filter pass + covariances), peak <= {MEMORY_FLOOR:g}x the "
         "input (float64); verdicts in parentheses are not gated; exprs (complete)"
     )
     failed = [r.size for r in rows if r.gated and not (r.time_pass and r.memory_pass and r.targets > 0)]
-    if args.json:
-        meta = {
-            "argv": sys.argv if argv is None else ["bench_offline.py", *argv],
-            "python": platform.python_version(),
-            "numpy": np.__version__,
-            "scipy": scipy.__version__,
-            "cpus": os.cpu_count(),
-            "loadavg_before": load_before,
-            "loadavg_after": os.getloadavg(),
-            "seed": args.seed,
-            "fps": FPS,
-            "time_floor": TIME_FLOOR,
-            "memory_floor": MEMORY_FLOOR,
-        }
-        with open(args.json, "w", encoding="utf-8") as fh:
-            json.dump({"meta": meta, "rows": [asdict(r) for r in rows]}, fh, indent=2)
-            fh.write("\n")
     return 1 if args.check and failed else 0
 
 
