@@ -199,6 +199,65 @@ def _crossing(coef: np.ndarray, level: float, lo: float) -> float:
     return _bisect_root(coef, level, lo) if root is None else root
 
 
+class SegmentTracker:
+    """Cuts one graph into segments as its class changes arrive (SPEC step 7), in time order.
+
+    Offline feeds it every class change of a whole graph; the stream feeds it each change as the interval
+    becomes known. Both get the same boundaries from the same code.
+
+    Attributes
+    ----------
+    closed : list of Segment
+        Segments ended by a crossing, oldest first (the stream may drop old ones; keep the last).
+    sign, start, crossing
+        The open segment: its class, start, and whether it started at a crossing.
+    """
+
+    def __init__(self, delta: float, first_class: int):
+        self.delta = delta
+        self.closed: list[Segment] = []
+        self.sign = int(first_class)
+        self.start = 0.0
+        self.crossing = False
+
+    def _close(self, at: float, next_sign: int) -> None:
+        if at - self.start <= ROOT_TOL and self.closed and self.closed[-1].sign == next_sign and self.crossing:
+            # The segment in between vanished: the one before goes on.
+            prev = self.closed.pop()
+            self.sign, self.start, self.crossing = prev.sign, prev.start, prev.start_crossing
+            return
+        if at - self.start <= ROOT_TOL:
+            self.sign = next_sign
+            return
+        self.closed.append(Segment(self.sign, self.start, at, self.crossing, True))
+        self.sign, self.start, self.crossing = next_sign, at, True
+
+    def change(self, i: int, a: int, b: int, coef: np.ndarray) -> None:
+        """The class changes from ``a`` at sample ``i`` to ``b`` at ``i + 1``; ``coef`` is that piece's cubic."""
+        delta = self.delta
+        if a == 0 or b == 0:
+            level = delta * (b if a == 0 else a)
+            self._close(float(i + _crossing(coef, level, 0.0)), b)
+        else:
+            x1 = _crossing(coef, delta * a, 0.0)
+            x2 = _crossing(coef, delta * b, x1)
+            if x2 - x1 <= ROOT_TOL:
+                self._close(float(i + x1), b)
+            else:
+                self._close(float(i + x1), 0)
+                self._close(float(i + x2), b)
+
+    def finish(self, last: float) -> list[Segment]:
+        """All segments up to ``last`` (the last one open: its end is not a crossing)."""
+        out = list(self.closed)
+        if float(last) - self.start > ROOT_TOL or not out:
+            out.append(Segment(self.sign, self.start, float(last), self.crossing, False))
+        else:
+            prev = out.pop()
+            out.append(Segment(prev.sign, prev.start, float(last), prev.start_crossing, False))
+        return out
+
+
 def segments(g: np.ndarray, spline: CubicHermiteSpline, delta: float, last: int | None = None) -> list[Segment]:
     """Cut a graph into signed and neutral segments at the crossings of ``+-delta`` (SPEC step 7).
 
@@ -220,49 +279,10 @@ def segments(g: np.ndarray, spline: CubicHermiteSpline, delta: float, last: int 
     last = g.size - 1 if last is None else int(last)
     cls = _classes(g[: last + 1], delta)
     coefs = spline.c
-    out: list[Segment] = []
-    cur_sign = int(cls[0])
-    cur_start = 0.0
-    cur_crossing = False
-
-    def close(at: float, next_sign: int) -> None:
-        nonlocal cur_sign, cur_start, cur_crossing
-        if at - cur_start <= ROOT_TOL and out and out[-1].sign == next_sign and cur_crossing:
-            # The segment in between vanished: the one before goes on.
-            prev = out.pop()
-            cur_sign, cur_start, cur_crossing = prev.sign, prev.start, prev.start_crossing
-            return
-        if at - cur_start <= ROOT_TOL:
-            cur_sign = next_sign
-            return
-        out.append(Segment(cur_sign, cur_start, at, cur_crossing, True))
-        cur_sign, cur_start, cur_crossing = next_sign, at, True
-
-    changes = np.flatnonzero(cls[1:] != cls[:-1])
-    for i in changes:
-        a, b = int(cls[i]), int(cls[i + 1])
-        coef = coefs[:, i]
-        if a == 0 or b == 0:
-            level = delta * (b if a == 0 else a)
-            close(float(i + _crossing(coef, level, 0.0)), b)
-        else:
-            x1 = _crossing(coef, delta * a, 0.0)
-            x2 = _crossing(coef, delta * b, x1)
-            if x2 - x1 <= ROOT_TOL:
-                close(float(i + x1), b)
-            else:
-                close(float(i + x1), 0)
-                close(float(i + x2), b)
-    if float(last) - cur_start > ROOT_TOL or not out:
-        out.append(Segment(cur_sign, cur_start, float(last), cur_crossing, False))
-    else:
-        prev = out.pop()
-        out.append(Segment(prev.sign, prev.start, float(last), prev.start_crossing, False))
-    # A crossing at frame 0 is not a crossing.
-    if out and out[0].start == 0.0 and out[0].start_crossing:
-        first = out[0]
-        out[0] = Segment(first.sign, 0.0, first.end, False, first.end_crossing)
-    return out
+    tracker = SegmentTracker(delta, int(cls[0]))
+    for i in np.flatnonzero(cls[1:] != cls[:-1]):
+        tracker.change(int(i), int(cls[i]), int(cls[i + 1]), coefs[:, i])
+    return tracker.finish(float(last))
 
 
 def _derivative_roots(coef: np.ndarray, lo: float, hi: float, i: int) -> list[float]:
