@@ -89,9 +89,9 @@ class Result:
     model : Model
     analysis : Analysis
     plans : list[Plan]
-    before : list of (K, N, 3) float64
-        Per plan, the output frames the window would have had without anticipation (``X_f`` there,
-        in the take's space), for plots.
+    before : sequence of (K, N, 3) float64
+        ``before[i]``: plan ``i``'s window frames without anticipation (``X_f`` there, in the take's
+        space), computed when asked for.
     """
 
     positions: np.ndarray
@@ -99,7 +99,7 @@ class Result:
     model: Model
     analysis: Analysis
     plans: list[Plan]
-    before: list[np.ndarray]
+    before: "_Before"
 
 
 def _settings(settings: Settings | None, overrides: dict) -> Settings:
@@ -352,20 +352,38 @@ def anticipate(
         analysis = analyse(take, model)
     plans, skipped = plan_targets(analysis, model, frames)
     x_f = analysis.x_f
-    blended = [blend_window(x_f, p.window, p.displacement) for p in plans]
-    before = [x_f[f].copy() for f, _ in blended]
     y = x_f.copy()
-    for f, frames_y in blended:
+    for p in plans:
+        # Windows are disjoint and read only x_f, so each is written as soon as it is blended.
+        f, frames_y = blend_window(x_f, p.window, p.displacement)
         y[f] = frames_y
+        del frames_y
     if analysis.motion is not None:
-        y = unstabilise(y, analysis.motion)
-        before = [unstabilise_frames(b, analysis.motion, f) for b, (f, _) in zip(before, blended, strict=True)]
+        y = unstabilise(y, analysis.motion, out=y)
     if not analysis.analysed.all():
         y[:, ~analysis.analysed] = take.positions[:, ~analysis.analysed]
     from offline.report import build_report
 
     report = build_report(take, model, analysis, plans, skipped)
-    return Result(y, report, model, analysis, plans, before)
+    return Result(y, report, model, analysis, plans, _Before(analysis, plans))
+
+
+class _Before:
+    """``result.before[i]``: plan ``i``'s window frames without anticipation, computed on demand from ``X_f``."""
+
+    def __init__(self, analysis: Analysis, plans: list[Plan]):
+        self._analysis = analysis
+        self._plans = plans
+
+    def __len__(self) -> int:
+        return len(self._plans)
+
+    def __getitem__(self, i: int) -> np.ndarray:
+        f = self._plans[i].window.frames(self._analysis.x_f.shape[0])
+        frames = self._analysis.x_f[f]
+        if self._analysis.motion is not None:
+            frames = unstabilise_frames(frames, self._analysis.motion, f)
+        return frames
 
 
 def unstabilise_frames(frames_y: np.ndarray, motion: RigidMotion, frames: np.ndarray) -> np.ndarray:

@@ -101,16 +101,22 @@ def trigger_order(triggers: list[Trigger], amplitude: np.ndarray) -> list[Trigge
     def ratio(t: Trigger) -> float:
         return abs(t.expression.value) / amplitude[t.expression.component]
 
-    pending = list(triggers)
+    by_start = sorted(triggers, key=lambda x: x.expression.start)
     ordered: list[Trigger] = []
-    while pending:
-        first = min(x.expression.start for x in pending)
-        group = [x for x in pending if x.expression.start - first <= TIME_TIE]
-        best_r = max(ratio(x) for x in group)
-        group_best = [x for x in group if abs(ratio(x) - best_r) <= TIE * best_r]
-        pick = min(group_best, key=lambda x: (x.expression.component, x.expression.start))
-        ordered.append(pick)
-        pending.remove(pick)
+    i = 0
+    while i < len(by_start):
+        first = by_start[i].expression.start
+        j = i
+        while j < len(by_start) and by_start[j].expression.start - first <= TIME_TIE:
+            j += 1
+        group = by_start[i:j]
+        while group:
+            best_r = max(ratio(x) for x in group)
+            tied = [x for x in group if abs(ratio(x) - best_r) <= TIE * best_r]
+            pick = min(tied, key=lambda x: (x.expression.component, x.expression.start))
+            ordered.append(pick)
+            group.remove(pick)
+        i = j
     return ordered
 
 

@@ -62,16 +62,27 @@ def check_references(reference_pose: np.ndarray, what: str) -> None:
         raise ValueError(f"stabilisation reference points are collinear ({what})")
 
 
-def stabilise(positions: np.ndarray, motion: RigidMotion) -> np.ndarray:
-    """``(T, N, 3)`` positions in the reference frame (a new array)."""
-    return np.einsum("tij,tnj->tni", motion.rotation, positions - motion.centroid[:, None, :]) + (
-        motion.target_centroid
-    )
+# Frames transformed at once: bounds the temporaries to a slice of the take.
+_CHUNK_VALUES = 1 << 22
 
 
-def unstabilise(positions: np.ndarray, motion: RigidMotion) -> np.ndarray:
-    """Map stabilised ``(T, N, 3)`` positions back with each frame's inverse transform (a new array)."""
-    return (
-        np.einsum("tji,tnj->tni", motion.rotation, positions - motion.target_centroid)
-        + motion.centroid[:, None, :]
-    )
+def stabilise(positions: np.ndarray, motion: RigidMotion, out: np.ndarray | None = None) -> np.ndarray:
+    """``(T, N, 3)`` positions in the reference frame (into ``out``, which may be ``positions``)."""
+    out = np.empty(positions.shape) if out is None else out
+    step = max(1, _CHUNK_VALUES // max(1, 3 * positions.shape[1]))
+    for lo in range(0, positions.shape[0], step):
+        sl = slice(lo, lo + step)
+        part = positions[sl] - motion.centroid[sl, None, :]
+        out[sl] = np.einsum("tij,tnj->tni", motion.rotation[sl], part) + motion.target_centroid
+    return out
+
+
+def unstabilise(positions: np.ndarray, motion: RigidMotion, out: np.ndarray | None = None) -> np.ndarray:
+    """Map stabilised ``(T, N, 3)`` positions back with each frame's inverse transform (into ``out``)."""
+    out = np.empty(positions.shape) if out is None else out
+    step = max(1, _CHUNK_VALUES // max(1, 3 * positions.shape[1]))
+    for lo in range(0, positions.shape[0], step):
+        sl = slice(lo, lo + step)
+        part = positions[sl] - motion.target_centroid
+        out[sl] = np.einsum("tji,tnj->tni", motion.rotation[sl], part) + motion.centroid[sl, None, :]
+    return out

@@ -102,7 +102,7 @@ def test_targets_are_capped_in_order(synthetic: tuple[Result, Take], tmp_path: P
                                      monkeypatch: pytest.MonkeyPatch) -> None:
     result, take = synthetic
     monkeypatch.setattr(plots, "MAX_TARGETS", 2)
-    many = replace(result, plans=result.plans * 2, before=result.before * 2)
+    many = replace(result, plans=result.plans * 2, before=[result.before[i] for i in range(len(result.plans))] * 2)
     files = plots.write_plots(many, take, tmp_path)
     assert [p.name for p in files] == [
         "components.png", "graphs.png", "target_00.png", "filmstrip_00.png",
