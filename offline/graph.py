@@ -312,9 +312,10 @@ def peak(spline: CubicHermiteSpline, lo: float, hi: float) -> tuple[float, float
     """
     coefs = spline.c
     n_int = coefs.shape[1]
+    first = int(spline.x[0])  # a local interpolant (the stream's) starts at its first known frame
     times = [lo, hi]
-    for i in range(max(0, int(np.floor(lo))), min(n_int, int(np.floor(hi)) + 1)):
-        times += _derivative_roots(coefs[:, i], lo, hi, i)
+    for i in range(max(0, int(np.floor(lo)) - first), min(n_int, int(np.floor(hi)) - first + 1)):
+        times += _derivative_roots(coefs[:, i], lo, hi, first + i)
     times_a = np.array(sorted(set(times)))
     values = spline(times_a)
     mag = np.abs(values)
@@ -357,19 +358,25 @@ def expressions(
     """
     last = g.size - 1 if last is None else int(last)
     delta = th.neutral_band * amplitude
-    cap = th.max_expression_s * fps
     segs = segments(g, spline, delta, last)
-    out = []
-    for seg in segs:
-        if seg.sign == 0 or not seg.start_crossing:
-            continue
-        length = seg.end - seg.start
-        duration = min(length, cap)
-        if duration < th.min_frames:
-            continue
-        t_i, value = peak(spline, seg.start, seg.start + duration)
-        if abs(value) < th.amp_ratio * amplitude:
-            continue
-        complete = seg.end_crossing or (length >= cap and seg.start + cap <= last)
-        out.append(Expression(component, seg.sign, seg.start, seg.end, t_i, value, duration, complete))
+    out = [x for seg in segs if (x := expression_of(seg, component, spline, amplitude, fps, th, last)) is not None]
     return segs, out
+
+
+def expression_of(
+    seg: Segment, component: int, spline: CubicHermiteSpline, amplitude: float, fps: float, th: Thresholds,
+    last: float,
+) -> Expression | None:
+    """The expression a segment makes, or None (SPEC step 7), given the graph up to frame ``last``."""
+    if seg.sign == 0 or not seg.start_crossing:
+        return None
+    cap = th.max_expression_s * fps
+    length = seg.end - seg.start
+    duration = min(length, cap)
+    if duration < th.min_frames:
+        return None
+    t_i, value = peak(spline, seg.start, seg.start + duration)
+    if abs(value) < th.amp_ratio * amplitude:
+        return None
+    complete = seg.end_crossing or (length >= cap and seg.start + cap <= last)
+    return Expression(component, seg.sign, seg.start, seg.end, t_i, value, duration, complete)

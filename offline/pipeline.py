@@ -16,6 +16,7 @@ from offline.components import find_components, neighbours
 from offline.errors import TakeError
 from offline.filtering import apply_filter
 from offline.gaps import fill_gaps
+from offline.horizon import Knowledge, expression_at, knowledge, known_by, trigger_frame, typical_durations
 from offline.graph import (
     Expression,
     Segment,
@@ -255,68 +256,170 @@ def analyse(take: Take, model: Model) -> Analysis:
     return Analysis(x_f, motion, graphs, splines, segs, exprs, analysed, filled)
 
 
-def pool_of(bank: Bank) -> list[Candidate]:
+def pool_of(bank: Bank, offset: int = 0) -> list[Candidate]:
+    """The candidates of a bank; ``index`` is ``offset`` + the row in the bank."""
     return [
-        Candidate(i, int(bank.component[i]), int(bank.sign[i]), float(bank.peak[i]), float(bank.value[i]),
-                  float(bank.duration[i]))
+        Candidate(offset + i, int(bank.component[i]), int(bank.sign[i]), float(bank.peak[i]),
+                  float(bank.value[i]), float(bank.duration[i]))
         for i in range(bank.size)
     ]
 
 
+class Pool:
+    """The candidate pool at a decision: the model's bank, plus this take's confirmed expressions when live
+    additions are on (at most ``capacity`` per component and sign, oldest out first; SPEC 14)."""
+
+    def __init__(self, model: Model, analysis: Analysis | None = None, capacity: int = 0):
+        self.model = model
+        self.fixed = pool_of(model.bank)
+        self.capacity = capacity
+        self.live_bank = bank_of(analysis, model.x0) if (capacity > 0 and analysis is not None) else None
+        if self.live_bank is not None:
+            th = model.settings.thresholds
+            self.live = pool_of(self.live_bank, offset=model.bank.size)
+            self.live_known = np.array([min(e, s + th.max_expression_s * model.fps)
+                                        for s, e in zip(self.live_bank.start, self.live_bank.end, strict=True)])
+            order = np.argsort(self.live_known, kind="stable")
+            self.live = [self.live[i] for i in order]
+            self.live_known = self.live_known[order]
+        else:
+            self.live, self.live_known = [], np.empty(0)
+
+    def at(self, known: Knowledge) -> list[Candidate]:
+        """The candidates known at a decision."""
+        if not self.live:
+            return self.fixed
+        n = int(np.searchsorted(self.live_known, known.known_end, side="right"))
+        kept: dict[tuple[int, int], list[Candidate]] = {}
+        for cand in self.live[:n]:
+            kept.setdefault((cand.component, cand.sign), []).append(cand)
+        recent = [c for group in kept.values() for c in group[-self.capacity :]]
+        return self.fixed + sorted(recent, key=lambda c: c.index)
+
+    def displacement(self, cand: Candidate) -> np.ndarray:
+        if cand.index < self.model.bank.size:
+            return self.model.bank.displacement[cand.index]
+        return self.live_bank.displacement[cand.index - self.model.bank.size]
+
+
+def plan_one(
+    trig: Trigger, by_component: list[list[Expression]], candidates: list[Candidate], pool: Pool,
+    plans: list[Plan],
+) -> Plan | str:
+    """SPEC steps 10-12 for one trigger: its plan, or the reason it is skipped."""
+    model = pool.model
+    st = model.settings
+    x = trig.expression
+    if any(p.window.start <= x.start < p.window.end for p in plans):
+        return "inside_window"
+    choice = choose(x, by_component, candidates, model.fps, st.select, st.vote_weight, st.w1, st.w2, st.eps_s)
+    if choice.winner is None:
+        return "no_candidate"
+    source = choice.picked[choice.winner][0]
+    displacement = pool.displacement(source)
+    g_source_all = pose_graph_values(displacement, model.axis, model.label, model.components)
+    ids = sorted(choice.own)
+    g_own = np.array([choice.own[q].value for q in ids])
+    alpha = gain(st.ratio, choice.own[choice.winner].value, float(g_source_all[choice.winner]), g_own,
+                 g_source_all[ids], st.max_gain)
+    window = Window(start=x.start, duration=x.duration, rho=st.ratio, alpha=alpha)
+    return Plan(trig, choice, window, source, displacement)
+
+
+def _describe(x: Expression) -> dict:
+    return {"component": x.component, "start": x.start, "end": x.end, "peak": x.peak}
+
+
 def plan_targets(
-    analysis: Analysis, model: Model, frames: list[float] | None = None
+    analysis: Analysis,
+    model: Model,
+    frames: list[float] | None = None,
+    horizon: int | None = None,
+    live: int = 0,
 ) -> tuple[list[Plan], list[dict]]:
-    """SPEC steps 9-11 and the gain of step 12: which windows get which anticipation.
+    """SPEC steps 9-12 without the blend: which windows get which anticipation.
+
+    Parameters
+    ----------
+    frames : explicit targets, or None for every automatic trigger.
+    horizon : int | None
+        The lookahead ``L`` whose decisions to make (SPEC 17); None is infinite (the whole take known).
+    live : int
+        Live additions to the bank: at most this many confirmed expressions per component and sign
+        (0: off).
 
     Returns
     -------
     plans : list of Plan, in order of start.
     skipped : list of dicts ``{frame, trigger, reason}``.
     """
-    st = model.settings
     skipped: list[dict] = []
-    if frames is None:
-        triggers = automatic_triggers(analysis.all_expressions(), model.amplitude, st.thresholds.trigger_ratio)
-    else:
+    plans: list[Plan] = []
+    total = analysis.graphs.shape[0]
+    pool = Pool(model, analysis, live)
+    if frames is not None:
+        if horizon is not None:
+            raise ValueError("explicit frames and a horizon do not go together (the stream plans automatically)")
         triggers = []
         for f in frames:
-            t = analysis.graphs.shape[0]
-            if not 0 <= f <= t - 1:
-                raise ValueError(f"frame {f} is outside the take's frames 0..{t - 1}")
+            if not 0 <= f <= total - 1:
+                raise ValueError(f"frame {f} is outside the take's frames 0..{total - 1}")
             at = np.array([float(sp(f)) for sp in analysis.splines])
             hit = explicit_trigger(f, analysis.expressions, at, model.amplitude)
             if hit is None:
                 skipped.append({"frame": f, "trigger": None, "reason": "no_expression"})
             else:
                 triggers.append(Trigger(hit, f))
-    pool = pool_of(model.bank)
-    plans: list[Plan] = []
-    for trig in trigger_order(triggers, model.amplitude):
-        x = trig.expression
-        desc = {"component": x.component, "start": x.start, "end": x.end, "peak": x.peak}
-        if any(p.window.start <= x.start < p.window.end for p in plans):
-            skipped.append({"frame": trig.frame, "trigger": desc, "reason": "inside_window"})
-            continue
-        choice = choose(x, analysis.expressions, pool, model.fps, st.select, st.vote_weight, st.w1, st.w2, st.eps_s)
-        if choice.winner is None:
-            skipped.append({"frame": trig.frame, "trigger": desc, "reason": "no_candidate"})
-            continue
-        source = choice.picked[choice.winner][0]
-        displacement = model.bank.displacement[source.index]
-        g_source_all = pose_graph_values(displacement, model.axis, model.label, model.components)
-        ids = sorted(choice.own)
-        g_own = np.array([choice.own[q].value for q in ids])
-        g_source = g_source_all[ids]
-        alpha = gain(
-            st.ratio,
-            choice.own[choice.winner].value,
-            float(g_source_all[choice.winner]),
-            g_own,
-            g_source,
-            st.max_gain,
+        candidates = pool.at(knowledge(0, None, 0, total))
+        for trig in trigger_order(triggers, model.amplitude):
+            out = plan_one(trig, analysis.expressions, candidates, pool, plans)
+            if isinstance(out, str):
+                skipped.append({"frame": trig.frame, "trigger": _describe(trig.expression), "reason": out})
+            else:
+                plans.append(out)
+        return plans, skipped
+    st = model.settings
+    reach = st.filter.reach
+    if horizon is not None and horizon < reach + 2:
+        raise ValueError(f"the lookahead must be at least r_f + 2 = {reach + 2} frames, got {horizon}")
+    starts = sorted(
+        (seg.start, c, seg)
+        for c, segs in enumerate(analysis.segments)
+        for seg in segs
+        if seg.sign != 0 and seg.start_crossing
+    )
+    i = 0
+    while i < len(starts):
+        k = trigger_frame(starts[i][0])
+        group = []
+        while i < len(starts) and trigger_frame(starts[i][0]) == k:
+            group.append(starts[i])
+            i += 1
+        known = knowledge(k, horizon, reach, total)
+        candidates = pool.at(known)
+        typical = typical_durations(
+            np.array([c.component for c in candidates], dtype=np.int64),
+            np.array([c.sign for c in candidates], dtype=np.int64),
+            np.array([c.duration for c in candidates]),
         )
-        window = Window(start=x.start, duration=x.duration, rho=st.ratio, alpha=alpha)
-        plans.append(Plan(trig, choice, window, source, displacement))
+        triggers = []
+        for _, c, seg in group:
+            x = expression_at(seg, c, analysis.splines[c], float(model.amplitude[c]), model.fps, st.thresholds,
+                              known, typical)
+            if x is not None and abs(x.value) >= st.thresholds.trigger_ratio * model.amplitude[c]:
+                triggers.append(Trigger(x))
+        if not triggers:
+            continue
+        by_component = [
+            [x for x in exprs if known.ended or known_by(x, model.fps, st.thresholds) <= known.known_end]
+            for exprs in analysis.expressions
+        ]
+        for trig in trigger_order(triggers, model.amplitude):
+            out = plan_one(trig, by_component, candidates, pool, plans)
+            if isinstance(out, str):
+                skipped.append({"frame": None, "trigger": _describe(trig.expression), "reason": out})
+            else:
+                plans.append(out)
     return plans, skipped
 
 
@@ -325,6 +428,8 @@ def anticipate(
     model: Model | None = None,
     frames: list[float] | None = None,
     settings: Settings | None = None,
+    horizon: int | None = None,
+    live: int = 0,
     **overrides,
 ) -> Result:
     """Insert anticipation before the take's expressions (SPEC steps 1-13).
@@ -339,6 +444,11 @@ def anticipate(
         Explicit targets (the paper's user-selected expressions); None plans every automatic trigger.
     settings, overrides
         Learning and choosing settings when ``model`` is None (see :class:`Settings`).
+    horizon : int | None
+        Make the decisions a live processor with this lookahead ``L`` makes (SPEC 17): the exact frames
+        ``stream`` must emit. None (default) knows the whole take: the paper's algorithm.
+    live : int
+        Live additions to the bank (at most this many per component and sign; 0: off).
 
     Returns
     -------
@@ -350,7 +460,7 @@ def anticipate(
         if settings is not None or overrides:
             model = replace(model, settings=_settings(settings or model.settings, overrides))
         analysis = analyse(take, model)
-    plans, skipped = plan_targets(analysis, model, frames)
+    plans, skipped = plan_targets(analysis, model, frames, horizon, live)
     x_f = analysis.x_f
     y = x_f.copy()
     for p in plans:
