@@ -134,6 +134,16 @@ def parser() -> argparse.ArgumentParser:
                    help="anticipate the expression at frame F (repeatable; default: every automatic trigger)")
     p.add_argument("--fps", type=float, default=None,
                    help="frame rate; overrides the file's own (e.g. OpenFace's fake 1 ms timestamps) (default: from the file)")
+    p.add_argument("--model", metavar="MODEL", help="a model saved by 'python -m stream calibrate' or "
+                   "--save-model: its bank is the candidate pool and the learning options are ignored "
+                   "(default: learn from INPUT itself)")
+    p.add_argument("--save-model", metavar="MODEL", help="save the model learned from INPUT (.npz)")
+    p.add_argument("--horizon", type=int, default=None, metavar="L",
+                   help="decide as the live processor with lookahead L frames does (SPEC 17): the exact frames "
+                        "'python -m stream run --lookahead L' emits (default: infinite, the whole take known)")
+    p.add_argument("--live", type=int, default=0, metavar="N",
+                   help="live additions to the bank: keep up to N confirmed expressions of the take per "
+                        "component and sign (default: %(default)s, off)")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     add_settings_arguments(p)
     return p
@@ -180,7 +190,16 @@ def main(argv: list[str] | None = None) -> int:
         say(f"reading {path}")
         take = read_take(path, fps=args.fps)
         say(f"analysing {take.frames} frames x {take.points} points at {take.fps:g} fps")
-        result = anticipate(take, frames=args.frame, settings=settings)
+        model = None
+        if args.model is not None:
+            from offline.model import Model
+
+            model = Model.load(args.model)
+        result = anticipate(take, model, frames=args.frame, settings=None if model else settings,
+                            horizon=args.horizon, live=args.live)
+        if args.save_model is not None:
+            result.model.save(args.save_model)
+            say(f"wrote {args.save_model}")
         say(f"analysed in {time.perf_counter() - t0:.2f} s")
         if output is not None:
             Path(output).parent.mkdir(parents=True, exist_ok=True)
