@@ -143,11 +143,21 @@ def blend_window(x_f: np.ndarray, window: Window, delta: np.ndarray) -> tuple[np
         ``X_f~(s) + alpha sin^2(pi x) Delta`` on ``[s, a)``, ``X_f~(phi(u))`` on ``[a, e)``.
     """
     frames = window.frames(x_f.shape[0])
+    if frames.size == 0:
+        return frames, np.empty((0,) + x_f.shape[1:])
+    return frames, blend_frames(lambda t: sample_take(x_f, t), window, delta, frames)
+
+
+def blend_frames(sample, window: Window, delta: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """Output frames ``u`` of a window, reading the filtered take through ``sample(times) -> (K, N, 3)``.
+
+    The offline blend reads the whole take; the stream reads its ring buffer. Same arithmetic.
+    """
     s, a, e = window.start, window.anticipation_end, window.end
     phi = warp(frames, s, a, e)
-    y = sample_take(x_f, phi) if frames.size else np.empty((0,) + x_f.shape[1:])
+    y = sample(phi)
     lead = frames < a
     if lead.any():
         x = (frames[lead] - s) / (a - s)
         y[lead] += (window.alpha * np.sin(np.pi * x) ** 2)[:, None, None] * delta
-    return frames, y
+    return y

@@ -132,21 +132,28 @@ class Expression:
         }
 
 
-def _classes(g: np.ndarray, delta: float) -> np.ndarray:
-    """Per-sample class: +1 above ``delta``, -1 below ``-delta``, 0 inside the band.
+def raw_classes(g: np.ndarray, delta) -> np.ndarray:
+    """Per-sample class before the at-level rule: +1 above ``delta``, -1 below ``-delta``, 0 inside."""
+    return np.where(g > delta, 1, np.where(g < -delta, -1, 0)).astype(np.int64)
 
-    A single sample exactly at the level between two samples of one signed class takes their class.
+
+def lifted_classes(prev: np.ndarray, cls: np.ndarray, nxt: np.ndarray, g: np.ndarray, delta) -> np.ndarray:
+    """The at-level rule on samples with raw classes ``cls`` between neighbours ``prev`` and ``nxt``.
+
+    A single sample exactly at the level between two samples of one signed class takes their class
+    (``delta`` and the arrays broadcast: per sample offline, per component in the stream).
     """
-    cls = np.where(g > delta, 1, np.where(g < -delta, -1, 0)).astype(np.int64)
+    at_level = (cls == 0) & (np.abs(g) == delta)
+    same = (prev == nxt) & (prev != 0)
+    side = (np.sign(g) == prev) | (np.asarray(delta) == 0.0)
+    return np.where(at_level & same & side, prev, cls)
+
+
+def _classes(g: np.ndarray, delta: float) -> np.ndarray:
+    """Per-sample class, the at-level rule applied (SPEC step 7)."""
+    cls = raw_classes(g, delta)
     if g.size >= 3:
-        inner = np.arange(1, g.size - 1)
-        at_level = (cls[inner] == 0) & (np.abs(g[inner]) == delta)
-        same = (cls[inner - 1] == cls[inner + 1]) & (cls[inner - 1] != 0)
-        side = np.sign(g[inner]) == cls[inner - 1]
-        if delta == 0.0:
-            side = np.ones_like(side)
-        lift = inner[at_level & same & side]
-        cls[lift] = cls[lift - 1]
+        cls[1:-1] = lifted_classes(cls[:-2], cls[1:-1], cls[2:], g[1:-1], delta)
     return cls
 
 

@@ -6,6 +6,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -327,7 +328,8 @@ def plan_one(
 
 
 def _describe(x: Expression) -> dict:
-    return {"component": x.component, "start": x.start, "end": x.end, "peak": x.peak}
+    return {"component": x.component, "start": x.start, "end": x.end if math.isfinite(x.end) else None,
+            "peak": x.peak}
 
 
 def plan_targets(
@@ -404,6 +406,9 @@ def plan_targets(
         )
         triggers = []
         for _, c, seg in group:
+            if not (known.ended or seg.end <= known.known_end):
+                # Its end lies past the horizon: unknown, as the stream sees it.
+                seg = Segment(seg.sign, seg.start, math.inf, seg.start_crossing, False)
             x = expression_at(seg, c, analysis.splines[c], float(model.amplitude[c]), model.fps, st.thresholds,
                               known, typical)
             if x is not None and abs(x.value) >= st.thresholds.trigger_ratio * model.amplitude[c]:

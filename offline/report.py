@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
@@ -41,7 +42,8 @@ def build_report(take: Take, model: Model, analysis: Analysis, plans: list[Plan]
         targets.append(
             {
                 "frame": p.trigger.frame,
-                "trigger": {"component": x.component, "start": x.start, "end": x.end, "peak": x.peak},
+                "trigger": {"component": x.component, "start": x.start,
+                            "end": x.end if math.isfinite(x.end) else None, "peak": x.peak},
                 "window": [p.window.start, p.window.end],
                 "winner": p.choice.winner,
                 "source_frame": p.source.peak,

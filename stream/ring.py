@@ -1,0 +1,37 @@
+"""Fixed-capacity ring buffers of frames, indexed by absolute frame number."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class Ring:
+    """The last ``capacity`` items of a sequence, each of shape ``item``, in one preallocated array.
+
+    Item ``t`` (an absolute index) lives at ``t % capacity``; only the last ``capacity`` written are kept.
+    """
+
+    def __init__(self, capacity: int, item: tuple[int, ...], dtype=np.float64):
+        self.capacity = int(capacity)
+        self.data = np.zeros((self.capacity,) + tuple(item), dtype=dtype)
+        self.count = 0  # items written so far; the newest is count - 1
+
+    def put(self, t: int, value: np.ndarray) -> None:
+        """Write item ``t``, which must be the next one (``t == count``)."""
+        self.data[t % self.capacity] = value
+        self.count = t + 1
+
+    def __getitem__(self, t: int) -> np.ndarray:
+        """Item ``t`` (a view into the buffer, overwritten ``capacity`` items later)."""
+        return self.data[t % self.capacity]
+
+    def span(self, lo: int, hi: int) -> np.ndarray:
+        """Items ``lo .. hi - 1`` as a new contiguous array (they must still be held)."""
+        if lo < self.count - self.capacity or hi > self.count or lo > hi:
+            raise IndexError(f"items {lo}..{hi - 1} are not held (have {self.count - self.capacity}..{self.count - 1})")
+        idx = np.arange(lo, hi) % self.capacity
+        return self.data[idx]
+
+    @property
+    def oldest(self) -> int:
+        return max(0, self.count - self.capacity)
