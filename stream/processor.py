@@ -308,7 +308,7 @@ class Processor:
     def _spline(self, c: int | None, lo: float, hi: float, known_end: float) -> CubicHermiteSpline:
         """The graph's interpolant on ``[lo, hi]`` from the ring buffer (one component, or all)."""
         last_sample = self.filtered - 1
-        first = max(0, int(math.floor(lo)) - 1, self.g.oldest + 1)
+        first = max(0, int(math.floor(lo)) - 1, self.g.oldest + 1 if self.g.oldest > 0 else 0)
         end = min(int(known_end), int(math.ceil(hi)) + 1)
         end = max(end, first + 1)
         knots = np.arange(first, end + 1)
@@ -336,6 +336,10 @@ class Processor:
             if trigger_frame(start) == k:
                 group.append((start, c))
         self.plans = [p for p in self.plans if p.window.end > k - 1]
+        for per in self.recent:
+            # Participants peak inside a window that starts after k - 1.
+            while per and per[0].peak < k - 2:
+                per.pop(0)
         if not group:
             return
         typical = self.pool.typical()
@@ -351,8 +355,6 @@ class Processor:
                 triggers.append(Trigger(x))
         if not triggers:
             return
-        for per in self.recent:
-            per[:] = [x for x in per if x.peak >= k - 2]
         candidates = self.pool.current()
         for trig in trigger_order(triggers, self.model.amplitude):
             out = plan_one(trig, self.recent, candidates, self.pool, self.plans)

@@ -1,0 +1,170 @@
+"""The live processor against offline at the same horizon (SPEC 15-17), frame for frame."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from offline import Take, anticipate, learn, read_take
+from offline.model import Model
+from stream.processor import Processor
+
+FACE_REFS = ("ForeHead_M", "ForeHead_L", "ForeHead_R", "NoseTop")
+
+
+def bump(t: np.ndarray, c: float, w: float) -> np.ndarray:
+    return np.where(np.abs(t - c) < w, 0.5 * (1 + np.cos(np.pi * (t - c) / w)), 0.0)
+
+
+def synthetic(frames: int = 700, seed: int = 11, head: bool = False) -> Take:
+    """Groups of points along their own directions with bumps of both signs; optional head motion."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(frames, dtype=np.float64)
+    base = rng.normal(size=(15, 3)) * 4.0
+    x = np.repeat(base[None], frames, axis=0)
+    dirs = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+    for g in range(3):
+        centres = np.sort(rng.uniform(30, frames - 30, size=7))
+        signal = sum(rng.choice([-1.0, 1.0]) * rng.uniform(0.4, 1.0) * bump(t, c, rng.uniform(8, 40))
+                     for c in centres)
+        x[:, 5 * g : 5 * g + 4] += signal[:, None, None] * dirs[g]
+    x += rng.normal(scale=1e-3, size=x.shape)
+    if head:
+        angle = 0.05 * np.sin(t / 40.0)
+        rot = np.zeros((frames, 3, 3))
+        rot[:, 0, 0] = rot[:, 1, 1] = np.cos(angle)
+        rot[:, 0, 1], rot[:, 1, 0] = -np.sin(angle), np.sin(angle)
+        rot[:, 2, 2] = 1.0
+        x = np.einsum("tij,tnj->tni", rot, x) + np.stack([np.sin(t / 30), 0 * t, 0 * t], axis=1)[:, None]
+    names = [f"p{i}" for i in range(15)]
+    return Take(x, 60.0, names=names)
+
+
+def run_stream(model: Model, take: Take, lookahead: int, live: int = 0, batches=None):
+    proc = Processor(model, lookahead, live=live)
+    out, events = [], []
+    if batches is None:
+        for frame in take.positions:
+            out.append(proc.push(frame))
+            events += proc.events
+    else:
+        lo = 0
+        for size in batches:
+            out.append(proc.push(take.positions[lo : lo + size]))
+            events += proc.events
+            lo += size
+        assert lo == take.frames
+    out.append(proc.close())
+    events += proc.events
+    return np.concatenate(out), events
+
+
+def assert_same(model, take, lookahead, live=0):
+    offline = anticipate(take, model, horizon=lookahead, live=live)
+    frames, events = run_stream(model, take, lookahead, live)
+    assert frames.shape == take.positions.shape
+    motion = np.ptp(offline.analysis.x_f)
+    np.testing.assert_allclose(frames, offline.positions, rtol=0, atol=1e-9 * motion)
+    got = [(e.plan.window.start, e.plan.choice.winner, e.plan.source.peak) for e in events]
+    want = [(p.window.start, p.choice.winner, p.source.peak) for p in offline.plans]
+    assert len(got) == len(want)
+    for g, w in zip(got, want, strict=True):
+        assert g[1] == w[1]
+        assert abs(g[0] - w[0]) <= 1e-9 and abs(g[2] - w[2]) <= 1e-9
+    return len(want)
+
+
+@pytest.mark.parametrize("live", [0, 3])
+@pytest.mark.parametrize("lookahead", [4, 12, 30, 60, 10_000])
+def test_stream_equals_offline_on_synthetic_takes(lookahead, live):
+    take = synthetic(head=True)
+    calibration = synthetic(seed=12, head=True)
+    refs = ("p4", "p9", "p14", "p13")  # points outside every moving group
+    model = learn(calibration, stabilize=refs)
+    planned = assert_same(model, take, lookahead, live)
+    own = learn(take, stabilize=refs)
+    planned += assert_same(own, take, lookahead, live)
+    if lookahead >= 12:
+        assert planned > 0
+
+
+REAL = [("AnimFace_Cheeks", "AnimFace_Eyebrows"), ("AnimFace_Eyebrows", "AnimFace_Cheeks"),
+        ("AnimFace_Eyebrows", "AnimFace_Eyebrows")]
+
+
+@pytest.mark.parametrize("calibration,replay", REAL)
+def test_stream_equals_offline_on_real_takes(shared_data, calibration, replay):
+    cal = read_take(shared_data / "animface" / f"{calibration}.npz")
+    take = read_take(shared_data / "animface" / f"{replay}.npz")
+    model = learn(cal, stabilize=FACE_REFS)
+    planned = 0
+    for lookahead, live in [(4, 0), (12, 4), (30, 0), (60, 4), (take.frames + 50, 0)]:
+        planned += assert_same(model, take, lookahead, live)
+    assert planned > 0
+
+
+def test_latency_is_exactly_the_lookahead():
+    take = synthetic(200)
+    model = learn(take)
+    lookahead = 12
+    proc = Processor(model, lookahead)
+    for j, frame in enumerate(take.positions):
+        out = proc.push(frame)
+        # Output k leaves when input k + L arrives: nothing before input L, then one per input.
+        assert out.shape[0] == (1 if j >= lookahead else 0), j
+        assert proc.emitted == max(0, j - lookahead + 1)
+    rest = proc.close()
+    assert rest.shape[0] == lookahead
+    assert proc.close().shape[0] == 0
+    with pytest.raises(RuntimeError):
+        proc.push(take.positions[0])
+
+
+def test_take_shorter_than_the_lookahead_leaves_at_close():
+    take = synthetic(200)
+    model = learn(take)
+    short = Take(take.positions[:25], take.fps)
+    proc = Processor(model, 60)
+    assert all(proc.push(f).shape[0] == 0 for f in short.positions)
+    out = proc.close()
+    offline = anticipate(short, model, horizon=60)
+    np.testing.assert_allclose(out, offline.positions, rtol=0, atol=1e-12)
+
+
+def test_uneven_batches_equal_frame_by_frame():
+    take = synthetic()
+    model = learn(take)
+    one, ev1 = run_stream(model, take, 20)
+    sizes = [1, 7, 3, 50, 2, 200, 1, 1, 97]
+    sizes.append(take.frames - sum(sizes))
+    many, ev2 = run_stream(model, take, 20, batches=sizes)
+    np.testing.assert_array_equal(one, many)
+    assert [e.plan.window.start for e in ev1] == [e.plan.window.start for e in ev2]
+
+
+def test_lookahead_below_reach_plus_two_is_refused():
+    model = learn(synthetic(200))
+    with pytest.raises(ValueError, match="at least r_f \\+ 2"):
+        Processor(model, 3)
+
+
+def test_state_does_not_grow_with_the_stream():
+    take = synthetic(600)
+    model = learn(take)
+    proc = Processor(model, 30, live=2)
+    sizes = []
+    for rep in range(6):
+        for frame in take.positions:
+            proc.push(frame)
+        sizes.append((
+            sum(len(t.closed) for t in proc.trackers),
+            sum(len(r) for r in proc.recent),
+            len(proc.undecided),
+            len(proc.plans),
+            len(proc.pool.faces),
+        ))
+    # Ring buffers are preallocated; the lists stay bounded by what the lookahead and the cap can hold.
+    assert max(s[0] for s in sizes) <= 3 * model.components * 8
+    assert max(s[1] for s in sizes) <= 3 * model.components * 8
+    assert max(s[4] for s in sizes) <= 2 * 2 * model.components
+    assert sizes[-1][0] <= sizes[1][0] + 3 * model.components
