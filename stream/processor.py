@@ -147,6 +147,7 @@ class Processor:
         self.events: list[PlanEvent] = []
         self.last_valid = np.zeros((n, 3))
         self.seen_valid = np.zeros(n, dtype=bool)
+        self.expressions_seen = 0
         self.received = 0
         self.filtered = 0
         self.segmented = 0  # intervals [i, i+1] cut so far
@@ -300,6 +301,7 @@ class Processor:
         if x is None:
             return
         self.expressed[c] = seg.start
+        self.expressions_seen += 1
         self.recent[c].append(x)
         if x.complete:
             face = self._sample(np.array([x.peak]))[0] - self.model.x0

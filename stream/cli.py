@@ -1,0 +1,176 @@
+"""``python -m stream``: calibrate a model, replay takes through the live processor.
+
+- ``python -m stream``: the main job on the bundled sample (calibrate, replay in real time, write results).
+- ``python -m stream calibrate TAKE -o MODEL.npz [learning options]``
+- ``python -m stream run --model MODEL --replay TAKE --lookahead L [--realtime] [--out OUT.npz]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from offline.cli import SAMPLE_REFS, add_settings_arguments, sample_path, settings_from, write_json
+from offline.errors import TakeError
+
+DEFAULT_LOOKAHEAD = 12
+DEFAULT_OUT = Path("stream-out")
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m stream",
+        description="Live anticipation for facial capture: frames in, the same frames out a fixed number of "
+                    "frames later, with anticipation before each expression. With no command, calibrates on "
+                    f"the bundled sample, replays it in real time and writes the results into ./{DEFAULT_OUT}/.",
+    )
+    sub = p.add_subparsers(dest="command")
+    cal = sub.add_parser("calibrate", help="learn a model from a calibration take (SPEC steps 1-8)")
+    cal.add_argument("take", metavar="TAKE", help="calibration take (.npz, .csv, .c3d)")
+    cal.add_argument("-o", "--output", required=True, metavar="MODEL.npz", help="where to save the model")
+    cal.add_argument("--fps", type=float, default=None, help="frame rate; overrides the file's own")
+    add_settings_arguments(cal)
+    run = sub.add_parser("run", help="replay a recorded take through the processor")
+    run.add_argument("--model", required=True, metavar="MODEL", help="a model from 'calibrate'")
+    run.add_argument("--replay", required=True, metavar="TAKE", help="the take to push through, frame by frame")
+    run.add_argument("--lookahead", type=int, default=DEFAULT_LOOKAHEAD, metavar="L",
+                     help="output frame k leaves when input k + L arrives; at least r_f + 2 (default: %(default)s)")
+    run.add_argument("--realtime", action="store_true", help="push at the take's frame rate (default: as fast "
+                                                            "as possible)")
+    run.add_argument("--live", type=int, default=0, metavar="N",
+                     help="add up to N confirmed expressions per component and sign to the bank as they "
+                          "happen (default: %(default)s, off)")
+    run.add_argument("--out", metavar="OUT.npz", help="record what left: positions and emitted_after_input")
+    run.add_argument("--report", metavar="REPORT.json", help="write the plans and latency as JSON")
+    run.add_argument("--fps", type=float, default=None, help="frame rate; overrides the file's own")
+    run.add_argument("--quiet", action="store_true", help="no status line")
+    demo = sub.add_parser("demo", help="the main job (also what no command does)")
+    demo.add_argument("--lookahead", type=int, default=DEFAULT_LOOKAHEAD, metavar="L",
+                      help="lookahead in frames (default: %(default)s)")
+    demo.add_argument("--fast", action="store_true", help="replay as fast as possible instead of in real time")
+    demo.add_argument("--out-dir", default=str(DEFAULT_OUT), help="folder for the results (default: %(default)s)")
+    return p
+
+
+def plan_json(frame: int, plan) -> dict:
+    x = plan.trigger.expression
+    return {
+        "decided_at_frame": frame,
+        "trigger": {"component": x.component, "start": x.start, "end": x.end if np.isfinite(x.end) else None,
+                    "peak": x.peak},
+        "window": [plan.window.start, plan.window.end],
+        "winner": plan.choice.winner,
+        "source_frame": plan.source.peak,
+        "alpha": plan.window.alpha,
+        "candidates": [{"component": q, "expression_peak": plan.choice.own[q].peak, "peak": c.peak, "cost": cost}
+                       for q, (c, cost) in sorted(plan.choice.picked.items())],
+        "scores": {str(q): v for q, v in sorted(plan.choice.scores.items())},
+    }
+
+
+def write_recording(path: str, replay, take) -> None:
+    """``OUT.npz``: ``positions`` (T, N, 3), ``emitted_after_input`` (T,), plus fps and names (atomic)."""
+    from offline.io import atomic_output
+
+    with atomic_output(path) as tmp:
+        extra = {"names": np.array(take.names)} if take.names else {}
+        np.savez(tmp, positions=replay.positions, emitted_after_input=replay.emitted_after_input,
+                 fps=take.fps, units=take.units, latency_s=replay.latency_s, **extra)
+
+
+def report_json(replay, take, lookahead: int) -> dict:
+    lat = replay.latency_s
+    return {
+        "frames": take.frames,
+        "points": take.points,
+        "fps": take.fps,
+        "lookahead": lookahead,
+        "latency_ms": 1000.0 * lookahead / take.fps,
+        "measured_latency_ms": {"p50": float(1000 * np.percentile(lat, 50)),
+                                "p99": float(1000 * np.percentile(lat, 99))},
+        "targets": [plan_json(f, p) for f, p in replay.plans],
+    }
+
+
+def cmd_calibrate(args) -> int:
+    from offline.io import read_take
+    from offline.pipeline import learn
+
+    take = read_take(args.take, fps=args.fps)
+    model = learn(take, settings_from(args))
+    Path(args.output).parent.mkdir(parents=True, exist_ok=True)
+    model.save(args.output)
+    print(f"{args.output}: {model.components} components, {model.bank.size} expressions in the bank, "
+          f"filter reach {model.settings.filter.reach} frames (lookahead at least {model.settings.filter.reach + 2})")
+    return 0
+
+
+def cmd_run(args) -> int:
+    from offline.io import read_take
+    from offline.model import Model
+    from stream.replay import replay
+
+    model = Model.load(args.model)
+    take = read_take(args.replay, fps=args.fps)
+    result = replay(model, take, args.lookahead, realtime=args.realtime, live=args.live,
+                    status=None if args.quiet else sys.stderr)
+    if args.out:
+        write_recording(args.out, result, take)
+    if args.report:
+        write_json(args.report, report_json(result, take, args.lookahead))
+    print(f"{take.frames} frames through, lookahead {args.lookahead} frames "
+          f"({1000 * args.lookahead / take.fps:.0f} ms), {len(result.plans)} anticipations planned"
+          + (f"; wrote {args.out}" if args.out else ""))
+    return 0
+
+
+def cmd_demo(args) -> int:
+    from offline.io import read_take, write_take
+    from offline.pipeline import learn
+    from stream.plots import plot_before_after
+    from stream.replay import replay
+
+    out = Path(args.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    take = read_take(sample_path())
+    print(f"calibrating on the bundled sample ({take.frames} frames x {take.points} markers at {take.fps:g} fps, "
+          f"stabilised on {SAMPLE_REFS})")
+    model = learn(take, settings_from(parser_defaults(), SAMPLE_REFS))
+    model.save(out / "model.npz")
+    print(f"  {model.components} components, {model.bank.size} expressions in the bank")
+    print(f"replaying it {'as fast as possible' if args.fast else 'in real time'} with a lookahead of "
+          f"{args.lookahead} frames ({1000 * args.lookahead / take.fps:.0f} ms)")
+    t0 = time.perf_counter()
+    result = replay(model, take, args.lookahead, realtime=not args.fast, status=sys.stderr)
+    print(f"  {len(result.plans)} anticipations planned in {time.perf_counter() - t0:.1f} s")
+    write_take(out / "sample_anticipated.npz", result.positions, take.fps, take.names, take.units)
+    write_recording(str(out / "recording.npz"), result, take)
+    write_json(out / "report.json", report_json(result, take, args.lookahead))
+    plot_before_after(model, take, result, out / "before_after.png")
+    print(f"wrote {out}/: sample_anticipated.npz, recording.npz, report.json, model.npz, before_after.png")
+    return 0
+
+
+def parser_defaults() -> argparse.Namespace:
+    p = argparse.ArgumentParser()
+    add_settings_arguments(p)
+    return p.parse_args([])
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    if args.command is None:
+        args = parser().parse_args(["demo"])
+    try:
+        if args.command == "calibrate":
+            return cmd_calibrate(args)
+        if args.command == "run":
+            return cmd_run(args)
+        return cmd_demo(args)
+    except (TakeError, ValueError) as exc:
+        print(f"python -m stream: error: {exc}", file=sys.stderr)
+        return 2

@@ -1,0 +1,118 @@
+"""Replaying a recorded take through the processor, as fast as possible or at its frame rate."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import TextIO
+
+import numpy as np
+
+from offline.model import Model
+from offline.pipeline import Plan, check_fits
+from offline.take import Take
+from stream.processor import Processor
+
+
+@dataclass
+class Replay:
+    """What left the processor.
+
+    Attributes
+    ----------
+    positions : (T, N, 3) float64
+        Output frames in order.
+    emitted_after_input : (T,) int64
+        For each output frame, the input frame whose arrival released it (``min(k + L, T - 1)``).
+    latency_s : (T,) float64
+        Wall time from an input frame's arrival to its output frame leaving.
+    plans : list of (frame, Plan)
+        Each plan with the output frame whose decisions made it.
+    """
+
+    positions: np.ndarray
+    emitted_after_input: np.ndarray
+    latency_s: np.ndarray
+    plans: list[tuple[int, Plan]] = field(default_factory=list)
+
+
+class Status:
+    """A one-line live status on a terminal (frame, latency, expressions seen, anticipations planned)."""
+
+    def __init__(self, out: TextIO | None, frames: int, fps: float, lookahead: int):
+        self.out = out
+        self.frames = frames
+        self.fps = fps
+        self.lookahead = lookahead
+        self.last = 0.0
+        # On a terminal the line redraws itself ten times a second; in a log, one line every 2 s.
+        self.tty = bool(out is not None and hasattr(out, "isatty") and out.isatty())
+        self.every = 0.1 if self.tty else 2.0
+
+    def show(self, j: int, latency_s: float, expressions: int, plans: int, force: bool = False) -> None:
+        now = time.perf_counter()
+        if self.out is None or (not force and now - self.last < self.every):
+            return
+        self.last = now
+        self.out.write(
+            ("\r" if self.tty else "")
+            + f"frame {j + 1:6d}/{self.frames}  latency {self.lookahead} frames = "
+            f"{1000 * self.lookahead / self.fps:.0f} ms (measured {1000 * latency_s:6.1f} ms)  "
+            f"expressions {expressions:4d}  anticipations {plans:3d}"
+            + ("" if self.tty else "\n")
+        )
+        self.out.flush()
+
+
+def replay(
+    model: Model,
+    take: Take,
+    lookahead: int,
+    realtime: bool = False,
+    live: int = 0,
+    status: TextIO | None = None,
+) -> Replay:
+    """Push a take frame by frame through a :class:`Processor` and record what leaves.
+
+    Parameters
+    ----------
+    realtime : bool
+        Pace the input at the take's frame rate (else as fast as possible).
+    status : text stream | None
+        Where to draw the live status line (e.g. ``sys.stderr``); None draws nothing.
+    """
+    check_fits(take, model)
+    proc = Processor(model, lookahead, live=live)
+    total = take.frames
+    out = np.empty(take.positions.shape)
+    after = np.empty(total, dtype=np.int64)
+    arrival = np.empty(total)
+    leave = np.empty(total)
+    plans: list[tuple[int, Plan]] = []
+    line = Status(status, total, take.fps, lookahead)
+    start = time.perf_counter()
+    emitted = 0
+    for j in range(total):
+        if realtime:
+            delay = start + j / take.fps - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+        arrival[j] = time.perf_counter()
+        frames = proc.push(take.positions[j])
+        now = time.perf_counter()
+        for y in frames:
+            out[emitted], after[emitted], leave[emitted] = y, j, now
+            emitted += 1
+        plans += [(e.frame, e.plan) for e in proc.events]
+        line.show(j, (now - arrival[emitted - 1]) if emitted else 0.0, proc.expressions_seen, len(plans))
+    rest = proc.close()
+    now = time.perf_counter()
+    for y in rest:
+        out[emitted], after[emitted], leave[emitted] = y, total - 1, now
+        emitted += 1
+    plans += [(e.frame, e.plan) for e in proc.events]
+    lat = float(np.median(leave[:emitted] - arrival[:emitted])) if emitted else 0.0
+    line.show(total - 1, lat, proc.expressions_seen, len(plans), force=True)
+    if status is not None and line.tty:
+        status.write("\n")
+    return Replay(out, after, leave - arrival, plans)
