@@ -1,0 +1,102 @@
+"""``python -m stream``: calibrate, run, the recording's latency contract, models that do not fit."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from offline import anticipate, learn, read_take
+from offline.errors import TakeError
+from offline.model import Model
+from stream.cli import main
+from tests.test_stream import synthetic
+
+
+@pytest.fixture()
+def files(tmp_path):
+    take = synthetic(400, head=True)
+    path = tmp_path / "take.npz"
+    np.savez(path, positions=take.positions, fps=take.fps, names=np.array(take.names))
+    return tmp_path, path
+
+
+def test_calibrate_then_run_records_the_latency_contract(files, capsys):
+    tmp, path = files
+    model_path = tmp / "model.npz"
+    assert main(["calibrate", str(path), "-o", str(model_path), "--stabilize", "p4,p9,p14,p13"]) == 0
+    out = tmp / "out.npz"
+    report = tmp / "run.json"
+    lookahead = 12
+    assert main(["run", "--model", str(model_path), "--replay", str(path), "--lookahead", str(lookahead),
+                 "--out", str(out), "--report", str(report), "--quiet"]) == 0
+    take = read_take(path)
+    model = Model.load(model_path)
+    with np.load(out) as rec:
+        positions, after = rec["positions"], rec["emitted_after_input"]
+    frames = take.frames
+    # Output k left when input min(k + L, T - 1) arrived; the last L at close.
+    np.testing.assert_array_equal(after, np.minimum(np.arange(frames) + lookahead, frames - 1))
+    expected = anticipate(take, model, horizon=lookahead)
+    np.testing.assert_allclose(positions, expected.positions, rtol=0, atol=1e-9 * np.ptp(expected.positions))
+    data = json.loads(report.read_text())
+    assert [t["window"][0] for t in data["targets"]] == pytest.approx(
+        [p.window.start for p in expected.plans], abs=1e-9)
+    assert data["lookahead"] == lookahead
+
+
+def test_model_format_is_checked(files, tmp_path):
+    tmp, path = files
+    take = read_take(path)
+    model = learn(take)
+    good = tmp / "m.npz"
+    model.save(good)
+    with np.load(good) as data:
+        arrays = {k: data[k] for k in data.files}
+    meta = json.loads(str(arrays["meta"]))
+    meta["version"] = 99
+    arrays["meta"] = np.array(json.dumps(meta))
+    bad = tmp / "future.npz"
+    np.savez(bad, **arrays)
+    with pytest.raises(TakeError, match="version 99"):
+        Model.load(bad)
+    plain = tmp / "plain.npz"
+    np.savez(plain, positions=take.positions)
+    with pytest.raises(TakeError, match="not a model"):
+        Model.load(plain)
+    with pytest.raises(TakeError, match="no such model"):
+        Model.load(tmp / "missing.npz")
+
+
+def test_run_refuses_a_take_that_does_not_fit(files, tmp_path, capsys):
+    tmp, path = files
+    model_path = tmp / "model.npz"
+    assert main(["calibrate", str(path), "-o", str(model_path)]) == 0
+    other = tmp / "other.npz"
+    np.savez(other, positions=np.zeros((50, 7, 3)), fps=60.0)
+    assert main(["run", "--model", str(model_path), "--replay", str(other), "--quiet"]) == 2
+    assert "7 points, the model 15" in capsys.readouterr().err
+    renamed = tmp / "renamed.npz"
+    take = read_take(path)
+    names = list(take.names)
+    names[3] = "Chin"
+    np.savez(renamed, positions=take.positions, fps=60.0, names=np.array(names))
+    assert main(["run", "--model", str(model_path), "--replay", str(renamed), "--quiet"]) == 2
+    assert "'Chin'" in capsys.readouterr().err
+    assert main(["run", "--model", str(model_path), "--replay", str(path), "--lookahead", "2", "--quiet"]) == 2
+    assert "at least r_f + 2" in capsys.readouterr().err
+
+
+def test_main_job_runs_on_the_bundled_sample(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "stream", "demo", "--fast"], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    out = tmp_path / "stream-out"
+    for name in ("sample_anticipated.npz", "recording.npz", "report.json", "model.npz", "before_after.png"):
+        assert (out / name).exists(), name
+    report = json.loads((out / "report.json").read_text())
+    assert report["targets"]
+    assert "anticipations" in proc.stderr
