@@ -36,7 +36,19 @@ def parser() -> argparse.ArgumentParser:
     add_settings_arguments(cal)
     run = sub.add_parser("run", help="replay a recorded take through the processor")
     run.add_argument("--model", required=True, metavar="MODEL", help="a model from 'calibrate'")
-    run.add_argument("--replay", required=True, metavar="TAKE", help="the take to push through, frame by frame")
+    source = run.add_mutually_exclusive_group(required=True)
+    source.add_argument("--replay", metavar="TAKE", help="the take to push through, frame by frame")
+    source.add_argument("--osc-in", metavar="HOST:PORT",
+                        help="listen for /face/frame bundles (host 127.0.0.1 unless given; port 0 picks one)")
+    run.add_argument("--osc-out", action="append", default=[], metavar="HOST:PORT",
+                     help="send /anticipation/frame bundles there (repeatable)")
+    run.add_argument("--serial", action="append", default=[], metavar="URL",
+                     help="send component packets to a serial port or any pyserial URL (loop://, a pty) "
+                          "(repeatable)")
+    run.add_argument("--max-datagram", type=int, default=8192, metavar="BYTES",
+                     help="largest OSC datagram sent; larger frames go in chunks (default: %(default)s)")
+    run.add_argument("--idle", type=float, default=None, metavar="SECONDS",
+                     help="with --osc-in: stop after this long without traffic (default: wait for /face/end)")
     run.add_argument("--lookahead", type=int, default=DEFAULT_LOOKAHEAD, metavar="L",
                      help="output frame k leaves when input k + L arrives; at least r_f + 2 (default: %(default)s)")
     run.add_argument("--realtime", action="store_true", help="push at the take's frame rate (default: as fast "
@@ -48,6 +60,15 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--report", metavar="REPORT.json", help="write the plans and latency as JSON")
     run.add_argument("--fps", type=float, default=None, help="frame rate; overrides the file's own")
     run.add_argument("--quiet", action="store_true", help="no status line")
+    send = sub.add_parser("send", help="stream a recorded take as /face/frame bundles")
+    send.add_argument("take", metavar="TAKE")
+    send.add_argument("--to", required=True, metavar="HOST:PORT", help="where to send (host 127.0.0.1 unless given)")
+    send.add_argument("--fps", type=float, default=None, help="send at this rate (default: the take's)")
+    send.add_argument("--max-datagram", type=int, default=8192, metavar="BYTES",
+                      help="largest datagram; larger frames go in chunks (default: %(default)s)")
+    send.add_argument("--no-end", action="store_true", help="do not send /face/end after the last frame")
+    dump = sub.add_parser("serial-dump", help="print decoded serial packets", add_help=False)
+    dump.add_argument("rest", nargs=argparse.REMAINDER)
     demo = sub.add_parser("demo", help="the main job (also what no command does)")
     demo.add_argument("--lookahead", type=int, default=DEFAULT_LOOKAHEAD, metavar="L",
                       help="lookahead in frames (default: %(default)s)")
@@ -109,15 +130,52 @@ def cmd_calibrate(args) -> int:
     return 0
 
 
+def open_sinks(args, model) -> list:
+    from stream.live import OscSink, SerialFrames, parse_address
+
+    sinks: list = [OscSink(parse_address(a), args.max_datagram) for a in args.osc_out]
+    if args.serial:
+        from stream.serial_link import SerialSink
+
+        sinks += [SerialFrames(SerialSink(url, model.amplitude)) for url in args.serial]
+    return sinks
+
+
+def cmd_serve(args, model) -> int:
+    from stream.live import Recorder, parse_address, serve
+
+    recorder = Recorder() if args.out else None
+    sinks = open_sinks(args, model) + ([recorder] if recorder else [])
+    result = serve(model, args.lookahead, parse_address(args.osc_in), sinks, live=args.live, idle_s=args.idle,
+                   log=sys.stderr)
+    for s in sinks:
+        s.close()
+    if recorder is not None and recorder.positions:
+        from offline.io import atomic_output
+
+        with atomic_output(args.out) as tmp:
+            np.savez(tmp, positions=np.array(recorder.positions), index=np.array(recorder.index),
+                     emitted_after_input=np.array(recorder.released_by), components=np.array(recorder.components))
+    dropped = ", ".join(f"{k} {v}" for k, v in sorted(result.dropped.items()) if v) or "none"
+    print(f"{result.received} frames in, {result.emitted} out, {len(result.plans)} anticipations; "
+          f"dropped: {dropped}", file=sys.stderr)
+    return 0
+
+
 def cmd_run(args) -> int:
     from offline.io import read_take
     from offline.model import Model
     from stream.replay import replay
 
     model = Model.load(args.model)
+    if args.osc_in:
+        return cmd_serve(args, model)
     take = read_take(args.replay, fps=args.fps)
+    sinks = open_sinks(args, model)
     result = replay(model, take, args.lookahead, realtime=args.realtime, live=args.live,
-                    status=None if args.quiet else sys.stderr)
+                    status=None if args.quiet else sys.stderr, sinks=sinks)
+    for s in sinks:
+        s.close()
     if args.out:
         write_recording(args.out, result, take)
     if args.report:
@@ -125,6 +183,20 @@ def cmd_run(args) -> int:
     print(f"{take.frames} frames through, lookahead {args.lookahead} frames "
           f"({1000 * args.lookahead / take.fps:.0f} ms), {len(result.plans)} anticipations planned"
           + (f"; wrote {args.out}" if args.out else ""))
+    return 0
+
+
+def cmd_send(args) -> int:
+    from offline.io import read_take
+    from stream.live import parse_address, send_take
+
+    take = read_take(args.take)
+    fps = args.fps or take.fps
+    to = parse_address(args.to)
+    print(f"sending {take.frames} frames x {take.points} points to {to[0]}:{to[1]} at {fps:g} fps",
+          file=sys.stderr)
+    sent = send_take(take.positions, fps, to, realtime=True, max_datagram=args.max_datagram, end=not args.no_end)
+    print(f"sent {sent} datagrams", file=sys.stderr)
     return 0
 
 
@@ -170,6 +242,12 @@ def main(argv: list[str] | None = None) -> int:
             return cmd_calibrate(args)
         if args.command == "run":
             return cmd_run(args)
+        if args.command == "send":
+            return cmd_send(args)
+        if args.command == "serial-dump":
+            from stream.serial_link import main_dump
+
+            return main_dump(args.rest)
         return cmd_demo(args)
     except (TakeError, ValueError) as exc:
         print(f"python -m stream: error: {exc}", file=sys.stderr)

@@ -114,7 +114,8 @@ class Processor:
     Notes
     -----
     ``push(frames)`` returns the frames that leave (a new array); ``close()`` flushes the last ``L``.
-    ``events`` lists the plans made since the last call (cleared by each call).
+    ``events`` lists the plans made since the last call, ``components`` the component values ``G_c`` (C,) of
+    each frame it returned (both replaced by each call).
     """
 
     def __init__(self, model: Model, lookahead: int, live: int = 0):
@@ -145,6 +146,7 @@ class Processor:
         self.plans: list[Plan] = []
         self.pool = LivePool(model, live)
         self.events: list[PlanEvent] = []
+        self.components: list[np.ndarray] = []
         self.last_valid = np.zeros((n, 3))
         self.seen_valid = np.zeros(n, dtype=bool)
         self.expressions_seen = 0
@@ -176,6 +178,7 @@ class Processor:
             raise ValueError(f"frames must have shape (N, 3) or (B, N, 3) with N = {self.model.points}, "
                              f"got {frames.shape}")
         self.events = []
+        self.components = []
         out = []
         for x in frames:
             self._take_in(x)
@@ -191,6 +194,7 @@ class Processor:
     def close(self) -> np.ndarray:
         """End of the stream: the last ``L`` frames (all of them for a take shorter than ``L``)."""
         self.events = []
+        self.components = []
         if self.closed:
             return np.empty((0, self.model.points, 3))
         self.closed = True
@@ -235,9 +239,7 @@ class Processor:
         idx = reflect(np.arange(t - r, t + r + 1), self.frames)
         x_f = np.tensordot(self.taps, self._raw_frames(idx), axes=1)
         self.xf.put(t, x_f)
-        proj = np.einsum("nk,nk->n", x_f[self.members], self.model.axis[self.members]) - self.offset
-        g = np.bincount(self.model.label[self.members], weights=proj * self.weight,
-                        minlength=self.model.components)
+        g = self._graph_values(x_f)
         self.g.put(t, g)
         self.raw_cls.put(t, raw_classes(g, self.delta))
         self.filtered = t + 1
@@ -246,6 +248,12 @@ class Processor:
             self.trackers = [SegmentTracker(float(d), int(k)) for d, k in zip(self.delta, self.cls[0], strict=True)]
         if t >= 2:
             self._cut(t - 2, final=False)
+
+    def _graph_values(self, x: np.ndarray) -> np.ndarray:
+        """``G_c`` of one stabilised pose (N, 3) -> (C,)."""
+        proj = np.einsum("nk,nk->n", x[self.members], self.model.axis[self.members]) - self.offset
+        return np.bincount(self.model.label[self.members], weights=proj * self.weight,
+                           minlength=self.model.components)
 
     def _raw_frames(self, idx: np.ndarray) -> np.ndarray:
         return self.raw.data[idx % self.raw.capacity]
@@ -384,6 +392,7 @@ class Processor:
                 break
         if y is None:
             y = self.xf[k].copy()
+        self.components.append(self._graph_values(y))
         if self.model.reference is not None:
             y = np.einsum("ji,nj->ni", self.rotation[k], y - self.ref_centroid) + self.centroid[k]
         self.emitted = k + 1

@@ -71,6 +71,7 @@ def replay(
     realtime: bool = False,
     live: int = 0,
     status: TextIO | None = None,
+    sinks: list | None = None,
 ) -> Replay:
     """Push a take frame by frame through a :class:`Processor` and record what leaves.
 
@@ -80,7 +81,12 @@ def replay(
         Pace the input at the take's frame rate (else as fast as possible).
     status : text stream | None
         Where to draw the live status line (e.g. ``sys.stderr``); None draws nothing.
+    sinks : list | None
+        Outputs (``stream.live.OscSink``, ``SerialFrames``) that get every frame as it leaves.
     """
+    from stream.live import Emitted
+
+    sinks = sinks or []
     check_fits(take, model)
     proc = Processor(model, lookahead, live=live)
     total = take.frames
@@ -100,14 +106,20 @@ def replay(
         arrival[j] = time.perf_counter()
         frames = proc.push(take.positions[j])
         now = time.perf_counter()
-        for y in frames:
+        for i, y in enumerate(frames):
+            k = emitted
+            for s in sinks:
+                s.send(Emitted(k, k / take.fps, y, proc.components[i], [e for e in proc.events if e.frame == k]))
             out[emitted], after[emitted], leave[emitted] = y, j, now
             emitted += 1
         plans += [(e.frame, e.plan) for e in proc.events]
         line.show(j, (now - arrival[emitted - 1]) if emitted else 0.0, proc.expressions_seen, len(plans))
     rest = proc.close()
     now = time.perf_counter()
-    for y in rest:
+    for i, y in enumerate(rest):
+        k = emitted
+        for s in sinks:
+            s.send(Emitted(k, k / take.fps, y, proc.components[i], [e for e in proc.events if e.frame == k]))
         out[emitted], after[emitted], leave[emitted] = y, total - 1, now
         emitted += 1
     plans += [(e.frame, e.plan) for e in proc.events]

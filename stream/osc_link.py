@@ -1,0 +1,221 @@
+"""OSC in and out over UDP (python-osc), with a frame format that survives large faces.
+
+Wire format (every datagram is one OSC bundle, timetag "immediately"):
+
+| address | arguments |
+|---|---|
+| ``/face/frame`` (in), ``/anticipation/frame`` (out) | ``int32 index, float64 time_s, int32 chunk, int32 chunks, int32 first_point, blob`` |
+| ``/anticipation/components`` | ``int32 index, float32 G_c ...`` (one value per component) |
+| ``/anticipation/plan`` | ``int32 trigger_start_frame, int32 window_end_frame, float32 source_frame, int32 winner, float32 alpha`` |
+| ``/anticipation/stats`` | ``int32 received, int32 emitted, then (string reason, int32 count) pairs`` |
+| ``/face/end`` (in) | none: the take is over, flush and stop |
+
+The blob holds float32 little-endian positions ``x y z`` of points ``first_point ...``. A frame larger than one
+datagram (``max_datagram`` bytes, default 8192) is split into ``chunks`` bundles; a small frame is chunk 0 of 1.
+The first datagram of an output frame also carries its components and, when one was made, the plan.
+
+Encoding is pure (``encode_*`` return bytes); sockets only send them.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from pythonosc.osc_bundle_builder import IMMEDIATELY, OscBundleBuilder
+from pythonosc.osc_message import OscMessage
+from pythonosc.osc_message_builder import OscMessageBuilder
+
+FRAME_IN = "/face/frame"
+FRAME_OUT = "/anticipation/frame"
+END = "/face/end"
+COMPONENTS = "/anticipation/components"
+PLAN = "/anticipation/plan"
+STATS = "/anticipation/stats"
+MAX_DATAGRAM = 8192
+# Bundle header, element size, address, type tags and the five scalars: well under this.
+_OVERHEAD = 96
+DROP_REASONS = ("unparsable", "unknown_address", "bad_arguments", "bad_blob", "wrong_point_count", "old_frame",
+                "repeated_chunk", "incomplete_frame", "lost_frame")
+
+
+def points_per_chunk(max_datagram: int = MAX_DATAGRAM) -> int:
+    """How many points (12 bytes each) fit one datagram with its headers."""
+    if max_datagram < _OVERHEAD + 12:
+        raise ValueError(f"max_datagram must be at least {_OVERHEAD + 12} bytes, got {max_datagram}")
+    return (max_datagram - _OVERHEAD) // 12
+
+
+def frame_message(address: str, index: int, time_s: float, chunk: int, chunks: int, first: int,
+                  positions: np.ndarray) -> OscMessage:
+    """One chunk's message; ``positions`` (n, 3) are sent as float32 little-endian."""
+    b = OscMessageBuilder(address)
+    b.add_arg(int(index), OscMessageBuilder.ARG_TYPE_INT)
+    b.add_arg(float(time_s), OscMessageBuilder.ARG_TYPE_DOUBLE)
+    b.add_arg(int(chunk), OscMessageBuilder.ARG_TYPE_INT)
+    b.add_arg(int(chunks), OscMessageBuilder.ARG_TYPE_INT)
+    b.add_arg(int(first), OscMessageBuilder.ARG_TYPE_INT)
+    b.add_arg(np.ascontiguousarray(positions, dtype="<f4").tobytes(), OscMessageBuilder.ARG_TYPE_BLOB)
+    return b.build()
+
+
+def components_message(index: int, values: np.ndarray) -> OscMessage:
+    b = OscMessageBuilder(COMPONENTS)
+    b.add_arg(int(index), OscMessageBuilder.ARG_TYPE_INT)
+    for v in np.asarray(values, dtype=np.float64):
+        b.add_arg(float(v), OscMessageBuilder.ARG_TYPE_FLOAT)
+    return b.build()
+
+
+def plan_message(trigger_start: int, window_end: int, source_frame: float, winner: int, alpha: float) -> OscMessage:
+    b = OscMessageBuilder(PLAN)
+    b.add_arg(int(trigger_start), OscMessageBuilder.ARG_TYPE_INT)
+    b.add_arg(int(window_end), OscMessageBuilder.ARG_TYPE_INT)
+    b.add_arg(float(source_frame), OscMessageBuilder.ARG_TYPE_FLOAT)
+    b.add_arg(int(winner), OscMessageBuilder.ARG_TYPE_INT)
+    b.add_arg(float(alpha), OscMessageBuilder.ARG_TYPE_FLOAT)
+    return b.build()
+
+
+def _bundle(*messages: OscMessage) -> bytes:
+    bb = OscBundleBuilder(IMMEDIATELY)
+    for m in messages:
+        bb.add_content(m)
+    return bb.build().dgram
+
+
+def encode_frame(address: str, index: int, time_s: float, positions: np.ndarray,
+                 max_datagram: int = MAX_DATAGRAM, extra: tuple[OscMessage, ...] = ()) -> list[bytes]:
+    """A frame as its datagrams: one bundle per chunk, ``extra`` messages in the first.
+
+    Parameters
+    ----------
+    positions : (N, 3) float
+    """
+    per = points_per_chunk(max_datagram)
+    n = positions.shape[0]
+    chunks = max(1, math.ceil(n / per))
+    out = []
+    for c in range(chunks):
+        first = c * per
+        msg = frame_message(address, index, time_s, c, chunks, first, positions[first : first + per])
+        out.append(_bundle(msg, *(extra if c == 0 else ())))
+    return out
+
+
+def encode_end() -> bytes:
+    return _bundle(OscMessageBuilder(END).build())
+
+
+def encode_stats(received: int, emitted: int, dropped: dict[str, int]) -> bytes:
+    b = OscMessageBuilder(STATS)
+    b.add_arg(int(received), OscMessageBuilder.ARG_TYPE_INT)
+    b.add_arg(int(emitted), OscMessageBuilder.ARG_TYPE_INT)
+    for reason in DROP_REASONS:
+        b.add_arg(reason, OscMessageBuilder.ARG_TYPE_STRING)
+        b.add_arg(int(dropped.get(reason, 0)), OscMessageBuilder.ARG_TYPE_INT)
+    return _bundle(b.build())
+
+
+@dataclass
+class Frame:
+    """A frame put together from its chunks; missing points are NaN."""
+
+    index: int
+    time_s: float
+    positions: np.ndarray
+    complete: bool
+
+
+@dataclass
+class FrameAssembler:
+    """Collects ``/face/frame`` chunks into frames, in index order, and counts what it drops.
+
+    A frame is ready once all its chunks are in, or when the next frame's first chunk arrives (it then goes on
+    with the points it has, the rest missing). Indices skipped by the sender come out as missing frames (all
+    NaN, at most ``max_lost`` in a row), so output index ``k`` stays input index ``k``.
+    """
+
+    points: int
+    max_lost: int = 60
+    dropped: dict[str, int] = field(default_factory=dict)
+    _index: int | None = None  # the frame being put together
+    _last: int | None = None  # the last frame handed on
+    _time: float = 0.0
+    _have: set = field(default_factory=set)
+    _chunks: int = 0
+    _filled: int = 0
+    _buf: np.ndarray | None = None
+
+    def drop(self, reason: str) -> None:
+        self.dropped[reason] = self.dropped.get(reason, 0) + 1
+
+    def add(self, params: list) -> list[Frame]:
+        """One ``/face/frame`` message's arguments; returns the frames that became ready."""
+        if (len(params) != 6 or not all(isinstance(p, int) and not isinstance(p, bool)
+                                        for p in (params[0], params[2], params[3], params[4]))
+                or not isinstance(params[1], float) or not isinstance(params[5], bytes | bytearray)):
+            self.drop("bad_arguments")
+            return []
+        index, time_s, chunk, chunks, first, blob = params
+        if len(blob) % 12 != 0:
+            self.drop("bad_blob")
+            return []
+        count = len(blob) // 12
+        if chunks < 1 or not 0 <= chunk < chunks or first < 0 or first + count > self.points or (
+                chunks == 1 and count != self.points):
+            self.drop("wrong_point_count")
+            return []
+        if self._last is not None and index <= self._last:
+            self.drop("old_frame")
+            return []
+        ready: list[Frame] = []
+        if self._index is not None and index != self._index:
+            if index < self._index:
+                self.drop("old_frame")
+                return []
+            ready += self._flush(incomplete=True)
+        if self._index is None:
+            ready += self._lost_before(index)
+            self._start(index, time_s, chunks)
+        if chunk in self._have:
+            self.drop("repeated_chunk")
+            return ready
+        self._have.add(chunk)
+        self._buf[first : first + count] = np.frombuffer(blob, dtype="<f4").reshape(count, 3)
+        self._filled += count
+        if len(self._have) == self._chunks:
+            if self._filled != self.points:
+                self.drop("wrong_point_count")
+            ready += self._flush(incomplete=self._filled != self.points)
+        return ready
+
+    def finish(self) -> list[Frame]:
+        """The stream is over: the frame being put together goes on as it is."""
+        return self._flush(incomplete=True) if self._index is not None else []
+
+    def _lost_before(self, index: int) -> list[Frame]:
+        if self._last is None:
+            return []
+        gap = index - self._last - 1
+        out = []
+        for k in range(self._last + 1, self._last + 1 + min(gap, self.max_lost)):
+            self.drop("lost_frame")
+            out.append(Frame(k, math.nan, np.full((self.points, 3), np.nan), False))
+        self._last = out[-1].index if out else self._last
+        return out
+
+    def _start(self, index: int, time_s: float, chunks: int) -> None:
+        self._index, self._time, self._chunks = index, time_s, chunks
+        self._have = set()
+        self._filled = 0
+        self._buf = np.full((self.points, 3), np.nan)
+
+    def _flush(self, incomplete: bool) -> list[Frame]:
+        if incomplete and self._filled != self.points:
+            self.drop("incomplete_frame")
+        frame = Frame(self._index, self._time, self._buf.astype(np.float64), not incomplete)
+        self._last = self._index
+        self._index = None
+        return [frame]

@@ -1,0 +1,111 @@
+"""Smoke tests of the stream tools: ``tools/bench_stream.py`` and ``tools/latency_quality.py`` run on short
+synthetic takes and write their JSON."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from offline import write_take
+
+_TOOLS = Path(__file__).resolve().parents[1] / "tools"
+
+
+def _load(name: str):
+    spec = importlib.util.spec_from_file_location(name, _TOOLS / f"{name}.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module  # dataclasses look their module up
+    spec.loader.exec_module(module)
+    return module
+
+
+bench_offline = _load("bench_offline")
+bench = _load("bench_stream")
+quality = _load("latency_quality")
+
+
+def test_bench_stream_writes_its_figures(tmp_path, capsys):
+    out = tmp_path / "bench.json"
+    argv = ["--points", "41", "--frames", "60", "--warmup", "30", "--memory-frames", "100,300", "--json", str(out)]
+    assert bench.main(argv) == 0
+    table = capsys.readouterr().out
+    assert "push p50 us" in table and "gc enabled" in table
+    data = json.loads(out.read_text())
+    assert data["meta"]["gc"] == "enabled"
+    (row,) = data["rows"]
+    for key in ("points", "floor_p50_us", "floor_p99_us", "push_p50_us", "push_p99_us", "ratio_p50",
+                "mem_bytes", "mem_growth_bytes", "ratio_pass", "p99_pass", "memory_pass"):
+        assert key in row, key
+    assert row["points"] == 41 and row["frames"] == 60
+    assert 0 < row["floor_p50_us"] <= row["floor_p99_us"]
+    assert 0 < row["push_p50_us"] <= row["push_p99_us"]
+    assert row["mem_checkpoints"] == [100, 300] and len(row["mem_bytes"]) == 2
+
+
+def test_floor_step_is_the_processors_graph_values():
+    from offline import learn
+    from stream.processor import Processor
+
+    take = bench_offline.synthetic_take(300, 30, seed=2)
+    model = learn(take)
+    proc = Processor(model, 12)
+    for frame in take.positions[:20]:
+        proc.push(frame)
+    state = bench.floor_state(model)
+    t = 10  # an inner frame: the processor filtered it from the same five raw frames
+    np.testing.assert_allclose(bench.floor_step(state, take.positions[t - 2 : t + 3]), proc.g[t], atol=1e-12)
+
+
+def test_looped_frames_go_forth_and_back():
+    assert [bench.looped(j, 4) for j in range(9)] == [0, 1, 2, 3, 2, 1, 0, 1, 2]
+
+
+def test_latency_quality_writes_its_figures_and_matches_at_infinity(tmp_path, capsys):
+    take = bench_offline.synthetic_take(600, 24, seed=1)
+    path = tmp_path / "take.npz"
+    write_take(path, take.positions, take.fps)
+    out, png = tmp_path / "q.json", tmp_path / "q.png"
+    assert quality.main([str(path), "--lookaheads", "12,inf", "--json", str(out), "--plot", str(png)]) == 0
+    table = capsys.readouterr().out
+    assert "| lookahead (frames) |" in table and "RMS diff / RMS motion of X_f" in table
+    assert png.stat().st_size > 0
+    data = json.loads(out.read_text())
+    for key in ("frames", "points", "fps", "reference_targets", "eps_frames", "motion_rms", "rows"):
+        assert key in data, key
+    assert data["reference_targets"] > 0
+    assert [r["lookahead"] for r in data["rows"]] == [12, None]
+    for row in data["rows"]:
+        for key in ("lookahead_ms", "plans", "share_triggered", "share_same_source", "rms_relative"):
+            assert key in row, key
+    assert data["rows"][0]["lookahead_ms"] == pytest.approx(200.0)
+    # The stream with L = T decides knowing the whole take: it is the reference.
+    inf = data["rows"][1]
+    assert inf["share_triggered"] == 1.0 and inf["share_same_source"] == 1.0 and inf["extra"] == 0
+    assert inf["rms_relative"] <= 1e-9
+
+
+def test_match_counts_missed_moved_and_extra_targets():
+    def plan(start, source):
+        return SimpleNamespace(window=SimpleNamespace(start=start), source=SimpleNamespace(peak=source))
+
+    reference = [plan(10.0, 100.0), plan(50.0, 200.0), plan(90.0, 300.0)]
+    stream = [plan(10.0 + 1e-8, 104.0), plan(50.0, 220.0), plan(70.0, 1.0)]
+    missed, moved, extra = quality.match(reference, stream, eps=6.0)
+    assert missed == [90.0] and moved == [50.0] and extra == 1
+
+
+def test_latency_quality_refuses_a_lookahead_below_reach_plus_two(tmp_path, capsys):
+    take = bench_offline.synthetic_take(200, 12, seed=3)
+    path = tmp_path / "take.npz"
+    write_take(path, take.positions, take.fps)
+    assert quality.main([str(path), "--lookaheads", "3"]) == 2
+    assert "at least r_f + 2" in capsys.readouterr().err
+    with pytest.raises(Exception, match="'inf'"):
+        quality.parse_lookaheads("6,soon")

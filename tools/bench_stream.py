@@ -1,0 +1,392 @@
+"""Benchmark: per-frame cost of ``stream.Processor.push`` and its memory over a long stream.
+
+Each point count gets a synthetic calibration take (``tools/bench_offline.py``'s: a neutral face whose
+regions move along their own directions with bumps of both signs, 60 fps, seeded), a model learned from it
+with ``offline.learn``, and a processor with lookahead 12 that is pushed the take one frame at a time,
+looped forth and back (so the motion stays continuous). Each ``push`` is timed with
+``time.perf_counter_ns`` after a warm-up, and so is, in the same run and over the same frames, a floor:
+one frame's 5-tap filter ``[1, 4, 6, 4, 1]/16`` (``np.tensordot`` with a ``(5, N, 3)`` array), its
+projection on the model's axes (per-point dot product) and the per-component mean (``np.bincount``),
+written as the plainest numpy. That is the arithmetic a frame cannot do without.
+
+Floors to beat: ``push`` p50 at most 3x the floor's p50; ``push`` p99 under 1 ms at 5023 points; memory flat
+over a long stream (tracemalloc's traced memory after 100,000 frames at most a few KB above the one after
+10,000). Garbage collection stays enabled while timing unless ``--gc off`` (the table says which).
+
+    PYTHONPATH=. python tools/bench_stream.py --points 41,468,5023 --frames 6000 --json bench_stream.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import os
+import platform
+import sys
+import time
+import tracemalloc
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import scipy
+
+from offline.model import Model
+from offline.pipeline import learn
+from stream.processor import Processor
+
+try:
+    from tools.bench_offline import W, synthetic_take
+except ModuleNotFoundError:  # run as a script with only the package root on the path
+    from bench_offline import W, synthetic_take  # type: ignore[no-redef]
+
+FPS = 60.0
+LOOKAHEAD = 12
+TIME_FLOOR = 3.0  # push p50 at most this many floor p50s
+P99_LIMIT_MS = 1.0  # push p99 under this ...
+P99_GATE_POINTS = 5023  # ... at this many points (informational at the others)
+MEMORY_GROWTH_BYTES = 4096  # traced growth allowed between the two memory checkpoints
+MEMORY_CHECKPOINTS = (10_000, 100_000)
+DEFAULT_POINTS = "41,468,5023"
+CALIBRATION_FRAMES = 1800  # 30 s at 60 fps
+WARMUP_FRAMES = 600
+
+
+def parse_ints(text: str, what: str = "a point count", least: int = 2) -> list[int]:
+    """``"41,468"`` -> ``[41, 468]``; every value at least ``least``."""
+    out = []
+    for item in text.split(","):
+        item = item.strip()
+        if not item:
+            continue
+        if not item.isdigit() or int(item) < least:
+            raise argparse.ArgumentTypeError(f"{what} is an integer of at least {least}, got {item!r}")
+        out.append(int(item))
+    if not out:
+        raise argparse.ArgumentTypeError(f"no values in {text!r}")
+    return out
+
+
+def looped(j: int, frames: int) -> int:
+    """The take's frame pushed as stream frame ``j``: forth and back, ``0 .. T-1 .. 1 0 1 ..``."""
+    period = 2 * (frames - 1)
+    m = j % period
+    return m if m < frames else period - m
+
+
+# --- the floor -------------------------------------------------------------------------------------
+
+
+@dataclass
+class FloorState:
+    """What the floor reads: the model's axes and membership, laid out once."""
+
+    axis: np.ndarray  # (N, 3) every point's axis
+    bins: np.ndarray  # (N,) int64 component of each point; static points in an extra bin C, dropped
+    count: np.ndarray  # (C,) float64 members per component
+    offset: np.ndarray  # (N,) u_n . X0_n
+    components: int
+
+
+def floor_state(model: Model) -> FloorState:
+    c = model.components
+    bins = np.where(model.label >= 0, model.label, c).astype(np.int64)
+    return FloorState(
+        axis=np.ascontiguousarray(model.axis, dtype=np.float64),
+        bins=bins,
+        count=np.bincount(bins, minlength=c + 1)[:c].astype(np.float64),
+        offset=np.einsum("nk,nk->n", model.x0, model.axis),
+        components=c,
+    )
+
+
+def floor_step(state: FloorState, window: np.ndarray) -> np.ndarray:
+    """One frame of plain numpy: ``X_f`` from five raw frames, then ``G_c`` (SPEC steps 2 and 6).
+
+    Parameters
+    ----------
+    window : (5, N, 3) float64
+        Raw frames ``t - 2 .. t + 2``.
+
+    Returns
+    -------
+    (C,) float64, ``G_c(t) = mean_{n in c} u_n . (X_f(t, n) - X0(n))``.
+    """
+    x_f = np.tensordot(W, window, axes=1)
+    proj = np.einsum("nk,nk->n", x_f, state.axis) - state.offset
+    c = state.components
+    return np.bincount(state.bins, weights=proj, minlength=c + 1)[:c] / state.count
+
+
+# --- measuring -------------------------------------------------------------------------------------
+
+
+def time_calls(step: Callable[[int], object], first: int, count: int) -> np.ndarray:
+    """``(count,)`` int64 nanoseconds of ``step(j)`` for ``j = first .. first + count - 1``, one call each."""
+    out = np.empty(count, dtype=np.int64)
+    clock = time.perf_counter_ns
+    for i in range(count):
+        t0 = clock()
+        step(first + i)
+        out[i] = clock() - t0
+    return out
+
+
+def timed(run: Callable[[], np.ndarray], gc_on: bool) -> np.ndarray:
+    """``run()`` with the collector as asked, restored afterwards."""
+    was = gc.isenabled()
+    gc.collect()
+    if not gc_on:
+        gc.disable()
+    try:
+        return run()
+    finally:
+        if was:
+            gc.enable()
+
+
+def percentiles_us(ns: np.ndarray) -> tuple[float, float]:
+    """(p50, p99) in microseconds."""
+    p50, p99 = np.percentile(ns, [50, 99])
+    return float(p50) / 1e3, float(p99) / 1e3
+
+
+def traced_memory(model: Model, x: np.ndarray, lookahead: int, checkpoints: tuple[int, ...]) -> list[int]:
+    """Traced bytes (tracemalloc, after a collection) after pushing each checkpoint's count of frames.
+
+    Tracing starts before the processor is built, so its buffers count in every figure; what changes
+    between checkpoints is what the stream kept.
+    """
+    frames = x.shape[0]
+    out = []
+    gc.collect()
+    tracemalloc.start()
+    try:
+        proc = Processor(model, lookahead)
+        pushed = 0
+        for stop in checkpoints:
+            for j in range(pushed, stop):
+                proc.push(x[looped(j, frames)])
+            pushed = stop
+            gc.collect()
+            out.append(tracemalloc.get_traced_memory()[0])
+        del proc
+    finally:
+        tracemalloc.stop()
+    return out
+
+
+@dataclass
+class Row:
+    """The figures of one point count."""
+
+    points: int
+    components: int
+    bank: int
+    lookahead: int
+    frames: int
+    floor_p50_us: float
+    floor_p99_us: float
+    push_p50_us: float
+    push_p99_us: float
+    push_max_us: float
+    ratio_p50: float
+    plans: int
+    mem_checkpoints: list[int]
+    mem_bytes: list[int]  # empty when memory was not traced at this size
+    mem_growth_bytes: int | None
+    p99_gated: bool
+    ratio_pass: bool
+    p99_pass: bool
+    memory_pass: bool | None
+
+
+def bench_points(
+    points: int, frames: int, warmup: int, lookahead: int, seed: int, gc_on: bool, memory: bool,
+    checkpoints: tuple[int, ...], log: Callable[[str], None],
+) -> Row:
+    """Learn on a synthetic take of ``points`` points, then time ``push`` and the floor over the same frames."""
+    t0 = time.perf_counter()
+    take = synthetic_take(CALIBRATION_FRAMES, points, seed=seed, fps=FPS)
+    model = learn(take)
+    x = take.positions
+    total = x.shape[0]
+    log(f"{points} points: learned in {time.perf_counter() - t0:.1f} s ({model.components} components, "
+        f"{model.bank.size} expressions in the bank); timing {frames} frames")
+    proc = Processor(model, lookahead)
+    plans = 0
+
+    def push(j: int) -> None:
+        proc.push(x[looped(j, total)])
+
+    for j in range(warmup):
+        push(j)
+    push_ns = np.empty(frames, dtype=np.int64)
+
+    def run_push() -> np.ndarray:
+        nonlocal plans
+        clock = time.perf_counter_ns
+        for i in range(frames):
+            frame = x[looped(warmup + i, total)]
+            t = clock()
+            proc.push(frame)
+            push_ns[i] = clock() - t
+            plans += len(proc.events)
+        return push_ns
+
+    timed(run_push, gc_on)
+    state = floor_state(model)
+    # The floor reads five consecutive raw frames of the take, cycling over its inner frames.
+    inner = total - 4
+    windows = [x[t : t + 5] for t in range(inner)]
+    for j in range(min(warmup, inner)):
+        floor_step(state, windows[j])
+    floor_ns = timed(lambda: time_calls(lambda j: floor_step(state, windows[j % inner]), 0, frames), gc_on)
+    mem: list[int] = []
+    if memory:
+        log(f"{points} points: tracing memory over {checkpoints[-1]} frames")
+        mem = traced_memory(model, x, lookahead, checkpoints)
+    f50, f99 = percentiles_us(floor_ns)
+    p50, p99 = percentiles_us(push_ns)
+    growth = mem[-1] - mem[0] if mem else None
+    return Row(
+        points=points,
+        components=model.components,
+        bank=model.bank.size,
+        lookahead=lookahead,
+        frames=frames,
+        floor_p50_us=f50,
+        floor_p99_us=f99,
+        push_p50_us=p50,
+        push_p99_us=p99,
+        push_max_us=float(push_ns.max()) / 1e3,
+        ratio_p50=p50 / f50,
+        plans=plans,
+        mem_checkpoints=list(checkpoints) if memory else [],
+        mem_bytes=mem,
+        mem_growth_bytes=growth,
+        p99_gated=points == P99_GATE_POINTS,
+        ratio_pass=p50 <= TIME_FLOOR * f50,
+        p99_pass=p99 < 1000.0 * P99_LIMIT_MS,
+        memory_pass=None if growth is None else growth <= MEMORY_GROWTH_BYTES,
+    )
+
+
+# --- output ----------------------------------------------------------------------------------------
+
+
+def _word(ok: bool | None, gated: bool = True) -> str:
+    if ok is None:
+        return "-"
+    word = "PASS" if ok else "FAIL"
+    return word if gated else f"({word.lower()})"
+
+
+def format_table(rows: list[Row], gc_on: bool) -> str:
+    """A markdown table, one row per point count; verdicts in parentheses are not gated."""
+    head = (
+        "points", "comps", "floor p50 us", "floor p99 us", "push p50 us", "push p99 us", "p50/floor",
+        f"<= {TIME_FLOOR:g}x", f"p99 < {P99_LIMIT_MS:g} ms", "traced KB", "growth B", f"<= {MEMORY_GROWTH_BYTES} B",
+    )
+    body = []
+    for r in rows:
+        traced = " -> ".join(f"{b / 1024:.1f}" for b in r.mem_bytes) if r.mem_bytes else "-"
+        body.append((
+            str(r.points), str(r.components), f"{r.floor_p50_us:.1f}", f"{r.floor_p99_us:.1f}",
+            f"{r.push_p50_us:.1f}", f"{r.push_p99_us:.1f}", f"{r.ratio_p50:.1f}", _word(r.ratio_pass),
+            _word(r.p99_pass, r.p99_gated), traced,
+            "-" if r.mem_growth_bytes is None else f"{r.mem_growth_bytes:+d}", _word(r.memory_pass),
+        ))
+    widths = [max(len(line[i]) for line in [head, *body]) for i in range(len(head))]
+    lines = ["| " + " | ".join(c.rjust(w) for c, w in zip(line, widths, strict=True)) + " |"
+             for line in [head, *body]]
+    lines.insert(1, "|" + "|".join("-" * (w + 1) + ":" for w in widths) + "|")
+    lookahead = rows[0].lookahead if rows else LOOKAHEAD
+    frames = rows[0].frames if rows else 0
+    checkpoints = next((r.mem_checkpoints for r in rows if r.mem_checkpoints), [])
+    note = (f"push(one frame), lookahead {lookahead}, {frames} timed frames after a warm-up, gc "
+            f"{'enabled' if gc_on else 'disabled'} while timing; floor: one frame's 5-tap filter + projection "
+            f"+ per-component mean in plain numpy")
+    if checkpoints:
+        note += f"; traced memory after {' and '.join(f'{c:,}' for c in checkpoints)} frames"
+    return "\n".join(lines) + "\n\n" + note
+
+
+def save_json(path: str, meta: dict, rows: list[Row]) -> None:
+    with open(path, "w", encoding="utf-8") as fh:
+        json.dump({"meta": meta, "rows": [asdict(r) for r in rows]}, fh, indent=2)
+        fh.write("\n")
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument("--points", type=parse_ints, default=parse_ints(DEFAULT_POINTS), metavar="N,...",
+                   help=f"point counts (default: {DEFAULT_POINTS})")
+    p.add_argument("--frames", type=int, default=6000, help="timed pushes per point count (default: %(default)s)")
+    p.add_argument("--warmup", type=int, default=WARMUP_FRAMES,
+                   help="untimed pushes first (default: %(default)s)")
+    p.add_argument("--lookahead", type=int, default=LOOKAHEAD, help="L in frames (default: %(default)s)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the synthetic takes (default: %(default)s)")
+    p.add_argument("--gc", choices=["on", "off"], default="on",
+                   help="garbage collection while timing (default: %(default)s)")
+    p.add_argument("--memory-points", type=str, default=None, metavar="N,...|none",
+                   help="point counts whose memory is traced (default: the smallest of --points; tracing is slow)")
+    p.add_argument("--memory-frames", type=parse_ints, default=list(MEMORY_CHECKPOINTS), metavar="A,B",
+                   help="the two memory checkpoints in frames (default: 10000,100000)")
+    p.add_argument("--json", metavar="OUT", default=None, help="also save the figures as JSON")
+    p.add_argument("--check", action="store_true", help="exit 1 when a gated floor fails")
+    args = p.parse_args(argv)
+    if args.frames < 10:
+        p.error(f"--frames must be at least 10, got {args.frames}")
+    if args.warmup < 0:
+        p.error(f"--warmup must be at least 0, got {args.warmup}")
+    checkpoints = tuple(args.memory_frames)
+    if len(checkpoints) != 2 or checkpoints[0] >= checkpoints[1]:
+        p.error(f"--memory-frames takes two increasing counts, got {args.memory_frames}")
+    if args.memory_points is None:
+        memory_points = {min(args.points)}
+    elif args.memory_points.strip().lower() == "none":
+        memory_points = set()
+    else:
+        try:
+            memory_points = set(parse_ints(args.memory_points))
+        except argparse.ArgumentTypeError as exc:
+            p.error(str(exc))
+    gc_on = args.gc == "on"
+
+    def log(msg: str) -> None:
+        print(msg, file=sys.stderr, flush=True)
+
+    meta = {
+        "argv": sys.argv if argv is None else ["bench_stream.py", *argv],
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "cpus": os.cpu_count(),
+        "loadavg_before": os.getloadavg(),
+        "seed": args.seed,
+        "fps": FPS,
+        "gc": "enabled" if gc_on else "disabled",
+        "warmup": args.warmup,
+        "time_floor": TIME_FLOOR,
+        "p99_limit_ms": P99_LIMIT_MS,
+        "p99_gate_points": P99_GATE_POINTS,
+        "memory_growth_bytes": MEMORY_GROWTH_BYTES,
+    }
+    rows: list[Row] = []
+    for points in args.points:
+        rows.append(bench_points(points, args.frames, args.warmup, args.lookahead, args.seed, gc_on,
+                                 points in memory_points, checkpoints, log))
+        gc.collect()
+        if args.json:  # after every size, so a run cut short keeps the sizes before
+            save_json(args.json, {**meta, "loadavg_after": os.getloadavg()}, rows)
+    print(format_table(rows, gc_on))
+    failed = [r for r in rows if not r.ratio_pass or (r.p99_gated and not r.p99_pass) or r.memory_pass is False]
+    return 1 if (args.check and failed) else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
