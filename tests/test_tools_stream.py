@@ -33,15 +33,37 @@ quality = _load("latency_quality")
 
 def test_bench_stream_writes_its_figures(tmp_path, capsys):
     out = tmp_path / "bench.json"
-    argv = ["--points", "41", "--frames", "60", "--warmup", "30", "--memory-frames", "100,300", "--json", str(out)]
+    argv = [
+        "--points",
+        "41",
+        "--frames",
+        "60",
+        "--warmup",
+        "30",
+        "--memory-frames",
+        "100,300",
+        "--json",
+        str(out),
+    ]
     assert bench.main(argv) == 0
     table = capsys.readouterr().out
     assert "push p50 us" in table and "gc enabled" in table
     data = json.loads(out.read_text())
     assert data["meta"]["gc"] == "enabled"
     (row,) = data["rows"]
-    for key in ("points", "floor_p50_us", "floor_p99_us", "push_p50_us", "push_p99_us", "ratio_p50",
-                "mem_bytes", "mem_growth_bytes", "ratio_pass", "p99_pass", "memory_pass"):
+    for key in (
+        "points",
+        "floor_p50_us",
+        "floor_p99_us",
+        "push_p50_us",
+        "push_p99_us",
+        "ratio_p50",
+        "mem_bytes",
+        "mem_growth_bytes",
+        "ratio_pass",
+        "p99_pass",
+        "memory_pass",
+    ):
         assert key in row, key
     assert row["points"] == 41 and row["frames"] == 60
     assert 0 < row["floor_p50_us"] <= row["floor_p99_us"]

@@ -203,17 +203,26 @@ class Row:
 
 
 def bench_points(
-    points: int, frames: int, warmup: int, lookahead: int, seed: int, gc_on: bool, memory: bool,
-    checkpoints: tuple[int, ...], log: Callable[[str], None],
+    points: int,
+    frames: int,
+    warmup: int,
+    lookahead: int,
+    seed: int,
+    gc_on: bool,
+    memory: bool,
+    checkpoints: tuple[int, ...],
+    log: Callable[[str], None],
 ) -> Row:
-    """Learn on a synthetic take of ``points`` points, then time ``push`` and the floor over the same frames."""
+    """Learn on a synthetic take of ``points`` points; time ``push`` and the floor over the same frames."""
     t0 = time.perf_counter()
     take = synthetic_take(CALIBRATION_FRAMES, points, seed=seed, fps=FPS)
     model = learn(take)
     x = take.positions
     total = x.shape[0]
-    log(f"{points} points: learned in {time.perf_counter() - t0:.1f} s ({model.components} components, "
-        f"{model.bank.size} expressions in the bank); timing {frames} frames")
+    log(
+        f"{points} points: learned in {time.perf_counter() - t0:.1f} s ({model.components} components, "
+        f"{model.bank.size} expressions in the bank); timing {frames} frames"
+    )
     proc = Processor(model, lookahead)
     plans = 0
 
@@ -286,28 +295,52 @@ def _word(ok: bool | None, gated: bool = True) -> str:
 def format_table(rows: list[Row], gc_on: bool) -> str:
     """A markdown table, one row per point count; verdicts in parentheses are not gated."""
     head = (
-        "points", "comps", "floor p50 us", "floor p99 us", "push p50 us", "push p99 us", "p50/floor",
-        f"<= {TIME_FLOOR:g}x", f"p99 < {P99_LIMIT_MS:g} ms", "traced KB", "growth B", f"<= {MEMORY_GROWTH_BYTES} B",
+        "points",
+        "comps",
+        "floor p50 us",
+        "floor p99 us",
+        "push p50 us",
+        "push p99 us",
+        "p50/floor",
+        f"<= {TIME_FLOOR:g}x",
+        f"p99 < {P99_LIMIT_MS:g} ms",
+        "traced KB",
+        "growth B",
+        f"<= {MEMORY_GROWTH_BYTES} B",
     )
     body = []
     for r in rows:
         traced = " -> ".join(f"{b / 1024:.1f}" for b in r.mem_bytes) if r.mem_bytes else "-"
-        body.append((
-            str(r.points), str(r.components), f"{r.floor_p50_us:.1f}", f"{r.floor_p99_us:.1f}",
-            f"{r.push_p50_us:.1f}", f"{r.push_p99_us:.1f}", f"{r.ratio_p50:.1f}", _word(r.ratio_pass),
-            _word(r.p99_pass, r.p99_gated), traced,
-            "-" if r.mem_growth_bytes is None else f"{r.mem_growth_bytes:+d}", _word(r.memory_pass),
-        ))
+        body.append(
+            (
+                str(r.points),
+                str(r.components),
+                f"{r.floor_p50_us:.1f}",
+                f"{r.floor_p99_us:.1f}",
+                f"{r.push_p50_us:.1f}",
+                f"{r.push_p99_us:.1f}",
+                f"{r.ratio_p50:.1f}",
+                _word(r.ratio_pass),
+                _word(r.p99_pass, r.p99_gated),
+                traced,
+                "-" if r.mem_growth_bytes is None else f"{r.mem_growth_bytes:+d}",
+                _word(r.memory_pass),
+            )
+        )
     widths = [max(len(line[i]) for line in [head, *body]) for i in range(len(head))]
-    lines = ["| " + " | ".join(c.rjust(w) for c, w in zip(line, widths, strict=True)) + " |"
-             for line in [head, *body]]
+    lines = [
+        "| " + " | ".join(c.rjust(w) for c, w in zip(line, widths, strict=True)) + " |"
+        for line in [head, *body]
+    ]
     lines.insert(1, "|" + "|".join("-" * (w + 1) + ":" for w in widths) + "|")
     lookahead = rows[0].lookahead if rows else LOOKAHEAD
     frames = rows[0].frames if rows else 0
     checkpoints = next((r.mem_checkpoints for r in rows if r.mem_checkpoints), [])
-    note = (f"push(one frame), lookahead {lookahead}, {frames} timed frames after a warm-up, gc "
-            f"{'enabled' if gc_on else 'disabled'} while timing; floor: one frame's 5-tap filter + projection "
-            f"+ per-component mean in plain numpy")
+    note = (
+        f"push(one frame), lookahead {lookahead}, {frames} timed frames after a warm-up, gc "
+        f"{'enabled' if gc_on else 'disabled'} while timing; floor: one frame's 5-tap filter + projection "
+        f"+ per-component mean in plain numpy"
+    )
     if checkpoints:
         note += f"; traced memory after {' and '.join(f'{c:,}' for c in checkpoints)} frames"
     return "\n".join(lines) + "\n\n" + note
@@ -323,19 +356,41 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(
         description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    p.add_argument("--points", type=parse_ints, default=parse_ints(DEFAULT_POINTS), metavar="N,...",
-                   help=f"point counts (default: {DEFAULT_POINTS})")
-    p.add_argument("--frames", type=int, default=6000, help="timed pushes per point count (default: %(default)s)")
-    p.add_argument("--warmup", type=int, default=WARMUP_FRAMES,
-                   help="untimed pushes first (default: %(default)s)")
+    p.add_argument(
+        "--points",
+        type=parse_ints,
+        default=parse_ints(DEFAULT_POINTS),
+        metavar="N,...",
+        help=f"point counts (default: {DEFAULT_POINTS})",
+    )
+    p.add_argument(
+        "--frames", type=int, default=6000, help="timed pushes per point count (default: %(default)s)"
+    )
+    p.add_argument(
+        "--warmup", type=int, default=WARMUP_FRAMES, help="untimed pushes first (default: %(default)s)"
+    )
     p.add_argument("--lookahead", type=int, default=LOOKAHEAD, help="L in frames (default: %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="seed of the synthetic takes (default: %(default)s)")
-    p.add_argument("--gc", choices=["on", "off"], default="on",
-                   help="garbage collection while timing (default: %(default)s)")
-    p.add_argument("--memory-points", type=str, default=None, metavar="N,...|none",
-                   help="point counts whose memory is traced (default: the smallest of --points; tracing is slow)")
-    p.add_argument("--memory-frames", type=parse_ints, default=list(MEMORY_CHECKPOINTS), metavar="A,B",
-                   help="the two memory checkpoints in frames (default: 10000,100000)")
+    p.add_argument(
+        "--gc",
+        choices=["on", "off"],
+        default="on",
+        help="garbage collection while timing (default: %(default)s)",
+    )
+    p.add_argument(
+        "--memory-points",
+        type=str,
+        default=None,
+        metavar="N,...|none",
+        help="point counts whose memory is traced (default: the smallest of --points; tracing is slow)",
+    )
+    p.add_argument(
+        "--memory-frames",
+        type=parse_ints,
+        default=list(MEMORY_CHECKPOINTS),
+        metavar="A,B",
+        help="the two memory checkpoints in frames (default: 10000,100000)",
+    )
     p.add_argument("--json", metavar="OUT", default=None, help="also save the figures as JSON")
     p.add_argument("--check", action="store_true", help="exit 1 when a gated floor fails")
     args = p.parse_args(argv)
@@ -378,13 +433,26 @@ def main(argv: list[str] | None = None) -> int:
     }
     rows: list[Row] = []
     for points in args.points:
-        rows.append(bench_points(points, args.frames, args.warmup, args.lookahead, args.seed, gc_on,
-                                 points in memory_points, checkpoints, log))
+        rows.append(
+            bench_points(
+                points,
+                args.frames,
+                args.warmup,
+                args.lookahead,
+                args.seed,
+                gc_on,
+                points in memory_points,
+                checkpoints,
+                log,
+            )
+        )
         gc.collect()
         if args.json:  # after every size, so a run cut short keeps the sizes before
             save_json(args.json, {**meta, "loadavg_after": os.getloadavg()}, rows)
     print(format_table(rows, gc_on))
-    failed = [r for r in rows if not r.ratio_pass or (r.p99_gated and not r.p99_pass) or r.memory_pass is False]
+    failed = [
+        r for r in rows if not r.ratio_pass or (r.p99_gated and not r.p99_pass) or r.memory_pass is False
+    ]
     return 1 if (args.check and failed) else 0
 
 

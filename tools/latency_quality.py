@@ -54,7 +54,9 @@ def parse_lookaheads(text: str) -> list[int | None]:
         elif item.isdigit() and int(item) > 0:
             out.append(int(item))
         else:
-            raise argparse.ArgumentTypeError(f"a lookahead is a positive number of frames or 'inf', got {item!r}")
+            raise argparse.ArgumentTypeError(
+                f"a lookahead is a positive number of frames or 'inf', got {item!r}"
+            )
     if not out:
         raise argparse.ArgumentTypeError(f"no lookaheads in {text!r}")
     return out
@@ -106,7 +108,11 @@ def match(reference: list[Plan], stream: list[Plan], eps: float) -> tuple[list[f
     missed, moved = [], []
     used = np.zeros(len(stream), dtype=bool)
     for ref in reference:
-        hit = np.flatnonzero(np.abs(starts - ref.window.start) <= START_TOL) if starts.size else np.empty(0, int)
+        hit = (
+            np.flatnonzero(np.abs(starts - ref.window.start) <= START_TOL)
+            if starts.size
+            else np.empty(0, int)
+        )
         if hit.size == 0:
             missed.append(float(ref.window.start))
             continue
@@ -151,22 +157,24 @@ def measure(take: Take, model: Model, lookaheads: list[int | None], live: int = 
         triggered = n_ref - len(missed)
         same = triggered - len(moved)
         rms = float(np.sqrt(np.mean((out.positions - reference.positions) ** 2)))
-        rows.append(Row(
-            lookahead=lk,
-            lookahead_ms=None if lk is None else 1000.0 * lk / take.fps,
-            stream_lookahead=run_l,
-            plans=len(plans),
-            targets=n_ref,
-            triggered=triggered,
-            same_source=same,
-            extra=extra,
-            share_triggered=triggered / n_ref if n_ref else None,
-            share_same_source=same / n_ref if n_ref else None,
-            rms=rms,
-            rms_relative=rms / scale if scale > 0 else float("nan"),
-            missed=missed,
-            moved=moved,
-        ))
+        rows.append(
+            Row(
+                lookahead=lk,
+                lookahead_ms=None if lk is None else 1000.0 * lk / take.fps,
+                stream_lookahead=run_l,
+                plans=len(plans),
+                targets=n_ref,
+                triggered=triggered,
+                same_source=same,
+                extra=extra,
+                share_triggered=triggered / n_ref if n_ref else None,
+                share_same_source=same / n_ref if n_ref else None,
+                rms=rms,
+                rms_relative=rms / scale if scale > 0 else float("nan"),
+                missed=missed,
+                moved=moved,
+            )
+        )
     none_relative = none_rms / scale if scale > 0 else float("nan")
     return Quality(rows, n_ref, eps, scale, none_relative, take.fps, take.frames, take.points), reference
 
@@ -181,30 +189,46 @@ def _share(count: int, total: int) -> str:
 def format_table(q: Quality, title: str = "") -> str:
     """A markdown table, one row per lookahead, ready to paste into a README."""
     head = (
-        "lookahead (frames)", "lookahead (ms)", "stream plans", "targets triggered",
-        f"same source (<= {q.eps_frames:g} frames)", "RMS diff / RMS motion of X_f",
+        "lookahead (frames)",
+        "lookahead (ms)",
+        "stream plans",
+        "targets triggered",
+        f"same source (<= {q.eps_frames:g} frames)",
+        "RMS diff / RMS motion of X_f",
     )
     body = []
     for r in q.rows:
-        body.append((
-            "inf" if r.lookahead is None else str(r.lookahead),
-            "inf" if r.lookahead_ms is None else f"{r.lookahead_ms:.0f}",
-            f"{r.plans}" + (f" ({r.extra} extra)" if r.extra else ""),
-            _share(r.triggered, r.targets),
-            _share(r.same_source, r.targets),
-            f"{r.rms_relative:.4f}",
-        ))
+        body.append(
+            (
+                "inf" if r.lookahead is None else str(r.lookahead),
+                "inf" if r.lookahead_ms is None else f"{r.lookahead_ms:.0f}",
+                f"{r.plans}" + (f" ({r.extra} extra)" if r.extra else ""),
+                _share(r.triggered, r.targets),
+                _share(r.same_source, r.targets),
+                f"{r.rms_relative:.4f}",
+            )
+        )
     widths = [max(len(line[i]) for line in [head, *body]) for i in range(len(head))]
-    lines = ["| " + " | ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in
-                               enumerate(zip(line, widths, strict=True))) + " |" for line in [head, *body]]
-    lines.insert(1, "|" + "|".join(("-" * (w + 2)) if i == 0 else ("-" * (w + 1) + ":")
-                                   for i, w in enumerate(widths)) + "|")
+    lines = [
+        "| "
+        + " | ".join(
+            c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(line, widths, strict=True))
+        )
+        + " |"
+        for line in [head, *body]
+    ]
+    lines.insert(
+        1,
+        "|"
+        + "|".join(("-" * (w + 2)) if i == 0 else ("-" * (w + 1) + ":") for i, w in enumerate(widths))
+        + "|",
+    )
     notes = (
-        f"Reference: offline, infinite horizon, {q.reference_targets} targets; inf runs the stream with L = T. "
-        f"Triggered: the stream plans the reference trigger's start (within {START_TOL:g} frames); same source: "
-        f"and its source frame t_a lies within eps = {q.eps_frames:g} frames; RMS motion: the filtered input X_f "
-        f"(stabilised) about its time mean, {q.motion_rms:.4g} over {q.frames} frames x {q.points} points "
-        f"at {q.fps:g} fps. No anticipation at all would score {q.none_relative:.4f}."
+        f"Reference: offline, infinite horizon, {q.reference_targets} targets; inf runs the stream with "
+        f"L = T. Triggered: the stream plans the reference trigger's start (within {START_TOL:g} frames); "
+        f"same source: and its source frame t_a lies within eps = {q.eps_frames:g} frames; RMS motion: the "
+        f"filtered input X_f (stabilised) about its time mean, {q.motion_rms:.4g} over {q.frames} frames x "
+        f"{q.points} points at {q.fps:g} fps. No anticipation at all would score {q.none_relative:.4f}."
     )
     return (f"{title}\n\n" if title else "") + "\n".join(lines) + "\n\n" + notes
 
@@ -232,7 +256,9 @@ def plot_quality(q: Quality, path: str | Path, title: str = "") -> Path:
     ax = fig.add_subplot(1, 1, 1)
     fin = xs != x_inf  # finite lookaheads are joined; the infinite one stands apart
     ax.plot(xs[fin], values("share_triggered")[fin], "o-", color="tab:blue", label="targets triggered")
-    ax.plot(xs[fin], values("share_same_source")[fin], "s--", color="tab:green", label="same source (within eps)")
+    ax.plot(
+        xs[fin], values("share_same_source")[fin], "s--", color="tab:green", label="same source (within eps)"
+    )
     ax.plot(xs[~fin], values("share_triggered")[~fin], "o", color="tab:blue")
     ax.plot(xs[~fin], values("share_same_source")[~fin], "s", color="tab:green")
     ax.set_ylim(-0.02, 1.05)
@@ -276,18 +302,38 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(
         description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    p.add_argument("take", nargs="?", default=None, metavar="TAKE",
-                   help="the take to push through (.npz, .csv, .c3d; default: the bundled sample)")
-    p.add_argument("--model", default=None, metavar="MODEL",
-                   help="a saved model (default: learn one from TAKE)")
-    p.add_argument("--stabilize", default=None, metavar="REFS",
-                   help="reference points when learning from TAKE, comma-separated "
-                        f"(default: none; for the bundled sample {SAMPLE_REFS})")
+    p.add_argument(
+        "take",
+        nargs="?",
+        default=None,
+        metavar="TAKE",
+        help="the take to push through (.npz, .csv, .c3d; default: the bundled sample)",
+    )
+    p.add_argument(
+        "--model", default=None, metavar="MODEL", help="a saved model (default: learn one from TAKE)"
+    )
+    p.add_argument(
+        "--stabilize",
+        default=None,
+        metavar="REFS",
+        help="reference points when learning from TAKE, comma-separated "
+        f"(default: none; for the bundled sample {SAMPLE_REFS})",
+    )
     p.add_argument("--fps", type=float, default=None, help="frame rate; overrides the file's own")
-    p.add_argument("--lookaheads", type=parse_lookaheads, default=parse_lookaheads(DEFAULT_LOOKAHEADS),
-                   metavar="L,...", help=f"lookaheads in frames, 'inf' for infinite (default: {DEFAULT_LOOKAHEADS})")
-    p.add_argument("--live", type=int, default=0, metavar="N",
-                   help="live additions to the bank, per component and sign (default: %(default)s, off)")
+    p.add_argument(
+        "--lookaheads",
+        type=parse_lookaheads,
+        default=parse_lookaheads(DEFAULT_LOOKAHEADS),
+        metavar="L,...",
+        help=f"lookaheads in frames, 'inf' for infinite (default: {DEFAULT_LOOKAHEADS})",
+    )
+    p.add_argument(
+        "--live",
+        type=int,
+        default=0,
+        metavar="N",
+        help="live additions to the bank, per component and sign (default: %(default)s, off)",
+    )
     p.add_argument("--plot", default=None, metavar="OUT.png", help="also plot the figures")
     p.add_argument("--json", default=None, metavar="OUT.json", help="also save the figures as JSON")
     args = p.parse_args(argv)
@@ -304,18 +350,24 @@ def main(argv: list[str] | None = None) -> int:
         if args.model is not None:
             model = Model.load(args.model)
         else:
-            model = learn(take, stabilize=tuple(r.strip() for r in refs.split(",") if r.strip()) if refs else ())
+            model = learn(
+                take, stabilize=tuple(r.strip() for r in refs.split(",") if r.strip()) if refs else ()
+            )
         q, _ = measure(take, model, args.lookaheads, args.live)
     except (TakeError, ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    source = f"model {args.model}" if args.model else f"model learned from the take (stabilise: {refs or 'none'})"
+    source = (
+        f"model {args.model}" if args.model else f"model learned from the take (stabilise: {refs or 'none'})"
+    )
     live = f", live {args.live}" if args.live else ""
     print(format_table(q, f"Quality against latency: {path.name}, {source}{live}"))
     if args.plot:
         plot_quality(q, args.plot, f"quality against latency: {path.name}{live}")
     if args.json:
-        save_json(args.json, q, {"take": str(path), "model": args.model, "stabilize": refs, "live": args.live})
+        save_json(
+            args.json, q, {"take": str(path), "model": args.model, "stabilize": refs, "live": args.live}
+        )
     return 0
 
 
