@@ -12,6 +12,7 @@ import os
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from importlib import resources
 from pathlib import Path
 
@@ -45,7 +46,7 @@ def add_settings_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--stabilize", metavar="REFS", default=None,
                    help="reference points for rigid stabilisation, names or indices, comma-separated "
                         f"(default: none; for the bundled sample {SAMPLE_REFS})")
-    g.add_argument("--neutral", default="0", help="neutral pose: a frame, a range A:B (mean), or 'median' "
+    g.add_argument("--neutral", type=_neutral, default=0, help="neutral pose: a frame, a range A:B (mean), or 'median' "
                                                   "(default: %(default)s)")
     g.add_argument("--filter", choices=["mrf", "gaussian", "none"], default=fl.kind,
                    help="multiresolution (Bruderlin-Williams), gaussian or none (default: %(default)s)")
@@ -71,28 +72,49 @@ def add_settings_arguments(p: argparse.ArgumentParser) -> None:
                    help="an expression lasts at least this many frames (default: %(default)s)")
     g.add_argument("--trigger-ratio", type=float, default=th.trigger_ratio,
                    help="automatic targets peak at least this * A_c (default: %(default)s)")
-    c = p.add_argument_group("choosing and blending (SPEC steps 9-12)")
-    c.add_argument("--select", choices=["vote", "max"], default=d.select,
-                   help="Eq. 3 (vote) or Eq. 2 (max) across components (default: %(default)s)")
-    c.add_argument("--vote-weight", choices=["difference", "literal"], default=d.vote_weight,
+    g.add_argument("--max-gap", type=float, default=d.max_gap_s, metavar="SECONDS",
+                   help="longest gap of missing samples filled by interpolation (default: %(default)s)")
+    c = p.add_argument_group("choosing and blending (SPEC steps 9-12; with --model they replace the model's)")
+    c.add_argument("--select", choices=["vote", "max"], default=None,
+                   help=f"Eq. 3 (vote) or Eq. 2 (max) across components (default: {d.select})")
+    c.add_argument("--vote-weight", choices=["difference", "literal"], default=None,
                    help="Eq. 3 weight |G(t_i) - G(t_j)| or the paper's printed ||G(t_i)| - |G(t_j)|| "
-                        "(default: %(default)s)")
-    c.add_argument("--w1", type=float, default=d.w1, help="Eq. 1 amplitude weight (default: %(default)s)")
-    c.add_argument("--w2", type=float, default=d.w2, help="Eq. 1 duration weight (default: %(default)s)")
-    c.add_argument("--eps", type=float, default=d.eps_s, metavar="SECONDS",
-                   help="Eq. 3 window: candidates closer than this vote together (default: %(default)s)")
-    c.add_argument("--ratio", type=float, default=d.ratio,
+                        f"(default: {d.vote_weight})")
+    c.add_argument("--w1", type=float, default=None, help=f"Eq. 1 amplitude weight (default: {d.w1:g})")
+    c.add_argument("--w2", type=float, default=None, help=f"Eq. 1 duration weight (default: {d.w2:g})")
+    c.add_argument("--eps", type=float, default=None, metavar="SECONDS",
+                   help=f"Eq. 3 window: candidates closer than this vote together (default: {d.eps_s:g})")
+    c.add_argument("--ratio", type=float, default=None,
                    help="anticipation's share of the expression's time and amplitude (default: 1/3)")
-    c.add_argument("--max-gain", type=float, default=d.max_gain,
-                   help="upper bound on the blend gain alpha (default: %(default)s)")
+    c.add_argument("--max-gain", type=float, default=None,
+                   help=f"upper bound on the blend gain alpha (default: {d.max_gain:g})")
+
+
+CHOOSING = {"select": "select", "vote_weight": "vote_weight", "w1": "w1", "w2": "w2", "eps": "eps_s",
+            "ratio": "ratio", "max_gain": "max_gain"}
+
+
+def choosing_overrides(args: argparse.Namespace) -> dict:
+    """The choosing and blending options given on the command line, as Settings fields."""
+    return {field: getattr(args, name) for name, field in CHOOSING.items() if getattr(args, name) is not None}
+
+
+def _neutral(text: str):
+    try:
+        return parse_neutral(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a frame, a range A:B or 'median', got {text!r}") from None
 
 
 def settings_from(args: argparse.Namespace, default_refs: str | None = None) -> Settings:
     refs = args.stabilize if args.stabilize is not None else default_refs
     stabilize = tuple(r.strip() for r in refs.split(",") if r.strip()) if refs else ()
+    d = Settings()
+    chosen = choosing_overrides(args)
     return Settings(
         stabilize=stabilize,
-        neutral=parse_neutral(args.neutral),
+        neutral=args.neutral,
+        max_gap_s=args.max_gap,
         filter=FilterSpec(kind=args.filter, gains=tuple(args.gains), sigma=args.sigma),
         static_ratio=args.static_ratio,
         theta=args.theta,
@@ -106,13 +128,13 @@ def settings_from(args: argparse.Namespace, default_refs: str | None = None) -> 
             min_frames=args.min_frames,
             trigger_ratio=args.trigger_ratio,
         ),
-        select=args.select,
-        vote_weight=args.vote_weight,
-        w1=args.w1,
-        w2=args.w2,
-        eps_s=args.eps,
-        ratio=args.ratio,
-        max_gain=args.max_gain,
+        select=chosen.get("select", d.select),
+        vote_weight=chosen.get("vote_weight", d.vote_weight),
+        w1=chosen.get("w1", d.w1),
+        w2=chosen.get("w2", d.w2),
+        eps_s=chosen.get("eps_s", d.eps_s),
+        ratio=chosen.get("ratio", d.ratio),
+        max_gain=chosen.get("max_gain", d.max_gain),
     )
 
 
@@ -127,24 +149,30 @@ def parser() -> argparse.ArgumentParser:
                "the output format follows the output file's suffix.",
     )
     p.add_argument("input", nargs="?", metavar="INPUT", help="take to read (default: the bundled sample)")
-    p.add_argument("-o", "--output", metavar="OUTPUT", help="output take (.npz, .csv or .c3d)")
-    p.add_argument("--report", metavar="REPORT.json", help="write the JSON report (SPEC step 13)")
-    p.add_argument("--plots", metavar="DIR", help="write PNG plots into DIR")
+    p.add_argument("-o", "--output", metavar="OUTPUT",
+                   help=f"output take (.npz, .csv or .c3d) (default: none; for the sample {DEFAULT_OUT}/"
+                        "sample_anticipated.npz)")
+    p.add_argument("--report", metavar="REPORT.json",
+                   help="write the JSON report (SPEC step 13) "
+                        f"(default: none; for the sample {DEFAULT_OUT}/report.json)")
+    p.add_argument("--plots", metavar="DIR",
+                   help=f"write PNG plots into DIR (default: none; for the sample {DEFAULT_OUT}/plots)")
     p.add_argument("--frame", type=float, action="append", metavar="F",
                    help="anticipate the expression at frame F (repeatable; default: every automatic trigger)")
     p.add_argument("--fps", type=float, default=None,
-                   help="frame rate; overrides the file's own (e.g. OpenFace's fake 1 ms timestamps) (default: from the file)")
+                   help="frame rate; overrides the file's own (e.g. OpenFace's fake 1 ms timestamps) "
+                        "(default: from the file)")
     p.add_argument("--model", metavar="MODEL", help="a model saved by 'python -m stream calibrate' or "
                    "--save-model: its bank is the candidate pool and the learning options are ignored "
                    "(default: learn from INPUT itself)")
-    p.add_argument("--save-model", metavar="MODEL", help="save the model learned from INPUT (.npz)")
+    p.add_argument("--save-model", metavar="MODEL.npz", help="save the model learned from INPUT (default: none)")
     p.add_argument("--horizon", type=int, default=None, metavar="L",
                    help="decide as the live processor with lookahead L frames does (SPEC 17): the exact frames "
                         "'python -m stream run --lookahead L' emits (default: infinite, the whole take known)")
     p.add_argument("--live", type=int, default=0, metavar="N",
                    help="live additions to the bank: keep up to N confirmed expressions of the take per "
                         "component and sign (default: %(default)s, off)")
-    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    p.add_argument("--quiet", action="store_true", help="print nothing but errors (default: off)")
     add_settings_arguments(p)
     return p
 
@@ -180,40 +208,57 @@ def main(argv: list[str] | None = None) -> int:
         output = output or str(DEFAULT_OUT / "sample_anticipated.npz")
         report_path = report_path or str(DEFAULT_OUT / "report.json")
         plots = plots or str(DEFAULT_OUT / "plots")
+    written: list[Path] = []
     try:
         settings = settings_from(args, SAMPLE_REFS if demo else None)
-        if output is not None:
-            suffix = Path(output).suffix.lower()
-            if suffix not in (".npz", ".csv", ".c3d"):
-                raise TakeError(output, f"unknown output format {suffix or '(no suffix)'!r}: use .npz, .csv or .c3d")
+        for target, suffixes in ((output, (".npz", ".csv", ".c3d")), (args.save_model, (".npz",))):
+            if target is not None and Path(target).suffix.lower() not in suffixes:
+                suffix = Path(target).suffix.lower() or "(no suffix)"
+                raise TakeError(target, f"unknown output format {suffix!r}: use {', '.join(suffixes)}")
         t0 = time.perf_counter()
         say(f"reading {path}")
         take = read_take(path, fps=args.fps)
+        if take.fps > 240 and args.fps is None:
+            say(f"warning: {path}: {take.fps:g} fps from the file's timestamps; pass --fps if that is wrong "
+                "(every threshold in seconds depends on it)")
         say(f"analysing {take.frames} frames x {take.points} points at {take.fps:g} fps")
         model = None
         if args.model is not None:
             from offline.model import Model
 
             model = Model.load(args.model)
+            chosen = choosing_overrides(args)
+            if chosen:
+                model = replace(model, settings=replace(model.settings, **chosen))
         result = anticipate(take, model, frames=args.frame, settings=None if model else settings,
                             horizon=args.horizon, live=args.live)
-        if args.save_model is not None:
-            result.model.save(args.save_model)
-            say(f"wrote {args.save_model}")
         say(f"analysed in {time.perf_counter() - t0:.2f} s")
+        # Every output is written to a temporary file and renamed; if one fails, the others of this run go too.
         if output is not None:
             Path(output).parent.mkdir(parents=True, exist_ok=True)
             write_take(output, result.positions, take.fps, take.names, take.units)
+            written.append(Path(output))
             say(f"wrote {output}")
+        if args.save_model is not None:
+            result.model.save(args.save_model)
+            written.append(Path(args.save_model))
+            say(f"wrote {args.save_model}")
         if report_path is not None:
             write_json(report_path, result.report)
+            written.append(Path(report_path))
             say(f"wrote {report_path}")
         if plots is not None:
             from offline.plots import write_plots
 
             files = write_plots(result, take, plots)
+            written += files
             say(f"wrote {len(files)} files (PNG plots and a README.txt) into {plots}")
-    except (TakeError, ValueError) as exc:
+    except (TakeError, ValueError, OSError) as exc:
+        for f in written:
+            f.unlink(missing_ok=True)
+        if isinstance(exc, OSError) and not isinstance(exc, TakeError):
+            where = exc.filename if exc.filename else "output"
+            exc = TakeError(str(where), exc.strerror or str(exc))
         print(f"python -m offline: error: {exc}", file=sys.stderr)
         return 2
     if not args.quiet:

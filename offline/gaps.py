@@ -42,9 +42,9 @@ class GapResult:
     max_gap: int
 
 
-def max_gap_frames(fps: float) -> int:
+def max_gap_frames(fps: float, max_gap_s: float = MAX_GAP_S) -> int:
     """``round(0.25 s * fps)`` with Python's round-half-to-even (30 fps -> 8, 10 fps -> 2, 60 fps -> 15)."""
-    return round(MAX_GAP_S * fps)
+    return round(max_gap_s * fps)
 
 
 def missing_samples(positions: np.ndarray) -> np.ndarray:
@@ -68,6 +68,7 @@ def fill_gaps(
     fps: float,
     names: list[str] | None = None,
     source: str | None = None,
+    max_gap_s: float = MAX_GAP_S,
 ) -> GapResult:
     """Apply the missing-sample rule of SPEC "Data" to a take's positions.
 
@@ -103,7 +104,7 @@ def fill_gaps(
         raise TakeError(source, f"{len(names)} point names for {points} points")
 
     out = np.array(positions, dtype=np.float64)  # always a copy
-    max_gap = max_gap_frames(fps)
+    max_gap = max_gap_frames(fps, max_gap_s)
     missing = missing_samples(out)
     count = missing.sum(axis=0)
     analysed = 2 * count <= frames  # "missing in more than half of the frames" is left out

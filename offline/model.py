@@ -44,6 +44,7 @@ class Settings:
     eps_s: float = 0.1
     ratio: float = 1.0 / 3.0
     max_gain: float = 2.0
+    max_gap_s: float = 0.25
 
     def __post_init__(self) -> None:
         checks = [
@@ -65,6 +66,12 @@ class Settings:
             (self.knn >= 1, f"knn must be at least 1, got {self.knn}"),
             (self.thresholds.neutral_band >= 0, "neutral_band must be at least 0"),
             (self.thresholds.max_expression_s > 0, "max_expression must be positive"),
+            (self.thresholds.amp_ratio >= 0, f"amp_ratio must be at least 0, got {self.thresholds.amp_ratio}"),
+            (self.thresholds.trigger_ratio >= 0,
+             f"trigger_ratio must be at least 0, got {self.thresholds.trigger_ratio}"),
+            (self.thresholds.min_frames >= 0, f"min_frames must be at least 0, got {self.thresholds.min_frames}"),
+            (self.w1 >= 0 and self.w2 >= 0, f"w1 and w2 must be at least 0, got {self.w1}, {self.w2}"),
+            (self.max_gap_s >= 0, f"max_gap must be at least 0 s, got {self.max_gap_s}"),
         ]
         for ok, message in checks:
             if not ok:
@@ -230,11 +237,21 @@ class Model:
             raise TakeError(source, f"not a model file ({exc})") from None
         if "meta" not in arrays:
             raise TakeError(source, "not a model file (no metadata)")
-        meta = json.loads(str(arrays["meta"]))
-        if meta.get("format") != FORMAT:
+        try:
+            meta = json.loads(str(arrays["meta"]))
+        except json.JSONDecodeError as exc:
+            raise TakeError(source, f"not a model file (its metadata is not JSON: {exc})") from None
+        if not isinstance(meta, dict) or meta.get("format") != FORMAT:
             raise TakeError(source, f"not a model file (format {meta.get('format')!r})")
         if meta.get("version") != VERSION:
             raise TakeError(source, f"model format version {meta.get('version')}, this program reads {VERSION}")
+        try:
+            return cls._from_arrays(arrays, meta)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise TakeError(source, f"damaged model file ({type(exc).__name__}: {exc})") from None
+
+    @classmethod
+    def _from_arrays(cls, arrays: dict, meta: dict) -> Model:
         bank = Bank(**{k: arrays[f"bank_{k}"] for k in
                        ("component", "sign", "start", "end", "peak", "value", "duration", "displacement")})
         reference = arrays["reference"] if arrays["reference"].size else None

@@ -17,7 +17,6 @@ from offline.components import find_components, neighbours
 from offline.errors import TakeError
 from offline.filtering import apply_filter
 from offline.gaps import fill_gaps
-from offline.horizon import Knowledge, expression_at, knowledge, known_by, trigger_frame, typical_durations
 from offline.graph import (
     Expression,
     Segment,
@@ -26,9 +25,17 @@ from offline.graph import (
     interpolant,
     pose_graph_values,
 )
+from offline.horizon import Knowledge, expression_at, knowledge, known_by, trigger_frame, typical_durations
 from offline.model import Bank, Model, Settings
 from offline.pca import moving_points, neutral_pose, principal_directions
-from offline.search import Candidate, Choice, Trigger, automatic_triggers, choose, explicit_trigger, trigger_order
+from offline.search import (
+    Candidate,
+    Choice,
+    Trigger,
+    choose,
+    explicit_trigger,
+    trigger_order,
+)
 from offline.stabilize import RigidMotion, check_references, kabsch, stabilise, unstabilise
 from offline.take import Take
 
@@ -62,6 +69,7 @@ class Analysis:
     expressions: list[list[Expression]]
     analysed: np.ndarray
     filled: list[tuple[int, int, int]] = field(default_factory=list)
+    source: str | None = None
 
     def all_expressions(self) -> list[Expression]:
         return [x for per in self.expressions for x in per]
@@ -101,7 +109,7 @@ class Result:
     model: Model
     analysis: Analysis
     plans: list[Plan]
-    before: "_Before"
+    before: _Before
 
 
 def _settings(settings: Settings | None, overrides: dict) -> Settings:
@@ -109,12 +117,12 @@ def _settings(settings: Settings | None, overrides: dict) -> Settings:
     return replace(settings, **overrides) if overrides else settings
 
 
-def _fill(take: Take) -> tuple[np.ndarray, np.ndarray, list[tuple[int, int, int]]]:
+def _fill(take: Take, max_gap_s: float = 0.25) -> tuple[np.ndarray, np.ndarray, list[tuple[int, int, int]]]:
     """Positions with gaps filled and left-out points zeroed; the analysed mask; the filled gaps."""
     x = take.positions
     if np.isfinite(x).all():
         return x, np.ones(take.points, dtype=bool), []
-    gaps = fill_gaps(x, take.fps, take.names, take.source)
+    gaps = fill_gaps(x, take.fps, take.names, take.source, max_gap_s)
     work = gaps.positions
     work[:, ~gaps.analysed] = 0.0
     return work, gaps.analysed, list(gaps.filled)
@@ -151,14 +159,17 @@ def _graph_parts(
 
 
 def _learn(take: Take, settings: Settings) -> tuple[Model, Analysis]:
-    x, analysed, filled = _fill(take)
+    x, analysed, filled = _fill(take, settings.max_gap_s)
     reference = None
     ref_index = np.empty(0, dtype=np.int64)
     motion = None
     if settings.stabilize:
         ref_index = _reference_indices(take, settings.stabilize, analysed)
         reference = neutral_pose(x[:, ref_index], settings.neutral)
-        check_references(reference, ", ".join(take.point_name(int(n)) for n in ref_index))
+        try:
+            check_references(reference, ", ".join(take.point_name(int(n)) for n in ref_index))
+        except ValueError as exc:
+            raise TakeError(take.source, str(exc)) from None
         x, motion = _stabilise(x, ref_index, reference)
     x_f = apply_filter(x, settings.filter)
     del x
@@ -190,7 +201,7 @@ def _learn(take: Take, settings: Settings) -> tuple[Model, Analysis]:
     graphs = animation_graphs(x_f, x0, comps.axis, comps.label, comps.count)
     model.amplitude = np.abs(graphs).max(axis=0) if graphs.size else np.zeros(comps.count)
     graphs, splines, segs, exprs = _graph_parts(x_f, model, take.fps, graphs)
-    analysis = Analysis(x_f, motion, graphs, splines, segs, exprs, analysed, filled)
+    analysis = Analysis(x_f, motion, graphs, splines, segs, exprs, analysed, filled, take.source)
     model.bank = bank_of(analysis, x0)
     return model, analysis
 
@@ -244,7 +255,12 @@ def check_fits(take: Take, model: Model) -> None:
 def analyse(take: Take, model: Model) -> Analysis:
     """Steps 1-7 on a take with a model's neutral, axes, components, filter and thresholds."""
     check_fits(take, model)
-    x, analysed, filled = _fill(take)
+    x, analysed, filled = _fill(take, model.settings.max_gap_s)
+    used = np.flatnonzero(~analysed & (model.label >= 0))
+    if used.size:
+        n = int(used[0])
+        raise TakeError(take.source, f"point {take.point_name(n)} is missing in most frames, but the model's "
+                                     f"component {int(model.label[n])} needs it")
     motion = None
     if model.reference is not None:
         missing = [take.point_name(int(n)) for n in model.reference_index if not analysed[n]]
@@ -254,7 +270,7 @@ def analyse(take: Take, model: Model) -> Analysis:
     x_f = apply_filter(x, model.settings.filter)
     del x
     graphs, splines, segs, exprs = _graph_parts(x_f, model, take.fps)
-    return Analysis(x_f, motion, graphs, splines, segs, exprs, analysed, filled)
+    return Analysis(x_f, motion, graphs, splines, segs, exprs, analysed, filled, take.source)
 
 
 def pool_of(bank: Bank, offset: int = 0) -> list[Candidate]:
@@ -365,7 +381,7 @@ def plan_targets(
         triggers = []
         for f in frames:
             if not 0 <= f <= total - 1:
-                raise ValueError(f"frame {f} is outside the take's frames 0..{total - 1}")
+                raise TakeError(analysis.source, f"frame {f} is outside the take's frames 0..{total - 1}")
             at = np.array([float(sp(f)) for sp in analysis.splines])
             hit = explicit_trigger(f, analysis.expressions, at, model.amplitude)
             if hit is None:

@@ -159,10 +159,11 @@ class Driver:
                 s.current_input = index
         self._hand_on(self.proc.push(positions))
 
-    def close(self) -> None:
-        self._hand_on(self.proc.close())
+    def close(self, pace_s: float = 0.0) -> None:
+        """Flush the last frames; ``pace_s`` between them keeps a live receiver's socket from overflowing."""
+        self._hand_on(self.proc.close(), pace_s)
 
-    def _hand_on(self, frames: np.ndarray) -> None:
+    def _hand_on(self, frames: np.ndarray, pace_s: float = 0.0) -> None:
         events = {}
         for e in self.proc.events:
             events.setdefault(e.frame, []).append(e)
@@ -175,6 +176,8 @@ class Driver:
         for i, y in enumerate(frames):
             index, time_s = self.pending.popleft()
             out = Emitted(index, time_s, y, self.proc.components[i], events.get(first + i, []))
+            if pace_s and i:
+                time.sleep(pace_s)
             for s in self.sinks:
                 s.send(out)
             self.emitted += 1
@@ -261,7 +264,8 @@ def serve(
                                   f"{driver.received} frames); counted in {'/anticipation/stats'}\n")
         for frame in assembler.finish():
             driver.push(frame.index, frame.time_s, frame.positions)
-        driver.close()
+        # The last L frames leave at the frame rate, as they would have had the take gone on.
+        driver.close(pace_s=1.0 / model.fps)
         for s in sinks:
             s.stats(driver.received, driver.emitted, assembler.dropped)
     finally:

@@ -4,9 +4,11 @@ Wire format (every datagram is one OSC bundle, timetag "immediately"):
 
 | address | arguments |
 |---|---|
-| ``/face/frame`` (in), ``/anticipation/frame`` (out) | ``int32 index, float64 time_s, int32 chunk, int32 chunks, int32 first_point, blob`` |
+| ``/face/frame`` (in), ``/anticipation/frame`` (out) | ``int32 index, float64 time_s, int32 chunk, int32 chunks,``
+  ``int32 first_point, blob`` |
 | ``/anticipation/components`` | ``int32 index, float32 G_c ...`` (one value per component) |
-| ``/anticipation/plan`` | ``int32 trigger_start_frame, int32 window_end_frame, float32 source_frame, int32 winner, float32 alpha`` |
+| ``/anticipation/plan`` | ``int32 trigger_start_frame, int32 window_end_frame, float32 source_frame,``
+  ``int32 winner, float32 alpha`` (the window's first frame and one past its last) |
 | ``/anticipation/stats`` | ``int32 received, int32 emitted, then (string reason, int32 count) pairs`` |
 | ``/face/end`` (in) | none: the take is over, flush and stop |
 

@@ -268,7 +268,8 @@ class SerialSink:
         ``A_c`` (``model.amplitude``), non-negative.
     write_timeout : float
         pyserial's write timeout; 0 is non-blocking. pyserial's ``loop://`` refuses any write whose transmit time at
-        its baud rate exceeds the timeout, so on ``loop://`` use a small positive one (e.g. 0.01).
+        its baud rate (10 bits a byte, 9600 baud by default) exceeds the timeout, so on ``loop://`` use a positive
+        one that covers a packet (e.g. 0.01 s at 115200 baud).
     reopen_interval : float
         Seconds between reopen attempts once the port is gone.
     clock : callable
@@ -314,8 +315,8 @@ class SerialSink:
         return self.send_bytes(encode_packet(index, quantise(values, self.amplitude)))
 
     def send_bytes(self, data: bytes) -> bool:
-        """Write one encoded packet with a single write, or drop it and count why. Never blocks."""
-        if self._gone_since is not None and not self._try_reopen():
+        """Write one encoded packet with one write, or drop it and count why; waits at most ``write_timeout``."""
+        if self._gone_since is not None and not self._try_reopen(self._gone_since):
             self.counters["dropped_gone"] += 1
             return False
         if self._torn:
@@ -372,9 +373,9 @@ class SerialSink:
         self.close()
         self._gone_since = self.clock()
 
-    def _try_reopen(self) -> bool:
+    def _try_reopen(self, gone_since: float) -> bool:
         now = self.clock()
-        if now - self._gone_since < self.reopen_interval:  # type: ignore[operator]
+        if now - gone_since < self.reopen_interval:
             return False
         self.counters["reopen_attempts"] += 1
         self._gone_since = now
@@ -391,6 +392,8 @@ def format_packet(p: Packet, amplitude: np.ndarray | None = None) -> str:
     line = f"frame {p.index}: {p.values.size} values: " + " ".join(str(int(v)) for v in p.values)
     if amplitude is not None and amplitude.size == p.values.size:
         line += " | " + " ".join(f"{g:.6g}" for g in dequantise(p.values, amplitude))
+    elif amplitude is not None:
+        line += f" | (the model has {amplitude.size} components)"
     return line
 
 
@@ -448,8 +451,9 @@ def _poll(timeout: float | None) -> float:
 
 def main_dump(argv: list[str]) -> int:
     """``python -m stream serial-dump URL [--count N] [--timeout S] [--model MODEL]``; returns the exit code."""
-    p = argparse.ArgumentParser(prog="python -m stream serial-dump",
-                                description="Print the packets the serial sink sends, one line per frame.")
+    p = argparse.ArgumentParser(
+        prog="python -m stream serial-dump", description="Print the packets the serial sink sends, one line per frame."
+    )
     p.add_argument("url", metavar="URL", help="a device path, a pseudo-terminal, or any pyserial URL")
     p.add_argument("--count", type=int, default=None, metavar="N", help="stop after N packets")
     p.add_argument("--timeout", type=float, default=None, metavar="S", help="stop after S seconds without data")

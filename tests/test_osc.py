@@ -137,8 +137,11 @@ def run_lockstep(model, model_path, take, lookahead, max_points=600):
         for j, frame in enumerate(take.positions):
             for bundle in liblo_frame_bundles(j, frame, max_points):
                 lo.send(target, bundle)
-            if j >= lookahead:
-                assert peer.wait(lambda j=j: j - lookahead in peer.complete()), f"output {j - lookahead} missing"
+            if j >= lookahead and not peer.wait(lambda j=j: j - lookahead in peer.complete()):
+                proc.kill()
+                raise AssertionError(f"output {j - lookahead} missing; have {sorted(peer.complete())[-5:]}, "
+                                     f"chunks {sorted(peer.chunks.get(j - lookahead, {}))}; processor said: "
+                                     + proc.stderr.read()[-2000:])
             if j % 10 == 0:
                 peer.server.recv(5)  # give an early frame the chance to show up
             # Output k leaves when input k + L arrives, never earlier.
@@ -156,7 +159,7 @@ def run_lockstep(model, model_path, take, lookahead, max_points=600):
     scale = np.abs(expected.positions).max()
     np.testing.assert_allclose(got, expected.positions, rtol=0, atol=4 * np.finfo(np.float32).eps * scale)
     assert len(peer.plans) == len(expected.plans)
-    for (start, end, source, winner, alpha), plan in zip(peer.plans, expected.plans, strict=True):
+    for (start, _end, source, winner, _alpha), plan in zip(peer.plans, expected.plans, strict=True):
         assert winner == plan.choice.winner and start == int(np.ceil(plan.window.start))
         assert source == pytest.approx(plan.source.peak, rel=1e-6)
     return peer

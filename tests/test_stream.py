@@ -153,7 +153,7 @@ def test_state_does_not_grow_with_the_stream():
     model = learn(take)
     proc = Processor(model, 30, live=2)
     sizes = []
-    for rep in range(6):
+    for _rep in range(6):
         for frame in take.positions:
             proc.push(frame)
         sizes.append((

@@ -1,0 +1,450 @@
+"""Serial out: exact packet bytes, the decoder, quantisation, and real transports (``loop://``, pseudo-terminals)."""
+
+from __future__ import annotations
+
+import os
+import select
+import subprocess
+import sys
+import time
+import tty
+from pathlib import Path
+
+import numpy as np
+import pytest
+import serial
+
+from offline import learn, read_take
+from offline.cli import SAMPLE_REFS, sample_path
+from offline.pipeline import analyse
+from stream.serial_link import (
+    MAX_FRAME,
+    PacketError,
+    PacketReader,
+    SerialSink,
+    crc16,
+    decode_packet,
+    dequantise,
+    dump,
+    encode_packet,
+    main_dump,
+    quantise,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+ENV = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))}
+
+# frame 1, q = [0, 256, -2]:  41 46 | 01 | 01 00 00 00 | 03 00 | 00 00 | 00 01 | FE FF | CRC 83 7D
+# COBS: each run of non-zero bytes gets a code byte = its length + 1, the zero after it is dropped:
+# [41 46 01 01] 0 [] 0 [] 0 [03] 0 [] 0 [] 0 [] 0 [01 FE FF 83 7D]  then the 0x00 delimiter
+HAND_PACKET = bytes.fromhex("05 41 46 01 01 01 01 02 03 01 01 01 06 01 FE FF 83 7D 00")
+
+
+def crc_ccitt_false(data: bytes) -> int:
+    """Bit by bit: poly 0x1021, init 0xFFFF, MSB first, no final xor (independent of binascii)."""
+    crc = 0xFFFF
+    for byte in data:
+        crc ^= byte << 8
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1021 if crc & 0x8000 else crc << 1) & 0xFFFF
+    return crc
+
+
+def raw_packet(index: int, q: list[int], magic: bytes = b"AF", version: int = 1, crc: int | None = None) -> bytes:
+    """An unframed packet built field by field, with the right CRC unless one is given."""
+    body = magic + bytes([version]) + index.to_bytes(4, "little") + len(q).to_bytes(2, "little")
+    body += b"".join(v.to_bytes(2, "little", signed=True) for v in q)
+    return body + (crc_ccitt_false(body) if crc is None else crc).to_bytes(2, "little")
+
+
+def cobs_frame(raw: bytes) -> bytes:
+    """COBS by the definition (no run here reaches 254 bytes), plus the delimiter."""
+    out = b""
+    for run in raw.split(b"\x00"):
+        assert len(run) < 254
+        out += bytes([len(run) + 1]) + run
+    return out + b"\x00"
+
+
+def wait_lines(fd: int, n: int, timeout: float, buf: bytearray) -> list[str]:
+    """Read ``fd`` (with select timeouts) until ``buf`` holds ``n`` complete lines; return and remove them."""
+    deadline = time.monotonic() + timeout
+    while (have := buf.count(b"\n")) < n:
+        left = deadline - time.monotonic()
+        if left <= 0 or not select.select([fd], [], [], left)[0]:
+            raise AssertionError(f"timed out waiting for {n} lines, have {have}: {bytes(buf[-300:])!r}")
+        chunk = os.read(fd, 65536)
+        if not chunk:
+            raise AssertionError(f"stream ended with {have} of {n} lines: {bytes(buf[-300:])!r}")
+        buf += chunk
+    lines = buf.split(b"\n")
+    del buf[: sum(len(x) + 1 for x in lines[:n])]
+    return [x.decode() for x in lines[:n]]
+
+
+def parse_dump_line(line: str) -> tuple[int, np.ndarray, np.ndarray | None]:
+    head, _, rest = line.partition(": ")
+    count_part, _, values = rest.partition(" values: ")
+    ints, _, floats = values.partition(" | ")
+    q = np.array([int(v) for v in ints.split()], dtype=np.int16)
+    assert q.size == int(count_part)
+    g = np.array([float(v) for v in floats.split()]) if floats else None
+    return int(head.removeprefix("frame ")), q, g
+
+
+@pytest.fixture
+def pty_pair():
+    master, slave = os.openpty()
+    tty.setraw(slave)  # 0x00, 0x0A, 0x0D, 0x11, 0x13 pass unchanged
+    open_fds = {master, slave}
+    yield master, slave, open_fds
+    for fd in open_fds:
+        try:
+            os.close(fd)
+        except OSError:
+            pass
+
+
+@pytest.fixture(scope="module")
+def sample():
+    """The bundled sample, its model, and its offline component values ``G_c`` : (T, C)."""
+    take = read_take(sample_path())
+    model = learn(take, stabilize=tuple(SAMPLE_REFS.split(",")))
+    return model, analyse(take, model).graphs
+
+
+# --- the packet ---------------------------------------------------------------------------------------------
+
+
+def test_crc_check_value():
+    assert crc16(b"123456789") == 0x29B1
+    assert crc_ccitt_false(b"123456789") == 0x29B1
+    data = np.random.default_rng(0).integers(0, 256, 300, dtype=np.uint8).tobytes()
+    assert crc16(data) == crc_ccitt_false(data)
+
+
+def test_encode_exact_bytes_by_hand():
+    q = np.array([0, 256, -2], dtype=np.int16)
+    raw = raw_packet(1, [0, 256, -2])
+    assert raw == bytes.fromhex("41 46 01 01 00 00 00 03 00 00 00 00 01 FE FF 83 7D")
+    assert cobs_frame(raw) == HAND_PACKET
+    assert encode_packet(1, q) == HAND_PACKET
+    assert HAND_PACKET.count(0) == 1
+    p = decode_packet(HAND_PACKET)
+    assert p.index == 1 and p.values.dtype == np.int16 and p.values.tolist() == [0, 256, -2]
+    assert decode_packet(HAND_PACKET[:-1]).values.tolist() == [0, 256, -2]
+
+
+def test_encode_decode_round_trip_and_limits():
+    rng = np.random.default_rng(1)
+    for c in (0, 1, 15, 200):  # 200 values: a run longer than 254 bytes in COBS
+        q = rng.integers(-32767, 32768, c).astype(np.int16)
+        index = int(rng.integers(0, 2**32))
+        frame = encode_packet(index, q)
+        assert frame.endswith(b"\x00") and frame.count(0) == 1
+        p = decode_packet(frame)
+        assert p.index == index and np.array_equal(p.values, q)
+    assert decode_packet(encode_packet(2**32 - 1, np.zeros(2, np.int16))).index == 2**32 - 1
+    with pytest.raises(ValueError, match="uint32"):
+        encode_packet(2**32, np.zeros(2, np.int16))
+    with pytest.raises(ValueError, match="int16"):
+        encode_packet(0, np.zeros(2, np.int32))
+
+
+@pytest.mark.parametrize(
+    "raw, message",
+    [
+        (raw_packet(5, [1, 2], magic=b"FA"), "bad magic"),
+        (raw_packet(5, [1, 2], version=2), "unsupported version"),
+        (raw_packet(5, [1, 2], crc=0x1234), "bad CRC"),
+        (raw_packet(5, [1, 2])[:-3] + raw_packet(5, [1, 2])[-2:], "bad length"),
+        (b"AF\x01", "too short"),
+    ],
+)
+def test_decode_rejects(raw, message):
+    with pytest.raises(PacketError, match=message):
+        decode_packet(cobs_frame(raw))
+    assert issubclass(PacketError, ValueError)
+
+
+def test_decode_rejects_bad_cobs():
+    with pytest.raises(PacketError, match="COBS"):
+        decode_packet(b"\x05\x41\x46")  # the code byte promises 4 bytes, 2 follow
+
+
+# --- the reader ---------------------------------------------------------------------------------------------
+
+
+def test_reader_counts_bad_packets_and_resynchronises():
+    good = [encode_packet(i, np.array([i, -i, 0], np.int16)) for i in range(4)]
+    wrong = crc_ccitt_false(raw_packet(1, [1, -1, 0])[:-2]) ^ 0x0400
+    bad_crc = cobs_frame(raw_packet(1, [1, -1, 0], crc=wrong))
+    bad_magic = cobs_frame(raw_packet(9, [3], magic=b"AG"))
+    stream = b"\x13\x0a garbage\x00" + good[0] + bad_crc + b"\x00\x00" + bad_magic + good[2] + good[3]
+    rng = np.random.default_rng(2)
+    for _ in range(20):  # any chunking gives the same packets
+        reader = PacketReader()
+        cuts = np.sort(rng.integers(0, len(stream), 6))
+        packets = [p for a, b in zip([0, *cuts], [*cuts, len(stream)], strict=True) for p in reader.feed(stream[a:b])]
+        assert [p.index for p in packets] == [0, 2, 3]
+        assert [p.values.tolist() for p in packets] == [[0, 0, 0], [2, -2, 0], [3, -3, 0]]
+        assert reader.packets == 3 and reader.bad == 3  # garbage, bad CRC, bad magic; empty frames are skipped
+        assert reader.received == len(stream)
+
+
+def test_reader_bounds_a_run_without_delimiter():
+    reader = PacketReader(max_frame=100)
+    assert reader.feed(b"\x01" * 250) == []
+    assert reader.bad == 1 and len(reader._buffer) == 0
+    assert reader.feed(b"\x01" * 50 + b"\x00" + encode_packet(7, np.array([1], np.int16)))[0].index == 7
+    assert reader.bad == 1
+    assert MAX_FRAME > len(encode_packet(0, np.zeros(65535, np.int16)))
+
+
+def test_reader_reads_a_file_and_dump_prints():
+    import io
+
+    frames = [encode_packet(i, np.array([1000 * i, -5], np.int16)) for i in (3, 4)]
+    reader = PacketReader(io.BytesIO(b"".join(frames)))
+    assert [p.index for p in reader.read()] == [3, 4]
+    assert reader.read() is None
+    out = io.StringIO()
+    assert dump(io.BytesIO(b"".join(frames)), out=out, amplitude=np.array([2.0, 1.0])) == 2
+    assert out.getvalue().splitlines() == [
+        "frame 3: 2 values: 3000 -5 | 0.183111 -0.000152593",
+        "frame 4: 2 values: 4000 -5 | 0.244148 -0.000152593",
+    ]
+
+
+# --- quantisation -------------------------------------------------------------------------------------------
+
+
+def test_quantise_edges():
+    a = np.array([2.0, 2.0, 2.0, 2.0, 0.0, 2.0, 2.0, 2.0, 2.0, 1.0])
+    g = np.array([2.0, -2.0, 5.0, -1e9, 0.7, np.nan, np.inf, -np.inf, 0.0, 1.5 / 32767])
+    q = quantise(g, a)
+    assert q.dtype == np.int16
+    assert q.tolist() == [32767, -32767, 32767, -32767, 0, 0, 32767, -32767, 0, 2]  # 1.5 rounds half to even
+    assert quantise(np.array([2.5 / 32767]), np.array([1.0])).tolist() == [2]
+    assert quantise(np.array([-0.6 / 32767]), np.array([1.0])).tolist() == [-1]
+    rng = np.random.default_rng(3)
+    amp = rng.uniform(0.1, 3.0, 50)
+    vals = rng.uniform(-1, 1, 50) * amp
+    assert np.all(np.abs(dequantise(quantise(vals, amp), amp) - vals) <= 0.5 * amp / 32767 + 1e-12)
+    with pytest.raises(ValueError, match=r"shape \(C,\), got \(3,\) and \(2,\)"):
+        quantise(np.zeros(3), np.ones(2))
+    with pytest.raises(ValueError, match="non-negative"):
+        SerialSink("loop://", np.array([1.0, -1.0]))
+
+
+# --- loop:// ------------------------------------------------------------------------------------------------
+
+
+def read_packets(reader: PacketReader, n: int, timeout: float = 5.0) -> list:
+    deadline = time.monotonic() + timeout
+    got: list = []
+    while len(got) < n and time.monotonic() < deadline:
+        got += reader.read() or []  # each read waits at most the port's timeout
+    return got
+
+
+def test_loop_round_trip():
+    rng = np.random.default_rng(4)
+    amp = rng.uniform(0.2, 2.0, 7)
+    amp[3] = 0.0
+    values = rng.uniform(-1.3, 1.3, (40, 7)) * amp  # some beyond ±A_c
+    port = serial.serial_for_url("loop://", baudrate=115200, timeout=0.2, write_timeout=0.01)
+    with SerialSink(port, amp) as sink:
+        for k, g in enumerate(values):
+            assert sink.send(1000 + k, g)
+        assert sink.counters["sent"] == 40 and sink.counters["dropped_full"] == 0
+        got = read_packets(PacketReader(port), 40)
+    assert [p.index for p in got] == list(range(1000, 1040))
+    assert np.array_equal(np.array([p.values for p in got]), np.array([quantise(g, amp) for g in values]))
+
+
+def test_loop_by_url_with_write_timeout_zero_drops_without_blocking():
+    # pyserial's loop:// refuses any write longer than write_timeout takes at its baud rate: 0 refuses all
+    with SerialSink("loop://", np.ones(4)) as sink:
+        t0 = time.monotonic()
+        for k in range(100):
+            assert not sink.send(k, np.zeros(4))
+        assert time.monotonic() - t0 < 1.0
+        assert sink.counters["dropped_full"] == 100 and sink.counters["sent"] == 0
+
+
+def test_loop_torn_write_is_dropped_and_the_next_packet_resynchronises():
+    port = serial.serial_for_url("loop://", baudrate=115200, timeout=0.2, write_timeout=0.01, do_not_open=True)
+    port.buffer_size = 100  # a line that fills in the middle of a packet
+    port.open()
+    frame_len = len(encode_packet(0, quantise(np.zeros(2), np.ones(2))))
+    with SerialSink(port, np.ones(2)) as sink:
+        k = 0
+        while sink.counters["dropped_full"] == 0:
+            sink.send(k, np.array([0.5, k / 100]))
+            k += 1
+        assert sink.counters["sent"] == 100 // frame_len  # the next one went out in part
+        reader = PacketReader(port)
+        got = reader.feed(port.read(port.in_waiting))
+        assert len(got) == sink.counters["sent"] and reader.bad == 0
+        assert sink.send(k, np.array([0.5, -0.5]))  # begins with a 0x00 that ends the torn packet
+        got += read_packets(reader, 1)
+    assert reader.bad == 1 and reader.last_error is not None
+    assert [p.index for p in got] == [*range(k - 1), k]
+
+
+def test_loop_port_gone_then_reopened_once_a_second():
+    now = [0.0]
+    port = serial.serial_for_url("loop://", baudrate=115200, timeout=0.2, write_timeout=0.01)
+    sink = SerialSink(port, np.ones(2), clock=lambda: now[0])
+    assert sink.send(0, np.array([0.5, -0.5]))
+    port.close()  # pulled from under the sink
+    assert not sink.send(1, np.zeros(2))
+    now[0] = 0.9
+    assert not sink.send(2, np.zeros(2))
+    assert sink.counters["dropped_gone"] == 2 and sink.counters["reopen_attempts"] == 0
+    now[0] = 1.0
+    assert sink.send(3, np.array([1.0, 0.25]))  # reopened (loop:// reopens empty)
+    assert sink.counters == {"sent": 2, "dropped_full": 0, "dropped_gone": 2, "reopen_attempts": 1, "reopened": 1}
+    got = read_packets(PacketReader(port), 1)
+    assert got[0].index == 3 and got[0].values.tolist() == [32767, 8192]
+    sink.close()
+
+
+# --- pseudo-terminals, across processes ---------------------------------------------------------------------
+
+
+def test_serial_dump_process_reads_a_pty(pty_pair, sample, tmp_path):
+    """The sink writes the offline G_c into a pty; ``python -m stream.serial_link`` (serial-dump) reads the
+    other end in its own process; what it prints is the quantised offline values."""
+    master, slave, _ = pty_pair
+    model, graphs = sample
+    model_path = tmp_path / "model.npz"
+    model.save(model_path)
+    n = graphs.shape[0]
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "stream.serial_link",
+            os.ttyname(slave),
+            "--count",
+            str(n),
+            "--timeout",
+            "20",
+            "--model",
+            str(model_path),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        env=ENV,
+        cwd=tmp_path,
+    )
+    try:
+        err = bytearray()
+        assert wait_lines(proc.stderr.fileno(), 1, 60, err)[0].startswith("serial-dump: reading")
+        os.set_blocking(master, False)
+        sink = SerialSink(os.fdopen(os.dup(master), "wb", buffering=0), model.amplitude)
+        out = bytearray()
+        lines: list[str] = []
+        for start in range(0, n, 60):  # a batch fits in the pty; the next waits for the dump to print this one
+            for k in range(start, min(n, start + 60)):
+                assert sink.send(k, graphs[k]), sink.counters
+            lines += wait_lines(proc.stdout.fileno(), min(n, start + 60) - start, 20, out)
+        assert proc.wait(timeout=20) == 0
+        sink.close()
+    finally:
+        proc.kill()
+        proc.wait()
+    assert sink.counters["sent"] == n and sink.counters["dropped_full"] == 0
+    parsed = [parse_dump_line(x) for x in lines]
+    assert [k for k, _, _ in parsed] == list(range(n))
+    expected = np.array([quantise(g, model.amplitude) for g in graphs])
+    assert np.array_equal(np.array([q for _, q, _ in parsed]), expected)
+    assert np.abs(expected).max() == 32767  # A_c = max |G_c| over this very take
+    g_back = np.array([g for _, _, g in parsed])
+    assert np.allclose(g_back, graphs, rtol=1e-5, atol=model.amplitude.max() / 32767)
+
+
+def test_sink_on_a_pty_device_path_read_in_another_process(pty_pair):
+    """The sink opens the slave by its path (as ``--serial /dev/pts/N`` would); a child process decodes the
+    master side; bytes that a cooked tty would change (0x0A, 0x0D, 0x11, 0x13) pass."""
+    master, slave, _ = pty_pair
+    rng = np.random.default_rng(5)
+    amp = rng.uniform(0.5, 1.5, 9)
+    values = rng.uniform(-1, 1, (50, 9)) * amp
+    tricky = np.array([0x0A0D, 0x1113, 0x0D0A, 0x1311, 10, 13, 0, -1, 256], dtype=np.int16)
+    code = (
+        "import os, sys; from stream.serial_link import dump; "
+        "f = os.fdopen(int(sys.argv[1]), 'rb', buffering=0); sys.exit(dump(f, count=51, timeout=20) != 51)"
+    )
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code, str(master)], pass_fds=(master,), stdout=subprocess.PIPE, env=ENV
+    )
+    try:
+        with SerialSink(os.ttyname(slave), amp) as sink:
+            assert sink.send_bytes(encode_packet(77, tricky))
+            for k, g in enumerate(values):
+                assert sink.send(k, g), sink.counters
+            out = bytearray()
+            lines = wait_lines(proc.stdout.fileno(), 51, 60, out)
+        assert proc.wait(timeout=20) == 0
+    finally:
+        proc.kill()
+        proc.wait()
+    parsed = [parse_dump_line(x) for x in lines]
+    assert parsed[0][0] == 77 and np.array_equal(parsed[0][1], tricky)
+    assert [k for k, _, _ in parsed[1:]] == list(range(50))
+    assert np.array_equal(np.array([q for _, q, _ in parsed[1:]]), np.array([quantise(g, amp) for g in values]))
+
+
+def test_sink_never_blocks_on_a_full_pty(pty_pair):
+    master, slave, _ = pty_pair
+    c = 64
+    amp = np.ones(c)
+    g = np.random.default_rng(6).uniform(-1, 1, c)
+    worst = 0.0
+    with SerialSink(os.ttyname(slave), amp) as sink:
+        k = 0
+        while sink.counters["dropped_full"] < 200 and k < 20000:  # nobody reads the master
+            t0 = time.monotonic()
+            sink.send(k, g)
+            worst = max(worst, time.monotonic() - t0)
+            k += 1
+        assert sink.counters["dropped_full"] >= 200, sink.counters
+        assert sink.counters["sent"] > 0
+        assert worst < 0.2
+        # drain the master: every packet that was sent decodes, torn ones (if any) are bad frames
+        reader = PacketReader()
+        got = []
+        while select.select([master], [], [], 0.5)[0]:
+            got += reader.feed(os.read(master, 65536))
+        assert len(got) == sink.counters["sent"]
+        assert all(np.array_equal(p.values, quantise(g, amp)) for p in got)
+        # room again: sending resumes
+        assert sink.send(k, g)
+
+
+def test_sink_pty_gone_drops_and_retries_once_a_second(pty_pair):
+    master, slave, open_fds = pty_pair
+    now = [10.0]
+    sink = SerialSink(os.ttyname(slave), np.ones(3), clock=lambda: now[0])
+    assert sink.send(0, np.zeros(3))
+    os.close(master)  # the far end goes away: the slave hangs up, its path disappears
+    open_fds.discard(master)
+    times = []
+    for step, t in enumerate([10.0, 10.5, 10.99, 11.0, 11.3, 12.1]):
+        now[0] = t
+        t0 = time.monotonic()
+        assert not sink.send(step + 1, np.zeros(3))
+        times.append(time.monotonic() - t0)
+    assert sink.counters["dropped_gone"] == 6 and sink.counters["sent"] == 1
+    assert sink.counters["reopen_attempts"] == 2  # at 11.0 and 12.1
+    assert sink.counters["reopened"] == 0
+    assert max(times) < 0.2
+    sink.close()
+
+
+def test_main_dump_on_a_missing_port(capsys):
+    assert main_dump(["/dev/does-not-exist-anticipation", "--timeout", "0.1"]) == 2
+    assert "cannot open" in capsys.readouterr().err
