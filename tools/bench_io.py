@@ -1,0 +1,573 @@
+"""Benchmark: end-to-end wall latency per frame of the live OSC path, beside a bare python-osc echo.
+
+For each point count this script makes a synthetic take (``tools/bench_offline.py``'s face-like motion,
+60 fps, seeded), learns a model from it with ``offline.learn`` and, in the same run, streams the take's
+``/face/frame`` datagrams (``stream.osc_link.encode_frame``, chunks of at most 8192 bytes) over 127.0.0.1 at
+the frame rate, paced with ``time.perf_counter``, to two processes in turn:
+
+- the echo: ``python tools/bench_io.py echo`` parses each datagram with python-osc (``OscPacket``) and sends
+  the same bytes back. Its round trip is the floor: what one Python process costs on top of the loopback.
+- the processor, as users run it: ``python -m stream run --model M --osc-in 127.0.0.1:0 --osc-out
+  127.0.0.1:PORT --lookahead L``.
+
+Every time is a kernel stamp (Linux ``SO_TIMESTAMPING``, software), taken as a datagram reaches the
+loopback device, so neither this process's scheduling nor the moment it reads a socket counts: ``t_in(j)`` is
+when input frame ``j``'s last datagram went into the loopback (on its way into the child's socket),
+``t_out(k)`` when output frame ``k``'s last datagram did (on its way out of the child). Output ``k`` leaves
+when input ``k + L`` is complete, so the processor's wall cost of the frame released by input ``j`` is
+``t_out(j - L) - t_in(j)``: waiting in its socket, parsing, one ``push``, encoding and sending; the echo's is
+``t_out(j) - t_in(j)``. The lookahead itself, ``L / fps``, is by design and reported beside them. Where the
+kernel does not stamp, perf_counter after the last ``sendto`` and when a datagram is read stand in (the
+table says which); both kinds are in the JSON.
+The first ``--warmup`` input frames are sent but not counted.
+
+``BENCH_IO_PROFILE=DIR`` runs the processor under cProfile and leaves ``DIR/processor-<points>.prof``
+(profiling slows it: use it to see where the time goes, not for the figures).
+
+    PYTHONPATH=. python tools/bench_io.py --points 468,5023 --frames 600 --lookahead 6 --json bench_io.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import os
+import platform
+import re
+import select
+import socket
+import struct
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+from pythonosc import osc_packet
+
+from offline.pipeline import learn
+from stream.osc_link import END, FRAME_IN, FRAME_OUT, MAX_DATAGRAM, PLAN, encode_end, encode_frame
+
+try:
+    from tools.bench_offline import synthetic_take
+    from tools.bench_stream import parse_ints
+except ModuleNotFoundError:  # run as a script with only the package root on the path
+    from bench_offline import synthetic_take  # type: ignore[no-redef]
+    from bench_stream import parse_ints  # type: ignore[no-redef]
+
+ROOT = Path(__file__).resolve().parents[1]
+FPS = 60.0
+LOOKAHEAD = 6
+DEFAULT_POINTS = "468,5023"
+RCVBUF = 1 << 22  # the processor asks the same of its input socket
+START_TIMEOUT_S = 60.0  # a child's start-up, up to its "listening" line
+END_TIMEOUT_S = 15.0  # after /face/end, on top of the processor's paced flush
+LEAD_S = 0.25  # between a child's "listening" line and the first frame
+LISTENING = re.compile(r"listening for \S+ on 127\.0\.0\.1:(\d+)")
+PROFILE_ENV = "BENCH_IO_PROFILE"
+
+
+# --- the echo (its own process) ----------------------------------------------------------------------
+
+
+def echo(to: tuple[str, int], idle_s: float = 10.0, log=sys.stderr) -> int:
+    """Parse every datagram on a fresh 127.0.0.1 port with python-osc and send its bytes on to ``to``.
+
+    Stops at ``/face/end`` (not sent on) or after ``idle_s`` without traffic; returns datagrams sent.
+    """
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    out = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sent = 0
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF)
+        sock.bind(("127.0.0.1", 0))
+        sock.settimeout(0.05)
+        log.write(f"listening for {FRAME_IN} on 127.0.0.1:{sock.getsockname()[1]}\n")
+        log.flush()
+        last = time.monotonic()
+        while True:
+            try:
+                data = sock.recv(1 << 16)
+            except TimeoutError:
+                if time.monotonic() - last > idle_s:
+                    break
+                continue
+            last = time.monotonic()
+            try:
+                packet = osc_packet.OscPacket(data)
+            except osc_packet.ParseError:
+                continue
+            if any(timed.message.address == END for timed in packet.messages):
+                break
+            out.sendto(data, to)
+            sent += 1
+    finally:
+        sock.close()
+        out.close()
+    return sent
+
+
+def echo_main(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(prog="bench_io.py echo", description="the bare python-osc round trip")
+    p.add_argument("--to", required=True, type=int, metavar="PORT", help="send on to 127.0.0.1:PORT")
+    p.add_argument("--idle", type=float, default=10.0, help="stop after this long without traffic")
+    args = p.parse_args(argv)
+    sent = echo(("127.0.0.1", args.to), args.idle)
+    print(f"echoed {sent} datagrams", file=sys.stderr)
+    return 0
+
+
+# --- this process's end of the loopback ---------------------------------------------------------------
+
+# Linux's kernel timestamping (linux/net_tstamp.h), which Python's socket module does not name.
+SO_TIMESTAMPING = 37 if sys.platform.startswith("linux") else None
+SOF_TX_SOFTWARE = 1 << 1
+SOF_RX_SOFTWARE = 1 << 3
+SOF_SOFTWARE = 1 << 4
+SOF_OPT_ID = 1 << 7
+SOF_OPT_TSONLY = 1 << 11
+
+
+def _timestamping(sock: socket.socket, flags: int) -> bool:
+    """Ask the kernel to stamp this socket's datagrams; False where it cannot."""
+    if SO_TIMESTAMPING is None:
+        return False
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPING, flags | SOF_SOFTWARE)
+    except OSError:
+        return False
+    return True
+
+
+def _stamp_ns(ancillary: list) -> int | None:
+    """The software stamp (CLOCK_REALTIME ns) of a ``SCM_TIMESTAMPING`` control message, if one came."""
+    for level, kind, data in ancillary:
+        if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPING and len(data) >= 16:
+            sec, nsec = struct.unpack("qq", data[:16])
+            return sec * 1_000_000_000 + nsec
+    return None
+
+
+def _stamp_id(ancillary: list) -> int | None:
+    """``ee_data`` of the ``sock_extended_err`` beside a transmit stamp: the datagram's number on its socket."""
+    for level, _kind, data in ancillary:
+        if level == socket.IPPROTO_IP and len(data) >= 16:
+            return struct.unpack("IBBBBII", data[:16])[6]
+    return None
+
+
+class Sender:
+    """A UDP socket whose datagrams the kernel stamps as they reach the loopback device.
+
+    ``sent_ns[i]`` is the stamp of datagram ``i`` of this socket (CLOCK_REALTIME ns, the clock of the
+    receiver's stamps), read from the error queue by ``collect()``; empty where stamps are not available.
+    """
+
+    def __init__(self, target: tuple[str, int]):
+        self.target = target
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.kernel = _timestamping(self.sock, SOF_TX_SOFTWARE | SOF_OPT_ID | SOF_OPT_TSONLY)
+        self.sent_ns: dict[int, int] = {}
+        self.count = 0
+
+    def send(self, dgrams: list[bytes]) -> int:
+        """Send one frame's datagrams; perf_counter ns once the last sendto returned."""
+        for dgram in dgrams:
+            self.sock.sendto(dgram, self.target)
+        self.count += len(dgrams)
+        return time.perf_counter_ns()
+
+    def collect(self) -> None:
+        while self.kernel:
+            try:
+                _data, anc, _flags, _addr = self.sock.recvmsg(64, 512, socket.MSG_ERRQUEUE | socket.MSG_DONTWAIT)
+            except BlockingIOError:
+                return
+            stamp, number = _stamp_ns(anc), _stamp_id(anc)
+            if stamp is not None and number is not None:
+                self.sent_ns[number] = stamp
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+class Receiver:
+    """A UDP socket on 127.0.0.1 that keeps every datagram with its arrival time.
+
+    ``kernel_ns`` are the kernel's stamps, taken as each datagram reached the loopback device (CLOCK_REALTIME,
+    empty where not available), ``user_ns`` perf_counter when this process read it; ``clear()`` empties the
+    lists.
+    """
+
+    def __init__(self):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF)
+        self.kernel = _timestamping(self.sock, SOF_RX_SOFTWARE)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.setblocking(False)
+        self.port = self.sock.getsockname()[1]
+        self.clear()
+
+    def clear(self) -> None:
+        self.data: list[bytes] = []
+        self.kernel_ns: list[int] = []
+        self.user_ns: list[int] = []
+
+    def drain(self, until: float, sender: Sender | None = None) -> None:
+        """Read whatever comes until perf_counter reaches ``until`` (at least one look), and the sender's stamps."""
+        while True:
+            left = until - time.perf_counter()
+            if select.select([self.sock], [], [], max(left, 0.0))[0]:
+                self._read_all()
+            if sender is not None:
+                sender.collect()
+            if left <= 0:
+                return
+
+    def _read_all(self) -> None:
+        while True:
+            try:
+                data, anc, _flags, _addr = self.sock.recvmsg(1 << 16, 512)
+            except BlockingIOError:
+                return
+            self.user_ns.append(time.perf_counter_ns())
+            self.data.append(data)
+            stamp = _stamp_ns(anc) if self.kernel else None
+            if stamp is None:
+                self.kernel = False  # accepted but not honoured: user-space stamps only
+            else:
+                self.kernel_ns.append(stamp)
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def frame_arrivals(data: list[bytes], stamps_ns: np.ndarray, address: str, frames: int
+                   ) -> tuple[np.ndarray, np.ndarray, int]:
+    """When each frame's last chunk arrived.
+
+    Parameters
+    ----------
+    data : the datagrams, in arrival order
+    stamps_ns : (D,) int64 their arrival times
+
+    Returns
+    -------
+    (frames,) float64 ns (NaN where a chunk is missing), (frames,) bool whether the frame carried a
+    ``/anticipation/plan``, and the largest datagram in bytes.
+    """
+    last = np.full(frames, np.nan)
+    plan = np.zeros(frames, dtype=bool)
+    seen: dict[int, set[int]] = {}
+    for dgram, t in zip(data, stamps_ns, strict=True):
+        try:
+            messages = [timed.message for timed in osc_packet.OscPacket(dgram).messages]
+        except osc_packet.ParseError:
+            continue
+        frame = next((m for m in messages if m.address == address), None)
+        if frame is None:
+            continue
+        index, _time_s, chunk, chunks = frame.params[:4]
+        if not 0 <= index < frames:
+            continue
+        seen.setdefault(index, set()).add(chunk)
+        plan[index] |= any(m.address == PLAN for m in messages)
+        if len(seen[index]) == chunks:
+            last[index] = float(t) if np.isnan(last[index]) else max(last[index], float(t))
+    return last, plan, max((len(d) for d in data), default=0)
+
+
+# --- one pass: a child fed the take at the frame rate --------------------------------------------------
+
+
+@dataclass
+class Pass:
+    """What one child did with the take; (T,) float64 ns per frame."""
+
+    t_in: np.ndarray  # each input frame's last datagram at the loopback device (kernel stamps)
+    t_out: np.ndarray  # each output frame's last datagram at the loopback device, NaN if lost (kernel stamps)
+    t_in_user: np.ndarray  # perf_counter once the last sendto of each input frame returned
+    t_out_user: np.ndarray  # perf_counter when this process read each output frame's last datagram
+    late_ns: np.ndarray  # how late each input frame was sent against the schedule
+    plan: np.ndarray  # (T,) bool the output frame carried a plan
+    out_max_bytes: int
+    clock: str  # "kernel" when t_in and t_out are kernel stamps; else they are the user-space ones
+    returncode: int | None
+    log_tail: str
+
+
+def start_child(cmd: list[str], log_path: Path, env: dict) -> tuple[subprocess.Popen, int]:
+    """Start ``cmd`` with stderr to ``log_path``; wait (bounded) for its "listening ... :PORT" line."""
+    with open(log_path, "w") as log:
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=log, env=env, cwd=ROOT)
+    deadline = time.monotonic() + START_TIMEOUT_S
+    while time.monotonic() < deadline:
+        match = LISTENING.search(log_path.read_text(errors="replace"))
+        if match:
+            return proc, int(match.group(1))
+        if proc.poll() is not None:
+            break
+        time.sleep(0.02)
+    proc.kill()
+    proc.wait(timeout=10)
+    raise RuntimeError(f"{' '.join(cmd[:4])} ... did not start listening: {log_path.read_text()[-2000:]}")
+
+
+def run_pass(cmd: list[str], env: dict, frames: list[list[bytes]], fps: float, receiver: Receiver,
+             address: str, log_path: Path, flush_s: float) -> Pass:
+    """Start the child, send ``frames`` at ``fps`` and ``/face/end``, collect until it exits (bounded)."""
+    receiver.clear()
+    count = len(frames)
+    t_in_user = np.zeros(count)
+    late = np.zeros(count)
+    proc, port = start_child(cmd, log_path, env)
+    sender = Sender(("127.0.0.1", port))
+    was = gc.isenabled()
+    try:
+        gc.collect()
+        gc.disable()  # this process's pauses would only make the schedule late, but keep them out
+        t0 = time.perf_counter() + LEAD_S
+        for j, dgrams in enumerate(frames):
+            due = t0 + j / fps
+            receiver.drain(due, sender)
+            t_in_user[j] = sender.send(dgrams)
+            late[j] = t_in_user[j] - due * 1e9
+        sender.send([encode_end()])
+        deadline = time.perf_counter() + flush_s + END_TIMEOUT_S
+        while proc.poll() is None and time.perf_counter() < deadline:
+            receiver.drain(time.perf_counter() + 0.02, sender)
+        receiver.drain(time.perf_counter() + 0.05, sender)
+    finally:
+        if was:
+            gc.enable()
+        sender.close()
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait(timeout=10)
+    user = np.array(receiver.user_ns, dtype=np.int64)
+    t_out_user, plan, out_max = frame_arrivals(receiver.data, user, address, count)
+    last_of = np.cumsum([len(d) for d in frames]) - 1
+    sent = [sender.sent_ns.get(int(i)) for i in last_of]
+    if receiver.kernel and len(receiver.kernel_ns) == len(user) and sender.kernel and None not in sent:
+        t_out, _, _ = frame_arrivals(receiver.data, np.array(receiver.kernel_ns, dtype=np.int64), address, count)
+        t_in, clock = np.array(sent, dtype=np.float64), "kernel"
+    else:
+        t_in, t_out, clock = t_in_user, t_out_user, "user"
+    tail = "\n".join(log_path.read_text(errors="replace").splitlines()[-3:])
+    return Pass(t_in, t_out, t_in_user, t_out_user, late, plan, out_max, clock, proc.returncode, tail)
+
+
+def wall_us(p: Pass, shift: int, warmup: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per counted input ``j``: ``t_out(j - shift) - t_in(j)`` in us (NaN if lost), the same from the user-space
+    stamps, and whether the output carried a plan."""
+    j = np.arange(max(shift, warmup), len(p.t_in))
+    return ((p.t_out[j - shift] - p.t_in[j]) / 1e3, (p.t_out_user[j - shift] - p.t_in_user[j]) / 1e3,
+            p.plan[j - shift])
+
+
+def pct(x: np.ndarray, q: float) -> float:
+    x = x[np.isfinite(x)]
+    return float(np.percentile(x, q)) if x.size else float("nan")
+
+
+# --- one point count ------------------------------------------------------------------------------------
+
+
+@dataclass
+class Row:
+    """The figures of one point count; latencies in microseconds."""
+
+    points: int
+    components: int
+    bank: int
+    frames: int
+    counted: int
+    lookahead: int
+    lookahead_ms: float
+    datagrams_per_frame: int
+    in_datagram_max_bytes: int
+    out_datagram_max_bytes: int
+    clock: str
+    echo_p50_us: float
+    echo_p99_us: float
+    echo_max_us: float
+    echo_lost: int
+    proc_p50_us: float
+    proc_p99_us: float
+    proc_max_us: float
+    proc_lost: int
+    proc_early: int  # outputs that came before the input that releases them: should be 0
+    ratio_p50: float
+    ratio_p99: float
+    plan_frames: int
+    plan_p50_us: float  # processor frames that carried a plan
+    other_p50_us: float
+    other_p99_us: float
+    echo_user_p50_us: float  # from the user-space stamps, a cross-check (includes this process's wake-ups)
+    echo_user_p99_us: float
+    proc_user_p50_us: float
+    proc_user_p99_us: float
+    send_late_p99_us: float
+    send_late_max_us: float
+    echo_returncode: int | None
+    proc_returncode: int | None
+    proc_log_tail: str
+
+
+def bench_points(points: int, frames: int, lookahead: int, fps: float, warmup: int, seed: int,
+                 receiver: Receiver, workdir: Path, log) -> Row:
+    t0 = time.perf_counter()
+    take = synthetic_take(frames, points, seed=seed, fps=fps)
+    model = learn(take)
+    model_path = workdir / f"model-{points}.npz"
+    model.save(model_path)
+    dgrams = [encode_frame(FRAME_IN, k, k / fps, take.positions[k], MAX_DATAGRAM) for k in range(frames)]
+    log(f"{points} points: learned in {time.perf_counter() - t0:.1f} s ({model.components} components, "
+        f"{model.bank.size} expressions in the bank), {len(dgrams[0])} datagrams a frame; "
+        f"echo pass ({frames / fps:.0f} s)")
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    py = [sys.executable]
+    echo_cmd = [*py, str(Path(__file__).resolve()), "echo", "--to", str(receiver.port)]
+    base = run_pass(echo_cmd, env, dgrams, fps, receiver, FRAME_IN, workdir / f"echo-{points}.log", 0.0)
+    profile = os.environ.get(PROFILE_ENV)
+    if profile:
+        Path(profile).mkdir(parents=True, exist_ok=True)
+        py += ["-m", "cProfile", "-o", str(Path(profile) / f"processor-{points}.prof")]
+    proc_cmd = [*py, "-m", "stream", "run", "--model", str(model_path), "--osc-in", "127.0.0.1:0",
+                "--osc-out", f"127.0.0.1:{receiver.port}", "--lookahead", str(lookahead), "--idle", "10"]
+    log(f"{points} points: processor pass{' (under cProfile)' if profile else ''}")
+    proc = run_pass(proc_cmd, env, dgrams, fps, receiver, FRAME_OUT, workdir / f"processor-{points}.log",
+                    lookahead / fps)
+    e_us, e_user, _ = wall_us(base, 0, warmup)
+    p_us, p_user, plan = wall_us(proc, lookahead, warmup)
+    late_us = np.concatenate([base.late_ns, proc.late_ns]) / 1e3
+    return Row(
+        points=points,
+        components=model.components,
+        bank=model.bank.size,
+        frames=frames,
+        counted=len(p_us),
+        lookahead=lookahead,
+        lookahead_ms=1000.0 * lookahead / fps,
+        datagrams_per_frame=len(dgrams[0]),
+        in_datagram_max_bytes=max(len(d) for d in dgrams[0]),
+        out_datagram_max_bytes=proc.out_max_bytes,
+        clock=proc.clock if proc.clock == base.clock else "mixed",
+        echo_p50_us=pct(e_us, 50),
+        echo_p99_us=pct(e_us, 99),
+        echo_max_us=pct(e_us, 100),
+        echo_lost=int(np.isnan(e_us).sum()),
+        proc_p50_us=pct(p_us, 50),
+        proc_p99_us=pct(p_us, 99),
+        proc_max_us=pct(p_us, 100),
+        proc_lost=int(np.isnan(p_us).sum()),
+        proc_early=int((p_us < 0).sum()),
+        ratio_p50=pct(p_us, 50) / pct(e_us, 50),
+        ratio_p99=pct(p_us, 99) / pct(e_us, 99),
+        plan_frames=int(plan.sum()),
+        plan_p50_us=pct(p_us[plan], 50),
+        other_p50_us=pct(p_us[~plan], 50),
+        other_p99_us=pct(p_us[~plan], 99),
+        echo_user_p50_us=pct(e_user, 50),
+        echo_user_p99_us=pct(e_user, 99),
+        proc_user_p50_us=pct(p_user, 50),
+        proc_user_p99_us=pct(p_user, 99),
+        send_late_p99_us=pct(late_us, 99),
+        send_late_max_us=pct(late_us, 100),
+        echo_returncode=base.returncode,
+        proc_returncode=proc.returncode,
+        proc_log_tail=proc.log_tail,
+    )
+
+
+# --- output ---------------------------------------------------------------------------------------------
+
+
+def format_table(rows: list[Row], fps: float) -> str:
+    """A markdown table, one row per point count."""
+    head = ("points", "datagrams/frame", "echo p50 us", "echo p99 us", "processor p50 us", "processor p99 us",
+            "p50 ratio", "p99 ratio", "lost", "lookahead ms")
+    body = [(str(r.points), str(r.datagrams_per_frame), f"{r.echo_p50_us:.0f}", f"{r.echo_p99_us:.0f}",
+             f"{r.proc_p50_us:.0f}", f"{r.proc_p99_us:.0f}", f"{r.ratio_p50:.1f}", f"{r.ratio_p99:.1f}",
+             f"{r.echo_lost}/{r.proc_lost}", f"{r.lookahead_ms:.0f}") for r in rows]
+    widths = [max(len(line[i]) for line in [head, *body]) for i in range(len(head))]
+    lines = ["| " + " | ".join(c.rjust(w) for c, w in zip(line, widths, strict=True)) + " |"
+             for line in [head, *body]]
+    lines.insert(1, "|" + "|".join("-" * (w + 1) + ":" for w in widths) + "|")
+    r0 = rows[0] if rows else None
+    note = (f"wall time over 127.0.0.1 from an input frame's last datagram sent to the output frame it releases "
+            f"fully received ({r0.clock if r0 else '-'} stamps), {r0.counted if r0 else 0} frames counted of "
+            f"{r0.frames if r0 else 0} at {fps:g} fps; echo: python-osc parse and re-send of the same "
+            f"datagrams in its own process; lost: frames echo/processor; the lookahead (L / fps) comes on top "
+            f"by design")
+    return "\n".join(lines) + "\n\n" + note
+
+
+def save_json(path: str, meta: dict, rows: list[Row]) -> None:
+    """``{"meta": ..., "rows": [...]}``; a figure with nothing to measure (NaN) is null."""
+    clean = [{k: None if isinstance(v, float) and not np.isfinite(v) else v for k, v in asdict(r).items()}
+             for r in rows]
+    with open(path, "w", encoding="utf-8") as fh:
+        json.dump({"meta": meta, "rows": clean}, fh, indent=2, allow_nan=False)
+        fh.write("\n")
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["echo"]:
+        return echo_main(argv[1:])
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--points", type=parse_ints, default=parse_ints(DEFAULT_POINTS), metavar="N,...",
+                   help=f"point counts (default: {DEFAULT_POINTS})")
+    p.add_argument("--frames", type=int, default=600, help="frames sent per pass (default: %(default)s)")
+    p.add_argument("--warmup", type=int, default=60, help="first input frames not counted (default: %(default)s)")
+    p.add_argument("--lookahead", type=int, default=LOOKAHEAD, help="L in frames (default: %(default)s)")
+    p.add_argument("--fps", type=float, default=FPS, help="send rate (default: %(default)s)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the synthetic takes (default: %(default)s)")
+    p.add_argument("--json", metavar="OUT", default=None, help="also save the figures as JSON")
+    args = p.parse_args(argv)
+    if args.lookahead < 1:
+        p.error(f"--lookahead must be at least 1, got {args.lookahead}")
+    if not 0 <= args.warmup < args.frames - args.lookahead - 10:
+        p.error(f"--warmup must be 0 .. frames - lookahead - 11 = {args.frames - args.lookahead - 11}, "
+                f"got {args.warmup}")
+    if not 1.0 <= args.fps <= 1000.0:
+        p.error(f"--fps must be 1 .. 1000, got {args.fps}")
+
+    def log(msg: str) -> None:
+        print(msg, file=sys.stderr, flush=True)
+
+    meta = {
+        "argv": ["bench_io.py", *argv],
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "platform": platform.platform(),
+        "cpus": os.cpu_count(),
+        "loadavg_before": os.getloadavg(),
+        "seed": args.seed,
+        "fps": args.fps,
+        "warmup": args.warmup,
+        "max_datagram": MAX_DATAGRAM,
+        "profiled": bool(os.environ.get(PROFILE_ENV)),
+    }
+    rows: list[Row] = []
+    receiver = Receiver()
+    try:
+        with tempfile.TemporaryDirectory(prefix="bench_io-") as tmp:
+            for points in args.points:
+                rows.append(bench_points(points, args.frames, args.lookahead, args.fps, args.warmup, args.seed,
+                                         receiver, Path(tmp), log))
+                if args.json:  # after every size, so a run cut short keeps the sizes before
+                    save_json(args.json, {**meta, "loadavg_after": os.getloadavg()}, rows)
+    finally:
+        receiver.close()
+    print(format_table(rows, args.fps))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
