@@ -96,12 +96,15 @@ def encode_frame(address: str, index: int, time_s: float, positions: np.ndarray,
     positions : (N, 3) float
     """
     per = points_per_chunk(max_datagram)
+    # The first datagram also carries the extra messages (each with its 4-byte size in the bundle).
+    room = max_datagram - _OVERHEAD - sum(m.size + 4 for m in extra)
+    head = max(1, room // 12)
     n = positions.shape[0]
-    chunks = max(1, math.ceil(n / per))
+    starts = [0] + list(range(head, n, per)) if n > head else [0]
+    bounds = starts[1:] + [n]
     out = []
-    for c in range(chunks):
-        first = c * per
-        msg = frame_message(address, index, time_s, c, chunks, first, positions[first : first + per])
+    for c, (first, end) in enumerate(zip(starts, bounds, strict=True)):
+        msg = frame_message(address, index, time_s, c, len(starts), first, positions[first:end])
         out.append(_bundle(msg, *(extra if c == 0 else ())))
     return out
 

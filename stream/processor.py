@@ -311,7 +311,7 @@ class Processor:
         self.expressed[c] = seg.start
         self.expressions_seen += 1
         self.recent[c].append(x)
-        if x.complete:
+        if x.complete and self.pool.capacity > 0:
             face = self._sample(np.array([x.peak]))[0] - self.model.x0
             self.pool.add(x, face)
 

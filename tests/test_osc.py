@@ -269,3 +269,21 @@ def test_send_command_streams_a_take(tmp_path):
     assert sender.returncode == 0, sender.stderr.read()
     chunks = -(-700 // points_per_chunk())
     assert sorted(got) == list(range(30)) and all(len(c) == chunks for c in got.values())
+
+
+def test_datagrams_with_components_and_plans_stay_under_the_limit():
+    from stream.osc_link import components_message, plan_message
+
+    pos = np.random.default_rng(1).normal(size=(5023, 3))
+    extra = (components_message(4, np.ones(40)), plan_message(3, 90, 512.5, 2, 0.4))
+    dgrams = encode_frame("/anticipation/frame", 4, 0.1, pos, max_datagram=8192, extra=extra)
+    assert all(len(d) <= 8192 for d in dgrams), [len(d) for d in dgrams]
+    from pythonosc.osc_packet import OscPacket
+
+    assembler = FrameAssembler(5023)
+    ready = []
+    for d in dgrams:
+        for timed in OscPacket(d).messages:
+            if timed.message.address == "/anticipation/frame":
+                ready += assembler.add(list(timed.message.params))
+    assert len(ready) == 1 and ready[0].complete

@@ -171,16 +171,15 @@ class Sender:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.kernel = _timestamping(self.sock, SOF_TX_SOFTWARE | SOF_OPT_ID | SOF_OPT_TSONLY)
         self.sent_ns: dict[int, int] = {}
-        self.count = 0
 
     def send(self, dgrams: list[bytes]) -> int:
         """Send one frame's datagrams; perf_counter ns once the last sendto returned."""
         for dgram in dgrams:
             self.sock.sendto(dgram, self.target)
-        self.count += len(dgrams)
         return time.perf_counter_ns()
 
     def collect(self) -> None:
+        """Read the stamps waiting in the error queue into ``sent_ns``."""
         while self.kernel:
             try:
                 _data, anc, _flags, _addr = self.sock.recvmsg(64, 512, socket.MSG_ERRQUEUE | socket.MSG_DONTWAIT)
@@ -245,8 +244,9 @@ class Receiver:
         self.sock.close()
 
 
-def frame_arrivals(data: list[bytes], stamps_ns: np.ndarray, address: str, frames: int
-                   ) -> tuple[np.ndarray, np.ndarray, int]:
+def frame_arrivals(
+    data: list[bytes], stamps_ns: np.ndarray, address: str, frames: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """When each frame's last chunk arrived.
 
     Parameters
@@ -256,11 +256,13 @@ def frame_arrivals(data: list[bytes], stamps_ns: np.ndarray, address: str, frame
 
     Returns
     -------
-    (frames,) float64 ns (NaN where a chunk is missing), (frames,) bool whether the frame carried a
-    ``/anticipation/plan``, and the largest datagram in bytes.
+    (frames,) float64 ns (NaN where a chunk is missing); (frames,) bool whether the frame carried a
+    ``/anticipation/plan``; (frames,) bool whether it lies in a planned window (blended); the largest datagram
+    in bytes.
     """
     last = np.full(frames, np.nan)
     plan = np.zeros(frames, dtype=bool)
+    blended = np.zeros(frames, dtype=bool)
     seen: dict[int, set[int]] = {}
     for dgram, t in zip(data, stamps_ns, strict=True):
         try:
@@ -274,10 +276,14 @@ def frame_arrivals(data: list[bytes], stamps_ns: np.ndarray, address: str, frame
         if not 0 <= index < frames:
             continue
         seen.setdefault(index, set()).add(chunk)
-        plan[index] |= any(m.address == PLAN for m in messages)
+        for m in messages:
+            if m.address == PLAN:
+                plan[index] = True
+                start, end = m.params[:2]  # the window's first frame and one past its last
+                blended[max(start, 0) : max(end, 0)] = True
         if len(seen[index]) == chunks:
             last[index] = float(t) if np.isnan(last[index]) else max(last[index], float(t))
-    return last, plan, max((len(d) for d in data), default=0)
+    return last, plan, blended, max((len(d) for d in data), default=0)
 
 
 # --- one pass: a child fed the take at the frame rate --------------------------------------------------
@@ -293,6 +299,7 @@ class Pass:
     t_out_user: np.ndarray  # perf_counter when this process read each output frame's last datagram
     late_ns: np.ndarray  # how late each input frame was sent against the schedule
     plan: np.ndarray  # (T,) bool the output frame carried a plan
+    blended: np.ndarray  # (T,) bool the output frame lies in a planned window
     out_max_bytes: int
     clock: str  # "kernel" when t_in and t_out are kernel stamps; else they are the user-space ones
     returncode: int | None
@@ -316,8 +323,16 @@ def start_child(cmd: list[str], log_path: Path, env: dict) -> tuple[subprocess.P
     raise RuntimeError(f"{' '.join(cmd[:4])} ... did not start listening: {log_path.read_text()[-2000:]}")
 
 
-def run_pass(cmd: list[str], env: dict, frames: list[list[bytes]], fps: float, receiver: Receiver,
-             address: str, log_path: Path, flush_s: float) -> Pass:
+def run_pass(
+    cmd: list[str],
+    env: dict,
+    frames: list[list[bytes]],
+    fps: float,
+    receiver: Receiver,
+    address: str,
+    log_path: Path,
+    flush_s: float,
+) -> Pass:
     """Start the child, send ``frames`` at ``fps`` and ``/face/end``, collect until it exits (bounded)."""
     receiver.clear()
     count = len(frames)
@@ -333,6 +348,8 @@ def run_pass(cmd: list[str], env: dict, frames: list[list[bytes]], fps: float, r
         for j, dgrams in enumerate(frames):
             due = t0 + j / fps
             receiver.drain(due, sender)
+            if proc.poll() is not None:
+                raise RuntimeError(f"{cmd[1]} ... exited at frame {j}: {log_path.read_text()[-2000:]}")
             t_in_user[j] = sender.send(dgrams)
             late[j] = t_in_user[j] - due * 1e9
         sender.send([encode_end()])
@@ -348,24 +365,28 @@ def run_pass(cmd: list[str], env: dict, frames: list[list[bytes]], fps: float, r
             proc.kill()
         proc.wait(timeout=10)
     user = np.array(receiver.user_ns, dtype=np.int64)
-    t_out_user, plan, out_max = frame_arrivals(receiver.data, user, address, count)
+    t_out_user, plan, blended, out_max = frame_arrivals(receiver.data, user, address, count)
     last_of = np.cumsum([len(d) for d in frames]) - 1
     sent = [sender.sent_ns.get(int(i)) for i in last_of]
     if receiver.kernel and len(receiver.kernel_ns) == len(user) and sender.kernel and None not in sent:
-        t_out, _, _ = frame_arrivals(receiver.data, np.array(receiver.kernel_ns, dtype=np.int64), address, count)
+        t_out, _, _, _ = frame_arrivals(receiver.data, np.array(receiver.kernel_ns, dtype=np.int64), address, count)
         t_in, clock = np.array(sent, dtype=np.float64), "kernel"
     else:
         t_in, t_out, clock = t_in_user, t_out_user, "user"
     tail = "\n".join(log_path.read_text(errors="replace").splitlines()[-3:])
-    return Pass(t_in, t_out, t_in_user, t_out_user, late, plan, out_max, clock, proc.returncode, tail)
+    return Pass(t_in, t_out, t_in_user, t_out_user, late, plan, blended, out_max, clock, proc.returncode, tail)
 
 
-def wall_us(p: Pass, shift: int, warmup: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def wall_us(p: Pass, shift: int, warmup: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Per counted input ``j``: ``t_out(j - shift) - t_in(j)`` in us (NaN if lost), the same from the user-space
-    stamps, and whether the output carried a plan."""
+    stamps, and whether the output carried a plan and was blended."""
     j = np.arange(max(shift, warmup), len(p.t_in))
-    return ((p.t_out[j - shift] - p.t_in[j]) / 1e3, (p.t_out_user[j - shift] - p.t_in_user[j]) / 1e3,
-            p.plan[j - shift])
+    return (
+        (p.t_out[j - shift] - p.t_in[j]) / 1e3,
+        (p.t_out_user[j - shift] - p.t_in_user[j]) / 1e3,
+        p.plan[j - shift],
+        p.blended[j - shift],
+    )
 
 
 def pct(x: np.ndarray, q: float) -> float:
@@ -402,10 +423,13 @@ class Row:
     proc_early: int  # outputs that came before the input that releases them: should be 0
     ratio_p50: float
     ratio_p99: float
-    plan_frames: int
-    plan_p50_us: float  # processor frames that carried a plan
-    other_p50_us: float
-    other_p99_us: float
+    plan_frames: int  # output frames that carried a plan (decided while that input was in)
+    plan_p50_us: float
+    blended_frames: int  # output frames inside a planned window
+    blended_p50_us: float
+    blended_p99_us: float
+    plain_p50_us: float  # the others
+    plain_p99_us: float
     echo_user_p50_us: float  # from the user-space stamps, a cross-check (includes this process's wake-ups)
     echo_user_p99_us: float
     proc_user_p50_us: float
@@ -417,17 +441,20 @@ class Row:
     proc_log_tail: str
 
 
-def bench_points(points: int, frames: int, lookahead: int, fps: float, warmup: int, seed: int,
-                 receiver: Receiver, workdir: Path, log) -> Row:
+def bench_points(
+    points: int, frames: int, lookahead: int, fps: float, warmup: int, seed: int, receiver: Receiver, workdir: Path, log
+) -> Row:
     t0 = time.perf_counter()
     take = synthetic_take(frames, points, seed=seed, fps=fps)
     model = learn(take)
     model_path = workdir / f"model-{points}.npz"
     model.save(model_path)
     dgrams = [encode_frame(FRAME_IN, k, k / fps, take.positions[k], MAX_DATAGRAM) for k in range(frames)]
-    log(f"{points} points: learned in {time.perf_counter() - t0:.1f} s ({model.components} components, "
+    log(
+        f"{points} points: learned in {time.perf_counter() - t0:.1f} s ({model.components} components, "
         f"{model.bank.size} expressions in the bank), {len(dgrams[0])} datagrams a frame; "
-        f"echo pass ({frames / fps:.0f} s)")
+        f"echo pass ({frames / fps:.0f} s)"
+    )
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     py = [sys.executable]
     echo_cmd = [*py, str(Path(__file__).resolve()), "echo", "--to", str(receiver.port)]
@@ -436,13 +463,33 @@ def bench_points(points: int, frames: int, lookahead: int, fps: float, warmup: i
     if profile:
         Path(profile).mkdir(parents=True, exist_ok=True)
         py += ["-m", "cProfile", "-o", str(Path(profile) / f"processor-{points}.prof")]
-    proc_cmd = [*py, "-m", "stream", "run", "--model", str(model_path), "--osc-in", "127.0.0.1:0",
-                "--osc-out", f"127.0.0.1:{receiver.port}", "--lookahead", str(lookahead), "--idle", "10"]
+    proc_cmd = [
+        *py,
+        "-m",
+        "stream",
+        "run",
+        "--model",
+        str(model_path),
+        "--osc-in",
+        "127.0.0.1:0",
+        "--osc-out",
+        f"127.0.0.1:{receiver.port}",
+        "--lookahead",
+        str(lookahead),
+        "--idle",
+        "10",
+    ]
     log(f"{points} points: processor pass{' (under cProfile)' if profile else ''}")
-    proc = run_pass(proc_cmd, env, dgrams, fps, receiver, FRAME_OUT, workdir / f"processor-{points}.log",
-                    lookahead / fps)
-    e_us, e_user, _ = wall_us(base, 0, warmup)
-    p_us, p_user, plan = wall_us(proc, lookahead, warmup)
+    proc = run_pass(
+        proc_cmd, env, dgrams, fps, receiver, FRAME_OUT, workdir / f"processor-{points}.log", lookahead / fps
+    )
+    e_us, e_user, _, _ = wall_us(base, 0, warmup)
+    p_us, p_user, plan, blended = wall_us(proc, lookahead, warmup)
+    if proc.out_max_bytes > MAX_DATAGRAM:
+        log(
+            f"{points} points: the processor sent a datagram of {proc.out_max_bytes} bytes, over its "
+            f"--max-datagram {MAX_DATAGRAM}"
+        )
     late_us = np.concatenate([base.late_ns, proc.late_ns]) / 1e3
     return Row(
         points=points,
@@ -469,8 +516,11 @@ def bench_points(points: int, frames: int, lookahead: int, fps: float, warmup: i
         ratio_p99=pct(p_us, 99) / pct(e_us, 99),
         plan_frames=int(plan.sum()),
         plan_p50_us=pct(p_us[plan], 50),
-        other_p50_us=pct(p_us[~plan], 50),
-        other_p99_us=pct(p_us[~plan], 99),
+        blended_frames=int(blended.sum()),
+        blended_p50_us=pct(p_us[blended], 50),
+        blended_p99_us=pct(p_us[blended], 99),
+        plain_p50_us=pct(p_us[~blended], 50),
+        plain_p99_us=pct(p_us[~blended], 99),
         echo_user_p50_us=pct(e_user, 50),
         echo_user_p99_us=pct(e_user, 99),
         proc_user_p50_us=pct(p_user, 50),
@@ -488,28 +538,52 @@ def bench_points(points: int, frames: int, lookahead: int, fps: float, warmup: i
 
 def format_table(rows: list[Row], fps: float) -> str:
     """A markdown table, one row per point count."""
-    head = ("points", "datagrams/frame", "echo p50 us", "echo p99 us", "processor p50 us", "processor p99 us",
-            "p50 ratio", "p99 ratio", "lost", "lookahead ms")
-    body = [(str(r.points), str(r.datagrams_per_frame), f"{r.echo_p50_us:.0f}", f"{r.echo_p99_us:.0f}",
-             f"{r.proc_p50_us:.0f}", f"{r.proc_p99_us:.0f}", f"{r.ratio_p50:.1f}", f"{r.ratio_p99:.1f}",
-             f"{r.echo_lost}/{r.proc_lost}", f"{r.lookahead_ms:.0f}") for r in rows]
+    head = (
+        "points",
+        "datagrams/frame",
+        "echo p50 us",
+        "echo p99 us",
+        "processor p50 us",
+        "processor p99 us",
+        "p50 ratio",
+        "p99 ratio",
+        "lost",
+        "lookahead ms",
+    )
+    body = [
+        (
+            str(r.points),
+            str(r.datagrams_per_frame),
+            f"{r.echo_p50_us:.0f}",
+            f"{r.echo_p99_us:.0f}",
+            f"{r.proc_p50_us:.0f}",
+            f"{r.proc_p99_us:.0f}",
+            f"{r.ratio_p50:.1f}",
+            f"{r.ratio_p99:.1f}",
+            f"{r.echo_lost}/{r.proc_lost}",
+            f"{r.lookahead_ms:.0f}",
+        )
+        for r in rows
+    ]
     widths = [max(len(line[i]) for line in [head, *body]) for i in range(len(head))]
-    lines = ["| " + " | ".join(c.rjust(w) for c, w in zip(line, widths, strict=True)) + " |"
-             for line in [head, *body]]
+    lines = ["| " + " | ".join(c.rjust(w) for c, w in zip(line, widths, strict=True)) + " |" for line in [head, *body]]
     lines.insert(1, "|" + "|".join("-" * (w + 1) + ":" for w in widths) + "|")
     r0 = rows[0] if rows else None
-    note = (f"wall time over 127.0.0.1 from an input frame's last datagram sent to the output frame it releases "
-            f"fully received ({r0.clock if r0 else '-'} stamps), {r0.counted if r0 else 0} frames counted of "
-            f"{r0.frames if r0 else 0} at {fps:g} fps; echo: python-osc parse and re-send of the same "
-            f"datagrams in its own process; lost: frames echo/processor; the lookahead (L / fps) comes on top "
-            f"by design")
+    note = (
+        f"wall time over 127.0.0.1 from an input frame's last datagram into the loopback to the last datagram "
+        f"of the output frame it releases ({r0.clock if r0 else '-'} stamps), {r0.counted if r0 else 0} frames "
+        f"counted of {r0.frames if r0 else 0} at {fps:g} fps; echo: python-osc parse and re-send of the same "
+        f"datagrams in its own process; lost: frames echo/processor; the lookahead (L / fps) comes on top "
+        f"by design"
+    )
     return "\n".join(lines) + "\n\n" + note
 
 
 def save_json(path: str, meta: dict, rows: list[Row]) -> None:
     """``{"meta": ..., "rows": [...]}``; a figure with nothing to measure (NaN) is null."""
-    clean = [{k: None if isinstance(v, float) and not np.isfinite(v) else v for k, v in asdict(r).items()}
-             for r in rows]
+    clean = [
+        {k: None if isinstance(v, float) and not np.isfinite(v) else v for k, v in asdict(r).items()} for r in rows
+    ]
     with open(path, "w", encoding="utf-8") as fh:
         json.dump({"meta": meta, "rows": clean}, fh, indent=2, allow_nan=False)
         fh.write("\n")
@@ -519,10 +593,16 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["echo"]:
         return echo_main(argv[1:])
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--points", type=parse_ints, default=parse_ints(DEFAULT_POINTS), metavar="N,...",
-                   help=f"point counts (default: {DEFAULT_POINTS})")
+    p = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument(
+        "--points",
+        type=parse_ints,
+        default=parse_ints(DEFAULT_POINTS),
+        metavar="N,...",
+        help=f"point counts (default: {DEFAULT_POINTS})",
+    )
     p.add_argument("--frames", type=int, default=600, help="frames sent per pass (default: %(default)s)")
     p.add_argument("--warmup", type=int, default=60, help="first input frames not counted (default: %(default)s)")
     p.add_argument("--lookahead", type=int, default=LOOKAHEAD, help="L in frames (default: %(default)s)")
@@ -533,8 +613,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.lookahead < 1:
         p.error(f"--lookahead must be at least 1, got {args.lookahead}")
     if not 0 <= args.warmup < args.frames - args.lookahead - 10:
-        p.error(f"--warmup must be 0 .. frames - lookahead - 11 = {args.frames - args.lookahead - 11}, "
-                f"got {args.warmup}")
+        p.error(
+            f"--warmup must be 0 .. frames - lookahead - 11 = {args.frames - args.lookahead - 11}, got {args.warmup}"
+        )
     if not 1.0 <= args.fps <= 1000.0:
         p.error(f"--fps must be 1 .. 1000, got {args.fps}")
 
@@ -559,8 +640,11 @@ def main(argv: list[str] | None = None) -> int:
     try:
         with tempfile.TemporaryDirectory(prefix="bench_io-") as tmp:
             for points in args.points:
-                rows.append(bench_points(points, args.frames, args.lookahead, args.fps, args.warmup, args.seed,
-                                         receiver, Path(tmp), log))
+                rows.append(
+                    bench_points(
+                        points, args.frames, args.lookahead, args.fps, args.warmup, args.seed, receiver, Path(tmp), log
+                    )
+                )
                 if args.json:  # after every size, so a run cut short keeps the sizes before
                     save_json(args.json, {**meta, "loadavg_after": os.getloadavg()}, rows)
     finally:

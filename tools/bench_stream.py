@@ -122,17 +122,6 @@ def floor_step(state: FloorState, window: np.ndarray) -> np.ndarray:
 # --- measuring -------------------------------------------------------------------------------------
 
 
-def time_calls(step: Callable[[int], object], first: int, count: int) -> np.ndarray:
-    """``(count,)`` int64 nanoseconds of ``step(j)`` for ``j = first .. first + count - 1``, one call each."""
-    out = np.empty(count, dtype=np.int64)
-    clock = time.perf_counter_ns
-    for i in range(count):
-        t0 = clock()
-        step(first + i)
-        out[i] = clock() - t0
-    return out
-
-
 def timed(run: Callable[[], np.ndarray], gc_on: bool) -> np.ndarray:
     """``run()`` with the collector as asked, restored afterwards."""
     was = gc.isenabled()
@@ -251,7 +240,18 @@ def bench_points(
     windows = [x[t : t + 5] for t in range(inner)]
     for j in range(min(warmup, inner)):
         floor_step(state, windows[j])
-    floor_ns = timed(lambda: time_calls(lambda j: floor_step(state, windows[j % inner]), 0, frames), gc_on)
+    floor_ns = np.empty(frames, dtype=np.int64)
+
+    def run_floor() -> np.ndarray:
+        clock = time.perf_counter_ns
+        for i in range(frames):
+            window = windows[i % inner]
+            t = clock()
+            floor_step(state, window)
+            floor_ns[i] = clock() - t
+        return floor_ns
+
+    timed(run_floor, gc_on)
     mem: list[int] = []
     if memory:
         log(f"{points} points: tracing memory over {checkpoints[-1]} frames")
@@ -328,10 +328,7 @@ def format_table(rows: list[Row], gc_on: bool) -> str:
             )
         )
     widths = [max(len(line[i]) for line in [head, *body]) for i in range(len(head))]
-    lines = [
-        "| " + " | ".join(c.rjust(w) for c, w in zip(line, widths, strict=True)) + " |"
-        for line in [head, *body]
-    ]
+    lines = ["| " + " | ".join(c.rjust(w) for c, w in zip(line, widths, strict=True)) + " |" for line in [head, *body]]
     lines.insert(1, "|" + "|".join("-" * (w + 1) + ":" for w in widths) + "|")
     lookahead = rows[0].lookahead if rows else LOOKAHEAD
     frames = rows[0].frames if rows else 0
@@ -363,12 +360,8 @@ def main(argv: list[str] | None = None) -> int:
         metavar="N,...",
         help=f"point counts (default: {DEFAULT_POINTS})",
     )
-    p.add_argument(
-        "--frames", type=int, default=6000, help="timed pushes per point count (default: %(default)s)"
-    )
-    p.add_argument(
-        "--warmup", type=int, default=WARMUP_FRAMES, help="untimed pushes first (default: %(default)s)"
-    )
+    p.add_argument("--frames", type=int, default=6000, help="timed pushes per point count (default: %(default)s)")
+    p.add_argument("--warmup", type=int, default=WARMUP_FRAMES, help="untimed pushes first (default: %(default)s)")
     p.add_argument("--lookahead", type=int, default=LOOKAHEAD, help="L in frames (default: %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="seed of the synthetic takes (default: %(default)s)")
     p.add_argument(
@@ -450,9 +443,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.json:  # after every size, so a run cut short keeps the sizes before
             save_json(args.json, {**meta, "loadavg_after": os.getloadavg()}, rows)
     print(format_table(rows, gc_on))
-    failed = [
-        r for r in rows if not r.ratio_pass or (r.p99_gated and not r.p99_pass) or r.memory_pass is False
-    ]
+    failed = [r for r in rows if not r.ratio_pass or (r.p99_gated and not r.p99_pass) or r.memory_pass is False]
     return 1 if (args.check and failed) else 0
 
 

@@ -54,9 +54,7 @@ def parse_lookaheads(text: str) -> list[int | None]:
         elif item.isdigit() and int(item) > 0:
             out.append(int(item))
         else:
-            raise argparse.ArgumentTypeError(
-                f"a lookahead is a positive number of frames or 'inf', got {item!r}"
-            )
+            raise argparse.ArgumentTypeError(f"a lookahead is a positive number of frames or 'inf', got {item!r}")
     if not out:
         raise argparse.ArgumentTypeError(f"no lookaheads in {text!r}")
     return out
@@ -101,6 +99,13 @@ def motion_rms(x: np.ndarray) -> float:
     return float(np.sqrt(np.mean((x - x.mean(axis=0)) ** 2)))
 
 
+def rms_difference(a: np.ndarray, b: np.ndarray) -> float:
+    """RMS of ``a - b`` over the samples finite in both (points passed through may carry missing samples)."""
+    d = a - b
+    d = d[np.isfinite(d)]
+    return float(np.sqrt(np.mean(d**2))) if d.size else float("nan")
+
+
 def match(reference: list[Plan], stream: list[Plan], eps: float) -> tuple[list[float], list[float], int]:
     """Reference targets the stream misses, those it plans with another source (``|t_a - t_a'| > eps``), and
     the count of stream plans that start at no reference target."""
@@ -108,11 +113,7 @@ def match(reference: list[Plan], stream: list[Plan], eps: float) -> tuple[list[f
     missed, moved = [], []
     used = np.zeros(len(stream), dtype=bool)
     for ref in reference:
-        hit = (
-            np.flatnonzero(np.abs(starts - ref.window.start) <= START_TOL)
-            if starts.size
-            else np.empty(0, int)
-        )
+        hit = np.flatnonzero(np.abs(starts - ref.window.start) <= START_TOL) if starts.size else np.empty(0, int)
         if hit.size == 0:
             missed.append(float(ref.window.start))
             continue
@@ -145,7 +146,7 @@ def measure(take: Take, model: Model, lookaheads: list[int | None], live: int = 
     scale = motion_rms(reference.analysis.x_f)
     # No explicit targets: the filtered take mapped back, what a stream that never anticipates would emit.
     plain = anticipate(take, model, frames=[]).positions
-    none_rms = float(np.sqrt(np.mean((plain - reference.positions) ** 2)))
+    none_rms = rms_difference(plain, reference.positions)
     del plain
     n_ref = len(reference.plans)
     rows = []
@@ -156,7 +157,7 @@ def measure(take: Take, model: Model, lookaheads: list[int | None], live: int = 
         missed, moved, extra = match(reference.plans, plans, eps)
         triggered = n_ref - len(missed)
         same = triggered - len(moved)
-        rms = float(np.sqrt(np.mean((out.positions - reference.positions) ** 2)))
+        rms = rms_difference(out.positions, reference.positions)
         rows.append(
             Row(
                 lookahead=lk,
@@ -211,17 +212,13 @@ def format_table(q: Quality, title: str = "") -> str:
     widths = [max(len(line[i]) for line in [head, *body]) for i in range(len(head))]
     lines = [
         "| "
-        + " | ".join(
-            c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(line, widths, strict=True))
-        )
+        + " | ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(line, widths, strict=True)))
         + " |"
         for line in [head, *body]
     ]
     lines.insert(
         1,
-        "|"
-        + "|".join(("-" * (w + 2)) if i == 0 else ("-" * (w + 1) + ":") for i, w in enumerate(widths))
-        + "|",
+        "|" + "|".join(("-" * (w + 2)) if i == 0 else ("-" * (w + 1) + ":") for i, w in enumerate(widths)) + "|",
     )
     notes = (
         f"Reference: offline, infinite horizon, {q.reference_targets} targets; inf runs the stream with "
@@ -256,9 +253,7 @@ def plot_quality(q: Quality, path: str | Path, title: str = "") -> Path:
     ax = fig.add_subplot(1, 1, 1)
     fin = xs != x_inf  # finite lookaheads are joined; the infinite one stands apart
     ax.plot(xs[fin], values("share_triggered")[fin], "o-", color="tab:blue", label="targets triggered")
-    ax.plot(
-        xs[fin], values("share_same_source")[fin], "s--", color="tab:green", label="same source (within eps)"
-    )
+    ax.plot(xs[fin], values("share_same_source")[fin], "s--", color="tab:green", label="same source (within eps)")
     ax.plot(xs[~fin], values("share_triggered")[~fin], "o", color="tab:blue")
     ax.plot(xs[~fin], values("share_same_source")[~fin], "s", color="tab:green")
     ax.set_ylim(-0.02, 1.05)
@@ -269,7 +264,9 @@ def plot_quality(q: Quality, path: str | Path, title: str = "") -> Path:
     rms_ax.plot(xs[~fin], values("rms_relative")[~fin], "^", color="tab:red")
     rms_ax.axhline(q.none_relative, color="tab:red", ls=":", lw=1.0, label="RMS diff of no anticipation")
     rms_ax.set_ylabel("RMS difference / RMS motion", color="tab:red")
-    rms_ax.set_ylim(bottom=0.0)
+    top = np.nanmax(np.append(values("rms_relative"), q.none_relative))
+    top = top if np.isfinite(top) and top > 0 else 1.0
+    rms_ax.set_ylim(-0.02 * top, 1.05 * top)  # a zero (the infinite lookahead) stays visible
     ticks = [x for x in xs if x != x_inf] + ([x_inf] if any(r.lookahead is None for r in rows) else [])
     ax.set_xticks(ticks)
     ax.set_xticklabels([f"{t:.0f}" if t != x_inf else "inf" for t in ticks])
@@ -309,9 +306,7 @@ def main(argv: list[str] | None = None) -> int:
         metavar="TAKE",
         help="the take to push through (.npz, .csv, .c3d; default: the bundled sample)",
     )
-    p.add_argument(
-        "--model", default=None, metavar="MODEL", help="a saved model (default: learn one from TAKE)"
-    )
+    p.add_argument("--model", default=None, metavar="MODEL", help="a saved model (default: learn one from TAKE)")
     p.add_argument(
         "--stabilize",
         default=None,
@@ -350,24 +345,18 @@ def main(argv: list[str] | None = None) -> int:
         if args.model is not None:
             model = Model.load(args.model)
         else:
-            model = learn(
-                take, stabilize=tuple(r.strip() for r in refs.split(",") if r.strip()) if refs else ()
-            )
+            model = learn(take, stabilize=tuple(r.strip() for r in refs.split(",") if r.strip()) if refs else ())
         q, _ = measure(take, model, args.lookaheads, args.live)
     except (TakeError, ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    source = (
-        f"model {args.model}" if args.model else f"model learned from the take (stabilise: {refs or 'none'})"
-    )
+    source = f"model {args.model}" if args.model else f"model learned from the take (stabilise: {refs or 'none'})"
     live = f", live {args.live}" if args.live else ""
     print(format_table(q, f"Quality against latency: {path.name}, {source}{live}"))
     if args.plot:
         plot_quality(q, args.plot, f"quality against latency: {path.name}{live}")
     if args.json:
-        save_json(
-            args.json, q, {"take": str(path), "model": args.model, "stabilize": refs, "live": args.live}
-        )
+        save_json(args.json, q, {"take": str(path), "model": args.model, "stabilize": refs, "live": args.live})
     return 0
 
 
