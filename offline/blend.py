@@ -10,15 +10,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import CubicHermiteSpline
 
 
 def sample_take(x_f: np.ndarray, times: np.ndarray) -> np.ndarray:
     """``X_f~(t)``: the per-coordinate cubic Hermite interpolant of a take at sub-frame times.
 
-    Only the frames around ``times`` are touched, with the tangents ``numpy.gradient`` gives over the whole
-    take (central differences inside, first-order at frames 0 and T-1). Times far apart are evaluated on
-    separate local pieces, so scattered peaks never build an interpolant of the whole take.
+    The tangents are those ``numpy.gradient`` gives over the whole take (central differences inside,
+    first-order at frames 0 and T-1), and each time reads only the four frames around it, so a window of a
+    5023-point take costs what its frames cost (the same values as ``scipy.interpolate.CubicHermiteSpline``
+    over the whole take, to rounding). Integer times return the samples exactly.
 
     Parameters
     ----------
@@ -31,35 +31,33 @@ def sample_take(x_f: np.ndarray, times: np.ndarray) -> np.ndarray:
     """
     times = np.atleast_1d(np.asarray(times, dtype=np.float64))
     frames = x_f.shape[0]
-    out = np.empty((times.size,) + x_f.shape[1:])
     if times.size == 0:
-        return out
+        return np.empty((0,) + x_f.shape[1:])
     if times.min() < 0 or times.max() > frames - 1:
         raise ValueError(f"times must lie in [0, {frames - 1}], got [{times.min()}, {times.max()}]")
     if frames == 1:
-        out[:] = x_f[0]
-        return out
-    order = np.argsort(times, kind="stable")
-    breaks = np.flatnonzero(np.diff(times[order]) > 8.0) + 1
-    for group in np.split(order, breaks):
-        out[group] = _sample_near(x_f, times[group])
-    # The interpolant passes through the samples: return them exactly (scipy rounds at the last knot).
+        return np.repeat(np.asarray(x_f[:1], dtype=np.float64), times.size, axis=0)
+    i = np.minimum(np.floor(times).astype(np.int64), frames - 2)
+    x = (times - i)[:, None, None]
+    y0, y1 = x_f[i], x_f[i + 1]
+    m0, m1 = _tangent(x_f, i), _tangent(x_f, i + 1)
+    # Cubic Hermite basis on the unit interval.
+    h00 = (2 * x - 3) * x * x + 1
+    h10 = ((x - 2) * x + 1) * x
+    h01 = (3 - 2 * x) * x * x
+    h11 = (x - 1) * x * x
+    out = h00 * y0 + h10 * m0 + h01 * y1 + h11 * m1
     exact = np.flatnonzero(times == np.round(times))
     out[exact] = x_f[times[exact].astype(np.int64)]
     return out
 
 
-def _sample_near(x_f: np.ndarray, times: np.ndarray) -> np.ndarray:
-    """The interpolant at times that lie close together, from a local piece of the take."""
-    frames = x_f.shape[0]
-    lo = max(0, int(np.floor(times.min())) - 1)
-    hi = min(frames, int(np.floor(times.max())) + 3)
-    ext_lo, ext_hi = max(0, lo - 1), min(frames, hi + 1)
-    part = np.asarray(x_f[ext_lo:ext_hi], dtype=np.float64)
-    slope = np.gradient(part, axis=0, edge_order=1)[lo - ext_lo : hi - ext_lo]
-    values = part[lo - ext_lo : hi - ext_lo]
-    knots = np.arange(lo, hi, dtype=np.float64)
-    return CubicHermiteSpline(knots, values, slope, axis=0)(times)
+def _tangent(x_f: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """``numpy.gradient`` of the take at frames ``j`` (K,): central inside, first-order at the ends."""
+    last = x_f.shape[0] - 1
+    after, before = np.minimum(j + 1, last), np.maximum(j - 1, 0)
+    span = (after - before).astype(np.float64)[:, None, None]
+    return (x_f[after] - x_f[before]) / span
 
 
 def warp(u: np.ndarray, s: float, a: float, e: float) -> np.ndarray:
