@@ -37,10 +37,19 @@ def sample_take(x_f: np.ndarray, times: np.ndarray) -> np.ndarray:
         raise ValueError(f"times must lie in [0, {frames - 1}], got [{times.min()}, {times.max()}]")
     if frames == 1:
         return np.repeat(np.asarray(x_f[:1], dtype=np.float64), times.size, axis=0)
-    i = np.minimum(np.floor(times).astype(np.int64), frames - 2)
+    return hermite_frames(lambda f: x_f[f], times, 0, frames - 1)
+
+
+def hermite_frames(frame, times: np.ndarray, first: int, last: int) -> np.ndarray:
+    """The cubic Hermite interpolant at ``times``, reading frames through ``frame(indices) -> (K, N, 3)``.
+
+    ``first`` and ``last`` are the take's first and last frames (tangents are first-order there); offline
+    reads the take, the stream its ring buffer, with the same arithmetic.
+    """
+    i = np.minimum(np.floor(times).astype(np.int64), last - 1)
     x = (times - i)[:, None, None]
-    y0, y1 = x_f[i], x_f[i + 1]
-    m0, m1 = _tangent(x_f, i), _tangent(x_f, i + 1)
+    y0, y1 = frame(i), frame(i + 1)
+    m0, m1 = _tangent(frame, i, first, last), _tangent(frame, i + 1, first, last)
     # Cubic Hermite basis on the unit interval.
     h00 = (2 * x - 3) * x * x + 1
     h10 = ((x - 2) * x + 1) * x
@@ -48,16 +57,16 @@ def sample_take(x_f: np.ndarray, times: np.ndarray) -> np.ndarray:
     h11 = (x - 1) * x * x
     out = h00 * y0 + h10 * m0 + h01 * y1 + h11 * m1
     exact = np.flatnonzero(times == np.round(times))
-    out[exact] = x_f[times[exact].astype(np.int64)]
+    if exact.size:
+        out[exact] = frame(times[exact].astype(np.int64))
     return out
 
 
-def _tangent(x_f: np.ndarray, j: np.ndarray) -> np.ndarray:
-    """``numpy.gradient`` of the take at frames ``j`` (K,): central inside, first-order at the ends."""
-    last = x_f.shape[0] - 1
-    after, before = np.minimum(j + 1, last), np.maximum(j - 1, 0)
+def _tangent(frame, j: np.ndarray, first: int, last: int) -> np.ndarray:
+    """``numpy.gradient`` at frames ``j`` (K,): central inside, first-order at the take's ends."""
+    after, before = np.minimum(j + 1, last), np.maximum(j - 1, first)
     span = (after - before).astype(np.float64)[:, None, None]
-    return (x_f[after] - x_f[before]) / span
+    return (frame(after) - frame(before)) / span
 
 
 def warp(u: np.ndarray, s: float, a: float, e: float) -> np.ndarray:

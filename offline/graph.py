@@ -69,6 +69,16 @@ def tangents(g: np.ndarray) -> np.ndarray:
     return np.gradient(g, axis=0, edge_order=1)
 
 
+def hermite_coefficients(y0, y1, m0, m1) -> np.ndarray:
+    """The local cubic ``c0 x^3 + c1 x^2 + c2 x + c3`` of one unit interval, as ``CubicHermiteSpline`` computes it.
+
+    Returns (4, ...) for values and tangents at the interval's two ends (the stream's per-frame path).
+    """
+    slope = (y1 - y0) / 1.0
+    t = (m0 + m1 - 2 * slope) / 1.0
+    return np.stack([t / 1.0, (slope - m0) / 1.0 - t, m0, y0])
+
+
 def interpolant(g: np.ndarray) -> CubicHermiteSpline:
     """The cubic Hermite interpolant of samples ``g`` (T, ...) at frames 0..T-1, never extrapolated."""
     return CubicHermiteSpline(np.arange(g.shape[0], dtype=np.float64), g, tangents(g), axis=0, extrapolate=False)
@@ -292,22 +302,25 @@ def segments(g: np.ndarray, spline: CubicHermiteSpline, delta: float, last: int 
     return tracker.finish(float(last))
 
 
-def _derivative_roots(coef: np.ndarray, lo: float, hi: float, i: int) -> list[float]:
-    """Times in ``[lo, hi]`` where the local cubic on interval ``i`` has a horizontal tangent."""
-    a, b, c = 3.0 * coef[0], 2.0 * coef[1], coef[2]
-    xs: list[float] = []
-    if a == 0.0 and b == 0.0:
-        if c == 0.0:
-            xs = [0.0]  # flat piece: its start is the earliest extremum
-    elif a == 0.0:
-        xs = [-c / b]
-    else:
+def _derivative_roots(coefs: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """Times where the local cubics (4, K) on intervals starting at ``starts`` (K,) have a horizontal tangent.
+
+    A flat piece gives its start (the earliest of its extrema). Roots outside the unit interval are dropped.
+    """
+    a, b, c = 3.0 * coefs[0], 2.0 * coefs[1], coefs[2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        flat = (a == 0.0) & (b == 0.0) & (c == 0.0)
+        linear = (a == 0.0) & (b != 0.0)
         disc = b * b - 4 * a * c
-        if disc >= 0:
-            r = np.sqrt(disc)
-            q = -0.5 * (b + np.copysign(r, b))
-            xs = [q / a] + ([c / q] if q != 0 else [])
-    return [i + x for x in xs if 0.0 <= x <= 1.0 and lo <= i + x <= hi]
+        quad = (a != 0.0) & (disc >= 0)
+        r = np.sqrt(np.where(quad, disc, 0.0))
+        q = -0.5 * (b + np.copysign(r, b))
+        x1 = np.where(flat, 0.0, np.where(linear, -c / b, np.where(quad, q / a, np.nan)))
+        x2 = np.where(quad & (q != 0), c / q, np.nan)
+    xs = np.concatenate([x1, x2])
+    ts = np.concatenate([starts, starts]) + xs
+    keep = (xs >= 0.0) & (xs <= 1.0)
+    return ts[keep]
 
 
 def peak(spline: CubicHermiteSpline, lo: float, hi: float) -> tuple[float, float]:
@@ -320,10 +333,10 @@ def peak(spline: CubicHermiteSpline, lo: float, hi: float) -> tuple[float, float
     coefs = spline.c
     n_int = coefs.shape[1]
     first = int(spline.x[0])  # a local interpolant (the stream's) starts at its first known frame
-    times = [lo, hi]
-    for i in range(max(0, int(np.floor(lo)) - first), min(n_int, int(np.floor(hi)) - first + 1)):
-        times += _derivative_roots(coefs[:, i], lo, hi, first + i)
-    times_a = np.array(sorted(set(times)))
+    i0, i1 = max(0, int(np.floor(lo)) - first), min(n_int, int(np.floor(hi)) - first + 1)
+    roots = _derivative_roots(coefs[:, i0:i1], np.arange(first + i0, first + i1, dtype=np.float64))
+    roots = roots[(roots >= lo) & (roots <= hi)]
+    times_a = np.unique(np.concatenate([[lo, hi], roots]))
     values = spline(times_a)
     mag = np.abs(values)
     best = mag.max()

@@ -15,9 +15,17 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.interpolate import CubicHermiteSpline
 
-from offline.blend import blend_frames, sample_take
+from offline.blend import blend_frames, hermite_frames
 from offline.filtering import apply_filter
-from offline.graph import Expression, Segment, SegmentTracker, expression_of, lifted_classes, raw_classes
+from offline.graph import (
+    Expression,
+    Segment,
+    SegmentTracker,
+    expression_of,
+    hermite_coefficients,
+    lifted_classes,
+    raw_classes,
+)
 from offline.horizon import Knowledge, expression_at, trigger_frame, typical_durations
 from offline.model import Model
 from offline.pipeline import Plan, Pool, plan_one
@@ -148,7 +156,6 @@ class Processor:
         self.events: list[PlanEvent] = []
         self.components: list[np.ndarray] = []
         self.last_valid = np.zeros((n, 3))
-        self.seen_valid = np.zeros(n, dtype=bool)
         self.expressions_seen = 0
         self.received = 0
         self.filtered = 0
@@ -161,6 +168,10 @@ class Processor:
         sizes = np.bincount(lab[self.members], minlength=c).astype(np.float64)
         self.weight = 1.0 / sizes[lab[self.members]]
         self.offset = np.einsum("nk,nk->n", model.x0[self.members], model.axis[self.members])
+        self.bin = lab + 1
+        self.weight_all = np.zeros(n)
+        self.weight_all[self.members] = self.weight
+        self.offset_all = np.einsum("nk,nk->n", model.x0, model.axis)
         if model.reference is not None:
             self.ref_index = model.reference_index
             self.ref_centroid = model.reference.mean(axis=0)
@@ -217,28 +228,33 @@ class Processor:
     def _take_in(self, x: np.ndarray) -> None:
         """Store a frame, stabilised; a missing sample holds the point's last valid one."""
         j = self.received
-        ok = np.isfinite(x).all(axis=1)
-        if not ok.all():
+        if np.isfinite(x).all():
+            np.copyto(self.last_valid, x)
+        else:
+            ok = np.isfinite(x).all(axis=1)
             x = np.where(ok[:, None], x, self.last_valid)
-        self.last_valid[ok] = x[ok]
-        self.seen_valid |= ok
+            self.last_valid[ok] = x[ok]
         if self.model.reference is not None:
             motion = kabsch(x[None, self.ref_index], self.model.reference)
             rot, cen = motion.rotation[0], motion.centroid[0]
             x = np.einsum("ij,nj->ni", rot, x - cen) + motion.target_centroid
-        else:
-            rot, cen = np.eye(3), np.zeros(3)
+            self.rotation.put(j, rot)
+            self.centroid.put(j, cen)
         self.raw.put(j, x)
-        self.rotation.put(j, rot)
-        self.centroid.put(j, cen)
         self.received = j + 1
 
     def _filter(self, t: int) -> None:
         """``X_f(t)`` from the raw frames around it, then its graph values and the newly known interval."""
         r = self.reach
-        idx = reflect(np.arange(t - r, t + r + 1), self.frames)
-        x_f = np.tensordot(self.taps, self._raw_frames(idx), axes=1)
-        self.xf.put(t, x_f)
+        lo, cap = (t - r) % self.raw.capacity, self.raw.capacity
+        slot = self.xf.data[t % self.xf.capacity]
+        if t - r >= 0 and (self.frames is None or t + r <= self.frames - 1) and lo + 2 * r < cap:
+            window = self.raw.data[lo : lo + 2 * r + 1]  # a view: no copy
+        else:
+            window = self._raw_frames(reflect(np.arange(t - r, t + r + 1), self.frames))
+        np.dot(self.taps, window.reshape(2 * r + 1, -1), out=slot.reshape(-1))
+        self.xf.count = t + 1
+        x_f = slot
         g = self._graph_values(x_f)
         self.g.put(t, g)
         self.raw_cls.put(t, raw_classes(g, self.delta))
@@ -250,10 +266,9 @@ class Processor:
             self._cut(t - 2, final=False)
 
     def _graph_values(self, x: np.ndarray) -> np.ndarray:
-        """``G_c`` of one stabilised pose (N, 3) -> (C,)."""
-        proj = np.einsum("nk,nk->n", x[self.members], self.model.axis[self.members]) - self.offset
-        return np.bincount(self.model.label[self.members], weights=proj * self.weight,
-                           minlength=self.model.components)
+        """``G_c`` of one stabilised pose (N, 3) -> (C,); points in no component fall in a dropped bin."""
+        proj = np.einsum("nk,nk->n", x, self.model.axis) - self.offset_all
+        return np.bincount(self.bin, weights=proj * self.weight_all, minlength=self.model.components + 1)[1:]
 
     def _raw_frames(self, idx: np.ndarray) -> np.ndarray:
         return self.raw.data[idx % self.raw.capacity]
@@ -278,9 +293,7 @@ class Processor:
         changed = np.flatnonzero(a != b)
         known_end = float(i + 1)
         if changed.size:
-            y = np.stack([self.g[i], self.g[i + 1]])
-            m = np.stack([self._tangent(i, last), self._tangent(i + 1, last)])
-            coef = CubicHermiteSpline(np.array([float(i), float(i + 1)]), y, m, axis=0).c[:, 0]
+            coef = hermite_coefficients(self.g[i], self.g[i + 1], self._tangent(i, last), self._tangent(i + 1, last))
             for c in changed:
                 tracker = self.trackers[c]
                 before = (len(tracker.closed), tracker.start)
@@ -322,19 +335,25 @@ class Processor:
         end = min(int(known_end), int(math.ceil(hi)) + 1)
         end = max(end, first + 1)
         knots = np.arange(first, end + 1)
-        g = self.g.span(first, end + 1)
-        m = np.stack([self._tangent(int(t), last_sample if self.closed else -1) for t in knots])
+        ext_lo, ext_hi = max(first - 1, 0), min(end + 1, last_sample)
+        g_ext = self.g.span(ext_lo, ext_hi + 1)
         if c is not None:
-            g, m = g[:, c], m[:, c]
+            g_ext = g_ext[:, c]
+        # numpy.gradient over the known samples around the knots: central inside, first-order only at the
+        # take's own ends (frame 0, and the last frame once closed); a horizon's newest sample is no knot.
+        m = np.gradient(g_ext, axis=0, edge_order=1)[first - ext_lo : end - ext_lo + 1]
+        g = g_ext[first - ext_lo : end - ext_lo + 1]
         return CubicHermiteSpline(knots.astype(np.float64), g, m, axis=0, extrapolate=False)
 
     def _sample(self, times: np.ndarray) -> np.ndarray:
-        """``X_f~`` at sub-frame times from the ring buffer, as ``offline.blend.sample_take`` reads the take."""
-        lo = max(self.xf.oldest, int(math.floor(times.min())) - 2)
-        hi = min(self.filtered, int(math.floor(times.max())) + 4)
-        # The part's right edge is the newest frame, whose one-sided tangent is never read: phi(u) <= u and
-        # u + 2 <= h (SPEC 15), peaks lie before the known end.
-        return sample_take(self.xf.span(lo, hi), times - lo)
+        """``X_f~`` at sub-frame times from the ring buffer, as ``offline.blend.sample_take`` reads the take.
+
+        Tangents read one frame either side; first-order only at the take's own ends. The newest frame's
+        one-sided tangent is never needed: phi(u) <= u and u + 2 <= h (SPEC 15), and peaks lie before the
+        known end.
+        """
+        last = self.frames - 1 if self.closed else self.filtered
+        return hermite_frames(lambda f: self.xf.data[f % self.xf.capacity], times, 0, last)
 
     # --- decisions and output ----------------------------------------------------------------------------
 
@@ -392,7 +411,9 @@ class Processor:
                 break
         if y is None:
             y = self.xf[k].copy()
-        self.components.append(self._graph_values(y))
+            self.components.append(self.g[k].copy())
+        else:
+            self.components.append(self._graph_values(y))
         if self.model.reference is not None:
             y = np.einsum("ji,nj->ni", self.rotation[k], y - self.ref_centroid) + self.centroid[k]
         self.emitted = k + 1
