@@ -152,6 +152,8 @@ class Processor:
         self.recent: list[list[Expression]] = [[] for _ in range(c)]
         self.undecided: deque[tuple[float, int]] = deque()
         self.plans: list[Plan] = []
+        self._held_for: Plan | None = None
+        self._held = np.empty(0)
         self.pool = LivePool(model, live)
         self.events: list[PlanEvent] = []
         self.components: list[np.ndarray] = []
@@ -345,6 +347,14 @@ class Processor:
         g = g_ext[first - ext_lo : end - ext_lo + 1]
         return CubicHermiteSpline(knots.astype(np.float64), g, m, axis=0, extrapolate=False)
 
+    def _sample_held(self, plan: Plan, times: np.ndarray) -> np.ndarray:
+        """``_sample``, with the pose held over ``[s, a]`` (``phi = s`` there) read once per plan."""
+        if times.size == 1 and times[0] == plan.window.start:
+            if self._held_for is not plan:
+                self._held_for, self._held = plan, self._sample(times)
+            return self._held.copy()
+        return self._sample(times)
+
     def _sample(self, times: np.ndarray) -> np.ndarray:
         """``X_f~`` at sub-frame times from the ring buffer, as ``offline.blend.sample_take`` reads the take.
 
@@ -407,7 +417,8 @@ class Processor:
         y = None
         for p in self.plans:
             if p.window.start <= k < p.window.end:
-                y = blend_frames(self._sample, p.window, p.displacement, np.array([k]))[0]
+                y = blend_frames(lambda t, p=p: self._sample_held(p, t), p.window, p.displacement,
+                                 np.array([k]))[0]
                 break
         if y is None:
             y = self.xf[k].copy()
