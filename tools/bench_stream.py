@@ -20,14 +20,13 @@ from __future__ import annotations
 
 import argparse
 import gc
-import json
 import os
 import platform
 import sys
 import time
 import tracemalloc
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 import scipy
@@ -37,9 +36,9 @@ from offline.pipeline import learn
 from stream.processor import Processor
 
 try:
-    from tools.bench_offline import W, synthetic_take
+    from tools.bench_offline import W, save_json, synthetic_take
 except ModuleNotFoundError:  # run as a script with only the package root on the path
-    from bench_offline import W, synthetic_take  # type: ignore[no-redef]
+    from bench_offline import W, save_json, synthetic_take  # type: ignore[no-redef]
 
 FPS = 60.0
 LOOKAHEAD = 12
@@ -341,12 +340,6 @@ def format_table(rows: list[Row], gc_on: bool) -> str:
     if checkpoints:
         note += f"; traced memory after {' and '.join(f'{c:,}' for c in checkpoints)} frames"
     return "\n".join(lines) + "\n\n" + note
-
-
-def save_json(path: str, meta: dict, rows: list[Row]) -> None:
-    with open(path, "w", encoding="utf-8") as fh:
-        json.dump({"meta": meta, "rows": [asdict(r) for r in rows]}, fh, indent=2)
-        fh.write("\n")
 
 
 def main(argv: list[str] | None = None) -> int:
