@@ -13,6 +13,7 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import sparse
 from scipy.interpolate import CubicHermiteSpline
 
 from offline.blend import blend_frames, hermite_frames
@@ -174,6 +175,12 @@ class Processor:
         self.weight_all = np.zeros(n)
         self.weight_all[self.members] = self.weight
         self.offset_all = np.einsum("nk,nk->n", model.x0, model.axis)
+        # G_c = sum over members of weight_n u_n . (x_n - x0_n): a (C, 3N) sparse matrix with 3 entries a point.
+        rows = np.repeat(lab[self.members], 3)
+        cols = (3 * self.members[:, None] + np.arange(3)).reshape(-1)
+        vals = (model.axis[self.members] * self.weight[:, None]).reshape(-1)
+        self.project = sparse.csr_matrix((vals, (rows, cols)), shape=(c, 3 * n))
+        self.project_offset = self.project @ model.x0.reshape(-1)
         if model.reference is not None:
             self.ref_index = model.reference_index
             self.ref_centroid = model.reference.mean(axis=0)
@@ -268,9 +275,8 @@ class Processor:
             self._cut(t - 2, final=False)
 
     def _graph_values(self, x: np.ndarray) -> np.ndarray:
-        """``G_c`` of one stabilised pose (N, 3) -> (C,); points in no component fall in a dropped bin."""
-        proj = np.einsum("nk,nk->n", x, self.model.axis) - self.offset_all
-        return np.bincount(self.bin, weights=proj * self.weight_all, minlength=self.model.components + 1)[1:]
+        """``G_c`` of one stabilised pose (N, 3) -> (C,): one sparse product with the members' weighted axes."""
+        return self.project @ x.reshape(-1) - self.project_offset
 
     def _raw_frames(self, idx: np.ndarray) -> np.ndarray:
         return self.raw.data[idx % self.raw.capacity]
@@ -363,7 +369,11 @@ class Processor:
         known end.
         """
         last = self.frames - 1 if self.closed else self.filtered
-        return hermite_frames(lambda f: self.xf.data[f % self.xf.capacity], times, 0, last)
+        data, cap = self.xf.data, self.xf.capacity
+        if times.size == 1:
+            # One frame at a time (the live path): views into the ring, no gathers.
+            return hermite_frames(lambda f: data[int(f[0]) % cap][None], times, 0, last)
+        return hermite_frames(lambda f: data[f % cap], times, 0, last)
 
     # --- decisions and output ----------------------------------------------------------------------------
 
