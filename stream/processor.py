@@ -150,6 +150,7 @@ class Processor:
         self.delta = th.neutral_band * model.amplitude
         self.trackers: list[SegmentTracker] | None = None
         self.expressed = np.full(c, -np.inf)  # start of each component's last segment turned expression
+        self.open_start = np.full(c, np.inf)  # start of each open signed segment that began at a crossing
         self.recent: list[list[Expression]] = [[] for _ in range(c)]
         self.undecided: deque[tuple[float, int]] = deque()
         self.plans: list[Plan] = []
@@ -180,6 +181,8 @@ class Processor:
         cols = (3 * self.members[:, None] + np.arange(3)).reshape(-1)
         vals = (model.axis[self.members] * self.weight[:, None]).reshape(-1)
         self.project = sparse.csr_matrix((vals, (rows, cols)), shape=(c, 3 * n))
+        if c * 3 * n <= 1 << 15:
+            self.project = self.project.toarray()  # small enough: one dense product is faster
         self.project_offset = self.project @ model.x0.reshape(-1)
         if model.reference is not None:
             self.ref_index = model.reference_index
@@ -237,7 +240,7 @@ class Processor:
     def _take_in(self, x: np.ndarray) -> None:
         """Store a frame, stabilised; a missing sample holds the point's last valid one."""
         j = self.received
-        if np.isfinite(x).all():
+        if np.isfinite(x.sum()):  # a NaN or an infinity anywhere makes the sum non-finite
             np.copyto(self.last_valid, x)
         else:
             ok = np.isfinite(x).all(axis=1)
@@ -314,11 +317,14 @@ class Processor:
                 # Segments that started before the next frame to leave are never looked up again.
                 while len(tracker.closed) > 1 and tracker.closed[0].start < self.emitted - 2:
                     del tracker.closed[0]
+        for c in changed:
+            tracker = self.trackers[c]
+            # Open segments that may become long expressions: signed, started at a crossing.
+            self.open_start[c] = tracker.start if (tracker.sign != 0 and tracker.crossing) else math.inf
         # A long expression becomes known once its capped view is.
-        for c, tracker in enumerate(self.trackers):
-            if (tracker.sign != 0 and tracker.crossing and tracker.start + self.cap <= known_end
-                    and self.expressed[c] != tracker.start):
-                self._expression_from(c, Segment(tracker.sign, tracker.start, math.inf, True, False), known_end)
+        for c in np.flatnonzero((self.open_start + self.cap <= known_end) & (self.expressed != self.open_start)):
+            tracker = self.trackers[c]
+            self._expression_from(int(c), Segment(tracker.sign, tracker.start, math.inf, True, False), known_end)
         self.segmented = i + 1
 
     def _expression_from(self, c: int, seg: Segment, known_end: float) -> None:
