@@ -329,6 +329,19 @@ def format_table(rows: list[Row]) -> str:
     return "\n".join(lines)
 
 
+def run_meta(script: str, argv: list[str] | None, **extra) -> dict:
+    """What a benchmark's JSON records about its run: command, versions, machine, load, then ``extra``."""
+    return {
+        "argv": sys.argv if argv is None else [script, *argv],
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "cpus": os.cpu_count(),
+        "loadavg_before": os.getloadavg(),
+        **extra,
+    }
+
+
 def save_json(path: str, meta: dict, rows: list[Row]) -> None:
     with open(path, "w", encoding="utf-8") as fh:
         json.dump({"meta": meta, "rows": [asdict(r) for r in rows]}, fh, indent=2)
@@ -374,18 +387,8 @@ def main(argv: list[str] | None = None) -> int:
     def log(msg: str) -> None:
         print(msg, file=sys.stderr, flush=True)
 
-    meta = {
-        "argv": sys.argv if argv is None else ["bench_offline.py", *argv],
-        "python": platform.python_version(),
-        "numpy": np.__version__,
-        "scipy": scipy.__version__,
-        "cpus": os.cpu_count(),
-        "loadavg_before": os.getloadavg(),
-        "seed": args.seed,
-        "fps": FPS,
-        "time_floor": TIME_FLOOR,
-        "memory_floor": MEMORY_FLOOR,
-    }
+    meta = run_meta("bench_offline.py", argv, seed=args.seed, fps=FPS, time_floor=TIME_FLOOR,
+                    memory_floor=MEMORY_FLOOR)
     rows: list[Row] = []
     for frames, points in args.sizes:
         repeat = args.repeat or (1 if frames * points * 3 >= 100_000_000 else 3)

@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import gc
 import os
-import platform
 import sys
 import time
 import tracemalloc
@@ -29,16 +28,15 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-import scipy
 
 from offline.model import Model
 from offline.pipeline import learn
 from stream.processor import Processor
 
 try:
-    from tools.bench_offline import W, save_json, synthetic_take
+    from tools.bench_offline import W, run_meta, save_json, synthetic_take
 except ModuleNotFoundError:  # run as a script with only the package root on the path
-    from bench_offline import W, save_json, synthetic_take  # type: ignore[no-redef]
+    from bench_offline import W, run_meta, save_json, synthetic_take  # type: ignore[no-redef]
 
 FPS = 60.0
 LOOKAHEAD = 12
@@ -401,22 +399,11 @@ def main(argv: list[str] | None = None) -> int:
     def log(msg: str) -> None:
         print(msg, file=sys.stderr, flush=True)
 
-    meta = {
-        "argv": sys.argv if argv is None else ["bench_stream.py", *argv],
-        "python": platform.python_version(),
-        "numpy": np.__version__,
-        "scipy": scipy.__version__,
-        "cpus": os.cpu_count(),
-        "loadavg_before": os.getloadavg(),
-        "seed": args.seed,
-        "fps": FPS,
-        "gc": "enabled" if gc_on else "disabled",
-        "warmup": args.warmup,
-        "time_floor": TIME_FLOOR,
-        "p99_limit_ms": P99_LIMIT_MS,
-        "p99_gate_points": P99_GATE_POINTS,
-        "memory_growth_bytes": MEMORY_GROWTH_BYTES,
-    }
+    meta = run_meta(
+        "bench_stream.py", argv, seed=args.seed, fps=FPS, gc="enabled" if gc_on else "disabled",
+        warmup=args.warmup, time_floor=TIME_FLOOR, p99_limit_ms=P99_LIMIT_MS, p99_gate_points=P99_GATE_POINTS,
+        memory_growth_bytes=MEMORY_GROWTH_BYTES,
+    )
     rows: list[Row] = []
     for points in args.points:
         rows.append(
