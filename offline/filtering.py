@@ -13,8 +13,6 @@ import numpy as np
 from scipy import ndimage
 
 W = np.array([1.0, 4.0, 6.0, 4.0, 1.0]) / 16.0
-# Points filtered at once: bounds the temporaries of a level to a slice of the take.
-_CHUNK_VALUES = 1 << 21
 
 
 @dataclass(frozen=True)
@@ -82,8 +80,28 @@ def _mrf(x: np.ndarray, gains: tuple[float, ...]) -> np.ndarray:
     return out
 
 
+def impulse_response(spec: FilterSpec) -> np.ndarray:
+    """The filter as correlation taps ``h`` (2 r_f + 1,): ``X_f(t) = sum_i h[i] x(t - r_f + i)``.
+
+    Taken from the definition itself (the dilated levels, or the gaussian) applied to an impulse; the filter is
+    linear, shift-invariant and symmetric, so these taps over the half-sample symmetric extension are the whole
+    filter, edges included. Offline and the stream both filter with them.
+    """
+    r = spec.reach
+    impulse = np.zeros((4 * r + 3, 1))
+    impulse[2 * r + 1] = 1.0
+    if spec.kind == "mrf":
+        response = _mrf(impulse, spec.gains)[:, 0]
+    elif spec.kind == "gaussian":
+        response = ndimage.gaussian_filter1d(impulse[:, 0], spec.sigma, mode="reflect", truncate=r / spec.sigma)
+    else:
+        response = impulse[:, 0]
+    c = 2 * r + 1
+    return np.array([response[c + r - i] for i in range(2 * r + 1)])
+
+
 def apply_filter(x: np.ndarray, spec: FilterSpec) -> np.ndarray:
-    """Filter a take along time.
+    """Filter a take along time with the filter's taps (edges half-sample symmetric, ``d c b a | a b c d``).
 
     Parameters
     ----------
@@ -93,23 +111,9 @@ def apply_filter(x: np.ndarray, spec: FilterSpec) -> np.ndarray:
 
     Returns
     -------
-    (T, ...) float64, a new array. Edges are half-sample symmetric (``d c b a | a b c d``).
+    (T, ...) float64, a new array; an exact copy when the filter does nothing (all gains 1, or "none").
     """
     x = np.asarray(x, dtype=np.float64)
-    if spec.kind == "none" or spec.reach == 0:
+    if spec.reach == 0:
         return x.copy()
-    if spec.kind == "mrf" and spec.reach == 2 and spec.gains[0] == 0.0:
-        # The default, one pass of w: G_0 + (0 - 1)(G_0 - G_1) = G_1, with no temporaries.
-        return ndimage.correlate1d(x, W, axis=0, mode="reflect")
-    flat = x.reshape(x.shape[0], -1)
-    out = np.empty_like(flat)
-    step = max(1, _CHUNK_VALUES // max(1, x.shape[0]))
-    for lo in range(0, flat.shape[1], step):
-        part = flat[:, lo : lo + step]
-        if spec.kind == "mrf":
-            out[:, lo : lo + step] = _mrf(part, spec.gains)
-        else:
-            out[:, lo : lo + step] = ndimage.gaussian_filter1d(
-                part, spec.sigma, axis=0, mode="reflect", truncate=spec.reach / spec.sigma
-            )
-    return out.reshape(x.shape)
+    return ndimage.correlate1d(x, impulse_response(spec), axis=0, mode="reflect")

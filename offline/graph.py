@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import sparse
 from scipy.interpolate import CubicHermiteSpline
 
 # Points per batch when projecting a take onto its axes.
@@ -39,24 +40,32 @@ def animation_graphs(x_f: np.ndarray, x0: np.ndarray, axis: np.ndarray, label: n
     -------
     (T, C) float64
     """
+    project, offset = graph_projection(x0, axis, label, count)
     frames, points, _ = x_f.shape
-    sizes = np.bincount(label[label >= 0], minlength=count).astype(np.float64)
-    # Each point's weight in its component's mean; 0 for points in no component.
-    weight = np.where(label >= 0, 1.0 / np.where(label >= 0, sizes[np.maximum(label, 0)], 1.0), 0.0)
-    offset = np.einsum("nk,nk->n", x0, axis)
-    out = np.zeros((frames, count))
-    step = max(1, _CHUNK_VALUES // (3 * frames))
-    for lo in range(0, points, step):
-        hi = min(points, lo + step)
-        lab = label[lo:hi]
-        if not (lab >= 0).any():
-            continue
-        proj = np.einsum("tnk,nk->tn", x_f[:, lo:hi], axis[lo:hi]) - offset[lo:hi]
-        members = np.zeros((hi - lo, count))
-        rows = np.flatnonzero(lab >= 0)
-        members[rows, lab[rows]] = weight[lo + rows]
-        out += proj @ members
+    out = np.empty((frames, count))
+    step = max(1, _CHUNK_VALUES // (3 * points))
+    for lo in range(0, frames, step):
+        chunk = x_f[lo : lo + step].reshape(-1, 3 * points)
+        out[lo : lo + step] = (project @ chunk.T).T - offset
     return out
+
+
+def graph_projection(x0: np.ndarray, axis: np.ndarray, label: np.ndarray, count: int):
+    """``G = P x - b`` for a pose ``x`` flattened to (3N,): ``P`` (C, 3N) sparse holds each member's axis
+    divided by its component's size, ``b = P x0``. Offline projects whole takes with it, the stream each frame.
+
+    Returns
+    -------
+    (scipy.sparse.csr_matrix (C, 3N), (C,) float64)
+    """
+    points = axis.shape[0]
+    members = np.flatnonzero(label >= 0)
+    sizes = np.bincount(label[members], minlength=count).astype(np.float64)
+    rows = np.repeat(label[members], 3)
+    cols = (3 * members[:, None] + np.arange(3)).reshape(-1)
+    vals = (axis[members] / sizes[label[members]][:, None]).reshape(-1)
+    project = sparse.csr_matrix((vals, (rows, cols)), shape=(count, 3 * points))
+    return project, project @ np.asarray(x0, dtype=np.float64).reshape(-1)
 
 
 def pose_graph_values(displacement: np.ndarray, axis: np.ndarray, label: np.ndarray, count: int) -> np.ndarray:

@@ -13,16 +13,16 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import sparse
 from scipy.interpolate import CubicHermiteSpline
 
 from offline.blend import blend_frames, hermite_frames
-from offline.filtering import apply_filter
+from offline.filtering import impulse_response
 from offline.graph import (
     Expression,
     Segment,
     SegmentTracker,
     expression_of,
+    graph_projection,
     hermite_coefficients,
     lifted_classes,
     raw_classes,
@@ -33,16 +33,6 @@ from offline.pipeline import Plan, Pool, plan_one
 from offline.search import Candidate, Trigger, trigger_order
 from offline.stabilize import kabsch
 from stream.ring import Ring
-
-
-def fir_taps(model: Model) -> np.ndarray:
-    """The filter's impulse response as correlation taps, ``X_f(t) = sum_i h[i] x(t - r_f + i)``."""
-    r = model.settings.filter.reach
-    impulse = np.zeros((4 * r + 3, 1))
-    impulse[2 * r + 1] = 1.0
-    response = apply_filter(impulse, model.settings.filter)[:, 0]
-    c = 2 * r + 1
-    return np.array([response[c + r - i] for i in range(2 * r + 1)])
 
 
 def reflect(n: np.ndarray, frames: int | None) -> np.ndarray:
@@ -134,7 +124,7 @@ class Processor:
         self.model = model
         self.lookahead = int(lookahead)
         self.reach = reach
-        self.taps = fir_taps(model)
+        self.taps = impulse_response(model.settings.filter)
         th = model.settings.thresholds
         self.th = th
         self.cap = th.max_expression_s * model.fps
@@ -167,23 +157,9 @@ class Processor:
         self.emitted = 0
         self.closed = False
         self.frames: int | None = None
-        lab = model.label
-        self.members = np.flatnonzero(lab >= 0)
-        sizes = np.bincount(lab[self.members], minlength=c).astype(np.float64)
-        self.weight = 1.0 / sizes[lab[self.members]]
-        self.offset = np.einsum("nk,nk->n", model.x0[self.members], model.axis[self.members])
-        self.bin = lab + 1
-        self.weight_all = np.zeros(n)
-        self.weight_all[self.members] = self.weight
-        self.offset_all = np.einsum("nk,nk->n", model.x0, model.axis)
-        # G_c = sum over members of weight_n u_n . (x_n - x0_n): a (C, 3N) sparse matrix with 3 entries a point.
-        rows = np.repeat(lab[self.members], 3)
-        cols = (3 * self.members[:, None] + np.arange(3)).reshape(-1)
-        vals = (model.axis[self.members] * self.weight[:, None]).reshape(-1)
-        self.project = sparse.csr_matrix((vals, (rows, cols)), shape=(c, 3 * n))
+        self.project, self.project_offset = graph_projection(model.x0, model.axis, model.label, c)
         if c * 3 * n <= 1 << 15:
             self.project = self.project.toarray()  # small enough: one dense product is faster
-        self.project_offset = self.project @ model.x0.reshape(-1)
         if model.reference is not None:
             self.ref_index = model.reference_index
             self.ref_centroid = model.reference.mean(axis=0)
