@@ -31,7 +31,7 @@ from offline.horizon import Knowledge, expression_at, trigger_frame, typical_dur
 from offline.model import Model
 from offline.pipeline import Plan, Pool, plan_one
 from offline.search import Candidate, Trigger, trigger_order
-from offline.stabilize import kabsch
+from offline.stabilize import RigidMotion, kabsch, stabilise, unstabilise
 from stream.ring import Ring
 
 
@@ -224,10 +224,9 @@ class Processor:
             self.last_valid[ok] = x[ok]
         if self.model.reference is not None:
             motion = kabsch(x[None, self.ref_index], self.model.reference)
-            rot, cen = motion.rotation[0], motion.centroid[0]
-            x = np.einsum("ij,nj->ni", rot, x - cen) + motion.target_centroid
-            self.rotation.put(j, rot)
-            self.centroid.put(j, cen)
+            x = stabilise(x[None], motion)[0]
+            self.rotation.put(j, motion.rotation[0])
+            self.centroid.put(j, motion.centroid[0])
         self.raw.put(j, x)
         self.received = j + 1
 
@@ -418,6 +417,7 @@ class Processor:
         else:
             self.components.append(self._graph_values(y))
         if self.model.reference is not None:
-            y = np.einsum("ji,nj->ni", self.rotation[k], y - self.ref_centroid) + self.centroid[k]
+            motion = RigidMotion(self.rotation[k][None], self.centroid[k][None], self.ref_centroid)
+            y = unstabilise(y[None], motion)[0]
         self.emitted = k + 1
         return y
