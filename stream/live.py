@@ -56,6 +56,7 @@ class Emitted:
     positions: np.ndarray
     components: np.ndarray
     plans: list[PlanEvent]
+    released_by: int = -1  # the input index whose arrival released it
 
 
 class Sink(Protocol):
@@ -124,12 +125,11 @@ class Recorder:
     index: list[int] = field(default_factory=list)
     released_by: list[int] = field(default_factory=list)
     components: list[np.ndarray] = field(default_factory=list)
-    current_input: int = -1
 
     def send(self, frame: Emitted) -> None:
         self.positions.append(frame.positions)
         self.index.append(frame.index)
-        self.released_by.append(self.current_input)
+        self.released_by.append(frame.released_by)
         self.components.append(frame.components)
 
     def stats(self, received: int, emitted: int, dropped: dict[str, int]) -> None:
@@ -150,13 +150,12 @@ class Driver:
         self.emitted = 0
         self.plans: list[PlanEvent] = []
         self.log = log
+        self.last_input = -1
 
     def push(self, index: int, time_s: float, positions: np.ndarray) -> None:
         self.pending.append((index, time_s))
         self.received += 1
-        for s in self.sinks:
-            if isinstance(s, Recorder):
-                s.current_input = index
+        self.last_input = index
         self._hand_on(self.proc.push(positions))
 
     def close(self, pace_s: float = 0.0) -> None:
@@ -175,7 +174,7 @@ class Driver:
         first = self.proc.emitted - len(frames)
         for i, y in enumerate(frames):
             index, time_s = self.pending.popleft()
-            out = Emitted(index, time_s, y, self.proc.components[i], events.get(first + i, []))
+            out = Emitted(index, time_s, y, self.proc.components[i], events.get(first + i, []), self.last_input)
             if pace_s and i:
                 time.sleep(pace_s)
             for s in self.sinks:

@@ -11,7 +11,6 @@ import numpy as np
 from offline.model import Model
 from offline.pipeline import Plan, check_fits
 from offline.take import Take
-from stream.processor import Processor
 
 
 @dataclass
@@ -84,47 +83,49 @@ def replay(
     sinks : list | None
         Outputs (``stream.live.OscSink``, ``SerialFrames``) that get every frame as it leaves.
     """
-    from stream.live import Emitted
+    from stream.live import Driver
 
-    sinks = sinks or []
     check_fits(take, model)
-    proc = Processor(model, lookahead, live=live)
     total = take.frames
-    out = np.empty(take.positions.shape)
-    after = np.empty(total, dtype=np.int64)
+    record = _Record(take.positions.shape)
+    driver = Driver(model, lookahead, [record, *(sinks or [])], live=live)
     arrival = np.empty(total)
-    leave = np.empty(total)
-    plans: list[tuple[int, Plan]] = []
     line = Status(status, total, take.fps, lookahead)
     start = time.perf_counter()
-    emitted = 0
     for j in range(total):
         if realtime:
             delay = start + j / take.fps - time.perf_counter()
             if delay > 0:
                 time.sleep(delay)
         arrival[j] = time.perf_counter()
-        frames = proc.push(take.positions[j])
-        now = time.perf_counter()
-        for i, y in enumerate(frames):
-            k = emitted
-            for s in sinks:
-                s.send(Emitted(k, k / take.fps, y, proc.components[i], [e for e in proc.events if e.frame == k]))
-            out[emitted], after[emitted], leave[emitted] = y, j, now
-            emitted += 1
-        plans += [(e.frame, e.plan) for e in proc.events]
-        line.show(j, (now - arrival[emitted - 1]) if emitted else 0.0, proc.expressions_seen, len(plans))
-    rest = proc.close()
-    now = time.perf_counter()
-    for i, y in enumerate(rest):
-        k = emitted
-        for s in sinks:
-            s.send(Emitted(k, k / take.fps, y, proc.components[i], [e for e in proc.events if e.frame == k]))
-        out[emitted], after[emitted], leave[emitted] = y, total - 1, now
-        emitted += 1
-    plans += [(e.frame, e.plan) for e in proc.events]
-    lat = float(np.median(leave[:emitted] - arrival[:emitted])) if emitted else 0.0
-    line.show(total - 1, lat, proc.expressions_seen, len(plans), force=True)
+        driver.push(j, j / take.fps, take.positions[j])
+        done = record.count
+        latency = record.leave[done - 1] - arrival[done - 1] if done else 0.0
+        line.show(j, latency, driver.proc.expressions_seen, len(driver.plans))
+    driver.close()
+    latency_s = record.leave - arrival
+    line.show(total - 1, float(np.median(latency_s)), driver.proc.expressions_seen, len(driver.plans), force=True)
     if status is not None and line.tty:
         status.write("\n")
-    return Replay(out, after, leave - arrival, plans)
+    return Replay(record.positions, record.after, latency_s, [(e.frame, e.plan) for e in driver.plans])
+
+
+class _Record:
+    """The sink that keeps a replay's output in preallocated arrays, stamped as each frame leaves."""
+
+    def __init__(self, shape: tuple[int, ...]):
+        self.positions = np.empty(shape)
+        self.after = np.empty(shape[0], dtype=np.int64)
+        self.leave = np.empty(shape[0])
+        self.count = 0
+
+    def send(self, frame) -> None:
+        k = self.count
+        self.positions[k], self.after[k], self.leave[k] = frame.positions, frame.released_by, time.perf_counter()
+        self.count = k + 1
+
+    def stats(self, received: int, emitted: int, dropped: dict[str, int]) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
