@@ -7,6 +7,7 @@
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -25,7 +26,7 @@ from offline.graph import (
     interpolant,
     pose_graph_values,
 )
-from offline.horizon import Knowledge, expression_at, knowledge, known_by, trigger_frame, typical_durations
+from offline.horizon import expression_at, knowledge, known_by, trigger_frame, typical_durations
 from offline.model import Bank, Model, Settings
 from offline.pca import moving_points, neutral_pose, principal_directions
 from offline.search import (
@@ -283,40 +284,75 @@ def pool_of(bank: Bank, offset: int = 0) -> list[Candidate]:
 
 
 class Pool:
-    """The candidate pool at a decision: the model's bank, plus this take's confirmed expressions when live
-    additions are on (at most ``capacity`` per component and sign, oldest out first; SPEC 14)."""
+    """The candidate pool (SPEC 10, 14): the model's bank, plus expressions confirmed along the take when live
+    additions are on, at most ``capacity`` per component and sign, oldest out first. Fixed memory.
 
-    def __init__(self, model: Model, analysis: Analysis | None = None, capacity: int = 0):
+    The stream adds each expression as it is confirmed; offline adds them in the same order, up to each
+    decision's horizon.
+    """
+
+    def __init__(self, model: Model, capacity: int = 0):
         self.model = model
         self.fixed = pool_of(model.bank)
         self.capacity = capacity
-        self.live_bank = bank_of(analysis, model.x0) if (capacity > 0 and analysis is not None) else None
-        if self.live_bank is not None:
-            th = model.settings.thresholds
-            self.live = pool_of(self.live_bank, offset=model.bank.size)
-            self.live_known = np.array([min(e, s + th.max_expression_s * model.fps)
-                                        for s, e in zip(self.live_bank.start, self.live_bank.end, strict=True)])
-            order = np.argsort(self.live_known, kind="stable")
-            self.live = [self.live[i] for i in order]
-            self.live_known = self.live_known[order]
-        else:
-            self.live, self.live_known = [], np.empty(0)
+        self.queues: dict[tuple[int, int], deque[Candidate]] = {}
+        self.faces: dict[int, np.ndarray] = {}
+        self.next_index = model.bank.size
+        self._typical: dict | None = None
 
-    def at(self, known: Knowledge) -> list[Candidate]:
-        """The candidates known at a decision."""
-        if not self.live:
-            return self.fixed
-        n = int(np.searchsorted(self.live_known, known.known_end, side="right"))
-        kept: dict[tuple[int, int], list[Candidate]] = {}
-        for cand in self.live[:n]:
-            kept.setdefault((cand.component, cand.sign), []).append(cand)
-        recent = [c for group in kept.values() for c in group[-self.capacity :]]
-        return self.fixed + sorted(recent, key=lambda c: c.index)
+    def add(self, x: Expression | Candidate, displacement: np.ndarray) -> None:
+        """A confirmed expression and the whole face at its peak (``X_f~(t_i) - X0``)."""
+        if self.capacity <= 0:
+            return
+        cand = Candidate(self.next_index, x.component, x.sign, x.peak, x.value, x.duration)
+        self.next_index += 1
+        q = self.queues.setdefault((x.component, x.sign), deque())
+        q.append(cand)
+        self.faces[cand.index] = displacement
+        if len(q) > self.capacity:
+            del self.faces[q.popleft().index]
+        self._typical = None
+
+    def current(self) -> list[Candidate]:
+        """The candidates now, bank first, then live ones in the order they were confirmed."""
+        return self.fixed + sorted((c for q in self.queues.values() for c in q), key=lambda c: c.index)
+
+    def typical(self) -> dict[tuple[int, int], float]:
+        """Median ``I~`` per (component, sign) of the current candidates (for unknown ends, SPEC 16)."""
+        if self._typical is None:
+            cands = self.current()
+            self._typical = typical_durations(
+                np.array([c.component for c in cands], dtype=np.int64),
+                np.array([c.sign for c in cands], dtype=np.int64),
+                np.array([c.duration for c in cands]),
+            )
+        return self._typical
 
     def displacement(self, cand: Candidate) -> np.ndarray:
         if cand.index < self.model.bank.size:
             return self.model.bank.displacement[cand.index]
-        return self.live_bank.displacement[cand.index - self.model.bank.size]
+        return self.faces[cand.index]
+
+
+class _Confirmations:
+    """A take's complete expressions in the order the stream confirms them (capped view known), for offline."""
+
+    def __init__(self, analysis: Analysis, model: Model, capacity: int):
+        self.bank = bank_of(analysis, model.x0) if capacity > 0 else Bank.empty(model.points)
+        cap = model.settings.thresholds.max_expression_s * model.fps
+        known = np.minimum(self.bank.end, self.bank.start + cap)
+        self.order = np.argsort(known, kind="stable")
+        self.known = known[self.order]
+        self.next = 0
+
+    def feed(self, pool: Pool, known_end: float) -> None:
+        """Add to the pool every expression confirmed by ``known_end``."""
+        b = self.bank
+        while self.next < self.order.size and self.known[self.next] <= known_end:
+            i = self.order[self.next]
+            pool.add(Candidate(-1, int(b.component[i]), int(b.sign[i]), float(b.peak[i]), float(b.value[i]),
+                               float(b.duration[i])), b.displacement[i])
+            self.next += 1
 
 
 def plan_one(
@@ -374,7 +410,8 @@ def plan_targets(
     skipped: list[dict] = []
     plans: list[Plan] = []
     total = analysis.graphs.shape[0]
-    pool = Pool(model, analysis, live)
+    pool = Pool(model, live)
+    confirmed = _Confirmations(analysis, model, live)
     if frames is not None:
         if horizon is not None:
             raise ValueError("explicit frames and a horizon do not go together (the stream plans automatically)")
@@ -388,7 +425,8 @@ def plan_targets(
                 skipped.append({"frame": f, "trigger": None, "reason": "no_expression"})
             else:
                 triggers.append(Trigger(hit, f))
-        candidates = pool.at(knowledge(0, None, 0, total))
+        confirmed.feed(pool, math.inf)
+        candidates = pool.current()
         for trig in trigger_order(triggers, model.amplitude):
             out = plan_one(trig, analysis.expressions, candidates, pool, plans)
             if isinstance(out, str):
@@ -414,12 +452,9 @@ def plan_targets(
             group.append(starts[i])
             i += 1
         known = knowledge(k, horizon, reach, total)
-        candidates = pool.at(known)
-        typical = typical_durations(
-            np.array([c.component for c in candidates], dtype=np.int64),
-            np.array([c.sign for c in candidates], dtype=np.int64),
-            np.array([c.duration for c in candidates]),
-        )
+        confirmed.feed(pool, known.known_end)
+        candidates = pool.current()
+        typical = pool.typical()
         triggers = []
         for _, c, seg in group:
             if not (known.ended or seg.end <= known.known_end):

@@ -27,10 +27,10 @@ from offline.graph import (
     lifted_classes,
     raw_classes,
 )
-from offline.horizon import Knowledge, expression_at, trigger_frame, typical_durations
+from offline.horizon import Knowledge, expression_at, trigger_frame
 from offline.model import Model
 from offline.pipeline import Plan, Pool, plan_one
-from offline.search import Candidate, Trigger, trigger_order
+from offline.search import Trigger, trigger_order
 from offline.stabilize import RigidMotion, kabsch, stabilise, unstabilise
 from stream.ring import Ring
 
@@ -51,51 +51,6 @@ class PlanEvent:
 
     frame: int  # the output frame whose decisions made it
     plan: Plan
-
-
-class LivePool(Pool):
-    """The bank plus, when enabled, expressions confirmed live: at most ``capacity`` per component and sign,
-    oldest out first (SPEC 14). Fixed memory."""
-
-    def __init__(self, model: Model, capacity: int):
-        super().__init__(model, None, 0)
-        self.capacity = capacity
-        self.queues: dict[tuple[int, int], deque[Candidate]] = {}
-        self.faces: dict[int, np.ndarray] = {}
-        self.next_index = model.bank.size
-        self._typical: dict | None = None
-
-    def add(self, x: Expression, displacement: np.ndarray) -> None:
-        if self.capacity <= 0:
-            return
-        cand = Candidate(self.next_index, x.component, x.sign, x.peak, x.value, x.duration)
-        self.next_index += 1
-        q = self.queues.setdefault((x.component, x.sign), deque())
-        q.append(cand)
-        self.faces[cand.index] = displacement
-        if len(q) > self.capacity:
-            gone = q.popleft()
-            del self.faces[gone.index]
-        self._typical = None
-
-    def current(self) -> list[Candidate]:
-        live = sorted((c for q in self.queues.values() for c in q), key=lambda c: c.index)
-        return self.fixed + live
-
-    def typical(self) -> dict[tuple[int, int], float]:
-        if self._typical is None:
-            cands = self.current()
-            self._typical = typical_durations(
-                np.array([c.component for c in cands], dtype=np.int64),
-                np.array([c.sign for c in cands], dtype=np.int64),
-                np.array([c.duration for c in cands]),
-            )
-        return self._typical
-
-    def displacement(self, cand: Candidate) -> np.ndarray:
-        if cand.index < self.model.bank.size:
-            return self.model.bank.displacement[cand.index]
-        return self.faces[cand.index]
 
 
 class Processor:
@@ -146,7 +101,7 @@ class Processor:
         self.plans: list[Plan] = []
         self._held_for: Plan | None = None
         self._held = np.empty(0)
-        self.pool = LivePool(model, live)
+        self.pool = Pool(model, live)
         self.events: list[PlanEvent] = []
         self.components: list[np.ndarray] = []
         self.last_valid = np.zeros((n, 3))
