@@ -49,7 +49,7 @@ def hermite_frames(frame, times: np.ndarray, first: int, last: int) -> np.ndarra
     i = np.minimum(np.floor(times).astype(np.int64), last - 1)
     x = (times - i)[:, None, None]
     y0, y1 = frame(i), frame(i + 1)
-    m0, m1 = _tangent(frame, i, first, last), _tangent(frame, i + 1, first, last)
+    m0, m1 = gradient_at(frame, i, first, last), gradient_at(frame, i + 1, first, last)
     # Cubic Hermite basis on the unit interval.
     h00 = (2 * x - 3) * x * x + 1
     h10 = ((x - 2) * x + 1) * x
@@ -62,11 +62,12 @@ def hermite_frames(frame, times: np.ndarray, first: int, last: int) -> np.ndarra
     return out
 
 
-def _tangent(frame, j: np.ndarray, first: int, last: int) -> np.ndarray:
-    """``numpy.gradient`` at frames ``j`` (K,): central inside, first-order at the take's ends."""
+def gradient_at(frame, j: np.ndarray, first: int, last: int) -> np.ndarray:
+    """``numpy.gradient`` at samples ``j`` (K,) of a sequence read through ``frame(indices) -> (K, ...)``:
+    central inside, first-order at its ends ``first`` and ``last`` (takes, and the stream's graphs)."""
     after, before = np.minimum(j + 1, last), np.maximum(j - 1, first)
-    span = (after - before).astype(np.float64)[:, None, None]
-    return (frame(after) - frame(before)) / span
+    diff = frame(after) - frame(before)
+    return diff / (after - before).astype(np.float64).reshape((-1,) + (1,) * (diff.ndim - 1))
 
 
 def warp(u: np.ndarray, s: float, a: float, e: float) -> np.ndarray:

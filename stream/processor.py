@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.interpolate import CubicHermiteSpline
 
-from offline.blend import blend_frames, hermite_frames
+from offline.blend import blend_frames, gradient_at, hermite_frames
 from offline.filtering import impulse_response
 from offline.graph import (
     Expression,
@@ -216,11 +216,8 @@ class Processor:
 
     def _tangent(self, t: int, last: int) -> np.ndarray:
         """``numpy.gradient`` of the graphs at sample ``t`` when samples ``0 .. last`` exist."""
-        if t == 0:
-            return (self.g[1] - self.g[0]) / 1.0
-        if t == last:
-            return (self.g[t] - self.g[t - 1]) / 1.0
-        return (self.g[t + 1] - self.g[t - 1]) / 2.0
+        data, cap = self.g.data, self.g.capacity
+        return gradient_at(lambda f: data[f % cap], np.array([t]), 0, last)[0]
 
     def _cut(self, i: int, final: bool) -> None:
         """Cut the interval ``[i, i + 1]`` of every graph (known once sample ``i + 2`` is, or at close)."""
