@@ -274,11 +274,11 @@ def analyse(take: Take, model: Model) -> Analysis:
     return Analysis(x_f, motion, graphs, splines, segs, exprs, analysed, filled, take.source)
 
 
-def pool_of(bank: Bank, offset: int = 0) -> list[Candidate]:
-    """The candidates of a bank; ``index`` is ``offset`` + the row in the bank."""
+def pool_of(bank: Bank) -> list[Candidate]:
+    """The candidates of a bank; ``index`` is the row in the bank."""
     return [
-        Candidate(offset + i, int(bank.component[i]), int(bank.sign[i]), float(bank.peak[i]),
-                  float(bank.value[i]), float(bank.duration[i]))
+        Candidate(i, int(bank.component[i]), int(bank.sign[i]), float(bank.peak[i]), float(bank.value[i]),
+                  float(bank.duration[i]))
         for i in range(bank.size)
     ]
 
