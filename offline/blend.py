@@ -7,6 +7,7 @@ window's original motion is replayed, faster, over ``[a, e)`` through the time w
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -37,37 +38,64 @@ def sample_take(x_f: np.ndarray, times: np.ndarray) -> np.ndarray:
         raise ValueError(f"times must lie in [0, {frames - 1}], got [{times.min()}, {times.max()}]")
     if frames == 1:
         return np.repeat(np.asarray(x_f[:1], dtype=np.float64), times.size, axis=0)
-    return hermite_frames(lambda f: x_f[f], times, 0, frames - 1)
+    out = np.empty((times.size,) + x_f.shape[1:])
+    for row, t in zip(out, times.tolist(), strict=True):
+        hermite_into(lambda lo, hi: x_f[lo:hi], t, 0, frames - 1, row)
+    return out
 
 
-def hermite_frames(frame, times: np.ndarray, first: int, last: int) -> np.ndarray:
-    """The cubic Hermite interpolant at ``times``, reading frames through ``frame(indices) -> (K, N, 3)``.
+def hermite_weights(t: float, first: int, last: int) -> tuple[int, list[float]]:
+    """Frame ``i`` and the weights of frames ``i-1, i, i+1, i+2`` whose sum is the interpolant at ``t``.
 
-    ``first`` and ``last`` are the take's first and last frames (tangents are first-order there); offline
-    reads the take, the stream its ring buffer, with the same arithmetic.
+    The cubic Hermite basis on ``[i, i + 1]`` with ``numpy.gradient`` tangents ``(X[i+1] - X[i-1]) / 2``
+    (first-order at the sequence's ends ``first`` and ``last``), regrouped per frame. Frames outside
+    ``[first, last]`` get weight 0.
     """
-    i = np.minimum(np.floor(times).astype(np.int64), last - 1)
-    x = (times - i)[:, None, None]
-    y0, y1 = frame(i), frame(i + 1)
-    m0, m1 = gradient_at(frame, i, first, last), gradient_at(frame, i + 1, first, last)
-    # Cubic Hermite basis on the unit interval.
+    i = min(int(math.floor(t)), last - 1)
+    x = t - i
     h00 = (2 * x - 3) * x * x + 1
     h10 = ((x - 2) * x + 1) * x
     h01 = (3 - 2 * x) * x * x
     h11 = (x - 1) * x * x
-    out = h00 * y0 + h10 * m0 + h01 * y1 + h11 * m1
-    exact = np.flatnonzero(times == np.round(times))
-    if exact.size:
-        out[exact] = frame(times[exact].astype(np.int64))
-    return out
+    after0, before0, after1 = min(i + 1, last), max(i - 1, first), min(i + 2, last)
+    p, q = h10 / (after0 - before0), h11 / (after1 - i)
+    w = [0.0, h00, h01, 0.0]
+    w[after0 - i + 1] += p
+    w[before0 - i + 1] -= p
+    w[after1 - i + 1] += q
+    w[1] -= q
+    return i, w
+
+
+def hermite_into(frames, t: float, first: int, last: int, out: np.ndarray) -> None:
+    """The interpolant at ``t`` into ``out`` (N, 3), reading frames through ``frames(lo, hi) -> (hi - lo, N, 3)``.
+
+    ``first`` and ``last`` are the sequence's ends (tangents are first-order there). Offline reads the take,
+    the stream its ring buffer, with this one arithmetic: an integer ``t`` copies its frame, any other is one
+    weighted sum of (at most) four frames.
+    """
+    if t == math.floor(t):
+        np.copyto(out, frames(int(t), int(t) + 1)[0])
+        return
+    i, w = hermite_weights(t, first, last)
+    lo, hi = max(i - 1, first), min(i + 2, last) + 1
+    block = frames(lo, hi)
+    np.dot(np.array(w[lo - i + 1 : hi - i + 1]), block.reshape(hi - lo, -1), out=out.reshape(-1))
 
 
 def gradient_at(frame, j: np.ndarray, first: int, last: int) -> np.ndarray:
     """``numpy.gradient`` at samples ``j`` (K,) of a sequence read through ``frame(indices) -> (K, ...)``:
-    central inside, first-order at its ends ``first`` and ``last`` (takes, and the stream's graphs)."""
+    central inside, first-order at its ends ``first`` and ``last`` (the stream's graphs)."""
     after, before = np.minimum(j + 1, last), np.maximum(j - 1, first)
     diff = frame(after) - frame(before)
     return diff / (after - before).astype(np.float64).reshape((-1,) + (1,) * (diff.ndim - 1))
+
+
+def _ease(y, q):
+    """The warp's Hermite ease from 0 to 1 (start slope ``1/q``, end slope 1), on floats or arrays alike."""
+    y2 = y * y
+    y3 = y2 * y
+    return (y3 - 2 * y2 + y) + (-2 * y3 + 3 * y2) + q * (y3 - y2)
 
 
 def warp(u: np.ndarray, s: float, a: float, e: float) -> np.ndarray:
@@ -77,9 +105,15 @@ def warp(u: np.ndarray, s: float, a: float, e: float) -> np.ndarray:
     """
     u = np.asarray(u, dtype=np.float64)
     y = np.clip((u - a) / (e - a), 0.0, 1.0)
-    q = (e - a) / (e - s)
-    h = (y**3 - 2 * y**2 + y) + (-2 * y**3 + 3 * y**2) + q * (y**3 - y**2)
-    return np.where(u <= a, s, s + (e - s) * h)
+    return np.where(u <= a, s, s + (e - s) * _ease(y, (e - a) / (e - s)))
+
+
+def warp_at(u: float, s: float, a: float, e: float) -> float:
+    """``warp`` at one frame, in floats (the same arithmetic)."""
+    if u <= a:
+        return s
+    y = min(max((u - a) / (e - a), 0.0), 1.0)
+    return s + (e - s) * _ease(y, (e - a) / (e - s))
 
 
 def gain(
@@ -153,19 +187,27 @@ def blend_window(x_f: np.ndarray, window: Window, delta: np.ndarray) -> tuple[np
     frames = window.frames(x_f.shape[0])
     if frames.size == 0:
         return frames, np.empty((0,) + x_f.shape[1:])
-    return frames, blend_frames(lambda t: sample_take(x_f, t), window, delta, frames)
+    last = x_f.shape[0] - 1
+
+    def sample(t: float, out: np.ndarray) -> None:
+        hermite_into(lambda lo, hi: x_f[lo:hi], t, 0, last, out)
+
+    return frames, blend_frames(sample, window, delta, frames)
 
 
 def blend_frames(sample, window: Window, delta: np.ndarray, frames: np.ndarray) -> np.ndarray:
-    """Output frames ``u`` of a window, reading the filtered take through ``sample(times) -> (K, N, 3)``.
+    """Output frames ``u`` of a window, reading the filtered take through ``sample(t, out)`` (writes X_f~(t))."""
+    out = np.empty((len(frames),) + delta.shape)
+    for row, u in zip(out, np.asarray(frames).tolist(), strict=True):
+        blend_frame(sample, window, delta, u, row)
+    return out
 
-    The offline blend reads the whole take; the stream reads its ring buffer. Same arithmetic.
-    """
+
+def blend_frame(sample, window: Window, delta: np.ndarray, u: float, out: np.ndarray) -> None:
+    """Output frame ``u`` of a window into ``out`` (N, 3): ``X_f~(s) + alpha sin^2(pi x) Delta`` before ``a``,
+    ``X_f~(phi(u))`` from it. Offline and the stream both blend through this, frame by frame."""
     s, a, e = window.start, window.anticipation_end, window.end
-    phi = warp(frames, s, a, e)
-    y = sample(phi)
-    lead = frames < a
-    if lead.any():
-        x = (frames[lead] - s) / (a - s)
-        y[lead] += (window.alpha * np.sin(np.pi * x) ** 2)[:, None, None] * delta
-    return y
+    sample(warp_at(u, s, a, e), out)
+    if u < a:
+        x = (u - s) / (a - s)
+        out += (window.alpha * math.sin(math.pi * x) ** 2) * delta

@@ -68,11 +68,6 @@ def graph_projection(x0: np.ndarray, axis: np.ndarray, label: np.ndarray, count:
     return project, project @ np.asarray(x0, dtype=np.float64).reshape(-1)
 
 
-def pose_graph_values(displacement: np.ndarray, axis: np.ndarray, label: np.ndarray, count: int) -> np.ndarray:
-    """``G_c`` of one pose given as its displacement from neutral (N, 3) -> (C,)."""
-    return animation_graphs(displacement[None], np.zeros_like(displacement), axis, label, count)[0]
-
-
 def tangents(g: np.ndarray) -> np.ndarray:
     """``numpy.gradient`` along time with first-order edges (the interpolant's tangents)."""
     return np.gradient(g, axis=0, edge_order=1)
@@ -86,6 +81,36 @@ def hermite_coefficients(y0, y1, m0, m1) -> np.ndarray:
     slope = (y1 - y0) / 1.0
     t = (m0 + m1 - 2 * slope) / 1.0
     return np.stack([t / 1.0, (slope - m0) / 1.0 - t, m0, y0])
+
+
+class Pieces:
+    """A stretch of a graph's interpolant as its cubic pieces, laid out as ``CubicHermiteSpline``'s ``c`` and ``x``.
+
+    ``c`` (4, n) holds the local cubics of the unit intervals starting at frames ``first .. first + n - 1``.
+    The stream builds the few pieces a decision reads from its ring buffer; ``peak`` reads either.
+    """
+
+    def __init__(self, c: np.ndarray, first: int):
+        self.c = c
+        self.x = np.arange(first, first + c.shape[1] + 1, dtype=np.float64)
+
+
+def local_pieces(g: np.ndarray, m: np.ndarray, first: int) -> Pieces:
+    """The pieces between samples ``g`` (K,) at frames ``first ..`` with tangents ``m`` (K,)."""
+    return Pieces(hermite_coefficients(g[:-1], g[1:], m[:-1], m[1:]), first)
+
+
+def evaluate(spline, times: np.ndarray) -> np.ndarray:
+    """The interpolant (a ``CubicHermiteSpline`` or ``Pieces``, 1-D) at ``times`` inside its knots, by Horner.
+
+    Offline and the stream both read values this way, so they agree to the last bit.
+    """
+    coefs = spline.c
+    first = int(spline.x[0])
+    i = np.clip(np.floor(times).astype(np.int64) - first, 0, coefs.shape[1] - 1)
+    s = times - (first + i)
+    c = coefs[:, i]
+    return ((c[0] * s + c[1]) * s + c[2]) * s + c[3]
 
 
 def interpolant(g: np.ndarray) -> CubicHermiteSpline:
@@ -332,7 +357,7 @@ def _derivative_roots(coefs: np.ndarray, starts: np.ndarray) -> np.ndarray:
     return ts[keep]
 
 
-def peak(spline: CubicHermiteSpline, lo: float, hi: float) -> tuple[float, float]:
+def peak(spline: CubicHermiteSpline | Pieces, lo: float, hi: float) -> tuple[float, float]:
     """The extremum of ``|G|`` on ``[lo, hi]`` (derivative roots and the ends; ties: earliest).
 
     Returns
@@ -346,7 +371,7 @@ def peak(spline: CubicHermiteSpline, lo: float, hi: float) -> tuple[float, float
     roots = _derivative_roots(coefs[:, i0:i1], np.arange(first + i0, first + i1, dtype=np.float64))
     roots = roots[(roots >= lo) & (roots <= hi)]
     times_a = np.unique(np.concatenate([[lo, hi], roots]))
-    values = spline(times_a)
+    values = evaluate(spline, times_a)
     mag = np.abs(values)
     best = mag.max()
     k = int(np.flatnonzero(mag >= best - TIE * best)[0])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import tempfile
@@ -12,7 +13,7 @@ import numpy as np
 
 from offline.errors import TakeError
 from offline.filtering import FilterSpec
-from offline.graph import Thresholds
+from offline.graph import Thresholds, graph_projection
 
 FORMAT = "facial-anticipation-model"
 VERSION = 1
@@ -184,6 +185,15 @@ class Model:
     @property
     def points(self) -> int:
         return int(self.x0.shape[0])
+
+    @functools.cached_property
+    def projection(self):
+        """``(P, b)`` with ``G = P x - b`` for a pose ``x`` flattened to (3N,) (``graph.graph_projection``), built once."""
+        return graph_projection(self.x0, self.axis, self.label, self.components)
+
+    def graph_values(self, displacement: np.ndarray) -> np.ndarray:
+        """``G_c`` of a pose given as its displacement from neutral (N, 3) -> (C,)."""
+        return self.projection[0] @ displacement.reshape(-1)
 
     def members(self, c: int) -> np.ndarray:
         return np.flatnonzero(self.label == c)

@@ -24,7 +24,6 @@ from offline.graph import (
     animation_graphs,
     expressions,
     interpolant,
-    pose_graph_values,
 )
 from offline.horizon import expression_at, knowledge, known_by, trigger_frame, typical_durations
 from offline.model import Bank, Model, Settings
@@ -370,7 +369,7 @@ def plan_one(
         return "no_candidate"
     source = choice.picked[choice.winner][0]
     displacement = pool.displacement(source)
-    g_source_all = pose_graph_values(displacement, model.axis, model.label, model.components)
+    g_source_all = model.graph_values(displacement)
     ids = sorted(choice.own)
     g_own = np.array([choice.own[q].value for q in ids])
     alpha = gain(st.ratio, choice.own[choice.winner].value, float(g_source_all[choice.winner]), g_own,

@@ -13,26 +13,19 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import CubicHermiteSpline
 
-from offline.blend import blend_frames, gradient_at, hermite_frames
+from offline.blend import blend_frame, gradient_at, hermite_into
 from offline.filtering import impulse_response
-from offline.graph import (
-    Expression,
-    Segment,
-    SegmentTracker,
-    expression_of,
-    graph_projection,
-    hermite_coefficients,
-    lifted_classes,
-    raw_classes,
-)
+from offline.graph import Expression, Pieces, Segment, SegmentTracker, expression_of, hermite_coefficients, local_pieces
 from offline.horizon import Knowledge, expression_at, trigger_frame
 from offline.model import Model
 from offline.pipeline import Plan, Pool, plan_one
 from offline.search import Trigger, trigger_order
 from offline.stabilize import RigidMotion, kabsch, stabilise, unstabilise
 from stream.ring import Ring
+
+# Models whose projection has at most this many entries project with a dense product (faster than sparse).
+DENSE_PROJECTION = 1 << 15
 
 
 def reflect(n: np.ndarray, frames: int | None) -> np.ndarray:
@@ -90,17 +83,23 @@ class Processor:
         self.centroid = Ring(self.lookahead + reach + 4, (3,))
         self.xf = Ring(history, (n, 3))
         self.g = Ring(history, (c,))
-        self.raw_cls = Ring(4, (c,), dtype=np.int64)
-        self.cls = Ring(4, (c,), dtype=np.int64)
         self.delta = th.neutral_band * model.amplitude
+        self._deltas = self.delta.tolist()
+        # The last four samples' graph values, raw classes, "a value sits exactly at +-delta", and classes
+        # after the at-level rule, as Python lists (indexed t % 4): the per-frame path stays out of numpy.
+        self._values: list[list[float]] = [[]] * 4
+        self._raw: list[list[int]] = [[]] * 4
+        self._at_level = [False] * 4
+        self._cls: list[list[int]] = [[]] * 4
         self.trackers: list[SegmentTracker] | None = None
         self.expressed = np.full(c, -np.inf)  # start of each component's last segment turned expression
         self.open_start = np.full(c, np.inf)  # start of each open signed segment that began at a crossing
+        self._due = math.inf  # the earliest open_start + cap of a segment not yet an expression
         self.recent: list[list[Expression]] = [[] for _ in range(c)]
         self.undecided: deque[tuple[float, int]] = deque()
         self.plans: list[Plan] = []
         self._held_for: Plan | None = None
-        self._held = np.empty(0)
+        self._held = np.empty((n, 3))
         self.pool = Pool(model, live)
         self.events: list[PlanEvent] = []
         self.components: list[np.ndarray] = []
@@ -112,9 +111,9 @@ class Processor:
         self.emitted = 0
         self.closed = False
         self.frames: int | None = None
-        self.project, self.project_offset = graph_projection(model.x0, model.axis, model.label, c)
-        if c * 3 * n <= 1 << 15:
-            self.project = self.project.toarray()  # small enough: one dense product is faster
+        project, self.project_offset = model.projection
+        self.dense = c * 3 * n <= DENSE_PROJECTION
+        self.project = project.toarray() if self.dense else project
         if model.reference is not None:
             self.ref_index = model.reference_index
             self.ref_centroid = model.reference.mean(axis=0)
@@ -133,17 +132,18 @@ class Processor:
                              f"got {frames.shape}")
         self.events = []
         self.components = []
-        out = []
+        first = self.received
+        out = np.empty((max(0, first + len(frames) - max(first, self.lookahead)), self.model.points, 3))
+        row = 0
         for x in frames:
             self._take_in(x)
             j = self.received - 1
             if j >= self.reach:
                 self._filter(j - self.reach)
-            k = j - self.lookahead
-            if k >= 0:
-                h = k + self.lookahead - self.reach
-                out.append(self._emit(k, Knowledge(h, float(h - 1), False)))
-        return np.array(out) if out else np.empty((0, self.model.points, 3))
+            if j >= self.lookahead:
+                self._emit(j - self.lookahead, out[row])
+                row += 1
+        return out
 
     def close(self) -> np.ndarray:
         """End of the stream: the last ``L`` frames (all of them for a take shorter than ``L``)."""
@@ -164,20 +164,25 @@ class Processor:
             for c, tracker in enumerate(self.trackers):
                 last = tracker.finish(float(total - 1))[-1]
                 self._expression_from(c, last, float(total - 1))
-        known = Knowledge(total - 1, float(total - 1), True)
-        out = [self._emit(k, known) for k in range(self.emitted, total)]
-        return np.array(out) if out else np.empty((0, self.model.points, 3))
+        out = np.empty((total - self.emitted, self.model.points, 3))
+        for row, k in enumerate(range(self.emitted, total)):
+            self._emit(k, out[row])
+        return out
 
     def _take_in(self, x: np.ndarray) -> None:
         """Store a frame, stabilised; a missing sample holds the point's last valid one."""
         j = self.received
-        if np.isfinite(x.sum()):  # a NaN or an infinity anywhere makes the sum non-finite
-            np.copyto(self.last_valid, x)
+        stabilising = self.model.reference is not None
+        if math.isfinite(x.sum()):  # a NaN or an infinity anywhere makes the sum non-finite
+            if stabilising:
+                np.copyto(self.last_valid, x)
         else:
             ok = np.isfinite(x).all(axis=1)
-            x = np.where(ok[:, None], x, self.last_valid)
+            # Unstabilised, the last frame stored holds every point's last valid sample.
+            held = self.last_valid if stabilising or j == 0 else self.raw[j - 1]
+            x = np.where(ok[:, None], x, held)
             self.last_valid[ok] = x[ok]
-        if self.model.reference is not None:
+        if stabilising:
             motion = kabsch(x[None, self.ref_index], self.model.reference)
             x = stabilise(x[None], motion)[0]
             self.rotation.put(j, motion.rotation[0])
@@ -186,152 +191,192 @@ class Processor:
         self.received = j + 1
 
     def _filter(self, t: int) -> None:
-        """``X_f(t)`` from the raw frames around it, then its graph values and the newly known interval."""
+        """``X_f(t)`` from the raw frames around it, then its graph values, classes and the newly known interval."""
         r = self.reach
         lo, cap = (t - r) % self.raw.capacity, self.raw.capacity
         slot = self.xf.data[t % self.xf.capacity]
         if t - r >= 0 and (self.frames is None or t + r <= self.frames - 1) and lo + 2 * r < cap:
             window = self.raw.data[lo : lo + 2 * r + 1]  # a view: no copy
         else:
-            window = self._raw_frames(reflect(np.arange(t - r, t + r + 1), self.frames))
+            window = self.raw.data[reflect(np.arange(t - r, t + r + 1), self.frames) % cap]
         np.dot(self.taps, window.reshape(2 * r + 1, -1), out=slot.reshape(-1))
         self.xf.count = t + 1
-        x_f = slot
-        g = self._graph_values(x_f)
-        self.g.put(t, g)
-        self.raw_cls.put(t, raw_classes(g, self.delta))
+        g = self.g.data[t % self.g.capacity]
+        self._graph_values(slot, g)
+        self.g.count = t + 1
+        values = g.tolist()
+        cls = []
+        at_level = False
+        for v, d in zip(values, self._deltas, strict=True):
+            if v > d:
+                cls.append(1)
+            elif v < -d:
+                cls.append(-1)
+            else:
+                cls.append(0)
+                at_level = at_level or v == d or v == -d
+        self._values[t % 4], self._raw[t % 4], self._at_level[t % 4] = values, cls, at_level
         self.filtered = t + 1
         if t == 0:
-            self.cls.put(0, self.raw_cls[0])
-            self.trackers = [SegmentTracker(float(d), int(k)) for d, k in zip(self.delta, self.cls[0], strict=True)]
+            self._cls[0] = cls
+            self.trackers = [SegmentTracker(d, k) for d, k in zip(self._deltas, cls, strict=True)]
         if t >= 2:
             self._cut(t - 2, final=False)
 
-    def _graph_values(self, x: np.ndarray) -> np.ndarray:
-        """``G_c`` of one stabilised pose (N, 3) -> (C,): one sparse product with the members' weighted axes."""
-        return self.project @ x.reshape(-1) - self.project_offset
-
-    def _raw_frames(self, idx: np.ndarray) -> np.ndarray:
-        return self.raw.data[idx % self.raw.capacity]
+    def _graph_values(self, x: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """``G_c`` of one stabilised pose (N, 3) -> (C,): one product with the members' weighted axes."""
+        flat = x.reshape(-1)
+        if self.dense:
+            out = np.dot(self.project, flat, out=out)
+        elif out is None:
+            out = self.project @ flat
+        else:
+            out[...] = self.project @ flat
+        out -= self.project_offset
+        return out
 
     def _tangent(self, t: int, last: int) -> np.ndarray:
         """``numpy.gradient`` of the graphs at sample ``t`` when samples ``0 .. last`` exist."""
         data, cap = self.g.data, self.g.capacity
         return gradient_at(lambda f: data[f % cap], np.array([t]), 0, last)[0]
 
+    def _lifted(self, i: int) -> list[int]:
+        """Classes of sample ``i`` after the at-level rule (``graph.lifted_classes``): a value exactly at the level
+        between two samples of one signed class, on their side of zero, takes their class."""
+        prev, cls, nxt = self._raw[(i - 1) % 4], self._raw[i % 4], self._raw[(i + 1) % 4]
+        out = list(cls)
+        for c, (v, d) in enumerate(zip(self._values[i % 4], self._deltas, strict=True)):
+            p = prev[c]
+            if cls[c] == 0 and abs(v) == d and p == nxt[c] and p != 0 and ((v > 0) - (v < 0) == p or d == 0.0):
+                out[c] = p
+        return out
+
     def _cut(self, i: int, final: bool) -> None:
         """Cut the interval ``[i, i + 1]`` of every graph (known once sample ``i + 2`` is, or at close)."""
         last = i + 1 if final else i + 2
-        cls_next = self.raw_cls[i + 1]
-        if not final:
-            cls_next = lifted_classes(self.raw_cls[i], self.raw_cls[i + 1], self.raw_cls[i + 2], self.g[i + 1],
-                                      self.delta)
-        self.cls.put(i + 1, cls_next)
-        a, b = self.cls[i], cls_next
-        changed = np.flatnonzero(a != b)
+        b = self._lifted(i + 1) if not final and self._at_level[(i + 1) % 4] else self._raw[(i + 1) % 4]
+        self._cls[(i + 1) % 4] = b
+        a = self._cls[i % 4]
         known_end = float(i + 1)
-        if changed.size:
-            coef = hermite_coefficients(self.g[i], self.g[i + 1], self._tangent(i, last), self._tangent(i + 1, last))
+        if a != b:
+            changed = [c for c, (x, y) in enumerate(zip(a, b, strict=True)) if x != y]
+            g0, g1 = self.g[i], self.g[i + 1]
+            coef = hermite_coefficients(g0, g1, self._tangent(i, last), self._tangent(i + 1, last))
             for c in changed:
                 tracker = self.trackers[c]
                 before = (len(tracker.closed), tracker.start)
-                tracker.change(i, int(a[c]), int(b[c]), coef[:, c])
+                tracker.change(i, a[c], b[c], coef[:, c])
                 for seg in tracker.closed[max(0, before[0] - 1):]:
                     if seg.start >= before[1]:
                         self._expression_from(c, seg, known_end)
                 if tracker.start != before[1] and tracker.crossing and tracker.sign != 0:
-                    self.undecided.append((tracker.start, int(c)))
+                    self.undecided.append((tracker.start, c))
                 # Segments that started before the next frame to leave are never looked up again.
                 while len(tracker.closed) > 1 and tracker.closed[0].start < self.emitted - 2:
                     del tracker.closed[0]
-        for c in changed:
-            tracker = self.trackers[c]
-            # Open segments that may become long expressions: signed, started at a crossing.
-            self.open_start[c] = tracker.start if (tracker.sign != 0 and tracker.crossing) else math.inf
-        # A long expression becomes known once its capped view is.
-        for c in np.flatnonzero((self.open_start + self.cap <= known_end) & (self.expressed != self.open_start)):
-            tracker = self.trackers[c]
-            self._expression_from(int(c), Segment(tracker.sign, tracker.start, math.inf, True, False), known_end)
+                # Open segments that may become long expressions: signed, started at a crossing.
+                self.open_start[c] = tracker.start if (tracker.sign != 0 and tracker.crossing) else math.inf
+            self._update_due()
+        if self._due <= known_end:
+            # A long expression becomes known once its capped view is.
+            for c in np.flatnonzero((self.open_start + self.cap <= known_end) & (self.expressed != self.open_start)):
+                tracker = self.trackers[c]
+                self._expression_from(int(c), Segment(tracker.sign, tracker.start, math.inf, True, False), known_end)
+            self._update_due()
         self.segmented = i + 1
+
+    def _update_due(self) -> None:
+        waiting = self.expressed != self.open_start
+        self._due = float((self.open_start[waiting] + self.cap).min()) if waiting.any() else math.inf
 
     def _expression_from(self, c: int, seg: Segment, known_end: float) -> None:
         """Record the expression a segment makes once its capped view is known (for Eq. 1 and the bank)."""
         if seg.sign == 0 or not seg.start_crossing or self.expressed[c] == seg.start:
             return
-        spline = self._spline(c, seg.start, min(seg.end, seg.start + self.cap), known_end)
-        x = expression_of(seg, c, spline, float(self.model.amplitude[c]), self.model.fps, self.th, known_end)
+        pieces = self._pieces(c, seg.start, min(seg.end, seg.start + self.cap), known_end)
+        x = expression_of(seg, c, pieces, float(self.model.amplitude[c]), self.model.fps, self.th, known_end)
         if x is None:
             return
         self.expressed[c] = seg.start
         self.expressions_seen += 1
-        self.recent[c].append(x)
+        self._recent(c, self.emitted).append(x)
         if x.complete and self.pool.capacity > 0:
-            face = self._sample(np.array([x.peak]))[0] - self.model.x0
+            face = np.empty((self.model.points, 3))
+            self._sample(x.peak, face)
+            face -= self.model.x0
             self.pool.add(x, face)
 
-    def _spline(self, c: int | None, lo: float, hi: float, known_end: float) -> CubicHermiteSpline:
-        """The graph's interpolant on ``[lo, hi]`` from the ring buffer (one component, or all)."""
+    def _recent(self, c: int, k: int) -> list[Expression]:
+        """Component ``c``'s recent expressions that decisions from frame ``k`` on may read (Eq. 1 participants
+        peak inside a window that starts after ``k - 1``); older ones are dropped."""
+        per = self.recent[c]
+        while per and per[0].peak < k - 2:
+            per.pop(0)
+        return per
+
+    def _pieces(self, c: int, lo: float, hi: float, known_end: float) -> Pieces:
+        """The graph's interpolant on ``[lo, hi]`` from the ring buffer, as its cubic pieces."""
         last_sample = self.filtered - 1
         first = max(0, int(math.floor(lo)) - 1, self.g.oldest + 1 if self.g.oldest > 0 else 0)
         end = min(int(known_end), int(math.ceil(hi)) + 1)
         end = max(end, first + 1)
-        knots = np.arange(first, end + 1)
         ext_lo, ext_hi = max(first - 1, 0), min(end + 1, last_sample)
-        g_ext = self.g.span(ext_lo, ext_hi + 1)
-        if c is not None:
-            g_ext = g_ext[:, c]
+        g_ext = self.g.span(ext_lo, ext_hi + 1)[:, c]
         # numpy.gradient over the known samples around the knots: central inside, first-order only at the
         # take's own ends (frame 0, and the last frame once closed); a horizon's newest sample is no knot.
-        m = np.gradient(g_ext, axis=0, edge_order=1)[first - ext_lo : end - ext_lo + 1]
-        g = g_ext[first - ext_lo : end - ext_lo + 1]
-        return CubicHermiteSpline(knots.astype(np.float64), g, m, axis=0, extrapolate=False)
+        m = np.gradient(g_ext, edge_order=1)[first - ext_lo : end - ext_lo + 1]
+        return local_pieces(g_ext[first - ext_lo : end - ext_lo + 1], m, first)
 
-    def _sample_held(self, plan: Plan, times: np.ndarray) -> np.ndarray:
-        """``_sample``, with the pose held over ``[s, a]`` (``phi = s`` there) read once per plan."""
-        if times.size == 1 and times[0] == plan.window.start:
-            if self._held_for is not plan:
-                self._held_for, self._held = plan, self._sample(times)
-            return self._held.copy()
-        return self._sample(times)
-
-    def _sample(self, times: np.ndarray) -> np.ndarray:
-        """``X_f~`` at sub-frame times from the ring buffer, as ``offline.blend.sample_take`` reads the take.
+    def _sample(self, t: float, out: np.ndarray) -> None:
+        """``X_f~(t)`` into ``out`` (N, 3) from the ring buffer, as ``offline.blend.sample_take`` reads the take.
 
         Tangents read one frame either side; first-order only at the take's own ends. The newest frame's
         one-sided tangent is never needed: phi(u) <= u and u + 2 <= h (SPEC 15), and peaks lie before the
         known end.
         """
         last = self.frames - 1 if self.closed else self.filtered
-        data, cap = self.xf.data, self.xf.capacity
-        if times.size == 1:
-            # One frame at a time (the live path): views into the ring, no gathers.
-            return hermite_frames(lambda f: data[int(f[0]) % cap][None], times, 0, last)
-        return hermite_frames(lambda f: data[f % cap], times, 0, last)
+        hermite_into(self._frames, t, 0, last, out)
+
+    def _frames(self, lo: int, hi: int) -> np.ndarray:
+        """Filtered frames ``lo .. hi - 1`` from the ring: a view unless they wrap around its end."""
+        cap = self.xf.capacity
+        a = lo % cap
+        if a + hi - lo <= cap:
+            return self.xf.data[a : a + hi - lo]
+        return self.xf.data[np.arange(lo, hi) % cap]
 
     # --- decisions and output ----------------------------------------------------------------------------
 
-    def _decide(self, k: int, known: Knowledge) -> None:
+    def _knowledge(self, k: int) -> Knowledge:
+        if self.closed:
+            return Knowledge(self.frames - 1, float(self.frames - 1), True)
+        h = k + self.lookahead - self.reach
+        return Knowledge(h, float(h - 1), False)
+
+    def _decide(self, k: int) -> None:
         """SPEC 16: triggers starting in ``(k - 1, k]``, then Eq. 1-3 and the gain, by the offline functions."""
+        if self.plans:
+            self.plans = [p for p in self.plans if p.window.end > k - 1]
+        if not self.undecided or trigger_frame(self.undecided[0][0]) > k:
+            return
         group = []
         while self.undecided and trigger_frame(self.undecided[0][0]) <= k:
             start, c = self.undecided.popleft()
             if trigger_frame(start) == k:
                 group.append((start, c))
-        self.plans = [p for p in self.plans if p.window.end > k - 1]
-        for per in self.recent:
-            # Participants peak inside a window that starts after k - 1.
-            while per and per[0].peak < k - 2:
-                per.pop(0)
         if not group:
             return
+        for c in range(len(self.recent)):
+            self._recent(c, k)
+        known = self._knowledge(k)
         typical = self.pool.typical()
         triggers = []
         for start, c in sorted(group):
             seg = self._segment(c, start, known)
             if seg is None:
                 continue
-            spline = self._spline(c, start, min(start + self.cap, known.known_end), known.known_end)
-            x = expression_at(seg, c, spline, float(self.model.amplitude[c]), self.model.fps, self.th, known,
+            pieces = self._pieces(c, start, min(start + self.cap, known.known_end), known.known_end)
+            x = expression_at(seg, c, pieces, float(self.model.amplitude[c]), self.model.fps, self.th, known,
                               typical)
             if x is not None and abs(x.value) >= self.th.trigger_ratio * self.model.amplitude[c]:
                 triggers.append(Trigger(x))
@@ -354,22 +399,28 @@ class Processor:
                 return seg
         return None
 
-    def _emit(self, k: int, known: Knowledge) -> np.ndarray:
-        """Output frame ``k``: decided, blended, mapped back to the head's motion."""
-        self._decide(k, known)
-        y = None
+    def _emit(self, k: int, out: np.ndarray) -> None:
+        """Output frame ``k`` into ``out``: decided, blended, mapped back to the head's motion."""
+        self._decide(k)
         for p in self.plans:
             if p.window.start <= k < p.window.end:
-                y = blend_frames(lambda t, p=p: self._sample_held(p, t), p.window, p.displacement,
-                                 np.array([k]))[0]
+                blend_frame(lambda t, out, p=p: self._sample_held(p, t, out), p.window, p.displacement, k, out)
+                self.components.append(self._graph_values(out))
                 break
-        if y is None:
-            y = self.xf[k].copy()
-            self.components.append(self.g[k].copy())
         else:
-            self.components.append(self._graph_values(y))
+            np.copyto(out, self.xf[k])
+            self.components.append(self.g[k].copy())
         if self.model.reference is not None:
             motion = RigidMotion(self.rotation[k][None], self.centroid[k][None], self.ref_centroid)
-            y = unstabilise(y[None], motion)[0]
+            out[...] = unstabilise(out[None], motion)[0]
         self.emitted = k + 1
-        return y
+
+    def _sample_held(self, plan: Plan, t: float, out: np.ndarray) -> None:
+        """``_sample``, with the pose held over ``[s, a]`` (``phi = s`` there) read once per plan."""
+        if t == plan.window.start:
+            if self._held_for is not plan:
+                self._sample(t, self._held)
+                self._held_for = plan
+            np.copyto(out, self._held)
+        else:
+            self._sample(t, out)
