@@ -198,16 +198,34 @@ def blend_window(x_f: np.ndarray, window: Window, delta: np.ndarray) -> tuple[np
 def blend_frames(sample, window: Window, delta: np.ndarray, frames: np.ndarray) -> np.ndarray:
     """Output frames ``u`` of a window, reading the filtered take through ``sample(t, out)`` (writes X_f~(t))."""
     out = np.empty((len(frames),) + delta.shape)
+    held = np.empty(delta.shape)
+    sample(window.start, held)
     for row, u in zip(out, np.asarray(frames).tolist(), strict=True):
-        blend_frame(sample, window, delta, u, row)
+        blend_frame(sample, held, window, delta, u, row)
     return out
 
 
-def blend_frame(sample, window: Window, delta: np.ndarray, u: float, out: np.ndarray) -> None:
-    """Output frame ``u`` of a window into ``out`` (N, 3): ``X_f~(s) + alpha sin^2(pi x) Delta`` before ``a``,
-    ``X_f~(phi(u))`` from it. Offline and the stream both blend through this, frame by frame."""
+def blend_point(window: Window, u: float) -> tuple[float, float]:
+    """``(phi(u), f)``: output frame ``u`` is ``X_f~(phi(u)) + f Delta``, ``f = alpha sin^2(pi x)`` before ``a``, else 0."""
     s, a, e = window.start, window.anticipation_end, window.end
-    sample(warp_at(u, s, a, e), out)
     if u < a:
-        x = (u - s) / (a - s)
-        out += (window.alpha * math.sin(math.pi * x) ** 2) * delta
+        return s, window.alpha * math.sin(math.pi * ((u - s) / (a - s))) ** 2
+    return warp_at(u, s, a, e), 0.0
+
+
+def blend_frame(sample, held: np.ndarray, window: Window, delta: np.ndarray, u: float, out: np.ndarray) -> tuple[
+        float, float]:
+    """Output frame ``u`` of a window into ``out`` (N, 3); ``held`` is ``X_f~(s)``. Returns ``blend_point``.
+
+    Offline and the stream both blend through this, frame by frame.
+    """
+    phi, f = blend_point(window, u)
+    if phi == window.start:  # the held pose, with the anticipation on it
+        if f:
+            np.multiply(delta, f, out=out)
+            out += held
+        else:
+            np.copyto(out, held)
+    else:
+        sample(phi, out)
+    return phi, f

@@ -100,6 +100,7 @@ class Processor:
         self.plans: list[Plan] = []
         self._held_for: Plan | None = None
         self._held = np.empty((n, 3))
+        self._held_g = self._delta_g = np.empty(c)
         self.pool = Pool(model, live)
         self.events: list[PlanEvent] = []
         self.components: list[np.ndarray] = []
@@ -327,23 +328,23 @@ class Processor:
         m = np.gradient(g_ext, edge_order=1)[first - ext_lo : end - ext_lo + 1]
         return local_pieces(g_ext[first - ext_lo : end - ext_lo + 1], m, first)
 
-    def _sample(self, t: float, out: np.ndarray) -> None:
-        """``X_f~(t)`` into ``out`` (N, 3) from the ring buffer, as ``offline.blend.sample_take`` reads the take.
+    def _last_known(self) -> int:
+        """The last frame for tangents: the take's once closed; else ``filtered`` (not an end: the newest
+        frame's one-sided tangent is never needed, as phi(u) <= u and u + 2 <= h (SPEC 15), and peaks lie
+        before the known end)."""
+        return self.frames - 1 if self.closed else self.filtered
 
-        Tangents read one frame either side; first-order only at the take's own ends. The newest frame's
-        one-sided tangent is never needed: phi(u) <= u and u + 2 <= h (SPEC 15), and peaks lie before the
-        known end.
-        """
-        last = self.frames - 1 if self.closed else self.filtered
-        hermite_into(self._frames, t, 0, last, out)
+    def _sample(self, t: float, out: np.ndarray) -> None:
+        """``X_f~(t)`` into ``out`` (N, 3) from the ring buffer, as ``offline.blend.sample_take`` reads the take."""
+        hermite_into(self._frames, t, 0, self._last_known(), out)
 
     def _frames(self, lo: int, hi: int) -> np.ndarray:
         """Filtered frames ``lo .. hi - 1`` from the ring: a view unless they wrap around its end."""
-        cap = self.xf.capacity
-        a = lo % cap
-        if a + hi - lo <= cap:
-            return self.xf.data[a : a + hi - lo]
-        return self.xf.data[np.arange(lo, hi) % cap]
+        return self.xf.block(lo, hi)
+
+    def _graphs(self, lo: int, hi: int) -> np.ndarray:
+        """Graph values of frames ``lo .. hi - 1`` (C,) each, from their ring."""
+        return self.g.block(lo, hi)
 
     # --- decisions and output ----------------------------------------------------------------------------
 
@@ -404,8 +405,15 @@ class Processor:
         self._decide(k)
         for p in self.plans:
             if p.window.start <= k < p.window.end:
-                blend_frame(lambda t, out, p=p: self._sample_held(p, t, out), p.window, p.displacement, k, out)
-                self.components.append(self._graph_values(out))
+                held, g_held, g_delta = self._held_pose(p)
+                phi, f = blend_frame(self._sample, held, p.window, p.displacement, k, out)
+                # G is linear in the pose: the output's graph values from the graphs', not another projection.
+                if phi == p.window.start:
+                    g = g_delta * f + g_held
+                else:
+                    g = np.empty_like(g_held)
+                    hermite_into(self._graphs, phi, 0, self._last_known(), g)
+                self.components.append(g)
                 break
         else:
             np.copyto(out, self.xf[k])
@@ -415,12 +423,12 @@ class Processor:
             out[...] = unstabilise(out[None], motion)[0]
         self.emitted = k + 1
 
-    def _sample_held(self, plan: Plan, t: float, out: np.ndarray) -> None:
-        """``_sample``, with the pose held over ``[s, a]`` (``phi = s`` there) read once per plan."""
-        if t == plan.window.start:
-            if self._held_for is not plan:
-                self._sample(t, self._held)
-                self._held_for = plan
-            np.copyto(out, self._held)
-        else:
-            self._sample(t, out)
+    def _held_pose(self, plan: Plan) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``X_f~(s)`` of a plan's window (``phi = s`` over ``[s, a]``), its graph values and ``G(Delta)``,
+        read once per plan."""
+        if self._held_for is not plan:
+            self._sample(plan.window.start, self._held)
+            self._held_g = self._graph_values(self._held)
+            self._delta_g = self.model.graph_values(plan.displacement)
+            self._held_for = plan
+        return self._held, self._held_g, self._delta_g

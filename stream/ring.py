@@ -32,6 +32,13 @@ class Ring:
         idx = np.arange(lo, hi) % self.capacity
         return self.data[idx]
 
+    def block(self, lo: int, hi: int) -> np.ndarray:
+        """Items ``lo .. hi - 1``: a view when they do not wrap around the buffer's end, else a copy."""
+        a = lo % self.capacity
+        if a + hi - lo <= self.capacity:
+            return self.data[a : a + hi - lo]
+        return self.data[np.arange(lo, hi) % self.capacity]
+
     @property
     def oldest(self) -> int:
         return max(0, self.count - self.capacity)

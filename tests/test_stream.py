@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from offline import Take, anticipate, learn, read_take
+from offline.graph import animation_graphs
 from offline.model import Model
 from stream.processor import Processor
 
@@ -140,6 +141,27 @@ def test_uneven_batches_equal_frame_by_frame():
     many, ev2 = run_stream(model, take, 20, batches=sizes)
     np.testing.assert_array_equal(one, many)
     assert [e.plan.window.start for e in ev1] == [e.plan.window.start for e in ev2]
+
+
+@pytest.mark.parametrize("lookahead", [12, 30])
+def test_components_are_the_graph_values_of_the_frames_that_leave(lookahead):
+    # Each frame's G_c, blended or not, projected here from the frame itself (no stabilisation: the output is
+    # in the model's frame).
+    take = synthetic()
+    model = learn(take)
+    proc = Processor(model, lookahead)
+    frames, comps = [], []
+    for frame in take.positions:
+        frames.append(proc.push(frame))
+        comps += proc.components
+        assert len(proc.components) == len(frames[-1])
+    frames.append(proc.close())
+    comps += proc.components
+    frames = np.concatenate(frames)
+    want = animation_graphs(frames, model.x0, model.axis, model.label, model.components)
+    np.testing.assert_allclose(np.array(comps), want, rtol=0, atol=1e-9 * model.amplitude.max())
+    offline = anticipate(take, model, horizon=lookahead)
+    assert offline.plans, "the take must have blended frames for this to test them"
 
 
 def test_lookahead_below_reach_plus_two_is_refused():
