@@ -195,6 +195,12 @@ class Model:
         """``G_c`` of a pose given as its displacement from neutral (N, 3) -> (C,)."""
         return self.projection[0] @ displacement.reshape(-1)
 
+    @functools.cached_property
+    def bank_graph_values(self) -> np.ndarray:
+        """``G_c`` of every bank face (B, C), computed once (the gain reads them, SPEC 11)."""
+        faces = self.bank.displacement.reshape(self.bank.size, -1)
+        return np.asarray((self.projection[0] @ faces.T).T).reshape(self.bank.size, self.components)
+
     def members(self, c: int) -> np.ndarray:
         return np.flatnonzero(self.label == c)
 

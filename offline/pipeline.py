@@ -296,6 +296,7 @@ class Pool:
         self.capacity = capacity
         self.queues: dict[tuple[int, int], deque[Candidate]] = {}
         self.faces: dict[int, np.ndarray] = {}
+        self.face_values: dict[int, np.ndarray] = {}
         self.next_index = model.bank.size
         self._typical: dict | None = None
 
@@ -308,8 +309,10 @@ class Pool:
         q = self.queues.setdefault((x.component, x.sign), deque())
         q.append(cand)
         self.faces[cand.index] = displacement
+        self.face_values[cand.index] = self.model.graph_values(displacement)
         if len(q) > self.capacity:
-            del self.faces[q.popleft().index]
+            gone = q.popleft().index
+            del self.faces[gone], self.face_values[gone]
         self._typical = None
 
     def current(self) -> list[Candidate]:
@@ -331,6 +334,12 @@ class Pool:
         if cand.index < self.model.bank.size:
             return self.model.bank.displacement[cand.index]
         return self.faces[cand.index]
+
+    def graph_values(self, cand: Candidate) -> np.ndarray:
+        """``G_c`` of a candidate's face (C,)."""
+        if cand.index < self.model.bank.size:
+            return self.model.bank_graph_values[cand.index]
+        return self.face_values[cand.index]
 
 
 class _Confirmations:
@@ -369,7 +378,7 @@ def plan_one(
         return "no_candidate"
     source = choice.picked[choice.winner][0]
     displacement = pool.displacement(source)
-    g_source_all = model.graph_values(displacement)
+    g_source_all = pool.graph_values(source)
     ids = sorted(choice.own)
     g_own = np.array([choice.own[q].value for q in ids])
     alpha = gain(st.ratio, choice.own[choice.winner].value, float(g_source_all[choice.winner]), g_own,

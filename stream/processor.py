@@ -100,7 +100,8 @@ class Processor:
         self.plans: list[Plan] = []
         self._held_for: Plan | None = None
         self._held = np.empty((n, 3))
-        self._held_g = self._delta_g = np.empty(c)
+        self._held_g = np.empty(c)
+        self._delta_g = np.empty(c)
         self.pool = Pool(model, live)
         self.events: list[PlanEvent] = []
         self.components: list[np.ndarray] = []
@@ -428,7 +429,7 @@ class Processor:
         read once per plan."""
         if self._held_for is not plan:
             self._sample(plan.window.start, self._held)
-            self._held_g = self._graph_values(self._held)
-            self._delta_g = self.model.graph_values(plan.displacement)
+            hermite_into(self._graphs, plan.window.start, 0, self._last_known(), self._held_g)
+            self._delta_g = self.pool.graph_values(plan.source)
             self._held_for = plan
         return self._held, self._held_g, self._delta_g
