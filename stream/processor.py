@@ -78,7 +78,8 @@ class Processor:
         self.cap = th.max_expression_s * model.fps
         n, c = model.points, model.components
         history = int(math.ceil(self.cap)) + self.lookahead + 16
-        self.raw = Ring(2 * reach + self.lookahead + 4, (n, 3))
+        # Raw frames: the filter's window (mirrored, so it is always one view) and the last valid sample.
+        self.raw = Ring(2 * reach + 12, (n, 3), mirror=2 * reach)
         self.rotation = Ring(self.lookahead + reach + 4, (3, 3))
         self.centroid = Ring(self.lookahead + reach + 4, (3,))
         self.xf = Ring(history, (n, 3))
@@ -195,12 +196,11 @@ class Processor:
     def _filter(self, t: int) -> None:
         """``X_f(t)`` from the raw frames around it, then its graph values, classes and the newly known interval."""
         r = self.reach
-        lo, cap = (t - r) % self.raw.capacity, self.raw.capacity
         slot = self.xf.data[t % self.xf.capacity]
-        if t - r >= 0 and (self.frames is None or t + r <= self.frames - 1) and lo + 2 * r < cap:
-            window = self.raw.data[lo : lo + 2 * r + 1]  # a view: no copy
+        if t - r >= 0 and (self.frames is None or t + r <= self.frames - 1):
+            window = self.raw.block(t - r, t + r + 1)  # a view: no copy
         else:
-            window = self.raw.data[reflect(np.arange(t - r, t + r + 1), self.frames) % cap]
+            window = self.raw.data[reflect(np.arange(t - r, t + r + 1), self.frames) % self.raw.capacity]
         np.dot(self.taps, window.reshape(2 * r + 1, -1), out=slot.reshape(-1))
         self.xf.count = t + 1
         g = self.g.data[t % self.g.capacity]

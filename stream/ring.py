@@ -9,16 +9,24 @@ class Ring:
     """The last ``capacity`` items of a sequence, each of shape ``item``, in one preallocated array.
 
     Item ``t`` (an absolute index) lives at ``t % capacity``; only the last ``capacity`` written are kept.
+    With ``mirror = m`` the first ``m`` slots are also written after the last, so any ``m + 1`` consecutive
+    items are one contiguous view (``block``), at the cost of a second write for ``m`` items in ``capacity``.
     """
 
-    def __init__(self, capacity: int, item: tuple[int, ...], dtype=np.float64):
+    def __init__(self, capacity: int, item: tuple[int, ...], dtype=np.float64, mirror: int = 0):
+        if not 0 <= mirror <= capacity:
+            raise ValueError(f"a ring of {capacity} items mirrors 0 to {capacity} of them, not {mirror}")
         self.capacity = int(capacity)
-        self.data = np.zeros((self.capacity,) + tuple(item), dtype=dtype)
+        self.mirror = int(mirror)
+        self.data = np.zeros((self.capacity + self.mirror,) + tuple(item), dtype=dtype)
         self.count = 0  # items written so far; the newest is count - 1
 
     def put(self, t: int, value: np.ndarray) -> None:
         """Write item ``t``, which must be the next one (``t == count``)."""
-        self.data[t % self.capacity] = value
+        slot = t % self.capacity
+        self.data[slot] = value
+        if slot < self.mirror:
+            self.data[slot + self.capacity] = self.data[slot]
         self.count = t + 1
 
     def __getitem__(self, t: int) -> np.ndarray:
@@ -33,9 +41,9 @@ class Ring:
         return self.data[idx]
 
     def block(self, lo: int, hi: int) -> np.ndarray:
-        """Items ``lo .. hi - 1``: a view when they do not wrap around the buffer's end, else a copy."""
+        """Items ``lo .. hi - 1``: a view when they do not wrap around the buffer's end (or its mirror), else a copy."""
         a = lo % self.capacity
-        if a + hi - lo <= self.capacity:
+        if a + hi - lo <= self.capacity + self.mirror:
             return self.data[a : a + hi - lo]
         return self.data[np.arange(lo, hi) % self.capacity]
 
