@@ -8,6 +8,7 @@ a signed segment that is large and long enough, and that starts at a crossing, i
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -201,31 +202,63 @@ def _classes(g: np.ndarray, delta: float) -> np.ndarray:
     return cls
 
 
+def _quadratic_roots(a: float, b: float, c: float) -> list[float]:
+    """Real roots of ``a x^2 + b x + c`` (the numerically stable form; none for a zero polynomial)."""
+    if a == 0.0:
+        return [] if b == 0.0 else [-c / b]
+    disc = b * b - 4.0 * a * c
+    if disc < 0.0:
+        return []
+    q = -0.5 * (b + math.copysign(math.sqrt(disc), b))
+    return [q / a] if q == 0.0 else [q / a, c / q]
+
+
 def _first_root(coef: np.ndarray, level: float, lo: float) -> float | None:
-    """Earliest root in ``[lo, 1]`` of the local cubic ``c0 x^3 + c1 x^2 + c2 x + c3`` minus ``level``."""
-    c = np.array(coef, dtype=np.float64)
-    c[3] -= level
-    if c[3] == 0.0 and lo <= 0.0:
+    """Earliest root in ``[lo, 1]`` of the local cubic ``c0 x^3 + c1 x^2 + c2 x + c3`` minus ``level``.
+
+    The cubic is monotone between its critical points: the first piece of ``[lo, 1]`` that reaches zero holds
+    the root, found by Newton's method kept inside the piece (bisection when a step would leave it). A touch
+    without a sign change counts when the cubic is exactly zero there. None when there is no root.
+    """
+    c0, c1, c2 = float(coef[0]), float(coef[1]), float(coef[2])
+    c3 = float(coef[3]) - level
+    if c3 == 0.0 and lo <= 0.0:
         return 0.0
-    nz = np.flatnonzero(c != 0.0)
-    if nz.size == 0:
-        return lo
-    roots = np.roots(c[nz[0] :])
-    scale = max(1.0, float(np.abs(c).max()))
-    real = roots[np.abs(roots.imag) <= 1e-6].real
-    out = []
-    for x in real:
-        for _ in range(3):  # Newton polish of a root np.roots found
-            f = ((c[0] * x + c[1]) * x + c[2]) * x + c[3]
-            d = (3 * c[0] * x + 2 * c[1]) * x + c[2]
-            if d == 0.0 or abs(f) <= 1e-16 * scale:
-                break
-            x = x - f / d
-        if lo - 1e-9 <= x <= 1.0 + 1e-9:
-            out.append(min(max(x, lo), 1.0))
-    if not out:
-        return None
-    return float(min(out))
+    if c0 == 0.0 and c1 == 0.0 and c2 == 0.0:
+        return lo if c3 == 0.0 else None
+    cuts = sorted(x for x in _quadratic_roots(3.0 * c0, 2.0 * c1, c2) if lo < x < 1.0)
+    a = lo
+    fa = ((c0 * a + c1) * a + c2) * a + c3
+    for b in [*cuts, 1.0]:
+        if fa == 0.0:
+            return a
+        fb = ((c0 * b + c1) * b + c2) * b + c3
+        if fb == 0.0:
+            return b
+        if (fa < 0.0) != (fb < 0.0):
+            return _monotone_root(c0, c1, c2, c3, a, b, fa)
+        a, fa = b, fb
+    return None
+
+
+def _monotone_root(c0: float, c1: float, c2: float, c3: float, a: float, b: float, fa: float) -> float:
+    """The root of the cubic in ``(a, b)``, where it is monotone and changes sign (``fa`` is its value at ``a``)."""
+    x = 0.5 * (a + b)
+    for _ in range(200):
+        f = ((c0 * x + c1) * x + c2) * x + c3
+        if f == 0.0:
+            return x
+        if (f < 0.0) == (fa < 0.0):
+            a, fa = x, f
+        else:
+            b = x
+        d = (3.0 * c0 * x + 2.0 * c1) * x + c2
+        step = x - f / d if d != 0.0 else a - 1.0
+        nxt = step if a < step < b else 0.5 * (a + b)
+        if nxt == x or not a < nxt < b:
+            break
+        x = nxt
+    return x
 
 
 def _bisect_root(coef: np.ndarray, level: float, lo: float) -> float:
