@@ -86,6 +86,7 @@ class Processor:
         self.g = Ring(history, (c,))
         self.delta = th.neutral_band * model.amplitude
         self._deltas = self.delta.tolist()
+        self._levels = {*self._deltas, *(-d for d in self._deltas)}
         # The last four samples' graph values, raw classes, "a value sits exactly at +-delta", and classes
         # after the at-level rule, as Python lists (indexed t % 4): the per-frame path stays out of numpy.
         self._values: list[list[float]] = [[]] * 4
@@ -207,16 +208,9 @@ class Processor:
         self._graph_values(slot, g)
         self.g.count = t + 1
         values = g.tolist()
-        cls = []
-        at_level = False
-        for v, d in zip(values, self._deltas, strict=True):
-            if v > d:
-                cls.append(1)
-            elif v < -d:
-                cls.append(-1)
-            else:
-                cls.append(0)
-                at_level = at_level or v == d or v == -d
+        cls = [(v > d) - (v < -d) for v, d in zip(values, self._deltas, strict=True)]  # graph.raw_classes
+        # Some value sits exactly at a band's edge (rare: then the at-level rule is checked component by component).
+        at_level = not self._levels.isdisjoint(values)
         self._values[t % 4], self._raw[t % 4], self._at_level[t % 4] = values, cls, at_level
         self.filtered = t + 1
         if t == 0:

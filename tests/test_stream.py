@@ -190,3 +190,25 @@ def test_state_does_not_grow_with_the_stream():
     assert max(s[1] for s in sizes) <= 3 * model.components * 8
     assert max(s[4] for s in sizes) <= 2 * 2 * model.components
     assert sizes[-1][0] <= sizes[1][0] + 3 * model.components
+
+
+def test_the_streams_at_level_rule_is_the_offline_one():
+    # The stream applies graph.lifted_classes component by component in Python: compare the two on every
+    # combination of neighbour classes, with values exactly at, inside and beyond the band.
+    from offline.graph import lifted_classes, raw_classes
+
+    model = learn(synthetic(200))
+    proc = Processor(model, 12)
+    delta = proc.delta
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        choice = rng.integers(0, 5, size=delta.size)
+        values = np.choose(choice, [delta, -delta, 0.5 * delta, 2 * delta, -2 * delta])
+        prev = rng.integers(-1, 2, size=delta.size)
+        nxt = rng.integers(-1, 2, size=delta.size)
+        cls = raw_classes(values, delta)
+        proc._raw[0], proc._raw[1], proc._raw[2] = prev.tolist(), cls.tolist(), nxt.tolist()
+        proc._values[1] = values.tolist()
+        want = lifted_classes(prev, cls, nxt, values, delta)
+        assert proc._lifted(1) == want.tolist()
+    assert proc._levels >= set(delta.tolist())
