@@ -78,11 +78,17 @@ class Processor:
         self.cap = th.max_expression_s * model.fps
         n, c = model.points, model.components
         history = int(math.ceil(self.cap)) + self.lookahead + 16
+        # Filtered frames read back from the newest (k + L - r): a blended frame reads X_f~ at phi(u), which
+        # lags u by at most rho I <= rho cap (at u = a), plus a frame for its tangent; a live face at a peak
+        # reads back at most cap (+ a few frames) from the known end.
+        reads_back = self.lookahead - reach + math.ceil(model.settings.ratio * self.cap) + 4
+        if live > 0:
+            reads_back = max(reads_back, math.ceil(self.cap) + 6)
         # Raw frames: the filter's window (mirrored, so it is always one view) and the last valid sample.
         self.raw = Ring(2 * reach + 12, (n, 3), mirror=2 * reach)
         self.rotation = Ring(self.lookahead + reach + 4, (3, 3))
         self.centroid = Ring(self.lookahead + reach + 4, (3,))
-        self.xf = Ring(history, (n, 3))
+        self.xf = Ring(reads_back + 4, (n, 3))
         self.g = Ring(history, (c,))
         self.delta = th.neutral_band * model.amplitude
         self._deltas = self.delta.tolist()
