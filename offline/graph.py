@@ -69,6 +69,42 @@ def graph_projection(x0: np.ndarray, axis: np.ndarray, label: np.ndarray, count:
     return project, project @ np.asarray(x0, dtype=np.float64).reshape(-1)
 
 
+class PoseProjection:
+    """``G = P x - b`` for one pose at a time (the stream's every frame, a face's graph values).
+
+    scipy's sparse product costs fixed Python work per call and leaves a new method-name string in CPython's
+    type cache each time (memory that grows over thousands of calls): a pose is projected here with numpy
+    only, by one dense product for small models, else by each point's weighted axis summed per component.
+    """
+
+    DENSE_ENTRIES = 1 << 15  # a dense (C, 3N) product up to this many entries is the faster one
+
+    def __init__(self, x0: np.ndarray, axis: np.ndarray, label: np.ndarray, count: int):
+        project, self.offset = graph_projection(x0, axis, label, count)
+        self.count = count
+        self.dense = project.toarray() if project.shape[0] * project.shape[1] <= self.DENSE_ENTRIES else None
+        members = label >= 0
+        sizes = np.bincount(label[members], minlength=count).astype(np.float64)
+        self.weights = np.zeros_like(axis, dtype=np.float64)
+        self.weights[members] = axis[members] / sizes[label[members]][:, None]
+        self.bins = np.where(members, label, count)  # points in no component go to an extra bin, dropped
+
+    def __call__(self, x: np.ndarray, out: np.ndarray | None = None, offset: bool = True) -> np.ndarray:
+        """``G`` (C,) of a pose ``x`` (N, 3); without ``offset``, ``P x`` (for a displacement from neutral)."""
+        if self.dense is not None:
+            out = np.dot(self.dense, x.reshape(-1), out=out)
+        else:
+            per_point = np.einsum("nk,nk->n", x, self.weights)
+            sums = np.bincount(self.bins, weights=per_point, minlength=self.count + 1)[: self.count]
+            if out is None:
+                out = sums
+            else:
+                out[...] = sums
+        if offset:
+            out -= self.offset
+        return out
+
+
 def tangents(g: np.ndarray) -> np.ndarray:
     """``numpy.gradient`` along time with first-order edges (the interpolant's tangents)."""
     return np.gradient(g, axis=0, edge_order=1)

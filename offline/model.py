@@ -13,7 +13,7 @@ import numpy as np
 
 from offline.errors import TakeError
 from offline.filtering import FilterSpec
-from offline.graph import Thresholds, graph_projection
+from offline.graph import PoseProjection, Thresholds
 
 FORMAT = "facial-anticipation-model"
 VERSION = 1
@@ -187,19 +187,21 @@ class Model:
         return int(self.x0.shape[0])
 
     @functools.cached_property
-    def projection(self):
-        """``(P, b)`` with ``G = P x - b`` for a pose ``x`` flattened to (3N,) (``graph.graph_projection``), built once."""
-        return graph_projection(self.x0, self.axis, self.label, self.components)
+    def projection(self) -> PoseProjection:
+        """``G = P x - b`` for one pose (``graph.PoseProjection``), built once."""
+        return PoseProjection(self.x0, self.axis, self.label, self.components)
 
     def graph_values(self, displacement: np.ndarray) -> np.ndarray:
         """``G_c`` of a pose given as its displacement from neutral (N, 3) -> (C,)."""
-        return self.projection[0] @ displacement.reshape(-1)
+        return self.projection(displacement, offset=False)
 
     @functools.cached_property
     def bank_graph_values(self) -> np.ndarray:
         """``G_c`` of every bank face (B, C), computed once (the gain reads them, SPEC 11)."""
-        faces = self.bank.displacement.reshape(self.bank.size, -1)
-        return np.asarray((self.projection[0] @ faces.T).T).reshape(self.bank.size, self.components)
+        out = np.empty((self.bank.size, self.components))
+        for face, row in zip(self.bank.displacement, out, strict=True):
+            self.projection(face, out=row, offset=False)
+        return out
 
     def members(self, c: int) -> np.ndarray:
         return np.flatnonzero(self.label == c)

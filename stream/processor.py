@@ -24,9 +24,6 @@ from offline.search import Trigger, trigger_order
 from offline.stabilize import RigidMotion, kabsch, stabilise, unstabilise
 from stream.ring import Ring
 
-# Models whose projection has at most this many entries project with a dense product (faster than sparse).
-DENSE_PROJECTION = 1 << 15
-
 
 def reflect(n: np.ndarray, frames: int | None) -> np.ndarray:
     """Half-sample symmetric indices (``d c b a | a b c d``); the right edge only once ``frames`` is known."""
@@ -121,9 +118,7 @@ class Processor:
         self.emitted = 0
         self.closed = False
         self.frames: int | None = None
-        project, self.project_offset = model.projection
-        self.dense = c * 3 * n <= DENSE_PROJECTION
-        self.project = project.toarray() if self.dense else project
+        self.project = model.projection
         if model.reference is not None:
             self.ref_index = model.reference_index
             self.ref_centroid = model.reference.mean(axis=0)
@@ -211,7 +206,7 @@ class Processor:
         np.dot(self.taps, window.reshape(2 * r + 1, -1), out=slot.reshape(-1))
         self.xf.count = t + 1
         g = self.g.data[t % self.g.capacity]
-        self._graph_values(slot, g)
+        self.project(slot, out=g)
         self.g.count = t + 1
         values = g.tolist()
         cls = [(v > d) - (v < -d) for v, d in zip(values, self._deltas, strict=True)]  # graph.raw_classes
@@ -224,18 +219,6 @@ class Processor:
             self.trackers = [SegmentTracker(d, k) for d, k in zip(self._deltas, cls, strict=True)]
         if t >= 2:
             self._cut(t - 2, final=False)
-
-    def _graph_values(self, x: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        """``G_c`` of one stabilised pose (N, 3) -> (C,): one product with the members' weighted axes."""
-        flat = x.reshape(-1)
-        if self.dense:
-            out = np.dot(self.project, flat, out=out)
-        elif out is None:
-            out = self.project @ flat
-        else:
-            out[...] = self.project @ flat
-        out -= self.project_offset
-        return out
 
     def _tangent(self, t: int, last: int) -> np.ndarray:
         """``numpy.gradient`` of the graphs at sample ``t`` when samples ``0 .. last`` exist."""

@@ -521,3 +521,24 @@ def test_random_graphs_boundaries_are_earliest_level_crossings(seed):
             f = np.polyval(piece, np.linspace(lo, t, 4001)[1:-20] - k) - level
             assert (np.sign(f[1:]) * np.sign(f[:-1]) >= 0).all(), f"an earlier root before {t} (interval {k})"
         prev = t
+
+
+@pytest.mark.parametrize("dense_entries", [0, 1 << 30])
+def test_pose_projection_is_the_mean_projection_of_each_component(monkeypatch, dense_entries):
+    # G_c = mean over the members of u_n . (x_n - X0_n), by a plain loop, for the gather and the dense branch.
+    from offline.graph import PoseProjection
+
+    monkeypatch.setattr(PoseProjection, "DENSE_ENTRIES", dense_entries)
+    rng = np.random.default_rng(4)
+    points, count = 40, 5
+    label = rng.integers(-1, count, size=points)
+    label[:count] = np.arange(count)  # every component has a member
+    x0, axis, x = rng.normal(size=(3, points, 3))
+    proj = PoseProjection(x0, axis, label, count)
+    assert (proj.dense is None) == (dense_entries == 0)
+    want = [np.mean([axis[n] @ (x[n] - x0[n]) for n in np.flatnonzero(label == c)]) for c in range(count)]
+    np.testing.assert_allclose(proj(x), want, rtol=0, atol=1e-12)
+    out = np.empty(count)
+    assert proj(x - x0, out=out, offset=False) is out
+    np.testing.assert_allclose(out, want, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(proj(x), animation_graphs(x[None], x0, axis, label, count)[0], rtol=0, atol=1e-12)
