@@ -206,7 +206,8 @@ def blend_frames(sample, window: Window, delta: np.ndarray, frames: np.ndarray) 
 
 
 def blend_point(window: Window, u: float) -> tuple[float, float]:
-    """``(phi(u), f)``: output frame ``u`` is ``X_f~(phi(u)) + f Delta``, ``f = alpha sin^2(pi x)`` before ``a``, else 0."""
+    """``(phi(u), f)``: output frame ``u`` is ``X_f~(phi(u)) + f Delta``, with ``f = alpha sin^2(pi x)`` before
+    ``a`` and 0 from it."""
     s, a, e = window.start, window.anticipation_end, window.end
     if u < a:
         return s, window.alpha * math.sin(math.pi * ((u - s) / (a - s))) ** 2

@@ -43,7 +43,8 @@ class Ring:
     def block(self, lo: int, hi: int) -> np.ndarray:
         """Items ``lo .. hi - 1``: a view when they do not wrap around the buffer's end (or its mirror), else a copy."""
         if lo < self.count - self.capacity:
-            raise IndexError(f"items from {lo} are no longer held (have {self.count - self.capacity}..{self.count - 1})")
+            held = f"{self.count - self.capacity}..{self.count - 1}"
+            raise IndexError(f"items from {lo} are no longer held (have {held})")
         a = lo % self.capacity
         if a + hi - lo <= self.capacity + self.mirror:
             return self.data[a : a + hi - lo]
