@@ -75,10 +75,11 @@ class Processor:
         self.cap = th.max_expression_s * model.fps
         n, c = model.points, model.components
         history = int(math.ceil(self.cap)) + self.lookahead + 16
-        # Filtered frames read back from the newest (k + L - r): a blended frame reads X_f~ at phi(u), which
-        # lags u by at most rho I <= rho cap (at u = a), plus a frame for its tangent; a live face at a peak
-        # reads back at most cap (+ a few frames) from the known end.
-        reads_back = self.lookahead - reach + math.ceil(model.settings.ratio * self.cap) + 4
+        # Filtered frames read back from the newest: output k leaves when frame k + L - r is the newest, or
+        # (at close) the take's last, at most L frames on. A blended frame reads X_f~ at phi(u), which lags u
+        # by at most rho I <= rho cap (at u = a), plus a frame for its tangent; a live face at a peak reads
+        # back at most cap (+ a few frames) from the known end.
+        reads_back = self.lookahead + math.ceil(model.settings.ratio * self.cap) + 4
         if live > 0:
             reads_back = max(reads_back, math.ceil(self.cap) + 6)
         # Raw frames: the filter's window (mirrored, so it is always one view) and the last valid sample.
@@ -97,7 +98,7 @@ class Processor:
         self._at_level = [False] * 4
         self._cls: list[list[int]] = [[]] * 4
         self.trackers: list[SegmentTracker] | None = None
-        self.expressed = np.full(c, -np.inf)  # start of each component's last segment turned expression
+        self.expressed = np.full(c, -np.inf)  # start of each component's last segment decided (expression or not)
         self.open_start = np.full(c, np.inf)  # start of each open signed segment that began at a crossing
         self._due = math.inf  # the earliest open_start + cap of a segment not yet an expression
         self.recent: list[list[Expression]] = [[] for _ in range(c)]
@@ -247,6 +248,7 @@ class Processor:
             changed = [c for c, (x, y) in enumerate(zip(a, b, strict=True)) if x != y]
             g0, g1 = self.g[i], self.g[i + 1]
             coef = hermite_coefficients(g0, g1, self._tangent(i, last), self._tangent(i + 1, last))
+            starts = []
             for c in changed:
                 tracker = self.trackers[c]
                 before = (len(tracker.closed), tracker.start)
@@ -255,18 +257,22 @@ class Processor:
                     if seg.start >= before[1]:
                         self._expression_from(c, seg, known_end)
                 if tracker.start != before[1] and tracker.crossing and tracker.sign != 0:
-                    self.undecided.append((tracker.start, c))
+                    starts.append((tracker.start, c))
                 # Segments that started before the next frame to leave are never looked up again.
                 while len(tracker.closed) > 1 and tracker.closed[0].start < self.emitted - 2:
                     del tracker.closed[0]
                 # Open segments that may become long expressions: signed, started at a crossing.
                 self.open_start[c] = tracker.start if (tracker.sign != 0 and tracker.crossing) else math.inf
+            # Decisions read the starts in time order (starts of one interval come in component order).
+            self.undecided.extend(sorted(starts))
             self._update_due()
         if self._due <= known_end:
-            # A long expression becomes known once its capped view is.
+            # A long segment is decided once its capped view is known: an expression or, below the amplitude
+            # threshold, none (either way it is final, and never looked at again).
             for c in np.flatnonzero((self.open_start + self.cap <= known_end) & (self.expressed != self.open_start)):
                 tracker = self.trackers[c]
                 self._expression_from(int(c), Segment(tracker.sign, tracker.start, math.inf, True, False), known_end)
+                self.expressed[c] = tracker.start
             self._update_due()
         self.segmented = i + 1
 

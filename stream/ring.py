@@ -30,7 +30,9 @@ class Ring:
         self.count = t + 1
 
     def __getitem__(self, t: int) -> np.ndarray:
-        """Item ``t`` (a view into the buffer, overwritten ``capacity`` items later)."""
+        """Item ``t`` (a view into the buffer, overwritten ``capacity`` items later); it must still be held."""
+        if not self.count - self.capacity <= t < self.count:
+            raise IndexError(f"item {t} is not held (have {self.count - self.capacity}..{self.count - 1})")
         return self.data[t % self.capacity]
 
     def span(self, lo: int, hi: int) -> np.ndarray:

@@ -212,3 +212,105 @@ def test_the_streams_at_level_rule_is_the_offline_one():
         want = lifted_classes(prev, cls, nxt, values, delta)
         assert proc._lifted(1) == want.tolist()
     assert proc._levels >= set(delta.tolist())
+
+
+# --- regressions found in review ---------------------------------------------------------------------------
+
+
+def wide_filter_model(**kw):
+    from offline.filtering import FilterSpec
+
+    base = synthetic()
+    take30 = Take(base.positions, 30.0, names=base.names)
+    return take30, learn(take30, filter=FilterSpec("gaussian", sigma=4.0), **kw)  # reach 16 frames
+
+
+@pytest.mark.parametrize("frames", [228, 256, 330])
+def test_stream_equals_offline_with_a_wide_filter(frames):
+    # At close the last L frames are read with the whole take filtered: further back than while pushing.
+    take30, model = wide_filter_model()
+    take = Take(take30.positions[:frames], 30.0, names=take30.names)
+    assert model.settings.filter.reach == 16
+    for lookahead in (18, 30):
+        assert_same(model, take, lookahead)
+
+
+def test_take_shorter_than_a_long_lookahead_with_a_wide_filter():
+    from offline.graph import Thresholds
+
+    base = synthetic()
+    from offline.filtering import FilterSpec
+
+    model = learn(base, filter=FilterSpec("gaussian", sigma=4.0), thresholds=Thresholds(max_expression_s=0.3))
+    short = Take(base.positions[:59], base.fps, names=base.names)
+    proc = Processor(model, 60)
+    for frame in short.positions:
+        proc.push(frame)
+    out = proc.close()
+    offline = anticipate(short, model, horizon=60)
+    np.testing.assert_allclose(out, offline.positions, rtol=0, atol=1e-9 * np.ptp(offline.analysis.x_f))
+
+
+@pytest.mark.parametrize("live", [0, 3])
+def test_a_long_segment_below_the_amplitude_threshold_is_decided_once(live):
+    # One component held inside (0.07 A, above the 0.05 A band, below amp_ratio 0.1 A) for far longer than the
+    # cap and the graph ring: offline finds no expression there, nor may the stream.
+    cal = synthetic()
+    model = learn(cal)
+    c, frames = 0, 900
+    t = np.arange(frames)
+    ramp = np.clip((t - 100) / 10, 0, 1) * np.clip((800 - t) / 10, 0, 1)
+    x = np.repeat(model.x0[None], frames, axis=0)
+    x += np.random.default_rng(0).normal(scale=1e-6, size=x.shape)
+    members = model.label == c
+    x[:, members] += (0.07 * model.amplitude[c] * ramp)[:, None, None] * model.axis[members][None]
+    take = Take(x, cal.fps, names=cal.names)
+    assert_same(model, take, 12, live)
+    proc = Processor(model, 12, live=live)
+    for frame in take.positions:
+        proc.push(frame)
+    proc.close()
+    offline = anticipate(take, model, horizon=12, live=live)
+    assert proc.expressions_seen == sum(len(per) for per in offline.analysis.expressions)
+
+
+def two_point_model(fps: float = 60.0) -> Model:
+    """A model by hand: point c is component c, its axis x; amplitudes 20, so the band is exactly +-1."""
+    from offline.model import Bank, Settings
+
+    n = 2
+    axis = np.zeros((n, 3))
+    axis[:, 0] = 1.0
+    faces = np.zeros((2, n, 3))
+    faces[0, 0, 0] = faces[1, 1, 0] = -10.0
+    bank = Bank(np.array([0, 1]), np.array([-1, -1]), np.array([5.0, 5.0]), np.array([25.0, 25.0]),
+                np.array([15.0, 15.0]), np.array([-10.0, -10.0]), np.array([20.0, 20.0]), faces)
+    return Model(x0=np.zeros((n, 3)), axis=axis, magnitude=np.ones(n), label=np.array([0, 1]),
+                 analysed=np.ones(n, dtype=bool), strength=np.ones(2), amplitude=np.array([20.0, 20.0]),
+                 seeds=np.array([0, 1]), reference=None, reference_index=np.empty(0, dtype=np.int64), fps=fps,
+                 names=None, units="mm", frames=100, settings=Settings(), bank=bank)
+
+
+def test_a_start_exactly_on_a_frame_is_decided_before_a_later_one_in_the_same_interval():
+    # Component 1 leaves the band exactly at frame i (its filtered value there is exactly the level 1.0: raw
+    # 0, 0, 1, 2, 2 under taps 1, 4, 6, 4, 1 / 16), component 0 inside (i, i + 1): both in one interval.
+    # Component 1 triggers at frame i, component 0 at i + 1: the stream must see both in that order.
+    model = two_point_model()
+    assert 0.05 * 20.0 == 1.0
+    i, frames = 40, 160
+    t = np.arange(frames, dtype=np.float64)
+    x = np.zeros((frames, 2, 3))
+    one = np.zeros(frames)
+    one[i : i + 3] = [1.0, 2.0, 2.0]
+    one[i + 3 : i + 20] = np.linspace(3.0, 16.0, 17)
+    one[i + 20 : i + 40] = np.linspace(16.0, 0.0, 20)
+    x[:, 1, 0] = one
+    x[:, 0, 0] = np.clip(np.minimum(0.5 + (t - i), 12.0 - 0.5 * (t - i - 12)), 0.0, None)  # through 1 after i
+    take = Take(x, model.fps)
+    offline = anticipate(take, model, horizon=12)
+    assert offline.analysis.graphs[i, 1] == 1.0 and offline.analysis.graphs[i + 1, 0] > 1.0
+    starts = sorted((s.start, c) for c, per in enumerate(offline.analysis.segments) for s in per
+                    if s.sign != 0 and s.start_crossing)
+    assert starts[0] == (float(i), 1) and starts[1][1] == 0 and i < starts[1][0] < i + 1
+    assert [p.choice.winner for p in offline.plans][:1] == [1]
+    assert assert_same(model, take, 12) >= 1
