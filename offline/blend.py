@@ -92,24 +92,17 @@ def gradient_at(frame, j: np.ndarray, first: int, last: int) -> np.ndarray:
 
 
 def _ease(y, q):
-    """The warp's Hermite ease from 0 to 1 (start slope ``1/q``, end slope 1), on floats or arrays alike."""
+    """The warp's Hermite ease from 0 to 1 (start slope 1, end slope ``q``)."""
     y2 = y * y
     y3 = y2 * y
     return (y3 - 2 * y2 + y) + (-2 * y3 + 3 * y2) + q * (y3 - y2)
 
 
-def warp(u: np.ndarray, s: float, a: float, e: float) -> np.ndarray:
-    """The time warp ``phi`` (SPEC 12): ``s`` on ``[s, a]``, then ``[s, e]`` replayed over ``[a, e]``.
+def warp_at(u: float, s: float, a: float, e: float) -> float:
+    """The time warp ``phi(u)`` (SPEC 12): ``s`` on ``[s, a]``, then ``[s, e]`` replayed over ``[a, e]``.
 
     It starts at the compressed speed ``(e - s)/(e - a)`` and ends at slope 1, so it is C1 at ``e``.
     """
-    u = np.asarray(u, dtype=np.float64)
-    y = np.clip((u - a) / (e - a), 0.0, 1.0)
-    return np.where(u <= a, s, s + (e - s) * _ease(y, (e - a) / (e - s)))
-
-
-def warp_at(u: float, s: float, a: float, e: float) -> float:
-    """``warp`` at one frame, in floats (the same arithmetic)."""
     if u <= a:
         return s
     y = min(max((u - a) / (e - a), 0.0), 1.0)

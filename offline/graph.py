@@ -53,7 +53,8 @@ def animation_graphs(x_f: np.ndarray, x0: np.ndarray, axis: np.ndarray, label: n
 
 def graph_projection(x0: np.ndarray, axis: np.ndarray, label: np.ndarray, count: int):
     """``G = P x - b`` for a pose ``x`` flattened to (3N,): ``P`` (C, 3N) sparse holds each member's axis
-    divided by its component's size, ``b = P x0``. Offline projects whole takes with it, the stream each frame.
+    divided by its component's size, ``b = P x0``. Offline projects whole takes with it (``PoseProjection``
+    one pose at a time).
 
     Returns
     -------
@@ -487,7 +488,7 @@ def expressions(
 
 
 def expression_of(
-    seg: Segment, component: int, spline: CubicHermiteSpline, amplitude: float, fps: float, th: Thresholds,
+    seg: Segment, component: int, spline: CubicHermiteSpline | Pieces, amplitude: float, fps: float, th: Thresholds,
     last: float,
 ) -> Expression | None:
     """The expression a segment makes, or None (SPEC step 7), given the graph up to frame ``last``."""

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.interpolate import CubicHermiteSpline
 
-from offline.graph import Expression, Segment, Thresholds, expression_of, peak
+from offline.graph import Expression, Pieces, Segment, Thresholds, expression_of, peak
 
 
 @dataclass(frozen=True)
@@ -69,7 +69,7 @@ def typical_durations(component: np.ndarray, sign: np.ndarray, duration: np.ndar
 def expression_at(
     seg: Segment,
     component: int,
-    spline: CubicHermiteSpline,
+    spline: CubicHermiteSpline | Pieces,
     amplitude: float,
     fps: float,
     th: Thresholds,
@@ -82,7 +82,7 @@ def expression_at(
     ----------
     seg : Segment
         The segment as the whole graph (or the stream so far) cuts it; only its start must be known.
-    spline : CubicHermiteSpline
+    spline : CubicHermiteSpline or Pieces
         The graph's interpolant; it is read on ``[s, known_end]`` only.
     typical : dict
         Median ``I~`` per (component, sign) of the pool, for an unknown end.

@@ -11,11 +11,17 @@ import numpy as np
 import pytest
 from scipy.interpolate import CubicHermiteSpline
 
-from offline.blend import Window, blend_window, gain, sample_take, warp
+from offline.blend import Window, blend_window, gain, sample_take, warp_at
 from offline.filtering import FilterSpec
 from offline.graph import Thresholds
 from offline.pipeline import anticipate
 from offline.take import Take
+
+
+def warp(u, s: float, a: float, e: float) -> np.ndarray:
+    """``warp_at`` over an array of frames."""
+    return np.array([warp_at(float(v), s, a, e) for v in np.atleast_1d(u)])
+
 
 # --- closed forms -------------------------------------------------------------------------------------------
 
