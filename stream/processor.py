@@ -199,16 +199,14 @@ class Processor:
     def _filter(self, t: int) -> None:
         """``X_f(t)`` from the raw frames around it, then its graph values, classes and the newly known interval."""
         r = self.reach
-        slot = self.xf.data[t % self.xf.capacity]
+        slot = self.xf.slot(t)
         if t - r >= 0 and (self.frames is None or t + r <= self.frames - 1):
             window = self.raw.block(t - r, t + r + 1)  # a view: no copy
         else:
             window = self.raw.data[reflect(np.arange(t - r, t + r + 1), self.frames) % self.raw.capacity]
         np.dot(self.taps, window.reshape(2 * r + 1, -1), out=slot.reshape(-1))
-        self.xf.count = t + 1
-        g = self.g.data[t % self.g.capacity]
+        g = self.g.slot(t)
         self.project(slot, out=g)
-        self.g.count = t + 1
         values = g.tolist()
         cls = [(v > d) - (v < -d) for v, d in zip(values, self._deltas, strict=True)]  # graph.raw_classes
         # Some value sits exactly at a band's edge (rare: then the at-level rule is checked component by component).

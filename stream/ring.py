@@ -29,6 +29,13 @@ class Ring:
             self.data[slot + self.capacity] = self.data[slot]
         self.count = t + 1
 
+    def slot(self, t: int) -> np.ndarray:
+        """The row item ``t`` (the next one) is to be written into, in place; it counts as written from now."""
+        if t != self.count or self.mirror:
+            raise ValueError(f"slot({t}) needs the next item ({self.count}) of a ring without a mirror")
+        self.count = t + 1
+        return self.data[t % self.capacity]
+
     def __getitem__(self, t: int) -> np.ndarray:
         """Item ``t`` (a view into the buffer, overwritten ``capacity`` items later); it must still be held."""
         if not self.count - self.capacity <= t < self.count:

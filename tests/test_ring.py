@@ -33,3 +33,15 @@ def test_views_and_copies_hold_the_items_written(capacity, mirror):
 def test_a_mirror_larger_than_the_ring_is_refused():
     with pytest.raises(ValueError, match="mirrors"):
         Ring(4, (3,), mirror=5)
+
+
+def test_slots_are_written_in_place_in_order():
+    ring = Ring(3, (2,))
+    for t in range(7):
+        ring.slot(t)[:] = [t, -t]
+        assert ring.count == t + 1 and np.array_equal(ring[t], [t, -t])
+    assert np.array_equal(ring.span(4, 7), [[4, -4], [5, -5], [6, -6]])
+    with pytest.raises(ValueError, match="next item"):
+        ring.slot(9)
+    with pytest.raises(ValueError, match="without a mirror"):
+        Ring(4, (2,), mirror=2).slot(0)
