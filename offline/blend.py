@@ -39,9 +39,23 @@ def sample_take(x_f: np.ndarray, times: np.ndarray) -> np.ndarray:
     if frames == 1:
         return np.repeat(np.asarray(x_f[:1], dtype=np.float64), times.size, axis=0)
     out = np.empty((times.size,) + x_f.shape[1:])
+    sample = take_sampler(x_f)
     for row, t in zip(out, times.tolist(), strict=True):
-        hermite_into(lambda lo, hi: x_f[lo:hi], t, 0, frames - 1, row)
+        sample(t, row)
     return out
+
+
+def take_sampler(x_f: np.ndarray):
+    """``sample(t, out)``: writes ``X_f~(t)`` of a whole take (T >= 2 frames) into ``out`` (``hermite_into``)."""
+    last = x_f.shape[0] - 1
+
+    def frames(lo: int, hi: int) -> np.ndarray:
+        return x_f[lo:hi]
+
+    def sample(t: float, out: np.ndarray) -> None:
+        hermite_into(frames, t, 0, last, out)
+
+    return sample
 
 
 def hermite_weights(t: float, first: int, last: int) -> tuple[int, list[float]]:
@@ -180,12 +194,7 @@ def blend_window(x_f: np.ndarray, window: Window, delta: np.ndarray) -> tuple[np
     frames = window.frames(x_f.shape[0])
     if frames.size == 0:
         return frames, np.empty((0,) + x_f.shape[1:])
-    last = x_f.shape[0] - 1
-
-    def sample(t: float, out: np.ndarray) -> None:
-        hermite_into(lambda lo, hi: x_f[lo:hi], t, 0, last, out)
-
-    return frames, blend_frames(sample, window, delta, frames)
+    return frames, blend_frames(take_sampler(x_f), window, delta, frames)
 
 
 def blend_frames(sample, window: Window, delta: np.ndarray, frames: np.ndarray) -> np.ndarray:

@@ -84,11 +84,11 @@ class PoseProjection:
         project, self.offset = graph_projection(x0, axis, label, count)
         self.count = count
         self.dense = project.toarray() if project.shape[0] * project.shape[1] <= self.DENSE_ENTRIES else None
-        members = label >= 0
-        sizes = np.bincount(label[members], minlength=count).astype(np.float64)
-        self.weights = np.zeros_like(axis, dtype=np.float64)
-        self.weights[members] = axis[members] / sizes[label[members]][:, None]
-        self.bins = np.where(members, label, count)  # points in no component go to an extra bin, dropped
+        # P's entries laid out per point: each member's axis over its component's size, 0 elsewhere.
+        weights = np.zeros(project.shape[1])
+        weights[project.indices] = project.data
+        self.weights = weights.reshape(-1, 3)
+        self.bins = np.where(label >= 0, label, count)  # points in no component go to an extra bin, dropped
 
     def __call__(self, x: np.ndarray, out: np.ndarray | None = None, offset: bool = True) -> np.ndarray:
         """``G`` (C,) of a pose ``x`` (N, 3); without ``offset``, ``P x`` (for a displacement from neutral)."""

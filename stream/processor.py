@@ -310,7 +310,7 @@ class Processor:
         end = min(int(known_end), int(math.ceil(hi)) + 1)
         end = max(end, first + 1)
         ext_lo, ext_hi = max(first - 1, 0), min(end + 1, last_sample)
-        g_ext = self.g.span(ext_lo, ext_hi + 1)[:, c]
+        g_ext = self.g.block(ext_lo, ext_hi + 1)[:, c]
         # numpy.gradient over the known samples around the knots: central inside, first-order only at the
         # take's own ends (frame 0, and the last frame once closed); a horizon's newest sample is no knot.
         m = np.gradient(g_ext, edge_order=1)[first - ext_lo : end - ext_lo + 1]

@@ -42,18 +42,12 @@ class Ring:
             raise IndexError(f"item {t} is not held (have {self.count - self.capacity}..{self.count - 1})")
         return self.data[t % self.capacity]
 
-    def span(self, lo: int, hi: int) -> np.ndarray:
-        """Items ``lo .. hi - 1`` as a new contiguous array (they must still be held)."""
-        if lo < self.count - self.capacity or hi > self.count or lo > hi:
-            raise IndexError(f"items {lo}..{hi - 1} are not held (have {self.count - self.capacity}..{self.count - 1})")
-        idx = np.arange(lo, hi) % self.capacity
-        return self.data[idx]
-
     def block(self, lo: int, hi: int) -> np.ndarray:
-        """Items ``lo .. hi - 1``: a view when they do not wrap around the buffer's end (or its mirror), else a copy."""
-        if lo < self.count - self.capacity:
+        """Items ``lo .. hi - 1`` (they must still be held): a view when they do not wrap around the buffer's end
+        (or its mirror), else a copy."""
+        if lo < self.count - self.capacity or hi > self.count or lo > hi:
             held = f"{self.count - self.capacity}..{self.count - 1}"
-            raise IndexError(f"items from {lo} are no longer held (have {held})")
+            raise IndexError(f"items {lo}..{hi - 1} are not held (have {held})")
         a = lo % self.capacity
         if a + hi - lo <= self.capacity + self.mirror:
             return self.data[a : a + hi - lo]

@@ -20,14 +20,13 @@ def test_views_and_copies_hold_the_items_written(capacity, mirror):
         for n in range(1, min(capacity, t + 1) + 1):
             lo = t + 1 - n
             want = np.array(written[lo : t + 1])
-            assert np.array_equal(ring.span(lo, t + 1), want)
             block = ring.block(lo, t + 1)
             assert np.array_equal(block, want)
             if n <= mirror + 1:
                 assert np.shares_memory(block, ring.data), (t, n)  # a view, never a gather
     assert ring.oldest == 40 - capacity
     with pytest.raises(IndexError):
-        ring.span(40 - capacity - 1, 40)
+        ring.block(40 - capacity - 1, 40)
 
 
 def test_a_mirror_larger_than_the_ring_is_refused():
@@ -40,7 +39,7 @@ def test_slots_are_written_in_place_in_order():
     for t in range(7):
         ring.slot(t)[:] = [t, -t]
         assert ring.count == t + 1 and np.array_equal(ring[t], [t, -t])
-    assert np.array_equal(ring.span(4, 7), [[4, -4], [5, -5], [6, -6]])
+    assert np.array_equal(ring.block(4, 7), [[4, -4], [5, -5], [6, -6]])
     with pytest.raises(ValueError, match="next item"):
         ring.slot(9)
     with pytest.raises(ValueError, match="without a mirror"):
