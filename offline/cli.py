@@ -19,7 +19,7 @@ from pathlib import Path
 from offline.errors import TakeError
 from offline.filtering import FilterSpec
 from offline.graph import Thresholds
-from offline.model import Settings
+from offline.model import METHODS, Refinements, Settings
 from offline.pca import parse_neutral
 
 SAMPLE = "animface_cheeks_sample.npz"
@@ -88,15 +88,46 @@ def add_settings_arguments(p: argparse.ArgumentParser) -> None:
                    help="anticipation's share of the expression's time and amplitude (default: 1/3)")
     c.add_argument("--max-gain", type=float, default=None,
                    help=f"upper bound on the blend gain alpha (default: {d.max_gain:g})")
+    c.add_argument("--method", choices=list(METHODS), default=None,
+                   help="refined: anticipation that moves against the expression, where the expression is, and "
+                        "lands the peak on time; paper: SPEC 9-12 as the paper writes them "
+                        f"(default: {d.method})")
+    r = p.add_argument_group("refined method (README, 'The refined method'; with --model they replace the model's)")
+    rd = Refinements()
+    for name, (flag, help_text) in REFINED_OPTIONS.items():
+        r.add_argument(flag, type=type(getattr(rd, name)), default=None, dest=name,
+                       help=f"{help_text} (default: {getattr(rd, name):g})")
 
+
+REFINED_OPTIONS = {
+    "min_trigger_points": ("--min-trigger-points", "R1: an expression's component has at least this many points"),
+    "min_rise_s": ("--min-rise", "R1: seconds an expression's rise lasts at least (blinks and twitches are shorter)"),
+    "onset_speed": ("--onset-speed", "R2: the onset is the latest frame before the start moving slower than "
+                                     "this share of the rise's fastest"),
+    "onset_max_s": ("--onset-max", "R2: seconds the onset lies before the start at most"),
+    "max_anticipation_s": ("--max-anticipation", "R3: seconds the wind-up lasts at most"),
+    "hold_s": ("--hold", "R3: seconds after a peak before the next wind-up may start"),
+    "falloff": ("--falloff", "R5: radius of the anticipation's falloff around the expression, in median point "
+                             "spacings (0: only the expression's components)"),
+    "late_fraction": ("--late-fraction", "R8: a live decision is too late when the rise has covered more than "
+                                         "this share"),
+    "moving_ratio": ("--moving-ratio", "R10: a participant moves at the onset when faster than this share of "
+                                       "its fastest"),
+    "peak_fraction": ("--peak-fraction", "R10: the key pose is the first frame reaching this share of the peak"),
+}
 
 CHOOSING = {"select": "select", "vote_weight": "vote_weight", "w1": "w1", "w2": "w2", "eps": "eps_s",
-            "ratio": "ratio", "max_gain": "max_gain"}
+            "ratio": "ratio", "max_gain": "max_gain", "method": "method"}
 
 
-def choosing_overrides(args: argparse.Namespace) -> dict:
-    """The choosing and blending options given on the command line, as Settings fields."""
-    return {field: getattr(args, name) for name, field in CHOOSING.items() if getattr(args, name) is not None}
+def choosing_overrides(args: argparse.Namespace, base: Settings | None = None) -> dict:
+    """The choosing and blending options given on the command line, as Settings fields (``refined`` replaces
+    the given thresholds of ``base``'s)."""
+    out = {field: getattr(args, name) for name, field in CHOOSING.items() if getattr(args, name) is not None}
+    refined = {name: getattr(args, name) for name in REFINED_OPTIONS if getattr(args, name, None) is not None}
+    if refined:
+        out["refined"] = replace((base or Settings()).refined, **refined)
+    return out
 
 
 def _neutral(text: str):
@@ -135,6 +166,8 @@ def settings_from(args: argparse.Namespace, default_refs: str | None = None) -> 
         eps_s=chosen.get("eps_s", d.eps_s),
         ratio=chosen.get("ratio", d.ratio),
         max_gain=chosen.get("max_gain", d.max_gain),
+        method=chosen.get("method", d.method),
+        refined=chosen.get("refined", d.refined),
     )
 
 
@@ -227,7 +260,7 @@ def main(argv: list[str] | None = None) -> int:
             from offline.model import Model
 
             model = Model.load(args.model)
-            chosen = choosing_overrides(args)
+            chosen = choosing_overrides(args, model.settings)
             if chosen:
                 model = replace(model, settings=replace(model.settings, **chosen))
         result = anticipate(take, model, frames=args.frame, settings=None if model else settings,

@@ -19,6 +19,50 @@ FORMAT = "facial-anticipation-model"
 VERSION = 1
 
 
+METHODS = ("refined", "paper")
+
+
+@dataclass(frozen=True)
+class Refinements:
+    """The thresholds of the refined method (README, "The refined method"), with their defaults.
+
+    ``min_trigger_points`` and ``min_rise_s`` (R1: blinks and twitches neither trigger nor take part),
+    ``onset_speed`` and ``onset_max_s`` (R2: the onset at rest), ``max_anticipation_s`` (R3: the wind-up's
+    longest duration), ``hold_s`` (R3: the key pose reads before the next wind-up), ``falloff`` (R5: the
+    locality radius, in median point spacings), ``late_fraction`` (R8: the share of a rise already covered
+    that makes a decision too late), ``moving_ratio`` (R10: a participant moving at the onset) and
+    ``peak_fraction`` (R10: the key pose arrives when this share of the peak is reached).
+    """
+
+    min_trigger_points: int = 1
+    min_rise_s: float = 0.25
+    onset_speed: float = 0.1
+    onset_max_s: float = 0.5
+    max_anticipation_s: float = 0.4
+    hold_s: float = 0.75
+    falloff: float = 1.0
+    late_fraction: float = 0.25
+    moving_ratio: float = 0.25
+    peak_fraction: float = 0.95
+
+    def checks(self) -> list[tuple[bool, str]]:
+        return [
+            (self.min_trigger_points >= 1, f"min_trigger_points must be at least 1, got {self.min_trigger_points}"),
+            (self.min_rise_s >= 0, f"min_rise must be at least 0 s, got {self.min_rise_s}"),
+            (0 <= self.onset_speed <= 1, f"onset_speed must lie in [0, 1], got {self.onset_speed}"),
+            (self.onset_max_s >= 0, f"onset_max must be at least 0 s, got {self.onset_max_s}"),
+            (self.max_anticipation_s > 0, f"max_anticipation must be positive, got {self.max_anticipation_s}"),
+            (self.hold_s >= 0, f"hold must be at least 0 s, got {self.hold_s}"),
+            (self.falloff >= 0, f"falloff must be at least 0, got {self.falloff}"),
+            (0 < self.late_fraction <= 1, f"late_fraction must lie in (0, 1], got {self.late_fraction}"),
+            (self.moving_ratio >= 0, f"moving_ratio must be at least 0, got {self.moving_ratio}"),
+            (0 < self.peak_fraction <= 1, f"peak_fraction must lie in (0, 1], got {self.peak_fraction}"),
+        ]
+
+    def to_json(self) -> dict:
+        return dict(self.__dict__)
+
+
 @dataclass(frozen=True)
 class Settings:
     """Every choice of SPEC steps 1-12, with SPEC.md's defaults.
@@ -26,7 +70,8 @@ class Settings:
     Learning: ``stabilize`` (reference points, names or indices), ``neutral`` (frame, ``(a, b)`` range or
     ``"median"``), ``filter``, ``static_ratio``, ``theta`` (degrees), ``linkage``, ``connectivity``, ``knn``
     and the segment ``thresholds``. Choosing and blending: ``select``, ``vote_weight``, ``w1``, ``w2``,
-    ``eps_s``, ``ratio`` (rho) and ``max_gain``.
+    ``eps_s``, ``ratio`` (rho) and ``max_gain``; ``method`` (``"refined"``, the default, or ``"paper"``,
+    SPEC 9-12 as written) and the refined method's thresholds ``refined``.
     """
 
     stabilize: tuple[str, ...] = ()
@@ -46,6 +91,8 @@ class Settings:
     ratio: float = 1.0 / 3.0
     max_gain: float = 2.0
     max_gap_s: float = 0.25
+    method: str = "refined"
+    refined: Refinements = field(default_factory=lambda: Refinements())
 
     def __post_init__(self) -> None:
         checks = [
@@ -73,6 +120,8 @@ class Settings:
             (self.thresholds.min_frames >= 0, f"min_frames must be at least 0, got {self.thresholds.min_frames}"),
             (self.w1 >= 0 and self.w2 >= 0, f"w1 and w2 must be at least 0, got {self.w1}, {self.w2}"),
             (self.max_gap_s >= 0, f"max_gap must be at least 0 s, got {self.max_gap_s}"),
+            (self.method in METHODS, f"method must be one of {', '.join(METHODS)}, got {self.method!r}"),
+            *self.refined.checks(),
         ]
         for ok, message in checks:
             if not ok:
@@ -82,6 +131,7 @@ class Settings:
         d = asdict(self)
         d["filter"] = self.filter.to_json()
         d["thresholds"] = self.thresholds.to_json()
+        d["refined"] = self.refined.to_json()
         d["stabilize"] = list(self.stabilize)
         d["neutral"] = list(self.neutral) if isinstance(self.neutral, tuple) else self.neutral
         return d
@@ -91,6 +141,9 @@ class Settings:
         d = dict(d)
         d["filter"] = FilterSpec.from_json(d["filter"])
         d["thresholds"] = Thresholds(**d["thresholds"])
+        # A model saved before the refined method existed chose by the paper's rules.
+        d.setdefault("method", "paper")
+        d["refined"] = Refinements(**d.get("refined", {}))
         d["stabilize"] = tuple(d["stabilize"])
         if isinstance(d["neutral"], list):
             d["neutral"] = tuple(d["neutral"])
@@ -177,6 +230,7 @@ class Model:
     frames: int
     settings: Settings
     bank: Bank
+    a_max: float = float("nan")  # the largest per-point acceleration of the calibration take (R6's accel bound)
 
     @property
     def components(self) -> int:
@@ -217,6 +271,7 @@ class Model:
             "units": self.units,
             "frames": self.frames,
             "settings": self.settings.to_json(),
+            "a_max": self.a_max,
         }
         arrays = {
             "x0": self.x0,
@@ -290,4 +345,5 @@ class Model:
             frames=int(meta["frames"]),
             settings=Settings.from_json(meta["settings"]),
             bank=bank,
+            a_max=float(meta.get("a_max", float("nan"))),
         )
