@@ -20,6 +20,7 @@ VERSION = 1
 
 
 METHODS = ("refined", "paper")
+BANK_KEYS = ("component", "sign", "start", "end", "peak", "value", "duration", "displacement", "rise_peak")
 
 
 @dataclass(frozen=True)
@@ -160,6 +161,8 @@ class Bank:
     component, sign : (B,) int64
     start, end, peak, value, duration : (B,) float64
         ``s, e, t_i, G(t_i), I~_i``.
+    rise_peak : (B,) float64
+        ``t_p``, the refined method's key pose (R10).
     displacement : (B, N, 3) float64
         ``X_f~(t_i) - X0``.
     """
@@ -172,6 +175,7 @@ class Bank:
     value: np.ndarray
     duration: np.ndarray
     displacement: np.ndarray
+    rise_peak: np.ndarray
 
     @property
     def size(self) -> int:
@@ -180,7 +184,7 @@ class Bank:
     @classmethod
     def empty(cls, points: int) -> Bank:
         z = np.empty(0)
-        return cls(z.astype(np.int64), z.astype(np.int64), z, z, z, z, z, np.empty((0, points, 3)))
+        return cls(z.astype(np.int64), z.astype(np.int64), z, z, z, z, z, np.empty((0, points, 3)), z)
 
 
 @dataclass
@@ -286,7 +290,7 @@ class Model:
             "reference_index": self.reference_index,
             "meta": np.array(json.dumps(meta)),
         }
-        for key in ("component", "sign", "start", "end", "peak", "value", "duration", "displacement"):
+        for key in BANK_KEYS:
             arrays[f"bank_{key}"] = getattr(self.bank, key)
         fd, tmp = tempfile.mkstemp(suffix=".npz", dir=path.parent if str(path.parent) else ".")
         os.close(fd)
@@ -325,8 +329,9 @@ class Model:
 
     @classmethod
     def _from_arrays(cls, arrays: dict, meta: dict) -> Model:
-        bank = Bank(**{k: arrays[f"bank_{k}"] for k in
-                       ("component", "sign", "start", "end", "peak", "value", "duration", "displacement")})
+        # A model saved before the refined method has no key poses: its peaks stand in.
+        arrays.setdefault("bank_rise_peak", arrays["bank_peak"])
+        bank = Bank(**{k: arrays[f"bank_{k}"] for k in BANK_KEYS})
         reference = arrays["reference"] if arrays["reference"].size else None
         return cls(
             x0=arrays["x0"],

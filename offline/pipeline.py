@@ -13,7 +13,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy.interpolate import CubicHermiteSpline
 
-from offline.blend import Window, blend_window, gain, sample_take
+from offline.blend import Window, blend_window, gain, sample_take, take_sampler
 from offline.components import find_components, neighbours
 from offline.errors import TakeError
 from offline.filtering import apply_filter
@@ -28,6 +28,18 @@ from offline.graph import (
 from offline.horizon import expression_at, knowledge, known_by, trigger_frame, typical_durations
 from offline.model import Bank, Model, Settings
 from offline.pca import moving_points, neutral_pose, principal_directions
+from offline.refined import (
+    ArrayView,
+    Context,
+    Planner,
+    RefinedPlan,
+    explicit_rises,
+    key_pose,
+    largest_acceleration,
+    release_frame,
+    size_order,
+    watch,
+)
 from offline.search import (
     Candidate,
     Choice,
@@ -202,13 +214,17 @@ def _learn(take: Take, settings: Settings) -> tuple[Model, Analysis]:
     model.amplitude = np.abs(graphs).max(axis=0) if graphs.size else np.zeros(comps.count)
     graphs, splines, segs, exprs = _graph_parts(x_f, model, take.fps, graphs)
     analysis = Analysis(x_f, motion, graphs, splines, segs, exprs, analysed, filled, take.source)
-    model.bank = bank_of(analysis, x0)
+    model.bank = bank_of(analysis, x0, settings.refined.peak_fraction)
+    model.a_max = largest_acceleration(x_f, analysed)
     return model, analysis
 
 
-def bank_of(analysis: Analysis, x0: np.ndarray) -> Bank:
-    """Every complete expression of an analysed take, with the whole face at its peak (SPEC 8)."""
+def bank_of(analysis: Analysis, x0: np.ndarray, peak_fraction: float) -> Bank:
+    """Every complete expression of an analysed take, with the whole face at its peak (SPEC 8) and its key
+    pose ``t_p`` (R10)."""
     done = [x for x in analysis.all_expressions() if x.complete]
+    view = ArrayView(analysis.graphs)
+    rise_peak = np.array([key_pose(view, x, peak_fraction)[0] for x in done], dtype=np.float64)
     peaks = np.array([x.peak for x in done])
     displacement = sample_take(analysis.x_f, peaks) - x0 if done else np.empty((0,) + x0.shape)
     return Bank(
@@ -220,6 +236,7 @@ def bank_of(analysis: Analysis, x0: np.ndarray) -> Bank:
         value=np.array([x.value for x in done], dtype=np.float64),
         duration=np.array([x.duration for x in done], dtype=np.float64),
         displacement=displacement,
+        rise_peak=rise_peak.reshape(-1),
     )
 
 
@@ -277,7 +294,7 @@ def pool_of(bank: Bank) -> list[Candidate]:
     """The candidates of a bank; ``index`` is the row in the bank."""
     return [
         Candidate(i, int(bank.component[i]), int(bank.sign[i]), float(bank.peak[i]), float(bank.value[i]),
-                  float(bank.duration[i]))
+                  float(bank.duration[i]), float(bank.rise_peak[i] - bank.start[i]))
         for i in range(bank.size)
     ]
 
@@ -299,12 +316,14 @@ class Pool:
         self.face_values: dict[int, np.ndarray] = {}
         self.next_index = model.bank.size
         self._typical: dict | None = None
+        self._delays: dict | None = None
 
-    def add(self, x: Expression | Candidate, displacement: np.ndarray) -> None:
-        """A confirmed expression and the whole face at its peak (``X_f~(t_i) - X0``)."""
+    def add(self, x: Expression | Candidate, displacement: np.ndarray, delay: float = math.nan) -> None:
+        """A confirmed expression, the whole face at its peak (``X_f~(t_i) - X0``) and its key pose's delay
+        ``t_p - s`` (R8)."""
         if self.capacity <= 0:
             return
-        cand = Candidate(self.next_index, x.component, x.sign, x.peak, x.value, x.duration)
+        cand = Candidate(self.next_index, x.component, x.sign, x.peak, x.value, x.duration, delay)
         self.next_index += 1
         q = self.queues.setdefault((x.component, x.sign), deque())
         q.append(cand)
@@ -314,6 +333,7 @@ class Pool:
             gone = q.popleft().index
             del self.faces[gone], self.face_values[gone]
         self._typical = None
+        self._delays = None
 
     def current(self) -> list[Candidate]:
         """The candidates now, bank first, then live ones in the order they were confirmed."""
@@ -329,6 +349,17 @@ class Pool:
                 np.array([c.duration for c in cands]),
             )
         return self._typical
+
+    def delays(self) -> dict[tuple[int, int], float]:
+        """Median key-pose delay ``t_p - s`` per (component, sign) of the current candidates (R8)."""
+        if self._delays is None:
+            cands = [c for c in self.current() if math.isfinite(c.delay)]
+            self._delays = typical_durations(
+                np.array([c.component for c in cands], dtype=np.int64),
+                np.array([c.sign for c in cands], dtype=np.int64),
+                np.array([c.delay for c in cands]),
+            )
+        return self._delays
 
     def displacement(self, cand: Candidate) -> np.ndarray:
         if cand.index < self.model.bank.size:
@@ -346,7 +377,8 @@ class _Confirmations:
     """A take's complete expressions in the order the stream confirms them (capped view known), for offline."""
 
     def __init__(self, analysis: Analysis, model: Model, capacity: int):
-        self.bank = bank_of(analysis, model.x0) if capacity > 0 else Bank.empty(model.points)
+        self.bank = bank_of(analysis, model.x0, model.settings.refined.peak_fraction) if capacity > 0 else \
+            Bank.empty(model.points)
         cap = model.settings.thresholds.max_expression_s * model.fps
         known = np.minimum(self.bank.end, self.bank.start + cap)
         self.order = np.argsort(known, kind="stable")
@@ -359,7 +391,7 @@ class _Confirmations:
         while self.next < self.order.size and self.known[self.next] <= known_end:
             i = self.order[self.next]
             pool.add(Candidate(-1, int(b.component[i]), int(b.sign[i]), float(b.peak[i]), float(b.value[i]),
-                               float(b.duration[i])), b.displacement[i])
+                               float(b.duration[i])), b.displacement[i], float(b.rise_peak[i] - b.start[i]))
             self.next += 1
 
 
@@ -487,6 +519,96 @@ def plan_targets(
     return plans, skipped
 
 
+def plan_refined(
+    analysis: Analysis,
+    model: Model,
+    frames: list[float] | None = None,
+    horizon: int | None = None,
+    live: int = 0,
+) -> tuple[list[RefinedPlan], list[dict]]:
+    """The refined method's decisions (R1-R11) on a whole take, or as the stream makes them at lookahead
+    ``horizon`` (R8, R11: the loop over output frames ``k``, each trigger decided at the first ``k`` that knows
+    it); arguments as :func:`plan_targets`."""
+    pool = Pool(model, live)
+    confirmed = _Confirmations(analysis, model, live)
+    planner = Planner(model, pool)
+    total = analysis.graphs.shape[0]
+    full = ArrayView(analysis.graphs)
+    sample = take_sampler(analysis.x_f) if total >= 2 else (lambda t, out: np.copyto(out, analysis.x_f[0]))
+    st = model.settings
+    # An expression's rise reads only frames its capped view covers and 0.5 s before: computed on the whole
+    # graphs, it is what every horizon that knows the expression computes.
+    rises = [[planner.rise(full, x) for x in per] for per in analysis.expressions]
+    plans: list[RefinedPlan] = []
+    skipped: list[dict] = []
+
+    def keep(out: list) -> None:
+        for item in out:
+            (skipped if isinstance(item, dict) else plans).append(item)
+
+    if frames is not None:
+        if horizon is not None:
+            raise ValueError("explicit frames and a horizon do not go together (the stream plans automatically)")
+        for f in frames:
+            if not 0 <= f <= total - 1:
+                raise TakeError(analysis.source, f"frame {f} is outside the take's frames 0..{total - 1}")
+        confirmed.feed(pool, math.inf)
+        picks, skipped = explicit_rises(frames, rises, lambda f: np.array([float(sp(f)) for sp in analysis.splines]),
+                                        model.amplitude)
+        ctx = Context(0, full, rises, pool.current(), sample)
+        frame_of = {id(r): f for f, r in reversed(picks)}
+        for r in size_order(list({id(r): r for _, r in picks}.values()), model.amplitude):
+            keep(planner.plan_all([r], ctx, frame_of[id(r)]))
+        return sorted(plans, key=lambda p: p.window.onset), skipped
+    if horizon is None:
+        confirmed.feed(pool, math.inf)
+        ctx = Context(0, full, rises, pool.current(), sample)
+        triggers = [r for per in rises for r in per
+                    if abs(r.expression.value) >= st.thresholds.trigger_ratio * model.amplitude[r.component]]
+        keep(planner.plan_all(triggers, ctx))
+        return sorted(plans, key=lambda p: p.window.onset), skipped
+    reach = st.filter.reach
+    if horizon < reach + 2:
+        raise ValueError(f"the lookahead must be at least r_f + 2 = {reach + 2} frames, got {horizon}")
+    starts = sorted((seg.start, c, seg) for c, segs in enumerate(analysis.segments) for seg in segs
+                    if seg.sign != 0 and seg.start_crossing)
+    pending: list[tuple[float, int, Segment]] = []
+    i = 0
+    for k in range(total):
+        known = knowledge(k, horizon, reach, total)
+        while i < len(starts) and starts[i][0] <= known.known_end:
+            pending.append(starts[i])
+            i += 1
+        if not pending:
+            continue
+        confirmed.feed(pool, known.known_end)
+        view = full.at(known.known_end)
+        decided, waiting = [], []
+        for item in pending:
+            got = watch(planner, item[2], item[1], known, view, analysis.splines[item[1]])
+            if got is None:
+                waiting.append(item)
+            elif got is not False:
+                decided.append(got)
+        pending = waiting
+        if decided:
+            others = [[r for r in per if known.ended or known_by(r.expression, model.fps, st.thresholds)
+                       <= known.known_end] for per in rises]
+            keep(planner.plan_all(decided, Context(k, view, others, pool.current(), sample)))
+    return sorted(plans, key=lambda p: p.window.onset), skipped
+
+
+def blend_refined(x_f: np.ndarray, plans: list[RefinedPlan], y: np.ndarray) -> None:
+    """Write every refined plan's frames into ``y`` (T, N, 3), a copy of ``x_f`` (R5, R7, R10)."""
+    if x_f.shape[0] < 2:
+        return
+    sample = take_sampler(x_f)
+    scratch = np.empty(x_f.shape[1:])
+    for p in plans:
+        for u in p.window.frames(x_f.shape[0]).tolist():
+            release_frame(sample, x_f[u], p.window, p.displacement, p.support, p.weight, u, y[u], scratch)
+
+
 def anticipate(
     take: Take,
     model: Model | None = None,
@@ -524,10 +646,14 @@ def anticipate(
         if settings is not None or overrides:
             model = replace(model, settings=_settings(settings or model.settings, overrides))
         analysis = analyse(take, model)
-    plans, skipped = plan_targets(analysis, model, frames, horizon, live)
     x_f = analysis.x_f
     y = x_f.copy()
-    for p in plans:
+    if model.settings.method == "refined":
+        plans, skipped = plan_refined(analysis, model, frames, horizon, live)
+        blend_refined(x_f, plans, y)
+    else:
+        plans, skipped = plan_targets(analysis, model, frames, horizon, live)
+    for p in plans if model.settings.method == "paper" else ():
         # Windows are disjoint and read only x_f, so each is written as soon as it is blended.
         f, frames_y = blend_window(x_f, p.window, p.displacement)
         y[f] = frames_y

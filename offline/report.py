@@ -38,6 +38,9 @@ def build_report(take: Take, model: Model, analysis: Analysis, plans: list[Plan]
     ]
     targets = []
     for p in plans:
+        if model.settings.method == "refined":
+            targets.append(refined_target(p, model))
+            continue
         x = p.trigger.expression
         targets.append(
             {
@@ -60,6 +63,7 @@ def build_report(take: Take, model: Model, analysis: Analysis, plans: list[Plan]
                 "scores": {str(q): v for q, v in sorted(p.choice.scores.items())},
                 "anticipation_end": p.window.anticipation_end,
                 "participants": sorted(p.choice.own),
+                "method": "paper",
             }
         )
     return {
@@ -79,6 +83,40 @@ def build_report(take: Take, model: Model, analysis: Analysis, plans: list[Plan]
     }
 
 
+def refined_target(p, model: Model) -> dict:
+    """A refined plan's report entry (R9, R11): SPEC 13's fields plus the onset, the key pose, the bound that set
+    the gain, the source (``pool`` or ``mirror``) and the points the anticipation moves."""
+    x = p.trigger.expression
+    w = p.window
+    return {
+        "method": "refined",
+        "frame": p.trigger.frame,
+        "trigger": {"component": x.component, "start": x.start, "end": x.end if math.isfinite(x.end) else None,
+                    "peak": x.peak},
+        "onset": w.onset,
+        "anticipation_end": w.anticipation_end,
+        "peak": w.peak,
+        "window": [w.onset, w.peak],
+        "decided_at": p.decided_at,
+        "winner": p.winner,
+        "source": p.source_kind,
+        "source_frame": p.source_frame,
+        "alpha": w.alpha,
+        "bound": p.bound,
+        "reach": float(w.alpha * abs(p.source_graph[x.component])),
+        "rise": p.rise_amplitude,
+        "size": p.rise.size,
+        "estimated_peak": not p.rise.known,
+        "candidates": [
+            {"component": q, "expression_peak": p.choice.own[q].peak, "peak": cand.peak, "cost": cost}
+            for q, (cand, cost) in sorted(p.choice.picked.items())
+        ],
+        "scores": {str(q): v for q, v in sorted(p.choice.scores.items())},
+        "participants": list(p.participants),
+        "points_moved": [int(n) for n in p.support],
+    }
+
+
 def summary(report: dict) -> str:
     """A few lines for a person: components, expressions, each target with its window, winner and source."""
     lines = [
@@ -89,6 +127,14 @@ def summary(report: dict) -> str:
     ]
     for t in report["targets"]:
         s, e = t["window"]
+        if t.get("method") == "refined":
+            source = f"source frame {t['source_frame']:.2f}" if t["source_frame"] is not None else "counter-pose"
+            lines.append(
+                f"  target {s:8.2f}-{e:8.2f} (component {t['trigger']['component']}, wind-up to "
+                f"{t['anticipation_end']:.2f}): {source}, alpha {t['alpha']:.3f} (bound {t['bound']}), "
+                f"{len(t['points_moved'])} points"
+            )
+            continue
         lines.append(
             f"  target at {s:8.2f}-{e:8.2f} (component {t['trigger']['component']}, peak {t['trigger']['peak']:.2f}): "
             f"winner {t['winner']}, source frame {t['source_frame']:.2f}, alpha {t['alpha']:.3f}"

@@ -33,6 +33,7 @@ class Candidate:
     peak: float
     value: float
     duration: float
+    delay: float = float("nan")  # t_p - s, the key pose's delay after the start (R8's median)
 
 
 @dataclass(frozen=True)
@@ -175,18 +176,19 @@ def choose(
     w1: float = 1.0,
     w2: float = 1.0,
     eps_s: float = 0.1,
+    own: dict[int, Expression] | None = None,
 ) -> Choice:
     """SPEC steps 10-11 for one trigger: ``j_q`` per component, then the winner ``l``.
 
     ``select="vote"`` is Eq. 3 (score ``sum_q [|t_{j,q} - t_{j,k}| < eps] dG_q``, ties on the larger own
     ``dG_k``, then the lower id); ``select="max"`` is Eq. 2 (``argmax |G_k(t_{i,k}) - G_k(t_{j,k})|``,
-    ties: lower id).
+    ties: lower id). ``own`` gives the participants (the refined method's, R3); by default step 10's.
     """
     if select not in ("vote", "max"):
         raise ValueError(f"select must be 'vote' or 'max', got {select!r}")
     if vote_weight not in ("difference", "literal"):
         raise ValueError(f"vote_weight must be 'difference' or 'literal', got {vote_weight!r}")
-    choice = Choice(own=participants(trigger, by_component))
+    choice = Choice(own=participants(trigger, by_component) if own is None else own)
     for q, own in choice.own.items():
         found = best_candidate(own, pool, w1, w2)
         if found is not None:

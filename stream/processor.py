@@ -20,9 +20,28 @@ from offline.graph import Expression, Pieces, Segment, SegmentTracker, expressio
 from offline.horizon import Knowledge, expression_at, trigger_frame
 from offline.model import Model
 from offline.pipeline import Plan, Pool, plan_one
+from offline.refined import Context, Planner, Rise, key_pose, release_frame, watch
 from offline.search import Trigger, trigger_order
 from offline.stabilize import RigidMotion, kabsch, stabilise, unstabilise
 from stream.ring import Ring
+
+
+class RingView:
+    """The graphs as the ring holds them, as a ``refined.GraphView``: samples up to the newest, speeds
+    (``numpy.gradient``, first-order only at the take's own ends) up to ``known_end``."""
+
+    def __init__(self, proc: Processor, known_end: float):
+        self.proc = proc
+        self.known_end = float(known_end)
+
+    def samples(self, c: int, lo: int, hi: int) -> np.ndarray:
+        return self.proc.g.block(lo, hi + 1)[:, c]
+
+    def speeds(self, c: int, lo: int, hi: int) -> np.ndarray:
+        p = self.proc
+        last = p.frames - 1 if p.closed else p.filtered - 1
+        data, cap = p.g.data, p.g.capacity
+        return np.abs(gradient_at(lambda f: data[f % cap, c], np.arange(lo, hi + 1), 0, last))
 
 
 def reflect(n: np.ndarray, frames: int | None) -> np.ndarray:
@@ -74,12 +93,21 @@ class Processor:
         self.th = th
         self.cap = th.max_expression_s * model.fps
         n, c = model.points, model.components
+        self.refined = model.settings.method == "refined"
+        rf = model.settings.refined
+        # Graph samples read back: a capped view, and for the refined method R2's onset search before a start
+        # that may wait a capped view for its decision.
         history = int(math.ceil(self.cap)) + self.lookahead + 16
+        if self.refined:
+            history += int(math.ceil(self.cap)) + int(math.ceil(rf.onset_max_s * model.fps))
         # Filtered frames read back from the newest: output k leaves when frame k + L - r is the newest, or
         # (at close) the take's last, at most L frames on. A blended frame reads X_f~ at phi(u), which lags u
         # by at most rho I <= rho cap (at u = a), plus a frame for its tangent; a live face at a peak reads
         # back at most cap (+ a few frames) from the known end.
-        reads_back = self.lookahead + math.ceil(model.settings.ratio * self.cap) + 4
+        wind_up = model.settings.ratio * self.cap
+        if self.refined:
+            wind_up = max(wind_up, rf.max_anticipation_s * model.fps)
+        reads_back = self.lookahead + math.ceil(wind_up) + 4
         if live > 0:
             reads_back = max(reads_back, math.ceil(self.cap) + 6)
         # Raw frames: the filter's window (mirrored, so it is always one view) and the last valid sample.
@@ -109,6 +137,13 @@ class Processor:
         self._held_g = np.empty(c)
         self._delta_g = np.empty(c)
         self.pool = Pool(model, live)
+        # The refined method: segments waiting for their decision (R11), each recent expression's rise, and
+        # the planner with its reservations.
+        self.pending: list[tuple[float, int]] = []
+        self.recent_rises: list[list[Rise]] = [[] for _ in range(c)]
+        self.planner = Planner(model, self.pool) if self.refined else None
+        self._keep_back = 2 + (int(math.ceil(self.cap)) + 2 if self.refined else 0)
+        self._scratch = np.empty((n, 3))
         self.events: list[PlanEvent] = []
         self.components: list[np.ndarray] = []
         self.last_valid = np.zeros((n, 3))
@@ -257,7 +292,7 @@ class Processor:
                 if tracker.start != before[1] and tracker.crossing and tracker.sign != 0:
                     starts.append((tracker.start, c))
                 # Segments that started before the next frame to leave are never looked up again.
-                while len(tracker.closed) > 1 and tracker.closed[0].start < self.emitted - 2:
+                while len(tracker.closed) > 1 and tracker.closed[0].start < self.emitted - self._keep_back:
                     del tracker.closed[0]
                 # Open segments that may become long expressions: signed, started at a crossing.
                 self.open_start[c] = tracker.start if (tracker.sign != 0 and tracker.crossing) else math.inf
@@ -289,11 +324,18 @@ class Processor:
         self.expressed[c] = seg.start
         self.expressions_seen += 1
         self._recent(c, self.emitted).append(x)
+        rise = None
+        if self.refined:
+            rise = self.planner.rise(RingView(self, known_end), x)
+            self.recent_rises[c].append(rise)
         if x.complete and self.pool.capacity > 0:
             face = np.empty((self.model.points, 3))
             self._sample(x.peak, face)
             face -= self.model.x0
-            self.pool.add(x, face)
+            delay = rise.peak - x.start if rise is not None else key_pose(RingView(self, known_end), x,
+                                                                           self.model.settings.refined.peak_fraction
+                                                                           )[0] - x.start
+            self.pool.add(x, face, delay)
 
     def _recent(self, c: int, k: int) -> list[Expression]:
         """Component ``c``'s recent expressions that decisions from frame ``k`` on may read (Eq. 1 participants
@@ -301,6 +343,8 @@ class Processor:
         per = self.recent[c]
         while per and per[0].peak < k - 2:
             per.pop(0)
+            if self.refined:
+                self.recent_rises[c].pop(0)
         return per
 
     def _pieces(self, c: int, lo: float, hi: float, known_end: float) -> Pieces:
@@ -342,8 +386,44 @@ class Processor:
         h = k + self.lookahead - self.reach
         return Knowledge(h, float(h - 1), False)
 
+    def _decide_refined(self, k: int) -> None:
+        """R8, R11: every waiting segment decided at the first frame whose horizon knows it, by the offline
+        functions (``refined.watch``, then ``Planner.plan_all`` in size order)."""
+        if self.plans:
+            self.plans = [p for p in self.plans if p.window.end > k - 1]
+        while self.undecided:
+            self.pending.append(self.undecided.popleft())
+        if not self.pending:
+            return
+        known = self._knowledge(k)
+        view = RingView(self, known.known_end)
+        decided, waiting = [], []
+        for start, c in self.pending:
+            seg = self._segment(c, start, known)
+            if seg is None:
+                continue
+            pieces = self._pieces(c, start, min(start + self.cap, known.known_end), known.known_end)
+            got = watch(self.planner, seg, c, known, view, pieces)
+            if got is None:
+                waiting.append((start, c))
+            elif got is not False:
+                decided.append(got)
+        self.pending = waiting
+        if not decided:
+            return
+        for c in range(len(self.recent)):
+            self._recent(c, k)
+        ctx = Context(k, view, self.recent_rises, self.pool.current(), self._sample)
+        for out in self.planner.plan_all(decided, ctx):
+            if not isinstance(out, dict):
+                self.plans.append(out)
+                self.events.append(PlanEvent(k, out))
+
     def _decide(self, k: int) -> None:
         """SPEC 16: triggers starting in ``(k - 1, k]``, then Eq. 1-3 and the gain, by the offline functions."""
+        if self.refined:
+            self._decide_refined(k)
+            return
         if self.plans:
             self.plans = [p for p in self.plans if p.window.end > k - 1]
         if not self.undecided or trigger_frame(self.undecided[0][0]) > k:
@@ -391,6 +471,26 @@ class Processor:
     def _emit(self, k: int, out: np.ndarray) -> None:
         """Output frame ``k`` into ``out``: decided, blended, mapped back to the head's motion."""
         self._decide(k)
+        if self.refined:
+            self._emit_refined(k, out)
+        else:
+            self._emit_paper(k, out)
+        if self.model.reference is not None:
+            motion = RigidMotion(self.rotation[k][None], self.centroid[k][None], self.ref_centroid)
+            out[...] = unstabilise(out[None], motion)[0]
+        self.emitted = k + 1
+
+    def _emit_refined(self, k: int, out: np.ndarray) -> None:
+        for p in self.plans:
+            if p.window.onset <= k <= p.window.peak:
+                release_frame(self._sample, self.xf[k], p.window, p.displacement, p.support, p.weight, k, out,
+                              self._scratch)
+                self.components.append(self.project(out))
+                return
+        np.copyto(out, self.xf[k])
+        self.components.append(self.g[k].copy())
+
+    def _emit_paper(self, k: int, out: np.ndarray) -> None:
         for p in self.plans:
             if p.window.start <= k < p.window.end:
                 held, g_held, g_delta = self._held_pose(p)
@@ -406,10 +506,6 @@ class Processor:
         else:
             np.copyto(out, self.xf[k])
             self.components.append(self.g[k].copy())
-        if self.model.reference is not None:
-            motion = RigidMotion(self.rotation[k][None], self.centroid[k][None], self.ref_centroid)
-            out[...] = unstabilise(out[None], motion)[0]
-        self.emitted = k + 1
 
     def _held_pose(self, plan: Plan) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``X_f~(s)`` of a plan's window (``phi = s`` over ``[s, a]``), its graph values and ``G(Delta)``,
