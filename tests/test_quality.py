@@ -1,0 +1,251 @@
+"""Tests of tools/quality.py: its metrics on hand-built arrays whose answers are worked out by hand, and one
+run on the bundled sample."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from offline.cli import SAMPLE_REFS, sample_path
+
+_PATH = Path(__file__).resolve().parents[1] / "tools" / "quality.py"
+_spec = importlib.util.spec_from_file_location("quality", _PATH)
+assert _spec is not None and _spec.loader is not None
+quality = importlib.util.module_from_spec(_spec)
+sys.modules["quality"] = quality  # dataclasses look their module up
+_spec.loader.exec_module(quality)
+
+T = 60
+ONSET, A_END, PEAK = 10, 16, 35
+
+
+def rise_graph(sign: int = 1, base: float = 0.0) -> np.ndarray:
+    """(T, 1): ``base`` until frame 10, then a straight rise of ``sign * 1`` reached at frame 35, held."""
+    u = np.arange(T, dtype=float)
+    return (base + sign * np.clip((u - ONSET) / (PEAK - ONSET), 0.0, 1.0))[:, None]
+
+
+def target(**kw) -> quality.Target:
+    at = {
+        "component": 0,
+        "onset": float(ONSET),
+        "anticipation_end": float(A_END),
+        "peak": float(PEAK),
+        "trigger_peak": float(PEAK),
+        "trigger_start": float(ONSET),
+    }
+    return quality.Target(**{**at, **kw})
+
+
+@pytest.mark.parametrize("sign, base", [(1, 0.0), (-1, 0.3)])
+def test_a_dip_of_a_tenth_before_a_rise_of_one_reaches_a_tenth_the_opposite_way(sign, base):
+    g = rise_graph(sign, base)
+    h = g.copy()
+    h[12:15, 0] = base - sign * 0.1  # the wind-up: 0.1 below the onset's level, against the rise
+    f = quality.target_figures(g, h, target())
+    assert f.sigma == sign
+    assert f.rise == pytest.approx(1.0, abs=1e-12)
+    assert f.reach == pytest.approx(0.1, abs=1e-12)
+    assert f.opposite
+    # G = (u - 10) / 25 first reaches 0.95 at u = 33.75, so frame 34, in and out alike.
+    assert (f.arrival_in, f.arrival_out, f.kept) == (34, 34, True)
+
+
+def test_a_dip_shallower_than_two_percent_of_the_rise_is_not_opposite():
+    g = rise_graph()
+    h = g.copy()
+    h[12, 0] = -0.01
+    f = quality.target_figures(g, h, target())
+    assert f.reach == pytest.approx(0.01, abs=1e-12)
+    assert not f.opposite
+
+
+def test_an_output_moving_with_the_expression_has_a_negative_reach():
+    g = rise_graph()
+    h = g + 0.05  # ahead of the input everywhere: never below the onset's level
+    f = quality.target_figures(g, h, target())
+    assert f.reach == pytest.approx(-0.05, abs=1e-12)
+    assert not f.opposite
+
+
+def test_only_frames_up_to_the_anticipation_end_count_for_the_dip():
+    g = rise_graph()
+    h = g.copy()
+    h[A_END + 1, 0] = -0.5  # one frame after ceil(a): not the wind-up
+    f = quality.target_figures(g, h, target())
+    assert f.reach == pytest.approx(0.0, abs=1e-12) and not f.opposite
+    # A sub-frame end rounds up: a = 16.2 takes frame 17 in.
+    f = quality.target_figures(g, h, target(anticipation_end=A_END + 0.2))
+    assert f.reach == pytest.approx(0.5, abs=1e-12) and f.opposite
+
+
+@pytest.mark.parametrize("delay, kept", [(0, True), (2, True), (3, False)])
+def test_the_peak_is_kept_when_the_output_arrives_within_two_frames(delay, kept):
+    g = rise_graph()
+    h = np.zeros_like(g)
+    h[delay:] = g[: T - delay]
+    f = quality.target_figures(g, h, target())
+    assert (f.arrival_in, f.arrival_out, f.kept) == (34, 34 + delay, kept)
+
+
+def test_an_output_that_never_arrives_does_not_keep_the_peak():
+    g = rise_graph()
+    h = np.minimum(g, 0.9)
+    f = quality.target_figures(g, h, target())
+    assert f.arrival_in == 34 and f.arrival_out is None and not f.kept
+
+
+def test_the_rise_is_measured_from_the_first_frame_at_or_after_a_sub_frame_onset():
+    g = rise_graph()
+    f = quality.target_figures(g, g, target(onset=ONSET + 2.5))  # fo = 13, G[13] = 0.12
+    assert f.rise == pytest.approx(0.88, abs=1e-12)
+    assert f.reach == pytest.approx(0.0, abs=1e-12)
+    # The level is G[13] + 0.95 * 0.88 = 0.956: G[33] = 0.92, G[34] = 0.96.
+    assert f.arrival_in == 34
+
+
+def test_hermite_reproduces_a_parabola_where_its_tangents_are_exact():
+    g = np.arange(8, dtype=float) ** 2  # numpy.gradient of t^2 is exactly 2t at interior samples
+    assert quality.hermite_at(g, 2.5) == pytest.approx(6.25, abs=1e-12)
+    assert quality.hermite_at(g, 3.0) == 9.0
+    assert quality.hermite_at(g, 7.0) == 49.0
+
+
+def test_acceleration_ratio_of_a_one_frame_bump_on_a_parabola():
+    t = np.arange(20, dtype=float)
+    x_f = np.zeros((20, 2, 3))
+    x_f[:, 0, 0] = t**2 / 2  # second difference 1 at every frame; point 1 stands still
+    y = x_f.copy()
+    y[10, 0, 1] += 3.0  # second differences (1, 3) at 9 and 11, (1, -6) at 10
+    assert quality.largest_acceleration(x_f) == pytest.approx(1.0)
+    assert quality.acceleration_ratio(x_f, y) == pytest.approx(math.sqrt(37.0))
+    # Its steps, (9.5, 3) and (10.5, -3), stay under the parabola's last, 18.5.
+    assert quality.step_ratio(x_f, y) == pytest.approx(1.0)
+
+
+def test_step_ratio_of_a_jump_on_a_ramp():
+    x_f = np.zeros((12, 2, 3))
+    x_f[:, 0, 2] = np.arange(12)  # steps of 1
+    y = x_f.copy()
+    y[5:, 0, 2] += 2.0  # one step of 3
+    assert quality.step_ratio(x_f, y) == pytest.approx(3.0)
+    assert quality.acceleration_ratio(x_f, x_f) == 1.0  # a still second difference against itself
+    assert quality.acceleration_ratio(x_f, y) == math.inf
+
+
+def test_retimed_share_counts_frames_changed_beyond_a_billionth_of_the_motion_range():
+    rng = np.random.default_rng(3)
+    x_f = rng.uniform(0.0, 0.1, (50, 4, 3))
+    x_f[:, 2, 1] = np.linspace(0.0, 2.0, 50)  # the motion range: 2
+    assert quality.motion_range(x_f) == pytest.approx(2.0)
+    y = x_f.copy()
+    y[10:20, 3, 0] += 1e-6
+    y[30, 1, 2] += 1e-10  # under 1e-9 * 2
+    assert quality.retimed_share(x_f, y) == pytest.approx(10 / 50)
+
+
+def _two_component_take() -> tuple[np.ndarray, list[dict], np.ndarray, np.ndarray]:
+    """(60, 2) graphs at 10 fps: component 0 (1 point) rises by 1 from a dip of -0.2 at frame 17 (start 20);
+    component 1 (5 points) falls by 0.5 from rest (start 40), then has a small fall (start 50) below
+    trigger_ratio after a large bump that would make it the largest."""
+    g = np.zeros((60, 2))
+    g[17, 0] = -0.2
+    g[45:51, 1] = 5.0
+    exprs = [
+        {"component": 0, "sign": 1, "start": 20.0, "peak": 25.0, "value": 1.0},
+        {"component": 1, "sign": -1, "start": 40.0, "peak": 44.0, "value": -0.5},
+        {"component": 1, "sign": -1, "start": 50.5, "peak": 52.0, "value": -0.1},  # |0.1| < 0.3 * 0.5
+    ]
+    return g, exprs, np.array([1.0, 0.5]), np.array([1, 5])
+
+
+def test_the_rise_of_an_action_starts_at_the_lowest_point_of_the_half_second_before_it():
+    g, exprs, _, _ = _two_component_take()
+    assert quality.action_rise(g[:, 0], 1, 20.0, 1.0, 10.0) == pytest.approx(1.2)  # 1 - (-0.2), frames 15..20
+    assert quality.action_rise(g[:, 0], 1, 16.9, 1.0, 10.0) == pytest.approx(1.0)  # frames 11..16 miss the dip
+    assert quality.action_rise(g[:, 0], 1, 2.0, 1.0, 10.0) == pytest.approx(1.0)  # clipped at frame 0
+
+
+def test_the_main_action_is_the_largest_rise_times_points_among_triggers():
+    g, exprs, amplitude, points = _two_component_take()
+    hit = quality.Target(1, 39.0, 41.0, 44.0, 44.0, 40.0)
+    fig = quality.TargetFigures(1, 39.0, -1, 0.5, 0.3, True, 44, 44, True)
+    other = quality.Target(0, 19.0, 21.0, 25.0, 25.0, 20.0)
+    fig0 = quality.TargetFigures(0, 19.0, 1, 1.0, 0.1, True, 25, 25, True)
+    main = quality.main_action(g, exprs, amplitude, points, 0.3, 10.0, [other, hit], [fig0, fig])
+    # Component 1: 0.5 * 5 = 2.5 beats component 0's 1.2 * 1; the third is below trigger_ratio.
+    assert (main["component"], main["start"], main["anticipated"]) == (1, 40.0, True)
+    assert main["rise"] == pytest.approx(0.5) and main["size"] == pytest.approx(2.5)
+    assert main["reach"] == 0.3
+    late = quality.Target(1, 39.0, 41.0, 44.0, 44.0, 40.001)  # starts elsewhere: does not anticipate it
+    main = quality.main_action(g, exprs, amplitude, points, 0.3, 10.0, [late], [fig])
+    assert (main["anticipated"], main["reach"]) == (False, 0.0)
+    assert quality.main_action(g, exprs, amplitude * 10, points, 0.3, 10.0, [], []) is None
+
+
+def test_metrics_and_goals_of_a_run_that_meets_every_goal():
+    g = rise_graph()
+    h = g.copy()
+    h[12:15, 0] = -0.3
+    x_f = np.repeat(g[:, :, None], 3, axis=2)  # one point whose three coordinates follow G
+    y = np.repeat(h[:, :, None], 3, axis=2)
+    exprs = [{"component": 0, "sign": 1, "start": 10.0, "peak": 35.0, "value": 1.0}]
+    targets = [target()] * 3
+    m = quality.metrics(x_f, y, g, h, targets, exprs, np.array([1.0]), np.array([1]), 0.3, 10.0)
+    assert m["targets"] == 3 and m["opposite"] == 1.0 and m["peak_kept"] == 1.0
+    assert m["reach"] == pytest.approx(0.3)
+    assert m["retimed"] == pytest.approx(3 / T)
+    assert m["main_action"]["anticipated"] and m["main_action"]["reach"] == pytest.approx(0.3)
+    # The largest step is the dip's way back, -0.3 at 14 to G[15] = 0.2, against the rise's 0.04 a frame.
+    assert m["steps"] == pytest.approx(0.5 / 0.04)
+    verdict = quality.goals(m)
+    assert not verdict["steps"] and not verdict["acceleration"]
+    assert all(ok for k, ok in verdict.items() if k not in ("steps", "acceleration"))
+    empty = quality.metrics(x_f, x_f, g, g, [], exprs, np.array([1.0]), np.array([1]), 0.3, 10.0)
+    assert (empty["opposite"], empty["reach"], empty["peak_kept"]) == (None, None, None)
+    verdict = quality.goals(empty)
+    assert not any(verdict[k] for k in ("targets", "opposite", "reach", "peak_kept", "main_action"))
+    assert all(verdict[k] for k in ("acceleration", "steps", "retimed"))
+
+
+def test_targets_are_read_off_the_report_by_method():
+    report = {
+        "targets": [
+            {"trigger": {"component": 2, "start": 5.5, "peak": 30.0}, "window": [5.5, 40.0], "anticipation_end": 12.0},
+            {
+                "trigger": {"component": 1, "start": 50.0, "peak": 80.0},
+                "window": [47.0, 76.0],
+                "onset": 47.0,
+                "peak": 76.0,
+                "anticipation_end": 55.0,
+            },
+        ]
+    }
+    paper = quality.targets_from_report(report, "paper")
+    refined = quality.targets_from_report(report, "refined")
+    assert paper[0] == quality.Target(2, 5.5, 12.0, 30.0, 30.0, 5.5) == refined[0]
+    assert paper[1].peak == 80.0 and refined[1].peak == 76.0
+    assert refined[1].onset == 47.0 and refined[1].trigger_start == 50.0
+
+
+def test_main_runs_both_methods_on_the_sample(tmp_path, capsys):
+    out = tmp_path / "q.json"
+    assert quality.main([str(sample_path()), "--stabilize", SAMPLE_REFS, "--json", str(out), "--markdown"]) == 0
+    text = capsys.readouterr().out
+    assert "failed" not in text
+    lines = text.splitlines()
+    assert any(line.startswith("paper ") for line in lines) and any(line.startswith("refined ") for line in lines)
+    assert "| take | method |" in text
+    rows = json.loads(out.read_text())["rows"]
+    assert len(rows) == 1
+    for method in ("paper", "refined"):
+        m = rows[0]["methods"][method]
+        assert "error" not in m
+        assert m["targets"] == len(m["per_target"]) > 0
+        assert set(m["goals"]) == {k for k, _ in quality.GOALS}

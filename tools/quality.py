@@ -1,0 +1,593 @@
+"""Benchmark: does the anticipation read as anticipation? Both methods, side by side, measured from arrays.
+
+Each take runs through ``offline.anticipate(take, stabilize=refs, method=...)`` twice, ``"paper"`` (SPEC 9-12
+as written) and ``"refined"`` (SPEC R1-R11). Every figure is computed here from the arrays, in the stabilised
+space, on the analysed points only; from the report only where each target is (onset ``o``, anticipation end
+``a``, key-pose time ``p``, the trigger's start and its peak ``t^``) and which component ``c`` triggered it
+are taken. ``X_f`` is the filtered stabilised input, ``Y`` the output stabilised again, ``G`` the input's
+component graphs and ``H`` the output's (``offline.graph.animation_graphs`` of ``Y``). Per target, with
+``fo = ceil(o)``, ``sigma = sign(G_c[round(p)] - G_c[fo])`` and the rise ``R = |G_c~(t^) - G_c[fo]|``
+(``G_c~`` the cubic Hermite interpolant with ``numpy.gradient`` tangents, SPEC 6):
+
+- opposite: ``min_u sigma (H_c[u] - G_c[fo]) < -0.02 R`` over the integer ``u`` in ``[fo, ceil(a)]``: the
+  output moves against the expression before it rises (share of the targets);
+- reach: ``-min_u sigma (H_c[u] - G_c[fo]) / R``, the wind-up's depth as a share of the rise (median);
+- peak kept: the first integer ``u >= fo`` with ``sigma (G_c[u] - G_c[fo]) >= 0.95 R`` (the input's arrival)
+  and the same with ``H`` (the output's, against the same level) exist and differ by at most 2 frames;
+- acceleration: ``max ||Y[t+1] - 2 Y[t] + Y[t-1]||`` over frames and points, over the same of ``X_f``;
+- steps: ``max ||Y[t+1] - Y[t]||`` over the same of ``X_f``;
+- re-timed: the share of frames where some point's output differs from ``X_f`` by more than 1e-9 of the
+  motion range (the largest peak-to-peak over frames of any coordinate of ``X_f``);
+- targets: how many;
+- main action: among the expressions with ``|G(t^)| >= trigger_ratio * A_c``, the one with the largest
+  ``rise * |points(c)|``, the rise measured from the lowest ``sigma G_c`` in the half second before its start;
+  anticipated when a target of its component starts where it does (within 1e-6 frames), with that reach.
+
+The project's goals (refined method, every real take): opposite 100%, median reach 0.2-0.45, peak kept 100%,
+acceleration <= 3x, steps <= 2.5x, re-timed <= 40%, at least 3 targets, the main action anticipated with reach
+>= 0.2. A goal with nothing to measure (no targets) fails. The paper method's verdicts are printed beside, for
+comparison, and never gate.
+
+With no TAKE it runs on the real takes in ``../shared/data`` (README there), or on the bundled sample when
+they are absent. Default references: AnimFace on its forehead and nose markers; the MediaPipe take on nose
+bridge 6, 168, eye corners 33, 263, 133, 362 and forehead 10, 151 (the fit leaves a median 2.4 px, at most
+6.8 px, on a face 250 px tall that moves 50 px); the OpenFace take on the 68-point scheme's nose bridge 27-30
+and eye corners 36, 39, 42, 45 (0.4 mm median; unstabilised, its one component is the head's motion).
+
+    python tools/quality.py                                     # the default real takes
+    python tools/quality.py TAKE... --stabilize A,B,C --json q.json --markdown --check
+
+Exit status: 0, or 1 with ``--check`` when a refined goal fails, or 2 when a take cannot be read or run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+import traceback
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from offline import read_take
+from offline.cli import SAMPLE_REFS, sample_path
+from offline.errors import TakeError
+from offline.graph import animation_graphs
+from offline.pipeline import Result, anticipate
+from offline.stabilize import stabilise
+from offline.take import Take
+
+try:
+    from tools.bench_offline import run_meta
+except ModuleNotFoundError:  # run as a script with only tools/ on the path
+    from bench_offline import run_meta  # type: ignore[no-redef]
+
+METHODS = ("paper", "refined")
+GATED = "refined"
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+ANIMFACE_REFS = ("ForeHead_M", "ForeHead_L", "ForeHead_R", "NoseTop")
+MEDIAPIPE_REFS = ("6", "168", "33", "263", "133", "362", "10", "151")
+OPENFACE_REFS = ("27", "28", "29", "30", "36", "39", "42", "45")
+# (path under DATA, references, fps override)
+DEFAULT_TAKES: tuple[tuple[str, tuple[str, ...], float | None], ...] = (
+    ("animface/AnimFace_Cheeks.npz", ANIMFACE_REFS, None),
+    ("animface/AnimFace_Eyebrows.npz", ANIMFACE_REFS, None),
+    ("mediapipe468/wolfgang_mediapipe468.npz", MEDIAPIPE_REFS, None),
+    ("openface/OpenFace_Test.csv", OPENFACE_REFS, 30.0),  # its timestamps are fake 1 ms steps
+)
+
+OPPOSITE_TOL = 0.02  # a dip counts when deeper than this share of the rise
+ARRIVAL = 0.95  # the key pose has arrived at this share of the rise
+KEPT_FRAMES = 2  # the output's arrival may differ from the input's by this many frames
+RETIMED_TOL = 1e-9  # of the motion range
+START_TOL = 1e-6  # frames: a target's trigger starts at an expression's start
+PRE_RISE_S = 0.5  # the main action's rise is measured from the lowest point this long before its start
+
+
+@dataclass(frozen=True)
+class Target:
+    """Where one target is, as read off the report (times in frames)."""
+
+    component: int
+    onset: float  # o (the window's start in paper mode)
+    anticipation_end: float  # a
+    peak: float  # p, the key pose: t_p in refined mode, t^ in paper mode
+    trigger_peak: float  # t^, step 7's extremum
+    trigger_start: float  # s
+
+
+@dataclass(frozen=True)
+class TargetFigures:
+    """One target measured: ``sigma``, the rise ``R``, the reach and the arrivals (None: never)."""
+
+    component: int
+    onset: float
+    sigma: int
+    rise: float
+    reach: float
+    opposite: bool
+    arrival_in: int | None
+    arrival_out: int | None
+    kept: bool
+
+
+GOALS: tuple[tuple[str, str], ...] = (
+    ("targets", ">= 3"),
+    ("opposite", "100%"),
+    ("reach", "0.2-0.45"),
+    ("peak_kept", "100%"),
+    ("acceleration", "<= 3x"),
+    ("steps", "<= 2.5x"),
+    ("retimed", "<= 40%"),
+    ("main_action", "reach >= 0.2"),
+)
+
+
+# --- metrics (pure) --------------------------------------------------------------------------------
+
+
+def targets_from_report(report: dict, method: str) -> list[Target]:
+    """The targets of a SPEC 13 report: ``o = onset`` (else the window's start), ``a = anticipation_end``, ``p``
+    the refined ``peak`` (t_p; else the trigger's) or, for the paper, the trigger's peak ``t^``."""
+    out = []
+    for t in report["targets"]:
+        trig = t["trigger"]
+        peak = t.get("peak", trig["peak"]) if method == "refined" else trig["peak"]
+        out.append(
+            Target(
+                component=int(trig["component"]),
+                onset=float(t.get("onset", t["window"][0])),
+                anticipation_end=float(t["anticipation_end"]),
+                peak=float(peak),
+                trigger_peak=float(trig["peak"]),
+                trigger_start=float(trig["start"]),
+            )
+        )
+    return out
+
+
+def hermite_at(g: np.ndarray, t: float) -> float:
+    """``g~(t)``: the cubic Hermite interpolant of samples ``g`` (T,) with ``numpy.gradient`` tangents (SPEC 6)."""
+    if g.size == 1:
+        return float(g[0])
+    m = np.gradient(g)
+    i = min(max(math.floor(t), 0), g.size - 2)
+    s = t - i
+    h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
+    return float(h00 * g[i] + h10 * m[i] + h01 * g[i + 1] + h11 * m[i + 1])
+
+
+def _arrival(d: np.ndarray, first: int, level: float) -> int | None:
+    """First frame ``u >= first`` with ``d[u] >= level``."""
+    hit = np.flatnonzero(d[first:] >= level)
+    return int(first + hit[0]) if hit.size else None
+
+
+def target_figures(g: np.ndarray, h: np.ndarray, target: Target) -> TargetFigures:
+    """Opposite, reach and peak kept of one target.
+
+    Parameters
+    ----------
+    g, h : (T, C) float
+        Input and output component graphs at the frames.
+    target : Target
+    """
+    frames = g.shape[0]
+    c = target.component
+    fo = min(math.ceil(target.onset), frames - 1)
+    last = min(math.ceil(target.anticipation_end), frames - 1)
+    g_o = float(g[fo, c])
+    sigma = int(np.sign(g[min(round(target.peak), frames - 1), c] - g_o))
+    rise = abs(hermite_at(g[:, c], target.trigger_peak) - g_o)
+    dip = float(np.min(sigma * (h[fo : last + 1, c] - g_o))) if last >= fo else 0.0
+    reach = -dip / rise if rise > 0 and sigma != 0 else float("nan")
+    opposite = sigma != 0 and rise > 0 and dip < -OPPOSITE_TOL * rise
+    arrival_in = _arrival(sigma * (g[:, c] - g_o), fo, ARRIVAL * rise) if sigma != 0 else None
+    arrival_out = _arrival(sigma * (h[:, c] - g_o), fo, ARRIVAL * rise) if sigma != 0 else None
+    kept = arrival_in is not None and arrival_out is not None and abs(arrival_out - arrival_in) <= KEPT_FRAMES
+    return TargetFigures(c, target.onset, sigma, rise, reach, bool(opposite), arrival_in, arrival_out, kept)
+
+
+def _ratio(a: float, b: float) -> float:
+    if b > 0:
+        return a / b
+    return 1.0 if a == 0 else math.inf
+
+
+def largest_step(x: np.ndarray) -> float:
+    """``max_{t, n} ||x[t+1, n] - x[t, n]||`` of ``x`` (T, N, 3)."""
+    return float(np.linalg.norm(np.diff(x, axis=0), axis=2).max()) if x.shape[0] > 1 else 0.0
+
+
+def largest_acceleration(x: np.ndarray) -> float:
+    """``max_{t, n} ||x[t+1, n] - 2 x[t, n] + x[t-1, n]||`` over ``t`` in ``1 .. T-2``, ``x`` (T, N, 3)."""
+    return float(np.linalg.norm(np.diff(x, n=2, axis=0), axis=2).max()) if x.shape[0] > 2 else 0.0
+
+
+def acceleration_ratio(x_f: np.ndarray, y: np.ndarray) -> float:
+    """The output's largest second difference over the input's (inf when only the output accelerates)."""
+    return _ratio(largest_acceleration(y), largest_acceleration(x_f))
+
+
+def step_ratio(x_f: np.ndarray, y: np.ndarray) -> float:
+    """The output's largest frame-to-frame step over the input's."""
+    return _ratio(largest_step(y), largest_step(x_f))
+
+
+def motion_range(x_f: np.ndarray) -> float:
+    """The largest peak-to-peak over frames of any coordinate of ``x_f`` (T, N, 3)."""
+    return float(np.ptp(x_f, axis=0).max()) if x_f.size else 0.0
+
+
+def retimed_share(x_f: np.ndarray, y: np.ndarray) -> float:
+    """The share of frames where some point of ``y`` differs from ``x_f`` by more than 1e-9 of the motion range."""
+    moved = np.linalg.norm(y - x_f, axis=2).max(axis=1) > RETIMED_TOL * motion_range(x_f)
+    return float(moved.mean())
+
+
+def action_rise(g_c: np.ndarray, sign: int, start: float, value: float, fps: float) -> float:
+    """``sign value - min sign G_c[f]`` over the integer ``f`` in ``[floor(start - 0.5 fps), floor(start)]``
+    (clipped at 0): the rise from the lowest point of the half second before the expression starts."""
+    hi = min(math.floor(start), g_c.size - 1)
+    lo = min(max(math.floor(start - PRE_RISE_S * fps), 0), hi)
+    return float(sign * value - np.min(sign * g_c[lo : hi + 1]))
+
+
+def main_action(
+    g: np.ndarray,
+    expressions: list[dict],
+    amplitude: np.ndarray,
+    points: np.ndarray,
+    trigger_ratio: float,
+    fps: float,
+    targets: list[Target],
+    figures: list[TargetFigures],
+) -> dict | None:
+    """The take's largest action and whether a target anticipates it.
+
+    Parameters
+    ----------
+    g : (T, C) float
+    expressions : dicts with ``component, sign, start, peak, value`` (SPEC 13's ``expressions``)
+    amplitude : (C,) float, ``A_c``
+    points : (C,) int, the points of each component
+    targets, figures : the targets and their figures, in the same order
+
+    Returns
+    -------
+    ``{component, sign, start, peak, value, rise, size, anticipated, reach}``, or None when no expression
+    passes ``trigger_ratio``.
+    """
+    best, best_size = None, -math.inf
+    for x in expressions:
+        c = int(x["component"])
+        if abs(x["value"]) < trigger_ratio * amplitude[c]:
+            continue
+        rise = action_rise(g[:, c], int(x["sign"]), float(x["start"]), float(x["value"]), fps)
+        size = rise * int(points[c])
+        if size > best_size:
+            best, best_size = {**x, "rise": rise}, size
+    if best is None:
+        return None
+    hits = [
+        f
+        for t, f in zip(targets, figures, strict=True)
+        if t.component == best["component"] and abs(t.trigger_start - best["start"]) <= START_TOL
+    ]
+    reach = hits[0].reach if hits else 0.0
+    return {
+        "component": int(best["component"]),
+        "sign": int(best["sign"]),
+        "start": float(best["start"]),
+        "peak": float(best["peak"]),
+        "value": float(best["value"]),
+        "rise": best["rise"],
+        "size": best_size,
+        "anticipated": bool(hits),
+        "reach": reach if math.isfinite(reach) else 0.0,
+    }
+
+
+def metrics(
+    x_f: np.ndarray,
+    y: np.ndarray,
+    g: np.ndarray,
+    h: np.ndarray,
+    targets: list[Target],
+    expressions: list[dict],
+    amplitude: np.ndarray,
+    points: np.ndarray,
+    trigger_ratio: float,
+    fps: float,
+) -> dict:
+    """Every figure of one run.
+
+    Parameters
+    ----------
+    x_f, y : (T, N, 3) float
+        The filtered input and the output, both stabilised, on the analysed points only.
+    g, h : (T, C) float
+        Their component graphs.
+    targets : the run's targets
+    expressions, amplitude, points, trigger_ratio, fps : for the main action (see :func:`main_action`)
+
+    Returns
+    -------
+    dict with ``targets`` (count), ``opposite``, ``peak_kept`` (shares, None without targets), ``reach``
+    (median, None without targets), ``acceleration``, ``steps`` (ratios), ``retimed`` (share), ``main_action``
+    and the per-target figures ``per_target``.
+    """
+    if x_f.shape != y.shape:
+        raise ValueError(f"x_f and y must have one shape, got {x_f.shape} and {y.shape}")
+    if g.shape != h.shape or g.shape[0] != x_f.shape[0]:
+        raise ValueError(f"g and h must be (T, C) with T = {x_f.shape[0]}, got {g.shape} and {h.shape}")
+    figs = [target_figures(g, h, t) for t in targets]
+    reaches = [f.reach for f in figs if math.isfinite(f.reach)]
+    return {
+        "targets": len(figs),
+        "opposite": float(np.mean([f.opposite for f in figs])) if figs else None,
+        "reach": float(np.median(reaches)) if reaches else None,
+        "peak_kept": float(np.mean([f.kept for f in figs])) if figs else None,
+        "acceleration": acceleration_ratio(x_f, y),
+        "steps": step_ratio(x_f, y),
+        "retimed": retimed_share(x_f, y),
+        "main_action": main_action(g, expressions, amplitude, points, trigger_ratio, fps, targets, figs),
+        "per_target": [{**asdict(t), **asdict(f)} for t, f in zip(targets, figs, strict=True)],
+    }
+
+
+def goals(m: dict) -> dict[str, bool]:
+    """PASS (True) or FAIL per project goal of one run's :func:`metrics`; nothing to measure fails."""
+    main = m["main_action"]
+    return {
+        "targets": m["targets"] >= 3,
+        "opposite": m["opposite"] is not None and m["opposite"] >= 1.0,
+        "reach": m["reach"] is not None and 0.2 <= m["reach"] <= 0.45,
+        "peak_kept": m["peak_kept"] is not None and m["peak_kept"] >= 1.0,
+        "acceleration": m["acceleration"] <= 3.0,
+        "steps": m["steps"] <= 2.5,
+        "retimed": m["retimed"] <= 0.4,
+        "main_action": main is not None and main["anticipated"] and main["reach"] >= 0.2,
+    }
+
+
+# --- running a take --------------------------------------------------------------------------------
+
+
+def run(take: Take, refs: tuple[str, ...], method: str) -> tuple[dict, Result]:
+    """Anticipate ``take`` with ``method`` and measure it; the figures (with ``seconds``, ``components``,
+    ``skipped``) and the result."""
+    t0 = time.perf_counter()
+    res = anticipate(take, stabilize=refs, method=method)
+    seconds = time.perf_counter() - t0
+    a, m = res.analysis, res.model
+    y = stabilise(res.positions, a.motion) if a.motion is not None else res.positions
+    keep = a.analysed
+    # Left-out points come out as they came (maybe missing): give H the input's zeros there.
+    y_graph = a.x_f.copy()
+    y_graph[:, keep] = y[:, keep]
+    h = animation_graphs(y_graph, m.x0, m.axis, m.label, m.components)
+    del y_graph
+    points = np.bincount(m.label[m.label >= 0], minlength=m.components)
+    out = metrics(
+        a.x_f[:, keep],
+        y[:, keep],
+        a.graphs,
+        h,
+        targets_from_report(res.report, method),
+        res.report["expressions"],
+        m.amplitude,
+        points,
+        m.settings.thresholds.trigger_ratio,
+        take.fps,
+    )
+    reasons: dict[str, int] = {}
+    for k in res.report["skipped"]:
+        reasons[k["reason"]] = reasons.get(k["reason"], 0) + 1
+    out.update(
+        seconds=seconds,
+        components=m.components,
+        expressions=len(res.report["expressions"]),
+        skipped=reasons,
+        goals=goals(out),
+    )
+    return out, res
+
+
+def measure_take(path: Path, refs: tuple[str, ...], fps: float | None) -> dict:
+    """Both methods on one take: ``{take, frames, points, fps, stabilize, methods: {method: figures}}``."""
+    take = read_take(path, fps=fps)
+    row = {
+        "take": str(path),
+        "name": path.name,
+        "frames": take.frames,
+        "points": take.points,
+        "fps": take.fps,
+        "units": take.units,
+        "stabilize": list(refs),
+        "methods": {},
+    }
+    for method in METHODS:
+        try:
+            row["methods"][method], _ = run(take, refs, method)
+        except (TakeError, OSError):
+            raise
+        except Exception as exc:  # a method that breaks on a take is a finding, not a crash of the benchmark
+            where = traceback.extract_tb(exc.__traceback__)[-1]
+            row["methods"][method] = failed_run(
+                f"{type(exc).__name__}: {exc} ({Path(where.filename).name}:{where.lineno})"
+            )
+    return row
+
+
+def failed_run(error: str) -> dict:
+    """The figures of a run that raised: every goal fails."""
+    return {"error": error, "goals": dict.fromkeys((k for k, _ in GOALS), False)}
+
+
+# --- output ----------------------------------------------------------------------------------------
+
+
+def _share(v: float | None, total: int) -> str:
+    return "n/a" if v is None else f"{100 * v:.0f}% ({round(v * total)}/{total})"
+
+
+def _x(v: float) -> str:
+    return f"{v:.2f}x" if math.isfinite(v) else "inf"
+
+
+def _main(main: dict | None) -> str:
+    if main is None:
+        return "none"
+    where = f"c{main['component']} @{main['start']:.1f}"
+    return f"{where}: {main['reach']:.2f}" if main["anticipated"] else f"{where}: missed"
+
+
+def cells(m: dict) -> list[str]:
+    """One run's figures in :data:`GOALS` order."""
+    if "error" in m:
+        return ["error", *([""] * (len(GOALS) - 1))]
+    n = m["targets"]
+    return [
+        str(n),
+        _share(m["opposite"], n),
+        "n/a" if m["reach"] is None else f"{m['reach']:.3f}",
+        _share(m["peak_kept"], n),
+        _x(m["acceleration"]),
+        _x(m["steps"]),
+        f"{100 * m['retimed']:.0f}%",
+        _main(m["main_action"]),
+    ]
+
+
+HEAD = ["targets", "opposite", "median reach", "peak kept", "accel", "steps", "re-timed", "main action (reach)"]
+
+
+def format_take(row: dict) -> str:
+    """A take's table: one row per method, then the goals and each method's verdicts."""
+    body = [[method, *cells(row["methods"][method])] for method in METHODS]
+    body.append([f"goal ({GATED})", *(g for _, g in GOALS)])
+    for method in METHODS:
+        verdict = row["methods"][method]["goals"]
+        body.append([method, *("PASS" if verdict[k] else "FAIL" for k, _ in GOALS)])
+    table = [["", *HEAD], *body]
+    widths = [max(len(line[i]) for line in table) for i in range(len(table[0]))]
+    lines = [
+        "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(line, widths, strict=True)))
+        for line in table
+    ]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    lines.insert(len(METHODS) + 2, "")
+    runs = row["methods"]
+    ok = [runs[m] for m in METHODS if "error" not in runs[m]]
+    failed = [k for k, passed in runs[GATED]["goals"].items() if not passed]
+    stab = ",".join(row["stabilize"]) or "none"
+    title = f"{row['name']}: {row['frames']} frames x {row['points']} points at {row['fps']:g} fps, stabilised on "
+    title += stab
+    if ok:
+        title += f"; {ok[0]['components']} components, {ok[0]['expressions']} expressions"
+    notes = []
+    for method in METHODS:
+        if "error" in runs[method]:
+            notes.append(f"{method} failed: {runs[method]['error']}")
+        else:
+            reasons = ", ".join(f"{n} {r}" for r, n in sorted(runs[method]["skipped"].items()))
+            notes.append(f"{method} skipped {reasons or 'none'}")
+    skipped = "; ".join(notes)
+    verdict = f"{GATED}: {len(GOALS) - len(failed)}/{len(GOALS)} goals" + (
+        f" (fails: {', '.join(failed)})" if failed else ""
+    )
+    return "\n".join([title, *lines, skipped, verdict])
+
+
+def format_markdown(rows: list[dict]) -> str:
+    """One markdown table over every take and method, for the README."""
+    head = ["take", "method", *HEAD, "goals met"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "|".join(["---", "---"] + ["---:"] * (len(head) - 2)) + "|"]
+    for row in rows:
+        for method in METHODS:
+            m = row["methods"][method]
+            failed = [k for k, ok in m["goals"].items() if not ok]
+            met = f"{len(GOALS) - len(failed)}/{len(GOALS)}" + (f" (not: {', '.join(failed)})" if failed else "")
+            lines.append("| " + " | ".join([row["name"], method, *cells(m), met]) + " |")
+    goal = "| goal | " + GATED + " | " + " | ".join(g for _, g in GOALS) + " | |"
+    return "\n".join([*lines, goal])
+
+
+def _jsonable(v):
+    if isinstance(v, dict):
+        return {str(k): _jsonable(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, np.generic):
+        v = v.item()
+    if isinstance(v, float) and not math.isfinite(v):
+        return None  # inf ratios (a still input) and NaN reaches: JSON has no such numbers
+    return v
+
+
+def save_json(path: str, meta: dict, rows: list[dict]) -> None:
+    with open(path, "w", encoding="utf-8") as fh:
+        json.dump(_jsonable({"meta": meta, "rows": rows}), fh, indent=2)
+        fh.write("\n")
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument(
+        "takes",
+        nargs="*",
+        metavar="TAKE",
+        help=f"takes to measure (.npz, .csv, .c3d; default: the real takes in {DATA}, else the sample)",
+    )
+    p.add_argument(
+        "--stabilize",
+        default=None,
+        metavar="REFS",
+        help="reference points of the takes given, comma-separated names or indices (default: none)",
+    )
+    p.add_argument("--fps", type=float, default=None, help="frame rate of the takes given; overrides the file's")
+    p.add_argument("--json", default=None, metavar="OUT.json", help="also save every figure as JSON")
+    p.add_argument("--markdown", action="store_true", help="also print a markdown table for the README")
+    p.add_argument("--check", action="store_true", help=f"exit 1 when a {GATED} goal fails")
+    args = p.parse_args(argv)
+    if args.takes:
+        refs = tuple(r.strip() for r in args.stabilize.split(",") if r.strip()) if args.stabilize else ()
+        jobs = [(Path(t), refs, args.fps) for t in args.takes]
+    elif args.stabilize is not None or args.fps is not None:
+        p.error("--stabilize and --fps apply to the takes given; the default takes have their own")
+    elif DATA.is_dir():
+        jobs = [(DATA / rel, refs, fps) for rel, refs, fps in DEFAULT_TAKES]
+    else:
+        print(f"no real takes at {DATA}: measuring the bundled sample", file=sys.stderr)
+        jobs = [(sample_path(), tuple(SAMPLE_REFS.split(",")), None)]
+    meta = run_meta("quality.py", argv, methods=list(METHODS), gated=GATED, goals=dict(GOALS))
+    rows, errors = [], 0
+    for path, refs, fps in jobs:
+        try:
+            rows.append(measure_take(path, refs, fps))
+        except (TakeError, ValueError, OSError) as exc:
+            text = str(exc)
+            print(f"error: {text}" if str(path) in text else f"error: {path}: {text}", file=sys.stderr)
+            errors += 1
+            continue
+        print(format_take(rows[-1]) + "\n", flush=True)
+    if args.markdown and rows:
+        print(format_markdown(rows))
+    if args.json:
+        save_json(args.json, {**meta, "loadavg_after": os.getloadavg()}, rows)
+    if errors:
+        return 2
+    failed = any(not all(r["methods"][GATED]["goals"].values()) for r in rows)
+    return 1 if args.check and failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
