@@ -175,7 +175,11 @@ class Bank:
     value: np.ndarray
     duration: np.ndarray
     displacement: np.ndarray
-    rise_peak: np.ndarray
+    rise_peak: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.rise_peak is None:  # a bank without key poses: its peaks stand in
+            self.rise_peak = np.array(self.peak, dtype=np.float64)
 
     @property
     def size(self) -> int:

@@ -97,6 +97,14 @@ class Plan:
     source: Candidate
     displacement: np.ndarray
 
+    @property
+    def source_frame(self) -> float:
+        return self.source.peak
+
+    @property
+    def winner(self) -> int:
+        return self.choice.winner
+
 
 @dataclass
 class Result:

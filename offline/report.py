@@ -128,7 +128,8 @@ def summary(report: dict) -> str:
     for t in report["targets"]:
         s, e = t["window"]
         if t.get("method") == "refined":
-            source = f"source frame {t['source_frame']:.2f}" if t["source_frame"] is not None else "counter-pose"
+            source = (f"winner {t['winner']}, source frame {t['source_frame']:.2f}" if t["source_frame"] is not None
+                      else f"winner {t['winner']}, counter-pose")
             lines.append(
                 f"  target {s:8.2f}-{e:8.2f} (component {t['trigger']['component']}, wind-up to "
                 f"{t['anticipation_end']:.2f}): {source}, alpha {t['alpha']:.3f} (bound {t['bound']}), "

@@ -77,7 +77,11 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
-def plan_json(frame: int, plan) -> dict:
+def plan_json(frame: int, plan, model=None) -> dict:
+    if model is not None and model.settings.method == "refined":
+        from offline.report import refined_target
+
+        return {"decided_at_frame": frame, **refined_target(plan, model)}
     x = plan.trigger.expression
     return {
         "decided_at_frame": frame,
@@ -103,7 +107,7 @@ def write_recording(path: str, replay, take) -> None:
                  fps=take.fps, units=take.units, latency_s=replay.latency_s, **extra)
 
 
-def report_json(replay, take, lookahead: int) -> dict:
+def report_json(replay, take, lookahead: int, model=None) -> dict:
     lat = replay.latency_s
     return {
         "frames": take.frames,
@@ -113,7 +117,8 @@ def report_json(replay, take, lookahead: int) -> dict:
         "latency_ms": 1000.0 * lookahead / take.fps,
         "measured_latency_ms": {"p50": float(1000 * np.percentile(lat, 50)),
                                 "p99": float(1000 * np.percentile(lat, 99))},
-        "targets": [plan_json(f, p) for f, p in replay.plans],
+        "method": model.settings.method if model is not None else None,
+        "targets": [plan_json(f, p, model) for f, p in replay.plans],
     }
 
 
@@ -179,7 +184,7 @@ def cmd_run(args) -> int:
     if args.out:
         write_recording(args.out, result, take)
     if args.report:
-        write_json(args.report, report_json(result, take, args.lookahead))
+        write_json(args.report, report_json(result, take, args.lookahead, model))
     print(f"{take.frames} frames through, lookahead {args.lookahead} frames "
           f"({1000 * args.lookahead / take.fps:.0f} ms), {len(result.plans)} anticipations planned"
           + (f"; wrote {args.out}" if args.out else ""))
@@ -221,7 +226,7 @@ def cmd_demo(args) -> int:
     print(f"  {len(result.plans)} anticipations planned in {time.perf_counter() - t0:.1f} s")
     write_take(out / "sample_anticipated.npz", result.positions, take.fps, take.names, take.units)
     write_recording(str(out / "recording.npz"), result, take)
-    write_json(out / "report.json", report_json(result, take, args.lookahead))
+    write_json(out / "report.json", report_json(result, take, args.lookahead, model))
     plot_before_after(model, take, result, out / "before_after.png")
     print(f"wrote {out}/: sample_anticipated.npz, recording.npz, report.json, model.npz, before_after.png")
     return 0

@@ -80,8 +80,9 @@ class OscSink:
         extra = [components_message(frame.index, frame.components)]
         for event in frame.plans:
             w = event.plan.window
-            extra.append(plan_message(math.ceil(w.start), math.ceil(w.end), event.plan.source.peak,
-                                      event.plan.choice.winner, w.alpha))
+            source = event.plan.source_frame
+            extra.append(plan_message(math.ceil(w.start), math.ceil(w.end), math.nan if source is None else source,
+                                      event.plan.winner, w.alpha))
         for dgram in encode_frame(FRAME_OUT, frame.index, frame.time_s, frame.positions, self.max_datagram,
                                   tuple(extra)):
             self._sendto(dgram)
@@ -169,8 +170,10 @@ class Driver:
             self.plans.append(e)
             if self.log is not None:
                 w = e.plan.window
+                source = e.plan.source_frame
+                source = "the counter-pose" if source is None else f"source frame {source:.2f}"
                 self.log.write(f"plan at frame {e.frame}: window {w.start:.2f}-{w.end:.2f}, winner "
-                               f"{e.plan.choice.winner}, source frame {e.plan.source.peak:.2f}, alpha {w.alpha:.3f}\n")
+                               f"{e.plan.winner}, {source}, alpha {w.alpha:.3f}\n")
         first = self.proc.emitted - len(frames)
         for i, y in enumerate(frames):
             index, time_s = self.pending.popleft()

@@ -357,7 +357,7 @@ def check_invariants(x_f: np.ndarray, res, rho: float = 1 / 3, max_gain: float =
 
 def test_end_to_end_no_filter():
     x = face()
-    res = anticipate(Take(x, 30.0), filter=FilterSpec(kind="none"))
+    res = anticipate(Take(x, 30.0), method="paper", filter=FilterSpec(kind="none"))
     assert res.positions.shape == x.shape
     assert np.array_equal(res.analysis.x_f, x)
     assert len(res.plans) >= 2
@@ -373,7 +373,7 @@ def test_end_to_end_no_filter():
 
 def test_end_to_end_default_filter():
     x = face()
-    res = anticipate(Take(x, 30.0))
+    res = anticipate(Take(x, 30.0), method="paper")
     np.testing.assert_allclose(res.analysis.x_f, binomial_filter(x), rtol=0, atol=1e-12)
     assert res.plans
     check_invariants(res.analysis.x_f, res)
@@ -381,7 +381,7 @@ def test_end_to_end_default_filter():
 
 def test_end_to_end_participant_bound():
     x = participant_bound_face()
-    res = anticipate(Take(x, 30.0), filter=FilterSpec(kind="none"))
+    res = anticipate(Take(x, 30.0), method="paper", filter=FilterSpec(kind="none"))
     used = check_invariants(x, res)
     assert used[0] == "participant"
     plan = res.plans[0]
@@ -392,10 +392,10 @@ def test_end_to_end_participant_bound():
 
 def test_end_to_end_max_gain_bound():
     x = max_gain_face()
-    res = anticipate(Take(x, 30.0), filter=FilterSpec(kind="none"))
+    res = anticipate(Take(x, 30.0), method="paper", filter=FilterSpec(kind="none"))
     used = check_invariants(x, res)
     assert used[0] == "max_gain" and res.plans[0].window.alpha == 2.0
-    res = anticipate(Take(x, 30.0), filter=FilterSpec(kind="none"), max_gain=5.0)
+    res = anticipate(Take(x, 30.0), method="paper", filter=FilterSpec(kind="none"), max_gain=5.0)
     used = check_invariants(x, res, max_gain=5.0)
     # (1/3) / 0.15 = 2.22 < 5: the paper's rule.
     assert used[0] == "rho" and res.plans[0].window.alpha == pytest.approx((1 / 3) / 0.15, rel=1e-6)
@@ -403,14 +403,14 @@ def test_end_to_end_max_gain_bound():
 
 def test_end_to_end_other_ratio_and_select():
     x = face()
-    res = anticipate(Take(x, 30.0), filter=FilterSpec(kind="none"), ratio=0.25, select="max")
+    res = anticipate(Take(x, 30.0), method="paper", filter=FilterSpec(kind="none"), ratio=0.25, select="max")
     assert res.plans
     check_invariants(x, res, rho=0.25)
 
 
 def test_end_to_end_explicit_frames():
     x = face()
-    res = anticipate(Take(x, 30.0), frames=[45.0, 100.0, 5.0], filter=FilterSpec(kind="none"))
+    res = anticipate(Take(x, 30.0), method="paper", frames=[45.0, 100.0, 5.0], filter=FilterSpec(kind="none"))
     check_invariants(x, res)
     assert [p.trigger.frame for p in res.plans] == [45.0, 100.0]
     assert [d["reason"] for d in res.report["skipped"]] == ["no_expression"]
@@ -421,17 +421,17 @@ def test_end_to_end_with_gaps_passes_left_out_points_through():
     x[:, -1] = np.nan
     x[0:150, -1] = np.nan  # a point missing in most frames: left out, passed through as it came
     x[150:, -1] = 1.0
-    res = anticipate(Take(x, 30.0), filter=FilterSpec(kind="none"))
+    res = anticipate(Take(x, 30.0), method="paper", filter=FilterSpec(kind="none"))
     assert np.array_equal(res.positions[:, -1], x[:, -1], equal_nan=True)
     clean = face()
-    ref = anticipate(Take(clean, 30.0), filter=FilterSpec(kind="none"))
+    ref = anticipate(Take(clean, 30.0), method="paper", filter=FilterSpec(kind="none"))
     np.testing.assert_array_equal(res.positions[:, :-1], ref.positions[:, :-1])
 
 
 def test_end_to_end_thresholds_pass_through():
     # A trigger_ratio above every expression plans nothing: the output is the input.
     x = face()
-    res = anticipate(Take(x, 30.0), filter=FilterSpec(kind="none"), thresholds=Thresholds(trigger_ratio=2.0))
+    res = anticipate(Take(x, 30.0), method="paper", filter=FilterSpec(kind="none"), thresholds=Thresholds(trigger_ratio=2.0))
     assert res.plans == []
     assert np.array_equal(res.positions, x)
 
@@ -449,7 +449,7 @@ def test_end_to_end_incomplete_trigger_cut_by_the_end():
         frames,
         seed=56,
     )
-    res = anticipate(Take(x, 30.0), filter=FilterSpec(kind="none"))
+    res = anticipate(Take(x, 30.0), method="paper", filter=FilterSpec(kind="none"))
     last = res.analysis.expressions[0][-1]
     assert not last.complete and last.end == frames - 1
     assert last.peak not in res.model.bank.peak.tolist()

@@ -50,11 +50,12 @@ def test_infinite_horizon_is_the_whole_take_algorithm():
         np.testing.assert_array_equal(late.positions, whole.positions)
 
 
+@pytest.mark.parametrize("method", ["paper", "refined"])
 @pytest.mark.parametrize("lookahead", [6, 12, 30, 60])
-def test_decisions_never_read_past_the_horizon(lookahead):
+def test_decisions_never_read_past_the_horizon(lookahead, method):
     """Replace the take after frame J: every decision made before input J arrives must stay the same."""
     take = synthetic()
-    model = learn(take)
+    model = learn(take, method=method)
     cut = 500
     other = take.positions.copy()
     rng = np.random.default_rng(9)
@@ -65,10 +66,12 @@ def test_decisions_never_read_past_the_horizon(lookahead):
 
     def decided_before_cut(result):
         # Decided for frame k = ceil(s) when input k + L arrived.
-        return [t for t in result.report["targets"] if trigger_frame(t["window"][0]) + lookahead < cut]
+        return [t for t in result.report["targets"]
+                if t.get("decided_at", trigger_frame(t["window"][0])) + lookahead < cut]
 
     early_a, early_b = decided_before_cut(a), decided_before_cut(b)
-    assert early_a, "the test needs decisions before the cut"
+    # (The refined method decides once a trigger is known, and at 6 frames of lookahead every one is late.)
+    assert early_a or (method == "refined" and lookahead < 12), "the test needs decisions before the cut"
     assert early_a == early_b
     # And the frames that left before input `cut` arrived are the same.
     np.testing.assert_array_equal(a.positions[: cut - lookahead], b.positions[: cut - lookahead])
@@ -76,7 +79,7 @@ def test_decisions_never_read_past_the_horizon(lookahead):
 
 def test_short_lookahead_plans_fewer_or_equal_and_estimates_ends():
     take = synthetic()
-    model = learn(take)
+    model = learn(take, method="paper")
     whole = anticipate(take, model)
     short = anticipate(take, model, horizon=6)
     assert len(short.report["targets"]) >= 1

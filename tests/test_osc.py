@@ -160,8 +160,11 @@ def run_lockstep(model, model_path, take, lookahead, max_points=600):
     np.testing.assert_allclose(got, expected.positions, rtol=0, atol=4 * np.finfo(np.float32).eps * scale)
     assert len(peer.plans) == len(expected.plans)
     for (start, _end, source, winner, _alpha), plan in zip(peer.plans, expected.plans, strict=True):
-        assert winner == plan.choice.winner and start == int(np.ceil(plan.window.start))
-        assert source == pytest.approx(plan.source.peak, rel=1e-6)
+        assert winner == plan.winner and start == int(np.ceil(plan.window.start))
+        if plan.source_frame is None:  # the refined method's counter-pose
+            assert np.isnan(source)
+        else:
+            assert source == pytest.approx(plan.source_frame, rel=1e-6)
     return peer
 
 

@@ -54,7 +54,7 @@ def check_invariants(take, result, refs):
 def test_real_take_end_to_end(shared_data, tmp_path, which):
     path, refs = takes(shared_data)[which]
     take = read_take(path)
-    result = anticipate(take, stabilize=refs)
+    result = anticipate(take, stabilize=refs, method="paper")
     report = result.report
     assert len(report["components"]) >= 3
     assert len(report["expressions"]) >= 5
@@ -82,7 +82,8 @@ def test_model_learned_on_one_take_applies_to_another(shared_data, tmp_path):
     assert result.positions.shape == brows.positions.shape
     # Sources come from the calibration's bank: every source frame is a bank peak.
     peaks = set(np.round(loaded.bank.peak, 9))
-    assert all(round(t["source_frame"], 9) in peaks for t in result.report["targets"])
+    # Every pool source is a bank expression's peak (the refined method's counter-pose has none).
+    assert all(t["source_frame"] is None or round(t["source_frame"], 9) in peaks for t in result.report["targets"])
 
 
 def test_take_as_its_own_model_equals_learning_inline(shared_data):

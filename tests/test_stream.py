@@ -66,24 +66,27 @@ def assert_same(model, take, lookahead, live=0):
     assert frames.shape == take.positions.shape
     motion = np.ptp(offline.analysis.x_f)
     np.testing.assert_allclose(frames, offline.positions, rtol=0, atol=1e-9 * motion)
-    got = [(e.plan.window.start, e.plan.choice.winner, e.plan.source.peak) for e in events]
-    want = [(p.window.start, p.choice.winner, p.source.peak) for p in offline.plans]
+    # Plans in time order (the refined method decides those of one frame in size order).
+    got = sorted(((e.plan.window.start, e.plan.winner, e.plan.source_frame) for e in events), key=lambda g: g[0])
+    want = sorted(((p.window.start, p.winner, p.source_frame) for p in offline.plans), key=lambda g: g[0])
     assert len(got) == len(want)
     for g, w in zip(got, want, strict=True):
         assert g[1] == w[1]
-        assert abs(g[0] - w[0]) <= 1e-9 and abs(g[2] - w[2]) <= 1e-9
+        assert abs(g[0] - w[0]) <= 1e-9
+        assert (g[2] is None and w[2] is None) or abs(g[2] - w[2]) <= 1e-9
     return len(want)
 
 
+@pytest.mark.parametrize("method", ["paper", "refined"])
 @pytest.mark.parametrize("live", [0, 3])
 @pytest.mark.parametrize("lookahead", [4, 12, 30, 60, 10_000])
-def test_stream_equals_offline_on_synthetic_takes(lookahead, live):
+def test_stream_equals_offline_on_synthetic_takes(lookahead, live, method):
     take = synthetic(head=True)
     calibration = synthetic(seed=12, head=True)
     refs = ("p4", "p9", "p14", "p13")  # points outside every moving group
-    model = learn(calibration, stabilize=refs)
+    model = learn(calibration, stabilize=refs, method=method)
     planned = assert_same(model, take, lookahead, live)
-    own = learn(take, stabilize=refs)
+    own = learn(take, stabilize=refs, method=method)
     planned += assert_same(own, take, lookahead, live)
     if lookahead >= 12:
         assert planned > 0
@@ -93,11 +96,12 @@ REAL = [("AnimFace_Cheeks", "AnimFace_Eyebrows"), ("AnimFace_Eyebrows", "AnimFac
         ("AnimFace_Eyebrows", "AnimFace_Eyebrows")]
 
 
+@pytest.mark.parametrize("method", ["paper", "refined"])
 @pytest.mark.parametrize("calibration,replay", REAL)
-def test_stream_equals_offline_on_real_takes(shared_data, calibration, replay):
+def test_stream_equals_offline_on_real_takes(shared_data, calibration, replay, method):
     cal = read_take(shared_data / "animface" / f"{calibration}.npz")
     take = read_take(shared_data / "animface" / f"{replay}.npz")
-    model = learn(cal, stabilize=FACE_REFS)
+    model = learn(cal, stabilize=FACE_REFS, method=method)
     planned = 0
     for lookahead, live in [(4, 0), (12, 4), (30, 0), (60, 4), (take.frames + 50, 0)]:
         planned += assert_same(model, take, lookahead, live)
@@ -288,7 +292,7 @@ def two_point_model(fps: float = 60.0) -> Model:
     return Model(x0=np.zeros((n, 3)), axis=axis, magnitude=np.ones(n), label=np.array([0, 1]),
                  analysed=np.ones(n, dtype=bool), strength=np.ones(2), amplitude=np.array([20.0, 20.0]),
                  seeds=np.array([0, 1]), reference=None, reference_index=np.empty(0, dtype=np.int64), fps=fps,
-                 names=None, units="mm", frames=100, settings=Settings(), bank=bank)
+                 names=None, units="mm", frames=100, settings=Settings(method="paper"), bank=bank)
 
 
 def test_a_start_exactly_on_a_frame_is_decided_before_a_later_one_in_the_same_interval():
