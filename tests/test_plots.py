@@ -1,4 +1,5 @@
-"""Tests of offline.plots: the right PNG files, readable and not blank, on a synthetic and a real take."""
+"""Tests of offline.plots: the right PNG files, readable and not blank, for both methods' report targets, on
+synthetic takes and a real one."""
 
 from __future__ import annotations
 
@@ -39,20 +40,62 @@ def synthetic_take(units: str = "cm", seed: int = 0) -> Take:
     return Take(positions, 30.0, units=units, source="synthetic")
 
 
+def busy_take(bumps: int = 15, seed: int = 0) -> Take:
+    """The three groups of :func:`synthetic_take` taking turns: one bump every 1.5 s, each group's signs
+    alternating every other bump, so that the paper's method plans one target per bump."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(80 + 45 * bumps, dtype=np.float64)
+    positions = np.repeat(rng.uniform(-5.0, 5.0, (14, 3))[None], t.size, axis=0)
+    for k in range(bumps):
+        g = k % 3
+        sign = 1.0 if (k // 3) % 2 == 0 else -1.0
+        signal = sign * np.exp(-0.5 * ((t - 40 - 45 * k) / 6.0) ** 2)
+        positions[:, 4 * g : 4 * g + 4, g] += (1.0 + 0.1 * np.arange(4)) * signal[:, None]
+    positions += rng.normal(0.0, 1e-3, positions.shape)
+    return Take(positions, 30.0, units="cm", source="busy")
+
+
 @pytest.fixture(scope="module")
 def synthetic() -> tuple[Result, Take]:
     take = synthetic_take()
-    result = anticipate(take)
-    assert result.plans, "the synthetic take must plan anticipation"
+    result = anticipate(take, method="paper")
+    assert result.report["targets"], "the synthetic take must plan anticipation"
     return result, take
 
 
-def expected_names(plans: int) -> set[str]:
-    n = min(plans, plots.MAX_TARGETS)
+def refined_target(t: dict, lead: float = 4.0) -> dict:
+    """A report target of the refined shape (R9) made by hand from a paper one: the onset ``lead`` frames
+    before ``s``, the key pose at the trigger's peak, ``a`` a third of the rise."""
+    onset = t["trigger"]["start"] - lead
+    peak = t["trigger"]["peak"]
+    return {
+        "method": "refined",
+        "frame": None,
+        "onset": onset,
+        "anticipation_end": onset + (peak - onset) / 3.0,
+        "peak": peak,
+        "window": [onset, peak],
+        "trigger": dict(t["trigger"]),
+        "participants": list(t["participants"]),
+        "winner": t["trigger"]["component"],
+        "source": "mirror",
+        "source_frame": None,
+        "alpha": 0.5,
+        "bound": "rho",
+        "points_moved": [0, 1, 2, 3],
+    }
+
+
+def with_targets(result: Result, targets: list[dict]) -> Result:
+    return replace(result, report={**result.report, "targets": targets})
+
+
+def expected_names(result: Result) -> set[str]:
+    n = len(result.report["targets"])
     return (
-        {"components.png", "graphs.png", "README.txt"}
+        {"components.png", "graphs.png", "overview.png", "README.txt"}
         | {f"target_{i:02d}.png" for i in range(n)}
-        | {f"filmstrip_{i:02d}.png" for i in range(n)}
+        | {f"filmstrip_{i:02d}.png" for i in plots.filmstrip_targets(result)}
     )
 
 
@@ -65,24 +108,54 @@ def check_png(path: Path) -> None:
     assert np.unique(packed).size > 10, f"{path.name} has too few colours"
 
 
-def check_directory(files: list[Path], directory: Path, plans: int) -> None:
-    assert {p.name for p in files} == expected_names(plans)
+def check_directory(files: list[Path], directory: Path, result: Result) -> None:
+    assert {p.name for p in files} == expected_names(result)
     assert len(files) == len(set(files))
-    assert {p.name for p in directory.iterdir()} == expected_names(plans)
+    assert {p.name for p in directory.iterdir()} == expected_names(result)
     for p in files:
         assert p.parent == directory and p.is_file()
         if p.suffix == ".png":
             check_png(p)
 
 
-@pytest.mark.parametrize("units", ["cm", "px"])
-def test_write_plots_synthetic(tmp_path: Path, units: str) -> None:
+def test_target_marks_paper() -> None:
+    t = {"trigger": {"component": 2, "start": 10.25, "end": 40.0, "peak": 21.5}, "window": [10.25, 40.0],
+         "anticipation_end": 20.166666}
+    assert plots.target_method(t) == "paper"
+    assert plots.target_marks(t) == (10.25, 20.166666, 21.5, 10.25, 40.0)
+    assert not plots.closed_window(t)
+    assert plots.target_marks({**t, "method": "paper"}) == plots.target_marks(t)
+    # [s, e) = [10.25, 40): frames 11 .. 39, e itself not written.
+    np.testing.assert_array_equal(plots.target_frames(t, 100), np.arange(11, 40))
+    np.testing.assert_array_equal(plots.target_frames(t, 30), np.arange(11, 30))
+
+
+def test_target_marks_refined() -> None:
+    t = {"method": "refined", "onset": 7.0, "anticipation_end": 11.5, "peak": 20.5, "window": [7.0, 20.5],
+         "trigger": {"component": 1, "start": 9.75, "end": None, "peak": 24.0}, "participants": [1, 3]}
+    m = plots.target_marks(t)
+    assert m == (7.0, 11.5, 20.5, 7.0, 20.5)
+    assert plots.closed_window(t)
+    assert (m.onset, m.anticipation_end, m.peak) == (7.0, 11.5, 20.5)  # t_i is t_p, not trigger.peak = t^
+    # [o, t_p] = [7, 20.5]: frames 7 .. 20.
+    np.testing.assert_array_equal(plots.target_frames(t, 100), np.arange(7, 21))
+    closed = {**t, "peak": 20.0, "window": [7.0, 20.0]}
+    np.testing.assert_array_equal(plots.target_frames(closed, 100), np.arange(7, 21))  # t_p = 20 included
+
+
+def test_target_marks_refuses_an_unknown_method() -> None:
+    with pytest.raises(ValueError, match="'paper' or 'refined', got 'magic'"):
+        plots.target_marks({"method": "magic", "window": [0.0, 1.0]})
+
+
+@pytest.mark.parametrize(("units", "method"), [("cm", "paper"), ("px", "refined")])
+def test_write_plots_synthetic(tmp_path: Path, units: str, method: str) -> None:
     take = synthetic_take(units)
-    result = anticipate(take)
-    assert result.plans
+    result = anticipate(take, method=method)
+    assert result.report["targets"]
     out = tmp_path / "deep" / "plots"  # created, parents too
     files = plots.write_plots(result, take, out)
-    check_directory(files, out, len(result.plans))
+    check_directory(files, out, result)
     assert "targets" in (out / "README.txt").read_text()
 
 
@@ -92,29 +165,68 @@ def test_output_graphs_change_only_inside_windows(synthetic: tuple[Result, Take]
     before = result.analysis.graphs
     assert after.shape == before.shape
     inside = np.zeros(before.shape[0], dtype=bool)
-    for plan in result.plans:
-        inside[plan.window.frames(before.shape[0])] = True
+    for t in result.report["targets"]:
+        inside[plots.target_frames(t, before.shape[0])] = True
     np.testing.assert_allclose(after[~inside], before[~inside], atol=1e-9)
     assert np.abs(after[inside] - before[inside]).max() > 1e-3
 
 
-def test_targets_are_capped_in_order(synthetic: tuple[Result, Take], tmp_path: Path,
-                                     monkeypatch: pytest.MonkeyPatch) -> None:
-    result, take = synthetic
-    monkeypatch.setattr(plots, "MAX_TARGETS", 2)
-    many = replace(result, plans=result.plans * 2, before=[result.before[i] for i in range(len(result.plans))] * 2)
-    files = plots.write_plots(many, take, tmp_path)
-    assert [p.name for p in files] == [
-        "components.png", "graphs.png", "target_00.png", "filmstrip_00.png",
-        "target_01.png", "filmstrip_01.png", "README.txt",
-    ]
-    assert f"first 2 of {len(many.plans)} targets" in (tmp_path / "README.txt").read_text()
+def test_every_target_gets_a_figure(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    take = busy_take()
+    result = anticipate(take, method="paper")
+    n = len(result.report["targets"])
+    assert n > 12
+    monkeypatch.setattr(plots, "MAX_FILMSTRIPS", 2)  # each filmstrip costs as much as a target figure
+    films = plots.filmstrip_targets(result)
+    assert len(films) == 2 and films == sorted(films)
+    files = plots.write_plots(result, take, tmp_path)
+    names = [p.name for p in files]
+    assert names[:3] == ["components.png", "graphs.png", "overview.png"]
+    assert [x for x in names if x.startswith("target_")] == [f"target_{i:02d}.png" for i in range(n)]
+    assert [x for x in names if x.startswith("filmstrip_")] == [f"filmstrip_{i:02d}.png" for i in films]
+    # each filmstrip right after its target's figure
+    for i in films:
+        assert names.index(f"filmstrip_{i:02d}.png") == names.index(f"target_{i:02d}.png") + 1
+    assert names[-1] == "README.txt"
+    check_png(tmp_path / "overview.png")
+    check_png(tmp_path / f"target_{n - 1:02d}.png")
+    readme = (tmp_path / "README.txt").read_text()
+    assert f"Filmstrips for the 2 largest of {n} targets only" in readme
+    assert f"{films[0]:02d}, {films[1]:02d}." in readme
+    assert f"{n} targets, none skipped" in readme
 
 
-def test_no_plans_writes_the_two_overviews(synthetic: tuple[Result, Take], tmp_path: Path) -> None:
+def test_filmstrips_go_to_the_largest_targets(synthetic: tuple[Result, Take],
+                                              monkeypatch: pytest.MonkeyPatch) -> None:
+    result, _ = synthetic
+    targets = result.report["targets"]
+    # A copy of target 0 whose key pose sits where its trigger has not moved yet: size 0.
+    still = {**targets[0], "trigger": {**targets[0]["trigger"], "peak": targets[0]["window"][0]}}
+    many = with_targets(result, [still, *targets])
+    monkeypatch.setattr(plots, "MAX_FILMSTRIPS", len(targets))
+    assert plots.filmstrip_targets(many) == list(range(1, len(targets) + 1))
+    monkeypatch.setattr(plots, "MAX_FILMSTRIPS", 100)
+    assert plots.filmstrip_targets(many) == list(range(len(targets) + 1))
+
+
+def test_figures_of_refined_report_targets(synthetic: tuple[Result, Take], tmp_path: Path) -> None:
     result, take = synthetic
-    files = plots.write_plots(replace(result, plans=[], before=[]), take, tmp_path)
-    assert [p.name for p in files] == ["components.png", "graphs.png", "README.txt"]
+    refined = with_targets(result, [refined_target(t) for t in result.report["targets"]])
+    after = plots.output_graphs(result)
+    check_png(plots.plot_target(refined, 0, after, tmp_path / "target.png"))
+    check_png(plots.plot_filmstrip(refined, 0, take, tmp_path / "film.png"))
+    check_png(plots.plot_overview(refined, after, "synthetic", tmp_path / "overview.png"))
+    # A single target given by hand, not in the report.
+    own = refined_target(result.report["targets"][-1], lead=2.5)
+    check_png(plots.plot_target(result, 0, after, tmp_path / "own.png", t=own))
+    check_png(plots.plot_filmstrip(result, 0, take, tmp_path / "own_film.png", t=own))
+
+
+def test_no_targets_writes_the_overviews(synthetic: tuple[Result, Take], tmp_path: Path) -> None:
+    result, take = synthetic
+    files = plots.write_plots(replace(with_targets(result, []), plans=[], before=[]), take, tmp_path)
+    assert [p.name for p in files] == ["components.png", "graphs.png", "overview.png", "README.txt"]
+    check_png(tmp_path / "overview.png")
 
 
 def test_result_of_another_take_is_refused(synthetic: tuple[Result, Take], tmp_path: Path) -> None:
@@ -132,12 +244,14 @@ def test_image_units() -> None:
 
 
 @pytest.mark.skipif(not CHEEKS.exists(), reason=f"no real data at {DATA}")
-def test_write_plots_cheeks(tmp_path: Path) -> None:
+def test_write_plots_cheeks(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     d = np.load(CHEEKS)
     take = Take(d["positions"], float(d["fps"]), list(d["marker_names"]), str(d["units"]), source="Cheeks")
     result = anticipate(take, stabilize=("ForeHead_M", "ForeHead_L", "ForeHead_R", "NoseTop"))
-    assert len(result.plans) > 0
+    assert len(result.report["targets"]) > 0
+    # Six targets and two filmstrips keep the test fast: every figure costs about 0.3 s here.
+    result = with_targets(result, result.report["targets"][:6])
+    monkeypatch.setattr(plots, "MAX_FILMSTRIPS", 2)
     files = plots.write_plots(result, take, tmp_path)
-    check_directory(files, tmp_path, len(result.plans))
-    if len(result.plans) > plots.MAX_TARGETS:
-        assert "first 12" in (tmp_path / "README.txt").read_text()
+    check_directory(files, tmp_path, result)
+    assert "overview.png" in (tmp_path / "README.txt").read_text()
