@@ -74,6 +74,12 @@ def add_settings_arguments(p: argparse.ArgumentParser) -> None:
                    help="automatic targets peak at least this * A_c (default: %(default)s)")
     g.add_argument("--max-gap", type=float, default=d.max_gap_s, metavar="SECONDS",
                    help="longest gap of missing samples filled by interpolation (default: %(default)s)")
+    add_choosing_arguments(p)
+
+
+def add_choosing_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of SPEC steps 9-12 and of the refined method (with a model, they replace the model's)."""
+    d = Settings()
     c = p.add_argument_group("choosing and blending (SPEC steps 9-12; with --model they replace the model's)")
     c.add_argument("--select", choices=["vote", "max"], default=None,
                    help=f"Eq. 3 (vote) or Eq. 2 (max) across components (default: {d.select})")

@@ -372,9 +372,14 @@ class Planner:
         self.sizes = np.bincount(model.label[model.label >= 0], minlength=model.components)
         self.reserved: list[tuple[float, float]] = []
         self.spacing = point_spacing(model.x0, model.analysed)
+        self.check_model(model)
+
+    @staticmethod
+    def check_model(model) -> None:
+        """Raise ValueError when a model cannot run the refined method (saved before it existed)."""
         if not math.isfinite(model.a_max):
-            raise ValueError("this model has no a_max (saved before the refined method): calibrate it again, "
-                             "or use --method paper")
+            raise ValueError("the model has no largest acceleration (it was saved before the refined method): "
+                             "calibrate it again, or use --method paper")
 
     def rise(self, view: GraphView, x: Expression) -> Rise:
         c = x.component

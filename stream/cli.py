@@ -10,11 +10,20 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from offline.cli import SAMPLE_REFS, add_settings_arguments, sample_path, settings_from, write_json
+from offline.cli import (
+    SAMPLE_REFS,
+    add_choosing_arguments,
+    add_settings_arguments,
+    choosing_overrides,
+    sample_path,
+    settings_from,
+    write_json,
+)
 from offline.errors import TakeError
 
 DEFAULT_LOOKAHEAD = 12
@@ -60,6 +69,7 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--report", metavar="REPORT.json", help="write the plans and latency as JSON")
     run.add_argument("--fps", type=float, default=None, help="frame rate; overrides the file's own")
     run.add_argument("--quiet", action="store_true", help="no status line")
+    add_choosing_arguments(run)
     send = sub.add_parser("send", help="stream a recorded take as /face/frame bundles")
     send.add_argument("take", metavar="TAKE")
     send.add_argument("--to", required=True, metavar="HOST:PORT", help="where to send (host 127.0.0.1 unless given)")
@@ -74,6 +84,7 @@ def parser() -> argparse.ArgumentParser:
                       help="lookahead in frames (default: %(default)s)")
     demo.add_argument("--fast", action="store_true", help="replay as fast as possible instead of in real time")
     demo.add_argument("--out-dir", default=str(DEFAULT_OUT), help="folder for the results (default: %(default)s)")
+    add_choosing_arguments(demo)
     return p
 
 
@@ -173,6 +184,13 @@ def cmd_run(args) -> int:
     from stream.replay import replay
 
     model = Model.load(args.model)
+    chosen = choosing_overrides(args, model.settings)
+    if chosen:
+        model = replace(model, settings=replace(model.settings, **chosen))
+    if model.settings.method == "refined":
+        from offline.refined import Planner
+
+        Planner.check_model(model)
     if args.osc_in:
         return cmd_serve(args, model)
     take = read_take(args.replay, fps=args.fps)
@@ -216,7 +234,7 @@ def cmd_demo(args) -> int:
     take = read_take(sample_path())
     print(f"calibrating on the bundled sample ({take.frames} frames x {take.points} markers at {take.fps:g} fps, "
           f"stabilised on {SAMPLE_REFS})")
-    model = learn(take, settings_from(parser_defaults(), SAMPLE_REFS))
+    model = learn(take, replace(settings_from(parser_defaults(), SAMPLE_REFS), **choosing_overrides(args)))
     model.save(out / "model.npz")
     print(f"  {model.components} components, {model.bank.size} expressions in the bank")
     print(f"replaying it {'as fast as possible' if args.fast else 'in real time'} with a lookahead of "

@@ -25,7 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -109,17 +109,24 @@ def rms_difference(a: np.ndarray, b: np.ndarray) -> float:
 def match(reference: list[Plan], stream: list[Plan], eps: float) -> tuple[list[float], list[float], int]:
     """Reference targets the stream misses, those it plans with another source (``|t_a - t_a'| > eps``), and
     the count of stream plans that start at no reference target."""
-    starts = np.array([p.window.start for p in stream])
+    # A target is its trigger's segment (whose start every horizon sees the same); the refined method's window
+    # starts later than its onset when it is decided late.
+    starts = np.array([p.trigger.expression.start for p in stream])
     missed, moved = [], []
     used = np.zeros(len(stream), dtype=bool)
+
+    def same(a: float | None, b: float | None) -> bool:  # None: the counter-pose
+        return (a is None and b is None) or (a is not None and b is not None and abs(a - b) <= eps)
+
     for ref in reference:
-        hit = np.flatnonzero(np.abs(starts - ref.window.start) <= START_TOL) if starts.size else np.empty(0, int)
+        start = ref.trigger.expression.start
+        hit = np.flatnonzero(np.abs(starts - start) <= START_TOL) if starts.size else np.empty(0, int)
         if hit.size == 0:
-            missed.append(float(ref.window.start))
+            missed.append(float(start))
             continue
         used[hit] = True
-        if not any(abs(stream[i].source.peak - ref.source.peak) <= eps for i in hit):
-            moved.append(float(ref.window.start))
+        if not any(same(stream[i].source_frame, ref.source_frame) for i in hit):
+            moved.append(float(start))
     return missed, moved, int((~used).sum())
 
 
@@ -329,6 +336,8 @@ def main(argv: list[str] | None = None) -> int:
         metavar="N",
         help="live additions to the bank, per component and sign (default: %(default)s, off)",
     )
+    p.add_argument("--method", choices=["refined", "paper"], default=None,
+                   help="the method (default: the model's; refined when learning from TAKE)")
     p.add_argument("--plot", default=None, metavar="OUT.png", help="also plot the figures")
     p.add_argument("--json", default=None, metavar="OUT.json", help="also save the figures as JSON")
     args = p.parse_args(argv)
@@ -346,12 +355,15 @@ def main(argv: list[str] | None = None) -> int:
             model = Model.load(args.model)
         else:
             model = learn(take, stabilize=tuple(r.strip() for r in refs.split(",") if r.strip()) if refs else ())
+        if args.method is not None:
+            model = replace(model, settings=replace(model.settings, method=args.method))
         q, _ = measure(take, model, args.lookaheads, args.live)
     except (TakeError, ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     source = f"model {args.model}" if args.model else f"model learned from the take (stabilise: {refs or 'none'})"
     live = f", live {args.live}" if args.live else ""
+    live += f", {model.settings.method} method"
     print(format_table(q, f"Quality against latency: {path.name}, {source}{live}"))
     if args.plot:
         plot_quality(q, args.plot, f"quality against latency: {path.name}{live}")

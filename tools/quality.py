@@ -230,11 +230,16 @@ def retimed_share(x_f: np.ndarray, y: np.ndarray) -> float:
     return float(moved.mean())
 
 
-def action_rise(g_c: np.ndarray, sign: int, start: float, value: float, fps: float) -> float:
+def action_rise(g_c: np.ndarray, sign: int, start: float, value: float, fps: float, band: float = 0.0) -> float:
     """``sign value - min sign G_c[f]`` over the integer ``f`` in ``[floor(start - 0.5 fps), floor(start)]``
-    (clipped at 0): the rise from the lowest point of the half second before the expression starts."""
+    (clipped at 0) after the last frame there of the opposite expression (``sign G_c < -band``): the rise from
+    the rest the expression leaves. A swing out of the opposite expression (a smile out of a pucker) counts from
+    the neutral band: the opposite expression before it already is its anticipation."""
     hi = min(math.floor(start), g_c.size - 1)
     lo = min(max(math.floor(start - PRE_RISE_S * fps), 0), hi)
+    opposite = np.flatnonzero(sign * g_c[lo : hi + 1] < -band)
+    if opposite.size:
+        lo = min(lo + int(opposite[-1]) + 1, hi)
     return float(sign * value - np.min(sign * g_c[lo : hi + 1]))
 
 
@@ -247,8 +252,10 @@ def main_action(
     fps: float,
     targets: list[Target],
     figures: list[TargetFigures],
+    neutral_band: float = 0.0,
 ) -> dict | None:
-    """The take's largest action and whether a target anticipates it.
+    """The take's largest action and whether a target anticipates it (``neutral_band``: its rise counts from
+    the neutral band ``neutral_band * A_c`` when an opposite expression comes before it).
 
     Parameters
     ----------
@@ -268,7 +275,8 @@ def main_action(
         c = int(x["component"])
         if abs(x["value"]) < trigger_ratio * amplitude[c]:
             continue
-        rise = action_rise(g[:, c], int(x["sign"]), float(x["start"]), float(x["value"]), fps)
+        rise = action_rise(g[:, c], int(x["sign"]), float(x["start"]), float(x["value"]), fps,
+                           neutral_band * amplitude[c])
         size = rise * int(points[c])
         if size > best_size:
             best, best_size = {**x, "rise": rise}, size
@@ -304,6 +312,7 @@ def metrics(
     points: np.ndarray,
     trigger_ratio: float,
     fps: float,
+    neutral_band: float = 0.0,
 ) -> dict:
     """Every figure of one run.
 
@@ -336,7 +345,8 @@ def metrics(
         "acceleration": acceleration_ratio(x_f, y),
         "steps": step_ratio(x_f, y),
         "retimed": retimed_share(x_f, y),
-        "main_action": main_action(g, expressions, amplitude, points, trigger_ratio, fps, targets, figs),
+        "main_action": main_action(g, expressions, amplitude, points, trigger_ratio, fps, targets, figs,
+                                   neutral_band),
         "per_target": [{**asdict(t), **asdict(f)} for t, f in zip(targets, figs, strict=True)],
     }
 
@@ -385,6 +395,7 @@ def run(take: Take, refs: tuple[str, ...], method: str) -> tuple[dict, Result]:
         points,
         m.settings.thresholds.trigger_ratio,
         take.fps,
+        m.settings.thresholds.neutral_band,
     )
     reasons: dict[str, int] = {}
     for k in res.report["skipped"]:
