@@ -108,6 +108,8 @@ def add_choosing_arguments(p: argparse.ArgumentParser) -> None:
 REFINED_OPTIONS = {
     "min_trigger_points": ("--min-trigger-points", "R1: an expression's component has at least this many points"),
     "min_rise_s": ("--min-rise", "R1: seconds an expression's rise lasts at least (blinks and twitches are shorter)"),
+    "min_size_ratio": ("--min-size", "R1: a trigger's size (rise times points) is at least this share of the "
+                                     "calibration take's largest"),
     "onset_speed": ("--onset-speed", "R2: the onset is the latest frame before the start moving slower than "
                                      "this share of the rise's fastest"),
     "onset_max_s": ("--onset-max", "R2: seconds the onset lies before the start at most"),

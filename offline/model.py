@@ -32,11 +32,14 @@ class Refinements:
     longest duration), ``hold_s`` (R3: the key pose reads before the next wind-up), ``falloff`` (R5: the
     locality radius, in median point spacings), ``late_fraction`` (R8: the share of a rise already covered
     that makes a decision too late), ``moving_ratio`` (R10: a participant moving at the onset) and
-    ``peak_fraction`` (R10: the key pose arrives when this share of the peak is reached).
+    ``peak_fraction`` (R10: the key pose arrives when this share of the peak is reached) and ``min_size_ratio``
+    (R1: a trigger's size is at least this share of the calibration take's largest, so that a twitch of one
+    marker never reserves the time of a large action that a live decision cannot see coming yet).
     """
 
     min_trigger_points: int = 1
     min_rise_s: float = 0.25
+    min_size_ratio: float = 0.15
     onset_speed: float = 0.1
     onset_max_s: float = 0.5
     max_anticipation_s: float = 0.4
@@ -50,6 +53,7 @@ class Refinements:
         return [
             (self.min_trigger_points >= 1, f"min_trigger_points must be at least 1, got {self.min_trigger_points}"),
             (self.min_rise_s >= 0, f"min_rise must be at least 0 s, got {self.min_rise_s}"),
+            (0 <= self.min_size_ratio <= 1, f"min_size_ratio must lie in [0, 1], got {self.min_size_ratio}"),
             (0 <= self.onset_speed <= 1, f"onset_speed must lie in [0, 1], got {self.onset_speed}"),
             (self.onset_max_s >= 0, f"onset_max must be at least 0 s, got {self.onset_max_s}"),
             (self.max_anticipation_s > 0, f"max_anticipation must be positive, got {self.max_anticipation_s}"),
@@ -239,6 +243,7 @@ class Model:
     settings: Settings
     bank: Bank
     a_max: float = float("nan")  # the largest per-point acceleration of the calibration take (R6's accel bound)
+    size_scale: float = float("nan")  # the largest trigger size of the calibration take (R1's size floor)
 
     @property
     def components(self) -> int:
@@ -280,6 +285,7 @@ class Model:
             "frames": self.frames,
             "settings": self.settings.to_json(),
             "a_max": self.a_max,
+            "size_scale": self.size_scale,
         }
         arrays = {
             "x0": self.x0,
@@ -355,4 +361,5 @@ class Model:
             settings=Settings.from_json(meta["settings"]),
             bank=bank,
             a_max=float(meta.get("a_max", float("nan"))),
+            size_scale=float(meta.get("size_scale", float("nan"))),
         )

@@ -36,6 +36,7 @@ from offline.refined import (
     explicit_rises,
     key_pose,
     largest_acceleration,
+    largest_size,
     release_frame,
     size_order,
     watch,
@@ -224,6 +225,7 @@ def _learn(take: Take, settings: Settings) -> tuple[Model, Analysis]:
     analysis = Analysis(x_f, motion, graphs, splines, segs, exprs, analysed, filled, take.source)
     model.bank = bank_of(analysis, x0, settings.refined.peak_fraction)
     model.a_max = largest_acceleration(x_f, analysed)
+    model.size_scale = largest_size(model, graphs, exprs)
     return model, analysis
 
 

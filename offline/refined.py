@@ -373,6 +373,7 @@ class Planner:
         self.reserved: list[tuple[float, float]] = []
         self.spacing = point_spacing(model.x0, model.analysed)
         self.check_model(model)
+        self.size_floor = self.rf.min_size_ratio * model.size_scale if math.isfinite(model.size_scale) else 0.0
 
     @staticmethod
     def check_model(model) -> None:
@@ -404,9 +405,13 @@ class Planner:
                 out.append(got)
         return out
 
+    def triggers(self, trig: Rise) -> bool:
+        """R1 for a trigger: eligible, and at least ``min_size_ratio`` of the calibration's largest size."""
+        return trig.eligible and trig.size >= self.size_floor
+
     def plan(self, trig: Rise, ctx: Context) -> RefinedPlan | str:
         """One trigger, in R11's order; the plan or the reason it is skipped."""
-        if not trig.eligible:
+        if not self.triggers(trig):
             return "ineligible"
         model, rf, fps, view = self.model, self.rf, self.fps, ctx.view
         c, x, t_p = trig.component, trig.expression, trig.peak
@@ -511,6 +516,23 @@ class Planner:
                            sorted(own), g_delta, float(rise_c))
 
 
+def largest_size(model, graphs: np.ndarray, expressions: list[list[Expression]]) -> float:
+    """The largest size of an eligible trigger of an analysed take (the model's ``size_scale``, R1)."""
+    view = ArrayView(graphs)
+    rf, th = model.settings.refined, model.settings.thresholds
+    sizes = np.bincount(model.label[model.label >= 0], minlength=model.components)
+    best = 0.0
+    for per in expressions:
+        for x in per:
+            c = x.component
+            if abs(x.value) < th.trigger_ratio * model.amplitude[c]:
+                continue
+            r = rise_of(view, x, th.neutral_band * float(model.amplitude[c]), int(sizes[c]), model.fps, rf)
+            if r.eligible:
+                best = max(best, r.size)
+    return best
+
+
 def describe(r: Rise) -> dict:
     x = r.expression
     return {"component": x.component, "start": x.start, "end": x.end if math.isfinite(x.end) else None,
@@ -562,4 +584,4 @@ def watch(planner: Planner, seg: Segment, c: int, known, view: GraphView, spline
     if x is None:
         return None
     r = planner.estimated(view, seg, x, known.horizon)
-    return r if r.eligible else None
+    return r if planner.triggers(r) else None

@@ -8,6 +8,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from dataclasses import replace
@@ -26,7 +27,14 @@ from offline.cli import (
 )
 from offline.errors import TakeError
 
-DEFAULT_LOOKAHEAD = 12
+# The refined method's latency-quality table (README): from 0.3 s on, more lookahead recovers no more of the
+# whole-take targets on held-out takes, and less (0.2 s) loses a sixth of them.
+DEFAULT_LOOKAHEAD_S = 0.3
+
+
+def default_lookahead(fps: float, reach: int) -> int:
+    """``ceil(0.3 s * fps)`` frames (18 at 60 fps), at least ``r_f + 2``."""
+    return max(int(math.ceil(DEFAULT_LOOKAHEAD_S * fps - 1e-9)), reach + 2)
 DEFAULT_OUT = Path("stream-out")
 
 
@@ -58,8 +66,9 @@ def parser() -> argparse.ArgumentParser:
                      help="largest OSC datagram sent; larger frames go in chunks (default: %(default)s)")
     run.add_argument("--idle", type=float, default=None, metavar="SECONDS",
                      help="with --osc-in: stop after this long without traffic (default: wait for /face/end)")
-    run.add_argument("--lookahead", type=int, default=DEFAULT_LOOKAHEAD, metavar="L",
-                     help="output frame k leaves when input k + L arrives; at least r_f + 2 (default: %(default)s)")
+    run.add_argument("--lookahead", type=int, default=None, metavar="L",
+                     help="output frame k leaves when input k + L arrives; at least r_f + 2 (default: "
+                          f"{DEFAULT_LOOKAHEAD_S:g} s at the model's frame rate, 18 frames at 60 fps)")
     run.add_argument("--realtime", action="store_true", help="push at the take's frame rate (default: as fast "
                                                             "as possible)")
     run.add_argument("--live", type=int, default=0, metavar="N",
@@ -80,8 +89,8 @@ def parser() -> argparse.ArgumentParser:
     dump = sub.add_parser("serial-dump", help="print decoded serial packets", add_help=False)
     dump.add_argument("rest", nargs=argparse.REMAINDER)
     demo = sub.add_parser("demo", help="the main job (also what no command does)")
-    demo.add_argument("--lookahead", type=int, default=DEFAULT_LOOKAHEAD, metavar="L",
-                      help="lookahead in frames (default: %(default)s)")
+    demo.add_argument("--lookahead", type=int, default=None, metavar="L",
+                      help=f"lookahead in frames (default: {DEFAULT_LOOKAHEAD_S:g} s, 18 frames at the sample's 60 fps)")
     demo.add_argument("--fast", action="store_true", help="replay as fast as possible instead of in real time")
     demo.add_argument("--out-dir", default=str(DEFAULT_OUT), help="folder for the results (default: %(default)s)")
     add_choosing_arguments(demo)
@@ -191,6 +200,8 @@ def cmd_run(args) -> int:
         from offline.refined import Planner
 
         Planner.check_model(model)
+    if args.lookahead is None:
+        args.lookahead = default_lookahead(model.fps, model.settings.filter.reach)
     if args.osc_in:
         return cmd_serve(args, model)
     take = read_take(args.replay, fps=args.fps)
@@ -236,6 +247,8 @@ def cmd_demo(args) -> int:
           f"stabilised on {SAMPLE_REFS})")
     model = learn(take, replace(settings_from(parser_defaults(), SAMPLE_REFS), **choosing_overrides(args)))
     model.save(out / "model.npz")
+    if args.lookahead is None:
+        args.lookahead = default_lookahead(model.fps, model.settings.filter.reach)
     print(f"  {model.components} components, {model.bank.size} expressions in the bank")
     print(f"replaying it {'as fast as possible' if args.fast else 'in real time'} with a lookahead of "
           f"{args.lookahead} frames ({1000 * args.lookahead / take.fps:.0f} ms)")

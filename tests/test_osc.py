@@ -171,10 +171,10 @@ def run_lockstep(model, model_path, take, lookahead, max_points=600):
 def test_real_take_through_liblo(shared_data, tmp_path):
     cal = read_take(shared_data / "animface" / "AnimFace_Cheeks.npz")
     take = read_take(shared_data / "animface" / "AnimFace_Eyebrows.npz")
-    take = Take(take.positions[:420], take.fps, names=take.names)
+    take = Take(take.positions[:600], take.fps, names=take.names)
     model = learn(cal, stabilize=FACE_REFS)
     model.save(tmp_path / "model.npz")
-    peer = run_lockstep(model, tmp_path / "model.npz", take, 12)
+    peer = run_lockstep(model, tmp_path / "model.npz", take, 18)
     assert peer.plans, "the take should plan at least one anticipation"
 
 

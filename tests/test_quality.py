@@ -172,6 +172,14 @@ def test_the_rise_of_an_action_starts_at_the_lowest_point_of_the_half_second_bef
     assert quality.action_rise(g[:, 0], 1, 2.0, 1.0, 10.0) == pytest.approx(1.0)  # clipped at frame 0
 
 
+def test_a_swing_out_of_the_opposite_expression_rises_from_the_neutral_band():
+    g, _, _, _ = _two_component_take()
+    # The dip to -0.2 is an opposite expression beyond a band of 0.1: the rise counts from after it.
+    assert quality.action_rise(g[:, 0], 1, 20.0, 1.0, 10.0, band=0.1) == pytest.approx(1.0)
+    # Inside a band of 0.3 the dip is rest: the rise counts from its lowest point.
+    assert quality.action_rise(g[:, 0], 1, 20.0, 1.0, 10.0, band=0.3) == pytest.approx(1.2)
+
+
 def test_the_main_action_is_the_largest_rise_times_points_among_triggers():
     g, exprs, amplitude, points = _two_component_take()
     hit = quality.Target(1, 39.0, 41.0, 44.0, 44.0, 40.0)

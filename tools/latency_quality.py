@@ -34,6 +34,7 @@ from offline.cli import SAMPLE_REFS, sample_path
 from offline.errors import TakeError
 from offline.model import Model
 from offline.pipeline import Plan, Result, anticipate, check_fits, learn
+from offline.refined import RefinedPlan
 from offline.take import Take
 from stream.replay import replay
 
@@ -109,9 +110,12 @@ def rms_difference(a: np.ndarray, b: np.ndarray) -> float:
 def match(reference: list[Plan], stream: list[Plan], eps: float) -> tuple[list[float], list[float], int]:
     """Reference targets the stream misses, those it plans with another source (``|t_a - t_a'| > eps``), and
     the count of stream plans that start at no reference target."""
-    # A target is its trigger's segment (whose start every horizon sees the same); the refined method's window
-    # starts later than its onset when it is decided late.
+    # The paper's targets are their triggers' segments (whose start every horizon sees the same). The refined
+    # method's target is the action's rise: a live decision may see the same action first on another of the
+    # components that move in it (the jaw before the lips), so a rise [o, t_p] the stream also anticipates
+    # (windows that overlap) counts, whichever component triggered it.
     starts = np.array([p.trigger.expression.start for p in stream])
+    spans = np.array([(p.window.start, p.window.end) for p in stream]).reshape(-1, 2)
     missed, moved = [], []
     used = np.zeros(len(stream), dtype=bool)
 
@@ -120,7 +124,11 @@ def match(reference: list[Plan], stream: list[Plan], eps: float) -> tuple[list[f
 
     for ref in reference:
         start = ref.trigger.expression.start
-        hit = np.flatnonzero(np.abs(starts - start) <= START_TOL) if starts.size else np.empty(0, int)
+        if isinstance(ref, RefinedPlan):
+            lo, hi = ref.window.start, ref.window.end
+            hit = np.flatnonzero((spans[:, 0] < hi) & (spans[:, 1] > lo))
+        else:
+            hit = np.flatnonzero(np.abs(starts - start) <= START_TOL) if starts.size else np.empty(0, int)
         if hit.size == 0:
             missed.append(float(start))
             continue

@@ -230,7 +230,8 @@ def retimed_share(x_f: np.ndarray, y: np.ndarray) -> float:
     return float(moved.mean())
 
 
-def action_rise(g_c: np.ndarray, sign: int, start: float, value: float, fps: float, band: float = 0.0) -> float:
+def action_rise(g_c: np.ndarray, sign: int, start: float, value: float, fps: float, band: float = math.inf
+                ) -> float:
     """``sign value - min sign G_c[f]`` over the integer ``f`` in ``[floor(start - 0.5 fps), floor(start)]``
     (clipped at 0) after the last frame there of the opposite expression (``sign G_c < -band``): the rise from
     the rest the expression leaves. A swing out of the opposite expression (a smile out of a pucker) counts from
@@ -252,7 +253,7 @@ def main_action(
     fps: float,
     targets: list[Target],
     figures: list[TargetFigures],
-    neutral_band: float = 0.0,
+    neutral_band: float = math.inf,
 ) -> dict | None:
     """The take's largest action and whether a target anticipates it (``neutral_band``: its rise counts from
     the neutral band ``neutral_band * A_c`` when an opposite expression comes before it).
@@ -312,7 +313,7 @@ def metrics(
     points: np.ndarray,
     trigger_ratio: float,
     fps: float,
-    neutral_band: float = 0.0,
+    neutral_band: float = math.inf,
 ) -> dict:
     """Every figure of one run.
 
