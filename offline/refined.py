@@ -315,6 +315,7 @@ class RefinedPlan:
     participants: list[int]
     source_graph: np.ndarray = field(repr=False, default=None)
     rise_amplitude: float = math.nan  # G_c(t_p) - G_c(o), signed
+    owner: int = -1  # the component whose candidate is the source (the trigger's for the counter-pose)
 
     @property
     def source_kind(self) -> str:
@@ -326,7 +327,9 @@ class RefinedPlan:
 
     @property
     def winner(self) -> int:
-        return self.choice.winner if self.source is not None else self.rise.component
+        """The component whose candidate gave the source: the vote's winner, or the trigger's own when R4 fell
+        back to it; the trigger's for the counter-pose."""
+        return self.owner
 
 
 @dataclass
@@ -480,12 +483,12 @@ class Planner:
         def opposite(g_delta: np.ndarray) -> bool:
             return g_delta[c] != 0 and math.copysign(1.0, g_delta[c]) == -sign
 
-        source = None
+        source, owner = None, c
         if choice.winner is not None:
             for q in (choice.winner, c):
                 cand = choice.picked.get(q, (None,))[0]
                 if cand is not None and opposite(self.pool.graph_values(cand)):
-                    source = cand
+                    source, owner = cand, q
                     break
         best = None
         if source is not None:
@@ -513,7 +516,7 @@ class Planner:
         window = Release(float(o), float(a), float(t_p), float(alpha))
         self.reserved.append((float(o), float(hold_end)))
         return RefinedPlan(Trigger(x), trig, choice, window, source, delta, support, weight, bound, ctx.k,
-                           sorted(own), g_delta, float(rise_c))
+                           sorted(own), g_delta, float(rise_c), owner if source is not None else c)
 
 
 def largest_size(model, graphs: np.ndarray, expressions: list[list[Expression]]) -> float:

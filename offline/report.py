@@ -99,6 +99,7 @@ def refined_target(p, model: Model) -> dict:
         "window": [w.onset, w.peak],
         "decided_at": p.decided_at,
         "winner": p.winner,
+        "vote_winner": p.choice.winner,
         "source": p.source_kind,
         "source_frame": p.source_frame,
         "alpha": w.alpha,
