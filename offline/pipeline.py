@@ -40,6 +40,7 @@ from offline.refined import (
     release_frame,
     size_order,
     watch,
+    Waiting,
 )
 from offline.search import (
     Candidate,
@@ -582,12 +583,12 @@ def plan_refined(
         raise ValueError(f"the lookahead must be at least r_f + 2 = {reach + 2} frames, got {horizon}")
     starts = sorted((seg.start, c, seg) for c, segs in enumerate(analysis.segments) for seg in segs
                     if seg.sign != 0 and seg.start_crossing)
-    pending: list[tuple[float, int, Segment]] = []
+    pending: list[tuple[Waiting, Segment]] = []
     i = 0
     for k in range(total):
         known = knowledge(k, horizon, reach, total)
         while i < len(starts) and starts[i][0] <= known.known_end:
-            pending.append(starts[i])
+            pending.append((Waiting(starts[i][0], starts[i][1]), starts[i][2]))
             i += 1
         if not pending:
             continue
@@ -595,7 +596,14 @@ def plan_refined(
         view = full.at(known.known_end)
         decided, waiting = [], []
         for item in pending:
-            got = watch(planner, item[2], item[1], known, view, analysis.splines[item[1]])
+            w, seg = item
+            w.update(view)
+            seen = seg if known.ended or seg.end <= known.known_end else Segment(seg.sign, seg.start, math.inf,
+                                                                                  seg.start_crossing, False)
+            if not w.may_decide(planner, seen, known):
+                waiting.append(item)
+                continue
+            got = watch(planner, seg, w.component, known, view, lambda c=w.component: analysis.splines[c])
             if got is None:
                 waiting.append(item)
             elif got is not False:

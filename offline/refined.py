@@ -15,7 +15,7 @@ stream (its ring buffers) run the same decisions on the same numbers:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Protocol
 
 import numpy as np
@@ -38,6 +38,9 @@ class GraphView(Protocol):
     def samples(self, c: int, lo: int, hi: int) -> np.ndarray:
         """``G_c`` at frames ``lo .. hi`` (inclusive)."""
 
+    def value(self, c: int, f: int) -> float:
+        """``G_c`` at frame ``f``."""
+
     def speeds(self, c: int, lo: int, hi: int) -> np.ndarray:
         """``|numpy.gradient(G_c)|`` at frames ``lo .. hi`` (inclusive, ``hi <= known_end``)."""
 
@@ -55,6 +58,9 @@ class ArrayView:
 
     def samples(self, c: int, lo: int, hi: int) -> np.ndarray:
         return self.graphs[lo : hi + 1, c]
+
+    def value(self, c: int, f: int) -> float:
+        return float(self.graphs[f, c])
 
     def speeds(self, c: int, lo: int, hi: int) -> np.ndarray:
         return self.speed[lo : hi + 1, c]
@@ -175,7 +181,8 @@ def estimated_rise(view: GraphView, seg: Segment, x: Expression, horizon: int, d
                    delta: float, points: int, fps: float, rf) -> Rise:
     """R8 / R11 for a trigger whose capped view is not known yet: ``t_p = s + max(the pool's median peak
     delay, h - s)`` (at most the cap; the cap when the pool has none) and ``G(t_p)`` the signed largest
-    ``|G|`` seen so far."""
+    ``|G|`` seen so far. ``x`` may be a stand-in carrying only the component and start (eligibility reads
+    nothing else)."""
     c = x.component
     s = seg.start
     t_p = s + min(cap, max(delays.get((c, seg.sign), cap), horizon - s))
@@ -374,6 +381,7 @@ class Planner:
         self.delta = model.settings.thresholds.neutral_band * model.amplitude
         self.sizes = np.bincount(model.label[model.label >= 0], minlength=model.components)
         self.reserved: list[tuple[float, float]] = []
+        self.forgotten = -math.inf  # the largest end of the reservations no decision can meet any more
         self.spacing = point_spacing(model.x0, model.analysed)
         self.check_model(model)
         self.size_floor = self.rf.min_size_ratio * model.size_scale if math.isfinite(model.size_scale) else 0.0
@@ -395,8 +403,19 @@ class Planner:
         return estimated_rise(view, seg, x, horizon, self.pool.delays(), cap, float(self.delta[c]),
                               int(self.sizes[c]), self.fps, self.rf)
 
+    def forget(self, k: int) -> None:
+        """Drop the reservations that end before output frame ``k`` minus a capped view and R2's search: no later
+        window can meet them (windows start at ``k`` or later), and their largest end, R2's bound, is kept."""
+        th, rf = self.st.thresholds, self.rf
+        old = k - (th.max_expression_s + rf.onset_max_s) * self.fps - 2.0
+        if self.reserved and self.reserved[0][1] < old:
+            gone = [r for r in self.reserved if r[1] < old]
+            self.forgotten = max(self.forgotten, max(hi for _, hi in gone))
+            self.reserved = [r for r in self.reserved if r[1] >= old]
+
     def plan_all(self, rises: list[Rise], ctx: Context, frame: int | None = None) -> list[RefinedPlan | dict]:
         """Plan the triggers decided at ``ctx.k`` in size order; a skipped one gives ``{trigger, reason}``."""
+        self.forget(ctx.k)
         out: list[RefinedPlan | dict] = []
         for r in size_order(rises, self.model.amplitude):
             got = self.plan(r, ctx)
@@ -418,7 +437,7 @@ class Planner:
             return "ineligible"
         model, rf, fps, view = self.model, self.rf, self.fps, ctx.view
         c, x, t_p = trig.component, trig.expression, trig.peak
-        after = max((hi for lo, hi in self.reserved if hi <= x.start), default=-math.inf)
+        after = max((hi for lo, hi in self.reserved if hi <= x.start), default=self.forgotten)
         o = onset(view, c, x.start, t_p, float(self.delta[c]), fps, rf,
                   math.floor(after) + 1.0 if math.isfinite(after) else -math.inf)
         if o is None:
@@ -558,11 +577,47 @@ def explicit_rises(frames: list[float], rises: list[list[Rise]], graph_at, ampli
     return out, skipped
 
 
+class Waiting:
+    """A signed segment that started at a crossing and waits for its decision (R11), with the largest ``|G|``
+    seen on it so far (kept up to date one sample at a time, so a segment far below the trigger level costs a
+    comparison a frame)."""
+
+    __slots__ = ("start", "component", "seen", "upto")
+
+    def __init__(self, start: float, component: int):
+        self.start = start
+        self.component = component
+        self.seen = 0.0
+        self.upto = math.ceil(start) - 1
+
+    def update(self, view: GraphView) -> None:
+        hi = math.floor(view.known_end)
+        if hi == self.upto + 1:  # the usual case: one new sample
+            self.seen = max(self.seen, abs(view.value(self.component, hi)))
+            self.upto = hi
+        elif hi > self.upto:
+            g = view.samples(self.component, self.upto + 1, hi)
+            self.seen = max(self.seen, float(np.abs(g).max()))
+            self.upto = hi
+
+    def may_decide(self, planner: Planner, seg: Segment, known) -> bool:
+        """False when :func:`watch` would return None for certain: the segment's capped view is not known yet,
+        and it has not lasted ``min_frames`` or not reached the trigger level by the horizon."""
+        th = planner.st.thresholds
+        c = self.component
+        if known.ended or seg.end <= known.known_end or seg.start + th.max_expression_s * planner.fps <= \
+                known.known_end:
+            return True
+        return known.known_end - seg.start >= th.min_frames and self.seen >= th.trigger_ratio * \
+            float(planner.model.amplitude[c])
+
+
 def watch(planner: Planner, seg: Segment, c: int, known, view: GraphView, spline) -> Rise | bool | None:
     """R11's finite-horizon rule for one signed segment that started at a crossing: the ``Rise`` when it is
     decided at this frame, None while it must wait, False when it will never be a trigger.
 
-    ``spline`` is the graph's interpolant (whole-take spline or the stream's pieces) on ``[s, known_end]``.
+    ``spline()`` gives the graph's interpolant (whole-take spline or the stream's pieces) on ``[s, known_end]``;
+    it is called only when a peak must be found.
     """
     from offline.graph import expression_of
     from offline.horizon import expression_at
@@ -574,7 +629,7 @@ def watch(planner: Planner, seg: Segment, c: int, known, view: GraphView, spline
     if not (known.ended or seg.end <= known.known_end):
         seg = Segment(seg.sign, seg.start, math.inf, seg.start_crossing, False)
     if known.ended or seg.end <= known.known_end or seg.start + cap <= known.known_end:
-        x = expression_of(seg, c, spline, amplitude, model.fps, th, known.horizon)
+        x = expression_of(seg, c, spline(), amplitude, model.fps, th, known.horizon)
         if x is None or abs(x.value) < th.trigger_ratio * amplitude:
             return False
         return planner.rise(view, x)
@@ -583,8 +638,13 @@ def watch(planner: Planner, seg: Segment, c: int, known, view: GraphView, spline
     lo, hi = math.ceil(seg.start), math.floor(known.known_end)
     if hi < lo or np.abs(view.samples(c, lo, hi)).max() < th.trigger_ratio * amplitude:
         return None
-    x = expression_at(seg, c, spline, amplitude, model.fps, th, known, planner.pool.typical())
+    # Eligibility reads the samples only: the expression (a peak search on the interpolant) is built for
+    # the triggers that pass.
+    stand_in = Expression(c, seg.sign, seg.start, math.inf, math.nan, math.nan, math.nan, False)
+    r = planner.estimated(view, seg, stand_in, known.horizon)
+    if not planner.triggers(r):
+        return None
+    x = expression_at(seg, c, spline(), amplitude, model.fps, th, known, planner.pool.typical())
     if x is None:
         return None
-    r = planner.estimated(view, seg, x, known.horizon)
-    return r if planner.triggers(r) else None
+    return replace(r, expression=x)

@@ -20,7 +20,7 @@ from offline.graph import Expression, Pieces, Segment, SegmentTracker, expressio
 from offline.horizon import Knowledge, expression_at, trigger_frame
 from offline.model import Model
 from offline.pipeline import Plan, Pool, plan_one
-from offline.refined import Context, Planner, Rise, key_pose, release_frame, watch
+from offline.refined import Context, Planner, Rise, Waiting, key_pose, release_frame, watch
 from offline.search import Trigger, trigger_order
 from offline.stabilize import RigidMotion, kabsch, stabilise, unstabilise
 from stream.ring import Ring
@@ -36,6 +36,9 @@ class RingView:
 
     def samples(self, c: int, lo: int, hi: int) -> np.ndarray:
         return self.proc.g.block(lo, hi + 1)[:, c]
+
+    def value(self, c: int, f: int) -> float:
+        return float(self.proc.g[f][c])
 
     def speeds(self, c: int, lo: int, hi: int) -> np.ndarray:
         p = self.proc
@@ -139,7 +142,7 @@ class Processor:
         self.pool = Pool(model, live)
         # The refined method: segments waiting for their decision (R11), each recent expression's rise, and
         # the planner with its reservations.
-        self.pending: list[tuple[float, int]] = []
+        self.pending: list[Waiting] = []
         self.recent_rises: list[list[Rise]] = [[] for _ in range(c)]
         self.planner = Planner(model, self.pool) if self.refined else None
         self._keep_back = 2 + (int(math.ceil(self.cap)) + 2 if self.refined else 0)
@@ -392,20 +395,25 @@ class Processor:
         if self.plans:
             self.plans = [p for p in self.plans if p.window.end > k - 1]
         while self.undecided:
-            self.pending.append(self.undecided.popleft())
+            self.pending.append(Waiting(*self.undecided.popleft()))
         if not self.pending:
             return
         known = self._knowledge(k)
         view = RingView(self, known.known_end)
         decided, waiting = [], []
-        for start, c in self.pending:
+        for w in self.pending:
+            start, c = w.start, w.component
             seg = self._segment(c, start, known)
             if seg is None:
                 continue
-            pieces = self._pieces(c, start, min(start + self.cap, known.known_end), known.known_end)
-            got = watch(self.planner, seg, c, known, view, pieces)
+            w.update(view)
+            if not w.may_decide(self.planner, seg, known):
+                waiting.append(w)
+                continue
+            got = watch(self.planner, seg, c, known, view,
+                        lambda: self._pieces(c, start, min(start + self.cap, known.known_end), known.known_end))
             if got is None:
-                waiting.append((start, c))
+                waiting.append(w)
             elif got is not False:
                 decided.append(got)
         self.pending = waiting
