@@ -608,8 +608,10 @@ class Waiting:
         if known.ended or seg.end <= known.known_end or seg.start + th.max_expression_s * planner.fps <= \
                 known.known_end:
             return True
-        return known.known_end - seg.start >= th.min_frames and self.seen >= th.trigger_ratio * \
-            float(planner.model.amplitude[c])
+        # The onset lies in the neutral band, so the estimated size is at most (seen + delta) * points.
+        return (known.known_end - seg.start >= th.min_frames
+                and self.seen >= th.trigger_ratio * float(planner.model.amplitude[c])
+                and (self.seen + float(planner.delta[c])) * int(planner.sizes[c]) >= planner.size_floor)
 
 
 def watch(planner: Planner, seg: Segment, c: int, known, view: GraphView, spline) -> Rise | bool | None:
