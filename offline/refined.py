@@ -244,35 +244,61 @@ def release_frame(sample, x_f_u: np.ndarray, window: Release, delta: np.ndarray,
     if phi == u and e == 0.0:
         return phi, e
     sample(phi, scratch)
-    b = scratch[support]
-    if e:
-        b += (window.alpha * e) * delta[support]
-    b -= x_f_u[support]
+    if support.size == out.shape[0]:  # every point takes part: whole arrays, no gathering
+        b = scratch
+        if e:
+            b += (window.alpha * e) * delta
+        b -= x_f_u
+    else:
+        b = scratch[support]
+        if e:
+            b += (window.alpha * e) * delta[support]
+        b -= x_f_u[support]
     b *= weight[:, None]
-    out[support] += b
+    if b is scratch:
+        out += b
+    else:
+        out[support] += b
     return phi, e
 
 
-def falloff_weights(x0: np.ndarray, analysed: np.ndarray, members: np.ndarray, spacing: float, falloff: float
-                    ) -> tuple[np.ndarray, np.ndarray]:
-    """R5's weights: 1 on ``members`` (the participating points), ``exp(-(d / r)^2)`` up to ``d = 3 r`` on
-    other analysed points, ``d`` the distance in ``X0`` to the nearest member and ``r = falloff * spacing``.
+class Falloff:
+    """R5's weights for any set of participating components, from each component's distance table.
 
-    Returns
-    -------
-    support : (K,) int64, the points with ``w > 0``, ascending; weight : (K,) float64.
+    ``distance[c, n]`` is the distance in ``X0`` from point ``n`` to the nearest point of component ``c``
+    (infinite beyond ``3 r``), computed once per model: a plan's weights are then a minimum over a few rows.
     """
-    points = x0.shape[0]
-    w = np.zeros(points)
-    w[members] = 1.0
-    r = falloff * spacing
-    others = np.flatnonzero(analysed & (w == 0.0))
-    if r > 0 and members.size and others.size:
-        d, _ = cKDTree(x0[members]).query(x0[others], distance_upper_bound=3.0 * r)
-        near = np.isfinite(d) & (d <= 3.0 * r)
-        w[others[near]] = np.exp(-((d[near] / r) ** 2))
-    support = np.flatnonzero(w > 0.0)
-    return support, w[support]
+
+    def __init__(self, x0: np.ndarray, analysed: np.ndarray, label: np.ndarray, count: int, spacing: float,
+                 falloff: float):
+        self.label = label
+        self.analysed = analysed
+        self.r = falloff * spacing
+        self.distance = np.full((count, x0.shape[0]), np.inf)
+        if self.r > 0:
+            for c in range(count):
+                members = np.flatnonzero(label == c)
+                if members.size:
+                    d, _ = cKDTree(x0[members]).query(x0, distance_upper_bound=3.0 * self.r)
+                    self.distance[c] = d
+
+    def weights(self, components: list[int]) -> tuple[np.ndarray, np.ndarray]:
+        """1 on the components' points, ``exp(-(d / r)^2)`` up to ``d = 3 r`` on other analysed points, ``d``
+        the distance to the nearest participating point and ``r = falloff * spacing``; 0 elsewhere.
+
+        Returns
+        -------
+        support : (K,) int64, the points with ``w > 0``, ascending; weight : (K,) float64.
+        """
+        w = np.zeros(self.label.shape[0])
+        mine = np.isin(self.label, components)
+        w[mine] = 1.0
+        if self.r > 0 and components:
+            d = self.distance[components].min(axis=0)
+            near = self.analysed & ~mine & (d <= 3.0 * self.r)
+            w[near] = np.exp(-((d[near] / self.r) ** 2))
+        support = np.flatnonzero(w > 0.0)
+        return support, w[support]
 
 
 def point_spacing(x0: np.ndarray, analysed: np.ndarray) -> float:
@@ -383,6 +409,7 @@ class Planner:
         self.reserved: list[tuple[float, float]] = []
         self.forgotten = -math.inf  # the largest end of the reservations no decision can meet any more
         self.spacing = point_spacing(model.x0, model.analysed)
+        self.falloff = Falloff(model.x0, model.analysed, model.label, model.components, self.spacing, self.rf.falloff)
         self.check_model(model)
         self.size_floor = self.rf.min_size_ratio * model.size_scale if math.isfinite(model.size_scale) else 0.0
 
@@ -479,8 +506,7 @@ class Planner:
                         self.st.eps_s, own=own)
         rise_c = trig.value - g_o
         sign = math.copysign(1.0, rise_c)
-        members = np.flatnonzero(np.isin(model.label, sorted(own)))
-        support, weight = falloff_weights(model.x0, model.analysed, members, self.spacing, rf.falloff)
+        support, weight = self.falloff.weights(sorted(own))
         a = o + min(self.st.ratio * (t_p - o), rf.max_anticipation_s * fps)
         g_rise = {q: rises[q].value - g(q, o) for q in own}
 
