@@ -370,11 +370,11 @@ def goals(m: dict) -> dict[str, bool]:
 # --- running a take --------------------------------------------------------------------------------
 
 
-def run(take: Take, refs: tuple[str, ...], method: str) -> tuple[dict, Result]:
-    """Anticipate ``take`` with ``method`` and measure it; the figures (with ``seconds``, ``components``,
-    ``skipped``) and the result."""
+def run(take: Take, refs: tuple[str, ...], method: str, horizon: int | None = None) -> tuple[dict, Result]:
+    """Anticipate ``take`` with ``method`` (as the live processor with lookahead ``horizon`` decides, when
+    given) and measure it; the figures (with ``seconds``, ``components``, ``skipped``) and the result."""
     t0 = time.perf_counter()
-    res = anticipate(take, stabilize=refs, method=method)
+    res = anticipate(take, stabilize=refs, method=method, horizon=horizon)
     seconds = time.perf_counter() - t0
     a, m = res.analysis, res.model
     y = stabilise(res.positions, a.motion) if a.motion is not None else res.positions
@@ -411,7 +411,7 @@ def run(take: Take, refs: tuple[str, ...], method: str) -> tuple[dict, Result]:
     return out, res
 
 
-def measure_take(path: Path, refs: tuple[str, ...], fps: float | None) -> dict:
+def measure_take(path: Path, refs: tuple[str, ...], fps: float | None, horizon: int | None = None) -> dict:
     """Both methods on one take: ``{take, frames, points, fps, stabilize, methods: {method: figures}}``."""
     take = read_take(path, fps=fps)
     row = {
@@ -422,11 +422,12 @@ def measure_take(path: Path, refs: tuple[str, ...], fps: float | None) -> dict:
         "fps": take.fps,
         "units": take.units,
         "stabilize": list(refs),
+        "horizon": horizon,
         "methods": {},
     }
     for method in METHODS:
         try:
-            row["methods"][method], _ = run(take, refs, method)
+            row["methods"][method], _ = run(take, refs, method, horizon)
         except (TakeError, OSError):
             raise
         except Exception as exc:  # a method that breaks on a take is a finding, not a crash of the benchmark
@@ -569,6 +570,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", default=None, metavar="OUT.json", help="also save every figure as JSON")
     p.add_argument("--markdown", action="store_true", help="also print a markdown table for the README")
     p.add_argument("--check", action="store_true", help=f"exit 1 when a {GATED} goal fails")
+    p.add_argument("--horizon", type=int, default=None, metavar="L",
+                   help="measure the output the live processor with lookahead L frames emits (the stream equals "
+                        "offline at that horizon; default: the whole take known)")
     args = p.parse_args(argv)
     if args.takes:
         refs = tuple(r.strip() for r in args.stabilize.split(",") if r.strip()) if args.stabilize else ()
@@ -584,7 +588,7 @@ def main(argv: list[str] | None = None) -> int:
     rows, errors = [], 0
     for path, refs, fps in jobs:
         try:
-            rows.append(measure_take(path, refs, fps))
+            rows.append(measure_take(path, refs, fps, args.horizon))
         except (TakeError, ValueError, OSError) as exc:
             text = str(exc)
             print(f"error: {text}" if str(path) in text else f"error: {path}: {text}", file=sys.stderr)
