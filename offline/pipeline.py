@@ -33,6 +33,7 @@ from offline.refined import (
     Context,
     Planner,
     RefinedPlan,
+    Waiting,
     explicit_rises,
     key_pose,
     largest_acceleration,
@@ -40,7 +41,6 @@ from offline.refined import (
     release_frame,
     size_order,
     watch,
-    Waiting,
 )
 from offline.search import (
     Candidate,

@@ -90,7 +90,8 @@ def parser() -> argparse.ArgumentParser:
     dump.add_argument("rest", nargs=argparse.REMAINDER)
     demo = sub.add_parser("demo", help="the main job (also what no command does)")
     demo.add_argument("--lookahead", type=int, default=None, metavar="L",
-                      help=f"lookahead in frames (default: {DEFAULT_LOOKAHEAD_S:g} s, 18 frames at the sample's 60 fps)")
+                      help=f"lookahead in frames (default: {DEFAULT_LOOKAHEAD_S:g} s, 18 frames at the sample's "
+                           "60 fps)")
     demo.add_argument("--fast", action="store_true", help="replay as fast as possible instead of in real time")
     demo.add_argument("--out-dir", default=str(DEFAULT_OUT), help="folder for the results (default: %(default)s)")
     add_choosing_arguments(demo)

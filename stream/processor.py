@@ -411,7 +411,8 @@ class Processor:
                 waiting.append(w)
                 continue
             got = watch(self.planner, seg, c, known, view,
-                        lambda: self._pieces(c, start, min(start + self.cap, known.known_end), known.known_end))
+                        lambda c=c, start=start: self._pieces(c, start, min(start + self.cap, known.known_end),
+                                                              known.known_end))
             if got is None:
                 waiting.append(w)
             elif got is not False:

@@ -431,7 +431,8 @@ def test_end_to_end_with_gaps_passes_left_out_points_through():
 def test_end_to_end_thresholds_pass_through():
     # A trigger_ratio above every expression plans nothing: the output is the input.
     x = face()
-    res = anticipate(Take(x, 30.0), method="paper", filter=FilterSpec(kind="none"), thresholds=Thresholds(trigger_ratio=2.0))
+    res = anticipate(Take(x, 30.0), method="paper", filter=FilterSpec(kind="none"),
+                     thresholds=Thresholds(trigger_ratio=2.0))
     assert res.plans == []
     assert np.array_equal(res.positions, x)
 

@@ -2,8 +2,8 @@
 
 Each point count gets a synthetic calibration take (``tools/bench_offline.py``'s: a neutral face whose
 regions move along their own directions with bumps of both signs, 60 fps, seeded), a model learned from it
-with ``offline.learn``, and a processor with lookahead 18 (the default, 0.3 s) that is pushed the take one frame at a time,
-looped forth and back (so the motion stays continuous). Each ``push`` is timed with
+with ``offline.learn``, and a processor with lookahead 18 (the default, 0.3 s) that is pushed the take one frame
+at a time, looped forth and back (so the motion stays continuous). Each ``push`` is timed with
 ``time.perf_counter_ns`` after a warm-up, and so is, in the same run and over the same frames, a floor:
 one frame's 5-tap filter ``[1, 4, 6, 4, 1]/16`` (``np.tensordot`` with a ``(5, N, 3)`` array), its
 projection on the model's axes (per-point dot product) and the per-component mean (``np.bincount``),
