@@ -134,9 +134,14 @@ GOALS: tuple[tuple[str, str], ...] = (
 def targets_from_report(report: dict, method: str) -> list[Target]:
     """The targets of a SPEC 13 report: ``o = onset`` (else the window's start), ``a = anticipation_end``, ``p``
     the refined ``peak`` (t_p; else the trigger's) or, for the paper, the trigger's peak ``t^``."""
+    # A live decision (a finite horizon) may estimate its trigger's peak; the take's own expression (same
+    # component and start) gives the real one.
+    whole = {(int(x["component"]), round(float(x["start"]), 6)): float(x["peak"]) for x in report["expressions"]}
     out = []
     for t in report["targets"]:
         trig = t["trigger"]
+        real = whole.get((int(trig["component"]), round(float(trig["start"]), 6)), float(trig["peak"]))
+        trig = {**trig, "peak": real}
         peak = t.get("peak", trig["peak"]) if method == "refined" else trig["peak"]
         out.append(
             Target(
