@@ -328,6 +328,7 @@ class Pool:
         self.next_index = model.bank.size
         self._typical: dict | None = None
         self._delays: dict | None = None
+        self._peaks: dict | None = None
 
     def add(self, x: Expression | Candidate, displacement: np.ndarray, delay: float = math.nan) -> None:
         """A confirmed expression, the whole face at its peak (``X_f~(t_i) - X0``) and its key pose's delay
@@ -345,6 +346,7 @@ class Pool:
             del self.faces[gone], self.face_values[gone]
         self._typical = None
         self._delays = None
+        self._peaks = None
 
     def current(self) -> list[Candidate]:
         """The candidates now, bank first, then live ones in the order they were confirmed."""
@@ -371,6 +373,17 @@ class Pool:
                 np.array([c.delay for c in cands]),
             )
         return self._delays
+
+    def peaks(self) -> dict[tuple[int, int], float]:
+        """Median ``|G(t^)|`` per (component, sign) of the current candidates (R8's estimated rise)."""
+        if self._peaks is None:
+            cands = self.current()
+            self._peaks = typical_durations(
+                np.array([c.component for c in cands], dtype=np.int64),
+                np.array([c.sign for c in cands], dtype=np.int64),
+                np.array([abs(c.value) for c in cands]),
+            )
+        return self._peaks
 
     def displacement(self, cand: Candidate) -> np.ndarray:
         if cand.index < self.model.bank.size:

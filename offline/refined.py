@@ -177,19 +177,21 @@ def rise_of(view: GraphView, x: Expression, delta: float, points: int, fps: floa
     return Rise(x, t_p, value, o, g_o, size, bool(eligible), estimate is None, mirror)
 
 
-def estimated_rise(view: GraphView, seg: Segment, x: Expression, horizon: int, delays: dict, cap: float,
-                   delta: float, points: int, fps: float, rf) -> Rise:
+def estimated_rise(view: GraphView, seg: Segment, x: Expression, horizon: int, delays: dict, peaks: dict,
+                   cap: float, delta: float, points: int, fps: float, rf) -> Rise:
     """R8 / R11 for a trigger whose capped view is not known yet: ``t_p = s + max(the pool's median peak
-    delay, h - s)`` (at most the cap; the cap when the pool has none) and ``G(t_p)`` the signed largest
-    ``|G|`` seen so far. ``x`` may be a stand-in carrying only the component and start (eligibility reads
-    nothing else)."""
+    delay, h - s)`` (at most the cap; the cap when the pool has none) and ``|G(t_p)|`` the larger of the
+    largest ``|G|`` seen so far and ``peak_fraction`` of the pool's median ``|G(t^)|`` of that component and
+    sign (a rise just begun is sized like the ones before it). ``x`` may be a stand-in carrying only the
+    component and start (eligibility reads nothing else)."""
     c = x.component
     s = seg.start
     t_p = s + min(cap, max(delays.get((c, seg.sign), cap), horizon - s))
     lo, hi = math.ceil(s), math.floor(view.known_end)
     g = view.samples(c, lo, hi)
     i = int(np.argmax(np.abs(g)))
-    return rise_of(view, x, delta, points, fps, rf, (t_p, float(g[i]), float(lo + i)))
+    value = seg.sign * max(abs(float(g[i])), rf.peak_fraction * peaks.get((c, seg.sign), 0.0))
+    return rise_of(view, x, delta, points, fps, rf, (t_p, value, float(lo + i)))
 
 
 # --- the blend (R5, R7, R10) --------------------------------------------------------------------------------
@@ -427,8 +429,8 @@ class Planner:
     def estimated(self, view: GraphView, seg: Segment, x: Expression, horizon: int) -> Rise:
         c = x.component
         cap = self.st.thresholds.max_expression_s * self.fps
-        return estimated_rise(view, seg, x, horizon, self.pool.delays(), cap, float(self.delta[c]),
-                              int(self.sizes[c]), self.fps, self.rf)
+        return estimated_rise(view, seg, x, horizon, self.pool.delays(), self.pool.peaks(), cap,
+                              float(self.delta[c]), int(self.sizes[c]), self.fps, self.rf)
 
     def forget(self, k: int) -> None:
         """Drop the reservations that end before output frame ``k`` minus a capped view and R2's search: no later
