@@ -242,6 +242,15 @@ def test_targets_are_read_off_the_report_by_method():
     assert refined[1].onset == 47.0 and refined[1].trigger_start == 50.0
 
 
+def test_a_live_targets_peak_is_the_takes_own_expression():
+    # A live decision reported an estimated peak (60); the take's expression with that start peaks at 80.
+    report = {"targets": [{"trigger": {"component": 1, "start": 50.0, "peak": 60.0}, "window": [47.0, 76.0],
+                           "onset": 47.0, "peak": 76.0, "anticipation_end": 55.0}],
+              "expressions": [{"component": 1, "start": 50.0, "peak": 80.0}, {"component": 0, "start": 50.0,
+                                                                              "peak": 99.0}]}
+    assert quality.targets_from_report(report, "refined")[0].trigger_peak == 80.0
+
+
 def test_main_runs_both_methods_on_the_sample(tmp_path, capsys):
     out = tmp_path / "q.json"
     assert quality.main([str(sample_path()), "--stabilize", SAMPLE_REFS, "--json", str(out), "--markdown"]) == 0

@@ -136,7 +136,8 @@ def targets_from_report(report: dict, method: str) -> list[Target]:
     the refined ``peak`` (t_p; else the trigger's) or, for the paper, the trigger's peak ``t^``."""
     # A live decision (a finite horizon) may estimate its trigger's peak; the take's own expression (same
     # component and start) gives the real one.
-    whole = {(int(x["component"]), round(float(x["start"]), 6)): float(x["peak"]) for x in report["expressions"]}
+    whole = {(int(x["component"]), round(float(x["start"]), 6)): float(x["peak"])
+             for x in report.get("expressions", [])}
     out = []
     for t in report["targets"]:
         trig = t["trigger"]
