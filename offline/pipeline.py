@@ -326,9 +326,7 @@ class Pool:
         self.faces: dict[int, np.ndarray] = {}
         self.face_values: dict[int, np.ndarray] = {}
         self.next_index = model.bank.size
-        self._typical: dict | None = None
-        self._delays: dict | None = None
-        self._peaks: dict | None = None
+        self._medians: dict[str, dict] = {}
 
     def add(self, x: Expression | Candidate, displacement: np.ndarray, delay: float = math.nan) -> None:
         """A confirmed expression, the whole face at its peak (``X_f~(t_i) - X0``) and its key pose's delay
@@ -344,46 +342,35 @@ class Pool:
         if len(q) > self.capacity:
             gone = q.popleft().index
             del self.faces[gone], self.face_values[gone]
-        self._typical = None
-        self._delays = None
-        self._peaks = None
+        self._medians = {}
 
     def current(self) -> list[Candidate]:
         """The candidates now, bank first, then live ones in the order they were confirmed."""
         return self.fixed + sorted((c for q in self.queues.values() for c in q), key=lambda c: c.index)
 
+    def _median(self, key: str, value) -> dict[tuple[int, int], float]:
+        """The median of ``value(candidate)`` per (component, sign) of the current candidates, cached until the
+        pool changes."""
+        if key not in self._medians:
+            cands = [c for c in self.current() if math.isfinite(value(c))]
+            self._medians[key] = typical_durations(
+                np.array([c.component for c in cands], dtype=np.int64),
+                np.array([c.sign for c in cands], dtype=np.int64),
+                np.array([value(c) for c in cands]),
+            )
+        return self._medians[key]
+
     def typical(self) -> dict[tuple[int, int], float]:
         """Median ``I~`` per (component, sign) of the current candidates (for unknown ends, SPEC 16)."""
-        if self._typical is None:
-            cands = self.current()
-            self._typical = typical_durations(
-                np.array([c.component for c in cands], dtype=np.int64),
-                np.array([c.sign for c in cands], dtype=np.int64),
-                np.array([c.duration for c in cands]),
-            )
-        return self._typical
+        return self._median("duration", lambda c: c.duration)
 
     def delays(self) -> dict[tuple[int, int], float]:
-        """Median key-pose delay ``t_p - s`` per (component, sign) of the current candidates (R8)."""
-        if self._delays is None:
-            cands = [c for c in self.current() if math.isfinite(c.delay)]
-            self._delays = typical_durations(
-                np.array([c.component for c in cands], dtype=np.int64),
-                np.array([c.sign for c in cands], dtype=np.int64),
-                np.array([c.delay for c in cands]),
-            )
-        return self._delays
+        """Median key-pose delay ``t_p - s`` per (component, sign) (R8)."""
+        return self._median("delay", lambda c: c.delay)
 
     def peaks(self) -> dict[tuple[int, int], float]:
-        """Median ``|G(t^)|`` per (component, sign) of the current candidates (R8's estimated rise)."""
-        if self._peaks is None:
-            cands = self.current()
-            self._peaks = typical_durations(
-                np.array([c.component for c in cands], dtype=np.int64),
-                np.array([c.sign for c in cands], dtype=np.int64),
-                np.array([abs(c.value) for c in cands]),
-            )
-        return self._peaks
+        """Median ``|G(t^)|`` per (component, sign) (R8's estimated rise)."""
+        return self._median("peak", lambda c: abs(c.value))
 
     def displacement(self, cand: Candidate) -> np.ndarray:
         if cand.index < self.model.bank.size:
