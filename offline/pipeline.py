@@ -28,20 +28,9 @@ from offline.graph import (
 from offline.horizon import expression_at, knowledge, known_by, trigger_frame, typical_durations
 from offline.model import Bank, Model, Settings
 from offline.pca import moving_points, neutral_pose, principal_directions
-from offline.refined import (
-    ArrayView,
-    Context,
-    Planner,
-    RefinedPlan,
-    Waiting,
-    explicit_rises,
-    key_pose,
-    largest_acceleration,
-    largest_size,
-    release_frame,
-    size_order,
-    watch,
-)
+from offline.refined import Context, Planner, RefinedPlan, Waiting, explicit_rises, size_order, watch
+from offline.release import largest_acceleration, release_frame
+from offline.rise import ArrayView, key_pose, largest_size
 from offline.search import (
     Candidate,
     Choice,

@@ -20,14 +20,16 @@ from offline.graph import Expression, Pieces, Segment, SegmentTracker, expressio
 from offline.horizon import Knowledge, expression_at, trigger_frame
 from offline.model import Model
 from offline.pipeline import Plan, Pool, plan_one
-from offline.refined import Context, Planner, Rise, Waiting, key_pose, release_frame, watch
+from offline.refined import Context, Planner, Waiting, watch
+from offline.release import release_frame
+from offline.rise import Rise, key_pose
 from offline.search import Trigger, trigger_order
 from offline.stabilize import RigidMotion, kabsch, stabilise, unstabilise
 from stream.ring import Ring
 
 
 class RingView:
-    """The graphs as the ring holds them, as a ``refined.GraphView``: samples up to the newest, speeds
+    """The graphs as the ring holds them, as a ``rise.GraphView``: samples up to the newest, speeds
     (``numpy.gradient``, first-order only at the take's own ends) up to ``known_end``."""
 
     def __init__(self, proc: Processor, known_end: float):

@@ -1,0 +1,199 @@
+"""An expression seen on its own component: its key pose, its onset at rest, its size (R1, R2, R10, R11).
+
+Every rule reads the graphs through a ``GraphView`` (samples and ``numpy.gradient`` speeds up to what is known),
+so offline (whole arrays) and the stream (its ring buffers) compute the same numbers.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from offline.graph import Expression, Segment
+
+
+class GraphView(Protocol):
+    """The graphs as far as they are known: samples and speeds ``|numpy.gradient(G_c)|`` at integer frames.
+
+    ``known_end`` is the last sample whose tangent is known (``h - 1``; the last frame once the take ended).
+    """
+
+    known_end: float
+
+    def samples(self, c: int, lo: int, hi: int) -> np.ndarray:
+        """``G_c`` at frames ``lo .. hi`` (inclusive)."""
+
+    def value(self, c: int, f: int) -> float:
+        """``G_c`` at frame ``f``."""
+
+    def speeds(self, c: int, lo: int, hi: int) -> np.ndarray:
+        """``|numpy.gradient(G_c)|`` at frames ``lo .. hi`` (inclusive, ``hi <= known_end``)."""
+
+
+class ArrayView:
+    """A ``GraphView`` over whole graphs (offline): ``graphs`` (T, C) and their gradient, read up to ``known_end``."""
+
+    def __init__(self, graphs: np.ndarray, known_end: float | None = None, speed: np.ndarray | None = None):
+        self.graphs = graphs
+        self.speed = np.abs(np.gradient(graphs, axis=0, edge_order=1)) if speed is None else speed
+        self.known_end = float(graphs.shape[0] - 1) if known_end is None else float(known_end)
+
+    def at(self, known_end: float) -> ArrayView:
+        return ArrayView(self.graphs, known_end, self.speed)
+
+    def samples(self, c: int, lo: int, hi: int) -> np.ndarray:
+        return self.graphs[lo : hi + 1, c]
+
+    def value(self, c: int, f: int) -> float:
+        return float(self.graphs[f, c])
+
+    def speeds(self, c: int, lo: int, hi: int) -> np.ndarray:
+        return self.speed[lo : hi + 1, c]
+
+
+@dataclass(frozen=True)
+class Rise:
+    """An expression seen on its own component (R1, R10, R11).
+
+    Attributes
+    ----------
+    expression : Expression
+        Step 7's expression (``peak`` is ``t^``, the capped view's extremum).
+    peak, value : float
+        ``t_p`` and ``G_c(t_p)``: the first sample at ``peak_fraction`` of ``|G(t^)|`` (else ``t^``).
+    onset : int | None
+        ``o_0``, R2's onset with no planned window (None when there is none).
+    onset_value : float
+        ``G_c(o_0)`` (nan without an onset).
+    size : float
+        ``|G_c(t_p) - G_c(o_0)| * |points(c)|``.
+    eligible : bool
+        R1: enough points, an onset, and a rise ``t_p - o_0`` of at least ``min_rise_s``.
+    known : bool
+        ``t^`` is known (its capped view lies in the known frames); else ``t_p`` is estimated (R8).
+    mirror_time : float
+        Where the counter-pose reads the expression's extreme: ``t_p``, or the known sample with the largest
+        ``|G_c|`` when ``t_p`` is estimated.
+    """
+
+    expression: Expression
+    peak: float
+    value: float
+    onset: int | None
+    onset_value: float
+    size: float
+    eligible: bool
+    known: bool = True
+    mirror_time: float = math.nan
+
+    @property
+    def component(self) -> int:
+        return self.expression.component
+
+    @property
+    def start(self) -> float:
+        return self.expression.start
+
+
+def key_pose(view: GraphView, x: Expression, fraction: float) -> tuple[float, float]:
+    """``(t_p, G(t_p))`` (R10): the first sample ``f`` in ``[ceil(s), floor(t^)]`` with
+    ``sign(G(t^)) G(f) >= fraction |G(t^)|``; ``t^`` itself when there is none."""
+    lo, hi = math.ceil(x.start), math.floor(x.peak)
+    if hi >= lo:
+        g = view.samples(x.component, lo, hi)
+        hit = np.flatnonzero(math.copysign(1.0, x.value) * g >= fraction * abs(x.value))
+        if hit.size:
+            return float(lo + hit[0]), float(g[hit[0]])
+    return x.peak, x.value
+
+
+def onset(view: GraphView, c: int, start: float, peak: float, delta: float, fps: float, rf, after: float = -math.inf
+          ) -> int | None:
+    """R2's onset ``o`` of a rise starting at ``start`` (``s``) towards ``peak`` (``t_p``), or None.
+
+    The latest sample ``f <= floor(s)`` moving at most ``onset_speed`` times the rise's fastest, searched back
+    to ``lo``: the largest of 0, ``s - onset_max_s * fps``, ``after`` (the first sample after a reservation) and
+    one after the last sample before ``s`` outside the neutral band ``delta``. None qualifying: the slowest
+    sample there (ties: latest); no sample there: None.
+    """
+    known = view.known_end
+    hi = math.floor(start)
+    lo = max(0.0, start - rf.onset_max_s * fps, after)
+    first = math.ceil(lo)
+    if first <= hi:
+        before = view.samples(c, first, math.ceil(start) - 1) if math.ceil(start) - 1 >= first else np.empty(0)
+        outside = np.flatnonzero(np.abs(before) > delta)
+        if outside.size:
+            first = max(first, first + int(outside[-1]) + 1)
+    if first > hi:
+        return None
+    top = math.floor(min(peak, known))
+    lo_v = math.ceil(start)
+    if top >= lo_v:
+        v_max = float(view.speeds(c, lo_v, top).max())
+    else:
+        near = min(math.floor(peak + 0.5), math.floor(known))
+        v_max = float(view.speeds(c, near, near)[0])
+    v = view.speeds(c, first, hi)
+    slow = np.flatnonzero(v <= rf.onset_speed * v_max)
+    if slow.size:
+        return first + int(slow[-1])
+    least = np.flatnonzero(v == v.min())
+    return first + int(least[-1])
+
+
+def rise_of(view: GraphView, x: Expression, delta: float, points: int, fps: float, rf,
+            estimate: tuple[float, float, float] | None = None) -> Rise:
+    """An expression's ``Rise``: its key pose, its onset ``o_0`` (no reservation), size and eligibility.
+
+    ``estimate`` is ``(t_p, G(t_p), mirror_time)`` for a trigger whose ``t^`` is not known yet (R8, R11).
+    """
+    if estimate is None:
+        t_p, value = key_pose(view, x, rf.peak_fraction)
+        mirror = t_p
+    else:
+        t_p, value, mirror = estimate
+    o = onset(view, x.component, x.start, t_p, delta, fps, rf)
+    if o is None:
+        return Rise(x, t_p, value, None, math.nan, 0.0, False, estimate is None, mirror)
+    g_o = float(view.samples(x.component, o, o)[0])
+    size = abs(value - g_o) * points
+    eligible = points >= rf.min_trigger_points and t_p - o >= rf.min_rise_s * fps
+    return Rise(x, t_p, value, o, g_o, size, bool(eligible), estimate is None, mirror)
+
+
+def estimated_rise(view: GraphView, seg: Segment, x: Expression, horizon: int, delays: dict, peaks: dict,
+                   cap: float, delta: float, points: int, fps: float, rf) -> Rise:
+    """R8 / R11 for a trigger whose capped view is not known yet: ``t_p = s + max(the pool's median peak
+    delay, h - s)`` (at most the cap; the cap when the pool has none) and ``|G(t_p)|`` the larger of the
+    largest ``|G|`` seen so far and ``peak_fraction`` of the pool's median ``|G(t^)|`` of that component and
+    sign (a rise just begun is sized like the ones before it). ``x`` may be a stand-in carrying only the
+    component and start (eligibility reads nothing else)."""
+    c = x.component
+    s = seg.start
+    t_p = s + min(cap, max(delays.get((c, seg.sign), cap), horizon - s))
+    lo, hi = math.ceil(s), math.floor(view.known_end)
+    g = view.samples(c, lo, hi)
+    i = int(np.argmax(np.abs(g)))
+    value = seg.sign * max(abs(float(g[i])), rf.peak_fraction * peaks.get((c, seg.sign), 0.0))
+    return rise_of(view, x, delta, points, fps, rf, (t_p, value, float(lo + i)))
+
+
+def largest_size(model, graphs: np.ndarray, expressions: list[list[Expression]]) -> float:
+    """The largest size of an eligible trigger of an analysed take (the model's ``size_scale``, R1)."""
+    view = ArrayView(graphs)
+    rf, th = model.settings.refined, model.settings.thresholds
+    sizes = np.bincount(model.label[model.label >= 0], minlength=model.components)
+    best = 0.0
+    for per in expressions:
+        for x in per:
+            c = x.component
+            if abs(x.value) < th.trigger_ratio * model.amplitude[c]:
+                continue
+            r = rise_of(view, x, th.neutral_band * float(model.amplitude[c]), int(sizes[c]), model.fps, rf)
+            if r.eligible:
+                best = max(best, r.size)
+    return best
