@@ -271,6 +271,13 @@ def main(argv: list[str] | None = None) -> int:
             chosen = choosing_overrides(args, model.settings)
             if chosen:
                 model = replace(model, settings=replace(model.settings, **chosen))
+            if model.settings.method == "refined":
+                from offline.refined import Planner
+
+                try:
+                    Planner.check_model(model)
+                except ValueError as exc:
+                    raise TakeError(args.model, str(exc)) from None
         result = anticipate(take, model, frames=args.frame, settings=None if model else settings,
                             horizon=args.horizon, live=args.live)
         say(f"analysed in {time.perf_counter() - t0:.2f} s")

@@ -200,7 +200,10 @@ def cmd_run(args) -> int:
     if model.settings.method == "refined":
         from offline.refined import Planner
 
-        Planner.check_model(model)
+        try:
+            Planner.check_model(model)
+        except ValueError as exc:
+            raise TakeError(args.model, str(exc)) from None
     if args.lookahead is None:
         args.lookahead = default_lookahead(model.fps, model.settings.filter.reach)
     if args.osc_in:

@@ -100,3 +100,39 @@ def test_main_job_runs_on_the_bundled_sample(tmp_path):
     report = json.loads((out / "report.json").read_text())
     assert report["targets"]
     assert "anticipations" in proc.stderr
+
+
+def test_run_takes_the_method_and_the_default_lookahead(files, capsys):
+    tmp, path = files
+    model_path = tmp / "model.npz"
+    assert main(["calibrate", str(path), "-o", str(model_path), "--stabilize", "p4,p9,p14,p13"]) == 0
+    assert Model.load(model_path).settings.method == "refined"
+    for method in ("refined", "paper"):
+        out = tmp / f"{method}.npz"
+        assert main(["run", "--model", str(model_path), "--replay", str(path), "--out", str(out), "--quiet",
+                     "--method", method]) == 0
+        # 0.3 s at the take's 60 fps: 18 frames, and the output equals offline at that horizon with that method.
+        assert "lookahead 18 frames (300 ms)" in capsys.readouterr().out
+        model = Model.load(model_path)
+        expected = anticipate(read_take(path), model, horizon=18, method=method)
+        with np.load(out) as rec:
+            motion = np.ptp(expected.analysis.x_f)
+            np.testing.assert_allclose(rec["positions"], expected.positions, rtol=0, atol=1e-9 * motion)
+
+
+def test_a_model_saved_before_the_refined_method_is_refused_by_name(files, capsys):
+    tmp, path = files
+    model_path = tmp / "old.npz"
+    learn(read_take(path), stabilize=("p4", "p9", "p14", "p13")).save(model_path)
+    with np.load(model_path) as data:
+        arrays = {k: data[k] for k in data.files}
+    meta = json.loads(str(arrays["meta"]))
+    del meta["a_max"], meta["settings"]["method"]  # as version 1 wrote it
+    arrays["meta"] = np.array(json.dumps(meta))
+    np.savez(model_path, **arrays)
+    assert Model.load(model_path).settings.method == "paper"  # an old model keeps the method it was made with
+    assert main(["run", "--model", str(model_path), "--replay", str(path), "--quiet"]) == 0
+    capsys.readouterr()
+    assert main(["run", "--model", str(model_path), "--replay", str(path), "--quiet", "--method", "refined"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(model_path) in err[0] and "--method paper" in err[0]
