@@ -183,9 +183,9 @@ def test_state_does_not_grow_with_the_stream():
         for frame in take.positions:
             proc.push(frame)
         sizes.append((
-            sum(len(t.closed) for t in proc.trackers),
-            sum(len(r) for r in proc.recent),
-            len(proc.undecided),
+            sum(len(t.closed) for t in proc.seg.trackers),
+            sum(len(r) for r in proc.seg.recent),
+            len(proc.seg.undecided),
             len(proc.plans),
             len(proc.pool.faces),
         ))
@@ -203,7 +203,7 @@ def test_the_streams_at_level_rule_is_the_offline_one():
 
     model = learn(synthetic(200))
     proc = Processor(model, 12)
-    delta = proc.delta
+    delta = proc.seg.delta
     rng = np.random.default_rng(3)
     for _ in range(300):
         choice = rng.integers(0, 5, size=delta.size)
@@ -211,11 +211,11 @@ def test_the_streams_at_level_rule_is_the_offline_one():
         prev = rng.integers(-1, 2, size=delta.size)
         nxt = rng.integers(-1, 2, size=delta.size)
         cls = raw_classes(values, delta)
-        proc._raw[0], proc._raw[1], proc._raw[2] = prev.tolist(), cls.tolist(), nxt.tolist()
-        proc._values[1] = values.tolist()
+        proc.seg._raw[0], proc.seg._raw[1], proc.seg._raw[2] = prev.tolist(), cls.tolist(), nxt.tolist()
+        proc.seg._values[1] = values.tolist()
         want = lifted_classes(prev, cls, nxt, values, delta)
-        assert proc._lifted(1) == want.tolist()
-    assert proc._levels >= set(delta.tolist())
+        assert proc.seg.lifted(1) == want.tolist()
+    assert proc.seg._levels >= set(delta.tolist())
 
 
 # --- regressions found in review ---------------------------------------------------------------------------

@@ -82,7 +82,7 @@ def test_floor_step_is_the_processors_graph_values():
         proc.push(frame)
     state = bench.floor_state(model)
     t = 10  # an inner frame: the processor filtered it from the same five raw frames
-    np.testing.assert_allclose(bench.floor_step(state, take.positions[t - 2 : t + 3]), proc.g[t], atol=1e-12)
+    np.testing.assert_allclose(bench.floor_step(state, take.positions[t - 2 : t + 3]), proc.filt.g[t], atol=1e-12)
 
 
 def test_looped_frames_go_forth_and_back():

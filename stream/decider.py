@@ -1,0 +1,170 @@
+"""The processor's decide and blend stages (SPEC 9-12, 16; docs/methods.md R1-R11), one class per method.
+
+Each decider runs the offline functions on what the rings hold when output frame ``k`` is about to leave
+(``decide``), keeps its plans until their windows are past, and writes frame ``k`` with the same per-frame kernel
+offline blends with (``emit``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from offline.blend import blend_frame
+from offline.horizon import Knowledge, expression_at, trigger_frame
+from offline.model import Model
+from offline.pipeline import Plan, Pool, plan_one
+from offline.refined import Context, Planner, RefinedPlan, Waiting, watch
+from offline.release import release_frame
+from offline.search import Trigger, trigger_order
+from stream.filtered import FilterStage, RingView
+from stream.segmenter import Segmenter
+
+
+@dataclass
+class PlanEvent:
+    """A plan made by the processor: for OSC ``/anticipation/plan`` and reports."""
+
+    frame: int  # the output frame whose decisions made it
+    plan: Plan | RefinedPlan
+
+
+class PaperDecider:
+    """SPEC 9-12 and 16: triggers starting in ``(k - 1, k]``, Eq. 1-3, the gain, the hold-and-replay blend."""
+
+    def __init__(self, model: Model, pool: Pool, filt: FilterStage, seg: Segmenter):
+        self.model, self.pool, self.filt, self.seg = model, pool, filt, seg
+        self.th = model.settings.thresholds
+        self.cap = self.th.max_expression_s * model.fps
+        self.plans: list[Plan] = []
+        n, c = model.points, model.components
+        self._held_for: Plan | None = None
+        self._held = np.empty((n, 3))
+        self._held_g = np.empty(c)
+        self._delta_g = np.empty(c)
+
+    def decide(self, k: int, known: Knowledge) -> list[PlanEvent]:
+        """The plans made for output frame ``k``."""
+        if self.plans:
+            self.plans = [p for p in self.plans if p.window.end > k - 1]
+        undecided = self.seg.undecided
+        if not undecided or trigger_frame(undecided[0][0]) > k:
+            return []
+        group = []
+        while undecided and trigger_frame(undecided[0][0]) <= k:
+            start, c = undecided.popleft()
+            if trigger_frame(start) == k:
+                group.append((start, c))
+        if not group:
+            return []
+        for c in range(len(self.seg.recent)):
+            self.seg.recent_for(c, k)
+        typical = self.pool.typical()
+        triggers = []
+        amplitude = self.model.amplitude
+        for start, c in sorted(group):
+            segment = self.seg.segment(c, start, known, self.filt.frames)
+            if segment is None:
+                continue
+            pieces = self.filt.pieces(c, start, min(start + self.cap, known.known_end), known.known_end)
+            x = expression_at(segment, c, pieces, float(amplitude[c]), self.model.fps, self.th, known, typical)
+            if x is not None and abs(x.value) >= self.th.trigger_ratio * amplitude[c]:
+                triggers.append(Trigger(x))
+        if not triggers:
+            return []
+        candidates = self.pool.current()
+        events = []
+        for trig in trigger_order(triggers, amplitude):
+            out = plan_one(trig, self.seg.recent, candidates, self.pool, self.plans)
+            if not isinstance(out, str):
+                self.plans.append(out)
+                events.append(PlanEvent(k, out))
+        return events
+
+    def emit(self, k: int, out: np.ndarray) -> np.ndarray:
+        """Output frame ``k`` (stabilised) into ``out`` (N, 3); returns its graph values (C,)."""
+        for p in self.plans:
+            if p.window.start <= k < p.window.end:
+                held, g_held, g_delta = self._held_pose(p)
+                phi, f = blend_frame(self.filt.sample, held, p.window, p.displacement, k, out)
+                # G is linear in the pose: the output's graph values from the graphs', not another projection.
+                if phi == p.window.start:
+                    return g_delta * f + g_held
+                g = np.empty_like(g_held)
+                self.filt.graphs_at(phi, g)
+                return g
+        np.copyto(out, self.filt.xf[k])
+        return self.filt.g[k].copy()
+
+    def _held_pose(self, plan: Plan) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``X_f~(s)`` of a plan's window (``phi = s`` over ``[s, a]``), its graph values and ``G(Delta)``,
+        read once per plan."""
+        if self._held_for is not plan:
+            self.filt.sample(plan.window.start, self._held)
+            self.filt.graphs_at(plan.window.start, self._held_g)
+            self._delta_g = self.pool.graph_values(plan.source)
+            self._held_for = plan
+        return self._held, self._held_g, self._delta_g
+
+
+class RefinedDecider:
+    """R8, R11: every waiting segment decided at the first frame whose horizon knows it (``refined.watch``, then
+    ``Planner.plan_all`` in size order); the wind-up and release blend (``release.release_frame``)."""
+
+    def __init__(self, model: Model, pool: Pool, filt: FilterStage, seg: Segmenter, planner: Planner):
+        self.model, self.pool, self.filt, self.seg, self.planner = model, pool, filt, seg, planner
+        self.cap = model.settings.thresholds.max_expression_s * model.fps
+        self.plans: list[RefinedPlan] = []
+        self.pending: list[Waiting] = []
+        self._scratch = np.empty((model.points, 3))
+
+    def decide(self, k: int, known: Knowledge) -> list[PlanEvent]:
+        """The plans made for output frame ``k``."""
+        if self.plans:
+            self.plans = [p for p in self.plans if p.window.end > k - 1]
+        undecided = self.seg.undecided
+        while undecided:
+            self.pending.append(Waiting(*undecided.popleft()))
+        if not self.pending:
+            return []
+        view = RingView(self.filt, known.known_end)
+        decided, waiting = [], []
+        for w in self.pending:
+            start, c = w.start, w.component
+            segment = self.seg.segment(c, start, known, self.filt.frames)
+            if segment is None:
+                continue
+            w.update(view)
+            if not w.may_decide(self.planner, segment, known):
+                waiting.append(w)
+                continue
+            got = watch(self.planner, segment, c, known, view,
+                        lambda c=c, start=start: self.filt.pieces(c, start, min(start + self.cap, known.known_end),
+                                                                  known.known_end))
+            if got is None:
+                waiting.append(w)
+            elif got is not False:
+                decided.append(got)
+        self.pending = waiting
+        if not decided:
+            return []
+        for c in range(len(self.seg.recent)):
+            self.seg.recent_for(c, k)
+        ctx = Context(k, view, self.seg.recent_rises, self.pool.current(), self.filt.sample)
+        events = []
+        for out in self.planner.plan_all(decided, ctx):
+            if not isinstance(out, dict):
+                self.plans.append(out)
+                events.append(PlanEvent(k, out))
+        return events
+
+    def emit(self, k: int, out: np.ndarray) -> np.ndarray:
+        """Output frame ``k`` (stabilised) into ``out`` (N, 3); returns its graph values (C,)."""
+        for p in self.plans:
+            if p.window.onset <= k <= p.window.peak:
+                release_frame(self.filt.sample, self.filt.xf[k], p.window, p.displacement, p.support, p.weight, k,
+                              out, self._scratch)
+                return self.filt.project(out)
+        np.copyto(out, self.filt.xf[k])
+        return self.filt.g[k].copy()

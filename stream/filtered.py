@@ -1,0 +1,125 @@
+"""The processor's filter stage (SPEC 2, 6): ``X_f(t)`` from the raw ring, its graph values, and both read back.
+
+``FilterStage`` keeps rings of the filtered frames and of the component graphs, and reads them as offline reads
+the whole take: ``X_f~(t)`` and ``G~(t)`` by the same Hermite weights, the graphs' cubic pieces for peaks and
+crossings, ``numpy.gradient`` speeds for the refined method (``RingView``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from offline.blend import gradient_at, hermite_into
+from offline.filtering import impulse_response
+from offline.graph import Pieces, local_pieces
+from offline.model import Model
+from stream.ring import Ring
+
+
+def reflect(n: np.ndarray, frames: int | None) -> np.ndarray:
+    """Half-sample symmetric indices (``d c b a | a b c d``); the right edge only once ``frames`` is known."""
+    n = np.asarray(n)
+    if frames is None:
+        return np.where(n < 0, -n - 1, n)
+    period = 2 * frames
+    m = np.mod(n, period)
+    return np.where(m >= frames, period - 1 - m, m)
+
+
+class FilterStage:
+    """Filtered frames and graph values, one sample at a time, in rings of fixed size.
+
+    Parameters
+    ----------
+    reads_back : int
+        Filtered frames held (the furthest any later read goes back from the newest).
+    history : int
+        Graph samples held.
+
+    Attributes
+    ----------
+    xf, g : Ring
+        ``X_f`` (N, 3) and ``G`` (C,) per frame.
+    filtered : int
+        Frames filtered so far.
+    frames : int | None
+        The take's length once it has ended (then its right edge reflects and tangents are one-sided there).
+    """
+
+    def __init__(self, model: Model, reads_back: int, history: int):
+        self.reach = model.settings.filter.reach
+        self.taps = impulse_response(model.settings.filter)
+        self.xf = Ring(reads_back + 4, (model.points, 3))
+        self.g = Ring(history, (model.components,))
+        self.project = model.projection
+        self.filtered = 0
+        self.frames: int | None = None
+
+    def run(self, t: int, raw: Ring) -> np.ndarray:
+        """``X_f(t)`` from the raw frames around it, and its graph values (a view into the graph ring)."""
+        r = self.reach
+        slot = self.xf.slot(t)
+        if t - r >= 0 and (self.frames is None or t + r <= self.frames - 1):
+            window = raw.block(t - r, t + r + 1)  # a view: no copy
+        else:
+            window = raw.data[reflect(np.arange(t - r, t + r + 1), self.frames) % raw.capacity]
+        np.dot(self.taps, window.reshape(2 * r + 1, -1), out=slot.reshape(-1))
+        g = self.g.slot(t)
+        self.project(slot, out=g)
+        self.filtered = t + 1
+        return g
+
+    def last_known(self) -> int:
+        """The last frame for tangents: the take's once ended; else ``filtered`` (not an end: the newest frame's
+        one-sided tangent is never needed, as phi(u) <= u and u + 2 <= h (SPEC 15), and peaks lie before the
+        known end)."""
+        return self.frames - 1 if self.frames is not None else self.filtered
+
+    def sample(self, t: float, out: np.ndarray) -> None:
+        """``X_f~(t)`` into ``out`` (N, 3) from the ring, as ``offline.blend.sample_take`` reads the take."""
+        hermite_into(self.xf.block, t, 0, self.last_known(), out)
+
+    def graphs_at(self, t: float, out: np.ndarray) -> None:
+        """``G~(t)`` into ``out`` (C,)."""
+        hermite_into(self.g.block, t, 0, self.last_known(), out)
+
+    def tangent(self, t: int, last: int) -> np.ndarray:
+        """``numpy.gradient`` of the graphs at sample ``t`` when samples ``0 .. last`` exist."""
+        data, cap = self.g.data, self.g.capacity
+        return gradient_at(lambda f: data[f % cap], np.array([t]), 0, last)[0]
+
+    def pieces(self, c: int, lo: float, hi: float, known_end: float) -> Pieces:
+        """Component ``c``'s interpolant on ``[lo, hi]`` from the ring, as its cubic pieces."""
+        last_sample = self.filtered - 1
+        first = max(0, int(math.floor(lo)) - 1, self.g.oldest + 1 if self.g.oldest > 0 else 0)
+        end = min(int(known_end), int(math.ceil(hi)) + 1)
+        end = max(end, first + 1)
+        ext_lo, ext_hi = max(first - 1, 0), min(end + 1, last_sample)
+        g_ext = self.g.block(ext_lo, ext_hi + 1)[:, c]
+        # numpy.gradient over the known samples around the knots: central inside, first-order only at the
+        # take's own ends (frame 0, and the last frame once closed); a horizon's newest sample is no knot.
+        m = np.gradient(g_ext, edge_order=1)[first - ext_lo : end - ext_lo + 1]
+        return local_pieces(g_ext[first - ext_lo : end - ext_lo + 1], m, first)
+
+
+class RingView:
+    """The graphs as the ring holds them, as a ``rise.GraphView``: samples up to the newest, speeds
+    (``numpy.gradient``, first-order only at the take's own ends) up to ``known_end``."""
+
+    def __init__(self, stage: FilterStage, known_end: float):
+        self.stage = stage
+        self.known_end = float(known_end)
+
+    def samples(self, c: int, lo: int, hi: int) -> np.ndarray:
+        return self.stage.g.block(lo, hi + 1)[:, c]
+
+    def value(self, c: int, f: int) -> float:
+        return float(self.stage.g[f][c])
+
+    def speeds(self, c: int, lo: int, hi: int) -> np.ndarray:
+        s = self.stage
+        last = s.frames - 1 if s.frames is not None else s.filtered - 1
+        data, cap = s.g.data, s.g.capacity
+        return np.abs(gradient_at(lambda f: data[f % cap, c], np.arange(lo, hi + 1), 0, last))

@@ -1,0 +1,67 @@
+"""The processor's first stage (SPEC 1, 14): each raw frame in, missing samples held, the head's motion taken out.
+
+``Intake`` keeps the raw frames the filter reads (mirrored, so the filter's window is always one view) and each
+frame's rigid motion until the frame leaves, when ``unstabilise`` puts the motion back.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from offline.model import Model
+from offline.stabilize import RigidMotion, kabsch, stabilise, unstabilise
+from stream.ring import Ring
+
+
+class Intake:
+    """Raw frames in: a missing sample (non-finite coordinate) holds the point's last valid one; with the model's
+    references, each frame is stabilised by a Kabsch fit onto them.
+
+    Attributes
+    ----------
+    raw : Ring of (N, 3)
+        The stabilised frames, ``2 r_f + 12`` of them, mirrored by ``2 r_f``.
+    received : int
+        Frames taken in so far.
+    """
+
+    def __init__(self, model: Model, lookahead: int, reach: int):
+        n = model.points
+        self.model = model
+        self.raw = Ring(2 * reach + 12, (n, 3), mirror=2 * reach)
+        self.rotation = Ring(lookahead + reach + 4, (3, 3))
+        self.centroid = Ring(lookahead + reach + 4, (3,))
+        self.last_valid = np.zeros((n, 3))
+        self.received = 0
+        self.stabilising = model.reference is not None
+        if self.stabilising:
+            self.ref_index = model.reference_index
+            self.ref_centroid = model.reference.mean(axis=0)
+
+    def take(self, x: np.ndarray) -> None:
+        """Store frame ``received`` (N, 3), stabilised; a missing sample holds the point's last valid one."""
+        j = self.received
+        if math.isfinite(x.sum()):  # a NaN or an infinity anywhere makes the sum non-finite
+            if self.stabilising:
+                np.copyto(self.last_valid, x)
+        else:
+            ok = np.isfinite(x).all(axis=1)
+            # Unstabilised, the last frame stored holds every point's last valid sample.
+            held = self.last_valid if self.stabilising or j == 0 else self.raw[j - 1]
+            x = np.where(ok[:, None], x, held)
+            self.last_valid[ok] = x[ok]
+        if self.stabilising:
+            motion = kabsch(x[None, self.ref_index], self.model.reference)
+            x = stabilise(x[None], motion)[0]
+            self.rotation.put(j, motion.rotation[0])
+            self.centroid.put(j, motion.centroid[0])
+        self.raw.put(j, x)
+        self.received = j + 1
+
+    def unstabilise(self, k: int, out: np.ndarray) -> None:
+        """Map output frame ``k`` (N, 3) back to its frame's head motion, in place."""
+        if self.stabilising:
+            motion = RigidMotion(self.rotation[k][None], self.centroid[k][None], self.ref_centroid)
+            out[...] = unstabilise(out[None], motion)[0]

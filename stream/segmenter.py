@@ -1,0 +1,196 @@
+"""The processor's segment stage (SPEC 7, 14): each graph cut into segments as its samples arrive.
+
+``Segmenter`` classifies each new sample against the neutral band (in Python scalars: the per-frame path stays
+out of numpy), feeds every class change to the component's ``SegmentTracker`` (the one offline uses), records an
+expression once its capped view is known (for Eq. 1, the refined method's rises and the pool's live additions)
+and queues the starts of new signed segments for the decisions.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import numpy as np
+
+from offline.graph import Expression, Segment, SegmentTracker, expression_of, hermite_coefficients
+from offline.horizon import Knowledge
+from offline.model import Model
+from offline.pipeline import Pool
+from offline.rise import Rise, key_pose
+from stream.filtered import FilterStage, RingView
+
+
+class Segmenter:
+    """Segments and expressions of every component, from the graph ring.
+
+    Parameters
+    ----------
+    keep_back : int
+        Closed segments that started more than this many frames before the next frame to leave are dropped
+        (a decision never looks them up again).
+    planner : offline.refined.Planner | None
+        The refined method's, for each recorded expression's rise; None for the paper's method.
+
+    Attributes
+    ----------
+    trackers : list of SegmentTracker | None
+        One per component, from the first sample on.
+    recent : list of list of Expression
+        Per component, the expressions decisions may still read.
+    recent_rises : list of list of Rise
+        Their rises (refined method), in the same order.
+    undecided : deque of (start, component)
+        Starts of new signed segments that began at a crossing, in time order.
+    """
+
+    def __init__(self, model: Model, filt: FilterStage, pool: Pool, planner=None, keep_back: int = 2):
+        c = model.components
+        self.model = model
+        self.filt = filt
+        self.pool = pool
+        self.planner = planner
+        self.keep_back = keep_back
+        self.th = model.settings.thresholds
+        self.cap = self.th.max_expression_s * model.fps
+        self.delta = self.th.neutral_band * model.amplitude
+        self._deltas = self.delta.tolist()
+        self._levels = {*self._deltas, *(-d for d in self._deltas)}
+        # The last four samples' graph values, raw classes, "a value sits exactly at +-delta", and classes
+        # after the at-level rule, as Python lists (indexed t % 4).
+        self._values: list[list[float]] = [[]] * 4
+        self._raw: list[list[int]] = [[]] * 4
+        self._at_level = [False] * 4
+        self._cls: list[list[int]] = [[]] * 4
+        self.trackers: list[SegmentTracker] | None = None
+        self.expressed = np.full(c, -np.inf)  # start of each component's last segment decided (expression or not)
+        self.open_start = np.full(c, np.inf)  # start of each open signed segment that began at a crossing
+        self._due = math.inf  # the earliest open_start + cap of a segment not yet an expression
+        self.recent: list[list[Expression]] = [[] for _ in range(c)]
+        self.recent_rises: list[list[Rise]] = [[] for _ in range(c)]
+        self.undecided: deque[tuple[float, int]] = deque()
+        self.expressions_seen = 0
+        self.segmented = 0  # intervals [i, i+1] cut so far
+
+    def add(self, t: int, g: np.ndarray, emitted: int) -> None:
+        """Sample ``t``'s graph values ``g`` (C,): its classes, then the interval it makes known."""
+        values = g.tolist()
+        cls = [(v > d) - (v < -d) for v, d in zip(values, self._deltas, strict=True)]  # graph.raw_classes
+        # Some value sits exactly at a band's edge (rare: then the at-level rule is checked component by component).
+        at_level = not self._levels.isdisjoint(values)
+        self._values[t % 4], self._raw[t % 4], self._at_level[t % 4] = values, cls, at_level
+        if t == 0:
+            self._cls[0] = cls
+            self.trackers = [SegmentTracker(d, k) for d, k in zip(self._deltas, cls, strict=True)]
+        if t >= 2:
+            self.cut(t - 2, False, emitted)
+
+    def finish(self, total: int, emitted: int) -> None:
+        """The take has ended after ``total`` frames: the last interval and the last segments."""
+        if total >= 2 and self.segmented < total - 1:
+            self.cut(total - 2, True, emitted)
+        if self.trackers is not None:
+            for c, tracker in enumerate(self.trackers):
+                last = tracker.finish(float(total - 1))[-1]
+                self.expression_from(c, last, float(total - 1), emitted)
+
+    def lifted(self, i: int) -> list[int]:
+        """Classes of sample ``i`` after the at-level rule (``graph.lifted_classes``): a value exactly at the level
+        between two samples of one signed class, on their side of zero, takes their class."""
+        prev, cls, nxt = self._raw[(i - 1) % 4], self._raw[i % 4], self._raw[(i + 1) % 4]
+        out = list(cls)
+        for c, (v, d) in enumerate(zip(self._values[i % 4], self._deltas, strict=True)):
+            p = prev[c]
+            if cls[c] == 0 and abs(v) == d and p == nxt[c] and p != 0 and ((v > 0) - (v < 0) == p or d == 0.0):
+                out[c] = p
+        return out
+
+    def cut(self, i: int, final: bool, emitted: int) -> None:
+        """Cut the interval ``[i, i + 1]`` of every graph (known once sample ``i + 2`` is, or at close)."""
+        last = i + 1 if final else i + 2
+        b = self.lifted(i + 1) if not final and self._at_level[(i + 1) % 4] else self._raw[(i + 1) % 4]
+        self._cls[(i + 1) % 4] = b
+        a = self._cls[i % 4]
+        known_end = float(i + 1)
+        if a != b:
+            changed = [c for c, (x, y) in enumerate(zip(a, b, strict=True)) if x != y]
+            g = self.filt.g
+            coef = hermite_coefficients(g[i], g[i + 1], self.filt.tangent(i, last), self.filt.tangent(i + 1, last))
+            starts = []
+            for c in changed:
+                tracker = self.trackers[c]
+                before = (len(tracker.closed), tracker.start)
+                tracker.change(i, a[c], b[c], coef[:, c])
+                for seg in tracker.closed[max(0, before[0] - 1):]:
+                    if seg.start >= before[1]:
+                        self.expression_from(c, seg, known_end, emitted)
+                if tracker.start != before[1] and tracker.crossing and tracker.sign != 0:
+                    starts.append((tracker.start, c))
+                # Segments that started before the next frame to leave are never looked up again.
+                while len(tracker.closed) > 1 and tracker.closed[0].start < emitted - self.keep_back:
+                    del tracker.closed[0]
+                # Open segments that may become long expressions: signed, started at a crossing.
+                self.open_start[c] = tracker.start if (tracker.sign != 0 and tracker.crossing) else math.inf
+            # Decisions read the starts in time order (starts of one interval come in component order).
+            self.undecided.extend(sorted(starts))
+            self._update_due()
+        if self._due <= known_end:
+            # A long segment is decided once its capped view is known: an expression or, below the amplitude
+            # threshold, none (either way it is final, and never looked at again).
+            for c in np.flatnonzero((self.open_start + self.cap <= known_end) & (self.expressed != self.open_start)):
+                tracker = self.trackers[c]
+                self.expression_from(int(c), Segment(tracker.sign, tracker.start, math.inf, True, False), known_end,
+                                     emitted)
+                self.expressed[c] = tracker.start
+            self._update_due()
+        self.segmented = i + 1
+
+    def _update_due(self) -> None:
+        waiting = self.expressed != self.open_start
+        self._due = float((self.open_start[waiting] + self.cap).min()) if waiting.any() else math.inf
+
+    def expression_from(self, c: int, seg: Segment, known_end: float, emitted: int) -> None:
+        """Record the expression a segment makes once its capped view is known (for Eq. 1 and the bank)."""
+        if seg.sign == 0 or not seg.start_crossing or self.expressed[c] == seg.start:
+            return
+        pieces = self.filt.pieces(c, seg.start, min(seg.end, seg.start + self.cap), known_end)
+        x = expression_of(seg, c, pieces, float(self.model.amplitude[c]), self.model.fps, self.th, known_end)
+        if x is None:
+            return
+        self.expressed[c] = seg.start
+        self.expressions_seen += 1
+        self.recent_for(c, emitted).append(x)
+        rise = None
+        if self.planner is not None:
+            rise = self.planner.rise(RingView(self.filt, known_end), x)
+            self.recent_rises[c].append(rise)
+        if x.complete and self.pool.capacity > 0:
+            face = np.empty((self.model.points, 3))
+            self.filt.sample(x.peak, face)
+            face -= self.model.x0
+            if rise is None:
+                rise_peak = key_pose(RingView(self.filt, known_end), x, self.model.settings.refined.peak_fraction)[0]
+            else:
+                rise_peak = rise.peak
+            self.pool.add(x, face, rise_peak - x.start)
+
+    def recent_for(self, c: int, k: int) -> list[Expression]:
+        """Component ``c``'s recent expressions that decisions from frame ``k`` on may read (Eq. 1 participants
+        peak inside a window that starts after ``k - 1``); older ones are dropped."""
+        per = self.recent[c]
+        while per and per[0].peak < k - 2:
+            per.pop(0)
+            if self.planner is not None:
+                self.recent_rises[c].pop(0)
+        return per
+
+    def segment(self, c: int, start: float, known: Knowledge, frames: int | None) -> Segment | None:
+        """Component ``c``'s segment starting at ``start`` as far as it is known (its end unknown while open)."""
+        tracker = self.trackers[c]
+        if tracker.start == start:
+            end = float(frames - 1) if known.ended else math.inf
+            return Segment(tracker.sign, start, end, tracker.crossing, False)
+        for seg in reversed(tracker.closed):
+            if seg.start == start:
+                return seg
+        return None
