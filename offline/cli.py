@@ -234,7 +234,7 @@ def write_json(path: str | os.PathLike, data: dict) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
-    from offline.io import read_take, write_take
+    from offline.formats import read_take, write_take
     from offline.pipeline import anticipate
     from offline.report import summary
 

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from offline.io import atomic_output
+from offline.formats import atomic_output
 
 ROOT = Path(__file__).resolve().parents[1]
 SOURCE = ROOT.parent / "shared" / "data" / "animface" / "AnimFace_Cheeks.npz"

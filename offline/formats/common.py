@@ -1,0 +1,90 @@
+"""What every take format shares: atomic output, the errors that mean "cannot read/write", units, frame rates.
+
+Reads and writes no format of its own. `atomic_output` is also what the drivers use to write their own ``.npz``
+outputs (recordings, models).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import os
+import secrets
+import zipfile
+import zlib
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+
+from offline.errors import TakeError
+from offline.take import Take
+
+# Exceptions that mean "this file cannot be read/written" rather than a bug in a format module.
+IO_ERRORS = (OSError, ValueError, EOFError, RuntimeError, zipfile.BadZipFile, zlib.error, csv.Error)
+
+_UNIT_WORDS = {
+    "px": "px", "pixel": "px", "pixels": "px",
+    "mm": "mm", "millimeter": "mm", "millimeters": "mm", "millimetre": "mm", "millimetres": "mm",
+    "cm": "cm", "centimeter": "cm", "centimeters": "cm", "centimetre": "cm", "centimetres": "cm",
+    "m": "m", "meter": "m", "meters": "m", "metre": "m", "metres": "m",
+}  # fmt: skip
+
+
+@contextlib.contextmanager
+def atomic_output(path: str | os.PathLike[str]) -> Iterator[Path]:
+    """Yield a fresh temporary path beside `path` (same suffix); rename it onto `path` on success.
+
+    On any exception the temporary file is removed and the exception propagates, so no half-written file is
+    ever left at `path` (an existing file there stays as it was).
+    """
+    target = Path(path)
+    if not target.parent.is_dir():
+        raise TakeError(str(path), f"cannot write: directory {str(target.parent)!r} does not exist")
+    tmp = target.with_name(f".{target.name}.{secrets.token_hex(4)}.tmp{target.suffix.lower()}")
+    # O_EXCL: never clobber a stranger's file; mode 0o666 lets the umask decide, as open() would.
+    os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+    try:
+        yield tmp
+        os.replace(tmp, target)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
+
+
+def one_line(exc: BaseException) -> str:
+    """The text of `exc` on one line (its type's name when it has no text), for a `TakeError` message."""
+    text = " ".join(str(exc).split())
+    return text or type(exc).__name__
+
+
+def unit_name(raw: str) -> str:
+    """Short unit name for a unit string ("pixels (x,y ...)" -> "px"); unknown strings are kept."""
+    text = raw.strip()
+    word = text.split("(")[0].split()[0].lower() if text and text.split("(")[0].split() else ""
+    return _UNIT_WORDS.get(word, text)
+
+
+def written_rate(value: float, dtype: np.dtype) -> float:
+    """A float32 rate (npz, C3D) read as the decimal it was written from: 59.94, not 59.9399986."""
+    if dtype == np.float32:
+        return float(str(np.float32(value)))
+    return float(value)
+
+
+def pick_fps(source: str, own: float | None, given: float | None, why_none: str) -> tuple[float, str]:
+    """The frame rate to use and where it came from ("argument" or "file").
+
+    `given` (the caller's ``fps``) wins over `own` (the file's); with neither, a `TakeError` says `why_none`.
+    """
+    if given is not None:
+        return given, "argument"
+    if own is not None:
+        return own, "file"
+    raise TakeError(source, f"{why_none}; give the frame rate with --fps")
+
+
+def point_names(take: Take) -> list[str]:
+    """The take's point names, or ``p0, p1, ...`` for formats that need a name per point (CSV, C3D)."""
+    return take.names if take.names is not None else [f"p{n}" for n in range(take.points)]

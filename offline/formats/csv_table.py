@@ -1,0 +1,145 @@
+"""The text table under every CSV layout: rows and cells, column names, a regular time column's frame rate.
+
+Reads and writes no layout of its own: `animface_csv` and `openface_csv` read their columns from the `Cells`
+that `read_table` returns, and their sniffs look at `header_cells` of the file's first bytes.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from offline.errors import TakeError
+from offline.formats.common import one_line
+
+
+@dataclass(frozen=True)
+class Cells:
+    """The body of a CSV file as text, with what error messages need."""
+
+    table: np.ndarray  # (T, columns) str
+    header: list[str]
+    lines: list[int]  # the file line of each row
+    source: str
+
+    def numbers(self, cols: list[int]) -> np.ndarray:
+        """Columns `cols` as (T, len(cols)) float64; empty cells and ``nan`` are NaN."""
+        cells = np.char.strip(self.table[:, cols])
+        cells = np.where(cells == "", "nan", cells)
+        try:
+            return cells.astype(np.float64)
+        except ValueError:
+            pass
+        for t, row in enumerate(cells):  # error path only: find the first offending cell for the message
+            for j, cell in enumerate(row):
+                try:
+                    float(cell)
+                except ValueError:
+                    where = f"line {self.lines[t]} (frame {t}), column {self.header[cols[j]]!r}"
+                    raise TakeError(self.source, f"{where}: {str(cell)!r} is not a number") from None
+        raise TakeError(self.source, "a cell is not a number")
+
+    def fps(self, col: int) -> tuple[float | None, str]:
+        """The rate of time column `col` when regular, else (None, why not)."""
+        times = self.numbers([col])[:, 0]
+        return fps_from_times(times, resolution(self.table[:, col]), self.header[col])
+
+
+def read_table(file: Path, source: str) -> tuple[Cells, dict[str, int]]:
+    """The file's body as `Cells` and its column index by name (see `columns`).
+
+    Blank lines are skipped; the first other row is the header. Raises `TakeError` for a file that is not
+    UTF-8, malformed CSV, an empty file, a header without rows, a row whose cell count is not the header's and
+    a column name that appears twice.
+    """
+    rows: list[list[str]] = []
+    lines: list[int] = []
+    try:
+        with open(file, newline="", encoding="utf-8-sig") as fh:
+            reader = csv.reader(fh)
+            try:
+                for row in reader:
+                    if len(row) > 1 or (row and row[0].strip()):
+                        rows.append(row)
+                        lines.append(reader.line_num)
+            except csv.Error as exc:
+                raise TakeError(source, f"line {reader.line_num}: malformed CSV ({one_line(exc)})") from exc
+    except UnicodeDecodeError as exc:
+        raise TakeError(source, "is not a UTF-8 text file") from exc
+    if not rows:
+        raise TakeError(source, "the file is empty")
+    header = [cell.strip() for cell in rows[0]]
+    body, lines = rows[1:], lines[1:]
+    if not body:
+        raise TakeError(source, "the take has no frames (the file has only a header)")
+    for row, line in zip(body, lines, strict=True):
+        if len(row) != len(header):
+            raise TakeError(source, f"line {line} has {len(row)} cells, the header has {len(header)}")
+    return Cells(np.array(body, dtype=str), header, lines, source), columns(header, source)
+
+
+def header_cells(head: bytes) -> list[str]:
+    """The header row's cells, stripped, as `read_table` would find them in a file that begins with `head`.
+
+    For sniffing: never raises; bytes that are not UTF-8 or CSV give what can be read of them (or ``[]``), and
+    `read_table` reports the problem when the file is read.
+    """
+    text = head.decode("utf-8-sig", errors="replace")
+    try:
+        for row in csv.reader(io.StringIO(text, newline="")):
+            if len(row) > 1 or (row and row[0].strip()):
+                return [cell.strip() for cell in row]
+    except csv.Error:
+        pass
+    return []
+
+
+def columns(header: list[str], source: str) -> dict[str, int]:
+    """Column index by name; unnamed columns (a trailing comma) are ignored."""
+    index: dict[str, int] = {}
+    for col, name in enumerate(header):
+        if not name:
+            continue
+        if name in index:
+            raise TakeError(source, f"column {name!r} appears twice")
+        index[name] = col
+    return index
+
+
+def resolution(cells: np.ndarray) -> float:
+    """The step of the printed decimals of a column (1e-5 for "0.01667"); 0 for exponent notation."""
+    cells = np.char.lower(np.char.strip(cells))
+    if (np.char.find(cells, "e") >= 0).any():
+        return 0.0
+    dot = np.char.find(cells, ".")
+    decimals = np.where(dot >= 0, np.char.str_len(cells) - dot - 1, 0)
+    return 10.0 ** -int(decimals.max())
+
+
+def fps_from_times(times: np.ndarray, resolution: float, column: str) -> tuple[float | None, str]:
+    """The frame rate of a regular time column, else (None, why not).
+
+    The rate is (T - 1) / span, snapped to the fewest decimals that the column's printed precision allows
+    (AnimFace's 5-decimal times give 60, not 59.99999).
+    """
+    if times.size < 2:
+        return None, f"a single frame has no time step in column {column!r}"
+    if not np.isfinite(times).all():
+        return None, f"column {column!r} has empty cells"
+    steps = np.diff(times)
+    if (steps <= 0).any():
+        return None, f"the times in column {column!r} do not increase"
+    span = float(times[-1] - times[0])
+    fps_est = (times.size - 1) / span
+    if np.abs(steps * fps_est - 1.0).max() > 0.01 + resolution * fps_est:
+        return None, f"column {column!r} is not regular (steps {steps.min():.6g} to {steps.max():.6g} s)"
+    rel_tol = max(resolution / span, 1e-12)
+    for decimals in range(7):
+        snapped = round(fps_est, decimals)
+        if snapped > 0 and abs(snapped - fps_est) <= rel_tol * fps_est:
+            return snapped, ""
+    return fps_est, ""
