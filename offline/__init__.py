@@ -15,14 +15,14 @@ from offline.take import Take
 
 
 def read_take(path, fps=None):
-    """Read a take (.npz, .csv, .c3d); see :func:`offline.io.read_take`."""
+    """Read a take (.npz, .csv, .c3d); see :func:`offline.formats.read_take`."""
     from offline.formats import read_take as _read
 
     return _read(path, fps=fps)
 
 
 def write_take(path, positions, fps, names=None, units=""):
-    """Write a take atomically; the format follows the suffix; see :func:`offline.io.write_take`."""
+    """Write a take atomically; the format follows the suffix; see :func:`offline.formats.write_take`."""
     from offline.formats import write_take as _write
 
     return _write(path, positions, fps, names, units)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import signal
 import sys
 import time
 from dataclasses import replace
@@ -98,53 +99,46 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
-def plan_json(frame: int, plan, model=None) -> dict:
-    if model is not None and model.settings.method == "refined":
-        from offline.report import refined_target
+class Stop:
+    """SIGINT and SIGTERM during a run: the first asks it to stop, flush the last frames and write what it has;
+    a second one stops at once (a KeyboardInterrupt; outputs are atomic, so no partial file is left)."""
 
-        return {"decided_at_frame": frame, **refined_target(plan, model)}
-    x = plan.trigger.expression
-    return {
-        "decided_at_frame": frame,
-        "trigger": {"component": x.component, "start": x.start, "end": x.end if np.isfinite(x.end) else None,
-                    "peak": x.peak},
-        "window": [plan.window.start, plan.window.end],
-        "winner": plan.choice.winner,
-        "source_frame": plan.source.peak,
-        "alpha": plan.window.alpha,
-        "candidates": [{"component": q, "expression_peak": plan.choice.own[q].peak, "peak": c.peak, "cost": cost}
-                       for q, (c, cost) in sorted(plan.choice.picked.items())],
-        "scores": {str(q): v for q, v in sorted(plan.choice.scores.items())},
-    }
+    def __init__(self):
+        self.asked = False
+        self.previous: dict = {}
 
+    def __enter__(self) -> Stop:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self.previous[sig] = signal.signal(sig, self._handle)
+        return self
 
-def write_recording(path: str, replay, take) -> None:
-    """``OUT.npz``: ``positions`` (T, N, 3), ``emitted_after_input`` (T,), plus fps and names (atomic)."""
-    from offline.io import atomic_output
+    def _handle(self, signum, frame) -> None:
+        if self.asked:
+            raise KeyboardInterrupt
+        self.asked = True
+        print(f"\n{signal.Signals(signum).name}: stopping; the last frames are flushed and the outputs written "
+              "(again to stop at once)", file=sys.stderr, flush=True)
 
-    with atomic_output(path) as tmp:
-        extra = {"names": np.array(take.names)} if take.names else {}
-        np.savez(tmp, positions=replay.positions, emitted_after_input=replay.emitted_after_input,
-                 fps=take.fps, units=take.units, latency_s=replay.latency_s, **extra)
+    def __call__(self) -> bool:
+        return self.asked
+
+    def __exit__(self, *exc) -> None:
+        for sig, handler in self.previous.items():
+            signal.signal(sig, handler)
 
 
-def report_json(replay, take, lookahead: int, model=None) -> dict:
-    lat = replay.latency_s
-    return {
-        "frames": take.frames,
-        "points": take.points,
-        "fps": take.fps,
-        "lookahead": lookahead,
-        "latency_ms": 1000.0 * lookahead / take.fps,
-        "measured_latency_ms": {"p50": float(1000 * np.percentile(lat, 50)),
-                                "p99": float(1000 * np.percentile(lat, 99))},
-        "method": model.settings.method if model is not None else None,
-        "targets": [plan_json(f, p, model) for f, p in replay.plans],
-    }
+def check_outputs(args) -> None:
+    """Refuse bad output paths before anything runs (a recording's format, folders)."""
+    from stream.report import check_output_path, check_recording_path
+
+    if getattr(args, "out", None):
+        check_recording_path(args.out)
+    if getattr(args, "report", None):
+        check_output_path(args.report)
 
 
 def cmd_calibrate(args) -> int:
-    from offline.io import read_take
+    from offline.formats import read_take
     from offline.pipeline import learn
 
     take = read_take(args.take, fps=args.fps)
@@ -169,30 +163,66 @@ def open_sinks(args, model) -> list:
 
 def cmd_serve(args, model) -> int:
     from stream.live import Recorder, parse_address, serve
+    from stream.report import plan_json, report_json, write_recording
 
+    listen = parse_address(args.osc_in)
     recorder = Recorder() if args.out else None
     sinks = open_sinks(args, model) + ([recorder] if recorder else [])
-    result = serve(model, args.lookahead, parse_address(args.osc_in), sinks, live=args.live, idle_s=args.idle,
-                   log=sys.stderr)
-    for s in sinks:
-        s.close()
+    try:
+        with Stop() as stop:
+            result = serve(model, args.lookahead, listen, sinks, live=args.live, idle_s=args.idle, log=sys.stderr,
+                           should_stop=stop, keep_plans=bool(args.report),
+                           summarise=lambda e: plan_json(e.frame, e.plan, model))
+    finally:
+        for s in sinks:
+            s.close()
+    written = []
     if recorder is not None and recorder.positions:
-        from offline.io import atomic_output
-
-        with atomic_output(args.out) as tmp:
-            np.savez(tmp, positions=np.array(recorder.positions), index=np.array(recorder.index),
-                     emitted_after_input=np.array(recorder.released_by), components=np.array(recorder.components))
+        write_recording(args.out, np.array(recorder.positions), model.fps, model.names, model.units,
+                        index=np.array(recorder.index), emitted_after_input=np.array(recorder.released_by),
+                        components=np.array(recorder.components))
+        written.append(args.out)
+    if args.report:
+        write_json(args.report, report_json(result.received, model.points, model.fps, args.lookahead, result.plans,
+                                            model, dropped=result.dropped, takes=result.takes,
+                                            sink_errors=sink_errors(sinks)))
+        written.append(args.report)
     dropped = ", ".join(f"{k} {v}" for k, v in sorted(result.dropped.items()) if v) or "none"
-    print(f"{result.received} frames in, {result.emitted} out, {len(result.plans)} anticipations; "
-          f"dropped: {dropped}", file=sys.stderr)
+    print(f"{result.received} frames in, {result.emitted} out, {result.plan_count} anticipations"
+          + (f", {result.takes} takes" if result.takes > 1 else "") + f"; dropped: {dropped}"
+          + describe_sink_errors(sinks) + (f"; wrote {', '.join(written)}" if written else ""), file=sys.stderr)
     return 0
 
 
+def sink_errors(sinks) -> dict:
+    """What each output lost: OSC send errors, serial drops by reason."""
+    out = {}
+    for s in sinks:
+        errors = getattr(s, "errors", 0)
+        if errors:
+            out[f"osc {s.address[0]}:{s.address[1]}"] = {"send_errors": errors}
+        counts = getattr(s, "counts", None)
+        if callable(counts):
+            lost = {k: v for k, v in counts().items() if v and k != "sent"}
+            if lost:
+                out[getattr(s, "name", "serial")] = lost
+    return out
+
+
+def describe_sink_errors(sinks) -> str:
+    errors = sink_errors(sinks)
+    if not errors:
+        return ""
+    return "; outputs lost: " + ", ".join(f"{name} " + " ".join(f"{k} {v}" for k, v in e.items())
+                                          for name, e in errors.items())
+
+
 def cmd_run(args) -> int:
-    from offline.io import read_take
+    from offline.formats import read_take
     from offline.model import Model
     from stream.replay import replay
 
+    check_outputs(args)
     model = Model.load(args.model)
     chosen = choosing_overrides(args, model.settings)
     if chosen:
@@ -206,26 +236,44 @@ def cmd_run(args) -> int:
             raise TakeError(args.model, str(exc)) from None
     if args.lookahead is None:
         args.lookahead = default_lookahead(model.fps, model.settings.filter.reach)
+    if args.lookahead < model.settings.filter.reach + 2:
+        raise ValueError(f"the lookahead must be at least r_f + 2 = {model.settings.filter.reach + 2} frames, "
+                         f"got {args.lookahead}")
+    if args.idle is not None and not args.idle > 0:
+        raise ValueError(f"--idle must be a positive number of seconds, got {args.idle}")
     if args.osc_in:
         return cmd_serve(args, model)
     take = read_take(args.replay, fps=args.fps)
     sinks = open_sinks(args, model)
-    result = replay(model, take, args.lookahead, realtime=args.realtime, live=args.live,
-                    status=None if args.quiet else sys.stderr, sinks=sinks)
-    for s in sinks:
-        s.close()
-    if args.out:
-        write_recording(args.out, result, take)
-    if args.report:
-        write_json(args.report, report_json(result, take, args.lookahead, model))
-    print(f"{take.frames} frames through, lookahead {args.lookahead} frames "
+    try:
+        with Stop() as stop:
+            result = replay(model, take, args.lookahead, realtime=args.realtime, live=args.live,
+                            status=None if args.quiet else sys.stderr, sinks=sinks, should_stop=stop)
+    finally:
+        for s in sinks:
+            s.close()
+    write_run(args, result, take, model)
+    print(f"{len(result.positions)} frames through, lookahead {args.lookahead} frames "
           f"({1000 * args.lookahead / take.fps:.0f} ms), {len(result.plans)} anticipations planned"
-          + (f"; wrote {args.out}" if args.out else ""))
+          + describe_sink_errors(sinks) + (f"; wrote {args.out}" if args.out else ""))
     return 0
 
 
+def write_run(args, result, take, model) -> None:
+    """A replay's recording (``--out``, any take format) and report (``--report``)."""
+    from stream.report import plan_json, report_json, write_recording
+
+    if args.out:
+        write_recording(args.out, result.positions, take.fps, take.names, take.units,
+                        emitted_after_input=result.emitted_after_input, latency_s=result.latency_s)
+    if args.report:
+        write_json(args.report, report_json(len(result.positions), take.points, take.fps, args.lookahead,
+                                            [plan_json(f, p, model) for f, p in result.plans], model,
+                                            result.latency_s))
+
+
 def cmd_send(args) -> int:
-    from offline.io import read_take
+    from offline.formats import read_take
     from stream.live import parse_address, send_take
 
     take = read_take(args.take)
@@ -233,23 +281,34 @@ def cmd_send(args) -> int:
     to = parse_address(args.to)
     print(f"sending {take.frames} frames x {take.points} points to {to[0]}:{to[1]} at {fps:g} fps",
           file=sys.stderr)
-    sent = send_take(take.positions, fps, to, realtime=True, max_datagram=args.max_datagram, end=not args.no_end)
+    try:
+        sent = send_take(take.positions, fps, to, realtime=True, max_datagram=args.max_datagram,
+                         end=not args.no_end)
+    except KeyboardInterrupt:
+        print("interrupted" + ("; sent /face/end" if not args.no_end else ""), file=sys.stderr)
+        return 130
     print(f"sent {sent} datagrams", file=sys.stderr)
     return 0
 
 
 def cmd_demo(args) -> int:
-    from offline.io import read_take, write_take
+    from offline.formats import read_take, write_take
     from offline.pipeline import learn
     from stream.plots import plot_before_after
     from stream.replay import replay
 
+    settings = replace(settings_from(parser_defaults(), SAMPLE_REFS), **choosing_overrides(args))
+    if args.lookahead is not None and args.lookahead < settings.filter.reach + 2:
+        raise ValueError(f"the lookahead must be at least r_f + 2 = {settings.filter.reach + 2} frames, "
+                         f"got {args.lookahead}")
     out = Path(args.out_dir)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"{out}: is not a folder")
     out.mkdir(parents=True, exist_ok=True)
     take = read_take(sample_path())
     print(f"calibrating on the bundled sample ({take.frames} frames x {take.points} markers at {take.fps:g} fps, "
           f"stabilised on {SAMPLE_REFS})")
-    model = learn(take, replace(settings_from(parser_defaults(), SAMPLE_REFS), **choosing_overrides(args)))
+    model = learn(take, settings)
     model.save(out / "model.npz")
     if args.lookahead is None:
         args.lookahead = default_lookahead(model.fps, model.settings.filter.reach)
@@ -260,8 +319,9 @@ def cmd_demo(args) -> int:
     result = replay(model, take, args.lookahead, realtime=not args.fast, status=sys.stderr)
     print(f"  {len(result.plans)} anticipations planned in {time.perf_counter() - t0:.1f} s")
     write_take(out / "sample_anticipated.npz", result.positions, take.fps, take.names, take.units)
-    write_recording(str(out / "recording.npz"), result, take)
-    write_json(out / "report.json", report_json(result, take, args.lookahead, model))
+    demo = argparse.Namespace(out=str(out / "recording.npz"), report=str(out / "report.json"),
+                              lookahead=args.lookahead)
+    write_run(demo, result, take, model)
     plot_before_after(model, take, result, out / "before_after.png")
     print(f"wrote {out}/: sample_anticipated.npz, recording.npz, report.json, model.npz, before_after.png")
     return 0
@@ -292,3 +352,10 @@ def main(argv: list[str] | None = None) -> int:
     except (TakeError, ValueError) as exc:
         print(f"python -m stream: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:
+        where = exc.filename or "output"
+        print(f"python -m stream: error: {where}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("python -m stream: interrupted", file=sys.stderr)
+        return 130

@@ -34,6 +34,7 @@ class Intake:
         self.rotation = Ring(lookahead + reach + 4, (3, 3))
         self.centroid = Ring(lookahead + reach + 4, (3,))
         self.last_valid = np.zeros((n, 3))
+        self.seen = np.zeros(n, dtype=bool)  # points with a valid sample so far
         self.received = 0
         self.stabilising = model.reference is not None
         if self.stabilising:
@@ -46,11 +47,17 @@ class Intake:
         if math.isfinite(x.sum()):  # a NaN or an infinity anywhere makes the sum non-finite
             if self.stabilising:
                 np.copyto(self.last_valid, x)
+            if j == 0:
+                self.seen[:] = True
         else:
             ok = np.isfinite(x).all(axis=1)
             # Unstabilised, the last frame stored holds every point's last valid sample.
             held = self.last_valid if self.stabilising or j == 0 else self.raw[j - 1]
             x = np.where(ok[:, None], x, held)
+            never = ~ok & ~self.seen
+            if never.any():
+                x[never] = self._neutral(x, ok)[never]
+            self.seen |= ok
             self.last_valid[ok] = x[ok]
         if self.stabilising:
             motion = kabsch(x[None, self.ref_index], self.model.reference)
@@ -59,6 +66,19 @@ class Intake:
             self.centroid.put(j, motion.centroid[0])
         self.raw.put(j, x)
         self.received = j + 1
+
+    def _neutral(self, x: np.ndarray, ok: np.ndarray) -> np.ndarray:
+        """The neutral pose where this frame's head is (for points not seen yet, rather than the origin): the
+        model's neutral, moved by the fit of the references present (at least 3), else by none."""
+        neutral = np.array(self.model.x0, dtype=np.float64)
+        if not self.stabilising:
+            return neutral
+        neutral[self.ref_index] = self.model.reference
+        good = ok[self.ref_index]
+        if good.sum() < 3:
+            return neutral
+        motion = kabsch(x[None, self.ref_index[good]], self.model.reference[good])
+        return unstabilise(neutral[None], motion)[0]
 
     def unstabilise(self, k: int, out: np.ndarray) -> None:
         """Map output frame ``k`` (N, 3) back to its frame's head motion, in place."""

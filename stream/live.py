@@ -16,10 +16,9 @@ from dataclasses import dataclass, field
 from typing import Protocol, TextIO
 
 import numpy as np
-from pythonosc import osc_packet
-from pythonosc.dispatcher import Dispatcher
 
 from offline.model import Model
+from stream import osc_in
 from stream.osc_link import (
     END,
     FRAME_IN,
@@ -69,7 +68,12 @@ class OscSink:
     """Sends each emitted frame as ``/anticipation/frame`` bundles (with components and plans) over UDP."""
 
     def __init__(self, address: tuple[str, int], max_datagram: int = MAX_DATAGRAM):
-        self.address = address
+        host, port = address
+        # Resolved once, here: a name lookup per datagram would stall the show on a mistyped host.
+        try:
+            self.address = socket.getaddrinfo(host, port, socket.AF_INET, socket.SOCK_DGRAM)[0][4]
+        except socket.gaierror as exc:
+            raise ValueError(f"cannot send to {host}:{port}: {exc.strerror}") from None
         self.max_datagram = max_datagram
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setblocking(False)
@@ -143,13 +147,19 @@ class Recorder:
 class Driver:
     """Feeds frames to the processor and hands what leaves to the sinks, keeping input indices and times."""
 
-    def __init__(self, model: Model, lookahead: int, sinks: list, live: int = 0, log: TextIO | None = None):
+    def __init__(self, model: Model, lookahead: int, sinks: list, live: int = 0, log: TextIO | None = None,
+                 keep_plans: bool = True, summarise=None):
         self.proc = Processor(model, lookahead, live=live)
         self.sinks = sinks
         self.pending: deque[tuple[int, float]] = deque()
         self.received = 0
         self.emitted = 0
-        self.plans: list[PlanEvent] = []
+        # A replay keeps its plans; a live show keeps a count, and each plan's summary (``summarise(event)``,
+        # a small dict) only when a report is asked for: no plan's arrays outlive its window.
+        self.keep_plans = keep_plans
+        self.summarise = summarise
+        self.plans: list = []
+        self.plan_count = 0
         self.log = log
         self.last_input = -1
 
@@ -167,7 +177,9 @@ class Driver:
         events = {}
         for e in self.proc.events:
             events.setdefault(e.frame, []).append(e)
-            self.plans.append(e)
+            self.plan_count += 1
+            if self.keep_plans:
+                self.plans.append(e if self.summarise is None else self.summarise(e))
             if self.log is not None:
                 w = e.plan.window
                 source = e.plan.source_frame
@@ -190,7 +202,28 @@ class ServeResult:
     received: int
     emitted: int
     dropped: dict[str, int]
-    plans: list[PlanEvent]
+    plans: list  # plan summaries (when asked for)
+    plan_count: int = 0
+    takes: int = 1
+    stopped: bool = False  # by a signal, not by /face/end or the idle time
+
+
+def listen_socket(listen: tuple[str, int]) -> socket.socket:
+    """A UDP socket bound to ``listen``; a port in use, an address that is not this machine's or a host that does
+    not resolve is a ValueError naming it (one line for the operator)."""
+    host, port = listen
+    try:
+        addresses = socket.getaddrinfo(host, port, socket.AF_INET, socket.SOCK_DGRAM)
+    except socket.gaierror as exc:
+        raise ValueError(f"cannot listen on {host}:{port}: {exc.strerror}") from None
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+        sock.bind(addresses[0][4])
+    except OSError as exc:
+        sock.close()
+        raise ValueError(f"cannot listen on {host}:{port}: {exc.strerror or exc}") from None
+    return sock
 
 
 def serve(
@@ -203,17 +236,29 @@ def serve(
     log: TextIO | None = sys.stderr,
     stats_every_s: float = 1.0,
     on_listening=None,
+    should_stop=None,
+    keep_plans: bool = False,
+    summarise=None,
+    restart_gap_s: float = 1.0,
 ) -> ServeResult:
-    """Receive ``/face/frame`` bundles on ``listen`` until ``/face/end`` (or ``idle_s`` without traffic).
+    """Receive ``/face/frame`` bundles on ``listen`` until ``/face/end``, ``idle_s`` without traffic (counted
+    from the start too) or ``should_stop()`` (a signal), then flush the last ``L`` frames to every sink.
+
+    Every datagram is checked before python-osc reads it (``stream.osc_in``): at most a few dozen messages, each
+    matched by exact address. A sender that starts again from an earlier index after ``restart_gap_s`` without
+    frames (or after agreeing frames, see ``FrameAssembler``) starts a new take: the processor is flushed and a
+    fresh one takes over, the sinks go on.
 
     Parameters
     ----------
     on_listening : callable(host, port) | None
         Called once the socket is bound (with the port the system chose when 0 was asked for).
+    should_stop : callable() -> bool | None
+        Checked between datagrams and at least every 50 ms.
+    keep_plans, summarise
+        As :class:`Driver`: keep each plan's summary ``summarise(event)`` (for a report).
     """
-    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
-    sock.bind(listen)
+    sock = listen_socket(listen)
     sock.settimeout(0.05)
     host, port = sock.getsockname()
     if log is not None:
@@ -221,78 +266,127 @@ def serve(
         log.flush()
     if on_listening is not None:
         on_listening(host, port)
-    assembler = FrameAssembler(model.points)
-    driver = Driver(model, lookahead, sinks, live=live, log=log)
-    state = {"end": False}
-    ready: list = []
-    dispatcher = Dispatcher(strict_timing=False)  # a future timetag must not stall the server
-    dispatcher.map(FRAME_IN, lambda address, *args: ready.extend(assembler.add(list(args))))
-    dispatcher.map(END, lambda address, *args: state.update(end=True))
-    dispatcher.set_default_handler(lambda address, *args: assembler.drop("unknown_address"))
+    limit = 1e3 * max(1.0, float(np.abs(model.x0).max())) if model.x0.size else 1e9
+    assembler = FrameAssembler(model.points, limit=limit)
+
+    def new_driver() -> Driver:
+        return Driver(model, lookahead, sinks, live=live, log=log, keep_plans=keep_plans, summarise=summarise)
+
+    driver = new_driver()
+    totals = {"received": 0, "emitted": 0, "plans": 0}
+    plans: list = []
+    take = 0
+    buffer = bytearray(1 << 16)  # one buffer for every datagram: hostile traffic does not fragment the heap
+    view = memoryview(buffer)
     reported: set[str] = set()
-    last_traffic = time.monotonic()
+    last_traffic = last_frame = time.monotonic()
     next_stats = time.monotonic() + stats_every_s
+    ended = stopped = False
+
+    def received() -> int:
+        return totals["received"] + driver.received
+
+    def emitted() -> int:
+        return totals["emitted"] + driver.emitted
+
+    def retire(pace: bool) -> None:
+        nonlocal driver
+        driver.close(pace_s=1.0 / model.fps if pace else 0.0)
+        totals["received"] += driver.received
+        totals["emitted"] += driver.emitted
+        totals["plans"] += driver.plan_count
+        plans.extend(driver.plans)
+
+    def hand_on(frames) -> None:
+        nonlocal driver, take
+        for frame in frames:
+            if frame.take != take:
+                retire(pace=False)
+                driver = new_driver()
+                take = frame.take
+                if log is not None:
+                    log.write(f"the sender started again at frame {frame.index}: a new take\n")
+            driver.push(frame.index, frame.time_s, frame.positions)
+
     try:
-        while not state["end"]:
+        while not ended:
+            if should_stop is not None and should_stop():
+                stopped = True
+                break
             now = time.monotonic()
             if now >= next_stats:
                 for s in sinks:
-                    s.stats(driver.received, driver.emitted, assembler.dropped)
+                    s.stats(received(), emitted(), assembler.dropped)
                 next_stats = now + stats_every_s
             try:
-                data, client = sock.recvfrom(1 << 16)
+                size, _ = sock.recvfrom_into(buffer)
             except TimeoutError:
-                if idle_s is not None and driver.received and time.monotonic() - last_traffic > idle_s:
+                if idle_s is not None and time.monotonic() - last_traffic > idle_s:
                     break
                 continue
             last_traffic = time.monotonic()
             try:
-                packet = osc_packet.OscPacket(data)
-            except osc_packet.ParseError:
-                assembler.drop("unparsable")
-                packet = None
-            if packet is not None:
-                for timed in packet.messages:
-                    for handler in dispatcher.handlers_for_address(timed.message.address):
-                        handler.invoke(client, timed.message)
-            for frame in ready:
-                driver.push(frame.index, frame.time_s, frame.positions)
-            ready.clear()
+                elements = osc_in.elements(view[:size])
+            except osc_in.Dropped as d:
+                assembler.drop(d.reason)
+                elements = []
+            for element in elements:
+                try:
+                    address, args = osc_in.message(element)
+                except osc_in.Dropped as d:
+                    assembler.drop(d.reason)
+                    continue
+                if address == END:
+                    ended = True
+                    break
+                if assembler._last is not None and last_traffic - last_frame > restart_gap_s and \
+                        isinstance(args[0], int) and args[0] <= assembler._last:
+                    hand_on(assembler.new_take())
+                last_frame = last_traffic
+                hand_on(assembler.add(args))
             for reason, count in assembler.dropped.items():
                 if count and reason not in reported:
                     reported.add(reason)
                     if log is not None:
                         log.write(f"dropping {reason.replace('_', ' ')} traffic (first seen after "
-                                  f"{driver.received} frames); counted in {'/anticipation/stats'}\n")
-        for frame in assembler.finish():
-            driver.push(frame.index, frame.time_s, frame.positions)
+                                  f"{received()} frames); counted in /anticipation/stats\n")
+        hand_on(assembler.finish())
         # The last L frames leave at the frame rate, as they would have had the take gone on.
-        driver.close(pace_s=1.0 / model.fps)
+        retire(pace=True)
         for s in sinks:
-            s.stats(driver.received, driver.emitted, assembler.dropped)
+            s.stats(totals["received"], totals["emitted"], assembler.dropped)
     finally:
         sock.close()
-    return ServeResult(driver.received, driver.emitted, dict(assembler.dropped), driver.plans)
+    return ServeResult(totals["received"], totals["emitted"], dict(assembler.dropped), plans, totals["plans"],
+                       take + 1, stopped)
 
 
 def send_take(positions: np.ndarray, fps: float, to: tuple[str, int], realtime: bool = True,
               max_datagram: int = MAX_DATAGRAM, end: bool = True, first_index: int = 0) -> int:
-    """Stream a recorded take as ``/face/frame`` bundles at its frame rate; returns datagrams sent."""
-    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    """Stream a recorded take as ``/face/frame`` bundles at its frame rate; returns datagrams sent.
+
+    The destination is resolved once (a ValueError naming it when it does not resolve). Interrupted (Ctrl-C),
+    it still sends ``/face/end`` before the KeyboardInterrupt goes on, so the processor flushes and stops.
+    """
+    host, port = to
+    try:
+        address = socket.getaddrinfo(host, port, socket.AF_INET, socket.SOCK_DGRAM)[0][4]
+    except socket.gaierror as exc:
+        raise ValueError(f"cannot send to {host}:{port}: {exc.strerror}") from None
     sent = 0
     start = time.perf_counter()
-    try:
-        for k, frame in enumerate(positions):
-            if realtime:
-                delay = start + k / fps - time.perf_counter()
-                if delay > 0:
-                    time.sleep(delay)
-            for dgram in encode_frame(FRAME_IN, first_index + k, k / fps, frame, max_datagram):
-                sock.sendto(dgram, to)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        try:
+            for k, frame in enumerate(positions):
+                if realtime:
+                    delay = start + k / fps - time.perf_counter()
+                    if delay > 0:
+                        time.sleep(delay)
+                for dgram in encode_frame(FRAME_IN, first_index + k, k / fps, frame, max_datagram):
+                    sock.sendto(dgram, address)
+                    sent += 1
+        finally:
+            if end:  # also when interrupted: the processor flushes and stops
+                sock.sendto(encode_end(), address)
                 sent += 1
-        if end:
-            sock.sendto(encode_end(), to)
-            sent += 1
-    finally:
-        sock.close()
     return sent

@@ -38,8 +38,9 @@ STATS = "/anticipation/stats"
 MAX_DATAGRAM = 8192
 # Bundle header, element size, address, type tags and the five scalars: well under this.
 _OVERHEAD = 96
-DROP_REASONS = ("unparsable", "unknown_address", "bad_arguments", "bad_blob", "wrong_point_count", "old_frame",
-                "repeated_chunk", "incomplete_frame", "lost_frame")
+DROP_REASONS = ("unparsable", "too_deep", "too_many_messages", "bad_address", "unknown_address", "bad_arguments",
+                "bad_blob", "wrong_point_count", "bad_index", "old_frame", "far_index", "repeated_chunk",
+                "bad_value", "incomplete_frame", "lost_frame")
 
 
 def points_per_chunk(max_datagram: int = MAX_DATAGRAM) -> int:
@@ -131,6 +132,7 @@ class Frame:
     time_s: float
     positions: np.ndarray
     complete: bool
+    take: int = 0  # the sender's take: a new one each time it starts again
 
 
 @dataclass
@@ -140,11 +142,20 @@ class FrameAssembler:
     A frame is ready once all its chunks are in, or when the next frame's first chunk arrives (it then goes on
     with the points it has, the rest missing). Indices skipped by the sender come out as missing frames (all
     NaN, at most ``max_lost`` in a row), so output index ``k`` stays input index ``k``.
+
+    What a hostile or broken sender cannot do: a frame far ahead (more than ``max_lost`` past the last) is dropped
+    (``far_index``), so one datagram cannot freeze the output; a frame has at most as many chunks as points; a
+    coordinate beyond ``limit`` in magnitude is a missing sample (``bad_value``). A sender that really jumps or
+    restarts is followed once ``resync`` consecutive frames agree on the new indices (``new_takes`` counts the
+    restarts, which the caller turns into a new take).
     """
 
     points: int
     max_lost: int = 60
+    limit: float = 1e9
+    resync: int = 3
     dropped: dict[str, int] = field(default_factory=dict)
+    new_takes: int = 0
     _index: int | None = None  # the frame being put together
     _last: int | None = None  # the last frame handed on
     _time: float = 0.0
@@ -152,9 +163,48 @@ class FrameAssembler:
     _chunks: int = 0
     _filled: int = 0
     _buf: np.ndarray | None = None
+    _run: tuple[int, int] | None = None  # (last index, count) of consecutive frames out of the sequence
 
     def drop(self, reason: str) -> None:
         self.dropped[reason] = self.dropped.get(reason, 0) + 1
+
+    def new_take(self) -> list[Frame]:
+        """The sender starts again (after ``/face/end`` or an idle gap): forget the indices seen."""
+        ready = self.finish()
+        self._index = self._last = None
+        self._run = None
+        self.new_takes += 1
+        return ready
+
+    def _out_of_sequence(self, index: int) -> bool:
+        """Whether a frame's index leaves the sequence (old, or far ahead), until ``resync`` consecutive frames
+        agree on a new sequence (then a jump back is a new take)."""
+        if self._last is None:
+            return False
+        newest = self._last if self._index is None else max(self._last, self._index)
+        if self._last < index <= newest + self.max_lost:
+            self._run = None
+            return False
+        if self._run is not None and index == self._run[0]:
+            count = self._run[1]  # another chunk of the same frame
+        elif self._run is not None and index == self._run[0] + 1:
+            count = self._run[1] + 1
+        else:
+            count = 1
+        self._run = (index, count)
+        if count < self.resync:
+            self.drop("old_frame" if index <= self._last else "far_index")
+            return True
+        self._run = None
+        self._flush_pending()
+        if index <= self._last:
+            self.new_takes += 1
+        self._last = index - 1
+        return False
+
+    def _flush_pending(self) -> None:
+        if self._index is not None:
+            self._pending += self._flush(incomplete=True)
 
     def add(self, params: list) -> list[Frame]:
         """One ``/face/frame`` message's arguments; returns the frames that became ready."""
@@ -168,18 +218,21 @@ class FrameAssembler:
             self.drop("bad_blob")
             return []
         count = len(blob) // 12
-        if chunks < 1 or not 0 <= chunk < chunks or first < 0 or first + count > self.points or (
-                chunks == 1 and count != self.points):
+        if not 1 <= chunks <= self.points or not 0 <= chunk < chunks or first < 0 or count < 1 or \
+                first + count > self.points or (chunks == 1 and count != self.points):
             self.drop("wrong_point_count")
             return []
-        if self._last is not None and index <= self._last:
-            self.drop("old_frame")
+        if index < 0:
+            self.drop("bad_index")
             return []
-        ready: list[Frame] = []
+        self._pending: list[Frame] = []
+        if self._out_of_sequence(index):
+            return self._pending
+        ready: list[Frame] = self._pending
         if self._index is not None and index != self._index:
             if index < self._index:
                 self.drop("old_frame")
-                return []
+                return ready
             ready += self._flush(incomplete=True)
         if self._index is None:
             ready += self._lost_before(index)
@@ -188,7 +241,13 @@ class FrameAssembler:
             self.drop("repeated_chunk")
             return ready
         self._have.add(chunk)
-        self._buf[first : first + count] = np.frombuffer(blob, dtype="<f4").reshape(count, 3)
+        values = np.frombuffer(blob, dtype="<f4").reshape(count, 3)
+        if not (np.abs(values) <= self.limit).all():  # NaN stays a missing sample; Inf and 1e38 become one
+            bad = (np.abs(values) > self.limit).any(axis=1)
+            if bad.any():
+                self.drop("bad_value")
+            values = np.where(bad[:, None], np.nan, values)
+        self._buf[first : first + count] = values
         self._filled += count
         if len(self._have) == self._chunks:
             if self._filled != self.points:
@@ -207,7 +266,7 @@ class FrameAssembler:
         out = []
         for k in range(self._last + 1, self._last + 1 + min(gap, self.max_lost)):
             self.drop("lost_frame")
-            out.append(Frame(k, math.nan, np.full((self.points, 3), np.nan), False))
+            out.append(Frame(k, math.nan, np.full((self.points, 3), np.nan), False, self.new_takes))
         self._last = out[-1].index if out else self._last
         return out
 
@@ -220,7 +279,7 @@ class FrameAssembler:
     def _flush(self, incomplete: bool) -> list[Frame]:
         if incomplete and self._filled != self.points:
             self.drop("incomplete_frame")
-        frame = Frame(self._index, self._time, self._buf.astype(np.float64), not incomplete)
+        frame = Frame(self._index, self._time, self._buf.astype(np.float64), not incomplete, self.new_takes)
         self._last = self._index
         self._index = None
         return [frame]

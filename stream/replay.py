@@ -71,6 +71,7 @@ def replay(
     live: int = 0,
     status: TextIO | None = None,
     sinks: list | None = None,
+    should_stop=None,
 ) -> Replay:
     """Push a take frame by frame through a :class:`Processor` and record what leaves.
 
@@ -82,6 +83,8 @@ def replay(
         Where to draw the live status line (e.g. ``sys.stderr``); None draws nothing.
     sinks : list | None
         Outputs (``stream.live.OscSink``, ``SerialFrames``) that get every frame as it leaves.
+    should_stop : callable() -> bool | None
+        Checked before each frame (a signal): the frames pushed so far are flushed and returned.
     """
     from stream.live import Driver
 
@@ -92,7 +95,11 @@ def replay(
     arrival = np.empty(total)
     line = Status(status, total, take.fps, lookahead)
     start = time.perf_counter()
+    pushed = 0
     for j in range(total):
+        if should_stop is not None and should_stop():
+            break
+        pushed = j + 1
         if realtime:
             delay = start + j / take.fps - time.perf_counter()
             if delay > 0:
@@ -103,11 +110,13 @@ def replay(
         latency = record.leave[done - 1] - arrival[done - 1] if done else 0.0
         line.show(j, latency, driver.proc.expressions_seen, len(driver.plans))
     driver.close()
-    latency_s = record.leave - arrival
-    line.show(total - 1, float(np.median(latency_s)), driver.proc.expressions_seen, len(driver.plans), force=True)
+    latency_s = record.leave[:pushed] - arrival[:pushed]
+    line.show(pushed - 1, float(np.median(latency_s)) if pushed else 0.0, driver.proc.expressions_seen,
+              len(driver.plans), force=True)
     if status is not None and line.tty:
         status.write("\n")
-    return Replay(record.positions, record.after, latency_s, [(e.frame, e.plan) for e in driver.plans])
+    return Replay(record.positions[:pushed], record.after[:pushed], latency_s,
+                  [(e.frame, e.plan) for e in driver.plans])
 
 
 class _Record:

@@ -1,0 +1,90 @@
+"""What a live run writes: its plans as JSON, its report, and its recording (``--out``, any take format).
+
+Each plan is summarised as it is made (a small dict), so a show of hours keeps no plan's arrays.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def plan_json(frame: int, plan, model=None) -> dict:
+    """One plan's entry in the report (the refined method's: ``offline.report.refined_target``)."""
+    if model is not None and model.settings.method == "refined":
+        from offline.report import refined_target
+
+        return {"decided_at_frame": frame, **refined_target(plan, model)}
+    x = plan.trigger.expression
+    return {
+        "decided_at_frame": frame,
+        "trigger": {"component": x.component, "start": x.start, "end": x.end if np.isfinite(x.end) else None,
+                    "peak": x.peak},
+        "window": [plan.window.start, plan.window.end],
+        "winner": plan.choice.winner,
+        "source_frame": plan.source.peak,
+        "alpha": plan.window.alpha,
+        "candidates": [{"component": q, "expression_peak": plan.choice.own[q].peak, "peak": c.peak, "cost": cost}
+                       for q, (c, cost) in sorted(plan.choice.picked.items())],
+        "scores": {str(q): v for q, v in sorted(plan.choice.scores.items())},
+    }
+
+
+def report_json(frames: int, points: int, fps: float, lookahead: int, targets: list[dict], model=None,
+                latency_s: np.ndarray | None = None, **extra) -> dict:
+    """A run's report: the take's size, the lookahead, the measured latency, the plans and ``extra`` fields."""
+    out = {
+        "frames": frames,
+        "points": points,
+        "fps": fps,
+        "lookahead": lookahead,
+        "latency_ms": 1000.0 * lookahead / fps,
+        "method": model.settings.method if model is not None else None,
+    }
+    if latency_s is not None and len(latency_s):
+        out["measured_latency_ms"] = {"p50": float(1000 * np.percentile(latency_s, 50)),
+                                      "p99": float(1000 * np.percentile(latency_s, 99))}
+    out.update(extra)
+    out["targets"] = targets
+    return out
+
+
+def check_recording_path(path: str) -> None:
+    """Refuse, before anything runs, a recording path whose format is unknown or that is a folder."""
+    from offline.formats import suffixes
+
+    p = Path(path)
+    known = suffixes(writing=True)
+    if p.suffix.lower() not in known:
+        suffix = p.suffix.lower() or "(no suffix)"
+        raise ValueError(f"{path}: unknown output format {suffix!r}: use {', '.join(known)}")
+    if p.is_dir():
+        raise ValueError(f"{path}: is a folder, not a file")
+
+
+def check_output_path(path: str) -> None:
+    """Refuse, before anything runs, an output path that is a folder or whose folder cannot be made."""
+    p = Path(path)
+    if p.is_dir():
+        raise ValueError(f"{path}: is a folder, not a file")
+    parent = p.parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise ValueError(f"{path}: {parent} is not a folder")
+
+
+def write_recording(path: str, positions: np.ndarray, fps: float, names, units: str, **arrays) -> None:
+    """The frames that left, atomically: ``.npz`` with ``positions``, ``fps``, ``names``, ``units`` and the
+    per-frame ``arrays`` (``index``, ``emitted_after_input``, ...); ``.csv`` and ``.c3d`` through the take
+    writers (positions, rate, names, units), so ``python -m offline`` reads any of them back."""
+    from offline.formats import atomic_output, write_take
+
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    if Path(path).suffix.lower() != ".npz":
+        write_take(path, positions, fps, names, units)
+        return
+    with atomic_output(path) as tmp:
+        extra = {"names": np.array(names)} if names else {}
+        np.savez(tmp, positions=positions, fps=fps, units=units, **extra, **arrays)

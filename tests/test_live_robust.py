@@ -1,0 +1,262 @@
+"""Live operation at the edges (issue 9): hostile datagrams, stops, bad settings, recordings in every format.
+
+The datagram cases are built by hand from the OSC 1.0 layout (big-endian sizes, 4-padded strings), not with the
+project's encoder, so a wrong check cannot hide behind a matching encoder. The process cases run the real
+``python -m stream`` over 127.0.0.1.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from offline import anticipate, learn, read_take
+from offline.cli import SAMPLE_REFS, sample_path
+from stream import osc_in
+from stream.osc_link import FRAME_IN, FrameAssembler, encode_frame
+
+ROOT = Path(__file__).resolve().parents[1]
+REFS = tuple(SAMPLE_REFS.split(","))
+
+
+def s(text: bytes) -> bytes:
+    """An OSC string: NUL-terminated, padded to 4 bytes."""
+    b = text + b"\0"
+    return b + b"\0" * (-len(b) % 4)
+
+
+def bundle(*elements: bytes) -> bytes:
+    return b"#bundle\0" + struct.pack(">Q", 1) + b"".join(struct.pack(">i", len(e)) + e for e in elements)
+
+
+def frame_message(index: int, blob: bytes, tags: bytes = b",idiiib", chunk=0, chunks=1, first=0) -> bytes:
+    return (s(b"/face/frame") + s(tags) + struct.pack(">i", index) + struct.pack(">d", 0.0)
+            + struct.pack(">iii", chunk, chunks, first) + struct.pack(">i", len(blob)) + blob
+            + b"\0" * (-len(blob) % 4))
+
+
+def reason(data: bytes) -> str | None:
+    """What the guard makes of a datagram: the first drop reason, or None when every message is usable."""
+    start = time.perf_counter()
+    try:
+        for element in osc_in.elements(memoryview(data)):
+            osc_in.message(element)
+    except osc_in.Dropped as d:
+        return d.reason
+    finally:
+        assert time.perf_counter() - start < 0.005, "one datagram must cost well under 5 ms"
+    return None
+
+
+def test_python_osc_traps_are_dropped_cheaply():
+    blob = np.zeros((2, 3), "<f4").tobytes()
+    good = bundle(frame_message(0, blob))
+    assert reason(good) is None
+    # An element of size -4: python-osc's bundle parser loops for ever on it.
+    assert reason(b"#bundle\0" + struct.pack(">Q", 1) + struct.pack(">i", -4) + b"\0" * 8) == "unparsable"
+    # 1000 bundles inside each other: python-osc recurses until RecursionError.
+    deep = s(b"/face/end") + s(b",")
+    for _ in range(1000):
+        deep = bundle(deep)
+    assert reason(deep) == "too_deep"
+    # 300 stars: python-osc's dispatcher turns it into a regular expression taking tens of seconds.
+    assert reason(bundle(s(b"/" + b"*" * 300) + s(b","))) == "unknown_address"
+    # Patterns are never expanded: /face/* does not end the stream.
+    assert reason(bundle(s(b"/face/*") + s(b","))) == "unknown_address"
+    assert reason(bundle(s(b"/face/\xff\xfe") + s(b","))) == "bad_address"
+    # An int64 index ('h' where the frame has 'i'), unknown type tags: never handed to python-osc.
+    assert reason(bundle(frame_message(0, blob, tags=b",hdiiib"))) == "bad_arguments"
+    assert reason(bundle(frame_message(0, blob, tags=b",idiiiX"))) == "bad_arguments"
+    # A 64 KB bundle of thousands of tiny messages.
+    assert reason(bundle(*[s(b"/x") + s(b",")] * 5000)) == "too_many_messages"
+    # A blob that claims more bytes than the datagram holds.
+    bad_blob = frame_message(0, blob)[:-8]
+    assert reason(bundle(bad_blob)) == "unparsable"
+
+
+def test_the_assembler_bounds_what_one_datagram_can_do():
+    points = 2
+    blob = np.ones((points, 3), "<f4").tobytes()
+    a = FrameAssembler(points, max_lost=60, limit=1e6)
+    args = lambda i, b=blob, chunk=0, chunks=1: [i, 0.0, chunk, chunks, 0, b]  # noqa: E731
+    out = []
+    for i in range(5):
+        out += a.add(args(i))
+    assert [f.index for f in out] == [0, 1, 2, 3, 4]
+    # One frame far ahead is dropped, and the stream goes on.
+    assert a.add(args(2**31 - 1)) == [] and a.dropped["far_index"] == 1
+    assert [f.index for f in a.add(args(5))] == [5]
+    # A negative index, more chunks than points, a value of 1e38.
+    assert a.add(args(-1)) == [] and a.dropped["bad_index"] == 1
+    assert a.add(args(6, chunks=10**9)) == [] and a.dropped["wrong_point_count"] == 1
+    huge = np.array([[1e38, 0, 0], [1, 2, 3]], "<f4").tobytes()
+    (f,) = a.add(args(6, huge))
+    assert np.isnan(f.positions[0]).all() and np.array_equal(f.positions[1], [1, 2, 3])
+    assert a.dropped["bad_value"] == 1
+    # A sender that starts again from 0: after three agreeing frames, a new take.
+    got = []
+    for i in range(4):
+        got += a.add(args(i))
+    assert a.dropped["old_frame"] == 2 and a.new_takes == 1
+    assert [(f.index, f.take) for f in got] == [(2, 1), (3, 1)]
+    # A million chunks of one frame cannot grow memory: chunk ids are bounded by the frame's chunk count.
+    b = FrameAssembler(4)
+    one = np.ones((1, 3), "<f4").tobytes()
+    for k in range(2000):
+        b.add([0, 0.0, k % 4, 4, k % 4, one])
+    assert len(b._have) <= 4
+
+
+@pytest.fixture(scope="module")
+def model_file(tmp_path_factory):
+    take = read_take(sample_path())
+    path = tmp_path_factory.mktemp("model") / "model.npz"
+    learn(take, stabilize=REFS).save(path)
+    return path, take
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def start(args: list[str]) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    return subprocess.Popen([sys.executable, "-m", "stream", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+
+
+def wait_listening(proc: subprocess.Popen) -> None:
+    line = proc.stderr.readline()
+    assert "listening" in line, line + proc.stderr.read()
+
+
+def test_hostile_traffic_between_real_frames_leaves_the_output_as_a_clean_run(model_file, tmp_path):
+    path, take = model_file
+    frames = 160
+    port, out_port = free_port(), free_port()
+    receiver = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    receiver.bind(("127.0.0.1", out_port))
+    receiver.settimeout(0.2)
+    proc = start(["run", "--model", str(path), "--osc-in", str(port), "--osc-out", f"127.0.0.1:{out_port}",
+                  "--lookahead", "18", "--out", str(tmp_path / "rec.npz"), "--idle", "5"])
+    try:
+        wait_listening(proc)
+        rng = np.random.default_rng(5)
+        blob = np.zeros((take.points, 3), "<f4").tobytes()
+        hostile = [
+            b"#bundle\0" + struct.pack(">Q", 1) + struct.pack(">i", -4) + b"\0" * 8,
+            bundle(s(b"/" + b"*" * 300) + s(b",")),
+            bundle(s(b"/face/*") + s(b",")),
+            bundle(s(b"/face/\xff") + s(b",")),
+            bundle(frame_message(2**31 - 1, blob)),
+            bundle(frame_message(0, blob, tags=b",hdiiib")),
+            bundle(*[s(b"/x") + s(b",")] * 5000),
+        ]
+        nested = s(b"/face/end") + s(b",")
+        for _ in range(1000):
+            nested = bundle(nested)
+        hostile.append(nested)
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sender:
+            for k in range(frames):
+                for dgram in encode_frame(FRAME_IN, k, k / take.fps, take.positions[k]):
+                    sender.sendto(dgram, ("127.0.0.1", port))
+                for _ in range(3):
+                    sender.sendto(hostile[int(rng.integers(len(hostile)))], ("127.0.0.1", port))
+                sender.sendto(bytes(rng.integers(0, 256, size=int(rng.integers(1, 200)), dtype=np.uint8)),
+                              ("127.0.0.1", port))
+                time.sleep(0.004)
+            sender.sendto(bundle(s(b"/face/end") + s(b",")), ("127.0.0.1", port))
+        assert proc.wait(timeout=60) == 0, proc.stderr.read()
+        err = proc.stderr.read()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        receiver.close()
+    with np.load(tmp_path / "rec.npz") as rec:
+        got, index = rec["positions"], rec["index"]
+    assert index.tolist() == list(range(frames)), err
+    clean = take.__class__(take.positions[:frames].astype("<f4").astype(np.float64), take.fps, names=take.names)
+    model = __import__("offline").Model.load(path)
+    want = anticipate(clean, model, horizon=18).positions
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-9 * np.ptp(want))
+    for word in ("unparsable", "unknown address", "bad address", "far index", "too deep", "too many messages"):
+        assert f"dropping {word}" in err, err
+
+
+def test_ctrl_c_flushes_and_writes_the_recording_and_the_report(model_file, tmp_path):
+    path, take = model_file
+    port = free_port()
+    rec, report = tmp_path / "rec.c3d", tmp_path / "run.json"
+    proc = start(["run", "--model", str(path), "--osc-in", str(port), "--out", str(rec), "--report", str(report)])
+    try:
+        wait_listening(proc)
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sender:
+            for k in range(100):
+                for dgram in encode_frame(FRAME_IN, k, k / take.fps, take.positions[k]):
+                    sender.sendto(dgram, ("127.0.0.1", port))
+                time.sleep(0.002)
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=30) == 0
+        err = proc.stderr.read()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert "100 frames in, 100 out" in err, err
+    back = read_take(rec)  # the recording is a take python -m offline reads: fps, names, units
+    assert back.frames == 100 and back.names == take.names and back.fps == take.fps and back.units == take.units
+    data = json.loads(report.read_text())
+    assert data["frames"] == 100 and data["fps"] == take.fps
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")], "no temporary file left"
+
+
+def test_idle_counts_from_the_start_and_bad_settings_are_one_line(model_file, tmp_path):
+    path, _ = model_file
+    port = free_port()
+    t0 = time.monotonic()
+    proc = start(["run", "--model", str(path), "--osc-in", str(port), "--idle", "1"])
+    assert proc.wait(timeout=20) == 0 and time.monotonic() - t0 < 15
+    cases = [
+        ["--osc-in", str(port), "--osc-out", "nosuchhost.invalid:9001"],
+        ["--replay", str(sample_path()), "--out", str(tmp_path / "rec")],
+        ["--replay", str(sample_path()), "--out", str(tmp_path)],
+        ["--replay", str(sample_path()), "--lookahead", "1"],
+    ]
+    for extra in cases:
+        proc = start(["run", "--model", str(path), *extra])
+        assert proc.wait(timeout=60) == 2, extra
+        err = proc.stderr.read().strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("python -m stream: error:"), err
+    assert not (tmp_path / "rec").exists()
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as busy:
+        busy.bind(("127.0.0.1", 0))
+        proc = start(["run", "--model", str(path), "--osc-in", str(busy.getsockname()[1]), "--idle", "1"])
+        assert proc.wait(timeout=20) == 2
+        assert "in use" in proc.stderr.read()
+
+
+@pytest.mark.parametrize("stabilised", [True, False])
+def test_a_point_missing_from_the_start_comes_out_at_the_neutral_pose_not_at_the_origin(stabilised):
+    from stream.processor import Processor
+
+    take = read_take(sample_path())
+    model = learn(take, stabilize=REFS if stabilised else ())
+    x = take.positions.copy()
+    x[:30, 20] = np.nan
+    proc = Processor(model, 18)
+    y = np.concatenate([proc.push(x), proc.close()])
+    face = np.ptp(take.positions[0], axis=0).max()
+    # Where it really was, it came out within 5% of the face's size (the origin is 77 cm away).
+    assert np.linalg.norm(y[:30, 20] - take.positions[:30, 20], axis=1).max() < 0.05 * face
