@@ -334,6 +334,11 @@ def parser_defaults() -> argparse.Namespace:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv and argv[0] == "serial-dump":  # its own parser takes its options in any order, --help included
+        from stream.serial_link import main_dump
+
+        return main_dump(argv[1:])
     args = parser().parse_args(argv)
     if args.command is None:
         args = parser().parse_args(["demo"])
