@@ -25,8 +25,13 @@ CRC-16/CCITT-FALSE: polynomial 0x1021, initial value 0xFFFF, no reflection, no f
 followed by one 0x00 delimiter. After a write that went out only in part, the sink starts its next write with an
 extra 0x00 so the receiver drops the torn packet (one bad packet) and decodes the next; readers skip empty frames.
 
-``encode_packet`` and ``decode_packet`` are pure; ``SerialSink`` only sends, and never blocks the processor;
-``PacketReader`` splits a byte stream into packets; ``dump`` / ``main_dump`` are ``python -m stream serial-dump``.
+The line is 8N1 (10 bits a byte) at 115200 baud unless told: ``line_load(baud, C, fps)`` is the share of it a
+frame rate needs (``frame_bytes(C)`` bytes a frame at most) and ``line_warning`` says so in one line when that is
+above 1, since the frames the line cannot take are dropped.
+
+``encode_packet`` and ``decode_packet`` are pure; ``SerialSink`` only sends, never blocks the processor, and counts
+what it sent and what it dropped by reason (``counts()``); ``PacketReader`` splits a byte stream into packets;
+``dump`` / ``main_dump`` are ``python -m stream serial-dump``.
 """
 
 from __future__ import annotations
@@ -58,6 +63,12 @@ MAX_INDEX = 0xFFFFFFFF
 _MAX_PACKET = HEADER.size + 2 * MAX_COUNT + CRC.size
 MAX_FRAME = _MAX_PACKET + _MAX_PACKET // 254 + 2  # the longest COBS encoding of a packet
 DELIMITER = b"\x00"
+DEFAULT_BAUD = 115200
+BITS_PER_BYTE = 10  # an 8N1 line: a start bit, 8 data bits, a stop bit
+DROP_REASONS = ("line_full", "port_gone", "write_error")
+COUNTS = ("sent", *DROP_REASONS, "reopened")  # what SerialSink.counts() reports
+_FULL_ERRNOS = frozenset({errno.EAGAIN, errno.EWOULDBLOCK})
+_GONE_ERRNOS = frozenset({errno.EIO, errno.ENXIO, errno.ENODEV, errno.ENOENT, errno.EBADF, errno.EPIPE})
 
 
 class PacketError(ValueError):
@@ -242,6 +253,84 @@ class PacketReader:
         self.last_error = why
 
 
+# --- the line ------------------------------------------------------------------------------------------------
+
+
+def frame_bytes(components: int) -> int:
+    """The longest frame on the wire for ``C`` values: COBS(9 + 2 C + 2 bytes) + the 0x00 delimiter.
+
+    COBS adds one code byte, and one more per further 254 bytes of data without a zero; below 254 bytes (C ≤ 121)
+    every packet of ``C`` values has exactly this length.
+    """
+    if int(components) != components or not 0 <= components <= MAX_COUNT:
+        raise ValueError(f"components must be an integer in 0 … {MAX_COUNT}, got {components}")
+    n = HEADER.size + 2 * int(components) + CRC.size
+    return n + 1 + (n - 1) // 254 + len(DELIMITER)
+
+
+def line_load(baud: int, components: int, fps: float) -> float:
+    """The share of an 8N1 line that ``fps`` frames a second of ``C`` values need: above 1, frames are dropped.
+
+    ``load = 10 bits * frame_bytes(C) * fps / baud`` (a start bit, 8 data bits and a stop bit per byte).
+    """
+    _check_baud(baud)
+    if not fps > 0:
+        raise ValueError(f"fps must be a positive number of frames a second, got {fps}")
+    return BITS_PER_BYTE * frame_bytes(components) * fps / baud
+
+
+def line_warning(baud: int, components: int, fps: float, url: str | None = None) -> str | None:
+    """One line saying that the line cannot carry the frame rate (``line_load > 1``), or None when it can."""
+    load = line_load(baud, components, fps)
+    if load <= 1:
+        return None
+    need = BITS_PER_BYTE * frame_bytes(components) * fps
+    where = f"serial {url}" if url else "serial"
+    return (
+        f"{where}: {components} components at {fps:g} fps need {need:.0f} bit/s, {load:.2f} times what {baud} baud "
+        f"carries: about {1 - 1 / load:.0%} of the frames will be dropped (raise the baud rate or lower the frame rate)"
+    )
+
+
+def _check_baud(baud: int) -> None:
+    if isinstance(baud, bool) or int(baud) != baud or baud <= 0:
+        raise ValueError(f"baud must be a positive integer, got {baud}")
+
+
+class PortError(ValueError):
+    """A serial port that cannot be opened; the message is one line, ``<url>: cannot open the serial port: why``."""
+
+    def __init__(self, url: str, reason: str):
+        self.url = url
+        self.reason = reason
+        super().__init__(f"{url}: cannot open the serial port: {reason}")
+
+
+def _reason(e: BaseException) -> str:
+    """Why an open failed, in one line: the OS's words for its errno when there is one."""
+    code = getattr(e, "errno", None)
+    text = os.strerror(code) if isinstance(code, int) and code > 0 else str(e)
+    return " ".join(text.split()) or type(e).__name__
+
+
+def write_failure(e: BaseException) -> str:
+    """The drop reason for an exception a port's ``write`` raised: ``line_full``, ``port_gone`` or ``write_error``.
+
+    pyserial's posix ports wrap the OSError in ``SerialException("write failed: ...")``: its errno is then the
+    context's. Gone: closed (``PortNotOpenError``, ValueError of a closed file) or an errno of a vanished device.
+    """
+    if isinstance(e, (serial.SerialTimeoutException, queue.Full)):  # queue.Full: loop://'s queue filled
+        return "line_full"
+    if isinstance(e, (serial.PortNotOpenError, ValueError)):
+        return "port_gone"
+    code = e.errno if isinstance(e, OSError) and e.errno else getattr(e.__context__, "errno", None)
+    if code in _FULL_ERRNOS:
+        return "line_full"
+    if code in _GONE_ERRNOS:
+        return "port_gone"
+    return "write_error"
+
+
 def _fileno(port: Any) -> int | None:
     try:
         return int(port.fileno())
@@ -264,12 +353,18 @@ class SerialSink:
         Anything ``serial.serial_for_url`` opens (a device path, ``loop://``, a pseudo-terminal's slave), or an
         open port or binary file with ``write`` (the sink then owns it: it closes it and, when it is gone, reopens
         it with its ``open()`` if it has one). A port with a file descriptor must be non-blocking (pyserial's are).
+        A URL that cannot be opened raises ``PortError`` (a ValueError, one line: the URL and why) here.
     amplitude : (C,) float
         ``A_c`` (``model.amplitude``), non-negative.
-    write_timeout : float
-        pyserial's write timeout; 0 is non-blocking. pyserial's ``loop://`` refuses any write whose transmit time at
-        its baud rate (10 bits a byte, 9600 baud by default) exceeds the timeout, so on ``loop://`` use a positive
-        one that covers a packet (e.g. 0.01 s at 115200 baud).
+    baud : int
+        The line's rate, for a port opened from a URL (a port passed in keeps its own). ``line_load`` says whether
+        it carries the frame rate.
+    write_timeout : float or None
+        pyserial's write timeout for a port opened from a URL. None: 0 (never waits; the sink writes only when
+        ``select`` says the descriptor takes bytes) on a port with a file descriptor, and on one without
+        (``loop://``, which refuses any write that takes longer than its timeout at its baud rate, 10 bits a byte)
+        the time the longest frame takes at ``baud`` (1 ms for 6 values, 10 ms for 52 at 115200): a send waits
+        that long at most, when the line fills.
     reopen_interval : float
         Seconds between reopen attempts once the port is gone.
     clock : callable
@@ -278,33 +373,40 @@ class SerialSink:
     Attributes
     ----------
     counters : dict[str, int]
-        ``sent``, ``dropped_full`` (port busy, write timed out or went out in part), ``dropped_gone`` (port
-        closed, unplugged, hung up), ``reopen_attempts``, ``reopened``.
+        ``sent``; the drops by reason (``DROP_REASONS``): ``line_full`` (no room, write timed out or went out in
+        part), ``port_gone`` (closed, unplugged, hung up, or not reopened yet), ``write_error`` (any other failed
+        write; the port is kept); ``reopen_attempts``, ``reopened``. ``counts()`` gives a copy for reports.
     """
 
     def __init__(
         self,
         url_or_port: Any,
         amplitude: np.ndarray,
-        write_timeout: float = 0.0,
+        *,
+        baud: int = DEFAULT_BAUD,
+        write_timeout: float | None = None,
         reopen_interval: float = 1.0,
         clock: Callable[[], float] = time.monotonic,
     ):
         a = np.asarray(amplitude, dtype=np.float64)
         if a.ndim != 1 or not np.all(np.isfinite(a)) or np.any(a < 0):
             raise ValueError(f"amplitude must be (C,) finite and non-negative, got shape {a.shape}: {a}")
-        if write_timeout < 0:
-            raise ValueError(f"write_timeout must be >= 0 seconds, got {write_timeout}")
+        _check_baud(baud)
+        if write_timeout is not None and not write_timeout >= 0:
+            raise ValueError(f"write_timeout must be None or >= 0 seconds, got {write_timeout}")
+        if not reopen_interval >= 0:
+            raise ValueError(f"reopen_interval must be >= 0 seconds, got {reopen_interval}")
         self.amplitude = a
+        self.baud = int(baud)
         self.write_timeout = write_timeout
         self.reopen_interval = reopen_interval
         self.clock = clock
-        self.counters = {"sent": 0, "dropped_full": 0, "dropped_gone": 0, "reopen_attempts": 0, "reopened": 0}
+        self.counters = {"sent": 0, **dict.fromkeys(DROP_REASONS, 0), "reopen_attempts": 0, "reopened": 0}
         self.url: str | None = url_or_port if isinstance(url_or_port, str) else None
         self.port: Any = None if self.url is not None else url_or_port
         self._fd: int | None = None
         self._gone_since: float | None = None  # None while the port is up
-        self._torn = False  # the last write went out in part: resynchronise with a 0x00
+        self._torn = False  # the last write may have gone out in part: resynchronise with a 0x00
         self._open()
 
     def send(self, index: int, values: np.ndarray) -> bool:
@@ -315,31 +417,37 @@ class SerialSink:
         return self.send_bytes(encode_packet(index, quantise(values, self.amplitude)))
 
     def send_bytes(self, data: bytes) -> bool:
-        """Write one encoded packet with one write, or drop it and count why; waits at most ``write_timeout``."""
+        """Write one encoded packet with one write, or drop it and count why; never raises for the port's faults."""
         if self._gone_since is not None and not self._try_reopen(self._gone_since):
-            self.counters["dropped_gone"] += 1
-            return False
+            return self._drop("port_gone")
         if self._torn:
             data = DELIMITER + data
-        if self._fd is not None and not select.select([], [self._fd], [], 0)[1]:
-            # pyserial spins on EAGAIN with write_timeout=0 (pyserial issue #280): only write when there is room
-            self.counters["dropped_full"] += 1
-            return False
+        try:
+            room = self._has_room()
+        except (OSError, ValueError):  # the descriptor was closed under the sink
+            self._lost()
+            return self._drop("port_gone")
+        if not room:
+            return self._drop("line_full")
         try:
             n = self.port.write(data)
-        except (serial.SerialTimeoutException, queue.Full):
-            n = -1  # loop:// raises queue.Full when its queue fills; some bytes may have gone out
-        except (serial.SerialException, OSError, ValueError):  # hung up, unplugged, closed (ValueError: closed file)
-            self._lost()
-            self.counters["dropped_gone"] += 1
-            return False
+        except (serial.SerialException, OSError, ValueError, queue.Full) as e:
+            reason = write_failure(e)
+            if reason == "port_gone":
+                self._lost()
+            else:
+                self._torn = True  # some bytes may have gone out
+            return self._drop(reason)
         n = 0 if n is None else n  # a non-blocking file with no room
         self._torn = n != len(data) and (n != 0 or self._torn)
         if n != len(data):
-            self.counters["dropped_full"] += 1
-            return False
+            return self._drop("line_full")
         self.counters["sent"] += 1
         return True
+
+    def counts(self) -> dict[str, int]:
+        """A snapshot: ``sent``, ``line_full``, ``port_gone``, ``write_error``, ``reopened`` (frames and reopens)."""
+        return {k: self.counters[k] for k in COUNTS}
 
     def close(self) -> None:
         """Close the port (also one passed in)."""
@@ -356,16 +464,43 @@ class SerialSink:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
+    def _drop(self, reason: str) -> bool:
+        self.counters[reason] += 1
+        return False
+
+    def _has_room(self) -> bool:
+        """Whether the line takes a byte now; True when the port cannot tell (its write then decides)."""
+        if self._fd is not None:
+            # pyserial spins on EAGAIN with write_timeout=0 (pyserial issue #280): only write when there is room
+            return bool(select.select([], [self._fd], [], 0)[1])
+        size = getattr(self.port, "buffer_size", None)  # pyserial's loop:// holds its bytes in a queue this long
+        if isinstance(size, int):
+            try:
+                return bool(self.port.out_waiting < size)
+            except serial.SerialException:  # closed: the write says so
+                return True
+        return True
+
     def _open(self) -> None:
         if self.url is not None:
-            self.port = serial.serial_for_url(self.url, write_timeout=self.write_timeout, do_not_open=False)
+            wt = 0.0 if self.write_timeout is None else self.write_timeout
+            try:
+                self.port = serial.serial_for_url(self.url, baudrate=self.baud, write_timeout=wt)
+            except (serial.SerialException, OSError, ValueError) as e:
+                raise PortError(self.url, _reason(e)) from None
         elif not _is_open(self.port):
             if not hasattr(self.port, "open"):
-                raise serial.SerialException(f"{self.port!r} is closed and has no open()")
-            self.port.open()
+                raise PortError(repr(self.port), "it is closed and has no open()")
+            try:
+                self.port.open()
+            except (serial.SerialException, OSError, ValueError) as e:
+                raise PortError(str(getattr(self.port, "port", None) or self.port), _reason(e)) from None
         self._fd = _fileno(self.port)
         if self._fd is not None and os.get_blocking(self._fd):
             raise ValueError(f"the port's file descriptor {self._fd} must be non-blocking (os.set_blocking)")
+        if self.url is not None and self.write_timeout is None and self._fd is None:
+            # long enough for loop:// to take the longest frame (and its resync 0x00) at this baud rate
+            self.port.write_timeout = BITS_PER_BYTE * (frame_bytes(self.amplitude.size) + 1) / self.baud
         self._gone_since = None
         self._torn = False  # a fresh connection starts between packets
 
@@ -381,7 +516,7 @@ class SerialSink:
         self._gone_since = now
         try:
             self._open()
-        except (serial.SerialException, OSError, ValueError):
+        except (serial.SerialException, OSError, ValueError):  # PortError is a ValueError
             return False
         self.counters["reopened"] += 1
         return True
@@ -399,19 +534,21 @@ def format_packet(p: Packet, amplitude: np.ndarray | None = None) -> str:
 
 def dump(
     url: Any,
-    out: TextIO = sys.stdout,
+    out: TextIO | None = None,
     count: int | None = None,
     timeout: float | None = None,
     amplitude: np.ndarray | None = None,
+    baud: int = DEFAULT_BAUD,
 ) -> int:
     """Print one line per decoded packet (``format_packet``) read from ``url``; return how many were printed.
 
-    ``url`` is anything ``serial.serial_for_url`` opens, or an open serial object or binary file (left open).
-    Stops after ``count`` packets, after ``timeout`` seconds without data, or at the end of a file. Bad frames are
-    counted by the reader, not printed (``dump_packets`` gives access to the reader).
+    ``url`` is anything ``serial.serial_for_url`` opens (at ``baud``), or an open serial object or binary file (left
+    open). Prints to ``out`` (``sys.stdout`` by default). Stops after ``count`` packets, after ``timeout`` seconds
+    without data, or at the end of a file. Bad frames are counted by the reader, not printed (``dump_packets`` gives
+    access to the reader).
     """
     poll = _poll(timeout)
-    port = serial.serial_for_url(url, timeout=poll) if isinstance(url, str) else url
+    port = serial.serial_for_url(url, baudrate=baud, timeout=poll) if isinstance(url, str) else url
     try:
         return dump_packets(PacketReader(port, poll=poll), out, count, timeout, amplitude)
     finally:
@@ -421,12 +558,14 @@ def dump(
 
 def dump_packets(
     reader: PacketReader,
-    out: TextIO = sys.stdout,
+    out: TextIO | None = None,
     count: int | None = None,
     timeout: float | None = None,
     amplitude: np.ndarray | None = None,
 ) -> int:
-    """``dump``'s loop on a reader with a source; return how many packets were printed."""
+    """``dump``'s loop on a reader with a source (printing to ``out``, ``sys.stdout`` by default); return how many
+    packets were printed."""
+    out = sys.stdout if out is None else out
     printed = 0
     last_data = time.monotonic()
     while count is None or printed < count:
@@ -450,30 +589,39 @@ def _poll(timeout: float | None) -> float:
 
 
 def main_dump(argv: list[str]) -> int:
-    """``python -m stream serial-dump URL [--count N] [--timeout S] [--model MODEL]``; returns the exit code."""
+    """``python -m stream serial-dump URL [--count N] [--timeout S] [--baud B] [--model MODEL]``, options in any
+    order; returns the exit code (0 after ``--help``, 2 for bad arguments or a port that does not open)."""
     p = argparse.ArgumentParser(
         prog="python -m stream serial-dump", description="Print the packets the serial sink sends, one line per frame."
     )
-    p.add_argument("url", metavar="URL", help="a device path, a pseudo-terminal, or any pyserial URL")
+    p.add_argument("url", metavar="URL", help="a device path, a pseudo-terminal, or any pyserial URL (loop://)")
     p.add_argument("--count", type=int, default=None, metavar="N", help="stop after N packets")
     p.add_argument("--timeout", type=float, default=None, metavar="S", help="stop after S seconds without data")
+    p.add_argument("--baud", type=int, default=DEFAULT_BAUD, metavar="B", help="line rate (default: %(default)s)")
     p.add_argument("--model", default=None, metavar="MODEL", help="a model, to print the values in its units too")
-    args = p.parse_args(argv)
+    try:
+        args = p.parse_args(argv)
+    except SystemExit as e:  # --help (0) or argparse's own error message (2)
+        return e.code if isinstance(e.code, int) else 2
+    if args.baud <= 0:
+        p.print_usage(sys.stderr)
+        print(f"serial-dump: --baud must be a positive integer, got {args.baud}", file=sys.stderr)
+        return 2
     amplitude = None
     if args.model is not None:
         from offline.model import Model
 
         amplitude = Model.load(args.model).amplitude
     try:
-        port = serial.serial_for_url(args.url, timeout=_poll(args.timeout))
-    except serial.SerialException as e:
-        print(f"serial-dump: cannot open {args.url}: {e}", file=sys.stderr)
+        port = serial.serial_for_url(args.url, baudrate=args.baud, timeout=_poll(args.timeout))
+    except (serial.SerialException, ValueError) as e:
+        print(f"serial-dump: {PortError(args.url, _reason(e))}", file=sys.stderr)
         return 2
     # the port is open (pyserial flushed its input on opening): a writer waiting for this line loses nothing
     print(f"serial-dump: reading {args.url}", file=sys.stderr, flush=True)
     reader = PacketReader(port, poll=_poll(args.timeout))
     try:
-        n = dump_packets(reader, count=args.count, timeout=args.timeout, amplitude=amplitude)
+        n = dump_packets(reader, out=sys.stdout, count=args.count, timeout=args.timeout, amplitude=amplitude)
     except KeyboardInterrupt:
         n = reader.packets
     except serial.SerialException as e:

@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import errno
 import os
+import re
 import select
 import subprocess
 import sys
+import termios
+import threading
 import time
 import tty
 from pathlib import Path
@@ -18,6 +22,8 @@ from offline import learn, read_take
 from offline.cli import SAMPLE_REFS, sample_path
 from offline.pipeline import analyse
 from stream.serial_link import (
+    DELIMITER,
+    DROP_REASONS,
     MAX_FRAME,
     PacketError,
     PacketReader,
@@ -27,6 +33,9 @@ from stream.serial_link import (
     dequantise,
     dump,
     encode_packet,
+    frame_bytes,
+    line_load,
+    line_warning,
     main_dump,
     quantise,
 )
@@ -257,7 +266,7 @@ def test_loop_round_trip():
     with SerialSink(port, amp) as sink:
         for k, g in enumerate(values):
             assert sink.send(1000 + k, g)
-        assert sink.counters["sent"] == 40 and sink.counters["dropped_full"] == 0
+        assert sink.counters["sent"] == 40 and sink.counters["line_full"] == 0
         got = read_packets(PacketReader(port), 40)
     assert [p.index for p in got] == list(range(1000, 1040))
     assert np.array_equal(np.array([p.values for p in got]), np.array([quantise(g, amp) for g in values]))
@@ -265,12 +274,12 @@ def test_loop_round_trip():
 
 def test_loop_by_url_with_write_timeout_zero_drops_without_blocking():
     # pyserial's loop:// refuses any write longer than write_timeout takes at its baud rate: 0 refuses all
-    with SerialSink("loop://", np.ones(4)) as sink:
+    with SerialSink("loop://", np.ones(4), write_timeout=0.0) as sink:
         t0 = time.monotonic()
         for k in range(100):
             assert not sink.send(k, np.zeros(4))
         assert time.monotonic() - t0 < 1.0
-        assert sink.counters["dropped_full"] == 100 and sink.counters["sent"] == 0
+        assert sink.counters["line_full"] == 100 and sink.counters["sent"] == 0
 
 
 def test_loop_torn_write_is_dropped_and_the_next_packet_resynchronises():
@@ -280,7 +289,7 @@ def test_loop_torn_write_is_dropped_and_the_next_packet_resynchronises():
     frame_len = len(encode_packet(0, quantise(np.zeros(2), np.ones(2))))
     with SerialSink(port, np.ones(2)) as sink:
         k = 0
-        while sink.counters["dropped_full"] == 0:
+        while sink.counters["line_full"] == 0:
             sink.send(k, np.array([0.5, k / 100]))
             k += 1
         assert sink.counters["sent"] == 100 // frame_len  # the next one went out in part
@@ -302,10 +311,11 @@ def test_loop_port_gone_then_reopened_once_a_second():
     assert not sink.send(1, np.zeros(2))
     now[0] = 0.9
     assert not sink.send(2, np.zeros(2))
-    assert sink.counters["dropped_gone"] == 2 and sink.counters["reopen_attempts"] == 0
+    assert sink.counters["port_gone"] == 2 and sink.counters["reopen_attempts"] == 0
     now[0] = 1.0
     assert sink.send(3, np.array([1.0, 0.25]))  # reopened (loop:// reopens empty)
-    assert sink.counters == {"sent": 2, "dropped_full": 0, "dropped_gone": 2, "reopen_attempts": 1, "reopened": 1}
+    assert sink.counts() == {"sent": 2, "line_full": 0, "port_gone": 2, "write_error": 0, "reopened": 1}
+    assert sink.counters["reopen_attempts"] == 1
     got = read_packets(PacketReader(port), 1)
     assert got[0].index == 3 and got[0].values.tolist() == [32767, 8192]
     sink.close()
@@ -356,7 +366,7 @@ def test_serial_dump_process_reads_a_pty(pty_pair, sample, tmp_path):
     finally:
         proc.kill()
         proc.wait()
-    assert sink.counters["sent"] == n and sink.counters["dropped_full"] == 0
+    assert sink.counters["sent"] == n and sink.counters["line_full"] == 0
     parsed = [parse_dump_line(x) for x in lines]
     assert [k for k, _, _ in parsed] == list(range(n))
     expected = np.array([quantise(g, model.amplitude) for g in graphs])
@@ -406,12 +416,12 @@ def test_sink_never_blocks_on_a_full_pty(pty_pair):
     worst = 0.0
     with SerialSink(os.ttyname(slave), amp) as sink:
         k = 0
-        while sink.counters["dropped_full"] < 200 and k < 20000:  # nobody reads the master
+        while sink.counters["line_full"] < 200 and k < 20000:  # nobody reads the master
             t0 = time.monotonic()
             sink.send(k, g)
             worst = max(worst, time.monotonic() - t0)
             k += 1
-        assert sink.counters["dropped_full"] >= 200, sink.counters
+        assert sink.counters["line_full"] >= 200, sink.counters
         assert sink.counters["sent"] > 0
         assert worst < 0.2
         # drain the master: every packet that was sent decodes, torn ones (if any) are bad frames
@@ -438,7 +448,7 @@ def test_sink_pty_gone_drops_and_retries_once_a_second(pty_pair):
         t0 = time.monotonic()
         assert not sink.send(step + 1, np.zeros(3))
         times.append(time.monotonic() - t0)
-    assert sink.counters["dropped_gone"] == 6 and sink.counters["sent"] == 1
+    assert sink.counters["port_gone"] == 6 and sink.counters["sent"] == 1
     assert sink.counters["reopen_attempts"] == 2  # at 11.0 and 12.1
     assert sink.counters["reopened"] == 0
     assert max(times) < 0.2
@@ -448,3 +458,266 @@ def test_sink_pty_gone_drops_and_retries_once_a_second(pty_pair):
 def test_main_dump_on_a_missing_port(capsys):
     assert main_dump(["/dev/does-not-exist-anticipation", "--timeout", "0.1"]) == 2
     assert "cannot open" in capsys.readouterr().err
+
+
+# --- the line: baud rate and load (issue 9) -----------------------------------------------------------------
+
+
+def test_frame_bytes_and_line_load_by_hand():
+    # C = 52: packet 9 + 104 + 2 = 115 bytes, COBS 116 (one code byte under 254), + 0x00 = 117 bytes = 1170 bits
+    assert frame_bytes(52) == 117
+    assert len(encode_packet(0, np.full(52, 0x0101, dtype=np.int16))) == 117  # no zero in it: the longest
+    assert line_load(115200, 52, 60.0) == pytest.approx(70200 / 115200) == pytest.approx(0.609375)
+    assert line_load(9600, 52, 60.0) == pytest.approx(7.3125)
+    # C = 150: 311 bytes, COBS 313 (a code byte per 254 bytes of data), + 0x00 = 314 bytes
+    assert frame_bytes(150) == 314
+    assert len(encode_packet(0, np.full(150, 0x0101, dtype=np.int16))) == 314
+    assert line_load(115200, 150, 60.0) == pytest.approx(314 * 10 * 60 / 115200)
+    # C = 0: 11 bytes, COBS 12, + 0x00
+    assert frame_bytes(0) == 13 == len(encode_packet(0, np.zeros(0, dtype=np.int16)))
+    for bad in [(0, 52, 60.0), (9600, -1, 60.0), (9600, 52, 0.0), (9600, 70000, 60.0)]:
+        with pytest.raises(ValueError, match="must be"):
+            line_load(*bad)
+
+
+def test_line_warning_only_above_the_line_rate():
+    assert line_warning(115200, 52, 60.0) is None
+    assert line_warning(70200, 52, 60.0) is None  # exactly full still fits
+    text = line_warning(9600, 52, 60.0, url="/dev/ttyUSB0")
+    assert text == (
+        "serial /dev/ttyUSB0: 52 components at 60 fps need 70200 bit/s, 7.31 times what 9600 baud carries: "
+        "about 86% of the frames will be dropped (raise the baud rate or lower the frame rate)"
+    )
+    assert "\n" not in text
+    assert line_warning(9600, 52, 60.0).startswith("serial: 52 components")
+
+
+def test_loop_url_opens_at_115200_by_default_and_sends():
+    """``--serial loop://`` used to open at pyserial's 9600 baud with no write timeout: every packet dropped."""
+    amp = np.ones(52)
+    with SerialSink("loop://", amp) as sink:
+        assert sink.port.baudrate == 115200
+        for k in range(20):
+            assert sink.send(k, np.full(52, 0.25)), sink.counts()
+        got = read_packets(PacketReader(sink.port), 20)
+        assert sink.counts()["sent"] == 20
+    assert [p.index for p in got] == list(range(20))
+    with SerialSink("loop://", amp, baud=9600) as sink:
+        assert sink.port.baudrate == 9600
+        assert sink.send(0, np.zeros(52))
+
+
+def test_pty_opened_at_the_given_baud(pty_pair):
+    master, slave, _ = pty_pair
+    with SerialSink(os.ttyname(slave), np.ones(3)):
+        assert termios.tcgetattr(slave)[5] == termios.B115200  # ospeed, seen through our own descriptor
+    with SerialSink(os.ttyname(slave), np.ones(3), baud=57600):
+        assert termios.tcgetattr(slave)[5] == termios.B57600
+
+
+# --- counts (issue 9): sent, dropped by reason, reopened ----------------------------------------------------
+
+
+def test_counts_on_loop_url_nobody_reading():
+    """Nobody reads the loop: its 4096-byte queue fills, then each frame is a ``line_full`` drop, at once."""
+    c = 40
+    n_fit = 4096 // frame_bytes(c)
+    with SerialSink("loop://", np.ones(c)) as sink:
+        assert sink.counts() == {"sent": 0, "line_full": 0, "port_gone": 0, "write_error": 0, "reopened": 0}
+        worst = 0.0
+        for k in range(200):
+            t0 = time.monotonic()
+            sink.send(k, np.full(c, 0.5))
+            worst = max(worst, time.monotonic() - t0)
+        counts = sink.counts()
+    assert counts["sent"] == n_fit
+    assert counts["line_full"] == 200 - n_fit
+    assert counts["port_gone"] == counts["write_error"] == counts["reopened"] == 0
+    assert set(DROP_REASONS) == {"line_full", "port_gone", "write_error"} <= set(counts)
+    assert worst < 0.05  # one packet's time on the line at most (3.5 ms here), when the queue fills
+
+
+def test_counts_is_a_snapshot():
+    with SerialSink("loop://", np.ones(2)) as sink:
+        before = sink.counts()
+        sink.send(0, np.zeros(2))
+        assert before["sent"] == 0 and sink.counts()["sent"] == 1
+
+
+def test_counts_port_gone_and_reopened_on_loop():
+    now = [0.0]
+    port = serial.serial_for_url("loop://", baudrate=115200, timeout=0.2, write_timeout=0.01)
+    with SerialSink(port, np.ones(2), clock=lambda: now[0], reopen_interval=0.25) as sink:
+        assert sink.send(0, np.zeros(2))
+        port.close()
+        assert not sink.send(1, np.zeros(2))
+        now[0] = 0.2
+        assert not sink.send(2, np.zeros(2))
+        now[0] = 0.25
+        assert sink.send(3, np.zeros(2))
+        counts = sink.counts()
+    assert counts == {"sent": 2, "line_full": 0, "port_gone": 2, "write_error": 0, "reopened": 1}
+
+
+class FlakyPort:
+    """A port whose writes fail with a given error while ``fail`` is set (no file descriptor, like loop://)."""
+
+    def __init__(self, error: Exception):
+        self.error = error
+        self.fail = True
+        self.is_open = True
+        self.written = bytearray()
+
+    def write(self, data: bytes) -> int:
+        if self.fail:
+            raise self.error
+        self.written += data
+        return len(data)
+
+    def close(self) -> None:
+        self.is_open = False
+
+
+@pytest.mark.parametrize(
+    ("error", "reason"),
+    [
+        (OSError(errno.EINVAL, "Invalid argument"), "write_error"),
+        (serial.SerialException("write failed: something odd"), "write_error"),
+        (OSError(errno.EIO, "Input/output error"), "port_gone"),
+        (OSError(errno.ENXIO, "No such device or address"), "port_gone"),
+        (serial.PortNotOpenError(), "port_gone"),
+        (BlockingIOError(errno.EAGAIN, "Resource temporarily unavailable"), "line_full"),
+        (serial.SerialTimeoutException("Write timeout"), "line_full"),
+    ],
+)
+def test_counts_by_reason_of_the_write_failure(error, reason):
+    port = FlakyPort(error)
+    with SerialSink(port, np.ones(2), reopen_interval=3600.0) as sink:
+        assert not sink.send(0, np.zeros(2))
+        assert sink.counts()[reason] == 1
+        assert sum(sink.counts()[r] for r in DROP_REASONS) == 1
+        port.fail = False
+        # a write error keeps the port (the next frame goes out, after a 0x00 in case part of the last one did);
+        # a gone port waits for its reopen; a full line is tried again at once
+        assert sink.send(1, np.zeros(2)) == (reason != "port_gone")
+    if reason == "write_error":
+        assert port.written == DELIMITER + encode_packet(1, np.zeros(2, dtype=np.int16))
+
+
+def test_write_error_on_a_gone_port_wrapped_by_pyserial():
+    # pyserial's posix write turns EIO into SerialException("write failed: ..."), the OSError as its context
+    try:
+        try:
+            raise OSError(errno.EIO, "Input/output error")
+        except OSError as e:
+            raise serial.SerialException(f"write failed: {e}")  # noqa: B904 (as pyserial does)
+    except serial.SerialException as wrapped:
+        port = FlakyPort(wrapped)
+    with SerialSink(port, np.ones(2), reopen_interval=3600.0) as sink:
+        sink.send(0, np.zeros(2))
+        assert sink.counts()["port_gone"] == 1
+
+
+# --- opening a port that is not there (issue 9) -------------------------------------------------------------
+
+
+def test_missing_port_is_a_one_line_value_error_at_construction(tmp_path):
+    missing = str(tmp_path / "no-such-tty")
+    with pytest.raises(ValueError) as info:
+        SerialSink(missing, np.ones(2))
+    text = str(info.value)
+    assert text == f"{missing}: cannot open the serial port: No such file or directory"
+    not_a_tty = tmp_path / "plain-file"
+    not_a_tty.write_bytes(b"")
+    with pytest.raises(ValueError, match=rf"^{re.escape(str(not_a_tty))}: cannot open the serial port: .+$"):
+        SerialSink(str(not_a_tty), np.ones(2))
+    with pytest.raises(ValueError, match=r"^nope://x: cannot open the serial port: .*nope"):
+        SerialSink("nope://x", np.ones(2))
+    with pytest.raises(ValueError, match="baud must be a positive integer, got 0"):
+        SerialSink("loop://", np.ones(2), baud=0)
+
+
+def test_run_with_a_missing_serial_port_says_so_in_one_line(sample, tmp_path):
+    model, _ = sample
+    model.save(tmp_path / "model.npz")
+    missing = str(tmp_path / "ttyNOPE")
+    proc = subprocess.run(
+        [sys.executable, "-m", "stream", "run", "--model", str(tmp_path / "model.npz"), "--replay",
+         str(sample_path()), "--serial", missing, "--quiet"],
+        capture_output=True, text=True, env=ENV, cwd=tmp_path, timeout=120,
+    )  # fmt: skip
+    assert proc.returncode == 2, proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert proc.stderr.strip().splitlines() == [
+        f"python -m stream: error: {missing}: cannot open the serial port: No such file or directory"
+    ]
+
+
+# --- serial-dump's command line (issue 9) -------------------------------------------------------------------
+
+
+def test_main_dump_help_exits_0(capsys):
+    assert main_dump(["--help"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("usage: python -m stream serial-dump")
+    assert "--baud" in out and "--count" in out
+    assert main_dump(["--count"]) == 2  # argparse's own error, as an exit code
+    assert "expected one argument" in capsys.readouterr().err
+
+
+@pytest.fixture
+def feeding_pty(pty_pair):
+    """A pty whose master is fed packets 0, 1, 2 ... every few ms by a thread, until the test ends."""
+    master, slave, _ = pty_pair
+    stop = threading.Event()
+    os.set_blocking(master, False)
+
+    def feed():
+        k = 0
+        while not stop.wait(0.002):
+            try:
+                os.write(master, encode_packet(k, np.array([k, -k], dtype=np.int16)))
+            except BlockingIOError:
+                continue
+            k += 1
+
+    thread = threading.Thread(target=feed, daemon=True)
+    thread.start()
+    yield os.ttyname(slave)
+    stop.set()
+    thread.join(5)
+
+
+@pytest.mark.parametrize(
+    "order",
+    [
+        ["--count", "3", "--baud", "57600", "{url}", "--timeout", "10"],
+        ["{url}", "--count", "3", "--timeout", "10"],
+        ["--timeout", "10", "{url}", "--baud", "9600", "--count", "3"],
+    ],
+)
+def test_main_dump_options_in_any_order(feeding_pty, capsys, order):
+    assert main_dump([x.format(url=feeding_pty) for x in order]) == 0
+    captured = capsys.readouterr()
+    lines = captured.out.splitlines()
+    assert len(lines) == 3, captured
+    indices = [parse_dump_line(x)[0] for x in lines]
+    assert indices == list(range(indices[0], indices[0] + 3))
+    assert captured.err.startswith(f"serial-dump: reading {feeding_pty}")
+
+
+def test_serial_dump_help_in_a_process_of_its_own():
+    proc = subprocess.run(
+        [sys.executable, "-m", "stream.serial_link", "--help"], capture_output=True, text=True, env=ENV, timeout=60
+    )
+    assert proc.returncode == 0 and "--baud" in proc.stdout, proc.stderr
+
+
+@pytest.mark.parametrize("args", [["--help"], ["--count", "0", "loop://", "--timeout", "0.1"]])
+def test_python_m_stream_serial_dump_takes_options_first(args):
+    proc = subprocess.run(
+        [sys.executable, "-m", "stream", "serial-dump", *args], capture_output=True, text=True, env=ENV, timeout=60
+    )
+    assert proc.returncode == 0, proc.stderr
+    if args == ["--help"]:
+        assert proc.stdout.startswith("usage: python -m stream serial-dump") and "--baud" in proc.stdout

@@ -1,0 +1,144 @@
+"""Serial faults on real pseudo-terminals (issue 9): a reader that stops reading, a port that vanishes and returns.
+
+Bounded in time, not benchmarks: each ``send`` must return within ``MAX_SEND_S`` (a real send takes microseconds;
+the bound only catches a sink that waits on the line).
+"""
+
+from __future__ import annotations
+
+import os
+import select
+import time
+import tty
+from contextlib import contextmanager
+
+import numpy as np
+
+from stream.serial_link import DROP_REASONS, PacketReader, SerialSink, quantise
+
+MAX_SEND_S = 0.05
+
+
+@contextmanager
+def raw_pty():
+    """``(master, slave)`` of a new pseudo-terminal in raw mode; both closed at the end if still open."""
+    master, slave = os.openpty()
+    tty.setraw(slave)  # 0x00, 0x0A, 0x0D, 0x11, 0x13 pass unchanged
+    try:
+        yield master, slave
+    finally:
+        for fd in (master, slave):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+
+
+def drain(master: int, reader: PacketReader, quiet: float = 0.2) -> list:
+    """Read the master side until it has been quiet for ``quiet`` seconds; the packets decoded."""
+    got: list = []
+    while select.select([master], [], [], quiet)[0]:
+        got += reader.feed(os.read(master, 65536))
+    return got
+
+
+def timed_send(sink: SerialSink, index: int, g: np.ndarray) -> tuple[bool, float]:
+    t0 = time.monotonic()
+    ok = sink.send(index, g)
+    return ok, time.monotonic() - t0
+
+
+def test_reader_stops_reading_the_line_fills_then_drains():
+    c = 64  # 143 bytes a packet: 2000 of them are 286 kB, several times what a pty holds
+    amp = np.ones(c)
+    g = np.random.default_rng(9).uniform(-1, 1, c)
+    with raw_pty() as (master, slave), SerialSink(os.ttyname(slave), amp) as sink:
+        worst = 0.0
+        results = []
+        for k in range(2000):  # nobody reads the master
+            ok, dt = timed_send(sink, k, g)
+            results.append(ok)
+            worst = max(worst, dt)
+        counts = sink.counts()
+        assert worst < MAX_SEND_S, worst
+        assert counts["sent"] == sum(results) > 0
+        assert counts["line_full"] == 2000 - counts["sent"] > 1000, counts
+        assert counts["port_gone"] == counts["write_error"] == 0
+        assert not any(results[-100:])  # once full it stays full while nobody reads
+
+        reader = PacketReader()
+        got = drain(master, reader)
+        assert len(got) == counts["sent"]  # every packet sent arrives whole; a torn one is at most a bad frame
+        assert [p.index for p in got] == [k for k, ok in enumerate(results) if ok]
+        assert all(np.array_equal(p.values, quantise(g, amp)) for p in got)
+        assert reader.bad <= 1
+
+        # the reader drained the line: sending resumes, and the packets decode
+        for k in range(2000, 2050):
+            ok, dt = timed_send(sink, k, g)
+            assert ok, sink.counts()
+            worst = max(worst, dt)
+        bad_before = reader.bad
+        got = drain(master, reader)
+        assert [p.index for p in got] == list(range(2000, 2050))
+        assert reader.bad == bad_before  # the torn packet (if any) ended at the resync 0x00, nothing new is bad
+        assert sink.counts()["sent"] == counts["sent"] + 50
+        assert sink.counts()["line_full"] == counts["line_full"]
+    assert worst < MAX_SEND_S, worst
+
+
+def test_port_vanishes_and_comes_back_behind_a_symlink(tmp_path):
+    """``--serial /tmp/.../ttyX`` where ``ttyX -> /dev/pts/N``: the pty goes away and a new one takes its name."""
+    c = 8
+    amp = np.ones(c)
+    link = tmp_path / "ttyX"
+    worst = 0.0
+    index = 0
+
+    def send(g: np.ndarray) -> bool:
+        nonlocal worst, index
+        ok, dt = timed_send(sink, index, g)
+        worst = max(worst, dt)
+        index += 1
+        return ok
+
+    with raw_pty() as (master, slave):
+        os.symlink(os.ttyname(slave), link)
+        sink = SerialSink(str(link), amp, reopen_interval=0.05)
+        for _ in range(10):
+            assert send(np.full(c, 0.5))
+        reader = PacketReader()
+        assert [p.index for p in drain(master, reader)] == list(range(10))
+    # the pty is gone (both its ends closed here; the sink still holds the slave it opened) and so is the link
+    link.unlink()
+
+    t_end = time.monotonic() + 0.3  # about six reopen intervals
+    gone_sends = 0
+    while time.monotonic() < t_end:
+        assert not send(np.zeros(c))  # never raises, never blocks
+        gone_sends += 1
+    counts = sink.counts()
+    assert counts["port_gone"] == gone_sends and counts["sent"] == 10
+    assert counts["line_full"] == counts["write_error"] == counts["reopened"] == 0
+    assert 2 <= sink.counters["reopen_attempts"] <= 7  # about once per reopen_interval, not per frame
+
+    with raw_pty() as (master2, slave2):
+        os.symlink(os.ttyname(slave2), link)
+        deadline = time.monotonic() + 5.0
+        while sink.counts()["reopened"] == 0 and time.monotonic() < deadline:
+            send(np.zeros(c))
+        assert sink.counts()["reopened"] == 1, sink.counts()
+        first = index - 1  # the send that reopened the port also sent its packet
+        g = np.linspace(-1, 1, c)
+        for _ in range(20):
+            assert send(g)
+        reader2 = PacketReader()
+        got = drain(master2, reader2)
+        sink.close()
+    assert [p.index for p in got] == list(range(first, first + 21))
+    assert all(np.array_equal(p.values, quantise(g, amp)) for p in got[1:])
+    assert reader2.bad == 0
+    final = sink.counts()
+    assert final["sent"] == 10 + 21
+    assert sum(final[r] for r in DROP_REASONS) == final["port_gone"] == index - 31
+    assert worst < MAX_SEND_S, worst
