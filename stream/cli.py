@@ -27,6 +27,7 @@ from offline.cli import (
     write_json,
 )
 from offline.errors import TakeError
+from stream.status import StatusLine, add_verbosity, live_status, setup_logging
 
 # The refined method's latency-quality table (README): from 0.3 s on, more lookahead recovers no more of the
 # whole-take targets on held-out takes, and less (0.2 s) loses a sixth of them.
@@ -48,11 +49,13 @@ def parser() -> argparse.ArgumentParser:
     )
     sub = p.add_subparsers(dest="command")
     cal = sub.add_parser("calibrate", help="learn a model from a calibration take (SPEC steps 1-8)")
+    add_verbosity(cal)
     cal.add_argument("take", metavar="TAKE", help="calibration take (.npz, .csv, .c3d)")
     cal.add_argument("-o", "--output", required=True, metavar="MODEL.npz", help="where to save the model")
     cal.add_argument("--fps", type=float, default=None, help="frame rate; overrides the file's own")
     add_settings_arguments(cal)
-    run = sub.add_parser("run", help="replay a recorded take through the processor")
+    run = sub.add_parser("run", help="replay a recorded take, or serve OSC, through the processor")
+    add_verbosity(run)
     run.add_argument("--model", required=True, metavar="MODEL", help="a model from 'calibrate'")
     source = run.add_mutually_exclusive_group(required=True)
     source.add_argument("--replay", metavar="TAKE", help="the take to push through, frame by frame")
@@ -63,6 +66,8 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--serial", action="append", default=[], metavar="URL",
                      help="send component packets to a serial port or any pyserial URL (loop://, a pty) "
                           "(repeatable)")
+    run.add_argument("--baud", type=int, default=115200,
+                     help="baud rate of every --serial port (default: %(default)s)")
     run.add_argument("--max-datagram", type=int, default=8192, metavar="BYTES",
                      help="largest OSC datagram sent; larger frames go in chunks (default: %(default)s)")
     run.add_argument("--idle", type=float, default=None, metavar="SECONDS",
@@ -78,9 +83,9 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--out", metavar="OUT.npz", help="record what left: positions and emitted_after_input")
     run.add_argument("--report", metavar="REPORT.json", help="write the plans and latency as JSON")
     run.add_argument("--fps", type=float, default=None, help="frame rate; overrides the file's own")
-    run.add_argument("--quiet", action="store_true", help="no status line")
     add_choosing_arguments(run)
     send = sub.add_parser("send", help="stream a recorded take as /face/frame bundles")
+    add_verbosity(send)
     send.add_argument("take", metavar="TAKE")
     send.add_argument("--to", required=True, metavar="HOST:PORT", help="where to send (host 127.0.0.1 unless given)")
     send.add_argument("--fps", type=float, default=None, help="send at this rate (default: the take's)")
@@ -90,6 +95,7 @@ def parser() -> argparse.ArgumentParser:
     dump = sub.add_parser("serial-dump", help="print decoded serial packets", add_help=False)
     dump.add_argument("rest", nargs=argparse.REMAINDER)
     demo = sub.add_parser("demo", help="the main job (also what no command does)")
+    add_verbosity(demo)
     demo.add_argument("--lookahead", type=int, default=None, metavar="L",
                       help=f"lookahead in frames (default: {DEFAULT_LOOKAHEAD_S:g} s, 18 frames at the sample's "
                            "60 fps)")
@@ -155,9 +161,15 @@ def open_sinks(args, model) -> list:
 
     sinks: list = [OscSink(parse_address(a), args.max_datagram) for a in args.osc_out]
     if args.serial:
-        from stream.serial_link import SerialSink
+        from stream.serial_link import SerialSink, line_warning
 
-        sinks += [SerialFrames(SerialSink(url, model.amplitude)) for url in args.serial]
+        if args.baud <= 0:
+            raise ValueError(f"--baud must be positive, got {args.baud}")
+        for url in args.serial:
+            warning = line_warning(args.baud, model.components, model.fps, url=url)
+            if warning:
+                print(warning, file=sys.stderr)
+            sinks.append(SerialFrames(SerialSink(url, model.amplitude, baud=args.baud), f"serial {url}"))
     return sinks
 
 
@@ -168,12 +180,19 @@ def cmd_serve(args, model) -> int:
     listen = parse_address(args.osc_in)
     recorder = Recorder() if args.out else None
     sinks = open_sinks(args, model) + ([recorder] if recorder else [])
+    line = StatusLine(sys.stderr if args.verbosity >= 0 else None)
+
+    def status(received, emitted, plans, dropped) -> None:
+        if line.out is not None and time.monotonic() - line.last >= line.every:
+            line.show(live_status(received, emitted, plans, dropped, outputs_health(sinks)))
+
     try:
         with Stop() as stop:
-            result = serve(model, args.lookahead, listen, sinks, live=args.live, idle_s=args.idle, log=sys.stderr,
+            result = serve(model, args.lookahead, listen, sinks, live=args.live, idle_s=args.idle,
                            should_stop=stop, keep_plans=bool(args.report),
-                           summarise=lambda e: plan_json(e.frame, e.plan, model))
+                           summarise=lambda e: plan_json(e.frame, e.plan, model), on_status=status)
     finally:
+        line.done()
         for s in sinks:
             s.close()
     written = []
@@ -203,10 +222,29 @@ def sink_errors(sinks) -> dict:
             out[f"osc {s.address[0]}:{s.address[1]}"] = {"send_errors": errors}
         counts = getattr(s, "counts", None)
         if callable(counts):
-            lost = {k: v for k, v in counts().items() if v and k != "sent"}
+            from stream.serial_link import DROP_REASONS
+
+            lost = {k: v for k, v in counts().items() if v and k in DROP_REASONS}
             if lost:
                 out[getattr(s, "name", "serial")] = lost
     return out
+
+
+def outputs_health(sinks) -> str:
+    """The outputs' health for the status line: what each has sent and lost."""
+    parts = []
+    for s in sinks:
+        if hasattr(s, "errors") and hasattr(s, "sent"):
+            parts.append(f"osc {s.address[0]}:{s.address[1]} sent {s.sent}" + (f" errors {s.errors}" if s.errors
+                                                                               else ""))
+        counts = getattr(s, "counts", None)
+        if callable(counts):
+            from stream.serial_link import DROP_REASONS
+
+            c = counts()
+            lost = " ".join(f"{k} {v}" for k, v in c.items() if v and k in DROP_REASONS)
+            parts.append(f"{getattr(s, 'name', 'serial')} sent {c.get('sent', 0)}" + (f" {lost}" if lost else ""))
+    return ", ".join(parts)
 
 
 def describe_sink_errors(sinks) -> str:
@@ -248,7 +286,8 @@ def cmd_run(args) -> int:
     try:
         with Stop() as stop:
             result = replay(model, take, args.lookahead, realtime=args.realtime, live=args.live,
-                            status=None if args.quiet else sys.stderr, sinks=sinks, should_stop=stop)
+                            status=None if args.verbosity < 0 else sys.stderr, sinks=sinks,
+                            should_stop=stop)
     finally:
         for s in sinks:
             s.close()
@@ -342,6 +381,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     if args.command is None:
         args = parser().parse_args(["demo"])
+    setup_logging(args.verbosity)
     try:
         if args.command == "calibrate":
             return cmd_calibrate(args)

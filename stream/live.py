@@ -7,13 +7,13 @@ Bad traffic never stops the processor: every datagram that cannot be used is dro
 
 from __future__ import annotations
 
+import logging
 import math
 import socket
-import sys
 import time
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Protocol, TextIO
+from typing import Protocol
 
 import numpy as np
 
@@ -32,6 +32,8 @@ from stream.osc_link import (
     plan_message,
 )
 from stream.processor import PlanEvent, Processor
+
+LOG = logging.getLogger("stream")
 
 
 def parse_address(text: str, default_host: str = "127.0.0.1") -> tuple[str, int]:
@@ -109,11 +111,17 @@ class OscSink:
 class SerialFrames:
     """Adapts a serial sink (``stream.serial_link.SerialSink``) to emitted frames: component values only."""
 
-    def __init__(self, sink):
+    def __init__(self, sink, name: str = "serial"):
         self.sink = sink
+        self.name = name
 
     def send(self, frame: Emitted) -> None:
         self.sink.send(frame.index, frame.components)
+
+    def counts(self) -> dict[str, int]:
+        """Packets sent and dropped by reason (the serial sink's counters)."""
+        counts = getattr(self.sink, "counts", None)
+        return dict(counts()) if callable(counts) else {}
 
     def stats(self, received: int, emitted: int, dropped: dict[str, int]) -> None:
         pass
@@ -147,8 +155,8 @@ class Recorder:
 class Driver:
     """Feeds frames to the processor and hands what leaves to the sinks, keeping input indices and times."""
 
-    def __init__(self, model: Model, lookahead: int, sinks: list, live: int = 0, log: TextIO | None = None,
-                 keep_plans: bool = True, summarise=None):
+    def __init__(self, model: Model, lookahead: int, sinks: list, live: int = 0, keep_plans: bool = True,
+                 summarise=None):
         self.proc = Processor(model, lookahead, live=live)
         self.sinks = sinks
         self.pending: deque[tuple[int, float]] = deque()
@@ -160,7 +168,6 @@ class Driver:
         self.summarise = summarise
         self.plans: list = []
         self.plan_count = 0
-        self.log = log
         self.last_input = -1
 
     def push(self, index: int, time_s: float, positions: np.ndarray) -> None:
@@ -180,12 +187,12 @@ class Driver:
             self.plan_count += 1
             if self.keep_plans:
                 self.plans.append(e if self.summarise is None else self.summarise(e))
-            if self.log is not None:
+            if LOG.isEnabledFor(logging.INFO):
                 w = e.plan.window
                 source = e.plan.source_frame
                 source = "the counter-pose" if source is None else f"source frame {source:.2f}"
-                self.log.write(f"plan at frame {e.frame}: window {w.start:.2f}-{w.end:.2f}, winner "
-                               f"{e.plan.winner}, {source}, alpha {w.alpha:.3f}\n")
+                LOG.info("plan at frame %d: window %.2f-%.2f, winner %d, %s, alpha %.3f", e.frame, w.start, w.end,
+                         e.plan.winner, source, w.alpha)
         first = self.proc.emitted - len(frames)
         for i, y in enumerate(frames):
             index, time_s = self.pending.popleft()
@@ -233,13 +240,13 @@ def serve(
     sinks: list,
     live: int = 0,
     idle_s: float | None = None,
-    log: TextIO | None = sys.stderr,
     stats_every_s: float = 1.0,
     on_listening=None,
     should_stop=None,
     keep_plans: bool = False,
     summarise=None,
     restart_gap_s: float = 1.0,
+    on_status=None,
 ) -> ServeResult:
     """Receive ``/face/frame`` bundles on ``listen`` until ``/face/end``, ``idle_s`` without traffic (counted
     from the start too) or ``should_stop()`` (a signal), then flush the last ``L`` frames to every sink.
@@ -257,20 +264,20 @@ def serve(
         Checked between datagrams and at least every 50 ms.
     keep_plans, summarise
         As :class:`Driver`: keep each plan's summary ``summarise(event)`` (for a report).
+    on_status : callable(received, emitted, plans, dropped) | None
+        Called with the running counts between datagrams (for a status line; it decides how often to draw).
     """
     sock = listen_socket(listen)
     sock.settimeout(0.05)
     host, port = sock.getsockname()
-    if log is not None:
-        log.write(f"listening for {FRAME_IN} on {host}:{port}\n")
-        log.flush()
+    LOG.info("listening for %s on %s:%d", FRAME_IN, host, port)
     if on_listening is not None:
         on_listening(host, port)
     limit = 1e3 * max(1.0, float(np.abs(model.x0).max())) if model.x0.size else 1e9
     assembler = FrameAssembler(model.points, limit=limit)
 
     def new_driver() -> Driver:
-        return Driver(model, lookahead, sinks, live=live, log=log, keep_plans=keep_plans, summarise=summarise)
+        return Driver(model, lookahead, sinks, live=live, keep_plans=keep_plans, summarise=summarise)
 
     driver = new_driver()
     totals = {"received": 0, "emitted": 0, "plans": 0}
@@ -304,8 +311,7 @@ def serve(
                 retire(pace=False)
                 driver = new_driver()
                 take = frame.take
-                if log is not None:
-                    log.write(f"the sender started again at frame {frame.index}: a new take\n")
+                LOG.info("the sender started again at frame %d: a new take", frame.index)
             driver.push(frame.index, frame.time_s, frame.positions)
 
     try:
@@ -318,6 +324,8 @@ def serve(
                 for s in sinks:
                     s.stats(received(), emitted(), assembler.dropped)
                 next_stats = now + stats_every_s
+            if on_status is not None:
+                on_status(received(), emitted(), totals["plans"] + driver.plan_count, assembler.dropped)
             try:
                 size, _ = sock.recvfrom_into(buffer)
             except TimeoutError:
@@ -347,9 +355,8 @@ def serve(
             for reason, count in assembler.dropped.items():
                 if count and reason not in reported:
                     reported.add(reason)
-                    if log is not None:
-                        log.write(f"dropping {reason.replace('_', ' ')} traffic (first seen after "
-                                  f"{received()} frames); counted in /anticipation/stats\n")
+                    LOG.warning("dropping %s traffic (first seen after %d frames); counted in /anticipation/stats",
+                                reason.replace("_", " "), received())
         hand_on(assembler.finish())
         # The last L frames leave at the frame rate, as they would have had the take gone on.
         retire(pace=True)
