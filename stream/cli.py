@@ -333,7 +333,10 @@ def cmd_send(args) -> int:
 def cmd_demo(args) -> int:
     from offline.formats import read_take, write_take
     from offline.pipeline import learn
-    from stream.plots import plot_before_after
+    try:
+        from stream.plots import plot_before_after
+    except ModuleNotFoundError:
+        plot_before_after = None
     from stream.replay import replay
 
     settings = replace(settings_from(parser_defaults(), SAMPLE_REFS), **choosing_overrides(args))
@@ -361,7 +364,10 @@ def cmd_demo(args) -> int:
     demo = argparse.Namespace(out=str(out / "recording.npz"), report=str(out / "report.json"),
                               lookahead=args.lookahead)
     write_run(demo, result, take, model)
-    plot_before_after(model, take, result, out / "before_after.png")
+    if plot_before_after is not None:
+        plot_before_after(model, take, result, out / "before_after.png")
+    else:
+        print("  (before_after.png skipped: matplotlib is not installed; pip install 'facial-anticipation[plots]')")
     print(f"wrote {out}/: sample_anticipated.npz, recording.npz, report.json, model.npz, before_after.png")
     return 0
 
@@ -404,3 +410,10 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("python -m stream: interrupted", file=sys.stderr)
         return 130
+    except ModuleNotFoundError as exc:
+        extra = {"ezc3d": "c3d", "matplotlib": "plots"}.get((exc.name or "").split(".")[0])
+        if extra is None:
+            raise
+        print(f"python -m stream: error: {exc.name} is not installed: pip install 'facial-anticipation[{extra}]'",
+              file=sys.stderr)
+        return 2

@@ -97,8 +97,7 @@ def read(file: Path, source: str, fps: float | None) -> Take:
         one distinct non-empty label per point (else None, the labels kept in ``meta["c3d_labels"]``);
         ``meta["format"] == "c3d"``.
     """
-    import ezc3d
-
+    ezc3d = _ezc3d(source)
     check(file, source)
     try:
         c3d = ezc3d.c3d(str(file))
@@ -138,7 +137,7 @@ def read(file: Path, source: str, fps: float | None) -> Take:
 
 def write(tmp: Path, take: Take) -> None:
     """Write `take` to `tmp` (which must end in ``.c3d``: ezc3d appends the suffix otherwise)."""
-    import ezc3d
+    ezc3d = _ezc3d(str(tmp))
 
     names = point_names(take)
     c3d = ezc3d.c3d()
@@ -151,3 +150,12 @@ def write(tmp: Path, take: Take) -> None:
     c3d["data"]["points"] = np.ascontiguousarray(data.transpose(2, 1, 0))  # (3, N, T)
     c3d["data"]["meta_points"] = {"residuals": np.where(missing.T, -1.0, 0.0)[np.newaxis]}
     c3d.write(str(tmp))  # tmp ends in ".c3d": ezc3d appends the suffix otherwise
+
+
+def _ezc3d(source: str):
+    """ezc3d, an extra: its absence is one line naming the file and the install command."""
+    try:
+        import ezc3d
+    except ModuleNotFoundError:
+        raise TakeError(source, "C3D files need ezc3d: pip install 'facial-anticipation[c3d]'") from None
+    return ezc3d
