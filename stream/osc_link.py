@@ -163,6 +163,7 @@ class FrameAssembler:
     _chunks: int = 0
     _filled: int = 0
     _buf: np.ndarray | None = None
+    _got: np.ndarray | None = None  # the points of the frame being put together that arrived
     _run: tuple[int, int] | None = None  # (last index, count) of consecutive frames out of the sequence
 
     def drop(self, reason: str) -> None:
@@ -240,7 +241,12 @@ class FrameAssembler:
         if chunk in self._have:
             self.drop("repeated_chunk")
             return ready
+        # A chunk of the frame being put together must agree with it: the same chunk count, points not yet had.
+        if chunks != self._chunks or self._got[first : first + count].any():
+            self.drop("wrong_point_count")
+            return ready
         self._have.add(chunk)
+        self._got[first : first + count] = True
         values = np.frombuffer(blob, dtype="<f4").reshape(count, 3)
         if not (np.abs(values) <= self.limit).all():  # NaN stays a missing sample; Inf and 1e38 become one
             bad = (np.abs(values) > self.limit).any(axis=1)
@@ -275,6 +281,7 @@ class FrameAssembler:
         self._have = set()
         self._filled = 0
         self._buf = np.full((self.points, 3), np.nan)
+        self._got = np.zeros(self.points, dtype=bool)
 
     def _flush(self, incomplete: bool) -> list[Frame]:
         if incomplete and self._filled != self.points:

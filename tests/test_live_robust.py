@@ -260,3 +260,16 @@ def test_a_point_missing_from_the_start_comes_out_at_the_neutral_pose_not_at_the
     face = np.ptp(take.positions[0], axis=0).max()
     # Where it really was, it came out within 5% of the face's size (the origin is 77 cm away).
     assert np.linalg.norm(y[:30, 20] - take.positions[:30, 20], axis=1).max() < 0.05 * face
+
+
+def test_a_chunk_that_disagrees_with_the_frame_being_put_together_is_dropped():
+    points = 4
+    a = FrameAssembler(points)
+    two = np.ones((2, 3), "<f4")
+    assert a.add([0, 0.0, 0, 2, 0, two.tobytes()]) == []
+    # Another chunk count, or points the frame already has: dropped, the frame stays as its sender made it.
+    assert a.add([0, 0.0, 1, 3, 2, (9 * two).tobytes()]) == []
+    assert a.add([0, 0.0, 1, 2, 0, (9 * two).tobytes()]) == []
+    assert a.dropped["wrong_point_count"] == 2
+    (f,) = a.add([0, 0.0, 1, 2, 2, (2 * two).tobytes()])
+    assert f.complete and np.array_equal(f.positions, np.vstack([two, 2 * two]))
