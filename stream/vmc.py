@@ -1,0 +1,455 @@
+"""VMC protocol (v2.x) blendshape frames over OSC: a pure encoder, a checked decoder and a frame assembler.
+
+What is used of the protocol (github.com/sh-akira/VirtualMotionCaptureProtocol, the Marionette spec):
+
+| address | arguments |
+|---|---|
+| ``/VMC/Ext/Blend/Val`` | ``string name, float value``: one blendshape clip's value, accumulated ... |
+| ``/VMC/Ext/Blend/Apply`` | none: ... until this applies them all at once (one frame) |
+| ``/VMC/Ext/Root/Pos`` | ``string name, float p.x p.y p.z q.x q.y q.z q.w`` (v2.1 adds 6 floats: MR scale, offset) |
+| ``/VMC/Ext/Bone/Pos`` | ``string name, float p.x p.y p.z q.x q.y q.z q.w`` |
+| ``/VMC/Ext/T`` | ``float time``: the sender's relative time in seconds |
+| ``/VMC/Ext/OK`` | ``int loaded`` (v2.5 adds ``int calibration state, int calibration mode``, v2.7 ``int tracking``) |
+
+Out: `encode_frame` turns one frame of weights into bundles (timetag "immediately") of at most 1200 bytes, well
+inside the spec's 1500: the ``Blend/Val`` messages (float32), then ``Blend/Apply``, ``/VMC/Ext/T`` and
+``/VMC/Ext/OK``. ARKit channels are sent in Perfect Sync's UpperCamelCase spelling (``EyeBlinkLeft``; the spec
+says names are case-sensitive); other names as they are given. The messages are python-osc's
+(`OscMessageBuilder`; a clip's message is built once and its float32 set per frame) and the bundles are laid out
+byte for byte as python-osc's `OscBundleBuilder` lays them out, without its parse of every bundle it builds
+(52 channels took 3 ms a frame through the builders, about 0.09 ms this way).
+
+In: `vmc_message` checks one message as `stream.osc_in` checks ``/face/frame`` (address read as bytes and matched
+by exact string, never as a pattern; the leading type tags of each address checked before python-osc parses the
+arguments; more arguments than the spec's are allowed and ignored, as the spec asks); `elements` walks a datagram
+with the same bounds as `stream.osc_in.elements` but room for a bundle of every bone or clip (`MAX_MESSAGES`). A
+`VmcAssembler` collects the values up to ``Blend/Apply`` into a `VmcFrame`, with names mapped to Apple's where they
+are an ARKit channel (Perfect Sync, any letter case, the VRM presets ``Blink_L``/``Blink_R``, which yield to an
+ARKit-named value of the same channel in the same frame) and passed through as sent otherwise; root and bone
+messages travel with the frame that follows them, for the caller to delay and send on. Every drop is counted.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import struct
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from pythonosc.osc_message import OscMessage
+from pythonosc.osc_message_builder import OscMessageBuilder
+
+from offline.blendshapes import ARKIT_INDEX, EPIC_NAMES, canonical, dialect_of
+from stream.osc_in import BUNDLE, MAX_ADDRESS, MAX_DEPTH, Dropped
+
+BLEND_VAL = "/VMC/Ext/Blend/Val"
+BLEND_APPLY = "/VMC/Ext/Blend/Apply"
+ROOT_POS = "/VMC/Ext/Root/Pos"
+BONE_POS = "/VMC/Ext/Bone/Pos"
+TIME = "/VMC/Ext/T"
+OK = "/VMC/Ext/OK"
+PASSTHROUGH = (ROOT_POS, BONE_POS)
+MAX_BUNDLE = 1200  # bytes per datagram sent (the spec: bundles within 1500 bytes)
+MAX_DATAGRAM_IN = 8192  # bytes per datagram received (senders put every bone in one bundle: about 4.5 KB)
+MAX_MESSAGES = 256  # messages in one datagram received (55 bones, or 52 Perfect Sync clips and the presets)
+MAX_NAME = 128  # characters of a clip or bone name
+MAX_TAGS = 64  # bytes of a type tag string
+MARIONETTE_PORT = 39539  # where a Marionette (the avatar's renderer) listens
+PERFORMER_PORT = 39540  # where a Performer listens for an Assistant
+DROP_REASONS = (
+    "oversized",
+    "unparsable",
+    "too_deep",
+    "too_many_messages",
+    "bad_address",
+    "unknown_address",
+    "bad_arguments",
+    "bad_value",
+    "too_many_names",
+    "too_many_passthrough",
+    "empty_apply",
+)
+
+# The leading type tags each address must have (more arguments are allowed and ignored).
+_TAGS = {
+    BLEND_VAL: b",sf",
+    BLEND_APPLY: b",",
+    ROOT_POS: b",s" + b"f" * 7,
+    BONE_POS: b",s" + b"f" * 7,
+    TIME: b",f",
+    OK: b",i",
+}
+_ADDRESSES = {a.encode(): a for a in _TAGS}
+_BUNDLE_HEADER = 16  # "#bundle\0" and the timetag
+_FLOAT32_MAX = 3.4028234663852886e38
+_FLOAT32 = struct.Struct(">f")
+_IMMEDIATELY = b"\x00\x00\x00\x00\x00\x00\x00\x01"  # the OSC timetag "immediately"
+
+
+# ------------------------------------------------------------------------------------------------- encoding
+
+
+@functools.lru_cache(maxsize=1024)
+def perfect_sync_name(name: str) -> str:
+    """Perfect Sync's spelling of a channel: UpperCamelCase for an ARKit channel of any dialect, else `name`."""
+    found = canonical(name)
+    return EPIC_NAMES[ARKIT_INDEX[found]] if found is not None and dialect_of(name) != "vrm" else name
+
+
+def blend_message(name: str, value: float) -> OscMessage:
+    """``/VMC/Ext/Blend/Val name value`` (the value as float32)."""
+    b = OscMessageBuilder(BLEND_VAL)
+    b.add_arg(name, OscMessageBuilder.ARG_TYPE_STRING)
+    b.add_arg(float(value), OscMessageBuilder.ARG_TYPE_FLOAT)
+    return b.build()
+
+
+@functools.lru_cache(maxsize=1024)
+def _blend_head(name: str) -> bytes:
+    """The bytes of `name`'s ``Blend/Val`` message before its float32 (built once by python-osc's builder)."""
+    return blend_message(name, 0.0).dgram[:-4]
+
+
+def _blend_dgram(name: str, value: float) -> bytes:
+    """The bytes of `blend_message(name, value)`, from the cached head and the big-endian float32."""
+    return _blend_head(name) + _FLOAT32.pack(value)
+
+
+def apply_message() -> OscMessage:
+    return OscMessageBuilder(BLEND_APPLY).build()
+
+
+def time_message(time_s: float) -> OscMessage:
+    b = OscMessageBuilder(TIME)
+    b.add_arg(float(time_s), OscMessageBuilder.ARG_TYPE_FLOAT)
+    return b.build()
+
+
+def ok_message(args: Sequence[int] = (1,)) -> OscMessage:
+    """``/VMC/Ext/OK loaded [calibration state, calibration mode [, tracking status]]`` (ints)."""
+    b = OscMessageBuilder(OK)
+    for a in args:
+        b.add_arg(int(a), OscMessageBuilder.ARG_TYPE_INT)
+    return b.build()
+
+
+def _pack(messages: list[bytes], max_bundle: int) -> list[bytes]:
+    """Message datagrams in order into as few bundles (timetag "immediately") of at most `max_bundle` bytes as
+    they fit; each element takes its size and 4 bytes for the size, as `OscBundleBuilder` lays it out."""
+    out: list[bytes] = []
+    parts = [BUNDLE, _IMMEDIATELY]
+    used = _BUNDLE_HEADER
+    for m in messages:
+        if _BUNDLE_HEADER + 4 + len(m) > max_bundle:
+            raise ValueError(f"a message of {len(m)} bytes does not fit a bundle of {max_bundle} bytes")
+        if used + 4 + len(m) > max_bundle:
+            out.append(b"".join(parts))
+            parts, used = [BUNDLE, _IMMEDIATELY], _BUNDLE_HEADER
+        parts += [len(m).to_bytes(4, "big"), m]
+        used += 4 + len(m)
+    if used > _BUNDLE_HEADER:
+        out.append(b"".join(parts))
+    return out
+
+
+def encode_frame(
+    names: Sequence[str],
+    values: np.ndarray,
+    time_s: float,
+    *,
+    max_bundle: int = MAX_BUNDLE,
+    ok: Sequence[int] = (1,),
+    perfect_sync: bool = True,
+) -> list[bytes]:
+    """One frame of weights as VMC datagrams: bundles of ``Blend/Val`` messages, then ``Blend/Apply``,
+    ``/VMC/Ext/T time_s`` and ``/VMC/Ext/OK *ok`` (in the last bundle when they fit).
+
+    Parameters
+    ----------
+    names : C channel names; ARKit channels are spelled as Perfect Sync's (``EyeBlinkLeft``) unless
+        `perfect_sync` is False, other names are sent as they are.
+    values : (C,) float
+        The weights (sent as float32). A non-finite value (a missing sample) is not sent: the receiver keeps the
+        channel's last value.
+    time_s : float
+        The sender's time in seconds, for ``/VMC/Ext/T`` (float32).
+    max_bundle : int
+        Bytes per datagram, at most.
+    ok : ints
+        ``/VMC/Ext/OK``'s arguments: ``(1,)`` (loaded), or v2.5's ``(1, calibration state, calibration mode)``.
+
+    Returns
+    -------
+    list[bytes]
+        The datagrams, in the order they are to be sent.
+
+    Raises
+    ------
+    ValueError
+        `values` not of shape (C,), an empty or overlong name, a value beyond float32, a message larger than a
+        bundle.
+    """
+    names = list(names)
+    values = np.asarray(values, dtype=np.float64)
+    if values.shape != (len(names),):
+        raise ValueError(f"values must have shape ({len(names)},), got {values.shape}")
+    messages = []
+    for name, value in zip(names, values.tolist(), strict=True):
+        if not isinstance(name, str) or not 0 < len(name) <= MAX_NAME or "\x00" in name:
+            raise ValueError(f"a clip name must be 1 to {MAX_NAME} characters without NUL, got {name!r}")
+        if not math.isfinite(value):
+            continue
+        if abs(value) > _FLOAT32_MAX:
+            raise ValueError(f"{name}: {value!r} does not fit a float32")
+        messages.append(_blend_dgram(perfect_sync_name(name) if perfect_sync else name, value))
+    messages += [apply_message().dgram, time_message(time_s).dgram, ok_message(ok).dgram]
+    return _pack(messages, max_bundle)
+
+
+# ------------------------------------------------------------------------------------------------- decoding
+
+
+def elements(
+    data: memoryview, max_messages: int = MAX_MESSAGES, depth: int = 0, out: list[memoryview] | None = None
+) -> list[memoryview]:
+    """The messages of a datagram in order (as `stream.osc_in.elements`, with room for `max_messages`).
+
+    Raises
+    ------
+    Dropped
+        ``unparsable`` (a size outside the datagram, not a multiple of 4, a bundle shorter than its header),
+        ``too_deep`` (more than ``MAX_DEPTH`` bundles inside each other), ``too_many_messages``.
+    """
+    out = [] if out is None else out
+    if bytes(data[:8]) != BUNDLE:
+        if len(out) >= max_messages:
+            raise Dropped("too_many_messages")
+        out.append(data)
+        return out
+    if depth >= MAX_DEPTH:
+        raise Dropped("too_deep")
+    if len(data) < _BUNDLE_HEADER:
+        raise Dropped("unparsable")
+    pos, end = _BUNDLE_HEADER, len(data)
+    while pos < end:
+        if pos + 4 > end:
+            raise Dropped("unparsable")
+        size = int.from_bytes(data[pos : pos + 4], "big", signed=True)
+        if size <= 0 or size % 4 or pos + 4 + size > end:
+            raise Dropped("unparsable")
+        elements(data[pos + 4 : pos + 4 + size], max_messages, depth + 1, out)
+        pos += 4 + size
+    return out
+
+
+def _string(data: memoryview, pos: int, limit: int) -> tuple[bytes, int]:
+    """The NUL-terminated, 4-padded OSC string at `pos` (at most `limit` bytes) and the position after it."""
+    window = bytes(data[pos : pos + limit])
+    nul = window.find(b"\x00")
+    if nul < 0:
+        raise Dropped("unparsable")
+    return window[:nul], pos + (nul + 4) // 4 * 4
+
+
+def vmc_message(data: memoryview) -> tuple[str, list]:
+    """One message element of a VMC datagram: its address (one of the table's) and arguments.
+
+    Raises
+    ------
+    Dropped
+        ``bad_address`` (not a printable ASCII OSC address), ``unknown_address`` (any other address, patterns
+        included: they are never expanded), ``bad_arguments`` (leading type tags other than the address's),
+        ``unparsable`` (python-osc cannot read it, a name that is not UTF-8).
+    """
+    if len(data) % 4 or len(data) < 4:
+        raise Dropped("unparsable")
+    raw, pos = _string(data, 0, MAX_ADDRESS)
+    if not raw.startswith(b"/") or not all(0x21 <= b <= 0x7E for b in raw):
+        raise Dropped("bad_address")
+    address = _ADDRESSES.get(raw)
+    if address is None:
+        raise Dropped("unknown_address")
+    if address == BLEND_APPLY:
+        return address, []  # its arguments, if any, mean nothing
+    tags, _ = _string(data, pos, MAX_TAGS) if pos < len(data) else (b"", pos)
+    if not tags.startswith(_TAGS[address]):
+        raise Dropped("bad_arguments")
+    try:
+        return address, list(OscMessage(bytes(data)).params)
+    except Exception:  # noqa: BLE001 - hostile input: whatever python-osc raises, the message is dropped
+        raise Dropped("unparsable") from None
+
+
+@dataclass
+class VmcFrame:
+    """The values applied by one ``/VMC/Ext/Blend/Apply``.
+
+    Attributes
+    ----------
+    index : int
+        Frames assembled before this one.
+    names : list[str]
+        Channel names in the order they came: Apple's for ARKit channels, others as sent.
+    values : (C,) float64
+        Their values (the float32 values sent).
+    passthrough : list[tuple[str, list]]
+        The root and bone messages (address, arguments) that came since the previous frame, in order.
+    sender_time : float | None
+        The last ``/VMC/Ext/T`` seen (senders send it after ``Apply``: it is the previous frame's time).
+    """
+
+    index: int
+    names: list[str]
+    values: np.ndarray
+    passthrough: list[tuple[str, list]]
+    sender_time: float | None
+
+    def vector(self, channels: Sequence[str]) -> np.ndarray:
+        """The values of `channels` (canonical names) as (len(channels),) float64, NaN where this frame has none."""
+        where = {n: i for i, n in enumerate(self.names)}
+        out = np.full(len(channels), np.nan)
+        for k, name in enumerate(channels):
+            if name in where:
+                out[k] = self.values[where[name]]
+        return out
+
+
+def _is_float(value: object) -> bool:
+    return isinstance(value, float)
+
+
+@dataclass
+class VmcAssembler:
+    """Collects ``Blend/Val`` messages into frames at each ``Blend/Apply``, and counts what it drops.
+
+    State: the frame being collected (at most `max_names` channels and `max_passthrough` root and bone messages:
+    nothing grows with the stream), the last sender time and ``OK`` value, and the counts.
+
+    Drops (`dropped`, by reason): ``bad_arguments`` (a message whose arguments are not the spec's types), ``bad_value``
+    (a value that is not finite or beyond `limit` in magnitude), ``too_many_names`` and ``too_many_passthrough``
+    (a frame beyond its bounds), ``empty_apply`` (an Apply with no value since the last: no frame, the root and bone
+    messages wait for the next), ``unknown_address``, ``oversized`` (a datagram beyond `max_datagram`; give the
+    receive buffer one byte more to see it) and the reasons of `elements` and `vmc_message`. A clip name that is no
+    ARKit channel is no drop: it is passed through as sent, and counted in `unknown_names`.
+    """
+
+    limit: float = 1000.0
+    max_names: int = 256
+    max_passthrough: int = 512
+    max_datagram: int = MAX_DATAGRAM_IN
+    dropped: dict[str, int] = field(default_factory=dict)
+    unknown_names: int = 0
+    frames: int = 0
+    sender_time: float | None = None
+    loaded: int | None = None  # the last /VMC/Ext/OK's first argument
+    _names: list[str] = field(default_factory=list)
+    _values: list[float] = field(default_factory=list)
+    _slot: dict[str, int] = field(default_factory=dict)
+    _from_preset: set[int] = field(default_factory=set)
+    _passthrough: list[tuple[str, list]] = field(default_factory=list)
+    _known: dict[str, tuple[str, bool, bool]] = field(default_factory=dict)  # name -> _channel(name)
+
+    def drop(self, reason: str) -> None:
+        self.dropped[reason] = self.dropped.get(reason, 0) + 1
+
+    def _channel(self, name: str) -> tuple[str, bool, bool]:
+        """The channel a clip name is, whether it is a VRM preset, and whether it is no ARKit channel."""
+        known = self._known.get(name)
+        if known is None:
+            found = canonical(name)
+            known = (name, False, True) if found is None else (found, dialect_of(name) == "vrm", False)
+            if len(self._known) >= 4 * self.max_names:  # a bounded cache: senders use a fixed set of names
+                self._known.clear()
+            self._known[name] = known
+        return known
+
+    def add(self, address: str, args: Sequence) -> VmcFrame | None:
+        """One message (address and parsed arguments); returns the frame an ``Apply`` completes, else None."""
+        if address == BLEND_VAL:
+            self._value(args)
+        elif address == BLEND_APPLY:
+            return self._apply()
+        elif address in PASSTHROUGH:
+            if len(args) < 8 or not isinstance(args[0], str) or not all(map(_is_float, args[1:8])):
+                self.drop("bad_arguments")
+            elif len(self._passthrough) >= self.max_passthrough:
+                self.drop("too_many_passthrough")
+            else:
+                self._passthrough.append((address, list(args)))
+        elif address == TIME:
+            if not args or not _is_float(args[0]):
+                self.drop("bad_arguments")
+            else:
+                self.sender_time = args[0]
+        elif address == OK:
+            if not args or not isinstance(args[0], int) or isinstance(args[0], bool):
+                self.drop("bad_arguments")
+            else:
+                self.loaded = args[0]
+        else:
+            self.drop("unknown_address")
+        return None
+
+    def _value(self, args: Sequence) -> None:
+        if len(args) < 2 or not isinstance(args[0], str) or not _is_float(args[1]) or not 0 < len(args[0]) <= MAX_NAME:
+            self.drop("bad_arguments")
+            return
+        value = args[1]
+        if not (math.isfinite(value) and abs(value) <= self.limit):
+            self.drop("bad_value")
+            return
+        name, preset, unknown = self._channel(args[0])
+        self.unknown_names += unknown
+        slot = self._slot.get(name)
+        if slot is None:
+            if len(self._names) >= self.max_names:
+                self.drop("too_many_names")
+                return
+            self._slot[name] = len(self._names)
+            self._names.append(name)
+            self._values.append(value)
+            if preset:
+                self._from_preset.add(len(self._names) - 1)
+            return
+        if preset and slot not in self._from_preset:
+            return  # the channel's ARKit-named value wins over a VRM preset's
+        self._values[slot] = value
+        if not preset:
+            self._from_preset.discard(slot)
+
+    def _apply(self) -> VmcFrame | None:
+        if not self._names:
+            self.drop("empty_apply")
+            return None
+        frame = VmcFrame(
+            self.frames, self._names, np.asarray(self._values, dtype=np.float64), self._passthrough, self.sender_time
+        )
+        self.frames += 1
+        self._names, self._values, self._passthrough = [], [], []
+        self._slot.clear()
+        self._from_preset.clear()
+        return frame
+
+    def add_datagram(self, data: bytes | bytearray | memoryview) -> list[VmcFrame]:
+        """One received datagram, checked (`elements`, `vmc_message`) and added; returns the frames it completes."""
+        if len(data) > self.max_datagram:
+            self.drop("oversized")
+            return []
+        try:
+            parts = elements(memoryview(data))
+        except Dropped as d:
+            self.drop(d.reason)
+            return []
+        out = []
+        for part in parts:
+            try:
+                address, args = vmc_message(part)
+            except Dropped as d:
+                self.drop(d.reason)
+                continue
+            frame = self.add(address, args)
+            if frame is not None:
+                out.append(frame)
+        return out

@@ -1,0 +1,233 @@
+"""VMC protocol blendshape frames (stream.vmc): bytes by hand, bundle sizes, round trips, hostile input."""
+
+from __future__ import annotations
+
+import struct
+import time
+
+import numpy as np
+import pytest
+from pythonosc.osc_bundle_builder import IMMEDIATELY, OscBundleBuilder
+from pythonosc.osc_message_builder import OscMessageBuilder
+from pythonosc.osc_packet import OscPacket
+
+from offline.blendshapes import ARKIT_NAMES, EPIC_NAMES
+from stream import vmc
+
+
+def osc_string(text: str) -> bytes:
+    raw = text.encode() + b"\x00"
+    return raw + b"\x00" * (-len(raw) % 4)
+
+
+def message(address: str, tags: str, *args: bytes) -> bytes:
+    return osc_string(address) + osc_string(tags) + b"".join(args)
+
+
+def bundle(*messages: bytes) -> bytes:
+    return b"#bundle\x00" + (1).to_bytes(8, "big") + b"".join(len(m).to_bytes(4, "big") + m for m in messages)
+
+
+def test_one_bundle_by_hand() -> None:
+    out = vmc.encode_frame(["eyeBlinkLeft"], np.array([0.5]), 2.0)
+    val = message("/VMC/Ext/Blend/Val", ",sf", osc_string("EyeBlinkLeft"), struct.pack(">f", 0.5))
+    assert val == b"/VMC/Ext/Blend/Val\x00\x00,sf\x00EyeBlinkLeft\x00\x00\x00\x00\x3f\x00\x00\x00"
+    apply = message("/VMC/Ext/Blend/Apply", ",")
+    clock = message("/VMC/Ext/T", ",f", struct.pack(">f", 2.0))
+    ok = message("/VMC/Ext/OK", ",i", struct.pack(">i", 1))
+    assert out == [bundle(val, apply, clock, ok)]
+    assert len(out[0]) == 16 + (4 + 44) + (4 + 28) + (4 + 20) + (4 + 20)
+
+
+def builders_frame(names: list[str], values: np.ndarray, time_s: float) -> list[bytes]:
+    """The same frame through python-osc's builders, bundle by bundle as `encode_frame` splits it."""
+    messages = []
+    for name, value in zip(names, values.tolist(), strict=True):
+        b = OscMessageBuilder("/VMC/Ext/Blend/Val")
+        b.add_arg(name, "s")
+        b.add_arg(value, "f")
+        messages.append(b.build())
+    b = OscMessageBuilder("/VMC/Ext/T")
+    b.add_arg(time_s, "f")
+    o = OscMessageBuilder("/VMC/Ext/OK")
+    o.add_arg(1, "i")
+    messages += [OscMessageBuilder("/VMC/Ext/Blend/Apply").build(), b.build(), o.build()]
+    out, bb, used = [], OscBundleBuilder(IMMEDIATELY), 16
+    for m in messages:
+        if used + 4 + m.size > vmc.MAX_BUNDLE:
+            out.append(bb.build().dgram)
+            bb, used = OscBundleBuilder(IMMEDIATELY), 16
+        bb.add_content(m)  # type: ignore[arg-type]
+        used += 4 + m.size
+    out.append(bb.build().dgram)
+    return out
+
+
+def test_52_channels_fit_bundles_of_1200_bytes_laid_out_as_python_osc_does() -> None:
+    rng = np.random.default_rng(11)
+    values = rng.random(52)
+    out = vmc.encode_frame(ARKIT_NAMES, values, 12.5)
+    assert len(out) == 3 and all(len(d) <= 1200 for d in out)
+    assert out == builders_frame(list(EPIC_NAMES), values, 12.5)
+    for limit in (120, 300, 1500):
+        split = vmc.encode_frame(ARKIT_NAMES, values, 12.5, max_bundle=limit)
+        assert all(len(d) <= limit for d in split)
+        messages = [m.message for d in split for m in OscPacket(d).messages]
+        assert [m.address for m in messages[-3:]] == ["/VMC/Ext/Blend/Apply", "/VMC/Ext/T", "/VMC/Ext/OK"]
+        assert len(messages) == 55
+    with pytest.raises(ValueError, match="does not fit"):
+        vmc.encode_frame(ARKIT_NAMES, values, 0.0, max_bundle=60)
+
+
+def test_round_trip_through_python_osc_and_the_assembler() -> None:
+    rng = np.random.default_rng(12)
+    values = rng.random(52) * 1.1
+    values[7] = np.nan  # a missing sample is not sent
+    names = [*ARKIT_NAMES]
+    datagrams = vmc.encode_frame(names, values, 3.25, ok=(1, 3, 0))
+    parsed = vmc.VmcAssembler()
+    frames = []
+    for d in datagrams:
+        for m in OscPacket(d).messages:  # python-osc's parse
+            frame = parsed.add(m.message.address, m.message.params)
+            if frame is not None:
+                frames.append(frame)
+    assert len(frames) == 1 and parsed.dropped == {} and parsed.unknown_names == 0
+    frame = frames[0]
+    expected = values.astype(np.float32).astype(np.float64)
+    assert np.array_equal(frame.vector(ARKIT_NAMES), expected, equal_nan=True)
+    assert ARKIT_NAMES[7] not in frame.names and len(frame.names) == 51
+    assert parsed.sender_time == 3.25 and parsed.loaded == 1
+    checked = vmc.VmcAssembler()  # the checked path: elements, vmc_message, add
+    again = [f for d in datagrams for f in checked.add_datagram(d)]
+    assert len(again) == 1 and checked.dropped == {}
+    assert again[0].names == frame.names and np.array_equal(again[0].values, frame.values)
+
+
+def val(name: str, value: float | int | str, tag: str = "f") -> bytes:
+    b = OscMessageBuilder("/VMC/Ext/Blend/Val")
+    b.add_arg(name, "s")
+    b.add_arg(value, tag)
+    return b.build().dgram
+
+
+def bone(address: str = "/VMC/Ext/Bone/Pos", name: str = "Head", floats: int = 7) -> bytes:
+    b = OscMessageBuilder(address)
+    b.add_arg(name, "s")
+    for k in range(floats):
+        b.add_arg(float(k), "f")
+    return b.build().dgram
+
+
+APPLY = message("/VMC/Ext/Blend/Apply", ",")
+
+
+def test_names_presets_passthrough_and_time() -> None:
+    a = vmc.VmcAssembler()
+    first = a.add_datagram(
+        bundle(
+            message("/VMC/Ext/T", ",f", struct.pack(">f", 1.5)),
+            bone(vmc.ROOT_POS, "root", 13),
+            bone(),
+            val("Blink_L", 0.25),
+            val("EyeBlinkLeft", 0.75),
+            val("Blink_R", 0.5),
+            val("Joy", 1.0),
+            val("jawOpen", 0.125),
+            APPLY,
+        )
+    )
+    assert len(first) == 1 and a.dropped == {}
+    frame = first[0]
+    assert frame.names == ["eyeBlinkLeft", "eyeBlinkRight", "Joy", "jawOpen"]
+    assert frame.values.tolist() == [0.75, 0.5, 1.0, 0.125]  # the ARKit name wins over the VRM preset
+    assert a.unknown_names == 1  # Joy: passed through as sent
+    assert [address for address, _ in frame.passthrough] == [vmc.ROOT_POS, vmc.BONE_POS]
+    assert frame.passthrough[0][1][0] == "root" and len(frame.passthrough[0][1]) == 14
+    assert frame.sender_time == 1.5 and frame.index == 0
+    second = a.add_datagram(bundle(val("EyeBlinkLeft", 0.5), val("Blink_L", 0.0), APPLY))
+    assert second[0].names == ["eyeBlinkLeft"] and second[0].values.tolist() == [0.5] and second[0].passthrough == []
+    third = a.add_datagram(bundle(val("Blink_L", 0.5), val("EyeBlinkLeft", 0.25), APPLY))
+    assert third[0].values.tolist() == [0.25] and third[0].index == 2
+    assert vmc.perfect_sync_name("eyeBlink_L") == "EyeBlinkLeft" and vmc.perfect_sync_name("Joy") == "Joy"
+    assert vmc.perfect_sync_name("Blink_L") == "Blink_L"
+
+
+def test_hostile_input_is_counted_and_never_stalls() -> None:
+    a = vmc.VmcAssembler(max_names=4, max_passthrough=2, max_datagram=65507)
+    nested = val("A", 0.5)
+    for _ in range(20):
+        nested = bundle(nested)
+    datagrams = {
+        "bad_arguments": [
+            bundle(
+                val("EyeBlinkLeft", 1, "i"),
+                val("EyeBlinkLeft", "x", "s"),
+                message("/VMC/Ext/Blend/Val", ",s", osc_string("EyeBlinkLeft")),
+                message("/VMC/Ext/Blend/Val", ",fs", struct.pack(">f", 1.0), osc_string("x")),
+                message("/VMC/Ext/T", ",i", struct.pack(">i", 1)),
+                bone(floats=6),
+                message("/VMC/Ext/OK", ",f", struct.pack(">f", 1.0)),
+            )
+        ],
+        "bad_value": [
+            bundle(val("EyeBlinkLeft", float("nan")), val("EyeBlinkLeft", float("inf")), val("EyeBlinkLeft", 1e30))
+        ],
+        "unknown_address": [
+            bundle(
+                message("/VMC/Ext/Blend/*", ",sf", osc_string("A"), struct.pack(">f", 1.0)),
+                message("/" + "*" * 300, ","),
+                message("/VMC/Ext/Cam", ","),
+            )
+        ],
+        "bad_address": [message("VMC/Ext/Blend/Val", ","), message("/VMC/\x01", ",")],
+        "unparsable": [
+            b"#bundle\x00" + (1).to_bytes(8, "big") + (-4).to_bytes(4, "big", signed=True) + b"\x00" * 8,
+            bundle(val("EyeBlinkLeft", 0.5))[:-4],
+            b"/VMC",
+            b"/VMC/Ext/Blend/Val\x00\x00,sf\x00\xff\xfe\x00\x00" + struct.pack(">f", 0.5),
+            b"#bundle\x00",
+        ],
+        "too_deep": [nested],
+        "too_many_messages": [bundle(*[val("A", 0.5)] * 300)],
+        "oversized": [b"\x00" * 65508],
+        "empty_apply": [bundle(APPLY)],
+        "too_many_names": [bundle(*[val(f"clip{k}", 0.5) for k in range(6)])],
+        "too_many_passthrough": [bundle(bone(), bone(), bone())],
+    }
+    expected = {
+        "bad_arguments": 7,
+        "bad_value": 3,
+        "unknown_address": 3,
+        "bad_address": 2,
+        "unparsable": 5,
+        "too_deep": 1,
+        "too_many_messages": 1,
+        "oversized": 1,
+        "empty_apply": 1,
+        "too_many_names": 2,
+        "too_many_passthrough": 1,
+    }
+    start = time.perf_counter()
+    for reason, grams in datagrams.items():
+        before = a.dropped.get(reason, 0)
+        for d in grams:
+            assert a.add_datagram(d) == []
+        assert a.dropped.get(reason, 0) - before == expected[reason], reason
+    assert time.perf_counter() - start < 0.5
+    assert set(a.dropped) <= set(vmc.DROP_REASONS)
+    # the assembler is still sound: the four names kept and both bones kept make the next frame
+    frame = a.add_datagram(bundle(APPLY))[0]
+    assert frame.names == ["clip0", "clip1", "clip2", "clip3"] and len(frame.passthrough) == 2
+
+
+def test_encode_checks_its_arguments() -> None:
+    with pytest.raises(ValueError, match="shape"):
+        vmc.encode_frame(["a", "b"], np.zeros(3), 0.0)
+    with pytest.raises(ValueError, match="clip name"):
+        vmc.encode_frame([""], np.zeros(1), 0.0)
+    with pytest.raises(ValueError, match="float32"):
+        vmc.encode_frame(["a"], np.array([1e39]), 0.0)
+    out = vmc.encode_frame(["Joy", "eyeBlink_L"], np.array([np.nan, 0.5]), 0.0, perfect_sync=False)
+    names = [m.message.params[0] for m in OscPacket(out[0]).messages if m.message.address == vmc.BLEND_VAL]
+    assert names == ["eyeBlink_L"]
