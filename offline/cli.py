@@ -10,7 +10,6 @@ import argparse
 import json
 import os
 import sys
-import tempfile
 import time
 from dataclasses import replace
 from importlib import resources
@@ -207,6 +206,12 @@ def parser() -> argparse.ArgumentParser:
                    "--save-model: its bank is the candidate pool and the learning options are ignored "
                    "(default: learn from INPUT itself)")
     p.add_argument("--save-model", metavar="MODEL.npz", help="save the model learned from INPUT (default: none)")
+    p.add_argument("--rescale", action="store_true",
+                   help="with --model: convert the model's lengths to INPUT's units (mm, cm, m) when they differ "
+                        "(default: a take in other units is refused)")
+    p.add_argument("--resample", action="store_true",
+                   help="with --model: bring the model to INPUT's frame rate when they differ by more than 1%% "
+                        "(default: refused)")
     p.add_argument("--horizon", type=int, default=None, metavar="L",
                    help="decide as the live processor with lookahead L frames does (SPEC 17): the exact frames "
                         "'python -m stream run --lookahead L' emits (default: infinite, the whole take known)")
@@ -219,17 +224,13 @@ def parser() -> argparse.ArgumentParser:
 
 
 def write_json(path: str | os.PathLike, data: dict) -> None:
-    """Write JSON atomically (temporary file, then rename)."""
+    """Write JSON atomically (temporary file, then rename), with the permissions ``open()`` would give it."""
+    from offline.formats.common import atomic_output
+
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(suffix=".json", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(data, fh, indent=1)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_output(path) as tmp, open(tmp, "w") as fh:
+        json.dump(data, fh, indent=1)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -256,6 +257,8 @@ def main(argv: list[str] | None = None) -> int:
             if target is not None and Path(target).suffix.lower() not in suffixes:
                 suffix = Path(target).suffix.lower() or "(no suffix)"
                 raise TakeError(target, f"unknown output format {suffix!r}: use {', '.join(suffixes)}")
+        if (args.rescale or args.resample) and args.model is None:
+            raise ValueError("--rescale and --resample convert a model (--model) to the take")
         t0 = time.perf_counter()
         say(f"reading {path}")
         take = read_take(path, fps=args.fps)
@@ -279,7 +282,7 @@ def main(argv: list[str] | None = None) -> int:
                 except ValueError as exc:
                     raise TakeError(args.model, str(exc)) from None
         result = anticipate(take, model, frames=args.frame, settings=None if model else settings,
-                            horizon=args.horizon, live=args.live)
+                            horizon=args.horizon, live=args.live, rescale=args.rescale, resample=args.resample)
         say(f"analysed in {time.perf_counter() - t0:.2f} s")
         # Every output is written to a temporary file and renamed; if one fails, the others of this run go too.
         if output is not None:

@@ -68,9 +68,28 @@ def covariances(x_f: np.ndarray, x0: np.ndarray) -> np.ndarray:
     return cov
 
 
+class CovarianceOverflowError(ArithmeticError):
+    """Covariances that are not finite (samples too large to square): ``points`` are the points' indices."""
+
+    def __init__(self, points: np.ndarray):
+        self.points = points
+        super().__init__(f"the covariance of {points.size} point(s) is not finite")
+
+
 def principal_directions(x_f: np.ndarray, x0: np.ndarray) -> Directions:
-    """``u_n`` and ``m_n`` for every point at once (batched ``eigh``, SPEC step 4)."""
-    values, vectors = np.linalg.eigh(covariances(x_f, x0))
+    """``u_n`` and ``m_n`` for every point at once (batched ``eigh``, SPEC step 4).
+
+    Raises
+    ------
+    CovarianceOverflowError
+        When a point's covariance overflows (samples near 1e154 or beyond), before ``eigh`` sees it.
+    """
+    with np.errstate(over="ignore", invalid="ignore"):
+        cov = covariances(x_f, x0)
+    bad = np.flatnonzero(~np.isfinite(cov).all(axis=(1, 2)))
+    if bad.size:
+        raise CovarianceOverflowError(bad)
+    values, vectors = np.linalg.eigh(cov)
     magnitude = np.sqrt(np.clip(values[:, -1], 0.0, None))
     return Directions(axis=np.ascontiguousarray(vectors[:, :, -1]), magnitude=magnitude)
 

@@ -6,8 +6,11 @@
 
 from __future__ import annotations
 
+import contextlib
+import logging
 import math
 from collections import deque
+from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -27,7 +30,7 @@ from offline.graph import (
 )
 from offline.horizon import expression_at, knowledge, known_by, trigger_frame, typical_durations
 from offline.model import Bank, Model, Settings
-from offline.pca import moving_points, neutral_pose, principal_directions
+from offline.pca import CovarianceOverflowError, moving_points, neutral_pose, principal_directions
 from offline.refined import Context, Planner, RefinedPlan, Waiting, explicit_rises, size_order, watch
 from offline.release import largest_acceleration, release_frame
 from offline.rise import ArrayView, key_pose, largest_size
@@ -41,6 +44,11 @@ from offline.search import (
 )
 from offline.stabilize import RigidMotion, check_references, kabsch, stabilise, unstabilise
 from offline.take import Take
+
+log = logging.getLogger("offline")
+
+UNIT_METRES = {"mm": 1e-3, "cm": 1e-2, "m": 1.0}  # the length units `fit_to` converts between
+FPS_TOLERANCE = 0.01  # frame rates this close to the model's are taken as they are
 
 
 @dataclass
@@ -170,6 +178,11 @@ def _graph_parts(
 
 
 def _learn(take: Take, settings: Settings) -> tuple[Model, Analysis]:
+    with _numerics(take, "learning"):
+        return _learn_model(take, settings)
+
+
+def _learn_model(take: Take, settings: Settings) -> tuple[Model, Analysis]:
     x, analysed, filled = _fill(take, settings.max_gap_s)
     reference = None
     ref_index = np.empty(0, dtype=np.int64)
@@ -257,21 +270,123 @@ def learn(take: Take, settings: Settings | None = None, **overrides) -> Model:
     return _learn(take, _settings(settings, overrides))[0]
 
 
-def check_fits(take: Take, model: Model) -> None:
-    """Raise TakeError when a take does not fit a model (point count, names)."""
+def _point(take: Take, n: int) -> str:
+    return repr(take.names[n]) if take.names is not None else f"#{n}"
+
+
+def _largest_sample(take: Take, n: int | None = None) -> str:
+    """Where the take's (or point `n`'s) largest finite sample is, for a message."""
+    x = take.positions if n is None else take.positions[:, n : n + 1]
+    mag = np.where(np.isfinite(x), np.abs(x), 0.0)
+    t, m, _ = np.unravel_index(int(np.argmax(mag)), mag.shape)
+    point = int(m) if n is None else n
+    return f"the largest sample is {float(mag[t, m].max()):.3g} at point {_point(take, point)}, frame {int(t)}"
+
+
+@contextlib.contextmanager
+def _numerics(take: Take, doing: str) -> Iterator[None]:
+    """Turn a numerical failure on a take (an overflowing covariance, a LinAlgError) into a TakeError naming the
+    file and the point whose samples caused it (or the take's largest sample, when it cannot tell)."""
+    try:
+        yield
+    except CovarianceOverflowError as exc:
+        # Stabilised on a reference with a huge sample, every point overflows: name the one holding the sample.
+        x = take.positions[:, exc.points]
+        n = int(exc.points[int(np.argmax(np.where(np.isfinite(x), np.abs(x), 0.0).max(axis=(0, 2))))])
+        more = f" ({exc.points.size - 1} more point(s) too)" if exc.points.size > 1 else ""
+        raise TakeError(take.source, f"point {_point(take, n)} has samples too large to analyse: its covariance "
+                                     f"overflows ({_largest_sample(take, n)}){more}") from None
+    except (np.linalg.LinAlgError, FloatingPointError, OverflowError) as exc:
+        what = " ".join(str(exc).split()) or type(exc).__name__
+        raise TakeError(take.source, f"{doing} failed numerically ({what}); {_largest_sample(take)}") from None
+
+
+def _where(fps: float, units: str) -> str:
+    return f"at {fps:g} fps" + (f" in {units}" if units else "")
+
+
+def fit_to(take: Take, model: Model, rescale: bool = False, resample: bool = False) -> Model:
+    """The model as it applies to `take`: the model itself when the take fits it as it is, else a converted copy.
+
+    - Points: the take must have as many as the model and, when both have names, the same names; named points in
+      another order are matched by name (the model's points are put in the take's order, so everything computed
+      with the returned model, the output included, is in the take's order). A take without names against a
+      named model is taken in the model's order, with a warning (logger ``"offline"``).
+    - Units: when both are known and differ, refused unless `rescale` and both are lengths (mm, cm, m): the
+      model's lengths are then converted to the take's (`Model.rescaled`).
+    - Frame rate: within `FPS_TOLERANCE` (1%) of the model's it is taken as it is; beyond, refused unless
+      `resample`: the model is then brought to the take's rate (`Model.retimed`: its bank's frames and
+      durations scaled, the thresholds being in seconds). The take itself is never interpolated; the filter
+      keeps its taps in frames.
+
+    Raises
+    ------
+    TakeError
+        Naming the take's file and the first mismatch: "the take has 7 points, the model 15", "point 3 is 'Chin'
+        in the take but 'Jaw' in the model", "the take is at 30 fps in mm, the model at 60 fps in cm; ...".
+    """
     if take.points != model.points:
         raise TakeError(take.source, f"the take has {take.points} points, the model {model.points}")
+    fitted = model
     if take.names is not None and model.names is not None and list(take.names) != list(model.names):
+        if set(take.names) != set(model.names):
+            diff = next(i for i, (a, b) in enumerate(zip(take.names, model.names, strict=True)) if a != b)
+            raise TakeError(
+                take.source,
+                f"point {diff} is {take.names[diff]!r} in the take but {model.names[diff]!r} in the model",
+            )
+        fitted = fitted.reordered(list(take.names))
+        log.info("%s: the take's points are in another order than the model's; matched by name", take.source)
+    elif take.names is None and model.names is not None:
+        shown = ", ".join(model.names[:3]) + (", ..." if model.points > 3 else "")
+        log.warning("%s: the take has no point names; its %d points are taken in the model's order (%s)",
+                    take.source, take.points, shown)
+    mismatch = f"the take is {_where(take.fps, take.units)}, the model {_where(model.fps, model.units)}"
+    remedies = []
+    if take.units and model.units and take.units != model.units:
+        if take.units not in UNIT_METRES or model.units not in UNIT_METRES:
+            raise TakeError(take.source, f"{mismatch}: {model.units} cannot be converted to {take.units}")
+        if rescale:
+            fitted = fitted.rescaled(UNIT_METRES[model.units] / UNIT_METRES[take.units], take.units)
+        else:
+            remedies.append(f"rescaling (--rescale) converts the model to {take.units}")
+    if abs(take.fps / model.fps - 1.0) > FPS_TOLERANCE:
+        if resample:
+            fitted = fitted.retimed(take.fps)
+        else:
+            remedies.append(f"resampling (--resample) brings the model to {take.fps:g} fps")
+    if remedies:
+        raise TakeError(take.source, f"{mismatch}; {' and '.join(remedies)}")
+    return fitted
+
+
+def check_fits(take: Take, model: Model) -> None:
+    """Raise TakeError unless the take fits the model as it is.
+
+    It fits when it has the model's points (as many, and the same names in the same order when both have names),
+    the model's units (or either has none) and a frame rate within 1% of the model's; a take without names
+    against a named model is accepted with a warning. `fit_to` brings the model to a take whose points come in
+    another order and, when asked, to its units and its rate.
+    """
+    if fit_to(take, model) is not model:  # the same names in another order
+        assert take.names is not None and model.names is not None
         diff = next(i for i, (a, b) in enumerate(zip(take.names, model.names, strict=True)) if a != b)
-        raise TakeError(
-            take.source,
-            f"point {diff} is {take.names[diff]!r} in the take but {model.names[diff]!r} in the model",
-        )
+        raise TakeError(take.source, f"point {diff} is {take.names[diff]!r} in the take but {model.names[diff]!r} in "
+                                     "the model (the same points in another order: fit_to(take, model) matches "
+                                     "them by name)")
 
 
 def analyse(take: Take, model: Model) -> Analysis:
-    """Steps 1-7 on a take with a model's neutral, axes, components, filter and thresholds."""
+    """Steps 1-7 on a take with a model's neutral, axes, components, filter and thresholds.
+
+    The take must fit the model as it is (`check_fits`); `fit_to` converts a model that does not.
+    """
     check_fits(take, model)
+    with _numerics(take, "the analysis"):
+        return _analyse(take, model)
+
+
+def _analyse(take: Take, model: Model) -> Analysis:
     x, analysed, filled = _fill(take, model.settings.max_gap_s)
     used = np.flatnonzero(~analysed & (model.label >= 0))
     if used.size:
@@ -287,6 +402,9 @@ def analyse(take: Take, model: Model) -> Analysis:
     x_f = apply_filter(x, model.settings.filter)
     del x
     graphs, splines, segs, exprs = _graph_parts(x_f, model, take.fps)
+    if not np.isfinite(graphs).all():
+        raise TakeError(take.source, f"the take's values are too large to analyse: its component graphs overflow "
+                                     f"({_largest_sample(take)})")
     return Analysis(x_f, motion, graphs, splines, segs, exprs, analysed, filled, take.source)
 
 
@@ -623,6 +741,8 @@ def anticipate(
     settings: Settings | None = None,
     horizon: int | None = None,
     live: int = 0,
+    rescale: bool = False,
+    resample: bool = False,
     **overrides,
 ) -> Result:
     """Insert anticipation before the take's expressions (SPEC steps 1-13).
@@ -642,17 +762,24 @@ def anticipate(
         ``stream`` must emit. None (default) knows the whole take: the paper's algorithm.
     live : int
         Live additions to the bank (at most this many per component and sign; 0: off).
+    rescale, resample : bool
+        With a model: convert its lengths to the take's units, and bring it to the take's frame rate, when they
+        differ (see :func:`fit_to`, which also matches named points in another order). Without, a take in other
+        units or at a rate more than 1% away is refused.
 
     Returns
     -------
     Result
+        In the take's point order, units and frames; ``result.model`` is the model as fitted to the take.
     """
     if model is None:
         model, analysis = _learn(take, _settings(settings, overrides))
     else:
+        model = fit_to(take, model, rescale, resample)
         if settings is not None or overrides:
             model = replace(model, settings=_settings(settings or model.settings, overrides))
-        analysis = analyse(take, model)
+        with _numerics(take, "the analysis"):
+            analysis = _analyse(take, model)
     x_f = analysis.x_f
     y = x_f.copy()
     if model.settings.method == "refined":

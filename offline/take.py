@@ -8,6 +8,8 @@ import numpy as np
 
 from offline.errors import TakeError
 
+MAX_FPS = 10_000.0  # frames per second at most (optical capture runs at up to 2000; above this is a broken file)
+
 
 @dataclass
 class Take:
@@ -18,7 +20,7 @@ class Take:
     positions : (T, N, 3) float64
         Point positions per frame, in the file's units. Non-finite values are missing samples.
     fps : float
-        Frame rate in frames per second.
+        Frame rate in frames per second, at most `MAX_FPS`.
     names : list[str] | None
         One name per point, or None (points are then called by their index).
     units : str
@@ -51,6 +53,8 @@ class Take:
         fps = float(self.fps)
         if not np.isfinite(fps) or fps <= 0:
             raise TakeError(self.source, f"fps must be a positive number, got {self.fps!r}")
+        if fps > MAX_FPS:
+            raise TakeError(self.source, f"fps must be at most {MAX_FPS:g}, got {fps:g}")
         self.fps = fps
         if self.names is not None:
             self.names = [str(n) for n in self.names]

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import stat
 import subprocess
 import sys
 from pathlib import Path
@@ -10,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from offline.cli import main
+from offline.cli import main, write_json
 
 
 def synthetic_take(frames: int = 400, seed: int = 3) -> np.ndarray:
@@ -159,3 +161,43 @@ def test_out_of_range_settings_exit_2(tmp_path, capsys, option):
     code, _, stderr = run([str(src), option, "400", "--quiet"], capsys)
     assert code == 2
     assert option.strip("-") in stderr
+
+
+@pytest.fixture
+def umask_022():
+    old = os.umask(0o022)
+    try:
+        yield
+    finally:
+        os.umask(old)
+
+
+def test_outputs_get_the_permissions_of_the_umask(tmp_path, capsys, umask_022):
+    """Report, model and take are 0o644 under umask 022, as open() makes them (mkstemp made 0o600)."""
+    src = write_npz(tmp_path / "in.npz", synthetic_take())
+    out = tmp_path / "out"
+    code, _, _ = run([str(src), "-o", str(out / "t.csv"), "--report", str(out / "r.json"), "--save-model",
+                      str(out / "m.npz"), "--quiet"], capsys)
+    assert code == 0
+    for name in ("t.csv", "r.json", "m.npz"):
+        assert stat.S_IMODE(os.stat(out / name).st_mode) == 0o644, name
+    write_json(tmp_path / "direct.json", {"a": 1})
+    assert stat.S_IMODE(os.stat(tmp_path / "direct.json").st_mode) == 0o644
+    os.umask(0o027)
+    write_json(tmp_path / "group.json", {"a": 1})
+    assert stat.S_IMODE(os.stat(tmp_path / "group.json").st_mode) == 0o640
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["direct.json", "group.json", "in.npz", "out"]
+
+
+def test_a_take_in_other_units_needs_rescale(tmp_path, capsys):
+    x = synthetic_take()
+    model = tmp_path / "m.npz"
+    code, _, _ = run([str(write_npz(tmp_path / "cm.npz", x, units="cm")), "--save-model", str(model), "--quiet"],
+                     capsys)
+    assert code == 0
+    mm = write_npz(tmp_path / "mm.npz", x * 10, units="mm")
+    code, _, stderr = run([str(mm), "--model", str(model), "--quiet"], capsys)
+    assert code == 2 and stderr.count("\n") == 1
+    assert "the take is at 60 fps in mm, the model at 60 fps in cm; rescaling (--rescale)" in stderr
+    code, _, _ = run([str(mm), "--model", str(model), "--rescale", "-o", str(tmp_path / "o.npz"), "--quiet"], capsys)
+    assert code == 0

@@ -9,8 +9,9 @@
 share a suffix, the first whose ``sniff`` accepts the file's first bytes reads it, else the one without a
 ``sniff`` (so ``.csv`` is OpenFace when its header names ``X_0, Y_0, Z_0``, AnimFace otherwise). Every
 failure is a `TakeError` whose one-line message names the file and what is wrong. Writing is atomic
-(`common.atomic_output`). Shared pieces: `common` (atomic output, errors, units, rates) and `csv_table` (the
-text table under both CSV layouts).
+(`common.atomic_output`). Shared pieces: `common` (atomic output, errors, units, rates), `csv_table` (the
+text table under both CSV layouts) and `archive` (an ``.npz`` whose members' sizes are checked before they are
+read, also under `offline.model.Model.load`).
 """
 
 from __future__ import annotations

@@ -52,27 +52,40 @@ class Cells:
 def read_table(file: Path, source: str) -> tuple[Cells, dict[str, int]]:
     """The file's body as `Cells` and its column index by name (see `columns`).
 
-    Blank lines are skipped; the first other row is the header. Raises `TakeError` for a file that is not
-    UTF-8, malformed CSV, an empty file, a header without rows, a row whose cell count is not the header's and
-    a column name that appears twice.
+    Blank lines, and rows whose every cell is blank (a spreadsheet's ``,,,`` padding), are skipped; the first
+    other row is the header. Raises `TakeError` for a file that is not UTF-8 (naming the line and the byte, or
+    saying it is UTF-16), malformed CSV, an empty file, a header without rows, a file separated by semicolons or
+    tabs instead of commas (refused, not guessed: such files usually write decimal commas too), a row whose cell
+    count is not the header's and a column name that appears twice.
     """
     rows: list[list[str]] = []
     lines: list[int] = []
+    with open(file, "rb") as fh:
+        raw = fh.read(2)
+    if raw in (b"\xff\xfe", b"\xfe\xff"):
+        raise TakeError(source, "is not a UTF-8 text file (it begins like UTF-16, a spreadsheet's 'Unicode text'); "
+                                "save it as CSV in UTF-8")
     try:
         with open(file, newline="", encoding="utf-8-sig") as fh:
             reader = csv.reader(fh)
             try:
                 for row in reader:
-                    if len(row) > 1 or (row and row[0].strip()):
+                    if any(cell.strip() for cell in row):
                         rows.append(row)
                         lines.append(reader.line_num)
             except csv.Error as exc:
                 raise TakeError(source, f"line {reader.line_num}: malformed CSV ({one_line(exc)})") from exc
     except UnicodeDecodeError as exc:
-        raise TakeError(source, "is not a UTF-8 text file") from exc
+        raise TakeError(source, f"is not a UTF-8 text file ({_bad_byte(file)}); save it as UTF-8") from exc
     if not rows:
         raise TakeError(source, "the file is empty")
     header = [cell.strip() for cell in rows[0]]
+    for sep, name in ((";", "semicolon"), ("\t", "tab")):
+        if len(header) == 1 and sep in rows[0][0]:
+            shown = rows[0][0].strip()
+            shown = shown if len(shown) <= 40 else shown[:37] + "..."
+            raise TakeError(source, f"looks {name}-separated (line {lines[0]}, {shown!r}, is one column): save it "
+                                    "with commas between columns and points as decimal marks")
     body, lines = rows[1:], lines[1:]
     if not body:
         raise TakeError(source, "the take has no frames (the file has only a header)")
@@ -80,6 +93,17 @@ def read_table(file: Path, source: str) -> tuple[Cells, dict[str, int]]:
         if len(row) != len(header):
             raise TakeError(source, f"line {line} has {len(row)} cells, the header has {len(header)}")
     return Cells(np.array(body, dtype=str), header, lines, source), columns(header, source)
+
+
+def _bad_byte(file: Path) -> str:
+    """Where the file's first byte that is not UTF-8 is: "byte 0xe9 on line 3" (error path only)."""
+    data = file.read_bytes()
+    try:
+        data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        return f"byte 0x{data[exc.start]:02x} on line {line}"
+    return "a byte that is not UTF-8"
 
 
 def header_cells(head: bytes) -> list[str]:

@@ -1,0 +1,68 @@
+"""Saving and loading a model (offline.model.Model.save / load): the file's permissions, a round trip, the checks
+a learned model passes, the conversions to another take's order, units and rate."""
+
+from __future__ import annotations
+
+import os
+import stat
+
+import numpy as np
+import pytest
+
+from offline import learn, read_take
+from offline.cli import sample_path
+from offline.model import Model
+
+REFS = ("ForeHead_M", "ForeHead_L", "ForeHead_R", "NoseTop")
+
+
+@pytest.fixture(scope="module")
+def model() -> Model:
+    return learn(read_take(sample_path()), stabilize=REFS)
+
+
+@pytest.mark.parametrize(("umask", "mode"), [(0o022, 0o644), (0o077, 0o600), (0o002, 0o664)])
+def test_a_saved_model_gets_the_permissions_of_the_umask(model, tmp_path, umask, mode):
+    old = os.umask(umask)
+    try:
+        model.save(tmp_path / "m.npz")
+        model.save(tmp_path / "again.npz")
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE(os.stat(tmp_path / "m.npz").st_mode) == mode
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["again.npz", "m.npz"]  # no temporary file left
+
+
+def test_a_model_saved_without_a_suffix_is_one_file(model, tmp_path):
+    model.save(tmp_path / "MODEL")
+    assert [p.name for p in tmp_path.iterdir()] == ["MODEL"]
+    assert Model.load(tmp_path / "MODEL").components == model.components
+
+
+def test_round_trip_keeps_every_array_and_passes_the_checks(model, tmp_path):
+    model.check()
+    model.save(tmp_path / "m.npz")
+    back = Model.load(tmp_path / "m.npz")
+    for key in ("x0", "axis", "magnitude", "label", "analysed", "strength", "amplitude", "seeds", "reference",
+                "reference_index"):
+        np.testing.assert_array_equal(getattr(back, key), getattr(model, key))
+    np.testing.assert_array_equal(back.bank.displacement, model.bank.displacement)
+    assert (back.fps, back.names, back.units, back.frames, back.settings) == (model.fps, model.names, model.units,
+                                                                             model.frames, model.settings)
+
+
+def test_conversions_give_models_that_pass_the_checks_and_undo_each_other(model):
+    names = list(reversed(model.names))
+    there = model.reordered(names).rescaled(10.0, "mm").retimed(30.0)
+    there.check()
+    back = there.retimed(60.0).rescaled(0.1, "cm").reordered(model.names)
+    back.check()
+    for key in ("x0", "magnitude", "amplitude", "strength", "reference"):
+        np.testing.assert_allclose(getattr(back, key), getattr(model, key), rtol=1e-12)
+    np.testing.assert_array_equal(back.label, model.label)
+    np.testing.assert_array_equal(back.seeds, model.seeds)
+    np.testing.assert_array_equal(back.reference_index, model.reference_index)
+    np.testing.assert_allclose(back.bank.displacement, model.bank.displacement, rtol=1e-12)
+    np.testing.assert_allclose(back.bank.peak, model.bank.peak, rtol=1e-12)
+    assert back.a_max == pytest.approx(model.a_max, rel=1e-12)
+    assert (back.units, back.fps, back.names, back.frames) == (model.units, model.fps, model.names, model.frames)
