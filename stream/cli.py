@@ -66,6 +66,11 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--serial", action="append", default=[], metavar="URL",
                      help="send component packets to a serial port or any pyserial URL (loop://, a pty) "
                           "(repeatable)")
+    run.add_argument("--rescale", action="store_true",
+                     help="with --replay: convert the model to the take's units when they differ (default: refuse)")
+    run.add_argument("--resample", action="store_true",
+                     help="with --replay: convert the model to the take's frame rate when it differs (default: "
+                          "refuse)")
     run.add_argument("--baud", type=int, default=115200,
                      help="baud rate of every --serial port (default: %(default)s)")
     run.add_argument("--max-datagram", type=int, default=8192, metavar="BYTES",
@@ -272,16 +277,24 @@ def cmd_run(args) -> int:
             Planner.check_model(model)
         except ValueError as exc:
             raise TakeError(args.model, str(exc)) from None
+    if args.idle is not None and not args.idle > 0:
+        raise ValueError(f"--idle must be a positive number of seconds, got {args.idle}")
+    take = None
+    if args.replay:
+        from offline.pipeline import fit_to
+
+        take = read_take(args.replay, fps=args.fps)
+        # The model converted to the take (units, rate, point order) when asked; else a mismatch is one line.
+        model = fit_to(take, model, rescale=args.rescale, resample=args.resample)
+    elif args.rescale or args.resample:
+        raise ValueError("--rescale and --resample apply to --replay (live input has no units or rate to read)")
     if args.lookahead is None:
         args.lookahead = default_lookahead(model.fps, model.settings.filter.reach)
     if args.lookahead < model.settings.filter.reach + 2:
         raise ValueError(f"the lookahead must be at least r_f + 2 = {model.settings.filter.reach + 2} frames, "
                          f"got {args.lookahead}")
-    if args.idle is not None and not args.idle > 0:
-        raise ValueError(f"--idle must be a positive number of seconds, got {args.idle}")
     if args.osc_in:
         return cmd_serve(args, model)
-    take = read_take(args.replay, fps=args.fps)
     sinks = open_sinks(args, model)
     try:
         with Stop() as stop:

@@ -136,3 +136,26 @@ def test_a_model_saved_before_the_refined_method_is_refused_by_name(files, capsy
     assert main(["run", "--model", str(model_path), "--replay", str(path), "--quiet", "--method", "refined"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and str(model_path) in err[0] and "--method paper" in err[0]
+
+
+def test_run_refuses_a_take_in_other_units_unless_asked_to_rescale(tmp_path, capsys):
+    from offline.cli import sample_path
+
+    model_path = tmp_path / "model.npz"
+    assert main(["calibrate", str(sample_path()), "-o", str(model_path), "--stabilize",
+                 "ForeHead_M,ForeHead_L,ForeHead_R,NoseTop", "-q"]) == 0
+    take = read_take(sample_path())
+    assert take.units == "cm"
+    mm = tmp_path / "take_mm.npz"
+    np.savez(mm, positions=take.positions * 10, fps=take.fps, names=np.array(take.names), units="mm")
+    capsys.readouterr()
+    assert main(["run", "--model", str(model_path), "--replay", str(mm), "-q"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "mm" in err[0] and "cm" in err[0] and "--rescale" in err[0]
+    out = tmp_path / "out.npz"
+    assert main(["run", "--model", str(model_path), "--replay", str(mm), "-q", "--rescale", "--out", str(out)]) == 0
+    # Rescaled, the run in mm is the run in cm times 10 (the model's lengths converted, not the take).
+    ref = tmp_path / "ref.npz"
+    assert main(["run", "--model", str(model_path), "--replay", str(sample_path()), "-q", "--out", str(ref)]) == 0
+    with np.load(out) as a, np.load(ref) as b:
+        np.testing.assert_allclose(a["positions"], 10 * b["positions"], rtol=1e-9, atol=1e-9)
