@@ -1,0 +1,28 @@
+"""Smoke test of tools/soak.py: a few hundred frames through ``python -m stream run --osc-in`` on loopback."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+_PATH = Path(__file__).resolve().parents[1] / "tools" / "soak.py"
+_spec = importlib.util.spec_from_file_location("soak", _PATH)
+assert _spec is not None and _spec.loader is not None
+soak = importlib.util.module_from_spec(_spec)
+sys.modules["soak"] = soak  # dataclasses look their module up
+_spec.loader.exec_module(soak)
+
+
+def test_fast_soak_brings_every_frame_back_in_order(tmp_path, capsys):
+    # Forth and back without repeating the end frames: the motion stays continuous.
+    assert [soak.tile_index(k, 4) for k in range(8)] == [0, 1, 2, 3, 2, 1, 0, 1]
+    out = tmp_path / "soak.json"
+    assert soak.main(["--fast", "--frames", "300", "--every", "100", "--json", str(out)]) == 0
+    result = json.loads(out.read_text())
+    assert (result["sent"], result["received"], result["lost"]) == (300, 300, 0)
+    assert result["out_of_order"] == result["duplicated"] == 0
+    assert [c["frames"] for c in result["checkpoints"]] == [0, 100, 200, 300]
+    assert result["latency_ms"]["n"] == 300 - result["lookahead"]
+    assert "verdict: 0 lost: yes" in capsys.readouterr().out
