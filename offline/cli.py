@@ -18,6 +18,7 @@ from pathlib import Path
 from offline.errors import TakeError
 from offline.filtering import FilterSpec
 from offline.graph import Thresholds
+from offline.logs import add_verbosity, setup_logging
 from offline.model import METHODS, Refinements, Settings
 from offline.pca import parse_neutral
 
@@ -218,7 +219,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--live", type=int, default=0, metavar="N",
                    help="live additions to the bank: keep up to N confirmed expressions of the take per "
                         "component and sign (default: %(default)s, off)")
-    p.add_argument("--quiet", action="store_true", help="print nothing but errors (default: off)")
+    add_verbosity(p)
     add_settings_arguments(p)
     return p
 
@@ -235,12 +236,13 @@ def write_json(path: str | os.PathLike, data: dict) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
+    setup_logging(args.verbosity)
     from offline.formats import read_take, write_take
     from offline.pipeline import anticipate
     from offline.report import summary
 
     def say(text: str) -> None:
-        if not args.quiet:
+        if args.verbosity >= 0:
             print(text, file=sys.stderr, flush=True)
 
     demo = args.input is None
@@ -304,6 +306,15 @@ def main(argv: list[str] | None = None) -> int:
             files = write_plots(result, take, plots)
             written += files
             say(f"wrote {len(files)} files (PNG plots and a README.txt) into {plots}")
+    except ModuleNotFoundError as exc:
+        for f in written:
+            f.unlink(missing_ok=True)
+        extra = {"ezc3d": "c3d", "matplotlib": "plots"}.get((exc.name or "").split(".")[0])
+        if extra is None:
+            raise
+        print(f"python -m offline: error: {exc.name} is not installed: pip install 'facial-anticipation[{extra}]'",
+              file=sys.stderr)
+        return 2
     except (TakeError, ValueError, OSError) as exc:
         for f in written:
             f.unlink(missing_ok=True)
@@ -312,7 +323,7 @@ def main(argv: list[str] | None = None) -> int:
             exc = TakeError(str(where), exc.strerror or str(exc))
         print(f"python -m offline: error: {exc}", file=sys.stderr)
         return 2
-    if not args.quiet:
+    if args.verbosity >= 0:
         print(summary(result.report))
         if output is None and report_path is None and plots is None:
             print("(nothing written: pass -o OUTPUT, --report or --plots)")

@@ -6,25 +6,12 @@ line every ten seconds, so a night's log stays readable.
 
 from __future__ import annotations
 
-import logging
-import sys
 import time
 from typing import TextIO
 
+from offline.logs import add_verbosity, setup_logging
 
-def setup_logging(verbosity: int) -> None:
-    """``-q`` (-1): warnings and errors only; default (0): what the run does; ``-v`` (1+): details too."""
-    level = logging.WARNING if verbosity < 0 else logging.INFO if verbosity == 0 else logging.DEBUG
-    logging.basicConfig(level=level, format="%(message)s", stream=sys.stderr, force=True)
-
-
-def add_verbosity(p) -> None:
-    """``-v`` / ``-q`` on an argparse parser."""
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("-v", "--verbose", dest="verbosity", action="store_const", const=1, default=0,
-                   help="say more (default: what the run does)")
-    g.add_argument("-q", "--quiet", dest="verbosity", action="store_const", const=-1,
-                   help="warnings and errors only, no status line")
+__all__ = ["StatusLine", "add_verbosity", "live_status", "setup_logging"]
 
 
 class StatusLine:
