@@ -142,3 +142,50 @@ def test_port_vanishes_and_comes_back_behind_a_symlink(tmp_path):
     assert final["sent"] == 10 + 21
     assert sum(final[r] for r in DROP_REASONS) == final["port_gone"] == index - 31
     assert worst < MAX_SEND_S, worst
+
+
+def test_a_stalled_serial_line_never_delays_the_osc_output_of_the_processor():
+    """The processor with a serial sink whose reader stopped and an OSC sink: every push stays fast, every OSC
+    frame goes out, serial drops are counted, and packets flow again once the reader reads."""
+    import socket
+
+    from offline import learn, read_take
+    from offline.cli import SAMPLE_REFS, sample_path
+    from stream.live import Driver, OscSink, SerialFrames
+
+    take = read_take(sample_path())
+    model = learn(take, stabilize=tuple(SAMPLE_REFS.split(",")))
+    receiver = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    receiver.bind(("127.0.0.1", 0))
+    receiver.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+    receiver.setblocking(False)
+    with raw_pty() as (master, slave):
+        serial = SerialFrames(SerialSink(os.ttyname(slave), model.amplitude), "serial pty")
+        osc = OscSink(receiver.getsockname())
+        driver = Driver(model, 18, [serial, osc], keep_plans=False)
+        worst = 0.0
+        for k in range(600):  # nobody reads the pty: its buffer fills within the first frames
+            t0 = time.monotonic()
+            driver.push(k, k / take.fps, take.positions[k])
+            worst = max(worst, time.monotonic() - t0)
+        counts = serial.counts()
+        assert counts["line_full"] > 0 and counts["sent"] + counts["line_full"] == driver.emitted
+        assert worst < MAX_SEND_S + 0.05, f"a push took {worst * 1000:.1f} ms behind a stalled line"
+        frames = 0
+        while True:
+            try:
+                data = receiver.recv(65536)
+            except BlockingIOError:
+                break
+            frames += data.count(b"/anticipation/frame")
+        assert frames >= driver.emitted, "every frame went out over OSC"
+        reader = PacketReader()
+        assert drain(master, reader)  # the reader comes back: what the line held
+        before = counts["sent"]
+        for k in range(600, 640):
+            driver.push(k, k / take.fps, take.positions[k])
+            drain(master, reader, quiet=0.01)
+        assert serial.counts()["sent"] > before, "packets flow again once the line drains"
+        osc.close()
+        serial.close()
+    receiver.close()
