@@ -255,6 +255,9 @@ def main(argv: list[str] | None = None) -> int:
     written: list[Path] = []
     try:
         settings = settings_from(args, SAMPLE_REFS if demo else None)
+        for target in (output, args.save_model, report_path):
+            if target is not None and Path(target).is_dir():
+                raise TakeError(target, "is a folder, not a file")
         for target, suffixes in ((output, (".npz", ".csv", ".c3d")), (args.save_model, (".npz",))):
             if target is not None and Path(target).suffix.lower() not in suffixes:
                 suffix = Path(target).suffix.lower() or "(no suffix)"
