@@ -224,6 +224,24 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+def load_model(path: str, args: argparse.Namespace):
+    """A saved model with the choosing and refined options given on the command line in place of its own; one
+    that cannot run the method asked for is a TakeError naming the file."""
+    from offline.model import Model
+    from offline.refined import Planner
+
+    model = Model.load(path)
+    chosen = choosing_overrides(args, model.settings)
+    if chosen:
+        model = replace(model, settings=replace(model.settings, **chosen))
+    if model.settings.method == "refined":
+        try:
+            Planner.check_model(model)
+        except ValueError as exc:
+            raise TakeError(path, str(exc)) from None
+    return model
+
+
 def write_json(path: str | os.PathLike, data: dict) -> None:
     """Write JSON atomically (temporary file, then rename), with the permissions ``open()`` would give it."""
     from offline.formats.common import atomic_output
@@ -273,19 +291,7 @@ def main(argv: list[str] | None = None) -> int:
         say(f"analysing {take.frames} frames x {take.points} points at {take.fps:g} fps")
         model = None
         if args.model is not None:
-            from offline.model import Model
-
-            model = Model.load(args.model)
-            chosen = choosing_overrides(args, model.settings)
-            if chosen:
-                model = replace(model, settings=replace(model.settings, **chosen))
-            if model.settings.method == "refined":
-                from offline.refined import Planner
-
-                try:
-                    Planner.check_model(model)
-                except ValueError as exc:
-                    raise TakeError(args.model, str(exc)) from None
+            model = load_model(args.model, args)
         result = anticipate(take, model, frames=args.frame, settings=None if model else settings,
                             horizon=args.horizon, live=args.live, rescale=args.rescale, resample=args.resample)
         say(f"analysed in {time.perf_counter() - t0:.2f} s")

@@ -22,6 +22,7 @@ from offline.cli import (
     add_choosing_arguments,
     add_settings_arguments,
     choosing_overrides,
+    load_model,
     sample_path,
     settings_from,
     write_json,
@@ -262,21 +263,10 @@ def describe_sink_errors(sinks) -> str:
 
 def cmd_run(args) -> int:
     from offline.formats import read_take
-    from offline.model import Model
     from stream.replay import replay
 
     check_outputs(args)
-    model = Model.load(args.model)
-    chosen = choosing_overrides(args, model.settings)
-    if chosen:
-        model = replace(model, settings=replace(model.settings, **chosen))
-    if model.settings.method == "refined":
-        from offline.refined import Planner
-
-        try:
-            Planner.check_model(model)
-        except ValueError as exc:
-            raise TakeError(args.model, str(exc)) from None
+    model = load_model(args.model, args)
     if args.idle is not None and not args.idle > 0:
         raise ValueError(f"--idle must be a positive number of seconds, got {args.idle}")
     take = None

@@ -31,8 +31,10 @@ class Dropped(Exception):  # noqa: N818 - a reason to drop, raised and counted
         self.reason = reason
 
 
-def elements(data: memoryview, depth: int = 0, out: list | None = None) -> list[memoryview]:
-    """The messages of a datagram in order: the datagram itself, or a bundle's elements, recursively.
+def elements(data: memoryview, max_messages: int = MAX_MESSAGES, depth: int = 0, out: list | None = None
+             ) -> list[memoryview]:
+    """The messages of a datagram in order: the datagram itself, or a bundle's elements, recursively (at most
+    ``max_messages``: VMC's bone bundles need more than ``/face/frame``'s).
 
     Raises
     ------
@@ -42,7 +44,7 @@ def elements(data: memoryview, depth: int = 0, out: list | None = None) -> list[
     """
     out = [] if out is None else out
     if bytes(data[:8]) != BUNDLE:
-        if len(out) >= MAX_MESSAGES:
+        if len(out) >= max_messages:
             raise Dropped("too_many_messages")
         out.append(data)
         return out
@@ -57,12 +59,12 @@ def elements(data: memoryview, depth: int = 0, out: list | None = None) -> list[
         size = int.from_bytes(data[pos : pos + 4], "big", signed=True)
         if size <= 0 or size % 4 or pos + 4 + size > end:
             raise Dropped("unparsable")
-        elements(data[pos + 4 : pos + 4 + size], depth + 1, out)
+        elements(data[pos + 4 : pos + 4 + size], max_messages, depth + 1, out)
         pos += 4 + size
     return out
 
 
-def _string(data: memoryview, pos: int, limit: int) -> tuple[bytes, int]:
+def osc_string(data: memoryview, pos: int, limit: int) -> tuple[bytes, int]:
     """The NUL-terminated, 4-padded OSC string at ``pos`` (at most ``limit`` bytes) and the position after it."""
     window = bytes(data[pos : pos + limit])
     nul = window.find(b"\x00")
@@ -83,14 +85,14 @@ def message(data: memoryview) -> tuple[str, list]:
     """
     if len(data) % 4 or len(data) < 4:
         raise Dropped("unparsable")
-    address, pos = _string(data, 0, MAX_ADDRESS)
+    address, pos = osc_string(data, 0, MAX_ADDRESS)
     if not address.startswith(b"/") or not all(0x21 <= b <= 0x7E for b in address):
         raise Dropped("bad_address")
     if address == _END:
         return END, []
     if address != _FRAME:
         raise Dropped("unknown_address")
-    tags, _ = _string(data, pos, 64)
+    tags, _ = osc_string(data, pos, 64)
     if tags != FRAME_TAGS:
         raise Dropped("bad_arguments")
     try:

@@ -42,7 +42,8 @@ from pythonosc.osc_message import OscMessage
 from pythonosc.osc_message_builder import OscMessageBuilder
 
 from offline.blendshapes import ARKIT_INDEX, EPIC_NAMES, canonical, dialect_of
-from stream.osc_in import BUNDLE, MAX_ADDRESS, MAX_DEPTH, Dropped
+from stream.osc_in import BUNDLE, MAX_ADDRESS, Dropped, osc_string
+from stream.osc_in import elements as osc_elements
 
 BLEND_VAL = "/VMC/Ext/Blend/Val"
 BLEND_APPLY = "/VMC/Ext/Blend/Apply"
@@ -211,46 +212,9 @@ def encode_frame(
 # ------------------------------------------------------------------------------------------------- decoding
 
 
-def elements(
-    data: memoryview, max_messages: int = MAX_MESSAGES, depth: int = 0, out: list[memoryview] | None = None
-) -> list[memoryview]:
-    """The messages of a datagram in order (as `stream.osc_in.elements`, with room for `max_messages`).
-
-    Raises
-    ------
-    Dropped
-        ``unparsable`` (a size outside the datagram, not a multiple of 4, a bundle shorter than its header),
-        ``too_deep`` (more than ``MAX_DEPTH`` bundles inside each other), ``too_many_messages``.
-    """
-    out = [] if out is None else out
-    if bytes(data[:8]) != BUNDLE:
-        if len(out) >= max_messages:
-            raise Dropped("too_many_messages")
-        out.append(data)
-        return out
-    if depth >= MAX_DEPTH:
-        raise Dropped("too_deep")
-    if len(data) < _BUNDLE_HEADER:
-        raise Dropped("unparsable")
-    pos, end = _BUNDLE_HEADER, len(data)
-    while pos < end:
-        if pos + 4 > end:
-            raise Dropped("unparsable")
-        size = int.from_bytes(data[pos : pos + 4], "big", signed=True)
-        if size <= 0 or size % 4 or pos + 4 + size > end:
-            raise Dropped("unparsable")
-        elements(data[pos + 4 : pos + 4 + size], max_messages, depth + 1, out)
-        pos += 4 + size
-    return out
-
-
-def _string(data: memoryview, pos: int, limit: int) -> tuple[bytes, int]:
-    """The NUL-terminated, 4-padded OSC string at `pos` (at most `limit` bytes) and the position after it."""
-    window = bytes(data[pos : pos + limit])
-    nul = window.find(b"\x00")
-    if nul < 0:
-        raise Dropped("unparsable")
-    return window[:nul], pos + (nul + 4) // 4 * 4
+def elements(data: memoryview, max_messages: int = MAX_MESSAGES) -> list[memoryview]:
+    """The messages of a datagram in order (``stream.osc_in.elements`` with room for ``max_messages``)."""
+    return osc_elements(data, max_messages)
 
 
 def vmc_message(data: memoryview) -> tuple[str, list]:
@@ -265,7 +229,7 @@ def vmc_message(data: memoryview) -> tuple[str, list]:
     """
     if len(data) % 4 or len(data) < 4:
         raise Dropped("unparsable")
-    raw, pos = _string(data, 0, MAX_ADDRESS)
+    raw, pos = osc_string(data, 0, MAX_ADDRESS)
     if not raw.startswith(b"/") or not all(0x21 <= b <= 0x7E for b in raw):
         raise Dropped("bad_address")
     address = _ADDRESSES.get(raw)
@@ -273,7 +237,7 @@ def vmc_message(data: memoryview) -> tuple[str, list]:
         raise Dropped("unknown_address")
     if address == BLEND_APPLY:
         return address, []  # its arguments, if any, mean nothing
-    tags, _ = _string(data, pos, MAX_TAGS) if pos < len(data) else (b"", pos)
+    tags, _ = osc_string(data, pos, MAX_TAGS) if pos < len(data) else (b"", pos)
     if not tags.startswith(_TAGS[address]):
         raise Dropped("bad_arguments")
     try:
