@@ -1,7 +1,12 @@
-"""``python -m offline``."""
+"""``python -m offline`` (one take) and ``python -m offline batch`` (many, on a Dask cluster)."""
 
 import sys
 
-from offline.cli import main
+if __name__ == "__main__":
+    if sys.argv[1:2] == ["batch"]:
+        from offline.batch import main as batch
 
-sys.exit(main())
+        sys.exit(batch(sys.argv[2:]))
+    from offline.cli import main
+
+    sys.exit(main())
