@@ -26,10 +26,9 @@ import socket
 import sys
 import threading
 import time
-from dataclasses import replace
 from pathlib import Path
 
-from offline.cli import CHOOSING, REFINED_OPTIONS, add_settings_arguments, choosing_overrides, settings_from
+from offline.cli import CHOOSING, REFINED_OPTIONS, add_settings_arguments, load_model, settings_from
 from offline.cli import parser as offline_parser
 from offline.errors import TakeError
 from offline.formats import read_take, suffixes, write_take
@@ -155,19 +154,7 @@ def _extent(take) -> dict:
 
 def _model(path: str, given: dict) -> Model:
     """The model at `path` with the choosing options `given` replacing its own, as ``python -m offline``."""
-    model = Model.load(path)
-    args = argparse.Namespace(**{**dict.fromkeys((*CHOOSING, *REFINED_OPTIONS)), **given})
-    chosen = choosing_overrides(args, model.settings)
-    if chosen:
-        model = replace(model, settings=replace(model.settings, **chosen))
-    if model.settings.method == "refined":
-        from offline.refined import Planner
-
-        try:
-            Planner.check_model(model)
-        except ValueError as exc:
-            raise TakeError(path, str(exc)) from None
-    return model
+    return load_model(path, argparse.Namespace(**{**dict.fromkeys((*CHOOSING, *REFINED_OPTIONS)), **given}))
 
 
 def error_line(exc: BaseException) -> str:
