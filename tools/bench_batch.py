@@ -147,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:
         f"over the takes alone {figures['takes_phase_ratio']:.2f}x one process)"
     )
     print(
-        f"  throughput   {ratio:.2f}x one process (floor {FLOOR:g} x {cores} cores = {floor:.2f}x): "
+        f"  throughput   {ratio:.3f}x one process (floor {FLOOR:g} x {cores} cores = {floor:.2f}x): "
         f"{'PASS' if figures['pass'] else 'FAIL'}; outputs {'the same bytes' if same else 'DIFFER'}"
     )
     if args.json:
