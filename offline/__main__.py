@@ -3,10 +3,6 @@
 import sys
 
 if __name__ == "__main__":
-    if sys.argv[1:2] == ["batch"]:
-        from offline.batch import main as batch
-
-        sys.exit(batch(sys.argv[2:]))
     from offline.cli import main
 
     sys.exit(main())

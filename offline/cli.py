@@ -253,6 +253,11 @@ def write_json(path: str | os.PathLike, data: dict) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["batch"]:  # many takes on a Dask cluster (offline.batch), also as anticipate-offline batch
+        from offline.batch import main as batch
+
+        return batch(argv[1:])
     args = parser().parse_args(argv)
     setup_logging(args.verbosity)
     from offline.formats import read_take, write_take
