@@ -19,15 +19,19 @@ ROWS = 3
 
 
 def plot_before_after(model: Model, take: Take, replay, path: str | Path) -> Path:
-    """Write a PNG: for the ``ROWS`` components of largest ``A_c``, ``G_c`` of the input (dashed) and of
-    the stream's output (solid) over the whole take, each planned window shaded ([s, a) darker)."""
+    """Write a PNG: for the ``ROWS`` components that triggered most plans (then those of largest ``A_c``),
+    ``G_c`` of the input (dashed) and of the stream's output (solid) over the whole take, each planned window
+    shaded (its anticipation darker)."""
     path = Path(path)
     analysis = analyse(take, model)
     out = replay.positions
     if analysis.motion is not None:
         out = stabilise(out, analysis.motion)
     after = animation_graphs(out, model.x0, model.axis, model.label, model.components)
-    rows = [int(c) for c in np.argsort(-model.amplitude)[:ROWS]]
+    triggers = np.bincount([plan.trigger.expression.component for _, plan in replay.plans],
+                           minlength=model.components)
+    order = sorted(range(model.components), key=lambda c: (-triggers[c], -model.amplitude[c]))
+    rows = order[:ROWS]
     fig = Figure(figsize=(11, 2.4 * len(rows) + 0.8), dpi=100)
     FigureCanvasAgg(fig)
     axes = fig.subplots(len(rows), 1, sharex=True, squeeze=False)[:, 0]
@@ -43,8 +47,12 @@ def plot_before_after(model: Model, take: Take, replay, path: str | Path) -> Pat
         ax.set_ylabel(f"G_{c}")
     axes[0].legend(loc="upper right", fontsize=8, ncol=2)
     axes[-1].set_xlabel("frame")
-    fig.suptitle(f"{len(replay.plans)} anticipations: input vs stream output "
-                 f"(orange: anticipation [s, a), then the faster replay [a, e))", fontsize=10)
+    if model.settings.method == "refined":
+        shading = "orange: the wind-up [o, a], then its release into the action up to the key pose [a, t_p]"
+    else:
+        shading = "orange: anticipation [s, a), then the faster replay [a, e)"
+    fig.suptitle(f"{len(replay.plans)} anticipations ({model.settings.method} method): input vs stream output "
+                 f"({shading})", fontsize=10)
     fig.tight_layout()
     fig.savefig(path)
     return path
