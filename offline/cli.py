@@ -15,7 +15,7 @@ from dataclasses import replace
 from importlib import resources
 from pathlib import Path
 
-from offline.errors import TakeError
+from offline.errors import TakeError, missing_extra
 from offline.filtering import FilterSpec
 from offline.graph import Thresholds
 from offline.logs import add_verbosity, setup_logging
@@ -323,11 +323,10 @@ def main(argv: list[str] | None = None) -> int:
     except ModuleNotFoundError as exc:
         for f in written:
             f.unlink(missing_ok=True)
-        extra = {"ezc3d": "c3d", "matplotlib": "plots"}.get((exc.name or "").split(".")[0])
-        if extra is None:
+        line = missing_extra(exc)
+        if line is None:
             raise
-        print(f"python -m offline: error: {exc.name} is not installed: pip install 'facial-anticipation[{extra}]'",
-              file=sys.stderr)
+        print(f"python -m offline: error: {line}", file=sys.stderr)
         return 2
     except (TakeError, ValueError, OSError) as exc:
         for f in written:

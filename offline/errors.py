@@ -12,3 +12,14 @@ class TakeError(ValueError):
         self.source = source
         self.what = what
         super().__init__(f"{source}: {what}" if source else what)
+
+
+EXTRAS = {"ezc3d": "c3d", "matplotlib": "plots", "dask": "batch", "distributed": "batch"}
+
+
+def missing_extra(exc: ModuleNotFoundError) -> str | None:
+    """The one line for a missing optional dependency (an extra of the package), or None for any other module."""
+    extra = EXTRAS.get((exc.name or "").split(".")[0])
+    if extra is None:
+        return None
+    return f"{exc.name} is not installed: pip install 'facial-anticipation[{extra}]'"

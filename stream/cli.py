@@ -27,7 +27,7 @@ from offline.cli import (
     settings_from,
     write_json,
 )
-from offline.errors import TakeError
+from offline.errors import TakeError, missing_extra
 from stream.status import StatusLine, add_verbosity, live_status, setup_logging
 
 # The refined method's latency-quality table (README): from 0.3 s on, more lookahead recovers no more of the
@@ -414,9 +414,8 @@ def main(argv: list[str] | None = None) -> int:
         print("python -m stream: interrupted", file=sys.stderr)
         return 130
     except ModuleNotFoundError as exc:
-        extra = {"ezc3d": "c3d", "matplotlib": "plots"}.get((exc.name or "").split(".")[0])
-        if extra is None:
+        line = missing_extra(exc)
+        if line is None:
             raise
-        print(f"python -m stream: error: {exc.name} is not installed: pip install 'facial-anticipation[{extra}]'",
-              file=sys.stderr)
+        print(f"python -m stream: error: {line}", file=sys.stderr)
         return 2
