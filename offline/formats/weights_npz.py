@@ -1,0 +1,107 @@
+"""The weights ``.npz``: a blendshape take as a NumPy archive of plain arrays (never pickles).
+
+Keys: ``weights`` (T, C), ``names`` (C,), ``fps``; optional ``rotations`` (T, K) with ``rotation_names`` (K,), and
+``scale`` (what full activation reads, 1 when absent). Reads and writes `offline.blendshapes.WeightTake`
+(`read_npz`, `write_npz`); `sniff` claims an archive by its ``weights`` member.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from offline.blendshapes import WeightTake, identify, rotation_name, to_unit
+from offline.errors import TakeError
+from offline.formats.common import IO_ERRORS, one_line, pick_fps, written_rate
+
+
+def sniff(head: bytes) -> bool:
+    """Whether an ``.npz`` beginning with `head` holds a weight take (`write_npz` stores ``weights`` first)."""
+    return head[:4] == b"PK\x03\x04" and b"weights.npy" in head[:4096] and b"positions.npy" not in head[:4096]
+
+
+def read_npz(file: Path, source: str, fps: float | None) -> WeightTake:
+    """Read an ``.npz`` weight take: ``weights`` (T, C), ``names`` (C,), ``fps``; optional ``rotations`` (T, K) with
+    ``rotation_names`` (K,), and ``scale`` (what full activation reads, 1 when absent). Names of any dialect are
+    mapped to Apple's; other names are kept as they are. `fps`, when given, overrides the archive's."""
+    try:
+        archive = np.load(file, allow_pickle=False)
+    except IO_ERRORS as exc:
+        raise TakeError(source, f"not a readable .npz archive ({one_line(exc)})") from exc
+    if not isinstance(archive, np.lib.npyio.NpzFile):
+        raise TakeError(source, "holds a single .npy array, not an .npz archive with a 'weights' key")
+    with archive:
+        keys = set(archive.files)
+        for key in ("weights", "names"):
+            if key not in keys:
+                raise TakeError(source, f"no {key!r} array (keys: {', '.join(sorted(keys)) or 'none'})")
+        try:
+            arrays = {k: np.asarray(archive[k]) for k in keys}
+        except ValueError as exc:
+            raise TakeError(source, f"an array cannot be read ({one_line(exc)}); store plain arrays") from exc
+    weights = arrays["weights"]
+    if weights.ndim != 2 or not (np.issubdtype(weights.dtype, np.integer) or np.issubdtype(weights.dtype, np.floating)):
+        raise TakeError(source, f"'weights' must be a numeric (T, C) array, got {weights.dtype} {weights.shape}")
+    names = _strings(arrays["names"], "names", weights.shape[1], source)
+    mapped, dialect = identify(names)
+    channels = [m if m is not None else n for m, n in zip(mapped, names, strict=True)]
+    given_scale = _number(arrays, "scale", source)
+    scale = 1.0 if given_scale is None else given_scale
+    own = _number(arrays, "fps", source)
+    fps_used, fps_from = pick_fps(source, own, fps, "no 'fps' key")
+    rotations = rot_names = None
+    if "rotations" in arrays or "rotation_names" in arrays:
+        if "rotations" not in arrays or "rotation_names" not in arrays:
+            raise TakeError(source, "'rotations' and 'rotation_names' come together")
+        rotations = arrays["rotations"]
+        if rotations.ndim != 2 or rotations.shape[0] != weights.shape[0] or rotations.dtype.kind not in "iuf":
+            raise TakeError(
+                source,
+                f"'rotations' must be a numeric ({weights.shape[0]}, K) array, got {rotations.dtype} {rotations.shape}",
+            )
+        raw = _strings(arrays["rotation_names"], "rotation_names", rotations.shape[1], source)
+        rot_names = [rotation_name(n) or n for n in raw]
+        rotations = rotations.astype(np.float64)
+    meta = {"format": "weights_npz", "fps_from": fps_from}
+    try:
+        unit = to_unit(weights, scale)
+    except ValueError as exc:
+        raise TakeError(source, f"'scale': {exc}") from None
+    return WeightTake(unit, fps_used, channels, rotations, rot_names, source, dialect, scale, None, meta)
+
+
+def _strings(value: np.ndarray, key: str, count: int, source: str) -> list[str]:
+    if value.ndim != 1 or value.dtype.kind not in "US" or value.shape[0] != count:
+        raise TakeError(source, f"{key!r} must be {count} strings, got {value.dtype} {value.shape}")
+    return [v.decode() if isinstance(v, bytes) else str(v) for v in value.tolist()]
+
+
+def _number(arrays: dict[str, np.ndarray], key: str, source: str) -> float | None:
+    """The positive number stored under `key`, None when there is none."""
+    if key not in arrays:
+        return None
+    value = arrays[key]
+    if (
+        value.size != 1
+        or not np.issubdtype(value.dtype, np.number)
+        or not np.isfinite(value).all()
+        or value.reshape(-1)[0] <= 0
+    ):
+        raise TakeError(source, f"{key!r} must be one positive number, got {value!r}")
+    return written_rate(value.reshape(-1)[0], value.dtype)
+
+
+def write_npz(tmp: Path, take: WeightTake) -> None:
+    """Write `take` as ``weights`` (float64, 0..1), ``names``, ``fps`` and, when it has them, ``rotations`` and
+    ``rotation_names``."""
+    arrays = {
+        "weights": take.weights,
+        "names": np.asarray(take.names, dtype=str),
+        "fps": np.asarray(take.fps, dtype=np.float64),
+    }
+    if take.rotations is not None and take.rotation_names is not None:
+        arrays["rotations"] = take.rotations
+        arrays["rotation_names"] = np.asarray(take.rotation_names, dtype=str)
+    with open(tmp, "wb") as fh:
+        np.savez(fh, **arrays)  # type: ignore[arg-type]

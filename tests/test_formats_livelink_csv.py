@@ -1,0 +1,270 @@
+"""The Live Link Face CSV (offline.formats.livelink_csv): timecodes, both header layouts, the performer's left,
+round trips, files by hand and bad inputs.
+
+The real Live Link Face takes are in ../shared/data/arkit (tests using them skip when it is absent).
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from offline import blendshapes as bs
+from offline.errors import TakeError
+from offline.formats import livelink_csv
+
+FILES = ("alex_rom_3.csv", "MySlate_15_Vislabs_iPhone.csv", "SampleTest01.csv")
+# rows in the file, frames after the missing rows are put back, missing frames, fps (and how close), layout
+EXPECTED = {
+    "alex_rom_3.csv": (4030, 4033, 3, 30.0, 0.01, "upper_camel"),
+    "MySlate_15_Vislabs_iPhone.csv": (755, 755, 0, 59.9, 0.01, "upper_camel"),
+    "SampleTest01.csv": (1188, 1206, 18, 60.0, 0.05, "lower_camel"),
+}
+
+
+def arkit(shared_data: Path, name: str) -> Path:
+    return shared_data / "arkit" / name
+
+
+def parsed(path: Path) -> tuple[str, list[list[str]]]:
+    """The header line and the body rows of a CSV file, as text."""
+    with open(path, newline="", encoding="utf-8-sig") as fh:
+        rows = [r for r in csv.reader(fh) if r]
+    with open(path, encoding="utf-8-sig", newline="") as fh:
+        header = fh.readline().rstrip("\r\n")
+    return header, rows[1:]
+
+
+def as_number(cell: str) -> float:
+    return float(cell) if cell.strip() else float("nan")
+
+
+# ------------------------------------------------------------------------------------------------ timecodes
+
+
+def test_timecodes() -> None:
+    assert livelink_csv.timecode_seconds("14:52:54:06.915") == pytest.approx(14 * 3600 + 52 * 60 + 54 + 6.915 / 60)
+    assert livelink_csv.timecode_seconds("100:42:37:22.001") == pytest.approx(100 * 3600 + 42 * 60 + 37 + 22.001 / 60)
+    assert livelink_csv.timecode_seconds("00:00:01:15", rate=30.0) == 1.5
+    for bad in ("14:52:54", "14:60:00:00.000", "14:00:60:00.000", "14:00:00:60.000", "a:b:c:d", ""):
+        with pytest.raises(ValueError):
+            livelink_csv.timecode_seconds(bad)
+    for seconds in (0.0, 1 / 60, 53574.115, 362557.0 + 22.001 / 60):
+        code = livelink_csv.format_timecode(seconds)
+        assert livelink_csv.timecode_seconds(code) == pytest.approx(seconds, abs=1e-5 / 60)
+    assert livelink_csv.format_timecode(100 * 3600 + 1 / 60) == "100:00:00:01.000"
+
+
+# ------------------------------------------------------------------------------------- the real Live Link takes
+
+
+@pytest.mark.parametrize("name", FILES)
+def test_real_takes_read(shared_data: Path, name: str) -> None:
+    rows, frames, missing, fps, tol, layout = EXPECTED[name]
+    take = livelink_csv.read_csv(arkit(shared_data, name), name, None)
+    assert take.weights.shape == (frames, 52) and take.names == list(bs.ARKIT_NAMES)
+    assert abs(take.fps - fps) <= tol and take.meta["fps_from"] == "timecodes"
+    empty = np.isnan(take.weights).all(axis=1)
+    assert empty.sum() == missing and np.isfinite(take.weights[~empty]).all()
+    assert take.original is not None and take.original.rows.size == rows and take.original.layout == layout
+    assert np.nanmin(take.weights) >= 0.0 and np.nanmax(take.weights) <= 1.1
+    assert take.rotations is not None and take.rotations.shape == (frames, 9)
+    assert sorted(take.rotation_names or []) == sorted(bs.ROTATION_NAMES)
+    assert np.array_equal(np.isnan(take.rotations).all(axis=1), empty)
+    assert take.dialect == ("epic" if layout == "upper_camel" else "arkit")
+    assert take.meta["start_s"] == livelink_csv.timecode_seconds(take.original.timecodes[0])
+
+
+def test_real_take_details(shared_data: Path) -> None:
+    alex = livelink_csv.read_csv(arkit(shared_data, "alex_rom_3.csv"), "alex", None)
+    head = [alex.rotation_names.index(n) for n in ("headYaw", "headPitch", "headRoll")]
+    assert np.nanmax(np.abs(alex.rotations[:, head])) == 0.0  # the README: head columns all zero
+    assert (np.nanmax(alex.weights, axis=0) > 0.1).all()  # a range of motion: every channel moves
+    sample = livelink_csv.read_csv(arkit(shared_data, "SampleTest01.csv"), "sample", None)
+    steps = np.diff(sample.original.rows)
+    assert sorted(steps[steps > 1].tolist()) == [7, 13]  # two gaps: 6 and 12 missing frames
+
+
+def physical_columns(path: Path, take: bs.WeightTake) -> list[str]:
+    """The channel each of the file's 52 weight columns, by position, was read into."""
+    assert take.original is not None
+    return [key for role, key in take.original.roles if role == "weight"]
+
+
+@pytest.mark.parametrize("performer_left", livelink_csv.PERFORMER_LEFT)
+def test_both_layouts_give_the_same_physical_sides(shared_data: Path, performer_left: str) -> None:
+    """Column k of either layout is the same physical channel (the data README), so it must land on the same
+    canonical channel whatever the layout, for either choice of the performer's left."""
+    newer = livelink_csv.read_csv(
+        arkit(shared_data, "MySlate_15_Vislabs_iPhone.csv"), "n", None, performer_left=performer_left
+    )
+    older = livelink_csv.read_csv(arkit(shared_data, "SampleTest01.csv"), "o", None, performer_left=performer_left)
+    assert physical_columns(shared_data, newer) == physical_columns(shared_data, older)
+    assert sorted(physical_columns(shared_data, newer)) == sorted(bs.ARKIT_NAMES)
+    trusted, other = (newer, older) if performer_left == "upper_camel" else (older, newer)
+    assert trusted.original is not None and other.original is not None
+    assert not trusted.original.swapped and other.original.swapped
+    # the trusted layout is read as it is labelled
+    labels = [
+        c for c, (role, _) in zip(trusted.original.header, trusted.original.roles, strict=True) if role == "weight"
+    ]
+    assert [bs.canonical(c) for c in labels] == physical_columns(shared_data, trusted)
+
+
+@pytest.mark.parametrize("performer_left", livelink_csv.PERFORMER_LEFT)
+@pytest.mark.parametrize("name", FILES)
+def test_eye_rotations_follow_the_same_eye_as_the_weights(shared_data: Path, name: str, performer_left: str) -> None:
+    """An eye's yaw is a linear function of its own look-in / look-out weights (yaw over look constant within 2%,
+    against 20% and more for the other eye), with one sign per side in every file: channels and rotations agree
+    on the eye, for both layouts and either choice."""
+    take = livelink_csv.read_csv(arkit(shared_data, name), name, None, performer_left=performer_left)
+    w, r = take.weights, take.rotations
+    sign = {"left": 1.0, "right": -1.0} if performer_left == "upper_camel" else {"left": -1.0, "right": 1.0}
+    for eye in ("left", "right"):
+        if name == "SampleTest01.csv" and (eye == "left") == (performer_left == "upper_camel"):
+            continue  # this file's RightEye* columns are a copy of its LeftEye* ones
+        side = eye.capitalize()
+        yaw = r[:, take.rotation_names.index(f"{eye}EyeYaw")]
+        look_in, look_out = w[:, take.names.index(f"eyeLookIn{side}")], w[:, take.names.index(f"eyeLookOut{side}")]
+        ratio = yaw[(look_in > 0.05) & (look_out == 0)] / look_in[(look_in > 0.05) & (look_out == 0)]
+        assert ratio.size > 100
+        assert np.std(ratio) / abs(np.mean(ratio)) < 0.02
+        assert np.mean(ratio) == pytest.approx(0.6 * sign[eye], abs=0.02)
+        other = "Right" if eye == "left" else "Left"
+        o_in, o_out = w[:, take.names.index(f"eyeLookIn{other}")], w[:, take.names.index(f"eyeLookOut{other}")]
+        wrong = yaw[(o_in > 0.05) & (o_out == 0)] / o_in[(o_in > 0.05) & (o_out == 0)]
+        assert np.std(wrong) / abs(np.mean(wrong)) > 0.2
+
+
+@pytest.mark.parametrize("performer_left", livelink_csv.PERFORMER_LEFT)
+@pytest.mark.parametrize("name", FILES)
+def test_real_takes_round_trip(shared_data: Path, tmp_path: Path, name: str, performer_left: str) -> None:
+    source = arkit(shared_data, name)
+    take = livelink_csv.read_csv(source, name, None, performer_left=performer_left)
+    out = tmp_path / name
+    livelink_csv.write_csv(out, take)
+    assert out.read_bytes().split(b"\n", 1)[0] == source.read_bytes().split(b"\n", 1)[0]  # byte-identical header
+    header, rows = parsed(out)
+    original_header, original_rows = parsed(source)
+    assert header == original_header and len(rows) == len(original_rows)
+    assert [r[0] for r in rows] == [r[0] for r in original_rows]  # the same timecodes, as text
+    assert [r[1] for r in rows] == [r[1] for r in original_rows]  # the same BlendShapeCount cells
+    values = np.array([[as_number(c) for c in r[2:]] for r in rows])
+    original = np.array([[as_number(c) for c in r[2:]] for r in original_rows])
+    assert np.array_equal(values, original)  # weights, head and eye columns: the same numbers
+    again = livelink_csv.read_csv(out, "again", None, performer_left=performer_left)
+    assert np.array_equal(again.weights, take.weights, equal_nan=True) and again.fps == take.fps
+    assert np.array_equal(again.rotations, take.rotations, equal_nan=True)
+
+
+def test_sniff_claims_live_link_csvs_only(shared_data: Path) -> None:
+    for name in FILES:
+        assert livelink_csv.sniff(arkit(shared_data, name).read_bytes()[:4096])
+    assert not livelink_csv.sniff(b"frame,time_s,A_X,A_Y,A_Z\n0,0.0,1,2,3\n")
+    assert not livelink_csv.sniff(b"frame, face_id, timestamp, confidence, success, x_0, y_0, X_0, Y_0, Z_0\n")
+    assert not livelink_csv.sniff(("frame," + ",".join(bs.EPIC_NAMES) + "\n").encode())  # no Timecode
+
+
+# -------------------------------------------------------------------------------------------- files by hand
+
+SHORT_HEADER = "Timecode,BlendShapeCount,EyeBlinkLeft,JawOpen,Note,HeadYaw,LeftEyeYaw"
+
+
+def test_a_csv_by_hand_keeps_what_it_does_not_read(tmp_path: Path) -> None:
+    path = tmp_path / "hand.csv"
+    body = (
+        "\ufeff" + SHORT_HEADER + "\r\n"
+        '01:00:00:00.000,61,0.25,0.5,"a, b",0.1,0.2\r\n'
+        "01:00:00:01.000,61,0.5,,x,0.1,0.2\r\n"
+        "01:00:00:03.000,61,1.5e-1,0.75,,0.1,0.3\r\n"  # one row missing before this one
+    )
+    path.write_bytes(body.encode())
+    take = livelink_csv.read_csv(path, "hand", None)
+    assert take.fps == 60.0 and take.names == ["eyeBlinkLeft", "jawOpen"]
+    expected = np.array([[0.25, 0.5], [0.5, np.nan], [np.nan, np.nan], [0.15, 0.75]])
+    assert np.array_equal(take.weights, expected, equal_nan=True)
+    assert take.rotation_names == ["headYaw", "rightEyeYaw"]  # upper_camel trusted: LeftEye* is the right eye
+    assert take.original is not None and take.original.bom and take.original.newline == "\r\n"
+    out = tmp_path / "out.csv"
+    livelink_csv.write_csv(out, take)
+    assert (
+        out.read_bytes()
+        == (
+            "\ufeff" + SHORT_HEADER + "\r\n"
+            '01:00:00:00.000,61,0.25,0.5,"a, b",0.1,0.2\r\n'
+            "01:00:00:01.000,61,0.5,,x,0.1,0.2\r\n"
+            "01:00:00:03.000,61,0.15,0.75,,0.1,0.3\r\n"
+        ).encode()
+    )
+    lower = livelink_csv.read_csv(path, "hand", None, performer_left="lower_camel")
+    assert lower.names == ["eyeBlinkRight", "jawOpen"] and lower.rotation_names == ["headYaw", "leftEyeYaw"]
+
+
+def test_a_take_of_another_source_is_written_in_the_newer_layout(tmp_path: Path) -> None:
+    rng = np.random.default_rng(3)
+    weights = rng.random((12, 52))
+    weights[5] = np.nan  # a missing frame: no row
+    weights[7, 3] = np.nan  # a missing sample: an empty cell
+    take = bs.WeightTake(weights, 30.0, list(bs.ARKIT_NAMES), source="synthetic")
+    out = tmp_path / "fresh.csv"
+    livelink_csv.write_csv(out, take)
+    header, rows = parsed(out)
+    cells = header.split(",")
+    assert cells[:2] == ["Timecode", "BlendShapeCount"] and cells[-9:] == [
+        "HeadYaw",
+        "HeadPitch",
+        "HeadRoll",
+        "LeftEyeYaw",
+        "LeftEyePitch",
+        "LeftEyeRoll",
+        "RightEyeYaw",
+        "RightEyePitch",
+        "RightEyeRoll",
+    ]
+    assert cells[17:19] == ["JawRight", "JawLeft"] and cells[23:25] == ["MouthRight", "MouthLeft"]
+    assert len(rows) == 11 and rows[0][:2] == ["00:00:00:00.000", "61"] and rows[1][0] == "00:00:00:02.000"
+    assert all(r[-9:] == ["0.0"] * 9 for r in rows)  # no rotations: zeros, as the app writes without head tracking
+    back = livelink_csv.read_csv(out, "back", None)
+    assert back.fps == 30.0 and np.array_equal(back.weights, weights, equal_nan=True)
+
+
+@pytest.mark.parametrize(
+    ("text", "problem"),
+    [
+        ("EyeBlinkLeft,JawOpen\n0.1,0.2\n", "no Timecode column"),
+        ("Timecode,Note\n00:00:00:00.000,a\n", "no blendshape column"),
+        ("Timecode,EyeBlinkLeft,eyeBlink_L\n00:00:00:00.000,1,1\n00:00:00:01.000,1,1\n", "are both eyeBlinkLeft"),
+        ("Timecode,EyeBlinkLeft\n00:00:00:01.000,1\n00:00:00:01.000,1\n", "line 3: the timecode does not come after"),
+        ("Timecode,EyeBlinkLeft\n00:00:00:01.000,1\n00:00:00:00.000,1\n", "line 3: the timecode does not come after"),
+        (
+            "Timecode,EyeBlinkLeft\n00:00:00:00.000,1\n00:00:00:01.000,1\n00:00:00:01.400,1\n00:00:00:02.400,1\n",
+            "line 4: less than half a frame",
+        ),
+        ("Timecode,EyeBlinkLeft\n00:00:00:00.000,1\nnoon,1\n", "line 3: 'noon' is not a timecode"),
+        ("Timecode,EyeBlinkLeft\n00:00:00:00.000,1\n00:00:00:01.000,x\n", "line 3 (frame 1), column 'EyeBlinkLeft'"),
+        ("Timecode,EyeBlinkLeft\n00:00:00:00.000,1\n00:00:00:01.000,1\n00:05:00:00.000,1\n", "two takes in one"),
+        ("Timecode,EyeBlinkLeft\n00:00:00:00.000,1\n", "give the frame rate with --fps"),
+    ],
+)
+def test_bad_csvs_are_one_line_errors(tmp_path: Path, text: str, problem: str) -> None:
+    path = tmp_path / "bad.csv"
+    path.write_text(text)
+    with pytest.raises(TakeError) as err:
+        livelink_csv.read_csv(path, str(path), None)
+    assert str(err.value).startswith(f"{path}: ") and problem in str(err.value) and "\n" not in str(err.value)
+
+
+def test_given_fps_places_the_rows(tmp_path: Path) -> None:
+    path = tmp_path / "one.csv"
+    path.write_text("Timecode,EyeBlinkLeft\n00:00:00:00.000,0.5\n00:00:00:04.000,0.25\n")
+    take = livelink_csv.read_csv(path, "one", 30.0)  # 4/60 s is two frames at 30 fps
+    assert take.fps == 30.0 and take.meta["fps_from"] == "argument"
+    assert np.array_equal(take.weights[:, 0], [0.5, np.nan, 0.25], equal_nan=True)
+    single = tmp_path / "single.csv"
+    single.write_text("Timecode,EyeBlinkLeft\n00:00:00:00.000,0.5\n")
+    assert livelink_csv.read_csv(single, "single", 60.0).frames == 1
+    with pytest.raises(ValueError, match="performer_left"):
+        livelink_csv.read_csv(path, "one", None, performer_left="left")
