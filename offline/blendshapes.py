@@ -10,6 +10,10 @@
 - `WeightTake`: weights (T, C) with canonical channel names, a frame rate, optional rotations, the dialect seen, and
   (for a Live Link Face CSV) the `offline.formats.livelink_csv.LiveLinkCsv` a writer needs to write the file back
   as it came.
+- The bridge to the method (B1: regions of channels are the points): `take_of` makes a `Take` of a `WeightTake`,
+  channel ``n`` a point ``(w_n, 0, 0)`` in units ``"weight"``, the `WeightTake` kept in its ``meta``; `weight_take_of`
+  is its inverse for an output take, with the input's rotations, dialect, scale and CSV layout; `is_weights` tells
+  such a take from a take of points.
 
 The formats are modules of `offline.formats`: the Live Link Face CSV (`offline.formats.livelink_csv`) and the
 weights ``.npz`` (`offline.formats.weights_npz`).
@@ -25,6 +29,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from offline.errors import TakeError
+from offline.take import Take
 
 if TYPE_CHECKING:  # the CSV layout is the format's; a lower floor never imports a higher one at run time
     from offline.formats.livelink_csv import LiveLinkCsv
@@ -246,3 +251,76 @@ def _check_unique(names: list[str], what: str, source: str | None) -> None:
     if len(set(names)) != len(names):
         dup = sorted({n for n in names if names.count(n) > 1})
         raise TakeError(source, f"{what} names are not unique: {', '.join(dup)}")
+
+
+# ------------------------------------------------------------------------------------------------ the bridge
+
+WEIGHT_UNITS = "weight"  # the units of a Take of weights (`take_of`)
+
+
+def take_of(wt: WeightTake) -> Take:
+    """The `Take` the method runs on (B1): channel ``n`` is a point at ``(w_n, 0, 0)``.
+
+    Parameters
+    ----------
+    wt : WeightTake
+        Weights (T, C).
+
+    Returns
+    -------
+    Take
+        positions : (T, C, 3) float64, ``[:, :, 0]`` the weights and ``[:, :, 1:]`` zero; a missing weight (NaN)
+        makes all three coordinates NaN, so the missing-sample rules apply per channel. ``names`` the channels',
+        ``units == "weight"``, the take's ``fps`` and ``source``; ``meta`` is ``wt.meta`` with ``kind ==
+        "weights"`` and ``weight_take``, `wt` itself (for its rotations, dialect, scale and CSV layout).
+    """
+    positions = np.zeros((wt.frames, wt.channels, 3))
+    positions[:, :, 0] = wt.weights
+    positions[np.isnan(wt.weights)] = np.nan
+    meta = {**wt.meta, "kind": "weights", "weight_take": wt}
+    return Take(positions, wt.fps, names=list(wt.names), units=WEIGHT_UNITS, source=wt.source, meta=meta)
+
+
+def weight_take_of(take: Take) -> WeightTake:
+    """The `WeightTake` of a take of weights (the inverse of `take_of`, for an output take).
+
+    Weights are ``take.positions[:, :, 0]`` (the other coordinates are not read), with the take's names (``c0,
+    c1, ...`` when it has none) and rate. When ``take.meta["weight_take"]`` is there (the input's, `take_of`), its
+    rotations (passed through unchanged), rotation names, dialect, scale and ``original`` (the Live Link Face CSV
+    layout) come with it, so writing the output of a CSV input gives the input's header, timecodes, rotations and
+    other columns, only the weight cells changed.
+
+    Raises
+    ------
+    TakeError
+        The take's frame count or rate is not its weight take's (the rotations and the CSV's rows would not fit).
+    """
+    names = take.names if take.names is not None else [f"c{n}" for n in range(take.points)]
+    meta = {k: v for k, v in take.meta.items() if k not in ("kind", "weight_take")}
+    weights = take.positions[:, :, 0]
+    source = take.meta.get("weight_take")
+    if not isinstance(source, WeightTake):
+        return WeightTake(weights, take.fps, names, source=take.source, meta=meta)
+    if source.frames != take.frames or source.fps != take.fps:
+        raise TakeError(
+            take.source,
+            f"the take has {take.frames} frames at {take.fps:g} fps, the blendshape take it came from "
+            f"{source.frames} at {source.fps:g}: its rotations and rows do not fit",
+        )
+    return WeightTake(
+        weights,
+        take.fps,
+        names,
+        source.rotations,
+        source.rotation_names,
+        take.source,
+        source.dialect,
+        source.scale,
+        source.original,
+        meta,
+    )
+
+
+def is_weights(take: Take) -> bool:
+    """Whether `take` holds blendshape weights (made by `take_of`) rather than points."""
+    return take.meta.get("kind") == "weights"

@@ -24,11 +24,15 @@ class Take:
     names : list[str] | None
         One name per point, or None (points are then called by their index).
     units : str
-        Length unit of the positions ("cm", "mm", "m", "px" or "").
+        Length unit of the positions ("cm", "mm", "m", "px" or ""), or "weight" for a take of blendshape weights
+        (`offline.blendshapes.take_of`: channel ``n`` is the point ``(w_n, 0, 0)``).
     faces : (F, 3) int | None
         Mesh triangles (point indices), when the points are mesh vertices.
     source : str | None
         Where the take came from (a path), used in error messages.
+    meta : dict
+        What the reader knew: ``format``, ``fps_from`` and the format's own keys (a take of weights: ``kind ==
+        "weights"`` and its ``weight_take``).
     """
 
     positions: np.ndarray

@@ -5,11 +5,14 @@ The formats are tested in tests/test_formats_livelink_csv.py and tests/test_form
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from offline import blendshapes as bs
 from offline.errors import TakeError
+from offline.take import Take
 
 # Epic's EARFaceBlendShape order (think-biq/LLV's list, Unreal's enum), the order of the UDP packet.
 EAR_ORDER = (
@@ -108,3 +111,67 @@ def test_weight_take_checks_its_shapes() -> None:
         bs.WeightTake(np.zeros((2, 1)), 30.0, ["a"], np.zeros((3, 1)), ["headYaw"])
     with pytest.raises(TakeError, match="come together"):
         bs.WeightTake(np.zeros((2, 1)), 30.0, ["a"], np.zeros((2, 1)))
+
+
+# ------------------------------------------------------------------------------------------------ the bridge
+
+
+def weight_take(frames: int = 6, seed: int = 11) -> bs.WeightTake:
+    rng = np.random.default_rng(seed)
+    weights = rng.random((frames, 4))
+    weights[2, 1] = np.nan  # a missing sample
+    rotations = rng.normal(size=(frames, 2))
+    meta = {"format": "livelink_csv", "fps_from": "timecodes", "start_s": 3.5}
+    names = ["eyeBlinkLeft", "jawOpen", "browInnerUp", "Joy"]
+    return bs.WeightTake(weights, 59.94, names, rotations, ["headYaw", "leftEyeYaw"], "w.csv", "epic", 100.0,
+                         None, meta)  # fmt: skip
+
+
+def test_take_of_makes_each_channel_a_point_on_the_x_axis() -> None:
+    wt = weight_take()
+    take = bs.take_of(wt)
+    assert take.positions.shape == (6, 4, 3) and take.positions.dtype == np.float64
+    assert np.array_equal(take.positions[:, :, 0], wt.weights, equal_nan=True)
+    finite = np.isfinite(wt.weights)
+    assert (take.positions[:, :, 1:][finite] == 0.0).all()
+    assert np.isnan(take.positions[2, 1]).all()  # a missing weight is a missing sample: all three coordinates
+    assert np.isfinite(take.positions[finite]).all()
+    assert take.names == wt.names and take.units == "weight" and take.fps == 59.94 and take.source == "w.csv"
+    assert take.meta == {**wt.meta, "kind": "weights", "weight_take": wt} and take.meta["weight_take"] is wt
+    assert bs.is_weights(take)
+    assert not bs.is_weights(Take(np.zeros((2, 1, 3)), 30.0))
+
+
+def test_weight_take_of_is_the_inverse_of_take_of() -> None:
+    wt = weight_take()
+    back = bs.weight_take_of(bs.take_of(wt))
+    assert np.array_equal(back.weights, wt.weights, equal_nan=True)
+    assert back.names == wt.names and back.fps == wt.fps and back.source == wt.source
+    assert back.rotations is wt.rotations and back.rotation_names == wt.rotation_names  # passed through
+    assert (back.dialect, back.scale, back.original, back.meta) == (wt.dialect, wt.scale, wt.original, wt.meta)
+    again = bs.take_of(back)
+    assert np.array_equal(again.positions, bs.take_of(wt).positions, equal_nan=True)
+
+
+def test_weight_take_of_an_output_take_keeps_the_inputs_rotations() -> None:
+    wt = weight_take()
+    take = bs.take_of(wt)
+    out = replace(take, positions=take.positions * 0.5, source="out.csv")  # what an analysis gives back
+    back = bs.weight_take_of(out)
+    assert np.array_equal(back.weights, wt.weights * 0.5, equal_nan=True) and back.source == "out.csv"
+    assert back.rotations is wt.rotations and back.scale == 100.0 and back.dialect == "epic"
+    # a take of weights from elsewhere: no rotations, no layout
+    plain = bs.weight_take_of(Take(np.ones((3, 2, 3)), 30.0, units="weight"))
+    assert plain.names == ["c0", "c1"] and plain.rotations is None and plain.original is None
+    assert np.array_equal(plain.weights, np.ones((3, 2)))
+
+
+def test_weight_take_of_a_take_that_no_longer_fits_its_rotations() -> None:
+    take = bs.take_of(weight_take())
+    shorter = replace(take, positions=take.positions[:4], source="out.csv")
+    with pytest.raises(TakeError) as err:
+        bs.weight_take_of(shorter)
+    assert str(err.value) == (
+        "out.csv: the take has 4 frames at 59.94 fps, the blendshape take it came from 6 at 59.94: its rotations "
+        "and rows do not fit"
+    )
