@@ -133,3 +133,41 @@ def fill_gaps(
         size = f"{last - first + 1} frames; at most {max_gap} can be filled at {fps:g} fps"
         raise TakeError(source, f"point {label} is missing in {where} ({size}){more}")
     return GapResult(positions=out, analysed=analysed, filled=filled, max_gap=max_gap)
+
+
+def neutral_where(model, x: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """The model's neutral pose where frame ``x`` (N, 3) has the head, for points not seen yet in a stream (rather
+    than the origin): moved by the fit of the references present (``ok`` (N,) bool, at least 3 of them), else as
+    it is. The stream's intake and `hold_missing` both use it."""
+    from offline.stabilize import kabsch, unstabilise
+
+    neutral = np.array(model.x0, dtype=np.float64)
+    if model.reference is None:
+        return neutral
+    ref_index = model.reference_index
+    neutral[ref_index] = model.reference
+    good = ok[ref_index]
+    if good.sum() < 3:
+        return neutral
+    motion = kabsch(x[None, ref_index[good]], model.reference[good])
+    return unstabilise(neutral[None], motion)[0]
+
+
+def hold_missing(positions: np.ndarray, model) -> np.ndarray:
+    """The live rule for missing samples (SPEC 14; what the stream's intake does, so that ``offline`` at a finite
+    horizon emits the stream's frames): a missing sample holds the point's last valid one; a point not seen yet
+    is at `neutral_where`. Returns a copy (T, N, 3)."""
+    out = np.array(positions, dtype=np.float64)
+    ok_all = np.isfinite(out).all(axis=2)
+    seen = np.zeros(out.shape[1], dtype=bool)
+    for j in range(out.shape[0]):
+        ok = ok_all[j]
+        if not ok.all():
+            x = out[j]
+            if j:
+                x[~ok] = out[j - 1][~ok]
+            never = ~ok & ~seen
+            if never.any():
+                x[never] = neutral_where(model, x, ok)[never]
+        seen |= ok
+    return out

@@ -316,6 +316,10 @@ class Model:
         Length of the calibration take.
     settings : Settings
     bank : Bank
+    a_max, size_scale : float
+        The refined method's largest acceleration (R6) and largest trigger size (R1) of the calibration take.
+    upper : (N,) float64 | None
+        A blendshape model's (``units == "weight"``) B2 bounds, ``max(1, the channel's calibration maximum)``.
     """
 
     x0: np.ndarray
@@ -336,6 +340,7 @@ class Model:
     bank: Bank
     a_max: float = float("nan")  # the largest per-point acceleration of the calibration take (R6's accel bound)
     size_scale: float = float("nan")  # the largest trigger size of the calibration take (R1's size floor)
+    upper: np.ndarray | None = None  # (N,) a weight model's B2 bounds, max(1, calibration maximum); None for points
 
     @property
     def components(self) -> int:
@@ -394,6 +399,8 @@ class Model:
             "reference_index": self.reference_index,
             "meta": np.array(json.dumps(meta)),
         }
+        if self.upper is not None:
+            arrays["upper"] = self.upper
         for key in BANK_KEYS:
             arrays[f"bank_{key}"] = getattr(self.bank, key)
         with atomic_output(path) as tmp, open(tmp, "wb") as fh:
@@ -468,6 +475,7 @@ class Model:
             bank=bank,
             a_max=float(meta.get("a_max", math.nan)),
             size_scale=float(meta.get("size_scale", math.nan)),
+            upper=arrays.get("upper"),
         )
 
     def check(self) -> None:
@@ -530,6 +538,14 @@ class Model:
         for name, v in (("a_max", self.a_max), ("size_scale", self.size_scale)):
             if not (_is_number(v) and (math.isnan(v) or 0 <= v < math.inf)):
                 raise ValueError(f"{name} must be a number of at least 0 (or absent), got {v!r}")
+        if (self.units == "weight") != (self.upper is not None):
+            raise ValueError("a model of blendshape weights (units 'weight') has B2's bounds 'upper', and only it")
+        if self.upper is not None:
+            if np.shape(self.upper) != (n,):
+                raise ValueError(f"upper has shape {np.shape(self.upper)}, expected {(n,)}")
+            bad = ~(np.isfinite(self.upper) & (self.upper >= 1.0))
+            if bad.any():
+                raise ValueError(f"upper must hold finite values of at least 1, got {_first(bad, self.upper)}")
         if self.live_bytes() > MAX_LIVE_BYTES:
             th = self.settings.thresholds
             raise ValueError(f"its settings imply live buffers of {human(self.live_bytes())} (max_expression "
@@ -560,7 +576,8 @@ class Model:
         bank = replace(self.bank, displacement=self.bank.displacement[:, perm])
         return replace(self, x0=self.x0[perm], axis=self.axis[perm], magnitude=self.magnitude[perm],
                        label=self.label[perm], analysed=self.analysed[perm], seeds=inverse[self.seeds],
-                       reference_index=inverse[self.reference_index], names=list(names), bank=bank)
+                       reference_index=inverse[self.reference_index], names=list(names), bank=bank,
+                       upper=None if self.upper is None else self.upper[perm])
 
     def rescaled(self, factor: float, units: str) -> Model:
         """The model in other length units: every length (poses, ``m_n``, ``A_c``, the bank's values and faces,
@@ -591,7 +608,9 @@ ARRAYS: dict[str, tuple[tuple[str | int, ...], str]] = {
     "reference": (("K", 3), "f"), "reference_index": (("K",), "iu"),
     "bank_component": (("B",), "iu"), "bank_sign": (("B",), "iu"), "bank_displacement": (("B", "N", 3), "f"),
     **{f"bank_{k}": (("B",), "f") for k in ("start", "end", "peak", "value", "duration", "rise_peak")},
+    "upper": (("N",), "f"),
 }  # fmt: skip
+OPTIONAL_ARRAYS = ("bank_rise_peak", "upper")  # absent from models saved before the refined method / of points
 SIZE_OF = {"N": "x0", "C": "amplitude", "B": "bank_component", "K": "reference_index"}  # the array giving each size
 
 
@@ -646,7 +665,7 @@ def _read_arrays(archive: Archive, meta: dict) -> dict[str, np.ndarray]:
     """The model's arrays, each checked from its header (shape in the model's sizes, dtype, the budget) first."""
     members = archive.members
     for key in ARRAYS:
-        if key not in members and key != "bank_rise_peak":
+        if key not in members and key not in OPTIONAL_ARRAYS:
             raise ValueError(f"no {key!r} array")
     sizes: dict[str, int] = {}
     for size, key in SIZE_OF.items():

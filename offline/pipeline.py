@@ -17,10 +17,11 @@ import numpy as np
 from scipy.interpolate import CubicHermiteSpline
 
 from offline.blend import Window, blend_window, gain, sample_take, take_sampler
+from offline.blendshapes import REGIONS
 from offline.components import find_components, neighbours
 from offline.errors import TakeError
 from offline.filtering import apply_filter
-from offline.gaps import fill_gaps
+from offline.gaps import fill_gaps, hold_missing
 from offline.graph import (
     Expression,
     Segment,
@@ -32,6 +33,7 @@ from offline.horizon import expression_at, knowledge, known_by, trigger_frame, t
 from offline.model import Bank, Model, Settings
 from offline.pca import CovarianceOverflowError, moving_points, neutral_pose, principal_directions
 from offline.refined import Context, Planner, RefinedPlan, Waiting, explicit_rises, size_order, watch
+from offline.regions import WeightBounds, channel_bounds, in_regions, is_weight_units, region_components
 from offline.release import largest_acceleration, release_frame
 from offline.rise import ArrayView, key_pose, largest_size
 from offline.search import (
@@ -187,6 +189,8 @@ def _learn_model(take: Take, settings: Settings) -> tuple[Model, Analysis]:
     reference = None
     ref_index = np.empty(0, dtype=np.int64)
     motion = None
+    if settings.stabilize and is_weight_units(take.units):
+        raise TakeError(take.source, "stabilisation (step 1) does not apply to a take of blendshape weights")
     if settings.stabilize:
         ref_index = _reference_indices(take, settings.stabilize, analysed)
         reference = neutral_pose(x[:, ref_index], settings.neutral)
@@ -198,16 +202,24 @@ def _learn_model(take: Take, settings: Settings) -> tuple[Model, Analysis]:
     x_f = apply_filter(x, settings.filter)
     del x
     x0 = neutral_pose(x_f, settings.neutral)
-    dirs = principal_directions(x_f, x0)
-    moving = moving_points(dirs.magnitude, settings.static_ratio) & analysed
-    if moving.sum() < 2:
-        raise TakeError(take.source, f"fewer than 2 moving points ({int(moving.sum())} of {take.points} move)")
-    adjacency = neighbours(settings.connectivity, x0, take.faces, settings.knn)
-    comps = find_components(dirs.axis, dirs.magnitude, moving, settings.theta, settings.linkage, adjacency)
+    weights = is_weight_units(take.units)
+    if weights:
+        comps, magnitude = region_components(x_f, x0, take.names, analysed, settings.static_ratio)
+        if comps.count == 0:
+            raise TakeError(take.source, "no region of blendshape channels moves (B1's regions: "
+                                         f"{', '.join(REGIONS)}; channels {', '.join((take.names or [])[:4])}, ...)")
+    else:
+        dirs = principal_directions(x_f, x0)
+        magnitude = dirs.magnitude
+        moving = moving_points(dirs.magnitude, settings.static_ratio) & analysed
+        if moving.sum() < 2:
+            raise TakeError(take.source, f"fewer than 2 moving points ({int(moving.sum())} of {take.points} move)")
+        adjacency = neighbours(settings.connectivity, x0, take.faces, settings.knn)
+        comps = find_components(dirs.axis, dirs.magnitude, moving, settings.theta, settings.linkage, adjacency)
     model = Model(
         x0=x0,
         axis=comps.axis,
-        magnitude=dirs.magnitude,
+        magnitude=magnitude,
         label=comps.label,
         analysed=analysed,
         strength=comps.strength,
@@ -227,8 +239,10 @@ def _learn_model(take: Take, settings: Settings) -> tuple[Model, Analysis]:
     graphs, splines, segs, exprs = _graph_parts(x_f, model, take.fps, graphs)
     analysis = Analysis(x_f, motion, graphs, splines, segs, exprs, analysed, filled, take.source)
     model.bank = bank_of(analysis, x0, settings.refined.peak_fraction)
-    model.a_max = largest_acceleration(x_f, analysed)
+    model.a_max = largest_acceleration(x_f, analysed & in_regions(take.names, take.points) if weights else analysed)
     model.size_scale = largest_size(model, graphs, exprs)
+    if weights:
+        model.upper = channel_bounds(take.positions[:, :, 0])
     return model, analysis
 
 
@@ -325,6 +339,9 @@ def fit_to(take: Take, model: Model, rescale: bool = False, resample: bool = Fal
         Naming the take's file and the first mismatch: "the take has 7 points, the model 15", "point 3 is 'Chin'
         in the take but 'Jaw' in the model", "the take is at 30 fps in mm, the model at 60 fps in cm; ...".
     """
+    if is_weight_units(take.units) != is_weight_units(model.units):
+        kinds = ("blendshape weights", "points") if is_weight_units(take.units) else ("points", "blendshape weights")
+        raise TakeError(take.source, f"the take holds {kinds[0]}, the model was learned from {kinds[1]}")
     if take.points != model.points:
         raise TakeError(take.source, f"the take has {take.points} points, the model {model.points}")
     fitted = model
@@ -723,15 +740,17 @@ def plan_refined(
     return sorted(plans, key=lambda p: p.window.onset), skipped
 
 
-def blend_refined(x_f: np.ndarray, plans: list[RefinedPlan], y: np.ndarray) -> None:
-    """Write every refined plan's frames into ``y`` (T, N, 3), a copy of ``x_f`` (R5, R7, R10)."""
+def blend_refined(x_f: np.ndarray, plans: list[RefinedPlan], y: np.ndarray, bounds: WeightBounds | None = None
+                  ) -> None:
+    """Write every refined plan's frames into ``y`` (T, N, 3), a copy of ``x_f`` (R5, R7, R10; with ``bounds``, a
+    blendshape model's B2)."""
     if x_f.shape[0] < 2:
         return
     sample = take_sampler(x_f)
     scratch = np.empty(x_f.shape[1:])
     for p in plans:
         for u in p.window.frames(x_f.shape[0]).tolist():
-            release_frame(sample, x_f[u], p.window, p.displacement, p.support, p.weight, u, y[u], scratch)
+            release_frame(sample, x_f[u], p.window, p.displacement, p.support, p.weight, u, y[u], scratch, bounds)
 
 
 def anticipate(
@@ -772,24 +791,34 @@ def anticipate(
     Result
         In the take's point order, units and frames; ``result.model`` is the model as fitted to the take.
     """
+    # At a finite horizon a missing sample holds its last valid one, as in the stream (which cannot interpolate
+    # across a gap whose end it has not seen); the calibration still fills its gaps.
+    held = horizon is not None and not np.isfinite(take.positions).all()
+    analysis = None
     if model is None:
         model, analysis = _learn(take, _settings(settings, overrides))
     else:
         model = fit_to(take, model, rescale, resample)
         if settings is not None or overrides:
             model = replace(model, settings=_settings(settings or model.settings, overrides))
+    if analysis is None or held:
+        seen = replace(take, positions=hold_missing(take.positions, model)) if held else take
         with _numerics(take, "the analysis"):
-            analysis = _analyse(take, model)
+            analysis = _analyse(seen, model)
     x_f = analysis.x_f
     y = x_f.copy()
+    bounds = WeightBounds(model.upper, model.label) if model.upper is not None else None
     if model.settings.method == "refined":
         plans, skipped = plan_refined(analysis, model, frames, horizon, live)
-        blend_refined(x_f, plans, y)
+        blend_refined(x_f, plans, y, bounds)
     else:
         plans, skipped = plan_targets(analysis, model, frames, horizon, live)
     for p in plans if model.settings.method == "paper" else ():
         # Windows are disjoint and read only x_f, so each is written as soon as it is blended.
         f, frames_y = blend_window(x_f, p.window, p.displacement)
+        if bounds is not None:
+            for u, row in zip(f.tolist(), frames_y, strict=True):
+                bounds.finish_whole(row, x_f[u])
         y[f] = frames_y
         del frames_y
     if analysis.motion is not None:

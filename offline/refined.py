@@ -15,6 +15,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from offline.graph import TIE, Expression, Segment
+from offline.regions import WeightBounds, project_on_axis
 from offline.release import Falloff, Release, point_spacing
 from offline.rise import GraphView, Rise, estimated_rise, onset, rise_of
 from offline.search import Candidate, Choice, Trigger, choose, explicit_trigger, trigger_order
@@ -103,7 +104,9 @@ class Planner:
         self.sizes = np.bincount(model.label[model.label >= 0], minlength=model.components)
         self.reserved: list[tuple[float, float]] = []
         self.forgotten = -math.inf  # the largest end of the reservations no decision can meet any more
-        self.spacing = point_spacing(model.x0, model.analysed)
+        self.weights = model.upper is not None  # a blendshape model (B1-B2)
+        self.bounds = WeightBounds(model.upper, model.label) if model.upper is not None else None
+        self.spacing = 0.0 if self.weights else point_spacing(model.x0, model.analysed)  # B1: no falloff
         self.falloff = Falloff(model.x0, model.analysed, model.label, model.components, self.spacing, self.rf.falloff)
         self.check_model(model)
         self.size_floor = self.rf.min_size_ratio * model.size_scale if math.isfinite(model.size_scale) else 0.0
@@ -244,6 +247,8 @@ class Planner:
             mine = model.members(c)
             delta = np.zeros_like(model.x0)
             delta[mine] = held[mine] - at[mine]
+            if self.weights:
+                project_on_axis(delta, model.axis, mine)  # B1: -(u u^T)(W(t_p) - W(o)) on the region
             g_delta = model.graph_values(delta)
             if opposite(g_delta):
                 alpha, bound = gain_of(delta, g_delta)

@@ -8,9 +8,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.spatial import cKDTree
+
+if TYPE_CHECKING:
+    from offline.regions import WeightBounds
 
 
 @dataclass(frozen=True)
@@ -53,10 +57,12 @@ class Release:
 
 
 def release_frame(sample, x_f_u: np.ndarray, window: Release, delta: np.ndarray, support: np.ndarray,
-                  weight: np.ndarray, u: float, out: np.ndarray, scratch: np.ndarray) -> tuple[float, float]:
+                  weight: np.ndarray, u: float, out: np.ndarray, scratch: np.ndarray,
+                  bounds: WeightBounds | None = None) -> tuple[float, float]:
     """Output frame ``u`` into ``out`` (N, 3): ``X_f(u) + w (B(u) - X_f(u))`` on the points ``support`` (with
     ``weight`` > 0), ``X_f(u)`` elsewhere; ``sample(t, out)`` writes ``X_f~(t)``. Offline and the stream both
-    blend through this. Returns ``(phi(u), e(u))``."""
+    blend through this. With ``bounds`` (a blendshape model), the support's weights are clipped (B2).
+    Returns ``(phi(u), e(u))``."""
     phi, e = window.at(u)
     np.copyto(out, x_f_u)
     if phi == u and e == 0.0:
@@ -77,6 +83,8 @@ def release_frame(sample, x_f_u: np.ndarray, window: Release, delta: np.ndarray,
         out += b
     else:
         out[support] += b
+    if bounds is not None:
+        bounds.clip(out, support)
     return phi, e
 
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
+from offline.blendshapes import region_of
+
 if TYPE_CHECKING:
     from offline.model import Model
     from offline.pipeline import Analysis, Plan
@@ -20,6 +22,7 @@ def build_report(take: Take, model: Model, analysis: Analysis, plans: list[Plan]
             "strength": float(model.strength[c]),
             "A": float(model.amplitude[c]),
             "names": [model.names[int(n)] for n in model.members(c)] if model.names else None,
+            **({"region": region_of_component(model, c)} if _weights(model) else {}),
         }
         for c in range(model.components)
     ]
@@ -69,6 +72,7 @@ def build_report(take: Take, model: Model, analysis: Analysis, plans: list[Plan]
     return {
         "frames": take.frames,
         "points": take.points,
+        "kind": "weights" if _weights(model) else "points",
         "fps": take.fps,
         "source": take.source,
         "components": components,
@@ -115,7 +119,20 @@ def refined_target(p, model: Model) -> dict:
         "scores": {str(q): v for q, v in sorted(p.choice.scores.items())},
         "participants": list(p.participants),
         "points_moved": [int(n) for n in p.support],
+        **({"channels_moved": [model.names[int(n)] for n in p.support]} if _weights(model) else {}),
     }
+
+
+def _weights(model: Model) -> bool:
+    return model.upper is not None and model.names is not None
+
+
+def region_of_component(model: Model, c: int) -> str | None:
+    """A blendshape model's component ``c``: the B1 region its channels form (None for a point model)."""
+    if not _weights(model):
+        return None
+    members = model.members(c)
+    return region_of(model.names[int(members[0])]) if members.size else None
 
 
 def summary(report: dict) -> str:

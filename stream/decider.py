@@ -16,6 +16,7 @@ from offline.horizon import Knowledge, expression_at, trigger_frame
 from offline.model import Model
 from offline.pipeline import Plan, Pool, plan_one
 from offline.refined import Context, Planner, RefinedPlan, Waiting, watch
+from offline.regions import WeightBounds
 from offline.release import release_frame
 from offline.search import Trigger, trigger_order
 from stream.filtered import FilterStage, RingView
@@ -43,6 +44,7 @@ class PaperDecider:
         self._held = np.empty((n, 3))
         self._held_g = np.empty(c)
         self._delta_g = np.empty(c)
+        self.bounds = WeightBounds(model.upper, model.label) if model.upper is not None else None
 
     def decide(self, k: int, known: Knowledge) -> list[PlanEvent]:
         """The plans made for output frame ``k``."""
@@ -88,6 +90,9 @@ class PaperDecider:
             if p.window.start <= k < p.window.end:
                 held, g_held, g_delta = self._held_pose(p)
                 phi, f = blend_frame(self.filt.sample, held, p.window, p.displacement, k, out)
+                if self.bounds is not None:  # a blendshape model: B2, and G by projection of the clipped frame
+                    self.bounds.finish_whole(out, self.filt.xf[k])
+                    return self.filt.project(out)
                 # G is linear in the pose: the output's graph values from the graphs', not another projection.
                 if phi == p.window.start:
                     return g_delta * f + g_held
@@ -164,7 +169,7 @@ class RefinedDecider:
         for p in self.plans:
             if p.window.onset <= k <= p.window.peak:
                 release_frame(self.filt.sample, self.filt.xf[k], p.window, p.displacement, p.support, p.weight, k,
-                              out, self._scratch)
+                              out, self._scratch, self.planner.bounds)
                 return self.filt.project(out)
         np.copyto(out, self.filt.xf[k])
         return self.filt.g[k].copy()

@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 
+from offline.gaps import neutral_where
 from offline.model import Model
 from offline.stabilize import RigidMotion, kabsch, stabilise, unstabilise
 from stream.ring import Ring
@@ -68,17 +69,7 @@ class Intake:
         self.received = j + 1
 
     def _neutral(self, x: np.ndarray, ok: np.ndarray) -> np.ndarray:
-        """The neutral pose where this frame's head is (for points not seen yet, rather than the origin): the
-        model's neutral, moved by the fit of the references present (at least 3), else by none."""
-        neutral = np.array(self.model.x0, dtype=np.float64)
-        if not self.stabilising:
-            return neutral
-        neutral[self.ref_index] = self.model.reference
-        good = ok[self.ref_index]
-        if good.sum() < 3:
-            return neutral
-        motion = kabsch(x[None, self.ref_index[good]], self.model.reference[good])
-        return unstabilise(neutral[None], motion)[0]
+        return neutral_where(self.model, x, ok)
 
     def unstabilise(self, k: int, out: np.ndarray) -> None:
         """Map output frame ``k`` (N, 3) back to its frame's head motion, in place."""

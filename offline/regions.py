@@ -1,0 +1,140 @@
+"""Blendshape takes through the method (SPEC "Blendshape takes", B1-B2): regions of channels are the points.
+
+A weight take runs through the same steps as a point take, carried as points: channel ``n`` is a point at
+``(w_n, 0, 0)`` (`offline.blendshapes.take_of`), so filtering, the graphs, segments, the bank, the searches and the
+stream's rings are the point method's own code, and the stream equals offline for weights as it does for points.
+What differs is here:
+
+- B1, step 4 per region (`region_components`): a region's displacement ``D_r(t) = W_r(t) - W0_r`` lives in
+  ``R^{d_r}``; its mean-removed covariance's top eigenvector ``u`` (signed so its largest-magnitude coordinate is
+  positive) is the region's component, and ``G(t) = u . D_r(t)``. Step 5 is not run. Components are numbered in
+  decreasing ``m`` (the square root of the top eigenvalue; ties: `offline.blendshapes.REGIONS` order). A region
+  whose ``m`` is at most ``static_ratio`` of the largest is static (step 3's rule), like gaze and unknown channels
+  in no component. The graph is the point method's mean of ``axis_n . D_n`` over the members, so each member's
+  axis is ``d_r u_n``.
+- The counter-pose (R4) on the trigger's region is ``-(u u^T)(W(t_p) - W(o))`` (`project_on_axis`).
+- R5's weights are 1 on the participating regions' channels and 0 elsewhere (no falloff: no geometry).
+- B2 (`WeightBounds`): an output channel with ``w > 0`` inside a window is clipped to ``[0, max(1, that channel's
+  maximum in the calibration take)]``; channels of regions that take no part are their filtered input.
+
+One mode per region: a channel belongs to one component in the model (``label``), so SPEC B1's ``modes`` is 1 here
+(its default).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from offline.blendshapes import region_indices
+from offline.components import Components
+
+WEIGHT_UNITS = "weight"  # a Take's or a Model's units when it carries blendshape weights
+
+
+def is_weight_units(units: str) -> bool:
+    return units == WEIGHT_UNITS
+
+
+def in_regions(names: list[str] | None, count: int) -> np.ndarray:
+    """(N,) bool: the channels of B1's analysed regions (gaze, rotations and unknown names are in none)."""
+    mask = np.zeros(count, dtype=bool)
+    for idx in region_indices(names or []).values():
+        mask[idx] = True
+    return mask
+
+
+def region_components(x_f: np.ndarray, x0: np.ndarray, names: list[str] | None, analysed: np.ndarray,
+                      static_ratio: float) -> tuple[Components, np.ndarray]:
+    """B1's components of a weight take carried as points.
+
+    Parameters
+    ----------
+    x_f : (T, N, 3) float
+        The filtered take, channel ``n``'s weight in ``x_f[:, n, 0]``.
+    x0 : (N, 3) float
+        Neutral pose.
+    names : list[str] | None
+        Canonical channel names (`offline.blendshapes`).
+    analysed : (N,) bool
+        Channels present in most frames; the others take no part.
+    static_ratio : float
+        A region whose ``m`` is at most this share of the largest region's is static.
+
+    Returns
+    -------
+    components : Components
+        ``axis`` (N, 3): ``(d_r u_n, 0, 0)`` on a member, 0 elsewhere; ``label`` by decreasing ``m``; ``seeds``
+        each region's channel with the largest ``|u_n|``; ``strength`` each component's ``m``.
+    magnitude : (N,) float64
+        Each channel's region's ``m`` (0 outside a region).
+    """
+    count = x0.shape[0]
+    found = []  # (m, order, members, u)
+    for order, idx in enumerate(region_indices(names or []).values()):
+        idx = idx[analysed[idx]]
+        if idx.size == 0:
+            continue
+        d = x_f[:, idx, 0] - x0[idx, 0]
+        d = d - d.mean(axis=0)
+        cov = d.T @ d / max(1, d.shape[0] - 1)
+        values, vectors = np.linalg.eigh(np.atleast_2d(cov))
+        u = vectors[:, -1]
+        if u[np.argmax(np.abs(u))] < 0:
+            u = -u
+        found.append((float(np.sqrt(max(values[-1], 0.0))), order, idx, u))
+    magnitude = np.zeros(count)
+    for m, _, idx, _ in found:
+        magnitude[idx] = m
+    top = max((f[0] for f in found), default=0.0)
+    moving = [f for f in found if top > 0.0 and f[0] > static_ratio * top]
+    moving.sort(key=lambda f: (-f[0], f[1]))
+    axis = np.zeros((count, 3))
+    label = np.full(count, -1, dtype=np.int64)
+    members, seeds, strength = [], [], []
+    for c, (m, _, idx, u) in enumerate(moving):
+        axis[idx, 0] = idx.size * u
+        label[idx] = c
+        members.append(np.sort(idx))
+        seeds.append(int(idx[np.argmax(np.abs(u))]))
+        strength.append(m)
+    comps = Components(axis=axis, label=label, members=members, strength=np.asarray(strength, dtype=np.float64),
+                       seeds=np.asarray(seeds, dtype=np.int64))
+    return comps, magnitude
+
+
+def project_on_axis(delta: np.ndarray, axis: np.ndarray, mine: np.ndarray) -> None:
+    """``delta[mine] = (u u^T) delta[mine]`` in place, ``u`` the component's unit axis (its members' ``axis / d_r``,
+    first coordinate): the counter-pose's projection onto the trigger's region axis (B1)."""
+    u = axis[mine, 0] / mine.size
+    coef = float(u @ delta[mine, 0])
+    delta[mine] = 0.0
+    delta[mine, 0] = coef * u
+
+
+def channel_bounds(weights: np.ndarray) -> np.ndarray:
+    """(N,) B2's upper bounds: ``max(1, the channel's largest finite weight)`` of the calibration take (T, N)."""
+    finite = np.where(np.isfinite(weights), weights, -np.inf)
+    top = finite.max(axis=0) if finite.shape[0] else np.full(weights.shape[1], -np.inf)
+    return np.maximum(1.0, top)
+
+
+class WeightBounds:
+    """B2 for a weight model's output frames: clipped to ``[0, upper]`` where they blend.
+
+    ``upper`` (N,) from the model; ``moving`` (N,) bool, the channels of components (the paper's method blends
+    these and keeps every other channel at its filtered input).
+    """
+
+    def __init__(self, upper: np.ndarray, label: np.ndarray):
+        self.upper = np.asarray(upper, dtype=np.float64)
+        self.moving = np.flatnonzero(label >= 0)
+        self.still = np.flatnonzero(label < 0)
+
+    def clip(self, out: np.ndarray, support: np.ndarray) -> None:
+        """Clip ``out[support, 0]`` (N, 3) in place to ``[0, upper]``."""
+        out[support, 0] = np.clip(out[support, 0], 0.0, self.upper[support])
+
+    def finish_whole(self, out: np.ndarray, x_f_u: np.ndarray) -> None:
+        """A frame of the paper's whole-face blend: channels in no component back to ``x_f_u``, the rest clipped."""
+        out[self.still] = x_f_u[self.still]
+        self.clip(out, self.moving)

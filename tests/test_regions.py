@@ -1,0 +1,202 @@
+"""B1-B2: blendshape takes through both methods, offline and in the stream (offline/regions.py)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import offline
+from offline.blendshapes import ARKIT_NAMES, REGIONS
+from offline.errors import TakeError
+from offline.gaps import hold_missing
+from offline.model import Model
+from offline.regions import channel_bounds, project_on_axis
+from offline.take import Take
+from stream.processor import Processor
+
+FPS = 60.0
+BROWS = list(REGIONS["brows"])  # browDownLeft, browDownRight, browInnerUp, browOuterUpLeft, browOuterUpRight
+JAW = list(REGIONS["jaw"])  # jawForward, jawLeft, jawRight, jawOpen
+V_BROWS = np.array([-1.0, -1.0, 2.0, 1.0, 1.0]) / math.sqrt(8.0)  # largest coordinate positive
+V_JAW = np.array([0.0, 0.0, 0.0, 1.0])
+
+
+def weight_take(w: np.ndarray, names: list[str]) -> Take:
+    pos = np.zeros(w.shape + (3,))
+    pos[:, :, 0] = w
+    pos[~np.isfinite(w)] = np.nan
+    return Take(pos, FPS, names, units="weight", meta={"kind": "weights"})
+
+
+def bump(frames: int, start: float, length: float, amp: float) -> np.ndarray:
+    t = np.arange(frames, dtype=np.float64)
+    x = np.clip((t - start) / length, 0.0, 1.0)
+    return amp * np.sin(np.pi * x) ** 2
+
+
+def brows_and_jaw(frames: int = 900) -> tuple[np.ndarray, list[str]]:
+    """Brows raised and lowered along V_BROWS (both signs), the jaw opening a little; gaze wandering."""
+    s = (bump(frames, 100, 60, 0.4) - bump(frames, 260, 50, 0.3) + bump(frames, 420, 70, 0.5)
+         - bump(frames, 600, 60, 0.35) + bump(frames, 760, 60, 0.45))
+    j = bump(frames, 180, 40, 0.2) + bump(frames, 500, 40, 0.15) + bump(frames, 680, 50, 0.2)
+    names = BROWS + JAW + ["eyeLookUpLeft"]
+    w = np.zeros((frames, len(names)))
+    w[:, :5] = 0.5 + s[:, None] * V_BROWS
+    w[:, 5:9] = 0.1 + j[:, None] * V_JAW
+    w[:, 9] = 0.3 + 0.2 * np.sin(np.arange(frames) / 17.0)
+    return w, names
+
+
+def test_each_region_is_one_component_along_its_principal_axis():
+    w, names = brows_and_jaw()
+    res = offline.anticipate(weight_take(w, names))
+    m = res.model
+    assert m.components == 2
+    brows, jaw = np.arange(5), np.arange(5, 9)
+    # Components in decreasing m: the brows move more than the jaw.
+    assert (m.label[brows] == 0).all() and (m.label[jaw] == 1).all() and m.label[9] == -1
+    np.testing.assert_allclose(m.axis[brows, 0] / 5, V_BROWS, atol=1e-9)
+    np.testing.assert_allclose(m.axis[jaw, 0] / 4, V_JAW, atol=1e-9)
+    assert (m.axis[:, 1:] == 0).all()
+    # G = u . D_r, computed here from the filtered take.
+    x_f = res.analysis.x_f[:, :, 0]
+    np.testing.assert_allclose(res.analysis.graphs[:, 0], (x_f[:, brows] - m.x0[brows, 0]) @ V_BROWS, atol=1e-12)
+    np.testing.assert_allclose(res.analysis.graphs[:, 1], (x_f[:, jaw] - m.x0[jaw, 0]) @ V_JAW, atol=1e-12)
+
+
+def test_the_axis_sign_makes_the_largest_coordinate_positive():
+    w, names = brows_and_jaw()
+    w[:, :5] = 1.0 - w[:, :5]  # the same motion along -V_BROWS, whose largest-magnitude coordinate is negative
+    m = offline.learn(weight_take(w, names))
+    np.testing.assert_allclose(m.axis[:5, 0] / 5, V_BROWS, atol=1e-9)
+
+
+def test_refined_output_opposes_stays_in_bounds_and_leaves_other_regions_alone():
+    w, names = brows_and_jaw()
+    res = offline.anticipate(weight_take(w, names))
+    m, y, x_f = res.model, res.positions[:, :, 0], res.analysis.x_f[:, :, 0]
+    assert len(res.plans) >= 3
+    for p in res.plans:
+        c = p.trigger.expression.component
+        idx = np.flatnonzero(m.label == c)
+        u = m.axis[idx, 0] / idx.size
+        o, a = p.window.onset, p.window.anticipation_end
+        def g(frame: float, idx=idx, u=u) -> float:
+            return float((y[round(frame), idx] - m.x0[idx, 0]) @ u)
+
+        rise = p.rise_amplitude
+        assert math.copysign(1.0, g(a) - g(o)) == -math.copysign(1.0, rise)
+        # R5 without falloff: exactly the participating regions' channels move.
+        assert set(np.flatnonzero(m.label >= 0)[np.isin(m.label[m.label >= 0], p.participants)]) == set(p.support)
+        assert (p.weight == 1.0).all()
+        other = np.setdiff1d(np.arange(len(names)), p.support)
+        f = p.window.frames(len(y))
+        np.testing.assert_array_equal(y[np.ix_(f, other)], x_f[np.ix_(f, other)])
+    assert np.nanmin(y) >= 0.0 and (y <= np.maximum(1.0, np.nanmax(w, axis=0))).all()
+    np.testing.assert_array_equal(y[:, 9], x_f[:, 9])  # gaze: never analysed, never moved
+
+
+def test_clipping_holds_weights_inside_zero_and_the_calibration_maximum():
+    w, names = brows_and_jaw()
+    w[:, :5] = np.clip(0.02 + (w[:, :5] - 0.5) * 2.2, 0.0, None)  # near 0 at rest: a wind-up would go below 0
+    for method in ("refined", "paper"):
+        res = offline.anticipate(weight_take(w, names), method=method)
+        y = res.positions[:, :, 0]
+        upper = np.maximum(1.0, np.nanmax(w, axis=0))
+        assert y.min() >= 0.0, method
+        assert (y <= upper + 1e-15).all(), method
+        np.testing.assert_array_equal(res.model.upper, upper)
+
+
+def test_paper_method_keeps_channels_in_no_component_at_their_filtered_input():
+    w, names = brows_and_jaw()
+    res = offline.anticipate(weight_take(w, names), method="paper")
+    assert res.plans
+    np.testing.assert_array_equal(res.positions[:, 9, 0], res.analysis.x_f[:, 9, 0])
+
+
+@pytest.mark.parametrize("method", ["refined", "paper"])
+@pytest.mark.parametrize("lookahead", [6, 18, 60])
+def test_stream_equals_offline_on_weights(method, lookahead):
+    w, names = brows_and_jaw()
+    w[[40, 41, 300, 301, 302], 2] = np.nan  # dropped samples: the live rule (hold) at a finite horizon
+    take = weight_take(w, names)
+    model = offline.learn(take, method=method)
+    off = offline.anticipate(take, model, horizon=lookahead)
+    proc = Processor(model, lookahead)
+    out = np.concatenate([proc.push(take.positions), proc.close()])
+    np.testing.assert_allclose(out, off.positions, rtol=0, atol=1e-12)
+
+
+def test_counter_pose_projects_onto_the_region_axis():
+    u = np.array([0.6, 0.8])
+    axis = np.zeros((3, 3))
+    axis[[0, 1], 0] = 2 * u  # the members' axes are d_r u
+    delta = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 0.0], [5.0, 0.0, 0.0]])
+    project_on_axis(delta, axis, np.array([0, 1]))
+    np.testing.assert_allclose(delta[:, 0], [0.36, 0.48, 5.0])  # (u . (1, 0)) u; channel 2 is not a member
+
+
+def test_channel_bounds_are_at_least_one():
+    w = np.array([[0.2, 1.3, np.nan], [0.9, 0.1, np.nan]])
+    np.testing.assert_array_equal(channel_bounds(w), [1.0, 1.3, 1.0])
+
+
+def test_hold_missing_is_the_live_rule():
+    w = np.array([[np.nan, 1.0], [2.0, np.nan], [np.nan, np.nan], [4.0, 5.0]])
+    take = weight_take(np.zeros((4, 2)), ["jawOpen", "mouthClose"])
+    model = offline.learn(weight_take(np.column_stack([bump(300, 50, 60, 0.6), bump(300, 150, 60, 0.4)]),
+                                      ["jawOpen", "mouthClose"]))
+    pos = take.positions.copy()
+    pos[:, :, 0] = w
+    pos[~np.isfinite(w)] = np.nan
+    held = hold_missing(pos, model)[:, :, 0]
+    np.testing.assert_array_equal(held, [[model.x0[0, 0], 1.0], [2.0, 1.0], [2.0, 1.0], [4.0, 5.0]])
+
+
+def test_model_round_trip_keeps_units_and_bounds(tmp_path):
+    w, names = brows_and_jaw()
+    model = offline.learn(weight_take(w, names))
+    model.save(tmp_path / "m.npz")
+    back = Model.load(tmp_path / "m.npz")
+    assert back.units == "weight"
+    np.testing.assert_array_equal(back.upper, model.upper)
+
+
+def test_points_and_weights_do_not_mix():
+    w, names = brows_and_jaw()
+    wmodel = offline.learn(weight_take(w, names))
+    points = Take(np.random.default_rng(1).normal(size=(50, len(names), 3)), FPS, names, units="mm")
+    with pytest.raises(TakeError, match="blendshape weights"):
+        offline.anticipate(points, wmodel)
+    with pytest.raises(TakeError, match="does not apply"):
+        offline.learn(weight_take(w, names), stabilize=("browInnerUp", "jawOpen", "jawLeft"))
+
+
+def _real(shared_data, name):
+    take = offline.read_take(shared_data / "arkit" / name)
+    if take.units != "weight":
+        pytest.skip("Live Link Face CSVs are not read as weight takes yet")
+    return take
+
+
+@pytest.mark.parametrize("name", ["MySlate_15_Vislabs_iPhone.csv", "SampleTest01.csv", "alex_rom_3.csv"])
+def test_real_weight_takes_both_methods_stream_equals_offline(shared_data, name):
+    take = _real(shared_data, name)
+    assert set(take.names) >= set(ARKIT_NAMES)
+    for method in ("refined", "paper"):
+        model = offline.learn(take, method=method)
+        whole = offline.anticipate(take, model)
+        y = whole.positions[:, :, 0]
+        upper = np.maximum(1.0, np.nanmax(take.positions[:, :, 0], axis=0))
+        assert np.nanmin(y) >= 0.0 and (np.nan_to_num(y) <= upper).all()
+        if method == "refined":
+            assert len(whole.plans) >= 3
+        lookahead = 18
+        off = offline.anticipate(take, model, horizon=lookahead)
+        proc = Processor(model, lookahead)
+        out = np.concatenate([proc.push(take.positions), proc.close()])
+        motion = np.ptp(off.analysis.x_f, axis=0).max()
+        np.testing.assert_allclose(out, off.positions, rtol=0, atol=1e-9 * motion)
