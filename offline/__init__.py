@@ -14,15 +14,16 @@ from offline.pipeline import Result, analyse, anticipate, learn
 from offline.take import Take
 
 
-def read_take(path, fps=None):
-    """Read a take (.npz, .csv, .c3d); see :func:`offline.formats.read_take`."""
+def read_take(path, fps=None, performer_left=None):
+    """Read a take (.npz, .csv including the Live Link Face CSV, .c3d); see :func:`offline.formats.read_take`."""
     from offline.formats import read_take as _read
 
-    return _read(path, fps=fps)
+    return _read(path, fps=fps, performer_left=performer_left)
 
 
-def write_take(path, positions, fps, names=None, units=""):
-    """Write a take atomically; the format follows the suffix; see :func:`offline.formats.write_take`."""
+def write_take(path, positions, fps=None, names=None, units=""):
+    """Write a take atomically, ``write_take(path, take)`` or ``write_take(path, positions, fps, names, units)``;
+    the format follows the suffix and the take's kind; see :func:`offline.formats.write_take`."""
     from offline.formats import write_take as _write
 
     return _write(path, positions, fps, names, units)

@@ -7,14 +7,16 @@ The real Live Link Face takes are in ../shared/data/arkit (tests using them skip
 from __future__ import annotations
 
 import csv
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+import offline.formats as formats
 from offline import blendshapes as bs
 from offline.errors import TakeError
-from offline.formats import livelink_csv
+from offline.formats import HEAD_BYTES, format_for, livelink_csv, read_take, write_take
 
 FILES = ("alex_rom_3.csv", "MySlate_15_Vislabs_iPhone.csv", "SampleTest01.csv")
 # rows in the file, frames after the missing rows are put back, missing frames, fps (and how close), layout
@@ -268,3 +270,98 @@ def test_given_fps_places_the_rows(tmp_path: Path) -> None:
     assert livelink_csv.read_csv(single, "single", 60.0).frames == 1
     with pytest.raises(ValueError, match="performer_left"):
         livelink_csv.read_csv(path, "one", None, performer_left="left")
+
+
+# ---------------------------------------------------------------------------- through read_take and write_take
+
+
+@pytest.mark.parametrize("name", FILES)
+def test_read_take_gives_the_bridged_take(shared_data: Path, name: str) -> None:
+    path = arkit(shared_data, name)
+    take = read_take(path)
+    wt = livelink_csv.read_csv(path, str(path), None)
+    assert bs.is_weights(take) and take.units == "weight" and take.meta["format"] == "livelink_csv"
+    assert take.positions.shape == (wt.frames, 52, 3) and take.names == list(bs.ARKIT_NAMES)
+    assert np.array_equal(take.positions[:, :, 0], wt.weights, equal_nan=True) and take.fps == wt.fps
+    held = take.meta["weight_take"]
+    assert isinstance(held, bs.WeightTake) and np.array_equal(held.rotations, wt.rotations, equal_nan=True)
+    assert format_for(path, path.read_bytes()[:HEAD_BYTES]).name == "livelink_csv"
+
+
+@pytest.mark.parametrize("performer_left", livelink_csv.PERFORMER_LEFT)
+def test_read_take_passes_the_performers_left(shared_data: Path, performer_left: str) -> None:
+    older = read_take(arkit(shared_data, "SampleTest01.csv"), performer_left=performer_left)
+    direct = livelink_csv.read_csv(arkit(shared_data, "SampleTest01.csv"), "o", None, performer_left=performer_left)
+    assert older.meta["weight_take"].original.swapped == (performer_left == "upper_camel")
+    assert np.array_equal(older.positions[:, :, 0], direct.weights, equal_nan=True)
+    animface = read_take(shared_data / "animface" / "AnimFace_Cheeks.csv", performer_left=performer_left)
+    assert animface.meta["format"] == "csv"  # other formats take no notice
+
+
+def test_read_take_refuses_another_performer_left(tmp_path: Path) -> None:
+    path = tmp_path / "t.csv"
+    path.write_text("Timecode,BlendShapeCount,EyeBlinkLeft\n00:00:00:00.000,61,0.5\n00:00:00:01.000,61,0.25\n")
+    with pytest.raises(TakeError) as err:
+        read_take(path, performer_left="left")
+    assert str(err.value) == f"{path}: performer_left must be 'upper_camel' or 'lower_camel', got 'left'"
+
+
+@pytest.mark.parametrize(
+    ("head", "name"),
+    [
+        (b"Timecode,BlendShapeCount,EyeBlinkLeft\n", "livelink_csv"),
+        (b"\xef\xbb\xbfTimecode,BlendShapeCount,Note\n", "livelink_csv"),  # no channel: its reader says so
+        (b"timecode,eyeBlink_L,jawOpen\n", "livelink_csv"),
+        (b"Timecode,Note\n", "animface_csv"),  # neither a count nor a channel
+        (b"Timecode,Blink_L\n", "animface_csv"),  # a VRM preset is no Live Link column
+        (b"frame,time_s,EyeBlinkLeft_X,EyeBlinkLeft_Y,EyeBlinkLeft_Z\n", "animface_csv"),  # no Timecode
+        (b"frame, face_id, timestamp, confidence, success, x_0, y_0, X_0, Y_0, Z_0\n", "openface_csv"),
+        (b"frame,time_s,A_X,A_Y,A_Z\n0,0.0,1,2,3\nTimecode,BlendShapeCount\n", "animface_csv"),  # header row only
+    ],
+)
+def test_the_sniff_claims_live_link_headers_only(head: bytes, name: str) -> None:
+    assert format_for("t.csv", head).name == name
+
+
+def test_the_sniff_leaves_the_other_real_csvs(shared_data: Path) -> None:
+    for path, name in (
+        (shared_data / "animface" / "AnimFace_Cheeks.csv", "animface_csv"),
+        (shared_data / "openface" / "OpenFace_Test.csv", "openface_csv"),
+    ):
+        assert format_for(path, path.read_bytes()[:HEAD_BYTES]).name == name
+        assert not bs.is_weights(read_take(path, fps=30.0))
+
+
+def test_write_take_picks_the_writer_of_the_takes_kind(tmp_path: Path) -> None:
+    rng = np.random.default_rng(2)
+    wt = bs.WeightTake(rng.random((5, 52)), 60.0, list(bs.ARKIT_NAMES), source="synthetic")
+    write_take(tmp_path / "w.csv", bs.take_of(wt))
+    assert (tmp_path / "w.csv").read_text().startswith("Timecode,BlendShapeCount,EyeBlinkLeft,")
+    back = read_take(tmp_path / "w.csv")
+    assert bs.is_weights(back) and np.array_equal(back.positions[:, :, 0], wt.weights)
+    write_take(tmp_path / "p.csv", np.ones((3, 2, 3)), 30.0)  # a take of points: the AnimFace layout
+    assert (tmp_path / "p.csv").read_text().startswith("frame,time_s,p0_X")
+    write_take(tmp_path / "u.csv", bs.take_of(wt).positions, 60.0, list(bs.ARKIT_NAMES), "weight")  # by its units
+    assert np.array_equal(read_take(tmp_path / "u.csv").positions, back.positions)
+
+
+def test_a_take_of_weights_is_not_written_as_c3d(tmp_path: Path) -> None:
+    wt = bs.WeightTake(np.zeros((3, 2)), 60.0, ["jawOpen", "eyeBlinkLeft"])
+    with pytest.raises(TakeError) as err:
+        write_take(tmp_path / "out.c3d", bs.take_of(wt))
+    assert str(err.value) == (
+        f"{tmp_path / 'out.c3d'}: a take of blendshape weights cannot be written as .c3d (write .npz (blendshape "
+        "weights) or .csv (Live Link Face))"
+    )
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_kind_without_a_writer_of_the_suffix(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    """A suffix whose only writer is for weights refuses a take of points (none such is registered today)."""
+    monkeypatch.setitem(formats.FORMATS, "animface_csv", replace(formats.FORMATS["animface_csv"], write=None))
+    with pytest.raises(TakeError) as err:
+        write_take(tmp_path / "out.csv", np.ones((2, 1, 3)), 30.0)
+    assert str(err.value) == (
+        f"{tmp_path / 'out.csv'}: a take of points cannot be written as .csv (write .npz (points) or .c3d)"
+    )
+    assert list(tmp_path.iterdir()) == []

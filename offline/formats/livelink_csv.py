@@ -17,7 +17,8 @@ columns are named alike in both layouts and track the eye whose weights the lowe
 ``performer_left="upper_camel"`` the ``LeftEye*`` columns are read as the right eye's rotation: channel and rotation
 names always agree on the eye.
 
-Reads and writes `offline.blendshapes.WeightTake` (`read_csv`, `write_csv`); `sniff` claims a file by its header.
+`read_csv` and `write_csv` read and write an `offline.blendshapes.WeightTake`; `read` and `write`, the registry's
+(`offline.formats`), the `Take` that `offline.blendshapes.take_of` makes of it. `sniff` claims a file by its header.
 """
 
 from __future__ import annotations
@@ -42,10 +43,13 @@ from offline.blendshapes import (
     identify,
     name_key,
     swap_sides,
+    take_of,
+    weight_take_of,
 )
 from offline.errors import TakeError
 from offline.formats.common import pick_fps
 from offline.formats.csv_table import header_cells, read_table
+from offline.take import Take
 
 TIMECODE_RATE = 60.0  # what FF.fff counts per second in every known Live Link Face CSV
 MAX_GAP_S = 60.0  # a longer gap between two rows is two takes in one file, not missing frames
@@ -125,10 +129,21 @@ def format_timecode(seconds: float, rate: float = TIMECODE_RATE) -> str:
 
 
 def sniff(head: bytes) -> bool:
-    """Whether a CSV beginning with `head` is a Live Link Face take: a Timecode column and 26 or more channels."""
-    cells = header_cells(head)
-    keys = {name_key(c) for c in cells}
-    return "timecode" in keys and sum(canonical(c) is not None for c in cells) >= len(ARKIT_NAMES) // 2
+    """Whether a CSV beginning with `head` is a Live Link Face take: its header has a ``Timecode`` column and a
+    ``BlendShapeCount`` column or ARKit channel names (of any dialect but VRM presets)."""
+    keys = {name_key(c) for c in header_cells(head)}
+    return "timecode" in keys and ("blendshapecount" in keys or not keys.isdisjoint(CHANNEL_BY_KEY))
+
+
+def read(file: Path, source: str, fps: float | None, performer_left: str | None = None) -> Take:
+    """The registry's reader: `read_csv` as a `Take` (`offline.blendshapes.take_of`); `performer_left` None is
+    "upper_camel"."""
+    return take_of(read_csv(file, source, fps, performer_left=performer_left or "upper_camel"))
+
+
+def write(tmp: Path, take: Take) -> None:
+    """The registry's writer: `write_csv` of `offline.blendshapes.weight_take_of` (`take`)."""
+    write_csv(tmp, weight_take_of(take))
 
 
 def read_csv(

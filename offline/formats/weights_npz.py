@@ -1,24 +1,69 @@
 """The weights ``.npz``: a blendshape take as a NumPy archive of plain arrays (never pickles).
 
 Keys: ``weights`` (T, C), ``names`` (C,), ``fps``; optional ``rotations`` (T, K) with ``rotation_names`` (K,), and
-``scale`` (what full activation reads, 1 when absent). Reads and writes `offline.blendshapes.WeightTake`
-(`read_npz`, `write_npz`); `sniff` claims an archive by its ``weights`` member.
+``scale`` (what full activation reads, 1 when absent). `read_npz` and `write_npz` read and write an
+`offline.blendshapes.WeightTake`; `read` and `write`, the registry's (`offline.formats`), the `Take` that
+`offline.blendshapes.take_of` makes of it. `sniff` claims an archive by its ``weights`` member.
 """
 
 from __future__ import annotations
 
+import struct
 from pathlib import Path
 
 import numpy as np
 
-from offline.blendshapes import WeightTake, identify, rotation_name, to_unit
+from offline.blendshapes import WeightTake, identify, rotation_name, take_of, to_unit, weight_take_of
 from offline.errors import TakeError
 from offline.formats.common import IO_ERRORS, one_line, pick_fps, written_rate
+from offline.take import Take
+
+MAX_SNIFFED = 64  # members named at most by a sniff
 
 
 def sniff(head: bytes) -> bool:
-    """Whether an ``.npz`` beginning with `head` holds a weight take (`write_npz` stores ``weights`` first)."""
-    return head[:4] == b"PK\x03\x04" and b"weights.npy" in head[:4096] and b"positions.npy" not in head[:4096]
+    """Whether an ``.npz`` beginning with `head` holds a weight take: among the members whose local headers lie in
+    `head` (the zip's members come in order, each name before its data), one is ``weights`` and none is
+    ``positions`` (a take of points)."""
+    names = member_names(head)
+    return "weights.npy" in names and "positions.npy" not in names
+
+
+def member_names(head: bytes) -> list[str]:
+    """The names of a zip's members whose local headers lie within `head`, its first bytes, in order.
+
+    Steps from one local header to the next by its stored size (zip64's extra field when the header's sizes are
+    0xFFFFFFFF); stops at what it cannot step over (sizes given after the data, a header cut off, no header).
+    Never raises.
+    """
+    names: list[str] = []
+    at = 0
+    while len(names) < MAX_SNIFFED and head[at : at + 4] == b"PK\x03\x04" and at + 30 <= len(head):
+        flags, size, name_len, extra_len = struct.unpack_from("<2xH10xI4xHH", head, at + 4)
+        start = at + 30
+        if start + name_len > len(head):
+            break
+        names.append(head[start : start + name_len].decode("utf-8", errors="replace"))
+        extra = head[start + name_len : start + name_len + extra_len]
+        if flags & 0x08:  # the sizes follow the data
+            break
+        if size == 0xFFFFFFFF:
+            size = _zip64_size(extra)
+            if size is None:
+                break
+        at = start + name_len + extra_len + size
+    return names
+
+
+def _zip64_size(extra: bytes) -> int | None:
+    """The compressed size in a local header's zip64 extra field (uncompressed size first, then compressed)."""
+    at = 0
+    while at + 4 <= len(extra):
+        tag, length = struct.unpack_from("<HH", extra, at)
+        if tag == 0x0001 and length >= 16 and at + 4 + 16 <= len(extra):
+            return int(struct.unpack_from("<Q", extra, at + 12)[0])
+        at += 4 + length
+    return None
 
 
 def read_npz(file: Path, source: str, fps: float | None) -> WeightTake:
@@ -105,3 +150,13 @@ def write_npz(tmp: Path, take: WeightTake) -> None:
         arrays["rotation_names"] = np.asarray(take.rotation_names, dtype=str)
     with open(tmp, "wb") as fh:
         np.savez(fh, **arrays)  # type: ignore[arg-type]
+
+
+def read(file: Path, source: str, fps: float | None) -> Take:
+    """The registry's reader: `read_npz` as a `Take` (`offline.blendshapes.take_of`)."""
+    return take_of(read_npz(file, source, fps))
+
+
+def write(tmp: Path, take: Take) -> None:
+    """The registry's writer: `write_npz` of `offline.blendshapes.weight_take_of` (`take`)."""
+    write_npz(tmp, weight_take_of(take))
