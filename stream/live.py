@@ -2,7 +2,9 @@
 
 Bad traffic never stops the processor: every datagram that cannot be used is dropped and counted by reason
 (``stream.osc_link.DROP_REASONS``), with one log line the first time a reason occurs and a
-``/anticipation/stats`` message once a second on every OSC output.
+``/anticipation/stats`` message once a second on every OSC output (the loop is ``stream.receive``'s, shared with
+the Live Link Face and VMC inputs). An OSC output sends the blob layout (``stream.osc_link``) or the floats layout
+game engines read (``stream.osc_floats``), with ``/anticipation/info`` at start and once a second.
 """
 
 from __future__ import annotations
@@ -19,7 +21,9 @@ import numpy as np
 
 from offline.model import Model
 from stream import osc_in
+from stream.osc_floats import ENGINE_DATAGRAM, channel_values, encode_floats
 from stream.osc_link import (
+    DROP_REASONS,
     END,
     FRAME_IN,
     FRAME_OUT,
@@ -30,8 +34,13 @@ from stream.osc_link import (
     encode_frame,
     encode_stats,
     plan_message,
+    stats_message,
 )
 from stream.processor import PlanEvent, Processor
+from stream.receive import Incoming, ServeResult, receive
+
+__all__ = ["Driver", "Emitted", "FaceSource", "OscSink", "Recorder", "SerialFrames", "ServeResult", "Sink",
+           "listen_socket", "parse_address", "resolve", "send_take", "serve"]
 
 LOG = logging.getLogger("stream")
 
@@ -58,6 +67,7 @@ class Emitted:
     components: np.ndarray
     plans: list[PlanEvent]
     released_by: int = -1  # the input index whose arrival released it
+    extra: object = None  # what came with the input frame and leaves with it (stream.weight_frames.Carried)
 
 
 class Sink(Protocol):
@@ -66,36 +76,89 @@ class Sink(Protocol):
     def close(self) -> None: ...
 
 
-class OscSink:
-    """Sends each emitted frame as ``/anticipation/frame`` bundles (with components and plans) over UDP."""
+def resolve(address: tuple[str, int]) -> tuple[str, int]:
+    """A destination resolved once, at start (a name lookup per datagram would stall the show on a mistyped host);
+    a host that does not resolve is a ValueError naming it."""
+    host, port = address
+    try:
+        return socket.getaddrinfo(host, port, socket.AF_INET, socket.SOCK_DGRAM)[0][4]
+    except socket.gaierror as exc:
+        raise ValueError(f"cannot send to {host}:{port}: {exc.strerror}") from None
 
-    def __init__(self, address: tuple[str, int], max_datagram: int = MAX_DATAGRAM):
-        host, port = address
-        # Resolved once, here: a name lookup per datagram would stall the show on a mistyped host.
-        try:
-            self.address = socket.getaddrinfo(host, port, socket.AF_INET, socket.SOCK_DGRAM)[0][4]
-        except socket.gaierror as exc:
-            raise ValueError(f"cannot send to {host}:{port}: {exc.strerror}") from None
+
+def _plan_messages(frame: Emitted) -> list:
+    out = []
+    for event in frame.plans:
+        w = event.plan.window
+        source = event.plan.source_frame
+        out.append(plan_message(math.ceil(w.start), math.ceil(w.end), math.nan if source is None else source,
+                                event.plan.winner, w.alpha))
+    return out
+
+
+class OscSink:
+    """Sends each emitted frame over UDP: ``/anticipation/frame`` bundles with components and plans (``layout``
+    "blob"), or plain ``/anticipation/floats`` messages and the plans ("floats", ``stream.osc_floats``).
+
+    Parameters
+    ----------
+    info : list[bytes]
+        The ``/anticipation/info`` datagrams (``stream.osc_floats.encode_info``), sent at once and then every
+        `info_every_s` seconds; empty sends none.
+    kind : "points" or "weights"
+        How the floats layout reads a frame (``stream.osc_floats.channel_values``).
+    """
+
+    label = "osc"
+
+    def __init__(self, address: tuple[str, int], max_datagram: int = MAX_DATAGRAM, layout: str = "blob",
+                 info: list[bytes] | None = None, kind: str = "points", info_every_s: float = 1.0):
+        if layout not in ("blob", "floats"):
+            raise ValueError(f"the OSC layout is 'blob' or 'floats', got {layout!r}")
+        self.address = resolve(address)
         self.max_datagram = max_datagram
+        self.layout = layout
+        self.kind = kind
+        self.info = list(info or [])
+        self.info_every_s = info_every_s
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setblocking(False)
         self.sent = 0
         self.errors = 0
+        self._next_info = -math.inf
+        self._info_if_due()
 
     def send(self, frame: Emitted) -> None:
-        extra = [components_message(frame.index, frame.components)]
-        for event in frame.plans:
-            w = event.plan.window
-            source = event.plan.source_frame
-            extra.append(plan_message(math.ceil(w.start), math.ceil(w.end), math.nan if source is None else source,
-                                      event.plan.winner, w.alpha))
-        for dgram in encode_frame(FRAME_OUT, frame.index, frame.time_s, frame.positions, self.max_datagram,
-                                  tuple(extra)):
-            self._sendto(dgram)
+        self._info_if_due()
+        if self.layout == "floats":
+            values = channel_values(self.kind, frame.positions)
+            for dgram in encode_floats(frame.index, frame.time_s, values, min(self.max_datagram, ENGINE_DATAGRAM)):
+                self._sendto(dgram)
+            for message in _plan_messages(frame):
+                self._sendto(message.dgram)
+        else:
+            extra = (components_message(frame.index, frame.components), *_plan_messages(frame))
+            for dgram in encode_frame(FRAME_OUT, frame.index, frame.time_s, frame.positions, self.max_datagram,
+                                      extra):
+                self._sendto(dgram)
         self.sent += 1
 
     def stats(self, received: int, emitted: int, dropped: dict[str, int]) -> None:
-        self._sendto(encode_stats(received, emitted, dropped))
+        """``/anticipation/stats`` with every reason of `dropped` in its order (a bundle, or a plain message in
+        the floats layout)."""
+        reasons = tuple(dropped) or DROP_REASONS
+        if self.layout == "floats":
+            self._sendto(stats_message(received, emitted, dropped, reasons).dgram)
+        else:
+            self._sendto(encode_stats(received, emitted, dropped, reasons))
+        self._info_if_due()
+
+    def _info_if_due(self) -> None:
+        now = time.monotonic()
+        if self.info and now >= self._next_info:
+            for dgram in self.info:
+                self._sendto(dgram)
+            self._next_info = now + self.info_every_s
 
     def _sendto(self, dgram: bytes) -> None:
         try:
@@ -159,7 +222,7 @@ class Driver:
                  summarise=None):
         self.proc = Processor(model, lookahead, live=live)
         self.sinks = sinks
-        self.pending: deque[tuple[int, float]] = deque()
+        self.pending: deque[tuple[int, float, object]] = deque()
         self.received = 0
         self.emitted = 0
         # A replay keeps its plans; a live show keeps a count, and each plan's summary (``summarise(event)``,
@@ -170,8 +233,9 @@ class Driver:
         self.plan_count = 0
         self.last_input = -1
 
-    def push(self, index: int, time_s: float, positions: np.ndarray) -> None:
-        self.pending.append((index, time_s))
+    def push(self, index: int, time_s: float, positions: np.ndarray, extra: object = None) -> None:
+        """One input frame; ``extra`` leaves with it (``Emitted.extra``), ``L`` frames later."""
+        self.pending.append((index, time_s, extra))
         self.received += 1
         self.last_input = index
         self._hand_on(self.proc.push(positions))
@@ -195,24 +259,14 @@ class Driver:
                          e.plan.winner, source, w.alpha)
         first = self.proc.emitted - len(frames)
         for i, y in enumerate(frames):
-            index, time_s = self.pending.popleft()
-            out = Emitted(index, time_s, y, self.proc.components[i], events.get(first + i, []), self.last_input)
+            index, time_s, extra = self.pending.popleft()
+            out = Emitted(index, time_s, y, self.proc.components[i], events.get(first + i, []), self.last_input,
+                          extra)
             if pace_s and i:
                 time.sleep(pace_s)
             for s in self.sinks:
                 s.send(out)
             self.emitted += 1
-
-
-@dataclass
-class ServeResult:
-    received: int
-    emitted: int
-    dropped: dict[str, int]
-    plans: list  # plan summaries (when asked for)
-    plan_count: int = 0
-    takes: int = 1
-    stopped: bool = False  # by a signal, not by /face/end or the idle time
 
 
 def listen_socket(listen: tuple[str, int]) -> socket.socket:
@@ -233,6 +287,56 @@ def listen_socket(listen: tuple[str, int]) -> socket.socket:
     return sock
 
 
+class FaceSource:
+    """The ``/face/frame`` input (a ``stream.receive.Source``): each datagram checked by ``stream.osc_in``, the
+    frames put together by a ``FrameAssembler``; ``/face/end`` ends the take.
+
+    A sender that starts again from an earlier index after ``restart_gap_s`` without frames (or after agreeing
+    frames, see ``FrameAssembler``) starts a new take.
+    """
+
+    what = FRAME_IN
+    reasons = DROP_REASONS
+    buffer_size = 1 << 16
+
+    def __init__(self, points: int, limit: float = 1e9, restart_gap_s: float = 1.0):
+        self.assembler = FrameAssembler(points, limit=limit)
+        self.restart_gap_s = restart_gap_s
+        self.ended = False
+        self._last_frame: float | None = None  # when the last frame message came (time.monotonic)
+
+    @property
+    def dropped(self) -> dict[str, int]:
+        return self.assembler.dropped
+
+    def feed(self, data: memoryview, now: float) -> list[Incoming]:
+        a = self.assembler
+        try:
+            elements = osc_in.elements(data)
+        except osc_in.Dropped as d:
+            a.drop(d.reason)
+            return []
+        frames = []
+        for element in elements:
+            try:
+                address, args = osc_in.message(element)
+            except osc_in.Dropped as d:
+                a.drop(d.reason)
+                continue
+            if address == END:
+                self.ended = True
+                break
+            if a._last is not None and self._last_frame is not None and now - self._last_frame > \
+                    self.restart_gap_s and isinstance(args[0], int) and args[0] <= a._last:
+                frames += a.new_take()
+            self._last_frame = now
+            frames += a.add(args)
+        return [Incoming(f.index, f.time_s, f.positions, f.take) for f in frames]
+
+    def finish(self) -> list[Incoming]:
+        return [Incoming(f.index, f.time_s, f.positions, f.take) for f in self.assembler.finish()]
+
+
 def serve(
     model: Model,
     lookahead: int,
@@ -247,14 +351,15 @@ def serve(
     summarise=None,
     restart_gap_s: float = 1.0,
     on_status=None,
+    source=None,
 ) -> ServeResult:
-    """Receive ``/face/frame`` bundles on ``listen`` until ``/face/end``, ``idle_s`` without traffic (counted
-    from the start too) or ``should_stop()`` (a signal), then flush the last ``L`` frames to every sink.
+    """Receive frames on ``listen`` until the sender ends the take (``/face/end``), ``idle_s`` without traffic
+    (counted from the start too) or ``should_stop()`` (a signal), then flush the last ``L`` frames to every sink.
 
-    Every datagram is checked before python-osc reads it (``stream.osc_in``): at most a few dozen messages, each
-    matched by exact address. A sender that starts again from an earlier index after ``restart_gap_s`` without
-    frames (or after agreeing frames, see ``FrameAssembler``) starts a new take: the processor is flushed and a
-    fresh one takes over, the sinks go on.
+    Every datagram is checked before it is parsed: ``/face/frame`` by ``stream.osc_in`` (at most a few dozen
+    messages, each matched by exact address). A sender that starts again from an earlier index after
+    ``restart_gap_s`` without frames starts a new take: the processor is flushed and a fresh one takes over, the
+    sinks go on.
 
     Parameters
     ----------
@@ -266,106 +371,27 @@ def serve(
         As :class:`Driver`: keep each plan's summary ``summarise(event)`` (for a report).
     on_status : callable(received, emitted, plans, dropped) | None
         Called with the running counts between datagrams (for a status line; it decides how often to draw).
+    source : stream.receive.Source | None
+        The input (``stream.llf_link.LlfSource``, ``stream.vmc_link.VmcSource``); None: ``/face/frame``
+        (:class:`FaceSource`).
     """
     sock = listen_socket(listen)
-    sock.settimeout(0.05)
-    host, port = sock.getsockname()
-    LOG.info("listening for %s on %s:%d", FRAME_IN, host, port)
-    if on_listening is not None:
-        on_listening(host, port)
-    limit = 1e3 * max(1.0, float(np.abs(model.x0).max())) if model.x0.size else 1e9
-    assembler = FrameAssembler(model.points, limit=limit)
-
-    def new_driver() -> Driver:
-        return Driver(model, lookahead, sinks, live=live, keep_plans=keep_plans, summarise=summarise)
-
-    driver = new_driver()
-    totals = {"received": 0, "emitted": 0, "plans": 0}
-    plans: list = []
-    take = 0
-    buffer = bytearray(1 << 16)  # one buffer for every datagram: hostile traffic does not fragment the heap
-    view = memoryview(buffer)
-    reported: set[str] = set()
-    last_traffic = last_frame = time.monotonic()
-    next_stats = time.monotonic() + stats_every_s
-    ended = stopped = False
-
-    def received() -> int:
-        return totals["received"] + driver.received
-
-    def emitted() -> int:
-        return totals["emitted"] + driver.emitted
-
-    def retire(pace: bool) -> None:
-        nonlocal driver
-        driver.close(pace_s=1.0 / model.fps if pace else 0.0)
-        totals["received"] += driver.received
-        totals["emitted"] += driver.emitted
-        totals["plans"] += driver.plan_count
-        plans.extend(driver.plans)
-
-    def hand_on(frames) -> None:
-        nonlocal driver, take
-        for frame in frames:
-            if frame.take != take:
-                retire(pace=False)
-                driver = new_driver()
-                take = frame.take
-                LOG.info("the sender started again at frame %d: a new take", frame.index)
-            driver.push(frame.index, frame.time_s, frame.positions)
-
     try:
-        while not ended:
-            if should_stop is not None and should_stop():
-                stopped = True
-                break
-            now = time.monotonic()
-            if now >= next_stats:
-                for s in sinks:
-                    s.stats(received(), emitted(), assembler.dropped)
-                next_stats = now + stats_every_s
-            if on_status is not None:
-                on_status(received(), emitted(), totals["plans"] + driver.plan_count, assembler.dropped)
-            try:
-                size, _ = sock.recvfrom_into(buffer)
-            except TimeoutError:
-                if idle_s is not None and time.monotonic() - last_traffic > idle_s:
-                    break
-                continue
-            last_traffic = time.monotonic()
-            try:
-                elements = osc_in.elements(view[:size])
-            except osc_in.Dropped as d:
-                assembler.drop(d.reason)
-                elements = []
-            for element in elements:
-                try:
-                    address, args = osc_in.message(element)
-                except osc_in.Dropped as d:
-                    assembler.drop(d.reason)
-                    continue
-                if address == END:
-                    ended = True
-                    break
-                if assembler._last is not None and last_traffic - last_frame > restart_gap_s and \
-                        isinstance(args[0], int) and args[0] <= assembler._last:
-                    hand_on(assembler.new_take())
-                last_frame = last_traffic
-                hand_on(assembler.add(args))
-            for reason, count in assembler.dropped.items():
-                if count and reason not in reported:
-                    reported.add(reason)
-                    LOG.warning("dropping %s traffic (first seen after %d frames); counted in /anticipation/stats",
-                                reason.replace("_", " "), received())
-        hand_on(assembler.finish())
-        # The last L frames leave at the frame rate, as they would have had the take gone on.
-        retire(pace=True)
-        for s in sinks:
-            s.stats(totals["received"], totals["emitted"], assembler.dropped)
+        sock.settimeout(0.05)
+        host, port = sock.getsockname()
+        if source is None:
+            limit = 1e3 * max(1.0, float(np.abs(model.x0).max())) if model.x0.size else 1e9
+            source = FaceSource(model.points, limit, restart_gap_s)
+        LOG.info("listening for %s on %s:%d", source.what, host, port)
+        if on_listening is not None:
+            on_listening(host, port)
+
+        def new_driver() -> Driver:
+            return Driver(model, lookahead, sinks, live=live, keep_plans=keep_plans, summarise=summarise)
+
+        return receive(source, sock, new_driver, sinks, model.fps, idle_s, stats_every_s, should_stop, on_status)
     finally:
         sock.close()
-    return ServeResult(totals["received"], totals["emitted"], dict(assembler.dropped), plans, totals["plans"],
-                       take + 1, stopped)
 
 
 def send_take(positions: np.ndarray, fps: float, to: tuple[str, int], realtime: bool = True,
@@ -375,11 +401,7 @@ def send_take(positions: np.ndarray, fps: float, to: tuple[str, int], realtime: 
     The destination is resolved once (a ValueError naming it when it does not resolve). Interrupted (Ctrl-C),
     it still sends ``/face/end`` before the KeyboardInterrupt goes on, so the processor flushes and stops.
     """
-    host, port = to
-    try:
-        address = socket.getaddrinfo(host, port, socket.AF_INET, socket.SOCK_DGRAM)[0][4]
-    except socket.gaierror as exc:
-        raise ValueError(f"cannot send to {host}:{port}: {exc.strerror}") from None
+    address = resolve(to)
     sent = 0
     start = time.perf_counter()
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:

@@ -1,0 +1,170 @@
+"""The receive loop every live input shares: datagrams from one socket, frames through the processor, out to the sinks.
+
+An input is a `Source`: it turns each datagram into the frames it completes (`Incoming`) and counts what it drops
+by reason; ``stream.live.FaceSource`` (``/face/frame``), ``stream.llf_link.LlfSource`` (Live Link Face) and
+``stream.vmc_link.VmcSource`` (VMC) are the three. `receive` runs one until the sender ends the take, the input is
+idle too long or a signal asks it to stop, and always flushes the last ``L`` frames to every sink, at the frame rate.
+Once a second every sink gets the counts (``stats``, the ``/anticipation/stats`` message on OSC outputs), and the
+first drop of each reason is one log line. Nothing here grows with the stream: one receive buffer for every
+datagram, counts by reason, and the driver's fixed buffers.
+"""
+
+from __future__ import annotations
+
+import logging
+import socket
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+LOG = logging.getLogger("stream")
+
+
+@dataclass
+class Incoming:
+    """A frame an input completed.
+
+    Attributes
+    ----------
+    index : int
+        The input index (output index ``k`` is input index ``k``).
+    time_s : float
+        Its time in seconds (the sender's, or its arrival since the first frame).
+    positions : (N, 3) float64
+        The processor's frame (for weights, `stream.weight_frames.weight_frame`); NaN is a missing sample.
+    take : int
+        The sender's take: a new one each time it starts again (the processor is then flushed and replaced).
+    extra : object
+        What travels with the frame and leaves with it (`stream.weight_frames.Carried`), or None.
+    """
+
+    index: int
+    time_s: float
+    positions: np.ndarray
+    take: int = 0
+    extra: object = None
+
+
+class Source(Protocol):
+    what: str  # what it listens for, in the "listening for ... on HOST:PORT" line
+    reasons: tuple[str, ...]  # every reason it may drop for, in the order the stats list them
+    buffer_size: int  # bytes of the receive buffer (one more than the largest datagram it accepts)
+    ended: bool  # the sender said the take is over
+
+    @property
+    def dropped(self) -> dict[str, int]: ...
+
+    def feed(self, data: memoryview, now: float) -> list[Incoming]: ...
+
+    def finish(self) -> list[Incoming]: ...
+
+
+@dataclass
+class ServeResult:
+    received: int
+    emitted: int
+    dropped: dict[str, int]
+    plans: list  # plan summaries (when asked for)
+    plan_count: int = 0
+    takes: int = 1
+    stopped: bool = False  # by a signal, not by the sender's end or the idle time
+    passed: dict[str, int] = field(default_factory=dict)  # what went through unanalysed, counted (VMC's names)
+
+
+def counts_of(source: Source) -> dict[str, int]:
+    """Every reason of `source` with its count, in the source's order (what ``/anticipation/stats`` lists)."""
+    dropped = source.dropped
+    return {**{r: dropped.get(r, 0) for r in source.reasons}, **dropped}
+
+
+def receive(
+    source: Source,
+    sock: socket.socket,
+    new_driver: Callable[[], object],
+    sinks: list,
+    fps: float,
+    idle_s: float | None = None,
+    stats_every_s: float = 1.0,
+    should_stop: Callable[[], bool] | None = None,
+    on_status: Callable | None = None,
+) -> ServeResult:
+    """Receive on `sock` (a bound UDP socket with a short timeout) until `source` ends, `idle_s` passes without a
+    datagram (counted from the start too) or `should_stop()`; then flush the last ``L`` frames at `fps`.
+
+    Parameters
+    ----------
+    new_driver : callable() -> stream.live.Driver
+        A fresh driver (processor and sinks), for the first take and each new one.
+    should_stop : callable() -> bool | None
+        Checked between datagrams and at least at every timeout of `sock`.
+    on_status : callable(received, emitted, plans, dropped) | None
+        Called with the running counts between datagrams (for a status line; it decides how often to draw).
+    """
+    driver = new_driver()
+    totals = {"received": 0, "emitted": 0, "plans": 0}
+    plans: list = []
+    take = 0
+    buffer = bytearray(source.buffer_size)  # one buffer for every datagram: hostile traffic does not fragment the heap
+    view = memoryview(buffer)
+    reported: set[str] = set()
+    last_traffic = time.monotonic()
+    next_stats = last_traffic + stats_every_s
+    stopped = False
+
+    def received() -> int:
+        return totals["received"] + driver.received
+
+    def emitted() -> int:
+        return totals["emitted"] + driver.emitted
+
+    def retire(pace: bool) -> None:
+        driver.close(pace_s=1.0 / fps if pace else 0.0)
+        totals["received"] += driver.received
+        totals["emitted"] += driver.emitted
+        totals["plans"] += driver.plan_count
+        plans.extend(driver.plans)
+
+    def hand_on(frames: list[Incoming]) -> None:
+        nonlocal driver, take
+        for frame in frames:
+            if frame.take != take:
+                retire(pace=False)
+                driver = new_driver()
+                take = frame.take
+                LOG.info("the sender started again at frame %d: a new take", frame.index)
+            driver.push(frame.index, frame.time_s, frame.positions, frame.extra)
+
+    while not source.ended:
+        if should_stop is not None and should_stop():
+            stopped = True
+            break
+        now = time.monotonic()
+        if now >= next_stats:
+            for s in sinks:
+                s.stats(received(), emitted(), counts_of(source))
+            next_stats = now + stats_every_s
+        if on_status is not None:
+            on_status(received(), emitted(), totals["plans"] + driver.plan_count, source.dropped)
+        try:
+            size, _ = sock.recvfrom_into(buffer)
+        except TimeoutError:
+            if idle_s is not None and time.monotonic() - last_traffic > idle_s:
+                break
+            continue
+        last_traffic = time.monotonic()
+        hand_on(source.feed(view[:size], last_traffic))
+        for reason, count in source.dropped.items():
+            if count and reason not in reported:
+                reported.add(reason)
+                LOG.warning("dropping %s traffic (first seen after %d frames); counted in /anticipation/stats",
+                            reason.replace("_", " "), received())
+    hand_on(source.finish())
+    # The last L frames leave at the frame rate, as they would have had the take gone on.
+    retire(pace=True)
+    for s in sinks:
+        s.stats(totals["received"], totals["emitted"], counts_of(source))
+    return ServeResult(totals["received"], totals["emitted"], dict(source.dropped), plans, totals["plans"], take + 1,
+                       stopped, dict(getattr(source, "passed", {})))
