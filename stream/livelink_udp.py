@@ -20,7 +20,8 @@ which side the app calls left). The capture file (LLV's recorder) is gzip of: ui
 count, then per packet a uint32 size and the packet, big-endian too.
 
 Decoding never trusts a length field: every length is checked against the bytes that are there before anything is
-read or allocated, and every malformed packet is a `ValueError` saying why.
+read or allocated, and every malformed packet is a `PacketError` (a `ValueError`) saying why, with the reason a live
+input counts it under (`DROP_REASONS`).
 """
 
 from __future__ import annotations
@@ -46,6 +47,16 @@ PORT = 11111  # where Unreal listens for the app by default
 _TIME = struct.Struct(">ifii")
 _VALUES = np.dtype(">f4")
 _VALUES_SIZE = COUNT * _VALUES.itemsize
+# Why a received packet is not used (the packet's own faults; a live input adds its own, see stream.llf_link).
+PACKET_REASONS = ("bad_version", "truncated", "bad_string", "bad_count", "trailing_bytes")
+
+
+class PacketError(ValueError):
+    """A malformed packet: the message says why, `reason` (one of `PACKET_REASONS`) is what it is counted under."""
+
+    def __init__(self, message: str, reason: str):
+        super().__init__(message)
+        self.reason = reason
 
 
 @dataclass(frozen=True, eq=False)
@@ -91,19 +102,21 @@ class LiveLinkFrame:
 def _take(data: memoryview, pos: int, size: int, what: str) -> memoryview:
     """`size` bytes of `data` at `pos`, or a ValueError naming `what` when the packet is shorter."""
     if size > len(data) - pos:
-        raise ValueError(f"truncated: {what} needs {size} bytes at offset {pos}, the packet has {len(data)}")
+        raise PacketError(
+            f"truncated: {what} needs {size} bytes at offset {pos}, the packet has {len(data)}", "truncated"
+        )
     return data[pos : pos + size]
 
 
 def _string(data: memoryview, pos: int, what: str) -> tuple[str, int]:
     (size,) = struct.unpack(">i", _take(data, pos, 4, f"the {what}'s length"))
     if size < 0 or size > MAX_STRING:
-        raise ValueError(f"the {what}'s length is {size}, expected 0 to {MAX_STRING}")
+        raise PacketError(f"the {what}'s length is {size}, expected 0 to {MAX_STRING}", "bad_string")
     raw = _take(data, pos + 4, size, f"the {what} ({size} bytes)")
     try:
         return bytes(raw).decode("utf-8"), pos + 4 + size
     except UnicodeDecodeError:
-        raise ValueError(f"the {what} is not UTF-8") from None
+        raise PacketError(f"the {what} is not UTF-8", "bad_string") from None
 
 
 def decode_packet(data: bytes | bytearray | memoryview) -> LiveLinkFrame:
@@ -111,25 +124,27 @@ def decode_packet(data: bytes | bytearray | memoryview) -> LiveLinkFrame:
 
     Raises
     ------
-    ValueError
+    PacketError
         A packet that is not version 6, is truncated, has a string length outside 0..`MAX_STRING` or the packet,
         a string that is not UTF-8, a count other than 61, or bytes after the values. The message says which.
     """
     view = memoryview(data).cast("B")
     version = _take(view, 0, 1, "the version")[0]
     if version != VERSION:
-        raise ValueError(f"version {version}, expected {VERSION}")
+        raise PacketError(f"version {version}, expected {VERSION}", "bad_version")
     device_id, pos = _string(view, 1, "device id")
     subject, pos = _string(view, pos, "subject name")
     frame, subframe, numerator, denominator = _TIME.unpack(_take(view, pos, _TIME.size, "the frame time"))
     pos += _TIME.size
     count = _take(view, pos, 1, "the value count")[0]
     if count != COUNT:
-        raise ValueError(f"{count} values, expected {COUNT}")
+        raise PacketError(f"{count} values, expected {COUNT}", "bad_count")
     values = np.frombuffer(_take(view, pos + 1, _VALUES_SIZE, f"{COUNT} float32 values"), dtype=_VALUES)
     end = pos + 1 + _VALUES_SIZE
     if end != len(view):
-        raise ValueError(f"{len(view) - end} bytes after the values (a packet of {end} bytes expected)")
+        raise PacketError(
+            f"{len(view) - end} bytes after the values (a packet of {end} bytes expected)", "trailing_bytes"
+        )
     values = values.astype(np.float64)
     return LiveLinkFrame(
         subject,

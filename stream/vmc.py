@@ -209,6 +209,53 @@ def encode_frame(
     return _pack(messages, max_bundle)
 
 
+@functools.lru_cache(maxsize=1024)
+def _pose_head(address: str, name: str, floats: int) -> bytes:
+    """The bytes of a ``string name, float * floats`` message before its floats (built once by python-osc)."""
+    b = OscMessageBuilder(address)
+    b.add_arg(name, OscMessageBuilder.ARG_TYPE_STRING)
+    for _ in range(floats):
+        b.add_arg(0.0, OscMessageBuilder.ARG_TYPE_FLOAT)
+    dgram = b.build().dgram
+    return dgram[: len(dgram) - 4 * floats]
+
+
+def _arg_type(value: object) -> str:
+    if isinstance(value, bool):
+        return OscMessageBuilder.ARG_TYPE_TRUE if value else OscMessageBuilder.ARG_TYPE_FALSE
+    if isinstance(value, int):
+        return OscMessageBuilder.ARG_TYPE_INT if -(2**31) <= value < 2**31 else OscMessageBuilder.ARG_TYPE_INT64
+    if isinstance(value, float):
+        fits = not math.isfinite(value) or abs(value) <= _FLOAT32_MAX
+        return OscMessageBuilder.ARG_TYPE_FLOAT if fits else OscMessageBuilder.ARG_TYPE_DOUBLE
+    if isinstance(value, bytes | bytearray):
+        return OscMessageBuilder.ARG_TYPE_BLOB
+    return OscMessageBuilder.ARG_TYPE_STRING
+
+
+def message_dgram(address: str, args: Sequence) -> bytes:
+    """The bytes of one received message sent on (a root or bone message: its address and parsed arguments).
+
+    ``string name, float ...`` (every root and bone message) is laid out from a cached head and the big-endian
+    float32 values; anything else through python-osc's builder, each argument by its Python type (str, float as
+    float32, or float64 beyond its range, int as int32 or int64, bool, bytes).
+    """
+    if args and isinstance(args[0], str) and all(map(_is_float, args[1:])):
+        floats = [float(a) for a in args[1:]]
+        if all(abs(f) <= _FLOAT32_MAX for f in floats):
+            return _pose_head(address, args[0], len(floats)) + struct.pack(f">{len(floats)}f", *floats)
+    b = OscMessageBuilder(address)
+    for a in args:
+        b.add_arg(a, _arg_type(a))
+    return b.build().dgram
+
+
+def encode_messages(messages: Sequence[tuple[str, Sequence]], max_bundle: int = MAX_BUNDLE) -> list[bytes]:
+    """Received messages (``(address, arguments)``, e.g. a frame's root and bone messages) sent on, in order, in as
+    few bundles of at most `max_bundle` bytes as they fit."""
+    return _pack([message_dgram(address, args) for address, args in messages], max_bundle)
+
+
 # ------------------------------------------------------------------------------------------------- decoding
 
 
@@ -262,6 +309,9 @@ class VmcFrame:
         The root and bone messages (address, arguments) that came since the previous frame, in order.
     sender_time : float | None
         The last ``/VMC/Ext/T`` seen (senders send it after ``Apply``: it is the previous frame's time).
+    presets : dict[str, str]
+        The channels whose value came under a VRM preset (``eyeBlinkLeft``: ``Blink_L``), with the preset's name as
+        sent, so an output can send them back as they came.
     """
 
     index: int
@@ -269,6 +319,7 @@ class VmcFrame:
     values: np.ndarray
     passthrough: list[tuple[str, list]]
     sender_time: float | None
+    presets: dict[str, str] = field(default_factory=dict)
 
     def vector(self, channels: Sequence[str]) -> np.ndarray:
         """The values of `channels` (canonical names) as (len(channels),) float64, NaN where this frame has none."""
@@ -311,7 +362,7 @@ class VmcAssembler:
     _names: list[str] = field(default_factory=list)
     _values: list[float] = field(default_factory=list)
     _slot: dict[str, int] = field(default_factory=dict)
-    _from_preset: set[int] = field(default_factory=set)
+    _from_preset: dict[int, str] = field(default_factory=dict)  # slot -> the preset name its value came under
     _passthrough: list[tuple[str, list]] = field(default_factory=list)
     _known: dict[str, tuple[str, bool, bool]] = field(default_factory=dict)  # name -> _channel(name)
 
@@ -375,20 +426,27 @@ class VmcAssembler:
             self._names.append(name)
             self._values.append(value)
             if preset:
-                self._from_preset.add(len(self._names) - 1)
+                self._from_preset[len(self._names) - 1] = args[0]
             return
         if preset and slot not in self._from_preset:
             return  # the channel's ARKit-named value wins over a VRM preset's
         self._values[slot] = value
-        if not preset:
-            self._from_preset.discard(slot)
+        if preset:
+            self._from_preset[slot] = args[0]
+        else:
+            self._from_preset.pop(slot, None)
 
     def _apply(self) -> VmcFrame | None:
         if not self._names:
             self.drop("empty_apply")
             return None
         frame = VmcFrame(
-            self.frames, self._names, np.asarray(self._values, dtype=np.float64), self._passthrough, self.sender_time
+            self.frames,
+            self._names,
+            np.asarray(self._values, dtype=np.float64),
+            self._passthrough,
+            self.sender_time,
+            {self._names[slot]: name for slot, name in self._from_preset.items()},
         )
         self.frames += 1
         self._names, self._values, self._passthrough = [], [], []

@@ -129,3 +129,18 @@ def test_capture_round_trip_and_bad_captures(packets: list[bytes]) -> None:
     for reason, capture in bad.items():
         with pytest.raises(ValueError, match=reason):
             llu.read_capture(io.BytesIO(capture))
+
+
+def test_every_malformed_packet_says_what_it_is_counted_under() -> None:
+    good = packet_by_hand()
+    cases = {
+        "truncated": good[:-3],
+        "trailing_bytes": good + b"\x00",
+        "bad_version": bytes([5]) + good[1:],
+        "bad_string": packet_by_hand(device=b"\xff"),
+        "bad_count": packet_by_hand(count=60),
+    }
+    for reason, data in cases.items():
+        with pytest.raises(llu.PacketError) as caught:
+            llu.decode_packet(data)
+        assert caught.value.reason == reason and reason in llu.PACKET_REASONS

@@ -231,3 +231,30 @@ def test_encode_checks_its_arguments() -> None:
     out = vmc.encode_frame(["Joy", "eyeBlink_L"], np.array([np.nan, 0.5]), 0.0, perfect_sync=False)
     names = [m.message.params[0] for m in OscPacket(out[0]).messages if m.message.address == vmc.BLEND_VAL]
     assert names == ["eyeBlink_L"]
+
+
+def test_presets_are_kept_with_the_name_they_came_under() -> None:
+    a = vmc.VmcAssembler()
+    (frame,) = a.add_datagram(bundle(val("Blink_L", 0.25), val("blink_r", 0.5), val("EyeBlinkRight", 0.75), APPLY))
+    assert frame.presets == {"eyeBlinkLeft": "Blink_L"}  # the ARKit name took eyeBlinkRight back
+    (frame,) = a.add_datagram(bundle(val("EyeBlinkLeft", 0.5), APPLY))
+    assert frame.presets == {}
+
+
+def test_root_and_bone_messages_are_sent_on_as_they_came() -> None:
+    messages = [
+        (vmc.ROOT_POS, ["root", 1.0, 2.0, 3.0, 0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 1.0, 0.5, 0.25, 0.125]),
+        *[(vmc.BONE_POS, [f"Bone{k}", float(k), 0.5, -0.5, 0.0, 0.0, 0.0, 1.0]) for k in range(55)],
+        (vmc.BONE_POS, ["Odd", 1.0, 2.0, 3.0, 0.0, 0.0, 0.0, 1.0, 7, "x", True, 1e300]),
+    ]
+    out = vmc.encode_messages(messages)
+    assert len(out) > 1 and all(len(d) <= vmc.MAX_BUNDLE for d in out)
+    back = [(m.message.address, list(m.message.params)) for d in out for m in OscPacket(d).messages]
+    f32 = [(a, [np.float32(x).item() if isinstance(x, float) and abs(x) < 1e38 else x for x in args])
+           for a, args in messages]
+    assert back == f32
+    head = bone(name="Head")  # the fast path lays the message out byte for byte as python-osc's builder does
+    assert vmc.message_dgram(vmc.BONE_POS, ["Head", *[float(k) for k in range(7)]]) == head
+    a = vmc.VmcAssembler()
+    frames = [f for d in [*out, bundle(val("jawOpen", 0.5), APPLY)] for f in a.add_datagram(d)]
+    assert a.dropped == {} and frames[0].passthrough == back
