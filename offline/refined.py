@@ -45,6 +45,7 @@ class RefinedPlan:
     source_graph: np.ndarray = field(repr=False, default=None)
     rise_amplitude: float = math.nan  # G_c(t_p) - G_c(o), signed
     owner: int = -1  # the component whose candidate is the source (the trigger's for the counter-pose)
+    reach: float = math.nan  # the wind-up's depth on the trigger's graph (after B2's clipping for weights)
 
     @property
     def source_kind(self) -> str:
@@ -233,17 +234,43 @@ class Planner:
                 if cand is not None and opposite(self.pool.graph_values(cand)):
                     source, owner = cand, q
                     break
+        held = None
+        if self.bounds is not None:
+            held = np.empty_like(model.x0)
+            ctx.sample(float(o), held)
+
+        def reach_of(delta: np.ndarray, g_delta: np.ndarray, alpha: float) -> float:
+            """The wind-up's depth against the rise on the trigger's graph: ``alpha |G_c(Delta)|``; for a
+            blendshape model, what B2's clipping leaves of it at the extreme ``X_f~(o) + alpha Delta``."""
+            if held is None or self.bounds is None:
+                return alpha * abs(g_delta[c])
+            return -sign * float(model.graph_values(self.bounds.wind_up(held, delta, alpha, support))[c])
+
         best = None
         if source is not None:
             delta = self.pool.displacement(source)
             g_delta = self.pool.graph_values(source)
             alpha, bound = gain_of(delta, g_delta)
-            best = (alpha * abs(g_delta[c]), source, delta, g_delta, alpha, bound)
-        if best is None or best[0] < 0.5 * self.st.ratio * abs(rise_c):
+            best = (reach_of(delta, g_delta, alpha), source, delta, g_delta, alpha, bound)
+        floor = 0.5 * self.st.ratio * abs(rise_c)
+        if self.bounds is not None and (best is None or best[0] < floor):
+            # Weights near their bounds leave the vote's source no room: the region's own expressions of the
+            # other sign (its antagonists: a pucker before a smile) are tried, the deepest clipped wind-up first.
+            for cand in ctx.candidates:
+                if cand.component != c or not opposite(self.pool.graph_values(cand)):
+                    continue
+                d_cand, g_cand = self.pool.displacement(cand), self.pool.graph_values(cand)
+                alpha_c, bound_c = gain_of(d_cand, g_cand)
+                r_cand = reach_of(d_cand, g_cand, alpha_c)
+                if best is None or r_cand > best[0]:
+                    best = (r_cand, cand, d_cand, g_cand, alpha_c, bound_c)
+                    owner = c
+        if best is None or best[0] < floor:
             at = np.empty_like(model.x0)
             ctx.sample(trig.mirror_time if not trig.known else t_p, at)
-            held = np.empty_like(model.x0)
-            ctx.sample(float(o), held)
+            if held is None:
+                held = np.empty_like(model.x0)
+                ctx.sample(float(o), held)
             mine = model.members(c)
             delta = np.zeros_like(model.x0)
             delta[mine] = held[mine] - at[mine]
@@ -252,16 +279,18 @@ class Planner:
             g_delta = model.graph_values(delta)
             if opposite(g_delta):
                 alpha, bound = gain_of(delta, g_delta)
-                reach = alpha * abs(g_delta[c])
+                reach = reach_of(delta, g_delta, alpha)
                 if best is None or reach > best[0]:
                     best = (reach, None, delta, g_delta, alpha, bound)
         if best is None:
             return "no_candidate" if choice.winner is None else "no_opposite"
-        _, source, delta, g_delta, alpha, bound = best
+        if self.bounds is not None and best[0] < floor:
+            return "no_room"  # weights at their bounds: the wind-up would be clipped away, leaving only a delay
+        reach, source, delta, g_delta, alpha, bound = best
         window = Release(float(o), float(a), float(t_p), float(alpha))
         self.reserved.append((float(o), float(hold_end)))
         return RefinedPlan(Trigger(x), trig, choice, window, source, delta, support, weight, bound, ctx.k,
-                           sorted(own), g_delta, float(rise_c), owner if source is not None else c)
+                           sorted(own), g_delta, float(rise_c), owner if source is not None else c, float(reach))
 
 
 def describe(r: Rise) -> dict:

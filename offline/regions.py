@@ -134,6 +134,14 @@ class WeightBounds:
         """Clip ``out[support, 0]`` (N, 3) in place to ``[0, upper]``."""
         out[support, 0] = np.clip(out[support, 0], 0.0, self.upper[support])
 
+    def wind_up(self, held: np.ndarray, delta: np.ndarray, alpha: float, support: np.ndarray) -> np.ndarray:
+        """(N, 3) what the wind-up's extreme ``held + alpha delta`` changes of ``held`` once clipped, on the
+        support (the refined method's reach for weights, R6 with B2)."""
+        out = np.zeros_like(held)
+        w = np.clip(held[support, 0] + alpha * delta[support, 0], 0.0, self.upper[support])
+        out[support, 0] = w - held[support, 0]
+        return out
+
     def finish_whole(self, out: np.ndarray, x_f_u: np.ndarray) -> None:
         """A frame of the paper's whole-face blend: channels in no component back to ``x_f_u``, the rest clipped."""
         out[self.still] = x_f_u[self.still]

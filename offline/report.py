@@ -108,7 +108,7 @@ def refined_target(p, model: Model) -> dict:
         "source_frame": p.source_frame,
         "alpha": w.alpha,
         "bound": p.bound,
-        "reach": float(w.alpha * abs(p.source_graph[x.component])),
+        "reach": p.reach if math.isfinite(p.reach) else float(w.alpha * abs(p.source_graph[x.component])),
         "rise": p.rise_amplitude,
         "size": p.rise.size,
         "estimated_peak": not p.rise.known,

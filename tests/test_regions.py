@@ -193,10 +193,42 @@ def test_real_weight_takes_both_methods_stream_equals_offline(shared_data, name)
         upper = np.maximum(1.0, np.nanmax(take.positions[:, :, 0], axis=0))
         assert np.nanmin(y) >= 0.0 and (np.nan_to_num(y) <= upper).all()
         if method == "refined":
-            assert len(whole.plans) >= 3
+            assert whole.plans
+            x_f = whole.analysis.x_f[:, :, 0]
+            for p in whole.plans:  # the clipped wind-up still moves the trigger's region against its rise
+                idx = np.flatnonzero(model.label == p.trigger.expression.component)
+                u = model.axis[idx, 0] / idx.size
+                fo, fa = math.ceil(p.window.onset), math.ceil(p.window.anticipation_end)
+                dip = (y[fo : fa + 1, idx] - x_f[fo, idx]) @ u * math.copysign(1.0, p.rise_amplitude)
+                assert dip.min() < -0.1 * abs(p.rise_amplitude), (name, p.window)
         lookahead = 18
         off = offline.anticipate(take, model, horizon=lookahead)
         proc = Processor(model, lookahead)
         out = np.concatenate([proc.push(take.positions), proc.close()])
         motion = np.ptp(off.analysis.x_f, axis=0).max()
         np.testing.assert_allclose(out, off.positions, rtol=0, atol=1e-9 * motion)
+
+
+def test_a_rise_from_zero_borrows_its_antagonist_and_a_region_without_room_is_skipped():
+    frames = 1400
+    smile = bump(frames, 100, 60, 0.8) + bump(frames, 500, 60, 0.7) + bump(frames, 900, 60, 0.8)
+    pucker = bump(frames, 300, 60, 0.6) + bump(frames, 700, 60, 0.5) + bump(frames, 1100, 60, 0.6)
+    tongue = bump(frames, 200, 50, 0.9) + bump(frames, 600, 50, 0.8) + bump(frames, 1000, 50, 0.9)
+    blink = bump(frames, 1300, 8, 1.0)  # one fast motion: R6's acceleration bound leaves the gain free
+    names = ["mouthSmileLeft", "mouthPucker", "tongueOut", "eyeBlinkLeft"]
+    res = offline.anticipate(weight_take(np.column_stack([smile, pucker, tongue, blink]), names))
+    m, y = res.model, res.positions[:, :, 0]
+    mouth, tongue_c = int(m.label[0]), int(m.label[2])
+    assert m.label[1] == mouth
+    smiles = [p for p in res.plans if p.trigger.expression.component == mouth and p.rise_amplitude * m.axis[0, 0] > 0]
+    assert len(smiles) >= 2
+    for p in smiles:
+        # Nothing below 0 for the smile to dip into: the wind-up is the pucker rising (a pucker from the pool).
+        assert p.source is not None and p.source.component == mouth
+        fo, fa = math.ceil(p.window.onset), round(p.window.anticipation_end)
+        assert y[fa, 1] > y[fo, 1] + 0.05
+        assert y[fo : fa + 1, 0].min() >= 0.0
+    # A single channel rising from 0 has no opposite inside [0, 1]: skipped, never a bare delay.
+    assert not any(p.trigger.expression.component == tongue_c for p in res.plans)
+    assert any(s["reason"] == "no_room" and s["trigger"]["component"] == tongue_c for s in res.report["skipped"])
+    np.testing.assert_array_equal(y[:, 2], res.analysis.x_f[:, 2, 0])
