@@ -26,6 +26,7 @@ import socket
 import sys
 import threading
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from offline.cli import CHOOSING, REFINED_OPTIONS, add_settings_arguments, load_model, settings_from
@@ -60,7 +61,7 @@ DONE = ("ok", "skipped")  # statuses whose outputs are complete
 # The options of python -m offline that the batch's layout replaces: the input, the outputs, plots and models.
 LAYOUT = ("help", "input", "output", "report", "plots", "save_model")
 # Those run_take applies besides the settings and the choosing options.
-APPLIED = ("model", "frame", "fps", "horizon", "live", "rescale", "resample", "verbosity")
+APPLIED = ("model", "frame", "fps", "horizon", "live", "rescale", "resample", "performer_left", "verbosity")
 JOURNAL_EVERY_S = 1.0  # batch.json is rewritten at most this often during a run
 
 
@@ -104,7 +105,7 @@ def run_take(source: str, outputs: dict[str, str], job: dict, model: str | None 
     }
     written: list[Path] = []
     try:
-        take = read_take(source, fps=job["fps"])
+        take = read_take(source, fps=job["fps"], performer_left=job.get("performer_left"))
         summary.update(frames=take.frames, fps=take.fps, **_extent(take))
         if take.fps > 240 and job["fps"] is None:
             summary["warning"] = f"{take.fps:g} fps from the file's timestamps; pass --fps if that is wrong"
@@ -122,7 +123,7 @@ def run_take(source: str, outputs: dict[str, str], job: dict, model: str | None 
         )
         out = Path(outputs["take"])
         out.parent.mkdir(parents=True, exist_ok=True)
-        write_take(out, result.positions, take.fps, take.names, take.units)
+        write_take(out, replace(take, positions=result.positions))  # a take of weights: its CSV layout
         written.append(out)
         report = Path(outputs["report"])
         with atomic_output(report) as tmp, open(tmp, "w") as fh:
@@ -251,7 +252,7 @@ def job_from(args: argparse.Namespace) -> tuple[dict, dict, str]:
 
     The hash is the sha256 of the effective settings as sorted JSON (a model's own with the options given
     replacing them, and the model file's sha256, wherever it lies) and of the per-take options (frames, fps,
-    horizon, live, rescale, resample, output format).
+    horizon, live, rescale, resample, performer_left when given, output format).
 
     Raises
     ------
@@ -271,6 +272,7 @@ def job_from(args: argparse.Namespace) -> tuple[dict, dict, str]:
         "live": args.live,
         "rescale": args.rescale,
         "resample": args.resample,
+        "performer_left": args.performer_left,
     }
     recorded = {
         "settings": settings.to_json(),
@@ -282,6 +284,8 @@ def job_from(args: argparse.Namespace) -> tuple[dict, dict, str]:
         "output_format": args.format,
     }
     recorded.update({k: True for k in ("rescale", "resample") if job[k]})
+    if args.performer_left is not None:  # only then: the hashes of earlier runs stand
+        recorded["performer_left"] = args.performer_left
     if args.model is not None:
         recorded["settings"] = _model(args.model, given).settings.to_json()
         recorded["model"] = {"path": os.path.abspath(args.model), "sha256": _file_sha256(args.model)}
@@ -431,7 +435,8 @@ def parser() -> argparse.ArgumentParser:
         "--format",
         choices=[s.lstrip(".") for s in suffixes(writing=True)],
         default=None,
-        help="format of the output takes (default: each input's own)",
+        help="format of the output takes (takes of blendshape weights: csv, Live Link Face, or npz) (default: "
+        "each input's own)",
     )
     p.add_argument(
         "--resume",

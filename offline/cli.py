@@ -39,6 +39,16 @@ def _floats(text: str) -> tuple[float, ...]:
         raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
 
 
+def add_performer_left(p: argparse.ArgumentParser) -> None:
+    """``--performer-left``: which Live Link Face CSV header layout's Left is the performer's left."""
+    from offline.formats import PERFORMER_LEFT
+
+    p.add_argument("--performer-left", choices=PERFORMER_LEFT, default=None,
+                   help="for a Live Link Face CSV: which header layout's Left is the performer's left, the newer "
+                        "UpperCamelCase one (EyeBlinkLeft, ...) or the older lowerCamelCase one (eyeBlinkLeft, "
+                        "...); the other layout's Left and Right are swapped (default: upper_camel)")
+
+
 def add_settings_arguments(p: argparse.ArgumentParser) -> None:
     """The options of SPEC steps 1-12 (shared with ``python -m stream calibrate``)."""
     d, th, fl = Settings(), Thresholds(), FilterSpec()
@@ -180,19 +190,22 @@ def settings_from(args: argparse.Namespace, default_refs: str | None = None) -> 
 
 
 def parser() -> argparse.ArgumentParser:
+    from offline.formats import described
+
     p = argparse.ArgumentParser(
         prog="python -m offline",
         description="Insert anticipation before the expressions of a facial take "
                     "(Choi, Kim, Lee: Anticipation for Facial Animation, CASA 2004).",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="With no INPUT, runs on the bundled sample take and writes the output take, the report and "
-               f"the plots into ./{DEFAULT_OUT}/.\nFormats: .npz, .csv (AnimFace or OpenFace 2.x), .c3d; "
-               "the output format follows the output file's suffix.",
+               f"the plots into ./{DEFAULT_OUT}/.\nFormats: {described()}; the output format follows the output "
+               "file's suffix (a take of blendshape weights: .csv in the Live Link Face layout of its input, or "
+               ".npz).",
     )
     p.add_argument("input", nargs="?", metavar="INPUT", help="take to read (default: the bundled sample)")
     p.add_argument("-o", "--output", metavar="OUTPUT",
-                   help=f"output take (.npz, .csv or .c3d) (default: none; for the sample {DEFAULT_OUT}/"
-                        "sample_anticipated.npz)")
+                   help="output take (.npz, .csv or .c3d; blendshape weights: .csv, Live Link Face, or .npz) "
+                        f"(default: none; for the sample {DEFAULT_OUT}/sample_anticipated.npz)")
     p.add_argument("--report", metavar="REPORT.json",
                    help="write the JSON report (SPEC step 13) "
                         f"(default: none; for the sample {DEFAULT_OUT}/report.json)")
@@ -203,6 +216,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--fps", type=float, default=None,
                    help="frame rate; overrides the file's own (e.g. OpenFace's fake 1 ms timestamps) "
                         "(default: from the file)")
+    add_performer_left(p)
     p.add_argument("--model", metavar="MODEL", help="a model saved by 'python -m stream calibrate' or "
                    "--save-model: its bank is the candidate pool and the learning options are ignored "
                    "(default: learn from INPUT itself)")
@@ -260,7 +274,7 @@ def main(argv: list[str] | None = None) -> int:
         return batch(argv[1:])
     args = parser().parse_args(argv)
     setup_logging(args.verbosity)
-    from offline.formats import read_take, write_take
+    from offline.formats import described, format_for, read_take, take_kind, write_take
     from offline.pipeline import anticipate
     from offline.report import summary
 
@@ -284,12 +298,15 @@ def main(argv: list[str] | None = None) -> int:
         for target, suffixes in ((output, (".npz", ".csv", ".c3d")), (args.save_model, (".npz",))):
             if target is not None and Path(target).suffix.lower() not in suffixes:
                 suffix = Path(target).suffix.lower() or "(no suffix)"
-                raise TakeError(target, f"unknown output format {suffix!r}: use {', '.join(suffixes)}")
+                known = described(writing=True) if target == output else ", ".join(suffixes)
+                raise TakeError(target, f"unknown output format {suffix!r}: use {known}")
         if (args.rescale or args.resample) and args.model is None:
             raise ValueError("--rescale and --resample convert a model (--model) to the take")
         t0 = time.perf_counter()
         say(f"reading {path}")
-        take = read_take(path, fps=args.fps)
+        take = read_take(path, fps=args.fps, performer_left=args.performer_left)
+        if output is not None:
+            format_for(output, writing=True, kind=take_kind(take))  # a take of weights to .c3d: refused now
         if take.fps > 240 and args.fps is None:
             say(f"warning: {path}: {take.fps:g} fps from the file's timestamps; pass --fps if that is wrong "
                 "(every threshold in seconds depends on it)")
@@ -303,7 +320,7 @@ def main(argv: list[str] | None = None) -> int:
         # Every output is written to a temporary file and renamed; if one fails, the others of this run go too.
         if output is not None:
             Path(output).parent.mkdir(parents=True, exist_ok=True)
-            write_take(output, result.positions, take.fps, take.names, take.units)
+            write_take(output, replace(take, positions=result.positions))  # a take of weights: its CSV layout
             written.append(Path(output))
             say(f"wrote {output}")
         if args.save_model is not None:

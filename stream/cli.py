@@ -20,6 +20,7 @@ import numpy as np
 from offline.cli import (
     SAMPLE_REFS,
     add_choosing_arguments,
+    add_performer_left,
     add_settings_arguments,
     choosing_overrides,
     load_model,
@@ -51,9 +52,10 @@ def parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command")
     cal = sub.add_parser("calibrate", help="learn a model from a calibration take (SPEC steps 1-8)")
     add_verbosity(cal)
-    cal.add_argument("take", metavar="TAKE", help="calibration take (.npz, .csv, .c3d)")
+    cal.add_argument("take", metavar="TAKE", help="calibration take (.npz, .csv including Live Link Face, .c3d)")
     cal.add_argument("-o", "--output", required=True, metavar="MODEL.npz", help="where to save the model")
     cal.add_argument("--fps", type=float, default=None, help="frame rate; overrides the file's own")
+    add_performer_left(cal)
     add_settings_arguments(cal)
     run = sub.add_parser("run", help="replay a recorded take, or serve OSC, through the processor")
     add_verbosity(run)
@@ -89,6 +91,7 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--out", metavar="OUT.npz", help="record what left: positions and emitted_after_input")
     run.add_argument("--report", metavar="REPORT.json", help="write the plans and latency as JSON")
     run.add_argument("--fps", type=float, default=None, help="frame rate; overrides the file's own")
+    add_performer_left(run)
     add_choosing_arguments(run)
     send = sub.add_parser("send", help="stream a recorded take as /face/frame bundles")
     add_verbosity(send)
@@ -107,6 +110,7 @@ def parser() -> argparse.ArgumentParser:
                            "60 fps)")
     demo.add_argument("--fast", action="store_true", help="replay as fast as possible instead of in real time")
     demo.add_argument("--out-dir", default=str(DEFAULT_OUT), help="folder for the results (default: %(default)s)")
+    add_performer_left(demo)
     add_choosing_arguments(demo)
     return p
 
@@ -153,7 +157,7 @@ def cmd_calibrate(args) -> int:
     from offline.formats import read_take
     from offline.pipeline import learn
 
-    take = read_take(args.take, fps=args.fps)
+    take = read_take(args.take, fps=args.fps, performer_left=args.performer_left)
     model = learn(take, settings_from(args))
     Path(args.output).parent.mkdir(parents=True, exist_ok=True)
     model.save(args.output)
@@ -273,7 +277,7 @@ def cmd_run(args) -> int:
     if args.replay:
         from offline.pipeline import fit_to
 
-        take = read_take(args.replay, fps=args.fps)
+        take = read_take(args.replay, fps=args.fps, performer_left=args.performer_left)
         # The model converted to the take (units, rate, point order) when asked; else a mismatch is one line.
         model = fit_to(take, model, rescale=args.rescale, resample=args.resample)
     elif args.rescale or args.resample:
@@ -350,7 +354,7 @@ def cmd_demo(args) -> int:
     if out.exists() and not out.is_dir():
         raise ValueError(f"{out}: is not a folder")
     out.mkdir(parents=True, exist_ok=True)
-    take = read_take(sample_path())
+    take = read_take(sample_path(), performer_left=args.performer_left)
     print(f"calibrating on the bundled sample ({take.frames} frames x {take.points} markers at {take.fps:g} fps, "
           f"stabilised on {SAMPLE_REFS})")
     model = learn(take, settings)
