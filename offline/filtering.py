@@ -13,6 +13,7 @@ import numpy as np
 from scipy import ndimage
 
 W = np.array([1.0, 4.0, 6.0, 4.0, 1.0]) / 16.0
+SLAB_VALUES = 1 << 22  # values filtered at once by apply_filter(out=...): bounds its temporary (32 MB)
 
 
 @dataclass(frozen=True)
@@ -100,7 +101,7 @@ def impulse_response(spec: FilterSpec) -> np.ndarray:
     return np.array([response[c + r - i] for i in range(2 * r + 1)])
 
 
-def apply_filter(x: np.ndarray, spec: FilterSpec) -> np.ndarray:
+def apply_filter(x: np.ndarray, spec: FilterSpec, out: np.ndarray | None = None) -> np.ndarray:
     """Filter a take along time with the filter's taps (edges half-sample symmetric, ``d c b a | a b c d``).
 
     Parameters
@@ -108,12 +109,33 @@ def apply_filter(x: np.ndarray, spec: FilterSpec) -> np.ndarray:
     x : (T, ...) float
         Samples, time first (a take ``(T, N, 3)`` or a graph ``(T, C)``).
     spec : FilterSpec
+    out : (T, ...) float64 array | None
+        Where the result goes: ``x`` itself (filtered in place) or an array that does not overlap it. It is
+        written a slab of columns at a time (``x[:, lo:hi]``, at most `SLAB_VALUES` values), each filtered
+        whole before it is written, so the only temporary is one slab; the values are those of ``out=None``,
+        bit for bit (each time series is filtered on its own).
 
     Returns
     -------
-    (T, ...) float64, a new array; an exact copy when the filter does nothing (all gains 1, or "none").
+    (T, ...) float64: ``out``, or a new array when it is None (an exact copy when the filter does nothing: all
+    gains 1, or "none").
     """
     x = np.asarray(x, dtype=np.float64)
+    if out is None:
+        if spec.reach == 0:
+            return x.copy()
+        return ndimage.correlate1d(x, impulse_response(spec), axis=0, mode="reflect")
+    if out.shape != x.shape or out.dtype != np.float64:
+        raise ValueError(f"out must be a float64 array of shape {x.shape}, got {out.dtype} {out.shape}")
     if spec.reach == 0:
-        return x.copy()
-    return ndimage.correlate1d(x, impulse_response(spec), axis=0, mode="reflect")
+        if out is not x:
+            np.copyto(out, x)
+        return out
+    taps = impulse_response(spec)
+    if x.ndim == 1:
+        out[:] = ndimage.correlate1d(x, taps, axis=0, mode="reflect")
+        return out
+    step = max(1, SLAB_VALUES // max(1, math.prod(x.shape[:1] + x.shape[2:])))
+    for lo in range(0, x.shape[1], step):
+        out[:, lo : lo + step] = ndimage.correlate1d(x[:, lo : lo + step], taps, axis=0, mode="reflect")
+    return out

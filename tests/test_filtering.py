@@ -205,3 +205,31 @@ def test_reflect_edges_on_signal_shorter_than_kernel():
 def test_filter_defaults_are_the_spec_defaults():
     spec = FilterSpec()
     assert spec.kind == "mrf" and spec.gains == (0.0, 1.0) and spec.sigma == 1.0 and spec.reach == 2
+
+
+@pytest.mark.parametrize(
+    "spec",
+    [FilterSpec(), FilterSpec(gains=(0.5, 2.0, 0.0)), FilterSpec(kind="gaussian", sigma=3.0), FilterSpec(kind="none")],
+    ids=["mrf", "mrf3", "gaussian", "none"],
+)
+@pytest.mark.parametrize("shape", [(50,), (50, 7), (50, 13, 3), (3, 5, 3)], ids=["1d", "graph", "take", "short"])
+def test_filtering_in_place_gives_the_same_bits(spec, shape, monkeypatch):
+    import offline.filtering as filtering
+
+    monkeypatch.setattr(filtering, "SLAB_VALUES", 40)  # several slabs, one of them short
+    x = np.random.default_rng(7).normal(size=shape)
+    expected = apply_filter(x, spec)
+    into = np.full(shape, np.nan)
+    assert apply_filter(x, spec, out=into) is into
+    assert into.tobytes() == expected.tobytes()
+    own = x.copy()
+    assert apply_filter(own, spec, out=own) is own
+    assert own.tobytes() == expected.tobytes()
+
+
+def test_filtering_into_a_wrong_array_is_refused():
+    x = np.zeros((10, 2, 3))
+    with pytest.raises(ValueError, match="float64 array of shape"):
+        apply_filter(x, FilterSpec(), out=np.zeros((10, 2, 3), dtype=np.float32))
+    with pytest.raises(ValueError, match="float64 array of shape"):
+        apply_filter(x, FilterSpec(), out=np.zeros((10, 3, 3)))
