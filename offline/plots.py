@@ -33,6 +33,7 @@ from offline.model import Model
 from offline.pipeline import Result
 from offline.stabilize import RigidMotion, stabilise, unstabilise
 from offline.take import Take
+from offline.weight_plots import plot_channels, plot_regions
 
 DPI = 100
 MAX_FILMSTRIPS = 12  # filmstrips written per run (the largest targets): each is a costly grid of faces
@@ -615,15 +616,19 @@ def write_plots(result: Result, take: Take, directory: str | os.PathLike[str]) -
     after = output_graphs(result)
     targets = _targets(result)
     name = _take_name(result, take)
+    weights = result.model.upper is not None  # a blendshape run: channels, not a face (offline.weight_plots)
     written = [
-        plot_components(result.model, out / "components.png"),
+        plot_regions(result.model, out / "regions.png") if weights
+        else plot_components(result.model, out / "components.png"),
         plot_graphs(result, out / "graphs.png"),
         plot_overview(result, after, name, out / "overview.png"),
     ]
     films = set(filmstrip_targets(result))
     for i in range(len(targets)):
         written.append(plot_target(result, i, after, out / f"target_{i:02d}.png"))
-        if i in films:
+        if weights:
+            written.append(plot_channels(result, i, out / f"channels_{i:02d}.png"))
+        elif i in films:
             written.append(plot_filmstrip(result, i, take, out / f"filmstrip_{i:02d}.png"))
     window = "[o, t_i]" if _method(result) == "refined" else "[s, e)"
     lines = [
@@ -639,6 +644,11 @@ def write_plots(result: Result, take: Take, directory: str | os.PathLike[str]) -
         "  participating components relative to their amplitude A_c.",
         "filmstrip_NN.png: the face across the window, original above, anticipated below (Figs. 9-10).",
     ]
+    if weights:
+        lines[1] = "regions.png: each component's region axis u over its channels (B1); signs show the antagonists."
+        lines[-1] = ("channels_NN.png: the channels a target moves, before (dashed) and after (solid), in weight "
+                     "units, over its window and 0.5 s each side.")
+        films = set(range(len(targets)))
     if result.model.components > MAX_GRAPHS:
         lines.append(f"graphs.png shows the {MAX_GRAPHS} strongest of {result.model.components} components.")
     if len(films) < len(targets):

@@ -137,8 +137,9 @@ def region_of_component(model: Model, c: int) -> str | None:
 
 def summary(report: dict) -> str:
     """A few lines for a person: components, expressions, each target with its window, winner and source."""
+    unit = "channels" if report.get("kind") == "weights" else "points"
     lines = [
-        f"{report['frames']} frames x {report['points']} points at {report['fps']:g} fps: "
+        f"{report['frames']} frames x {report['points']} {unit} at {report['fps']:g} fps: "
         f"{len(report['components'])} components, {len(report['expressions'])} expressions "
         f"({sum(x['complete'] for x in report['expressions'])} complete), "
         f"{len(report['targets'])} anticipations, {len(report['skipped'])} skipped"
@@ -151,7 +152,7 @@ def summary(report: dict) -> str:
             lines.append(
                 f"  target {s:8.2f}-{e:8.2f} (component {t['trigger']['component']}, wind-up to "
                 f"{t['anticipation_end']:.2f}): {source}, alpha {t['alpha']:.3f} (bound {t['bound']}), "
-                f"{len(t['points_moved'])} points"
+                f"{len(t['points_moved'])} {unit}"
             )
             continue
         lines.append(
