@@ -160,6 +160,7 @@ def test_real_takes_round_trip(shared_data: Path, tmp_path: Path, name: str, per
     again = livelink_csv.read_csv(out, "again", None, performer_left=performer_left)
     assert np.array_equal(again.weights, take.weights, equal_nan=True) and again.fps == take.fps
     assert np.array_equal(again.rotations, take.rotations, equal_nan=True)
+    assert out.read_bytes() == source.read_bytes()  # and the very bytes: unchanged cells keep their text
 
 
 def test_sniff_claims_live_link_csvs_only(shared_data: Path) -> None:
@@ -192,13 +193,18 @@ def test_a_csv_by_hand_keeps_what_it_does_not_read(tmp_path: Path) -> None:
     assert take.original is not None and take.original.bom and take.original.newline == "\r\n"
     out = tmp_path / "out.csv"
     livelink_csv.write_csv(out, take)
+    assert out.read_bytes() == body.encode()  # unchanged cells keep their text (1.5e-1)
+    take.weights[3, 0] = 0.125
+    take.weights[1, 1] = 1 / 3  # was missing
+    take.weights[0, 1] = np.nan  # now missing
+    livelink_csv.write_csv(out, take)
     assert (
         out.read_bytes()
         == (
             "\ufeff" + SHORT_HEADER + "\r\n"
-            '01:00:00:00.000,61,0.25,0.5,"a, b",0.1,0.2\r\n'
-            "01:00:00:01.000,61,0.5,,x,0.1,0.2\r\n"
-            "01:00:00:03.000,61,0.15,0.75,,0.1,0.3\r\n"
+            '01:00:00:00.000,61,0.25,,"a, b",0.1,0.2\r\n'
+            "01:00:00:01.000,61,0.5,0.3333333333333333,x,0.1,0.2\r\n"
+            "01:00:00:03.000,61,0.125,0.75,,0.1,0.3\r\n"
         ).encode()
     )
     lower = livelink_csv.read_csv(path, "hand", None, performer_left="lower_camel")
@@ -365,3 +371,48 @@ def test_a_kind_without_a_writer_of_the_suffix(monkeypatch: pytest.MonkeyPatch, 
         f"{tmp_path / 'out.csv'}: a take of points cannot be written as .csv (write .npz (points) or .c3d)"
     )
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("performer_left", livelink_csv.PERFORMER_LEFT)
+@pytest.mark.parametrize("name", FILES)
+def test_a_real_take_written_back_unchanged_is_the_same_file(
+    shared_data: Path, tmp_path: Path, name: str, performer_left: str
+) -> None:
+    source = arkit(shared_data, name)
+    out = tmp_path / name
+    write_take(out, read_take(source, performer_left=performer_left))
+    assert out.read_bytes() == source.read_bytes()
+
+
+@pytest.mark.parametrize("name", FILES)
+def test_changed_weights_change_only_the_weight_cells(shared_data: Path, tmp_path: Path, name: str) -> None:
+    """What python -m offline writes for a Live Link Face input: the same header, timecodes, BlendShapeCount,
+    head and eye rotations, as text; only the weight cells whose value changed differ."""
+    source = arkit(shared_data, name)
+    take = read_take(source)
+    held = take.meta["weight_take"]
+    rng = np.random.default_rng(8)
+    weights = take.positions[:, :, 0].copy()
+    changed = rng.random(weights.shape) < 0.3
+    weights[changed] = np.clip(weights[changed] + rng.normal(scale=0.05, size=int(changed.sum())), 0.0, 1.0)
+    positions = take.positions.copy()
+    positions[:, :, 0] = weights  # the frames without a row stay missing
+    out = tmp_path / name
+    write_take(out, replace(take, positions=positions))
+    header, rows = parsed(out)
+    original_header, original_rows = parsed(source)
+    assert header == original_header and len(rows) == len(original_rows)
+    assert out.read_bytes().split(b"\n", 1)[0] == source.read_bytes().split(b"\n", 1)[0]
+    roles = [role for role, _ in held.original.roles]
+    cells, original = np.array(rows), np.array(original_rows)
+    kept = [c for c, role in enumerate(roles) if role != "weight"]
+    assert np.array_equal(cells[:, kept], original[:, kept])  # timecodes, counts, rotations: the same text
+    weight_cols = [c for c, role in enumerate(roles) if role == "weight"]
+    differs = cells[:, weight_cols] != original[:, weight_cols]
+    # a cell differs exactly where its weight changed (the row of file row r is frame rows[r])
+    by_column = [take.names.index(key) for role, key in held.original.roles if role == "weight"]
+    moved = weights[held.original.rows][:, by_column] != take.positions[held.original.rows][:, by_column, 0]
+    assert np.array_equal(differs, moved) and moved.sum() > 1000
+    back = read_take(out)
+    assert np.array_equal(back.positions[:, :, 0], weights, equal_nan=True)
+    assert np.array_equal(back.meta["weight_take"].rotations, held.rotations, equal_nan=True)

@@ -76,8 +76,9 @@ class LiveLinkCsv:
         The frame of each row of the file (frames without a row were missing).
     timecodes, counts : tuple[str, ...]
         Each row's ``Timecode`` and ``BlendShapeCount`` cell as written (counts empty without that column).
-    extras : (R, E) str
-        The cells of the other columns, in column order.
+    cells : (R, columns) str | None
+        Every cell of the file's rows as read (the other columns', and the text of each number, written back
+        where the value is unchanged); None for a layout that was not read from a file.
     layout : str
         "upper_camel", "lower_camel" or "other" (any other spelling of the weights: no side is swapped).
     swapped, rotations_swapped : bool
@@ -92,7 +93,7 @@ class LiveLinkCsv:
     rows: np.ndarray
     timecodes: tuple[str, ...]
     counts: tuple[str, ...]
-    extras: np.ndarray
+    cells: np.ndarray | None
     layout: str
     swapped: bool
     rotations_swapped: bool
@@ -212,7 +213,6 @@ def read_csv(
         rotations[rows] = cells.numbers(rot_cols)
         rot_names = [roles[c][1] for c in rot_cols]
     count_col = next((c for c, (role, _) in enumerate(roles) if role == "count"), None)
-    extra_cols = [c for c, (role, _) in enumerate(roles) if role == "extra"]
     original = LiveLinkCsv(
         header_line=header_line,
         header=tuple(cells.header),
@@ -220,7 +220,7 @@ def read_csv(
         rows=rows,
         timecodes=tuple(timecodes),
         counts=tuple(cells.table[:, count_col].tolist()) if count_col is not None else (),
-        extras=cells.table[:, extra_cols].copy(),
+        cells=cells.table,
         layout=layout,
         swapped=swapped,
         rotations_swapped=rot_swapped,
@@ -336,57 +336,58 @@ def write_csv(tmp: Path, take: WeightTake) -> None:
     """Write `take` as a Live Link Face CSV.
 
     A take read from such a file (``take.original`` set) is written in its layout: the same header line byte for
-    byte, the same rows with the same Timecode, BlendShapeCount and extra cells, each weight and rotation column
-    from the channel or rotation it was read into (its sides swapped back), values as the shortest text that
-    reads back to the same float64. Frames the file had no row for are not written. Any other take is written
-    in the newer layout (``Timecode, BlendShapeCount, <52 weights>, HeadYaw ... RightEyeRoll``) from
-    ``00:00:00:00.000``, one row per frame that has a value, zeros for absent rotations (as the app writes with
-    head tracking off) and empty cells for absent channels. Channels that are no ARKit channel have no column.
+    byte, the same rows with the same Timecode, BlendShapeCount and other cells, each weight and rotation column
+    from the channel or rotation it was read into (its sides swapped back). A cell whose value is unchanged keeps
+    the file's text; a changed one is the shortest text that reads back to the same float64. Frames the file had
+    no row for are not written. So a take written back unchanged is the file it was read from, byte for byte,
+    unless the file had what reading drops: blank rows, quotes around cells that need none, no line end after
+    the last row (then every cell is still the same). Any other take is written in the newer layout
+    (``Timecode, BlendShapeCount, <52 weights>, HeadYaw ... RightEyeRoll``) from ``00:00:00:00.000``, one row per
+    frame that has a value, zeros for absent rotations (as the app writes with head tracking off) and empty cells
+    for absent channels. Channels that are no ARKit channel have no column.
     """
     layout = take.original if take.original is not None else _fresh_layout(take)
-    where = {n: i for i, n in enumerate(take.names)}
-    rot_where = {n: i for i, n in enumerate(take.rotation_names or [])}
-    columns: list[tuple[str, int]] = []  # (source, index): "w" weights, "r" rotations, "t", "c", "x", "-"
-    extra = 0
-    for role, key in layout.roles:
-        if role == "weight":
-            columns.append(("w", where[key]) if key in where else ("-", 0))
-        elif role == "rotation":
-            if key in rot_where:
-                columns.append(("r", rot_where[key]))
-            else:
-                columns.append(("0" if take.original is None else "-", 0))
-        elif role == "extra":
-            columns.append(("x", extra))
-            extra += 1
-        else:
-            columns.append((role[0], 0))
     rows = layout.rows
     if rows.size and int(rows.max()) >= take.frames:
         raise TakeError(take.source, f"the take has {take.frames} frames, its layout names frame {int(rows.max())}")
-    weights = take.weights[rows].tolist()
-    rotations = take.rotations[rows].tolist() if take.rotations is not None else None
+    weights = take.weights[rows]
+    rotations = take.rotations[rows] if take.rotations is not None else None
+    where = {n: i for i, n in enumerate(take.names)}
+    rot_where = {n: i for i, n in enumerate(take.rotation_names or [])}
+    absent_rotation = "0.0" if take.original is None else ""
+    columns: list[list[str]] = []
+    for c, (role, key) in enumerate(layout.roles):
+        original = layout.cells[:, c] if layout.cells is not None else None
+        if role == "weight":
+            columns.append(_texts(weights[:, where[key]], original) if key in where else [""] * rows.size)
+        elif role == "rotation":
+            if rotations is not None and key in rot_where:
+                columns.append(_texts(rotations[:, rot_where[key]], original))
+            else:
+                columns.append([absent_rotation] * rows.size)
+        elif role == "timecode":
+            columns.append(list(layout.timecodes))
+        elif role == "count":
+            columns.append(list(layout.counts) if layout.counts else [str(len(ARKIT_NAMES) + 9)] * rows.size)
+        else:
+            columns.append(original.tolist() if original is not None else [""] * rows.size)
     with open(tmp, "w", newline="", encoding="utf-8-sig" if layout.bom else "utf-8") as fh:
         fh.write(layout.header_line + layout.newline)
-        writer = csv.writer(fh, lineterminator=layout.newline)
-        for r in range(rows.size):
-            line = []
-            for kind, j in columns:
-                if kind == "w":
-                    line.append(_cell(weights[r][j]))
-                elif kind == "r":
-                    line.append(_cell(rotations[r][j]) if rotations is not None else "")
-                elif kind == "t":
-                    line.append(layout.timecodes[r])
-                elif kind == "c":
-                    line.append(layout.counts[r] if layout.counts else str(len(ARKIT_NAMES) + 9))
-                elif kind == "x":
-                    line.append(str(layout.extras[r, j]))
-                elif kind == "0":
-                    line.append("0.0")
-                else:
-                    line.append("")
-            writer.writerow(line)
+        csv.writer(fh, lineterminator=layout.newline).writerows(zip(*columns, strict=True))
+
+
+def _texts(values: np.ndarray, original: np.ndarray | None) -> list[str]:
+    """The cells of a column of numbers (R,): the file's text `original` (R,) where it reads back to the same
+    value, else the shortest text that does (`_cell`)."""
+    if original is None:
+        return [_cell(v) for v in values.tolist()]
+    stripped = np.char.strip(original)
+    read = np.where(stripped == "", "nan", stripped).astype(np.float64)  # as csv_table.Cells.numbers reads them
+    same = (read == values) | (np.isnan(read) & np.isnan(values))
+    out = original.tolist()
+    for r in np.flatnonzero(~same).tolist():
+        out[r] = _cell(float(values[r]))
+    return out
 
 
 def _fresh_layout(take: WeightTake) -> LiveLinkCsv:
@@ -410,7 +411,7 @@ def _fresh_layout(take: WeightTake) -> LiveLinkCsv:
         rows=frames,
         timecodes=codes,
         counts=(),
-        extras=np.empty((frames.size, 0), dtype=str),
+        cells=None,
         layout="upper_camel",
         swapped=False,
         rotations_swapped=False,
