@@ -3,6 +3,9 @@
 - ``python -m stream``: the main job on the bundled sample (calibrate, replay in real time, write results).
 - ``python -m stream calibrate TAKE -o MODEL.npz [learning options]``
 - ``python -m stream run --model MODEL --replay TAKE --lookahead L [--realtime] [--out OUT.npz]``
+- ``python -m stream run --model MODEL --osc-in | --llf-in | --vmc-in [HOST:]PORT [--osc-out ...] [--llf-out ...]
+  [--vmc-out ...] [--serial ...]``: live inputs and outputs (``stream.live``, ``stream.llf_link``,
+  ``stream.vmc_link``).
 """
 
 from __future__ import annotations
@@ -40,6 +43,8 @@ def default_lookahead(fps: float, reach: int) -> int:
     """``ceil(0.3 s * fps)`` frames (18 at 60 fps), at least ``r_f + 2``."""
     return max(int(math.ceil(DEFAULT_LOOKAHEAD_S * fps - 1e-9)), reach + 2)
 DEFAULT_OUT = Path("stream-out")
+LLF_PORT = 11111  # where the Live Link Face app sends (stream.livelink_udp.PORT)
+VMC_OUT = "127.0.0.1:39539"  # a VMC Marionette's port (stream.vmc.MARIONETTE_PORT)
 
 
 def parser() -> argparse.ArgumentParser:
@@ -64,8 +69,24 @@ def parser() -> argparse.ArgumentParser:
     source.add_argument("--replay", metavar="TAKE", help="the take to push through, frame by frame")
     source.add_argument("--osc-in", metavar="HOST:PORT",
                         help="listen for /face/frame bundles (host 127.0.0.1 unless given; port 0 picks one)")
+    source.add_argument("--llf-in", metavar="[HOST:]PORT", nargs="?", const=f"127.0.0.1:{LLF_PORT}",
+                        help="listen for Live Link Face packets, weights (a weight model); alone: the app's port "
+                             f"{LLF_PORT} on 127.0.0.1 (0.0.0.0:{LLF_PORT} hears a phone on the network)")
+    source.add_argument("--vmc-in", metavar="[HOST:]PORT",
+                        help="listen for VMC /VMC/Ext/Blend/Val frames up to each Blend/Apply (a weight model); "
+                             "root and bone messages go out delayed with their frame")
     run.add_argument("--osc-out", action="append", default=[], metavar="HOST:PORT",
                      help="send /anticipation/frame bundles there (repeatable)")
+    run.add_argument("--osc-layout", choices=("blob", "floats"), default="blob",
+                     help="--osc-out's layout: blob (/anticipation/frame, float32 blob) or floats (/anticipation/"
+                          "floats, one float32 argument per channel, for Unity's OscJack and Godot); both send "
+                          "/anticipation/info (default: %(default)s)")
+    run.add_argument("--llf-out", action="append", default=[], metavar="HOST:PORT",
+                     help="send the weights as Live Link Face packets there, to Unreal's Live Link (repeatable)")
+    run.add_argument("--llf-subject", metavar="NAME", default=None,
+                     help="--llf-out's Live Link subject (default: the input's, else Anticipation)")
+    run.add_argument("--vmc-out", action="append", default=[], metavar="HOST:PORT", nargs="?", const=VMC_OUT,
+                     help=f"send the weights as VMC bundles there (alone: {VMC_OUT}, a Marionette) (repeatable)")
     run.add_argument("--serial", action="append", default=[], metavar="URL",
                      help="send component packets to a serial port or any pyserial URL (loop://, a pty) "
                           "(repeatable)")
@@ -79,7 +100,8 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--max-datagram", type=int, default=8192, metavar="BYTES",
                      help="largest OSC datagram sent; larger frames go in chunks (default: %(default)s)")
     run.add_argument("--idle", type=float, default=None, metavar="SECONDS",
-                     help="with --osc-in: stop after this long without traffic (default: wait for /face/end)")
+                     help="with a live input: stop after this long without traffic (default: wait for "
+                          "/face/end, or Ctrl-C)")
     run.add_argument("--lookahead", type=int, default=None, metavar="L",
                      help="output frame k leaves when input k + L arrives; at least r_f + 2 (default: "
                           f"{DEFAULT_LOOKAHEAD_S:g} s at the model's frame rate, 18 frames at 60 fps)")
@@ -166,10 +188,33 @@ def cmd_calibrate(args) -> int:
     return 0
 
 
+def weight_options(args) -> list[str]:
+    """The options given that carry blendshape weights (they need a weight model)."""
+    given = [("--llf-in", args.llf_in), ("--vmc-in", args.vmc_in), ("--llf-out", args.llf_out),
+             ("--vmc-out", args.vmc_out)]
+    return [name for name, value in given if value]
+
+
 def open_sinks(args, model) -> list:
     from stream.live import OscSink, SerialFrames, parse_address
 
-    sinks: list = [OscSink(parse_address(a), args.max_datagram) for a in args.osc_out]
+    sinks: list = []
+    if args.osc_out:
+        from stream.osc_floats import ENGINE_DATAGRAM, channel_names, encode_info
+        from stream.weight_frames import is_weight_model
+
+        kind = "weights" if is_weight_model(model) else "points"
+        info = encode_info(kind, model.units, model.fps, args.lookahead,
+                           channel_names(kind, model.names, model.points), min(args.max_datagram, ENGINE_DATAGRAM))
+        sinks += [OscSink(parse_address(a), args.max_datagram, args.osc_layout, info, kind) for a in args.osc_out]
+    if args.llf_out or args.vmc_out:
+        from stream.llf_link import LlfSink
+        from stream.vmc_link import VmcSink
+        from stream.weight_frames import require_weight_model
+
+        channels = require_weight_model(model, weight_options(args)[0])
+        sinks += [LlfSink(parse_address(a), channels, model.fps, args.llf_subject) for a in args.llf_out]
+        sinks += [VmcSink(parse_address(a), channels) for a in args.vmc_out]
     if args.serial:
         from stream.serial_link import SerialSink, line_warning
 
@@ -183,11 +228,28 @@ def open_sinks(args, model) -> list:
     return sinks
 
 
+def live_source(args, model):
+    """The live input asked for: None for --osc-in (/face/frame), else a Live Link Face or VMC source."""
+    if args.osc_in:
+        return None
+    from stream.weight_frames import require_weight_model
+
+    limit = 1e3 * max(1.0, float(np.abs(model.x0).max())) if model.x0.size else 1e3
+    if args.llf_in:
+        from stream.llf_link import LlfSource
+
+        return LlfSource(require_weight_model(model, "--llf-in"), limit)
+    from stream.vmc_link import VmcSource
+
+    return VmcSource(require_weight_model(model, "--vmc-in"), limit)
+
+
 def cmd_serve(args, model) -> int:
     from stream.live import Recorder, parse_address, serve
     from stream.report import plan_json, report_json, write_recording
 
-    listen = parse_address(args.osc_in)
+    listen = parse_address(args.osc_in or args.llf_in or args.vmc_in)
+    source = live_source(args, model)
     recorder = Recorder() if args.out else None
     sinks = open_sinks(args, model) + ([recorder] if recorder else [])
     line = StatusLine(sys.stderr if args.verbosity >= 0 else None)
@@ -200,7 +262,7 @@ def cmd_serve(args, model) -> int:
         with Stop() as stop:
             result = serve(model, args.lookahead, listen, sinks, live=args.live, idle_s=args.idle,
                            should_stop=stop, keep_plans=bool(args.report),
-                           summarise=lambda e: plan_json(e.frame, e.plan, model), on_status=status)
+                           summarise=lambda e: plan_json(e.frame, e.plan, model), on_status=status, source=source)
     finally:
         line.done()
         for s in sinks:
@@ -214,13 +276,19 @@ def cmd_serve(args, model) -> int:
     if args.report:
         write_json(args.report, report_json(result.received, model.points, model.fps, args.lookahead, result.plans,
                                             model, dropped=result.dropped, takes=result.takes,
-                                            sink_errors=sink_errors(sinks)))
+                                            sink_errors=sink_errors(sinks), **passed_json(result)))
         written.append(args.report)
     dropped = ", ".join(f"{k} {v}" for k, v in sorted(result.dropped.items()) if v) or "none"
     print(f"{result.received} frames in, {result.emitted} out, {result.plan_count} anticipations"
           + (f", {result.takes} takes" if result.takes > 1 else "") + f"; dropped: {dropped}"
+          + "".join(f"; passed through: {k.replace('_', ' ')} {v}" for k, v in result.passed.items())
           + describe_sink_errors(sinks) + (f"; wrote {', '.join(written)}" if written else ""), file=sys.stderr)
     return 0
+
+
+def passed_json(result) -> dict:
+    """The report's ``passed_through`` (VMC clips the model has not, sent on unchanged), when there were any."""
+    return {"passed_through": dict(result.passed)} if result.passed else {}
 
 
 def sink_errors(sinks) -> dict:
@@ -229,7 +297,7 @@ def sink_errors(sinks) -> dict:
     for s in sinks:
         errors = getattr(s, "errors", 0)
         if errors:
-            out[f"osc {s.address[0]}:{s.address[1]}"] = {"send_errors": errors}
+            out[f"{getattr(s, 'label', 'osc')} {s.address[0]}:{s.address[1]}"] = {"send_errors": errors}
         counts = getattr(s, "counts", None)
         if callable(counts):
             from stream.serial_link import DROP_REASONS
@@ -245,8 +313,8 @@ def outputs_health(sinks) -> str:
     parts = []
     for s in sinks:
         if hasattr(s, "errors") and hasattr(s, "sent"):
-            parts.append(f"osc {s.address[0]}:{s.address[1]} sent {s.sent}" + (f" errors {s.errors}" if s.errors
-                                                                               else ""))
+            parts.append(f"{getattr(s, 'label', 'osc')} {s.address[0]}:{s.address[1]} sent {s.sent}"
+                         + (f" errors {s.errors}" if s.errors else ""))
         counts = getattr(s, "counts", None)
         if callable(counts):
             from stream.serial_link import DROP_REASONS
@@ -282,12 +350,20 @@ def cmd_run(args) -> int:
         model = fit_to(take, model, rescale=args.rescale, resample=args.resample)
     elif args.rescale or args.resample:
         raise ValueError("--rescale and --resample apply to --replay (live input has no units or rate to read)")
+    if weight_options(args):
+        from stream.weight_frames import require_weight_model
+
+        require_weight_model(model, weight_options(args)[0])
+    if args.llf_subject is not None and not args.llf_out:
+        raise ValueError("--llf-subject names the subject of --llf-out, which is not given")
+    if args.osc_layout != "blob" and not args.osc_out:
+        raise ValueError(f"--osc-layout {args.osc_layout} is the layout of --osc-out, which is not given")
     if args.lookahead is None:
         args.lookahead = default_lookahead(model.fps, model.settings.filter.reach)
     if args.lookahead < model.settings.filter.reach + 2:
         raise ValueError(f"the lookahead must be at least r_f + 2 = {model.settings.filter.reach + 2} frames, "
                          f"got {args.lookahead}")
-    if args.osc_in:
+    if args.osc_in or args.llf_in or args.vmc_in:
         return cmd_serve(args, model)
     sinks = open_sinks(args, model)
     try:

@@ -1,0 +1,182 @@
+"""Live Link Face over UDP as a live input and output of weights: ``--llf-in`` and ``--llf-out`` (issue 10).
+
+In (`LlfSource`): every datagram is one packet (``stream.livelink_udp``), one frame; its 52 weights are read by
+position (Apple's order, as Unreal reads them) and mapped onto the model's channels by name. The 9 head and eye
+rotations, the ARKit channels the model has not, the subject, device and frame time travel with the frame
+(``stream.weight_frames.Carried``) and leave with it ``L`` frames later. The first subject heard is followed; a
+packet of another (a second phone on the port) is dropped. A lost packet is not put back: the next one is the next
+frame (the app numbers frames in its frame time, which goes out unchanged).
+
+Out (`LlfSink`): each output frame as a packet, to Unreal's Live Link (its Apple ARKit source listens on 11111): the
+model's channels from the output, the others, the rotations and the frame time those of the same input frame (zero
+rotations and the output's index as frame time when the input was not Live Link Face). The subject is
+``--llf-subject``, else the input's, else ``Anticipation``.
+
+Drops (`DROP_REASONS`): ``oversized`` (more than `MAX_PACKET_IN` bytes), the packet's own faults
+(``stream.livelink_udp.PACKET_REASONS``), ``other_subject``, ``bad_value`` (a weight beyond `limit` in magnitude
+or infinite: it is a missing sample, the rest of the frame is used).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import socket
+from fractions import Fraction
+
+import numpy as np
+
+from offline.blendshapes import ARKIT_INDEX, ARKIT_NAMES, ROTATION_NAMES
+from stream.live import resolve
+from stream.livelink_udp import PACKET_REASONS, LiveLinkFrame, PacketError, decode_packet, encode_packet
+from stream.receive import Incoming
+from stream.weight_frames import Carried, carried_of, weight_frame
+
+LOG = logging.getLogger("stream")
+
+DEFAULT_SUBJECT = "Anticipation"
+DEVICE_ID = "facial-anticipation"
+MAX_PACKET_IN = 4096  # bytes: the app's packets take about 300 (two strings of at most 1024 and 261 bytes)
+DROP_REASONS = ("oversized", *PACKET_REASONS, "other_subject", "bad_value")
+WHAT = "Live Link Face packets"
+
+
+def arkit_columns(channels: list[str], option: str) -> np.ndarray:
+    """The packet position (Apple's order) of each of the model's channels; a ValueError naming the first channel
+    that is no ARKit channel (a Live Link Face packet has none other)."""
+    missing = [n for n in channels if n not in ARKIT_INDEX]
+    if missing:
+        raise ValueError(f"{option}: the model's channel {missing[0]!r} is no ARKit channel "
+                         f"({len(missing)} of {len(channels)} are not), a Live Link Face packet has only those")
+    return np.array([ARKIT_INDEX[n] for n in channels], dtype=np.int64)
+
+
+class LlfSource:
+    """The Live Link Face input (a ``stream.receive.Source``): one packet, one frame.
+
+    Parameters
+    ----------
+    channels : the model's channel names (ARKit's).
+    limit : a weight beyond this in magnitude is a missing sample (``bad_value``).
+
+    State: the subject followed, the frames made, the counts; nothing grows with the stream.
+    """
+
+    what = WHAT
+    reasons = DROP_REASONS
+    buffer_size = MAX_PACKET_IN + 1
+
+    def __init__(self, channels: list[str], limit: float = 1000.0):
+        self.columns = arkit_columns(channels, "--llf-in")
+        self.others = np.setdiff1d(np.arange(len(ARKIT_NAMES)), self.columns)
+        self.other_names = [ARKIT_NAMES[i] for i in self.others]
+        self.limit = limit
+        self.dropped: dict[str, int] = {}
+        self.ended = False
+        self.subject: str | None = None
+        self.frames = 0
+        self._t0: float | None = None
+
+    def drop(self, reason: str) -> None:
+        self.dropped[reason] = self.dropped.get(reason, 0) + 1
+
+    def feed(self, data: memoryview, now: float) -> list[Incoming]:
+        """One datagram; returns its frame (or nothing, counted, when it cannot be used)."""
+        if len(data) > MAX_PACKET_IN:
+            self.drop("oversized")
+            return []
+        try:
+            packet = decode_packet(data)
+        except PacketError as exc:
+            self.drop(exc.reason)
+            return []
+        if self.subject is None:
+            self.subject = packet.subject
+            LOG.info("following Live Link subject %r (device %s)", packet.subject, packet.device_id)
+        elif packet.subject != self.subject:
+            self.drop("other_subject")
+            return []
+        weights = packet.weights
+        bad = ~(np.abs(weights) <= self.limit) & ~np.isnan(weights)  # NaN is a missing sample, not a fault
+        if bad.any():
+            self.drop("bad_value")
+            weights = np.where(bad, np.nan, weights)
+        if self._t0 is None:
+            self._t0 = now
+        time_s = packet.time_s if math.isfinite(packet.time_s) else now - self._t0
+        carried = Carried(self.other_names, weights[self.others], packet.rotations, packet)
+        index = self.frames
+        self.frames += 1
+        return [Incoming(index, time_s, weight_frame(weights[self.columns]), extra=carried)]
+
+    def finish(self) -> list[Incoming]:
+        return []
+
+
+def frame_rate(fps: float) -> tuple[int, int]:
+    """A frame rate as Live Link's numerator and denominator (60, 1; 30000, 1001 for 29.97)."""
+    rate = Fraction(fps).limit_denominator(1001)
+    return rate.numerator, rate.denominator
+
+
+class LlfSink:
+    """Sends each emitted frame of weights as a Live Link Face packet over UDP (never blocking: a full socket
+    buffer or no listener loses the packet, counted in `errors`).
+
+    Parameters
+    ----------
+    address : (host, port), resolved once here.
+    channels : the model's channel names (ARKit's).
+    fps : the model's frame rate, for the frame time of frames that did not come as packets.
+    subject : the Live Link subject (None: the input packet's, else `DEFAULT_SUBJECT`).
+    """
+
+    label = "llf"
+
+    def __init__(self, address: tuple[str, int], channels: list[str], fps: float, subject: str | None = None):
+        self.columns = arkit_columns(channels, "--llf-out")
+        self.address = resolve(address)
+        self.subject = subject
+        if subject is not None:
+            encode_packet(LiveLinkFrame(subject, DEVICE_ID, 0, 0.0, (60, 1), np.zeros(52), np.zeros(9)))
+        self.rate = frame_rate(fps)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setblocking(False)
+        self.sent = 0
+        self.errors = 0
+
+    def packet(self, frame) -> bytes:
+        """The packet of an emitted frame (``stream.live.Emitted``): pure, for tests and the sink."""
+        carried = carried_of(frame)
+        weights = np.zeros(len(ARKIT_NAMES))
+        rotations = np.zeros(len(ROTATION_NAMES))
+        packet = None
+        if carried is not None:
+            for name, value in zip(carried.names, carried.values, strict=True):
+                if name in ARKIT_INDEX:
+                    weights[ARKIT_INDEX[name]] = value
+            if carried.rotations is not None and len(carried.rotations) == len(ROTATION_NAMES):
+                rotations = carried.rotations
+            packet = carried.packet if isinstance(carried.packet, LiveLinkFrame) else None
+        weights[self.columns] = frame.positions[:, 0]
+        if packet is not None:
+            out = LiveLinkFrame(self.subject or packet.subject, packet.device_id, packet.frame, packet.subframe,
+                                packet.rate, weights, rotations, packet.version)
+        else:
+            out = LiveLinkFrame(self.subject or DEFAULT_SUBJECT, DEVICE_ID, frame.index, 0.0, self.rate, weights,
+                                rotations)
+        return encode_packet(out)
+
+    def send(self, frame) -> None:
+        try:
+            self.sock.sendto(self.packet(frame), self.address)
+        except OSError:
+            self.errors += 1
+            return
+        self.sent += 1
+
+    def stats(self, received: int, emitted: int, dropped: dict[str, int]) -> None:
+        pass
+
+    def close(self) -> None:
+        self.sock.close()

@@ -1,0 +1,144 @@
+"""VMC (protocol v2.x) as a live input and output of weights: ``--vmc-in`` and ``--vmc-out`` (issue 10).
+
+In (`VmcSource`): the ``/VMC/Ext/Blend/Val (s name, f value)`` messages up to each ``/VMC/Ext/Blend/Apply`` are one
+frame (``stream.vmc.VmcAssembler``: Perfect Sync's UpperCamelCase names and the other dialects of ARKit's, the VRM
+presets ``Blink_L``/``Blink_R``), mapped onto the model's channels by name; a channel the frame lacks is a missing
+sample (the processor holds its last value). A clip the model has not (``Joy``, ``A``, an ARKit channel outside the
+model) is no drop: it travels with the frame, as do the root and bone messages that came before its ``Apply``
+(``stream.weight_frames.Carried``), and all leave with it ``L`` frames later, so the head stays in sync with the
+face. Those clips are counted (`passed`) and each new name is one log line. Drops are `stream.vmc.DROP_REASONS`
+(unknown addresses, wrong argument types, an ``Apply`` without values, oversized or malformed datagrams ...).
+
+Out (`VmcSink`): per frame the bundles of `stream.vmc.encode_frame` (``Blend/Val`` of the model's channels from the
+output and of the clips carried, under the name they came: Perfect Sync's for ARKit channels, a VRM preset's when it
+came as one; then ``Blend/Apply``, ``/VMC/Ext/T`` and ``/VMC/Ext/OK 1``), then the frame's root and bone messages as
+they came (`stream.vmc.encode_messages`), every datagram at most 1200 bytes, to a Marionette (default
+``127.0.0.1:39539``).
+"""
+
+from __future__ import annotations
+
+import logging
+import socket
+
+import numpy as np
+
+from stream import vmc
+from stream.live import resolve
+from stream.receive import Incoming
+from stream.weight_frames import Carried, carried_of, channel_slots, weight_frame
+
+LOG = logging.getLogger("stream")
+
+DEFAULT_OUT = f"127.0.0.1:{vmc.MARIONETTE_PORT}"
+MAX_LOGGED_NAMES = 64  # distinct passed-through clip names logged, at most
+
+
+class VmcSource:
+    """The VMC input (a ``stream.receive.Source``): a frame at each ``Blend/Apply``.
+
+    Parameters
+    ----------
+    channels : the model's channel names.
+    limit : a value beyond this in magnitude is dropped (``bad_value``).
+
+    State: the assembler (bounded: see `stream.vmc.VmcAssembler`), where each clip name goes (a bounded cache),
+    the first time of a frame and the names logged.
+    """
+
+    what = vmc.BLEND_VAL
+    reasons = vmc.DROP_REASONS
+    buffer_size = vmc.MAX_DATAGRAM_IN + 1  # one byte more, to see an oversized datagram
+
+    def __init__(self, channels: list[str], limit: float = 1000.0):
+        self.channels = list(channels)
+        self.assembler = vmc.VmcAssembler(limit=limit)
+        self.ended = False
+        self.passed_names = 0
+        self._t0: float | None = None
+        self._logged: set[str] = set()
+
+    @property
+    def dropped(self) -> dict[str, int]:
+        return self.assembler.dropped
+
+    @property
+    def passed(self) -> dict[str, int]:
+        """Clip values passed through unanalysed (clips the model has not), counted."""
+        return {"unknown_names": self.passed_names} if self.passed_names else {}
+
+    def feed(self, data: memoryview, now: float) -> list[Incoming]:
+        """One datagram; returns the frames its ``Apply`` messages complete."""
+        out = []
+        for f in self.assembler.add_datagram(data):
+            if self._t0 is None:
+                self._t0 = now
+            slots, others = channel_slots(f.names, self.channels)
+            values = np.full(len(self.channels), np.nan)
+            inside = slots >= 0
+            values[slots[inside]] = f.values[inside]
+            names = [f.names[i] for i in others]
+            self.passed_names += len(names)
+            for name in names:
+                if name not in self._logged and len(self._logged) < MAX_LOGGED_NAMES:
+                    self._logged.add(name)
+                    LOG.info("passing VMC clip %r through unchanged (no channel of the model)", name)
+            carried = Carried(names, f.values[others], messages=f.passthrough, presets=f.presets)
+            out.append(Incoming(f.index, now - self._t0, weight_frame(values), extra=carried))
+        return out
+
+    def finish(self) -> list[Incoming]:
+        return []
+
+
+class VmcSink:
+    """Sends each emitted frame of weights as VMC bundles over UDP (never blocking: a full socket buffer or no
+    listener loses the datagram, counted in `errors`).
+
+    Parameters
+    ----------
+    address : (host, port), resolved once here.
+    channels : the model's channel names.
+    """
+
+    label = "vmc"
+
+    def __init__(self, address: tuple[str, int], channels: list[str], max_bundle: int = vmc.MAX_BUNDLE):
+        self.address = resolve(address)
+        self.channels = list(channels)
+        self.max_bundle = max_bundle
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setblocking(False)
+        self.sent = 0
+        self.errors = 0
+
+    def datagrams(self, frame) -> list[bytes]:
+        """The datagrams of an emitted frame (``stream.live.Emitted``): pure, for tests and the sink."""
+        carried = carried_of(frame)
+        names, values = self.channels, frame.positions[:, 0]
+        if carried is not None and (carried.names or carried.presets):
+            presets = carried.presets
+            names = [presets.get(n, n) for n in self.channels] + [presets.get(n, n) for n in carried.names]
+            values = np.concatenate([values, carried.values])
+        out = vmc.encode_frame(names, values, frame.time_s, max_bundle=self.max_bundle)
+        if carried is not None and carried.messages:
+            out += vmc.encode_messages(carried.messages, self.max_bundle)
+        return out
+
+    def send(self, frame) -> None:
+        lost = False
+        for dgram in self.datagrams(frame):
+            try:
+                self.sock.sendto(dgram, self.address)
+            except OSError:
+                lost = True
+        if lost:
+            self.errors += 1
+        else:
+            self.sent += 1
+
+    def stats(self, received: int, emitted: int, dropped: dict[str, int]) -> None:
+        pass
+
+    def close(self) -> None:
+        self.sock.close()

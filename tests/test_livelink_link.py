@@ -1,0 +1,155 @@
+"""Live Link Face in and out of the live processor (stream.llf_link): the source and sink alone, then the real
+packets of ``dao.gesichter`` replayed into ``python -m stream run --llf-in`` in its own process, and what
+``--llf-out`` sends read by a decoder written here from the format's description (struct, not stream.livelink_udp).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import select
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from offline import anticipate, learn
+from offline.blendshapes import ARKIT_NAMES
+from stream import livelink_udp as llu
+from stream.live import Emitted
+from stream.llf_link import LlfSink, LlfSource, frame_rate
+from stream.weight_frames import Carried
+from tests.weight_takes import capture_take, csv_take
+
+ROOT = Path(__file__).resolve().parents[1]
+F32 = 4 * np.finfo(np.float32).eps
+
+
+def decode(data: bytes) -> dict:
+    """A Live Link Face packet, from the data README's description: uint8 version, int32-length-prefixed device
+    and subject strings, frame time (int32 frame, float32 subframe, int32 numerator, int32 denominator), uint8
+    count, then count big-endian float32 (52 weights, head yaw/pitch/roll, left and right eye yaw/pitch/roll)."""
+    (version,) = struct.unpack_from(">B", data, 0)
+    pos = 1
+    strings = []
+    for _ in range(2):
+        (n,) = struct.unpack_from(">i", data, pos)
+        strings.append(data[pos + 4 : pos + 4 + n].decode())
+        pos += 4 + n
+    frame, subframe, numerator, denominator = struct.unpack_from(">ifii", data, pos)
+    (count,) = struct.unpack_from(">B", data, pos + 16)
+    values = struct.unpack_from(f">{count}f", data, pos + 17)
+    assert pos + 17 + 4 * count == len(data), "nothing after the values"
+    return {"version": version, "device": strings[0], "subject": strings[1], "time": (frame, subframe, numerator,
+            denominator), "weights": np.array(values[:52]), "rotations": np.array(values[52:])}
+
+
+@pytest.fixture(scope="module")
+def packets(shared_data: Path) -> list[bytes]:
+    return llu.read_capture(shared_data / "arkit" / "dao.gesichter")
+
+
+def test_the_source_reads_weights_by_position_and_carries_the_rest(packets) -> None:
+    channels = ["jawOpen", "eyeBlinkLeft"]
+    src = LlfSource(channels)
+    (f,) = src.feed(memoryview(packets[0]), 5.0)
+    first = llu.decode_packet(packets[0])
+    np.testing.assert_array_equal(f.positions[:, 0], [first.weights[17], first.weights[0]])
+    assert (f.positions[:, 1:] == 0).all() and f.index == 0 and f.time_s == first.time_s
+    assert f.extra.packet is not None and f.extra.rotations.tolist() == first.rotations.tolist()
+    assert len(f.extra.names) == 50 and "jawOpen" not in f.extra.names
+    other = llu.encode_packet(llu.LiveLinkFrame("Other", "d", 1, 0.0, (60, 1), np.zeros(52), np.zeros(9)))
+    huge = bytearray(packets[1])
+    huge[-4 * 61 : -4 * 60] = struct.pack(">f", 3e38)  # eyeBlinkLeft beyond any weight
+    assert src.feed(memoryview(other), 5.1) == [] and src.feed(memoryview(packets[0][:-1]), 5.1) == []
+    (g,) = src.feed(memoryview(bytes(huge)), 5.2)
+    assert np.isnan(g.positions[1]).all() and g.index == 1  # a missing sample, the frame goes on
+    assert src.feed(memoryview(b"\x06" * 5000), 5.3) == []
+    assert src.dropped == {"other_subject": 1, "truncated": 1, "bad_value": 1, "oversized": 1}
+    with pytest.raises(ValueError, match="'Joy' is no ARKit channel"):
+        LlfSource(["jawOpen", "Joy"])
+
+
+def test_the_sink_keeps_the_input_frames_time_rotations_and_other_channels(packets) -> None:
+    first = llu.decode_packet(packets[0])
+    sink = LlfSink(("127.0.0.1", 9), ["jawOpen"], 59.96)
+    carried = Carried([n for n in ARKIT_NAMES if n != "jawOpen"], np.delete(first.weights, 17), first.rotations,
+                      first)
+    out = decode(sink.packet(Emitted(0, 0.0, np.array([[0.75, 0.0, 0.0]]), np.zeros(1), [], extra=carried)))
+    assert out["subject"] == first.subject and out["device"] == first.device_id and out["version"] == 6
+    assert out["time"] == (first.frame, pytest.approx(first.subframe), *first.rate)
+    want = first.weights.copy()
+    want[17] = 0.75
+    np.testing.assert_array_equal(out["weights"], want.astype(np.float32))
+    np.testing.assert_array_equal(out["rotations"], first.rotations.astype(np.float32))
+    named = LlfSink(("127.0.0.1", 9), ["jawOpen"], 30000 / 1001, subject="Face2")
+    bare = decode(named.packet(Emitted(12, 0.4, np.array([[0.5, 0.0, 0.0]]), np.zeros(1), [])))
+    assert bare["subject"] == "Face2" and bare["time"] == (12, 0.0, 30000, 1001) and frame_rate(60.0) == (60, 1)
+    assert bare["weights"][17] == 0.5 and (np.delete(bare["weights"], 17) == 0).all() and (bare["rotations"] == 0).all()
+    with pytest.raises(ValueError, match="subject"):
+        LlfSink(("127.0.0.1", 9), ["jawOpen"], 60.0, subject="x" * 2000)
+    sink.close()
+    named.close()
+
+
+def start(model_path: Path, lookahead: int, *extra: str) -> tuple[subprocess.Popen, int]:
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "stream", "run", "--model", str(model_path), "--llf-in", "127.0.0.1:0",
+         "--lookahead", str(lookahead), *extra],
+        stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+    line = proc.stderr.readline()
+    match = re.search(r"listening for Live Link Face packets on 127\.0\.0\.1:(\d+)", line)
+    assert match, line + proc.stderr.read()
+    return proc, int(match.group(1))
+
+
+def test_the_real_capture_through_llf_in_and_out(shared_data, packets, tmp_path):
+    model = learn(csv_take(shared_data / "arkit" / "MySlate_15_Vislabs_iPhone.csv"))
+    model.save(tmp_path / "model.npz")
+    frames = [llu.decode_packet(p) for p in packets]
+    take = capture_take(frames)
+    lookahead = 12
+    expected = anticipate(take, model, horizon=lookahead)
+    assert expected.plans, "the capture should plan at least one anticipation"
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", 0))
+    rx.settimeout(10.0)
+    report = tmp_path / "run.json"
+    proc, port = start(tmp_path / "model.npz", lookahead, "--llf-out", f"127.0.0.1:{rx.getsockname()[1]}",
+                       "--report", str(report))
+    got: list[dict] = []
+    try:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
+            for j, packet in enumerate(packets):
+                tx.sendto(packet, ("127.0.0.1", port))
+                if j >= lookahead:
+                    got.append(decode(rx.recv(65536)))  # output j - L, released by input j
+                if j % 10 == 0:  # and never earlier
+                    assert not select.select([rx], [], [], 0.005)[0], f"an output came early at input {j}"
+            tx.sendto(b"\x07 not a packet", ("127.0.0.1", port))
+            time.sleep(0.2)
+        proc.send_signal(signal.SIGINT)  # the stop flushes the last L frames
+        while len(got) < len(packets):
+            got.append(decode(rx.recv(65536)))
+        assert proc.wait(timeout=30) == 0
+        err = proc.stderr.read()
+    finally:
+        rx.close()
+        if proc.poll() is None:
+            proc.kill()
+    assert f"{len(packets)} frames in, {len(packets)} out" in err, err
+    assert json.loads(report.read_text())["dropped"] == {"bad_version": 1}
+    want = expected.positions[:, :, 0]
+    np.testing.assert_allclose([g["weights"] for g in got], want, rtol=0, atol=F32 * max(1.0, np.abs(want).max()))
+    for g, f in zip(got, frames, strict=True):  # the rotations, subject and frame time of the same input frame
+        assert g["subject"] == f.subject and g["device"] == f.device_id
+        assert g["time"] == (f.frame, np.float32(f.subframe), *f.rate)
+        np.testing.assert_array_equal(g["rotations"], f.rotations.astype(np.float32))

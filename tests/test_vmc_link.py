@@ -1,0 +1,248 @@
+"""VMC in and out of the live processor (stream.vmc_link): the source and sink alone, then ``python -m stream run
+--vmc-in ... --vmc-out ...`` in its own process against liblo (C, through pyliblo3) on 127.0.0.1.
+
+liblo sends VMC bundles built here by hand from a real Live Link Face CSV, and a liblo server receives
+``--vmc-out``: the weights must equal ``offline.anticipate`` for the same model and horizon (float32), exactly
+``L`` frames late, with the bone messages and the clips the model has not delayed with their frame. Bad traffic
+is counted by reason; Ctrl-C flushes the last ``L`` frames.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pythonosc.osc_packet import OscPacket
+
+from offline import Take, anticipate, learn
+from offline.blendshapes import ARKIT_NAMES, EPIC_NAMES, canonical
+from stream import vmc
+from stream.live import Emitted
+from stream.vmc_link import VmcSink, VmcSource
+from stream.weight_frames import Carried
+from tests.weight_takes import csv_take, float32_take
+
+ROOT = Path(__file__).resolve().parents[1]
+F32 = 4 * np.finfo(np.float32).eps
+
+
+def test_the_source_maps_names_and_carries_the_rest() -> None:
+    src = VmcSource(["eyeBlinkLeft", "jawOpen", "mouthClose"])
+    data = vmc.encode_frame(["EyeBlinkLeft", "JawOpen", "Joy", "tongueOut"], np.array([0.25, 0.5, 1.0, 0.125]), 0.0)
+    bone = vmc.encode_messages([(vmc.BONE_POS, ["Head", 1.0, 2.0, 3.0, 0.0, 0.0, 0.0, 1.0])])
+    frames = [f for d in [*bone, *data] for f in src.feed(memoryview(d), 10.0)]
+    (f,) = frames
+    assert f.index == 0 and f.time_s == 0.0
+    np.testing.assert_array_equal(f.positions[:2], [[0.25, 0, 0], [0.5, 0, 0]])
+    assert np.isnan(f.positions[2]).all()  # a channel the frame lacks is a missing sample
+    assert f.extra.names == ["Joy", "tongueOut"] and f.extra.values.tolist() == [1.0, 0.125]
+    assert f.extra.messages == [(vmc.BONE_POS, ["Head", 1.0, 2.0, 3.0, 0.0, 0.0, 0.0, 1.0])]
+    assert src.passed == {"unknown_names": 2} and src.dropped == {}
+    (g,) = [g for d in vmc.encode_frame(["jawOpen"], np.array([0.75]), 0.0) for g in src.feed(memoryview(d), 10.5)]
+    assert g.index == 1 and g.time_s == 0.5
+
+
+def test_the_sink_sends_the_output_then_the_carried_clips_and_bones() -> None:
+    sink = VmcSink(("127.0.0.1", 9), ["eyeBlinkLeft", "jawOpen"])
+    carried = Carried(["Joy"], np.array([1.0]), messages=[(vmc.BONE_POS, ["Head", *[0.5] * 7])],
+                      presets={"eyeBlinkLeft": "Blink_L"})
+    positions = np.array([[0.25, 0, 0], [0.5, 0, 0]], dtype=float)
+    out = sink.datagrams(Emitted(3, 0.05, positions, np.zeros(1), [], extra=carried))
+    messages = [(m.message.address, m.message.params) for d in out for m in OscPacket(d).messages]
+    assert messages == [
+        (vmc.BLEND_VAL, ["Blink_L", 0.25]),  # under the preset it came as
+        (vmc.BLEND_VAL, ["JawOpen", 0.5]),  # Perfect Sync's spelling
+        (vmc.BLEND_VAL, ["Joy", 1.0]),
+        (vmc.BLEND_APPLY, []),
+        (vmc.TIME, [pytest.approx(0.05)]),
+        (vmc.OK, [1]),
+        (vmc.BONE_POS, ["Head", *[0.5] * 7]),
+    ]
+    plain = sink.datagrams(Emitted(4, 0.0, positions, np.zeros(1), []))
+    assert plain == vmc.encode_frame(["eyeBlinkLeft", "jawOpen"], positions[:, 0], 0.0)
+    sink.close()
+
+
+# ------------------------------------------------------------------------------------- against liblo, live
+
+lo = pytest.importorskip("pyliblo3")
+
+
+def start(model_path: Path, lookahead: int, *extra: str) -> tuple[subprocess.Popen, int]:
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "stream", "run", "--model", str(model_path), "--vmc-in", "127.0.0.1:0",
+         "--lookahead", str(lookahead), *extra],
+        stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+    line = proc.stderr.readline()
+    match = re.search(r"listening for /VMC/Ext/Blend/Val on 127\.0\.0\.1:(\d+)", line)
+    assert match, line + proc.stderr.read()
+    return proc, int(match.group(1))
+
+
+def frame_bundles(names: list[str], values: np.ndarray, j: int) -> list:
+    """One frame as a VMC sender lays it out, built by hand: a Head bone whose x is the frame number, then the
+    clips (Perfect Sync spelling, and Joy = j / 1000 which no model has) in bundles of about 1200 bytes, then
+    Apply and the time."""
+    messages = [lo.Message(vmc.BONE_POS, ("s", "Head"), ("f", float(j)), *[("f", 0.0)] * 5, ("f", 1.0))]
+    messages += [lo.Message(vmc.BLEND_VAL, ("s", EPIC_NAMES[ARKIT_NAMES.index(n)]), ("f", float(v)))
+                 for n, v in zip(names, values, strict=True)]
+    messages += [lo.Message(vmc.BLEND_VAL, ("s", "Joy"), ("f", j / 1000)), lo.Message(vmc.BLEND_APPLY),
+                 lo.Message(vmc.TIME, ("f", j / 60))]
+    return [lo.Bundle(*messages[k : k + 22]) for k in range(0, len(messages), 22)]
+
+
+class Marionette:
+    """A liblo server collecting ``--vmc-out``: per Apply a frame of clip values, then the bones that follow it."""
+
+    def __init__(self):
+        self.server = lo.Server()
+        self.values: dict[str, float] = {}
+        self.frames: list[dict[str, float]] = []
+        self.bones: list[list] = []
+        self.server.add_method(vmc.BLEND_VAL, "sf", lambda p, a, t, s: self.values.__setitem__(a[0], a[1]))
+        self.server.add_method(vmc.BLEND_APPLY, None, self._apply)
+        self.server.add_method(vmc.BONE_POS, None, lambda p, a, t, s: self.bones[-1].append(a))
+
+    def _apply(self, path, args, types, src):
+        self.frames.append(self.values)
+        self.values = {}
+        self.bones.append([])
+
+    def wait(self, until, timeout: float = 10.0) -> bool:
+        deadline = time.monotonic() + timeout
+        while not until():
+            if time.monotonic() > deadline:
+                return False
+            self.server.recv(20)
+        return True
+
+
+class FloatsPeer:
+    """A liblo server collecting ``--osc-out --osc-layout floats``: the frames and the info."""
+
+    def __init__(self):
+        self.server = lo.Server()
+        self.frames: dict[int, list[float]] = {}
+        self.info: list[list] = []
+        self.server.add_method("/anticipation/floats", None, lambda p, a, t, s: self.frames.__setitem__(a[0], a[5:]))
+        self.server.add_method("/anticipation/info", None, lambda p, a, t, s: self.info.append(a))
+
+    def drain(self) -> None:
+        while self.server.recv(50):
+            pass
+
+
+def test_real_take_through_liblo_vmc_in_and_out(shared_data, tmp_path):
+    cal = csv_take(shared_data / "arkit" / "MySlate_15_Vislabs_iPhone.csv")
+    take = float32_take(cal, 400)
+    model = learn(cal)
+    model.save(tmp_path / "model.npz")
+    lookahead = 18
+    expected = anticipate(take, model, horizon=lookahead)
+    assert expected.plans, "the take should plan at least one anticipation"
+    peer, floats = Marionette(), FloatsPeer()
+    proc, port = start(tmp_path / "model.npz", lookahead, "--vmc-out", f"127.0.0.1:{peer.server.port}",
+                       "--osc-out", f"127.0.0.1:{floats.server.port}", "--osc-layout", "floats",
+                       "--report", str(tmp_path / "run.json"))
+    target = lo.Address("127.0.0.1", port)
+    names = list(model.names)
+    try:
+        for j in range(take.frames):
+            for b in frame_bundles(names, take.positions[j, :, 0], j):
+                lo.send(target, b)
+            if j >= lookahead:
+                assert peer.wait(lambda j=j: len(peer.frames) >= j - lookahead + 1), proc.stderr.read()[-2000:]
+            if j % 10 == 0:
+                peer.server.recv(5)  # give an early frame the chance to show up
+            assert len(peer.frames) == max(j - lookahead + 1, 0), (j, len(peer.frames))  # exactly L frames late
+            floats.server.recv(0)
+        proc.send_signal(signal.SIGINT)  # a stop flushes the last L frames
+        assert peer.wait(lambda: len(peer.frames) == take.frames and len(peer.bones[-1]) == 1)
+        assert proc.wait(timeout=30) == 0
+        err = proc.stderr.read()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    floats.drain()
+    got = np.array([[f[EPIC_NAMES[ARKIT_NAMES.index(n)]] for n in names] for f in peer.frames])
+    want = expected.positions[:, :, 0]
+    np.testing.assert_allclose(got, want, rtol=0, atol=F32 * max(1.0, np.abs(want).max()))
+    for k, (frame, bones) in enumerate(zip(peer.frames, peer.bones, strict=True)):
+        assert canonical("Joy") is None and frame["Joy"] == np.float32(k / 1000)  # passed through, delayed
+        assert len(bones) == 1 and bones[0][0] == "Head" and bones[0][1] == k  # the head stays with its face
+    np.testing.assert_allclose(np.array([floats.frames[k] for k in range(take.frames)]), want, rtol=0,
+                               atol=F32 * max(1.0, np.abs(want).max()))
+    assert floats.info and floats.info[0][:5] == ["weights", "weight", pytest.approx(model.fps), lookahead, 52]
+    assert floats.info[0][8:] == names
+    assert f"{take.frames} frames in, {take.frames} out" in err and "passed through: unknown names" in err, err
+    report = json.loads((tmp_path / "run.json").read_text())
+    assert report["passed_through"] == {"unknown_names": take.frames} and report["dropped"] == {}
+    assert len(report["targets"]) == len(expected.plans)
+
+
+def raw_val(name: bytes, tags: bytes, arg: bytes) -> bytes:
+    def s(b: bytes) -> bytes:
+        b += b"\x00"
+        return b + b"\x00" * (-len(b) % 4)
+
+    return s(b"/VMC/Ext/Blend/Val") + s(tags) + s(name) + arg
+
+
+def test_bad_vmc_traffic_is_counted_by_reason_and_the_frames_go_on(tmp_path):
+    rng = np.random.default_rng(3)
+    t = np.arange(240)
+    weights = np.clip(0.5 + 0.4 * np.sin(t[:, None] / 9.0 + np.arange(52)) + 0.02 * rng.normal(size=(240, 52)), 0, 1)
+    positions = np.zeros((240, 52, 3))
+    positions[:, :, 0] = weights
+    take = Take(positions, 60.0, names=list(ARKIT_NAMES), units="weight")
+    learn(take).save(tmp_path / "model.npz")
+    peer = Marionette()
+    report = tmp_path / "run.json"
+    proc, port = start(tmp_path / "model.npz", 6, "--vmc-out", f"127.0.0.1:{peer.server.port}", "--report",
+                       str(report), "--idle", "1")
+    target = lo.Address("127.0.0.1", port)
+    by_liblo = [
+        lo.Message("/VMC/Ext/Blend/Nonsense", ("s", "x"), ("f", 1.0)),  # unknown address
+        lo.Message(vmc.BLEND_VAL, ("s", "EyeBlinkLeft"), ("i", 1)),  # wrong type
+        lo.Message(vmc.BLEND_VAL, ("f", 1.0), ("s", "EyeBlinkLeft")),  # wrong types
+        lo.Bundle(lo.Message(vmc.BLEND_APPLY)),  # Apply without values
+        lo.Message(vmc.BLEND_VAL, ("s", "EyeBlinkLeft"), ("f", float("inf"))),  # not a weight
+    ]
+    (oversized,) = vmc.encode_frame([f"Clip{k}" for k in range(240)], np.full(240, 0.5), 0.0, max_bundle=65000)
+    by_hand = [oversized, b"\x00\x01 garbage"]  # 11 KB in one datagram; unparsable
+    assert len(by_hand[0]) > vmc.MAX_DATAGRAM_IN
+    try:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as raw:
+            for j in range(take.frames):
+                for d in vmc.encode_frame(ARKIT_NAMES, weights[j], j / 60):
+                    raw.sendto(d, ("127.0.0.1", port))
+                if j % 40 == 20:
+                    for m in by_liblo:
+                        lo.send(target, m)
+                    for d in by_hand:
+                        raw.sendto(d, ("127.0.0.1", port))
+                assert j < 6 or peer.wait(lambda j=j: len(peer.frames) >= j - 5)  # the bad traffic stalled nothing
+        assert proc.wait(timeout=30) == 0
+        err = proc.stderr.read()
+        peer.wait(lambda: len(peer.frames) == take.frames, timeout=5)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    dropped = json.loads(report.read_text())["dropped"]
+    rounds = len(range(20, take.frames, 40))
+    assert dropped == {"unknown_address": rounds, "bad_arguments": 2 * rounds, "empty_apply": rounds,
+                       "oversized": rounds, "unparsable": rounds, "bad_value": rounds}, dropped
+    assert f"{take.frames} frames in, {take.frames} out" in err, err
+    for reason in ("unknown address", "bad arguments", "empty apply", "oversized", "unparsable", "bad value"):
+        assert err.count(f"dropping {reason} traffic") == 1, err
+    assert len(peer.frames) == take.frames

@@ -1,0 +1,41 @@
+"""Real blendshape takes for the live weight tests: a Live Link Face CSV or capture as the processor's Take."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from offline import Take
+from offline.blendshapes import ARKIT_NAMES, WEIGHT_UNITS, is_weights, take_of
+from offline.errors import TakeError
+
+
+def csv_take(path: Path) -> Take:
+    """A Live Link Face CSV as a weight take (``read_take`` where it reads them, else the CSV reader and
+    ``take_of``)."""
+    from offline.formats import read_take
+
+    try:
+        take = read_take(path)
+        if is_weights(take):
+            return take
+    except TakeError:
+        pass
+    from offline.formats.livelink_csv import read_csv
+
+    return take_of(read_csv(path, str(path), None))
+
+
+def float32_take(take: Take, frames: int | None = None) -> Take:
+    """The first `frames` frames of `take` at float32 precision (what a wire of float32 carries)."""
+    x = take.positions[:frames].astype(np.float32).astype(np.float64)
+    return Take(x, take.fps, names=take.names, units=take.units)
+
+
+def capture_take(frames, fps: float = 59.96) -> Take:
+    """Live Link Face packets (decoded, ``stream.livelink_udp.LiveLinkFrame``) as a weight take of their 52."""
+    weights = np.array([f.weights for f in frames])
+    positions = np.zeros((len(frames), len(ARKIT_NAMES), 3))
+    positions[:, :, 0] = weights
+    return Take(positions, fps, names=list(ARKIT_NAMES), units=WEIGHT_UNITS)
