@@ -266,3 +266,167 @@ def test_main_runs_both_methods_on_the_sample(tmp_path, capsys):
         assert "error" not in m
         assert m["targets"] == len(m["per_target"]) > 0
         assert set(m["goals"]) == {k for k, _ in quality.GOALS}
+
+
+# --- blendshape takes: measured in weight space ---------------------------------------------------------------
+
+BROWS = ["browDownLeft", "browDownRight", "browInnerUp", "browOuterUpLeft", "browOuterUpRight"]
+
+
+def test_weight_graphs_are_the_axis_times_the_displacement_summed_over_a_region():
+    # Two regions: channels 0-1 (axis 2 * (0.6, 0.8)) and 2 (axis 1 * 1); channel 3 in none (may be missing).
+    w = np.array([[0.1, 0.2, 0.5, np.nan], [0.6, 0.2, 0.0, 0.3]])
+    w0 = np.array([0.1, 0.2, 0.5, 0.0])
+    axis = np.array([1.2, 1.6, 1.0, 0.0])
+    label = np.array([0, 0, 1, -1])
+    g = quality.weight_graphs(w, w0, axis, label, 2)
+    # Frame 1: 0.6 * 0.5 + 0.8 * 0 = 0.3 on region 0, 1 * -0.5 on region 1.
+    np.testing.assert_allclose(g, [[0.0, 0.0], [0.3, -0.5]], atol=1e-15)
+
+
+def test_outside_the_range_counts_samples_below_zero_or_above_the_larger_of_one_and_the_input_max():
+    raw = np.array([[0.2, 1.1], [0.4, np.nan], [1.0, 0.9]])
+    y = np.array([[-0.05, 1.1], [0.4, 1.15], [1.0, 0.0]])  # -0.05 below 0; 1.15 above 1.1 (channel 1's max)
+    assert quality.out_of_range(raw, y) == (2, pytest.approx(0.05))
+    assert quality.out_of_range(raw, np.clip(y, 0.0, 1.0)) == (0, 0.0)
+
+
+def test_short_names_and_pairs():
+    assert quality.short_names(["browDownLeft", "browDownRight", "browInnerUp"]) == "browDownLeft/Right, browInnerUp"
+    assert quality.paired("mouthSmileRight up") == "mouthSmileLeft/Right up"
+    assert quality.paired("eyeBlinkRight up") == "eyeBlinkRight up"  # each eye is a region of its own
+    assert quality.paired("jawOpen down") == "jawOpen down"
+
+
+def brows_take(frames: int = 60) -> tuple[np.ndarray, np.ndarray]:
+    """(T, 6): brows and one gaze channel at 10 fps. browInnerUp and browOuterUp* rise by 0.6 from 0.1 over
+    frames 10..30 (held), browDown* stay at 0.2; gaze waves. The output holds frame 10's pose on frames 10..16
+    and winds up on it: browDown* up by 0.25 at frame 13, browInnerUp and browOuterUp* down by 0.05 there."""
+    u = np.arange(frames, dtype=float)
+    ramp = np.clip((u - 10) / 20, 0.0, 1.0)
+    x_f = np.zeros((frames, 6))
+    x_f[:, 0:2] = 0.2
+    x_f[:, 2:5] = 0.1 + 0.6 * ramp[:, None]
+    x_f[:, 5] = 0.3 + 0.1 * np.sin(u / 3)
+    y = x_f.copy()
+    bump = np.array([0.0, 0.5, 0.8, 1.0, 0.8, 0.5, 0.0])  # frames 10..16, on the pose held at 10
+    y[10:17, :5] = x_f[10, :5]  # gaze takes no part
+    y[10:17, 0:2] += 0.25 * bump[:, None]
+    y[10:17, 2:5] -= 0.05 * bump[:, None]
+    return x_f, y
+
+
+def test_a_brow_raise_wound_up_with_brows_down_is_measured_from_the_channels():
+    x_f, y = brows_take()
+    names = [*BROWS, "eyeLookUpLeft"]
+    # The region's axis: browInnerUp and browOuterUp* against browDown*, u = (-1, -1, 1, 1, 1) / sqrt(5).
+    axis = 5 * np.array([-1, -1, 1, 1, 1, 0]) / math.sqrt(5)
+    label = np.array([0, 0, 0, 0, 0, -1])
+    w0 = x_f[0]
+    g = quality.weight_graphs(x_f, w0, axis, label, 1)
+    h = quality.weight_graphs(y, w0, axis, label, 1)
+    t = quality.Target(0, 10.0, 16.0, 30.0, 30.0, 10.0)
+    inside = np.array([True] * 5 + [False])
+    exprs = [{"component": 0, "sign": 1, "start": 10.0, "peak": 30.0, "value": float(g[30, 0])}]
+    m = quality.weight_metrics(x_f, y, x_f, g, h, [t] * 3, [(10.0, 30.0)] * 3, [[0]] * 3, [np.arange(5)],
+                               ["brows"], names, inside, exprs, np.abs(g).max(axis=0), 0.3, 10.0)
+    # G rises by 3 * 0.6 / sqrt(5); at frame 13 the wind-up is -(2 * 0.25 + 3 * 0.05) / sqrt(5) from rest.
+    assert m["reach"] == pytest.approx(0.65 / 1.8)
+    assert (m["opposite"], m["peak_kept"], m["still"], m["in_range"], m["targets"]) == (1.0, 1.0, 1.0, 0, 3)
+    assert m["retimed"] == pytest.approx(6 / 60)  # frames 11..16 (16 holds frame 10's pose)
+    fig = m["per_target"][0]
+    assert fig["regions_moved"] == ["brows"] and fig["region"] == "brows"
+    assert fig["antagonists"]["text"] == "browInnerUp, browOuterUpLeft/Right up; wind-up browDownLeft/Right up"
+    assert fig["inner_fall"] == 0.0 and fig["half_rise_delay"] == 0
+    assert m["antagonists"] == {"brows": {
+        "targets": 3,
+        "expression": {"browInnerUp up": 3, "browOuterUpLeft/Right up": 3},
+        "windup": {"browDownLeft/Right up": 3},
+    }}
+    verdict = quality.weight_goals(m)
+    assert set(verdict) == {k for k, _ in quality.WEIGHT_GOALS}
+    assert verdict["in_range"] and verdict["still"] and verdict["opposite"] and verdict["reach"]
+
+
+def test_a_region_that_takes_no_part_and_moves_is_not_still_and_a_weight_below_zero_is_out_of_range():
+    x_f, y = brows_take()
+    names = [*BROWS, "eyeLookUpLeft"]
+    axis = 5 * np.array([-1, -1, 1, 1, 1, 0]) / math.sqrt(5)
+    label = np.array([0, 0, 0, 0, 0, -1])
+    y[20, 5] += 0.01  # gaze moves inside the window [10, 30]: it takes no part
+    y[40, 5] += 0.01  # outside every window: re-timed, but not a locality fault of this target
+    y[12, 2] = -0.02  # browInnerUp below 0
+    g = quality.weight_graphs(x_f, x_f[0], axis, label, 1)
+    h = quality.weight_graphs(y, x_f[0], axis, label, 1)
+    t = quality.Target(0, 10.0, 16.0, 30.0, 30.0, 10.0)
+    m = quality.weight_metrics(x_f, y, x_f, g, h, [t], [(10.0, 30.0)], [[0]], [np.arange(5)], ["brows"], names,
+                               np.array([True] * 5 + [False]), [], np.ones(1), 0.3, 10.0)
+    assert m["still"] == 0.0 and m["per_target"][0]["regions_moved"] == ["brows", "none"]
+    assert (m["in_range"], m["worst_outside"]) == (1, pytest.approx(0.02))
+    verdict = quality.weight_goals(m)
+    assert not verdict["still"] and not verdict["in_range"] and not verdict["targets"]
+
+
+def test_a_window_over_two_expressions_and_a_participant_that_pre_plays_its_expression():
+    # g rises to 1 at frame 10, falls back to 0.4 at 20, rises to 1.2 at 30: the fall is 0.6 of a rise of 1.2.
+    u = np.arange(40, dtype=float)
+    g = np.interp(u, [0, 10, 20, 30, 39], [0.0, 1.0, 0.4, 1.2, 1.2])
+    h = np.interp(u, [0, 5, 25, 30, 39], [0.0, -0.2, 0.6, 1.2, 1.2])  # reaches 0.6 at 25, the input at 6
+    shape = quality.window_shape(g, h, 0, 30, 1, 1.2)
+    assert shape["inner_fall"] == pytest.approx(0.5)
+    assert shape["half_rise_delay"] == 25 - 6
+    # A participant rising by 0.5 by frame 30 reaches 0.4 in the output's wind-up [0, 5] while its input has 0.1.
+    g_q = np.interp(u, [0, 5, 30, 39], [0.0, 0.1, 0.5, 0.5])
+    h_q = np.interp(u, [0, 5, 30, 39], [0.0, 0.4, 0.5, 0.5])
+    lead = quality.participant_lead(g_q, h_q, 0, 5, 30)
+    assert lead == {"output": pytest.approx(0.8), "input": pytest.approx(0.2)}
+    assert quality.ahead(lead) and not quality.ahead({"output": 0.8, "input": 0.7})
+
+
+def synthetic_weight_take(path: Path) -> None:
+    """A weights .npz at 30 fps: brows up and down, a smile and a pucker, a blink, each a few times. As in real
+    capture, an expression relaxes its antagonists (browDown* rest at 0.2 and fall to 0 while the brows rise), so
+    each region's axis contrasts them and both signs of expression exist."""
+    from tests.test_regions import bump
+
+    frames = 900
+    names = [*BROWS, "eyeBlinkLeft", "mouthSmileLeft", "mouthSmileRight", "mouthPucker", "eyeLookUpLeft"]
+    w = np.zeros((frames, len(names)))
+    up = bump(frames, 60, 40, 1.0) + bump(frames, 420, 45, 0.9) + bump(frames, 720, 40, 0.8)
+    down = bump(frames, 250, 40, 1.0) + bump(frames, 560, 40, 0.9)
+    w[:, 0] = w[:, 1] = 0.2 + 0.6 * down - 0.2 * up
+    w[:, 2] = 0.2 + 0.6 * up - 0.2 * down
+    w[:, 3] = w[:, 4] = 0.2 + 0.5 * up - 0.2 * down
+    w[:, 5] = bump(frames, 150, 6, 0.9) + bump(frames, 500, 6, 0.9)
+    smile = bump(frames, 120, 50, 1.0) + bump(frames, 480, 50, 0.9) + bump(frames, 800, 40, 0.8)
+    pucker = bump(frames, 320, 45, 1.0) + bump(frames, 640, 45, 0.9)
+    w[:, 6] = w[:, 7] = 0.2 + 0.6 * smile - 0.2 * pucker
+    w[:, 8] = 0.2 + 0.6 * pucker - 0.2 * smile
+    w[:, 9] = 0.3 + 0.1 * np.sin(np.arange(frames) / 11.0)
+    np.savez(path, weights=w, names=np.array(names), fps=30.0)
+
+
+def test_main_measures_a_weight_take_in_weight_space(tmp_path, capsys):
+    take = tmp_path / "weights.npz"
+    synthetic_weight_take(take)
+    out = tmp_path / "q.json"
+    assert quality.main([str(take), "--json", str(out), "--markdown"]) == 0
+    text = capsys.readouterr().out
+    assert "blendshape weights" in text and "refined antagonists:" in text and "others still" in text
+    row = json.loads(out.read_text())["rows"][0]
+    assert row["kind"] == "weights" and row["stabilize"] == []
+    for method in ("paper", "refined"):
+        m = row["methods"][method]
+        assert "error" not in m, m.get("error")
+        assert set(m["goals"]) == {k for k, _ in quality.WEIGHT_GOALS}
+        assert m["targets"] == len(m["per_target"]) > 0
+    refined = row["methods"]["refined"]
+    assert refined["goals"]["opposite"] and refined["goals"]["in_range"] and refined["goals"]["still"]
+    assert set(refined["antagonists"]) <= {"brows", "mouth", "left_eye"}
+
+
+def test_the_default_takes_include_the_three_live_link_face_csvs_unstabilised():
+    arkit = [(rel, refs) for rel, refs, _ in quality.DEFAULT_TAKES if rel.startswith("arkit/")]
+    assert [rel for rel, _ in arkit] == ["arkit/MySlate_15_Vislabs_iPhone.csv", "arkit/SampleTest01.csv",
+                                         "arkit/alex_rom_3.csv"]
+    assert all(refs == () for _, refs in arkit)

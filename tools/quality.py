@@ -28,11 +28,32 @@ acceleration <= 3x, steps <= 2.5x, re-timed <= 40%, at least 3 targets, the main
 >= 0.2. A goal with nothing to measure (no targets) fails. The paper method's verdicts are printed beside, for
 comparison, and never gate.
 
-With no TAKE it runs on the real takes in ``../shared/data`` (README there), or on the bundled sample when
-they are absent. Default references: AnimFace on its forehead and nose markers; the MediaPipe take on nose
-bridge 6, 168, eye corners 33, 263, 133, 362 and forehead 10, 151 (the fit leaves a median 2.4 px, at most
-6.8 px, on a face 250 px tall that moves 50 px); the OpenFace take on the 68-point scheme's nose bridge 27-30
-and eye corners 36, 39, 42, 45 (0.4 mm median; unstabilised, its one component is the head's motion).
+Blendshape takes (a Live Link Face CSV, a weights ``.npz``: SPEC B1-B2) are measured in weight space, with no
+stabilisation. ``X_f`` and ``Y`` are the weights ``W`` (T, C), filtered input and output; the graphs are
+``G[t, c] = sum_{n in c} u_n (W[t, n] - W0_n)``, ``u_n = axis[n, 0] / |c|`` (the model's per-region axis and
+labels, computed here with numpy). Opposite, reach and peak kept are the figures above on these graphs; two more:
+
+- in range: the number of (frame, channel) samples of ``Y`` outside ``[0, max(1, the channel's largest raw input
+  weight)]`` (B2), and the worst excess;
+- others still: per target, every analysed channel outside the regions of the components the report lists as
+  taking part equals ``X_f`` (within 1e-9 of the motion range) at every integer frame of the window (the share
+  of the targets; the regions that moved, measured, are in ``per_target``).
+
+Acceleration and steps run over the channels of B1's regions (``|.|`` per channel; gaze excluded, as in R6), the
+re-timed share over every analysed channel. Each target's antagonists: the trigger region's channels that rise
+most in the expression (``X_f[p] - X_f[fo]``) and those that moved the other way most in the wind-up (``Y[u*] -
+X_f[fo]``, ``u*`` the frame of the reach, among the channels whose own expression change is opposite or under a
+tenth of the largest), summarised per take. Weight goals: the points' goals plus ``in range`` (none outside) and
+``others still`` (100%). Three figures no goal covers are printed beside (`window_shape`, `participant_lead`):
+windows that hold two expressions (the input falls back a quarter of the rise inside ``[o, t_p]``), the largest
+delay of the half rise, and wind-ups that move a participating region along its own expression.
+
+With no TAKE it runs on the real takes in ``../shared/data`` (README there; the three Live Link Face CSVs of
+``arkit`` among them), or on the bundled sample when they are absent. Default references: AnimFace on its
+forehead and nose markers; the MediaPipe take on nose bridge 6, 168, eye corners 33, 263, 133, 362 and forehead
+10, 151 (the fit leaves a median 2.4 px, at most 6.8 px, on a face 250 px tall that moves 50 px); the OpenFace
+take on the 68-point scheme's nose bridge 27-30 and eye corners 36, 39, 42, 45 (0.4 mm median; unstabilised,
+its one component is the head's motion).
 
     python tools/quality.py                                     # the default real takes
     python tools/quality.py TAKE... --stabilize A,B,C --json q.json --markdown --check
@@ -55,6 +76,7 @@ from pathlib import Path
 import numpy as np
 
 from offline import read_take
+from offline.blendshapes import is_weights, region_of
 from offline.cli import SAMPLE_REFS, sample_path
 from offline.errors import TakeError
 from offline.graph import animation_graphs
@@ -79,6 +101,10 @@ DEFAULT_TAKES: tuple[tuple[str, tuple[str, ...], float | None], ...] = (
     ("animface/AnimFace_Eyebrows.npz", ANIMFACE_REFS, None),
     ("mediapipe468/wolfgang_mediapipe468.npz", MEDIAPIPE_REFS, None),
     ("openface/OpenFace_Test.csv", OPENFACE_REFS, 30.0),  # its timestamps are fake 1 ms steps
+    # Blendshape takes (Live Link Face CSVs): weights, never stabilised.
+    ("arkit/MySlate_15_Vislabs_iPhone.csv", (), None),
+    ("arkit/SampleTest01.csv", (), None),
+    ("arkit/alex_rom_3.csv", (), None),
 )
 
 OPPOSITE_TOL = 0.02  # a dip counts when deeper than this share of the rise
@@ -373,12 +399,361 @@ def goals(m: dict) -> dict[str, bool]:
     }
 
 
+# --- blendshape takes (SPEC B1-B2), measured in weight space ----------------------------------------
+
+WEIGHT_GOALS: tuple[tuple[str, str], ...] = (
+    ("targets", ">= 3"),
+    ("opposite", "100%"),
+    ("reach", "0.2-0.45"),
+    ("peak_kept", "100%"),
+    ("in_range", "none outside"),
+    ("still", "100%"),
+    ("acceleration", "<= 3x"),
+    ("steps", "<= 2.5x"),
+    ("retimed", "<= 40%"),
+    ("main_action", "reach >= 0.2"),
+)
+SMALL_CHANGE = 0.1  # a channel whose expression change is under this share of the largest counts as still
+SHOWN = 0.5  # channels within this share of the largest change are named
+SHOWN_MAX = 3
+
+
+def weight_graphs(w: np.ndarray, w0: np.ndarray, axis: np.ndarray, label: np.ndarray, components: int
+                  ) -> np.ndarray:
+    """``G[t, c] = sum_{n in c} u_n (w[t, n] - w0[n])`` with ``u_n = axis[n] / |c|`` (B1's per-region graph).
+
+    Parameters
+    ----------
+    w : (T, C) float
+        Weights.
+    w0 : (C,) float
+        Neutral weights.
+    axis : (C,) float
+        The model's axes' first coordinate (``d_r u_n`` on a member of a region of ``d_r`` channels).
+    label : (C,) int
+        Each channel's component, -1 for none.
+    components : int
+
+    Returns
+    -------
+    (T, components) float64
+    """
+    coef = np.zeros((w.shape[1], components))
+    for c in range(components):
+        mine = np.flatnonzero(label == c)
+        coef[mine, c] = axis[mine] / max(1, mine.size)
+    d = np.where(label >= 0, w - w0, 0.0)  # channels in no component never enter (they may be missing)
+    return d @ coef
+
+
+def out_of_range(raw: np.ndarray, y: np.ndarray) -> tuple[int, float]:
+    """B2 measured: how many samples of ``y`` (T, C) lie outside ``[0, max(1, nanmax of raw over frames)]`` per
+    channel, and the worst distance outside (0 when none)."""
+    upper = np.maximum(1.0, np.nanmax(np.where(np.isfinite(raw), raw, -np.inf), axis=0))
+    excess = np.maximum(y - upper, -y)
+    outside = excess > 0
+    return int(outside.sum()), float(excess[outside].max()) if outside.any() else 0.0
+
+
+def window_frames(window: tuple[float, float], frames: int) -> np.ndarray:
+    """The integer frames of a report's window ``[w0, w1]`` that exist in a take of ``frames`` frames."""
+    return np.arange(max(0, math.ceil(window[0])), min(frames - 1, math.floor(window[1])) + 1)
+
+
+def moved_channels(x_f: np.ndarray, y: np.ndarray, frames: np.ndarray, tol: float) -> np.ndarray:
+    """(C,) bool: the channels of ``y`` that differ from ``x_f`` (T, C) by more than ``tol`` at some of ``frames``."""
+    if frames.size == 0:
+        return np.zeros(x_f.shape[1], dtype=bool)
+    return (np.abs(y[frames] - x_f[frames]) > tol).any(axis=0)
+
+
+def short_names(names: list[str]) -> str:
+    """``["browDownLeft", "browDownRight", "browInnerUp"]`` -> ``"browDownLeft/Right, browInnerUp"``: a Left and
+    Right pair of one channel written once."""
+    out: list[str] = []
+    for n in names:
+        for a, b in (("Left", "Right"), ("Right", "Left")):
+            if n.endswith(a) and n[: -len(a)] + b in names:
+                pair = n[: -len(a)] + "Left/Right"
+                if pair not in out:
+                    out.append(pair)
+                break
+        else:
+            out.append(n)
+    return ", ".join(out)
+
+
+def _named(changes: dict[str, float]) -> list[tuple[str, float]]:
+    """The channels with the largest ``|change|`` (within `SHOWN` of the largest, at most `SHOWN_MAX`)."""
+    ranked = sorted(changes.items(), key=lambda kv: (-abs(kv[1]), kv[0]))
+    top = abs(ranked[0][1]) if ranked else 0.0
+    return [(n, v) for n, v in ranked[:SHOWN_MAX] if top > 0 and abs(v) >= SHOWN * top]
+
+
+def moves(named: list[tuple[str, float]]) -> list[str]:
+    """``[("browDownLeft", 0.2), ("browDownRight", 0.2), ("browInnerUp", -0.1)]`` -> ``["browDownLeft/Right up",
+    "browInnerUp down"]``: each channel (a Left and Right pair once) with its direction."""
+    out = []
+    for word, keep in (("up", lambda v: v > 0), ("down", lambda v: v < 0)):
+        names = [n for n, v in named if keep(v)]
+        out += [f"{n} {word}" for n in short_names(names).split(", ")] if names else []
+    return out
+
+
+def direction(named: list[tuple[str, float]]) -> str:
+    """``[("browInnerUp", 0.6), ("browDownLeft", -0.1)]`` -> ``"browInnerUp up, browDownLeft down"``: the names
+    of one direction grouped."""
+    parts = []
+    for word, keep in (("up", lambda v: v > 0), ("down", lambda v: v < 0)):
+        names = [n for n, v in named if keep(v)]
+        if names:
+            parts.append(f"{short_names(names)} {word}")
+    return ", ".join(parts) or "none"
+
+
+def antagonists(x_f: np.ndarray, y: np.ndarray, names: list[str], region: np.ndarray, fo: int, peak: int,
+                dip: int) -> dict:
+    """Which channels an anticipation played against which.
+
+    Parameters
+    ----------
+    x_f, y : (T, C) float
+        Filtered input and output weights.
+    names : channel names
+    region : (K,) int
+        The trigger region's channels.
+    fo, peak, dip : int
+        The onset frame, the key pose's frame and the wind-up's deepest frame (the reach's).
+
+    Returns
+    -------
+    ``{expression, windup}``: each a list of ``[name, change]`` (the expression's ``x_f[peak] - x_f[fo]``, the
+    wind-up's ``y[dip] - x_f[fo]`` among the channels whose expression change is opposite or small), and
+    ``text``, e.g. ``"browInnerUp up; wind-up browDownLeft/Right up"``.
+    """
+    rise = {names[n]: float(x_f[peak, n] - x_f[fo, n]) for n in region}
+    windup_all = {names[n]: float(y[dip, n] - x_f[fo, n]) for n in region}
+    biggest = max((abs(v) for v in rise.values()), default=0.0)
+    against = {n: v for n, v in windup_all.items()
+               if v != 0.0 and (v * rise[n] < 0 or abs(rise[n]) < SMALL_CHANGE * biggest)}
+    expression, windup = _named(rise), _named(against)
+    return {
+        "expression": [[n, v] for n, v in expression],
+        "windup": [[n, v] for n, v in windup],
+        "expression_moves": moves(expression),
+        "windup_moves": moves(windup),
+        "text": f"{direction(expression)}; wind-up {direction(windup)}",
+    }
+
+
+def paired(move: str) -> str:
+    """``"mouthSmileRight up"`` -> ``"mouthSmileLeft/Right up"``: a one-sided move counted with its pair (of the
+    same B1 region)."""
+    name, word = move.rsplit(" ", 1)
+    for side in ("Left/Right", "Left", "Right"):
+        stem = name[: -len(side)]
+        # Only a pair of one region (the brows' two browDown): the eyes' Left and Right are regions of their own.
+        if name.endswith(side) and region_of(stem + "Left") == region_of(stem + "Right"):
+            return f"{stem}Left/Right {word}"
+    return move
+
+
+def summarise_antagonists(per_target: list[dict]) -> dict[str, dict]:
+    """Per trigger region (most targets first): ``{targets, expression: {move: count}, windup: {move: count}}``,
+    each move (``"browDownLeft/Right up"``, either side counting for the pair) counted over the region's
+    targets, most often first."""
+    out: dict[str, dict] = {}
+    for f in per_target:
+        entry = out.setdefault(f["region"], {"targets": 0, "expression": {}, "windup": {}})
+        entry["targets"] += 1
+        for key, found in (("expression", f["antagonists"]["expression_moves"]),
+                           ("windup", f["antagonists"]["windup_moves"])):
+            for move in dict.fromkeys(paired(m) for m in found):
+                entry[key][move] = entry[key].get(move, 0) + 1
+    for entry in out.values():
+        for key in ("expression", "windup"):
+            entry[key] = dict(sorted(entry[key].items(), key=lambda kv: (-kv[1], kv[0])))
+    return dict(sorted(out.items(), key=lambda kv: (-kv[1]["targets"], kv[0])))
+
+
+def antagonist_text(region: str, entry: dict, most: int = 3) -> str:
+    """``"brows (3 targets): browInnerUp up 3, ...; wind-up browDownLeft/Right up 3"``: the `most` frequent."""
+    def listed(counts: dict[str, int]) -> str:
+        return ", ".join(f"{m} {n}" for m, n in list(counts.items())[:most]) or "none"
+
+    n = entry["targets"]
+    return f"{region} ({n} target{'s' if n != 1 else ''}): {listed(entry['expression'])}; " \
+           f"wind-up {listed(entry['windup'])}"
+
+
+def weight_metrics(
+    x_f: np.ndarray,
+    y: np.ndarray,
+    raw: np.ndarray,
+    g: np.ndarray,
+    h: np.ndarray,
+    targets: list[Target],
+    windows: list[tuple[float, float]],
+    participants: list[list[int]],
+    members: list[np.ndarray],
+    regions: list[str],
+    names: list[str],
+    in_regions: np.ndarray,
+    expressions: list[dict],
+    amplitude: np.ndarray,
+    trigger_ratio: float,
+    fps: float,
+    neutral_band: float = math.inf,
+) -> dict:
+    """Every figure of one run on a blendshape take (the point figures in weight space, B2's range, the others
+    still, the antagonists).
+
+    Parameters
+    ----------
+    x_f, y : (T, C) float
+        Filtered input and output weights on the analysed channels.
+    raw : (T, C) float
+        The input weights as read (for B2's upper bounds).
+    g, h : (T, K) float
+        Input and output graphs (`weight_graphs`).
+    targets : the run's targets; ``windows`` their report windows; ``participants`` the components the report
+        says take part in each.
+    members : per component, its channels (indices into the C channels); ``regions`` its region's name.
+    names : the C channel names; ``in_regions`` (C,) bool, the channels of B1's regions (not gaze).
+    expressions, amplitude, trigger_ratio, fps, neutral_band : for the main action (`main_action`).
+
+    Returns
+    -------
+    The keys of :func:`metrics` plus ``in_range`` (samples outside), ``worst_outside``, ``still`` (share, None
+    without targets), ``antagonists`` (`summarise_antagonists`), and three figures that are no goals:
+    ``two_expressions`` (targets whose window holds two expressions, `window_shape`), ``half_rise_delay_s`` (the
+    largest delay of a half rise) and ``participants_along`` (targets with a participant's wind-up pre-playing
+    its expression, `participant_lead`); ``per_target`` adds ``region``, ``regions_moved``, ``still``,
+    ``antagonists``, ``inner_fall``, ``half_rise_delay`` and ``participants_lead`` (per region).
+    """
+    if x_f.shape != y.shape or raw.shape != y.shape:
+        raise ValueError(f"x_f, y and raw must have one shape, got {x_f.shape}, {y.shape} and {raw.shape}")
+    frames = x_f.shape[0]
+    pos = np.zeros((*x_f.shape, 3))
+    pos[:, :, 0] = x_f
+    out = np.zeros_like(pos)
+    out[:, :, 0] = y
+    m = metrics(pos[:, in_regions], out[:, in_regions], g, h, targets, expressions, amplitude,
+                np.array([len(x) for x in members], dtype=np.int64), trigger_ratio, fps, neutral_band)
+    m["retimed"] = retimed_share(pos, out)  # gaze and every analysed channel count here
+    tol = RETIMED_TOL * motion_range(pos)
+    region_at = np.full(x_f.shape[1], "", dtype=object)
+    for c, idx in enumerate(members):
+        region_at[idx] = regions[c]
+    still = []
+    for t, fig, window, parts in zip(targets, m["per_target"], windows, participants, strict=True):
+        allowed = np.zeros(x_f.shape[1], dtype=bool)
+        for q in parts:
+            allowed[members[q]] = True
+        moved = moved_channels(x_f, y, window_frames(window, frames), tol)
+        fig["regions_moved"] = sorted({str(r) or "none" for r in region_at[moved]})
+        fig["still"] = bool(not (moved & ~allowed).any())
+        fig["region"] = regions[t.component]
+        still.append(fig["still"])
+        fo = min(math.ceil(t.onset), frames - 1)
+        last = min(math.ceil(t.anticipation_end), frames - 1)
+        sigma = fig["sigma"] or 1
+        dip = fo + int(np.argmin(sigma * h[fo : last + 1, t.component])) if last >= fo else fo
+        peak = min(round(t.peak), frames - 1)
+        fig["antagonists"] = antagonists(x_f, y, names, members[t.component], fo, peak, dip)
+        fig.update(window_shape(g[:, t.component], h[:, t.component], fo, peak, fig["sigma"], fig["rise"]))
+        fig["participants_lead"] = {regions[q]: participant_lead(g[:, q], h[:, q], fo, last, peak)
+                                    for q in parts if q != t.component}
+    count, worst = out_of_range(raw, y)
+    per = m["per_target"]
+    m.update(
+        in_range=count,
+        worst_outside=worst,
+        still=float(np.mean(still)) if still else None,
+        antagonists=summarise_antagonists(per),
+        # Not goals: what the goals above do not see (the README's findings).
+        two_expressions=sum(f["inner_fall"] > TWO_EXPRESSIONS for f in per),
+        half_rise_delay_s=max((f["half_rise_delay"] for f in per if f["half_rise_delay"] is not None),
+                              default=0) / fps,
+        participants_along=sum(any(ahead(v) for v in f["participants_lead"].values()) for f in per),
+    )
+    return m
+
+
+TWO_EXPRESSIONS = 0.25  # a window whose input falls back this share of the rise holds two expressions
+ALONG = 0.5  # a participant reaching this share of its own rise in the wind-up ...
+AHEAD = 0.25  # ... and this much further than the input by then pre-plays its expression
+
+
+def window_shape(g_c: np.ndarray, h_c: np.ndarray, fo: int, peak: int, sigma: int, rise: float) -> dict:
+    """Whether a window holds more than its expression's rise.
+
+    Parameters
+    ----------
+    g_c, h_c : (T,) float
+        The trigger's graph in and out.
+    fo, peak : int
+        The onset's frame and the key pose's.
+    sigma, rise : the expression's direction and rise (`TargetFigures`).
+
+    Returns
+    -------
+    ``inner_fall``: the largest fall of ``sigma (g_c - g_c[fo])`` from its running maximum on ``[fo, peak]``, over
+    the rise (0 for a monotone rise; about 0.5 when the input rises, falls back half-way and rises again: the
+    window then holds two expressions); ``half_rise_delay``: frames from the input's first arrival at half the
+    rise to the output's (None when either never arrives).
+    """
+    if sigma == 0 or not rise > 0:
+        return {"inner_fall": 0.0, "half_rise_delay": None}
+    d = sigma * (g_c[fo : peak + 1] - g_c[fo])
+    fall = float((np.maximum.accumulate(d) - d).max()) / rise if d.size else 0.0
+    arrive_in = _arrival(sigma * (g_c - g_c[fo]), fo, 0.5 * rise)
+    arrive_out = _arrival(sigma * (h_c - g_c[fo]), fo, 0.5 * rise)
+    delay = None if arrive_in is None or arrive_out is None else arrive_out - arrive_in
+    return {"inner_fall": fall, "half_rise_delay": delay}
+
+
+def participant_lead(g_q: np.ndarray, h_q: np.ndarray, fo: int, last: int, peak: int) -> dict:
+    """How far a participant's wind-up goes along its own expression.
+
+    Its expression is the input's largest ``|g_q - g_q[fo]|`` on ``[fo, peak]``, of sign ``s`` and size ``r``;
+    over ``[fo, last]`` (the wind-up), ``output`` is the largest ``s (h_q - g_q[fo]) / r`` and ``input`` the same
+    of ``g_q``: an output far beyond the input pre-plays the participant's expression (a jaw opening in the
+    wind-up of a mouth opening) instead of winding it up.
+    """
+    seg = g_q[fo : peak + 1] - g_q[fo]
+    k = int(np.argmax(np.abs(seg))) if seg.size else 0
+    r = abs(float(seg[k])) if seg.size else 0.0
+    if r == 0.0 or last < fo:
+        return {"output": 0.0, "input": 0.0}
+    s = np.sign(seg[k])
+    return {"output": float(np.max(s * (h_q[fo : last + 1] - g_q[fo]))) / r,
+            "input": float(np.max(s * (g_q[fo : last + 1] - g_q[fo]))) / r}
+
+
+def ahead(lead: dict) -> bool:
+    """A participant's wind-up pre-plays its expression (`participant_lead`)."""
+    return lead["output"] >= ALONG and lead["output"] - lead["input"] >= AHEAD
+
+
+def weight_goals(m: dict) -> dict[str, bool]:
+    """PASS (True) or FAIL per goal of a weight run's :func:`weight_metrics`: the points' goals, B2's range and
+    the others still."""
+    return {
+        **goals(m),
+        "in_range": m["in_range"] == 0,
+        "still": m["still"] is not None and m["still"] >= 1.0,
+    }
+
+
 # --- running a take --------------------------------------------------------------------------------
 
 
 def run(take: Take, refs: tuple[str, ...], method: str, horizon: int | None = None) -> tuple[dict, Result]:
     """Anticipate ``take`` with ``method`` (as the live processor with lookahead ``horizon`` decides, when
     given) and measure it; the figures (with ``seconds``, ``components``, ``skipped``) and the result."""
+    if is_weights(take):
+        return run_weights(take, method, horizon)
     t0 = time.perf_counter()
     res = anticipate(take, stabilize=refs, method=method, horizon=horizon)
     seconds = time.perf_counter() - t0
@@ -404,25 +779,61 @@ def run(take: Take, refs: tuple[str, ...], method: str, horizon: int | None = No
         take.fps,
         m.settings.thresholds.neutral_band,
     )
+    _finish(out, res, seconds, goals)
+    return out, res
+
+
+def _finish(out: dict, res: Result, seconds: float, verdict) -> None:
     reasons: dict[str, int] = {}
     for k in res.report["skipped"]:
         reasons[k["reason"]] = reasons.get(k["reason"], 0) + 1
     out.update(
         seconds=seconds,
-        components=m.components,
+        components=res.model.components,
         expressions=len(res.report["expressions"]),
         skipped=reasons,
-        goals=goals(out),
+        goals=verdict(out),
     )
+
+
+def run_weights(take: Take, method: str, horizon: int | None = None) -> tuple[dict, Result]:
+    """:func:`run` for a blendshape take: measured in weight space (`weight_metrics`), no stabilisation."""
+    t0 = time.perf_counter()
+    res = anticipate(take, method=method, horizon=horizon)
+    seconds = time.perf_counter() - t0
+    a, m, rep = res.analysis, res.model, res.report
+    keep = a.analysed
+    names = [str(n) for n in np.asarray(take.names)[keep]]
+    index = np.cumsum(keep) - 1  # a channel's column among the analysed ones
+    x_f = a.x_f[:, keep, 0]
+    y = res.positions[:, keep, 0]
+    label = m.label[keep]
+    g = weight_graphs(x_f, m.x0[keep, 0], m.axis[keep, 0], label, m.components)
+    h = weight_graphs(y, m.x0[keep, 0], m.axis[keep, 0], label, m.components)
+    members = [index[np.asarray(c["points"], dtype=np.int64)] for c in rep["components"]]
+    regions = [str(region_of(names[int(idx[0])])) if len(idx) else "none" for idx in members]
+    inside = np.array([region_of(n) not in (None, "gaze") for n in names], dtype=bool)
+    targets = targets_from_report(rep, method)
+    out = weight_metrics(
+        x_f, y, take.positions[:, keep, 0], g, h, targets,
+        [tuple(t["window"]) for t in rep["targets"]],
+        [list(t.get("participants", [t["trigger"]["component"]])) for t in rep["targets"]],
+        members, regions, names, inside, rep["expressions"], m.amplitude,
+        m.settings.thresholds.trigger_ratio, take.fps, m.settings.thresholds.neutral_band,
+    )  # fmt: skip
+    _finish(out, res, seconds, weight_goals)
     return out, res
 
 
 def measure_take(path: Path, refs: tuple[str, ...], fps: float | None, horizon: int | None = None) -> dict:
-    """Both methods on one take: ``{take, frames, points, fps, stabilize, methods: {method: figures}}``."""
+    """Both methods on one take: ``{take, kind, frames, points, fps, stabilize, methods: {method: figures}}``
+    (``kind``: "points", or "weights" for a blendshape take, measured by :func:`run_weights`)."""
     take = read_take(path, fps=fps)
+    kind = "weights" if is_weights(take) else "points"
     row = {
         "take": str(path),
         "name": path.name,
+        "kind": kind,
         "frames": take.frames,
         "points": take.points,
         "fps": take.fps,
@@ -439,14 +850,19 @@ def measure_take(path: Path, refs: tuple[str, ...], fps: float | None, horizon: 
         except Exception as exc:  # a method that breaks on a take is a finding, not a crash of the benchmark
             where = traceback.extract_tb(exc.__traceback__)[-1]
             row["methods"][method] = failed_run(
-                f"{type(exc).__name__}: {exc} ({Path(where.filename).name}:{where.lineno})"
+                f"{type(exc).__name__}: {exc} ({Path(where.filename).name}:{where.lineno})", kind
             )
     return row
 
 
-def failed_run(error: str) -> dict:
+def goals_of(kind: str) -> tuple[tuple[str, str], ...]:
+    """The goals of a take of ``kind`` ("points" or "weights")."""
+    return WEIGHT_GOALS if kind == "weights" else GOALS
+
+
+def failed_run(error: str, kind: str = "points") -> dict:
     """The figures of a run that raised: every goal fails."""
-    return {"error": error, "goals": dict.fromkeys((k for k, _ in GOALS), False)}
+    return {"error": error, "goals": dict.fromkeys((k for k, _ in goals_of(kind)), False)}
 
 
 # --- output ----------------------------------------------------------------------------------------
@@ -467,34 +883,51 @@ def _main(main: dict | None) -> str:
     return f"{where}: {main['reach']:.2f}" if main["anticipated"] else f"{where}: missed"
 
 
-def cells(m: dict) -> list[str]:
-    """One run's figures in :data:`GOALS` order."""
+def _outside(m: dict) -> str:
+    return "none" if m["in_range"] == 0 else f"{m['in_range']} (by {m['worst_outside']:.3g})"
+
+
+def cells(m: dict, kind: str = "points") -> list[str]:
+    """One run's figures in the order of its goals (:data:`GOALS`, or :data:`WEIGHT_GOALS` for weights)."""
     if "error" in m:
-        return ["error", *([""] * (len(GOALS) - 1))]
+        return ["error", *([""] * (len(goals_of(kind)) - 1))]
     n = m["targets"]
-    return [
-        str(n),
-        _share(m["opposite"], n),
-        "n/a" if m["reach"] is None else f"{m['reach']:.3f}",
-        _share(m["peak_kept"], n),
-        _x(m["acceleration"]),
-        _x(m["steps"]),
-        f"{100 * m['retimed']:.0f}%",
-        _main(m["main_action"]),
-    ]
+    by_goal = {
+        "targets": str(n),
+        "opposite": _share(m["opposite"], n),
+        "reach": "n/a" if m["reach"] is None else f"{m['reach']:.3f}",
+        "peak_kept": _share(m["peak_kept"], n),
+        "acceleration": _x(m["acceleration"]),
+        "steps": _x(m["steps"]),
+        "retimed": f"{100 * m['retimed']:.0f}%",
+        "main_action": _main(m["main_action"]),
+    }
+    if kind == "weights":
+        by_goal.update(in_range=_outside(m), still=_share(m["still"], n))
+    return [by_goal[k] for k, _ in goals_of(kind)]
 
 
-HEAD = ["targets", "opposite", "median reach", "peak kept", "accel", "steps", "re-timed", "main action (reach)"]
+TITLES = {"targets": "targets", "opposite": "opposite", "reach": "median reach", "peak_kept": "peak kept",
+          "acceleration": "accel", "steps": "steps", "retimed": "re-timed", "main_action": "main action (reach)",
+          "in_range": "outside [0, max]", "still": "others still"}
+HEAD = [TITLES[k] for k, _ in GOALS]
+
+
+def head_of(kind: str) -> list[str]:
+    return [TITLES[k] for k, _ in goals_of(kind)]
 
 
 def format_take(row: dict) -> str:
-    """A take's table: one row per method, then the goals and each method's verdicts."""
-    body = [[method, *cells(row["methods"][method])] for method in METHODS]
-    body.append([f"goal ({GATED})", *(g for _, g in GOALS)])
+    """A take's table: one row per method, then the goals and each method's verdicts (and, for a blendshape
+    take, the antagonists each method's anticipations used)."""
+    kind = row.get("kind", "points")
+    wanted = goals_of(kind)
+    body = [[method, *cells(row["methods"][method], kind)] for method in METHODS]
+    body.append([f"goal ({GATED})", *(g for _, g in wanted)])
     for method in METHODS:
         verdict = row["methods"][method]["goals"]
-        body.append([method, *("PASS" if verdict[k] else "FAIL" for k, _ in GOALS)])
-    table = [["", *HEAD], *body]
+        body.append([method, *("PASS" if verdict[k] else "FAIL" for k, _ in wanted)])
+    table = [["", *head_of(kind)], *body]
     widths = [max(len(line[i]) for line in table) for i in range(len(table[0]))]
     lines = [
         "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(line, widths, strict=True)))
@@ -505,9 +938,9 @@ def format_take(row: dict) -> str:
     runs = row["methods"]
     ok = [runs[m] for m in METHODS if "error" not in runs[m]]
     failed = [k for k, passed in runs[GATED]["goals"].items() if not passed]
-    stab = ",".join(row["stabilize"]) or "none"
-    title = f"{row['name']}: {row['frames']} frames x {row['points']} points at {row['fps']:g} fps, stabilised on "
-    title += stab
+    what = "channels" if kind == "weights" else "points"
+    title = f"{row['name']}: {row['frames']} frames x {row['points']} {what} at {row['fps']:g} fps, "
+    title += "blendshape weights" if kind == "weights" else "stabilised on " + (",".join(row["stabilize"]) or "none")
     if ok:
         title += f"; {ok[0]['components']} components, {ok[0]['expressions']} expressions"
     notes = []
@@ -518,24 +951,61 @@ def format_take(row: dict) -> str:
             reasons = ", ".join(f"{n} {r}" for r, n in sorted(runs[method]["skipped"].items()))
             notes.append(f"{method} skipped {reasons or 'none'}")
     skipped = "; ".join(notes)
-    verdict = f"{GATED}: {len(GOALS) - len(failed)}/{len(GOALS)} goals" + (
+    verdict = f"{GATED}: {len(wanted) - len(failed)}/{len(wanted)} goals" + (
         f" (fails: {', '.join(failed)})" if failed else ""
     )
-    return "\n".join([title, *lines, skipped, verdict])
+    return "\n".join([title, *lines, skipped, verdict, *finding_lines(row), *antagonist_lines(row)])
+
+
+def finding_lines(row: dict) -> list[str]:
+    """Per method of a blendshape take, the figures that are no goals (`weight_metrics`)."""
+    lines = []
+    for method in METHODS:
+        m = row["methods"][method]
+        if "two_expressions" not in m:
+            continue
+        lines.append(f"{method}: {m['two_expressions']}/{m['targets']} windows hold two expressions, half rise "
+                     f"delayed up to {m['half_rise_delay_s']:.2f} s, {m['participants_along']} wind-ups pre-play a "
+                     "participant")
+    return lines
+
+
+def antagonist_lines(row: dict, bullet: str = "  ") -> list[str]:
+    """Per method, the antagonists its anticipations used: ``region: expression; wind-up ... (count)``."""
+    lines = []
+    for method in METHODS:
+        found = row["methods"][method].get("antagonists")
+        if found is None:
+            continue
+        lines.append(f"{method} antagonists:" + ("" if found else " none (no targets)"))
+        lines += [bullet + antagonist_text(region, entry) for region, entry in found.items()]
+    return lines
 
 
 def format_markdown(rows: list[dict]) -> str:
-    """One markdown table over every take and method, for the README."""
-    head = ["take", "method", *HEAD, "goals met"]
-    lines = ["| " + " | ".join(head) + " |", "|" + "|".join(["---", "---"] + ["---:"] * (len(head) - 2)) + "|"]
+    """Markdown tables over every take and method, for the README: one per kind of take (points, weights),
+    then the antagonists of the blendshape takes."""
+    out = []
+    for kind in ("points", "weights"):
+        mine = [r for r in rows if r.get("kind", "points") == kind]
+        if not mine:
+            continue
+        wanted = goals_of(kind)
+        head = ["take", "method", *head_of(kind), "goals met"]
+        lines = ["| " + " | ".join(head) + " |", "|" + "|".join(["---", "---"] + ["---:"] * (len(head) - 2)) + "|"]
+        for row in mine:
+            for method in METHODS:
+                m = row["methods"][method]
+                failed = [k for k, ok in m["goals"].items() if not ok]
+                met = f"{len(wanted) - len(failed)}/{len(wanted)}" + (f" (not: {', '.join(failed)})" if failed
+                                                                       else "")
+                lines.append("| " + " | ".join([row["name"], method, *cells(m, kind), met]) + " |")
+        lines.append("| goal | " + GATED + " | " + " | ".join(g for _, g in wanted) + " | |")
+        out.append("\n".join(lines))
     for row in rows:
-        for method in METHODS:
-            m = row["methods"][method]
-            failed = [k for k, ok in m["goals"].items() if not ok]
-            met = f"{len(GOALS) - len(failed)}/{len(GOALS)}" + (f" (not: {', '.join(failed)})" if failed else "")
-            lines.append("| " + " | ".join([row["name"], method, *cells(m), met]) + " |")
-    goal = "| goal | " + GATED + " | " + " | ".join(g for _, g in GOALS) + " | |"
-    return "\n".join([*lines, goal])
+        if row.get("kind") == "weights":
+            out.append("\n".join([f"{row['name']}:", *antagonist_lines(row, "- ")]))
+    return "\n\n".join(out)
 
 
 def _jsonable(v):
@@ -590,7 +1060,8 @@ def main(argv: list[str] | None = None) -> int:
     else:
         print(f"no real takes at {DATA}: measuring the bundled sample", file=sys.stderr)
         jobs = [(sample_path(), tuple(SAMPLE_REFS.split(",")), None)]
-    meta = run_meta("quality.py", argv, methods=list(METHODS), gated=GATED, goals=dict(GOALS))
+    meta = run_meta("quality.py", argv, methods=list(METHODS), gated=GATED, goals=dict(GOALS),
+                    weight_goals=dict(WEIGHT_GOALS))
     rows, errors = [], 0
     for path, refs, fps in jobs:
         try:
