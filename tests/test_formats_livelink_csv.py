@@ -15,6 +15,7 @@ import pytest
 
 import offline.formats as formats
 from offline import blendshapes as bs
+from offline.cli import main as offline_main
 from offline.errors import TakeError
 from offline.formats import HEAD_BYTES, format_for, livelink_csv, read_take, write_take
 
@@ -416,3 +417,37 @@ def test_changed_weights_change_only_the_weight_cells(shared_data: Path, tmp_pat
     back = read_take(out)
     assert np.array_equal(back.positions[:, :, 0], weights, equal_nan=True)
     assert np.array_equal(back.meta["weight_take"].rotations, held.rotations, equal_nan=True)
+
+
+LIVE_LINK = "Timecode,BlendShapeCount,EyeBlinkLeft,JawOpen\n00:00:00:00.000,61,0.1,0.2\n00:00:00:01.000,61,0.3,0.4\n"
+
+
+@pytest.mark.parametrize(
+    ("data", "problem"),
+    [
+        (LIVE_LINK.replace(",", ";").encode(), "looks semicolon-separated"),
+        (LIVE_LINK.encode("utf-16"), "not a UTF-8 text file (it begins like UTF-16"),
+        (LIVE_LINK.replace("0.4", "0.4\xe9").encode("latin-1"), "not a UTF-8 text file (byte 0xe9 on line 3)"),
+        (LIVE_LINK.replace(",0.4\n", "\n").encode(), "line 3 has 3 cells, the header has 4"),
+        (LIVE_LINK.replace("0.3", "0,3").encode(), "line 3 has 5 cells, the header has 4"),  # a decimal comma
+        (LIVE_LINK.replace("00:00:00:01.000", "00:00:00:01,000").encode(), "line 3 has 5 cells"),
+        (LIVE_LINK.replace("00:00:00:01.000", "1e308").encode(), "line 3: '1e308' is not a timecode"),
+        (LIVE_LINK.replace("0.3", "1e999x").encode(), "line 3 (frame 1), column 'EyeBlinkLeft': '1e999x' is not"),
+        (LIVE_LINK.replace("00:00:00:01.000", "99999999999999999999:00:00:01.000").encode(), "more than 60 s"),
+        (b"Timecode,BlendShapeCount,EyeBlinkLeft\n", "the take has no frames (the file has only a header)"),
+        (b"Timecode,BlendShapeCount,Note\n00:00:00:00.000,61,a\n", "no blendshape column"),
+        (b"\xef\xbb\xbf", "the file is empty"),
+    ],
+    ids=["semicolons", "utf-16", "latin-1", "short row", "decimal comma", "timecode comma", "number timecode",
+         "bad number", "hours overflow", "header only", "no channel", "bom only"],
+)  # fmt: skip
+def test_a_hostile_live_link_csv_is_one_line(tmp_path: Path, data: bytes, problem: str, capsys) -> None:
+    path = tmp_path / "take.csv"
+    path.write_bytes(data)
+    with pytest.raises(TakeError) as err:
+        read_take(path)
+    message = str(err.value)
+    assert message.startswith(f"{path}: ") and problem in message and "\n" not in message, message
+    assert offline_main([str(path), "--quiet"]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and problem in lines[0]

@@ -1,13 +1,28 @@
-"""The weights .npz (offline.formats.weights_npz): round trips, dialects and scales, the sniff."""
+"""The weights .npz (offline.formats.weights_npz): round trips, dialects and scales, the sniff, hostile archives
+(built with the helpers of tests/test_hostile_files.py)."""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from offline import blendshapes as bs
+from offline.cli import main as offline_main
+from offline.errors import TakeError
 from offline.formats import HEAD_BYTES, format_for, read_take, weights_npz, write_take
+from tests.test_hostile_files import (
+    BOMB_BYTES,
+    deflated,
+    low_memory,
+    npy,
+    npy_header,
+    one_line_error,
+    write_zip,
+    zero_bomb,
+)
 
 
 def test_npz_round_trip_and_dialects(tmp_path: Path) -> None:
@@ -90,3 +105,78 @@ def test_the_sniff_reads_member_names_not_bytes(tmp_path: Path) -> None:
     assert read_take(tmp_path / "late.npz").meta["format"] == "weights_npz"
     assert weights_npz.member_names(b"") == [] and weights_npz.member_names(b"PK\x03\x04\x00") == []
     assert weights_npz.member_names((tmp_path / "late.npz").read_bytes()[:36]) == []  # a name cut off
+
+
+# ------------------------------------------------------------------------------------------- hostile archives
+
+GOOD = {
+    "weights.npy": deflated(npy(np.zeros((5, 2)))),
+    "names.npy": deflated(npy(np.array(["jawOpen", "eyeBlinkLeft"]))),
+    "fps.npy": deflated(npy(np.float64(60.0))),
+}
+
+
+def test_a_weights_bomb_is_refused_before_it_is_inflated(tmp_path: Path, capsys) -> None:
+    """A few MB that inflate to 4.66 GB of float32 weights, refused from the header (as a take they would be 37 GB
+    of float64); weights whose header says (100, 2) over 4.66 GB, refused from the zip's directory."""
+    frames = BOMB_BYTES // (52 * 4)
+    names = deflated(npy(np.array(bs.ARKIT_NAMES)))
+    members = {**GOOD, "weights.npy": zero_bomb(npy_header((frames, 52), "<f4"), frames * 52 * 4), "names.npy": names}
+    path = write_zip(tmp_path / "bomb.npz", members)
+    assert path.stat().st_size < 8_000_000 and format_for(path, path.read_bytes()[:HEAD_BYTES]).name == "weights_npz"
+    low_memory(lambda: read_take(path))
+    problem = f"'weights' (float32 ({frames}, 52), as a take's float64 positions) would take 37.3 GB; at most"
+    with pytest.raises(TakeError, match=re.escape(problem)):
+        read_take(path)
+    assert offline_main([str(path), "--quiet"]) == 2
+    one_line_error(capsys.readouterr().err, path, problem)
+    lying = write_zip(tmp_path / "lying.npz", {**GOOD, "weights.npy": zero_bomb(npy_header((100, 2), "<f4"),
+                                                                                 BOMB_BYTES)})  # fmt: skip
+    low_memory(lambda: read_take(lying))
+    with pytest.raises(TakeError, match=r"key 'weights': its header describes float32 \(100, 2\) \(800 B\), but the "
+                                        r"member holds 4.66 GB"):  # fmt: skip
+        read_take(lying)
+
+
+@pytest.mark.parametrize(
+    ("members", "problem"),
+    [
+        ({"names.npy": deflated(npy_header((2,), "<U10000000") + bytes(80_000_000))}, "holds strings of 40000000"),
+        ({"names.npy": deflated(npy(np.array(["jawOpen"])))}, "'names' must be 2 strings, got <U7 (1,)"),
+        ({"names.npy": None}, "no 'names' array (keys: weights, fps)"),
+        ({"weights.npy": deflated(npy(np.array([["a", "b"]])))}, "'weights' must be a numeric (T, C) array, got <U1"),
+        ({"weights.npy": deflated(npy_header((5, 2), "|O") + bytes(80))}, "key 'weights' holds Python objects"),
+        ({"fps.npy": deflated(npy(np.float64(1e7)))}, "fps must be at most 10000, got 1e+07"),
+        ({"fps.npy": deflated(npy_header((10**10,), "<f8"))}, "'fps' must be one positive number, got float64"),
+        ({"fps.npy": deflated(npy(np.float64(np.nan)))}, "'fps' must be one positive number, got nan"),
+        ({"scale.npy": deflated(npy(np.float64(-100.0)))}, "'scale' must be one positive number, got -100.0"),
+        ({"rotations.npy": deflated(npy(np.zeros((5, 1))))}, "'rotations' and 'rotation_names' come together"),
+        (
+            {"rotations.npy": deflated(npy(np.zeros((4, 1)))), "rotation_names.npy": deflated(npy(np.array(["a"])))},
+            "'rotations' must be a numeric (5, K) array, got float64 (4, 1)",
+        ),
+        (
+            {"rotations.npy": deflated(npy_header((5, 10**6), "<f8")), "rotation_names.npy": deflated(npy([""]))},
+            "'rotations' has 1000000 columns; at most 64 are read",
+        ),
+    ],
+    ids=["huge names", "too few names", "no names", "text weights", "objects", "fps 1e7", "huge fps", "nan fps",
+         "negative scale", "rotations alone", "rotations short", "rotations wide"],
+)  # fmt: skip
+def test_a_key_out_of_proportion_is_one_line(tmp_path: Path, members: dict, problem: str) -> None:
+    given = {k: v for k, v in {**GOOD, **members}.items() if v is not None}
+    path = write_zip(tmp_path / "w.npz", given)
+    assert format_for(path, path.read_bytes()[:HEAD_BYTES]).name == "weights_npz"
+    with pytest.raises(TakeError) as err:
+        read_take(path)
+    message = str(err.value)
+    assert message.startswith(f"{path}: ") and problem in message and "\n" not in message
+
+
+def test_a_truncated_weights_archive_is_one_line(tmp_path: Path) -> None:
+    np.savez(tmp_path / "w.npz", weights=np.zeros((500, 52)), names=np.array(bs.ARKIT_NAMES), fps=60.0)
+    data = (tmp_path / "w.npz").read_bytes()
+    (tmp_path / "cut.npz").write_bytes(data[: len(data) // 2])
+    with pytest.raises(TakeError) as err:
+        read_take(tmp_path / "cut.npz")
+    assert str(err.value).startswith(f"{tmp_path / 'cut.npz'}: not a readable .npz archive (a damaged or truncated")

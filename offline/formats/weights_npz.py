@@ -1,7 +1,8 @@
 """The weights ``.npz``: a blendshape take as a NumPy archive of plain arrays (never pickles).
 
 Keys: ``weights`` (T, C), ``names`` (C,), ``fps``; optional ``rotations`` (T, K) with ``rotation_names`` (K,), and
-``scale`` (what full activation reads, 1 when absent). `read_npz` and `write_npz` read and write an
+``scale`` (what full activation reads, 1 when absent); nothing is read before its size is known and checked
+(`archive`). `read_npz` and `write_npz` read and write an
 `offline.blendshapes.WeightTake`; `read` and `write`, the registry's (`offline.formats`), the `Take` that
 `offline.blendshapes.take_of` makes of it. `sniff` claims an archive by its ``weights`` member.
 """
@@ -15,10 +16,14 @@ import numpy as np
 
 from offline.blendshapes import WeightTake, identify, rotation_name, take_of, to_unit, weight_take_of
 from offline.errors import TakeError
+from offline.formats.archive import Archive, ArchiveError, Member, over_budget
 from offline.formats.common import IO_ERRORS, one_line, pick_fps, written_rate
 from offline.take import Take
 
 MAX_SNIFFED = 64  # members named at most by a sniff
+MAX_TEXT = 1024  # characters in one name
+MAX_ROTATIONS = 64  # rotation columns at most (Live Link Face has 9)
+KEYS = ("weights", "names", "fps", "scale", "rotations", "rotation_names")  # what is read; other keys are not
 
 
 def sniff(head: bytes) -> bool:
@@ -69,57 +74,82 @@ def _zip64_size(extra: bytes) -> int | None:
 def read_npz(file: Path, source: str, fps: float | None) -> WeightTake:
     """Read an ``.npz`` weight take: ``weights`` (T, C), ``names`` (C,), ``fps``; optional ``rotations`` (T, K) with
     ``rotation_names`` (K,), and ``scale`` (what full activation reads, 1 when absent). Names of any dialect are
-    mapped to Apple's; other names are kept as they are. `fps`, when given, overrides the archive's."""
+    mapped to Apple's; other names are kept as they are. `fps`, when given, overrides the archive's.
+
+    As for a take of points (`offline.formats.npz`), every key's shape, dtype and size is checked from the
+    archive's directory and ``.npy`` headers before anything is read (`archive.Archive`): the weights and
+    rotations at most `archive.memory_budget` bytes as the take's float64 (T, C, 3) positions, names of at most
+    `MAX_TEXT` characters; other keys are not read.
+    """
     try:
-        archive = np.load(file, allow_pickle=False)
+        archive = Archive(file)
+    except ArchiveError as exc:
+        raise TakeError(source, f"not a readable .npz archive ({exc})") from exc
     except IO_ERRORS as exc:
         raise TakeError(source, f"not a readable .npz archive ({one_line(exc)})") from exc
-    if not isinstance(archive, np.lib.npyio.NpzFile):
-        raise TakeError(source, "holds a single .npy array, not an .npz archive with a 'weights' key")
     with archive:
-        keys = set(archive.files)
+        members = archive.members
         for key in ("weights", "names"):
-            if key not in keys:
-                raise TakeError(source, f"no {key!r} array (keys: {', '.join(sorted(keys)) or 'none'})")
+            if key not in members:
+                raise TakeError(source, f"no {key!r} array (keys: {', '.join(members) or 'none'})")
+        if ("rotations" in members) != ("rotation_names" in members):
+            raise TakeError(source, "'rotations' and 'rotation_names' come together")
+        for key in KEYS:
+            if key in members and members[key].dtype.hasobject:
+                raise TakeError(source, f"key {key!r} holds Python objects; store plain arrays")
+        w = members["weights"]
+        if w.ndim != 2 or w.dtype.kind not in "iuf":
+            raise TakeError(source, f"'weights' must be a numeric (T, C) array, got {w.describe()}")
+        frames, channels = w.shape
+        _check_names(members["names"], "names", channels, source)
+        rotations_bytes = 0
+        if "rotations" in members:
+            r = members["rotations"]
+            if r.ndim != 2 or r.shape[0] != frames or r.dtype.kind not in "iuf":
+                raise TakeError(source, f"'rotations' must be a numeric ({frames}, K) array, got {r.describe()}")
+            if r.shape[1] > MAX_ROTATIONS:
+                raise TakeError(source, f"'rotations' has {r.shape[1]} columns; at most {MAX_ROTATIONS} are read")
+            _check_names(members["rotation_names"], "rotation_names", r.shape[1], source)
+            rotations_bytes = r.size * 8
+        for key in ("fps", "scale"):
+            if key in members and (members[key].size != 1 or members[key].dtype.kind not in "iuf"):
+                raise TakeError(source, f"{key!r} must be one positive number, got {members[key].describe()}")
+        # what the take will hold: (T, C, 3) float64 positions, the (T, C) weights and the rotations
+        refused = over_budget(f"'weights' ({w.describe()}, as a take's float64 positions)",
+                              w.size * 8 * 4 + rotations_bytes)  # fmt: skip
+        if refused:
+            raise TakeError(source, refused)
         try:
-            arrays = {k: np.asarray(archive[k]) for k in keys}
-        except ValueError as exc:
-            raise TakeError(source, f"an array cannot be read ({one_line(exc)}); store plain arrays") from exc
-    weights = arrays["weights"]
-    if weights.ndim != 2 or not (np.issubdtype(weights.dtype, np.integer) or np.issubdtype(weights.dtype, np.floating)):
-        raise TakeError(source, f"'weights' must be a numeric (T, C) array, got {weights.dtype} {weights.shape}")
-    names = _strings(arrays["names"], "names", weights.shape[1], source)
+            arrays = {k: archive.read(k) for k in KEYS if k in members}
+        except ArchiveError as exc:
+            raise TakeError(source, str(exc)) from exc
+    names = _strings(arrays["names"])
     mapped, dialect = identify(names)
-    channels = [m if m is not None else n for m, n in zip(mapped, names, strict=True)]
+    channels_named = [m if m is not None else n for m, n in zip(mapped, names, strict=True)]
     given_scale = _number(arrays, "scale", source)
     scale = 1.0 if given_scale is None else given_scale
     own = _number(arrays, "fps", source)
     fps_used, fps_from = pick_fps(source, own, fps, "no 'fps' key")
     rotations = rot_names = None
-    if "rotations" in arrays or "rotation_names" in arrays:
-        if "rotations" not in arrays or "rotation_names" not in arrays:
-            raise TakeError(source, "'rotations' and 'rotation_names' come together")
-        rotations = arrays["rotations"]
-        if rotations.ndim != 2 or rotations.shape[0] != weights.shape[0] or rotations.dtype.kind not in "iuf":
-            raise TakeError(
-                source,
-                f"'rotations' must be a numeric ({weights.shape[0]}, K) array, got {rotations.dtype} {rotations.shape}",
-            )
-        raw = _strings(arrays["rotation_names"], "rotation_names", rotations.shape[1], source)
-        rot_names = [rotation_name(n) or n for n in raw]
-        rotations = rotations.astype(np.float64)
+    if "rotations" in arrays:
+        rot_names = [rotation_name(n) or n for n in _strings(arrays["rotation_names"])]
+        rotations = arrays["rotations"].astype(np.float64, copy=False)
     meta = {"format": "weights_npz", "fps_from": fps_from}
-    try:
-        unit = to_unit(weights, scale)
-    except ValueError as exc:
-        raise TakeError(source, f"'scale': {exc}") from None
-    return WeightTake(unit, fps_used, channels, rotations, rot_names, source, dialect, scale, None, meta)
+    unit = to_unit(arrays["weights"], scale)
+    return WeightTake(unit, fps_used, channels_named, rotations, rot_names, source, dialect, scale, None, meta)
 
 
-def _strings(value: np.ndarray, key: str, count: int, source: str) -> list[str]:
-    if value.ndim != 1 or value.dtype.kind not in "US" or value.shape[0] != count:
-        raise TakeError(source, f"{key!r} must be {count} strings, got {value.dtype} {value.shape}")
-    return [v.decode() if isinstance(v, bytes) else str(v) for v in value.tolist()]
+def _check_names(m: Member, key: str, count: int, source: str) -> None:
+    """`count` strings of at most `MAX_TEXT` characters, from the member's header."""
+    if m.ndim != 1 or m.dtype.kind not in "US" or m.shape[0] != count:
+        raise TakeError(source, f"{key!r} must be {count} strings, got {m.describe()}")
+    if m.dtype.itemsize > 4 * MAX_TEXT:
+        raise TakeError(source, f"{key!r} holds strings of {m.dtype.itemsize} bytes; at most {MAX_TEXT} characters "
+                                "each are read")  # fmt: skip
+
+
+def _strings(value: np.ndarray) -> list[str]:
+    return [v.decode("utf-8", errors="replace") if isinstance(v, bytes) else str(v) for v in value.tolist()]
 
 
 def _number(arrays: dict[str, np.ndarray], key: str, source: str) -> float | None:
@@ -127,13 +157,8 @@ def _number(arrays: dict[str, np.ndarray], key: str, source: str) -> float | Non
     if key not in arrays:
         return None
     value = arrays[key]
-    if (
-        value.size != 1
-        or not np.issubdtype(value.dtype, np.number)
-        or not np.isfinite(value).all()
-        or value.reshape(-1)[0] <= 0
-    ):
-        raise TakeError(source, f"{key!r} must be one positive number, got {value!r}")
+    if not np.isfinite(value).all() or value.reshape(-1)[0] <= 0:
+        raise TakeError(source, f"{key!r} must be one positive number, got {value.reshape(-1)[0].item()!r}")
     return written_rate(value.reshape(-1)[0], value.dtype)
 
 
