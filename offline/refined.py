@@ -15,7 +15,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from offline.graph import TIE, Expression, Segment
-from offline.regions import WeightBounds, project_on_axis
+from offline.regions import SIZE_SHARE, WeightBounds, project_on_axis
 from offline.release import Falloff, Release, point_spacing
 from offline.rise import GraphView, Rise, estimated_rise, onset, rise_of
 from offline.search import Candidate, Choice, Trigger, choose, explicit_trigger, trigger_order
@@ -220,9 +220,30 @@ class Planner:
             for q in sorted(own):
                 if g_delta[q] != 0:
                     bounds.append((abs(g_rise[q]) / abs(g_delta[q]), str(q)))
+            if held is not None and self.bounds is not None:
+                bounds.append((self.bounds.size_gain(held, delta, support, SIZE_SHARE * rise_size), "size"))
             best = min(v for v, _ in bounds)
             name = next(n for v, n in bounds if v <= best + TIE * best)
+            if name == "rho" and held is not None:
+                return clipped_gain(delta, g_delta, best, [b for b in bounds if b[1] != "rho"])
             return best, name
+
+        def clipped_gain(delta: np.ndarray, g_delta: np.ndarray, alpha: float, others: list[tuple[float, str]]
+                         ) -> tuple[float, str]:
+            """R6's rho for weights, on what B2's clipping leaves: the least gain whose clipped wind-up reaches
+            ``rho`` of the rise, within the other bounds (weights resting at 0 have no room below it, so the
+            channels that have room go further)."""
+            want = self.st.ratio * abs(rise_c) * (1.0 - TIE)
+            top = min(v for v, _ in others)
+            if top <= alpha or reach_of(delta, g_delta, alpha) >= want:
+                return alpha, "rho"
+            if reach_of(delta, g_delta, top) < want:
+                return top, next(n for v, n in others if v <= top + TIE * top)
+            lo, hi = alpha, top
+            for _ in range(48):  # the clipped reach is piecewise linear in the gain: bisection to ~1e-14
+                mid = 0.5 * (lo + hi)
+                lo, hi = (lo, mid) if reach_of(delta, g_delta, mid) >= want else (mid, hi)
+            return hi, "rho"
 
         def opposite(g_delta: np.ndarray) -> bool:
             return g_delta[c] != 0 and math.copysign(1.0, g_delta[c]) == -sign
@@ -234,10 +255,14 @@ class Planner:
                 if cand is not None and opposite(self.pool.graph_values(cand)):
                     source, owner = cand, q
                     break
-        held = None
+        held, rise_size = None, 0.0
         if self.bounds is not None:
             held = np.empty_like(model.x0)
             ctx.sample(float(o), held)
+            at_p = np.empty_like(model.x0)
+            ctx.sample(trig.mirror_time if not trig.known else t_p, at_p)
+            mine = model.members(c)
+            rise_size = float(np.abs(at_p[mine, 0] - held[mine, 0]).max())  # the region's largest channel rise
 
         def reach_of(delta: np.ndarray, g_delta: np.ndarray, alpha: float) -> float:
             """The wind-up's depth against the rise on the trigger's graph: ``alpha |G_c(Delta)|``; for a

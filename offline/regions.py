@@ -14,6 +14,9 @@ What differs is here:
   axis is ``d_r u_n``.
 - The counter-pose (R4) on the trigger's region is ``-(u u^T)(W(t_p) - W(o))`` (`project_on_axis`).
 - R5's weights are 1 on the participating regions' channels and 0 elsewhere (no falloff: no geometry).
+- R6 for weights: the gain that gives ``rho`` of the rise is found on the clipped wind-up (weights resting at
+  0 cannot go below it, so the channels with room go further), and no channel of the wind-up moves by more than
+  `SIZE_SHARE` of the trigger region's largest channel rise (a pucker no larger than half the smile after it).
 - B2 (`WeightBounds`): an output channel with ``w > 0`` inside a window is clipped to ``[0, max(1, that channel's
   maximum in the calibration take)]``; channels of regions that take no part are their filtered input.
 
@@ -23,11 +26,14 @@ One mode per region: a channel belongs to one component in the model (``label``)
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from offline.blendshapes import region_indices
 from offline.components import Components
 
+SIZE_SHARE = 0.5  # a wind-up moves no channel by more than this share of its trigger region's largest rise
 WEIGHT_UNITS = "weight"  # a Take's or a Model's units when it carries blendshape weights
 
 
@@ -141,6 +147,14 @@ class WeightBounds:
         w = np.clip(held[support, 0] + alpha * delta[support, 0], 0.0, self.upper[support])
         out[support, 0] = w - held[support, 0]
         return out
+
+    def size_gain(self, held: np.ndarray, delta: np.ndarray, support: np.ndarray, limit: float) -> float:
+        """The largest gain whose clipped wind-up moves no channel of the support by more than ``limit``: a
+        channel that would run into a bound before ``limit`` never binds; any other, ``limit / |delta_n|``."""
+        h, d = held[support, 0], delta[support, 0]
+        room = np.where(d > 0, self.upper[support] - h, h)  # how far each channel can go the way it is pushed
+        binding = (np.abs(d) > 0) & (room > limit)
+        return float((limit / np.abs(d[binding])).min()) if binding.any() else math.inf
 
     def finish_whole(self, out: np.ndarray, x_f_u: np.ndarray) -> None:
         """A frame of the paper's whole-face blend: channels in no component back to ``x_f_u``, the rest clipped."""

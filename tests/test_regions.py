@@ -212,7 +212,9 @@ def test_real_weight_takes_both_methods_stream_equals_offline(shared_data, name)
 def test_a_rise_from_zero_borrows_its_antagonist_and_a_region_without_room_is_skipped():
     frames = 1400
     smile = bump(frames, 100, 60, 0.8) + bump(frames, 500, 60, 0.7) + bump(frames, 900, 60, 0.8)
-    pucker = bump(frames, 300, 60, 0.6) + bump(frames, 700, 60, 0.5) + bump(frames, 1100, 60, 0.6)
+    # The pucker rests at 0.3, gives way to each smile and rises on its own: the two are antagonists.
+    pucker = (0.3 - 0.375 * smile + bump(frames, 300, 60, 0.6) + bump(frames, 700, 60, 0.5)
+              + bump(frames, 1100, 60, 0.6))
     tongue = bump(frames, 200, 50, 0.9) + bump(frames, 600, 50, 0.8) + bump(frames, 1000, 50, 0.9)
     blink = bump(frames, 1300, 8, 1.0)  # one fast motion: R6's acceleration bound leaves the gain free
     names = ["mouthSmileLeft", "mouthPucker", "tongueOut", "eyeBlinkLeft"]
