@@ -147,10 +147,9 @@ def run_take(source: str, outputs: dict[str, str], job: dict, model: str | None 
 
 def _extent(take) -> dict:
     """The take's size across: ``points``, or ``channels`` for a take of channels (blendshape weights)."""
-    channels = getattr(take, "channels", None)
-    if channels is not None:
-        return {"channels": channels if isinstance(channels, int) else len(channels)}
-    return {"points": take.points}
+    from offline.blendshapes import is_weights
+
+    return {"channels": take.points} if is_weights(take) else {"points": take.points}
 
 
 def _model(path: str, given: dict) -> Model:

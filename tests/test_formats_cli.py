@@ -85,3 +85,27 @@ def test_other_formats_take_no_notice_of_it(tmp_path: Path, capsys) -> None:
     argv = ["calibrate", str(sample_path()), "-o", str(model), "--stabilize", refs, "--performer-left", "lower_camel"]
     assert stream_main(argv) == 0 and model.exists()
     capsys.readouterr()
+
+
+def test_python_m_offline_on_a_live_link_csv_writes_its_layout_back(shared_data: Path, tmp_path: Path) -> None:
+    """The output of a Live Link Face CSV: its header, timecodes, counts and rotations as they were, only weight
+    cells changed; the same through python -m offline batch, whose record counts channels."""
+    src = shared_data / "arkit" / "MySlate_15_Vislabs_iPhone.csv"
+    out = tmp_path / "out.csv"
+    assert offline_main([str(src), "-o", str(out), "--quiet"]) == 0
+    original, written = src.read_text().splitlines(), out.read_text().splitlines()
+    assert written[0] == original[0] and len(written) == len(original)
+    take = read_take(src)
+    roles = [role for role, _ in take.meta["weight_take"].original.roles]
+    cells = np.array([line.split(",") for line in written[1:]])
+    before = np.array([line.split(",") for line in original[1:]])
+    kept = [c for c, role in enumerate(roles) if role != "weight"]
+    assert np.array_equal(cells[:, kept], before[:, kept])
+    assert (cells != before).any()  # anticipation changed some weights
+    back = read_take(out)
+    assert bs.is_weights(back) and back.positions.shape == take.positions.shape and back.fps == take.fps
+    job = batch.job_from(batch.parser().parse_args([str(src), "-o", str(tmp_path)]))[0]
+    outputs = {"take": str(tmp_path / "b.csv"), "report": str(tmp_path / "b.csv.report.json")}
+    summary = batch.run_take(str(src), outputs, job)
+    assert summary["status"] == "ok" and summary["channels"] == 52 and summary["points"] is None
+    assert (tmp_path / "b.csv").read_bytes() == out.read_bytes()

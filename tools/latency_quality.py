@@ -319,7 +319,7 @@ def main(argv: list[str] | None = None) -> int:
         nargs="?",
         default=None,
         metavar="TAKE",
-        help="the take to push through (.npz, .csv, .c3d; default: the bundled sample)",
+        help="the take to push through (.npz, .csv including Live Link Face, .c3d; default: the bundled sample)",
     )
     p.add_argument("--model", default=None, metavar="MODEL", help="a saved model (default: learn one from TAKE)")
     p.add_argument(
