@@ -21,10 +21,17 @@ kernel does not stamp, perf_counter after the last ``sendto`` and when a datagra
 table says which); both kinds are in the JSON.
 The first ``--warmup`` input frames are sent but not counted.
 
+The VMC path (``--paths`` ``vmc``) does the same at 52 channels: a synthetic ARKit weight take (seeded bumps and
+dips per channel), its model, each frame as the bundles a VMC sender sends (``stream.vmc.encode_frame``: three
+bundles of at most 1200 bytes, ``Apply`` in the last), to the same echo and to ``python -m stream run --vmc-in
+127.0.0.1:0 --vmc-out 127.0.0.1:PORT``. A frame's times are those of its last datagram (the one with ``Apply``),
+in and out; output frame ``k`` is the ``k``-th ``Apply`` that comes back.
+
 ``BENCH_IO_PROFILE=DIR`` runs the processor under cProfile and leaves ``DIR/processor-<points>.prof``
 (profiling slows it: use it to see where the time goes, not for the figures).
 
     PYTHONPATH=. python tools/bench_io.py --points 468,5023 --frames 600 --lookahead 6 --json bench_io.json
+    PYTHONPATH=. python tools/bench_io.py --paths vmc
 """
 
 from __future__ import annotations
@@ -48,7 +55,10 @@ from pathlib import Path
 import numpy as np
 from pythonosc import osc_packet
 
+from offline import Take
+from offline.blendshapes import ARKIT_NAMES, WEIGHT_UNITS
 from offline.pipeline import learn
+from stream import vmc
 from stream.osc_link import END, FRAME_IN, FRAME_OUT, MAX_DATAGRAM, PLAN, encode_end, encode_frame
 
 try:
@@ -62,6 +72,8 @@ ROOT = Path(__file__).resolve().parents[1]
 FPS = 60.0
 LOOKAHEAD = 6
 DEFAULT_POINTS = "468,5023"
+PATHS = ("osc", "vmc")
+IDLE_S = 1.0  # the VMC processor stops after this long without traffic (VMC has no end of take)
 RCVBUF = 1 << 22  # the processor asks the same of its input socket
 START_TIMEOUT_S = 60.0  # a child's start-up, up to its "listening" line
 END_TIMEOUT_S = 15.0  # after /face/end, on top of the processor's paced flush
@@ -332,8 +344,13 @@ def run_pass(
     address: str,
     log_path: Path,
     flush_s: float,
+    arrivals=None,
 ) -> Pass:
-    """Start the child, send ``frames`` at ``fps`` and ``/face/end``, collect until it exits (bounded)."""
+    """Start the child, send ``frames`` at ``fps`` and ``/face/end``, collect until it exits (bounded).
+
+    ``arrivals(data, stamps_ns, address, frames)`` finds each output frame's last datagram (`frame_arrivals`
+    unless given)."""
+    arrivals = frame_arrivals if arrivals is None else arrivals
     receiver.clear()
     count = len(frames)
     t_in_user = np.zeros(count)
@@ -365,11 +382,11 @@ def run_pass(
             proc.kill()
         proc.wait(timeout=10)
     user = np.array(receiver.user_ns, dtype=np.int64)
-    t_out_user, plan, blended, out_max = frame_arrivals(receiver.data, user, address, count)
+    t_out_user, plan, blended, out_max = arrivals(receiver.data, user, address, count)
     last_of = np.cumsum([len(d) for d in frames]) - 1
     sent = [sender.sent_ns.get(int(i)) for i in last_of]
     if receiver.kernel and len(receiver.kernel_ns) == len(user) and sender.kernel and None not in sent:
-        t_out, _, _, _ = frame_arrivals(receiver.data, np.array(receiver.kernel_ns, dtype=np.int64), address, count)
+        t_out, _, _, _ = arrivals(receiver.data, np.array(receiver.kernel_ns, dtype=np.int64), address, count)
         t_in, clock = np.array(sent, dtype=np.float64), "kernel"
     else:
         t_in, t_out, clock = t_in_user, t_out_user, "user"
@@ -533,6 +550,142 @@ def bench_points(
     )
 
 
+# --- the VMC path ---------------------------------------------------------------------------------------
+
+
+def synthetic_weights(frames: int, seed: int = 0, fps: float = FPS) -> Take:
+    """A seeded take of ARKit's 52 weights: each channel at a resting level with raised-cosine rises and dips of
+    0.3-0.8 s at random times, clipped to 0..1."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(frames) / fps
+    w = np.tile(rng.uniform(0.1, 0.4, size=len(ARKIT_NAMES)), (frames, 1))
+    for c in range(len(ARKIT_NAMES)):
+        for _ in range(max(1, int(t[-1] / 2.0))):
+            at, width, size = rng.uniform(0, t[-1]), rng.uniform(0.3, 0.8), rng.uniform(-0.3, 0.6)
+            u = np.clip((t - at) / width, -1.0, 1.0)
+            w[:, c] += size * 0.5 * (1 + np.cos(np.pi * u)) * (np.abs(t - at) < width)
+    positions = np.zeros((frames, len(ARKIT_NAMES), 3))
+    positions[:, :, 0] = np.clip(w, 0.0, 1.0)
+    return Take(positions, fps, names=list(ARKIT_NAMES), units=WEIGHT_UNITS)
+
+
+def vmc_arrivals(
+    data: list[bytes], stamps_ns: np.ndarray, address: str, frames: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """When each VMC frame's last datagram arrived: the ``k``-th datagram with ``/VMC/Ext/Blend/Apply`` ends
+    frame ``k`` (``address`` is not read). Returns as `frame_arrivals` does, with no plans (VMC carries none)."""
+    last = np.full(frames, np.nan)
+    k = 0
+    for dgram, t in zip(data, stamps_ns, strict=True):
+        try:
+            messages = [timed.message for timed in osc_packet.OscPacket(dgram).messages]
+        except osc_packet.ParseError:
+            continue
+        if k < frames and any(m.address == vmc.BLEND_APPLY for m in messages):
+            last[k] = float(t)
+            k += 1
+    none = np.zeros(frames, dtype=bool)
+    return last, none, none, max((len(d) for d in data), default=0)
+
+
+@dataclass
+class VmcRow:
+    """The figures of the VMC path; latencies in microseconds."""
+
+    channels: int
+    components: int
+    frames: int
+    counted: int
+    lookahead: int
+    lookahead_ms: float
+    datagrams_per_frame: int
+    in_datagram_max_bytes: int
+    out_datagram_max_bytes: int
+    clock: str
+    echo_p50_us: float
+    echo_p99_us: float
+    echo_max_us: float
+    echo_lost: int
+    proc_p50_us: float
+    proc_p99_us: float
+    proc_max_us: float
+    proc_lost: int
+    proc_early: int  # outputs that came before the input that releases them: should be 0
+    ratio_p50: float
+    ratio_p99: float
+    echo_user_p50_us: float
+    proc_user_p50_us: float
+    echo_returncode: int | None
+    proc_returncode: int | None
+    proc_log_tail: str
+
+
+def bench_vmc(frames: int, lookahead: int, fps: float, warmup: int, seed: int, receiver: Receiver, workdir: Path,
+              log) -> VmcRow:
+    """The VMC path at 52 channels: the echo, then ``python -m stream run --vmc-in ... --vmc-out ...``."""
+    take = synthetic_weights(frames, seed, fps)
+    model = learn(take)
+    model_path = workdir / "model-vmc.npz"
+    model.save(model_path)
+    dgrams = [vmc.encode_frame(take.names, take.positions[k, :, 0], k / fps) for k in range(frames)]
+    log(f"VMC, {take.points} channels: {model.components} components, {len(dgrams[0])} datagrams a frame; echo pass")
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    echo_cmd = [sys.executable, str(Path(__file__).resolve()), "echo", "--to", str(receiver.port)]
+    base = run_pass(echo_cmd, env, dgrams, fps, receiver, vmc.BLEND_APPLY, workdir / "echo-vmc.log", 0.0,
+                    vmc_arrivals)
+    proc_cmd = [sys.executable, "-m", "stream", "run", "--model", str(model_path), "--vmc-in", "127.0.0.1:0",
+                "--vmc-out", f"127.0.0.1:{receiver.port}", "--lookahead", str(lookahead), "--idle", str(IDLE_S)]
+    log("VMC: processor pass")
+    proc = run_pass(proc_cmd, env, dgrams, fps, receiver, vmc.BLEND_APPLY, workdir / "processor-vmc.log",
+                    lookahead / fps + IDLE_S, vmc_arrivals)
+    e_us, e_user, _, _ = wall_us(base, 0, warmup)
+    p_us, p_user, _, _ = wall_us(proc, lookahead, warmup)
+    return VmcRow(
+        channels=take.points,
+        components=model.components,
+        frames=frames,
+        counted=len(p_us),
+        lookahead=lookahead,
+        lookahead_ms=1000.0 * lookahead / fps,
+        datagrams_per_frame=len(dgrams[0]),
+        in_datagram_max_bytes=max(len(d) for d in dgrams[0]),
+        out_datagram_max_bytes=proc.out_max_bytes,
+        clock=proc.clock if proc.clock == base.clock else "mixed",
+        echo_p50_us=pct(e_us, 50),
+        echo_p99_us=pct(e_us, 99),
+        echo_max_us=pct(e_us, 100),
+        echo_lost=int(np.isnan(e_us).sum()),
+        proc_p50_us=pct(p_us, 50),
+        proc_p99_us=pct(p_us, 99),
+        proc_max_us=pct(p_us, 100),
+        proc_lost=int(np.isnan(p_us).sum()),
+        proc_early=int((p_us < 0).sum()),
+        ratio_p50=pct(p_us, 50) / pct(e_us, 50),
+        ratio_p99=pct(p_us, 99) / pct(e_us, 99),
+        echo_user_p50_us=pct(e_user, 50),
+        proc_user_p50_us=pct(p_user, 50),
+        echo_returncode=base.returncode,
+        proc_returncode=proc.returncode,
+        proc_log_tail=proc.log_tail,
+    )
+
+
+def format_vmc(row: VmcRow, fps: float) -> str:
+    """The VMC path's figures as a short markdown table."""
+    head = ("path", "channels", "datagrams/frame", "echo p50 us", "echo p99 us", "processor p50 us",
+            "processor p99 us", "p50 ratio", "lost", "lookahead ms")
+    body = ("VMC", str(row.channels), str(row.datagrams_per_frame), f"{row.echo_p50_us:.0f}", f"{row.echo_p99_us:.0f}",
+            f"{row.proc_p50_us:.0f}", f"{row.proc_p99_us:.0f}", f"{row.ratio_p50:.1f}",
+            f"{row.echo_lost}/{row.proc_lost}", f"{row.lookahead_ms:.0f}")
+    widths = [max(len(a), len(b)) for a, b in zip(head, body, strict=True)]
+    lines = ["| " + " | ".join(c.rjust(w) for c, w in zip(line, widths, strict=True)) + " |" for line in (head, body)]
+    lines.insert(1, "|" + "|".join("-" * (w + 1) + ":" for w in widths) + "|")
+    note = (f"wall time over 127.0.0.1 from a VMC frame's last datagram (the one with Blend/Apply) in to the last "
+            f"datagram of the frame it releases ({row.clock} stamps), {row.counted} frames counted of {row.frames} at "
+            f"{fps:g} fps; echo: the same datagrams parsed and sent back by one python-osc process")
+    return "\n".join(lines) + "\n\n" + note
+
+
 # --- output ---------------------------------------------------------------------------------------------
 
 
@@ -579,13 +732,16 @@ def format_table(rows: list[Row], fps: float) -> str:
     return "\n".join(lines) + "\n\n" + note
 
 
-def save_json(path: str, meta: dict, rows: list[Row]) -> None:
-    """``{"meta": ..., "rows": [...]}``; a figure with nothing to measure (NaN) is null."""
-    clean = [
-        {k: None if isinstance(v, float) and not np.isfinite(v) else v for k, v in asdict(r).items()} for r in rows
-    ]
+def save_json(path: str, meta: dict, rows: list[Row], vmc_rows: list[VmcRow] | None = None) -> None:
+    """``{"meta": ..., "rows": [...], "vmc_rows": [...]}``; a figure with nothing to measure (NaN) is null."""
+
+    def clean(rows: list) -> list[dict]:
+        return [{k: None if isinstance(v, float) and not np.isfinite(v) else v for k, v in asdict(r).items()}
+                for r in rows]
+
     with open(path, "w", encoding="utf-8") as fh:
-        json.dump({"meta": meta, "rows": clean}, fh, indent=2, allow_nan=False)
+        json.dump({"meta": meta, "rows": clean(rows), "vmc_rows": clean(vmc_rows or [])}, fh, indent=2,
+                  allow_nan=False)
         fh.write("\n")
 
 
@@ -609,7 +765,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--fps", type=float, default=FPS, help="send rate (default: %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="seed of the synthetic takes (default: %(default)s)")
     p.add_argument("--json", metavar="OUT", default=None, help="also save the figures as JSON")
+    p.add_argument("--paths", default=",".join(PATHS), metavar="PATH,...",
+                   help="osc (the point counts over /face/frame), vmc (52 weights over VMC) (default: %(default)s)")
     args = p.parse_args(argv)
+    paths = [x.strip() for x in args.paths.split(",") if x.strip()]
+    if not paths or set(paths) - set(PATHS):
+        p.error(f"--paths takes {' and '.join(PATHS)}, got {args.paths!r}")
     if args.lookahead < 1:
         p.error(f"--lookahead must be at least 1, got {args.lookahead}")
     if not 0 <= args.warmup < args.frames - args.lookahead - 10:
@@ -636,10 +797,11 @@ def main(argv: list[str] | None = None) -> int:
         "profiled": bool(os.environ.get(PROFILE_ENV)),
     }
     rows: list[Row] = []
+    vmc_rows: list[VmcRow] = []
     receiver = Receiver()
     try:
         with tempfile.TemporaryDirectory(prefix="bench_io-") as tmp:
-            for points in args.points:
+            for points in args.points if "osc" in paths else []:
                 rows.append(
                     bench_points(
                         points, args.frames, args.lookahead, args.fps, args.warmup, args.seed, receiver, Path(tmp), log
@@ -647,9 +809,18 @@ def main(argv: list[str] | None = None) -> int:
                 )
                 if args.json:  # after every size, so a run cut short keeps the sizes before
                     save_json(args.json, {**meta, "loadavg_after": os.getloadavg()}, rows)
+            if "vmc" in paths:
+                vmc_rows.append(
+                    bench_vmc(args.frames, args.lookahead, args.fps, args.warmup, args.seed, receiver, Path(tmp), log)
+                )
+                if args.json:
+                    save_json(args.json, {**meta, "loadavg_after": os.getloadavg()}, rows, vmc_rows)
     finally:
         receiver.close()
-    print(format_table(rows, args.fps))
+    if rows:
+        print(format_table(rows, args.fps))
+    for row in vmc_rows:
+        print(("\n" if rows else "") + format_vmc(row, args.fps))
     return 0
 
 
