@@ -120,6 +120,7 @@ def run_take(source: str, outputs: dict[str, str], job: dict, model: str | None 
             live=job["live"],
             rescale=job["rescale"],
             resample=job["resample"],
+            consume=True,  # in the take's own memory: a worker holds one copy of a take, not three
         )
         out = Path(outputs["take"])
         out.parent.mkdir(parents=True, exist_ok=True)

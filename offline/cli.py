@@ -314,8 +314,10 @@ def main(argv: list[str] | None = None) -> int:
         model = None
         if args.model is not None:
             model = load_model(args.model, args)
+        # Without plots (they read the filtered take) the take's own memory is worked in: one copy of it, not three.
         result = anticipate(take, model, frames=args.frame, settings=None if model else settings,
-                            horizon=args.horizon, live=args.live, rescale=args.rescale, resample=args.resample)
+                            horizon=args.horizon, live=args.live, rescale=args.rescale, resample=args.resample,
+                            consume=plots is None)
         say(f"analysed in {time.perf_counter() - t0:.2f} s")
         # Every output is written to a temporary file and renamed; if one fails, the others of this run go too.
         if output is not None:

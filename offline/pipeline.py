@@ -16,7 +16,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy.interpolate import CubicHermiteSpline
 
-from offline.blend import Window, blend_window, gain, sample_take, take_sampler
+from offline.blend import Window, blend_frames, blend_window, gain, hermite_into, sample_take, take_sampler
 from offline.blendshapes import REGIONS
 from offline.components import find_components, neighbours
 from offline.errors import TakeError
@@ -59,8 +59,9 @@ class Analysis:
 
     Attributes
     ----------
-    x_f : (T, N, 3) float64
-        Filtered take, stabilised when the model stabilises (points left out of the analysis are 0).
+    x_f : (T, N, 3) float64 | None
+        Filtered take, stabilised when the model stabilises (points left out of the analysis are 0); None in
+        the result of ``anticipate(..., consume=True)``, which blends into it.
     motion : RigidMotion | None
         Per-frame head motion that ``x_f`` was taken out of.
     graphs : (T, C) float64
@@ -157,9 +158,10 @@ def _reference_indices(take: Take, refs: tuple[str, ...], analysed: np.ndarray) 
     return idx
 
 
-def _stabilise(x: np.ndarray, index: np.ndarray, reference: np.ndarray) -> tuple[np.ndarray, RigidMotion]:
+def _stabilise(x: np.ndarray, index: np.ndarray, reference: np.ndarray, out: np.ndarray | None = None
+               ) -> tuple[np.ndarray, RigidMotion]:
     motion = kabsch(x[:, index], reference)
-    return stabilise(x, motion), motion
+    return stabilise(x, motion, out), motion
 
 
 def _graph_parts(
@@ -179,12 +181,12 @@ def _graph_parts(
     return graphs, splines, segs, exprs
 
 
-def _learn(take: Take, settings: Settings) -> tuple[Model, Analysis]:
+def _learn(take: Take, settings: Settings, consume: bool = False) -> tuple[Model, Analysis]:
     with _numerics(take, "learning"):
-        return _learn_model(take, settings)
+        return _learn_model(take, settings, consume)
 
 
-def _learn_model(take: Take, settings: Settings) -> tuple[Model, Analysis]:
+def _learn_model(take: Take, settings: Settings, consume: bool = False) -> tuple[Model, Analysis]:
     x, analysed, filled = _fill(take, settings.max_gap_s)
     reference = None
     ref_index = np.empty(0, dtype=np.int64)
@@ -198,8 +200,8 @@ def _learn_model(take: Take, settings: Settings) -> tuple[Model, Analysis]:
             check_references(reference, ", ".join(take.point_name(int(n)) for n in ref_index))
         except ValueError as exc:
             raise TakeError(take.source, str(exc)) from None
-        x, motion = _stabilise(x, ref_index, reference)
-    x_f = apply_filter(x, settings.filter)
+        x, motion = _stabilise(x, ref_index, reference, out=x if consume else None)
+    x_f = apply_filter(x, settings.filter, out=x if consume else None)
     del x
     x0 = neutral_pose(x_f, settings.neutral)
     weights = is_weight_units(take.units)
@@ -403,7 +405,7 @@ def analyse(take: Take, model: Model) -> Analysis:
         return _analyse(take, model)
 
 
-def _analyse(take: Take, model: Model) -> Analysis:
+def _analyse(take: Take, model: Model, consume: bool = False) -> Analysis:
     x, analysed, filled = _fill(take, model.settings.max_gap_s)
     used = np.flatnonzero(~analysed & (model.label >= 0))
     if used.size:
@@ -415,8 +417,8 @@ def _analyse(take: Take, model: Model) -> Analysis:
         missing = [take.point_name(int(n)) for n in model.reference_index if not analysed[n]]
         if missing:
             raise TakeError(take.source, f"stabilisation reference {', '.join(missing)} is missing in most frames")
-        x, motion = _stabilise(x, model.reference_index, model.reference)
-    x_f = apply_filter(x, model.settings.filter)
+        x, motion = _stabilise(x, model.reference_index, model.reference, out=x if consume else None)
+    x_f = apply_filter(x, model.settings.filter, out=x if consume else None)
     del x
     graphs, splines, segs, exprs = _graph_parts(x_f, model, take.fps)
     if not np.isfinite(graphs).all():
@@ -762,6 +764,7 @@ def anticipate(
     live: int = 0,
     rescale: bool = False,
     resample: bool = False,
+    consume: bool = False,
     **overrides,
 ) -> Result:
     """Insert anticipation before the take's expressions (SPEC steps 1-13).
@@ -785,6 +788,14 @@ def anticipate(
         With a model: convert its lengths to the take's units, and bring it to the take's frame rate, when they
         differ (see :func:`fit_to`, which also matches named points in another order). Without, a take in other
         units or at a rate more than 1% away is refused.
+    consume : bool
+        Work in the take's own memory, one copy of the take instead of three (the command lines do): its
+        positions are stabilised, filtered and blended in place, a window's blend reading a copy of the frames
+        it reads taken before any is written. The output is the same, bit for bit. The take's positions are
+        then the output (`Result.positions`, unless the take had missing samples: they are filled in a copy),
+        ``result.analysis.x_f`` is None and ``result.before`` is not available (plots need ``consume=False``).
+        A take of blendshape weights, and one with samples of 1e100 or more (whose error messages name its
+        samples), are worked on as with ``consume=False``.
 
     Returns
     -------
@@ -795,8 +806,9 @@ def anticipate(
     # across a gap whose end it has not seen); the calibration still fills its gaps.
     held = horizon is not None and not np.isfinite(take.positions).all()
     analysis = None
+    consume = consume and _consumable(take)
     if model is None:
-        model, analysis = _learn(take, _settings(settings, overrides))
+        model, analysis = _learn(take, _settings(settings, overrides), consume)
     else:
         model = fit_to(take, model, rescale, resample)
         if settings is not None or overrides:
@@ -804,23 +816,29 @@ def anticipate(
     if analysis is None or held:
         seen = replace(take, positions=hold_missing(take.positions, model)) if held else take
         with _numerics(take, "the analysis"):
-            analysis = _analyse(seen, model)
+            analysis = _analyse(seen, model, consume)
     x_f = analysis.x_f
-    y = x_f.copy()
     bounds = WeightBounds(model.upper, model.label) if model.upper is not None else None
     if model.settings.method == "refined":
         plans, skipped = plan_refined(analysis, model, frames, horizon, live)
-        blend_refined(x_f, plans, y, bounds)
     else:
         plans, skipped = plan_targets(analysis, model, frames, horizon, live)
-    for p in plans if model.settings.method == "paper" else ():
-        # Windows are disjoint and read only x_f, so each is written as soon as it is blended.
-        f, frames_y = blend_window(x_f, p.window, p.displacement)
-        if bounds is not None:
-            for u, row in zip(f.tolist(), frames_y, strict=True):
-                bounds.finish_whole(row, x_f[u])
-        y[f] = frames_y
-        del frames_y
+    if consume:
+        y = x_f
+        _blend_in_place(x_f, plans, model.settings.method, bounds)
+        analysis = replace(analysis, x_f=None)
+    else:
+        y = x_f.copy()
+        if model.settings.method == "refined":
+            blend_refined(x_f, plans, y, bounds)
+        for p in plans if model.settings.method == "paper" else ():
+            # Windows are disjoint and read only x_f, so each is written as soon as it is blended.
+            f, frames_y = blend_window(x_f, p.window, p.displacement)
+            if bounds is not None:
+                for u, row in zip(f.tolist(), frames_y, strict=True):
+                    bounds.finish_whole(row, x_f[u])
+            y[f] = frames_y
+            del frames_y
     if analysis.motion is not None:
         y = unstabilise(y, analysis.motion, out=y)
     if not analysis.analysed.all():
@@ -829,6 +847,77 @@ def anticipate(
 
     report = build_report(take, model, analysis, plans, skipped)
     return Result(y, report, model, analysis, plans, _Before(analysis, plans))
+
+
+CONSUME_BELOW = 1e100  # anticipate(consume=True) works in the take's memory only when every sample is smaller
+
+
+def _consumable(take: Take) -> bool:
+    """Whether ``anticipate(consume=True)`` may work in the take's own memory: a take of points (learning reads
+    a take of weights again once it is filtered) whose samples are all below `CONSUME_BELOW` in magnitude (a
+    take too large to analyse fails with a message naming its own samples, which must still be there)."""
+    if is_weight_units(take.units):
+        return False
+    x = take.positions
+    step = max(1, (1 << 22) // max(1, x[0].size))
+    return not any((np.abs(x[lo : lo + step]) >= CONSUME_BELOW).any() for lo in range(0, x.shape[0], step))
+
+
+WINDOW_MARGIN = 2  # frames a window's blend reads beyond its own on each side (a cubic Hermite's i-1 .. i+2)
+
+
+def _blend_in_place(x_f: np.ndarray, plans: list, method: str, bounds: WeightBounds | None) -> None:
+    """Blend every plan into ``x_f`` itself: what `blend_refined` (or the paper's windows) write into a copy.
+
+    A window reads ``X_f`` at its own frames and up to `WINDOW_MARGIN` frames either side: each reads a copy
+    of those frames made before it writes, with the frames earlier windows wrote taken from their copies
+    (kept while a later window may read them), so every window reads exactly what it reads in ``X_f``.
+    Windows are blended in the plans' order, as `anticipate` does without ``consume``.
+    """
+    total = x_f.shape[0]
+    if method == "refined" and total < 2:
+        return
+    reads = [(max(0, math.floor(p.window.start) - WINDOW_MARGIN),
+              min(total - 1, math.ceil(p.window.end) + WINDOW_MARGIN)) for p in plans]
+    needed = [min((lo for lo, _ in reads[i:]), default=total) for i in range(len(reads))]  # lowest read from i
+    before: dict[int, np.ndarray] = {}  # frame -> X_f there, for the frames already written
+    scratch = np.empty(x_f.shape[1:])
+    for p, (lo, hi), keep_from in zip(plans, reads, needed, strict=True):
+        for u in [u for u in before if u < keep_from]:
+            del before[u]
+        local = x_f[lo : hi + 1].copy()
+        for u, frame in before.items():
+            if lo <= u <= hi:
+                local[u - lo] = frame
+        sample = _window_sampler(local, lo, total - 1)
+        frames = p.window.frames(total)
+        if method == "refined":
+            for u in frames.tolist():
+                release_frame(sample, local[u - lo], p.window, p.displacement, p.support, p.weight, u, x_f[u],
+                              scratch, bounds)
+        elif frames.size:
+            frames_y = blend_frames(sample, p.window, p.displacement, frames)
+            if bounds is not None:
+                for u, row in zip(frames.tolist(), frames_y, strict=True):
+                    bounds.finish_whole(row, local[u - lo])
+            x_f[frames] = frames_y
+        before.update((u, local[u - lo]) for u in frames.tolist())
+
+
+def _window_sampler(local: np.ndarray, first: int, last: int):
+    """`offline.blend.take_sampler` of a take of ``last + 1`` frames, reading only frames ``first ..`` held in
+    ``local``; a read outside them raises."""
+    end = first + local.shape[0]
+
+    def frames(lo: int, hi: int) -> np.ndarray:
+        if lo < first or hi > end:
+            raise IndexError(f"a window read frames {lo}..{hi - 1}, outside its copy of {first}..{end - 1}")
+        return local[lo - first : hi - first]
+
+    def sample(t: float, out: np.ndarray) -> None:
+        hermite_into(frames, t, 0, last, out)
+
+    return sample
 
 
 class _Before:
@@ -842,6 +931,8 @@ class _Before:
         return len(self._plans)
 
     def __getitem__(self, i: int) -> np.ndarray:
+        if self._analysis.x_f is None:
+            raise ValueError("anticipate(..., consume=True) blends into X_f: the frames before are not kept")
         f = self._plans[i].window.frames(self._analysis.x_f.shape[0])
         frames = self._analysis.x_f[f]
         if self._analysis.motion is not None:

@@ -105,7 +105,7 @@ def read(file: Path, source: str, fps: float | None) -> Take:
                 raise TakeError(source, f"'faces' {m.describe()} holds more than {FACES_PER_POINT} triangles per "
                                         f"point ({points} points)")
 
-        positions = item("positions").astype(np.float64)
+        positions = item("positions").astype(np.float64, copy=False)  # read_array gives a new array: no second copy
         meta: dict = {"format": "npz"}
 
         if "valid" in keys:
