@@ -277,20 +277,34 @@ def vmc_message(data: memoryview) -> tuple[str, list]:
     if len(data) % 4 or len(data) < 4:
         raise Dropped("unparsable")
     raw, pos = osc_string(data, 0, MAX_ADDRESS)
-    if not raw.startswith(b"/") or not all(0x21 <= b <= 0x7E for b in raw):
-        raise Dropped("bad_address")
     address = _ADDRESSES.get(raw)
-    if address is None:
+    if address is None:  # (the table's addresses are printable: only another one needs the check)
+        if not raw.startswith(b"/") or not all(0x21 <= b <= 0x7E for b in raw):
+            raise Dropped("bad_address")
         raise Dropped("unknown_address")
     if address == BLEND_APPLY:
         return address, []  # its arguments, if any, mean nothing
-    tags, _ = osc_string(data, pos, MAX_TAGS) if pos < len(data) else (b"", pos)
+    tags, at = osc_string(data, pos, MAX_TAGS) if pos < len(data) else (b"", pos)
     if not tags.startswith(_TAGS[address]):
         raise Dropped("bad_arguments")
+    if tags == b",sf":  # Blend/Val, most of the traffic: read here, as python-osc would (a third of its time)
+        return address, _name_value(data, at)
     try:
         return address, list(OscMessage(bytes(data)).params)
     except Exception:  # noqa: BLE001 - hostile input: whatever python-osc raises, the message is dropped
         raise Dropped("unparsable") from None
+
+
+def _name_value(data: memoryview, pos: int) -> list:
+    """The ``s f`` arguments at `pos`: a UTF-8 name and a big-endian float32 (``unparsable`` when not)."""
+    raw, at = osc_string(data, pos, len(data) - pos)
+    if at + 4 > len(data):
+        raise Dropped("unparsable")
+    try:
+        name = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise Dropped("unparsable") from None
+    return [name, _FLOAT32.unpack_from(data, at)[0]]
 
 
 @dataclass
