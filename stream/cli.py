@@ -131,7 +131,11 @@ def parser() -> argparse.ArgumentParser:
                       help=f"lookahead in frames (default: {DEFAULT_LOOKAHEAD_S:g} s, 18 frames at the sample's "
                            "60 fps)")
     demo.add_argument("--fast", action="store_true", help="replay as fast as possible instead of in real time")
-    demo.add_argument("--out-dir", default=str(DEFAULT_OUT), help="folder for the results (default: %(default)s)")
+    demo.add_argument("--weights", action="store_true",
+                      help="run on the bundled blendshape take instead (35 s of a real Live Link Face CSV, ARKit's "
+                           f"52 weights at 30 fps; lookahead {DEFAULT_LOOKAHEAD_S:g} s, 10 frames there)")
+    demo.add_argument("--out-dir", default=None,
+                      help=f"folder for the results (default: {DEFAULT_OUT}, with --weights {DEFAULT_OUT}-weights)")
     add_performer_left(demo)
     add_choosing_arguments(demo)
     return p
@@ -422,17 +426,26 @@ def cmd_demo(args) -> int:
         plot_before_after = None
     from stream.replay import replay
 
-    settings = replace(settings_from(parser_defaults(), SAMPLE_REFS), **choosing_overrides(args))
+    weights = args.weights
+    refs = None if weights else SAMPLE_REFS  # weights are never stabilised (SPEC B1)
+    settings = replace(settings_from(parser_defaults(), refs), **choosing_overrides(args))
     if args.lookahead is not None and args.lookahead < settings.filter.reach + 2:
         raise ValueError(f"the lookahead must be at least r_f + 2 = {settings.filter.reach + 2} frames, "
                          f"got {args.lookahead}")
-    out = Path(args.out_dir)
+    out = Path(args.out_dir or (f"{DEFAULT_OUT}-weights" if weights else DEFAULT_OUT))
     if out.exists() and not out.is_dir():
         raise ValueError(f"{out}: is not a folder")
     out.mkdir(parents=True, exist_ok=True)
-    take = read_take(sample_path(), performer_left=args.performer_left)
-    print(f"calibrating on the bundled sample ({take.frames} frames x {take.points} markers at {take.fps:g} fps, "
-          f"stabilised on {SAMPLE_REFS})")
+    if weights:
+        from stream import weight_demo
+
+        take = read_take(weight_demo.weight_sample_path(), performer_left=args.performer_left)
+        print(f"calibrating on the bundled blendshape take ({take.frames} frames x {take.points} ARKit channels at "
+              f"{take.fps:g} fps, a Live Link Face CSV)")
+    else:
+        take = read_take(sample_path(), performer_left=args.performer_left)
+        print(f"calibrating on the bundled sample ({take.frames} frames x {take.points} markers at {take.fps:g} "
+              f"fps, stabilised on {SAMPLE_REFS})")
     model = learn(take, settings)
     model.save(out / "model.npz")
     if args.lookahead is None:
@@ -443,6 +456,15 @@ def cmd_demo(args) -> int:
     t0 = time.perf_counter()
     result = replay(model, take, args.lookahead, realtime=not args.fast, status=sys.stderr)
     print(f"  {len(result.plans)} anticipations planned in {time.perf_counter() - t0:.1f} s")
+    if weights:
+        weight_demo.write_weight_recording(out, result, take)
+        write_run(argparse.Namespace(out=None, report=str(out / "report.json"), lookahead=args.lookahead),
+                  result, take, model)
+        if weight_demo.plot(model, take, result, out / "before_after.png") is None:
+            print("  (before_after.png skipped: matplotlib is not installed; pip install "
+                  "'facial-anticipation[plots]')")
+        print(f"wrote {out}/: {', '.join(weight_demo.OUTPUTS)}")
+        return 0
     write_take(out / "sample_anticipated.npz", result.positions, take.fps, take.names, take.units)
     demo = argparse.Namespace(out=str(out / "recording.npz"), report=str(out / "report.json"),
                               lookahead=args.lookahead)
