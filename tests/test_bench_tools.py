@@ -53,3 +53,22 @@ def test_main_prints_a_table_and_saves_figures(tmp_path, capsys):
     assert len(rows) == 1 and rows[0]["size"] == "900x30"
     assert rows[0]["targets"] > 0 and rows[0]["components"] >= 2
     assert rows[0]["floor_s"] > 0 and rows[0]["peak_mb"] > 0
+    assert rows[0]["rss_mb"] is None  # not an --rss-sizes size
+
+
+def test_the_command_lines_resident_peak_is_measured_in_a_process_of_its_own(tmp_path, capsys):
+    out = tmp_path / "bench.json"
+    argv = ["--sizes", "600x20", "--gate", "600x20", "--rss-sizes", "600x20", "--repeat", "1",
+            "--json", str(out), "--check"]
+    assert bench.main(argv) == 1  # a tiny take is mostly the interpreter: far over 2x its size
+    printed = capsys.readouterr().out
+    assert "RSS/input" in printed and "RSS 600x20: " in printed and "FAIL" in printed
+    row = json.loads(out.read_text())["rows"][0]
+    assert row["rss_mb"] > 20 and row["rss_ratio"] == pytest.approx(row["rss_mb"] / row["input_mb"])
+    assert row["rss_pass"] is False and "-m offline" in row["rss_command"]
+
+    take = bench.synthetic_take(300, 20, seed=1)
+    (tmp_path / "own").mkdir()
+    resident, command = bench.command_peak(take, tmp_path / "own")
+    assert resident > take.positions.nbytes and command.endswith("-q")
+    assert list((tmp_path / "own").iterdir()) == []  # the take and the output it wrote are gone

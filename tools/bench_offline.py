@@ -5,11 +5,17 @@ Each size is measured beside a floor computed in the same run over the same arra
 written as the plainest numpy. Floors to beat (at the gated sizes, 10000 x 5023 by default): end-to-end
 at most 4x the floor's time, and a peak of traced memory at most 3x the input array (float64).
 
-Timing and memory are separate passes, since tracemalloc slows allocation-heavy code. Peak memory is
+Timing and memory are separate passes, since tracemalloc slows allocation-heavy code. The traced peak is
 what tracemalloc sees (numpy reports its buffers to it) above the level when the call starts, the
 returned result included; the input array is allocated before and not counted.
 
-    PYTHONPATH=. python tools/bench_offline.py --sizes 1500x41,10000x468,10000x5023 --json bench.json
+Beside it, at the ``--rss-sizes`` (5000 x 5023 and 10000 x 5023 by default), the peak resident memory of the
+command line itself: the take is written to a temporary ``.npz`` and ``python -m offline TAKE -o OUT.npz -q``
+runs in a process of its own under ``/usr/bin/time -f %M`` (its maximum resident set in KiB, from the kernel:
+the interpreter, the libraries, every page the run touched). The floor: at most 2x the input as float64
+(``frames * points * 3 * 8`` bytes), checked at every size it is measured at.
+
+    PYTHONPATH=. python tools/bench_offline.py --sizes 1500x41,10000x468,5000x5023,10000x5023 --json bench.json
 """
 
 from __future__ import annotations
@@ -19,16 +25,21 @@ import gc
 import json
 import os
 import platform
+import shutil
+import subprocess
 import sys
+import tempfile
 import time
 import tracemalloc
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
+from pathlib import Path
 
 import numpy as np
 import scipy
 from scipy import ndimage
 
+from offline.formats import write_take
 from offline.pipeline import anticipate
 from offline.take import Take
 
@@ -36,8 +47,12 @@ FPS = 60.0
 W = np.array([1.0, 4.0, 6.0, 4.0, 1.0]) / 16.0
 TIME_FLOOR = 4.0  # end-to-end at most this many floors
 MEMORY_FLOOR = 3.0  # peak at most this many input arrays
-DEFAULT_SIZES = "1500x41,10000x468,10000x5023"
+RSS_FLOOR = 2.0  # peak resident memory of python -m offline at most this many input arrays (float64)
+DEFAULT_SIZES = "1500x41,10000x468,5000x5023,10000x5023"
 DEFAULT_GATE = "10000x5023"
+DEFAULT_RSS = "5000x5023,10000x5023"
+TIME = "/usr/bin/time"
+ROOT = Path(__file__).resolve().parents[1]
 # Frames written at once when building a take: bounds its temporaries.
 _BUILD_FRAMES = 256
 
@@ -203,6 +218,40 @@ def best_time(run: Callable[[], object], repeat: int) -> float:
     return float(best)
 
 
+def command_peak(take: Take, folder: Path) -> tuple[int, str]:
+    """Peak resident bytes of ``python -m offline TAKE -o OUT.npz -q`` on `take` (written into `folder` first),
+    as ``/usr/bin/time -f %M`` reports it (KiB), and the command run.
+
+    Without ``/usr/bin/time`` the same figure comes from the kernel directly (``os.wait4``'s ``ru_maxrss``, the
+    number time prints). The files are removed afterwards.
+
+    Raises
+    ------
+    RuntimeError
+        When the command fails (its last line of stderr).
+    """
+    source, output = folder / "bench_take.npz", folder / "bench_out.npz"
+    write_take(source, take.positions, take.fps, take.names, take.units)
+    command = [sys.executable, "-m", "offline", str(source), "-o", str(output), "-q"]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))}
+    try:
+        if shutil.which(TIME):
+            proc = subprocess.run([TIME, "-f", "%M", *command], capture_output=True, text=True, env=env, cwd=ROOT)
+            lines = proc.stderr.strip().splitlines()
+            if proc.returncode != 0 or not lines or not lines[-1].strip().isdigit():
+                raise RuntimeError(f"{' '.join(command)} failed: {lines[-1] if lines else proc.returncode}")
+            return int(lines[-1]) * 1024, f"{TIME} -f %M {' '.join(command)}"
+        child = subprocess.Popen(command, env=env, cwd=ROOT, stderr=subprocess.PIPE, text=True)
+        _, status, usage = os.wait4(child.pid, 0)
+        err = child.stderr.read() if child.stderr else ""
+        if os.waitstatus_to_exitcode(status) != 0:
+            raise RuntimeError(f"{' '.join(command)} failed: {err.strip().splitlines()[-1:]}")
+        return int(usage.ru_maxrss) * 1024, f"(wait4 ru_maxrss) {' '.join(command)}"
+    finally:
+        source.unlink(missing_ok=True)
+        output.unlink(missing_ok=True)
+
+
 def traced_peak(run: Callable[[], object]) -> tuple[int, object]:
     """Peak bytes tracemalloc sees during one call, above the level at its start; and the call's result."""
     gc.collect()
@@ -240,12 +289,17 @@ class Row:
     gated: bool
     time_pass: bool
     memory_pass: bool
+    rss_mb: float | None = None  # python -m offline's peak resident memory, when measured
+    rss_ratio: float | None = None
+    rss_pass: bool | None = None
+    rss_command: str | None = None
 
 
 def bench_size(
-    frames: int, points: int, repeat: int, seed: int, gated: bool, log: Callable[[str], None]
+    frames: int, points: int, repeat: int, seed: int, gated: bool, log: Callable[[str], None], rss: bool = False
 ) -> Row:
-    """Build one take, time floor and end-to-end, then trace their peaks; frees everything it made."""
+    """Build one take, time floor and end-to-end, then trace their peaks (and with `rss`, measure the command
+    line's resident peak on it); frees everything it made."""
     t0 = time.perf_counter()
     take = synthetic_take(frames, points, seed=seed)
     input_bytes = take.positions.nbytes
@@ -282,6 +336,12 @@ def bench_size(
         time_pass=e2e_s <= TIME_FLOOR * floor_s,
         memory_pass=peak <= MEMORY_FLOOR * input_bytes,
     )
+    if rss:
+        log(f"{size_name(frames, points)}: peak resident memory of python -m offline on it")
+        with tempfile.TemporaryDirectory(prefix="bench_offline_") as tmp:
+            resident, row.rss_command = command_peak(take, Path(tmp))
+        row.rss_mb, row.rss_ratio = resident / 1e6, resident / input_bytes
+        row.rss_pass = resident <= RSS_FLOOR * input_bytes
     return row  # the take and the result go with this frame
 
 
@@ -302,6 +362,9 @@ def format_table(rows: list[Row]) -> str:
         "peak MB",
         "peak/input",
         f"<={MEMORY_FLOOR:g}x",
+        "RSS MB",
+        "RSS/input",
+        f"<={RSS_FLOOR:g}x",
         "comps",
         "exprs",
         "targets",
@@ -317,6 +380,9 @@ def format_table(rows: list[Row]) -> str:
             f"{r.peak_mb:.1f}",
             f"{r.memory_ratio:.2f}",
             _verdict(r.memory_pass, r.gated),
+            "-" if r.rss_mb is None else f"{r.rss_mb:.1f}",
+            "-" if r.rss_ratio is None else f"{r.rss_ratio:.2f}",
+            "-" if r.rss_pass is None else _verdict(r.rss_pass, True),
             str(r.components),
             f"{r.expressions} ({r.complete})",
             str(r.targets) if r.targets > 0 else "0 (!)",
@@ -373,12 +439,20 @@ def main(argv: list[str] | None = None) -> int:
         metavar="TxN,...",
         help=f"sizes held to the floors (default: {DEFAULT_GATE}); others are for information",
     )
+    p.add_argument(
+        "--rss-sizes",
+        type=lambda text: [] if text.strip().lower() == "none" else parse_sizes(text),
+        default=parse_sizes(DEFAULT_RSS),
+        metavar="TxN,...|none",
+        help=f"sizes of --sizes at which python -m offline's peak resident memory is measured in a process of its "
+        f"own (floor <= {RSS_FLOOR:g}x the input, checked wherever measured; default: {DEFAULT_RSS})",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the synthetic takes (default: %(default)s)")
     p.add_argument("--json", metavar="OUT", default=None, help="also save the figures as JSON")
     p.add_argument(
         "--check",
         action="store_true",
-        help="exit 1 when a gated size misses a floor or plans nothing",
+        help="exit 1 when a gated size misses a floor or plans nothing, or a measured resident peak is over its floor",
     )
     args = p.parse_args(argv)
     if args.repeat is not None and args.repeat < 1:
@@ -388,21 +462,31 @@ def main(argv: list[str] | None = None) -> int:
         print(msg, file=sys.stderr, flush=True)
 
     meta = run_meta("bench_offline.py", argv, seed=args.seed, fps=FPS, time_floor=TIME_FLOOR,
-                    memory_floor=MEMORY_FLOOR)
+                    memory_floor=MEMORY_FLOOR, rss_floor=RSS_FLOOR)
     rows: list[Row] = []
     for frames, points in args.sizes:
         repeat = args.repeat or (1 if frames * points * 3 >= 100_000_000 else 3)
-        rows.append(bench_size(frames, points, repeat, args.seed, (frames, points) in args.gate, log))
+        rows.append(bench_size(frames, points, repeat, args.seed, (frames, points) in args.gate, log,
+                               rss=(frames, points) in args.rss_sizes))
         gc.collect()
         log(format_table(rows[-1:]))
         if args.json:  # after every size, so a size killed for memory keeps the ones before it
             save_json(args.json, {**meta, "loadavg_after": os.getloadavg()}, rows)
     print(format_table(rows))
     print(
-        f"floors: end-to-end <= {TIME_FLOOR:g}x (filter pass + covariances), peak <= {MEMORY_FLOOR:g}x the "
-        "input (float64); verdicts in parentheses are not gated; exprs (complete)"
+        f"floors: end-to-end <= {TIME_FLOOR:g}x (filter pass + covariances), traced peak of anticipate() <= "
+        f"{MEMORY_FLOOR:g}x the input (float64), RSS (peak resident memory of python -m offline TAKE -o OUT.npz, "
+        f"/usr/bin/time -f %M) <= {RSS_FLOOR:g}x the input; verdicts in parentheses are not gated; exprs (complete)"
     )
+    for r in rows:
+        if r.rss_command is not None:
+            print(f"RSS {r.size}: {r.rss_mb * 1e6 / 1024:.0f} KiB = {r.rss_ratio:.2f}x the input "
+                  f"({r.input_mb:.1f} MB as float64; floor {RSS_FLOOR:g}x): {'PASS' if r.rss_pass else 'FAIL'}")
+    missing = [f"{t}x{n}" for t, n in args.rss_sizes if (t, n) not in args.sizes]
+    if missing:
+        print(f"(--rss-sizes not in --sizes, not measured: {', '.join(missing)})")
     failed = [r.size for r in rows if r.gated and not (r.time_pass and r.memory_pass and r.targets > 0)]
+    failed += [r.size for r in rows if r.rss_pass is False]
     return 1 if args.check and failed else 0
 
 
