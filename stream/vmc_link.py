@@ -1,13 +1,14 @@
 """VMC (protocol v2.x) as a live input and output of weights: ``--vmc-in`` and ``--vmc-out`` (issue 10).
 
 In (`VmcSource`): the ``/VMC/Ext/Blend/Val (s name, f value)`` messages up to each ``/VMC/Ext/Blend/Apply`` are one
-frame (``stream.vmc.VmcAssembler``: Perfect Sync's UpperCamelCase names and the other dialects of ARKit's, the VRM
-presets ``Blink_L``/``Blink_R``), mapped onto the model's channels by name; a channel the frame lacks is a missing
-sample (the processor holds its last value). A clip the model has not (``Joy``, ``A``, an ARKit channel outside the
-model) is no drop: it travels with the frame, as do the root and bone messages that came before its ``Apply``
-(``stream.weight_frames.Carried``), and all leave with it ``L`` frames later, so the head stays in sync with the
-face. Those clips are counted (`passed`) and each new name is one log line. Drops are `stream.vmc.DROP_REASONS`
-(unknown addresses, wrong argument types, an ``Apply`` without values, oversized or malformed datagrams ...).
+frame (``stream.vmc_frames.VmcAssembler``: Perfect Sync's UpperCamelCase names and the other dialects of ARKit's,
+the VRM presets ``Blink_L``/``Blink_R``), mapped onto the model's channels by name; a channel the frame lacks is a
+missing sample (the processor holds its last value). A clip the model has not (``Joy``, ``A``, an ARKit channel
+outside the model) is no drop: it travels with the frame, as do the root and bone messages that came before its
+``Apply`` (``stream.weight_frames.Carried``), and all leave with it ``L`` frames later, so the head stays in sync
+with the face. Those clips are counted (`passed`) and each new name is one log line. Drops are
+`stream.vmc.DROP_REASONS` (unknown addresses, wrong argument types, an ``Apply`` without values, oversized or
+malformed datagrams ...).
 
 Out (`VmcSink`): per frame the bundles of `stream.vmc.encode_frame` (``Blend/Val`` of the model's channels from the
 output and of the clips carried, under the name they came: Perfect Sync's for ARKit channels, a VRM preset's when it
@@ -26,6 +27,7 @@ import numpy as np
 from stream import vmc
 from stream.live import resolve
 from stream.receive import Incoming
+from stream.vmc_frames import VmcAssembler
 from stream.weight_frames import Carried, carried_of, channel_slots, weight_frame
 
 LOG = logging.getLogger("stream")
@@ -42,7 +44,7 @@ class VmcSource:
     channels : the model's channel names.
     limit : a value beyond this in magnitude is dropped (``bad_value``).
 
-    State: the assembler (bounded: see `stream.vmc.VmcAssembler`), where each clip name goes (a bounded cache),
+    State: the assembler (bounded: see `stream.vmc_frames.VmcAssembler`), where each clip name goes (a bounded cache),
     the first time of a frame and the names logged.
     """
 
@@ -52,7 +54,7 @@ class VmcSource:
 
     def __init__(self, channels: list[str], limit: float = 1000.0):
         self.channels = list(channels)
-        self.assembler = vmc.VmcAssembler(limit=limit)
+        self.assembler = VmcAssembler(limit=limit)
         self.ended = False
         self.passed_names = 0
         self._t0: float | None = None

@@ -1,4 +1,4 @@
-"""VMC protocol blendshape frames (stream.vmc): bytes by hand, bundle sizes, round trips, hostile input."""
+"""VMC blendshape frames (stream.vmc, stream.vmc_frames): bytes by hand, bundle sizes, round trips, hostile input."""
 
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ from pythonosc.osc_packet import OscPacket
 
 from offline.blendshapes import ARKIT_NAMES, EPIC_NAMES
 from stream import vmc
+from stream.vmc_frames import VmcAssembler
 
 
 def osc_string(text: str) -> bytes:
@@ -85,7 +86,7 @@ def test_round_trip_through_python_osc_and_the_assembler() -> None:
     values[7] = np.nan  # a missing sample is not sent
     names = [*ARKIT_NAMES]
     datagrams = vmc.encode_frame(names, values, 3.25, ok=(1, 3, 0))
-    parsed = vmc.VmcAssembler()
+    parsed = VmcAssembler()
     frames = []
     for d in datagrams:
         for m in OscPacket(d).messages:  # python-osc's parse
@@ -98,7 +99,7 @@ def test_round_trip_through_python_osc_and_the_assembler() -> None:
     assert np.array_equal(frame.vector(ARKIT_NAMES), expected, equal_nan=True)
     assert ARKIT_NAMES[7] not in frame.names and len(frame.names) == 51
     assert parsed.sender_time == 3.25 and parsed.loaded == 1
-    checked = vmc.VmcAssembler()  # the checked path: elements, vmc_message, add
+    checked = VmcAssembler()  # the checked path: elements, vmc_message, add
     again = [f for d in datagrams for f in checked.add_datagram(d)]
     assert len(again) == 1 and checked.dropped == {}
     assert again[0].names == frame.names and np.array_equal(again[0].values, frame.values)
@@ -123,7 +124,7 @@ APPLY = message("/VMC/Ext/Blend/Apply", ",")
 
 
 def test_names_presets_passthrough_and_time() -> None:
-    a = vmc.VmcAssembler()
+    a = VmcAssembler()
     first = a.add_datagram(
         bundle(
             message("/VMC/Ext/T", ",f", struct.pack(">f", 1.5)),
@@ -154,7 +155,7 @@ def test_names_presets_passthrough_and_time() -> None:
 
 
 def test_hostile_input_is_counted_and_never_stalls() -> None:
-    a = vmc.VmcAssembler(max_names=4, max_passthrough=2, max_datagram=65507)
+    a = VmcAssembler(max_names=4, max_passthrough=2, max_datagram=65507)
     nested = val("A", 0.5)
     for _ in range(20):
         nested = bundle(nested)
@@ -234,7 +235,7 @@ def test_encode_checks_its_arguments() -> None:
 
 
 def test_presets_are_kept_with_the_name_they_came_under() -> None:
-    a = vmc.VmcAssembler()
+    a = VmcAssembler()
     (frame,) = a.add_datagram(bundle(val("Blink_L", 0.25), val("blink_r", 0.5), val("EyeBlinkRight", 0.75), APPLY))
     assert frame.presets == {"eyeBlinkLeft": "Blink_L"}  # the ARKit name took eyeBlinkRight back
     (frame,) = a.add_datagram(bundle(val("EyeBlinkLeft", 0.5), APPLY))
@@ -255,6 +256,6 @@ def test_root_and_bone_messages_are_sent_on_as_they_came() -> None:
     assert back == f32
     head = bone(name="Head")  # the fast path lays the message out byte for byte as python-osc's builder does
     assert vmc.message_dgram(vmc.BONE_POS, ["Head", *[float(k) for k in range(7)]]) == head
-    a = vmc.VmcAssembler()
+    a = VmcAssembler()
     frames = [f for d in [*out, bundle(val("jawOpen", 0.5), APPLY)] for f in a.add_datagram(d)]
     assert a.dropped == {} and frames[0].passthrough == back
