@@ -20,15 +20,13 @@ from typing import Protocol
 import numpy as np
 
 from offline.model import Model
-from stream import osc_in
+from stream.face_in import FaceSource
 from stream.osc_floats import ENGINE_DATAGRAM, channel_values, encode_floats
 from stream.osc_link import (
     DROP_REASONS,
-    END,
     FRAME_IN,
     FRAME_OUT,
     MAX_DATAGRAM,
-    FrameAssembler,
     components_message,
     encode_end,
     encode_frame,
@@ -37,7 +35,7 @@ from stream.osc_link import (
     stats_message,
 )
 from stream.processor import PlanEvent, Processor
-from stream.receive import Incoming, ServeResult, receive
+from stream.receive import ServeResult, receive
 
 __all__ = ["Driver", "Emitted", "FaceSource", "OscSink", "Recorder", "SerialFrames", "ServeResult", "Sink",
            "listen_socket", "parse_address", "resolve", "send_take", "serve"]
@@ -285,56 +283,6 @@ def listen_socket(listen: tuple[str, int]) -> socket.socket:
         sock.close()
         raise ValueError(f"cannot listen on {host}:{port}: {exc.strerror or exc}") from None
     return sock
-
-
-class FaceSource:
-    """The ``/face/frame`` input (a ``stream.receive.Source``): each datagram checked by ``stream.osc_in``, the
-    frames put together by a ``FrameAssembler``; ``/face/end`` ends the take.
-
-    A sender that starts again from an earlier index after ``restart_gap_s`` without frames (or after agreeing
-    frames, see ``FrameAssembler``) starts a new take.
-    """
-
-    what = FRAME_IN
-    reasons = DROP_REASONS
-    buffer_size = 1 << 16
-
-    def __init__(self, points: int, limit: float = 1e9, restart_gap_s: float = 1.0):
-        self.assembler = FrameAssembler(points, limit=limit)
-        self.restart_gap_s = restart_gap_s
-        self.ended = False
-        self._last_frame: float | None = None  # when the last frame message came (time.monotonic)
-
-    @property
-    def dropped(self) -> dict[str, int]:
-        return self.assembler.dropped
-
-    def feed(self, data: memoryview, now: float) -> list[Incoming]:
-        a = self.assembler
-        try:
-            elements = osc_in.elements(data)
-        except osc_in.Dropped as d:
-            a.drop(d.reason)
-            return []
-        frames = []
-        for element in elements:
-            try:
-                address, args = osc_in.message(element)
-            except osc_in.Dropped as d:
-                a.drop(d.reason)
-                continue
-            if address == END:
-                self.ended = True
-                break
-            if a._last is not None and self._last_frame is not None and now - self._last_frame > \
-                    self.restart_gap_s and isinstance(args[0], int) and args[0] <= a._last:
-                frames += a.new_take()
-            self._last_frame = now
-            frames += a.add(args)
-        return [Incoming(f.index, f.time_s, f.positions, f.take) for f in frames]
-
-    def finish(self) -> list[Incoming]:
-        return [Incoming(f.index, f.time_s, f.positions, f.take) for f in self.assembler.finish()]
 
 
 def serve(
