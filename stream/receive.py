@@ -1,7 +1,7 @@
 """The receive loop every live input shares: datagrams from one socket, frames through the processor, out to the sinks.
 
 An input is a `Source`: it turns each datagram into the frames it completes (`Incoming`) and counts what it drops
-by reason; ``stream.live.FaceSource`` (``/face/frame``), ``stream.llf_link.LlfSource`` (Live Link Face) and
+by reason; ``stream.face_in.FaceSource`` (``/face/frame``), ``stream.llf_link.LlfSource`` (Live Link Face) and
 ``stream.vmc_link.VmcSource`` (VMC) are the three. `receive` runs one until the sender ends the take, the input is
 idle too long or a signal asks it to stop, and always flushes the last ``L`` frames to every sink, at the frame rate.
 Once a second every sink gets the counts (``stats``, the ``/anticipation/stats`` message on OSC outputs), and the

@@ -20,13 +20,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from offline import anticipate, learn
+from offline import Model, anticipate
 from offline.blendshapes import ARKIT_NAMES
 from stream import livelink_udp as llu
 from stream.live import Emitted
 from stream.llf_link import LlfSink, LlfSource, frame_rate
 from stream.weight_frames import Carried
-from tests.weight_takes import capture_take, csv_take
+from tests.weight_takes import capture_take
 
 ROOT = Path(__file__).resolve().parents[1]
 F32 = 4 * np.finfo(np.float32).eps
@@ -112,8 +112,13 @@ def start(model_path: Path, lookahead: int, *extra: str) -> tuple[subprocess.Pop
 
 
 def test_the_real_capture_through_llf_in_and_out(shared_data, packets, tmp_path):
-    model = learn(csv_take(shared_data / "arkit" / "MySlate_15_Vislabs_iPhone.csv"))
-    model.save(tmp_path / "model.npz")
+    # The model calibrated by the command line on another real take.
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    subprocess.run([sys.executable, "-m", "stream", "calibrate", str(shared_data / "arkit" /
+                    "MySlate_15_Vislabs_iPhone.csv"), "-o", str(tmp_path / "model.npz")], check=True, env=env,
+                   cwd=ROOT, capture_output=True, timeout=120)
+    model = Model.load(tmp_path / "model.npz")
+    assert model.units == "weight" and model.names == list(ARKIT_NAMES)
     frames = [llu.decode_packet(p) for p in packets]
     take = capture_take(frames)
     lookahead = 12
