@@ -134,11 +134,13 @@ class FloatsPeer:
         self.server = lo.Server()
         self.frames: dict[int, list[float]] = {}
         self.info: list[list] = []
+        self.stats: list[list] = []
         self.server.add_method("/anticipation/floats", None, lambda p, a, t, s: self.frames.__setitem__(a[0], a[5:]))
         self.server.add_method("/anticipation/info", None, lambda p, a, t, s: self.info.append(a))
+        self.server.add_method("/anticipation/stats", None, lambda p, a, t, s: self.stats.append(a))
 
-    def drain(self) -> None:
-        while self.server.recv(50):
+    def drain(self, wait_ms: int = 20) -> None:
+        while self.server.recv(wait_ms):
             pass
 
 
@@ -206,10 +208,11 @@ def test_bad_vmc_traffic_is_counted_by_reason_and_the_frames_go_on(tmp_path):
     positions[:, :, 0] = weights
     take = Take(positions, 60.0, names=list(ARKIT_NAMES), units="weight")
     learn(take).save(tmp_path / "model.npz")
-    peer = Marionette()
+    peer, floats = Marionette(), FloatsPeer()
     report = tmp_path / "run.json"
     proc, port = start(tmp_path / "model.npz", 6, "--vmc-out", f"127.0.0.1:{peer.server.port}", "--report",
-                       str(report), "--idle", "1")
+                       str(report), "--idle", "1", "--osc-out", f"127.0.0.1:{floats.server.port}", "--osc-layout",
+                       "floats")
     target = lo.Address("127.0.0.1", port)
     by_liblo = [
         lo.Message("/VMC/Ext/Blend/Nonsense", ("s", "x"), ("f", 1.0)),  # unknown address
@@ -232,6 +235,9 @@ def test_bad_vmc_traffic_is_counted_by_reason_and_the_frames_go_on(tmp_path):
                     for d in by_hand:
                         raw.sendto(d, ("127.0.0.1", port))
                 assert j < 6 or peer.wait(lambda j=j: len(peer.frames) >= j - 5)  # the bad traffic stalled nothing
+                floats.drain()
+        while proc.poll() is None:  # the paced flush, then the last stats
+            floats.drain()
         assert proc.wait(timeout=30) == 0
         err = proc.stderr.read()
         peer.wait(lambda: len(peer.frames) == take.frames, timeout=5)
@@ -246,3 +252,7 @@ def test_bad_vmc_traffic_is_counted_by_reason_and_the_frames_go_on(tmp_path):
     for reason in ("unknown address", "bad arguments", "empty apply", "oversized", "unparsable", "bad value"):
         assert err.count(f"dropping {reason} traffic") == 1, err
     assert len(peer.frames) == take.frames
+    floats.drain()
+    received, emitted, *pairs = floats.stats[-1]  # /anticipation/stats lists VMC's own reasons
+    assert (received, emitted) == (take.frames, take.frames)
+    assert dict(zip(pairs[::2], pairs[1::2], strict=True)) == {r: dropped.get(r, 0) for r in vmc.DROP_REASONS}
