@@ -23,6 +23,8 @@ import pytest
 pytest.importorskip("distributed")
 
 from offline import batch  # noqa: E402
+from offline.batch import cli as batch_cli  # noqa: E402
+from offline.batch import plan as batch_plan  # noqa: E402
 from offline.cli import main as offline_main  # noqa: E402
 from offline.cli import parser as offline_parser  # noqa: E402
 from offline.cli import sample_path  # noqa: E402
@@ -122,7 +124,7 @@ def test_batch_takes_and_applies_every_option_of_python_m_offline(tmp_path, monk
     assert flags(offline_parser()) - layout <= flags(batch.parser())
     assert {a.dest for a in offline_parser()._actions} - set(batch.LAYOUT) <= batch.applied()
     # An option python -m offline gains before run_take applies it is refused, not ignored.
-    monkeypatch.setattr(batch, "APPLIED", tuple(a for a in batch.APPLIED if a != "live"))
+    monkeypatch.setattr(batch_cli, "APPLIED", tuple(a for a in batch.APPLIED if a != "live"))
     assert batch.main([str(sample_path()), "-o", str(tmp_path / "out"), "--live", "3"]) == 2
     assert "--live: not applied by python -m offline batch yet" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
@@ -140,13 +142,13 @@ def test_settings_hash_follows_the_settings_the_options_and_the_model(tmp_path):
     with_model = digest("--model", str(model))
     assert with_model != base and digest("--model", str(model), "--ratio", "0.4") != with_model
     job, recorded, _ = batch.job_from(batch.parser().parse_args(["in", "-o", "out", "--model", str(model)]))
-    assert recorded["model"]["sha256"] == batch._file_sha256(str(model)) and job["choosing"] == {}
+    assert recorded["model"]["sha256"] == batch_plan._file_sha256(str(model)) and job["choosing"] == {}
 
 
 def test_resumable_needs_the_same_hash_the_same_input_and_both_outputs(tmp_path):
     src = synthetic(tmp_path / "in" / "a.npz")
     take = batch.layout([src], src.parent, tmp_path / "out", None)[0]
-    done = {**take, "status": "ok", "settings_hash": "h", "input": batch._stamp(str(src))}
+    done = {**take, "status": "ok", "settings_hash": "h", "input": batch_plan._stamp(str(src))}
     assert not batch.resumable(done, take, "h")  # no outputs yet
     (tmp_path / "out").mkdir()
     Path(take["output"]).write_bytes(b"x")
@@ -291,7 +293,7 @@ def test_a_scheduler_and_a_worker_in_their_own_processes_with_a_model(tmp_path, 
     assert [k for k, r in got.items() if r["status"] == "failed"] == ["sample.npz"]
     summary = json.loads((out / "batch.json").read_text())
     assert summary["engine"] == {"scheduler": address, "workers": 1}
-    assert summary["model"]["sha256"] == batch._file_sha256(str(model)) and summary["settings"]["ratio"] == 0.3
+    assert summary["model"]["sha256"] == batch_plan._file_sha256(str(model)) and summary["settings"]["ratio"] == 0.3
     assert len({r["worker"] for r in got.values()}) == 1 and (out / "sub" / "b.csv").is_file()
     for record in got.values():
         assert_as_offline_alone(record, tmp_path, capsys, options)
