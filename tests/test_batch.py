@@ -25,10 +25,11 @@ pytest.importorskip("distributed")
 from offline import batch  # noqa: E402
 from offline.batch import cli as batch_cli  # noqa: E402
 from offline.batch import plan as batch_plan  # noqa: E402
+from offline.blendshapes import is_weights  # noqa: E402
 from offline.cli import main as offline_main  # noqa: E402
 from offline.cli import parser as offline_parser  # noqa: E402
 from offline.cli import sample_path  # noqa: E402
-from offline.formats import write_take  # noqa: E402
+from offline.formats import read_take, write_take  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 _spec = importlib.util.spec_from_file_location("bench_offline", ROOT / "tools" / "bench_offline.py")
@@ -219,6 +220,36 @@ def test_local_cluster_writes_every_take_as_offline_alone_and_reports_the_broken
         rows = {r["path"]: r for r in csv.DictReader(fh)}
     assert rows["sample.npz"]["points"] == "41" and rows["gap.npz"]["status"] == "failed"
     assert rows["gap.npz"]["error"] == got["gap.npz"]["error"]
+    no_temporaries(out)
+
+
+def test_a_folder_of_point_and_weight_takes_goes_through_one_batch(shared_data, tmp_path, capsys):
+    """Takes of points and of blendshape weights (a Live Link Face CSV, a weights .npz) side by side: each as
+    python -m offline alone, its record and its line in points or channels."""
+    folder = tmp_path / "shoot"
+    synthetic(folder / "markers.npz", seed=4)
+    live_link = shared_data / "arkit" / "MySlate_15_Vislabs_iPhone.csv"
+    (folder / "phone").mkdir()
+    (folder / "phone" / "slate.csv").write_bytes(live_link.read_bytes())
+    write_take(folder / "phone" / "slate_weights.npz", read_take(live_link))
+    out = tmp_path / "out"
+    assert batch.main([str(folder), "-o", str(out), "--workers", "2", "-v"]) == 0
+    err = capsys.readouterr().err
+    got = records(out)
+    assert sorted(got) == ["markers.npz", "phone/slate.csv", "phone/slate_weights.npz"]
+    assert all(r["status"] == "ok" for r in got.values()), got
+    assert (got["markers.npz"]["points"], got["markers.npz"]["channels"]) == (30, None)
+    for path in ("phone/slate.csv", "phone/slate_weights.npz"):
+        assert (got[path]["points"], got[path]["channels"], got[path]["frames"]) == (None, 52, 755)
+        assert f"{path}: 755 frames x 52 channels" in err
+    assert "markers.npz: 600 frames x 30 points" in err
+    with open(out / "batch.csv", newline="") as fh:
+        rows = {r["path"]: r for r in csv.DictReader(fh)}
+    assert (rows["phone/slate.csv"]["points"], rows["phone/slate.csv"]["channels"]) == ("", "52")
+    assert (rows["markers.npz"]["points"], rows["markers.npz"]["channels"]) == ("30", "")
+    assert all(is_weights(read_take(out / "phone" / name)) for name in ("slate.csv", "slate_weights.npz"))
+    for record in got.values():
+        assert_as_offline_alone(record, tmp_path, capsys)
     no_temporaries(out)
 
 
