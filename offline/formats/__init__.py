@@ -300,17 +300,13 @@ def write_take(
     if isinstance(positions, Take):
         if fps is not None or names is not None or units:
             raise TypeError("write_take(path, take) takes no fps, names or units: the take has its own")
-        given = positions
-        kind = take_kind(given)
+        fmt = format_for(target, writing=True, kind=take_kind(positions))  # the suffix before the take
+        take = replace(positions, source=target)
     else:
         if fps is None:
             raise TypeError("write_take(path, positions, fps, ...) needs the frame rate")
-        given = None
         kind = "weights" if units == WEIGHT_UNITS else "points"
-    fmt = format_for(target, writing=True, kind=kind)
-    if given is not None:
-        take = replace(given, source=target)
-    else:
+        fmt = format_for(target, writing=True, kind=kind)
         meta = {"kind": "weights"} if kind == "weights" else {}
         take = Take(np.asarray(positions), fps, names=names, units=str(units), source=target, meta=meta)
     assert fmt.write is not None  # format_for(writing=True) gives a format with a writer
