@@ -242,9 +242,9 @@ def _learn_model(take: Take, settings: Settings, consume: bool = False) -> tuple
     analysis = Analysis(x_f, motion, graphs, splines, segs, exprs, analysed, filled, take.source)
     model.bank = bank_of(analysis, x0, settings.refined.peak_fraction)
     model.a_max = largest_acceleration(x_f, analysed & in_regions(take.names, take.points) if weights else analysed)
-    model.size_scale = largest_size(model, graphs, exprs)
     if weights:
         model.upper = channel_bounds(take.positions[:, :, 0])
+    model.size_scale = largest_size(model, graphs, exprs)
     return model, analysis
 
 

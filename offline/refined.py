@@ -17,7 +17,7 @@ import numpy as np
 from offline.graph import TIE, Expression, Segment
 from offline.regions import SIZE_SHARE, WeightBounds, project_on_axis
 from offline.release import Falloff, Release, point_spacing
-from offline.rise import GraphView, Rise, estimated_rise, onset, rise_of
+from offline.rise import GraphView, Rise, estimated_rise, onset, point_counts, rise_of
 from offline.search import Candidate, Choice, Trigger, choose, explicit_trigger, trigger_order
 
 TIME_TIE = 1e-9
@@ -102,7 +102,7 @@ class Planner:
         self.rf = model.settings.refined
         self.fps = model.fps
         self.delta = model.settings.thresholds.neutral_band * model.amplitude
-        self.sizes = np.bincount(model.label[model.label >= 0], minlength=model.components)
+        self.sizes = point_counts(model)
         self.reserved: list[tuple[float, float]] = []
         self.forgotten = -math.inf  # the largest end of the reservations no decision can meet any more
         self.weights = model.upper is not None  # a blendshape model (B1-B2)

@@ -182,11 +182,20 @@ def estimated_rise(view: GraphView, seg: Segment, x: Expression, horizon: int, d
     return rise_of(view, x, delta, points, fps, rf, (t_p, value, float(lo + i)))
 
 
+def point_counts(model) -> np.ndarray:
+    """``|points(c)|`` of R1's size, per component (C,): its points; for a blendshape model 1, a region being one
+    point (B1 says its channel count, which let the mouth's 23 channels rank every jaw opening, blink and brow
+    raise under R1's size floor, while ``G = u . D_r`` already grows with the channels that move)."""
+    if model.upper is not None:
+        return np.ones(model.components, dtype=np.int64)
+    return np.bincount(model.label[model.label >= 0], minlength=model.components)
+
+
 def largest_size(model, graphs: np.ndarray, expressions: list[list[Expression]]) -> float:
     """The largest size of an eligible trigger of an analysed take (the model's ``size_scale``, R1)."""
     view = ArrayView(graphs)
     rf, th = model.settings.refined, model.settings.thresholds
-    sizes = np.bincount(model.label[model.label >= 0], minlength=model.components)
+    sizes = point_counts(model)
     best = 0.0
     for per in expressions:
         for x in per:
