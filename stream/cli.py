@@ -390,7 +390,7 @@ def write_run(args, result, take, model) -> None:
     from stream.report import plan_json, report_json, write_recording
 
     if args.out:
-        write_recording(args.out, result.positions, take.fps, take.names, take.units,
+        write_recording(args.out, result.positions, take.fps, take.names, take.units, template=take,
                         emitted_after_input=result.emitted_after_input, latency_s=result.latency_s)
     if args.report:
         write_json(args.report, report_json(len(result.positions), take.points, take.fps, args.lookahead,

@@ -87,11 +87,13 @@ def replay(
         Checked before each frame (a signal): the frames pushed so far are flushed and returned.
     """
     from stream.live import Driver
+    from stream.weight_frames import Carried, take_rotations
 
     check_fits(take, model)
     total = take.frames
     record = _Record(take.positions.shape)
     driver = Driver(model, lookahead, [record, *(sinks or [])], live=live)
+    rotations = take_rotations(take)  # a Live Link Face take's head and eyes leave with their frames
     arrival = np.empty(total)
     line = Status(status, total, take.fps, lookahead)
     start = time.perf_counter()
@@ -105,7 +107,8 @@ def replay(
             if delay > 0:
                 time.sleep(delay)
         arrival[j] = time.perf_counter()
-        driver.push(j, j / take.fps, take.positions[j])
+        driver.push(j, j / take.fps, take.positions[j],
+                    None if rotations is None else Carried(rotations=rotations[j]))
         done = record.count
         latency = record.leave[done - 1] - arrival[done - 1] if done else 0.0
         line.show(j, latency, driver.proc.expressions_seen, len(driver.plans))

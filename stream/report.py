@@ -75,16 +75,27 @@ def check_output_path(path: str) -> None:
         raise ValueError(f"{path}: {parent} is not a folder")
 
 
-def write_recording(path: str, positions: np.ndarray, fps: float, names, units: str, **arrays) -> None:
+def write_recording(path: str, positions: np.ndarray, fps: float, names, units: str, template=None,
+                    **arrays) -> None:
     """The frames that left, atomically: ``.npz`` with ``positions``, ``fps``, ``names``, ``units`` and the
     per-frame ``arrays`` (``index``, ``emitted_after_input``, ...); ``.csv`` and ``.c3d`` through the take
-    writers (positions, rate, names, units), so ``python -m offline`` reads any of them back."""
+    writers (positions, rate, names, units), so ``python -m offline`` reads any of them back.
+
+    Blendshape weights (``units == "weight"``) are written as weights: ``.npz`` with ``weights`` (T, C),
+    ``names``, ``fps`` and the ``arrays``; ``.csv`` as a Live Link Face CSV, in the layout of ``template`` (the
+    take replayed: its header, timecodes and rotations) when every one of its frames left, else a fresh one."""
     from offline.formats import atomic_output, write_take
+    from offline.take import Take
 
     Path(path).parent.mkdir(parents=True, exist_ok=True)
+    weights = units == "weight"
     if Path(path).suffix.lower() != ".npz":
-        write_take(path, positions, fps, names, units)
+        meta = template.meta if template is not None and len(positions) == template.frames else {}
+        write_take(path, Take(positions, fps, list(names) if names else None, units, source=str(path), meta=meta))
         return
     with atomic_output(path) as tmp:
         extra = {"names": np.array(names)} if names else {}
-        np.savez(tmp, positions=positions, fps=fps, units=units, **extra, **arrays)
+        if weights:
+            np.savez(tmp, weights=positions[:, :, 0], fps=fps, **extra, **arrays)
+        else:
+            np.savez(tmp, positions=positions, fps=fps, units=units, **extra, **arrays)

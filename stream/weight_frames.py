@@ -96,6 +96,22 @@ class Carried:
     presets: dict[str, str] = field(default_factory=dict)
 
 
+def take_rotations(take) -> np.ndarray | None:
+    """(T, 9) a replayed weight take's head and eye rotations in `ROTATION_NAMES` order (NaN where the take has
+    none of a rotation, 0 where a frame is missing), so that they leave with their frames; None without any."""
+    from offline.blendshapes import ROTATION_NAMES
+
+    wt = take.meta.get("weight_take") if isinstance(take.meta, dict) else None
+    if wt is None or wt.rotations is None or wt.rotations.shape[0] != take.frames:
+        return None
+    out = np.zeros((take.frames, len(ROTATION_NAMES)))
+    where = {n: i for i, n in enumerate(wt.rotation_names or [])}
+    for k, name in enumerate(ROTATION_NAMES):
+        if name in where:
+            out[:, k] = wt.rotations[:, where[name]]
+    return np.nan_to_num(out, nan=0.0, posinf=0.0, neginf=0.0)
+
+
 def carried_of(frame) -> Carried | None:
     """The `Carried` of an emitted frame (``stream.live.Emitted``), or None when its input carried nothing."""
     extra = getattr(frame, "extra", None)
