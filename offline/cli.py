@@ -132,6 +132,9 @@ REFINED_OPTIONS = {
     "moving_ratio": ("--moving-ratio", "R10: a participant moves at the onset when faster than this share of "
                                        "its fastest"),
     "peak_fraction": ("--peak-fraction", "R10: the key pose is the first frame reaching this share of the peak"),
+    "hump_fraction": ("--hump-fraction", "R10: or an earlier arrival at this share of the peak that then falls "
+                                         "back (1: never)"),
+    "hump_drop": ("--hump-drop", "R10: by at least this share of its own value"),
 }
 
 CHOOSING = {"select": "select", "vote_weight": "vote_weight", "w1": "w1", "w2": "w2", "eps": "eps_s",

@@ -43,9 +43,11 @@ class Refinements:
     longest duration), ``hold_s`` (R3: the key pose reads before the next wind-up), ``falloff`` (R5: the
     locality radius, in median point spacings), ``late_fraction`` (R8: the share of a rise already covered
     that makes a decision too late), ``moving_ratio`` (R10: a participant moving at the onset) and
-    ``peak_fraction`` (R10: the key pose arrives when this share of the peak is reached) and ``min_size_ratio``
-    (R1: a trigger's size is at least this share of the calibration take's largest, so that a twitch of one
-    marker never reserves the time of a large action that a live decision cannot see coming yet).
+    ``peak_fraction`` (R10: the key pose arrives when this share of the peak is reached, or at an earlier arrival
+    at ``hump_fraction`` of it that falls back by ``hump_drop`` of itself; ``hump_fraction`` 1 turns that off)
+    and ``min_size_ratio`` (R1: a trigger's size is at least this share of the calibration take's largest, so
+    that a twitch of one marker never reserves the time of a large action that a live decision cannot see coming
+    yet).
     """
 
     min_trigger_points: int = 1
@@ -59,6 +61,8 @@ class Refinements:
     late_fraction: float = 0.25
     moving_ratio: float = 0.25
     peak_fraction: float = 0.95
+    hump_fraction: float = 0.4
+    hump_drop: float = 0.25
 
     def checks(self) -> list[tuple[bool, str]]:
         return [
@@ -77,6 +81,8 @@ class Refinements:
             (0 < self.late_fraction <= 1, f"late_fraction must lie in (0, 1], got {self.late_fraction}"),
             (self.moving_ratio >= 0, f"moving_ratio must be at least 0, got {self.moving_ratio}"),
             (0 < self.peak_fraction <= 1, f"peak_fraction must lie in (0, 1], got {self.peak_fraction}"),
+            (0 < self.hump_fraction <= 1, f"hump_fraction must lie in (0, 1], got {self.hump_fraction}"),
+            (0 < self.hump_drop <= 1, f"hump_drop must lie in (0, 1], got {self.hump_drop}"),
         ]
 
     def to_json(self) -> dict:

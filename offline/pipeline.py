@@ -30,7 +30,7 @@ from offline.graph import (
     interpolant,
 )
 from offline.horizon import expression_at, knowledge, known_by, trigger_frame, typical_durations
-from offline.model import Bank, Model, Settings
+from offline.model import Bank, Model, Refinements, Settings
 from offline.pca import CovarianceOverflowError, moving_points, neutral_pose, principal_directions
 from offline.refined import Context, Planner, RefinedPlan, Waiting, explicit_rises, size_order, watch
 from offline.regions import WeightBounds, channel_bounds, in_regions, is_weight_units, region_components
@@ -240,7 +240,7 @@ def _learn_model(take: Take, settings: Settings, consume: bool = False) -> tuple
     model.amplitude = np.abs(graphs).max(axis=0) if graphs.size else np.zeros(comps.count)
     graphs, splines, segs, exprs = _graph_parts(x_f, model, take.fps, graphs)
     analysis = Analysis(x_f, motion, graphs, splines, segs, exprs, analysed, filled, take.source)
-    model.bank = bank_of(analysis, x0, settings.refined.peak_fraction)
+    model.bank = bank_of(analysis, x0, settings.refined)
     model.a_max = largest_acceleration(x_f, analysed & in_regions(take.names, take.points) if weights else analysed)
     if weights:
         model.upper = channel_bounds(take.positions[:, :, 0])
@@ -248,12 +248,12 @@ def _learn_model(take: Take, settings: Settings, consume: bool = False) -> tuple
     return model, analysis
 
 
-def bank_of(analysis: Analysis, x0: np.ndarray, peak_fraction: float) -> Bank:
+def bank_of(analysis: Analysis, x0: np.ndarray, rf: Refinements) -> Bank:
     """Every complete expression of an analysed take, with the whole face at its peak (SPEC 8) and its key
     pose ``t_p`` (R10)."""
     done = [x for x in analysis.all_expressions() if x.complete]
     view = ArrayView(analysis.graphs)
-    rise_peak = np.array([key_pose(view, x, peak_fraction)[0] for x in done], dtype=np.float64)
+    rise_peak = np.array([key_pose(view, x, rf)[0] for x in done], dtype=np.float64)
     peaks = np.array([x.peak for x in done])
     displacement = sample_take(analysis.x_f, peaks) - x0 if done else np.empty((0,) + x0.shape)
     return Bank(
@@ -514,7 +514,7 @@ class _Confirmations:
     """A take's complete expressions in the order the stream confirms them (capped view known), for offline."""
 
     def __init__(self, analysis: Analysis, model: Model, capacity: int):
-        self.bank = bank_of(analysis, model.x0, model.settings.refined.peak_fraction) if capacity > 0 else \
+        self.bank = bank_of(analysis, model.x0, model.settings.refined) if capacity > 0 else \
             Bank.empty(model.points)
         cap = model.settings.thresholds.max_expression_s * model.fps
         known = np.minimum(self.bank.end, self.bank.start + cap)

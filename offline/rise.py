@@ -98,15 +98,29 @@ class Rise:
         return self.expression.start
 
 
-def key_pose(view: GraphView, x: Expression, fraction: float) -> tuple[float, float]:
+def key_pose(view: GraphView, x: Expression, rf) -> tuple[float, float]:
     """``(t_p, G(t_p))`` (R10): the first sample ``f`` in ``[ceil(s), floor(t^)]`` with
-    ``sign(G(t^)) G(f) >= fraction |G(t^)|``; ``t^`` itself when there is none."""
+    ``sign(G(t^)) G(f) >= peak_fraction |G(t^)|``, or, when earlier, the first local maximum there reaching
+    ``hump_fraction |G(t^)|`` after which the graph falls back by ``hump_drop`` of its own value before ``t^``
+    (an expression that arrives, relaxes and rises again without returning to rest is keyed on its first
+    arrival, so that the release does not hold the first back until the second); ``t^`` itself when there is
+    none. ``rf`` is the model's `Refinements`."""
     lo, hi = math.ceil(x.start), math.floor(x.peak)
     if hi >= lo:
-        g = view.samples(x.component, lo, hi)
-        hit = np.flatnonzero(math.copysign(1.0, x.value) * g >= fraction * abs(x.value))
-        if hit.size:
-            return float(lo + hit[0]), float(g[hit[0]])
+        g = math.copysign(1.0, x.value) * view.samples(x.component, lo, hi)
+        top = abs(x.value)
+        hit = np.flatnonzero(g >= rf.peak_fraction * top)
+        first = int(hit[0]) if hit.size else None
+        if rf.hump_fraction < rf.peak_fraction and g.size >= 3:
+            # The least value still to come after each sample, and the samples that are local maxima.
+            after = np.minimum.accumulate(g[::-1])[::-1]
+            later = np.append(after[1:], np.inf)
+            top_here = np.r_[False, (g[1:-1] >= g[:-2]) & (g[1:-1] >= g[2:]), False]
+            hump = np.flatnonzero(top_here & (g >= rf.hump_fraction * top) & (later <= (1.0 - rf.hump_drop) * g))
+            if hump.size and (first is None or hump[0] < first):
+                first = int(hump[0])
+        if first is not None:
+            return float(lo + first), float(math.copysign(1.0, x.value) * g[first])
     return x.peak, x.value
 
 
@@ -152,7 +166,7 @@ def rise_of(view: GraphView, x: Expression, delta: float, points: int, fps: floa
     ``estimate`` is ``(t_p, G(t_p), mirror_time)`` for a trigger whose ``t^`` is not known yet (R8, R11).
     """
     if estimate is None:
-        t_p, value = key_pose(view, x, rf.peak_fraction)
+        t_p, value = key_pose(view, x, rf)
         mirror = t_p
     else:
         t_p, value, mirror = estimate

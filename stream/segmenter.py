@@ -169,7 +169,7 @@ class Segmenter:
             self.filt.sample(x.peak, face)
             face -= self.model.x0
             if rise is None:
-                rise_peak = key_pose(RingView(self.filt, known_end), x, self.model.settings.refined.peak_fraction)[0]
+                rise_peak = key_pose(RingView(self.filt, known_end), x, self.model.settings.refined)[0]
             else:
                 rise_peak = rise.peak
             self.pool.add(x, face, rise_peak - x.start)

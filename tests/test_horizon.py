@@ -106,11 +106,15 @@ def test_live_additions_only_add_candidates_confirmed_in_time():
     off = anticipate(take, model, horizon=30)
     on = anticipate(take, model, horizon=30, live=4)
     bank_peaks = set(np.round(model.bank.peak, 9))
+    # A counter-pose (source "mirror") has no source frame: the rule is about the pool's sources.
+    assert any(t["source_frame"] is not None for t in off.report["targets"])
     for target in off.report["targets"]:
+        if target["source_frame"] is None:
+            continue
         assert round(target["source_frame"], 9) in bank_peaks
     # With live additions, a source is either in the calibration bank or an expression of the take that
     # was complete before the decision: its peak lies before the decision's horizon.
     for target in on.report["targets"]:
-        if round(target["source_frame"], 9) not in bank_peaks:
+        if target["source_frame"] is not None and round(target["source_frame"], 9) not in bank_peaks:
             k = trigger_frame(target["window"][0])
             assert target["source_frame"] <= k + 30 - model.settings.filter.reach - 1

@@ -78,12 +78,21 @@ def my_release(o: float, a: float, t_p: float, u: float) -> tuple[float, float]:
 
 
 def my_key_pose(g: np.ndarray, start: float, peak: float) -> int:
-    """R10's ``t_p`` on one graph (T,): the first sample in ``[ceil(s), floor(t^)]`` at 95% of ``|G(t^)|``."""
+    """R10's ``t_p`` on one graph (T,): the first sample in ``[ceil(s), floor(t^)]`` at 95% of ``|G(t^)|``, or an
+    earlier local maximum at 40% of it after which the graph falls to 75% of that maximum (a loop, sample by
+    sample)."""
     t = np.arange(g.size, dtype=np.float64)
     g_peak = float(CubicHermiteSpline(t, g, np.gradient(g))(peak))
-    lo = math.ceil(start)
-    hit = np.flatnonzero(math.copysign(1.0, g_peak) * g[lo : math.floor(peak) + 1] >= 0.95 * abs(g_peak))
-    return lo + int(hit[0])
+    sign, top = math.copysign(1.0, g_peak), abs(g_peak)
+    lo, hi = math.ceil(start), math.floor(peak)
+    for f in range(lo, hi + 1):
+        v = sign * g[f]
+        if v >= 0.95 * top:
+            return f
+        if lo < f < hi and v >= sign * g[f - 1] and v >= sign * g[f + 1] and v >= 0.4 * top \
+                and min(sign * g[f + 1 : hi + 1]) <= 0.75 * v:
+            return f
+    raise AssertionError("no key pose")
 
 
 def my_gain(plan, g: np.ndarray, model, a_max: float) -> tuple[float, str]:
@@ -496,3 +505,25 @@ def test_paper_method_is_the_paper_output_bit_for_bit():
                 np.testing.assert_allclose(
                     [g_row[0], g_row[2], g_row[3]], [w_row[0], w_row[2], w_row[3]], rtol=1e-9, atol=1e-9, err_msg=key
                 )
+
+
+def test_key_pose_lands_on_the_first_arrival_of_an_expression_that_relaxes_and_rises_again():
+    # A smile to 0.5 that relaxes to 0.1 without reaching rest, then opens wide to 1.0: one segment, two actions.
+    frames = 400
+    t = np.arange(frames)
+    g = np.zeros(frames)
+    g[:130] = 0.5 * bump(frames, 100, 60, 1.0)[:130]  # rises to 0.5 at frame 129
+    g[130:200] = 0.1
+    g[200:240] = 0.1 + bump(frames, 200, 80, 0.9)[200:240]  # rises to 1.0 at frame 240
+    g[240:300] = 1.0
+    assert t[np.argmax(g[:130])] == 129
+    x = offline.graph.Expression(component=0, sign=1, start=101.0, end=300.0, peak=250.0, value=1.0,
+                                 complete=True, duration=199.0)
+    from offline.rise import ArrayView, key_pose
+
+    t_p, value = key_pose(ArrayView(g[:, None]), x, offline.model.Refinements())
+    assert t_p == my_key_pose(g, x.start, x.peak) == 130 - 1  # the top of the first action, not the second
+    assert value == g[129]
+    # With the rule off (hump_fraction 1), the 95% sample of the second action.
+    t_off, _ = key_pose(ArrayView(g[:, None]), x, offline.model.Refinements(hump_fraction=1.0))
+    assert t_off == int(np.flatnonzero(g[101:251] >= 0.95)[0]) + 101
