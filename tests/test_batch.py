@@ -427,6 +427,7 @@ def test_bench_batch_runs_and_prints_the_ratio(capsys):
     assert spec is not None and spec.loader is not None
     tool = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(tool)
-    assert tool.main(["--takes", "2", "--size", "300x20", "--workers", "1"]) == 0
+    assert tool.main(["--takes", "2", "--size", "300x20", "--workers", "1", "--repeat", "1"]) == 0
     printed = capsys.readouterr().out
     assert "throughput" in printed and "outputs the same bytes" in printed
+    assert "in the steady state" in printed and "cluster start and stop included" in printed
