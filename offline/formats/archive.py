@@ -201,3 +201,15 @@ class Archive:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
+
+def open_take_archive(file, source: str) -> Archive:
+    """The `Archive` of a take's ``.npz``, or a `TakeError` naming `source`: "not a readable .npz archive (...)"."""
+    from offline.errors import TakeError
+    from offline.formats.common import IO_ERRORS
+
+    try:
+        return Archive(file)
+    except ArchiveError as exc:
+        raise TakeError(source, f"not a readable .npz archive ({exc})") from exc
+    except IO_ERRORS as exc:
+        raise TakeError(source, f"not a readable .npz archive ({one_line(exc)})") from exc

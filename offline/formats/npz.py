@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from offline.errors import TakeError
-from offline.formats.archive import Archive, ArchiveError, over_budget
-from offline.formats.common import IO_ERRORS, one_line, pick_fps, unit_name, written_rate
+from offline.formats.archive import ArchiveError, open_take_archive, over_budget
+from offline.formats.common import pick_fps, unit_name, written_rate
 from offline.take import Take
 
 MAX_TEXT = 1024  # characters in one name or in the units
@@ -38,12 +38,7 @@ def read(file: Path, source: str, fps: float | None) -> Take:
         positions : (T, N, 3) float64, invalid frames NaN; ``meta["format"] == "npz"``, ``meta["units_raw"]``
         the stored unit text when it was shortened, ``meta["extra"]`` the other scalar keys.
     """
-    try:
-        archive = Archive(file)
-    except ArchiveError as exc:
-        raise TakeError(source, f"not a readable .npz archive ({exc})") from exc
-    except IO_ERRORS as exc:
-        raise TakeError(source, f"not a readable .npz archive ({one_line(exc)})") from exc
+    archive = open_take_archive(file, source)
     with archive:
         members = archive.members
         keys = list(members)

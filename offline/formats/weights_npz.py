@@ -16,8 +16,8 @@ import numpy as np
 
 from offline.blendshapes import WeightTake, identify, rotation_name, take_of, to_unit, weight_take_of
 from offline.errors import TakeError
-from offline.formats.archive import Archive, ArchiveError, Member, over_budget
-from offline.formats.common import IO_ERRORS, one_line, pick_fps, written_rate
+from offline.formats.archive import ArchiveError, Member, open_take_archive, over_budget
+from offline.formats.common import pick_fps, written_rate
 from offline.take import Take
 
 MAX_SNIFFED = 64  # members named at most by a sniff
@@ -81,12 +81,7 @@ def read_npz(file: Path, source: str, fps: float | None) -> WeightTake:
     rotations at most `archive.memory_budget` bytes as the take's float64 (T, C, 3) positions, names of at most
     `MAX_TEXT` characters; other keys are not read.
     """
-    try:
-        archive = Archive(file)
-    except ArchiveError as exc:
-        raise TakeError(source, f"not a readable .npz archive ({exc})") from exc
-    except IO_ERRORS as exc:
-        raise TakeError(source, f"not a readable .npz archive ({one_line(exc)})") from exc
+    archive = open_take_archive(file, source)
     with archive:
         members = archive.members
         for key in ("weights", "names"):
