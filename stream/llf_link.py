@@ -4,8 +4,11 @@ In (`LlfSource`): every datagram is one packet (``stream.livelink_udp``), one fr
 position (Apple's order, as Unreal reads them) and mapped onto the model's channels by name. The 9 head and eye
 rotations, the ARKit channels the model has not, the subject, device and frame time travel with the frame
 (``stream.weight_frames.Carried``) and leave with it ``L`` frames later. The first subject heard is followed; a
-packet of another (a second phone on the port) is dropped. A lost packet is not put back: the next one is the next
-frame (the app numbers frames in its frame time, which goes out unchanged).
+packet of another (a second phone on the port) is dropped. The app numbers its frames (the frame time's frame
+count): packets lost on the way (at most `MAX_SKIP` in a row) come in as missing frames, so the output keeps the
+input's timeline (the processor holds the last weights; the head and eyes hold theirs); a packet at or before the
+last frame (a duplicate, or one overtaken) is dropped as ``stale``; a longer jump (the app restarted, a new
+timecode) is followed as the next frame.
 
 Out (`LlfSink`): each output frame as a packet, to Unreal's Live Link (its Apple ARKit source listens on 11111): the
 model's channels from the output, the others, the rotations and the frame time those of the same input frame (zero
@@ -13,8 +16,8 @@ rotations and the output's index as frame time when the input was not Live Link 
 ``--llf-subject``, else the input's, else ``Anticipation``.
 
 Drops (`DROP_REASONS`): ``oversized`` (more than `MAX_PACKET_IN` bytes), the packet's own faults
-(``stream.livelink_udp.PACKET_REASONS``), ``other_subject``, ``bad_value`` (a weight beyond `limit` in magnitude
-or infinite: it is a missing sample, the rest of the frame is used).
+(``stream.livelink_udp.PACKET_REASONS``), ``other_subject``, ``stale``, ``bad_value`` (a weight beyond `limit` in
+magnitude or infinite: it is a missing sample, the rest of the frame is used).
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ from __future__ import annotations
 import logging
 import math
 import socket
+from dataclasses import replace
 from fractions import Fraction
 
 import numpy as np
@@ -37,7 +41,8 @@ LOG = logging.getLogger("stream")
 DEFAULT_SUBJECT = "Anticipation"
 DEVICE_ID = "facial-anticipation"
 MAX_PACKET_IN = 4096  # bytes: the app's packets take about 300 (two strings of at most 1024 and 261 bytes)
-DROP_REASONS = ("oversized", *PACKET_REASONS, "other_subject", "bad_value")
+DROP_REASONS = ("oversized", *PACKET_REASONS, "other_subject", "stale", "bad_value")
+MAX_SKIP = 60  # lost packets put back as missing frames at most (as /face/frame's skipped indices)
 WHAT = "Live Link Face packets"
 
 
@@ -75,6 +80,7 @@ class LlfSource:
         self.ended = False
         self.subject: str | None = None
         self.frames = 0
+        self.last_frame: int | None = None  # the app's frame number of the last packet used
         self._t0: float | None = None
 
     def drop(self, reason: str) -> None:
@@ -96,6 +102,15 @@ class LlfSource:
         elif packet.subject != self.subject:
             self.drop("other_subject")
             return []
+        lost = 0
+        if self.last_frame is not None:
+            step = packet.frame - self.last_frame
+            if step <= 0:
+                self.drop("stale")
+                return []
+            lost = step - 1 if step <= MAX_SKIP + 1 else 0
+        self.last_frame = packet.frame
+        out = [self._missing(packet, packet.frame - lost + i, now) for i in range(lost)]
         weights = packet.weights
         bad = ~(np.abs(weights) <= self.limit) & ~np.isnan(weights)  # NaN is a missing sample, not a fault
         if bad.any():
@@ -105,9 +120,21 @@ class LlfSource:
             self._t0 = now
         time_s = packet.time_s if math.isfinite(packet.time_s) else now - self._t0
         carried = Carried(self.other_names, weights[self.others], packet.rotations, packet)
+        self._rotations = packet.rotations
+        out.append(Incoming(self.frames, time_s, weight_frame(weights[self.columns]), extra=carried))
+        self.frames += 1
+        return out
+
+    def _missing(self, packet: LiveLinkFrame, frame: int, now: float) -> Incoming:
+        """A frame the app sent but the network lost: weights missing, the head and eyes held, its frame number."""
+        held = getattr(self, "_rotations", packet.rotations)
+        stand_in = replace(packet, frame=frame, subframe=0.0, weights=np.full(len(ARKIT_NAMES), np.nan),
+                           rotations=held)
+        time_s = stand_in.time_s if math.isfinite(stand_in.time_s) else now - (self._t0 or now)
+        carried = Carried(self.other_names, np.full(self.others.size, np.nan), held, stand_in)
         index = self.frames
         self.frames += 1
-        return [Incoming(index, time_s, weight_frame(weights[self.columns]), extra=carried)]
+        return Incoming(index, time_s, weight_frame(np.full(self.columns.size, np.nan)), extra=carried)
 
     def finish(self) -> list[Incoming]:
         return []

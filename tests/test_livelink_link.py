@@ -51,6 +51,11 @@ def decode(data: bytes) -> dict:
             denominator), "weights": np.array(values[:52]), "rotations": np.array(values[52:])}
 
 
+def _lost():
+    """A stand-in for a lost packet in the expected take: every weight missing."""
+    return llu.LiveLinkFrame("", "", 0, 0.0, (60, 1), np.full(len(ARKIT_NAMES), np.nan), np.zeros(9))
+
+
 @pytest.fixture(scope="module")
 def packets(shared_data: Path) -> list[bytes]:
     return llu.read_capture(shared_data / "arkit" / "dao.gesichter")
@@ -120,7 +125,14 @@ def test_the_real_capture_through_llf_in_and_out(shared_data, packets, tmp_path)
     model = Model.load(tmp_path / "model.npz")
     assert model.units == "weight" and model.names == list(ARKIT_NAMES)
     frames = [llu.decode_packet(p) for p in packets]
-    take = capture_take(frames)
+    # The app numbers its frames; the capture lost 7 packets in one place, which come in as missing frames.
+    first = frames[0].frame
+    span = frames[-1].frame - first + 1
+    slot = [f.frame - first for f in frames]
+    assert span == len(frames) + 7
+    by_slot = {k: f for k, f in zip(slot, frames, strict=True)}
+    timeline = [by_slot.get(k) for k in range(span)]
+    take = capture_take([f if f is not None else _lost() for f in timeline])
     lookahead = 12
     expected = anticipate(take, model, horizon=lookahead)
     assert expected.plans, "the capture should plan at least one anticipation"
@@ -135,14 +147,15 @@ def test_the_real_capture_through_llf_in_and_out(shared_data, packets, tmp_path)
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
             for j, packet in enumerate(packets):
                 tx.sendto(packet, ("127.0.0.1", port))
-                if j >= lookahead:
-                    got.append(decode(rx.recv(65536)))  # output j - L, released by input j
+                while len(got) < slot[j] + 1 - lookahead:  # output k is released by input frame k + L
+                    got.append(decode(rx.recv(65536)))
                 if j % 10 == 0:  # and never earlier
                     assert not select.select([rx], [], [], 0.005)[0], f"an output came early at input {j}"
+            tx.sendto(packets[5], ("127.0.0.1", port))  # a duplicate, overtaken: stale
             tx.sendto(b"\x07 not a packet", ("127.0.0.1", port))
             time.sleep(0.2)
         proc.send_signal(signal.SIGINT)  # the stop flushes the last L frames
-        while len(got) < len(packets):
+        while len(got) < span:
             got.append(decode(rx.recv(65536)))
         assert proc.wait(timeout=30) == 0
         err = proc.stderr.read()
@@ -150,11 +163,17 @@ def test_the_real_capture_through_llf_in_and_out(shared_data, packets, tmp_path)
         rx.close()
         if proc.poll() is None:
             proc.kill()
-    assert f"{len(packets)} frames in, {len(packets)} out" in err, err
-    assert json.loads(report.read_text())["dropped"] == {"bad_version": 1}
+    assert f"{span} frames in, {span} out" in err, err
+    assert json.loads(report.read_text())["dropped"] == {"bad_version": 1, "stale": 1}
     want = expected.positions[:, :, 0]
     np.testing.assert_allclose([g["weights"] for g in got], want, rtol=0, atol=F32 * max(1.0, np.abs(want).max()))
-    for g, f in zip(got, frames, strict=True):  # the rotations, subject and frame time of the same input frame
+    held = None
+    for k, (g, f) in enumerate(zip(got, timeline, strict=True)):  # the rotations, subject and frame time
+        if f is None:  # a lost frame: its own number, the head and eyes held
+            assert g["time"][0] == first + k and g["time"][1] == 0.0
+            np.testing.assert_array_equal(g["rotations"], held.rotations.astype(np.float32))
+            continue
+        held = f
         assert g["subject"] == f.subject and g["device"] == f.device_id
         assert g["time"] == (f.frame, np.float32(f.subframe), *f.rate)
         np.testing.assert_array_equal(g["rotations"], f.rotations.astype(np.float32))
