@@ -668,7 +668,7 @@ def plan_refined(
     it); arguments as :func:`plan_targets`."""
     pool = Pool(model, live)
     confirmed = _Confirmations(analysis, model, live)
-    planner = Planner(model, pool)
+    planner = Planner(model, pool, horizon)
     total = analysis.graphs.shape[0]
     full = ArrayView(analysis.graphs)
     sample = take_sampler(analysis.x_f) if total >= 2 else (lambda t, out: np.copyto(out, analysis.x_f[0]))

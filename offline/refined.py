@@ -95,7 +95,7 @@ class Planner:
     targets planned, which never intersect.
     """
 
-    def __init__(self, model, pool):
+    def __init__(self, model, pool, lookahead: int | None = None):
         self.model = model
         self.pool = pool
         self.st = model.settings
@@ -111,6 +111,13 @@ class Planner:
         self.falloff = Falloff(model.x0, model.analysed, model.label, model.components, self.spacing, self.rf.falloff)
         self.check_model(model)
         self.size_floor = self.rf.min_size_ratio * model.size_scale if math.isfinite(model.size_scale) else 0.0
+        # A rise still under way is decided once it has lasted R1's shortest rise (at most what the lookahead sees
+        # past a segment's start by the frame it starts at): one over sooner (a blink, a twitch) is then decided
+        # on its own peak, not on the bank's estimate, and is ineligible.
+        wait = self.rf.min_rise_s * self.fps
+        if lookahead is not None:
+            wait = min(wait, lookahead - model.settings.filter.reach - 1.0)
+        self.wait_frames = max(self.st.thresholds.min_frames, wait)
 
     @staticmethod
     def check_model(model) -> None:
@@ -372,7 +379,7 @@ class Waiting:
                 known.known_end:
             return True
         # The onset lies in the neutral band, so the estimated size is at most (seen + delta) * points.
-        return (known.known_end - seg.start >= th.min_frames
+        return (known.known_end - seg.start >= planner.wait_frames
                 and self.seen >= th.trigger_ratio * float(planner.model.amplitude[c])
                 and (self.seen + float(planner.delta[c])) * int(planner.sizes[c]) >= planner.size_floor)
 
@@ -398,7 +405,7 @@ def watch(planner: Planner, seg: Segment, c: int, known, view: GraphView, spline
         if x is None or abs(x.value) < th.trigger_ratio * amplitude:
             return False
         return planner.rise(view, x)
-    if known.known_end - seg.start < th.min_frames:
+    if known.known_end - seg.start < planner.wait_frames:
         return None
     lo, hi = math.ceil(seg.start), math.floor(known.known_end)
     if hi < lo or np.abs(view.samples(c, lo, hi)).max() < th.trigger_ratio * amplitude:

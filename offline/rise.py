@@ -184,14 +184,19 @@ def estimated_rise(view: GraphView, seg: Segment, x: Expression, horizon: int, d
     """R8 / R11 for a trigger whose capped view is not known yet: ``t_p = s + max(the pool's median peak
     delay, h - s)`` (at most the cap; the cap when the pool has none) and ``|G(t_p)|`` the larger of the
     largest ``|G|`` seen so far and ``peak_fraction`` of the pool's median ``|G(t^)|`` of that component and
-    sign (a rise just begun is sized like the ones before it). ``x`` may be a stand-in carrying only the
-    component and start (eligibility reads nothing else)."""
+    sign (a rise just begun is sized like the ones before it). A rise already past its top, the known samples
+    fallen back by ``hump_drop`` of it (a blink, a twitch), has its key pose there instead (R10's hump), so R1's
+    shortest rise judges it. ``x`` may be a stand-in carrying only the component and start (eligibility reads
+    nothing else)."""
     c = x.component
     s = seg.start
     t_p = s + min(cap, max(delays.get((c, seg.sign), cap), horizon - s))
     lo, hi = math.ceil(s), math.floor(view.known_end)
     g = view.samples(c, lo, hi)
     i = int(np.argmax(np.abs(g)))
+    if i < g.size - 1 and abs(float(g[-1])) <= (1.0 - rf.hump_drop) * abs(float(g[i])):
+        # Already past its top and falling back (a blink, a twitch): R10's hump, its key pose is known.
+        return rise_of(view, x, delta, points, fps, rf, (float(lo + i), float(g[i]), float(lo + i)))
     value = seg.sign * max(abs(float(g[i])), rf.peak_fraction * peaks.get((c, seg.sign), 0.0))
     return rise_of(view, x, delta, points, fps, rf, (t_p, value, float(lo + i)))
 

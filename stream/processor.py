@@ -74,7 +74,7 @@ class Processor:
         self.pool = Pool(model, live)
         self.intake = Intake(model, self.lookahead, reach)
         self.filt = FilterStage(model, reads_back, history)
-        planner = Planner(model, self.pool) if refined else None
+        planner = Planner(model, self.pool, self.lookahead) if refined else None
         # A refined decision may wait a capped view for a segment that started before the next frame to leave.
         keep_back = 2 + (int(math.ceil(cap)) + 2 if refined else 0)
         self.seg = Segmenter(model, self.filt, self.pool, planner, keep_back)

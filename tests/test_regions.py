@@ -234,3 +234,24 @@ def test_a_rise_from_zero_borrows_its_antagonist_and_a_region_without_room_is_sk
     assert not any(p.trigger.expression.component == tongue_c for p in res.plans)
     assert any(s["reason"] == "no_room" and s["trigger"]["component"] == tongue_c for s in res.report["skipped"])
     np.testing.assert_array_equal(y[:, 2], res.analysis.x_f[:, 2, 0])
+
+
+def test_a_blink_is_not_anticipated_live_where_slow_eye_closings_are():
+    frames = 1500
+    slow = bump(frames, 100, 80, 0.8) + bump(frames, 500, 80, 0.7) + bump(frames, 900, 80, 0.8)
+    blinks = [300, 700, 1100, 1300]
+    eye = slow + sum(bump(frames, b, 8, 0.9) for b in blinks)  # a blink closes and opens in 8 frames
+    brows = 0.5 + (bump(frames, 200, 60, 0.4) - bump(frames, 600, 60, 0.3))[:, None] * V_BROWS
+    wide = 0.6 * (1.0 - np.clip(eye, 0.0, 1.0))  # the eye's antagonist, wide open at rest
+    names = ["eyeBlinkLeft", "eyeWideLeft"] + BROWS
+    take = weight_take(np.column_stack([eye, wide, brows]), names)
+    model = offline.learn(take)
+    eye_c = int(model.label[0])
+    for lookahead in (12, 18, 30):
+        res = offline.anticipate(take, model, horizon=lookahead)
+        eyes = [p for p in res.plans if p.trigger.expression.component == eye_c]
+        if lookahead == 18:  # the default lookahead at 60 fps
+            assert eyes, "the slow closings are anticipated"
+        assert not any(b - 10 <= p.window.onset <= b + 8 for p in eyes for b in blinks), lookahead
+        blinked = [s for s in res.report["skipped"] if any(abs(s["trigger"]["start"] - b) < 2 for b in blinks)]
+        assert len(blinked) == len(blinks) and all(s["reason"] == "ineligible" for s in blinked), lookahead
