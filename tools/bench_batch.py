@@ -219,6 +219,11 @@ def main(argv: list[str] | None = None) -> int:
         f"cores = {floor:.2f}x): {'PASS' if figures['pass'] else 'FAIL'}; outputs "
         f"{'the same bytes' if same else 'DIFFER'}"
     )
+    before, after = meta["loadavg_before"][0], os.getloadavg()[0]
+    print(
+        f"  load average {before:.2f} before, {after:.2f} after"
+        + (f" (other jobs on the {cores} cores: the parallel runs lose most)" if max(before, after) > 0.5 else "")
+    )
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:
             json.dump({"meta": {**meta, "loadavg_after": os.getloadavg()}, "figures": figures}, fh, indent=2)
