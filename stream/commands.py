@@ -1,0 +1,204 @@
+"""The ``calibrate``, ``run`` and ``send`` commands of ``python -m stream`` (``stream.cli`` parses and dispatches).
+
+``run`` replays a take (``stream.replay``) or serves a live input (``stream.live.serve``) with the lookahead asked
+for, else `default_lookahead`; a SIGINT or SIGTERM (`Stop`) asks it to flush the last frames and write what it has.
+What it opens and writes (the sinks, what they lost, the recording and the report) is ``stream.outputs``.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from offline.cli import load_model, settings_from, write_json
+from stream.outputs import (
+    check_outputs,
+    describe_sink_errors,
+    open_sinks,
+    outputs_health,
+    passed_json,
+    sink_errors,
+    weight_options,
+    write_run,
+)
+from stream.status import StatusLine, live_status
+
+# The refined method's latency-quality table (README): from 0.3 s on, more lookahead recovers no more of the
+# whole-take targets on held-out takes, and less (0.2 s) loses a sixth of them.
+DEFAULT_LOOKAHEAD_S = 0.3
+
+
+def default_lookahead(fps: float, reach: int) -> int:
+    """``ceil(0.3 s * fps)`` frames (18 at 60 fps), at least ``r_f + 2``."""
+    return max(int(math.ceil(DEFAULT_LOOKAHEAD_S * fps - 1e-9)), reach + 2)
+
+
+class Stop:
+    """SIGINT and SIGTERM during a run: the first asks it to stop, flush the last frames and write what it has;
+    a second one stops at once (a KeyboardInterrupt; outputs are atomic, so no partial file is left)."""
+
+    def __init__(self):
+        self.asked = False
+        self.previous: dict = {}
+
+    def __enter__(self) -> Stop:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self.previous[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def _handle(self, signum, frame) -> None:
+        if self.asked:
+            raise KeyboardInterrupt
+        self.asked = True
+        print(f"\n{signal.Signals(signum).name}: stopping; the last frames are flushed and the outputs written "
+              "(again to stop at once)", file=sys.stderr, flush=True)
+
+    def __call__(self) -> bool:
+        return self.asked
+
+    def __exit__(self, *exc) -> None:
+        for sig, handler in self.previous.items():
+            signal.signal(sig, handler)
+
+
+def cmd_calibrate(args) -> int:
+    from offline.formats import read_take
+    from offline.pipeline import learn
+
+    take = read_take(args.take, fps=args.fps, performer_left=args.performer_left)
+    model = learn(take, settings_from(args))
+    Path(args.output).parent.mkdir(parents=True, exist_ok=True)
+    model.save(args.output)
+    print(f"{args.output}: {model.components} components, {model.bank.size} expressions in the bank, "
+          f"filter reach {model.settings.filter.reach} frames (lookahead at least {model.settings.filter.reach + 2})")
+    return 0
+
+
+def live_source(args, model):
+    """The live input asked for: None for --osc-in (/face/frame), else a Live Link Face or VMC source."""
+    if args.osc_in:
+        return None
+    from stream.weight_frames import require_weight_model
+
+    limit = 1e3 * max(1.0, float(np.abs(model.x0).max())) if model.x0.size else 1e3
+    if args.llf_in:
+        from stream.llf_link import LlfSource
+
+        return LlfSource(require_weight_model(model, "--llf-in"), limit)
+    from stream.vmc_link import VmcSource
+
+    return VmcSource(require_weight_model(model, "--vmc-in"), limit)
+
+
+def cmd_serve(args, model) -> int:
+    from stream.live import Recorder, parse_address, serve
+    from stream.report import plan_json, report_json, write_recording
+
+    listen = parse_address(args.osc_in or args.llf_in or args.vmc_in)
+    source = live_source(args, model)
+    recorder = Recorder() if args.out else None
+    sinks = open_sinks(args, model) + ([recorder] if recorder else [])
+    line = StatusLine(sys.stderr if args.verbosity >= 0 else None)
+
+    def status(received, emitted, plans, dropped) -> None:
+        if line.out is not None and time.monotonic() - line.last >= line.every:
+            line.show(live_status(received, emitted, plans, dropped, outputs_health(sinks)))
+
+    try:
+        with Stop() as stop:
+            result = serve(model, args.lookahead, listen, sinks, live=args.live, idle_s=args.idle,
+                           should_stop=stop, keep_plans=bool(args.report),
+                           summarise=lambda e: plan_json(e.frame, e.plan, model), on_status=status, source=source)
+    finally:
+        line.done()
+        for s in sinks:
+            s.close()
+    written = []
+    if recorder is not None and recorder.positions:
+        write_recording(args.out, np.array(recorder.positions), model.fps, model.names, model.units,
+                        index=np.array(recorder.index), emitted_after_input=np.array(recorder.released_by),
+                        components=np.array(recorder.components))
+        written.append(args.out)
+    if args.report:
+        write_json(args.report, report_json(result.received, model.points, model.fps, args.lookahead, result.plans,
+                                            model, dropped=result.dropped, takes=result.takes,
+                                            sink_errors=sink_errors(sinks), **passed_json(result)))
+        written.append(args.report)
+    dropped = ", ".join(f"{k} {v}" for k, v in sorted(result.dropped.items()) if v) or "none"
+    print(f"{result.received} frames in, {result.emitted} out, {result.plan_count} anticipations"
+          + (f", {result.takes} takes" if result.takes > 1 else "") + f"; dropped: {dropped}"
+          + "".join(f"; passed through: {k.replace('_', ' ')} {v}" for k, v in result.passed.items())
+          + describe_sink_errors(sinks) + (f"; wrote {', '.join(written)}" if written else ""), file=sys.stderr)
+    return 0
+
+
+def cmd_run(args) -> int:
+    from offline.formats import read_take
+    from stream.replay import replay
+
+    check_outputs(args)
+    model = load_model(args.model, args)
+    if args.idle is not None and not args.idle > 0:
+        raise ValueError(f"--idle must be a positive number of seconds, got {args.idle}")
+    take = None
+    if args.replay:
+        from offline.pipeline import fit_to
+
+        take = read_take(args.replay, fps=args.fps, performer_left=args.performer_left)
+        # The model converted to the take (units, rate, point order) when asked; else a mismatch is one line.
+        model = fit_to(take, model, rescale=args.rescale, resample=args.resample)
+    elif args.rescale or args.resample:
+        raise ValueError("--rescale and --resample apply to --replay (live input has no units or rate to read)")
+    if weight_options(args):
+        from stream.weight_frames import require_weight_model
+
+        require_weight_model(model, weight_options(args)[0])
+    if args.llf_subject is not None and not args.llf_out:
+        raise ValueError("--llf-subject names the subject of --llf-out, which is not given")
+    if args.osc_layout != "blob" and not args.osc_out:
+        raise ValueError(f"--osc-layout {args.osc_layout} is the layout of --osc-out, which is not given")
+    if args.lookahead is None:
+        args.lookahead = default_lookahead(model.fps, model.settings.filter.reach)
+    if args.lookahead < model.settings.filter.reach + 2:
+        raise ValueError(f"the lookahead must be at least r_f + 2 = {model.settings.filter.reach + 2} frames, "
+                         f"got {args.lookahead}")
+    if args.osc_in or args.llf_in or args.vmc_in:
+        return cmd_serve(args, model)
+    sinks = open_sinks(args, model)
+    try:
+        with Stop() as stop:
+            result = replay(model, take, args.lookahead, realtime=args.realtime, live=args.live,
+                            status=None if args.verbosity < 0 else sys.stderr, sinks=sinks,
+                            should_stop=stop)
+    finally:
+        for s in sinks:
+            s.close()
+    write_run(args, result, take, model)
+    print(f"{len(result.positions)} frames through, lookahead {args.lookahead} frames "
+          f"({1000 * args.lookahead / take.fps:.0f} ms), {len(result.plans)} anticipations planned"
+          + describe_sink_errors(sinks) + (f"; wrote {args.out}" if args.out else ""))
+    return 0
+
+
+def cmd_send(args) -> int:
+    from offline.formats import read_take
+    from stream.live import parse_address, send_take
+
+    take = read_take(args.take)
+    fps = args.fps or take.fps
+    to = parse_address(args.to)
+    print(f"sending {take.frames} frames x {take.points} points to {to[0]}:{to[1]} at {fps:g} fps",
+          file=sys.stderr)
+    try:
+        sent = send_take(take.positions, fps, to, realtime=True, max_datagram=args.max_datagram,
+                         end=not args.no_end)
+    except KeyboardInterrupt:
+        print("interrupted" + ("; sent /face/end" if not args.no_end else ""), file=sys.stderr)
+        return 130
+    print(f"sent {sent} datagrams", file=sys.stderr)
+    return 0

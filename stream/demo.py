@@ -1,0 +1,86 @@
+"""``python -m stream demo``, also what no command does: the main job on a bundled take.
+
+Calibrates on the bundled sample (SPEC steps 1-8), replays it through the processor in real time and writes the
+results into ``./stream-out/`` (`DEFAULT_OUT`); with ``--weights``, on the bundled blendshape take
+(``stream.weight_demo``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+from offline.cli import SAMPLE_REFS, add_settings_arguments, choosing_overrides, sample_path, settings_from
+from stream.commands import default_lookahead
+from stream.outputs import write_run
+
+DEFAULT_OUT = Path("stream-out")
+
+
+def cmd_demo(args) -> int:
+    from offline.formats import read_take, write_take
+    from offline.pipeline import learn
+    try:
+        from stream.plots import plot_before_after
+    except ModuleNotFoundError:
+        plot_before_after = None
+    from stream.replay import replay
+
+    weights = args.weights
+    refs = None if weights else SAMPLE_REFS  # weights are never stabilised (SPEC B1)
+    settings = replace(settings_from(parser_defaults(), refs), **choosing_overrides(args))
+    if args.lookahead is not None and args.lookahead < settings.filter.reach + 2:
+        raise ValueError(f"the lookahead must be at least r_f + 2 = {settings.filter.reach + 2} frames, "
+                         f"got {args.lookahead}")
+    out = Path(args.out_dir or (f"{DEFAULT_OUT}-weights" if weights else DEFAULT_OUT))
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"{out}: is not a folder")
+    out.mkdir(parents=True, exist_ok=True)
+    if weights:
+        from stream import weight_demo
+
+        take = read_take(weight_demo.weight_sample_path(), performer_left=args.performer_left)
+        print(f"calibrating on the bundled blendshape take ({take.frames} frames x {take.points} ARKit channels at "
+              f"{take.fps:g} fps, a Live Link Face CSV)")
+    else:
+        take = read_take(sample_path(), performer_left=args.performer_left)
+        print(f"calibrating on the bundled sample ({take.frames} frames x {take.points} markers at {take.fps:g} "
+              f"fps, stabilised on {SAMPLE_REFS})")
+    model = learn(take, settings)
+    model.save(out / "model.npz")
+    if args.lookahead is None:
+        args.lookahead = default_lookahead(model.fps, model.settings.filter.reach)
+    print(f"  {model.components} components, {model.bank.size} expressions in the bank")
+    print(f"replaying it {'as fast as possible' if args.fast else 'in real time'} with a lookahead of "
+          f"{args.lookahead} frames ({1000 * args.lookahead / take.fps:.0f} ms)")
+    t0 = time.perf_counter()
+    result = replay(model, take, args.lookahead, realtime=not args.fast, status=sys.stderr)
+    print(f"  {len(result.plans)} anticipations planned in {time.perf_counter() - t0:.1f} s")
+    if weights:
+        weight_demo.write_weight_recording(out, result, take)
+        write_run(argparse.Namespace(out=None, report=str(out / "report.json"), lookahead=args.lookahead),
+                  result, take, model)
+        if weight_demo.plot(model, take, result, out / "before_after.png") is None:
+            print("  (before_after.png skipped: matplotlib is not installed; pip install "
+                  "'facial-anticipation[plots]')")
+        print(f"wrote {out}/: {', '.join(weight_demo.OUTPUTS)}")
+        return 0
+    write_take(out / "sample_anticipated.npz", result.positions, take.fps, take.names, take.units)
+    demo = argparse.Namespace(out=str(out / "recording.npz"), report=str(out / "report.json"),
+                              lookahead=args.lookahead)
+    write_run(demo, result, take, model)
+    if plot_before_after is not None:
+        plot_before_after(model, take, result, out / "before_after.png")
+    else:
+        print("  (before_after.png skipped: matplotlib is not installed; pip install 'facial-anticipation[plots]')")
+    print(f"wrote {out}/: sample_anticipated.npz, recording.npz, report.json, model.npz, before_after.png")
+    return 0
+
+
+def parser_defaults() -> argparse.Namespace:
+    p = argparse.ArgumentParser()
+    add_settings_arguments(p)
+    return p.parse_args([])

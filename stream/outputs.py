@@ -1,0 +1,123 @@
+"""A run's outputs, as the command line asks for them (``run`` in ``stream.commands``, and ``stream.demo``).
+
+`check_outputs` refuses bad output paths before anything runs; `open_sinks` opens the outputs ``--osc-out``,
+``--llf-out``, ``--vmc-out`` and ``--serial`` ask for; `sink_errors`, `outputs_health` and `describe_sink_errors` say
+what each sent and lost (for the report, the status line and the last line); `write_run` writes a replay's
+recording and report (``stream.report``).
+"""
+
+from __future__ import annotations
+
+import sys
+
+from offline.cli import write_json
+
+
+def check_outputs(args) -> None:
+    """Refuse bad output paths before anything runs (a recording's format, folders)."""
+    from stream.report import check_output_path, check_recording_path
+
+    if getattr(args, "out", None):
+        check_recording_path(args.out)
+    if getattr(args, "report", None):
+        check_output_path(args.report)
+
+
+def weight_options(args) -> list[str]:
+    """The options given that carry blendshape weights (they need a weight model)."""
+    given = [("--llf-in", args.llf_in), ("--vmc-in", args.vmc_in), ("--llf-out", args.llf_out),
+             ("--vmc-out", args.vmc_out)]
+    return [name for name, value in given if value]
+
+
+def open_sinks(args, model) -> list:
+    from stream.live import OscSink, SerialFrames, parse_address
+
+    sinks: list = []
+    if args.osc_out:
+        from stream.osc_floats import ENGINE_DATAGRAM, channel_names, encode_info
+        from stream.weight_frames import is_weight_model
+
+        kind = "weights" if is_weight_model(model) else "points"
+        info = encode_info(kind, model.units, model.fps, args.lookahead,
+                           channel_names(kind, model.names, model.points), min(args.max_datagram, ENGINE_DATAGRAM))
+        sinks += [OscSink(parse_address(a), args.max_datagram, args.osc_layout, info, kind) for a in args.osc_out]
+    if args.llf_out or args.vmc_out:
+        from stream.llf_link import LlfSink
+        from stream.vmc_link import VmcSink
+        from stream.weight_frames import require_weight_model
+
+        channels = require_weight_model(model, weight_options(args)[0])
+        sinks += [LlfSink(parse_address(a), channels, model.fps, args.llf_subject) for a in args.llf_out]
+        sinks += [VmcSink(parse_address(a), channels) for a in args.vmc_out]
+    if args.serial:
+        from stream.serial_link import SerialSink, line_warning
+
+        if args.baud <= 0:
+            raise ValueError(f"--baud must be positive, got {args.baud}")
+        for url in args.serial:
+            warning = line_warning(args.baud, model.components, model.fps, url=url)
+            if warning:
+                print(warning, file=sys.stderr)
+            sinks.append(SerialFrames(SerialSink(url, model.amplitude, baud=args.baud), f"serial {url}"))
+    return sinks
+
+
+def passed_json(result) -> dict:
+    """The report's ``passed_through`` (VMC clips the model has not, sent on unchanged), when there were any."""
+    return {"passed_through": dict(result.passed)} if result.passed else {}
+
+
+def sink_errors(sinks) -> dict:
+    """What each output lost: OSC send errors, serial drops by reason."""
+    out = {}
+    for s in sinks:
+        errors = getattr(s, "errors", 0)
+        if errors:
+            out[f"{getattr(s, 'label', 'osc')} {s.address[0]}:{s.address[1]}"] = {"send_errors": errors}
+        counts = getattr(s, "counts", None)
+        if callable(counts):
+            from stream.serial_link import DROP_REASONS
+
+            lost = {k: v for k, v in counts().items() if v and k in DROP_REASONS}
+            if lost:
+                out[getattr(s, "name", "serial")] = lost
+    return out
+
+
+def outputs_health(sinks) -> str:
+    """The outputs' health for the status line: what each has sent and lost."""
+    parts = []
+    for s in sinks:
+        if hasattr(s, "errors") and hasattr(s, "sent"):
+            parts.append(f"{getattr(s, 'label', 'osc')} {s.address[0]}:{s.address[1]} sent {s.sent}"
+                         + (f" errors {s.errors}" if s.errors else ""))
+        counts = getattr(s, "counts", None)
+        if callable(counts):
+            from stream.serial_link import DROP_REASONS
+
+            c = counts()
+            lost = " ".join(f"{k} {v}" for k, v in c.items() if v and k in DROP_REASONS)
+            parts.append(f"{getattr(s, 'name', 'serial')} sent {c.get('sent', 0)}" + (f" {lost}" if lost else ""))
+    return ", ".join(parts)
+
+
+def describe_sink_errors(sinks) -> str:
+    errors = sink_errors(sinks)
+    if not errors:
+        return ""
+    return "; outputs lost: " + ", ".join(f"{name} " + " ".join(f"{k} {v}" for k, v in e.items())
+                                          for name, e in errors.items())
+
+
+def write_run(args, result, take, model) -> None:
+    """A replay's recording (``--out``, any take format) and report (``--report``)."""
+    from stream.report import plan_json, report_json, write_recording
+
+    if args.out:
+        write_recording(args.out, result.positions, take.fps, take.names, take.units, template=take,
+                        emitted_after_input=result.emitted_after_input, latency_s=result.latency_s)
+    if args.report:
+        write_json(args.report, report_json(len(result.positions), take.points, take.fps, args.lookahead,
+                                            [plan_json(f, p, model) for f, p in result.plans], model,
+                                            result.latency_s))
