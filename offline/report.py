@@ -8,8 +8,9 @@ from typing import TYPE_CHECKING
 from offline.blendshapes import region_of
 
 if TYPE_CHECKING:
+    from offline.analysis import Analysis
     from offline.model import Model
-    from offline.pipeline import Analysis, Plan
+    from offline.planning import Plan
     from offline.take import Take
 
 

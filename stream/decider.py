@@ -14,7 +14,8 @@ import numpy as np
 from offline.blend import blend_frame
 from offline.horizon import Knowledge, expression_at, trigger_frame
 from offline.model import Model
-from offline.pipeline import Plan, Pool, plan_one
+from offline.planning import Plan, plan_one
+from offline.pool import Pool
 from offline.refined import Context, Planner, RefinedPlan, Waiting, watch
 from offline.regions import WeightBounds
 from offline.release import release_frame

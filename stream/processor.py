@@ -17,7 +17,7 @@ import numpy as np
 
 from offline.horizon import Knowledge
 from offline.model import Model
-from offline.pipeline import Pool
+from offline.pool import Pool
 from offline.refined import Planner
 from stream.decider import PaperDecider, PlanEvent, RefinedDecider
 from stream.filtered import FilterStage, RingView, reflect

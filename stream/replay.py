@@ -9,7 +9,8 @@ from typing import TextIO
 import numpy as np
 
 from offline.model import Model
-from offline.pipeline import Plan, check_fits
+from offline.model_fit import check_fits
+from offline.planning import Plan
 from offline.take import Take
 
 

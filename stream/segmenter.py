@@ -16,7 +16,7 @@ import numpy as np
 from offline.graph import Expression, Segment, SegmentTracker, expression_of, hermite_coefficients
 from offline.horizon import Knowledge
 from offline.model import Model
-from offline.pipeline import Pool
+from offline.pool import Pool
 from offline.rise import Rise, key_pose
 from stream.filtered import FilterStage, RingView
 

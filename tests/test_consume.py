@@ -13,8 +13,9 @@ import pytest
 from offline import anticipate, learn, read_take
 from offline.blend import Window, blend_window
 from offline.cli import sample_path
+from offline.consume import blend_in_place, consumable
 from offline.errors import TakeError
-from offline.pipeline import _blend_in_place, _consumable, blend_refined
+from offline.refined_planning import blend_refined
 from offline.release import Release
 from offline.take import Take
 
@@ -89,7 +90,7 @@ def test_a_take_too_large_to_analyse_is_not_consumed_and_fails_with_the_same_mes
     x = take.positions.copy()
     x[100, 0, 0] = 1e300  # a reference point
     huge = Take(x, 60.0, take.names, "cm", source="huge.npz")
-    assert not _consumable(huge)
+    assert not consumable(huge)
     messages = []
     for consume in (False, True):
         given = own(huge)
@@ -101,8 +102,8 @@ def test_a_take_too_large_to_analyse_is_not_consumed_and_fails_with_the_same_mes
 
 
 def test_takes_of_weights_are_not_consumed(take):
-    assert _consumable(take)
-    assert not _consumable(replace(take, units="weight"))
+    assert consumable(take)
+    assert not consumable(replace(take, units="weight"))
 
 
 @dataclass
@@ -126,7 +127,7 @@ def test_windows_that_touch_read_the_frames_before_their_neighbours_wrote_them()
         f, frames_y = blend_window(x_f, p.window, p.displacement)
         expected[f] = frames_y
     got = x_f.copy()
-    _blend_in_place(got, paper, "paper", None)
+    blend_in_place(got, paper, "paper", None)
     assert got.tobytes() == expected.tobytes()
 
     support, weight = np.array([0, 2, 3]), np.array([1.0, 0.5, 0.25])
@@ -135,6 +136,6 @@ def test_windows_that_touch_read_the_frames_before_their_neighbours_wrote_them()
     expected = x_f.copy()
     blend_refined(x_f, refined, expected)  # type: ignore[arg-type]
     got = x_f.copy()
-    _blend_in_place(got, refined, "refined", None)
+    blend_in_place(got, refined, "refined", None)
     assert got.tobytes() == expected.tobytes()
     assert not np.array_equal(got, x_f)

@@ -415,12 +415,12 @@ def test_a_huge_sample_fails_learning_by_the_file_and_point(tmp_path, point, sta
 
 def test_a_linear_algebra_failure_names_the_file(monkeypatch):
     """Whatever else fails in numpy's linear algebra while learning becomes a TakeError naming the file."""
-    import offline.pipeline as pipeline
+    import offline.analysis as analysis
 
     def broken(*args, **kwargs):
         raise np.linalg.LinAlgError("SVD did not converge")
 
-    monkeypatch.setattr(pipeline, "kabsch", broken)
+    monkeypatch.setattr(analysis, "kabsch", broken)
     take = read_take(sample_path())
     with pytest.raises(TakeError, match=r"animface_cheeks_sample\.npz: learning failed numerically \(SVD did not "
                                         r"converge\); the largest sample is"):
