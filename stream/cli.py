@@ -8,7 +8,7 @@
   ``stream.vmc_link``).
 
 The parser and the dispatch; the commands are ``stream.commands`` (``calibrate``, ``run``, ``send``), ``stream.demo``
-(the main job) and ``stream.serial_link`` (``serial-dump``), and what a run opens and writes is ``stream.outputs``.
+(the main job) and ``stream.serial_dump`` (``serial-dump``), and what a run opens and writes is ``stream.outputs``.
 """
 
 from __future__ import annotations
@@ -123,7 +123,7 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv and argv[0] == "serial-dump":  # its own parser takes its options in any order, --help included
-        from stream.serial_link import main_dump
+        from stream.serial_dump import main_dump
 
         return main_dump(argv[1:])
     args = parser().parse_args(argv)
@@ -138,7 +138,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "send":
             return cmd_send(args)
         if args.command == "serial-dump":
-            from stream.serial_link import main_dump
+            from stream.serial_dump import main_dump
 
             return main_dump(args.rest)
         return cmd_demo(args)

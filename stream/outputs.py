@@ -51,7 +51,8 @@ def open_sinks(args, model) -> list:
         sinks += [LlfSink(parse_address(a), channels, model.fps, args.llf_subject) for a in args.llf_out]
         sinks += [VmcSink(parse_address(a), channels) for a in args.vmc_out]
     if args.serial:
-        from stream.serial_link import SerialSink, line_warning
+        from stream.serial_link import SerialSink
+        from stream.serial_port import line_warning
 
         if args.baud <= 0:
             raise ValueError(f"--baud must be positive, got {args.baud}")
@@ -77,7 +78,7 @@ def sink_errors(sinks) -> dict:
             out[f"{getattr(s, 'label', 'osc')} {s.address[0]}:{s.address[1]}"] = {"send_errors": errors}
         counts = getattr(s, "counts", None)
         if callable(counts):
-            from stream.serial_link import DROP_REASONS
+            from stream.serial_port import DROP_REASONS
 
             lost = {k: v for k, v in counts().items() if v and k in DROP_REASONS}
             if lost:
@@ -94,7 +95,7 @@ def outputs_health(sinks) -> str:
                          + (f" errors {s.errors}" if s.errors else ""))
         counts = getattr(s, "counts", None)
         if callable(counts):
-            from stream.serial_link import DROP_REASONS
+            from stream.serial_port import DROP_REASONS
 
             c = counts()
             lost = " ".join(f"{k} {v}" for k, v in c.items() if v and k in DROP_REASONS)
