@@ -9,8 +9,9 @@ The public API::
 """
 
 from offline.errors import TakeError
-from offline.model import Model, Settings
+from offline.model import Model
 from offline.pipeline import Result, analyse, anticipate, learn
+from offline.settings import Settings
 from offline.take import Take
 
 

@@ -21,12 +21,13 @@ from offline.errors import TakeError
 from offline.filtering import apply_filter
 from offline.gaps import fill_gaps
 from offline.graph import Expression, Segment, animation_graphs, expressions, interpolant
-from offline.model import Bank, Model, Refinements, Settings
+from offline.model import Bank, Model
 from offline.model_fit import check_fits
 from offline.pca import CovarianceOverflowError, moving_points, neutral_pose, principal_directions
 from offline.regions import channel_bounds, in_regions, is_weight_units, region_components
 from offline.release import largest_acceleration
 from offline.rise import ArrayView, key_pose, largest_size
+from offline.settings import Refinements, Settings
 from offline.stabilize import RigidMotion, check_references, kabsch, stabilise
 from offline.take import Take
 

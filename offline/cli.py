@@ -1,6 +1,6 @@
 """``python -m offline``: anticipation for a whole take, from the command line.
 
-Every option maps onto :class:`offline.model.Settings`; the CLI holds no logic of its own beyond reading,
+Every option maps onto :class:`offline.settings.Settings`; the CLI holds no logic of its own beyond reading,
 writing and printing.
 """
 
@@ -19,8 +19,8 @@ from offline.errors import TakeError, missing_extra
 from offline.filtering import FilterSpec
 from offline.graph import Thresholds
 from offline.logs import add_verbosity, setup_logging
-from offline.model import METHODS, Refinements, Settings
 from offline.pca import parse_neutral
+from offline.settings import METHODS, Refinements, Settings
 
 SAMPLE = "animface_cheeks_sample.npz"
 SAMPLE_REFS = "ForeHead_M,ForeHead_L,ForeHead_R,NoseTop"

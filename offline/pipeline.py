@@ -18,12 +18,13 @@ from offline.analysis import Analysis, analyse, analyse_fitted, learn_and_analys
 from offline.blend import blend_window
 from offline.consume import blend_in_place, consumable
 from offline.gaps import hold_missing
-from offline.model import Model, Settings
+from offline.model import Model
 from offline.model_fit import check_fits, fit_to
 from offline.planning import Plan, plan_one, plan_targets
 from offline.pool import Pool
 from offline.refined_planning import blend_refined, plan_refined
 from offline.regions import WeightBounds
+from offline.settings import Settings
 from offline.stabilize import RigidMotion, unstabilise
 from offline.take import Take
 

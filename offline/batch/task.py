@@ -21,8 +21,9 @@ from offline.cli import CHOOSING, REFINED_OPTIONS, load_model
 from offline.errors import TakeError
 from offline.formats import read_take, write_take
 from offline.formats.common import atomic_output, one_line
-from offline.model import Model, Settings
+from offline.model import Model
 from offline.pipeline import anticipate
+from offline.settings import Settings
 
 
 def run_take(source: str, outputs: dict[str, str], job: dict, model: str | None = None) -> dict:
