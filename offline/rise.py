@@ -195,8 +195,10 @@ def estimated_rise(view: GraphView, seg: Segment, x: Expression, horizon: int, d
     g = view.samples(c, lo, hi)
     i = int(np.argmax(np.abs(g)))
     if i < g.size - 1 and abs(float(g[-1])) <= (1.0 - rf.hump_drop) * abs(float(g[i])):
-        # Already past its top and falling back (a blink, a twitch): R10's hump, its key pose is known.
-        return rise_of(view, x, delta, points, fps, rf, (float(lo + i), float(g[i]), float(lo + i)))
+        # Already past its top and falling back (a blink, a twitch): its key pose is R10's, the first known
+        # sample at peak_fraction of that top.
+        f = int(np.flatnonzero(np.abs(g[: i + 1]) >= rf.peak_fraction * abs(float(g[i])))[0])
+        return rise_of(view, x, delta, points, fps, rf, (float(lo + f), float(g[f]), float(lo + i)))
     value = seg.sign * max(abs(float(g[i])), rf.peak_fraction * peaks.get((c, seg.sign), 0.0))
     return rise_of(view, x, delta, points, fps, rf, (t_p, value, float(lo + i)))
 

@@ -89,7 +89,7 @@ def live_source(args, model):
     if args.llf_in:
         from stream.llf_link import LlfSource
 
-        return LlfSource(require_weight_model(model, "--llf-in"), limit)
+        return LlfSource(require_weight_model(model, "--llf-in"), limit, model.fps)
     from stream.vmc_link import VmcSource
 
     return VmcSource(require_weight_model(model, "--vmc-in"), limit)
@@ -143,6 +143,7 @@ def cmd_run(args) -> int:
 
     check_outputs(args)
     model = load_model(args.model, args)
+    check_outputs(args, model)
     if args.idle is not None and not args.idle > 0:
         raise ValueError(f"--idle must be a positive number of seconds, got {args.idle}")
     take = None

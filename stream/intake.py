@@ -36,6 +36,7 @@ class Intake:
         self.centroid = Ring(lookahead + reach + 4, (3,))
         self.last_valid = np.zeros((n, 3))
         self.seen = np.zeros(n, dtype=bool)  # points with a valid sample so far
+        self.all_seen = False
         self.received = 0
         self.stabilising = model.reference is not None
         if self.stabilising:
@@ -48,8 +49,9 @@ class Intake:
         if math.isfinite(x.sum()):  # a NaN or an infinity anywhere makes the sum non-finite
             if self.stabilising:
                 np.copyto(self.last_valid, x)
-            if j == 0:
+            if not self.all_seen:  # every point has a valid sample from now on (a point missing at first too)
                 self.seen[:] = True
+                self.all_seen = True
         else:
             ok = np.isfinite(x).all(axis=1)
             # Unstabilised, the last frame stored holds every point's last valid sample.

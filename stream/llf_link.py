@@ -5,10 +5,11 @@ position (Apple's order, as Unreal reads them) and mapped onto the model's chann
 rotations, the ARKit channels the model has not, the subject, device and frame time travel with the frame
 (``stream.weight_frames.Carried``) and leave with it ``L`` frames later. The first subject heard is followed; a
 packet of another (a second phone on the port) is dropped. The app numbers its frames (the frame time's frame
-count): packets lost on the way (at most `MAX_SKIP` in a row) come in as missing frames, so the output keeps the
-input's timeline (the processor holds the last weights; the head and eyes hold theirs); a packet at or before the
-last frame (a duplicate, or one overtaken) is dropped as ``stale``; a longer jump (the app restarted, a new
-timecode) is followed as the next frame.
+count and subframe at its rate, read at the model's frame rate): packets lost on the way (at most `MAX_SKIP` in a
+row) come in as missing frames, so the output keeps the input's timeline (the processor holds the last weights; the
+head, the eyes and the channels the model has not hold theirs); a packet up to `MAX_SKIP` frames at or before the
+last one (a duplicate, or one overtaken) is dropped as ``stale``; a longer jump either way (the app restarted, a
+timecode rolled over or was jammed again) is followed as the next frame.
 
 Out (`LlfSink`): each output frame as a packet, to Unreal's Live Link (its Apple ARKit source listens on 11111): the
 model's channels from the output, the others, the rotations and the frame time those of the same input frame (zero
@@ -71,23 +72,35 @@ class LlfSource:
     reasons = DROP_REASONS
     buffer_size = MAX_PACKET_IN + 1
 
-    def __init__(self, channels: list[str], limit: float = 1000.0):
+    def __init__(self, channels: list[str], limit: float = 1000.0, fps: float | None = None):
         self.columns = arkit_columns(channels, "--llf-in")
         self.others = np.setdiff1d(np.arange(len(ARKIT_NAMES)), self.columns)
         self.other_names = [ARKIT_NAMES[i] for i in self.others]
         self.limit = limit
+        self.fps = fps  # the model's frame rate: frames are counted from the packets' frame times at this rate
         self.dropped: dict[str, int] = {}
         self.ended = False
         self.subject: str | None = None
         self.frames = 0
-        self.last_frame: int | None = None  # the app's frame number of the last packet used
+        self.last: LiveLinkFrame | None = None  # the last packet used (its frame time, rotations, other channels)
+        self._others = np.zeros(self.others.size)
         self._t0: float | None = None
 
     def drop(self, reason: str) -> None:
         self.dropped[reason] = self.dropped.get(reason, 0) + 1
 
+    def _step(self, packet: LiveLinkFrame) -> int:
+        """Frames from the last packet used to this one: by the frame times at the model's rate when both have a
+        rate (an app numbering 30 fps frames in 60ths, or 60 fps ones in 30ths), else by the frame numbers."""
+        last = self.last
+        if last is None:
+            return 1
+        if self.fps and math.isfinite(packet.time_s) and math.isfinite(last.time_s):
+            return round((packet.time_s - last.time_s) * self.fps)
+        return packet.frame - last.frame
+
     def feed(self, data: memoryview, now: float) -> list[Incoming]:
-        """One datagram; returns its frame (or nothing, counted, when it cannot be used)."""
+        """One datagram; returns its frame, after the frames lost before it (or nothing, counted)."""
         if len(data) > MAX_PACKET_IN:
             self.drop("oversized")
             return []
@@ -102,15 +115,12 @@ class LlfSource:
         elif packet.subject != self.subject:
             self.drop("other_subject")
             return []
-        lost = 0
-        if self.last_frame is not None:
-            step = packet.frame - self.last_frame
-            if step <= 0:
-                self.drop("stale")
-                return []
-            lost = step - 1 if step <= MAX_SKIP + 1 else 0
-        self.last_frame = packet.frame
-        out = [self._missing(packet, packet.frame - lost + i, now) for i in range(lost)]
+        step = self._step(packet)
+        if -MAX_SKIP <= step <= 0:  # a duplicate, or a packet overtaken by a later one
+            self.drop("stale")
+            return []
+        lost = step - 1 if 1 <= step <= MAX_SKIP + 1 else 0  # a longer jump either way: a new timeline, followed
+        out = [self._missing(packet, i + 1, now) for i in range(lost)]
         weights = packet.weights
         bad = ~(np.abs(weights) <= self.limit) & ~np.isnan(weights)  # NaN is a missing sample, not a fault
         if bad.any():
@@ -119,19 +129,28 @@ class LlfSource:
         if self._t0 is None:
             self._t0 = now
         time_s = packet.time_s if math.isfinite(packet.time_s) else now - self._t0
-        carried = Carried(self.other_names, weights[self.others], packet.rotations, packet)
-        self._rotations = packet.rotations
+        # The channels the model has not pass through: a missing one holds its last value, as the head does.
+        others = weights[self.others]
+        self._others = np.where(np.isfinite(others), others, self._others)
+        carried = Carried(self.other_names, self._others.copy(), packet.rotations, packet)
+        self.last = packet
         out.append(Incoming(self.frames, time_s, weight_frame(weights[self.columns]), extra=carried))
         self.frames += 1
         return out
 
-    def _missing(self, packet: LiveLinkFrame, frame: int, now: float) -> Incoming:
-        """A frame the app sent but the network lost: weights missing, the head and eyes held, its frame number."""
-        held = getattr(self, "_rotations", packet.rotations)
-        stand_in = replace(packet, frame=frame, subframe=0.0, weights=np.full(len(ARKIT_NAMES), np.nan),
-                           rotations=held)
+    def _missing(self, packet: LiveLinkFrame, k: int, now: float) -> Incoming:
+        """Lost frame ``k`` (1, 2, ...) after the last packet used: weights missing (the processor holds them),
+        the head, the eyes and the other channels held, its frame time ``k`` frames after the last one."""
+        last = self.last if self.last is not None else packet
+        numerator, denominator = last.rate
+        if self.fps and numerator:
+            t = (last.frame + last.subframe) + k * numerator / (denominator * self.fps)
+            frame, subframe = int(math.floor(t)), float(t - math.floor(t))
+        else:
+            frame, subframe = last.frame + k, 0.0
+        stand_in = replace(last, frame=frame, subframe=subframe, weights=np.full(len(ARKIT_NAMES), np.nan))
         time_s = stand_in.time_s if math.isfinite(stand_in.time_s) else now - (self._t0 or now)
-        carried = Carried(self.other_names, np.full(self.others.size, np.nan), held, stand_in)
+        carried = Carried(self.other_names, self._others.copy(), last.rotations, stand_in)
         index = self.frames
         self.frames += 1
         return Incoming(index, time_s, weight_frame(np.full(self.columns.size, np.nan)), extra=carried)

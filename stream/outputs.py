@@ -13,12 +13,14 @@ import sys
 from offline.cli import write_json
 
 
-def check_outputs(args) -> None:
-    """Refuse bad output paths before anything runs (a recording's format, folders)."""
+def check_outputs(args, model=None) -> None:
+    """Refuse bad output paths before anything runs (a recording's format, for the model's kind when given, and
+    folders)."""
     from stream.report import check_output_path, check_recording_path
 
     if getattr(args, "out", None):
-        check_recording_path(args.out)
+        check_recording_path(args.out, None if model is None else ("weights" if model.upper is not None
+                                                                   else "points"))
     if getattr(args, "report", None):
         check_output_path(args.report)
 

@@ -50,15 +50,18 @@ def report_json(frames: int, points: int, fps: float, lookahead: int, targets: l
     return out
 
 
-def check_recording_path(path: str) -> None:
-    """Refuse, before anything runs, a recording path whose format is unknown or that is a folder."""
-    from offline.formats import suffixes
+def check_recording_path(path: str, kind: str | None = None) -> None:
+    """Refuse, before anything runs, a recording path whose format is unknown, cannot hold a take of ``kind``
+    ("points" or "weights", when known) or that is a folder."""
+    from offline.formats import format_for, suffixes
 
     p = Path(path)
     known = suffixes(writing=True)
     if p.suffix.lower() not in known:
         suffix = p.suffix.lower() or "(no suffix)"
         raise ValueError(f"{path}: unknown output format {suffix!r}: use {', '.join(known)}")
+    if kind is not None:
+        format_for(path, writing=True, kind=kind)  # a TakeError naming the file: ".c3d cannot hold weights"
     if p.is_dir():
         raise ValueError(f"{path}: is a folder, not a file")
 

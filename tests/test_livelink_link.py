@@ -82,6 +82,34 @@ def test_the_source_reads_weights_by_position_and_carries_the_rest(packets) -> N
         LlfSource(["jawOpen", "Joy"])
 
 
+def _packet(frame: int, subframe: float = 0.0, rate=(60, 1), weights=None) -> memoryview:
+    w = np.full(52, 0.25) if weights is None else weights
+    return memoryview(llu.encode_packet(llu.LiveLinkFrame("S", "d", frame, subframe, rate, w, np.arange(9.0))))
+
+
+def test_the_source_keeps_the_timeline_through_losses_rollovers_and_other_rates() -> None:
+    # Lost packets come in as missing frames; their channels outside the model hold their last values.
+    src = LlfSource(["jawOpen"], fps=60.0)
+    got = [f for n in (100, 101, 104) for f in src.feed(_packet(n), 0.0)]
+    assert [f.index for f in got] == [0, 1, 2, 3, 4]
+    assert np.isnan(got[2].positions).all() and np.isnan(got[3].positions).all()
+    assert [f.extra.packet.frame for f in got] == [100, 101, 102, 103, 104]
+    assert np.isfinite(got[2].extra.values).all() and (got[2].extra.values == 0.25).all()
+    # A duplicate is stale; a timecode that rolls over (or a restarted app) is followed as the next frame.
+    assert src.feed(_packet(103), 0.0) == [] and src.dropped == {"stale": 1}
+    (after,) = src.feed(_packet(3), 0.0)
+    assert after.index == 5
+    (more,) = src.feed(_packet(4), 0.0)
+    assert more.index == 6
+    # 60 fps frames numbered in 30ths (frame, subframe 0 / 0.5) are each a frame; 30 fps in 60ths lose none.
+    src = LlfSource(["jawOpen"], fps=60.0)
+    frames = [f for k in range(6) for f in src.feed(_packet(50 + k // 2, 0.5 * (k % 2), (30, 1)), 0.0)]
+    assert [f.index for f in frames] == list(range(6)) and src.dropped == {}
+    src = LlfSource(["jawOpen"], fps=30.0)
+    frames = [f for k in range(6) for f in src.feed(_packet(200 + 2 * k), 0.0)]
+    assert [f.index for f in frames] == list(range(6)) and not any(np.isnan(f.positions).any() for f in frames)
+
+
 def test_the_sink_keeps_the_input_frames_time_rotations_and_other_channels(packets) -> None:
     first = llu.decode_packet(packets[0])
     sink = LlfSink(("127.0.0.1", 9), ["jawOpen"], 59.96)
@@ -151,7 +179,7 @@ def test_the_real_capture_through_llf_in_and_out(shared_data, packets, tmp_path)
                     got.append(decode(rx.recv(65536)))
                 if j % 10 == 0:  # and never earlier
                     assert not select.select([rx], [], [], 0.005)[0], f"an output came early at input {j}"
-            tx.sendto(packets[5], ("127.0.0.1", port))  # a duplicate, overtaken: stale
+            tx.sendto(packets[-3], ("127.0.0.1", port))  # a duplicate, overtaken: stale
             tx.sendto(b"\x07 not a packet", ("127.0.0.1", port))
             time.sleep(0.2)
         proc.send_signal(signal.SIGINT)  # the stop flushes the last L frames
@@ -169,8 +197,10 @@ def test_the_real_capture_through_llf_in_and_out(shared_data, packets, tmp_path)
     np.testing.assert_allclose([g["weights"] for g in got], want, rtol=0, atol=F32 * max(1.0, np.abs(want).max()))
     held = None
     for k, (g, f) in enumerate(zip(got, timeline, strict=True)):  # the rotations, subject and frame time
-        if f is None:  # a lost frame: its own number, the head and eyes held
-            assert g["time"][0] == first + k and g["time"][1] == 0.0
+        if f is None:  # a lost frame: a frame on from the last one at the model's rate, the head and eyes held
+            t, t_held = g["time"][0] + g["time"][1], held.frame + held.subframe
+            lost_k = k - (held.frame - first)
+            assert abs(t - (t_held + lost_k * 60.0 / model.fps)) < 1e-3
             np.testing.assert_array_equal(g["rotations"], held.rotations.astype(np.float32))
             continue
         held = f

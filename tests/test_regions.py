@@ -255,3 +255,16 @@ def test_a_blink_is_not_anticipated_live_where_slow_eye_closings_are():
         assert not any(b - 10 <= p.window.onset <= b + 8 for p in eyes for b in blinks), lookahead
         blinked = [s for s in res.report["skipped"] if any(abs(s["trigger"]["start"] - b) < 2 for b in blinks)]
         assert len(blinked) == len(blinks) and all(s["reason"] == "ineligible" for s in blinked), lookahead
+
+
+def test_stream_holds_a_channel_missing_at_the_start_and_later_as_offline_does():
+    w, names = brows_and_jaw()
+    w[0:2] = np.nan  # the whole first frames missing: nothing seen yet
+    w[450:453, 2] = np.nan  # later, one channel dropped mid-raise: it holds its last value, not the neutral pose
+    take = weight_take(w, names)
+    model = offline.learn(weight_take(brows_and_jaw()[0], names))
+    off = offline.anticipate(take, model, horizon=9)
+    proc = Processor(model, 9)
+    out = np.concatenate([proc.push(take.positions), proc.close()])
+    np.testing.assert_allclose(out, off.positions, rtol=0, atol=1e-12)
+    assert abs(w[449, 2] - model.x0[2, 0]) > 0.1  # so holding and the neutral pose differ there

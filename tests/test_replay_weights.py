@@ -69,3 +69,15 @@ def test_replay_into_llf_out_sends_the_takes_rotations(shared_data, tmp_path):
     want = np.column_stack([wt.rotations[:, col[n]] for n in ROTATION_NAMES]).astype(np.float32)
     sent = np.array([p["rotations"] for p in got], dtype=np.float32)
     np.testing.assert_array_equal(sent, np.nan_to_num(want, nan=0.0))
+
+
+def test_a_weight_recording_in_a_format_that_cannot_hold_weights_is_refused_before_the_run(shared_data, tmp_path):
+    src = shared_data / "arkit" / "MySlate_15_Vislabs_iPhone.csv"
+    learn(read_take(src)).save(tmp_path / "m.npz")
+    got = subprocess.run([sys.executable, "-m", "stream", "run", "--model", str(tmp_path / "m.npz"), "--replay",
+                          str(src), "--out", str(tmp_path / "rec.c3d")], cwd=ROOT, capture_output=True, text=True,
+                         timeout=60)
+    assert got.returncode == 2
+    lines = got.stderr.strip().splitlines()
+    assert len(lines) == 1 and "rec.c3d" in lines[0] and "blendshape weights" in lines[0], got.stderr
+    assert "frames through" not in got.stdout and not (tmp_path / "rec.c3d").exists()
