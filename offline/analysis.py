@@ -175,7 +175,8 @@ def analyse_fitted(take: Take, model: Model, consume: bool = False) -> Analysis:
     used = np.flatnonzero(~analysed & (model.label >= 0))
     if used.size:
         n = int(used[0])
-        raise TakeError(take.source, f"point {take.point_name(n)} is missing in most frames, but the model's "
+        what = "channel" if is_weight_units(take.units) else "point"
+        raise TakeError(take.source, f"{what} {take.point_name(n)!r} is missing in most frames, but the model's "
                                      f"component {int(model.label[n])} needs it")
     motion = None
     if model.reference is not None:

@@ -313,7 +313,8 @@ def main(argv: list[str] | None = None) -> int:
         if take.fps > 240 and args.fps is None:
             say(f"warning: {path}: {take.fps:g} fps from the file's timestamps; pass --fps if that is wrong "
                 "(every threshold in seconds depends on it)")
-        say(f"analysing {take.frames} frames x {take.points} points at {take.fps:g} fps")
+        unit = "channels" if take.units == "weight" else "points"
+        say(f"analysing {take.frames} frames x {take.points} {unit} at {take.fps:g} fps")
         model = None
         if args.model is not None:
             model = load_model(args.model, args)
