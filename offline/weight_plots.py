@@ -21,14 +21,9 @@ from matplotlib.figure import Figure
 from offline.blendshapes import region_of
 from offline.model import Model
 from offline.pipeline import Result
+from offline.plot_common import MARGIN_S, save_figure, target_marks
 
 CHANNELS = 6  # curves per target figure
-
-
-def _save(fig: Figure, path: Path) -> Path:
-    from offline.plots import _save as save
-
-    return save(fig, path)
 
 
 def plot_regions(model: Model, path: Path) -> Path:
@@ -52,7 +47,7 @@ def plot_regions(model: Model, path: Path) -> Path:
     fig.suptitle("Region axes (B1): blue channels rise with the component's positive side, red ones with its "
                  "negative side (its antagonists)", fontsize=9)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _window_channels(model: Model, x_f: np.ndarray, y: np.ndarray, t: dict) -> list[int]:
@@ -75,8 +70,6 @@ def _window_channels(model: Model, x_f: np.ndarray, y: np.ndarray, t: dict) -> l
 def plot_channels(result: Result, i: int, path: Path) -> Path:
     """Target ``i`` of a weight run: the channels it moves, before and after, over its window (refined or
     paper report entries)."""
-    from offline.plots import MARGIN_S, target_marks
-
     t = result.report["targets"][i]
     model = result.model
     names = model.names or [str(n) for n in range(model.points)]
@@ -110,4 +103,4 @@ def plot_channels(result: Result, i: int, path: Path) -> Path:
                  + f", source {t.get('source', 'pool')}, alpha {float(t['alpha']):.3g}", fontsize=10)
     ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
