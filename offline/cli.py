@@ -20,6 +20,7 @@ from offline.filtering import FilterSpec
 from offline.graph import Thresholds
 from offline.logs import add_verbosity, setup_logging
 from offline.pca import parse_neutral
+from offline.regions import is_weight_units
 from offline.settings import METHODS, Refinements, Settings
 
 SAMPLE = "animface_cheeks_sample.npz"
@@ -313,7 +314,7 @@ def main(argv: list[str] | None = None) -> int:
         if take.fps > 240 and args.fps is None:
             say(f"warning: {path}: {take.fps:g} fps from the file's timestamps; pass --fps if that is wrong "
                 "(every threshold in seconds depends on it)")
-        unit = "channels" if take.units == "weight" else "points"
+        unit = "channels" if is_weight_units(take.units) else "points"
         say(f"analysing {take.frames} frames x {take.points} {unit} at {take.fps:g} fps")
         model = None
         if args.model is not None:

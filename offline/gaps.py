@@ -153,21 +153,29 @@ def neutral_where(model, x: np.ndarray, ok: np.ndarray) -> np.ndarray:
     return unstabilise(neutral[None], motion)[0]
 
 
+def hold_frame(x: np.ndarray, previous: np.ndarray, seen: np.ndarray, model) -> np.ndarray:
+    """The live rule for one frame with a missing sample (SPEC 14): it holds the point's last valid sample
+    (``previous`` (N, 3)); a point not seen yet is at `neutral_where`. ``seen`` (N,) bool is updated in place.
+    The stream's intake and `hold_missing` both hold through this. Returns a new (N, 3) array."""
+    ok = np.isfinite(x).all(axis=1)
+    held = np.where(ok[:, None], x, previous)
+    never = ~ok & ~seen
+    if never.any():
+        held[never] = neutral_where(model, held, ok)[never]
+    seen |= ok
+    return held
+
+
 def hold_missing(positions: np.ndarray, model) -> np.ndarray:
-    """The live rule for missing samples (SPEC 14; what the stream's intake does, so that ``offline`` at a finite
-    horizon emits the stream's frames): a missing sample holds the point's last valid one; a point not seen yet
-    is at `neutral_where`. Returns a copy (T, N, 3)."""
+    """The live rule for missing samples over a take (`hold_frame`, frame by frame as the stream's intake does,
+    so that ``offline`` at a finite horizon emits the stream's frames). Returns a copy (T, N, 3)."""
     out = np.array(positions, dtype=np.float64)
-    ok_all = np.isfinite(out).all(axis=2)
+    complete = np.isfinite(out).all(axis=(1, 2))
     seen = np.zeros(out.shape[1], dtype=bool)
+    previous = np.zeros(out.shape[1:])
     for j in range(out.shape[0]):
-        ok = ok_all[j]
-        if not ok.all():
-            x = out[j]
-            if j:
-                x[~ok] = out[j - 1][~ok]
-            never = ~ok & ~seen
-            if never.any():
-                x[never] = neutral_where(model, x, ok)[never]
-        seen |= ok
+        if complete[j]:
+            seen[:] = True
+        else:
+            out[j] = hold_frame(out[j], out[j - 1] if j else previous, seen, model)
     return out

@@ -91,4 +91,4 @@ def check_fits(take: Take, model: Model) -> None:
 
 
 def _where(fps: float, units: str) -> str:
-    return f"at {fps:g} fps" + (f" in {units}" if units and units != "weight" else "")
+    return f"at {fps:g} fps" + (f" in {units}" if units and not is_weight_units(units) else "")

@@ -143,7 +143,7 @@ def anticipate(
         with numerical_errors(take, "the analysis"):
             analysis = analyse_fitted(seen, model, consume)
     x_f = analysis.x_f
-    bounds = WeightBounds(model.upper, model.label) if model.upper is not None else None
+    bounds = WeightBounds.of(model)
     if model.settings.method == "refined":
         plans, skipped = plan_refined(analysis, model, frames, horizon, live)
     else:

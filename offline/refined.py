@@ -105,9 +105,8 @@ class Planner:
         self.sizes = point_counts(model)
         self.reserved: list[tuple[float, float]] = []
         self.forgotten = -math.inf  # the largest end of the reservations no decision can meet any more
-        self.weights = model.upper is not None  # a blendshape model (B1-B2)
-        self.bounds = WeightBounds(model.upper, model.label) if model.upper is not None else None
-        self.spacing = 0.0 if self.weights else point_spacing(model.x0, model.analysed)  # B1: no falloff
+        self.bounds = WeightBounds.of(model)  # a blendshape model (B1-B2), else None
+        self.spacing = 0.0 if self.bounds is not None else point_spacing(model.x0, model.analysed)  # B1: no falloff
         self.falloff = Falloff(model.x0, model.analysed, model.label, model.components, self.spacing, self.rf.falloff)
         self.check_model(model)
         self.size_floor = self.rf.min_size_ratio * model.size_scale if math.isfinite(model.size_scale) else 0.0
@@ -306,7 +305,7 @@ class Planner:
             mine = model.members(c)
             delta = np.zeros_like(model.x0)
             delta[mine] = held[mine] - at[mine]
-            if self.weights:
+            if self.bounds is not None:
                 project_on_axis(delta, model.axis, mine)  # B1: -(u u^T)(W(t_p) - W(o)) on the region
             g_delta = model.graph_values(delta)
             if opposite(g_delta):

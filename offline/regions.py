@@ -30,14 +30,14 @@ import math
 
 import numpy as np
 
-from offline.blendshapes import region_indices
+from offline.blendshapes import WEIGHT_UNITS, region_indices
 from offline.components import Components
 
 SIZE_SHARE = 0.5  # a wind-up moves no channel by more than this share of its trigger region's largest rise
-WEIGHT_UNITS = "weight"  # a Take's or a Model's units when it carries blendshape weights
 
 
 def is_weight_units(units: str) -> bool:
+    """Whether a take's or a model's ``units`` say it carries blendshape weights (`offline.blendshapes.take_of`)."""
     return units == WEIGHT_UNITS
 
 
@@ -128,8 +128,12 @@ class WeightBounds:
     """B2 for a weight model's output frames: clipped to ``[0, upper]`` where they blend.
 
     ``upper`` (N,) from the model; ``moving`` (N,) bool, the channels of components (the paper's method blends
-    these and keeps every other channel at its filtered input).
+    these and keeps every other channel at its filtered input). `of` gives a model's, or None for points.
     """
+
+    @classmethod
+    def of(cls, model) -> WeightBounds | None:
+        return cls(model.upper, model.label) if model.upper is not None else None
 
     def __init__(self, upper: np.ndarray, label: np.ndarray):
         self.upper = np.asarray(upper, dtype=np.float64)

@@ -45,7 +45,7 @@ class PaperDecider:
         self._held = np.empty((n, 3))
         self._held_g = np.empty(c)
         self._delta_g = np.empty(c)
-        self.bounds = WeightBounds(model.upper, model.label) if model.upper is not None else None
+        self.bounds = WeightBounds.of(model)
 
     def decide(self, k: int, known: Knowledge) -> list[PlanEvent]:
         """The plans made for output frame ``k``."""

@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from offline.gaps import neutral_where
+from offline.gaps import hold_frame
 from offline.model import Model
 from offline.stabilize import RigidMotion, kabsch, stabilise, unstabilise
 from stream.ring import Ring
@@ -53,15 +53,11 @@ class Intake:
                 self.seen[:] = True
                 self.all_seen = True
         else:
-            ok = np.isfinite(x).all(axis=1)
             # Unstabilised, the last frame stored holds every point's last valid sample.
-            held = self.last_valid if self.stabilising or j == 0 else self.raw[j - 1]
-            x = np.where(ok[:, None], x, held)
-            never = ~ok & ~self.seen
-            if never.any():
-                x[never] = self._neutral(x, ok)[never]
-            self.seen |= ok
-            self.last_valid[ok] = x[ok]
+            previous = self.last_valid if self.stabilising or j == 0 else self.raw[j - 1]
+            x = hold_frame(x, previous, self.seen, self.model)
+            if self.stabilising:
+                np.copyto(self.last_valid, x)
         if self.stabilising:
             motion = kabsch(x[None, self.ref_index], self.model.reference)
             x = stabilise(x[None], motion)[0]
@@ -69,9 +65,6 @@ class Intake:
             self.centroid.put(j, motion.centroid[0])
         self.raw.put(j, x)
         self.received = j + 1
-
-    def _neutral(self, x: np.ndarray, ok: np.ndarray) -> np.ndarray:
-        return neutral_where(self.model, x, ok)
 
     def unstabilise(self, k: int, out: np.ndarray) -> None:
         """Map output frame ``k`` (N, 3) back to its frame's head motion, in place."""

@@ -17,10 +17,10 @@ def check_outputs(args, model=None) -> None:
     """Refuse bad output paths before anything runs (a recording's format, for the model's kind when given, and
     folders)."""
     from stream.report import check_output_path, check_recording_path
+    from stream.weight_frames import is_weight_model
 
     if getattr(args, "out", None):
-        check_recording_path(args.out, None if model is None else ("weights" if model.upper is not None
-                                                                   else "points"))
+        check_recording_path(args.out, None if model is None else ("weights" if is_weight_model(model) else "points"))
     if getattr(args, "report", None):
         check_output_path(args.report)
 

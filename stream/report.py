@@ -88,10 +88,11 @@ def write_recording(path: str, positions: np.ndarray, fps: float, names, units: 
     ``names``, ``fps`` and the ``arrays``; ``.csv`` as a Live Link Face CSV, in the layout of ``template`` (the
     take replayed: its header, timecodes and rotations) when every one of its frames left, else a fresh one."""
     from offline.formats import atomic_output, write_take
+    from offline.regions import is_weight_units
     from offline.take import Take
 
     Path(path).parent.mkdir(parents=True, exist_ok=True)
-    weights = units == "weight"
+    weights = is_weight_units(units)
     if Path(path).suffix.lower() != ".npz":
         meta = template.meta if template is not None and len(positions) == template.frames else {}
         write_take(path, Take(positions, fps, list(names) if names else None, units, source=str(path), meta=meta))

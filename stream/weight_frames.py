@@ -16,12 +16,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from offline.blendshapes import WEIGHT_UNITS
+from offline.regions import is_weight_units
 
 
 def is_weight_model(model) -> bool:
     """Whether `model` was learned from a blendshape take (its points are channels at ``(w, 0, 0)``)."""
-    return model.units == WEIGHT_UNITS
+    return is_weight_units(model.units)
 
 
 def require_weight_model(model, option: str) -> list[str]:

@@ -7,6 +7,7 @@ project's encoder, so a wrong check cannot hide behind a matching encoder. The p
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import signal
@@ -273,3 +274,19 @@ def test_a_chunk_that_disagrees_with_the_frame_being_put_together_is_dropped():
     assert a.dropped["wrong_point_count"] == 2
     (f,) = a.add([0, 0.0, 1, 2, 2, (2 * two).tobytes()])
     assert f.complete and np.array_equal(f.positions, np.vstack([two, 2 * two]))
+
+
+def test_stabilised_stream_holds_dropped_samples_as_offline_does(shared_data):
+    import offline
+    from stream.processor import Processor
+
+    take = offline.read_take(shared_data / "animface" / "AnimFace_Cheeks.npz")
+    model = offline.learn(take, stabilize=("ForeHead_M", "ForeHead_L", "ForeHead_R", "NoseTop"))
+    x = take.positions.copy()
+    x[0, 5] = np.nan  # missing before it was ever seen, then dropped again, then a whole frame lost
+    x[200:203, 5] = np.nan
+    x[300:302] = np.nan
+    off = offline.anticipate(dataclasses.replace(take, positions=x), model, horizon=18).positions
+    proc = Processor(model, 18)
+    out = np.concatenate([proc.push(x), proc.close()])
+    np.testing.assert_allclose(out, off, rtol=0, atol=1e-9 * np.ptp(off, axis=0).max())
