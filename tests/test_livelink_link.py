@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import json
 import os
-import re
 import select
 import signal
 import socket
@@ -26,7 +25,7 @@ from stream import livelink_udp as llu
 from stream.live import Emitted
 from stream.llf_link import LlfSink, LlfSource, frame_rate
 from stream.weight_frames import Carried
-from tests.weight_takes import capture_take
+from tests.weight_takes import capture_take, start_run
 
 ROOT = Path(__file__).resolve().parents[1]
 F32 = 4 * np.finfo(np.float32).eps
@@ -133,15 +132,7 @@ def test_the_sink_keeps_the_input_frames_time_rotations_and_other_channels(packe
 
 
 def start(model_path: Path, lookahead: int, *extra: str) -> tuple[subprocess.Popen, int]:
-    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "stream", "run", "--model", str(model_path), "--llf-in", "127.0.0.1:0",
-         "--lookahead", str(lookahead), *extra],
-        stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env, cwd=ROOT)
-    line = proc.stderr.readline()
-    match = re.search(r"listening for Live Link Face packets on 127\.0\.0\.1:(\d+)", line)
-    assert match, line + proc.stderr.read()
-    return proc, int(match.group(1))
+    return start_run(model_path, "--llf-in", "listening for Live Link Face packets", lookahead, *extra)
 
 
 def test_the_real_capture_through_llf_in_and_out(shared_data, packets, tmp_path):

@@ -10,12 +10,9 @@ is counted by reason; Ctrl-C flushes the last ``L`` frames.
 from __future__ import annotations
 
 import json
-import os
-import re
 import signal
 import socket
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -29,7 +26,7 @@ from stream import vmc
 from stream.live import Emitted
 from stream.vmc_link import VmcSink, VmcSource
 from stream.weight_frames import Carried
-from tests.weight_takes import csv_take, float32_take
+from tests.weight_takes import csv_take, float32_take, start_run
 
 ROOT = Path(__file__).resolve().parents[1]
 F32 = 4 * np.finfo(np.float32).eps
@@ -78,15 +75,7 @@ lo = pytest.importorskip("pyliblo3")
 
 
 def start(model_path: Path, lookahead: int, *extra: str) -> tuple[subprocess.Popen, int]:
-    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "stream", "run", "--model", str(model_path), "--vmc-in", "127.0.0.1:0",
-         "--lookahead", str(lookahead), *extra],
-        stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env, cwd=ROOT)
-    line = proc.stderr.readline()
-    match = re.search(r"listening for /VMC/Ext/Blend/Val on 127\.0\.0\.1:(\d+)", line)
-    assert match, line + proc.stderr.read()
-    return proc, int(match.group(1))
+    return start_run(model_path, "--vmc-in", "listening for /VMC/Ext/Blend/Val", lookahead, *extra)
 
 
 def frame_bundles(names: list[str], values: np.ndarray, j: int) -> list:

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import os
+import re
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -39,3 +43,21 @@ def capture_take(frames, fps: float = 59.96) -> Take:
     positions = np.zeros((len(frames), len(ARKIT_NAMES), 3))
     positions[:, :, 0] = weights
     return Take(positions, fps, names=list(ARKIT_NAMES), units=WEIGHT_UNITS)
+
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def start_run(model_path: Path, option: str, listening: str, lookahead: int, *extra: str
+              ) -> tuple[subprocess.Popen, int]:
+    """``python -m stream run --model MODEL OPTION 127.0.0.1:0 --lookahead L EXTRA...`` in a process of its own;
+    returns it and the port its first line says it listens on (``listening``: that line's words before it)."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "stream", "run", "--model", str(model_path), option, "127.0.0.1:0",
+         "--lookahead", str(lookahead), *extra],
+        stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+    line = proc.stderr.readline()
+    match = re.search(re.escape(listening) + r" on 127\.0\.0\.1:(\d+)", line)
+    assert match, line + proc.stderr.read()
+    return proc, int(match.group(1))
