@@ -30,5 +30,15 @@ def write_take(path, positions, fps=None, names=None, units=""):
     return _write(path, positions, fps, names, units)
 
 
-__all__ = ["Model", "Result", "Settings", "Take", "TakeError", "analyse", "anticipate", "learn", "read_take",
-           "write_take"]
+__all__ = [
+    "Model",
+    "Result",
+    "Settings",
+    "Take",
+    "TakeError",
+    "analyse",
+    "anticipate",
+    "learn",
+    "read_take",
+    "write_take",
+]

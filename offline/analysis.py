@@ -97,8 +97,11 @@ def _learn_model(take: Take, settings: Settings, consume: bool = False) -> tuple
     if weights:
         comps, magnitude = region_components(x_f, x0, take.names, analysed, settings.static_ratio)
         if comps.count == 0:
-            raise TakeError(take.source, "no region of blendshape channels moves (B1's regions: "
-                                         f"{', '.join(REGIONS)}; channels {', '.join((take.names or [])[:4])}, ...)")
+            raise TakeError(
+                take.source,
+                "no region of blendshape channels moves (B1's regions: "
+                f"{', '.join(REGIONS)}; channels {', '.join((take.names or [])[:4])}, ...)",
+            )
     else:
         dirs = principal_directions(x_f, x0)
         magnitude = dirs.magnitude
@@ -176,8 +179,11 @@ def analyse_fitted(take: Take, model: Model, consume: bool = False) -> Analysis:
     if used.size:
         n = int(used[0])
         what = "channel" if is_weight_units(take.units) else "point"
-        raise TakeError(take.source, f"{what} {take.point_name(n)!r} is missing in most frames, but the model's "
-                                     f"component {int(model.label[n])} needs it")
+        raise TakeError(
+            take.source,
+            f"{what} {take.point_name(n)!r} is missing in most frames, but the model's "
+            f"component {int(model.label[n])} needs it",
+        )
     motion = None
     if model.reference is not None:
         missing = [take.point_name(int(n)) for n in model.reference_index if not analysed[n]]
@@ -188,8 +194,10 @@ def analyse_fitted(take: Take, model: Model, consume: bool = False) -> Analysis:
     del x
     graphs, splines, segs, exprs = _graph_parts(x_f, model, take.fps)
     if not np.isfinite(graphs).all():
-        raise TakeError(take.source, f"the take's values are too large to analyse: its component graphs overflow "
-                                     f"({_largest_sample(take)})")
+        raise TakeError(
+            take.source,
+            f"the take's values are too large to analyse: its component graphs overflow ({_largest_sample(take)})",
+        )
     return Analysis(x_f, motion, graphs, splines, segs, exprs, analysed, filled, take.source)
 
 
@@ -212,8 +220,9 @@ def _reference_indices(take: Take, refs: tuple[str, ...], analysed: np.ndarray) 
     return idx
 
 
-def _stabilise(x: np.ndarray, index: np.ndarray, reference: np.ndarray, out: np.ndarray | None = None
-               ) -> tuple[np.ndarray, RigidMotion]:
+def _stabilise(
+    x: np.ndarray, index: np.ndarray, reference: np.ndarray, out: np.ndarray | None = None
+) -> tuple[np.ndarray, RigidMotion]:
     motion = kabsch(x[:, index], reference)
     return stabilise(x, motion, out), motion
 
@@ -228,8 +237,9 @@ def _graph_parts(
     splines = [interpolant(graphs[:, c]) for c in range(model_like.components)]
     segs, exprs = [], []
     for c in range(model_like.components):
-        s, x = expressions(c, graphs[:, c], splines[c], float(model_like.amplitude[c]), fps,
-                           model_like.settings.thresholds)
+        s, x = expressions(
+            c, graphs[:, c], splines[c], float(model_like.amplitude[c]), fps, model_like.settings.thresholds
+        )
         segs.append(s)
         exprs.append(x)
     return graphs, splines, segs, exprs
@@ -246,8 +256,11 @@ def numerical_errors(take: Take, doing: str) -> Iterator[None]:
         x = take.positions[:, exc.points]
         n = int(exc.points[int(np.argmax(np.where(np.isfinite(x), np.abs(x), 0.0).max(axis=(0, 2))))])
         more = f" ({exc.points.size - 1} more point(s) too)" if exc.points.size > 1 else ""
-        raise TakeError(take.source, f"point {_point(take, n)} has samples too large to analyse: its covariance "
-                                     f"overflows ({_largest_sample(take, n)}){more}") from None
+        raise TakeError(
+            take.source,
+            f"point {_point(take, n)} has samples too large to analyse: its covariance "
+            f"overflows ({_largest_sample(take, n)}){more}",
+        ) from None
     except (np.linalg.LinAlgError, FloatingPointError, OverflowError) as exc:
         what = " ".join(str(exc).split()) or type(exc).__name__
         raise TakeError(take.source, f"{doing} failed numerically ({what}); {_largest_sample(take)}") from None

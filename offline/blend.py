@@ -216,8 +216,9 @@ def blend_point(window: Window, u: float) -> tuple[float, float]:
     return warp_at(u, s, a, e), 0.0
 
 
-def blend_frame(sample, held: np.ndarray, window: Window, delta: np.ndarray, u: float, out: np.ndarray) -> tuple[
-        float, float]:
+def blend_frame(
+    sample, held: np.ndarray, window: Window, delta: np.ndarray, u: float, out: np.ndarray
+) -> tuple[float, float]:
     """Output frame ``u`` of a window into ``out`` (N, 3); ``held`` is ``X_f~(s)``. Returns ``blend_point``.
 
     Offline and the stream both blend through this, frame by frame.

@@ -40,8 +40,10 @@ def blend_in_place(x_f: np.ndarray, plans: list, method: str, bounds: WeightBoun
     total = x_f.shape[0]
     if method == "refined" and total < 2:
         return
-    reads = [(max(0, math.floor(p.window.start) - WINDOW_MARGIN),
-              min(total - 1, math.ceil(p.window.end) + WINDOW_MARGIN)) for p in plans]
+    reads = [
+        (max(0, math.floor(p.window.start) - WINDOW_MARGIN), min(total - 1, math.ceil(p.window.end) + WINDOW_MARGIN))
+        for p in plans
+    ]
     needed = [min((lo for lo, _ in reads[i:]), default=total) for i in range(len(reads))]  # lowest read from i
     before: dict[int, np.ndarray] = {}  # frame -> X_f there, for the frames already written
     scratch = np.empty(x_f.shape[1:])
@@ -56,8 +58,9 @@ def blend_in_place(x_f: np.ndarray, plans: list, method: str, bounds: WeightBoun
         frames = p.window.frames(total)
         if method == "refined":
             for u in frames.tolist():
-                release_frame(sample, local[u - lo], p.window, p.displacement, p.support, p.weight, u, x_f[u],
-                              scratch, bounds)
+                release_frame(
+                    sample, local[u - lo], p.window, p.displacement, p.support, p.weight, u, x_f[u], scratch, bounds
+                )
         elif frames.size:
             frames_y = blend_frames(sample, p.window, p.displacement, frames)
             if bounds is not None:

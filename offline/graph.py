@@ -300,6 +300,7 @@ def _monotone_root(c0: float, c1: float, c2: float, c3: float, a: float, b: floa
 
 def _bisect_root(coef: np.ndarray, level: float, lo: float) -> float:
     """Fallback: a root in ``[lo, 1]`` by bisection on a sign change (rounding cases only)."""
+
     def f(x: float) -> float:
         return float(((coef[0] * x + coef[1]) * x + coef[2]) * x + coef[3] - level)
 
@@ -488,7 +489,12 @@ def expressions(
 
 
 def expression_of(
-    seg: Segment, component: int, spline: CubicHermiteSpline | Pieces, amplitude: float, fps: float, th: Thresholds,
+    seg: Segment,
+    component: int,
+    spline: CubicHermiteSpline | Pieces,
+    amplitude: float,
+    fps: float,
+    th: Thresholds,
     last: float,
 ) -> Expression | None:
     """The expression a segment makes, or None (SPEC step 7), given the graph up to frame ``last``."""

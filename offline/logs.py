@@ -15,7 +15,20 @@ def setup_logging(verbosity: int) -> None:
 def add_verbosity(p) -> None:
     """``-v`` / ``-q`` on an argparse parser."""
     g = p.add_mutually_exclusive_group()
-    g.add_argument("-v", "--verbose", dest="verbosity", action="store_const", const=1, default=0,
-                   help="say more (default: what the run does)")
-    g.add_argument("-q", "--quiet", dest="verbosity", action="store_const", const=-1,
-                   help="warnings and errors only, no status line")
+    g.add_argument(
+        "-v",
+        "--verbose",
+        dest="verbosity",
+        action="store_const",
+        const=1,
+        default=0,
+        help="say more (default: what the run does)",
+    )
+    g.add_argument(
+        "-q",
+        "--quiet",
+        dest="verbosity",
+        action="store_const",
+        const=-1,
+        help="warnings and errors only, no status line",
+    )

@@ -267,16 +267,25 @@ class Model:
         n, c, b = self.points, self.components, self.bank.size
         k = 0 if self.reference is None else int(np.shape(self.reference)[0])
         bank = self.bank
-        shapes = {"x0": (self.x0, (n, 3)), "axis": (self.axis, (n, 3)), "magnitude": (self.magnitude, (n,)),
-                  "label": (self.label, (n,)), "analysed": (self.analysed, (n,)), "strength": (self.strength, (c,)),
-                  "seeds": (self.seeds, (c,)), "reference_index": (self.reference_index, (k,)),
-                  "reference": (self.reference if self.reference is not None else np.empty((0, 3)), (k, 3)),
-                  "bank_displacement": (bank.displacement, (b, n, 3)),
-                  **{f"bank_{key}": (getattr(bank, key), (b,)) for key in BANK_KEYS if key != "displacement"}}
+        shapes = {
+            "x0": (self.x0, (n, 3)),
+            "axis": (self.axis, (n, 3)),
+            "magnitude": (self.magnitude, (n,)),
+            "label": (self.label, (n,)),
+            "analysed": (self.analysed, (n,)),
+            "strength": (self.strength, (c,)),
+            "seeds": (self.seeds, (c,)),
+            "reference_index": (self.reference_index, (k,)),
+            "reference": (self.reference if self.reference is not None else np.empty((0, 3)), (k, 3)),
+            "bank_displacement": (bank.displacement, (b, n, 3)),
+            **{f"bank_{key}": (getattr(bank, key), (b,)) for key in BANK_KEYS if key != "displacement"},
+        }
         for name, (a, shape) in shapes.items():
             if np.shape(a) != shape:
-                raise ValueError(f"{name} has shape {np.shape(a)}, expected {shape} (for {n} points, {c} components, "
-                                 f"{b} bank entries, {k} references)")
+                raise ValueError(
+                    f"{name} has shape {np.shape(a)}, expected {shape} (for {n} points, {c} components, "
+                    f"{b} bank entries, {k} references)"
+                )
         if not (is_number(self.fps) and 0 < self.fps <= MAX_FPS):
             raise ValueError(f"fps must lie in (0, {MAX_FPS:g}], got {self.fps!r}")
         if not (is_int(self.frames) and self.frames >= 1):
@@ -287,10 +296,21 @@ class Model:
             if not (isinstance(self.names, list) and all(isinstance(v, str) for v in self.names)):
                 raise ValueError("names must be a list of texts")
             if len(self.names) != n or len(set(self.names)) != n:
-                raise ValueError(f"names must be {n} different texts, got {len(self.names)} ({len(set(self.names))} "
-                                 "different)")
-        for name in ("x0", "axis", "strength", "reference", "bank_start", "bank_end", "bank_peak", "bank_value",
-                     "bank_rise_peak", "bank_displacement"):
+                raise ValueError(
+                    f"names must be {n} different texts, got {len(self.names)} ({len(set(self.names))} different)"
+                )
+        for name in (
+            "x0",
+            "axis",
+            "strength",
+            "reference",
+            "bank_start",
+            "bank_end",
+            "bank_peak",
+            "bank_value",
+            "bank_rise_peak",
+            "bank_displacement",
+        ):
             a = shapes[name][0]
             if not np.isfinite(a).all():
                 raise ValueError(f"{name} holds a non-finite value ({_first(~np.isfinite(a), a)})")
@@ -326,9 +346,11 @@ class Model:
                 raise ValueError(f"upper must hold finite values of at least 1, got {_first(bad, self.upper)}")
         if self.live_bytes() > MAX_LIVE_BYTES:
             th = self.settings.thresholds
-            raise ValueError(f"its settings imply live buffers of {human(self.live_bytes())} (max_expression "
-                             f"{th.max_expression_s:g} s at {self.fps:g} fps, {n} points); at most "
-                             f"{human(MAX_LIVE_BYTES)}")
+            raise ValueError(
+                f"its settings imply live buffers of {human(self.live_bytes())} (max_expression "
+                f"{th.max_expression_s:g} s at {self.fps:g} fps, {n} points); at most "
+                f"{human(MAX_LIVE_BYTES)}"
+            )
 
     def live_bytes(self) -> int:
         """An upper bound on the bytes of the live processor's buffers for this model, without the lookahead's own
@@ -352,19 +374,36 @@ class Model:
         inverse = np.empty_like(perm)
         inverse[perm] = np.arange(perm.size)
         bank = replace(self.bank, displacement=self.bank.displacement[:, perm])
-        return replace(self, x0=self.x0[perm], axis=self.axis[perm], magnitude=self.magnitude[perm],
-                       label=self.label[perm], analysed=self.analysed[perm], seeds=inverse[self.seeds],
-                       reference_index=inverse[self.reference_index], names=list(names), bank=bank,
-                       upper=None if self.upper is None else self.upper[perm])
+        return replace(
+            self,
+            x0=self.x0[perm],
+            axis=self.axis[perm],
+            magnitude=self.magnitude[perm],
+            label=self.label[perm],
+            analysed=self.analysed[perm],
+            seeds=inverse[self.seeds],
+            reference_index=inverse[self.reference_index],
+            names=list(names),
+            bank=bank,
+            upper=None if self.upper is None else self.upper[perm],
+        )
 
     def rescaled(self, factor: float, units: str) -> Model:
         """The model in other length units: every length (poses, ``m_n``, ``A_c``, the bank's values and faces,
         ``a_max``, the size scale) times `factor` (10 from cm to mm); the settings are shares and seconds."""
         bank = replace(self.bank, value=self.bank.value * factor, displacement=self.bank.displacement * factor)
-        return replace(self, x0=self.x0 * factor, magnitude=self.magnitude * factor, strength=self.strength * factor,
-                       amplitude=self.amplitude * factor,
-                       reference=None if self.reference is None else self.reference * factor, units=units, bank=bank,
-                       a_max=self.a_max * factor, size_scale=self.size_scale * factor)
+        return replace(
+            self,
+            x0=self.x0 * factor,
+            magnitude=self.magnitude * factor,
+            strength=self.strength * factor,
+            amplitude=self.amplitude * factor,
+            reference=None if self.reference is None else self.reference * factor,
+            units=units,
+            bank=bank,
+            a_max=self.a_max * factor,
+            size_scale=self.size_scale * factor,
+        )
 
     def retimed(self, fps: float) -> Model:
         """The model at another frame rate: the bank's frames and durations scaled by ``fps / self.fps``, ``a_max``
@@ -372,10 +411,17 @@ class Model:
         filter keeps its taps (it is defined in frames)."""
         r = fps / self.fps
         b = self.bank
-        bank = replace(b, start=b.start * r, end=b.end * r, peak=b.peak * r, duration=b.duration * r,
-                       rise_peak=None if b.rise_peak is None else b.rise_peak * r)
-        return replace(self, fps=float(fps), frames=max(1, round(self.frames * r)), bank=bank,
-                       a_max=self.a_max / (r * r))
+        bank = replace(
+            b,
+            start=b.start * r,
+            end=b.end * r,
+            peak=b.peak * r,
+            duration=b.duration * r,
+            rise_peak=None if b.rise_peak is None else b.rise_peak * r,
+        )
+        return replace(
+            self, fps=float(fps), frames=max(1, round(self.frames * r)), bank=bank, a_max=self.a_max / (r * r)
+        )
 
 
 def _first(bad: np.ndarray, a: np.ndarray) -> str:

@@ -56,9 +56,13 @@ def read_meta(archive: Archive, source: str) -> dict:
         raise TakeError(source, f"not a model file (format {meta.get('format')!r})")
     if meta.get("version") != VERSION:
         raise TakeError(source, f"model format version {meta.get('version')}, this program reads {VERSION}")
-    checks = {"fps": is_number, "frames": is_int, "units": lambda v: isinstance(v, str),
-              "names": lambda v: v is None or isinstance(v, list) and all(isinstance(x, str) for x in v),
-              "settings": lambda v: isinstance(v, dict)}
+    checks = {
+        "fps": is_number,
+        "frames": is_int,
+        "units": lambda v: isinstance(v, str),
+        "names": lambda v: v is None or isinstance(v, list) and all(isinstance(x, str) for x in v),
+        "settings": lambda v: isinstance(v, dict),
+    }
     for key, ok in checks.items():
         if key not in meta:
             raise TakeError(source, f"damaged model file (its metadata has no {key!r})")

@@ -53,8 +53,12 @@ def fit_to(take: Take, model: Model, rescale: bool = False, resample: bool = Fal
         log.info("%s: the take's points are in another order than the model's; matched by name", take.source)
     elif take.names is None and model.names is not None:
         shown = ", ".join(model.names[:3]) + (", ..." if model.points > 3 else "")
-        log.warning("%s: the take has no point names; its %d points are taken in the model's order (%s)",
-                    take.source, take.points, shown)
+        log.warning(
+            "%s: the take has no point names; its %d points are taken in the model's order (%s)",
+            take.source,
+            take.points,
+            shown,
+        )
     mismatch = f"the take is {_where(take.fps, take.units)}, the model {_where(model.fps, model.units)}"
     remedies = []
     if take.units and model.units and take.units != model.units:
@@ -85,9 +89,12 @@ def check_fits(take: Take, model: Model) -> None:
     if fit_to(take, model) is not model:  # the same names in another order
         assert take.names is not None and model.names is not None
         diff = next(i for i, (a, b) in enumerate(zip(take.names, model.names, strict=True)) if a != b)
-        raise TakeError(take.source, f"point {diff} is {take.names[diff]!r} in the take but {model.names[diff]!r} in "
-                                     "the model (the same points in another order: fit_to(take, model) matches "
-                                     "them by name)")
+        raise TakeError(
+            take.source,
+            f"point {diff} is {take.names[diff]!r} in the take but {model.names[diff]!r} in "
+            "the model (the same points in another order: fit_to(take, model) matches "
+            "them by name)",
+        )
 
 
 def _where(fps: float, units: str) -> str:

@@ -28,8 +28,22 @@ from offline.settings import Settings
 from offline.stabilize import RigidMotion, unstabilise
 from offline.take import Take
 
-__all__ = ["Analysis", "Plan", "Pool", "Result", "analyse", "anticipate", "blend_refined", "check_fits", "fit_to",
-           "learn", "plan_one", "plan_refined", "plan_targets", "unstabilise_frames"]
+__all__ = [
+    "Analysis",
+    "Plan",
+    "Pool",
+    "Result",
+    "analyse",
+    "anticipate",
+    "blend_refined",
+    "check_fits",
+    "fit_to",
+    "learn",
+    "plan_one",
+    "plan_refined",
+    "plan_targets",
+    "unstabilise_frames",
+]
 
 
 @dataclass

@@ -38,7 +38,10 @@ class Plan:
 
 
 def plan_one(
-    trig: Trigger, by_component: list[list[Expression]], candidates: list[Candidate], pool: Pool,
+    trig: Trigger,
+    by_component: list[list[Expression]],
+    candidates: list[Candidate],
+    pool: Pool,
     plans: list[Plan],
 ) -> Plan | str:
     """SPEC steps 10-12 for one trigger: its plan, or the reason it is skipped."""
@@ -55,15 +58,20 @@ def plan_one(
     g_source_all = pool.graph_values(source)
     ids = sorted(choice.own)
     g_own = np.array([choice.own[q].value for q in ids])
-    alpha = gain(st.ratio, choice.own[choice.winner].value, float(g_source_all[choice.winner]), g_own,
-                 g_source_all[ids], st.max_gain)
+    alpha = gain(
+        st.ratio,
+        choice.own[choice.winner].value,
+        float(g_source_all[choice.winner]),
+        g_own,
+        g_source_all[ids],
+        st.max_gain,
+    )
     window = Window(start=x.start, duration=x.duration, rho=st.ratio, alpha=alpha)
     return Plan(trig, choice, window, source, displacement)
 
 
 def _describe(x: Expression) -> dict:
-    return {"component": x.component, "start": x.start, "end": x.end if math.isfinite(x.end) else None,
-            "peak": x.peak}
+    return {"component": x.component, "start": x.start, "end": x.end if math.isfinite(x.end) else None, "peak": x.peak}
 
 
 def plan_targets(
@@ -142,8 +150,9 @@ def plan_targets(
             if not (known.ended or seg.end <= known.known_end):
                 # Its end lies past the horizon: unknown, as the stream sees it.
                 seg = Segment(seg.sign, seg.start, math.inf, seg.start_crossing, False)
-            x = expression_at(seg, c, analysis.splines[c], float(model.amplitude[c]), model.fps, st.thresholds,
-                              known, typical)
+            x = expression_at(
+                seg, c, analysis.splines[c], float(model.amplitude[c]), model.fps, st.thresholds, known, typical
+            )
             if x is not None and abs(x.value) >= st.thresholds.trigger_ratio * model.amplitude[c]:
                 triggers.append(Trigger(x))
         if not triggers:

@@ -75,22 +75,47 @@ def plot_components(model: Model, path: Path) -> Path:
     m_max = float(model.magnitude[moving].max()) if moving.any() else 0.0
     scale = 0.08 * span / m_max if m_max > 0 else 1.0  # the longest arrow is 8% of the face
     u = model.axis[moving, :2] * (model.magnitude[moving] * scale)[:, None]
-    ax.quiver(x[moving], y[moving], u[:, 0], u[:, 1], color=_point_colours(model.label[moving]),
-              angles="xy", scale_units="xy", scale=1.0, width=0.003, headwidth=4, zorder=3)
+    ax.quiver(
+        x[moving],
+        y[moving],
+        u[:, 0],
+        u[:, 1],
+        color=_point_colours(model.label[moving]),
+        angles="xy",
+        scale_units="xy",
+        scale=1.0,
+        width=0.003,
+        headwidth=4,
+        zorder=3,
+    )
     flat = np.linalg.norm(model.axis[moving, :2], axis=1) < 0.5  # moves mostly in depth: the arrow hides
-    ax.scatter(x[moving][flat], y[moving][flat], s=4 * size, facecolors="none", lw=0.8,
-               edgecolors=[colour(int(c)) for c in model.label[moving][flat]], zorder=2)
+    ax.scatter(
+        x[moving][flat],
+        y[moving][flat],
+        s=4 * size,
+        facecolors="none",
+        lw=0.8,
+        edgecolors=[colour(int(c)) for c in model.label[moving][flat]],
+        zorder=2,
+    )
     # quiver does not autoscale to its arrow tips
     ax.update_datalim(np.column_stack([x[moving] + u[:, 0], y[moving] + u[:, 1]]))
     ax.autoscale_view()
     for c in range(model.components):
         n = int(model.seeds[c])
-        ax.annotate(str(c), (x[n], y[n]), xytext=(4, 4), textcoords="offset points", fontsize=9,
-                    fontweight="bold", color=_ink(c), zorder=4,
-                    bbox={"boxstyle": "round,pad=0.15", "fc": colour(c), "ec": "none"})
+        ax.annotate(
+            str(c),
+            (x[n], y[n]),
+            xytext=(4, 4),
+            textcoords="offset points",
+            fontsize=9,
+            fontweight="bold",
+            color=_ink(c),
+            zorder=4,
+            bbox={"boxstyle": "round,pad=0.15", "fc": colour(c), "ec": "none"},
+        )
     handles: list = [
-        Patch(color=colour(c), label=f"{c}: {points_text(model.members(c).size)}")
-        for c in range(model.components)
+        Patch(color=colour(c), label=f"{c}: {points_text(model.members(c).size)}") for c in range(model.components)
     ]
     handles.append(Line2D([], [], ls="", marker="o", color=STATIC, label=f"static ({int(static.sum())})"))
     if flat.any():
@@ -128,8 +153,9 @@ def original_frames(result: Result, take: Take, frames: np.ndarray) -> np.ndarra
     an = result.analysis
     x = an.x_f[frames]
     if an.motion is not None:
-        x = unstabilise(x, RigidMotion(an.motion.rotation[frames], an.motion.centroid[frames],
-                                       an.motion.target_centroid))
+        x = unstabilise(
+            x, RigidMotion(an.motion.rotation[frames], an.motion.centroid[frames], an.motion.target_centroid)
+        )
     if not an.analysed.all():
         x[:, ~an.analysed] = take.positions[frames][:, ~an.analysed]
     return x
@@ -160,8 +186,7 @@ def plot_filmstrip(result: Result, i: int, take: Take, path: Path, t: dict | Non
     pad = 0.05 * float(max(hi - lo)) + 1e-12
     cols = max(1, pick.size)
     fig = Figure(figsize=(0.8 + 2.2 * cols, 5.2))
-    fig.subplots_adjust(left=0.8 / (0.8 + 2.2 * cols), right=0.99, bottom=0.02, top=0.86, wspace=0.05,
-                        hspace=0.08)
+    fig.subplots_adjust(left=0.8 / (0.8 + 2.2 * cols), right=0.99, bottom=0.02, top=0.86, wspace=0.05, hspace=0.08)
     axes = fig.subplots(2, cols, sharex=True, sharey=True, squeeze=False)
     size = _marker_size(result.model.points)
     colours = _point_colours(result.model.label)
@@ -186,8 +211,10 @@ def plot_filmstrip(result: Result, i: int, take: Take, path: Path, t: dict | Non
     axes[0, 0].set_ylabel("original (X_f)")
     axes[1, 0].set_ylabel("anticipated" if k == 1.0 else f"anticipated\n(difference x{k:.3g})")
     close = "]" if closed_window(t) else ")"
-    fig.suptitle(f"Target {i} ({target_method(t)} method): window [{m.start:.1f}, {m.end:.1f}{close}, "
-                 f"anticipation until a = {m.anticipation_end:.1f}, key pose t_i = {m.peak:.1f}, trigger "
-                 f"component {t['trigger']['component']}, winner {t.get('winner')}, alpha = {float(t['alpha']):.3g}",
-                 fontsize=10)
+    fig.suptitle(
+        f"Target {i} ({target_method(t)} method): window [{m.start:.1f}, {m.end:.1f}{close}, "
+        f"anticipation until a = {m.anticipation_end:.1f}, key pose t_i = {m.peak:.1f}, trigger "
+        f"component {t['trigger']['component']}, winner {t.get('winner')}, alpha = {float(t['alpha']):.3g}",
+        fontsize=10,
+    )
     return save_figure(fig, path)

@@ -84,8 +84,13 @@ def plot_graphs(result: Result, path: Path) -> Path:
         ax.plot(t, an.graphs[:, c], color=colour(c), lw=1.0)
         for x in an.expressions[c]:
             ax.plot(x.peak, x.value, "o", ms=5, mec="k", mew=0.8, mfc=colour(c) if x.complete else "white")
-        ax.set_ylabel(f"G_{c}\n{points_text(m.members(c).size)}\nA={m.amplitude[c]:.3g}", rotation=0, ha="right",
-                      va="center", fontsize=8)
+        ax.set_ylabel(
+            f"G_{c}\n{points_text(m.members(c).size)}\nA={m.amplitude[c]:.3g}",
+            rotation=0,
+            ha="right",
+            va="center",
+            fontsize=8,
+        )
         ax.tick_params(labelsize=7)
         ax.margins(x=0)
     axes[-1].set_xlabel("frame")
@@ -95,8 +100,15 @@ def plot_graphs(result: Result, path: Path) -> Path:
         Line2D([], [], ls="", marker="o", mec="k", mfc="0.5", label="peak, complete expression"),
         Line2D([], [], ls="", marker="o", mec="k", mfc="white", label="peak, incomplete"),
     ]
-    axes[0].legend(handles=handles, loc="lower right", bbox_to_anchor=(1.0, 1.0), ncols=4, fontsize=8,
-                   frameon=False, borderaxespad=0.2)
+    axes[0].legend(
+        handles=handles,
+        loc="lower right",
+        bbox_to_anchor=(1.0, 1.0),
+        ncols=4,
+        fontsize=8,
+        frameon=False,
+        borderaxespad=0.2,
+    )
     note = "" if shown.size == m.components else f" (the {shown.size} strongest of {m.components} components)"
     fig.suptitle(f"Animation graphs G_c{note}", fontsize=10, x=0.02, ha="left")
     return save_figure(fig, path)
@@ -115,8 +127,11 @@ def _mark_lines(ax: Axes, m: Marks, t: dict, fps: float, span: float, legend: bo
     Symbols closer than 4% of the ``span`` shown (frames) are stacked, so that ``a`` and ``t_i`` stay apart
     when the key pose falls at the anticipation's end.
     """
-    marks = [("onset", m.onset, "onset o"), ("a", m.anticipation_end, "anticipation end a"),
-             ("peak", m.peak, "key pose t_i")]
+    marks = [
+        ("onset", m.onset, "onset o"),
+        ("a", m.anticipation_end, "anticipation end a"),
+        ("peak", m.peak, "key pose t_i"),
+    ]
     if not closed_window(t):
         marks.append(("end", m.end, "window end e"))
     s = float(t["trigger"]["start"])
@@ -129,12 +144,27 @@ def _mark_lines(ax: Axes, m: Marks, t: dict, fps: float, span: float, legend: bo
         level = level + 1 if when - previous < 0.04 * span else 0
         previous = when
         if legend:  # the symbol on top of the line, so that it reads without the legend
-            ax.annotate(symbol, (when, 1.0), xycoords=("data", "axes fraction"), xytext=(2, -2 - 12 * level),
-                        textcoords="offset points", ha="left", va="top", fontsize=9, fontweight="bold",
-                        bbox={"boxstyle": "square,pad=0.1", "fc": "white", "ec": "none", "alpha": 0.7})
+            ax.annotate(
+                symbol,
+                (when, 1.0),
+                xycoords=("data", "axes fraction"),
+                xytext=(2, -2 - 12 * level),
+                textcoords="offset points",
+                ha="left",
+                va="top",
+                fontsize=9,
+                fontweight="bold",
+                bbox={"boxstyle": "square,pad=0.1", "fc": "white", "ec": "none", "alpha": 0.7},
+            )
     handles = [
-        Line2D([], [], color="k", ls=_MARK_STYLE[key][1], lw=_MARK_STYLE[key][2],
-               label=f"{name} = {when:.1f} ({when / fps:.2f} s)")
+        Line2D(
+            [],
+            [],
+            color="k",
+            ls=_MARK_STYLE[key][1],
+            lw=_MARK_STYLE[key][2],
+            label=f"{name} = {when:.1f} ({when / fps:.2f} s)",
+        )
         for key, when, name in marks
     ]
     return handles if legend else []
@@ -235,8 +265,11 @@ def plot_target(result: Result, i: int, after: np.ndarray, path: Path, t: dict |
     source = t.get("source_frame")
     where = f"source frame t_a = {source:.1f}" if source is not None else f"source: {t.get('source', 'mirror')}"
     bound = f", bound: {t['bound']}" if t.get("bound") is not None else ""
-    fig.suptitle(f"Target {i} ({target_method(t)} method): trigger component {c}, winner {winner}, {where}, "
-                 f"alpha = {float(t['alpha']):.3g}{bound}", fontsize=10)
+    fig.suptitle(
+        f"Target {i} ({target_method(t)} method): trigger component {c}, winner {winner}, {where}, "
+        f"alpha = {float(t['alpha']):.3g}{bound}",
+        fontsize=10,
+    )
     return save_figure(fig, path)
 
 
@@ -278,10 +311,18 @@ def plot_overview(result: Result, after: np.ndarray, name: str, path: Path) -> P
                 continue
             y = float(np.interp(m.peak, x, after[:, c]))
             ax.plot(m.peak, y, "v" if y >= 0 else "^", ms=6, mfc=colour(c), mec="k", mew=0.8, zorder=4)
-            ax.annotate(str(j), (m.peak, y), xytext=(0, 6 if y >= 0 else -6), textcoords="offset points",
-                        ha="center", va="bottom" if y >= 0 else "top", fontsize=7)
-        ax.set_ylabel(f"G_{c}\n{points_text(result.model.members(c).size)}", rotation=0, ha="right", va="center",
-                      fontsize=8)
+            ax.annotate(
+                str(j),
+                (m.peak, y),
+                xytext=(0, 6 if y >= 0 else -6),
+                textcoords="offset points",
+                ha="center",
+                va="bottom" if y >= 0 else "top",
+                fontsize=7,
+            )
+        ax.set_ylabel(
+            f"G_{c}\n{points_text(result.model.members(c).size)}", rotation=0, ha="right", va="center", fontsize=8
+        )
         ax.tick_params(labelsize=7)
         ax.margins(y=0.15)  # room for the target ids by the markers
         ax.set_xlim(0, frames - 1)
@@ -291,14 +332,21 @@ def plot_overview(result: Result, after: np.ndarray, name: str, path: Path) -> P
         Line2D([], [], color="0.45", lw=0.7, label="before (X_f)"),
         Line2D([], [], color=colour(rows[0]), lw=1.2, label="after (output)"),
         Patch(color=colour(rows[0]), alpha=0.45, label="anticipation [o, a]"),
-        Patch(color=colour(rows[0]), alpha=0.15,
-              label="window [o, t_i]" if report_method(result) == "refined" else "window [s, e)"),
+        Patch(
+            color=colour(rows[0]),
+            alpha=0.15,
+            label="window [o, t_i]" if report_method(result) == "refined" else "window [s, e)",
+        ),
         Line2D([], [], ls="", marker="v", mfc=colour(rows[0]), mec="k", label="output at the key pose t_i (target id)"),
     ]
     if len({int(t["trigger"]["component"]) for t in targets}) > 1:
         handles.append(Patch(color="0.6", alpha=0.25, label="another component's target"))
     fig.legend(handles=handles, loc="outside lower center", ncols=6, fontsize=8, frameon=False)
     shown = "" if len(rows) == used or not used else f"; rows: {len(rows)} of {used} trigger components"
-    fig.suptitle(f"{report_method(result)} method, {name}: {len(targets)} targets, {skipped_note(result.report)}"
-                 f"{shown}", fontsize=10, x=0.01, ha="left")
+    fig.suptitle(
+        f"{report_method(result)} method, {name}: {len(targets)} targets, {skipped_note(result.report)}{shown}",
+        fontsize=10,
+        x=0.01,
+        ha="left",
+    )
     return save_figure(fig, path)

@@ -122,8 +122,7 @@ def write_plots(result: Result, take: Take, directory: str | os.PathLike[str]) -
     """
     if result.positions.shape != take.positions.shape:
         raise ValueError(
-            f"result positions must have the take's shape {take.positions.shape}, "
-            f"got {result.positions.shape}"
+            f"result positions must have the take's shape {take.positions.shape}, got {result.positions.shape}"
         )
     out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)
@@ -132,7 +131,8 @@ def write_plots(result: Result, take: Take, directory: str | os.PathLike[str]) -
     name = _take_name(result, take)
     weights = result.model.upper is not None  # a blendshape run: channels, not a face (offline.weight_plots)
     written = [
-        plot_regions(result.model, out / "regions.png") if weights
+        plot_regions(result.model, out / "regions.png")
+        if weights
         else plot_components(result.model, out / "components.png"),
         plot_graphs(result, out / "graphs.png"),
         plot_overview(result, after, name, out / "overview.png"),
@@ -160,15 +160,19 @@ def write_plots(result: Result, take: Take, directory: str | os.PathLike[str]) -
     ]
     if weights:
         lines[1] = "regions.png: each component's region axis u over its channels (B1); signs show the antagonists."
-        lines[-1] = ("channels_NN.png: the channels a target moves, before (dashed) and after (solid), in weight "
-                     "units, over its window and 0.5 s each side.")
+        lines[-1] = (
+            "channels_NN.png: the channels a target moves, before (dashed) and after (solid), in weight "
+            "units, over its window and 0.5 s each side."
+        )
         films = set(range(len(targets)))
     if result.model.components > MAX_GRAPHS:
         lines.append(f"graphs.png shows the {MAX_GRAPHS} strongest of {result.model.components} components.")
     if len(films) < len(targets):
         listed = ", ".join(f"{i:02d}" for i in sorted(films)) or "none"
-        lines.append(f"Filmstrips for the {len(films)} largest of {len(targets)} targets only (each is costly to "
-                     f"draw; size = the trigger's rise times its points): {listed}.")
+        lines.append(
+            f"Filmstrips for the {len(films)} largest of {len(targets)} targets only (each is costly to "
+            f"draw; size = the trigger's rise times its points): {listed}."
+        )
     readme = out / "README.txt"
     readme.write_text("\n".join(lines) + "\n")
     written.append(readme)

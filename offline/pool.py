@@ -18,8 +18,15 @@ from offline.search import Candidate
 def pool_of(bank: Bank) -> list[Candidate]:
     """The candidates of a bank; ``index`` is the row in the bank."""
     return [
-        Candidate(i, int(bank.component[i]), int(bank.sign[i]), float(bank.peak[i]), float(bank.value[i]),
-                  float(bank.duration[i]), float(bank.rise_peak[i] - bank.start[i]))
+        Candidate(
+            i,
+            int(bank.component[i]),
+            int(bank.sign[i]),
+            float(bank.peak[i]),
+            float(bank.value[i]),
+            float(bank.duration[i]),
+            float(bank.rise_peak[i] - bank.start[i]),
+        )
         for i in range(bank.size)
     ]
 
@@ -102,8 +109,7 @@ class Confirmations:
     """A take's complete expressions in the order the stream confirms them (capped view known), for offline."""
 
     def __init__(self, analysis: Analysis, model: Model, capacity: int):
-        self.bank = bank_of(analysis, model.x0, model.settings.refined) if capacity > 0 else \
-            Bank.empty(model.points)
+        self.bank = bank_of(analysis, model.x0, model.settings.refined) if capacity > 0 else Bank.empty(model.points)
         cap = model.settings.thresholds.max_expression_s * model.fps
         known = np.minimum(self.bank.end, self.bank.start + cap)
         self.order = np.argsort(known, kind="stable")
@@ -115,6 +121,11 @@ class Confirmations:
         b = self.bank
         while self.next < self.order.size and self.known[self.next] <= known_end:
             i = self.order[self.next]
-            pool.add(Candidate(-1, int(b.component[i]), int(b.sign[i]), float(b.peak[i]), float(b.value[i]),
-                               float(b.duration[i])), b.displacement[i], float(b.rise_peak[i] - b.start[i]))
+            pool.add(
+                Candidate(
+                    -1, int(b.component[i]), int(b.sign[i]), float(b.peak[i]), float(b.value[i]), float(b.duration[i])
+                ),
+                b.displacement[i],
+                float(b.rise_peak[i] - b.start[i]),
+            )
             self.next += 1

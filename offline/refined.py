@@ -76,8 +76,9 @@ class Context:
 
 def size_order(rises: list[Rise], amplitude: np.ndarray) -> list[Rise]:
     """Largest ``size`` first (ties within 1e-9 relative), then step 9's order (R10)."""
-    by_start = {id(t.expression): i for i, t in enumerate(trigger_order([Trigger(r.expression) for r in rises],
-                                                                        amplitude))}
+    by_start = {
+        id(t.expression): i for i, t in enumerate(trigger_order([Trigger(r.expression) for r in rises], amplitude))
+    }
     rest = sorted(rises, key=lambda r: by_start[id(r.expression)])
     out = []
     while rest:
@@ -122,8 +123,10 @@ class Planner:
     def check_model(model) -> None:
         """Raise ValueError when a model cannot run the refined method (saved before it existed)."""
         if not math.isfinite(model.a_max):
-            raise ValueError("the model has no largest acceleration (it was saved before the refined method): "
-                             "calibrate it again, or use --method paper")
+            raise ValueError(
+                "the model has no largest acceleration (it was saved before the refined method): "
+                "calibrate it again, or use --method paper"
+            )
 
     def rise(self, view: GraphView, x: Expression) -> Rise:
         c = x.component
@@ -132,8 +135,19 @@ class Planner:
     def estimated(self, view: GraphView, seg: Segment, x: Expression, horizon: int) -> Rise:
         c = x.component
         cap = self.st.thresholds.max_expression_s * self.fps
-        return estimated_rise(view, seg, x, horizon, self.pool.delays(), self.pool.peaks(), cap,
-                              float(self.delta[c]), int(self.sizes[c]), self.fps, self.rf)
+        return estimated_rise(
+            view,
+            seg,
+            x,
+            horizon,
+            self.pool.delays(),
+            self.pool.peaks(),
+            cap,
+            float(self.delta[c]),
+            int(self.sizes[c]),
+            self.fps,
+            self.rf,
+        )
 
     def forget(self, k: int) -> None:
         """Drop the reservations that end before output frame ``k`` minus a capped view and R2's search: no later
@@ -170,8 +184,16 @@ class Planner:
         model, rf, fps, view = self.model, self.rf, self.fps, ctx.view
         c, x, t_p = trig.component, trig.expression, trig.peak
         after = max((hi for lo, hi in self.reserved if hi <= x.start), default=self.forgotten)
-        o = onset(view, c, x.start, t_p, float(self.delta[c]), fps, rf,
-                  math.floor(after) + 1.0 if math.isfinite(after) else -math.inf)
+        o = onset(
+            view,
+            c,
+            x.start,
+            t_p,
+            float(self.delta[c]),
+            fps,
+            rf,
+            math.floor(after) + 1.0 if math.isfinite(after) else -math.inf,
+        )
         if o is None:
             return "inside_window"
         g = lambda q, f: float(view.samples(q, f, f)[0])  # noqa: E731
@@ -207,8 +229,18 @@ class Planner:
                 if rises[q].size >= trig.size - TIE * trig.size:
                     return "moving"
                 del own[q], rises[q]
-        choice = choose(x, [], ctx.candidates, fps, self.st.select, self.st.vote_weight, self.st.w1, self.st.w2,
-                        self.st.eps_s, own=own)
+        choice = choose(
+            x,
+            [],
+            ctx.candidates,
+            fps,
+            self.st.select,
+            self.st.vote_weight,
+            self.st.w1,
+            self.st.w2,
+            self.st.eps_s,
+            own=own,
+        )
         rise_c = trig.value - g_o
         sign = math.copysign(1.0, rise_c)
         support, weight = self.falloff.weights(sorted(own))
@@ -222,7 +254,7 @@ class Planner:
             norms = np.sqrt(np.einsum("nk,nk->n", delta[support], delta[support]))
             peak_w = float((norms * weight).max()) if support.size else 0.0
             if peak_w > 0:
-                bounds.append((2.0 * model.a_max / ((math.pi ** 2 / (2.0 * (a - o) ** 2)) * peak_w), "accel"))
+                bounds.append((2.0 * model.a_max / ((math.pi**2 / (2.0 * (a - o) ** 2)) * peak_w), "accel"))
             for q in sorted(own):
                 if g_delta[q] != 0:
                     bounds.append((abs(g_rise[q]) / abs(g_delta[q]), str(q)))
@@ -234,8 +266,9 @@ class Planner:
                 return clipped_gain(delta, g_delta, best, [b for b in bounds if b[1] != "rho"])
             return best, name
 
-        def clipped_gain(delta: np.ndarray, g_delta: np.ndarray, alpha: float, others: list[tuple[float, str]]
-                         ) -> tuple[float, str]:
+        def clipped_gain(
+            delta: np.ndarray, g_delta: np.ndarray, alpha: float, others: list[tuple[float, str]]
+        ) -> tuple[float, str]:
             """R6's rho for weights, on what B2's clipping leaves: the least gain whose clipped wind-up reaches
             ``rho`` of the rise, within the other bounds (weights resting at 0 have no room below it, so the
             channels that have room go further)."""
@@ -320,18 +353,39 @@ class Planner:
         reach, source, delta, g_delta, alpha, bound = best
         window = Release(float(o), float(a), float(t_p), float(alpha))
         self.reserved.append((float(o), float(hold_end)))
-        return RefinedPlan(Trigger(x), trig, choice, window, source, delta, support, weight, bound, ctx.k,
-                           sorted(own), g_delta, float(rise_c), owner if source is not None else c, float(reach))
+        return RefinedPlan(
+            Trigger(x),
+            trig,
+            choice,
+            window,
+            source,
+            delta,
+            support,
+            weight,
+            bound,
+            ctx.k,
+            sorted(own),
+            g_delta,
+            float(rise_c),
+            owner if source is not None else c,
+            float(reach),
+        )
 
 
 def describe(r: Rise) -> dict:
     x = r.expression
-    return {"component": x.component, "start": x.start, "end": x.end if math.isfinite(x.end) else None,
-            "peak": x.peak, "key_pose": r.peak}
+    return {
+        "component": x.component,
+        "start": x.start,
+        "end": x.end if math.isfinite(x.end) else None,
+        "peak": x.peak,
+        "key_pose": r.peak,
+    }
 
 
-def explicit_rises(frames: list[float], rises: list[list[Rise]], graph_at, amplitude: np.ndarray, source=None
-                   ) -> tuple[list[tuple[float, Rise]], list[dict]]:
+def explicit_rises(
+    frames: list[float], rises: list[list[Rise]], graph_at, amplitude: np.ndarray, source=None
+) -> tuple[list[tuple[float, Rise]], list[dict]]:
     """Step 9's explicit rule among eligible expressions (R11): the rise each frame points at."""
     eligible = [[r for r in per if r.eligible] for per in rises]
     out, skipped = [], []
@@ -374,13 +428,18 @@ class Waiting:
         and it has not lasted ``min_frames`` or not reached the trigger level by the horizon."""
         th = planner.st.thresholds
         c = self.component
-        if known.ended or seg.end <= known.known_end or seg.start + th.max_expression_s * planner.fps <= \
-                known.known_end:
+        if (
+            known.ended
+            or seg.end <= known.known_end
+            or seg.start + th.max_expression_s * planner.fps <= known.known_end
+        ):
             return True
         # The onset lies in the neutral band, so the estimated size is at most (seen + delta) * points.
-        return (known.known_end - seg.start >= planner.wait_frames
-                and self.seen >= th.trigger_ratio * float(planner.model.amplitude[c])
-                and (self.seen + float(planner.delta[c])) * int(planner.sizes[c]) >= planner.size_floor)
+        return (
+            known.known_end - seg.start >= planner.wait_frames
+            and self.seen >= th.trigger_ratio * float(planner.model.amplitude[c])
+            and (self.seen + float(planner.delta[c])) * int(planner.sizes[c]) >= planner.size_floor
+        )
 
 
 def watch(planner: Planner, seg: Segment, c: int, known, view: GraphView, spline) -> Rise | bool | None:

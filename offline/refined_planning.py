@@ -55,8 +55,9 @@ def plan_refined(
             if not 0 <= f <= total - 1:
                 raise TakeError(analysis.source, f"frame {f} is outside the take's frames 0..{total - 1}")
         confirmed.feed(pool, math.inf)
-        picks, skipped = explicit_rises(frames, rises, lambda f: np.array([float(sp(f)) for sp in analysis.splines]),
-                                        model.amplitude)
+        picks, skipped = explicit_rises(
+            frames, rises, lambda f: np.array([float(sp(f)) for sp in analysis.splines]), model.amplitude
+        )
         ctx = Context(0, full, rises, pool.current(), sample)
         frame_of = {id(r): f for f, r in reversed(picks)}
         for r in size_order(list({id(r): r for _, r in picks}.values()), model.amplitude):
@@ -65,15 +66,23 @@ def plan_refined(
     if horizon is None:
         confirmed.feed(pool, math.inf)
         ctx = Context(0, full, rises, pool.current(), sample)
-        triggers = [r for per in rises for r in per
-                    if abs(r.expression.value) >= st.thresholds.trigger_ratio * model.amplitude[r.component]]
+        triggers = [
+            r
+            for per in rises
+            for r in per
+            if abs(r.expression.value) >= st.thresholds.trigger_ratio * model.amplitude[r.component]
+        ]
         keep(planner.plan_all(triggers, ctx))
         return sorted(plans, key=lambda p: p.window.onset), skipped
     reach = st.filter.reach
     if horizon < reach + 2:
         raise ValueError(f"the lookahead must be at least r_f + 2 = {reach + 2} frames, got {horizon}")
-    starts = sorted((seg.start, c, seg) for c, segs in enumerate(analysis.segments) for seg in segs
-                    if seg.sign != 0 and seg.start_crossing)
+    starts = sorted(
+        (seg.start, c, seg)
+        for c, segs in enumerate(analysis.segments)
+        for seg in segs
+        if seg.sign != 0 and seg.start_crossing
+    )
     pending: list[tuple[Waiting, Segment]] = []
     i = 0
     for k in range(total):
@@ -89,8 +98,11 @@ def plan_refined(
         for item in pending:
             w, seg = item
             w.update(view)
-            seen = seg if known.ended or seg.end <= known.known_end else Segment(seg.sign, seg.start, math.inf,
-                                                                                  seg.start_crossing, False)
+            seen = (
+                seg
+                if known.ended or seg.end <= known.known_end
+                else Segment(seg.sign, seg.start, math.inf, seg.start_crossing, False)
+            )
             if not w.may_decide(planner, seen, known):
                 waiting.append(item)
                 continue
@@ -101,14 +113,15 @@ def plan_refined(
                 decided.append(got)
         pending = waiting
         if decided:
-            others = [[r for r in per if known.ended or known_by(r.expression, model.fps, st.thresholds)
-                       <= known.known_end] for per in rises]
+            others = [
+                [r for r in per if known.ended or known_by(r.expression, model.fps, st.thresholds) <= known.known_end]
+                for per in rises
+            ]
             keep(planner.plan_all(decided, Context(k, view, others, pool.current(), sample)))
     return sorted(plans, key=lambda p: p.window.onset), skipped
 
 
-def blend_refined(x_f: np.ndarray, plans: list[RefinedPlan], y: np.ndarray, bounds: WeightBounds | None = None
-                  ) -> None:
+def blend_refined(x_f: np.ndarray, plans: list[RefinedPlan], y: np.ndarray, bounds: WeightBounds | None = None) -> None:
     """Write every refined plan's frames into ``y`` (T, N, 3), a copy of ``x_f`` (R5, R7, R10; with ``bounds``, a
     blendshape model's B2)."""
     if x_f.shape[0] < 2:

@@ -49,8 +49,9 @@ def in_regions(names: list[str] | None, count: int) -> np.ndarray:
     return mask
 
 
-def region_components(x_f: np.ndarray, x0: np.ndarray, names: list[str] | None, analysed: np.ndarray,
-                      static_ratio: float) -> tuple[Components, np.ndarray]:
+def region_components(
+    x_f: np.ndarray, x0: np.ndarray, names: list[str] | None, analysed: np.ndarray, static_ratio: float
+) -> tuple[Components, np.ndarray]:
     """B1's components of a weight take carried as points.
 
     Parameters
@@ -103,8 +104,13 @@ def region_components(x_f: np.ndarray, x0: np.ndarray, names: list[str] | None, 
         members.append(np.sort(idx))
         seeds.append(int(idx[np.argmax(np.abs(u))]))
         strength.append(m)
-    comps = Components(axis=axis, label=label, members=members, strength=np.asarray(strength, dtype=np.float64),
-                       seeds=np.asarray(seeds, dtype=np.int64))
+    comps = Components(
+        axis=axis,
+        label=label,
+        members=members,
+        strength=np.asarray(strength, dtype=np.float64),
+        seeds=np.asarray(seeds, dtype=np.int64),
+    )
     return comps, magnitude
 
 

@@ -56,9 +56,18 @@ class Release:
         return phi, 1.0 - (3.0 - 2.0 * p) * p * p
 
 
-def release_frame(sample, x_f_u: np.ndarray, window: Release, delta: np.ndarray, support: np.ndarray,
-                  weight: np.ndarray, u: float, out: np.ndarray, scratch: np.ndarray,
-                  bounds: WeightBounds | None = None) -> tuple[float, float]:
+def release_frame(
+    sample,
+    x_f_u: np.ndarray,
+    window: Release,
+    delta: np.ndarray,
+    support: np.ndarray,
+    weight: np.ndarray,
+    u: float,
+    out: np.ndarray,
+    scratch: np.ndarray,
+    bounds: WeightBounds | None = None,
+) -> tuple[float, float]:
     """Output frame ``u`` into ``out`` (N, 3): ``X_f(u) + w (B(u) - X_f(u))`` on the points ``support`` (with
     ``weight`` > 0), ``X_f(u)`` elsewhere; ``sample(t, out)`` writes ``X_f~(t)``. Offline and the stream both
     blend through this. With ``bounds`` (a blendshape model), the support's weights are clipped (B2).
@@ -95,8 +104,9 @@ class Falloff:
     (infinite beyond ``3 r``), computed once per model: a plan's weights are then a minimum over a few rows.
     """
 
-    def __init__(self, x0: np.ndarray, analysed: np.ndarray, label: np.ndarray, count: int, spacing: float,
-                 falloff: float):
+    def __init__(
+        self, x0: np.ndarray, analysed: np.ndarray, label: np.ndarray, count: int, spacing: float, falloff: float
+    ):
         self.label = label
         self.analysed = analysed
         self.r = falloff * spacing

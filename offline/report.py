@@ -49,8 +49,12 @@ def build_report(take: Take, model: Model, analysis: Analysis, plans: list[Plan]
         targets.append(
             {
                 "frame": p.trigger.frame,
-                "trigger": {"component": x.component, "start": x.start,
-                            "end": x.end if math.isfinite(x.end) else None, "peak": x.peak},
+                "trigger": {
+                    "component": x.component,
+                    "start": x.start,
+                    "end": x.end if math.isfinite(x.end) else None,
+                    "peak": x.peak,
+                },
                 "window": [p.window.start, p.window.end],
                 "winner": p.choice.winner,
                 "source_frame": p.source.peak,
@@ -96,8 +100,12 @@ def refined_target(p, model: Model) -> dict:
     return {
         "method": "refined",
         "frame": p.trigger.frame,
-        "trigger": {"component": x.component, "start": x.start, "end": x.end if math.isfinite(x.end) else None,
-                    "peak": x.peak},
+        "trigger": {
+            "component": x.component,
+            "start": x.start,
+            "end": x.end if math.isfinite(x.end) else None,
+            "peak": x.peak,
+        },
         "onset": w.onset,
         "anticipation_end": w.anticipation_end,
         "peak": w.peak,
@@ -148,8 +156,11 @@ def summary(report: dict) -> str:
     for t in report["targets"]:
         s, e = t["window"]
         if t.get("method") == "refined":
-            source = (f"winner {t['winner']}, source frame {t['source_frame']:.2f}" if t["source_frame"] is not None
-                      else f"winner {t['winner']}, counter-pose")
+            source = (
+                f"winner {t['winner']}, source frame {t['source_frame']:.2f}"
+                if t["source_frame"] is not None
+                else f"winner {t['winner']}, counter-pose"
+            )
             lines.append(
                 f"  target {s:8.2f}-{e:8.2f} (component {t['trigger']['component']}, wind-up to "
                 f"{t['anticipation_end']:.2f}): {source}, alpha {t['alpha']:.3f} (bound {t['bound']}), "

@@ -124,8 +124,9 @@ def key_pose(view: GraphView, x: Expression, rf) -> tuple[float, float]:
     return x.peak, x.value
 
 
-def onset(view: GraphView, c: int, start: float, peak: float, delta: float, fps: float, rf, after: float = -math.inf
-          ) -> int | None:
+def onset(
+    view: GraphView, c: int, start: float, peak: float, delta: float, fps: float, rf, after: float = -math.inf
+) -> int | None:
     """R2's onset ``o`` of a rise starting at ``start`` (``s``) towards ``peak`` (``t_p``), or None.
 
     The latest sample ``f <= floor(s)`` moving at most ``onset_speed`` times the rise's fastest, searched back
@@ -159,8 +160,15 @@ def onset(view: GraphView, c: int, start: float, peak: float, delta: float, fps:
     return first + int(least[-1])
 
 
-def rise_of(view: GraphView, x: Expression, delta: float, points: int, fps: float, rf,
-            estimate: tuple[float, float, float] | None = None) -> Rise:
+def rise_of(
+    view: GraphView,
+    x: Expression,
+    delta: float,
+    points: int,
+    fps: float,
+    rf,
+    estimate: tuple[float, float, float] | None = None,
+) -> Rise:
     """An expression's ``Rise``: its key pose, its onset ``o_0`` (no reservation), size and eligibility.
 
     ``estimate`` is ``(t_p, G(t_p), mirror_time)`` for a trigger whose ``t^`` is not known yet (R8, R11).
@@ -179,8 +187,19 @@ def rise_of(view: GraphView, x: Expression, delta: float, points: int, fps: floa
     return Rise(x, t_p, value, o, g_o, size, bool(eligible), estimate is None, mirror)
 
 
-def estimated_rise(view: GraphView, seg: Segment, x: Expression, horizon: int, delays: dict, peaks: dict,
-                   cap: float, delta: float, points: int, fps: float, rf) -> Rise:
+def estimated_rise(
+    view: GraphView,
+    seg: Segment,
+    x: Expression,
+    horizon: int,
+    delays: dict,
+    peaks: dict,
+    cap: float,
+    delta: float,
+    points: int,
+    fps: float,
+    rf,
+) -> Rise:
     """R8 / R11 for a trigger whose capped view is not known yet: ``t_p = s + max(the pool's median peak
     delay, h - s)`` (at most the cap; the cap when the pool has none) and ``|G(t_p)|`` the larger of the
     largest ``|G|`` seen so far and ``peak_fraction`` of the pool's median ``|G(t^)|`` of that component and

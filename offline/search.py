@@ -99,6 +99,7 @@ def explicit_trigger(
 
 def trigger_order(triggers: list[Trigger], amplitude: np.ndarray) -> list[Trigger]:
     """Triggers in order of start (within 1e-9 equal; ties: larger ``|G(t_i)| / A_c``, then lower component)."""
+
     def ratio(t: Trigger) -> float:
         return abs(t.expression.value) / amplitude[t.expression.component]
 
@@ -133,9 +134,7 @@ def eq1_cost(own: Expression, cand: Candidate, w1: float, w2: float) -> float:
     return w1 * delta_g + w2 * delta_i
 
 
-def participants(
-    trigger: Expression, by_component: list[list[Expression]]
-) -> dict[int, Expression]:
+def participants(trigger: Expression, by_component: list[list[Expression]]) -> dict[int, Expression]:
     """``i_q`` for every component taking part in a trigger's window (SPEC 10).
 
     A component takes part when one of its expressions peaks in ``[s, s + I~]``; ``i_q`` is the one whose

@@ -51,15 +51,21 @@ class Refinements:
     def checks(self) -> list[tuple[bool, str]]:
         return [
             (self.min_trigger_points >= 1, f"min_trigger_points must be at least 1, got {self.min_trigger_points}"),
-            (0 <= self.min_rise_s <= MAX_SECONDS,
-             f"min_rise must lie in [0, {MAX_SECONDS:g}] s, got {self.min_rise_s}"),
+            (
+                0 <= self.min_rise_s <= MAX_SECONDS,
+                f"min_rise must lie in [0, {MAX_SECONDS:g}] s, got {self.min_rise_s}",
+            ),
             (0 <= self.min_size_ratio <= 1, f"min_size_ratio must lie in [0, 1], got {self.min_size_ratio}"),
             (0 <= self.onset_speed <= 1, f"onset_speed must lie in [0, 1], got {self.onset_speed}"),
-            (0 <= self.onset_max_s <= MAX_SECONDS,
-             f"onset_max must lie in [0, {MAX_SECONDS:g}] s, got {self.onset_max_s}"),
+            (
+                0 <= self.onset_max_s <= MAX_SECONDS,
+                f"onset_max must lie in [0, {MAX_SECONDS:g}] s, got {self.onset_max_s}",
+            ),
             (self.max_anticipation_s > 0, f"max_anticipation must be positive, got {self.max_anticipation_s}"),
-            (self.max_anticipation_s <= MAX_SECONDS,
-             f"max_anticipation must be at most {MAX_SECONDS:g} s, got {self.max_anticipation_s}"),
+            (
+                self.max_anticipation_s <= MAX_SECONDS,
+                f"max_anticipation must be at most {MAX_SECONDS:g} s, got {self.max_anticipation_s}",
+            ),
             (0 <= self.hold_s <= MAX_SECONDS, f"hold must lie in [0, {MAX_SECONDS:g}] s, got {self.hold_s}"),
             (self.falloff >= 0, f"falloff must be at least 0, got {self.falloff}"),
             (0 < self.late_fraction <= 1, f"late_fraction must lie in (0, 1], got {self.late_fraction}"),
@@ -127,11 +133,15 @@ class Settings:
             (self.knn >= 1, f"knn must be at least 1, got {self.knn}"),
             (self.thresholds.neutral_band >= 0, "neutral_band must be at least 0"),
             (th.max_expression_s > 0, "max_expression must be positive"),
-            (th.max_expression_s <= MAX_SECONDS,
-             f"max_expression must be at most {MAX_SECONDS:g} s (10 minutes), got {th.max_expression_s:g}"),
+            (
+                th.max_expression_s <= MAX_SECONDS,
+                f"max_expression must be at most {MAX_SECONDS:g} s (10 minutes), got {th.max_expression_s:g}",
+            ),
             (self.thresholds.amp_ratio >= 0, f"amp_ratio must be at least 0, got {self.thresholds.amp_ratio}"),
-            (self.thresholds.trigger_ratio >= 0,
-             f"trigger_ratio must be at least 0, got {self.thresholds.trigger_ratio}"),
+            (
+                self.thresholds.trigger_ratio >= 0,
+                f"trigger_ratio must be at least 0, got {self.thresholds.trigger_ratio}",
+            ),
             (self.thresholds.min_frames >= 0, f"min_frames must be at least 0, got {self.thresholds.min_frames}"),
             (self.w1 >= 0 and self.w2 >= 0, f"w1 and w2 must be at least 0, got {self.w1}, {self.w2}"),
             (0 <= self.max_gap_s <= MAX_SECONDS, f"max_gap must lie in [0, {MAX_SECONDS:g}] s, got {self.max_gap_s}"),
@@ -185,12 +195,14 @@ class Settings:
         if not isinstance(kind, str) or not is_number(sigma):
             raise ValueError(f"the filter must have a kind (text) and a sigma (a number), got {filt!r}")
         out["filter"] = FilterSpec(kind=kind, gains=tuple(float(g) for g in gains), sigma=float(sigma))
-        out["thresholds"] = Thresholds(**_json_fields(Thresholds, _json_object(d["thresholds"], "thresholds"),
-                                                      "thresholds."))
+        out["thresholds"] = Thresholds(
+            **_json_fields(Thresholds, _json_object(d["thresholds"], "thresholds"), "thresholds.")
+        )
         # A model saved before the refined method existed chose by the paper's rules.
         out.setdefault("method", "paper")
-        out["refined"] = Refinements(**_json_fields(Refinements, _json_object(d.get("refined", {}), "refined"),
-                                                    "refined."))
+        out["refined"] = Refinements(
+            **_json_fields(Refinements, _json_object(d.get("refined", {}), "refined"), "refined.")
+        )
         refs = d["stabilize"]
         if not isinstance(refs, list) or not all(isinstance(r, str) for r in refs):
             raise ValueError(f"stabilize must be a list of point names, got {refs!r}")

@@ -63,9 +63,7 @@ class Take:
         if self.names is not None:
             self.names = [str(n) for n in self.names]
             if len(self.names) != positions.shape[1]:
-                raise TakeError(
-                    self.source, f"{len(self.names)} point names for {positions.shape[1]} points"
-                )
+                raise TakeError(self.source, f"{len(self.names)} point names for {positions.shape[1]} points")
             if len(set(self.names)) != len(self.names):
                 dup = sorted({n for n in self.names if self.names.count(n) > 1})
                 raise TakeError(self.source, f"point names are not unique: {', '.join(dup)}")

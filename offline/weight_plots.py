@@ -40,12 +40,14 @@ def plot_regions(model: Model, path: Path) -> Path:
         u = model.axis[members, 0] / members.size
         ax.bar(np.arange(members.size), u, color=["tab:blue" if v >= 0 else "tab:red" for v in u])
         ax.axhline(0.0, color="0.4", lw=0.8)
-        ax.set_xticks(np.arange(members.size), [names[int(n)] for n in members], rotation=35, ha="right",
-                      fontsize=7)
+        ax.set_xticks(np.arange(members.size), [names[int(n)] for n in members], rotation=35, ha="right", fontsize=7)
         ax.set_ylabel(f"component {c}\n{region_of(names[int(members[0])]) or ''}", fontsize=8)
         ax.set_ylim(-1.05, 1.05)
-    fig.suptitle("Region axes (B1): blue channels rise with the component's positive side, red ones with its "
-                 "negative side (its antagonists)", fontsize=9)
+    fig.suptitle(
+        "Region axes (B1): blue channels rise with the component's positive side, red ones with its "
+        "negative side (its antagonists)",
+        fontsize=9,
+    )
     fig.tight_layout()
     return save_figure(fig, path)
 
@@ -90,17 +92,29 @@ def plot_channels(result: Result, i: int, path: Path) -> Path:
     ax.axvspan(m.anticipation_end, m.peak, color="0.92", lw=0, label="release [a, t_i]")
     for when, style, label in ((m.onset, "--", "o"), (m.anticipation_end, "-.", "a"), (m.peak, "-", "t_i")):
         ax.axvline(when, color="k", ls=style, lw=1.1)
-        ax.annotate(label, (when, 1.0), xycoords=("data", "axes fraction"), xytext=(2, -12),
-                    textcoords="offset points", fontsize=9, weight="bold")
+        ax.annotate(
+            label,
+            (when, 1.0),
+            xycoords=("data", "axes fraction"),
+            xytext=(2, -12),
+            textcoords="offset points",
+            fontsize=9,
+            weight="bold",
+        )
     upper = float(np.max(model.upper)) if model.upper is not None else 1.0
     ax.axhline(0.0, color="0.5", lw=0.8)
     ax.set_ylim(-0.05, max(1.0, upper) + 0.05)
     ax.set_xlabel("frame")
     ax.set_ylabel("weight (dashed: before, solid: after)")
-    region = t.get("region") or next((r.get("region") for r in result.report.get("components", [])
-                                      if r.get("id") == t["trigger"]["component"]), None)
-    ax.set_title(f"Target {i}: component {t['trigger']['component']}" + (f" ({region})" if region else "")
-                 + f", source {t.get('source', 'pool')}, alpha {float(t['alpha']):.3g}", fontsize=10)
+    region = t.get("region") or next(
+        (r.get("region") for r in result.report.get("components", []) if r.get("id") == t["trigger"]["component"]), None
+    )
+    ax.set_title(
+        f"Target {i}: component {t['trigger']['component']}"
+        + (f" ({region})" if region else "")
+        + f", source {t.get('source', 'pool')}, alpha {float(t['alpha']):.3g}",
+        fontsize=10,
+    )
     ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
     fig.tight_layout()
     return save_figure(fig, path)

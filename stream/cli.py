@@ -30,8 +30,8 @@ def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m stream",
         description="Live anticipation for facial capture: frames in, the same frames out a fixed number of "
-                    "frames later, with anticipation before each expression. With no command, calibrates on "
-                    f"the bundled sample, replays it in real time and writes the results into ./{DEFAULT_OUT}/.",
+        "frames later, with anticipation before each expression. With no command, calibrates on "
+        f"the bundled sample, replays it in real time and writes the results into ./{DEFAULT_OUT}/.",
     )
     sub = p.add_subparsers(dest="command")
     cal = sub.add_parser("calibrate", help="learn a model from a calibration take (SPEC steps 1-8)")
@@ -46,49 +46,113 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--model", required=True, metavar="MODEL", help="a model from 'calibrate'")
     source = run.add_mutually_exclusive_group(required=True)
     source.add_argument("--replay", metavar="TAKE", help="the take to push through, frame by frame")
-    source.add_argument("--osc-in", metavar="HOST:PORT",
-                        help="listen for /face/frame bundles (host 127.0.0.1 unless given; port 0 picks one)")
-    source.add_argument("--llf-in", metavar="[HOST:]PORT", nargs="?", const=f"127.0.0.1:{LLF_PORT}",
-                        help="listen for Live Link Face packets, weights (a weight model); alone: the app's port "
-                             f"{LLF_PORT} on 127.0.0.1 (0.0.0.0:{LLF_PORT} hears a phone on the network)")
-    source.add_argument("--vmc-in", metavar="[HOST:]PORT",
-                        help="listen for VMC /VMC/Ext/Blend/Val frames up to each Blend/Apply (a weight model); "
-                             "root and bone messages go out delayed with their frame")
-    run.add_argument("--osc-out", action="append", default=[], metavar="HOST:PORT",
-                     help="send /anticipation/frame bundles there (repeatable)")
-    run.add_argument("--osc-layout", choices=("blob", "floats"), default="blob",
-                     help="--osc-out's layout: blob (/anticipation/frame, float32 blob) or floats (/anticipation/"
-                          "floats, one float32 argument per channel, for Unity's OscJack and Godot); both send "
-                          "/anticipation/info (default: %(default)s)")
-    run.add_argument("--llf-out", action="append", default=[], metavar="HOST:PORT",
-                     help="send the weights as Live Link Face packets there, to Unreal's Live Link (repeatable)")
-    run.add_argument("--llf-subject", metavar="NAME", default=None,
-                     help="--llf-out's Live Link subject (default: the input's, else Anticipation)")
-    run.add_argument("--vmc-out", action="append", default=[], metavar="HOST:PORT", nargs="?", const=VMC_OUT,
-                     help=f"send the weights as VMC bundles there (alone: {VMC_OUT}, a Marionette) (repeatable)")
-    run.add_argument("--serial", action="append", default=[], metavar="URL",
-                     help="send component packets to a serial port or any pyserial URL (loop://, a pty) "
-                          "(repeatable)")
-    run.add_argument("--rescale", action="store_true",
-                     help="with --replay: convert the model to the take's units when they differ (default: refuse)")
-    run.add_argument("--resample", action="store_true",
-                     help="with --replay: convert the model to the take's frame rate when it differs (default: "
-                          "refuse)")
-    run.add_argument("--baud", type=int, default=115200,
-                     help="baud rate of every --serial port (default: %(default)s)")
-    run.add_argument("--max-datagram", type=int, default=8192, metavar="BYTES",
-                     help="largest OSC datagram sent; larger frames go in chunks (default: %(default)s)")
-    run.add_argument("--idle", type=float, default=None, metavar="SECONDS",
-                     help="with a live input: stop after this long without traffic (default: wait for "
-                          "/face/end, or Ctrl-C)")
-    run.add_argument("--lookahead", type=int, default=None, metavar="L",
-                     help="output frame k leaves when input k + L arrives; at least r_f + 2 (default: "
-                          f"{DEFAULT_LOOKAHEAD_S:g} s at the model's frame rate, 18 frames at 60 fps)")
-    run.add_argument("--realtime", action="store_true", help="push at the take's frame rate (default: as fast "
-                                                            "as possible)")
-    run.add_argument("--live", type=int, default=0, metavar="N",
-                     help="add up to N confirmed expressions per component and sign to the bank as they "
-                          "happen (default: %(default)s, off)")
+    source.add_argument(
+        "--osc-in",
+        metavar="HOST:PORT",
+        help="listen for /face/frame bundles (host 127.0.0.1 unless given; port 0 picks one)",
+    )
+    source.add_argument(
+        "--llf-in",
+        metavar="[HOST:]PORT",
+        nargs="?",
+        const=f"127.0.0.1:{LLF_PORT}",
+        help="listen for Live Link Face packets, weights (a weight model); alone: the app's port "
+        f"{LLF_PORT} on 127.0.0.1 (0.0.0.0:{LLF_PORT} hears a phone on the network)",
+    )
+    source.add_argument(
+        "--vmc-in",
+        metavar="[HOST:]PORT",
+        help="listen for VMC /VMC/Ext/Blend/Val frames up to each Blend/Apply (a weight model); "
+        "root and bone messages go out delayed with their frame",
+    )
+    run.add_argument(
+        "--osc-out",
+        action="append",
+        default=[],
+        metavar="HOST:PORT",
+        help="send /anticipation/frame bundles there (repeatable)",
+    )
+    run.add_argument(
+        "--osc-layout",
+        choices=("blob", "floats"),
+        default="blob",
+        help="--osc-out's layout: blob (/anticipation/frame, float32 blob) or floats (/anticipation/"
+        "floats, one float32 argument per channel, for Unity's OscJack and Godot); both send "
+        "/anticipation/info (default: %(default)s)",
+    )
+    run.add_argument(
+        "--llf-out",
+        action="append",
+        default=[],
+        metavar="HOST:PORT",
+        help="send the weights as Live Link Face packets there, to Unreal's Live Link (repeatable)",
+    )
+    run.add_argument(
+        "--llf-subject",
+        metavar="NAME",
+        default=None,
+        help="--llf-out's Live Link subject (default: the input's, else Anticipation)",
+    )
+    run.add_argument(
+        "--vmc-out",
+        action="append",
+        default=[],
+        metavar="HOST:PORT",
+        nargs="?",
+        const=VMC_OUT,
+        help=f"send the weights as VMC bundles there (alone: {VMC_OUT}, a Marionette) (repeatable)",
+    )
+    run.add_argument(
+        "--serial",
+        action="append",
+        default=[],
+        metavar="URL",
+        help="send component packets to a serial port or any pyserial URL (loop://, a pty) (repeatable)",
+    )
+    run.add_argument(
+        "--rescale",
+        action="store_true",
+        help="with --replay: convert the model to the take's units when they differ (default: refuse)",
+    )
+    run.add_argument(
+        "--resample",
+        action="store_true",
+        help="with --replay: convert the model to the take's frame rate when it differs (default: refuse)",
+    )
+    run.add_argument("--baud", type=int, default=115200, help="baud rate of every --serial port (default: %(default)s)")
+    run.add_argument(
+        "--max-datagram",
+        type=int,
+        default=8192,
+        metavar="BYTES",
+        help="largest OSC datagram sent; larger frames go in chunks (default: %(default)s)",
+    )
+    run.add_argument(
+        "--idle",
+        type=float,
+        default=None,
+        metavar="SECONDS",
+        help="with a live input: stop after this long without traffic (default: wait for /face/end, or Ctrl-C)",
+    )
+    run.add_argument(
+        "--lookahead",
+        type=int,
+        default=None,
+        metavar="L",
+        help="output frame k leaves when input k + L arrives; at least r_f + 2 (default: "
+        f"{DEFAULT_LOOKAHEAD_S:g} s at the model's frame rate, 18 frames at 60 fps)",
+    )
+    run.add_argument(
+        "--realtime", action="store_true", help="push at the take's frame rate (default: as fast as possible)"
+    )
+    run.add_argument(
+        "--live",
+        type=int,
+        default=0,
+        metavar="N",
+        help="add up to N confirmed expressions per component and sign to the bank as they "
+        "happen (default: %(default)s, off)",
+    )
     run.add_argument("--out", metavar="OUT.npz", help="record what left: positions and emitted_after_input")
     run.add_argument("--report", metavar="REPORT.json", help="write the plans and latency as JSON")
     run.add_argument("--fps", type=float, default=None, help="frame rate; overrides the file's own")
@@ -99,22 +163,37 @@ def parser() -> argparse.ArgumentParser:
     send.add_argument("take", metavar="TAKE")
     send.add_argument("--to", required=True, metavar="HOST:PORT", help="where to send (host 127.0.0.1 unless given)")
     send.add_argument("--fps", type=float, default=None, help="send at this rate (default: the take's)")
-    send.add_argument("--max-datagram", type=int, default=8192, metavar="BYTES",
-                      help="largest datagram; larger frames go in chunks (default: %(default)s)")
+    send.add_argument(
+        "--max-datagram",
+        type=int,
+        default=8192,
+        metavar="BYTES",
+        help="largest datagram; larger frames go in chunks (default: %(default)s)",
+    )
     send.add_argument("--no-end", action="store_true", help="do not send /face/end after the last frame")
     dump = sub.add_parser("serial-dump", help="print decoded serial packets", add_help=False)
     dump.add_argument("rest", nargs=argparse.REMAINDER)
     demo = sub.add_parser("demo", help="the main job (also what no command does)")
     add_verbosity(demo)
-    demo.add_argument("--lookahead", type=int, default=None, metavar="L",
-                      help=f"lookahead in frames (default: {DEFAULT_LOOKAHEAD_S:g} s, 18 frames at the sample's "
-                           "60 fps)")
+    demo.add_argument(
+        "--lookahead",
+        type=int,
+        default=None,
+        metavar="L",
+        help=f"lookahead in frames (default: {DEFAULT_LOOKAHEAD_S:g} s, 18 frames at the sample's 60 fps)",
+    )
     demo.add_argument("--fast", action="store_true", help="replay as fast as possible instead of in real time")
-    demo.add_argument("--weights", action="store_true",
-                      help="run on the bundled blendshape take instead (35 s of a real Live Link Face CSV, ARKit's "
-                           f"52 weights at 30 fps; lookahead {DEFAULT_LOOKAHEAD_S:g} s, 10 frames there)")
-    demo.add_argument("--out-dir", default=None,
-                      help=f"folder for the results (default: {DEFAULT_OUT}, with --weights {DEFAULT_OUT}-weights)")
+    demo.add_argument(
+        "--weights",
+        action="store_true",
+        help="run on the bundled blendshape take instead (35 s of a real Live Link Face CSV, ARKit's "
+        f"52 weights at 30 fps; lookahead {DEFAULT_LOOKAHEAD_S:g} s, 10 frames there)",
+    )
+    demo.add_argument(
+        "--out-dir",
+        default=None,
+        help=f"folder for the results (default: {DEFAULT_OUT}, with --weights {DEFAULT_OUT}-weights)",
+    )
     add_performer_left(demo)
     add_choosing_arguments(demo)
     return p

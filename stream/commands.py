@@ -55,8 +55,12 @@ class Stop:
         if self.asked:
             raise KeyboardInterrupt
         self.asked = True
-        print(f"\n{signal.Signals(signum).name}: stopping; the last frames are flushed and the outputs written "
-              "(again to stop at once)", file=sys.stderr, flush=True)
+        print(
+            f"\n{signal.Signals(signum).name}: stopping; the last frames are flushed and the outputs written "
+            "(again to stop at once)",
+            file=sys.stderr,
+            flush=True,
+        )
 
     def __call__(self) -> bool:
         return self.asked
@@ -74,8 +78,10 @@ def cmd_calibrate(args) -> int:
     model = learn(take, settings_from(args))
     Path(args.output).parent.mkdir(parents=True, exist_ok=True)
     model.save(args.output)
-    print(f"{args.output}: {model.components} components, {model.bank.size} expressions in the bank, "
-          f"filter reach {model.settings.filter.reach} frames (lookahead at least {model.settings.filter.reach + 2})")
+    print(
+        f"{args.output}: {model.components} components, {model.bank.size} expressions in the bank, "
+        f"filter reach {model.settings.filter.reach} frames (lookahead at least {model.settings.filter.reach + 2})"
+    )
     return 0
 
 
@@ -111,29 +117,63 @@ def cmd_serve(args, model) -> int:
 
     try:
         with Stop() as stop:
-            result = serve(model, args.lookahead, listen, sinks, live=args.live, idle_s=args.idle,
-                           should_stop=stop, keep_plans=bool(args.report),
-                           summarise=lambda e: plan_json(e.frame, e.plan, model), on_status=status, source=source)
+            result = serve(
+                model,
+                args.lookahead,
+                listen,
+                sinks,
+                live=args.live,
+                idle_s=args.idle,
+                should_stop=stop,
+                keep_plans=bool(args.report),
+                summarise=lambda e: plan_json(e.frame, e.plan, model),
+                on_status=status,
+                source=source,
+            )
     finally:
         line.done()
         for s in sinks:
             s.close()
     written = []
     if recorder is not None and recorder.positions:
-        write_recording(args.out, np.array(recorder.positions), model.fps, model.names, model.units,
-                        index=np.array(recorder.index), emitted_after_input=np.array(recorder.released_by),
-                        components=np.array(recorder.components))
+        write_recording(
+            args.out,
+            np.array(recorder.positions),
+            model.fps,
+            model.names,
+            model.units,
+            index=np.array(recorder.index),
+            emitted_after_input=np.array(recorder.released_by),
+            components=np.array(recorder.components),
+        )
         written.append(args.out)
     if args.report:
-        write_json(args.report, report_json(result.received, model.points, model.fps, args.lookahead, result.plans,
-                                            model, dropped=result.dropped, takes=result.takes,
-                                            sink_errors=sink_errors(sinks), **passed_json(result)))
+        write_json(
+            args.report,
+            report_json(
+                result.received,
+                model.points,
+                model.fps,
+                args.lookahead,
+                result.plans,
+                model,
+                dropped=result.dropped,
+                takes=result.takes,
+                sink_errors=sink_errors(sinks),
+                **passed_json(result),
+            ),
+        )
         written.append(args.report)
     dropped = ", ".join(f"{k} {v}" for k, v in sorted(result.dropped.items()) if v) or "none"
-    print(f"{result.received} frames in, {result.emitted} out, {result.plan_count} anticipations"
-          + (f", {result.takes} takes" if result.takes > 1 else "") + f"; dropped: {dropped}"
-          + "".join(f"; passed through: {k.replace('_', ' ')} {v}" for k, v in result.passed.items())
-          + describe_sink_errors(sinks) + (f"; wrote {', '.join(written)}" if written else ""), file=sys.stderr)
+    print(
+        f"{result.received} frames in, {result.emitted} out, {result.plan_count} anticipations"
+        + (f", {result.takes} takes" if result.takes > 1 else "")
+        + f"; dropped: {dropped}"
+        + "".join(f"; passed through: {k.replace('_', ' ')} {v}" for k, v in result.passed.items())
+        + describe_sink_errors(sinks)
+        + (f"; wrote {', '.join(written)}" if written else ""),
+        file=sys.stderr,
+    )
     return 0
 
 
@@ -166,23 +206,34 @@ def cmd_run(args) -> int:
     if args.lookahead is None:
         args.lookahead = default_lookahead(model.fps, model.settings.filter.reach)
     if args.lookahead < model.settings.filter.reach + 2:
-        raise ValueError(f"the lookahead must be at least r_f + 2 = {model.settings.filter.reach + 2} frames, "
-                         f"got {args.lookahead}")
+        raise ValueError(
+            f"the lookahead must be at least r_f + 2 = {model.settings.filter.reach + 2} frames, got {args.lookahead}"
+        )
     if args.osc_in or args.llf_in or args.vmc_in:
         return cmd_serve(args, model)
     sinks = open_sinks(args, model)
     try:
         with Stop() as stop:
-            result = replay(model, take, args.lookahead, realtime=args.realtime, live=args.live,
-                            status=None if args.verbosity < 0 else sys.stderr, sinks=sinks,
-                            should_stop=stop)
+            result = replay(
+                model,
+                take,
+                args.lookahead,
+                realtime=args.realtime,
+                live=args.live,
+                status=None if args.verbosity < 0 else sys.stderr,
+                sinks=sinks,
+                should_stop=stop,
+            )
     finally:
         for s in sinks:
             s.close()
     write_run(args, result, take, model)
-    print(f"{len(result.positions)} frames through, lookahead {args.lookahead} frames "
-          f"({1000 * args.lookahead / take.fps:.0f} ms), {len(result.plans)} anticipations planned"
-          + describe_sink_errors(sinks) + (f"; wrote {args.out}" if args.out else ""))
+    print(
+        f"{len(result.positions)} frames through, lookahead {args.lookahead} frames "
+        f"({1000 * args.lookahead / take.fps:.0f} ms), {len(result.plans)} anticipations planned"
+        + describe_sink_errors(sinks)
+        + (f"; wrote {args.out}" if args.out else "")
+    )
     return 0
 
 
@@ -193,11 +244,9 @@ def cmd_send(args) -> int:
     take = read_take(args.take)
     fps = args.fps or take.fps
     to = parse_address(args.to)
-    print(f"sending {take.frames} frames x {take.points} points to {to[0]}:{to[1]} at {fps:g} fps",
-          file=sys.stderr)
+    print(f"sending {take.frames} frames x {take.points} points to {to[0]}:{to[1]} at {fps:g} fps", file=sys.stderr)
     try:
-        sent = send_take(take.positions, fps, to, realtime=True, max_datagram=args.max_datagram,
-                         end=not args.no_end)
+        sent = send_take(take.positions, fps, to, realtime=True, max_datagram=args.max_datagram, end=not args.no_end)
     except KeyboardInterrupt:
         print("interrupted" + ("; sent /face/end" if not args.no_end else ""), file=sys.stderr)
         return 130

@@ -145,9 +145,16 @@ class RefinedDecider:
             if not w.may_decide(self.planner, segment, known):
                 waiting.append(w)
                 continue
-            got = watch(self.planner, segment, c, known, view,
-                        lambda c=c, start=start: self.filt.pieces(c, start, min(start + self.cap, known.known_end),
-                                                                  known.known_end))
+            got = watch(
+                self.planner,
+                segment,
+                c,
+                known,
+                view,
+                lambda c=c, start=start: self.filt.pieces(
+                    c, start, min(start + self.cap, known.known_end), known.known_end
+                ),
+            )
             if got is None:
                 waiting.append(w)
             elif got is not False:
@@ -169,8 +176,18 @@ class RefinedDecider:
         """Output frame ``k`` (stabilised) into ``out`` (N, 3); returns its graph values (C,)."""
         for p in self.plans:
             if p.window.onset <= k <= p.window.peak:
-                release_frame(self.filt.sample, self.filt.xf[k], p.window, p.displacement, p.support, p.weight, k,
-                              out, self._scratch, self.planner.bounds)
+                release_frame(
+                    self.filt.sample,
+                    self.filt.xf[k],
+                    p.window,
+                    p.displacement,
+                    p.support,
+                    p.weight,
+                    k,
+                    out,
+                    self._scratch,
+                    self.planner.bounds,
+                )
                 return self.filt.project(out)
         np.copyto(out, self.filt.xf[k])
         return self.filt.g[k].copy()

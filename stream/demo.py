@@ -23,6 +23,7 @@ DEFAULT_OUT = Path("stream-out")
 def cmd_demo(args) -> int:
     from offline.formats import read_take, write_take
     from offline.pipeline import learn
+
     try:
         from stream.plots import plot_before_after
     except ModuleNotFoundError:
@@ -33,8 +34,9 @@ def cmd_demo(args) -> int:
     refs = None if weights else SAMPLE_REFS  # weights are never stabilised (SPEC B1)
     settings = replace(settings_from(parser_defaults(), refs), **choosing_overrides(args))
     if args.lookahead is not None and args.lookahead < settings.filter.reach + 2:
-        raise ValueError(f"the lookahead must be at least r_f + 2 = {settings.filter.reach + 2} frames, "
-                         f"got {args.lookahead}")
+        raise ValueError(
+            f"the lookahead must be at least r_f + 2 = {settings.filter.reach + 2} frames, got {args.lookahead}"
+        )
     out = Path(args.out_dir or (f"{DEFAULT_OUT}-weights" if weights else DEFAULT_OUT))
     if out.exists() and not out.is_dir():
         raise ValueError(f"{out}: is not a folder")
@@ -43,34 +45,39 @@ def cmd_demo(args) -> int:
         from stream import weight_demo
 
         take = read_take(weight_demo.weight_sample_path(), performer_left=args.performer_left)
-        print(f"calibrating on the bundled blendshape take ({take.frames} frames x {take.points} ARKit channels at "
-              f"{take.fps:g} fps, a Live Link Face CSV)")
+        print(
+            f"calibrating on the bundled blendshape take ({take.frames} frames x {take.points} ARKit channels at "
+            f"{take.fps:g} fps, a Live Link Face CSV)"
+        )
     else:
         take = read_take(sample_path(), performer_left=args.performer_left)
-        print(f"calibrating on the bundled sample ({take.frames} frames x {take.points} markers at {take.fps:g} "
-              f"fps, stabilised on {SAMPLE_REFS})")
+        print(
+            f"calibrating on the bundled sample ({take.frames} frames x {take.points} markers at {take.fps:g} "
+            f"fps, stabilised on {SAMPLE_REFS})"
+        )
     model = learn(take, settings)
     model.save(out / "model.npz")
     if args.lookahead is None:
         args.lookahead = default_lookahead(model.fps, model.settings.filter.reach)
     print(f"  {model.components} components, {model.bank.size} expressions in the bank")
-    print(f"replaying it {'as fast as possible' if args.fast else 'in real time'} with a lookahead of "
-          f"{args.lookahead} frames ({1000 * args.lookahead / take.fps:.0f} ms)")
+    print(
+        f"replaying it {'as fast as possible' if args.fast else 'in real time'} with a lookahead of "
+        f"{args.lookahead} frames ({1000 * args.lookahead / take.fps:.0f} ms)"
+    )
     t0 = time.perf_counter()
     result = replay(model, take, args.lookahead, realtime=not args.fast, status=sys.stderr)
     print(f"  {len(result.plans)} anticipations planned in {time.perf_counter() - t0:.1f} s")
     if weights:
         weight_demo.write_weight_recording(out, result, take)
-        write_run(argparse.Namespace(out=None, report=str(out / "report.json"), lookahead=args.lookahead),
-                  result, take, model)
+        write_run(
+            argparse.Namespace(out=None, report=str(out / "report.json"), lookahead=args.lookahead), result, take, model
+        )
         if weight_demo.plot(model, take, result, out / "before_after.png") is None:
-            print("  (before_after.png skipped: matplotlib is not installed; pip install "
-                  "'facial-anticipation[plots]')")
+            print("  (before_after.png skipped: matplotlib is not installed; pip install 'facial-anticipation[plots]')")
         print(f"wrote {out}/: {', '.join(weight_demo.OUTPUTS)}")
         return 0
     write_take(out / "sample_anticipated.npz", result.positions, take.fps, take.names, take.units)
-    demo = argparse.Namespace(out=str(out / "recording.npz"), report=str(out / "report.json"),
-                              lookahead=args.lookahead)
+    demo = argparse.Namespace(out=str(out / "recording.npz"), report=str(out / "report.json"), lookahead=args.lookahead)
     write_run(demo, result, take, model)
     if plot_before_after is not None:
         plot_before_after(model, take, result, out / "before_after.png")

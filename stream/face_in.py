@@ -52,8 +52,13 @@ class FaceSource:
             if address == END:
                 self.ended = True
                 break
-            if a._last is not None and self._last_frame is not None and now - self._last_frame > \
-                    self.restart_gap_s and isinstance(args[0], int) and args[0] <= a._last:
+            if (
+                a._last is not None
+                and self._last_frame is not None
+                and now - self._last_frame > self.restart_gap_s
+                and isinstance(args[0], int)
+                and args[0] <= a._last
+            ):
                 frames += a.new_take()
             self._last_frame = now
             frames += a.add(args)

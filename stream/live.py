@@ -37,8 +37,21 @@ from stream.osc_link import (
 from stream.processor import PlanEvent, Processor
 from stream.receive import ServeResult, receive
 
-__all__ = ["Driver", "Emitted", "FaceSource", "OscSink", "Recorder", "SerialFrames", "ServeResult", "Sink",
-           "listen_socket", "parse_address", "resolve", "send_take", "serve"]
+__all__ = [
+    "Driver",
+    "Emitted",
+    "FaceSource",
+    "OscSink",
+    "Recorder",
+    "SerialFrames",
+    "ServeResult",
+    "Sink",
+    "listen_socket",
+    "parse_address",
+    "resolve",
+    "send_take",
+    "serve",
+]
 
 LOG = logging.getLogger("stream")
 
@@ -89,8 +102,11 @@ def _plan_messages(frame: Emitted) -> list:
     for event in frame.plans:
         w = event.plan.window
         source = event.plan.source_frame
-        out.append(plan_message(math.ceil(w.start), math.ceil(w.end), math.nan if source is None else source,
-                                event.plan.winner, w.alpha))
+        out.append(
+            plan_message(
+                math.ceil(w.start), math.ceil(w.end), math.nan if source is None else source, event.plan.winner, w.alpha
+            )
+        )
     return out
 
 
@@ -109,8 +125,15 @@ class OscSink:
 
     label = "osc"
 
-    def __init__(self, address: tuple[str, int], max_datagram: int = MAX_DATAGRAM, layout: str = "blob",
-                 info: list[bytes] | None = None, kind: str = "points", info_every_s: float = 1.0):
+    def __init__(
+        self,
+        address: tuple[str, int],
+        max_datagram: int = MAX_DATAGRAM,
+        layout: str = "blob",
+        info: list[bytes] | None = None,
+        kind: str = "points",
+        info_every_s: float = 1.0,
+    ):
         if layout not in ("blob", "floats"):
             raise ValueError(f"the OSC layout is 'blob' or 'floats', got {layout!r}")
         self.address = resolve(address)
@@ -136,8 +159,7 @@ class OscSink:
                 self._sendto(message.dgram)
         else:
             extra = (components_message(frame.index, frame.components), *_plan_messages(frame))
-            for dgram in encode_frame(FRAME_OUT, frame.index, frame.time_s, frame.positions, self.max_datagram,
-                                      extra):
+            for dgram in encode_frame(FRAME_OUT, frame.index, frame.time_s, frame.positions, self.max_datagram, extra):
                 self._sendto(dgram)
         self.sent += 1
 
@@ -216,8 +238,9 @@ class Recorder:
 class Driver:
     """Feeds frames to the processor and hands what leaves to the sinks, keeping input indices and times."""
 
-    def __init__(self, model: Model, lookahead: int, sinks: list, live: int = 0, keep_plans: bool = True,
-                 summarise=None):
+    def __init__(
+        self, model: Model, lookahead: int, sinks: list, live: int = 0, keep_plans: bool = True, summarise=None
+    ):
         self.proc = Processor(model, lookahead, live=live)
         self.sinks = sinks
         self.pending: deque[tuple[int, float, object]] = deque()
@@ -253,13 +276,19 @@ class Driver:
                 w = e.plan.window
                 source = e.plan.source_frame
                 source = "the counter-pose" if source is None else f"source frame {source:.2f}"
-                LOG.info("plan at frame %d: window %.2f-%.2f, winner %d, %s, alpha %.3f", e.frame, w.start, w.end,
-                         e.plan.winner, source, w.alpha)
+                LOG.info(
+                    "plan at frame %d: window %.2f-%.2f, winner %d, %s, alpha %.3f",
+                    e.frame,
+                    w.start,
+                    w.end,
+                    e.plan.winner,
+                    source,
+                    w.alpha,
+                )
         first = self.proc.emitted - len(frames)
         for i, y in enumerate(frames):
             index, time_s, extra = self.pending.popleft()
-            out = Emitted(index, time_s, y, self.proc.components[i], events.get(first + i, []), self.last_input,
-                          extra)
+            out = Emitted(index, time_s, y, self.proc.components[i], events.get(first + i, []), self.last_input, extra)
             if pace_s and i:
                 time.sleep(pace_s)
             for s in self.sinks:
@@ -342,8 +371,15 @@ def serve(
         sock.close()
 
 
-def send_take(positions: np.ndarray, fps: float, to: tuple[str, int], realtime: bool = True,
-              max_datagram: int = MAX_DATAGRAM, end: bool = True, first_index: int = 0) -> int:
+def send_take(
+    positions: np.ndarray,
+    fps: float,
+    to: tuple[str, int],
+    realtime: bool = True,
+    max_datagram: int = MAX_DATAGRAM,
+    end: bool = True,
+    first_index: int = 0,
+) -> int:
     """Stream a recorded take as ``/face/frame`` bundles at its frame rate; returns datagrams sent.
 
     The destination is resolved once (a ValueError naming it when it does not resolve). Interrupted (Ctrl-C),

@@ -52,8 +52,10 @@ def arkit_columns(channels: list[str], option: str) -> np.ndarray:
     that is no ARKit channel (a Live Link Face packet has none other)."""
     missing = [n for n in channels if n not in ARKIT_INDEX]
     if missing:
-        raise ValueError(f"{option}: the model's channel {missing[0]!r} is no ARKit channel "
-                         f"({len(missing)} of {len(channels)} are not), a Live Link Face packet has only those")
+        raise ValueError(
+            f"{option}: the model's channel {missing[0]!r} is no ARKit channel "
+            f"({len(missing)} of {len(channels)} are not), a Live Link Face packet has only those"
+        )
     return np.array([ARKIT_INDEX[n] for n in channels], dtype=np.int64)
 
 
@@ -206,11 +208,20 @@ class LlfSink:
             packet = carried.packet if isinstance(carried.packet, LiveLinkFrame) else None
         weights[self.columns] = frame.positions[:, 0]
         if packet is not None:
-            out = LiveLinkFrame(self.subject or packet.subject, packet.device_id, packet.frame, packet.subframe,
-                                packet.rate, weights, rotations, packet.version)
+            out = LiveLinkFrame(
+                self.subject or packet.subject,
+                packet.device_id,
+                packet.frame,
+                packet.subframe,
+                packet.rate,
+                weights,
+                rotations,
+                packet.version,
+            )
         else:
-            out = LiveLinkFrame(self.subject or DEFAULT_SUBJECT, DEVICE_ID, frame.index, 0.0, self.rate, weights,
-                                rotations)
+            out = LiveLinkFrame(
+                self.subject or DEFAULT_SUBJECT, DEVICE_ID, frame.index, 0.0, self.rate, weights, rotations
+            )
         return encode_packet(out)
 
     def send(self, frame) -> None:

@@ -113,16 +113,25 @@ def _info_size(kind: str, units: str, names: list[str]) -> int:
 
 def _info_message(kind, units, fps, lookahead, count, part, parts, first, names) -> bytes:
     b = OscMessageBuilder(INFO)
-    for value, tag in ((kind, "s"), (units, "s"), (float(fps), "f"), (lookahead, "i"), (count, "i"), (part, "i"),
-                       (parts, "i"), (first, "i")):
+    for value, tag in (
+        (kind, "s"),
+        (units, "s"),
+        (float(fps), "f"),
+        (lookahead, "i"),
+        (count, "i"),
+        (part, "i"),
+        (parts, "i"),
+        (first, "i"),
+    ):
         b.add_arg(value, tag)
     for name in names:
         b.add_arg(name, "s")
     return b.build().dgram
 
 
-def encode_info(kind: str, units: str, fps: float, lookahead: int, names: list[str],
-                max_datagram: int = ENGINE_DATAGRAM) -> list[bytes]:
+def encode_info(
+    kind: str, units: str, fps: float, lookahead: int, names: list[str], max_datagram: int = ENGINE_DATAGRAM
+) -> list[bytes]:
     """The ``/anticipation/info`` messages: the layout's header and its channel names, in parts of at most
     `max_datagram` bytes, each repeating the header.
 

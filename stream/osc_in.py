@@ -31,8 +31,9 @@ class Dropped(Exception):  # noqa: N818 - a reason to drop, raised and counted
         self.reason = reason
 
 
-def elements(data: memoryview, max_messages: int = MAX_MESSAGES, depth: int = 0, out: list | None = None
-             ) -> list[memoryview]:
+def elements(
+    data: memoryview, max_messages: int = MAX_MESSAGES, depth: int = 0, out: list | None = None
+) -> list[memoryview]:
     """The messages of a datagram in order: the datagram itself, or a bundle's elements, recursively (at most
     ``max_messages``: VMC's bone bundles need more than ``/face/frame``'s).
 

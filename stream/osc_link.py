@@ -40,9 +40,23 @@ STATS = "/anticipation/stats"
 MAX_DATAGRAM = 8192
 # Bundle header, element size, address, type tags and the five scalars: well under this.
 _OVERHEAD = 96
-DROP_REASONS = ("unparsable", "too_deep", "too_many_messages", "bad_address", "unknown_address", "bad_arguments",
-                "bad_blob", "wrong_point_count", "bad_index", "old_frame", "far_index", "repeated_chunk",
-                "bad_value", "incomplete_frame", "lost_frame")
+DROP_REASONS = (
+    "unparsable",
+    "too_deep",
+    "too_many_messages",
+    "bad_address",
+    "unknown_address",
+    "bad_arguments",
+    "bad_blob",
+    "wrong_point_count",
+    "bad_index",
+    "old_frame",
+    "far_index",
+    "repeated_chunk",
+    "bad_value",
+    "incomplete_frame",
+    "lost_frame",
+)
 
 
 def points_per_chunk(max_datagram: int = MAX_DATAGRAM) -> int:
@@ -52,8 +66,9 @@ def points_per_chunk(max_datagram: int = MAX_DATAGRAM) -> int:
     return (max_datagram - _OVERHEAD) // 12
 
 
-def frame_message(address: str, index: int, time_s: float, chunk: int, chunks: int, first: int,
-                  positions: np.ndarray) -> OscMessage:
+def frame_message(
+    address: str, index: int, time_s: float, chunk: int, chunks: int, first: int, positions: np.ndarray
+) -> OscMessage:
     """One chunk's message; ``positions`` (n, 3) are sent as float32 little-endian."""
     b = OscMessageBuilder(address)
     b.add_arg(int(index), OscMessageBuilder.ARG_TYPE_INT)
@@ -90,8 +105,14 @@ def _bundle(*messages: OscMessage) -> bytes:
     return bb.build().dgram
 
 
-def encode_frame(address: str, index: int, time_s: float, positions: np.ndarray,
-                 max_datagram: int = MAX_DATAGRAM, extra: tuple[OscMessage, ...] = ()) -> list[bytes]:
+def encode_frame(
+    address: str,
+    index: int,
+    time_s: float,
+    positions: np.ndarray,
+    max_datagram: int = MAX_DATAGRAM,
+    extra: tuple[OscMessage, ...] = (),
+) -> list[bytes]:
     """A frame as its datagrams: one bundle per chunk, ``extra`` messages in the first.
 
     Parameters
@@ -116,8 +137,9 @@ def encode_end() -> bytes:
     return _bundle(OscMessageBuilder(END).build())
 
 
-def stats_message(received: int, emitted: int, dropped: dict[str, int],
-                  reasons: tuple[str, ...] = DROP_REASONS) -> OscMessage:
+def stats_message(
+    received: int, emitted: int, dropped: dict[str, int], reasons: tuple[str, ...] = DROP_REASONS
+) -> OscMessage:
     """``/anticipation/stats``: frames received and emitted, then each of `reasons` with its count in `dropped`
     (the input's reasons: ``DROP_REASONS`` for ``/face/frame``, ``stream.vmc.DROP_REASONS``, ...)."""
     b = OscMessageBuilder(STATS)
@@ -129,8 +151,9 @@ def stats_message(received: int, emitted: int, dropped: dict[str, int],
     return b.build()
 
 
-def encode_stats(received: int, emitted: int, dropped: dict[str, int],
-                 reasons: tuple[str, ...] = DROP_REASONS) -> bytes:
+def encode_stats(
+    received: int, emitted: int, dropped: dict[str, int], reasons: tuple[str, ...] = DROP_REASONS
+) -> bytes:
     """`stats_message` in a bundle."""
     return _bundle(stats_message(received, emitted, dropped, reasons))
 
@@ -220,9 +243,14 @@ class FrameAssembler:
 
     def add(self, params: list) -> list[Frame]:
         """One ``/face/frame`` message's arguments; returns the frames that became ready."""
-        if (len(params) != 6 or not all(isinstance(p, int) and not isinstance(p, bool)
-                                        for p in (params[0], params[2], params[3], params[4]))
-                or not isinstance(params[1], float) or not isinstance(params[5], bytes | bytearray)):
+        if (
+            len(params) != 6
+            or not all(
+                isinstance(p, int) and not isinstance(p, bool) for p in (params[0], params[2], params[3], params[4])
+            )
+            or not isinstance(params[1], float)
+            or not isinstance(params[5], bytes | bytearray)
+        ):
             self.drop("bad_arguments")
             return []
         index, time_s, chunk, chunks, first, blob = params
@@ -230,8 +258,14 @@ class FrameAssembler:
             self.drop("bad_blob")
             return []
         count = len(blob) // 12
-        if not 1 <= chunks <= self.points or not 0 <= chunk < chunks or first < 0 or count < 1 or \
-                first + count > self.points or (chunks == 1 and count != self.points):
+        if (
+            not 1 <= chunks <= self.points
+            or not 0 <= chunk < chunks
+            or first < 0
+            or count < 1
+            or first + count > self.points
+            or (chunks == 1 and count != self.points)
+        ):
             self.drop("wrong_point_count")
             return []
         if index < 0:

@@ -27,8 +27,12 @@ def check_outputs(args, model=None) -> None:
 
 def weight_options(args) -> list[str]:
     """The options given that carry blendshape weights (they need a weight model)."""
-    given = [("--llf-in", args.llf_in), ("--vmc-in", args.vmc_in), ("--llf-out", args.llf_out),
-             ("--vmc-out", args.vmc_out)]
+    given = [
+        ("--llf-in", args.llf_in),
+        ("--vmc-in", args.vmc_in),
+        ("--llf-out", args.llf_out),
+        ("--vmc-out", args.vmc_out),
+    ]
     return [name for name, value in given if value]
 
 
@@ -41,8 +45,14 @@ def open_sinks(args, model) -> list:
         from stream.weight_frames import is_weight_model
 
         kind = "weights" if is_weight_model(model) else "points"
-        info = encode_info(kind, model.units, model.fps, args.lookahead,
-                           channel_names(kind, model.names, model.points), min(args.max_datagram, ENGINE_DATAGRAM))
+        info = encode_info(
+            kind,
+            model.units,
+            model.fps,
+            args.lookahead,
+            channel_names(kind, model.names, model.points),
+            min(args.max_datagram, ENGINE_DATAGRAM),
+        )
         sinks += [OscSink(parse_address(a), args.max_datagram, args.osc_layout, info, kind) for a in args.osc_out]
     if args.llf_out or args.vmc_out:
         from stream.llf_link import LlfSink
@@ -93,8 +103,10 @@ def outputs_health(sinks) -> str:
     parts = []
     for s in sinks:
         if hasattr(s, "errors") and hasattr(s, "sent"):
-            parts.append(f"{getattr(s, 'label', 'osc')} {s.address[0]}:{s.address[1]} sent {s.sent}"
-                         + (f" errors {s.errors}" if s.errors else ""))
+            parts.append(
+                f"{getattr(s, 'label', 'osc')} {s.address[0]}:{s.address[1]} sent {s.sent}"
+                + (f" errors {s.errors}" if s.errors else "")
+            )
         counts = getattr(s, "counts", None)
         if callable(counts):
             from stream.serial_port import DROP_REASONS
@@ -109,8 +121,9 @@ def describe_sink_errors(sinks) -> str:
     errors = sink_errors(sinks)
     if not errors:
         return ""
-    return "; outputs lost: " + ", ".join(f"{name} " + " ".join(f"{k} {v}" for k, v in e.items())
-                                          for name, e in errors.items())
+    return "; outputs lost: " + ", ".join(
+        f"{name} " + " ".join(f"{k} {v}" for k, v in e.items()) for name, e in errors.items()
+    )
 
 
 def write_run(args, result, take, model) -> None:
@@ -118,9 +131,26 @@ def write_run(args, result, take, model) -> None:
     from stream.report import plan_json, report_json, write_recording
 
     if args.out:
-        write_recording(args.out, result.positions, take.fps, take.names, take.units, template=take,
-                        emitted_after_input=result.emitted_after_input, latency_s=result.latency_s)
+        write_recording(
+            args.out,
+            result.positions,
+            take.fps,
+            take.names,
+            take.units,
+            template=take,
+            emitted_after_input=result.emitted_after_input,
+            latency_s=result.latency_s,
+        )
     if args.report:
-        write_json(args.report, report_json(len(result.positions), take.points, take.fps, args.lookahead,
-                                            [plan_json(f, p, model) for f, p in result.plans], model,
-                                            result.latency_s))
+        write_json(
+            args.report,
+            report_json(
+                len(result.positions),
+                take.points,
+                take.fps,
+                args.lookahead,
+                [plan_json(f, p, model) for f, p in result.plans],
+                model,
+                result.latency_s,
+            ),
+        )

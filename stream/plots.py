@@ -28,8 +28,7 @@ def plot_before_after(model: Model, take: Take, replay, path: str | Path) -> Pat
     if analysis.motion is not None:
         out = stabilise(out, analysis.motion)
     after = animation_graphs(out, model.x0, model.axis, model.label, model.components)
-    triggers = np.bincount([plan.trigger.expression.component for _, plan in replay.plans],
-                           minlength=model.components)
+    triggers = np.bincount([plan.trigger.expression.component for _, plan in replay.plans], minlength=model.components)
     order = sorted(range(model.components), key=lambda c: (-triggers[c], -model.amplitude[c]))
     rows = order[:ROWS]
     fig = Figure(figsize=(11, 2.4 * len(rows) + 0.8), dpi=100)
@@ -51,8 +50,10 @@ def plot_before_after(model: Model, take: Take, replay, path: str | Path) -> Pat
         shading = "orange: the wind-up [o, a], then its release into the action up to the key pose [a, t_p]"
     else:
         shading = "orange: anticipation [s, a), then the faster replay [a, e)"
-    fig.suptitle(f"{len(replay.plans)} anticipations ({model.settings.method} method): input vs stream output "
-                 f"({shading})", fontsize=10)
+    fig.suptitle(
+        f"{len(replay.plans)} anticipations ({model.settings.method} method): input vs stream output ({shading})",
+        fontsize=10,
+    )
     fig.tight_layout()
     fig.savefig(path)
     return path

@@ -78,8 +78,11 @@ class Processor:
         # A refined decision may wait a capped view for a segment that started before the next frame to leave.
         keep_back = 2 + (int(math.ceil(cap)) + 2 if refined else 0)
         self.seg = Segmenter(model, self.filt, self.pool, planner, keep_back)
-        self.decider = (RefinedDecider(model, self.pool, self.filt, self.seg, planner) if refined
-                        else PaperDecider(model, self.pool, self.filt, self.seg))
+        self.decider = (
+            RefinedDecider(model, self.pool, self.filt, self.seg, planner)
+            if refined
+            else PaperDecider(model, self.pool, self.filt, self.seg)
+        )
         self.events: list[PlanEvent] = []
         self.components: list[np.ndarray] = []
         self.emitted = 0
@@ -107,8 +110,9 @@ class Processor:
         if frames.ndim == 2:
             frames = frames[None]
         if frames.shape[1:] != (self.model.points, 3):
-            raise ValueError(f"frames must have shape (N, 3) or (B, N, 3) with N = {self.model.points}, "
-                             f"got {frames.shape}")
+            raise ValueError(
+                f"frames must have shape (N, 3) or (B, N, 3) with N = {self.model.points}, got {frames.shape}"
+            )
         self.events = []
         self.components = []
         first = self.received

@@ -159,12 +159,23 @@ def receive(
         for reason, count in source.dropped.items():
             if count and reason not in reported:
                 reported.add(reason)
-                LOG.warning("dropping %s traffic (first seen after %d frames); counted in /anticipation/stats",
-                            reason.replace("_", " "), received())
+                LOG.warning(
+                    "dropping %s traffic (first seen after %d frames); counted in /anticipation/stats",
+                    reason.replace("_", " "),
+                    received(),
+                )
     hand_on(source.finish())
     # The last L frames leave at the frame rate, as they would have had the take gone on.
     retire(pace=True)
     for s in sinks:
         s.stats(totals["received"], totals["emitted"], counts_of(source))
-    return ServeResult(totals["received"], totals["emitted"], dict(source.dropped), plans, totals["plans"], take + 1,
-                       stopped, dict(getattr(source, "passed", {})))
+    return ServeResult(
+        totals["received"],
+        totals["emitted"],
+        dict(source.dropped),
+        plans,
+        totals["plans"],
+        take + 1,
+        stopped,
+        dict(getattr(source, "passed", {})),
+    )

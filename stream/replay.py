@@ -55,11 +55,9 @@ class Status:
             return
         self.last = now
         self.out.write(
-            ("\r" if self.tty else "")
-            + f"frame {j + 1:6d}/{self.frames}  latency {self.lookahead} frames = "
+            ("\r" if self.tty else "") + f"frame {j + 1:6d}/{self.frames}  latency {self.lookahead} frames = "
             f"{1000 * self.lookahead / self.fps:.0f} ms (measured {1000 * latency_s:6.1f} ms)  "
-            f"expressions {expressions:4d}  anticipations {plans:3d}"
-            + ("" if self.tty else "\n")
+            f"expressions {expressions:4d}  anticipations {plans:3d}" + ("" if self.tty else "\n")
         )
         self.out.flush()
 
@@ -108,19 +106,24 @@ def replay(
             if delay > 0:
                 time.sleep(delay)
         arrival[j] = time.perf_counter()
-        driver.push(j, j / take.fps, take.positions[j],
-                    None if rotations is None else Carried(rotations=rotations[j]))
+        driver.push(j, j / take.fps, take.positions[j], None if rotations is None else Carried(rotations=rotations[j]))
         done = record.count
         latency = record.leave[done - 1] - arrival[done - 1] if done else 0.0
         line.show(j, latency, driver.proc.expressions_seen, len(driver.plans))
     driver.close()
     latency_s = record.leave[:pushed] - arrival[:pushed]
-    line.show(pushed - 1, float(np.median(latency_s)) if pushed else 0.0, driver.proc.expressions_seen,
-              len(driver.plans), force=True)
+    line.show(
+        pushed - 1,
+        float(np.median(latency_s)) if pushed else 0.0,
+        driver.proc.expressions_seen,
+        len(driver.plans),
+        force=True,
+    )
     if status is not None and line.tty:
         status.write("\n")
-    return Replay(record.positions[:pushed], record.after[:pushed], latency_s,
-                  [(e.frame, e.plan) for e in driver.plans])
+    return Replay(
+        record.positions[:pushed], record.after[:pushed], latency_s, [(e.frame, e.plan) for e in driver.plans]
+    )
 
 
 class _Record:

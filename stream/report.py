@@ -19,20 +19,34 @@ def plan_json(frame: int, plan, model=None) -> dict:
     x = plan.trigger.expression
     return {
         "decided_at_frame": frame,
-        "trigger": {"component": x.component, "start": x.start, "end": x.end if np.isfinite(x.end) else None,
-                    "peak": x.peak},
+        "trigger": {
+            "component": x.component,
+            "start": x.start,
+            "end": x.end if np.isfinite(x.end) else None,
+            "peak": x.peak,
+        },
         "window": [plan.window.start, plan.window.end],
         "winner": plan.choice.winner,
         "source_frame": plan.source.peak,
         "alpha": plan.window.alpha,
-        "candidates": [{"component": q, "expression_peak": plan.choice.own[q].peak, "peak": c.peak, "cost": cost}
-                       for q, (c, cost) in sorted(plan.choice.picked.items())],
+        "candidates": [
+            {"component": q, "expression_peak": plan.choice.own[q].peak, "peak": c.peak, "cost": cost}
+            for q, (c, cost) in sorted(plan.choice.picked.items())
+        ],
         "scores": {str(q): v for q, v in sorted(plan.choice.scores.items())},
     }
 
 
-def report_json(frames: int, points: int, fps: float, lookahead: int, targets: list[dict], model=None,
-                latency_s: np.ndarray | None = None, **extra) -> dict:
+def report_json(
+    frames: int,
+    points: int,
+    fps: float,
+    lookahead: int,
+    targets: list[dict],
+    model=None,
+    latency_s: np.ndarray | None = None,
+    **extra,
+) -> dict:
     """A run's report: the take's size, the lookahead, the measured latency, the plans and ``extra`` fields."""
     out = {
         "frames": frames,
@@ -43,8 +57,10 @@ def report_json(frames: int, points: int, fps: float, lookahead: int, targets: l
         "method": model.settings.method if model is not None else None,
     }
     if latency_s is not None and len(latency_s):
-        out["measured_latency_ms"] = {"p50": float(1000 * np.percentile(latency_s, 50)),
-                                      "p99": float(1000 * np.percentile(latency_s, 99))}
+        out["measured_latency_ms"] = {
+            "p50": float(1000 * np.percentile(latency_s, 50)),
+            "p99": float(1000 * np.percentile(latency_s, 99)),
+        }
     out.update(extra)
     out["targets"] = targets
     return out
@@ -78,8 +94,7 @@ def check_output_path(path: str) -> None:
         raise ValueError(f"{path}: {parent} is not a folder")
 
 
-def write_recording(path: str, positions: np.ndarray, fps: float, names, units: str, template=None,
-                    **arrays) -> None:
+def write_recording(path: str, positions: np.ndarray, fps: float, names, units: str, template=None, **arrays) -> None:
     """The frames that left, atomically: ``.npz`` with ``positions``, ``fps``, ``names``, ``units`` and the
     per-frame ``arrays`` (``index``, ``emitted_after_input``, ...); ``.csv`` and ``.c3d`` through the take
     writers (positions, rate, names, units), so ``python -m offline`` reads any of them back.

@@ -121,7 +121,7 @@ class Segmenter:
                 tracker = self.trackers[c]
                 before = (len(tracker.closed), tracker.start)
                 tracker.change(i, a[c], b[c], coef[:, c])
-                for seg in tracker.closed[max(0, before[0] - 1):]:
+                for seg in tracker.closed[max(0, before[0] - 1) :]:
                     if seg.start >= before[1]:
                         self.expression_from(c, seg, known_end, emitted)
                 if tracker.start != before[1] and tracker.crossing and tracker.sign != 0:
@@ -139,8 +139,9 @@ class Segmenter:
             # threshold, none (either way it is final, and never looked at again).
             for c in np.flatnonzero((self.open_start + self.cap <= known_end) & (self.expressed != self.open_start)):
                 tracker = self.trackers[c]
-                self.expression_from(int(c), Segment(tracker.sign, tracker.start, math.inf, True, False), known_end,
-                                     emitted)
+                self.expression_from(
+                    int(c), Segment(tracker.sign, tracker.start, math.inf, True, False), known_end, emitted
+                )
                 self.expressed[c] = tracker.start
             self._update_due()
         self.segmented = i + 1

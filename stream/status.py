@@ -46,5 +46,6 @@ class StatusLine:
 def live_status(received: int, emitted: int, plans: int, dropped: dict[str, int], outputs: str = "") -> str:
     """The live run's status text: frames in and out, plans, drops by reason, the outputs' health."""
     drops = " ".join(f"{k} {v}" for k, v in sorted(dropped.items()) if v) or "none"
-    return f"in {received}  out {emitted}  anticipations {plans}  dropped: {drops}" + (f"  | {outputs}" if outputs
-                                                                                          else "")
+    return f"in {received}  out {emitted}  anticipations {plans}  dropped: {drops}" + (
+        f"  | {outputs}" if outputs else ""
+    )

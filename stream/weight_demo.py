@@ -46,8 +46,14 @@ def write_weight_recording(out: Path, result, take: Take) -> list[Path]:
     write_take(csv, Take(positions, take.fps, list(take.names or []), take.units, source=str(csv), meta=take.meta))
     npz = out / "recording.npz"
     with atomic_output(npz) as tmp:
-        np.savez(tmp, weights=positions[:, :, 0], names=np.array(take.names), fps=take.fps,
-                 emitted_after_input=np.asarray(result.emitted_after_input), latency_s=np.asarray(result.latency_s))
+        np.savez(
+            tmp,
+            weights=positions[:, :, 0],
+            names=np.array(take.names),
+            fps=take.fps,
+            emitted_after_input=np.asarray(result.emitted_after_input),
+            latency_s=np.asarray(result.latency_s),
+        )
     return [csv, npz]
 
 

@@ -34,8 +34,10 @@ def require_weight_model(model, option: str) -> list[str]:
     """
     if not is_weight_model(model):
         units = f"units {model.units!r}" if model.units else "no units"
-        raise ValueError(f"{option} carries blendshape weights: it needs a model calibrated on a blendshape take "
-                         f"(units 'weight'); this one is a model of {model.points} points ({units})")
+        raise ValueError(
+            f"{option} carries blendshape weights: it needs a model calibrated on a blendshape take "
+            f"(units 'weight'); this one is a model of {model.points} points ({units})"
+        )
     if model.names is None:
         raise ValueError(f"{option}: the weight model has no channel names to match the input's by")
     return list(model.names)

@@ -67,8 +67,9 @@ def _region(model: Model, c: int) -> str:
     return name or f"component {c}"
 
 
-def zoom_channels(x_f: np.ndarray, y: np.ndarray, support: np.ndarray, first: int, wind_end: int, last: int
-                  ) -> tuple[list[int], list[int]]:
+def zoom_channels(
+    x_f: np.ndarray, y: np.ndarray, support: np.ndarray, first: int, wind_end: int, last: int
+) -> tuple[list[int], list[int]]:
     """A plan's channels to show up close: the two of ``support`` that rise most over ``[first, last]`` in the
     input (the expression) and the two others the output moves most from the input over ``[first, wind_end]``
     (the wind-up)."""
@@ -107,8 +108,10 @@ def plot_weights_before_after(model: Model, take: Take, replay, path: str | Path
     supports = [np.asarray(getattr(p, "support", whole), dtype=np.int64) for p in plans]
     spans = [(int(np.ceil(p.window.start)), min(frames - 1, int(np.ceil(p.window.end)) - 1)) for p in plans]
     rows = pick_rows(model, [p.trigger.expression.component for p in plans], channel_scores(x_f, y, spans))
-    size = [float(np.abs(x_f[last, sup] - x_f[first, sup]).sum()) for sup, (first, last) in
-            zip(supports, spans, strict=True)]
+    size = [
+        float(np.abs(x_f[last, sup] - x_f[first, sup]).sum())
+        for sup, (first, last) in zip(supports, spans, strict=True)
+    ]
     zooms = sorted(np.argsort(size, kind="stable")[::-1][:ZOOMS].tolist())
     fig = Figure(figsize=(12, 2.2 * len(rows) + (2.8 if zooms else 0) + 0.9), dpi=100)
     FigureCanvasAgg(fig)
@@ -144,8 +147,7 @@ def plot_weights_before_after(model: Model, take: Take, replay, path: str | Path
         margin = int(round(ZOOM_MARGIN_S * fps))
         span = slice(max(0, first - margin), min(frames, last + margin + 1))
         shade(ax)
-        expression, windup = zoom_channels(x_f, y, supports[k], first, int(np.ceil(p.window.anticipation_end)),
-                                           last)
+        expression, windup = zoom_channels(x_f, y, supports[k], first, int(np.ceil(p.window.anticipation_end)), last)
         for n, colour in zip(expression + windup, COLOURS + COLOURS[::-1], strict=False):
             line(ax, n, colour, span)
         ax.set_xlim(t[span.start], t[span.stop - 1])
@@ -156,8 +158,11 @@ def plot_weights_before_after(model: Model, take: Take, replay, path: str | Path
         shading = "orange: the wind-up [o, a], then its release up to the key pose [a, t_p]"
     else:
         shading = "orange: anticipation [s, a), then the faster replay [a, e)"
-    fig.suptitle(f"{len(plans)} anticipations ({model.settings.method} method) on ARKit weights: input (filtered, "
-                 f"dashed) vs stream output (solid), the largest up close below\n{shading}", fontsize=9)
+    fig.suptitle(
+        f"{len(plans)} anticipations ({model.settings.method} method) on ARKit weights: input (filtered, "
+        f"dashed) vs stream output (solid), the largest up close below\n{shading}",
+        fontsize=9,
+    )
     fig.tight_layout()
     fig.savefig(path)
     return path

@@ -58,8 +58,19 @@ def test_main_prints_a_table_and_saves_figures(tmp_path, capsys):
 
 def test_the_command_lines_resident_peak_is_measured_in_a_process_of_its_own(tmp_path, capsys):
     out = tmp_path / "bench.json"
-    argv = ["--sizes", "600x20", "--gate", "600x20", "--rss-sizes", "600x20", "--repeat", "1",
-            "--json", str(out), "--check"]
+    argv = [
+        "--sizes",
+        "600x20",
+        "--gate",
+        "600x20",
+        "--rss-sizes",
+        "600x20",
+        "--repeat",
+        "1",
+        "--json",
+        str(out),
+        "--check",
+    ]
     assert bench.main(argv) == 1  # a tiny take is mostly the interpreter: far over 2x its size
     printed = capsys.readouterr().out
     assert "RSS/input" in printed and "RSS 600x20: " in printed and "FAIL" in printed

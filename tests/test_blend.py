@@ -322,8 +322,7 @@ def check_invariants(x_f: np.ndarray, res, rho: float = 1 / 3, max_gain: float =
                 lead = w.alpha * np.sin(np.pi * (u - s) / (a - s)) ** 2
                 np.testing.assert_allclose(y[u] - lead * delta, held, rtol=0, atol=1e-12 * scale)
             else:
-                np.testing.assert_allclose(y[u], sp(phi_closed_form(float(u), s, a, e)), rtol=0,
-                                           atol=1e-12 * scale)
+                np.testing.assert_allclose(y[u], sp(phi_closed_form(float(u), s, a, e)), rtol=0, atol=1e-12 * scale)
 
         # Continuity at s, a and e: no jump above twice the original's largest step around the window.
         lo, hi = max(0, int(np.floor(s)) - 1), min(frames - 1, int(np.ceil(e)) + 1)
@@ -431,8 +430,9 @@ def test_end_to_end_with_gaps_passes_left_out_points_through():
 def test_end_to_end_thresholds_pass_through():
     # A trigger_ratio above every expression plans nothing: the output is the input.
     x = face()
-    res = anticipate(Take(x, 30.0), method="paper", filter=FilterSpec(kind="none"),
-                     thresholds=Thresholds(trigger_ratio=2.0))
+    res = anticipate(
+        Take(x, 30.0), method="paper", filter=FilterSpec(kind="none"), thresholds=Thresholds(trigger_ratio=2.0)
+    )
     assert res.plans == []
     assert np.array_equal(res.positions, x)
 

@@ -134,17 +134,39 @@ def test_unknown_output_suffix_writes_nothing(tmp_path, capsys):
 def test_help_documents_every_option_with_its_default():
     proc = subprocess.run([sys.executable, "-m", "offline", "--help"], capture_output=True, text=True, check=True)
     text = " ".join(proc.stdout.split())
-    for option in ("--stabilize", "--filter", "--theta", "--select", "--vote-weight", "--ratio", "--neutral-band",
-                   "--max-expression", "--trigger-ratio", "--amp-ratio", "--min-frames", "--static-ratio",
-                   "--frame", "--report", "--plots", "--eps", "--w1", "--w2", "--max-gain", "--linkage",
-                   "--connectivity", "--knn", "--gains", "--sigma", "--neutral"):
+    for option in (
+        "--stabilize",
+        "--filter",
+        "--theta",
+        "--select",
+        "--vote-weight",
+        "--ratio",
+        "--neutral-band",
+        "--max-expression",
+        "--trigger-ratio",
+        "--amp-ratio",
+        "--min-frames",
+        "--static-ratio",
+        "--frame",
+        "--report",
+        "--plots",
+        "--eps",
+        "--w1",
+        "--w2",
+        "--max-gain",
+        "--linkage",
+        "--connectivity",
+        "--knn",
+        "--gains",
+        "--sigma",
+        "--neutral",
+    ):
         assert option in text, option
     assert text.count("default") >= 20
 
 
 def test_module_runs_on_the_bundled_sample(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "offline"], cwd=tmp_path, capture_output=True, text=True,
-                          timeout=240)
+    proc = subprocess.run([sys.executable, "-m", "offline"], cwd=tmp_path, capture_output=True, text=True, timeout=240)
     assert proc.returncode == 0, proc.stderr
     out = tmp_path / "anticipation-out"
     assert (out / "sample_anticipated.npz").exists()
@@ -176,8 +198,19 @@ def test_outputs_get_the_permissions_of_the_umask(tmp_path, capsys, umask_022):
     """Report, model and take are 0o644 under umask 022, as open() makes them (mkstemp made 0o600)."""
     src = write_npz(tmp_path / "in.npz", synthetic_take())
     out = tmp_path / "out"
-    code, _, _ = run([str(src), "-o", str(out / "t.csv"), "--report", str(out / "r.json"), "--save-model",
-                      str(out / "m.npz"), "--quiet"], capsys)
+    code, _, _ = run(
+        [
+            str(src),
+            "-o",
+            str(out / "t.csv"),
+            "--report",
+            str(out / "r.json"),
+            "--save-model",
+            str(out / "m.npz"),
+            "--quiet",
+        ],
+        capsys,
+    )
     assert code == 0
     for name in ("t.csv", "r.json", "m.npz"):
         assert stat.S_IMODE(os.stat(out / name).st_mode) == 0o644, name
@@ -192,8 +225,9 @@ def test_outputs_get_the_permissions_of_the_umask(tmp_path, capsys, umask_022):
 def test_a_take_in_other_units_needs_rescale(tmp_path, capsys):
     x = synthetic_take()
     model = tmp_path / "m.npz"
-    code, _, _ = run([str(write_npz(tmp_path / "cm.npz", x, units="cm")), "--save-model", str(model), "--quiet"],
-                     capsys)
+    code, _, _ = run(
+        [str(write_npz(tmp_path / "cm.npz", x, units="cm")), "--save-model", str(model), "--quiet"], capsys
+    )
     assert code == 0
     mm = write_npz(tmp_path / "mm.npz", x * 10, units="mm")
     code, _, stderr = run([str(mm), "--model", str(model), "--quiet"], capsys)

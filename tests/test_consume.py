@@ -119,8 +119,12 @@ def test_windows_that_touch_read_the_frames_before_their_neighbours_wrote_them()
     rng = np.random.default_rng(3)
     x_f = np.cumsum(rng.normal(size=(60, 5, 3)), axis=0)
     delta = rng.normal(size=(5, 3))
-    windows = [Window(4.5, 10.0, 1 / 3, 0.8), Window(14.5, 6.0, 1 / 3, 0.5), Window(20.5, 1.2, 1 / 3, 0.3),
-               Window(22.0, 30.0, 1 / 3, 1.0)]
+    windows = [
+        Window(4.5, 10.0, 1 / 3, 0.8),
+        Window(14.5, 6.0, 1 / 3, 0.5),
+        Window(20.5, 1.2, 1 / 3, 0.3),
+        Window(22.0, 30.0, 1 / 3, 1.0),
+    ]
     paper = [_Plan(w, delta) for w in windows]
     expected = x_f.copy()
     for p in paper:

@@ -19,8 +19,13 @@ from stream.weight_demo import OUTPUTS, weight_sample_path
 def demo(tmp_path_factory):
     """The demo run once, in a folder of its own (no ../shared beside it: the take comes from the package)."""
     cwd = tmp_path_factory.mktemp("demo")
-    proc = subprocess.run([sys.executable, "-m", "stream", "demo", "--weights", "--fast", "-q"], cwd=cwd,
-                          capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(
+        [sys.executable, "-m", "stream", "demo", "--weights", "--fast", "-q"],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     return proc, cwd / "stream-out-weights"
 
 

@@ -185,9 +185,7 @@ def test_gain_two_exaggerates_a_bump():
     assert y[20] == pytest.approx(2 * x[20] - blur_loop(list(x), 0)[20], abs=1e-14)
 
 
-@pytest.mark.parametrize(
-    "gains", [(0.0, 1.0), (1.0, 0.0), (0.5, 2.0, 0.0), (2.0, 1.0, 0.25), (0.0, 0.0, 0.0, 1.5)]
-)
+@pytest.mark.parametrize("gains", [(0.0, 1.0), (1.0, 0.0), (0.5, 2.0, 0.0), (2.0, 1.0, 0.25), (0.0, 0.0, 0.0, 1.5)])
 def test_multilevel_matches_loop_definition(gains):
     rng = np.random.default_rng(4)
     x = rng.normal(size=23)

@@ -62,14 +62,24 @@ def _address(message: bytes) -> bytes:
 
 def _valid_frame_params(params: list) -> bool:
     """A ``/face/frame`` argument list of the README's types."""
-    return (len(params) == 6 and isinstance(params[1], float) and isinstance(params[5], bytes)
-            and all(isinstance(params[i], int) and not isinstance(params[i], bool) for i in (0, 2, 3, 4)))
+    return (
+        len(params) == 6
+        and isinstance(params[1], float)
+        and isinstance(params[5], bytes)
+        and all(isinstance(params[i], int) and not isinstance(params[i], bool) for i in (0, 2, 3, 4))
+    )
 
 
 def _possible_chunk(chunk: int, chunks: int, first: int, count: int) -> bool:
     """A chunk header a sender could mean for a face of ``POINTS`` points."""
-    return (1 <= chunks <= POINTS and 0 <= chunk < chunks and first >= 0 and count >= 1 and first + count <= POINTS
-            and (chunks > 1 or count == POINTS))
+    return (
+        1 <= chunks <= POINTS
+        and 0 <= chunk < chunks
+        and first >= 0
+        and count >= 1
+        and first + count <= POINTS
+        and (chunks > 1 or count == POINTS)
+    )
 
 
 def _raw_args(message: bytes) -> list[tuple[str, bytes]]:
@@ -115,7 +125,8 @@ def test_the_stand_in_encoder_is_the_projects_byte_for_byte():
     positions = np.random.default_rng(0).normal(0.0, 3.0, (POINTS, 3))
     for max_datagram in (256, 8192):
         assert fz.encode_frame_raw(7, 0.25, positions, max_datagram) == encode_frame(
-            FRAME_IN, 7, 0.25, positions, max_datagram)
+            FRAME_IN, 7, 0.25, positions, max_datagram
+        )
     assert fz.encode_end_raw() == encode_end()
     encode, _end, reasons, where = fz.project_codec()
     assert encode(7, 0.25, positions, 256) == fz.encode_frame_raw(7, 0.25, positions, 256)
@@ -345,8 +356,10 @@ def test_monitor_reads_a_thread_and_a_socket_from_proc():
             assert mon.rss_kb() > 1000
         finally:
             mon.close()
-    assert fz.last_error("x\nTraceback (most recent call last):\n  File \"a\", line 1\nValueError: boom\n") == \
-        "ValueError: boom"
+    assert (
+        fz.last_error('x\nTraceback (most recent call last):\n  File "a", line 1\nValueError: boom\n')
+        == "ValueError: boom"
+    )
 
 
 def test_unknown_kinds_are_refused_by_name():

@@ -108,9 +108,7 @@ def test_too_long_gap_without_names_uses_the_index_and_counts_the_others() -> No
     with pytest.raises(TakeError) as err:
         fill_gaps(x, 30.0)
     message = str(err.value)
-    assert message.startswith(
-        "point #0 is missing in frames 40-49 (10 frames; at most 8 can be filled at 30 fps)"
-    )
+    assert message.startswith("point #0 is missing in frames 40-49 (10 frames; at most 8 can be filled at 30 fps)")
     assert message.endswith("; 2 more gaps are too long")
 
 

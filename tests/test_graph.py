@@ -196,9 +196,7 @@ def test_single_sample_at_level_takes_its_neighbours_class():
     assert min(hermite_eval(g, t) for t in np.linspace(2, 4, 201)) >= 0.5 - 1e-12
     expected = [(0, 0, c1, False, True), (1, c1, c2, True, True), (0, c2, 6, True, False)]
     assert_segments(segs_of(g, 0.5), expected)
-    assert_segments(
-        segs_of(-g, 0.5), [(0, 0, c1, False, True), (-1, c1, c2, True, True), (0, c2, 6, True, False)]
-    )
+    assert_segments(segs_of(-g, 0.5), [(0, 0, c1, False, True), (-1, c1, c2, True, True), (0, c2, 6, True, False)])
 
 
 def test_two_samples_at_level_make_a_neutral_segment():
@@ -288,9 +286,7 @@ def test_exact_zero_holds_band_zero():
     assert_segments(segs_of(g, 0.0), [(0, 0, 2, False, True), (1, 2, 6, True, True), (0, 6, 8, True, False)])
     # With the default band the dips (down to -2/27) make no negative segment (classes are the samples').
     c1, c2 = crossing(g, 2, 0.05), crossing(g, 5, 0.05)
-    assert_segments(
-        segs_of(g, 0.05), [(0, 0, c1, False, True), (1, c1, c2, True, True), (0, c2, 8, True, False)]
-    )
+    assert_segments(segs_of(g, 0.05), [(0, 0, c1, False, True), (1, c1, c2, True, True), (0, c2, 8, True, False)])
 
 
 # --- peaks -------------------------------------------------------------------------------------------------

@@ -21,8 +21,7 @@ def synthetic(frames: int = 900, seed: int = 5) -> Take:
     x = np.repeat(base[None], frames, axis=0)
     for g in range(3):
         centres = rng.uniform(40, frames - 40, size=8)
-        signal = sum(rng.choice([-1.0, 1.0]) * rng.uniform(0.4, 1.0) * bump(t, c, rng.uniform(8, 30))
-                     for c in centres)
+        signal = sum(rng.choice([-1.0, 1.0]) * rng.uniform(0.4, 1.0) * bump(t, c, rng.uniform(8, 30)) for c in centres)
         x[:, 4 * g : 4 * g + 4, g] += signal[:, None]
     x += rng.normal(scale=1e-3, size=x.shape)
     return Take(x, 60.0)
@@ -66,8 +65,9 @@ def test_decisions_never_read_past_the_horizon(lookahead, method):
 
     def decided_before_cut(result):
         # Decided for frame k = ceil(s) when input k + L arrived.
-        return [t for t in result.report["targets"]
-                if t.get("decided_at", trigger_frame(t["window"][0])) + lookahead < cut]
+        return [
+            t for t in result.report["targets"] if t.get("decided_at", trigger_frame(t["window"][0])) + lookahead < cut
+        ]
 
     early_a, early_b = decided_before_cut(a), decided_before_cut(b)
     # (The refined method decides once a trigger is known, and at 6 frames of lookahead every one is late.)

@@ -81,11 +81,39 @@ def write_zip(path: Path, members: dict[str, Member]) -> Path:
     for name, (data, crc, size) in members.items():
         fname, offset = name.encode(), len(out)
         extra = struct.pack("<HHQQ", 1, 16, size, len(data))
-        out += struct.pack("<IHHHHHIIIHH", 0x04034B50, 45, 0, 8, 0, 0x21, crc, 0xFFFFFFFF, 0xFFFFFFFF, len(fname),
-                           len(extra)) + fname + extra + data
+        out += (
+            struct.pack(
+                "<IHHHHHIIIHH", 0x04034B50, 45, 0, 8, 0, 0x21, crc, 0xFFFFFFFF, 0xFFFFFFFF, len(fname), len(extra)
+            )
+            + fname
+            + extra
+            + data
+        )
         cextra = struct.pack("<HHQQQ", 1, 24, size, len(data), offset)
-        central += struct.pack("<IHHHHHHIIIHHHHHII", 0x02014B50, 45, 45, 0, 8, 0, 0x21, crc, 0xFFFFFFFF, 0xFFFFFFFF,
-                               len(fname), len(cextra), 0, 0, 0, 0, 0xFFFFFFFF) + fname + cextra
+        central += (
+            struct.pack(
+                "<IHHHHHHIIIHHHHHII",
+                0x02014B50,
+                45,
+                45,
+                0,
+                8,
+                0,
+                0x21,
+                crc,
+                0xFFFFFFFF,
+                0xFFFFFFFF,
+                len(fname),
+                len(cextra),
+                0,
+                0,
+                0,
+                0,
+                0xFFFFFFFF,
+            )
+            + fname
+            + cextra
+        )
     start, n = len(out), len(members)
     out += central
     end64 = len(out)
@@ -149,8 +177,9 @@ def refused_everywhere(model: Path, take: Path, problem: str, capsys, tmp_path: 
     out.mkdir(exist_ok=True)
     assert offline_main([str(take), "--model", str(model), "-o", str(out / "a.npz"), "--quiet"]) == 2
     one_line_error(capsys.readouterr().err, model, problem)
-    assert stream_main(["run", "--model", str(model), "--replay", str(take), "--out", str(out / "b.npz"),
-                        "--quiet"]) == 2
+    assert (
+        stream_main(["run", "--model", str(model), "--replay", str(take), "--out", str(out / "b.npz"), "--quiet"]) == 2
+    )
     one_line_error(capsys.readouterr().err, model, problem)
     assert list(out.iterdir()) == []
 
@@ -167,23 +196,33 @@ MODEL_CASES: dict[str, tuple[Callable[[dict, dict], dict], str]] = {
     "fps 0": (lambda a, m: {**a, "meta": np.array(json.dumps(with_meta(m, fps=0)))}, "fps must lie in"),
     "names not a list": (lambda a, m: {**a, "meta": np.array(json.dumps(with_meta(m, names=5)))}, "'names' is 5"),
     "frames text": (lambda a, m: {**a, "meta": np.array(json.dumps(with_meta(m, frames="x")))}, "'frames' is 'x'"),
-    "theta text": (lambda a, m: {**a, "meta": np.array(json.dumps(with_meta(m, settings__theta="abc")))},
-                   "theta must be a number, got 'abc'"),
-    "thresholds a list": (lambda a, m: {**a, "meta": np.array(json.dumps(with_meta(m, settings__thresholds=[1])))},
-                          "thresholds must be a JSON object"),
-    "gains text": (lambda a, m: {**a, "meta": np.array(json.dumps(with_meta(m, settings__filter__gains="01")))},
-                   "filter gains must be a list of numbers"),
+    "theta text": (
+        lambda a, m: {**a, "meta": np.array(json.dumps(with_meta(m, settings__theta="abc")))},
+        "theta must be a number, got 'abc'",
+    ),
+    "thresholds a list": (
+        lambda a, m: {**a, "meta": np.array(json.dumps(with_meta(m, settings__thresholds=[1])))},
+        "thresholds must be a JSON object",
+    ),
+    "gains text": (
+        lambda a, m: {**a, "meta": np.array(json.dumps(with_meta(m, settings__filter__gains="01")))},
+        "filter gains must be a list of numbers",
+    ),
     "max_expression 1e7": (
         lambda a, m: {**a, "meta": np.array(json.dumps(with_meta(m, settings__thresholds__max_expression_s=1e7)))},
         "max_expression must be at most 600 s",
     ),
     "buffers too large": (  # every setting in range, but 600 s at 5000 fps of 41 points is gigabytes of rings
-        lambda a, m: {**a, "meta": np.array(json.dumps(with_meta(m, fps=5000.0,
-                                                                 settings__thresholds__max_expression_s=600.0)))},
+        lambda a, m: {
+            **a,
+            "meta": np.array(json.dumps(with_meta(m, fps=5000.0, settings__thresholds__max_expression_s=600.0))),
+        },
         "imply live buffers of",
     ),
-    "label outside": (lambda a, m: {**a, "label": np.where(np.arange(41) == 5, 99, a["label"])},
-                      "label holds 99 at [5]; the model has components 0..14"),
+    "label outside": (
+        lambda a, m: {**a, "label": np.where(np.arange(41) == 5, 99, a["label"])},
+        "label holds 99 at [5]; the model has components 0..14",
+    ),
     "reference outside": (lambda a, m: {**a, "reference_index": a["reference_index"] + 400}, "reference_index holds"),
     "bank component outside": (lambda a, m: {**a, "bank_component": a["bank_component"] + 99}, "bank_component holds"),
     "bank sign 0": (lambda a, m: {**a, "bank_sign": a["bank_sign"] * 0}, "bank_sign holds 0"),
@@ -191,8 +230,10 @@ MODEL_CASES: dict[str, tuple[Callable[[dict, dict], dict], str]] = {
     "amplitude negative": (lambda a, m: {**a, "amplitude": -a["amplitude"]}, "amplitude must hold finite values"),
     "x0 short": (lambda a, m: {**a, "x0": a["x0"][:-1]}, "axis has shape (41, 3), expected (40, 3)"),
     "label short": (lambda a, m: {**a, "label": a["label"][:-1]}, "label has shape (40,), expected (41,)"),
-    "bank faces short": (lambda a, m: {**a, "bank_displacement": a["bank_displacement"][:3]},
-                         "bank_displacement has shape (3, 41, 3), expected (110, 41, 3)"),
+    "bank faces short": (
+        lambda a, m: {**a, "bank_displacement": a["bank_displacement"][:3]},
+        "bank_displacement has shape (3, 41, 3), expected (110, 41, 3)",
+    ),
     "label of floats": (lambda a, m: {**a, "label": a["label"].astype(float)}, "label has dtype float64"),
     "label of objects": (lambda a, m: {**a, "label": a["label"].astype(object)}, "label has dtype object"),
     "no axis": (lambda a, m: {k: v for k, v in a.items() if k != "axis"}, "no 'axis' array"),
@@ -241,8 +282,9 @@ def test_a_model_bomb_is_refused_before_it_is_inflated(calibrated, capsys, tmp_p
     entries = BOMB_BYTES // (41 * 3 * 8)
     members = as_members({k: v for k, v in arrays.items() if not k.startswith("bank_")})
     for key in ("component", "sign", "start", "end", "peak", "value", "duration", "rise_peak"):
-        members[f"bank_{key}.npy"] = zero_bomb(npy_header((entries,), "<i8" if key in ("component", "sign")
-                                                          else "<f8"), entries * 8)
+        members[f"bank_{key}.npy"] = zero_bomb(
+            npy_header((entries,), "<i8" if key in ("component", "sign") else "<f8"), entries * 8
+        )
     members["bank_displacement.npy"] = zero_bomb(npy_header((entries, 41, 3), "<f8"), entries * 41 * 3 * 8)
     bomb = write_zip(tmp_path / "bomb.npz", members)
     assert bomb.stat().st_size < 8_000_000
@@ -259,8 +301,13 @@ def test_a_model_member_larger_than_its_header_or_unknown_is_never_inflated(cali
     members["bank_displacement.npy"] = zero_bomb(npy_header((110, 41, 3), "<f8"), BOMB_BYTES)
     lying = write_zip(tmp_path / "lying.npz", members)
     low_memory(lambda: Model.load(lying))
-    refused_everywhere(lying, take, "key 'bank_displacement': its header describes float64 (110, 41, 3) (108 KB), but "
-                                    "the member holds 4.66 GB", capsys, tmp_path)
+    refused_everywhere(
+        lying,
+        take,
+        "key 'bank_displacement': its header describes float64 (110, 41, 3) (108 KB), but the member holds 4.66 GB",
+        capsys,
+        tmp_path,
+    )
     members = as_members(arrays)
     members["junk.npy"] = zero_bomb(npy_header((BOMB_BYTES,), "|u1"), BOMB_BYTES)
     junk = write_zip(tmp_path / "junk.npz", members)
@@ -292,21 +339,30 @@ def take_npz(tmp_path: Path, name: str, members: dict[str, Member]) -> Path:
 
 
 def test_a_take_whose_header_claims_24_tb_is_refused_before_allocating(tmp_path, capsys):
-    members = {"positions.npy": deflated(npy_header((10**9, 10**3, 3), "<f8") + bytes(96)),
-               "fps.npy": deflated(npy(np.float64(60.0)))}
+    members = {
+        "positions.npy": deflated(npy_header((10**9, 10**3, 3), "<f8") + bytes(96)),
+        "fps.npy": deflated(npy(np.float64(60.0))),
+    }
     path = take_npz(tmp_path, "claims.npz", members)
     with pytest.raises(TakeError) as err:
         read_take(path)
     message = str(err.value)
-    assert message.startswith(f"{path}: ") and "'positions' (float64 (1000000000, 1000, 3), as float64) would take " \
-                                                "24 TB; at most" in message
+    assert (
+        message.startswith(f"{path}: ")
+        and "'positions' (float64 (1000000000, 1000, 3), as float64) would take 24 TB; at most" in message
+    )
     assert offline_main([str(path), "--quiet"]) == 2
     one_line_error(capsys.readouterr().err, path, "would take 24 TB")
     # The same header over the data it describes would pass the budget; the data it lacks is refused on reading.
-    small = {"positions.npy": deflated(npy_header((100, 4, 3), "<f8") + bytes(96)),
-             "fps.npy": deflated(npy(np.float64(60.0)))}
-    with pytest.raises(TakeError, match=r"key 'positions': its header describes float64 \(100, 4, 3\) \(9.6 KB\), "
-                                        r"but the member holds 96 B"):
+    small = {
+        "positions.npy": deflated(npy_header((100, 4, 3), "<f8") + bytes(96)),
+        "fps.npy": deflated(npy(np.float64(60.0))),
+    }
+    with pytest.raises(
+        TakeError,
+        match=r"key 'positions': its header describes float64 \(100, 4, 3\) \(9.6 KB\), "
+        r"but the member holds 96 B",
+    ):
         read_take(take_npz(tmp_path, "short.npz", small))
 
 
@@ -317,8 +373,11 @@ def test_a_take_bomb_is_refused_before_it_is_inflated(tmp_path, capsys):
     frames = BOMB_BYTES // (41 * 3 * 4)
     names = deflated(npy(np.array(["a", "b"])))
     fps = deflated(npy(np.float64(60.0)))
-    members = {"positions.npy": zero_bomb(npy_header((frames, 41, 3), "<f4"), frames * 41 * 3 * 4),
-               "fps.npy": fps, "names.npy": names}
+    members = {
+        "positions.npy": zero_bomb(npy_header((frames, 41, 3), "<f4"), frames * 41 * 3 * 4),
+        "fps.npy": fps,
+        "names.npy": names,
+    }
     path = take_npz(tmp_path, "bomb.npz", members)
     assert path.stat().st_size < 8_000_000
     low_memory(lambda: read_take(path))
@@ -375,8 +434,15 @@ def test_a_text_file_named_npz_is_one_line(tmp_path):
         (b"frame,time_s,A_X,A_Y,A_Z\n0,0.0,1,2,3\n1,0.1,1,2,\xe9\n", "not a UTF-8 text file (byte 0xe9 on line 3)"),
         ("frame,time_s,A_X,A_Y,A_Z\n0,0,1,2,3\n".encode("utf-16"), "not a UTF-8 text file (it begins like UTF-16"),
     ],
-    ids=["semicolons", "semicolons and decimal commas", "tabs", "openface semicolons", "padding rows", "latin-1",
-         "utf-16"],
+    ids=[
+        "semicolons",
+        "semicolons and decimal commas",
+        "tabs",
+        "openface semicolons",
+        "padding rows",
+        "latin-1",
+        "utf-16",
+    ],
 )
 def test_a_csv_from_a_spreadsheet_is_one_line(tmp_path, data, problem, capsys):
     path = tmp_path / "take.csv"
@@ -391,8 +457,11 @@ def test_a_csv_from_a_spreadsheet_is_one_line(tmp_path, data, problem, capsys):
 # ------------------------------------------------------------------------------------------ numerical failures
 
 
-@pytest.mark.parametrize(("point", "stabilize"), [(20, ()), (20, REFS), (0, REFS), (10, REFS)],
-                         ids=["plain", "stabilised", "a reference", "the last reference"])
+@pytest.mark.parametrize(
+    ("point", "stabilize"),
+    [(20, ()), (20, REFS), (0, REFS), (10, REFS)],
+    ids=["plain", "stabilised", "a reference", "the last reference"],
+)
 def test_a_huge_sample_fails_learning_by_the_file_and_point(tmp_path, point, stabilize, capsys):
     take = read_take(sample_path())
     x = take.positions.copy()
@@ -422,8 +491,11 @@ def test_a_linear_algebra_failure_names_the_file(monkeypatch):
 
     monkeypatch.setattr(analysis, "kabsch", broken)
     take = read_take(sample_path())
-    with pytest.raises(TakeError, match=r"animface_cheeks_sample\.npz: learning failed numerically \(SVD did not "
-                                        r"converge\); the largest sample is"):
+    with pytest.raises(
+        TakeError,
+        match=r"animface_cheeks_sample\.npz: learning failed numerically \(SVD did not "
+        r"converge\); the largest sample is",
+    ):
         learn(take, stabilize=REFS)
 
 
@@ -433,8 +505,10 @@ def test_a_linear_algebra_failure_names_the_file(monkeypatch):
 def test_both_programs_exit_2_with_one_line(calibrated, tmp_path):
     _, take, arrays, meta = calibrated
     bad = tampered(tmp_path / "bad.npz", arrays, meta, label=np.full(41, 99))
-    for argv in ([sys.executable, "-m", "offline", str(take), "--model", str(bad)],
-                 [sys.executable, "-m", "stream", "run", "--model", str(bad), "--replay", str(take)]):
+    for argv in (
+        [sys.executable, "-m", "offline", str(take), "--model", str(bad)],
+        [sys.executable, "-m", "stream", "run", "--model", str(bad), "--replay", str(take)],
+    ):
         proc = subprocess.run(argv, capture_output=True, text=True, timeout=120)
         assert proc.returncode == 2, proc.stderr
         errors = [line for line in proc.stderr.splitlines() if "error" in line]

@@ -41,9 +41,16 @@ def bundle(*elements: bytes) -> bytes:
 
 
 def frame_message(index: int, blob: bytes, tags: bytes = b",idiiib", chunk=0, chunks=1, first=0) -> bytes:
-    return (s(b"/face/frame") + s(tags) + struct.pack(">i", index) + struct.pack(">d", 0.0)
-            + struct.pack(">iii", chunk, chunks, first) + struct.pack(">i", len(blob)) + blob
-            + b"\0" * (-len(blob) % 4))
+    return (
+        s(b"/face/frame")
+        + s(tags)
+        + struct.pack(">i", index)
+        + struct.pack(">d", 0.0)
+        + struct.pack(">iii", chunk, chunks, first)
+        + struct.pack(">i", len(blob))
+        + blob
+        + b"\0" * (-len(blob) % 4)
+    )
 
 
 def reason(data: bytes) -> str | None:
@@ -134,8 +141,14 @@ def free_port() -> int:
 
 def start(args: list[str]) -> subprocess.Popen:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    return subprocess.Popen([sys.executable, "-m", "stream", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+    return subprocess.Popen(
+        [sys.executable, "-m", "stream", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        cwd=ROOT,
+    )
 
 
 def wait_listening(proc: subprocess.Popen) -> None:
@@ -150,8 +163,23 @@ def test_hostile_traffic_between_real_frames_leaves_the_output_as_a_clean_run(mo
     receiver = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     receiver.bind(("127.0.0.1", out_port))
     receiver.settimeout(0.2)
-    proc = start(["run", "--model", str(path), "--osc-in", str(port), "--osc-out", f"127.0.0.1:{out_port}",
-                  "--lookahead", "18", "--out", str(tmp_path / "rec.npz"), "--idle", "5"])
+    proc = start(
+        [
+            "run",
+            "--model",
+            str(path),
+            "--osc-in",
+            str(port),
+            "--osc-out",
+            f"127.0.0.1:{out_port}",
+            "--lookahead",
+            "18",
+            "--out",
+            str(tmp_path / "rec.npz"),
+            "--idle",
+            "5",
+        ]
+    )
     try:
         wait_listening(proc)
         rng = np.random.default_rng(5)
@@ -175,8 +203,9 @@ def test_hostile_traffic_between_real_frames_leaves_the_output_as_a_clean_run(mo
                     sender.sendto(dgram, ("127.0.0.1", port))
                 for _ in range(3):
                     sender.sendto(hostile[int(rng.integers(len(hostile)))], ("127.0.0.1", port))
-                sender.sendto(bytes(rng.integers(0, 256, size=int(rng.integers(1, 200)), dtype=np.uint8)),
-                              ("127.0.0.1", port))
+                sender.sendto(
+                    bytes(rng.integers(0, 256, size=int(rng.integers(1, 200)), dtype=np.uint8)), ("127.0.0.1", port)
+                )
                 time.sleep(0.004)
             sender.sendto(bundle(s(b"/face/end") + s(b",")), ("127.0.0.1", port))
         assert proc.wait(timeout=60) == 0, proc.stderr.read()

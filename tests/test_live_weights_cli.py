@@ -39,15 +39,17 @@ def test_defaults_of_the_options_given_alone() -> None:
     args = parser().parse_args(["run", "--model", "m.npz", "--llf-in", "--vmc-out", "--vmc-out", "10.0.0.2:39539"])
     assert args.llf_in == "127.0.0.1:11111" and args.vmc_out == ["127.0.0.1:39539", "10.0.0.2:39539"]
     assert args.osc_layout == "blob" and args.llf_out == [] and args.llf_subject is None
-    args = parser().parse_args(["run", "--model", "m.npz", "--vmc-in", "39540", "--osc-out", "9000",
-                                "--osc-layout", "floats"])
+    args = parser().parse_args(
+        ["run", "--model", "m.npz", "--vmc-in", "39540", "--osc-out", "9000", "--osc-layout", "floats"]
+    )
     assert args.vmc_in == "39540" and args.osc_layout == "floats"
 
 
 def run(*argv: str) -> subprocess.CompletedProcess:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    return subprocess.run([sys.executable, "-m", "stream", "run", *argv], capture_output=True, text=True, env=env,
-                          cwd=ROOT, timeout=60)
+    return subprocess.run(
+        [sys.executable, "-m", "stream", "run", *argv], capture_output=True, text=True, env=env, cwd=ROOT, timeout=60
+    )
 
 
 def test_bad_settings_are_one_line(models, tmp_path) -> None:
@@ -58,18 +60,46 @@ def test_bad_settings_are_one_line(models, tmp_path) -> None:
             "needs a model calibrated on a blendshape take": ["--model", str(models["points"]), "--llf-in", "0"],
             "--vmc-out carries blendshape weights": ["--model", str(models["points"]), "--osc-in", "0", "--vmc-out"],
             "'Joy' is no ARKit channel": ["--model", str(models["other"]), "--llf-in", "0", "--idle", "1"],
-            "--llf-out: the model's channel 'Joy'": ["--model", str(models["other"]), "--vmc-in", "0", "--llf-out",
-                                                     "127.0.0.1:9"],
+            "--llf-out: the model's channel 'Joy'": [
+                "--model",
+                str(models["other"]),
+                "--vmc-in",
+                "0",
+                "--llf-out",
+                "127.0.0.1:9",
+            ],
             "in use": ["--model", str(models["weights"]), "--vmc-in", in_use],
-            "cannot send to nosuchhost.invalid:9": ["--model", str(models["weights"]), "--vmc-in", "0", "--llf-out",
-                                                    "nosuchhost.invalid:9"],
-            "cannot listen on nosuchhost.invalid:11111": ["--model", str(models["weights"]), "--llf-in",
-                                                          "nosuchhost.invalid:11111"],
+            "cannot send to nosuchhost.invalid:9": [
+                "--model",
+                str(models["weights"]),
+                "--vmc-in",
+                "0",
+                "--llf-out",
+                "nosuchhost.invalid:9",
+            ],
+            "cannot listen on nosuchhost.invalid:11111": [
+                "--model",
+                str(models["weights"]),
+                "--llf-in",
+                "nosuchhost.invalid:11111",
+            ],
             "expected HOST:PORT or PORT": ["--model", str(models["weights"]), "--vmc-in", "localhost:abc"],
-            "--llf-subject names the subject of --llf-out": ["--model", str(models["weights"]), "--vmc-in", "0",
-                                                             "--llf-subject", "Face"],
-            "--osc-layout floats is the layout of --osc-out": ["--model", str(models["weights"]), "--vmc-in", "0",
-                                                               "--osc-layout", "floats"],
+            "--llf-subject names the subject of --llf-out": [
+                "--model",
+                str(models["weights"]),
+                "--vmc-in",
+                "0",
+                "--llf-subject",
+                "Face",
+            ],
+            "--osc-layout floats is the layout of --osc-out": [
+                "--model",
+                str(models["weights"]),
+                "--vmc-in",
+                "0",
+                "--osc-layout",
+                "floats",
+            ],
         }
         for expected, argv in cases.items():
             done = run(*argv)
@@ -79,7 +109,22 @@ def test_bad_settings_are_one_line(models, tmp_path) -> None:
 
 
 def test_a_weight_model_runs_every_output_and_stops_when_idle(models, tmp_path) -> None:
-    done = run("--model", str(models["weights"]), "--vmc-in", "0", "--idle", "0.5", "--vmc-out", "--llf-out",
-               "127.0.0.1:9", "--osc-out", "127.0.0.1:9", "--osc-layout", "floats", "--out", str(tmp_path / "r.npz"))
+    done = run(
+        "--model",
+        str(models["weights"]),
+        "--vmc-in",
+        "0",
+        "--idle",
+        "0.5",
+        "--vmc-out",
+        "--llf-out",
+        "127.0.0.1:9",
+        "--osc-out",
+        "127.0.0.1:9",
+        "--osc-layout",
+        "floats",
+        "--out",
+        str(tmp_path / "r.npz"),
+    )
     assert done.returncode == 0, done.stderr
     assert "0 frames in, 0 out" in done.stderr

@@ -46,8 +46,14 @@ def decode(data: bytes) -> dict:
     (count,) = struct.unpack_from(">B", data, pos + 16)
     values = struct.unpack_from(f">{count}f", data, pos + 17)
     assert pos + 17 + 4 * count == len(data), "nothing after the values"
-    return {"version": version, "device": strings[0], "subject": strings[1], "time": (frame, subframe, numerator,
-            denominator), "weights": np.array(values[:52]), "rotations": np.array(values[52:])}
+    return {
+        "version": version,
+        "device": strings[0],
+        "subject": strings[1],
+        "time": (frame, subframe, numerator, denominator),
+        "weights": np.array(values[:52]),
+        "rotations": np.array(values[52:]),
+    }
 
 
 def _lost():
@@ -112,8 +118,7 @@ def test_the_source_keeps_the_timeline_through_losses_rollovers_and_other_rates(
 def test_the_sink_keeps_the_input_frames_time_rotations_and_other_channels(packets) -> None:
     first = llu.decode_packet(packets[0])
     sink = LlfSink(("127.0.0.1", 9), ["jawOpen"], 59.96)
-    carried = Carried([n for n in ARKIT_NAMES if n != "jawOpen"], np.delete(first.weights, 17), first.rotations,
-                      first)
+    carried = Carried([n for n in ARKIT_NAMES if n != "jawOpen"], np.delete(first.weights, 17), first.rotations, first)
     out = decode(sink.packet(Emitted(0, 0.0, np.array([[0.75, 0.0, 0.0]]), np.zeros(1), [], extra=carried)))
     assert out["subject"] == first.subject and out["device"] == first.device_id and out["version"] == 6
     assert out["time"] == (first.frame, pytest.approx(first.subframe), *first.rate)
@@ -138,9 +143,22 @@ def start(model_path: Path, lookahead: int, *extra: str) -> tuple[subprocess.Pop
 def test_the_real_capture_through_llf_in_and_out(shared_data, packets, tmp_path):
     # The model calibrated by the command line on another real take.
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    subprocess.run([sys.executable, "-m", "stream", "calibrate", str(shared_data / "arkit" /
-                    "MySlate_15_Vislabs_iPhone.csv"), "-o", str(tmp_path / "model.npz")], check=True, env=env,
-                   cwd=ROOT, capture_output=True, timeout=120)
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "stream",
+            "calibrate",
+            str(shared_data / "arkit" / "MySlate_15_Vislabs_iPhone.csv"),
+            "-o",
+            str(tmp_path / "model.npz"),
+        ],
+        check=True,
+        env=env,
+        cwd=ROOT,
+        capture_output=True,
+        timeout=120,
+    )
     model = Model.load(tmp_path / "model.npz")
     assert model.units == "weight" and model.names == list(ARKIT_NAMES)
     frames = [llu.decode_packet(p) for p in packets]
@@ -159,8 +177,9 @@ def test_the_real_capture_through_llf_in_and_out(shared_data, packets, tmp_path)
     rx.bind(("127.0.0.1", 0))
     rx.settimeout(10.0)
     report = tmp_path / "run.json"
-    proc, port = start(tmp_path / "model.npz", lookahead, "--llf-out", f"127.0.0.1:{rx.getsockname()[1]}",
-                       "--report", str(report))
+    proc, port = start(
+        tmp_path / "model.npz", lookahead, "--llf-out", f"127.0.0.1:{rx.getsockname()[1]}", "--report", str(report)
+    )
     got: list[dict] = []
     try:
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:

@@ -29,8 +29,13 @@ def sample():
 
 
 def like(take: Take, positions: np.ndarray | None = None, fps: float | None = None, names="same", units=None) -> Take:
-    return Take(take.positions if positions is None else positions, take.fps if fps is None else fps,
-                take.names if names == "same" else names, take.units if units is None else units, source="other.npz")
+    return Take(
+        take.positions if positions is None else positions,
+        take.fps if fps is None else fps,
+        take.names if names == "same" else names,
+        take.units if units is None else units,
+        source="other.npz",
+    )
 
 
 def save(path, take: Take) -> str:
@@ -51,8 +56,10 @@ def close(a: np.ndarray, b: np.ndarray) -> None:
 def test_a_take_in_other_units_and_at_another_rate_is_refused_naming_both(sample, tmp_path, capsys):
     take, model, _ = sample
     other = like(take, take.positions[::2] * 10, fps=30.0, units="mm")
-    message = ("other.npz: the take is at 30 fps in mm, the model at 60 fps in cm; rescaling (--rescale) converts "
-               "the model to mm and resampling (--resample) brings the model to 30 fps")
+    message = (
+        "other.npz: the take is at 30 fps in mm, the model at 60 fps in cm; rescaling (--rescale) converts "
+        "the model to mm and resampling (--resample) brings the model to 30 fps"
+    )
     for refuse in (lambda: check_fits(other, model), lambda: anticipate(other, model), lambda: analyse(other, model)):
         with pytest.raises(TakeError) as err:
             refuse()
@@ -63,8 +70,10 @@ def test_a_take_in_other_units_and_at_another_rate_is_refused_naming_both(sample
     assert offline_main([path, "--model", str(model_path), "-o", str(tmp_path / "out.npz"), "--quiet"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "the take is at 30 fps in mm, the model at 60 fps in cm" in err[0]
-    assert stream_main(["run", "--model", str(model_path), "--replay", path, "--out", str(tmp_path / "s.npz"),
-                        "--quiet"]) == 2
+    assert (
+        stream_main(["run", "--model", str(model_path), "--replay", path, "--out", str(tmp_path / "s.npz"), "--quiet"])
+        == 2
+    )
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "the take is at 30 fps in mm, the model at 60 fps in cm" in err[0]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["model.npz", "other.npz"]
@@ -72,11 +81,17 @@ def test_a_take_in_other_units_and_at_another_rate_is_refused_naming_both(sample
 
 def test_only_the_differing_quantity_is_named(sample):
     take, model, _ = sample
-    with pytest.raises(TakeError, match=r"at 60 fps in mm, the model at 60 fps in cm; rescaling \(--rescale\) "
-                                        r"converts the model to mm$"):
+    with pytest.raises(
+        TakeError,
+        match=r"at 60 fps in mm, the model at 60 fps in cm; rescaling \(--rescale\) "
+        r"converts the model to mm$",
+    ):
         check_fits(like(take, take.positions * 10, units="mm"), model)
-    with pytest.raises(TakeError, match=r"at 30 fps in cm, the model at 60 fps in cm; resampling \(--resample\) "
-                                        r"brings the model to 30 fps$"):
+    with pytest.raises(
+        TakeError,
+        match=r"at 30 fps in cm, the model at 60 fps in cm; resampling \(--resample\) "
+        r"brings the model to 30 fps$",
+    ):
         check_fits(like(take, take.positions[::2], fps=30.0), model)
 
 
@@ -112,8 +127,7 @@ def test_rescaling_converts_the_model_to_the_take_s_units(sample, tmp_path, caps
     m = tmp_path / "m.npz"
     model.save(m)
     out = tmp_path / "out.npz"
-    assert offline_main([save(tmp_path / "mm.npz", mm), "--model", str(m), "-o", str(out), "--quiet",
-                         "--rescale"]) == 0
+    assert offline_main([save(tmp_path / "mm.npz", mm), "--model", str(m), "-o", str(out), "--quiet", "--rescale"]) == 0
     back = read_take(out)
     assert back.units == "mm"
     close(back.positions, base.positions * 10)
@@ -138,16 +152,27 @@ def test_resampling_brings_the_model_to_the_take_s_rate(sample, tmp_path):
         assert min(abs(2 * o - onset) for o in onsets) <= 2.0
     m = tmp_path / "m.npz"
     model.save(m)
-    assert offline_main([save(tmp_path / "half.npz", half), "--model", str(m), "-o", str(tmp_path / "o.npz"),
-                         "--quiet", "--resample"]) == 0
+    assert (
+        offline_main(
+            [
+                save(tmp_path / "half.npz", half),
+                "--model",
+                str(m),
+                "-o",
+                str(tmp_path / "o.npz"),
+                "--quiet",
+                "--resample",
+            ]
+        )
+        == 0
+    )
     assert read_take(tmp_path / "o.npz").fps == 30.0
 
 
 # ---------------------------------------------------------------------------------------------- point order
 
 
-def test_points_in_another_order_are_matched_by_name_and_the_output_keeps_the_take_s_order(sample, tmp_path,
-                                                                                            capsys):
+def test_points_in_another_order_are_matched_by_name_and_the_output_keeps_the_take_s_order(sample, tmp_path, capsys):
     take, model, base = sample
     names = [take.names[i] for i in PERM]
     shuffled = like(take, take.positions[:, PERM], names=names)
@@ -164,8 +189,7 @@ def test_points_in_another_order_are_matched_by_name_and_the_output_keeps_the_ta
     m = tmp_path / "m.npz"
     model.save(m)
     out = tmp_path / "out.csv"
-    assert offline_main([save(tmp_path / "shuffled.npz", shuffled), "--model", str(m), "-o", str(out),
-                         "--quiet"]) == 0
+    assert offline_main([save(tmp_path / "shuffled.npz", shuffled), "--model", str(m), "-o", str(out), "--quiet"]) == 0
     back = read_take(out)
     assert back.names == names
     close(back.positions, base.positions[:, PERM])

@@ -43,12 +43,27 @@ def test_round_trip_keeps_every_array_and_passes_the_checks(model, tmp_path):
     model.check()
     model.save(tmp_path / "m.npz")
     back = Model.load(tmp_path / "m.npz")
-    for key in ("x0", "axis", "magnitude", "label", "analysed", "strength", "amplitude", "seeds", "reference",
-                "reference_index"):
+    for key in (
+        "x0",
+        "axis",
+        "magnitude",
+        "label",
+        "analysed",
+        "strength",
+        "amplitude",
+        "seeds",
+        "reference",
+        "reference_index",
+    ):
         np.testing.assert_array_equal(getattr(back, key), getattr(model, key))
     np.testing.assert_array_equal(back.bank.displacement, model.bank.displacement)
-    assert (back.fps, back.names, back.units, back.frames, back.settings) == (model.fps, model.names, model.units,
-                                                                             model.frames, model.settings)
+    assert (back.fps, back.names, back.units, back.frames, back.settings) == (
+        model.fps,
+        model.names,
+        model.units,
+        model.frames,
+        model.settings,
+    )
 
 
 def test_conversions_give_models_that_pass_the_checks_and_undo_each_other(model):

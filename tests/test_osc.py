@@ -37,8 +37,15 @@ def test_frame_bytes_match_the_osc_spec_by_hand():
     pos = np.array([[1.0, 2.0, 3.0], [-0.5, 0.25, 8.0]])
     (dgram,) = encode_frame(FRAME_IN, 7, 0.125, pos)
     blob = struct.pack("<6f", 1.0, 2.0, 3.0, -0.5, 0.25, 8.0)
-    message = (osc_string("/face/frame") + osc_string(",idiiib") + struct.pack(">i", 7) + struct.pack(">d", 0.125)
-               + struct.pack(">iii", 0, 1, 0) + struct.pack(">i", len(blob)) + blob)
+    message = (
+        osc_string("/face/frame")
+        + osc_string(",idiiib")
+        + struct.pack(">i", 7)
+        + struct.pack(">d", 0.125)
+        + struct.pack(">iii", 0, 1, 0)
+        + struct.pack(">i", len(blob))
+        + blob
+    )
     expected = b"#bundle\0" + struct.pack(">Q", 1) + struct.pack(">i", len(message)) + message
     assert dgram == expected
 
@@ -71,8 +78,9 @@ class Peer:
         self.plans: list[tuple] = []
         self.stats: list[tuple] = []
         self.server.add_method("/anticipation/frame", None, self._frame)
-        self.server.add_method("/anticipation/components", None,
-                               lambda p, a, t, s: self.components.__setitem__(a[0], tuple(a[1:])))
+        self.server.add_method(
+            "/anticipation/components", None, lambda p, a, t, s: self.components.__setitem__(a[0], tuple(a[1:]))
+        )
         self.server.add_method("/anticipation/plan", None, lambda p, a, t, s: self.plans.append(tuple(a)))
         self.server.add_method("/anticipation/stats", None, lambda p, a, t, s: self.stats.append(tuple(a)))
 
@@ -108,9 +116,26 @@ class Peer:
 def start_processor(model_path: Path, lookahead: int, out_port: int, *extra: str) -> tuple[subprocess.Popen, int]:
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     proc = subprocess.Popen(
-        [sys.executable, "-m", "stream", "run", "--model", str(model_path), "--osc-in", "127.0.0.1:0",
-         "--osc-out", f"127.0.0.1:{out_port}", "--lookahead", str(lookahead), *extra],
-        stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env)
+        [
+            sys.executable,
+            "-m",
+            "stream",
+            "run",
+            "--model",
+            str(model_path),
+            "--osc-in",
+            "127.0.0.1:0",
+            "--osc-out",
+            f"127.0.0.1:{out_port}",
+            "--lookahead",
+            str(lookahead),
+            *extra,
+        ],
+        stderr=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
     line = proc.stderr.readline()
     match = re.search(r"listening for /face/frame on 127\.0\.0\.1:(\d+)", line)
     assert match, line + proc.stderr.read()
@@ -123,8 +148,13 @@ def liblo_frame_bundles(index: int, positions: np.ndarray, max_points: int) -> l
     for c in range(chunks):
         first = c * max_points
         blob = np.ascontiguousarray(positions[first : first + max_points], "<f4").tobytes()
-        out.append(lo.Bundle(lo.Message("/face/frame", ("i", index), ("d", index / 60.0), ("i", c), ("i", chunks),
-                                        ("i", first), ("b", blob))))
+        out.append(
+            lo.Bundle(
+                lo.Message(
+                    "/face/frame", ("i", index), ("d", index / 60.0), ("i", c), ("i", chunks), ("i", first), ("b", blob)
+                )
+            )
+        )
     return out
 
 
@@ -139,9 +169,11 @@ def run_lockstep(model, model_path, take, lookahead, max_points=600):
                 lo.send(target, bundle)
             if j >= lookahead and not peer.wait(lambda j=j: j - lookahead in peer.complete()):
                 proc.kill()
-                raise AssertionError(f"output {j - lookahead} missing; have {sorted(peer.complete())[-5:]}, "
-                                     f"chunks {sorted(peer.chunks.get(j - lookahead, {}))}; processor said: "
-                                     + proc.stderr.read()[-2000:])
+                raise AssertionError(
+                    f"output {j - lookahead} missing; have {sorted(peer.complete())[-5:]}, "
+                    f"chunks {sorted(peer.chunks.get(j - lookahead, {}))}; processor said: "
+                    + proc.stderr.read()[-2000:]
+                )
             if j % 10 == 0:
                 peer.server.recv(5)  # give an early frame the chance to show up
             # Output k leaves when input k + L arrives, never earlier.
@@ -212,21 +244,38 @@ def test_bad_traffic_is_counted_and_never_stops_the_processor(tmp_path):
         for j in range(20):
             good(j)
         blob = np.zeros((6, 3), "<f4").tobytes()
-        lo.send(target, lo.Message("/face/nonsense", ("i", 1)))                                    # unknown address
-        lo.send(target, lo.Message("/face/frame", ("s", "x"), ("d", 0.0), ("i", 0), ("i", 1), ("i", 0),
-                                   ("b", blob)))                                                     # wrong types
-        lo.send(target, lo.Message("/face/frame", ("i", 20), ("d", 0.0), ("i", 0), ("i", 1), ("i", 0),
-                                   ("b", blob[:-5])))                                                # truncated blob
-        lo.send(target, lo.Message("/face/frame", ("i", 20), ("d", 0.0), ("i", 0), ("i", 1), ("i", 0),
-                                   ("b", blob[:-12])))                                               # 5 of 6 points
-        good(5)                                                                                      # old frame
-        good(19)                                                                                     # repeated frame
-        raw.sendto(b"\x00\x01garbage that is not OSC", ("127.0.0.1", port))                          # unparsable
-        raw.sendto(b"#bundle\x00" + b"\x00" * 7, ("127.0.0.1", port))                               # broken bundle
+        lo.send(target, lo.Message("/face/nonsense", ("i", 1)))  # unknown address
+        lo.send(
+            target, lo.Message("/face/frame", ("s", "x"), ("d", 0.0), ("i", 0), ("i", 1), ("i", 0), ("b", blob))
+        )  # wrong types
+        lo.send(
+            target, lo.Message("/face/frame", ("i", 20), ("d", 0.0), ("i", 0), ("i", 1), ("i", 0), ("b", blob[:-5]))
+        )  # truncated blob
+        lo.send(
+            target, lo.Message("/face/frame", ("i", 20), ("d", 0.0), ("i", 0), ("i", 1), ("i", 0), ("b", blob[:-12]))
+        )  # 5 of 6 points
+        good(5)  # old frame
+        good(19)  # repeated frame
+        raw.sendto(b"\x00\x01garbage that is not OSC", ("127.0.0.1", port))  # unparsable
+        raw.sendto(b"#bundle\x00" + b"\x00" * 7, ("127.0.0.1", port))  # broken bundle
         # A bundle timed 100 s ahead must not stall the server.
-        future = lo.Bundle(lo.time() + 100.0, *[m for m in [lo.Message(
-            "/face/frame", ("i", 20), ("d", 0.0), ("i", 0), ("i", 1), ("i", 0),
-            ("b", np.ascontiguousarray(take.positions[20], "<f4").tobytes()))]])
+        future = lo.Bundle(
+            lo.time() + 100.0,
+            *[
+                m
+                for m in [
+                    lo.Message(
+                        "/face/frame",
+                        ("i", 20),
+                        ("d", 0.0),
+                        ("i", 0),
+                        ("i", 1),
+                        ("i", 0),
+                        ("b", np.ascontiguousarray(take.positions[20], "<f4").tobytes()),
+                    )
+                ]
+            ],
+        )
         lo.send(target, future)
         assert peer.wait(lambda: 16 in peer.complete(), timeout=5.0), "a future timetag stalled the server"
         for j in range(21, take.frames):
@@ -263,8 +312,12 @@ def test_send_command_streams_a_take(tmp_path):
     server.add_method("/face/frame", None, lambda p, a, t, s: got.setdefault(a[0], set()).add(a[2]))
     server.add_method("/face/end", None, lambda p, a, t, s: ended.append(True))
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    sender = subprocess.Popen([sys.executable, "-m", "stream", "send", str(tmp_path / "t.npz"), "--to",
-                               f"127.0.0.1:{server.port}"], env=env, stderr=subprocess.PIPE, text=True)
+    sender = subprocess.Popen(
+        [sys.executable, "-m", "stream", "send", str(tmp_path / "t.npz"), "--to", f"127.0.0.1:{server.port}"],
+        env=env,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     deadline = time.monotonic() + 30
     while not ended and time.monotonic() < deadline:
         server.recv(20)

@@ -21,8 +21,12 @@ def osc_string(text: str) -> bytes:
 
 def test_one_frame_by_hand() -> None:
     (dgram,) = of.encode_floats(7, 0.5, np.array([0.25, -1.0]))
-    expected = (osc_string("/anticipation/floats") + osc_string(",ifiiiff") + struct.pack(">ifiii", 7, 0.5, 0, 1, 0)
-                + struct.pack(">ff", 0.25, -1.0))
+    expected = (
+        osc_string("/anticipation/floats")
+        + osc_string(",ifiiiff")
+        + struct.pack(">ifiii", 7, 0.5, 0, 1, 0)
+        + struct.pack(">ff", 0.25, -1.0)
+    )
     assert dgram == expected  # a plain message: no bundle, only int32 and float32 arguments
 
 
@@ -61,8 +65,16 @@ def test_info_names_every_channel_in_parts_that_repeat_the_header() -> None:
     back: list[str] = []
     for k, p in enumerate(parts):
         kind, units, fps, lookahead, count, part, total, first, *chunk = OscMessage(p).params
-        assert (kind, units, fps, lookahead, count, part, total, first) == ("points", "cm", 60.0, 18, 1500, k,
-                                                                           len(parts), len(back))
+        assert (kind, units, fps, lookahead, count, part, total, first) == (
+            "points",
+            "cm",
+            60.0,
+            18,
+            1500,
+            k,
+            len(parts),
+            len(back),
+        )
         back += chunk
     assert back == names
     assert of.channel_names("points", None, 2) == ["p0_X", "p0_Y", "p0_Z", "p1_X", "p1_Y", "p1_Z"]

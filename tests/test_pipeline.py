@@ -44,8 +44,9 @@ def check_invariants(take, result, refs):
     assert np.array_equal(result.positions[~inside], result.positions[~inside])  # no NaN outside
     # Every component taking part reaches at most its own expression in anticipation.
     for p in result.plans:
-        g_source = animation_graphs(p.displacement[None], np.zeros_like(model.x0), model.axis, model.label,
-                                    model.components)[0]
+        g_source = animation_graphs(
+            p.displacement[None], np.zeros_like(model.x0), model.axis, model.label, model.components
+        )[0]
         for q, own in p.choice.own.items():
             assert p.window.alpha * abs(g_source[q]) <= abs(own.value) * (1 + 1e-9)
 

@@ -119,8 +119,11 @@ def check_directory(files: list[Path], directory: Path, result: Result) -> None:
 
 
 def test_target_marks_paper() -> None:
-    t = {"trigger": {"component": 2, "start": 10.25, "end": 40.0, "peak": 21.5}, "window": [10.25, 40.0],
-         "anticipation_end": 20.166666}
+    t = {
+        "trigger": {"component": 2, "start": 10.25, "end": 40.0, "peak": 21.5},
+        "window": [10.25, 40.0],
+        "anticipation_end": 20.166666,
+    }
     assert plots.target_method(t) == "paper"
     assert plots.target_marks(t) == (10.25, 20.166666, 21.5, 10.25, 40.0)
     assert not plots.closed_window(t)
@@ -131,8 +134,15 @@ def test_target_marks_paper() -> None:
 
 
 def test_target_marks_refined() -> None:
-    t = {"method": "refined", "onset": 7.0, "anticipation_end": 11.5, "peak": 20.5, "window": [7.0, 20.5],
-         "trigger": {"component": 1, "start": 9.75, "end": None, "peak": 24.0}, "participants": [1, 3]}
+    t = {
+        "method": "refined",
+        "onset": 7.0,
+        "anticipation_end": 11.5,
+        "peak": 20.5,
+        "window": [7.0, 20.5],
+        "trigger": {"component": 1, "start": 9.75, "end": None, "peak": 24.0},
+        "participants": [1, 3],
+    }
     m = plots.target_marks(t)
     assert m == (7.0, 11.5, 20.5, 7.0, 20.5)
     assert plots.closed_window(t)
@@ -196,8 +206,7 @@ def test_every_target_gets_a_figure(tmp_path: Path, monkeypatch: pytest.MonkeyPa
     assert f"{n} targets, none skipped" in readme
 
 
-def test_filmstrips_go_to_the_largest_targets(synthetic: tuple[Result, Take],
-                                              monkeypatch: pytest.MonkeyPatch) -> None:
+def test_filmstrips_go_to_the_largest_targets(synthetic: tuple[Result, Take], monkeypatch: pytest.MonkeyPatch) -> None:
     result, _ = synthetic
     targets = result.report["targets"]
     # A copy of target 0 whose key pose sits where its trigger has not moved yet: size 0.

@@ -244,10 +244,18 @@ def test_targets_are_read_off_the_report_by_method():
 
 def test_a_live_targets_peak_is_the_takes_own_expression():
     # A live decision reported an estimated peak (60); the take's expression with that start peaks at 80.
-    report = {"targets": [{"trigger": {"component": 1, "start": 50.0, "peak": 60.0}, "window": [47.0, 76.0],
-                           "onset": 47.0, "peak": 76.0, "anticipation_end": 55.0}],
-              "expressions": [{"component": 1, "start": 50.0, "peak": 80.0}, {"component": 0, "start": 50.0,
-                                                                              "peak": 99.0}]}
+    report = {
+        "targets": [
+            {
+                "trigger": {"component": 1, "start": 50.0, "peak": 60.0},
+                "window": [47.0, 76.0],
+                "onset": 47.0,
+                "peak": 76.0,
+                "anticipation_end": 55.0,
+            }
+        ],
+        "expressions": [{"component": 1, "start": 50.0, "peak": 80.0}, {"component": 0, "start": 50.0, "peak": 99.0}],
+    }
     assert quality.targets_from_report(report, "refined")[0].trigger_peak == 80.0
 
 
@@ -328,8 +336,24 @@ def test_a_brow_raise_wound_up_with_brows_down_is_measured_from_the_channels():
     t = quality.Target(0, 10.0, 16.0, 30.0, 30.0, 10.0)
     inside = np.array([True] * 5 + [False])
     exprs = [{"component": 0, "sign": 1, "start": 10.0, "peak": 30.0, "value": float(g[30, 0])}]
-    m = quality.weight_metrics(x_f, y, x_f, g, h, [t] * 3, [(10.0, 30.0)] * 3, [[0]] * 3, [np.arange(5)],
-                               ["brows"], names, inside, exprs, np.abs(g).max(axis=0), 0.3, 10.0)
+    m = quality.weight_metrics(
+        x_f,
+        y,
+        x_f,
+        g,
+        h,
+        [t] * 3,
+        [(10.0, 30.0)] * 3,
+        [[0]] * 3,
+        [np.arange(5)],
+        ["brows"],
+        names,
+        inside,
+        exprs,
+        np.abs(g).max(axis=0),
+        0.3,
+        10.0,
+    )
     # G rises by 3 * 0.6 / sqrt(5); at frame 13 the wind-up is -(2 * 0.25 + 3 * 0.05) / sqrt(5) from rest.
     assert m["reach"] == pytest.approx(0.65 / 1.8)
     assert (m["opposite"], m["peak_kept"], m["still"], m["in_range"], m["targets"]) == (1.0, 1.0, 1.0, 0, 3)
@@ -338,11 +362,13 @@ def test_a_brow_raise_wound_up_with_brows_down_is_measured_from_the_channels():
     assert fig["regions_moved"] == ["brows"] and fig["region"] == "brows"
     assert fig["antagonists"]["text"] == "browInnerUp, browOuterUpLeft/Right up; wind-up browDownLeft/Right up"
     assert fig["inner_fall"] == 0.0 and fig["half_rise_delay"] == 0
-    assert m["antagonists"] == {"brows": {
-        "targets": 3,
-        "expression": {"browInnerUp up": 3, "browOuterUpLeft/Right up": 3},
-        "windup": {"browDownLeft/Right up": 3},
-    }}
+    assert m["antagonists"] == {
+        "brows": {
+            "targets": 3,
+            "expression": {"browInnerUp up": 3, "browOuterUpLeft/Right up": 3},
+            "windup": {"browDownLeft/Right up": 3},
+        }
+    }
     verdict = quality.weight_goals(m)
     assert set(verdict) == {k for k, _ in quality.WEIGHT_GOALS}
     assert verdict["in_range"] and verdict["still"] and verdict["opposite"] and verdict["reach"]
@@ -359,8 +385,24 @@ def test_a_region_that_takes_no_part_and_moves_is_not_still_and_a_weight_below_z
     g = quality.weight_graphs(x_f, x_f[0], axis, label, 1)
     h = quality.weight_graphs(y, x_f[0], axis, label, 1)
     t = quality.Target(0, 10.0, 16.0, 30.0, 30.0, 10.0)
-    m = quality.weight_metrics(x_f, y, x_f, g, h, [t], [(10.0, 30.0)], [[0]], [np.arange(5)], ["brows"], names,
-                               np.array([True] * 5 + [False]), [], np.ones(1), 0.3, 10.0)
+    m = quality.weight_metrics(
+        x_f,
+        y,
+        x_f,
+        g,
+        h,
+        [t],
+        [(10.0, 30.0)],
+        [[0]],
+        [np.arange(5)],
+        ["brows"],
+        names,
+        np.array([True] * 5 + [False]),
+        [],
+        np.ones(1),
+        0.3,
+        10.0,
+    )
     assert m["still"] == 0.0 and m["per_target"][0]["regions_moved"] == ["brows", "none"]
     assert (m["in_range"], m["worst_outside"]) == (1, pytest.approx(0.02))
     verdict = quality.weight_goals(m)
@@ -427,6 +469,9 @@ def test_main_measures_a_weight_take_in_weight_space(tmp_path, capsys):
 
 def test_the_default_takes_include_the_three_live_link_face_csvs_unstabilised():
     arkit = [(rel, refs) for rel, refs, _ in quality.DEFAULT_TAKES if rel.startswith("arkit/")]
-    assert [rel for rel, _ in arkit] == ["arkit/MySlate_15_Vislabs_iPhone.csv", "arkit/SampleTest01.csv",
-                                         "arkit/alex_rom_3.csv"]
+    assert [rel for rel, _ in arkit] == [
+        "arkit/MySlate_15_Vislabs_iPhone.csv",
+        "arkit/SampleTest01.csv",
+        "arkit/alex_rom_3.csv",
+    ]
     assert all(refs == () for _, refs in arkit)

@@ -89,8 +89,13 @@ def my_key_pose(g: np.ndarray, start: float, peak: float) -> int:
         v = sign * g[f]
         if v >= 0.95 * top:
             return f
-        if lo < f < hi and v >= sign * g[f - 1] and v >= sign * g[f + 1] and v >= 0.4 * top \
-                and min(sign * g[f + 1 : hi + 1]) <= 0.75 * v:
+        if (
+            lo < f < hi
+            and v >= sign * g[f - 1]
+            and v >= sign * g[f + 1]
+            and v >= 0.4 * top
+            and min(sign * g[f + 1 : hi + 1]) <= 0.75 * v
+        ):
             return f
     raise AssertionError("no key pose")
 
@@ -517,8 +522,9 @@ def test_key_pose_lands_on_the_first_arrival_of_an_expression_that_relaxes_and_r
     g[200:240] = 0.1 + bump(frames, 200, 80, 0.9)[200:240]  # rises to 1.0 at frame 240
     g[240:300] = 1.0
     assert t[np.argmax(g[:130])] == 129
-    x = offline.graph.Expression(component=0, sign=1, start=101.0, end=300.0, peak=250.0, value=1.0,
-                                 complete=True, duration=199.0)
+    x = offline.graph.Expression(
+        component=0, sign=1, start=101.0, end=300.0, peak=250.0, value=1.0, complete=True, duration=199.0
+    )
     from offline.rise import ArrayView, key_pose
 
     t_p, value = key_pose(ArrayView(g[:, None]), x, offline.model.Refinements())

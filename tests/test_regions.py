@@ -38,8 +38,13 @@ def bump(frames: int, start: float, length: float, amp: float) -> np.ndarray:
 
 def brows_and_jaw(frames: int = 900) -> tuple[np.ndarray, list[str]]:
     """Brows raised and lowered along V_BROWS (both signs), the jaw opening a little; gaze wandering."""
-    s = (bump(frames, 100, 60, 0.4) - bump(frames, 260, 50, 0.3) + bump(frames, 420, 70, 0.5)
-         - bump(frames, 600, 60, 0.35) + bump(frames, 760, 60, 0.45))
+    s = (
+        bump(frames, 100, 60, 0.4)
+        - bump(frames, 260, 50, 0.3)
+        + bump(frames, 420, 70, 0.5)
+        - bump(frames, 600, 60, 0.35)
+        + bump(frames, 760, 60, 0.45)
+    )
     j = bump(frames, 180, 40, 0.2) + bump(frames, 500, 40, 0.15) + bump(frames, 680, 50, 0.2)
     names = BROWS + JAW + ["eyeLookUpLeft"]
     w = np.zeros((frames, len(names)))
@@ -83,6 +88,7 @@ def test_refined_output_opposes_stays_in_bounds_and_leaves_other_regions_alone()
         idx = np.flatnonzero(m.label == c)
         u = m.axis[idx, 0] / idx.size
         o, a = p.window.onset, p.window.anticipation_end
+
         def g(frame: float, idx=idx, u=u) -> float:
             return float((y[round(frame), idx] - m.x0[idx, 0]) @ u)
 
@@ -147,8 +153,9 @@ def test_channel_bounds_are_at_least_one():
 def test_hold_missing_is_the_live_rule():
     w = np.array([[np.nan, 1.0], [2.0, np.nan], [np.nan, np.nan], [4.0, 5.0]])
     take = weight_take(np.zeros((4, 2)), ["jawOpen", "mouthClose"])
-    model = offline.learn(weight_take(np.column_stack([bump(300, 50, 60, 0.6), bump(300, 150, 60, 0.4)]),
-                                      ["jawOpen", "mouthClose"]))
+    model = offline.learn(
+        weight_take(np.column_stack([bump(300, 50, 60, 0.6), bump(300, 150, 60, 0.4)]), ["jawOpen", "mouthClose"])
+    )
     pos = take.positions.copy()
     pos[:, :, 0] = w
     pos[~np.isfinite(w)] = np.nan
@@ -213,8 +220,7 @@ def test_a_rise_from_zero_borrows_its_antagonist_and_a_region_without_room_is_sk
     frames = 1400
     smile = bump(frames, 100, 60, 0.8) + bump(frames, 500, 60, 0.7) + bump(frames, 900, 60, 0.8)
     # The pucker rests at 0.3, gives way to each smile and rises on its own: the two are antagonists.
-    pucker = (0.3 - 0.375 * smile + bump(frames, 300, 60, 0.6) + bump(frames, 700, 60, 0.5)
-              + bump(frames, 1100, 60, 0.6))
+    pucker = 0.3 - 0.375 * smile + bump(frames, 300, 60, 0.6) + bump(frames, 700, 60, 0.5) + bump(frames, 1100, 60, 0.6)
     tongue = bump(frames, 200, 50, 0.9) + bump(frames, 600, 50, 0.8) + bump(frames, 1000, 50, 0.9)
     blink = bump(frames, 1300, 8, 1.0)  # one fast motion: R6's acceleration bound leaves the gain free
     names = ["mouthSmileLeft", "mouthPucker", "tongueOut", "eyeBlinkLeft"]

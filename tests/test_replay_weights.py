@@ -30,13 +30,32 @@ def test_replay_writes_the_takes_layout_with_the_streams_weights(shared_data, tm
     model = learn(take)
     model.save(tmp_path / "m.npz")
     out = tmp_path / "rec.csv"
-    subprocess.run([sys.executable, "-m", "stream", "run", "--model", str(tmp_path / "m.npz"), "--replay", str(src),
-                    "--lookahead", str(LOOKAHEAD), "--out", str(out), "-q"], cwd=ROOT, check=True, timeout=120)
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "stream",
+            "run",
+            "--model",
+            str(tmp_path / "m.npz"),
+            "--replay",
+            str(src),
+            "--lookahead",
+            str(LOOKAHEAD),
+            "--out",
+            str(out),
+            "-q",
+        ],
+        cwd=ROOT,
+        check=True,
+        timeout=120,
+    )
     got, want = _rows(out), _rows(src)
     assert got[0] == want[0] and len(got) == len(want)
     header = [h.strip().lower() for h in want[0]]
-    keep = [i for i, h in enumerate(header) if h in ("timecode", "blendshapecount") or h.endswith(("yaw", "pitch",
-                                                                                                 "roll"))]
+    keep = [
+        i for i, h in enumerate(header) if h in ("timecode", "blendshapecount") or h.endswith(("yaw", "pitch", "roll"))
+    ]
     assert len(keep) == 2 + 9
     for g, w in zip(got[1:], want[1:], strict=True):
         assert [g[i] for i in keep] == [w[i] for i in keep]
@@ -53,9 +72,26 @@ def test_replay_into_llf_out_sends_the_takes_rotations(shared_data, tmp_path):
     rx.bind(("127.0.0.1", 0))
     rx.settimeout(10.0)
     port = rx.getsockname()[1]
-    proc = subprocess.Popen([sys.executable, "-m", "stream", "run", "--model", str(tmp_path / "m.npz"), "--replay",
-                             str(src), "--lookahead", str(LOOKAHEAD), "--llf-out", f"127.0.0.1:{port}", "-q"],
-                            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "stream",
+            "run",
+            "--model",
+            str(tmp_path / "m.npz"),
+            "--replay",
+            str(src),
+            "--lookahead",
+            str(LOOKAHEAD),
+            "--llf-out",
+            f"127.0.0.1:{port}",
+            "-q",
+        ],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
     try:
         got = []
         while len(got) < take.frames:
@@ -74,9 +110,24 @@ def test_replay_into_llf_out_sends_the_takes_rotations(shared_data, tmp_path):
 def test_a_weight_recording_in_a_format_that_cannot_hold_weights_is_refused_before_the_run(shared_data, tmp_path):
     src = shared_data / "arkit" / "MySlate_15_Vislabs_iPhone.csv"
     learn(read_take(src)).save(tmp_path / "m.npz")
-    got = subprocess.run([sys.executable, "-m", "stream", "run", "--model", str(tmp_path / "m.npz"), "--replay",
-                          str(src), "--out", str(tmp_path / "rec.c3d")], cwd=ROOT, capture_output=True, text=True,
-                         timeout=60)
+    got = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "stream",
+            "run",
+            "--model",
+            str(tmp_path / "m.npz"),
+            "--replay",
+            str(src),
+            "--out",
+            str(tmp_path / "rec.c3d"),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert got.returncode == 2
     lines = got.stderr.strip().splitlines()
     assert len(lines) == 1 and "rec.c3d" in lines[0] and "blendshape weights" in lines[0], got.stderr

@@ -22,8 +22,15 @@ from offline.search import (
 )
 
 
-def expr(component: int, value: float, start: float, duration: float, peak: float | None = None,
-         end: float | None = None, complete: bool = True) -> Expression:
+def expr(
+    component: int,
+    value: float,
+    start: float,
+    duration: float,
+    peak: float | None = None,
+    end: float | None = None,
+    complete: bool = True,
+) -> Expression:
     sign = 1 if value > 0 else -1
     return Expression(
         component=component,

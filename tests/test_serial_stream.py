@@ -43,14 +43,34 @@ def test_processor_into_a_pty_read_by_serial_dump_in_another_process(tmp_path):
     model.save(tmp_path / "model.npz")
     master, slave = os.openpty()
     tty.setraw(slave)
-    code = ("import os, sys; from stream.serial_link import dump; "
-            "f = os.fdopen(int(sys.argv[1]), 'rb', buffering=0); "
-            "sys.exit(dump(f, count=int(sys.argv[2]), timeout=30) != int(sys.argv[2]))")
-    dump = subprocess.Popen([sys.executable, "-c", code, str(master), str(take.frames)], pass_fds=(master,),
-                            stdout=subprocess.PIPE, env=ENV)
-    run = subprocess.Popen([sys.executable, "-m", "stream", "run", "--model", str(tmp_path / "model.npz"),
-                            "--replay", str(tmp_path / "take.npz"), "--lookahead", str(LOOKAHEAD), "--realtime",
-                            "--serial", os.ttyname(slave), "--quiet"], env=ENV, stderr=subprocess.PIPE)
+    code = (
+        "import os, sys; from stream.serial_link import dump; "
+        "f = os.fdopen(int(sys.argv[1]), 'rb', buffering=0); "
+        "sys.exit(dump(f, count=int(sys.argv[2]), timeout=30) != int(sys.argv[2]))"
+    )
+    dump = subprocess.Popen(
+        [sys.executable, "-c", code, str(master), str(take.frames)], pass_fds=(master,), stdout=subprocess.PIPE, env=ENV
+    )
+    run = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "stream",
+            "run",
+            "--model",
+            str(tmp_path / "model.npz"),
+            "--replay",
+            str(tmp_path / "take.npz"),
+            "--lookahead",
+            str(LOOKAHEAD),
+            "--realtime",
+            "--serial",
+            os.ttyname(slave),
+            "--quiet",
+        ],
+        env=ENV,
+        stderr=subprocess.PIPE,
+    )
     try:
         lines = wait_lines(dump.stdout.fileno(), take.frames, 60, bytearray())
         assert run.wait(timeout=60) == 0, run.stderr.read()

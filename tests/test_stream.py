@@ -26,8 +26,7 @@ def synthetic(frames: int = 700, seed: int = 11, head: bool = False) -> Take:
     dirs = np.linalg.qr(rng.normal(size=(3, 3)))[0]
     for g in range(3):
         centres = np.sort(rng.uniform(30, frames - 30, size=7))
-        signal = sum(rng.choice([-1.0, 1.0]) * rng.uniform(0.4, 1.0) * bump(t, c, rng.uniform(8, 40))
-                     for c in centres)
+        signal = sum(rng.choice([-1.0, 1.0]) * rng.uniform(0.4, 1.0) * bump(t, c, rng.uniform(8, 40)) for c in centres)
         x[:, 5 * g : 5 * g + 4] += signal[:, None, None] * dirs[g]
     x += rng.normal(scale=1e-3, size=x.shape)
     if head:
@@ -92,8 +91,11 @@ def test_stream_equals_offline_on_synthetic_takes(lookahead, live, method):
         assert planned > 0
 
 
-REAL = [("AnimFace_Cheeks", "AnimFace_Eyebrows"), ("AnimFace_Eyebrows", "AnimFace_Cheeks"),
-        ("AnimFace_Eyebrows", "AnimFace_Eyebrows")]
+REAL = [
+    ("AnimFace_Cheeks", "AnimFace_Eyebrows"),
+    ("AnimFace_Eyebrows", "AnimFace_Cheeks"),
+    ("AnimFace_Eyebrows", "AnimFace_Eyebrows"),
+]
 
 
 @pytest.mark.parametrize("method", ["paper", "refined"])
@@ -182,13 +184,15 @@ def test_state_does_not_grow_with_the_stream():
     for _rep in range(6):
         for frame in take.positions:
             proc.push(frame)
-        sizes.append((
-            sum(len(t.closed) for t in proc.seg.trackers),
-            sum(len(r) for r in proc.seg.recent),
-            len(proc.seg.undecided),
-            len(proc.plans),
-            len(proc.pool.faces),
-        ))
+        sizes.append(
+            (
+                sum(len(t.closed) for t in proc.seg.trackers),
+                sum(len(r) for r in proc.seg.recent),
+                len(proc.seg.undecided),
+                len(proc.plans),
+                len(proc.pool.faces),
+            )
+        )
     # Ring buffers are preallocated; the lists stay bounded by what the lookahead and the cap can hold.
     assert max(s[0] for s in sizes) <= 3 * model.components * 8
     assert max(s[1] for s in sizes) <= 3 * model.components * 8
@@ -287,12 +291,34 @@ def two_point_model(fps: float = 60.0) -> Model:
     axis[:, 0] = 1.0
     faces = np.zeros((2, n, 3))
     faces[0, 0, 0] = faces[1, 1, 0] = -10.0
-    bank = Bank(np.array([0, 1]), np.array([-1, -1]), np.array([5.0, 5.0]), np.array([25.0, 25.0]),
-                np.array([15.0, 15.0]), np.array([-10.0, -10.0]), np.array([20.0, 20.0]), faces)
-    return Model(x0=np.zeros((n, 3)), axis=axis, magnitude=np.ones(n), label=np.array([0, 1]),
-                 analysed=np.ones(n, dtype=bool), strength=np.ones(2), amplitude=np.array([20.0, 20.0]),
-                 seeds=np.array([0, 1]), reference=None, reference_index=np.empty(0, dtype=np.int64), fps=fps,
-                 names=None, units="mm", frames=100, settings=Settings(method="paper"), bank=bank)
+    bank = Bank(
+        np.array([0, 1]),
+        np.array([-1, -1]),
+        np.array([5.0, 5.0]),
+        np.array([25.0, 25.0]),
+        np.array([15.0, 15.0]),
+        np.array([-10.0, -10.0]),
+        np.array([20.0, 20.0]),
+        faces,
+    )
+    return Model(
+        x0=np.zeros((n, 3)),
+        axis=axis,
+        magnitude=np.ones(n),
+        label=np.array([0, 1]),
+        analysed=np.ones(n, dtype=bool),
+        strength=np.ones(2),
+        amplitude=np.array([20.0, 20.0]),
+        seeds=np.array([0, 1]),
+        reference=None,
+        reference_index=np.empty(0, dtype=np.int64),
+        fps=fps,
+        names=None,
+        units="mm",
+        frames=100,
+        settings=Settings(method="paper"),
+        bank=bank,
+    )
 
 
 def test_a_start_exactly_on_a_frame_is_decided_before_a_later_one_in_the_same_interval():
@@ -313,8 +339,9 @@ def test_a_start_exactly_on_a_frame_is_decided_before_a_later_one_in_the_same_in
     take = Take(x, model.fps)
     offline = anticipate(take, model, horizon=12)
     assert offline.analysis.graphs[i, 1] == 1.0 and offline.analysis.graphs[i + 1, 0] > 1.0
-    starts = sorted((s.start, c) for c, per in enumerate(offline.analysis.segments) for s in per
-                    if s.sign != 0 and s.start_crossing)
+    starts = sorted(
+        (s.start, c) for c, per in enumerate(offline.analysis.segments) for s in per if s.sign != 0 and s.start_crossing
+    )
     assert starts[0] == (float(i), 1) and starts[1][1] == 0 and i < starts[1][0] < i + 1
     assert [p.choice.winner for p in offline.plans][:1] == [1]
     assert assert_same(model, take, 12) >= 1

@@ -31,8 +31,25 @@ def test_calibrate_then_run_records_the_latency_contract(files, capsys):
     out = tmp / "out.npz"
     report = tmp / "run.json"
     lookahead = 12
-    assert main(["run", "--model", str(model_path), "--replay", str(path), "--lookahead", str(lookahead),
-                 "--out", str(out), "--report", str(report), "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "run",
+                "--model",
+                str(model_path),
+                "--replay",
+                str(path),
+                "--lookahead",
+                str(lookahead),
+                "--out",
+                str(out),
+                "--report",
+                str(report),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     take = read_take(path)
     model = Model.load(model_path)
     with np.load(out) as rec:
@@ -44,7 +61,8 @@ def test_calibrate_then_run_records_the_latency_contract(files, capsys):
     np.testing.assert_allclose(positions, expected.positions, rtol=0, atol=1e-9 * np.ptp(expected.positions))
     data = json.loads(report.read_text())
     assert [t["window"][0] for t in data["targets"]] == pytest.approx(
-        [p.window.start for p in expected.plans], abs=1e-9)
+        [p.window.start for p in expected.plans], abs=1e-9
+    )
     assert data["lookahead"] == lookahead
 
 
@@ -91,8 +109,9 @@ def test_run_refuses_a_take_that_does_not_fit(files, tmp_path, capsys):
 
 
 def test_main_job_runs_on_the_bundled_sample(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "stream", "demo", "--fast"], cwd=tmp_path, capture_output=True,
-                          text=True, timeout=300)
+    proc = subprocess.run(
+        [sys.executable, "-m", "stream", "demo", "--fast"], cwd=tmp_path, capture_output=True, text=True, timeout=300
+    )
     assert proc.returncode == 0, proc.stderr
     out = tmp_path / "stream-out"
     for name in ("sample_anticipated.npz", "recording.npz", "report.json", "model.npz", "before_after.png"):
@@ -109,8 +128,23 @@ def test_run_takes_the_method_and_the_default_lookahead(files, capsys):
     assert Model.load(model_path).settings.method == "refined"
     for method in ("refined", "paper"):
         out = tmp / f"{method}.npz"
-        assert main(["run", "--model", str(model_path), "--replay", str(path), "--out", str(out), "--quiet",
-                     "--method", method]) == 0
+        assert (
+            main(
+                [
+                    "run",
+                    "--model",
+                    str(model_path),
+                    "--replay",
+                    str(path),
+                    "--out",
+                    str(out),
+                    "--quiet",
+                    "--method",
+                    method,
+                ]
+            )
+            == 0
+        )
         # 0.3 s at the take's 60 fps: 18 frames, and the output equals offline at that horizon with that method.
         assert "lookahead 18 frames (300 ms)" in capsys.readouterr().out
         model = Model.load(model_path)
@@ -142,8 +176,20 @@ def test_run_refuses_a_take_in_other_units_unless_asked_to_rescale(tmp_path, cap
     from offline.cli import sample_path
 
     model_path = tmp_path / "model.npz"
-    assert main(["calibrate", str(sample_path()), "-o", str(model_path), "--stabilize",
-                 "ForeHead_M,ForeHead_L,ForeHead_R,NoseTop", "-q"]) == 0
+    assert (
+        main(
+            [
+                "calibrate",
+                str(sample_path()),
+                "-o",
+                str(model_path),
+                "--stabilize",
+                "ForeHead_M,ForeHead_L,ForeHead_R,NoseTop",
+                "-q",
+            ]
+        )
+        == 0
+    )
     take = read_take(sample_path())
     assert take.units == "cm"
     mm = tmp_path / "take_mm.npz"

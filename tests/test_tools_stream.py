@@ -115,8 +115,11 @@ def test_latency_quality_writes_its_figures_and_matches_at_infinity(tmp_path, ca
 
 def test_match_counts_missed_moved_and_extra_targets():
     def plan(start, source):
-        return SimpleNamespace(window=SimpleNamespace(start=start, end=start + 5.0), source_frame=source,
-                               trigger=SimpleNamespace(expression=SimpleNamespace(start=start)))
+        return SimpleNamespace(
+            window=SimpleNamespace(start=start, end=start + 5.0),
+            source_frame=source,
+            trigger=SimpleNamespace(expression=SimpleNamespace(start=start)),
+        )
 
     reference = [plan(10.0, 100.0), plan(50.0, 200.0), plan(90.0, 300.0)]
     stream = [plan(10.0 + 1e-8, 104.0), plan(50.0, 220.0), plan(70.0, 1.0)]

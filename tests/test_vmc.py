@@ -251,8 +251,10 @@ def test_root_and_bone_messages_are_sent_on_as_they_came() -> None:
     out = vmc.encode_messages(messages)
     assert len(out) > 1 and all(len(d) <= vmc.MAX_BUNDLE for d in out)
     back = [(m.message.address, list(m.message.params)) for d in out for m in OscPacket(d).messages]
-    f32 = [(a, [np.float32(x).item() if isinstance(x, float) and abs(x) < 1e38 else x for x in args])
-           for a, args in messages]
+    f32 = [
+        (a, [np.float32(x).item() if isinstance(x, float) and abs(x) < 1e38 else x for x in args])
+        for a, args in messages
+    ]
     assert back == f32
     head = bone(name="Head")  # the fast path lays the message out byte for byte as python-osc's builder does
     assert vmc.message_dgram(vmc.BONE_POS, ["Head", *[float(k) for k in range(7)]]) == head

@@ -50,8 +50,9 @@ def test_the_source_maps_names_and_carries_the_rest() -> None:
 
 def test_the_sink_sends_the_output_then_the_carried_clips_and_bones() -> None:
     sink = VmcSink(("127.0.0.1", 9), ["eyeBlinkLeft", "jawOpen"])
-    carried = Carried(["Joy"], np.array([1.0]), messages=[(vmc.BONE_POS, ["Head", *[0.5] * 7])],
-                      presets={"eyeBlinkLeft": "Blink_L"})
+    carried = Carried(
+        ["Joy"], np.array([1.0]), messages=[(vmc.BONE_POS, ["Head", *[0.5] * 7])], presets={"eyeBlinkLeft": "Blink_L"}
+    )
     positions = np.array([[0.25, 0, 0], [0.5, 0, 0]], dtype=float)
     out = sink.datagrams(Emitted(3, 0.05, positions, np.zeros(1), [], extra=carried))
     messages = [(m.message.address, m.message.params) for d in out for m in OscPacket(d).messages]
@@ -83,10 +84,15 @@ def frame_bundles(names: list[str], values: np.ndarray, j: int) -> list:
     clips (Perfect Sync spelling, and Joy = j / 1000 which no model has) in bundles of about 1200 bytes, then
     Apply and the time."""
     messages = [lo.Message(vmc.BONE_POS, ("s", "Head"), ("f", float(j)), *[("f", 0.0)] * 5, ("f", 1.0))]
-    messages += [lo.Message(vmc.BLEND_VAL, ("s", EPIC_NAMES[ARKIT_NAMES.index(n)]), ("f", float(v)))
-                 for n, v in zip(names, values, strict=True)]
-    messages += [lo.Message(vmc.BLEND_VAL, ("s", "Joy"), ("f", j / 1000)), lo.Message(vmc.BLEND_APPLY),
-                 lo.Message(vmc.TIME, ("f", j / 60))]
+    messages += [
+        lo.Message(vmc.BLEND_VAL, ("s", EPIC_NAMES[ARKIT_NAMES.index(n)]), ("f", float(v)))
+        for n, v in zip(names, values, strict=True)
+    ]
+    messages += [
+        lo.Message(vmc.BLEND_VAL, ("s", "Joy"), ("f", j / 1000)),
+        lo.Message(vmc.BLEND_APPLY),
+        lo.Message(vmc.TIME, ("f", j / 60)),
+    ]
     return [lo.Bundle(*messages[k : k + 22]) for k in range(0, len(messages), 22)]
 
 
@@ -142,9 +148,18 @@ def test_real_take_through_liblo_vmc_in_and_out(shared_data, tmp_path):
     expected = anticipate(take, model, horizon=lookahead)
     assert expected.plans, "the take should plan at least one anticipation"
     peer, floats = Marionette(), FloatsPeer()
-    proc, port = start(tmp_path / "model.npz", lookahead, "--vmc-out", f"127.0.0.1:{peer.server.port}",
-                       "--osc-out", f"127.0.0.1:{floats.server.port}", "--osc-layout", "floats",
-                       "--report", str(tmp_path / "run.json"))
+    proc, port = start(
+        tmp_path / "model.npz",
+        lookahead,
+        "--vmc-out",
+        f"127.0.0.1:{peer.server.port}",
+        "--osc-out",
+        f"127.0.0.1:{floats.server.port}",
+        "--osc-layout",
+        "floats",
+        "--report",
+        str(tmp_path / "run.json"),
+    )
     target = lo.Address("127.0.0.1", port)
     names = list(model.names)
     try:
@@ -171,8 +186,9 @@ def test_real_take_through_liblo_vmc_in_and_out(shared_data, tmp_path):
     for k, (frame, bones) in enumerate(zip(peer.frames, peer.bones, strict=True)):
         assert canonical("Joy") is None and frame["Joy"] == np.float32(k / 1000)  # passed through, delayed
         assert len(bones) == 1 and bones[0][0] == "Head" and bones[0][1] == k  # the head stays with its face
-    np.testing.assert_allclose(np.array([floats.frames[k] for k in range(take.frames)]), want, rtol=0,
-                               atol=F32 * max(1.0, np.abs(want).max()))
+    np.testing.assert_allclose(
+        np.array([floats.frames[k] for k in range(take.frames)]), want, rtol=0, atol=F32 * max(1.0, np.abs(want).max())
+    )
     assert floats.info and floats.info[0][:5] == ["weights", "weight", pytest.approx(model.fps), lookahead, 52]
     assert floats.info[0][8:] == names
     assert f"{take.frames} frames in, {take.frames} out" in err and "passed through: unknown names" in err, err
@@ -199,9 +215,20 @@ def test_bad_vmc_traffic_is_counted_by_reason_and_the_frames_go_on(tmp_path):
     learn(take).save(tmp_path / "model.npz")
     peer, floats = Marionette(), FloatsPeer()
     report = tmp_path / "run.json"
-    proc, port = start(tmp_path / "model.npz", 6, "--vmc-out", f"127.0.0.1:{peer.server.port}", "--report",
-                       str(report), "--idle", "1", "--osc-out", f"127.0.0.1:{floats.server.port}", "--osc-layout",
-                       "floats")
+    proc, port = start(
+        tmp_path / "model.npz",
+        6,
+        "--vmc-out",
+        f"127.0.0.1:{peer.server.port}",
+        "--report",
+        str(report),
+        "--idle",
+        "1",
+        "--osc-out",
+        f"127.0.0.1:{floats.server.port}",
+        "--osc-layout",
+        "floats",
+    )
     target = lo.Address("127.0.0.1", port)
     by_liblo = [
         lo.Message("/VMC/Ext/Blend/Nonsense", ("s", "x"), ("f", 1.0)),  # unknown address
@@ -235,8 +262,14 @@ def test_bad_vmc_traffic_is_counted_by_reason_and_the_frames_go_on(tmp_path):
             proc.kill()
     dropped = json.loads(report.read_text())["dropped"]
     rounds = len(range(20, take.frames, 40))
-    assert dropped == {"unknown_address": rounds, "bad_arguments": 2 * rounds, "empty_apply": rounds,
-                       "oversized": rounds, "unparsable": rounds, "bad_value": rounds}, dropped
+    assert dropped == {
+        "unknown_address": rounds,
+        "bad_arguments": 2 * rounds,
+        "empty_apply": rounds,
+        "oversized": rounds,
+        "unparsable": rounds,
+        "bad_value": rounds,
+    }, dropped
     assert f"{take.frames} frames in, {take.frames} out" in err, err
     for reason in ("unknown address", "bad arguments", "empty apply", "oversized", "unparsable", "bad value"):
         assert err.count(f"dropping {reason} traffic") == 1, err

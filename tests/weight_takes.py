@@ -48,15 +48,32 @@ def capture_take(frames, fps: float = 59.96) -> Take:
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def start_run(model_path: Path, option: str, listening: str, lookahead: int, *extra: str
-              ) -> tuple[subprocess.Popen, int]:
+def start_run(
+    model_path: Path, option: str, listening: str, lookahead: int, *extra: str
+) -> tuple[subprocess.Popen, int]:
     """``python -m stream run --model MODEL OPTION 127.0.0.1:0 --lookahead L EXTRA...`` in a process of its own;
     returns it and the port its first line says it listens on (``listening``: that line's words before it)."""
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     proc = subprocess.Popen(
-        [sys.executable, "-m", "stream", "run", "--model", str(model_path), option, "127.0.0.1:0",
-         "--lookahead", str(lookahead), *extra],
-        stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+        [
+            sys.executable,
+            "-m",
+            "stream",
+            "run",
+            "--model",
+            str(model_path),
+            option,
+            "127.0.0.1:0",
+            "--lookahead",
+            str(lookahead),
+            *extra,
+        ],
+        stderr=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+        env=env,
+        cwd=ROOT,
+    )
     line = proc.stderr.readline()
     match = re.search(re.escape(listening) + r" on 127\.0\.0\.1:(\d+)", line)
     assert match, line + proc.stderr.read()

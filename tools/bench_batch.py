@@ -164,8 +164,10 @@ def main(argv: list[str] | None = None) -> int:
                 log(f"[{rep + 1}/{args.repeat}] batch, {way}: {seconds:.2f} s")
                 differ = differing(root / "serial", out, names)
                 if differ:
-                    log(f"[{rep + 1}/{args.repeat}] batch, {way}: {len(differ)} files differ from one process's: "
-                        f"{', '.join(differ[:4])}")
+                    log(
+                        f"[{rep + 1}/{args.repeat}] batch, {way}: {len(differ)} files differ from one process's: "
+                        f"{', '.join(differ[:4])}"
+                    )
                 same = same and not differ
                 best[way] = min(best[way], (seconds, summary), key=lambda b: b[0])
                 shutil.rmtree(out)

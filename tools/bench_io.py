@@ -620,8 +620,9 @@ class VmcRow:
     proc_log_tail: str
 
 
-def bench_vmc(frames: int, lookahead: int, fps: float, warmup: int, seed: int, receiver: Receiver, workdir: Path,
-              log) -> VmcRow:
+def bench_vmc(
+    frames: int, lookahead: int, fps: float, warmup: int, seed: int, receiver: Receiver, workdir: Path, log
+) -> VmcRow:
     """The VMC path at 52 channels: the echo, then ``python -m stream run --vmc-in ... --vmc-out ...``."""
     take = synthetic_weights(frames, seed, fps)
     model = learn(take)
@@ -631,13 +632,35 @@ def bench_vmc(frames: int, lookahead: int, fps: float, warmup: int, seed: int, r
     log(f"VMC, {take.points} channels: {model.components} components, {len(dgrams[0])} datagrams a frame; echo pass")
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     echo_cmd = [sys.executable, str(Path(__file__).resolve()), "echo", "--to", str(receiver.port)]
-    base = run_pass(echo_cmd, env, dgrams, fps, receiver, vmc.BLEND_APPLY, workdir / "echo-vmc.log", 0.0,
-                    vmc_arrivals)
-    proc_cmd = [sys.executable, "-m", "stream", "run", "--model", str(model_path), "--vmc-in", "127.0.0.1:0",
-                "--vmc-out", f"127.0.0.1:{receiver.port}", "--lookahead", str(lookahead), "--idle", str(IDLE_S)]
+    base = run_pass(echo_cmd, env, dgrams, fps, receiver, vmc.BLEND_APPLY, workdir / "echo-vmc.log", 0.0, vmc_arrivals)
+    proc_cmd = [
+        sys.executable,
+        "-m",
+        "stream",
+        "run",
+        "--model",
+        str(model_path),
+        "--vmc-in",
+        "127.0.0.1:0",
+        "--vmc-out",
+        f"127.0.0.1:{receiver.port}",
+        "--lookahead",
+        str(lookahead),
+        "--idle",
+        str(IDLE_S),
+    ]
     log("VMC: processor pass")
-    proc = run_pass(proc_cmd, env, dgrams, fps, receiver, vmc.BLEND_APPLY, workdir / "processor-vmc.log",
-                    lookahead / fps + IDLE_S, vmc_arrivals)
+    proc = run_pass(
+        proc_cmd,
+        env,
+        dgrams,
+        fps,
+        receiver,
+        vmc.BLEND_APPLY,
+        workdir / "processor-vmc.log",
+        lookahead / fps + IDLE_S,
+        vmc_arrivals,
+    )
     e_us, e_user, _, _ = wall_us(base, 0, warmup)
     p_us, p_user, _, _ = wall_us(proc, lookahead, warmup)
     return VmcRow(
@@ -672,17 +695,38 @@ def bench_vmc(frames: int, lookahead: int, fps: float, warmup: int, seed: int, r
 
 def format_vmc(row: VmcRow, fps: float) -> str:
     """The VMC path's figures as a short markdown table."""
-    head = ("path", "channels", "datagrams/frame", "echo p50 us", "echo p99 us", "processor p50 us",
-            "processor p99 us", "p50 ratio", "lost", "lookahead ms")
-    body = ("VMC", str(row.channels), str(row.datagrams_per_frame), f"{row.echo_p50_us:.0f}", f"{row.echo_p99_us:.0f}",
-            f"{row.proc_p50_us:.0f}", f"{row.proc_p99_us:.0f}", f"{row.ratio_p50:.1f}",
-            f"{row.echo_lost}/{row.proc_lost}", f"{row.lookahead_ms:.0f}")
+    head = (
+        "path",
+        "channels",
+        "datagrams/frame",
+        "echo p50 us",
+        "echo p99 us",
+        "processor p50 us",
+        "processor p99 us",
+        "p50 ratio",
+        "lost",
+        "lookahead ms",
+    )
+    body = (
+        "VMC",
+        str(row.channels),
+        str(row.datagrams_per_frame),
+        f"{row.echo_p50_us:.0f}",
+        f"{row.echo_p99_us:.0f}",
+        f"{row.proc_p50_us:.0f}",
+        f"{row.proc_p99_us:.0f}",
+        f"{row.ratio_p50:.1f}",
+        f"{row.echo_lost}/{row.proc_lost}",
+        f"{row.lookahead_ms:.0f}",
+    )
     widths = [max(len(a), len(b)) for a, b in zip(head, body, strict=True)]
     lines = ["| " + " | ".join(c.rjust(w) for c, w in zip(line, widths, strict=True)) + " |" for line in (head, body)]
     lines.insert(1, "|" + "|".join("-" * (w + 1) + ":" for w in widths) + "|")
-    note = (f"wall time over 127.0.0.1 from a VMC frame's last datagram (the one with Blend/Apply) in to the last "
-            f"datagram of the frame it releases ({row.clock} stamps), {row.counted} frames counted of {row.frames} at "
-            f"{fps:g} fps; echo: the same datagrams parsed and sent back by one python-osc process")
+    note = (
+        f"wall time over 127.0.0.1 from a VMC frame's last datagram (the one with Blend/Apply) in to the last "
+        f"datagram of the frame it releases ({row.clock} stamps), {row.counted} frames counted of {row.frames} at "
+        f"{fps:g} fps; echo: the same datagrams parsed and sent back by one python-osc process"
+    )
     return "\n".join(lines) + "\n\n" + note
 
 
@@ -736,12 +780,12 @@ def save_json(path: str, meta: dict, rows: list[Row], vmc_rows: list[VmcRow] | N
     """``{"meta": ..., "rows": [...], "vmc_rows": [...]}``; a figure with nothing to measure (NaN) is null."""
 
     def clean(rows: list) -> list[dict]:
-        return [{k: None if isinstance(v, float) and not np.isfinite(v) else v for k, v in asdict(r).items()}
-                for r in rows]
+        return [
+            {k: None if isinstance(v, float) and not np.isfinite(v) else v for k, v in asdict(r).items()} for r in rows
+        ]
 
     with open(path, "w", encoding="utf-8") as fh:
-        json.dump({"meta": meta, "rows": clean(rows), "vmc_rows": clean(vmc_rows or [])}, fh, indent=2,
-                  allow_nan=False)
+        json.dump({"meta": meta, "rows": clean(rows), "vmc_rows": clean(vmc_rows or [])}, fh, indent=2, allow_nan=False)
         fh.write("\n")
 
 
@@ -765,8 +809,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--fps", type=float, default=FPS, help="send rate (default: %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="seed of the synthetic takes (default: %(default)s)")
     p.add_argument("--json", metavar="OUT", default=None, help="also save the figures as JSON")
-    p.add_argument("--paths", default=",".join(PATHS), metavar="PATH,...",
-                   help="osc (the point counts over /face/frame), vmc (52 weights over VMC) (default: %(default)s)")
+    p.add_argument(
+        "--paths",
+        default=",".join(PATHS),
+        metavar="PATH,...",
+        help="osc (the point counts over /face/frame), vmc (52 weights over VMC) (default: %(default)s)",
+    )
     args = p.parse_args(argv)
     paths = [x.strip() for x in args.paths.split(",") if x.strip()]
     if not paths or set(paths) - set(PATHS):

@@ -461,13 +461,29 @@ def main(argv: list[str] | None = None) -> int:
     def log(msg: str) -> None:
         print(msg, file=sys.stderr, flush=True)
 
-    meta = run_meta("bench_offline.py", argv, seed=args.seed, fps=FPS, time_floor=TIME_FLOOR,
-                    memory_floor=MEMORY_FLOOR, rss_floor=RSS_FLOOR)
+    meta = run_meta(
+        "bench_offline.py",
+        argv,
+        seed=args.seed,
+        fps=FPS,
+        time_floor=TIME_FLOOR,
+        memory_floor=MEMORY_FLOOR,
+        rss_floor=RSS_FLOOR,
+    )
     rows: list[Row] = []
     for frames, points in args.sizes:
         repeat = args.repeat or (1 if frames * points * 3 >= 100_000_000 else 3)
-        rows.append(bench_size(frames, points, repeat, args.seed, (frames, points) in args.gate, log,
-                               rss=(frames, points) in args.rss_sizes))
+        rows.append(
+            bench_size(
+                frames,
+                points,
+                repeat,
+                args.seed,
+                (frames, points) in args.gate,
+                log,
+                rss=(frames, points) in args.rss_sizes,
+            )
+        )
         gc.collect()
         log(format_table(rows[-1:]))
         if args.json:  # after every size, so a size killed for memory keeps the ones before it
@@ -480,8 +496,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     for r in rows:
         if r.rss_command is not None:
-            print(f"RSS {r.size}: {r.rss_mb * 1e6 / 1024:.0f} KiB = {r.rss_ratio:.2f}x the input "
-                  f"({r.input_mb:.1f} MB as float64; floor {RSS_FLOOR:g}x): {'PASS' if r.rss_pass else 'FAIL'}")
+            print(
+                f"RSS {r.size}: {r.rss_mb * 1e6 / 1024:.0f} KiB = {r.rss_ratio:.2f}x the input "
+                f"({r.input_mb:.1f} MB as float64; floor {RSS_FLOOR:g}x): {'PASS' if r.rss_pass else 'FAIL'}"
+            )
     missing = [f"{t}x{n}" for t, n in args.rss_sizes if (t, n) not in args.sizes]
     if missing:
         print(f"(--rss-sizes not in --sizes, not measured: {', '.join(missing)})")

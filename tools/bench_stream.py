@@ -400,8 +400,15 @@ def main(argv: list[str] | None = None) -> int:
         print(msg, file=sys.stderr, flush=True)
 
     meta = run_meta(
-        "bench_stream.py", argv, seed=args.seed, fps=FPS, gc="enabled" if gc_on else "disabled",
-        warmup=args.warmup, time_floor=TIME_FLOOR, p99_limit_ms=P99_LIMIT_MS, p99_gate_points=P99_GATE_POINTS,
+        "bench_stream.py",
+        argv,
+        seed=args.seed,
+        fps=FPS,
+        gc="enabled" if gc_on else "disabled",
+        warmup=args.warmup,
+        time_floor=TIME_FLOOR,
+        p99_limit_ms=P99_LIMIT_MS,
+        p99_gate_points=P99_GATE_POINTS,
         memory_growth_bytes=MEMORY_GROWTH_BYTES,
     )
     rows: list[Row] = []

@@ -101,9 +101,23 @@ STATS = "/anticipation/stats"
 END = "/face/end"
 # The drop reasons the generators' expectations name (stream.osc_link.DROP_REASONS once issue 9 was fixed; the
 # first nine are the older list). Counts under a reason not named here may stand for any expectation.
-DROP_REASONS = ("unparsable", "unknown_address", "bad_arguments", "bad_blob", "wrong_point_count", "old_frame",
-                "repeated_chunk", "incomplete_frame", "lost_frame", "too_deep", "too_many_messages", "bad_address",
-                "bad_index", "far_index", "bad_value")
+DROP_REASONS = (
+    "unparsable",
+    "unknown_address",
+    "bad_arguments",
+    "bad_blob",
+    "wrong_point_count",
+    "old_frame",
+    "repeated_chunk",
+    "incomplete_frame",
+    "lost_frame",
+    "too_deep",
+    "too_many_messages",
+    "bad_address",
+    "bad_index",
+    "far_index",
+    "bad_value",
+)
 MAX_UDP = 65507  # the largest UDP payload over IPv4
 INT32_MAX = 2**31 - 1
 INT32_MIN = -(2**31)
@@ -164,8 +178,16 @@ def osc_bundle(elements: list[bytes], timetag: int = IMMEDIATELY) -> bytes:
     return b"#bundle\0" + struct.pack(">Q", timetag) + b"".join(struct.pack(">i", len(e)) + e for e in elements)
 
 
-def frame_message(index: int, time_s: float, chunk: int, chunks: int, first: int, blob: bytes,
-                  address: bytes = FRAME_IN.encode(), index_tag: str = "i") -> bytes:
+def frame_message(
+    index: int,
+    time_s: float,
+    chunk: int,
+    chunks: int,
+    first: int,
+    blob: bytes,
+    address: bytes = FRAME_IN.encode(),
+    index_tag: str = "i",
+) -> bytes:
     """A ``/face/frame`` message as the README lays it out (``index_tag`` ``h`` sends the index as int64)."""
     tags = f",{index_tag}diiib"
     return osc_message(address, tags.encode(), osc_args(tags, [index, time_s, chunk, chunks, first, blob]))
@@ -183,8 +205,10 @@ def encode_frame_raw(index: int, time_s: float, positions: np.ndarray, max_datag
     starts = [0, *range(per, n, per)] if n > per else [0]
     bounds = [*starts[1:], n]
     blobs = [np.ascontiguousarray(positions[a:b], dtype="<f4").tobytes() for a, b in zip(starts, bounds, strict=True)]
-    return [osc_bundle([frame_message(index, time_s, c, len(starts), a, blob)])
-            for c, (a, blob) in enumerate(zip(starts, blobs, strict=True))]
+    return [
+        osc_bundle([frame_message(index, time_s, c, len(starts), a, blob)])
+        for c, (a, blob) in enumerate(zip(starts, blobs, strict=True))
+    ]
 
 
 def encode_end_raw() -> bytes:
@@ -346,24 +370,35 @@ def unknown_type_tags(rng: np.random.Generator, ctx: Context) -> Hostile:
     )
     name, tags, values = _pick(rng, variants)
     message = osc_message(FRAME_IN.encode(), tags.encode(), osc_args(tags, values))
-    return Hostile(_wrap(rng, message), ("bad_arguments", "unparsable", "bad_blob", "wrong_point_count"),
-                   variant=name)
+    return Hostile(_wrap(rng, message), ("bad_arguments", "unparsable", "bad_blob", "wrong_point_count"), variant=name)
 
 
-_INVALID_UTF8 = (b"\xff", b"\xfe\xff", b"\xc3\x28", b"\xe2\x28\xa1", b"\xf0\x28\x8c\xbc", b"\x80", b"\xed\xa0\x80",
-                 b"\xc0\xaf")
+_INVALID_UTF8 = (
+    b"\xff",
+    b"\xfe\xff",
+    b"\xc3\x28",
+    b"\xe2\x28\xa1",
+    b"\xf0\x28\x8c\xbc",
+    b"\x80",
+    b"\xed\xa0\x80",
+    b"\xc0\xaf",
+)
 
 
 def non_utf8_address(rng: np.random.Generator, ctx: Context) -> Hostile:
     """An address holding bytes that are not UTF-8, with no arguments or a frame's."""
-    address = _pick(rng, (b"/face/", b"/", b"/face/frame")) + _pick(rng, _INVALID_UTF8) + _letters(
-        rng, int(rng.integers(0, 8)))
+    address = (
+        _pick(rng, (b"/face/", b"/", b"/face/frame"))
+        + _pick(rng, _INVALID_UTF8)
+        + _letters(rng, int(rng.integers(0, 8)))
+    )
     if rng.random() < 0.5:
         message = osc_message(address)
     else:
         tags = ",idiiib"
-        message = osc_message(address, tags.encode(),
-                              osc_args(tags, [ctx.index, ctx.time_s, 0, 1, 0, _garbage(rng, ctx)]))
+        message = osc_message(
+            address, tags.encode(), osc_args(tags, [ctx.index, ctx.time_s, 0, 1, 0, _garbage(rng, ctx)])
+        )
     return Hostile(_wrap(rng, message), ANY_ADDRESS, variant="address")
 
 
@@ -408,8 +443,11 @@ def bad_bundle_elements(rng: np.random.Generator, ctx: Context) -> Hostile:
         ("size_past_end", header + struct.pack(">i", 1000) + message, ("unparsable", "unknown_address")),
         ("size_max", header + struct.pack(">i", INT32_MAX) + message, ("unparsable", "unknown_address")),
         ("cut_inner_bundle", header + struct.pack(">i", 8) + b"#bundle\0", UNPARSABLE),
-        ("inner_junk", header + struct.pack(">i", 24 + len(junk)) + header + struct.pack(">i", len(junk)) + junk,
-         NOT_OSC),
+        (
+            "inner_junk",
+            header + struct.pack(">i", 24 + len(junk)) + header + struct.pack(">i", len(junk)) + junk,
+            NOT_OSC,
+        ),
     )
     name, data, reasons = _pick(rng, variants)
     return Hostile(data, reasons, variant=name)
@@ -420,8 +458,21 @@ def star_pattern(rng: np.random.Generator, ctx: Context) -> Hostile:
     return Hostile(_wrap(rng, osc_message(b"/" + b"*" * 299)), ANY_ADDRESS + ("bad_arguments",), variant="stars_300")
 
 
-_BRACKETS = (b"/" + b"[" * 299, b"/face/[", b"/face/[!", b"/face/[]", b"/face/[]]]", b"/[", b"/face/[z-a]",
-             b"/face/[a-", b"/[[[]]]", b"/face/{", b"/" + b"[!" * 100, b"/" + b"[]" * 100, b"/face/[" + b"*" * 40)
+_BRACKETS = (
+    b"/" + b"[" * 299,
+    b"/face/[",
+    b"/face/[!",
+    b"/face/[]",
+    b"/face/[]]]",
+    b"/[",
+    b"/face/[z-a]",
+    b"/face/[a-",
+    b"/[[[]]]",
+    b"/face/{",
+    b"/" + b"[!" * 100,
+    b"/" + b"[]" * 100,
+    b"/face/[" + b"*" * 40,
+)
 
 
 def bracket_pattern(rng: np.random.Generator, ctx: Context) -> Hostile:
@@ -435,20 +486,45 @@ def bracket_pattern(rng: np.random.Generator, ctx: Context) -> Hostile:
     return Hostile(_wrap(rng, osc_message(address)), ANY_ADDRESS + ("bad_arguments",), variant=name)
 
 
-_WILDCARDS = (b"/face/*", b"/face/?????", b"/face/{frame,end}", b"/*/end", b"/face/[e]nd", b"/face/[!x]rame",
-              b"/f*/*", b"/face/e*", b"/face/???", b"/*/*", b"/face/*e*", b"/[f]ace/*")
+_WILDCARDS = (
+    b"/face/*",
+    b"/face/?????",
+    b"/face/{frame,end}",
+    b"/*/end",
+    b"/face/[e]nd",
+    b"/face/[!x]rame",
+    b"/f*/*",
+    b"/face/e*",
+    b"/face/???",
+    b"/*/*",
+    b"/face/*e*",
+    b"/[f]ace/*",
+)
 
 
 def wildcard_face(rng: np.random.Generator, ctx: Context) -> Hostile:
     """Address patterns that match ``/face/frame`` or ``/face/end`` (``/face/*``), no arguments: never an end."""
     address = _pick(rng, _WILDCARDS)
-    return Hostile(_wrap(rng, osc_message(address)), ("unknown_address", "bad_arguments"), 1, 2,
-                   variant=address.decode())
+    return Hostile(
+        _wrap(rng, osc_message(address)), ("unknown_address", "bad_arguments"), 1, 2, variant=address.decode()
+    )
 
 
-_UNKNOWN_ADDRESSES = (b"/face/frames", b"/face/Frame", b"/face/frame/", b"/face", b"/", b"/FACE/FRAME",
-                      b"/anticipation/frame", b"/face/end/now", b"//face/frame", b"/face//frame", b"/face/frame\x01",
-                      b"/face/end2", b"/face/endx")
+_UNKNOWN_ADDRESSES = (
+    b"/face/frames",
+    b"/face/Frame",
+    b"/face/frame/",
+    b"/face",
+    b"/",
+    b"/FACE/FRAME",
+    b"/anticipation/frame",
+    b"/face/end/now",
+    b"//face/frame",
+    b"/face//frame",
+    b"/face/frame\x01",
+    b"/face/end2",
+    b"/face/endx",
+)
 
 
 def unknown_address(rng: np.random.Generator, ctx: Context) -> Hostile:
@@ -461,8 +537,9 @@ def unknown_address(rng: np.random.Generator, ctx: Context) -> Hostile:
         message = osc_message(address)
     else:
         tags = ",idiiib"
-        message = osc_message(address, tags.encode(),
-                              osc_args(tags, [ctx.index, ctx.time_s, 0, 1, 0, _garbage(rng, ctx)]))
+        message = osc_message(
+            address, tags.encode(), osc_args(tags, [ctx.index, ctx.time_s, 0, 1, 0, _garbage(rng, ctx)])
+        )
     return Hostile(_wrap(rng, message), ("unknown_address", "bad_address"), variant=name)
 
 
@@ -485,15 +562,16 @@ def datagram_64k(rng: np.random.Generator, ctx: Context) -> Hostile:
     if name in ("frame_blob", "frame_odd_blob"):
         room -= 48  # address 12, type tags 8, four scalars 24, blob size 4
         length = room // 12 * 12 if name == "frame_blob" else room // 4 * 4 - int(rng.integers(1, 4))
-        blob = (rng.bytes(length))
+        blob = rng.bytes(length)
         message = frame_message(n, t, 0, 1, 0, blob)
         reasons = WRONG_COUNT if name == "frame_blob" else BAD_BLOB
     elif name == "frame_string":
         blob = _garbage(rng, ctx)
         room -= 12 + 8 + 20 + 4 + len(blob)  # address, type tags, double and 3 ints, the blob
         tags = ",sdiiib"
-        message = osc_message(FRAME_IN.encode(), tags.encode(),
-                              osc_args(tags, [_letters(rng, room // 4 * 4 - 1), t, 0, 1, 0, blob]))
+        message = osc_message(
+            FRAME_IN.encode(), tags.encode(), osc_args(tags, [_letters(rng, room // 4 * 4 - 1), t, 0, 1, 0, blob])
+        )
         reasons = BAD_ARGUMENTS
     else:
         room -= 4 + 4 + 4  # "/x", ",b", blob size
@@ -517,8 +595,7 @@ def big_bundle(rng: np.random.Generator, ctx: Context) -> Hostile:
     count = (MAX_UDP - 16) // 12
     letters = _letters(rng, count)
     data = osc_bundle([osc_message(b"/" + letters[i : i + 1]) for i in range(count)])
-    return Hostile(data, ("unknown_address", "unparsable", "too_many_messages"), 1, count,
-                   variant=f"{count}_messages")
+    return Hostile(data, ("unknown_address", "unparsable", "too_many_messages"), 1, count, variant=f"{count}_messages")
 
 
 def absurd_chunks(rng: np.random.Generator, ctx: Context) -> Hostile:
@@ -527,13 +604,23 @@ def absurd_chunks(rng: np.random.Generator, ctx: Context) -> Hostile:
     p = ctx.points
     k = max(1, p // 3)
     variants = (  # name, chunk, chunks, first point, points in the blob
-        ("no_chunks", 0, 0, 0, p), ("negative_chunks", 0, -1, 0, p), ("min_chunks", 0, INT32_MIN, 0, p),
-        ("negative_chunk", -1, 1, 0, p), ("min_chunk", INT32_MIN, 4, 0, k), ("chunk_past_count", 1, 1, 0, p),
-        ("max_chunk", INT32_MAX, 2, 0, k), ("max_chunks", 0, INT32_MAX, 0, k), ("million_chunks", 0, 10**6, 0, 1),
-        ("more_chunks_than_points", 0, p + 1, 0, 1), ("negative_first", 0, 1, -1, p),
-        ("min_first", 0, 2, INT32_MIN, k), ("max_first", 0, 1, INT32_MAX, p),
-        ("first_near_max", 1, 2, INT32_MAX - k, k), ("past_last_point", 1, 2, p - k // 2, k),
-        ("short_single_chunk", 0, 1, 0, p - 1), ("empty_chunk", 0, 2, 0, 0),
+        ("no_chunks", 0, 0, 0, p),
+        ("negative_chunks", 0, -1, 0, p),
+        ("min_chunks", 0, INT32_MIN, 0, p),
+        ("negative_chunk", -1, 1, 0, p),
+        ("min_chunk", INT32_MIN, 4, 0, k),
+        ("chunk_past_count", 1, 1, 0, p),
+        ("max_chunk", INT32_MAX, 2, 0, k),
+        ("max_chunks", 0, INT32_MAX, 0, k),
+        ("million_chunks", 0, 10**6, 0, 1),
+        ("more_chunks_than_points", 0, p + 1, 0, 1),
+        ("negative_first", 0, 1, -1, p),
+        ("min_first", 0, 2, INT32_MIN, k),
+        ("max_first", 0, 1, INT32_MAX, p),
+        ("first_near_max", 1, 2, INT32_MAX - k, k),
+        ("past_last_point", 1, 2, p - k // 2, k),
+        ("short_single_chunk", 0, 1, 0, p - 1),
+        ("empty_chunk", 0, 2, 0, 0),
     )
     name, chunk, chunks, first, count = _pick(rng, variants)
     message = frame_message(ctx.index, ctx.time_s, chunk, chunks, first, _garbage(rng, ctx, count))
@@ -550,8 +637,12 @@ def nan_values(rng: np.random.Generator, ctx: Context) -> Hostile:
         ("index_double", ",ddiiib", [value, t, 0, 1, 0, blob], BAD_ARGUMENTS),
         ("chunks_float", ",idifib", [n, t, 0, value, 0, blob], BAD_ARGUMENTS),
         ("first_double", ",idiidb", [n, t, 0, 1, value, blob], BAD_ARGUMENTS),
-        ("old_frame_values", ",idiiib", [old, t, 0, 1, 0, np.full(ctx.points * 3, value, "<f4").tobytes()],
-         ("old_frame", "bad_value")),
+        (
+            "old_frame_values",
+            ",idiiib",
+            [old, t, 0, 1, 0, np.full(ctx.points * 3, value, "<f4").tobytes()],
+            ("old_frame", "bad_value"),
+        ),
         ("old_frame_time", ",idiiib", [old, value, 0, 1, 0, blob], OLD),
     )
     name, tags, values, reasons = _pick(rng, variants)
@@ -589,8 +680,15 @@ def negative_index(rng: np.random.Generator, ctx: Context) -> Hostile:
 
 def future_index(rng: np.random.Generator, ctx: Context) -> Hostile:
     """A whole frame far ahead: next + 1000 (or more), or 2^31 - 1 (or just under)."""
-    index = _pick(rng, (ctx.index + 1000, min(ctx.index + 1000 + int(rng.integers(0, 10**6)), INT32_MAX), INT32_MAX,
-                        INT32_MAX - int(rng.integers(0, 1000))))
+    index = _pick(
+        rng,
+        (
+            ctx.index + 1000,
+            min(ctx.index + 1000 + int(rng.integers(0, 10**6)), INT32_MAX),
+            INT32_MAX,
+            INT32_MAX - int(rng.integers(0, 1000)),
+        ),
+    )
     message = frame_message(index, ctx.time_s, 0, 1, 0, _garbage(rng, ctx))
     return Hostile(_wrap(rng, message), ("far_index", "bad_index", "old_frame"), variant="far_ahead")
 
@@ -605,10 +703,10 @@ def int64_index(rng: np.random.Generator, ctx: Context) -> Hostile:
 def chunk_flood(rng: np.random.Generator, ctx: Context) -> Hostile:
     """One point of frame ``ctx.index`` (not begun yet) as chunk ``1000 + position`` of a million: a burst of
     these asks a frame's bookkeeping to hold one more chunk per datagram."""
-    message = frame_message(ctx.index, ctx.time_s, 1000 + ctx.position, 10**6, ctx.position % ctx.points,
-                            _garbage(rng, ctx, 1))
-    return Hostile(osc_bundle([message]), ("wrong_point_count", "bad_arguments", "far_index"),
-                   variant="million_chunks")
+    message = frame_message(
+        ctx.index, ctx.time_s, 1000 + ctx.position, 10**6, ctx.position % ctx.points, _garbage(rng, ctx, 1)
+    )
+    return Hostile(osc_bundle([message]), ("wrong_point_count", "bad_arguments", "far_index"), variant="million_chunks")
 
 
 def mid_frame(rng: np.random.Generator, ctx: Context) -> Hostile:
@@ -617,8 +715,15 @@ def mid_frame(rng: np.random.Generator, ctx: Context) -> Hostile:
     n, t, layout = ctx.index, ctx.time_s, ctx.layout
     chunks = len(layout)
     (first0, count0), (first1, count1) = layout[0], layout[min(1, chunks - 1)]
-    variants = ("repeated_first_chunk", "other_chunk_count", "overlapping_points", "previous_frame", "garbage",
-                "unknown_address", "wrong_types")
+    variants = (
+        "repeated_first_chunk",
+        "other_chunk_count",
+        "overlapping_points",
+        "previous_frame",
+        "garbage",
+        "unknown_address",
+        "wrong_types",
+    )
     name = _pick(rng, variants if chunks > 1 else variants[:1] + variants[3:])
     reasons: tuple[str, ...]
     if name == "repeated_first_chunk":
@@ -641,8 +746,11 @@ def mid_frame(rng: np.random.Generator, ctx: Context) -> Hostile:
         reasons = UNKNOWN
     else:
         tags = ",fdiiib"
-        message = osc_message(FRAME_IN.encode(), tags.encode(),
-                              osc_args(tags, [float(n), t, 1 % chunks, chunks, first1, _garbage(rng, ctx, count1)]))
+        message = osc_message(
+            FRAME_IN.encode(),
+            tags.encode(),
+            osc_args(tags, [float(n), t, 1 % chunks, chunks, first1, _garbage(rng, ctx, count1)]),
+        )
         reasons = BAD_ARGUMENTS
     return Hostile(_wrap(rng, message), reasons, variant=name)
 
@@ -807,8 +915,12 @@ class Monitor:
 
     def __init__(self, pid: int, port: int):
         task = f"/proc/{pid}/task/{pid}"
-        self.fds = [os.open(f"{task}/stat", os.O_RDONLY), os.open(f"{task}/schedstat", os.O_RDONLY),
-                    os.open(f"/proc/{pid}/status", os.O_RDONLY), os.open("/proc/net/udp", os.O_RDONLY)]
+        self.fds = [
+            os.open(f"{task}/stat", os.O_RDONLY),
+            os.open(f"{task}/schedstat", os.O_RDONLY),
+            os.open(f"/proc/{pid}/status", os.O_RDONLY),
+            os.open("/proc/net/udp", os.O_RDONLY),
+        ]
         self.local = b"0100007F:%04X" % port
 
     def state(self) -> bytes | None:
@@ -1002,7 +1114,7 @@ def last_error(text: str) -> str:
     """The exception line of a traceback at the end of a log, else its last line."""
     lines = [line.strip() for line in text.splitlines() if line.strip()]
     if "Traceback (most recent call last):" in text:
-        tail = text[text.rfind("Traceback (most recent call last):"):].splitlines()
+        tail = text[text.rfind("Traceback (most recent call last):") :].splitlines()
         body = [line for line in tail[1:] if line and not line.startswith(" ")]
         if body:
             return body[0][:300]
@@ -1021,8 +1133,9 @@ class Child:
         self.cmd = cmd
         self.log_path = log_path
         self.log = open(log_path, "wb")
-        self.proc = subprocess.Popen(cmd, cwd=root, env=child_env(root), stdin=subprocess.DEVNULL, stdout=self.log,
-                                     stderr=subprocess.STDOUT)
+        self.proc = subprocess.Popen(
+            cmd, cwd=root, env=child_env(root), stdin=subprocess.DEVNULL, stdout=self.log, stderr=subprocess.STDOUT
+        )
         self.mon: Monitor | None = None
 
     def wait_listening(self, port: int, timeout_s: float) -> str | None:
@@ -1098,8 +1211,12 @@ class Expected:
         return self.low[reason], self.high[reason] + self.any_high
 
     def as_dict(self) -> dict:
-        return {"low": dict(self.low), "high": dict(self.high), "any_high": self.any_high,
-                "total": [self.total_low, self.total_high]}
+        return {
+            "low": dict(self.low),
+            "high": dict(self.high),
+            "any_high": self.any_high,
+            "total": [self.total_low, self.total_high],
+        }
 
 
 @dataclass
@@ -1260,15 +1377,30 @@ class Setup:
     python: str = sys.executable
 
     def command(self, port: int, out_port: int) -> list[str]:
-        return [self.python, "-m", "stream", "run", "--model", str(self.model), "--osc-in", f"127.0.0.1:{port}",
-                "--osc-out", f"127.0.0.1:{out_port}", "--lookahead", str(self.lookahead), "--idle", "60"]
+        return [
+            self.python,
+            "-m",
+            "stream",
+            "run",
+            "--model",
+            str(self.model),
+            "--osc-in",
+            f"127.0.0.1:{port}",
+            "--osc-out",
+            f"127.0.0.1:{out_port}",
+            "--lookahead",
+            str(self.lookahead),
+            "--idle",
+            "60",
+        ]
 
 
 class RoundRunner:
     """Sends one round's stream and bursts to a fresh processor, one datagram at a time, and watches it."""
 
-    def __init__(self, s: Setup, plan: Plan, kinds: list[Kind], reference: dict[int, tuple] | None, number: int,
-                 deadline: float):
+    def __init__(
+        self, s: Setup, plan: Plan, kinds: list[Kind], reference: dict[int, tuple] | None, number: int, deadline: float
+    ):
         self.s, self.plan, self.reference, self.deadline = s, plan, reference, deadline
         self.kinds = {k.name: k for k in kinds}
         self.res = RoundResult(number, [k.name for k in kinds], plan.frames)
@@ -1363,8 +1495,11 @@ class RoundRunner:
             self._compare(j, out, self.plan.frames - 1)
         res.stats = self.outputs.stats
         if res.end_status is None:
-            raise _RoundStoppedError(Event("stalled", None, res.number, self.plan.frames, None,
-                              f"still running {wait:.0f} s after /face/end"))
+            raise _RoundStoppedError(
+                Event(
+                    "stalled", None, res.number, self.plan.frames, None, f"still running {wait:.0f} s after /face/end"
+                )
+            )
 
     def _after(self, event: Event) -> None:
         """How the processor ends after a round stopped: ``/face/end`` when it still listens, else kill."""
@@ -1376,7 +1511,8 @@ class RoundRunner:
                 event.detail += "; still running after /face/end"
             else:
                 event.detail += f"; after /face/end: exit {rc}" + (
-                    f" ({last_error(log_tail(self.child.log_path))})" if rc else "")
+                    f" ({last_error(log_tail(self.child.log_path))})" if rc else ""
+                )
         elif event.what in ("crashed", "ended"):
             self.res.end_status = None
 
@@ -1415,8 +1551,9 @@ class RoundRunner:
         s, res = self.s, self.res
         ks = res.kind_stats[kind.name]
         rng = self.rngs[kind.name]
-        ctx = Context(k, s.points, s.positions[k], float(s.times[k]), tuple(s.frames[k - 1]) if k else (),
-                      s.layouts[k], mid)
+        ctx = Context(
+            k, s.points, s.positions[k], float(s.times[k]), tuple(s.frames[k - 1]) if k else (), s.layouts[k], mid
+        )
         rss0 = rss_mid = self.mon.rss_kb()
         half = count // 2
         t0 = time.perf_counter()
@@ -1425,8 +1562,10 @@ class RoundRunner:
                 break
             if time.monotonic() > self.deadline:
                 raise _RoundStoppedError(self._timeout(k))
-            h = kind.make(rng, Context(ctx.index, ctx.points, ctx.positions, ctx.time_s, ctx.previous, ctx.layout,
-                                       ctx.mid_frame, i))
+            h = kind.make(
+                rng,
+                Context(ctx.index, ctx.points, ctx.positions, ctx.time_s, ctx.previous, ctx.layout, ctx.mid_frame, i),
+            )
             handled, _ = self._send(h.data, kind.name, h)
             ks.sent += 1
             res.hostile_sent += 1
@@ -1467,9 +1606,16 @@ class RoundRunner:
         if len(self.outputs.frames) > max(0, self.completed - self.s.lookahead):
             extra = sorted(self.outputs.frames)[-1]
             kind = self._blame(k - self.s.lookahead, k)
-            raise _RoundStoppedError(Event("corrupted", kind, res.number, k, None,
-                                           f"output frame {extra} left before its time (frame {k} not yet whole)"
-                                           + self._sent_so_far(kind)))
+            raise _RoundStoppedError(
+                Event(
+                    "corrupted",
+                    kind,
+                    res.number,
+                    k,
+                    None,
+                    f"output frame {extra} left before its time (frame {k} not yet whole)" + self._sent_so_far(kind),
+                )
+            )
 
     def _expect(self, j: int, k: int, after_burst: bool) -> None:
         """Output ``j`` must have left once input ``k = j + L`` is in."""
@@ -1478,9 +1624,16 @@ class RoundRunner:
             seen = self.outputs.frames.get(j)
             what = "its chunks did not all come" if seen is not None else "nothing came"
             kind = self._blame(j, k)
-            raise _RoundStoppedError(Event("froze", kind, self.res.number, k, None,
-                                           f"output frame {j} did not leave when input {k} was in ({what})"
-                                           + self._sent_so_far(kind)))
+            raise _RoundStoppedError(
+                Event(
+                    "froze",
+                    kind,
+                    self.res.number,
+                    k,
+                    None,
+                    f"output frame {j} did not leave when input {k} was in ({what})" + self._sent_so_far(kind),
+                )
+            )
         if out.done_ns is not None and k in self.sent_ns:
             self.res.latency_us["after_burst" if after_burst else "quiet"].append((out.done_ns - self.sent_ns[k]) / 1e3)
         self._compare(j, out, k)
@@ -1505,8 +1658,11 @@ class RoundRunner:
             with np.errstate(invalid="ignore"):
                 diff = np.nanmax(np.abs(a.astype(np.float64) - b)) if np.isfinite(a - b).any() else math.nan
             parts = [f"positions up to {diff:.3g} apart" if not np.array_equal(a, b, equal_nan=True) else ""]
-            parts += ["time" if want[0] != key[0] else "", "components" if want[2] != key[2] else "",
-                      "plans" if want[3] != key[3] else ""]
+            parts += [
+                "time" if want[0] != key[0] else "",
+                "components" if want[2] != key[2] else "",
+                "plans" if want[3] != key[3] else "",
+            ]
             detail += " (" + ", ".join(p for p in parts if p) + ")"
         kind = self._blame(j, k)
         raise _RoundStoppedError(Event("corrupted", kind, res.number, k, None, detail + self._sent_so_far(kind)))
@@ -1530,8 +1686,9 @@ class RoundRunner:
     def _trouble(self, handled: Handled, kind: str | None, k: int, number: int | None, h: Hostile | None) -> Event:
         if handled.status == "busy":
             what = "stalled"
-            detail = (f"still busy {handled.wall_ns / 1e9:.1f} s after the datagram "
-                      f"({handled.cpu_ns / 1e9:.1f} s of CPU)")
+            detail = (
+                f"still busy {handled.wall_ns / 1e9:.1f} s after the datagram ({handled.cpu_ns / 1e9:.1f} s of CPU)"
+            )
         else:
             rc = self.child.wait_exit(2.0)
             what = "ended" if rc == 0 else "crashed"
@@ -1547,14 +1704,20 @@ class RoundRunner:
         if rc is None:
             return self._event("took_as_frame", kind, k, number, h, f"output frames {span} left after it")
         what = "ended" if rc == 0 else "crashed"
-        return self._event(what, kind, k, number, h, f"output frames {span} left after it, then exit {rc}"
-                           + (f": {last_error(log_tail(self.child.log_path))}" if rc else ""))
+        return self._event(
+            what,
+            kind,
+            k,
+            number,
+            h,
+            f"output frames {span} left after it, then exit {rc}"
+            + (f": {last_error(log_tail(self.child.log_path))}" if rc else ""),
+        )
 
     def _timeout(self, k: int) -> Event:
         return Event("timeout", None, self.res.number, k, None, "the --timeout came before the round's end")
 
-    def _event(self, what: str, kind: str | None, k: int, number: int | None, h: Hostile | None,
-               detail: str) -> Event:
+    def _event(self, what: str, kind: str | None, k: int, number: int | None, h: Hostile | None, detail: str) -> Event:
         if h is None:
             return Event(what, kind, self.res.number, k, number, detail)
         return Event(what, kind, self.res.number, k, number, detail, h.variant, len(h.data), h.data[:64].hex())
@@ -1617,16 +1780,18 @@ def stream_frames(take: np.ndarray, frames: int, fps: float, encode: Callable, c
     return datagrams, layouts, positions, times
 
 
-def offline_difference(model_path: Path, positions: np.ndarray, fps: float, names, lookahead: int,
-                       reference: dict[int, tuple]) -> dict:
+def offline_difference(
+    model_path: Path, positions: np.ndarray, fps: float, names, lookahead: int, reference: dict[int, tuple]
+) -> dict:
     """The clean run against offline ``anticipate(stream, model, horizon=L)``, as float32."""
     try:
         from offline import Model, anticipate
         from offline.take import Take
 
         model = Model.load(str(model_path))
-        result = anticipate(Take(positions=positions.astype(np.float64), fps=fps, names=names), model,
-                            horizon=lookahead)
+        result = anticipate(
+            Take(positions=positions.astype(np.float64), fps=fps, names=names), model, horizon=lookahead
+        )
     except Exception as exc:  # noqa: BLE001 - informative only; a refactor may have moved things
         return {"skipped": f"{type(exc).__name__}: {exc}"[:300]}
     want = result.positions.astype("<f4")
@@ -1637,9 +1802,12 @@ def offline_difference(model_path: Path, positions: np.ndarray, fps: float, name
     both = np.isfinite(want) & np.isfinite(got)
     diff = np.abs(want.astype(np.float64) - got)
     ulp = np.spacing(np.abs(want).astype(np.float32)).astype(np.float64)
-    return {"frames": int(len(want)), "max_abs": float(diff[both].max()) if both.any() else math.nan,
-            "max_float32_ulps": float((diff[both] / ulp[both]).max()) if both.any() else math.nan,
-            "nan_mismatch": int((np.isfinite(want) != np.isfinite(got)).sum())}
+    return {
+        "frames": int(len(want)),
+        "max_abs": float(diff[both].max()) if both.any() else math.nan,
+        "max_float32_ulps": float((diff[both] / ulp[both]).max()) if both.any() else math.nan,
+        "nan_mismatch": int((np.isfinite(want) != np.isfinite(got)).sum()),
+    }
 
 
 # --- the verdicts ----------------------------------------------------------------------------------------------
@@ -1681,8 +1849,9 @@ def counting(r: RoundResult, name: str) -> str:
     return "WRONG" if any(iv.problems() for iv in mine) else "ok"
 
 
-def verdicts(rounds: list[RoundResult], names: list[str], frames: int, limit_ms: float,
-             memory_mb: float) -> dict[str, dict]:
+def verdicts(
+    rounds: list[RoundResult], names: list[str], frames: int, limit_ms: float, memory_mb: float
+) -> dict[str, dict]:
     final = rounds[-1]
     whole = final.event is None
     events = [r.event for r in rounds if r.event is not None]
@@ -1691,11 +1860,15 @@ def verdicts(rounds: list[RoundResult], names: list[str], frames: int, limit_ms:
 
     stopped = [f"{e.kind or '?'} {e.what.replace('_', ' ')}" for e in events]
     ok = whole and final.equal == frames and not events
-    checks["frames"] = {"pass": ok, "detail": (
-        f"last round: {final.equal}/{frames} output frames equal to the clean run's"
-        + (f", {final.missing} missing" if final.missing else "")
-        + ("" if whole else " (it did not run to its end)")
-        + (f"; stopped the stream in {len(events)} round(s): " + ", ".join(stopped) if events else ""))}
+    checks["frames"] = {
+        "pass": ok,
+        "detail": (
+            f"last round: {final.equal}/{frames} output frames equal to the clean run's"
+            + (f", {final.missing} missing" if final.missing else "")
+            + ("" if whole else " (it did not run to its end)")
+            + (f"; stopped the stream in {len(events)} round(s): " + ", ".join(stopped) if events else "")
+        ),
+    }
 
     wrong = []
     if not whole or final.stats is None:
@@ -1711,44 +1884,64 @@ def verdicts(rounds: list[RoundResult], names: list[str], frames: int, limit_ms:
                 who = ", ".join(f"{k} x{n}" for k, n in iv.kinds.most_common()) or "valid frames only"
                 wrong.append(f"round {r.number}, after {who}: {'; '.join(problems)}")
     hostile = sum(r.hostile_sent for r in rounds)
-    checks["drops"] = {"pass": not wrong, "detail": (
-        f"{len(wrong)} problem(s): " + " | ".join(wrong[:6]) + (" | ..." if len(wrong) > 6 else "")) if wrong else
-        f"{checked} stretches between stats messages, {hostile} hostile datagrams in all: every reason in its "
-        "range"}
+    checks["drops"] = {
+        "pass": not wrong,
+        "detail": (f"{len(wrong)} problem(s): " + " | ".join(wrong[:6]) + (" | ..." if len(wrong) > 6 else ""))
+        if wrong
+        else f"{checked} stretches between stats messages, {hostile} hostile datagrams in all: every reason in its "
+        "range",
+    }
 
     slow = sorted(((max(ks.cpu_us) / 1e3, name) for name, (_, ks, _) in view.items() if ks.cpu_us), reverse=True)
     stalls = [e.kind or "?" for e in events if e.what == "stalled"]
     over = [(ms, name) for ms, name in slow if ms > limit_ms]
-    checks["time"] = {"pass": not over and not stalls, "detail": (
-        ", ".join(f"{name} {ms:.1f} ms" for ms, name in over[:8]) if over else
-        f"every hostile datagram under {limit_ms:g} ms of CPU (worst {slow[0][1]} {slow[0][0]:.2f} ms)" if slow else
-        "nothing sent") + (f"; stalled: {', '.join(stalls)}" if stalls else "")}
+    checks["time"] = {
+        "pass": not over and not stalls,
+        "detail": (
+            ", ".join(f"{name} {ms:.1f} ms" for ms, name in over[:8])
+            if over
+            else f"every hostile datagram under {limit_ms:g} ms of CPU (worst {slow[0][1]} {slow[0][0]:.2f} ms)"
+            if slow
+            else "nothing sent"
+        )
+        + (f"; stalled: {', '.join(stalls)}" if stalls else ""),
+    }
 
     limit_kb = memory_mb * 1024
-    grew = sorted(((ks.rss_bursts_kb, name) for name, (_, ks, _) in view.items() if ks.rss_bursts_kb > limit_kb),
-                  reverse=True)
+    grew = sorted(
+        ((ks.rss_bursts_kb, name) for name, (_, ks, _) in view.items() if ks.rss_bursts_kb > limit_kb), reverse=True
+    )
     parts = []
     flat = True
     if whole and "after_pass_1" in final.rss_kb:
         growth = final.rss_kb["end"] - final.rss_kb["after_pass_1"]
         flat = growth <= limit_kb
-        parts.append(f"last round VmRSS {final.rss_kb['start'] / 1024:.1f} MB at its start, "
-                     f"{final.rss_kb['after_pass_1'] / 1024:.1f} after the first pass, "
-                     f"{final.rss_kb['end'] / 1024:.1f} at its end ({growth:+d} KB)")
+        parts.append(
+            f"last round VmRSS {final.rss_kb['start'] / 1024:.1f} MB at its start, "
+            f"{final.rss_kb['after_pass_1'] / 1024:.1f} after the first pass, "
+            f"{final.rss_kb['end'] / 1024:.1f} at its end ({growth:+d} KB)"
+        )
     else:
         flat = False
         parts.append("no round ran to its end")
     if grew:
-        parts.append("grew over its bursts: " + ", ".join(
-            f"{name} {kb / 1024:+.1f} MB over {view[name][1].sent} datagrams" for kb, name in grew))
+        parts.append(
+            "grew over its bursts: "
+            + ", ".join(f"{name} {kb / 1024:+.1f} MB over {view[name][1].sent} datagrams" for kb, name in grew)
+        )
     checks["memory"] = {"pass": flat and not grew, "detail": "; ".join(parts)}
 
     down = [f"{e.kind or '?'} {e.what} in round {e.round}" for e in events if e.what in ("crashed", "stalled", "ended")]
-    bad_end = [f"round {r.number} exit {r.end_status} after /face/end" for r in rounds
-               if r.event is None or r.event.what in ("took_as_frame", "froze", "corrupted")
-               if r.end_status not in (0,)]
-    checks["alive"] = {"pass": not down and not bad_end, "detail": "; ".join(down + bad_end) or
-                       "every processor stayed up and exited 0 after /face/end"}
+    bad_end = [
+        f"round {r.number} exit {r.end_status} after /face/end"
+        for r in rounds
+        if r.event is None or r.event.what in ("took_as_frame", "froze", "corrupted")
+        if r.end_status not in (0,)
+    ]
+    checks["alive"] = {
+        "pass": not down and not bad_end,
+        "detail": "; ".join(down + bad_end) or "every processor stayed up and exited 0 after /face/end",
+    }
     return checks
 
 
@@ -1757,26 +1950,43 @@ def verdicts(rounds: list[RoundResult], names: list[str], frames: int, limit_ms:
 
 def expect_text(ks: KindStats) -> str:
     reasons = sorted(set(ks.expected.high) | set(ks.expected.low))
-    short = {"unknown_address": "unknown", "bad_arguments": "args", "bad_blob": "blob", "wrong_point_count": "count",
-             "old_frame": "old", "repeated_chunk": "repeated", "too_deep": "deep", "too_many_messages": "many",
-             "bad_address": "address", "bad_index": "index", "far_index": "far", "bad_value": "value"}
+    short = {
+        "unknown_address": "unknown",
+        "bad_arguments": "args",
+        "bad_blob": "blob",
+        "wrong_point_count": "count",
+        "old_frame": "old",
+        "repeated_chunk": "repeated",
+        "too_deep": "deep",
+        "too_many_messages": "many",
+        "bad_address": "address",
+        "bad_index": "index",
+        "far_index": "far",
+        "bad_value": "value",
+    }
     text = "|".join(short.get(r, r) for r in reasons)
     return (text + "|any" if text else "any") if ks.expected.any_high else text
 
 
 def print_report(report: dict, view: dict, rounds: list[RoundResult], checks: dict, limit_ms: float, out) -> None:
     w = out.write
-    w(f"\n{'kind':<21} {'round':>5} {'sent':>6}  {'expected drops':<42} {'cpu ms p50':>10} {'p99':>6} {'max':>8} "
-      f"{'>' + format(limit_ms, 'g') + 'ms':>5} {'rss KB':>7} {'counted':>7}  outcome\n")
+    w(
+        f"\n{'kind':<21} {'round':>5} {'sent':>6}  {'expected drops':<42} {'cpu ms p50':>10} {'p99':>6} {'max':>8} "
+        f"{'>' + format(limit_ms, 'g') + 'ms':>5} {'rss KB':>7} {'counted':>7}  outcome\n"
+    )
     for name, (r, ks, event) in view.items():
-        w(f"{name:<21} {r.number:>5} {ks.sent:>6}  {expect_text(ks):<42} {pct(ks.cpu_us, 50) / 1e3:>10.3f} "
-          f"{pct(ks.cpu_us, 99) / 1e3:>6.2f} {max(ks.cpu_us, default=math.nan) / 1e3:>8.2f} {ks.over:>5} "
-          f"{ks.rss_bursts_kb:>+7d} {counting(r, name):>7}  {outcome(ks, event, limit_ms)}\n")
+        w(
+            f"{name:<21} {r.number:>5} {ks.sent:>6}  {expect_text(ks):<42} {pct(ks.cpu_us, 50) / 1e3:>10.3f} "
+            f"{pct(ks.cpu_us, 99) / 1e3:>6.2f} {max(ks.cpu_us, default=math.nan) / 1e3:>8.2f} {ks.over:>5} "
+            f"{ks.rss_bursts_kb:>+7d} {counting(r, name):>7}  {outcome(ks, event, limit_ms)}\n"
+        )
     final = rounds[-1]
     if final.stats is not None:
         counted = dict(zip(final.stats[2::2], final.stats[3::2], strict=False))
-        w(f"\nlast round's /anticipation/stats: received {final.stats[0]}, emitted {final.stats[1]} of "
-          f"{final.frames} frames; {final.hostile_sent} hostile datagrams\n")
+        w(
+            f"\nlast round's /anticipation/stats: received {final.stats[0]}, emitted {final.stats[1]} of "
+            f"{final.frames} frames; {final.hostile_sent} hostile datagrams\n"
+        )
         w(f"{'reason':<20} {'counted':>9}  expected\n")
         for reason in sorted(set(counted) | set(final.expected.high) | set(final.expected.low)):
             low, high = final.expected.range_of(reason)
@@ -1785,24 +1995,32 @@ def print_report(report: dict, view: dict, rounds: list[RoundResult], checks: di
     w("\nrounds:\n")
     for r in rounds:
         what = "ran to its end" if r.event is None else f"{r.event.what} ({r.event.kind or 'no kind'})"
-        w(f"  {r.number:>2}: {len(r.kinds)} kinds, {r.hostile_sent} hostile datagrams, {r.duration_s:.1f} s, "
-          f"{what}; log {r.log_bytes / 1e6:.1f} MB\n")
+        w(
+            f"  {r.number:>2}: {len(r.kinds)} kinds, {r.hostile_sent} hostile datagrams, {r.duration_s:.1f} s, "
+            f"{what}; log {r.log_bytes / 1e6:.1f} MB\n"
+        )
     clean = report["clean"]
     lat = report["latency_us"]
-    w(f"\nvalid frames' output latency (us, input k's last chunk sent -> output k-L in), p50 / p99 / max: clean "
-      f"{lat['clean'][0]:.0f} / {lat['clean'][1]:.0f} / {lat['clean'][2]:.0f}; last round after a burst "
-      f"{lat['after_burst'][0]:.0f} / {lat['after_burst'][1]:.0f} / {lat['after_burst'][2]:.0f}, quiet "
-      f"{lat['quiet'][0]:.0f} / {lat['quiet'][1]:.0f} / {lat['quiet'][2]:.0f}\n")
-    w(f"a valid chunk costs {clean['chunk_cpu_us'][0]:.0f} / {clean['chunk_cpu_us'][1]:.0f} / "
-      f"{clean['chunk_cpu_us'][2]:.0f} us of CPU (p50 / p99 / max, clean run); clean VmRSS "
-      f"{clean['rss_kb'].get('start', 0) / 1024:.1f} -> {clean['rss_kb'].get('end', 0) / 1024:.1f} MB\n")
+    w(
+        f"\nvalid frames' output latency (us, input k's last chunk sent -> output k-L in), p50 / p99 / max: clean "
+        f"{lat['clean'][0]:.0f} / {lat['clean'][1]:.0f} / {lat['clean'][2]:.0f}; last round after a burst "
+        f"{lat['after_burst'][0]:.0f} / {lat['after_burst'][1]:.0f} / {lat['after_burst'][2]:.0f}, quiet "
+        f"{lat['quiet'][0]:.0f} / {lat['quiet'][1]:.0f} / {lat['quiet'][2]:.0f}\n"
+    )
+    w(
+        f"a valid chunk costs {clean['chunk_cpu_us'][0]:.0f} / {clean['chunk_cpu_us'][1]:.0f} / "
+        f"{clean['chunk_cpu_us'][2]:.0f} us of CPU (p50 / p99 / max, clean run); clean VmRSS "
+        f"{clean['rss_kb'].get('start', 0) / 1024:.1f} -> {clean['rss_kb'].get('end', 0) / 1024:.1f} MB\n"
+    )
     off = report.get("offline", {})
     if "skipped" in off:
         w(f"clean run against offline anticipate(horizon=L): skipped ({off['skipped']})\n")
     elif off:
-        w(f"clean run against offline anticipate(horizon=L): max |difference| {off['max_abs']:.3g} "
-          f"({off['max_float32_ulps']:.1f} float32 ulps), {off['nan_mismatch']} NaN mismatches over "
-          f"{off['frames']} frames\n")
+        w(
+            f"clean run against offline anticipate(horizon=L): max |difference| {off['max_abs']:.3g} "
+            f"({off['max_float32_ulps']:.1f} float32 ulps), {off['nan_mismatch']} NaN mismatches over "
+            f"{off['frames']} frames\n"
+        )
     drops = sum(r.kernel_drops for r in rounds)
     errors = sum(r.send_errors for r in rounds)
     if drops or errors:
@@ -1815,20 +2033,48 @@ def print_report(report: dict, view: dict, rounds: list[RoundResult], checks: di
 def round_json(r: RoundResult) -> dict:
     kinds = {}
     for name, ks in r.kind_stats.items():
-        kinds[name] = {"planned": ks.planned, "sent": ks.sent, "over_limit": ks.over, "stopped": ks.stopped,
-                       "cpu_ms": [pct(ks.cpu_us, 50) / 1e3, pct(ks.cpu_us, 99) / 1e3,
-                                  max(ks.cpu_us, default=math.nan) / 1e3],
-                       "wall_ms_max": max(ks.wall_us, default=math.nan) / 1e3, "burst_ms_max": ks.burst_ms_max,
-                       "rss_second_half_kb": ks.rss_second_half_kb, "rss_bursts_kb": ks.rss_bursts_kb,
-                       "variants": dict(ks.variants), "expected": ks.expected.as_dict()}
-    return {"round": r.number, "kinds": kinds, "event": asdict(r.event) if r.event else None, "frames": r.frames,
-            "compared": r.compared, "equal": r.equal, "missing": r.missing, "first_difference": r.first_difference,
-            "rss_kb": r.rss_kb, "stats": r.stats, "end_status": r.end_status, "log_bytes": r.log_bytes,
-            "kernel_drops": r.kernel_drops, "send_errors": r.send_errors, "hostile_sent": r.hostile_sent,
-            "duration_s": r.duration_s, "expected": r.expected.as_dict(),
-            "stretches": [{"kinds": dict(iv.kinds), "counted": {k: v for k, v in iv.counted.items() if v},
-                           "expected": iv.expected.as_dict(), "problems": iv.problems()} for iv in r.intervals],
-            "latency_us": {k: [pct(v, 50), pct(v, 99), max(v, default=math.nan)] for k, v in r.latency_us.items()}}
+        kinds[name] = {
+            "planned": ks.planned,
+            "sent": ks.sent,
+            "over_limit": ks.over,
+            "stopped": ks.stopped,
+            "cpu_ms": [pct(ks.cpu_us, 50) / 1e3, pct(ks.cpu_us, 99) / 1e3, max(ks.cpu_us, default=math.nan) / 1e3],
+            "wall_ms_max": max(ks.wall_us, default=math.nan) / 1e3,
+            "burst_ms_max": ks.burst_ms_max,
+            "rss_second_half_kb": ks.rss_second_half_kb,
+            "rss_bursts_kb": ks.rss_bursts_kb,
+            "variants": dict(ks.variants),
+            "expected": ks.expected.as_dict(),
+        }
+    return {
+        "round": r.number,
+        "kinds": kinds,
+        "event": asdict(r.event) if r.event else None,
+        "frames": r.frames,
+        "compared": r.compared,
+        "equal": r.equal,
+        "missing": r.missing,
+        "first_difference": r.first_difference,
+        "rss_kb": r.rss_kb,
+        "stats": r.stats,
+        "end_status": r.end_status,
+        "log_bytes": r.log_bytes,
+        "kernel_drops": r.kernel_drops,
+        "send_errors": r.send_errors,
+        "hostile_sent": r.hostile_sent,
+        "duration_s": r.duration_s,
+        "expected": r.expected.as_dict(),
+        "stretches": [
+            {
+                "kinds": dict(iv.kinds),
+                "counted": {k: v for k, v in iv.counted.items() if v},
+                "expected": iv.expected.as_dict(),
+                "problems": iv.problems(),
+            }
+            for iv in r.intervals
+        ],
+        "latency_us": {k: [pct(v, 50), pct(v, 99), max(v, default=math.nan)] for k, v in r.latency_us.items()},
+    }
 
 
 def _clean_floats(x):
@@ -1856,31 +2102,53 @@ def parse_kinds(text: str | None) -> list[Kind]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--take", type=Path, default=SAMPLE, help="the real take streamed (default: the bundled sample)")
-    p.add_argument("--root", type=Path, default=ROOT,
-                   help="the checkout whose 'python -m stream' is tested: run there, first on PYTHONPATH "
-                        "(default: this one)")
-    p.add_argument("--model", type=Path, default=None, help="a model from 'python -m stream calibrate' (default: "
-                                                            "calibrate one on the take)")
+    p.add_argument(
+        "--root",
+        type=Path,
+        default=ROOT,
+        help="the checkout whose 'python -m stream' is tested: run there, first on PYTHONPATH (default: this one)",
+    )
+    p.add_argument(
+        "--model",
+        type=Path,
+        default=None,
+        help="a model from 'python -m stream calibrate' (default: calibrate one on the take)",
+    )
     p.add_argument("--stabilize", default=None, help=f"calibration references (default for the sample: {SAMPLE_REFS})")
     p.add_argument("--hostile", type=int, default=100_000, help="hostile datagrams a round (default: %(default)s)")
     p.add_argument("--kinds", default=None, help="a subset of: " + ",".join(KIND_NAMES))
     p.add_argument("--seed", type=int, default=0, help="(default: %(default)s)")
     p.add_argument("--lookahead", type=int, default=None, help="L in frames (default: 0.3 s at the take's rate)")
-    p.add_argument("--chunk-bytes", type=int, default=256,
-                   help="largest input datagram of a valid frame, so frames come in chunks (default: %(default)s)")
-    p.add_argument("--flood", type=int, default=40_000,
-                   help="chunk_flood's datagrams (at most half of --hostile; default: %(default)s)")
+    p.add_argument(
+        "--chunk-bytes",
+        type=int,
+        default=256,
+        help="largest input datagram of a valid frame, so frames come in chunks (default: %(default)s)",
+    )
+    p.add_argument(
+        "--flood",
+        type=int,
+        default=40_000,
+        help="chunk_flood's datagrams (at most half of --hostile; default: %(default)s)",
+    )
     p.add_argument("--limit-ms", type=float, default=5.0, help="CPU per datagram allowed (default: %(default)s)")
     p.add_argument("--memory-mb", type=float, default=1.0, help="VmRSS growth allowed (default: %(default)s)")
-    p.add_argument("--stall", type=float, default=3.0, help="seconds busy on one datagram that make a stall "
-                                                          "(default: %(default)s)")
-    p.add_argument("--max-slow", type=int, default=20, help="datagrams over the limit before a kind is stopped "
-                                                          "for the round (default: %(default)s)")
-    p.add_argument("--kind-time", type=float, default=20.0, help="seconds one kind may take in a round "
-                                                               "(default: %(default)s)")
+    p.add_argument(
+        "--stall", type=float, default=3.0, help="seconds busy on one datagram that make a stall (default: %(default)s)"
+    )
+    p.add_argument(
+        "--max-slow",
+        type=int,
+        default=20,
+        help="datagrams over the limit before a kind is stopped for the round (default: %(default)s)",
+    )
+    p.add_argument(
+        "--kind-time", type=float, default=20.0, help="seconds one kind may take in a round (default: %(default)s)"
+    )
     p.add_argument("--timeout", type=float, default=300.0, help="overall bound in seconds (default: %(default)s)")
     p.add_argument("--json", type=Path, default=None, metavar="OUT", help="also write the figures as JSON")
     p.add_argument("--check", action="store_true", help="exit 1 when a check fails")
@@ -1889,8 +2157,7 @@ def main(argv: list[str] | None = None) -> int:
         kinds = parse_kinds(args.kinds)
     except argparse.ArgumentTypeError as exc:
         p.error(str(exc))
-    if args.hostile < 1 or args.chunk_bytes < 108 or args.chunk_bytes > MAX_UDP or args.stall <= 0 or \
-            args.timeout < 30:
+    if args.hostile < 1 or args.chunk_bytes < 108 or args.chunk_bytes > MAX_UDP or args.stall <= 0 or args.timeout < 30:
         p.error("--hostile must be at least 1, --chunk-bytes 108..65507, --stall positive, --timeout at least 30")
     if not sys.platform.startswith("linux"):
         p.error("this benchmark watches the processor through Linux's /proc")
@@ -1920,17 +2187,33 @@ def main(argv: list[str] | None = None) -> int:
         if any(len(layout) < 2 for layout in layouts) and any(k.mid_frame for k in kinds):
             log("frames of one chunk have no middle: mid_frame is left out (a smaller --chunk-bytes keeps it)")
             kinds = [k for k in kinds if not k.mid_frame]
-        setup = Setup(dgrams, layouts, stream_positions, times, positions.shape[1], fps, lookahead, model, workdir,
-                      encode_end, args.stall, args.limit_ms, args.max_slow, args.kind_time, args.seed,
-                      args.root.resolve())
-        log(f"{frames} frames ({positions.shape[0]}-frame take forth and back, {positions.shape[1]} points, "
+        setup = Setup(
+            dgrams,
+            layouts,
+            stream_positions,
+            times,
+            positions.shape[1],
+            fps,
+            lookahead,
+            model,
+            workdir,
+            encode_end,
+            args.stall,
+            args.limit_ms,
+            args.max_slow,
+            args.kind_time,
+            args.seed,
+            args.root.resolve(),
+        )
+        log(
+            f"{frames} frames ({positions.shape[0]}-frame take forth and back, {positions.shape[1]} points, "
             f"{len(dgrams[0])} datagrams a frame), lookahead {lookahead}, {len(kinds)} kinds, "
-            f"{args.hostile} hostile datagrams a round; encoder from {where}")
+            f"{args.hostile} hostile datagrams a round; encoder from {where}"
+        )
         clean = RoundRunner(setup, build_plan([], 0, 0, lookahead, args.seed, frames), [], None, 0, deadline).run()
         if clean.event is not None or len(clean.reference) != frames:
             what = clean.event.detail if clean.event else f"{len(clean.reference)} of {frames} frames came out"
-            print(f"fuzz_osc: the clean run failed: {what}\n{log_tail(workdir / 'round-0.log', 2000)}",
-                  file=sys.stderr)
+            print(f"fuzz_osc: the clean run failed: {what}\n{log_tail(workdir / 'round-0.log', 2000)}", file=sys.stderr)
             return 1 if args.check else 0
         log(f"clean run: {frames} frames out in {clean.duration_s:.1f} s")
         rounds: list[RoundResult] = []
@@ -1940,8 +2223,10 @@ def main(argv: list[str] | None = None) -> int:
             r = RoundRunner(setup, plan, active, clean.reference, len(rounds) + 1, deadline).run()
             rounds.append(r)
             e = r.event
-            log(f"round {r.number}: {r.hostile_sent} hostile datagrams in {r.duration_s:.1f} s, "
-                + ("ran to its end" if e is None else f"{e.what} ({e.kind}): {e.detail}"))
+            log(
+                f"round {r.number}: {r.hostile_sent} hostile datagrams in {r.duration_s:.1f} s, "
+                + ("ran to its end" if e is None else f"{e.what} ({e.kind}): {e.detail}")
+            )
             if e is None or e.kind is None or e.what in ("timeout", "start_failed"):
                 break
             active = [k for k in active if k.name != e.kind]
@@ -1955,20 +2240,34 @@ def main(argv: list[str] | None = None) -> int:
     final = rounds[-1]
     clean_lat = [v for vs in clean.latency_us.values() for v in vs]
     report = {
-        "meta": {"python": platform.python_version(), "machine": platform.machine(), "cpus": os.cpu_count(),
-                 "python_osc": _version("python-osc"), "encoder": where, "drop_reasons": list(reasons),
-                 "seconds": time.monotonic() - started},
-        "config": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()} | {
-            "lookahead": lookahead, "frames": frames, "kinds": names_run},
-        "clean": {"chunk_cpu_us": [pct(clean.chunk_cpu_us, 50), pct(clean.chunk_cpu_us, 99),
-                                   max(clean.chunk_cpu_us, default=math.nan)],
-                  "rss_kb": clean.rss_kb, "stats": clean.stats, "duration_s": clean.duration_s},
-        "latency_us": {"clean": [pct(clean_lat, 50), pct(clean_lat, 99), max(clean_lat, default=math.nan)]} | {
-            k: [pct(v, 50), pct(v, 99), max(v, default=math.nan)] for k, v in final.latency_us.items()},
+        "meta": {
+            "python": platform.python_version(),
+            "machine": platform.machine(),
+            "cpus": os.cpu_count(),
+            "python_osc": _version("python-osc"),
+            "encoder": where,
+            "drop_reasons": list(reasons),
+            "seconds": time.monotonic() - started,
+        },
+        "config": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()}
+        | {"lookahead": lookahead, "frames": frames, "kinds": names_run},
+        "clean": {
+            "chunk_cpu_us": [
+                pct(clean.chunk_cpu_us, 50),
+                pct(clean.chunk_cpu_us, 99),
+                max(clean.chunk_cpu_us, default=math.nan),
+            ],
+            "rss_kb": clean.rss_kb,
+            "stats": clean.stats,
+            "duration_s": clean.duration_s,
+        },
+        "latency_us": {"clean": [pct(clean_lat, 50), pct(clean_lat, 99), max(clean_lat, default=math.nan)]}
+        | {k: [pct(v, 50), pct(v, 99), max(v, default=math.nan)] for k, v in final.latency_us.items()},
         "offline": offline,
         "rounds": [round_json(r) for r in rounds],
-        "kinds": {name: {"round": r.number, "outcome": outcome(ks, ev, args.limit_ms)}
-                  for name, (r, ks, ev) in view.items()},
+        "kinds": {
+            name: {"round": r.number, "outcome": outcome(ks, ev, args.limit_ms)} for name, (r, ks, ev) in view.items()
+        },
         "checks": checks,
     }
     print_report(report, view, rounds, checks, args.limit_ms, sys.stdout)

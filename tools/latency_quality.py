@@ -344,8 +344,12 @@ def main(argv: list[str] | None = None) -> int:
         metavar="N",
         help="live additions to the bank, per component and sign (default: %(default)s, off)",
     )
-    p.add_argument("--method", choices=["refined", "paper"], default=None,
-                   help="the method (default: the model's; refined when learning from TAKE)")
+    p.add_argument(
+        "--method",
+        choices=["refined", "paper"],
+        default=None,
+        help="the method (default: the model's; refined when learning from TAKE)",
+    )
     p.add_argument("--plot", default=None, metavar="OUT.png", help="also plot the figures")
     p.add_argument("--json", default=None, metavar="OUT.json", help="also save the figures as JSON")
     args = p.parse_args(argv)

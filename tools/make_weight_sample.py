@@ -56,8 +56,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--frames", type=int, default=FRAMES, help="number of frames")
     args = parser.parse_args(argv)
     rows, missing = cut_weight_sample(args.source, args.out, args.start, args.frames)
-    print(f"wrote {args.out}: frames {args.start}-{args.start + args.frames - 1} of {args.source.name}, "
-          f"{rows} rows ({missing} missing)")
+    print(
+        f"wrote {args.out}: frames {args.start}-{args.start + args.frames - 1} of {args.source.name}, "
+        f"{rows} rows ({missing} missing)"
+    )
     return 0
 
 

@@ -162,8 +162,9 @@ def targets_from_report(report: dict, method: str) -> list[Target]:
     the refined ``peak`` (t_p; else the trigger's) or, for the paper, the trigger's peak ``t^``."""
     # A live decision (a finite horizon) may estimate its trigger's peak; the take's own expression (same
     # component and start) gives the real one.
-    whole = {(int(x["component"]), round(float(x["start"]), 6)): float(x["peak"])
-             for x in report.get("expressions", [])}
+    whole = {
+        (int(x["component"]), round(float(x["start"]), 6)): float(x["peak"]) for x in report.get("expressions", [])
+    }
     out = []
     for t in report["targets"]:
         trig = t["trigger"]
@@ -262,8 +263,7 @@ def retimed_share(x_f: np.ndarray, y: np.ndarray) -> float:
     return float(moved.mean())
 
 
-def action_rise(g_c: np.ndarray, sign: int, start: float, value: float, fps: float, band: float = math.inf
-                ) -> float:
+def action_rise(g_c: np.ndarray, sign: int, start: float, value: float, fps: float, band: float = math.inf) -> float:
     """``sign value - min sign G_c[f]`` over the integer ``f`` in ``[floor(start - 0.5 fps), floor(start)]``
     (clipped at 0) after the last frame there of the opposite expression (``sign G_c < -band``): the rise from
     the rest the expression leaves. A swing out of the opposite expression (a smile out of a pucker) counts from
@@ -308,8 +308,9 @@ def main_action(
         c = int(x["component"])
         if abs(x["value"]) < trigger_ratio * amplitude[c]:
             continue
-        rise = action_rise(g[:, c], int(x["sign"]), float(x["start"]), float(x["value"]), fps,
-                           neutral_band * amplitude[c])
+        rise = action_rise(
+            g[:, c], int(x["sign"]), float(x["start"]), float(x["value"]), fps, neutral_band * amplitude[c]
+        )
         size = rise * int(points[c])
         if size > best_size:
             best, best_size = {**x, "rise": rise}, size
@@ -378,8 +379,7 @@ def metrics(
         "acceleration": acceleration_ratio(x_f, y),
         "steps": step_ratio(x_f, y),
         "retimed": retimed_share(x_f, y),
-        "main_action": main_action(g, expressions, amplitude, points, trigger_ratio, fps, targets, figs,
-                                   neutral_band),
+        "main_action": main_action(g, expressions, amplitude, points, trigger_ratio, fps, targets, figs, neutral_band),
         "per_target": [{**asdict(t), **asdict(f)} for t, f in zip(targets, figs, strict=True)],
     }
 
@@ -418,8 +418,7 @@ SHOWN = 0.5  # channels within this share of the largest change are named
 SHOWN_MAX = 3
 
 
-def weight_graphs(w: np.ndarray, w0: np.ndarray, axis: np.ndarray, label: np.ndarray, components: int
-                  ) -> np.ndarray:
+def weight_graphs(w: np.ndarray, w0: np.ndarray, axis: np.ndarray, label: np.ndarray, components: int) -> np.ndarray:
     """``G[t, c] = sum_{n in c} u_n (w[t, n] - w0[n])`` with ``u_n = axis[n] / |c|`` (B1's per-region graph).
 
     Parameters
@@ -511,8 +510,9 @@ def direction(named: list[tuple[str, float]]) -> str:
     return ", ".join(parts) or "none"
 
 
-def antagonists(x_f: np.ndarray, y: np.ndarray, names: list[str], region: np.ndarray, fo: int, peak: int,
-                dip: int) -> dict:
+def antagonists(
+    x_f: np.ndarray, y: np.ndarray, names: list[str], region: np.ndarray, fo: int, peak: int, dip: int
+) -> dict:
     """Which channels an anticipation played against which.
 
     Parameters
@@ -534,8 +534,9 @@ def antagonists(x_f: np.ndarray, y: np.ndarray, names: list[str], region: np.nda
     rise = {names[n]: float(x_f[peak, n] - x_f[fo, n]) for n in region}
     windup_all = {names[n]: float(y[dip, n] - x_f[fo, n]) for n in region}
     biggest = max((abs(v) for v in rise.values()), default=0.0)
-    against = {n: v for n, v in windup_all.items()
-               if v != 0.0 and (v * rise[n] < 0 or abs(rise[n]) < SMALL_CHANGE * biggest)}
+    against = {
+        n: v for n, v in windup_all.items() if v != 0.0 and (v * rise[n] < 0 or abs(rise[n]) < SMALL_CHANGE * biggest)
+    }
     expression, windup = _named(rise), _named(against)
     return {
         "expression": [[n, v] for n, v in expression],
@@ -566,8 +567,10 @@ def summarise_antagonists(per_target: list[dict]) -> dict[str, dict]:
     for f in per_target:
         entry = out.setdefault(f["region"], {"targets": 0, "expression": {}, "windup": {}})
         entry["targets"] += 1
-        for key, found in (("expression", f["antagonists"]["expression_moves"]),
-                           ("windup", f["antagonists"]["windup_moves"])):
+        for key, found in (
+            ("expression", f["antagonists"]["expression_moves"]),
+            ("windup", f["antagonists"]["windup_moves"]),
+        ):
             for move in dict.fromkeys(paired(m) for m in found):
                 entry[key][move] = entry[key].get(move, 0) + 1
     for entry in out.values():
@@ -578,12 +581,15 @@ def summarise_antagonists(per_target: list[dict]) -> dict[str, dict]:
 
 def antagonist_text(region: str, entry: dict, most: int = 3) -> str:
     """``"brows (3 targets): browInnerUp up 3, ...; wind-up browDownLeft/Right up 3"``: the `most` frequent."""
+
     def listed(counts: dict[str, int]) -> str:
         return ", ".join(f"{m} {n}" for m, n in list(counts.items())[:most]) or "none"
 
     n = entry["targets"]
-    return f"{region} ({n} target{'s' if n != 1 else ''}): {listed(entry['expression'])}; " \
-           f"wind-up {listed(entry['windup'])}"
+    return (
+        f"{region} ({n} target{'s' if n != 1 else ''}): {listed(entry['expression'])}; "
+        f"wind-up {listed(entry['windup'])}"
+    )
 
 
 def weight_metrics(
@@ -638,8 +644,19 @@ def weight_metrics(
     pos[:, :, 0] = x_f
     out = np.zeros_like(pos)
     out[:, :, 0] = y
-    m = metrics(pos[:, in_regions], out[:, in_regions], g, h, targets, expressions, amplitude,
-                np.array([len(x) for x in members], dtype=np.int64), trigger_ratio, fps, neutral_band)
+    m = metrics(
+        pos[:, in_regions],
+        out[:, in_regions],
+        g,
+        h,
+        targets,
+        expressions,
+        amplitude,
+        np.array([len(x) for x in members], dtype=np.int64),
+        trigger_ratio,
+        fps,
+        neutral_band,
+    )
     m["retimed"] = retimed_share(pos, out)  # gaze and every analysed channel count here
     tol = RETIMED_TOL * motion_range(pos)
     region_at = np.full(x_f.shape[1], "", dtype=object)
@@ -662,8 +679,9 @@ def weight_metrics(
         peak = min(round(t.peak), frames - 1)
         fig["antagonists"] = antagonists(x_f, y, names, members[t.component], fo, peak, dip)
         fig.update(window_shape(g[:, t.component], h[:, t.component], fo, peak, fig["sigma"], fig["rise"]))
-        fig["participants_lead"] = {regions[q]: participant_lead(g[:, q], h[:, q], fo, last, peak)
-                                    for q in parts if q != t.component}
+        fig["participants_lead"] = {
+            regions[q]: participant_lead(g[:, q], h[:, q], fo, last, peak) for q in parts if q != t.component
+        }
     count, worst = out_of_range(raw, y)
     per = m["per_target"]
     m.update(
@@ -673,8 +691,7 @@ def weight_metrics(
         antagonists=summarise_antagonists(per),
         # Not goals: what the goals above do not see (the README's findings).
         two_expressions=sum(f["inner_fall"] > TWO_EXPRESSIONS for f in per),
-        half_rise_delay_s=max((f["half_rise_delay"] for f in per if f["half_rise_delay"] is not None),
-                              default=0) / fps,
+        half_rise_delay_s=max((f["half_rise_delay"] for f in per if f["half_rise_delay"] is not None), default=0) / fps,
         participants_along=sum(any(ahead(v) for v in f["participants_lead"].values()) for f in per),
     )
     return m
@@ -727,8 +744,10 @@ def participant_lead(g_q: np.ndarray, h_q: np.ndarray, fo: int, last: int, peak:
     if r == 0.0 or last < fo:
         return {"output": 0.0, "input": 0.0}
     s = np.sign(seg[k])
-    return {"output": float(np.max(s * (h_q[fo : last + 1] - g_q[fo]))) / r,
-            "input": float(np.max(s * (g_q[fo : last + 1] - g_q[fo]))) / r}
+    return {
+        "output": float(np.max(s * (h_q[fo : last + 1] - g_q[fo]))) / r,
+        "input": float(np.max(s * (g_q[fo : last + 1] - g_q[fo]))) / r,
+    }
 
 
 def ahead(lead: dict) -> bool:
@@ -907,9 +926,18 @@ def cells(m: dict, kind: str = "points") -> list[str]:
     return [by_goal[k] for k, _ in goals_of(kind)]
 
 
-TITLES = {"targets": "targets", "opposite": "opposite", "reach": "median reach", "peak_kept": "peak kept",
-          "acceleration": "accel", "steps": "steps", "retimed": "re-timed", "main_action": "main action (reach)",
-          "in_range": "outside [0, max]", "still": "others still"}
+TITLES = {
+    "targets": "targets",
+    "opposite": "opposite",
+    "reach": "median reach",
+    "peak_kept": "peak kept",
+    "acceleration": "accel",
+    "steps": "steps",
+    "retimed": "re-timed",
+    "main_action": "main action (reach)",
+    "in_range": "outside [0, max]",
+    "still": "others still",
+}
 HEAD = [TITLES[k] for k, _ in GOALS]
 
 
@@ -964,9 +992,11 @@ def finding_lines(row: dict) -> list[str]:
         m = row["methods"][method]
         if "two_expressions" not in m:
             continue
-        lines.append(f"{method}: {m['two_expressions']}/{m['targets']} windows hold two expressions, half rise "
-                     f"delayed up to {m['half_rise_delay_s']:.2f} s, {m['participants_along']} wind-ups pre-play a "
-                     "participant")
+        lines.append(
+            f"{method}: {m['two_expressions']}/{m['targets']} windows hold two expressions, half rise "
+            f"delayed up to {m['half_rise_delay_s']:.2f} s, {m['participants_along']} wind-ups pre-play a "
+            "participant"
+        )
     return lines
 
 
@@ -997,8 +1027,7 @@ def format_markdown(rows: list[dict]) -> str:
             for method in METHODS:
                 m = row["methods"][method]
                 failed = [k for k, ok in m["goals"].items() if not ok]
-                met = f"{len(wanted) - len(failed)}/{len(wanted)}" + (f" (not: {', '.join(failed)})" if failed
-                                                                       else "")
+                met = f"{len(wanted) - len(failed)}/{len(wanted)}" + (f" (not: {', '.join(failed)})" if failed else "")
                 lines.append("| " + " | ".join([row["name"], method, *cells(m, kind), met]) + " |")
         lines.append("| goal | " + GATED + " | " + " | ".join(g for _, g in wanted) + " | |")
         out.append("\n".join(lines))
@@ -1046,9 +1075,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", default=None, metavar="OUT.json", help="also save every figure as JSON")
     p.add_argument("--markdown", action="store_true", help="also print a markdown table for the README")
     p.add_argument("--check", action="store_true", help=f"exit 1 when a {GATED} goal fails")
-    p.add_argument("--horizon", type=int, default=None, metavar="L",
-                   help="measure the output the live processor with lookahead L frames emits (the stream equals "
-                        "offline at that horizon; default: the whole take known)")
+    p.add_argument(
+        "--horizon",
+        type=int,
+        default=None,
+        metavar="L",
+        help="measure the output the live processor with lookahead L frames emits (the stream equals "
+        "offline at that horizon; default: the whole take known)",
+    )
     args = p.parse_args(argv)
     if args.takes:
         refs = tuple(r.strip() for r in args.stabilize.split(",") if r.strip()) if args.stabilize else ()
@@ -1060,8 +1094,9 @@ def main(argv: list[str] | None = None) -> int:
     else:
         print(f"no real takes at {DATA}: measuring the bundled sample", file=sys.stderr)
         jobs = [(sample_path(), tuple(SAMPLE_REFS.split(",")), None)]
-    meta = run_meta("quality.py", argv, methods=list(METHODS), gated=GATED, goals=dict(GOALS),
-                    weight_goals=dict(WEIGHT_GOALS))
+    meta = run_meta(
+        "quality.py", argv, methods=list(METHODS), gated=GATED, goals=dict(GOALS), weight_goals=dict(WEIGHT_GOALS)
+    )
     rows, errors = [], 0
     for path, refs, fps in jobs:
         try:

@@ -248,8 +248,19 @@ def wait_for_port(log: Path, proc: subprocess.Popen, timeout_s: float = 60.0) ->
     raise RuntimeError(f"the processor did not start listening: {log.read_text(errors='replace')[-2000:]}")
 
 
-def soak(base: np.ndarray, fps: float, model: Path, frames: int, every: int, lookahead: int, fast: bool,
-         window: int, max_datagram: int, env: dict[str, str], work: Path) -> dict:
+def soak(
+    base: np.ndarray,
+    fps: float,
+    model: Path,
+    frames: int,
+    every: int,
+    lookahead: int,
+    fast: bool,
+    window: int,
+    max_datagram: int,
+    env: dict[str, str],
+    work: Path,
+) -> dict:
     """Run the processor as a subprocess and send it ``frames`` tiled frames; returns the measurements."""
     rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -260,12 +271,26 @@ def soak(base: np.ndarray, fps: float, model: Path, frames: int, every: int, loo
         rx.bind(("127.0.0.1", 0))
         rx.setblocking(False)
         out_port = rx.getsockname()[1]
-        cmd = [sys.executable, "-m", "stream", "run", "--model", str(model), "--osc-in", "127.0.0.1:0",
-               "--osc-out", f"127.0.0.1:{out_port}", "--lookahead", str(lookahead), "--max-datagram",
-               str(max_datagram)]
+        cmd = [
+            sys.executable,
+            "-m",
+            "stream",
+            "run",
+            "--model",
+            str(model),
+            "--osc-in",
+            "127.0.0.1:0",
+            "--osc-out",
+            f"127.0.0.1:{out_port}",
+            "--lookahead",
+            str(lookahead),
+            "--max-datagram",
+            str(max_datagram),
+        ]
         with open(log, "wb") as err:
-            proc = subprocess.Popen(cmd, cwd=ROOT, env=child_env(env), stdin=subprocess.DEVNULL,
-                                    stdout=subprocess.DEVNULL, stderr=err)
+            proc = subprocess.Popen(
+                cmd, cwd=ROOT, env=child_env(env), stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err
+            )
         tx.connect(("127.0.0.1", wait_for_port(log, proc)))
         outputs = Outputs(frames)
         sent_at = np.full(frames, np.nan)
@@ -360,8 +385,12 @@ def soak(base: np.ndarray, fps: float, model: Path, frames: int, every: int, loo
 def percentiles(values: np.ndarray) -> dict:
     if not len(values):
         return {"n": 0, "p50": None, "p99": None, "max": None}
-    return {"n": int(len(values)), "p50": float(np.percentile(values, 50)), "p99": float(np.percentile(values, 99)),
-            "max": float(values.max())}
+    return {
+        "n": int(len(values)),
+        "p50": float(np.percentile(values, 50)),
+        "p99": float(np.percentile(values, 99)),
+        "max": float(values.max()),
+    }
 
 
 # --- the processor alone ---------------------------------------------------------------------------------
@@ -388,12 +417,34 @@ def _libc():
 
 
 class _Mallinfo2(ctypes.Structure):
-    _fields_ = [(name, ctypes.c_size_t) for name in ("arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks",
-                                                     "fsmblks", "uordblks", "fordblks", "keepcost")]
+    _fields_ = [
+        (name, ctypes.c_size_t)
+        for name in (
+            "arena",
+            "ordblks",
+            "smblks",
+            "hblks",
+            "hblkhd",
+            "usmblks",
+            "fsmblks",
+            "uordblks",
+            "fordblks",
+            "keepcost",
+        )
+    ]
 
 
-def inprocess(points: int, frames: int, every: int, lookahead: int, stage: str, trace: bool, gc_freeze: bool,
-              trim: bool, lazy_timings: bool = False) -> dict:
+def inprocess(
+    points: int,
+    frames: int,
+    every: int,
+    lookahead: int,
+    stage: str,
+    trace: bool,
+    gc_freeze: bool,
+    trim: bool,
+    lazy_timings: bool = False,
+) -> dict:
     """Push ``frames`` tiled frames through the processor in this process; RSS, heap and traced memory at
     every checkpoint."""
     from offline import learn
@@ -452,11 +503,19 @@ def inprocess(points: int, frames: int, every: int, lookahead: int, stage: str, 
                 top = now.compare_to(snapshot, "lineno")[:3]
                 growth.append({"frames": k + 1, "top": [str(s) for s in top]})
                 snapshot = now
-    warm = times[min(600, frames // 2):] / 1e3
-    return {"mode": f"inprocess ({stage})", "sent": frames, "checkpoints": [asdict(c) for c in checkpoints],
-            "push_us": percentiles(warm), "traced_growth": growth, "gc_freeze": gc_freeze, "trim": trim,
-            "lazy_timings": lazy_timings,
-            "points": base.shape[1], "fps": fps}
+    warm = times[min(600, frames // 2) :] / 1e3
+    return {
+        "mode": f"inprocess ({stage})",
+        "sent": frames,
+        "checkpoints": [asdict(c) for c in checkpoints],
+        "push_us": percentiles(warm),
+        "traced_growth": growth,
+        "gc_freeze": gc_freeze,
+        "trim": trim,
+        "lazy_timings": lazy_timings,
+        "points": base.shape[1],
+        "fps": fps,
+    }
 
 
 def mapping_rss_kb(address: int) -> int | None:
@@ -477,8 +536,12 @@ def _heap(libc, trace: bool) -> dict:
     out: dict[str, int] = {}
     if libc is not None:
         info = libc.mallinfo2()
-        out.update(heap_kb=info.arena // 1024, heap_used_kb=info.uordblks // 1024,
-                   heap_free_kb=info.fordblks // 1024, mmap_kb=info.hblkhd // 1024)
+        out.update(
+            heap_kb=info.arena // 1024,
+            heap_used_kb=info.uordblks // 1024,
+            heap_free_kb=info.fordblks // 1024,
+            mmap_kb=info.hblkhd // 1024,
+        )
     if trace:
         out["traced_kb"] = tracemalloc.get_traced_memory()[0] // 1024
     return out
@@ -512,22 +575,33 @@ def table(result: dict, verdict: dict) -> str:
             "",
         ]
     keys = sorted({k for c in result["checkpoints"] for k in c["extra"]})
-    lines += ["| frames | VmRSS kB | vs first checkpoint kB |" + "".join(f" {k} |" for k in keys),
-              "|---:|---:|---:|" + "---:|" * len(keys)]
+    lines += [
+        "| frames | VmRSS kB | vs first checkpoint kB |" + "".join(f" {k} |" for k in keys),
+        "|---:|---:|---:|" + "---:|" * len(keys),
+    ]
     first = result["checkpoints"][1]["rss_kb"] if len(result["checkpoints"]) > 1 else None
     for i, c in enumerate(result["checkpoints"]):
         delta = "" if i == 0 or first is None else f"{c['rss_kb'] - first:+d}"
-        lines.append(f"| {'start' if i == 0 else c['frames']} | {c['rss_kb']} | {delta} |"
-                     + "".join(f" {c['extra'].get(k, '')} |" for k in keys))
+        lines.append(
+            f"| {'start' if i == 0 else c['frames']} | {c['rss_kb']} | {delta} |"
+            + "".join(f" {c['extra'].get(k, '')} |" for k in keys)
+        )
     lat = result.get("latency_ms") or result.get("push_us")
     unit = "ms (send of input k+L -> output k back)" if "latency_ms" in result else "us (push, after warm-up)"
     if lat and lat["n"]:
-        lines += ["", f"latency {unit}: p50 {lat['p50']:.3f}, p99 {lat['p99']:.3f}, max {lat['max']:.3f} "
-                      f"(n = {lat['n']})"]
+        lines += [
+            "",
+            f"latency {unit}: p50 {lat['p50']:.3f}, p99 {lat['p99']:.3f}, max {lat['max']:.3f} (n = {lat['n']})",
+        ]
     flat = verdict["rss_flat"]
-    rss = "n/a (fewer than two checkpoints)" if flat is None else (
-        f"{'yes' if flat else 'NO'} (spread {verdict['rss_spread_kb']} kB, "
-        f"slope {verdict['rss_slope_kb_per_20000']:+.0f} kB per 20,000 frames)")
+    rss = (
+        "n/a (fewer than two checkpoints)"
+        if flat is None
+        else (
+            f"{'yes' if flat else 'NO'} (spread {verdict['rss_spread_kb']} kB, "
+            f"slope {verdict['rss_slope_kb_per_20000']:+.0f} kB per 20,000 frames)"
+        )
+    )
     lines += ["", f"verdict: RSS flat within 1 MB after the first checkpoint: {rss}"]
     if "none_lost" in verdict:
         lines.append(f"verdict: 0 lost: {'yes' if verdict['none_lost'] else 'NO'}")
@@ -538,29 +612,46 @@ def table(result: dict, verdict: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--frames", type=int, default=216_000, help="frames to send (default: %(default)s, an hour)")
     p.add_argument("--fps", type=float, default=None, help="send rate (default: the take's, 60)")
     p.add_argument("--fast", action="store_true", help="send as fast as the processor keeps up")
-    p.add_argument("--window", type=int, default=1,
-                   help="--fast: frames in flight at most (default: %(default)s: latency without queueing)")
+    p.add_argument(
+        "--window",
+        type=int,
+        default=1,
+        help="--fast: frames in flight at most (default: %(default)s: latency without queueing)",
+    )
     p.add_argument("--points", type=int, default=0, help="a synthetic larger face of this many points")
     p.add_argument("--every", type=int, default=20_000, help="frames between RSS checkpoints (default: %(default)s)")
     p.add_argument("--lookahead", type=int, default=LOOKAHEAD, help="L in frames (default: %(default)s)")
     p.add_argument("--max-datagram", type=int, default=8192, help="largest datagram (default: %(default)s)")
     p.add_argument("--model", help="use this model instead of calibrating one on the take")
-    p.add_argument("--env", action="append", default=[], metavar="NAME=VALUE",
-                   help="environment of the processor subprocess (repeatable)")
+    p.add_argument(
+        "--env",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="environment of the processor subprocess (repeatable)",
+    )
     p.add_argument("--inprocess", action="store_true", help="the processor alone, in this process")
-    p.add_argument("--stage", choices=("processor", "driver"), default="processor",
-                   help="--inprocess: push into the Processor or through stream.live.Driver")
+    p.add_argument(
+        "--stage",
+        choices=("processor", "driver"),
+        default="processor",
+        help="--inprocess: push into the Processor or through stream.live.Driver",
+    )
     p.add_argument("--trace", action="store_true", help="--inprocess: tracemalloc, growth between checkpoints")
     p.add_argument("--gc-freeze", action="store_true", help="--inprocess: gc.freeze() before the first frame")
     p.add_argument("--trim", action="store_true", help="--inprocess: malloc_trim(0) at each checkpoint")
-    p.add_argument("--lazy-timings", action="store_true",
-                   help="--inprocess: leave the per-push timing array's pages untouched until written (the RSS "
-                        "creep of a harness that allocates one with np.empty)")
+    p.add_argument(
+        "--lazy-timings",
+        action="store_true",
+        help="--inprocess: leave the per-push timing array's pages untouched until written (the RSS "
+        "creep of a harness that allocates one with np.empty)",
+    )
     p.add_argument("--json", metavar="OUT", help="write the measurements as JSON")
     args = p.parse_args(argv)
     if args.frames < args.lookahead + 1 or args.every < 1 or args.window < 1:
@@ -574,19 +665,41 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="soak-") as tmp:
         work = Path(tmp)
         if args.inprocess:
-            result = inprocess(args.points, args.frames, args.every, args.lookahead, args.stage, args.trace,
-                               args.gc_freeze, args.trim, args.lazy_timings)
+            result = inprocess(
+                args.points,
+                args.frames,
+                args.every,
+                args.lookahead,
+                args.stage,
+                args.trace,
+                args.gc_freeze,
+                args.trim,
+                args.lazy_timings,
+            )
             points, fps = result.pop("points"), result.pop("fps")
         else:
             base, take_fps, model = prepare(args.points, work, args.model)
             fps, points = args.fps or take_fps, base.shape[1]
-            result = soak(base, fps, model, args.frames, args.every, args.lookahead, args.fast, args.window,
-                          args.max_datagram, env, work)
+            result = soak(
+                base,
+                fps,
+                model,
+                args.frames,
+                args.every,
+                args.lookahead,
+                args.fast,
+                args.window,
+                args.max_datagram,
+                env,
+                work,
+            )
     result.update(points=int(points), fps=fps, lookahead=args.lookahead, env=env)
     verdict = verdicts(result)
-    print(f"soak: {args.frames} frames x {points} points, lookahead {args.lookahead}, {result['mode']}"
-          + (f" (window {args.window})" if result.get("window") else "")
-          + (f", env {' '.join(args.env)}" if args.env else ""))
+    print(
+        f"soak: {args.frames} frames x {points} points, lookahead {args.lookahead}, {result['mode']}"
+        + (f" (window {args.window})" if result.get("window") else "")
+        + (f", env {' '.join(args.env)}" if args.env else "")
+    )
     print(table(result, verdict))
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:

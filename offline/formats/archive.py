@@ -163,8 +163,15 @@ class Archive:
                 offset = fh.tell()
         except ArchiveError:
             raise
-        except (ValueError, EOFError, OSError, RuntimeError, NotImplementedError, zipfile.BadZipFile,
-                zlib.error) as exc:
+        except (
+            ValueError,
+            EOFError,
+            OSError,
+            RuntimeError,
+            NotImplementedError,
+            zipfile.BadZipFile,
+            zlib.error,
+        ) as exc:
             raise ArchiveError(f"key {key!r} is not a readable array ({one_line(exc)})") from exc
         return Member(key, tuple(int(n) for n in shape), np.dtype(dtype), bool(fortran), int(info.file_size), offset)
 
@@ -183,13 +190,22 @@ class Archive:
         if m.dtype.hasobject:
             raise ArchiveError(f"key {key!r} holds Python objects; store plain arrays")
         if m.stored != m.offset + m.nbytes:
-            raise ArchiveError(f"key {key!r}: its header describes {m.describe()} ({human(m.nbytes)}), "
-                               f"but the member holds {human(max(0, m.stored - m.offset))}")
+            raise ArchiveError(
+                f"key {key!r}: its header describes {m.describe()} ({human(m.nbytes)}), "
+                f"but the member holds {human(max(0, m.stored - m.offset))}"
+            )
         try:
             with self._zip.open(self._infos[key]) as fh:
                 return np.lib.format.read_array(fh, allow_pickle=False)
-        except (ValueError, EOFError, OSError, RuntimeError, NotImplementedError, zipfile.BadZipFile,
-                zlib.error) as exc:
+        except (
+            ValueError,
+            EOFError,
+            OSError,
+            RuntimeError,
+            NotImplementedError,
+            zipfile.BadZipFile,
+            zlib.error,
+        ) as exc:
             raise ArchiveError(f"key {key!r} is damaged ({one_line(exc)})") from exc
 
     def close(self) -> None:

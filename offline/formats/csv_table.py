@@ -63,8 +63,10 @@ def read_table(file: Path, source: str) -> tuple[Cells, dict[str, int]]:
     with open(file, "rb") as fh:
         raw = fh.read(2)
     if raw in (b"\xff\xfe", b"\xfe\xff"):
-        raise TakeError(source, "is not a UTF-8 text file (it begins like UTF-16, a spreadsheet's 'Unicode text'); "
-                                "save it as CSV in UTF-8")
+        raise TakeError(
+            source,
+            "is not a UTF-8 text file (it begins like UTF-16, a spreadsheet's 'Unicode text'); save it as CSV in UTF-8",
+        )
     try:
         with open(file, newline="", encoding="utf-8-sig") as fh:
             reader = csv.reader(fh)
@@ -84,8 +86,11 @@ def read_table(file: Path, source: str) -> tuple[Cells, dict[str, int]]:
         if len(header) == 1 and sep in rows[0][0]:
             shown = rows[0][0].strip()
             shown = shown if len(shown) <= 40 else shown[:37] + "..."
-            raise TakeError(source, f"looks {name}-separated (line {lines[0]}, {shown!r}, is one column): save it "
-                                    "with commas between columns and points as decimal marks")
+            raise TakeError(
+                source,
+                f"looks {name}-separated (line {lines[0]}, {shown!r}, is one column): save it "
+                "with commas between columns and points as decimal marks",
+            )
     body, lines = rows[1:], lines[1:]
     if not body:
         raise TakeError(source, "the take has no frames (the file has only a header)")

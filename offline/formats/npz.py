@@ -89,16 +89,20 @@ def read(file: Path, source: str, fps: float | None) -> Take:
             if shape is not None and m.shape != shape:
                 raise TakeError(source, f"{key!r} has {m.shape[0]} names for {points} points")
             if m.dtype.itemsize > 4 * MAX_TEXT:
-                raise TakeError(source, f"{key!r} holds strings of {m.dtype.itemsize} bytes; at most {MAX_TEXT} "
-                                        "characters each are read")
+                raise TakeError(
+                    source,
+                    f"{key!r} holds strings of {m.dtype.itemsize} bytes; at most {MAX_TEXT} characters each are read",
+                )
         if "faces" in keys:
             objects("faces")
             m = members["faces"]
             if m.size and m.dtype.kind not in "iu":
                 raise TakeError(source, f"'faces' must hold integer point indices, got dtype {m.dtype}")
             if m.size > 3 * FACES_PER_POINT * points:
-                raise TakeError(source, f"'faces' {m.describe()} holds more than {FACES_PER_POINT} triangles per "
-                                        f"point ({points} points)")
+                raise TakeError(
+                    source,
+                    f"'faces' {m.describe()} holds more than {FACES_PER_POINT} triangles per point ({points} points)",
+                )
 
         positions = item("positions").astype(np.float64, copy=False)  # read_array gives a new array: no second copy
         meta: dict = {"format": "npz"}
