@@ -4,11 +4,11 @@
 - ``python -m stream calibrate TAKE -o MODEL.npz [learning options]``
 - ``python -m stream run --model MODEL --replay TAKE --lookahead L [--realtime] [--out OUT.npz]``
 - ``python -m stream run --model MODEL --osc-in | --llf-in | --vmc-in [HOST:]PORT [--osc-out ...] [--llf-out ...]
-  [--vmc-out ...] [--serial ...]``: live inputs and outputs (``stream.live``, ``stream.llf_link``,
-  ``stream.vmc_link``).
+  [--vmc-out ...] [--serial ...]``: live inputs and outputs (``stream.serve``, ``stream.livelink.link``,
+  ``stream.vmc.link``).
 
 The parser and the dispatch; the commands are ``stream.commands`` (``calibrate``, ``run``, ``send``), ``stream.demo``
-(the main job) and ``stream.serial_dump`` (``serial-dump``), and what a run opens and writes is ``stream.outputs``.
+(the main job) and ``stream.serial.dump`` (``serial-dump``), and what a run opens and writes is ``stream.outputs``.
 """
 
 from __future__ import annotations
@@ -16,14 +16,14 @@ from __future__ import annotations
 import argparse
 import sys
 
-from offline.cli import add_choosing_arguments, add_performer_left, add_settings_arguments
 from offline.errors import TakeError, missing_extra
+from offline.options import add_choosing_arguments, add_performer_left, add_settings_arguments
 from stream.commands import DEFAULT_LOOKAHEAD_S, cmd_calibrate, cmd_run, cmd_send
 from stream.demo import DEFAULT_OUT, cmd_demo
 from stream.status import add_verbosity, setup_logging
 
-LLF_PORT = 11111  # where the Live Link Face app sends (stream.livelink_udp.PORT)
-VMC_OUT = "127.0.0.1:39539"  # a VMC Marionette's port (stream.vmc.MARIONETTE_PORT)
+LLF_PORT = 11111  # where the Live Link Face app sends (stream.livelink.packet.PORT)
+VMC_OUT = "127.0.0.1:39539"  # a VMC Marionette's port (stream.vmc.messages.MARIONETTE_PORT)
 
 
 def parser() -> argparse.ArgumentParser:
@@ -202,7 +202,7 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv and argv[0] == "serial-dump":  # its own parser takes its options in any order, --help included
-        from stream.serial_dump import main_dump
+        from stream.serial.dump import main_dump
 
         return main_dump(argv[1:])
     args = parser().parse_args(argv)
@@ -217,7 +217,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "send":
             return cmd_send(args)
         if args.command == "serial-dump":
-            from stream.serial_dump import main_dump
+            from stream.serial.dump import main_dump
 
             return main_dump(args.rest)
         return cmd_demo(args)

@@ -1,6 +1,6 @@
 """The ``calibrate``, ``run`` and ``send`` commands of ``python -m stream`` (``stream.cli`` parses and dispatches).
 
-``run`` replays a take (``stream.replay``) or serves a live input (``stream.live.serve``) with the lookahead asked
+``run`` replays a take (``stream.replay``) or serves a live input (``stream.serve.serve``) with the lookahead asked
 for, else `default_lookahead`; a SIGINT or SIGTERM (`Stop`) asks it to flush the last frames and write what it has.
 What it opens and writes (the sinks, what they lost, the recording and the report) is ``stream.outputs``.
 """
@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from offline.cli import load_model, settings_from, write_json
+from offline.options import load_model, settings_from, write_json
 from stream.outputs import (
     check_outputs,
     describe_sink_errors,
@@ -93,17 +93,18 @@ def live_source(args, model):
 
     limit = 1e3 * max(1.0, float(np.abs(model.x0).max())) if model.x0.size else 1e3
     if args.llf_in:
-        from stream.llf_link import LlfSource
+        from stream.livelink.link import LlfSource
 
         return LlfSource(require_weight_model(model, "--llf-in"), limit, model.fps)
-    from stream.vmc_link import VmcSource
+    from stream.vmc.link import VmcSource
 
     return VmcSource(require_weight_model(model, "--vmc-in"), limit)
 
 
 def cmd_serve(args, model) -> int:
-    from stream.live import Recorder, parse_address, serve
-    from stream.report import plan_json, report_json, write_recording
+    from stream.net import parse_address
+    from stream.report import Recorder, plan_json, report_json, write_recording
+    from stream.serve import serve
 
     listen = parse_address(args.osc_in or args.llf_in or args.vmc_in)
     source = live_source(args, model)
@@ -239,7 +240,8 @@ def cmd_run(args) -> int:
 
 def cmd_send(args) -> int:
     from offline.formats import read_take
-    from stream.live import parse_address, send_take
+    from stream.net import parse_address
+    from stream.osc.send import send_take
 
     take = read_take(args.take)
     fps = args.fps or take.fps

@@ -13,7 +13,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from offline.cli import SAMPLE_REFS, add_settings_arguments, choosing_overrides, sample_path, settings_from
+from offline.options import SAMPLE_REFS, add_settings_arguments, choosing_overrides, sample_path, settings_from
 from stream.commands import default_lookahead
 from stream.outputs import write_run
 
@@ -25,7 +25,7 @@ def cmd_demo(args) -> int:
     from offline.pipeline import learn
 
     try:
-        from stream.plots import plot_before_after
+        from stream.figures.points import plot_before_after
     except ModuleNotFoundError:
         plot_before_after = None
     from stream.replay import replay

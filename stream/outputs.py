@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import sys
 
-from offline.cli import write_json
+from offline.options import write_json
 
 
 def check_outputs(args, model=None) -> None:
@@ -37,11 +37,13 @@ def weight_options(args) -> list[str]:
 
 
 def open_sinks(args, model) -> list:
-    from stream.live import OscSink, SerialFrames, parse_address
+    from stream.net import parse_address
+    from stream.osc.sink import OscSink
+    from stream.serial.sink import SerialFrames
 
     sinks: list = []
     if args.osc_out:
-        from stream.osc_floats import ENGINE_DATAGRAM, channel_names, encode_info
+        from stream.osc.floats import ENGINE_DATAGRAM, channel_names, encode_info
         from stream.weight_frames import is_weight_model
 
         kind = "weights" if is_weight_model(model) else "points"
@@ -55,16 +57,16 @@ def open_sinks(args, model) -> list:
         )
         sinks += [OscSink(parse_address(a), args.max_datagram, args.osc_layout, info, kind) for a in args.osc_out]
     if args.llf_out or args.vmc_out:
-        from stream.llf_link import LlfSink
-        from stream.vmc_link import VmcSink
+        from stream.livelink.link import LlfSink
+        from stream.vmc.link import VmcSink
         from stream.weight_frames import require_weight_model
 
         channels = require_weight_model(model, weight_options(args)[0])
         sinks += [LlfSink(parse_address(a), channels, model.fps, args.llf_subject) for a in args.llf_out]
         sinks += [VmcSink(parse_address(a), channels) for a in args.vmc_out]
     if args.serial:
-        from stream.serial_link import SerialSink
-        from stream.serial_port import line_warning
+        from stream.serial.port import line_warning
+        from stream.serial.sink import SerialSink
 
         if args.baud <= 0:
             raise ValueError(f"--baud must be positive, got {args.baud}")
@@ -90,7 +92,7 @@ def sink_errors(sinks) -> dict:
             out[f"{getattr(s, 'label', 'osc')} {s.address[0]}:{s.address[1]}"] = {"send_errors": errors}
         counts = getattr(s, "counts", None)
         if callable(counts):
-            from stream.serial_port import DROP_REASONS
+            from stream.serial.port import DROP_REASONS
 
             lost = {k: v for k, v in counts().items() if v and k in DROP_REASONS}
             if lost:
@@ -109,7 +111,7 @@ def outputs_health(sinks) -> str:
             )
         counts = getattr(s, "counts", None)
         if callable(counts):
-            from stream.serial_port import DROP_REASONS
+            from stream.serial.port import DROP_REASONS
 
             c = counts()
             lost = " ".join(f"{k} {v}" for k, v in c.items() if v and k in DROP_REASONS)

@@ -1,8 +1,8 @@
 """The receive loop every live input shares: datagrams from one socket, frames through the processor, out to the sinks.
 
 An input is a `Source`: it turns each datagram into the frames it completes (`Incoming`) and counts what it drops
-by reason; ``stream.face_in.FaceSource`` (``/face/frame``), ``stream.llf_link.LlfSource`` (Live Link Face) and
-``stream.vmc_link.VmcSource`` (VMC) are the three. `receive` runs one until the sender ends the take, the input is
+by reason; ``stream.osc.source.FaceSource`` (``/face/frame``), ``stream.livelink.link.LlfSource`` (Live Link Face) and
+``stream.vmc.link.VmcSource`` (VMC) are the three. `receive` runs one until the sender ends the take, the input is
 idle too long or a signal asks it to stop, and always flushes the last ``L`` frames to every sink, at the frame rate.
 Once a second every sink gets the counts (``stats``, the ``/anticipation/stats`` message on OSC outputs), and the
 first drop of each reason is one log line. Nothing here grows with the stream: one receive buffer for every
@@ -20,7 +20,28 @@ from typing import Protocol
 
 import numpy as np
 
+from stream.processor import PlanEvent
+
 LOG = logging.getLogger("stream")
+
+
+@dataclass
+class Emitted:
+    """One frame leaving the processor, with what the sinks send of it."""
+
+    index: int
+    time_s: float
+    positions: np.ndarray
+    components: np.ndarray
+    plans: list[PlanEvent]
+    released_by: int = -1  # the input index whose arrival released it
+    extra: object = None  # what came with the input frame and leaves with it (stream.weight_frames.Carried)
+
+
+class Sink(Protocol):
+    def send(self, frame: Emitted) -> None: ...
+    def stats(self, received: int, emitted: int, dropped: dict[str, int]) -> None: ...
+    def close(self) -> None: ...
 
 
 @dataclass
@@ -96,7 +117,7 @@ def receive(
 
     Parameters
     ----------
-    new_driver : callable() -> stream.live.Driver
+    new_driver : callable() -> stream.driver.Driver
         A fresh driver (processor and sinks), for the first take and each new one.
     should_stop : callable() -> bool | None
         Checked between datagrams and at least at every timeout of `sock`.

@@ -81,11 +81,11 @@ def replay(
     status : text stream | None
         Where to draw the live status line (e.g. ``sys.stderr``); None draws nothing.
     sinks : list | None
-        Outputs (``stream.live.OscSink``, ``SerialFrames``) that get every frame as it leaves.
+        Outputs (``stream.osc.sink.OscSink``, ``SerialFrames``) that get every frame as it leaves.
     should_stop : callable() -> bool | None
         Checked before each frame (a signal): the frames pushed so far are flushed and returned.
     """
-    from stream.live import Driver
+    from stream.driver import Driver
     from stream.weight_frames import Carried, take_rotations
 
     check_fits(take, model)

@@ -1,13 +1,17 @@
-"""What a live run writes: its plans as JSON, its report, and its recording (``--out``, any take format).
+"""What a live run writes: its plans as JSON, its report, and its recording (``--out``, any take format), kept by
+`Recorder` as the frames leave.
 
 Each plan is summarised as it is made (a small dict), so a show of hours keeps no plan's arrays.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from stream.receive import Emitted
 
 
 def plan_json(frame: int, plan, model=None) -> dict:
@@ -118,3 +122,25 @@ def write_recording(path: str, positions: np.ndarray, fps: float, names, units: 
             np.savez(tmp, weights=positions[:, :, 0], fps=fps, **extra, **arrays)
         else:
             np.savez(tmp, positions=positions, fps=fps, units=units, **extra, **arrays)
+
+
+@dataclass
+class Recorder:
+    """Keeps what left, for ``--out`` (this one grows with the stream: it is the recording asked for)."""
+
+    positions: list[np.ndarray] = field(default_factory=list)
+    index: list[int] = field(default_factory=list)
+    released_by: list[int] = field(default_factory=list)
+    components: list[np.ndarray] = field(default_factory=list)
+
+    def send(self, frame: Emitted) -> None:
+        self.positions.append(frame.positions)
+        self.index.append(frame.index)
+        self.released_by.append(frame.released_by)
+        self.components.append(frame.components)
+
+    def stats(self, received: int, emitted: int, dropped: dict[str, int]) -> None:
+        pass
+
+    def close(self) -> None:
+        pass

@@ -58,9 +58,9 @@ def write_weight_recording(out: Path, result, take: Take) -> list[Path]:
 
 
 def plot(model: Model, take: Take, result, path: Path) -> Path | None:
-    """The before/after picture (`stream.weight_plots`), or None without matplotlib."""
+    """The before/after picture (`stream.figures.weights`), or None without matplotlib."""
     try:
-        from stream.weight_plots import plot_weights_before_after
+        from stream.figures.weights import plot_weights_before_after
     except ModuleNotFoundError:
         return None
     return plot_weights_before_after(model, take, result, path)

@@ -82,7 +82,7 @@ class Carried:
     rotations : (9,) float64 | None
         Head yaw, pitch, roll, left and right eye yaw, pitch, roll (`offline.blendshapes.ROTATION_NAMES`), from a
         Live Link Face packet.
-    packet : stream.livelink_udp.LiveLinkFrame | None
+    packet : stream.livelink.packet.LiveLinkFrame | None
         The Live Link Face packet the frame came in (its subject, device and frame time go out with it).
     messages : list[tuple[str, list]]
         VMC root and bone messages (address, arguments) that came with the frame.
@@ -115,7 +115,7 @@ def take_rotations(take) -> np.ndarray | None:
 
 
 def carried_of(frame) -> Carried | None:
-    """The `Carried` of an emitted frame (``stream.live.Emitted``), or None when its input carried nothing."""
+    """The `Carried` of an emitted frame (``stream.receive.Emitted``), or None when its input carried nothing."""
     extra = getattr(frame, "extra", None)
     return extra if isinstance(extra, Carried) else None
 

@@ -28,8 +28,8 @@ from offline.batch import plan as batch_plan  # noqa: E402
 from offline.blendshapes import is_weights  # noqa: E402
 from offline.cli import main as offline_main  # noqa: E402
 from offline.cli import parser as offline_parser  # noqa: E402
-from offline.cli import sample_path  # noqa: E402
 from offline.formats import read_take, write_take  # noqa: E402
+from offline.options import sample_path  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 _spec = importlib.util.spec_from_file_location("bench_offline", ROOT / "tools" / "bench_offline.py")

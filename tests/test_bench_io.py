@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from stream.osc_link import FRAME_OUT, encode_frame, plan_message
+from stream.osc.wire import FRAME_OUT, encode_frame, plan_message
 
 _PATH = Path(__file__).resolve().parents[1] / "tools" / "bench_io.py"
 _spec = importlib.util.spec_from_file_location("bench_io", _PATH)

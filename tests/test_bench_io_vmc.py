@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from stream import vmc
+from stream.vmc import messages as vmc
 
 _PATH = Path(__file__).resolve().parents[1] / "tools" / "bench_io.py"
 _spec = importlib.util.spec_from_file_location("bench_io", _PATH)

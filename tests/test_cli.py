@@ -12,7 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from offline.cli import main, write_json
+from offline.cli import main
+from offline.options import write_json
 
 
 def synthetic_take(frames: int = 400, seed: int = 3) -> np.ndarray:

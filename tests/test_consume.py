@@ -12,9 +12,9 @@ import pytest
 
 from offline import anticipate, learn, read_take
 from offline.blend import Window, blend_window
-from offline.cli import sample_path
 from offline.consume import blend_in_place, consumable
 from offline.errors import TakeError
+from offline.options import sample_path
 from offline.refined_planning import blend_refined
 from offline.release import Release
 from offline.take import Take

@@ -12,8 +12,8 @@ from offline import batch
 from offline import blendshapes as bs
 from offline.cli import main as offline_main
 from offline.cli import parser as offline_parser
-from offline.cli import sample_path
 from offline.formats import read_take
+from offline.options import sample_path
 from stream.cli import main as stream_main
 from stream.cli import parser as stream_parser
 

@@ -120,7 +120,7 @@ def test_every_kind_makes_datagrams_under_the_udp_limit_the_same_for_a_seed(kind
 
 
 def test_the_stand_in_encoder_is_the_projects_byte_for_byte():
-    from stream.osc_link import FRAME_IN, encode_end, encode_frame
+    from stream.osc.wire import FRAME_IN, encode_end, encode_frame
 
     positions = np.random.default_rng(0).normal(0.0, 3.0, (POINTS, 3))
     for max_datagram in (256, 8192):

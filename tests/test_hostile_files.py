@@ -23,10 +23,10 @@ import numpy as np
 import pytest
 
 from offline.cli import main as offline_main
-from offline.cli import sample_path
 from offline.errors import TakeError
 from offline.formats import read_take
 from offline.model import Model
+from offline.options import sample_path
 from offline.pipeline import learn
 from offline.take import Take
 from stream.cli import main as stream_main

@@ -22,9 +22,9 @@ import numpy as np
 import pytest
 
 from offline import anticipate, learn, read_take
-from offline.cli import SAMPLE_REFS, sample_path
-from stream import osc_in
-from stream.osc_link import FRAME_IN, FrameAssembler, encode_frame
+from offline.options import SAMPLE_REFS, sample_path
+from stream.osc import datagram as osc_in
+from stream.osc.wire import FRAME_IN, FrameAssembler, encode_frame
 
 ROOT = Path(__file__).resolve().parents[1]
 REFS = tuple(SAMPLE_REFS.split(","))

@@ -1,6 +1,6 @@
-"""Live Link Face in and out of the live processor (stream.llf_link): the source and sink alone, then the real
+"""Live Link Face in and out of the live processor (stream.livelink.link): the source and sink alone, then the real
 packets of ``dao.gesichter`` replayed into ``python -m stream run --llf-in`` in its own process, and what
-``--llf-out`` sends read by a decoder written here from the format's description (struct, not stream.livelink_udp).
+``--llf-out`` sends read by a decoder written here from the format's description (struct, not stream.livelink.packet).
 """
 
 from __future__ import annotations
@@ -21,9 +21,9 @@ import pytest
 
 from offline import Model, anticipate
 from offline.blendshapes import ARKIT_NAMES
-from stream import livelink_udp as llu
-from stream.live import Emitted
-from stream.llf_link import LlfSink, LlfSource, frame_rate
+from stream.livelink import packet as llu
+from stream.livelink.link import LlfSink, LlfSource, frame_rate
+from stream.receive import Emitted
 from stream.weight_frames import Carried
 from tests.weight_takes import capture_take, start_run
 

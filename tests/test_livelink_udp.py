@@ -1,4 +1,5 @@
-"""The Live Link Face UDP packet and the .gesichter capture (stream.livelink_udp), on the real capture and by hand."""
+"""The Live Link Face UDP packet and the .gesichter capture (stream.livelink.packet), on the real capture and by
+hand."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ import numpy as np
 import pytest
 
 from offline.blendshapes import ARKIT_NAMES
-from stream import livelink_udp as llu
+from stream.livelink import packet as llu
 
 
 def packet_by_hand(device: bytes = b"dev-1", subject: bytes = b"Face", count: int = 61) -> bytes:

@@ -13,7 +13,7 @@ import pytest
 
 from offline import Take, TakeError, anticipate, learn, read_take
 from offline.cli import main as offline_main
-from offline.cli import sample_path
+from offline.options import sample_path
 from offline.pipeline import analyse, check_fits, fit_to
 from stream.cli import main as stream_main
 

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from offline import learn, read_take
-from offline.cli import sample_path
 from offline.model import Model
+from offline.options import sample_path
 
 REFS = ("ForeHead_M", "ForeHead_L", "ForeHead_R", "NoseTop")
 

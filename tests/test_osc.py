@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from offline import Take, anticipate, learn, read_take
-from stream.osc_link import FRAME_IN, FrameAssembler, encode_frame, points_per_chunk
+from stream.osc.wire import FRAME_IN, FrameAssembler, encode_frame, points_per_chunk
 
 lo = pytest.importorskip("pyliblo3")
 
@@ -328,7 +328,7 @@ def test_send_command_streams_a_take(tmp_path):
 
 
 def test_datagrams_with_components_and_plans_stay_under_the_limit():
-    from stream.osc_link import components_message, plan_message
+    from stream.osc.wire import components_message, plan_message
 
     pos = np.random.default_rng(1).normal(size=(5023, 3))
     extra = (components_message(4, np.ones(40)), plan_message(3, 90, 512.5, 2, 0.4))

@@ -1,4 +1,4 @@
-"""The floats layout for game engines and /anticipation/info (stream.osc_floats): bytes by hand, parts, the sink."""
+"""The floats layout for game engines and /anticipation/info (stream.osc.floats): bytes by hand, parts, the sink."""
 
 from __future__ import annotations
 
@@ -10,8 +10,9 @@ import pytest
 from pythonosc.osc_message import OscMessage
 
 from offline.blendshapes import ARKIT_NAMES
-from stream import osc_floats as of
-from stream.live import Emitted, OscSink
+from stream.osc import floats as of
+from stream.osc.sink import OscSink
+from stream.receive import Emitted
 
 
 def osc_string(text: str) -> bytes:

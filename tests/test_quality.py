@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from offline.cli import SAMPLE_REFS, sample_path
+from offline.options import SAMPLE_REFS, sample_path
 
 _PATH = Path(__file__).resolve().parents[1] / "tools" / "quality.py"
 _spec = importlib.util.spec_from_file_location("quality", _PATH)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from stream.ring import Ring
+from stream.processor.ring import Ring
 
 
 @pytest.mark.parametrize("capacity,mirror", [(5, 0), (8, 4), (16, 4), (6, 6)])

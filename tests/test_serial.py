@@ -19,26 +19,22 @@ import pytest
 import serial
 
 from offline import learn, read_take
-from offline.cli import SAMPLE_REFS, sample_path
+from offline.options import SAMPLE_REFS, sample_path
 from offline.pipeline import analyse
-from stream.serial_link import (
+from stream.serial.dump import PacketReader, dump, main_dump
+from stream.serial.packet import (
     DELIMITER,
-    DROP_REASONS,
     MAX_FRAME,
     PacketError,
-    PacketReader,
-    SerialSink,
     crc16,
     decode_packet,
     dequantise,
-    dump,
     encode_packet,
     frame_bytes,
-    line_load,
-    line_warning,
-    main_dump,
     quantise,
 )
+from stream.serial.port import DROP_REASONS, line_load, line_warning
+from stream.serial.sink import SerialSink
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))}
@@ -325,7 +321,7 @@ def test_loop_port_gone_then_reopened_once_a_second():
 
 
 def test_serial_dump_process_reads_a_pty(pty_pair, sample, tmp_path):
-    """The sink writes the offline G_c into a pty; ``python -m stream.serial_link`` (serial-dump) reads the
+    """The sink writes the offline G_c into a pty; ``python -m stream.serial.dump`` (serial-dump) reads the
     other end in its own process; what it prints is the quantised offline values."""
     master, slave, _ = pty_pair
     model, graphs = sample
@@ -336,7 +332,7 @@ def test_serial_dump_process_reads_a_pty(pty_pair, sample, tmp_path):
         [
             sys.executable,
             "-m",
-            "stream.serial_link",
+            "stream.serial.dump",
             os.ttyname(slave),
             "--count",
             str(n),
@@ -385,7 +381,7 @@ def test_sink_on_a_pty_device_path_read_in_another_process(pty_pair):
     values = rng.uniform(-1, 1, (50, 9)) * amp
     tricky = np.array([0x0A0D, 0x1113, 0x0D0A, 0x1311, 10, 13, 0, -1, 256], dtype=np.int16)
     code = (
-        "import os, sys; from stream.serial_link import dump; "
+        "import os, sys; from stream.serial.dump import dump; "
         "f = os.fdopen(int(sys.argv[1]), 'rb', buffering=0); sys.exit(dump(f, count=51, timeout=20) != 51)"
     )
     proc = subprocess.Popen(
@@ -708,7 +704,7 @@ def test_main_dump_options_in_any_order(feeding_pty, capsys, order):
 
 def test_serial_dump_help_in_a_process_of_its_own():
     proc = subprocess.run(
-        [sys.executable, "-m", "stream.serial_link", "--help"], capture_output=True, text=True, env=ENV, timeout=60
+        [sys.executable, "-m", "stream.serial.dump", "--help"], capture_output=True, text=True, env=ENV, timeout=60
     )
     assert proc.returncode == 0 and "--baud" in proc.stdout, proc.stderr
 

@@ -14,7 +14,10 @@ from contextlib import contextmanager
 
 import numpy as np
 
-from stream.serial_link import DROP_REASONS, PacketReader, SerialSink, quantise
+from stream.serial.dump import PacketReader
+from stream.serial.packet import quantise
+from stream.serial.port import DROP_REASONS
+from stream.serial.sink import SerialSink
 
 MAX_SEND_S = 0.05
 
@@ -150,8 +153,10 @@ def test_a_stalled_serial_line_never_delays_the_osc_output_of_the_processor():
     import socket
 
     from offline import learn, read_take
-    from offline.cli import SAMPLE_REFS, sample_path
-    from stream.live import Driver, OscSink, SerialFrames
+    from offline.options import SAMPLE_REFS, sample_path
+    from stream.driver import Driver
+    from stream.osc.sink import OscSink
+    from stream.serial.sink import SerialFrames
 
     take = read_take(sample_path())
     model = learn(take, stabilize=tuple(SAMPLE_REFS.split(",")))

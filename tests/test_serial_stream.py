@@ -11,12 +11,13 @@ import numpy as np
 import serial
 
 from offline import Take, anticipate, learn, read_take
-from offline.cli import SAMPLE_REFS, sample_path
 from offline.graph import animation_graphs
+from offline.options import SAMPLE_REFS, sample_path
 from offline.stabilize import stabilise
-from stream.live import SerialFrames
 from stream.replay import replay
-from stream.serial_link import PacketReader, SerialSink, quantise
+from stream.serial.dump import PacketReader
+from stream.serial.packet import quantise
+from stream.serial.sink import SerialFrames, SerialSink
 from tests.test_serial import ENV, parse_dump_line, wait_lines
 
 LOOKAHEAD = 12
@@ -44,7 +45,7 @@ def test_processor_into_a_pty_read_by_serial_dump_in_another_process(tmp_path):
     master, slave = os.openpty()
     tty.setraw(slave)
     code = (
-        "import os, sys; from stream.serial_link import dump; "
+        "import os, sys; from stream.serial.sink import dump; "
         "f = os.fdopen(int(sys.argv[1]), 'rb', buffering=0); "
         "sys.exit(dump(f, count=int(sys.argv[2]), timeout=30) != int(sys.argv[2]))"
     )

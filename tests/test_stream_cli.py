@@ -173,7 +173,7 @@ def test_a_model_saved_before_the_refined_method_is_refused_by_name(files, capsy
 
 
 def test_run_refuses_a_take_in_other_units_unless_asked_to_rescale(tmp_path, capsys):
-    from offline.cli import sample_path
+    from offline.options import sample_path
 
     model_path = tmp_path / "model.npz"
     assert (

@@ -1,4 +1,5 @@
-"""VMC blendshape frames (stream.vmc, stream.vmc_frames): bytes by hand, bundle sizes, round trips, hostile input."""
+"""VMC blendshape frames (stream.vmc.messages, stream.vmc.frames): bytes by hand, bundle sizes, round trips, hostile
+input."""
 
 from __future__ import annotations
 
@@ -12,8 +13,8 @@ from pythonosc.osc_message_builder import OscMessageBuilder
 from pythonosc.osc_packet import OscPacket
 
 from offline.blendshapes import ARKIT_NAMES, EPIC_NAMES
-from stream import vmc
-from stream.vmc_frames import VmcAssembler
+from stream.vmc import messages as vmc
+from stream.vmc.frames import VmcAssembler
 
 
 def osc_string(text: str) -> bytes:

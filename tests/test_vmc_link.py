@@ -1,4 +1,4 @@
-"""VMC in and out of the live processor (stream.vmc_link): the source and sink alone, then ``python -m stream run
+"""VMC in and out of the live processor (stream.vmc.link): the source and sink alone, then ``python -m stream run
 --vmc-in ... --vmc-out ...`` in its own process against liblo (C, through pyliblo3) on 127.0.0.1.
 
 liblo sends VMC bundles built here by hand from a real Live Link Face CSV, and a liblo server receives
@@ -22,9 +22,9 @@ from pythonosc.osc_packet import OscPacket
 
 from offline import Take, anticipate, learn
 from offline.blendshapes import ARKIT_NAMES, EPIC_NAMES, canonical
-from stream import vmc
-from stream.live import Emitted
-from stream.vmc_link import VmcSink, VmcSource
+from stream.receive import Emitted
+from stream.vmc import messages as vmc
+from stream.vmc.link import VmcSink, VmcSource
 from stream.weight_frames import Carried
 from tests.weight_takes import csv_take, float32_take, start_run
 

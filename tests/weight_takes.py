@@ -38,7 +38,7 @@ def float32_take(take: Take, frames: int | None = None) -> Take:
 
 
 def capture_take(frames, fps: float = 59.96) -> Take:
-    """Live Link Face packets (decoded, ``stream.livelink_udp.LiveLinkFrame``) as a weight take of their 52."""
+    """Live Link Face packets (decoded, ``stream.livelink.packet.LiveLinkFrame``) as a weight take of their 52."""
     weights = np.array([f.weights for f in frames])
     positions = np.zeros((len(frames), len(ARKIT_NAMES), 3))
     positions[:, :, 0] = weights

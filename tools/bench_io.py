@@ -2,7 +2,7 @@
 
 For each point count this script makes a synthetic take (``tools/bench_offline.py``'s face-like motion,
 60 fps, seeded), learns a model from it with ``offline.learn`` and, in the same run, streams the take's
-``/face/frame`` datagrams (``stream.osc_link.encode_frame``, chunks of at most 8192 bytes) over 127.0.0.1 at
+``/face/frame`` datagrams (``stream.osc.wire.encode_frame``, chunks of at most 8192 bytes) over 127.0.0.1 at
 the frame rate, paced with ``time.perf_counter``, to two processes in turn:
 
 - the echo: ``python tools/bench_io.py echo`` parses each datagram with python-osc (``OscPacket``) and sends
@@ -22,7 +22,7 @@ table says which); both kinds are in the JSON.
 The first ``--warmup`` input frames are sent but not counted.
 
 The VMC path (``--paths`` ``vmc``) does the same at 52 channels: a synthetic ARKit weight take (seeded bumps and
-dips per channel), its model, each frame as the bundles a VMC sender sends (``stream.vmc.encode_frame``: three
+dips per channel), its model, each frame as the bundles a VMC sender sends (``stream.vmc.messages.encode_frame``: three
 bundles of at most 1200 bytes, ``Apply`` in the last), to the same echo and to ``python -m stream run --vmc-in
 127.0.0.1:0 --vmc-out 127.0.0.1:PORT``. A frame's times are those of its last datagram (the one with ``Apply``),
 in and out; output frame ``k`` is the ``k``-th ``Apply`` that comes back.
@@ -58,8 +58,8 @@ from pythonosc import osc_packet
 from offline import Take
 from offline.blendshapes import ARKIT_NAMES, WEIGHT_UNITS
 from offline.pipeline import learn
-from stream import vmc
-from stream.osc_link import END, FRAME_IN, FRAME_OUT, MAX_DATAGRAM, PLAN, encode_end, encode_frame
+from stream.osc.wire import END, FRAME_IN, FRAME_OUT, MAX_DATAGRAM, PLAN, encode_end, encode_frame
+from stream.vmc import messages as vmc
 
 try:
     from tools.bench_offline import synthetic_take

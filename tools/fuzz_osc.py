@@ -99,7 +99,7 @@ COMPONENTS = "/anticipation/components"
 PLAN = "/anticipation/plan"
 STATS = "/anticipation/stats"
 END = "/face/end"
-# The drop reasons the generators' expectations name (stream.osc_link.DROP_REASONS once issue 9 was fixed; the
+# The drop reasons the generators' expectations name (stream.osc.wire.DROP_REASONS once issue 9 was fixed; the
 # first nine are the older list). Counts under a reason not named here may stand for any expectation.
 DROP_REASONS = (
     "unparsable",
@@ -220,7 +220,7 @@ def project_codec() -> tuple[Callable, Callable, tuple[str, ...], str]:
 
     The project's own encoder wherever a refactor may have moved it; this file's stand-in when none imports.
     """
-    for name in ("stream.osc_link", "stream.osc", "stream.transports.osc", "stream.io.osc", "stream.wire"):
+    for name in ("stream.osc.wire", "stream.osc", "stream.transports.osc", "stream.io.osc", "stream.wire"):
         try:
             module = importlib.import_module(name)
             encode, end, address = module.encode_frame, module.encode_end, module.FRAME_IN

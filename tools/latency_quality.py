@@ -30,9 +30,9 @@ from pathlib import Path
 
 import numpy as np
 
-from offline.cli import SAMPLE_REFS, sample_path
 from offline.errors import TakeError
 from offline.model import Model
+from offline.options import SAMPLE_REFS, sample_path
 from offline.pipeline import Plan, Result, anticipate, check_fits, learn
 from offline.refined import RefinedPlan
 from offline.take import Take

@@ -77,9 +77,9 @@ import numpy as np
 
 from offline import read_take
 from offline.blendshapes import is_weights, region_of
-from offline.cli import SAMPLE_REFS, sample_path
 from offline.errors import TakeError
 from offline.graph import animation_graphs
+from offline.options import SAMPLE_REFS, sample_path
 from offline.pipeline import Result, anticipate
 from offline.stabilize import stabilise
 from offline.take import Take

@@ -5,7 +5,7 @@ forth and back (``0 1 ... 719 718 ... 1 0 1 ...``, so the motion stays continuou
 default: an hour at 60 fps); ``--points N`` adds synthetic markers, each a fixed blend of two neighbouring real
 ones, for a larger face. The model is learned from the untiled take by ``python -m stream calibrate ...
 --stabilize ForeHead_M,ForeHead_L,ForeHead_R,NoseTop``. This script is the sender: it starts the processor as a
-subprocess listening on 127.0.0.1, sends each frame as ``/face/frame`` bundles (``stream.osc_link.encode_frame``)
+subprocess listening on 127.0.0.1, sends each frame as ``/face/frame`` bundles (``stream.osc.wire.encode_frame``)
 at ``--fps`` or, with ``--fast``, as fast as the processor keeps up (at most ``--window`` frames in flight), then
 ``/face/end``, and decodes the ``/anticipation/frame`` bundles that come back (python-osc). Measured:
 
@@ -21,7 +21,7 @@ at ``--fps`` or, with ``--fast``, as fast as the processor keeps up (at most ``-
 the same frames one at a time, with ``VmRSS``, glibc's heap (``mallinfo2``), optionally tracemalloc's traced
 memory and its largest growth between checkpoints (``--trace``), ``gc.freeze()`` (``--gc-freeze``) or
 ``malloc_trim(0)`` at each checkpoint (``--trim``), and ``--stage driver`` to push through
-``stream.live.Driver`` (what ``serve`` runs) instead. Its per-push timings go into an array filled before the
+``stream.driver.Driver`` (what ``serve`` runs) instead. Its per-push timings go into an array filled before the
 first checkpoint: left to fault in as it is written (``--lazy-timings``, as an ``np.empty`` array does), that
 array alone makes RSS creep 8 bytes a frame (156 KiB every 20,000 frames) with the heap and traced memory flat.
 ``--env NAME=VALUE`` sets the processor subprocess's environment (``MALLOC_ARENA_MAX=2``, ...).
@@ -55,7 +55,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:  # run as a script: the packages live beside tools/
     sys.path.insert(0, str(ROOT))
 
-from stream.osc_link import FRAME_IN, FRAME_OUT, PLAN, STATS, encode_end, encode_frame  # noqa: E402
+from stream.osc.wire import FRAME_IN, FRAME_OUT, PLAN, STATS, encode_end, encode_frame  # noqa: E402
 
 SAMPLE = ROOT / "offline" / "data" / "animface_cheeks_sample.npz"
 REFS = "ForeHead_M,ForeHead_L,ForeHead_R,NoseTop"
@@ -455,7 +455,7 @@ def inprocess(
     model = learn(Take(base.astype(np.float64), fps, names, units), stabilize=tuple(REFS.split(",")))
     frames64 = base.astype(np.float64)
     if stage == "driver":
-        from stream.live import Driver
+        from stream.driver import Driver
 
         driver = Driver(model, lookahead, [_NullSink()])
 
@@ -641,7 +641,7 @@ def main(argv: list[str] | None = None) -> int:
         "--stage",
         choices=("processor", "driver"),
         default="processor",
-        help="--inprocess: push into the Processor or through stream.live.Driver",
+        help="--inprocess: push into the Processor or through stream.driver.Driver",
     )
     p.add_argument("--trace", action="store_true", help="--inprocess: tracemalloc, growth between checkpoints")
     p.add_argument("--gc-freeze", action="store_true", help="--inprocess: gc.freeze() before the first frame")

@@ -14,10 +14,10 @@ from pathlib import Path
 from offline.batch.plan import _stamp, find_takes, job_from, layout, previous_records, resumable
 from offline.batch.run import PROG, run
 from offline.batch.task import error_line
-from offline.cli import CHOOSING, REFINED_OPTIONS, add_settings_arguments
 from offline.cli import parser as offline_parser
 from offline.errors import TakeError
 from offline.formats import suffixes
+from offline.options import CHOOSING, REFINED_OPTIONS, add_settings_arguments
 
 # The options of python -m offline that the batch's layout replaces: the input, the outputs, plots and models.
 LAYOUT = ("help", "input", "output", "report", "plots", "save_model")

@@ -13,9 +13,9 @@ from pathlib import Path
 
 from offline.batch.summary import SUMMARY_CSV, SUMMARY_JSON
 from offline.batch.task import _model
-from offline.cli import CHOOSING, REFINED_OPTIONS, settings_from
 from offline.errors import TakeError
 from offline.formats import suffixes
+from offline.options import CHOOSING, REFINED_OPTIONS, settings_from
 
 REPORT_SUFFIX = ".report.json"
 DONE = ("ok", "skipped")  # statuses whose outputs are complete

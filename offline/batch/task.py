@@ -17,11 +17,11 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from offline.cli import CHOOSING, REFINED_OPTIONS, load_model
 from offline.errors import TakeError
 from offline.formats import read_take, write_take
 from offline.formats.common import atomic_output, one_line
 from offline.model import Model
+from offline.options import CHOOSING, REFINED_OPTIONS, load_model
 from offline.pipeline import anticipate
 from offline.settings import Settings
 
@@ -86,7 +86,7 @@ def run_take(source: str, outputs: dict[str, str], job: dict, model: str | None 
         written.append(out)
         report = Path(outputs["report"])
         with atomic_output(report) as tmp, open(tmp, "w") as fh:
-            json.dump(result.report, fh, indent=1)  # the bytes offline.cli.write_json writes
+            json.dump(result.report, fh, indent=1)  # the bytes offline.options.write_json writes
         written.append(report)
         summary.update(status="ok", targets=len(result.report["targets"]))
     except (TakeError, ValueError, OSError, ModuleNotFoundError) as exc:

@@ -1,20 +1,20 @@
 """The ``/face/frame`` input of the live processor (a ``stream.receive.Source``; the wire format is
-``stream.osc_link``'s).
+``stream.osc.wire``'s).
 
-Each datagram is checked by ``stream.osc_in`` before python-osc reads it, the chunks are put together into frames
-by a ``stream.osc_link.FrameAssembler``, and ``/face/end`` ends the take. Every drop is counted by reason
-(``stream.osc_link.DROP_REASONS``).
+Each datagram is checked by ``stream.osc.datagram`` before python-osc reads it, the chunks are put together into frames
+by a ``stream.osc.wire.FrameAssembler``, and ``/face/end`` ends the take. Every drop is counted by reason
+(``stream.osc.wire.DROP_REASONS``).
 """
 
 from __future__ import annotations
 
-from stream import osc_in
-from stream.osc_link import DROP_REASONS, END, FRAME_IN, FrameAssembler
+from stream.osc import datagram as osc_in
+from stream.osc.wire import DROP_REASONS, END, FRAME_IN, FrameAssembler
 from stream.receive import Incoming
 
 
 class FaceSource:
-    """The ``/face/frame`` input (a ``stream.receive.Source``): each datagram checked by ``stream.osc_in``, the
+    """The ``/face/frame`` input (a ``stream.receive.Source``): each datagram checked by ``stream.osc.datagram``, the
     frames put together by a ``FrameAssembler``; ``/face/end`` ends the take.
 
     A sender that starts again from an earlier index after ``restart_gap_s`` without frames (or after agreeing

@@ -5,7 +5,7 @@ frame rate needs (``frame_bytes(C)`` bytes a frame at most) and ``line_warning``
 above 1, since the frames the line cannot take are dropped.
 
 A port that cannot be opened is a ``PortError`` (one line: the URL and ``failure_reason``), and ``write_failure``
-names the drop reason (``DROP_REASONS``) of a write that failed. Stateless: the sink (``stream.serial_link``)
+names the drop reason (``DROP_REASONS``) of a write that failed. Stateless: the sink (``stream.serial.sink``)
 keeps the counts.
 """
 
@@ -18,7 +18,7 @@ from typing import Any
 
 import serial
 
-from stream.serial_packet import frame_bytes
+from stream.serial.packet import frame_bytes
 
 DEFAULT_BAUD = 115200
 BITS_PER_BYTE = 10  # an 8N1 line: a start bit, 8 data bits, a stop bit

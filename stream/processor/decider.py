@@ -20,8 +20,8 @@ from offline.refined import Context, Planner, RefinedPlan, Waiting, watch
 from offline.regions import WeightBounds
 from offline.release import release_frame
 from offline.search import Trigger, trigger_order
-from stream.filtered import FilterStage, RingView
-from stream.segmenter import Segmenter
+from stream.processor.filtered import FilterStage, RingView
+from stream.processor.segmenter import Segmenter
 
 
 @dataclass

@@ -19,11 +19,11 @@ says names are case-sensitive); other names as they are given. The messages are 
 byte for byte as python-osc's `OscBundleBuilder` lays them out, without its parse of every bundle it builds
 (52 channels took 3 ms a frame through the builders, about 0.09 ms this way).
 
-In: `vmc_message` checks one message as `stream.osc_in` checks ``/face/frame`` (address read as bytes and matched
+In: `vmc_message` checks one message as `stream.osc.datagram` checks ``/face/frame`` (address read as bytes and matched
 by exact string, never as a pattern; the leading type tags of each address checked before python-osc parses the
 arguments; more arguments than the spec's are allowed and ignored, as the spec asks); `elements` walks a datagram
-with the same bounds as `stream.osc_in.elements` but room for a bundle of every bone or clip (`MAX_MESSAGES`).
-``stream.vmc_frames.VmcAssembler`` puts the messages together into frames; `DROP_REASONS` are what it counts.
+with the same bounds as `stream.osc.datagram.elements` but room for a bundle of every bone or clip (`MAX_MESSAGES`).
+``stream.vmc.frames.VmcAssembler`` puts the messages together into frames; `DROP_REASONS` are what it counts.
 """
 
 from __future__ import annotations
@@ -38,8 +38,8 @@ from pythonosc.osc_message import OscMessage
 from pythonosc.osc_message_builder import OscMessageBuilder
 
 from offline.blendshapes import ARKIT_INDEX, EPIC_NAMES, canonical, dialect_of
-from stream.osc_in import BUNDLE, MAX_ADDRESS, Dropped, osc_string
-from stream.osc_in import elements as osc_elements
+from stream.osc.datagram import BUNDLE, MAX_ADDRESS, Dropped, osc_string
+from stream.osc.datagram import elements as osc_elements
 
 BLEND_VAL = "/VMC/Ext/Blend/Val"
 BLEND_APPLY = "/VMC/Ext/Blend/Apply"
@@ -261,7 +261,7 @@ def encode_messages(messages: Sequence[tuple[str, Sequence]], max_bundle: int = 
 
 
 def elements(data: memoryview, max_messages: int = MAX_MESSAGES) -> list[memoryview]:
-    """The messages of a datagram in order (``stream.osc_in.elements`` with room for ``max_messages``)."""
+    """The messages of a datagram in order (``stream.osc.datagram.elements`` with room for ``max_messages``)."""
     return osc_elements(data, max_messages)
 
 

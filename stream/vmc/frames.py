@@ -4,8 +4,8 @@ A `VmcAssembler` collects the values up to ``Blend/Apply`` into a `VmcFrame`, wi
 are an ARKit channel (Perfect Sync, any letter case, the VRM presets ``Blink_L``/``Blink_R``, which yield to an
 ARKit-named value of the same channel in the same frame) and passed through as sent otherwise; root and bone
 messages travel with the frame that follows them, for the caller to delay and send on. Every datagram is checked
-by `stream.vmc` (`elements`, `vmc_message`) before it is read, and every drop is counted by reason
-(`stream.vmc.DROP_REASONS`).
+by `stream.vmc.messages` (`elements`, `vmc_message`) before it is read, and every drop is counted by reason
+(`stream.vmc.messages.DROP_REASONS`).
 """
 
 from __future__ import annotations
@@ -17,8 +17,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from offline.blendshapes import canonical, dialect_of
-from stream.osc_in import Dropped
-from stream.vmc import (
+from stream.osc.datagram import Dropped
+from stream.vmc.messages import (
     BLEND_APPLY,
     BLEND_VAL,
     MAX_DATAGRAM_IN,

@@ -19,10 +19,10 @@ from offline.horizon import Knowledge
 from offline.model import Model
 from offline.pool import Pool
 from offline.refined import Planner
-from stream.decider import PaperDecider, PlanEvent, RefinedDecider
-from stream.filtered import FilterStage, RingView, reflect
-from stream.intake import Intake
-from stream.segmenter import Segmenter
+from stream.processor.decider import PaperDecider, PlanEvent, RefinedDecider
+from stream.processor.filtered import FilterStage, RingView, reflect
+from stream.processor.intake import Intake
+from stream.processor.segmenter import Segmenter
 
 __all__ = ["PlanEvent", "Processor", "RingView", "reflect"]
 

@@ -1,10 +1,10 @@
 """Serial out for servo rigs (SPEC "Wire formats"): the sink, one packet per emitted frame, never blocking.
 
-``SerialSink`` quantises and encodes each frame (``stream.serial_packet``), sends it with one write when the
+``SerialSink`` quantises and encodes each frame (``stream.serial.packet``), sends it with one write when the
 line takes it and drops it otherwise, and counts what it sent and what it dropped by reason (``counts()``,
-``DROP_REASONS``); a port that is gone is reopened. The line, its ports and their faults are
-``stream.serial_port``; the reader and ``python -m stream serial-dump`` (also ``python -m stream.serial_link``)
-are ``stream.serial_dump``; the public names this module had before they were split off are all importable from here.
+``DROP_REASONS``); a port that is gone is reopened. ``SerialFrames`` adapts it to the frames the driver emits.
+The line, its ports and their faults are ``stream.serial.port``; the reader and ``python -m stream serial-dump``
+are ``stream.serial.dump``.
 """
 
 from __future__ import annotations
@@ -12,7 +12,6 @@ from __future__ import annotations
 import os
 import queue
 import select
-import sys
 import time
 from collections.abc import Callable
 from typing import Any
@@ -20,27 +19,14 @@ from typing import Any
 import numpy as np
 import serial
 
-from stream.serial_dump import PacketReader, dump, dump_packets, format_packet, main_dump
-from stream.serial_packet import (
-    CRC,
+from stream.receive import Emitted
+from stream.serial.packet import (
     DELIMITER,
-    HEADER,
-    MAGIC,
-    MAX_COUNT,
-    MAX_FRAME,
-    MAX_INDEX,
-    Q_MAX,
-    VERSION,
-    Packet,
-    PacketError,
-    crc16,
-    decode_packet,
-    dequantise,
     encode_packet,
     frame_bytes,
     quantise,
 )
-from stream.serial_port import (
+from stream.serial.port import (
     BITS_PER_BYTE,
     DEFAULT_BAUD,
     DROP_REASONS,
@@ -48,44 +34,10 @@ from stream.serial_port import (
     check_baud,
     failure_reason,
     fileno_of,
-    line_load,
-    line_warning,
     write_failure,
 )
 
-__all__ = [
-    "BITS_PER_BYTE",
-    "COUNTS",
-    "CRC",
-    "DEFAULT_BAUD",
-    "DELIMITER",
-    "DROP_REASONS",
-    "HEADER",
-    "MAGIC",
-    "MAX_COUNT",
-    "MAX_FRAME",
-    "MAX_INDEX",
-    "Q_MAX",
-    "VERSION",
-    "Packet",
-    "PacketError",
-    "PacketReader",
-    "PortError",
-    "SerialSink",
-    "crc16",
-    "decode_packet",
-    "dequantise",
-    "dump",
-    "dump_packets",
-    "encode_packet",
-    "format_packet",
-    "frame_bytes",
-    "line_load",
-    "line_warning",
-    "main_dump",
-    "quantise",
-    "write_failure",
-]
+__all__ = ["COUNTS", "SerialFrames", "SerialSink"]
 
 COUNTS = ("sent", *DROP_REASONS, "reopened")  # what SerialSink.counts() reports
 
@@ -274,5 +226,23 @@ class SerialSink:
         return True
 
 
-if __name__ == "__main__":
-    sys.exit(main_dump(sys.argv[1:]))
+class SerialFrames:
+    """Adapts a serial sink (``stream.serial.sink.SerialSink``) to emitted frames: component values only."""
+
+    def __init__(self, sink, name: str = "serial"):
+        self.sink = sink
+        self.name = name
+
+    def send(self, frame: Emitted) -> None:
+        self.sink.send(frame.index, frame.components)
+
+    def counts(self) -> dict[str, int]:
+        """Packets sent and dropped by reason (the serial sink's counters)."""
+        counts = getattr(self.sink, "counts", None)
+        return dict(counts()) if callable(counts) else {}
+
+    def stats(self, received: int, emitted: int, dropped: dict[str, int]) -> None:
+        pass
+
+    def close(self) -> None:
+        self.sink.close()

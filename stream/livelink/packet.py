@@ -47,7 +47,7 @@ PORT = 11111  # where Unreal listens for the app by default
 _TIME = struct.Struct(">ifii")
 _VALUES = np.dtype(">f4")
 _VALUES_SIZE = COUNT * _VALUES.itemsize
-# Why a received packet is not used (the packet's own faults; a live input adds its own, see stream.llf_link).
+# Why a received packet is not used (the packet's own faults; a live input adds its own, see stream.livelink.link).
 PACKET_REASONS = ("bad_version", "truncated", "bad_string", "bad_count", "trailing_bytes")
 
 

@@ -4,7 +4,7 @@ The whole take first, one row per region that triggered plans (most plans first,
 channels the anticipations moved most there (at most `CHANNELS`); then the largest plans up close (at most
 `ZOOMS`), each with the channels its expression raises and those its wind-up moves. The filtered input is dashed,
 the stream's output solid, every planned window shaded (its wind-up darker). The point take's picture (component
-graphs) is `stream.plots`.
+graphs) is `stream.figures.points`.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """The receiving end of the serial link: its packets read back, and ``python -m stream serial-dump``.
 
 ``PacketReader`` splits a byte stream (a port, a file, or bytes fed to it) on 0x00 and decodes the frames
-(``stream.serial_packet``), counting the bad ones; ``dump`` / ``main_dump`` print one line per packet
+(``stream.serial.packet``), counting the bad ones; ``dump`` / ``main_dump`` print one line per packet
 (``format_packet``), with the values in a model's units when given one.
 """
 
@@ -17,8 +17,8 @@ from typing import Any, TextIO
 import numpy as np
 import serial
 
-from stream.serial_packet import DELIMITER, MAX_FRAME, Packet, PacketError, decode_packet, dequantise
-from stream.serial_port import DEFAULT_BAUD, PortError, failure_reason, fileno_of
+from stream.serial.packet import DELIMITER, MAX_FRAME, Packet, PacketError, decode_packet, dequantise
+from stream.serial.port import DEFAULT_BAUD, PortError, failure_reason, fileno_of
 
 
 class PacketReader:
@@ -218,3 +218,7 @@ def main_dump(argv: list[str]) -> int:
         port.close()
     print(f"serial-dump: {n} packets printed, {reader.bad} bad", file=sys.stderr)
     return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main_dump(sys.argv[1:]))

@@ -26,7 +26,7 @@ followed by one 0x00 delimiter. After a write that went out only in part, the si
 extra 0x00 so the receiver drops the torn packet (one bad packet) and decodes the next; readers skip empty frames.
 
 ``quantise``, ``encode_packet`` and ``decode_packet`` are pure, and ``frame_bytes(C)`` is the longest frame on
-the wire; the sink that sends the packets is ``stream.serial_link``, the reader ``stream.serial_dump``.
+the wire; the sink that sends the packets is ``stream.serial.sink``, the reader ``stream.serial.dump``.
 """
 
 from __future__ import annotations

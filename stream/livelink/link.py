@@ -1,6 +1,6 @@
 """Live Link Face over UDP as a live input and output of weights: ``--llf-in`` and ``--llf-out`` (issue 10).
 
-In (`LlfSource`): every datagram is one packet (``stream.livelink_udp``), one frame; its 52 weights are read by
+In (`LlfSource`): every datagram is one packet (``stream.livelink.packet``), one frame; its 52 weights are read by
 position (Apple's order, as Unreal reads them) and mapped onto the model's channels by name. The 9 head and eye
 rotations, the ARKit channels the model has not, the subject, device and frame time travel with the frame
 (``stream.weight_frames.Carried``) and leave with it ``L`` frames later. The first subject heard is followed; a
@@ -17,7 +17,7 @@ rotations and the output's index as frame time when the input was not Live Link 
 ``--llf-subject``, else the input's, else ``Anticipation``.
 
 Drops (`DROP_REASONS`): ``oversized`` (more than `MAX_PACKET_IN` bytes), the packet's own faults
-(``stream.livelink_udp.PACKET_REASONS``), ``other_subject``, ``stale``, ``bad_value`` (a weight beyond `limit` in
+(``stream.livelink.packet.PACKET_REASONS``), ``other_subject``, ``stale``, ``bad_value`` (a weight beyond `limit` in
 magnitude or infinite: it is a missing sample, the rest of the frame is used).
 """
 
@@ -32,8 +32,8 @@ from fractions import Fraction
 import numpy as np
 
 from offline.blendshapes import ARKIT_INDEX, ARKIT_NAMES, ROTATION_NAMES
-from stream.live import resolve
-from stream.livelink_udp import PACKET_REASONS, LiveLinkFrame, PacketError, decode_packet, encode_packet
+from stream.livelink.packet import PACKET_REASONS, LiveLinkFrame, PacketError, decode_packet, encode_packet
+from stream.net import resolve
 from stream.receive import Incoming
 from stream.weight_frames import Carried, carried_of, weight_frame
 
@@ -194,7 +194,7 @@ class LlfSink:
         self.errors = 0
 
     def packet(self, frame) -> bytes:
-        """The packet of an emitted frame (``stream.live.Emitted``): pure, for tests and the sink."""
+        """The packet of an emitted frame (``stream.receive.Emitted``): pure, for tests and the sink."""
         carried = carried_of(frame)
         weights = np.zeros(len(ARKIT_NAMES))
         rotations = np.zeros(len(ROTATION_NAMES))

@@ -13,7 +13,7 @@ import numpy as np
 from offline.gaps import hold_frame
 from offline.model import Model
 from offline.stabilize import RigidMotion, kabsch, stabilise, unstabilise
-from stream.ring import Ring
+from stream.processor.ring import Ring
 
 
 class Intake:

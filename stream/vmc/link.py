@@ -1,20 +1,20 @@
 """VMC (protocol v2.x) as a live input and output of weights: ``--vmc-in`` and ``--vmc-out`` (issue 10).
 
 In (`VmcSource`): the ``/VMC/Ext/Blend/Val (s name, f value)`` messages up to each ``/VMC/Ext/Blend/Apply`` are one
-frame (``stream.vmc_frames.VmcAssembler``: Perfect Sync's UpperCamelCase names and the other dialects of ARKit's,
+frame (``stream.vmc.frames.VmcAssembler``: Perfect Sync's UpperCamelCase names and the other dialects of ARKit's,
 the VRM presets ``Blink_L``/``Blink_R``), mapped onto the model's channels by name; a channel the frame lacks is a
 missing sample (the processor holds its last value). A clip the model has not (``Joy``, ``A``, an ARKit channel
 outside the model) is no drop: it travels with the frame, as do the root and bone messages that came before its
 ``Apply`` (``stream.weight_frames.Carried``), and all leave with it ``L`` frames later, so the head stays in sync
 with the face. Those clips are counted (`passed`) and each new name is one log line. Drops are
-`stream.vmc.DROP_REASONS` (unknown addresses, wrong argument types, an ``Apply`` without values, oversized or
+`stream.vmc.messages.DROP_REASONS` (unknown addresses, wrong argument types, an ``Apply`` without values, oversized or
 malformed datagrams ...).
 
-Out (`VmcSink`): per frame the bundles of `stream.vmc.encode_frame` (``Blend/Val`` of the model's channels from the
-output and of the clips carried, under the name they came: Perfect Sync's for ARKit channels, a VRM preset's when it
-came as one; then ``Blend/Apply``, ``/VMC/Ext/T`` and ``/VMC/Ext/OK 1``), then the frame's root and bone messages as
-they came (`stream.vmc.encode_messages`), every datagram at most 1200 bytes, to a Marionette (default
-``127.0.0.1:39539``).
+Out (`VmcSink`): per frame the bundles of `stream.vmc.messages.encode_frame` (``Blend/Val`` of the model's channels
+from the output and of the clips carried, under the name they came: Perfect Sync's for ARKit channels, a VRM
+preset's when it came as one; then ``Blend/Apply``, ``/VMC/Ext/T`` and ``/VMC/Ext/OK 1``), then the frame's root and
+bone messages as they came (`stream.vmc.messages.encode_messages`), every datagram at most 1200 bytes, to a
+Marionette (default ``127.0.0.1:39539``).
 """
 
 from __future__ import annotations
@@ -24,10 +24,10 @@ import socket
 
 import numpy as np
 
-from stream import vmc
-from stream.live import resolve
+from stream.net import resolve
 from stream.receive import Incoming
-from stream.vmc_frames import VmcAssembler
+from stream.vmc import messages as vmc
+from stream.vmc.frames import VmcAssembler
 from stream.weight_frames import Carried, carried_of, channel_slots, weight_frame
 
 LOG = logging.getLogger("stream")
@@ -44,7 +44,7 @@ class VmcSource:
     channels : the model's channel names.
     limit : a value beyond this in magnitude is dropped (``bad_value``).
 
-    State: the assembler (bounded: see `stream.vmc_frames.VmcAssembler`), where each clip name goes (a bounded cache),
+    State: the assembler (bounded: see `stream.vmc.frames.VmcAssembler`), where each clip name goes (a bounded cache),
     the first time of a frame and the names logged.
     """
 
@@ -115,7 +115,7 @@ class VmcSink:
         self.errors = 0
 
     def datagrams(self, frame) -> list[bytes]:
-        """The datagrams of an emitted frame (``stream.live.Emitted``): pure, for tests and the sink."""
+        """The datagrams of an emitted frame (``stream.receive.Emitted``): pure, for tests and the sink."""
         carried = carried_of(frame)
         names, values = self.channels, frame.positions[:, 0]
         if carried is not None and (carried.names or carried.presets):

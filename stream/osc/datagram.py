@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from pythonosc.osc_message import OscMessage
 
-from stream.osc_link import END, FRAME_IN
+from stream.osc.wire import END, FRAME_IN
 
 BUNDLE = b"#bundle\x00"
 MAX_DEPTH = 8  # bundles inside bundles: ours are one deep

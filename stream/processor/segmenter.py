@@ -18,7 +18,7 @@ from offline.horizon import Knowledge
 from offline.model import Model
 from offline.pool import Pool
 from offline.rise import Rise, key_pose
-from stream.filtered import FilterStage, RingView
+from stream.processor.filtered import FilterStage, RingView
 
 
 class Segmenter:

@@ -12,7 +12,7 @@ Wire format (every datagram is one OSC bundle, timetag "immediately"):
 | ``/anticipation/stats`` | ``int32 received, int32 emitted, then (string reason, int32 count) pairs`` |
 | ``/face/end`` (in) | none: the take is over, flush and stop |
 
-The floats layout for game engines (``--osc-layout floats``) and ``/anticipation/info`` are ``stream.osc_floats``'s.
+The floats layout for game engines (``--osc-layout floats``) and ``/anticipation/info`` are ``stream.osc.floats``'s.
 
 The blob holds float32 little-endian positions ``x y z`` of points ``first_point ...``. A frame larger than one
 datagram (``max_datagram`` bytes, default 8192) is split into ``chunks`` bundles; a small frame is chunk 0 of 1.
@@ -141,7 +141,7 @@ def stats_message(
     received: int, emitted: int, dropped: dict[str, int], reasons: tuple[str, ...] = DROP_REASONS
 ) -> OscMessage:
     """``/anticipation/stats``: frames received and emitted, then each of `reasons` with its count in `dropped`
-    (the input's reasons: ``DROP_REASONS`` for ``/face/frame``, ``stream.vmc.DROP_REASONS``, ...)."""
+    (the input's reasons: ``DROP_REASONS`` for ``/face/frame``, ``stream.vmc.messages.DROP_REASONS``, ...)."""
     b = OscMessageBuilder(STATS)
     b.add_arg(int(received), OscMessageBuilder.ARG_TYPE_INT)
     b.add_arg(int(emitted), OscMessageBuilder.ARG_TYPE_INT)

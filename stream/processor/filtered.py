@@ -15,7 +15,7 @@ from offline.blend import gradient_at, hermite_into
 from offline.filtering import impulse_response
 from offline.graph import Pieces, local_pieces
 from offline.model import Model
-from stream.ring import Ring
+from stream.processor.ring import Ring
 
 
 def reflect(n: np.ndarray, frames: int | None) -> np.ndarray:

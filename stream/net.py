@@ -1,0 +1,48 @@
+"""Addresses and sockets of the live transports: ``HOST:PORT`` parsed, destinations resolved once, UDP inputs bound.
+
+Every failure is a ValueError naming the address, one line for the operator.
+"""
+
+from __future__ import annotations
+
+import socket
+
+
+def parse_address(text: str, default_host: str = "127.0.0.1") -> tuple[str, int]:
+    """``HOST:PORT`` or ``PORT`` (on 127.0.0.1) -> (host, port)."""
+    host, _, port = text.rpartition(":")
+    try:
+        number = int(port)
+    except ValueError:
+        raise ValueError(f"expected HOST:PORT or PORT, got {text!r}") from None
+    if not 0 <= number <= 65535:
+        raise ValueError(f"port must be 0..65535, got {number}")
+    return (host or default_host), number
+
+
+def resolve(address: tuple[str, int]) -> tuple[str, int]:
+    """A destination resolved once, at start (a name lookup per datagram would stall the show on a mistyped host);
+    a host that does not resolve is a ValueError naming it."""
+    host, port = address
+    try:
+        return socket.getaddrinfo(host, port, socket.AF_INET, socket.SOCK_DGRAM)[0][4]
+    except socket.gaierror as exc:
+        raise ValueError(f"cannot send to {host}:{port}: {exc.strerror}") from None
+
+
+def listen_socket(listen: tuple[str, int]) -> socket.socket:
+    """A UDP socket bound to ``listen``; a port in use, an address that is not this machine's or a host that does
+    not resolve is a ValueError naming it (one line for the operator)."""
+    host, port = listen
+    try:
+        addresses = socket.getaddrinfo(host, port, socket.AF_INET, socket.SOCK_DGRAM)
+    except socket.gaierror as exc:
+        raise ValueError(f"cannot listen on {host}:{port}: {exc.strerror}") from None
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+        sock.bind(addresses[0][4])
+    except OSError as exc:
+        sock.close()
+        raise ValueError(f"cannot listen on {host}:{port}: {exc.strerror or exc}") from None
+    return sock

@@ -1,0 +1,72 @@
+"""Serving a live input: a UDP socket, its source (``/face/frame`` unless told), the driver and the receive loop."""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from offline.model import Model
+from stream.driver import Driver
+from stream.net import listen_socket
+from stream.osc.source import FaceSource
+from stream.receive import ServeResult, receive
+
+LOG = logging.getLogger("stream")
+
+
+def serve(
+    model: Model,
+    lookahead: int,
+    listen: tuple[str, int],
+    sinks: list,
+    live: int = 0,
+    idle_s: float | None = None,
+    stats_every_s: float = 1.0,
+    on_listening=None,
+    should_stop=None,
+    keep_plans: bool = False,
+    summarise=None,
+    restart_gap_s: float = 1.0,
+    on_status=None,
+    source=None,
+) -> ServeResult:
+    """Receive frames on ``listen`` until the sender ends the take (``/face/end``), ``idle_s`` without traffic
+    (counted from the start too) or ``should_stop()`` (a signal), then flush the last ``L`` frames to every sink.
+
+    Every datagram is checked before it is parsed: ``/face/frame`` by ``stream.osc.datagram`` (at most a few dozen
+    messages, each matched by exact address). A sender that starts again from an earlier index after
+    ``restart_gap_s`` without frames starts a new take: the processor is flushed and a fresh one takes over, the
+    sinks go on.
+
+    Parameters
+    ----------
+    on_listening : callable(host, port) | None
+        Called once the socket is bound (with the port the system chose when 0 was asked for).
+    should_stop : callable() -> bool | None
+        Checked between datagrams and at least every 50 ms.
+    keep_plans, summarise
+        As :class:`Driver`: keep each plan's summary ``summarise(event)`` (for a report).
+    on_status : callable(received, emitted, plans, dropped) | None
+        Called with the running counts between datagrams (for a status line; it decides how often to draw).
+    source : stream.receive.Source | None
+        The input (``stream.livelink.link.LlfSource``, ``stream.vmc.link.VmcSource``); None: ``/face/frame``
+        (:class:`FaceSource`).
+    """
+    sock = listen_socket(listen)
+    try:
+        sock.settimeout(0.05)
+        host, port = sock.getsockname()
+        if source is None:
+            limit = 1e3 * max(1.0, float(np.abs(model.x0).max())) if model.x0.size else 1e9
+            source = FaceSource(model.points, limit, restart_gap_s)
+        LOG.info("listening for %s on %s:%d", source.what, host, port)
+        if on_listening is not None:
+            on_listening(host, port)
+
+        def new_driver() -> Driver:
+            return Driver(model, lookahead, sinks, live=live, keep_plans=keep_plans, summarise=summarise)
+
+        return receive(source, sock, new_driver, sinks, model.fps, idle_s, stats_every_s, should_stop, on_status)
+    finally:
+        sock.close()
