@@ -8,9 +8,10 @@ The public API::
     write_take("out.c3d", result.positions, take.fps, take.names, take.units)
 """
 
+from offline.analysis import analyse
 from offline.errors import TakeError
 from offline.model import Model
-from offline.pipeline import Result, analyse, anticipate, learn
+from offline.pipeline import Result, anticipate, learn
 from offline.settings import Settings
 from offline.take import Take
 

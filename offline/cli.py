@@ -186,7 +186,7 @@ def main(argv: list[str] | None = None) -> int:
             written.append(Path(report_path))
             say(f"wrote {report_path}")
         if plots is not None:
-            from offline.plots import write_plots
+            from offline.figures.run import write_plots
 
             files = write_plots(result, take, plots)
             written += files

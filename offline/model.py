@@ -17,10 +17,10 @@ from offline.formats.archive import Archive, ArchiveError, human
 from offline.formats.common import atomic_output
 from offline.graph import PoseProjection
 from offline.model_file import ARRAYS, FORMAT, VERSION, read_arrays, read_meta
-from offline.settings import METHODS, Refinements, Settings, is_int, is_number
+from offline.settings import Settings, is_int, is_number
 from offline.take import MAX_FPS
 
-__all__ = ["BANK_KEYS", "MAX_LIVE_BYTES", "METHODS", "Bank", "Model", "Refinements", "Settings"]
+__all__ = ["BANK_KEYS", "MAX_LIVE_BYTES", "Bank", "Model"]
 
 MAX_LIVE_BYTES = 1 << 30  # the live processor's buffers that a model implies (`Model.live_bytes`)
 BANK_KEYS = ("component", "sign", "start", "end", "peak", "value", "duration", "displacement", "rise_peak")

@@ -5,7 +5,7 @@
 
 The steps are in ``offline.analysis`` (1-8, the model fitted to a take by ``offline.model_fit``),
 ``offline.planning`` and ``offline.refined_planning`` (9-12, the pool in ``offline.pool``) and ``offline.consume``
-(12 in the take's memory); this module chains them and re-exports the names callers import from it.
+(12 in the take's memory); this module chains them.
 """
 
 from __future__ import annotations
@@ -14,36 +14,20 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from offline.analysis import Analysis, analyse, analyse_fitted, learn_and_analyse, numerical_errors
+from offline.analysis import Analysis, analyse_fitted, learn_and_analyse, numerical_errors
 from offline.blend import blend_window
 from offline.consume import blend_in_place, consumable
 from offline.gaps import hold_missing
 from offline.model import Model
-from offline.model_fit import check_fits, fit_to
-from offline.planning import Plan, plan_one, plan_targets
-from offline.pool import Pool
+from offline.model_fit import fit_to
+from offline.planning import Plan, plan_targets
 from offline.refined_planning import blend_refined, plan_refined
 from offline.regions import WeightBounds
 from offline.settings import Settings
 from offline.stabilize import RigidMotion, unstabilise
 from offline.take import Take
 
-__all__ = [
-    "Analysis",
-    "Plan",
-    "Pool",
-    "Result",
-    "analyse",
-    "anticipate",
-    "blend_refined",
-    "check_fits",
-    "fit_to",
-    "learn",
-    "plan_one",
-    "plan_refined",
-    "plan_targets",
-    "unstabilise_frames",
-]
+__all__ = ["Result", "anticipate", "learn", "unstabilise_frames"]
 
 
 @dataclass

@@ -17,10 +17,10 @@ import argparse
 import sys
 
 from offline.errors import TakeError, missing_extra
+from offline.logs import add_verbosity, setup_logging
 from offline.options import add_choosing_arguments, add_performer_left, add_settings_arguments
 from stream.commands import DEFAULT_LOOKAHEAD_S, cmd_calibrate, cmd_run, cmd_send
 from stream.demo import DEFAULT_OUT, cmd_demo
-from stream.status import add_verbosity, setup_logging
 
 LLF_PORT = 11111  # where the Live Link Face app sends (stream.livelink.packet.PORT)
 VMC_OUT = "127.0.0.1:39539"  # a VMC Marionette's port (stream.vmc.messages.MARIONETTE_PORT)

@@ -189,7 +189,7 @@ def cmd_run(args) -> int:
         raise ValueError(f"--idle must be a positive number of seconds, got {args.idle}")
     take = None
     if args.replay:
-        from offline.pipeline import fit_to
+        from offline.model_fit import fit_to
 
         take = read_take(args.replay, fps=args.fps, performer_left=args.performer_left)
         # The model converted to the take (units, rate, point order) when asked; else a mismatch is one line.

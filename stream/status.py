@@ -9,9 +9,7 @@ from __future__ import annotations
 import time
 from typing import TextIO
 
-from offline.logs import add_verbosity, setup_logging
-
-__all__ = ["StatusLine", "add_verbosity", "live_status", "setup_logging"]
+__all__ = ["StatusLine", "live_status"]
 
 
 class StatusLine:

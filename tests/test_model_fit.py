@@ -1,4 +1,4 @@
-"""A model applied to a take recorded otherwise (offline.pipeline.fit_to, check_fits): units, frame rate, point order.
+"""A model applied to a take recorded otherwise (offline.model_fit.fit_to, check_fits): units, frame rate, point order.
 
 The bundled sample (60 fps, cm, 41 named points) and a model learned on it; the other takes are the same motion
 in mm, at 30 fps (every other frame), with its points in another order, without names, in pixels.
@@ -12,9 +12,10 @@ import numpy as np
 import pytest
 
 from offline import Take, TakeError, anticipate, learn, read_take
+from offline.analysis import analyse
 from offline.cli import main as offline_main
+from offline.model_fit import check_fits, fit_to
 from offline.options import sample_path
-from offline.pipeline import analyse, check_fits, fit_to
 from stream.cli import main as stream_main
 
 REFS = ("ForeHead_M", "ForeHead_L", "ForeHead_R", "NoseTop")

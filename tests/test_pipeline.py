@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from offline import anticipate, learn, read_take
+from offline.figures.run import write_plots
 from offline.filtering import apply_filter
 from offline.graph import animation_graphs
 from offline.model import Model
-from offline.plots import write_plots
 from offline.stabilize import kabsch, stabilise
 
 FACE_REFS = ("ForeHead_M", "ForeHead_L", "ForeHead_R", "NoseTop")

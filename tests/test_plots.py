@@ -1,4 +1,4 @@
-"""Tests of offline.plots: the right PNG files, readable and not blank, for both methods' report targets, on
+"""Tests of offline.figures.run: the right PNG files, readable and not blank, for both methods' report targets, on
 synthetic takes and a real one."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from matplotlib.image import imread
 
-import offline.plots as plots
+from offline.figures import common, faces, graphs, run
 from offline.pipeline import Result, anticipate
 from offline.take import Take
 
@@ -95,7 +95,7 @@ def expected_names(result: Result) -> set[str]:
     return (
         {"components.png", "graphs.png", "overview.png", "README.txt"}
         | {f"target_{i:02d}.png" for i in range(n)}
-        | {f"filmstrip_{i:02d}.png" for i in plots.filmstrip_targets(result)}
+        | {f"filmstrip_{i:02d}.png" for i in run.filmstrip_targets(result)}
     )
 
 
@@ -124,13 +124,13 @@ def test_target_marks_paper() -> None:
         "window": [10.25, 40.0],
         "anticipation_end": 20.166666,
     }
-    assert plots.target_method(t) == "paper"
-    assert plots.target_marks(t) == (10.25, 20.166666, 21.5, 10.25, 40.0)
-    assert not plots.closed_window(t)
-    assert plots.target_marks({**t, "method": "paper"}) == plots.target_marks(t)
+    assert common.target_method(t) == "paper"
+    assert common.target_marks(t) == (10.25, 20.166666, 21.5, 10.25, 40.0)
+    assert not common.closed_window(t)
+    assert common.target_marks({**t, "method": "paper"}) == common.target_marks(t)
     # [s, e) = [10.25, 40): frames 11 .. 39, e itself not written.
-    np.testing.assert_array_equal(plots.target_frames(t, 100), np.arange(11, 40))
-    np.testing.assert_array_equal(plots.target_frames(t, 30), np.arange(11, 30))
+    np.testing.assert_array_equal(common.target_frames(t, 100), np.arange(11, 40))
+    np.testing.assert_array_equal(common.target_frames(t, 30), np.arange(11, 30))
 
 
 def test_target_marks_refined() -> None:
@@ -143,19 +143,19 @@ def test_target_marks_refined() -> None:
         "trigger": {"component": 1, "start": 9.75, "end": None, "peak": 24.0},
         "participants": [1, 3],
     }
-    m = plots.target_marks(t)
+    m = common.target_marks(t)
     assert m == (7.0, 11.5, 20.5, 7.0, 20.5)
-    assert plots.closed_window(t)
+    assert common.closed_window(t)
     assert (m.onset, m.anticipation_end, m.peak) == (7.0, 11.5, 20.5)  # t_i is t_p, not trigger.peak = t^
     # [o, t_p] = [7, 20.5]: frames 7 .. 20.
-    np.testing.assert_array_equal(plots.target_frames(t, 100), np.arange(7, 21))
+    np.testing.assert_array_equal(common.target_frames(t, 100), np.arange(7, 21))
     closed = {**t, "peak": 20.0, "window": [7.0, 20.0]}
-    np.testing.assert_array_equal(plots.target_frames(closed, 100), np.arange(7, 21))  # t_p = 20 included
+    np.testing.assert_array_equal(common.target_frames(closed, 100), np.arange(7, 21))  # t_p = 20 included
 
 
 def test_target_marks_refuses_an_unknown_method() -> None:
     with pytest.raises(ValueError, match="'paper' or 'refined', got 'magic'"):
-        plots.target_marks({"method": "magic", "window": [0.0, 1.0]})
+        common.target_marks({"method": "magic", "window": [0.0, 1.0]})
 
 
 @pytest.mark.parametrize(("units", "method"), [("cm", "paper"), ("px", "refined")])
@@ -164,19 +164,19 @@ def test_write_plots_synthetic(tmp_path: Path, units: str, method: str) -> None:
     result = anticipate(take, method=method)
     assert result.report["targets"]
     out = tmp_path / "deep" / "plots"  # created, parents too
-    files = plots.write_plots(result, take, out)
+    files = run.write_plots(result, take, out)
     check_directory(files, out, result)
     assert "targets" in (out / "README.txt").read_text()
 
 
 def test_output_graphs_change_only_inside_windows(synthetic: tuple[Result, Take]) -> None:
     result, _ = synthetic
-    after = plots.output_graphs(result)
+    after = graphs.output_graphs(result)
     before = result.analysis.graphs
     assert after.shape == before.shape
     inside = np.zeros(before.shape[0], dtype=bool)
     for t in result.report["targets"]:
-        inside[plots.target_frames(t, before.shape[0])] = True
+        inside[common.target_frames(t, before.shape[0])] = True
     np.testing.assert_allclose(after[~inside], before[~inside], atol=1e-9)
     assert np.abs(after[inside] - before[inside]).max() > 1e-3
 
@@ -186,10 +186,10 @@ def test_every_target_gets_a_figure(tmp_path: Path, monkeypatch: pytest.MonkeyPa
     result = anticipate(take, method="paper")
     n = len(result.report["targets"])
     assert n > 12
-    monkeypatch.setattr(plots, "MAX_FILMSTRIPS", 2)  # each filmstrip costs as much as a target figure
-    films = plots.filmstrip_targets(result)
+    monkeypatch.setattr(run, "MAX_FILMSTRIPS", 2)  # each filmstrip costs as much as a target figure
+    films = run.filmstrip_targets(result)
     assert len(films) == 2 and films == sorted(films)
-    files = plots.write_plots(result, take, tmp_path)
+    files = run.write_plots(result, take, tmp_path)
     names = [p.name for p in files]
     assert names[:3] == ["components.png", "graphs.png", "overview.png"]
     assert [x for x in names if x.startswith("target_")] == [f"target_{i:02d}.png" for i in range(n)]
@@ -212,28 +212,28 @@ def test_filmstrips_go_to_the_largest_targets(synthetic: tuple[Result, Take], mo
     # A copy of target 0 whose key pose sits where its trigger has not moved yet: size 0.
     still = {**targets[0], "trigger": {**targets[0]["trigger"], "peak": targets[0]["window"][0]}}
     many = with_targets(result, [still, *targets])
-    monkeypatch.setattr(plots, "MAX_FILMSTRIPS", len(targets))
-    assert plots.filmstrip_targets(many) == list(range(1, len(targets) + 1))
-    monkeypatch.setattr(plots, "MAX_FILMSTRIPS", 100)
-    assert plots.filmstrip_targets(many) == list(range(len(targets) + 1))
+    monkeypatch.setattr(run, "MAX_FILMSTRIPS", len(targets))
+    assert run.filmstrip_targets(many) == list(range(1, len(targets) + 1))
+    monkeypatch.setattr(run, "MAX_FILMSTRIPS", 100)
+    assert run.filmstrip_targets(many) == list(range(len(targets) + 1))
 
 
 def test_figures_of_refined_report_targets(synthetic: tuple[Result, Take], tmp_path: Path) -> None:
     result, take = synthetic
     refined = with_targets(result, [refined_target(t) for t in result.report["targets"]])
-    after = plots.output_graphs(result)
-    check_png(plots.plot_target(refined, 0, after, tmp_path / "target.png"))
-    check_png(plots.plot_filmstrip(refined, 0, take, tmp_path / "film.png"))
-    check_png(plots.plot_overview(refined, after, "synthetic", tmp_path / "overview.png"))
+    after = graphs.output_graphs(result)
+    check_png(graphs.plot_target(refined, 0, after, tmp_path / "target.png"))
+    check_png(faces.plot_filmstrip(refined, 0, take, tmp_path / "film.png"))
+    check_png(graphs.plot_overview(refined, after, "synthetic", tmp_path / "overview.png"))
     # A single target given by hand, not in the report.
     own = refined_target(result.report["targets"][-1], lead=2.5)
-    check_png(plots.plot_target(result, 0, after, tmp_path / "own.png", t=own))
-    check_png(plots.plot_filmstrip(result, 0, take, tmp_path / "own_film.png", t=own))
+    check_png(graphs.plot_target(result, 0, after, tmp_path / "own.png", t=own))
+    check_png(faces.plot_filmstrip(result, 0, take, tmp_path / "own_film.png", t=own))
 
 
 def test_no_targets_writes_the_overviews(synthetic: tuple[Result, Take], tmp_path: Path) -> None:
     result, take = synthetic
-    files = plots.write_plots(replace(with_targets(result, []), plans=[], before=[]), take, tmp_path)
+    files = run.write_plots(replace(with_targets(result, []), plans=[], before=[]), take, tmp_path)
     assert [p.name for p in files] == ["components.png", "graphs.png", "overview.png", "README.txt"]
     check_png(tmp_path / "overview.png")
 
@@ -242,14 +242,14 @@ def test_result_of_another_take_is_refused(synthetic: tuple[Result, Take], tmp_p
     result, take = synthetic
     other = Take(take.positions[:-1], take.fps, units=take.units)
     with pytest.raises(ValueError, match="shape"):
-        plots.write_plots(result, other, tmp_path)
+        run.write_plots(result, other, tmp_path)
 
 
 def test_image_units() -> None:
-    assert plots.image_units("px")
-    assert plots.image_units("pixels (x,y image coords)")
-    assert not plots.image_units("cm")
-    assert not plots.image_units("")
+    assert faces.image_units("px")
+    assert faces.image_units("pixels (x,y image coords)")
+    assert not faces.image_units("cm")
+    assert not faces.image_units("")
 
 
 @pytest.mark.skipif(not CHEEKS.exists(), reason=f"no real data at {DATA}")
@@ -260,7 +260,7 @@ def test_write_plots_cheeks(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> 
     assert len(result.report["targets"]) > 0
     # Six targets and two filmstrips keep the test fast: every figure costs about 0.3 s here.
     result = with_targets(result, result.report["targets"][:6])
-    monkeypatch.setattr(plots, "MAX_FILMSTRIPS", 2)
-    files = plots.write_plots(result, take, tmp_path)
+    monkeypatch.setattr(run, "MAX_FILMSTRIPS", 2)
+    files = run.write_plots(result, take, tmp_path)
     check_directory(files, tmp_path, result)
     assert "overview.png" in (tmp_path / "README.txt").read_text()

@@ -527,9 +527,9 @@ def test_key_pose_lands_on_the_first_arrival_of_an_expression_that_relaxes_and_r
     )
     from offline.rise import ArrayView, key_pose
 
-    t_p, value = key_pose(ArrayView(g[:, None]), x, offline.model.Refinements())
+    t_p, value = key_pose(ArrayView(g[:, None]), x, offline.settings.Refinements())
     assert t_p == my_key_pose(g, x.start, x.peak) == 130 - 1  # the top of the first action, not the second
     assert value == g[129]
     # With the rule off (hump_fraction 1), the 95% sample of the second action.
-    t_off, _ = key_pose(ArrayView(g[:, None]), x, offline.model.Refinements(hump_fraction=1.0))
+    t_off, _ = key_pose(ArrayView(g[:, None]), x, offline.settings.Refinements(hump_fraction=1.0))
     assert t_off == int(np.flatnonzero(g[101:251] >= 0.95)[0]) + 101

@@ -321,7 +321,7 @@ def test_choose_defaults_are_the_spec_defaults():
     assert sig.parameters["vote_weight"].default == "difference"
     assert sig.parameters["w1"].default == 1.0 and sig.parameters["w2"].default == 1.0
     assert sig.parameters["eps_s"].default == 0.1
-    from offline.model import Settings
+    from offline.settings import Settings
 
     st = Settings()
     assert (st.select, st.vote_weight, st.w1, st.w2, st.eps_s) == ("vote", "difference", 1.0, 1.0, 0.1)

@@ -19,8 +19,8 @@ import pytest
 import serial
 
 from offline import learn, read_take
+from offline.analysis import analyse
 from offline.options import SAMPLE_REFS, sample_path
-from offline.pipeline import analyse
 from stream.serial.dump import PacketReader, dump, main_dump
 from stream.serial.packet import (
     DELIMITER,

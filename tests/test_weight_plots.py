@@ -1,4 +1,4 @@
-"""Figures of a blendshape run (offline/weight_plots.py through offline.plots.write_plots)."""
+"""Figures of a blendshape run (offline/figures/weights.py through offline.figures.run.write_plots)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import offline
 
 pytest.importorskip("matplotlib")
 
-from offline.plots import write_plots  # noqa: E402
+from offline.figures.run import write_plots  # noqa: E402
 from tests.test_regions import brows_and_jaw, weight_take  # noqa: E402
 
 

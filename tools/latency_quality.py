@@ -32,8 +32,10 @@ import numpy as np
 
 from offline.errors import TakeError
 from offline.model import Model
+from offline.model_fit import check_fits
 from offline.options import SAMPLE_REFS, sample_path
-from offline.pipeline import Plan, Result, anticipate, check_fits, learn
+from offline.pipeline import Result, anticipate, learn
+from offline.planning import Plan
 from offline.refined import RefinedPlan
 from offline.take import Take
 from stream.replay import replay

@@ -11,7 +11,7 @@ import sys
 import time
 from pathlib import Path
 
-from offline.batch.plan import _stamp, find_takes, job_from, layout, previous_records, resumable
+from offline.batch.plan import find_takes, input_stamp, job_from, layout, previous_records, resumable
 from offline.batch.run import PROG, run
 from offline.batch.task import error_line
 from offline.cli import parser as offline_parser
@@ -133,7 +133,7 @@ def main(argv: list[str] | None = None) -> int:
         takes, root = find_takes(args.inputs, outdir)
         plan = layout(takes, root, outdir, args.format)
         for take in plan:
-            take["input"] = _stamp(take["source"])
+            take["input"] = input_stamp(take["source"])
         outdir.mkdir(parents=True, exist_ok=True)
     except (TakeError, ValueError, OSError) as exc:
         print(f"{PROG}: error: {error_line(exc)}", file=sys.stderr)

@@ -12,7 +12,7 @@ import os
 from pathlib import Path
 
 from offline.batch.summary import SUMMARY_CSV, SUMMARY_JSON
-from offline.batch.task import _model
+from offline.batch.task import model_with
 from offline.errors import TakeError
 from offline.formats import suffixes
 from offline.options import CHOOSING, REFINED_OPTIONS, settings_from
@@ -132,7 +132,7 @@ def job_from(args: argparse.Namespace) -> tuple[dict, dict, str]:
     if args.performer_left is not None:  # only then: the hashes of earlier runs stand
         recorded["performer_left"] = args.performer_left
     if args.model is not None:
-        recorded["settings"] = _model(args.model, given).settings.to_json()
+        recorded["settings"] = model_with(args.model, given).settings.to_json()
         recorded["model"] = {"path": os.path.abspath(args.model), "sha256": _file_sha256(args.model)}
     hashed = {**recorded, "model": recorded["model"]["sha256"] if recorded["model"] else None}  # not where it is
     digest = hashlib.sha256(json.dumps(hashed, sort_keys=True).encode()).hexdigest()
@@ -147,7 +147,7 @@ def _file_sha256(path: str) -> str:
     return h.hexdigest()
 
 
-def _stamp(source: str) -> list[int]:
+def input_stamp(source: str) -> list[int]:
     st = os.stat(source)
     return [st.st_size, st.st_mtime_ns]
 
@@ -159,7 +159,7 @@ def resumable(previous: dict | None, take: dict, digest: str) -> bool:
         previous is not None
         and previous.get("status") in DONE
         and previous.get("settings_hash") == digest
-        and previous.get("input") == _stamp(take["source"])
+        and previous.get("input") == input_stamp(take["source"])
         and all(Path(take[k]).is_file() for k in ("output", "report"))
     )
 

@@ -67,7 +67,7 @@ def run_take(source: str, outputs: dict[str, str], job: dict, model: str | None 
         summary.update(frames=take.frames, fps=take.fps, **_extent(take))
         if take.fps > 240 and job["fps"] is None:
             summary["warning"] = f"{take.fps:g} fps from the file's timestamps; pass --fps if that is wrong"
-        chosen = _model(model, job["choosing"]) if model is not None else None
+        chosen = model_with(model, job["choosing"]) if model is not None else None
         settings = None if chosen is not None else Settings.from_json(job["settings"])
         result = anticipate(
             take,
@@ -111,7 +111,7 @@ def _extent(take) -> dict:
     return {"channels": take.points} if is_weights(take) else {"points": take.points}
 
 
-def _model(path: str, given: dict) -> Model:
+def model_with(path: str, given: dict) -> Model:
     """The model at `path` with the choosing options `given` replacing its own, as ``python -m offline``."""
     return load_model(path, argparse.Namespace(**{**dict.fromkeys((*CHOOSING, *REFINED_OPTIONS)), **given}))
 

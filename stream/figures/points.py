@@ -8,10 +8,10 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from offline.analysis import analyse
+from offline.figures.common import colour
 from offline.graph import animation_graphs
 from offline.model import Model
-from offline.pipeline import analyse
-from offline.plots import colour
 from offline.stabilize import stabilise
 from offline.take import Take
 

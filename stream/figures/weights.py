@@ -15,9 +15,9 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from offline.analysis import analyse
 from offline.blendshapes import region_of
 from offline.model import Model
-from offline.pipeline import analyse
 from offline.take import Take
 
 ROWS = 2

@@ -53,11 +53,11 @@ class FaceSource:
                 self.ended = True
                 break
             if (
-                a._last is not None
+                a.last is not None
                 and self._last_frame is not None
                 and now - self._last_frame > self.restart_gap_s
                 and isinstance(args[0], int)
-                and args[0] <= a._last
+                and args[0] <= a.last
             ):
                 frames += a.new_take()
             self._last_frame = now

@@ -200,6 +200,11 @@ class FrameAssembler:
     _got: np.ndarray | None = None  # the points of the frame being put together that arrived
     _run: tuple[int, int] | None = None  # (last index, count) of consecutive frames out of the sequence
 
+    @property
+    def last(self) -> int | None:
+        """The index of the last frame handed on, or None before the first."""
+        return self._last
+
     def drop(self, reason: str) -> None:
         self.dropped[reason] = self.dropped.get(reason, 0) + 1
 

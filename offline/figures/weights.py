@@ -7,7 +7,7 @@
   onset ``o``, the anticipation end ``a`` and the key pose ``t_i``, and the bounds ``[0, max(1, calibration
   max)]`` (B2) as a band.
 
-`offline.plots.write_plots` draws these in place of ``components.png`` and the filmstrips for a weight model.
+`offline.figures.run.write_plots` draws these in place of ``components.png`` and the filmstrips for a weight model.
 """
 
 from __future__ import annotations
@@ -19,9 +19,9 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from offline.blendshapes import region_of
+from offline.figures.common import MARGIN_S, save_figure, target_marks
 from offline.model import Model
 from offline.pipeline import Result
-from offline.plot_common import MARGIN_S, save_figure, target_marks
 
 CHANNELS = 6  # curves per target figure
 

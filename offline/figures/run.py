@@ -3,9 +3,9 @@
 >>> paths = write_plots(result, take, "out/plots")     # components, graphs, overview, targets, filmstrips
 
 :func:`write_plots` picks the figures of a run and says in a ``README.txt`` what each shows; the figures are
-drawn by :mod:`offline.plot_faces` (the face: components, filmstrips), :mod:`offline.plot_graphs` (the graphs
-``G_c``: graphs, targets, overview) and, for a blendshape run, :mod:`offline.weight_plots`, with the colours
-and a target's marks of :mod:`offline.plot_common`. Their public names are re-exported here.
+drawn by :mod:`offline.figures.faces` (the face: components, filmstrips), :mod:`offline.figures.graphs` (the graphs
+``G_c``: graphs, targets, overview) and, for a blendshape run, :mod:`offline.figures.weights`, with the colours
+and a target's marks of :mod:`offline.figures.common`.
 
 Everything is drawn with matplotlib's object API (``Figure`` + ``FigureCanvasAgg``): no pyplot, no window,
 no global backend switch, and every figure is released after it is saved. matplotlib is an extra: without it,
@@ -17,61 +17,25 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from offline.pipeline import Result
-from offline.plot_common import (
-    DPI,
-    MARGIN_S,
-    STATIC,
-    Marks,
-    closed_window,
-    colour,
+from offline.figures.common import (
     report_fps,
     report_method,
     report_targets,
     skipped_note,
-    target_frames,
     target_marks,
-    target_method,
 )
-from offline.plot_faces import FILM_FRAMES, image_units, original_frames, plot_components, plot_filmstrip
-from offline.plot_graphs import (
+from offline.figures.faces import plot_components, plot_filmstrip
+from offline.figures.graphs import (
     MAX_GRAPHS,
     MAX_OVERVIEW,
-    MAX_PARTICIPANTS,
     output_graphs,
     plot_graphs,
     plot_overview,
     plot_target,
 )
+from offline.figures.weights import plot_channels, plot_regions
+from offline.pipeline import Result
 from offline.take import Take
-from offline.weight_plots import plot_channels, plot_regions
-
-__all__ = [
-    "DPI",
-    "FILM_FRAMES",
-    "MARGIN_S",
-    "MAX_FILMSTRIPS",
-    "MAX_GRAPHS",
-    "MAX_OVERVIEW",
-    "MAX_PARTICIPANTS",
-    "STATIC",
-    "Marks",
-    "closed_window",
-    "colour",
-    "filmstrip_targets",
-    "image_units",
-    "original_frames",
-    "output_graphs",
-    "plot_components",
-    "plot_filmstrip",
-    "plot_graphs",
-    "plot_overview",
-    "plot_target",
-    "target_frames",
-    "target_marks",
-    "target_method",
-    "write_plots",
-]
 
 MAX_FILMSTRIPS = 12  # filmstrips written per run (the largest targets): each is a costly grid of faces
 
@@ -129,7 +93,7 @@ def write_plots(result: Result, take: Take, directory: str | os.PathLike[str]) -
     after = output_graphs(result)
     targets = report_targets(result)
     name = _take_name(result, take)
-    weights = result.model.upper is not None  # a blendshape run: channels, not a face (offline.weight_plots)
+    weights = result.model.upper is not None  # a blendshape run: channels, not a face (offline.figures.weights)
     written = [
         plot_regions(result.model, out / "regions.png")
         if weights

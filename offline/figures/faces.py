@@ -1,7 +1,7 @@
 """Figures of the face itself, in a front view (x across, y up; y down for ``px`` takes, as image trackers give
 it), with z dropped: the paper's Figure 1 (:func:`plot_components`) and Figures 9-10 (:func:`plot_filmstrip`).
 
-A blendshape run has no face to draw: :mod:`offline.weight_plots` draws its regions and channels instead.
+A blendshape run has no face to draw: :mod:`offline.figures.weights` draws its regions and channels instead.
 """
 
 from __future__ import annotations
@@ -15,9 +15,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
-from offline.model import Model
-from offline.pipeline import Result
-from offline.plot_common import (
+from offline.figures.common import (
     STATIC,
     closed_window,
     colour,
@@ -28,6 +26,8 @@ from offline.plot_common import (
     target_marks,
     target_method,
 )
+from offline.model import Model
+from offline.pipeline import Result
 from offline.stabilize import RigidMotion, unstabilise
 from offline.take import Take
 

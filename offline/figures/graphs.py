@@ -3,7 +3,7 @@
 whole take with every target's window (:func:`plot_overview`).
 
 The output's graphs are measured as SPEC 6 measures the input's (:func:`output_graphs`); a target's times come
-from its report entry (:func:`offline.plot_common.target_marks`).
+from its report entry (:func:`offline.figures.common.target_marks`).
 """
 
 from __future__ import annotations
@@ -18,9 +18,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
-from offline.graph import animation_graphs
-from offline.pipeline import Result
-from offline.plot_common import (
+from offline.figures.common import (
     MARGIN_S,
     Marks,
     closed_window,
@@ -34,6 +32,8 @@ from offline.plot_common import (
     target_marks,
     target_method,
 )
+from offline.graph import animation_graphs
+from offline.pipeline import Result
 from offline.stabilize import stabilise
 
 MAX_GRAPHS = 12  # rows of graphs.png

@@ -5,8 +5,8 @@ draw both methods alike: :func:`target_marks` gives the onset ``o``, the anticip
 pose ``t_i`` and the window, :func:`target_frames` the integer frames the blend wrote.
 
 Figures are saved with matplotlib's object API (``Figure`` + ``FigureCanvasAgg``): no pyplot, no window, no
-global backend switch. Used by :mod:`offline.plot_faces`, :mod:`offline.plot_graphs`,
-:mod:`offline.weight_plots` and :mod:`offline.plots`.
+global backend switch. Used by :mod:`offline.figures.faces`, :mod:`offline.figures.graphs`,
+:mod:`offline.figures.weights` and :mod:`offline.figures.run`.
 """
 
 from __future__ import annotations
