@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.interpolate import CubicHermiteSpline
 
+from offline.bank import Bank
 from offline.blend import sample_take
 from offline.blendshapes import REGIONS
 from offline.components import find_components, neighbours
@@ -21,7 +22,7 @@ from offline.errors import TakeError
 from offline.filtering import apply_filter
 from offline.gaps import fill_gaps
 from offline.graph import Expression, Segment, animation_graphs, expressions, interpolant
-from offline.model import Bank, Model
+from offline.model import Model
 from offline.model_fit import check_fits
 from offline.pca import CovarianceOverflowError, moving_points, neutral_pose, principal_directions
 from offline.regions import channel_bounds, in_regions, is_weight_units, region_components

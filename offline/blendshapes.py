@@ -24,15 +24,12 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 
 from offline.errors import TakeError
 from offline.take import Take
-
-if TYPE_CHECKING:  # the CSV layout is the format's; a lower floor never imports a higher one at run time
-    from offline.formats.livelink_csv import LiveLinkCsv
 
 ARKIT_NAMES: tuple[str, ...] = (
     "eyeBlinkLeft", "eyeLookDownLeft", "eyeLookInLeft", "eyeLookOutLeft", "eyeLookUpLeft", "eyeSquintLeft",
@@ -168,6 +165,18 @@ def to_unit(values: np.ndarray, scale: float) -> np.ndarray:
     return np.asarray(values, dtype=np.float64) / float(scale)
 
 
+class FileLayout(Protocol):
+    """What a format's reader keeps of a file it read, for its writer to write the file back as it came.
+
+    Attributes
+    ----------
+    rows : (R,) int
+        The frame each of the file's rows holds (frames without a row were missing).
+    """
+
+    rows: np.ndarray
+
+
 @dataclass
 class WeightTake:
     """A blendshape take (SPEC "Blendshape takes").
@@ -190,9 +199,9 @@ class WeightTake:
         How the source spelled the channels (`identify`), e.g. "epic" or "arkit".
     scale : float
         What full activation read in the source (1 or 100); `weights` are always 0..1.
-    original : LiveLinkCsv | None
-        The layout of the Live Link Face CSV read, so that `offline.formats.livelink_csv.write_csv` writes the
-        file back as it came.
+    original : FileLayout | None
+        What the reader kept of the file's layout, so that the format's writer writes the file back as it came
+        (for a Live Link Face CSV, `offline.formats.livelink_csv.LiveLinkCsv`); None: written in a fresh layout.
     meta : dict
         ``format``, ``fps_from`` and, for a CSV, ``start_s`` (the first timecode in seconds: frame ``n`` is at
         ``start_s + n / fps``).
@@ -206,7 +215,7 @@ class WeightTake:
     source: str | None = None
     dialect: str = "arkit"
     scale: float = 1.0
-    original: LiveLinkCsv | None = None
+    original: FileLayout | None = None
     meta: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:

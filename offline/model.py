@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from offline.bank import BANK_KEYS, Bank
 from offline.errors import TakeError
 from offline.formats.archive import Archive, ArchiveError, human
 from offline.formats.common import atomic_output
@@ -20,49 +21,9 @@ from offline.model_file import ARRAYS, FORMAT, VERSION, read_arrays, read_meta
 from offline.settings import Settings, is_int, is_number
 from offline.take import MAX_FPS
 
-__all__ = ["BANK_KEYS", "MAX_LIVE_BYTES", "Bank", "Model"]
+__all__ = ["MAX_LIVE_BYTES", "Model"]
 
 MAX_LIVE_BYTES = 1 << 30  # the live processor's buffers that a model implies (`Model.live_bytes`)
-BANK_KEYS = ("component", "sign", "start", "end", "peak", "value", "duration", "displacement", "rise_peak")
-
-
-@dataclass
-class Bank:
-    """Anticipation candidates: complete expressions and the whole face at their peaks.
-
-    Attributes
-    ----------
-    component, sign : (B,) int64
-    start, end, peak, value, duration : (B,) float64
-        ``s, e, t_i, G(t_i), I~_i``.
-    rise_peak : (B,) float64
-        ``t_p``, the refined method's key pose (R10).
-    displacement : (B, N, 3) float64
-        ``X_f~(t_i) - X0``.
-    """
-
-    component: np.ndarray
-    sign: np.ndarray
-    start: np.ndarray
-    end: np.ndarray
-    peak: np.ndarray
-    value: np.ndarray
-    duration: np.ndarray
-    displacement: np.ndarray
-    rise_peak: np.ndarray | None = None
-
-    def __post_init__(self) -> None:
-        if self.rise_peak is None:  # a bank without key poses: its peaks stand in
-            self.rise_peak = np.array(self.peak, dtype=np.float64)
-
-    @property
-    def size(self) -> int:
-        return int(self.component.size)
-
-    @classmethod
-    def empty(cls, points: int) -> Bank:
-        z = np.empty(0)
-        return cls(z.astype(np.int64), z.astype(np.int64), z, z, z, z, z, np.empty((0, points, 3)), z)
 
 
 @dataclass

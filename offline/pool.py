@@ -9,9 +9,10 @@ from collections import deque
 import numpy as np
 
 from offline.analysis import Analysis, bank_of
+from offline.bank import Bank
 from offline.graph import Expression
 from offline.horizon import typical_durations
-from offline.model import Bank, Model
+from offline.model import Model
 from offline.search import Candidate
 
 

@@ -17,7 +17,7 @@ import offline.formats as formats
 from offline import blendshapes as bs
 from offline.cli import main as offline_main
 from offline.errors import TakeError
-from offline.formats import HEAD_BYTES, format_for, livelink_csv, read_take, write_take
+from offline.formats import HEAD_BYTES, format_for, livelink_csv, read_take, timecode, write_take
 
 FILES = ("alex_rom_3.csv", "MySlate_15_Vislabs_iPhone.csv", "SampleTest01.csv")
 # rows in the file, frames after the missing rows are put back, missing frames, fps (and how close), layout
@@ -49,16 +49,16 @@ def as_number(cell: str) -> float:
 
 
 def test_timecodes() -> None:
-    assert livelink_csv.timecode_seconds("14:52:54:06.915") == pytest.approx(14 * 3600 + 52 * 60 + 54 + 6.915 / 60)
-    assert livelink_csv.timecode_seconds("100:42:37:22.001") == pytest.approx(100 * 3600 + 42 * 60 + 37 + 22.001 / 60)
-    assert livelink_csv.timecode_seconds("00:00:01:15", rate=30.0) == 1.5
+    assert timecode.timecode_seconds("14:52:54:06.915") == pytest.approx(14 * 3600 + 52 * 60 + 54 + 6.915 / 60)
+    assert timecode.timecode_seconds("100:42:37:22.001") == pytest.approx(100 * 3600 + 42 * 60 + 37 + 22.001 / 60)
+    assert timecode.timecode_seconds("00:00:01:15", rate=30.0) == 1.5
     for bad in ("14:52:54", "14:60:00:00.000", "14:00:60:00.000", "14:00:00:60.000", "a:b:c:d", ""):
         with pytest.raises(ValueError):
-            livelink_csv.timecode_seconds(bad)
+            timecode.timecode_seconds(bad)
     for seconds in (0.0, 1 / 60, 53574.115, 362557.0 + 22.001 / 60):
-        code = livelink_csv.format_timecode(seconds)
-        assert livelink_csv.timecode_seconds(code) == pytest.approx(seconds, abs=1e-5 / 60)
-    assert livelink_csv.format_timecode(100 * 3600 + 1 / 60) == "100:00:00:01.000"
+        code = timecode.format_timecode(seconds)
+        assert timecode.timecode_seconds(code) == pytest.approx(seconds, abs=1e-5 / 60)
+    assert timecode.format_timecode(100 * 3600 + 1 / 60) == "100:00:00:01.000"
 
 
 # ------------------------------------------------------------------------------------- the real Live Link takes
@@ -78,7 +78,7 @@ def test_real_takes_read(shared_data: Path, name: str) -> None:
     assert sorted(take.rotation_names or []) == sorted(bs.ROTATION_NAMES)
     assert np.array_equal(np.isnan(take.rotations).all(axis=1), empty)
     assert take.dialect == ("epic" if layout == "upper_camel" else "arkit")
-    assert take.meta["start_s"] == livelink_csv.timecode_seconds(take.original.timecodes[0])
+    assert take.meta["start_s"] == timecode.timecode_seconds(take.original.timecodes[0])
 
 
 def test_real_take_details(shared_data: Path) -> None:

@@ -284,7 +284,7 @@ def test_a_long_segment_below_the_amplitude_threshold_is_decided_once(live):
 
 def two_point_model(fps: float = 60.0) -> Model:
     """A model by hand: point c is component c, its axis x; amplitudes 20, so the band is exactly +-1."""
-    from offline.model import Bank
+    from offline.bank import Bank
     from offline.settings import Settings
 
     n = 2

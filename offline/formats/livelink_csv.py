@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import csv
 import math
-import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -49,12 +48,11 @@ from offline.blendshapes import (
 from offline.errors import TakeError
 from offline.formats.common import pick_fps
 from offline.formats.csv_table import header_cells, read_table
+from offline.formats.timecode import TIMECODE_RATE, format_timecode, timecode_resolution, timecode_seconds
 from offline.take import Take
 
-TIMECODE_RATE = 60.0  # what FF.fff counts per second in every known Live Link Face CSV
 MAX_GAP_S = 60.0  # a longer gap between two rows is two takes in one file, not missing frames
 PERFORMER_LEFT = ("upper_camel", "lower_camel")
-_TIMECODE = re.compile(r"\s*(\d+):(\d{1,2}):(\d{1,2}):(\d{1,2}(?:\.\d*)?)\s*")
 # Labels both layouts give to the same physical column (every other Left/Right label is swapped between them).
 _SAME_IN_BOTH = frozenset({"jawLeft", "jawRight", "mouthLeft", "mouthRight"})
 
@@ -99,34 +97,6 @@ class LiveLinkCsv:
     rotations_swapped: bool
     newline: str = "\n"
     bom: bool = False
-
-
-def timecode_seconds(code: str, rate: float = TIMECODE_RATE) -> float:
-    """Seconds of a Live Link Face timecode ``HH:MM:SS:FF.fff`` (``FF.fff`` in 1/`rate` s; any number of hours).
-
-    Raises
-    ------
-    ValueError
-        Not of that form, or minutes, seconds or frames out of range.
-    """
-    match = _TIMECODE.fullmatch(code)
-    if match is None:
-        raise ValueError(f"{code!r} is not a timecode HH:MM:SS:FF.fff")
-    hours, minutes, seconds = (int(g) for g in match.groups()[:3])
-    frames = float(match.group(4))
-    if minutes >= 60 or seconds >= 60 or frames >= rate:
-        raise ValueError(f"{code!r} is not a timecode (minutes and seconds below 60, frames below {rate:g})")
-    return hours * 3600.0 + minutes * 60.0 + seconds + frames / rate
-
-
-def format_timecode(seconds: float, rate: float = TIMECODE_RATE) -> str:
-    """The Live Link Face timecode of a time in seconds (``HH:MM:SS:FF.fff``, at least two digits of hours)."""
-    thousandths = int(round(seconds * rate * 1000.0))
-    per_second = int(round(rate * 1000.0))
-    whole, frac = divmod(thousandths, per_second)
-    minutes, secs = divmod(whole, 60)
-    hours, minutes = divmod(minutes, 60)
-    return f"{hours:02d}:{minutes:02d}:{secs:02d}:{frac // 1000:02d}.{frac % 1000:03d}"
 
 
 def sniff(head: bytes) -> bool:
@@ -196,7 +166,9 @@ def read_csv(
             times[r] = timecode_seconds(code.strip(), timecode_rate)
         except ValueError as exc:
             raise TakeError(source, f"line {cells.lines[r]}: {exc}") from None
-    rows, fps_used, fps_from = _place_rows(times, fps, _resolution(timecodes, timecode_rate), cells.lines, source)
+    rows, fps_used, fps_from = _place_rows(
+        times, fps, timecode_resolution(timecodes, timecode_rate), cells.lines, source
+    )
     frames = int(rows[-1]) + 1
 
     weight_cols = sorted(
@@ -283,13 +255,6 @@ def _roles(header: list[str], source: str, performer_left: str) -> tuple[list[tu
     return roles, layout, swapped, rot_swapped
 
 
-def _resolution(timecodes: list[str], rate: float) -> float:
-    """The step of the printed timecodes in seconds (their FF fraction's last digit)."""
-    last = [c.strip().rpartition(":")[2] for c in timecodes]
-    digits = max(len(f.rpartition(".")[2]) if "." in f else 0 for f in last)
-    return 10.0**-digits / rate
-
-
 def _place_rows(
     times: np.ndarray, fps: float | None, resolution: float, lines: list[int], source: str
 ) -> tuple[np.ndarray, float, str]:
@@ -346,7 +311,7 @@ def write_csv(tmp: Path, take: WeightTake) -> None:
     frame that has a value, zeros for absent rotations (as the app writes with head tracking off) and empty cells
     for absent channels. Channels that are no ARKit channel have no column.
     """
-    layout = take.original if take.original is not None else _fresh_layout(take)
+    layout = take.original if isinstance(take.original, LiveLinkCsv) else _fresh_layout(take)
     rows = layout.rows
     if rows.size and int(rows.max()) >= take.frames:
         raise TakeError(take.source, f"the take has {take.frames} frames, its layout names frame {int(rows.max())}")
@@ -354,7 +319,7 @@ def write_csv(tmp: Path, take: WeightTake) -> None:
     rotations = take.rotations[rows] if take.rotations is not None else None
     where = {n: i for i, n in enumerate(take.names)}
     rot_where = {n: i for i, n in enumerate(take.rotation_names or [])}
-    absent_rotation = "0.0" if take.original is None else ""
+    absent_rotation = "" if isinstance(take.original, LiveLinkCsv) else "0.0"
     columns: list[list[str]] = []
     for c, (role, key) in enumerate(layout.roles):
         original = layout.cells[:, c] if layout.cells is not None else None
