@@ -40,40 +40,7 @@ def build_report(take: Take, model: Model, analysis: Analysis, plans: list[Plan]
         }
         for x in analysis.all_expressions()
     ]
-    targets = []
-    for p in plans:
-        if model.settings.method == "refined":
-            targets.append(refined_target(p, model))
-            continue
-        x = p.trigger.expression
-        targets.append(
-            {
-                "frame": p.trigger.frame,
-                "trigger": {
-                    "component": x.component,
-                    "start": x.start,
-                    "end": x.end if math.isfinite(x.end) else None,
-                    "peak": x.peak,
-                },
-                "window": [p.window.start, p.window.end],
-                "winner": p.choice.winner,
-                "source_frame": p.source.peak,
-                "alpha": p.window.alpha,
-                "candidates": [
-                    {
-                        "component": q,
-                        "expression_peak": p.choice.own[q].peak,
-                        "peak": cand.peak,
-                        "cost": cost,
-                    }
-                    for q, (cand, cost) in sorted(p.choice.picked.items())
-                ],
-                "scores": {str(q): v for q, v in sorted(p.choice.scores.items())},
-                "anticipation_end": p.window.anticipation_end,
-                "participants": sorted(p.choice.own),
-                "method": "paper",
-            }
-        )
+    targets = [plan_target(p, model) for p in plans]
     return {
         "frames": take.frames,
         "points": take.points,
@@ -89,6 +56,42 @@ def build_report(take: Take, model: Model, analysis: Analysis, plans: list[Plan]
         "filled_gaps": [list(map(int, g)) for g in analysis.filled],
         "filter_reach": model.settings.filter.reach,
         "settings": model.settings.to_json(),
+    }
+
+
+def plan_target(p, model: Model) -> dict:
+    """A plan's report entry by the model's method (offline's plans and the stream's alike)."""
+    return refined_target(p, model) if model.settings.method == "refined" else paper_target(p)
+
+
+def paper_target(p: Plan) -> dict:
+    """A paper plan's report entry (SPEC 13): the trigger, the window, the winner, the source frame and the gain."""
+    x = p.trigger.expression
+    return {
+        "frame": p.trigger.frame,
+        "trigger": {
+            "component": x.component,
+            "start": x.start,
+            "end": x.end if math.isfinite(x.end) else None,
+            "peak": x.peak,
+        },
+        "window": [p.window.start, p.window.end],
+        "winner": p.choice.winner,
+        "source_frame": p.source.peak,
+        "alpha": p.window.alpha,
+        "candidates": [
+            {
+                "component": q,
+                "expression_peak": p.choice.own[q].peak,
+                "peak": cand.peak,
+                "cost": cost,
+            }
+            for q, (cand, cost) in sorted(p.choice.picked.items())
+        ],
+        "scores": {str(q): v for q, v in sorted(p.choice.scores.items())},
+        "anticipation_end": p.window.anticipation_end,
+        "participants": sorted(p.choice.own),
+        "method": "paper",
     }
 
 
