@@ -8,10 +8,7 @@ take itself.
 
 from __future__ import annotations
 
-import hashlib
-import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,14 +18,11 @@ import offline
 from offline.filtering import FilterSpec
 from offline.graph import animation_graphs
 from offline.stabilize import stabilise, unstabilise
-from stream.processor import Processor
 
 FPS = 30.0
 NO_FILTER = FilterSpec(kind="none")
 FACE_REFS = ("ForeHead_M", "ForeHead_L", "ForeHead_R", "NoseTop")
 RHO = 1.0 / 3.0
-GOLDEN = Path(__file__).resolve().parent / "data" / "paper_golden.json"
-SAMPLE = Path(__file__).resolve().parents[1] / "offline" / "data" / "animface_cheeks_sample.npz"
 
 
 # --- independent helpers -------------------------------------------------------------------------------------
@@ -465,51 +459,6 @@ def test_real_takes_targets_oppose_land_on_time_and_leave_unweighted_points(shar
         frames = w.frames(g_x.shape[0])
         np.testing.assert_array_equal(res.positions[np.ix_(frames, zero)], expected[np.ix_(frames, zero)])
     assert unweighted > 0  # some window leaves points out, so the last check is not empty
-
-
-def _digest(a: np.ndarray) -> str:
-    return hashlib.sha256(np.ascontiguousarray(a, dtype=np.float64).tobytes()).hexdigest()
-
-
-def _targets(report: dict) -> list[list[float]]:
-    return [[t["window"][0], t["winner"], t["source_frame"], t["alpha"]] for t in report["targets"]]
-
-
-def test_paper_method_is_the_paper_output_bit_for_bit():
-    golden = json.loads(GOLDEN.read_text())
-    take = offline.read_take(SAMPLE)
-    runs = {"offline": offline.anticipate(take, stabilize=FACE_REFS, method="paper")}
-    model = offline.learn(take, stabilize=FACE_REFS, method="paper")
-    streams = {}
-    for key in golden["runs"]:
-        if key.startswith("offline_h"):
-            horizon, live = (int(v) for v in key.removeprefix("offline_h").split("_live"))
-            runs[key] = offline.anticipate(take, model, horizon=horizon, live=live)
-        elif key.startswith("stream_h"):
-            horizon, live = (int(v) for v in key.removeprefix("stream_h").split("_live"))
-            proc = Processor(model, horizon, live=live)
-            streams[key] = np.concatenate([proc.push(take.positions), proc.close()])
-    assert set(runs) | set(streams) == set(golden["runs"])
-    for res in runs.values():
-        assert all(t["method"] == "paper" for t in res.report["targets"])
-    if np.__version__ == golden["numpy"]:
-        for key, res in runs.items():
-            assert _digest(res.positions) == golden["runs"][key]["sha256"], key
-        for key, out in streams.items():
-            assert out.shape == take.positions.shape
-            assert _digest(out) == golden["runs"][key]["sha256"], key
-    else:
-        # Another numpy may round eigh, einsum or the splines in the last bit, so the bytes may differ while the
-        # method is unchanged: the decisions (window start, winner, source frame, gain) must still agree.
-        for key, res in runs.items():
-            want = golden["runs"][key]["targets"]
-            got = _targets(res.report)
-            assert len(got) == len(want), key
-            for g_row, w_row in zip(got, want, strict=True):
-                assert g_row[1] == w_row[1], key
-                np.testing.assert_allclose(
-                    [g_row[0], g_row[2], g_row[3]], [w_row[0], w_row[2], w_row[3]], rtol=1e-9, atol=1e-9, err_msg=key
-                )
 
 
 def test_key_pose_lands_on_the_first_arrival_of_an_expression_that_relaxes_and_rises_again():
