@@ -33,7 +33,7 @@ class Bank:
     value: np.ndarray
     duration: np.ndarray
     displacement: np.ndarray
-    rise_peak: np.ndarray | None = None
+    rise_peak: np.ndarray = None  # type: ignore[assignment]  # None: the peaks stand in (set in __post_init__)
 
     def __post_init__(self) -> None:
         if self.rise_peak is None:  # a bank without key poses: its peaks stand in

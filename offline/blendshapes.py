@@ -174,7 +174,8 @@ class FileLayout(Protocol):
         The frame each of the file's rows holds (frames without a row were missing).
     """
 
-    rows: np.ndarray
+    @property
+    def rows(self) -> np.ndarray: ...
 
 
 @dataclass

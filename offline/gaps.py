@@ -125,8 +125,8 @@ def fill_gaps(
             out[gap, n, c] = np.interp(time[gap], time[valid], out[valid, n, c])
 
     if too_long:
-        n, first, last = too_long[0]
-        label = repr(names[n]) if names is not None else f"#{n}"
+        point, first, last = too_long[0]
+        label = repr(names[point]) if names is not None else f"#{point}"
         where = f"frame {first}" if first == last else f"frames {first}-{last}"
         others = len(too_long) - 1
         more = f"; {others} more {'gap is' if others == 1 else 'gaps are'} too long" if others else ""
@@ -170,7 +170,7 @@ def hold_missing(positions: np.ndarray, model) -> np.ndarray:
     """The live rule for missing samples over a take (`hold_frame`, frame by frame as the stream's intake does,
     so that ``offline`` at a finite horizon emits the stream's frames). Returns a copy (T, N, 3)."""
     out = np.array(positions, dtype=np.float64)
-    complete = np.isfinite(out).all(axis=(1, 2))
+    complete = np.asarray(np.isfinite(out).all(axis=(1, 2)))
     seen = np.zeros(out.shape[1], dtype=bool)
     previous = np.zeros(out.shape[1:])
     for j in range(out.shape[0]):

@@ -34,7 +34,9 @@ class Plan:
 
     @property
     def winner(self) -> int:
-        return self.choice.winner
+        winner = self.choice.winner
+        assert winner is not None  # a plan is made only for a choice with a winner
+        return winner
 
 
 def plan_one(

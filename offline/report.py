@@ -131,7 +131,7 @@ def refined_target(p, model: Model) -> dict:
         "scores": {str(q): v for q, v in sorted(p.choice.scores.items())},
         "participants": list(p.participants),
         "points_moved": [int(n) for n in p.support],
-        **({"channels_moved": [model.names[int(n)] for n in p.support]} if _weights(model) else {}),
+        **({"channels_moved": [names[int(n)] for n in p.support]} if (names := _channel_names(model)) else {}),
     }
 
 
@@ -139,12 +139,18 @@ def _weights(model: Model) -> bool:
     return model.upper is not None and model.names is not None
 
 
+def _channel_names(model: Model) -> list[str] | None:
+    """A blendshape model's channel names; None for a point model."""
+    return model.names if model.upper is not None else None
+
+
 def region_of_component(model: Model, c: int) -> str | None:
     """A blendshape model's component ``c``: the B1 region its channels form (None for a point model)."""
-    if not _weights(model):
+    names = _channel_names(model)
+    if names is None:
         return None
     members = model.members(c)
-    return region_of(model.names[int(members[0])]) if members.size else None
+    return region_of(names[int(members[0])]) if members.size else None
 
 
 def summary(report: dict) -> str:

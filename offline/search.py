@@ -41,7 +41,7 @@ class Trigger:
     """An expression to anticipate, and the explicit frame that chose it (None when automatic)."""
 
     expression: Expression
-    frame: int | None = None
+    frame: float | None = None
 
 
 @dataclass
@@ -188,8 +188,8 @@ def choose(
     if vote_weight not in ("difference", "literal"):
         raise ValueError(f"vote_weight must be 'difference' or 'literal', got {vote_weight!r}")
     choice = Choice(own=participants(trigger, by_component) if own is None else own)
-    for q, own in choice.own.items():
-        found = best_candidate(own, pool, w1, w2)
+    for q, expression in choice.own.items():
+        found = best_candidate(expression, pool, w1, w2)
         if found is not None:
             choice.picked[q] = found
     if not choice.picked:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
@@ -24,9 +25,10 @@ def cmd_demo(args) -> int:
     from offline.formats import read_take, write_take
     from offline.pipeline import learn
 
+    plot_before_after: Callable[..., Path] | None
     try:
         from stream.figures.points import plot_before_after
-    except ModuleNotFoundError:
+    except ModuleNotFoundError:  # matplotlib is an extra: no picture without it
         plot_before_after = None
     from stream.replay import replay
 

@@ -25,9 +25,10 @@ def resolve(address: tuple[str, int]) -> tuple[str, int]:
     a host that does not resolve is a ValueError naming it."""
     host, port = address
     try:
-        return socket.getaddrinfo(host, port, socket.AF_INET, socket.SOCK_DGRAM)[0][4]
+        found = socket.getaddrinfo(host, port, socket.AF_INET, socket.SOCK_DGRAM)[0][4]
     except socket.gaierror as exc:
         raise ValueError(f"cannot send to {host}:{port}: {exc.strerror}") from None
+    return str(found[0]), int(found[1])  # AF_INET: (host, port)
 
 
 def listen_socket(listen: tuple[str, int]) -> socket.socket:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -117,11 +118,14 @@ def write_recording(path: str, positions: np.ndarray, fps: float, names, units: 
         write_take(path, Take(positions, fps, list(names) if names else None, units, source=str(path), meta=meta))
         return
     with atomic_output(path) as tmp:
-        extra = {"names": np.array(names)} if names else {}
-        if weights:
-            np.savez(tmp, weights=positions[:, :, 0], fps=fps, **extra, **arrays)
-        else:
-            np.savez(tmp, positions=positions, fps=fps, units=units, **extra, **arrays)
+        members: dict[str, Any] = (
+            {"weights": positions[:, :, 0], "fps": fps}
+            if weights
+            else {"positions": positions, "fps": fps, "units": units}
+        )
+        if names:
+            members["names"] = np.array(names)
+        np.savez(tmp, **members, **arrays)
 
 
 @dataclass

@@ -34,7 +34,7 @@ _PALETTE = (
 )
 
 
-def colour(c: int) -> tuple:
+def colour(c: int) -> str | tuple[float, float, float, float]:
     """The colour of component ``c`` (-1, static or left out, is grey)."""
     return STATIC if c < 0 else _PALETTE[c % len(_PALETTE)]
 

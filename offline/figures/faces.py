@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.collections import LineCollection
+from matplotlib.colors import to_rgb
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
@@ -47,7 +48,7 @@ def _face_axes(ax: Axes, units: str) -> None:
 
 def _ink(c: int) -> str:
     """Black or white, whichever reads better on component ``c``'s colour."""
-    r, g, b = colour(c)[:3]
+    r, g, b = to_rgb(colour(c))
     return "black" if 0.299 * r + 0.587 * g + 0.114 * b > 0.55 else "white"
 
 
@@ -196,7 +197,7 @@ def plot_filmstrip(result: Result, i: int, take: Take, path: Path, t: dict | Non
         top.scatter(original[j, :, 0], original[j, :, 1], s=size, c=colours, lw=0)
         bottom.scatter(original[j, :, 0], original[j, :, 1], s=size, c="0.82", lw=0)
         segs = np.stack([original[j], shown[j]], axis=1)
-        bottom.add_collection(LineCollection(segs, colors="0.3", linewidths=0.6))
+        bottom.add_collection(LineCollection(segs, colors="0.3", linewidths=0.6))  # type: ignore[arg-type]  # an (N, 2, 2) array is a sequence of segments
         bottom.scatter(shown[j, :, 0], shown[j, :, 1], s=size, c=colours, lw=0)
         phase = "anticipation" if u < m.anticipation_end else "action"
         top.set_title(f"frame {u}\n({phase})", fontsize=9)

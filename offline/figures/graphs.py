@@ -116,7 +116,7 @@ def plot_graphs(result: Result, path: Path) -> Path:
 
 def _seconds_axis(ax: Axes, fps: float) -> None:
     """Seconds on the top of ``ax``, frames below."""
-    sec = ax.secondary_xaxis("top", functions=(lambda f: f / fps, lambda s: s * fps))
+    sec = ax.secondary_xaxis("top", functions=(lambda f: np.asarray(f) / fps, lambda s: np.asarray(s) * fps))
     sec.set_xlabel("time (s)", fontsize=8)
     sec.tick_params(labelsize=7)
 
@@ -171,7 +171,7 @@ def _mark_lines(ax: Axes, m: Marks, t: dict, fps: float, span: float, legend: bo
 
 
 def _other_windows(ax: Axes, targets: list[dict], i: int, lo: float, hi: float) -> list:
-    handles = []
+    handles: list = []
     for j, other in enumerate(targets):
         if j == i:
             continue

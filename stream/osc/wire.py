@@ -196,8 +196,9 @@ class FrameAssembler:
     _have: set = field(default_factory=set)
     _chunks: int = 0
     _filled: int = 0
-    _buf: np.ndarray | None = None
-    _got: np.ndarray | None = None  # the points of the frame being put together that arrived
+    # The frame being put together and which of its points arrived (new arrays at each frame's start).
+    _buf: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))
+    _got: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
     _run: tuple[int, int] | None = None  # (last index, count) of consecutive frames out of the sequence
 
     @property
@@ -334,9 +335,11 @@ class FrameAssembler:
         self._got = np.zeros(self.points, dtype=bool)
 
     def _flush(self, incomplete: bool) -> list[Frame]:
+        index = self._index
+        assert index is not None  # called only while a frame is being put together
         if incomplete and self._filled != self.points:
             self.drop("incomplete_frame")
-        frame = Frame(self._index, self._time, self._buf.astype(np.float64), not incomplete, self.new_takes)
+        frame = Frame(index, self._time, self._buf.astype(np.float64), not incomplete, self.new_takes)
         self._last = self._index
         self._index = None
         return [frame]
