@@ -20,14 +20,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from pythonosc.osc_bundle import OscBundle
 
 from offline import anticipate, learn, read_take
 from offline.options import SAMPLE_REFS, sample_path
 from stream.osc import datagram as osc_in
-from stream.osc.wire import FRAME_IN, FrameAssembler, encode_frame
+from stream.osc.wire import FRAME_IN, FRAME_OUT, FrameAssembler, encode_frame
 
 ROOT = Path(__file__).resolve().parents[1]
 REFS = tuple(SAMPLE_REFS.split(","))
+WAIT_S = 60.0  # the ceiling of a wait on an event: what a loaded machine may take, never a pace
 
 
 def s(text: bytes) -> bytes:
@@ -55,14 +57,14 @@ def frame_message(index: int, blob: bytes, tags: bytes = b",idiiib", chunk=0, ch
 
 def reason(data: bytes) -> str | None:
     """What the guard makes of a datagram: the first drop reason, or None when every message is usable."""
-    start = time.perf_counter()
+    start = time.thread_time()  # this thread's CPU: what a busy machine does not change
     try:
         for element in osc_in.elements(memoryview(data)):
             osc_in.message(element)
     except osc_in.Dropped as d:
         return d.reason
     finally:
-        assert time.perf_counter() - start < 0.005, "one datagram must cost well under 5 ms"
+        assert time.thread_time() - start < 0.005, "one datagram must cost well under 5 ms of CPU"
     return None
 
 
@@ -139,6 +141,33 @@ def free_port() -> int:
         return sock.getsockname()[1]
 
 
+class Outputs:
+    """The processor's ``--osc-out`` (blob layout) on a socket of this process: which output frames came."""
+
+    def __init__(self) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+        self.sock.bind(("127.0.0.1", 0))
+        self.port = self.sock.getsockname()[1]
+        self.last = -1
+
+    def wait_for(self, index: int, timeout: float = WAIT_S) -> None:
+        """Read until output frame ``index`` has come (the sender then never runs more than L frames ahead)."""
+        deadline = time.monotonic() + timeout
+        while self.last < index:
+            left = deadline - time.monotonic()
+            assert left > 0, f"output frame {index} did not come (the last was {self.last})"
+            self.sock.settimeout(left)
+            dgram = self.sock.recv(1 << 16)
+            if OscBundle.dgram_is_bundle(dgram):
+                for element in OscBundle(dgram):
+                    if getattr(element, "address", None) == FRAME_OUT:
+                        self.last = max(self.last, int(element.params[0]))
+
+    def close(self) -> None:
+        self.sock.close()
+
+
 def start(args: list[str]) -> subprocess.Popen:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     return subprocess.Popen(
@@ -159,10 +188,8 @@ def wait_listening(proc: subprocess.Popen) -> None:
 def test_hostile_traffic_between_real_frames_leaves_the_output_as_a_clean_run(model_file, tmp_path):
     path, take = model_file
     frames = 160
-    port, out_port = free_port(), free_port()
-    receiver = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    receiver.bind(("127.0.0.1", out_port))
-    receiver.settimeout(0.2)
+    port = free_port()
+    receiver = Outputs()
     proc = start(
         [
             "run",
@@ -171,7 +198,7 @@ def test_hostile_traffic_between_real_frames_leaves_the_output_as_a_clean_run(mo
             "--osc-in",
             str(port),
             "--osc-out",
-            f"127.0.0.1:{out_port}",
+            f"127.0.0.1:{receiver.port}",
             "--lookahead",
             "18",
             "--out",
@@ -206,7 +233,8 @@ def test_hostile_traffic_between_real_frames_leaves_the_output_as_a_clean_run(mo
                 sender.sendto(
                     bytes(rng.integers(0, 256, size=int(rng.integers(1, 200)), dtype=np.uint8)), ("127.0.0.1", port)
                 )
-                time.sleep(0.004)
+                if k >= 18:  # output k - L is released by frame k: wait for it, however slow the machine
+                    receiver.wait_for(k - 18)
             sender.sendto(bundle(s(b"/face/end") + s(b",")), ("127.0.0.1", port))
         assert proc.wait(timeout=60) == 0, proc.stderr.read()
         err = proc.stderr.read()
@@ -229,21 +257,26 @@ def test_ctrl_c_flushes_and_writes_the_recording_and_the_report(model_file, tmp_
     path, take = model_file
     port = free_port()
     rec, report = tmp_path / "rec.c3d", tmp_path / "run.json"
-    proc = start(["run", "--model", str(path), "--osc-in", str(port), "--out", str(rec), "--report", str(report)])
+    outputs = Outputs()
+    proc = start(
+        ["run", "--model", str(path), "--osc-in", str(port), "--out", str(rec), "--report", str(report)]
+        + ["--osc-out", f"127.0.0.1:{outputs.port}", "--lookahead", "12"]
+    )
     try:
         wait_listening(proc)
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sender:
             for k in range(100):
                 for dgram in encode_frame(FRAME_IN, k, k / take.fps, take.positions[k]):
                     sender.sendto(dgram, ("127.0.0.1", port))
-                time.sleep(0.002)
-        time.sleep(0.5)
+                if k >= 12:  # output k - L is released by frame k: the processor has had every frame so far
+                    outputs.wait_for(k - 12)
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=30) == 0
         err = proc.stderr.read()
     finally:
         if proc.poll() is None:
             proc.kill()
+        outputs.close()
     assert "100 frames in, 100 out" in err, err
     back = read_take(rec)  # the recording is a take python -m offline reads: fps, names, units
     assert back.frames == 100 and back.names == take.names and back.fps == take.fps and back.units == take.units
@@ -255,9 +288,8 @@ def test_ctrl_c_flushes_and_writes_the_recording_and_the_report(model_file, tmp_
 def test_idle_counts_from_the_start_and_bad_settings_are_one_line(model_file, tmp_path):
     path, _ = model_file
     port = free_port()
-    t0 = time.monotonic()
     proc = start(["run", "--model", str(path), "--osc-in", str(port), "--idle", "1"])
-    assert proc.wait(timeout=20) == 0 and time.monotonic() - t0 < 15
+    assert proc.wait(timeout=WAIT_S) == 0  # idle from the start: it ends without a sender
     cases = [
         ["--osc-in", str(port), "--osc-out", "nosuchhost.invalid:9001"],
         ["--replay", str(sample_path()), "--out", str(tmp_path / "rec")],

@@ -13,7 +13,6 @@ import socket
 import struct
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -184,14 +183,14 @@ def test_the_real_capture_through_llf_in_and_out(shared_data, packets, tmp_path)
     try:
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
             for j, packet in enumerate(packets):
+                if j == len(packets) - 1:  # before the last packet, whose output then proves both were read:
+                    tx.sendto(packets[-3], ("127.0.0.1", port))  # a duplicate, overtaken: stale
+                    tx.sendto(b"\x07 not a packet", ("127.0.0.1", port))
                 tx.sendto(packet, ("127.0.0.1", port))
                 while len(got) < slot[j] + 1 - lookahead:  # output k is released by input frame k + L
                     got.append(decode(rx.recv(65536)))
                 if j % 10 == 0:  # and never earlier
                     assert not select.select([rx], [], [], 0.005)[0], f"an output came early at input {j}"
-            tx.sendto(packets[-3], ("127.0.0.1", port))  # a duplicate, overtaken: stale
-            tx.sendto(b"\x07 not a packet", ("127.0.0.1", port))
-            time.sleep(0.2)
         proc.send_signal(signal.SIGINT)  # the stop flushes the last L frames
         while len(got) < span:
             got.append(decode(rx.recv(65536)))

@@ -6,7 +6,7 @@ from __future__ import annotations
 import gzip
 import io
 import struct
-import time
+import tracemalloc
 from pathlib import Path
 
 import numpy as np
@@ -73,7 +73,7 @@ def test_the_real_capture_decodes_and_encodes_byte_for_byte(packets: list[bytes]
 
 def test_malformed_packets_raise_quickly(packets: list[bytes]) -> None:
     good = packets[0]
-    start = time.perf_counter()
+    tracemalloc.start()
     for n in range(len(good)):  # truncated anywhere
         with pytest.raises(ValueError):
             llu.decode_packet(good[:n])
@@ -95,7 +95,9 @@ def test_malformed_packets_raise_quickly(packets: list[bytes]) -> None:
     for reason, data in cases.items():
         with pytest.raises(ValueError, match=reason):
             llu.decode_packet(data)
-    assert time.perf_counter() - start < 0.5  # bounded: nothing is read or allocated from a length field
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    assert peak < 1 << 20, peak  # bounded: nothing is read or allocated from a length field
 
 
 def test_encode_checks_its_frame() -> None:

@@ -71,6 +71,10 @@ class Peer:
 
     def __init__(self, points: int):
         self.server = lo.Server()
+        # The processor's last L frames leave together at the end (5023 points are 60 KB a frame): a socket buffer
+        # of the system's default (about 200 KB) overflows whenever this process is slow to read, as under load.
+        with socket.fromfd(self.server.fileno(), socket.AF_INET, socket.SOCK_DGRAM) as sock:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
         self.points = points
         self.chunks: dict[int, dict[int, tuple[int, np.ndarray]]] = {}
         self.counts: dict[int, int] = {}
@@ -97,7 +101,7 @@ class Peer:
     def complete(self) -> set[int]:
         return set(self.counts)
 
-    def wait(self, until, timeout: float = 10.0) -> bool:
+    def wait(self, until, timeout: float = 60.0) -> bool:
         deadline = time.monotonic() + timeout
         while not until():
             if time.monotonic() > deadline:
@@ -277,7 +281,9 @@ def test_bad_traffic_is_counted_and_never_stops_the_processor(tmp_path):
             ],
         )
         lo.send(target, future)
-        assert peer.wait(lambda: 16 in peer.complete(), timeout=5.0), "a future timetag stalled the server"
+        assert peer.wait(lambda: 16 in peer.complete(), timeout=30.0), (
+            "a future timetag (100 s ahead) stalled the server"
+        )
         for j in range(21, take.frames):
             good(j)
         lo.send(target, lo.Message("/face/end"))

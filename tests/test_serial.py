@@ -35,6 +35,7 @@ from stream.serial.packet import (
 )
 from stream.serial.port import DROP_REASONS, line_load, line_warning
 from stream.serial.sink import SerialSink
+from tests.waits import Waits
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))}
@@ -245,7 +246,7 @@ def test_quantise_edges():
 # --- loop:// ------------------------------------------------------------------------------------------------
 
 
-def read_packets(reader: PacketReader, n: int, timeout: float = 5.0) -> list:
+def read_packets(reader: PacketReader, n: int, timeout: float = 60.0) -> list:
     deadline = time.monotonic() + timeout
     got: list = []
     while len(got) < n and time.monotonic() < deadline:
@@ -271,10 +272,10 @@ def test_loop_round_trip():
 def test_loop_by_url_with_write_timeout_zero_drops_without_blocking():
     # pyserial's loop:// refuses any write longer than write_timeout takes at its baud rate: 0 refuses all
     with SerialSink("loop://", np.ones(4), write_timeout=0.0) as sink:
-        t0 = time.monotonic()
-        for k in range(100):
-            assert not sink.send(k, np.zeros(4))
-        assert time.monotonic() - t0 < 1.0
+        with Waits() as waits:
+            for k in range(100):
+                assert not sink.send(k, np.zeros(4))
+        assert waits.count == 0  # no send waited for the line
         assert sink.counters["line_full"] == 100 and sink.counters["sent"] == 0
 
 
@@ -409,17 +410,15 @@ def test_sink_never_blocks_on_a_full_pty(pty_pair):
     c = 64
     amp = np.ones(c)
     g = np.random.default_rng(6).uniform(-1, 1, c)
-    worst = 0.0
     with SerialSink(os.ttyname(slave), amp) as sink:
         k = 0
-        while sink.counters["line_full"] < 200 and k < 20000:  # nobody reads the master
-            t0 = time.monotonic()
-            sink.send(k, g)
-            worst = max(worst, time.monotonic() - t0)
-            k += 1
+        with Waits() as waits:
+            while sink.counters["line_full"] < 200 and k < 20000:  # nobody reads the master
+                sink.send(k, g)
+                k += 1
         assert sink.counters["line_full"] >= 200, sink.counters
         assert sink.counters["sent"] > 0
-        assert worst < 0.2
+        assert waits.count == 0  # no send waited for the line
         # drain the master: every packet that was sent decodes, torn ones (if any) are bad frames
         reader = PacketReader()
         got = []
@@ -438,16 +437,14 @@ def test_sink_pty_gone_drops_and_retries_once_a_second(pty_pair):
     assert sink.send(0, np.zeros(3))
     os.close(master)  # the far end goes away: the slave hangs up, its path disappears
     open_fds.discard(master)
-    times = []
-    for step, t in enumerate([10.0, 10.5, 10.99, 11.0, 11.3, 12.1]):
-        now[0] = t
-        t0 = time.monotonic()
-        assert not sink.send(step + 1, np.zeros(3))
-        times.append(time.monotonic() - t0)
+    with Waits() as waits:
+        for step, t in enumerate([10.0, 10.5, 10.99, 11.0, 11.3, 12.1]):
+            now[0] = t
+            assert not sink.send(step + 1, np.zeros(3))
     assert sink.counters["port_gone"] == 6 and sink.counters["sent"] == 1
     assert sink.counters["reopen_attempts"] == 2  # at 11.0 and 12.1
     assert sink.counters["reopened"] == 0
-    assert max(times) < 0.2
+    assert waits.count == 0  # a gone port is dropped, and retried, without waiting
     sink.close()
 
 
@@ -520,17 +517,15 @@ def test_counts_on_loop_url_nobody_reading():
     n_fit = 4096 // frame_bytes(c)
     with SerialSink("loop://", np.ones(c)) as sink:
         assert sink.counts() == {"sent": 0, "line_full": 0, "port_gone": 0, "write_error": 0, "reopened": 0}
-        worst = 0.0
-        for k in range(200):
-            t0 = time.monotonic()
-            sink.send(k, np.full(c, 0.5))
-            worst = max(worst, time.monotonic() - t0)
+        with Waits() as waits:
+            for k in range(200):
+                sink.send(k, np.full(c, 0.5))
         counts = sink.counts()
     assert counts["sent"] == n_fit
     assert counts["line_full"] == 200 - n_fit
     assert counts["port_gone"] == counts["write_error"] == counts["reopened"] == 0
     assert set(DROP_REASONS) == {"line_full", "port_gone", "write_error"} <= set(counts)
-    assert worst < 0.05  # one packet's time on the line at most (3.5 ms here), when the queue fills
+    assert waits.count <= 1  # the write that finds the queue full waits its time on the line, the rest drop at once
 
 
 def test_counts_is_a_snapshot():

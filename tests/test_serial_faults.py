@@ -1,14 +1,13 @@
 """Serial faults on real pseudo-terminals (issue 9): a reader that stops reading, a port that vanishes and returns.
 
-Bounded in time, not benchmarks: each ``send`` must return within ``MAX_SEND_S`` (a real send takes microseconds;
-the bound only catches a sink that waits on the line).
+Never waiting, not timed: no ``send`` gives up the CPU of its own accord (``tests.waits``: a sink that waited on
+the line would; a busy machine that preempts it does not count).
 """
 
 from __future__ import annotations
 
 import os
 import select
-import time
 import tty
 from contextlib import contextmanager
 
@@ -18,8 +17,7 @@ from stream.serial.dump import PacketReader
 from stream.serial.packet import quantise
 from stream.serial.port import DROP_REASONS
 from stream.serial.sink import SerialSink
-
-MAX_SEND_S = 0.05
+from tests.waits import Waits
 
 
 @contextmanager
@@ -45,10 +43,11 @@ def drain(master: int, reader: PacketReader, quiet: float = 0.2) -> list:
     return got
 
 
-def timed_send(sink: SerialSink, index: int, g: np.ndarray) -> tuple[bool, float]:
-    t0 = time.monotonic()
-    ok = sink.send(index, g)
-    return ok, time.monotonic() - t0
+def timed_send(sink: SerialSink, index: int, g: np.ndarray) -> tuple[bool, int]:
+    """``(sent, waits)``: whether the packet went out, and the times the send waited of its own accord."""
+    with Waits() as waits:
+        ok = sink.send(index, g)
+    return ok, waits.count
 
 
 def test_reader_stops_reading_the_line_fills_then_drains():
@@ -56,14 +55,14 @@ def test_reader_stops_reading_the_line_fills_then_drains():
     amp = np.ones(c)
     g = np.random.default_rng(9).uniform(-1, 1, c)
     with raw_pty() as (master, slave), SerialSink(os.ttyname(slave), amp) as sink:
-        worst = 0.0
+        worst = 0
         results = []
         for k in range(2000):  # nobody reads the master
             ok, dt = timed_send(sink, k, g)
             results.append(ok)
             worst = max(worst, dt)
         counts = sink.counts()
-        assert worst < MAX_SEND_S, worst
+        assert worst == 0, f"a send waited {worst} times"
         assert counts["sent"] == sum(results) > 0
         assert counts["line_full"] == 2000 - counts["sent"] > 1000, counts
         assert counts["port_gone"] == counts["write_error"] == 0
@@ -87,7 +86,7 @@ def test_reader_stops_reading_the_line_fills_then_drains():
         assert reader.bad == bad_before  # the torn packet (if any) ended at the resync 0x00, nothing new is bad
         assert sink.counts()["sent"] == counts["sent"] + 50
         assert sink.counts()["line_full"] == counts["line_full"]
-    assert worst < MAX_SEND_S, worst
+    assert worst == 0, f"a send waited {worst} times"
 
 
 def test_port_vanishes_and_comes_back_behind_a_symlink(tmp_path):
@@ -95,7 +94,7 @@ def test_port_vanishes_and_comes_back_behind_a_symlink(tmp_path):
     c = 8
     amp = np.ones(c)
     link = tmp_path / "ttyX"
-    worst = 0.0
+    worst = 0
     index = 0
 
     def send(g: np.ndarray) -> bool:
@@ -107,7 +106,8 @@ def test_port_vanishes_and_comes_back_behind_a_symlink(tmp_path):
 
     with raw_pty() as (master, slave):
         os.symlink(os.ttyname(slave), link)
-        sink = SerialSink(str(link), amp, reopen_interval=0.05)
+        now = [0.0]  # the sink's clock, stepped here: how often it retries does not depend on the machine's speed
+        sink = SerialSink(str(link), amp, reopen_interval=0.05, clock=lambda: now[0])
         for _ in range(10):
             assert send(np.full(c, 0.5))
         reader = PacketReader()
@@ -115,9 +115,9 @@ def test_port_vanishes_and_comes_back_behind_a_symlink(tmp_path):
     # the pty is gone (both its ends closed here; the sink still holds the slave it opened) and so is the link
     link.unlink()
 
-    t_end = time.monotonic() + 0.3  # about six reopen intervals
     gone_sends = 0
-    while time.monotonic() < t_end:
+    for _ in range(30):  # 0.3 s of frames at 100 fps: about six reopen intervals
+        now[0] += 0.01
         assert not send(np.zeros(c))  # never raises, never blocks
         gone_sends += 1
     counts = sink.counts()
@@ -127,9 +127,11 @@ def test_port_vanishes_and_comes_back_behind_a_symlink(tmp_path):
 
     with raw_pty() as (master2, slave2):
         os.symlink(os.ttyname(slave2), link)
-        deadline = time.monotonic() + 5.0
-        while sink.counts()["reopened"] == 0 and time.monotonic() < deadline:
+        for _ in range(100):  # a second of frames: the next reopen attempt finds the new pty
+            now[0] += 0.01
             send(np.zeros(c))
+            if sink.counts()["reopened"]:
+                break
         assert sink.counts()["reopened"] == 1, sink.counts()
         first = index - 1  # the send that reopened the port also sent its packet
         g = np.linspace(-1, 1, c)
@@ -144,7 +146,7 @@ def test_port_vanishes_and_comes_back_behind_a_symlink(tmp_path):
     final = sink.counts()
     assert final["sent"] == 10 + 21
     assert sum(final[r] for r in DROP_REASONS) == final["port_gone"] == index - 31
-    assert worst < MAX_SEND_S, worst
+    assert worst == 0, f"a send waited {worst} times"
 
 
 def test_a_stalled_serial_line_never_delays_the_osc_output_of_the_processor():
@@ -168,14 +170,14 @@ def test_a_stalled_serial_line_never_delays_the_osc_output_of_the_processor():
         serial = SerialFrames(SerialSink(os.ttyname(slave), model.amplitude), "serial pty")
         osc = OscSink(receiver.getsockname())
         driver = Driver(model, 18, [serial, osc], keep_plans=False)
-        worst = 0.0
+        worst = 0
         for k in range(600):  # nobody reads the pty: its buffer fills within the first frames
-            t0 = time.monotonic()
-            driver.push(k, k / take.fps, take.positions[k])
-            worst = max(worst, time.monotonic() - t0)
+            with Waits() as waits:
+                driver.push(k, k / take.fps, take.positions[k])
+            worst = max(worst, waits.count)
         counts = serial.counts()
         assert counts["line_full"] > 0 and counts["sent"] + counts["line_full"] == driver.emitted
-        assert worst < MAX_SEND_S + 0.05, f"a push took {worst * 1000:.1f} ms behind a stalled line"
+        assert worst == 0, f"a push waited {worst} times behind a stalled line"
         frames = 0
         while True:
             try:

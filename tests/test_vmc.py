@@ -210,13 +210,13 @@ def test_hostile_input_is_counted_and_never_stalls() -> None:
         "too_many_names": 2,
         "too_many_passthrough": 1,
     }
-    start = time.perf_counter()
+    start = time.thread_time()  # this thread's CPU: what a busy machine does not change
     for reason, grams in datagrams.items():
         before = a.dropped.get(reason, 0)
         for d in grams:
             assert a.add_datagram(d) == []
         assert a.dropped.get(reason, 0) - before == expected[reason], reason
-    assert time.perf_counter() - start < 0.5
+    assert time.thread_time() - start < 0.5
     assert set(a.dropped) <= set(vmc.DROP_REASONS)
     # the assembler is still sound: the four names kept and both bones kept make the next frame
     frame = a.add_datagram(bundle(APPLY))[0]

@@ -113,7 +113,7 @@ class Marionette:
         self.values = {}
         self.bones.append([])
 
-    def wait(self, until, timeout: float = 10.0) -> bool:
+    def wait(self, until, timeout: float = 60.0) -> bool:
         deadline = time.monotonic() + timeout
         while not until():
             if time.monotonic() > deadline:
@@ -256,7 +256,7 @@ def test_bad_vmc_traffic_is_counted_by_reason_and_the_frames_go_on(tmp_path):
             floats.drain()
         assert proc.wait(timeout=30) == 0
         err = proc.stderr.read()
-        peer.wait(lambda: len(peer.frames) == take.frames, timeout=5)
+        peer.wait(lambda: len(peer.frames) == take.frames, timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()

@@ -10,6 +10,8 @@ import contextlib
 import csv
 import os
 import secrets
+import signal
+import threading
 import zipfile
 import zlib
 from collections.abc import Iterator
@@ -42,15 +44,34 @@ def atomic_output(path: str | os.PathLike[str]) -> Iterator[Path]:
     if not target.parent.is_dir():
         raise TakeError(str(path), f"cannot write: directory {str(target.parent)!r} does not exist")
     tmp = target.with_name(f".{target.name}.{secrets.token_hex(4)}.tmp{target.suffix.lower()}")
-    # O_EXCL: never clobber a stranger's file; mode 0o666 lets the umask decide, as open() would.
-    os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+    created = False
     try:
+        # A Ctrl-C between creating the file and knowing it was created would leave it behind: the signals wait.
+        with _signals_deferred():
+            # O_EXCL: never clobber a stranger's file; mode 0o666 lets the umask decide, as open() would.
+            os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+            created = True
         yield tmp
         os.replace(tmp, target)
     except BaseException:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
+        if created:
+            with contextlib.suppress(OSError):
+                tmp.unlink()
         raise
+
+
+@contextlib.contextmanager
+def _signals_deferred() -> Iterator[None]:
+    """SIGINT and SIGTERM held back for the block (in the main thread, the only one Python delivers them to)."""
+    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    held = {signal.SIGINT, signal.SIGTERM}
+    before = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, before)
 
 
 def one_line(exc: BaseException) -> str:
