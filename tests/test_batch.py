@@ -149,7 +149,7 @@ def test_settings_hash_follows_the_settings_the_options_and_the_model(tmp_path):
 def test_resumable_needs_the_same_hash_the_same_input_and_both_outputs(tmp_path):
     src = synthetic(tmp_path / "in" / "a.npz")
     take = batch.layout([src], src.parent, tmp_path / "out", None)[0]
-    done = {**take, "status": "ok", "settings_hash": "h", "input": batch_plan._stamp(str(src))}
+    done = {**take, "status": "ok", "settings_hash": "h", "input": batch_plan.input_stamp(str(src))}
     assert not batch.resumable(done, take, "h")  # no outputs yet
     (tmp_path / "out").mkdir()
     Path(take["output"]).write_bytes(b"x")

@@ -45,7 +45,7 @@ def test_processor_into_a_pty_read_by_serial_dump_in_another_process(tmp_path):
     master, slave = os.openpty()
     tty.setraw(slave)
     code = (
-        "import os, sys; from stream.serial.sink import dump; "
+        "import os, sys; from stream.serial.dump import dump; "
         "f = os.fdopen(int(sys.argv[1]), 'rb', buffering=0); "
         "sys.exit(dump(f, count=int(sys.argv[2]), timeout=30) != int(sys.argv[2]))"
     )
