@@ -71,9 +71,12 @@ class Incoming:
 
 class Source(Protocol):
     what: str  # what it listens for, in the "listening for ... on HOST:PORT" line
-    reasons: tuple[str, ...]  # every reason it may drop for, in the order the stats list them
     buffer_size: int  # bytes of the receive buffer (one more than the largest datagram it accepts)
     ended: bool  # the sender said the take is over
+
+    @property
+    def reasons(self) -> tuple[str, ...]:  # every reason it may drop for, in the order the stats list them
+        ...
 
     @property
     def dropped(self) -> dict[str, int]: ...

@@ -16,6 +16,7 @@ import struct
 import subprocess
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -90,6 +91,8 @@ def test_python_osc_traps_are_dropped_cheaply():
     # A blob that claims more bytes than the datagram holds.
     bad_blob = frame_message(0, blob)[:-8]
     assert reason(bundle(bad_blob)) == "unparsable"
+    # A bundle without a message (and bundles of them) carries nothing: counted, not silently taken.
+    assert reason(bundle()) == "empty_bundle" and reason(bundle(bundle(), bundle())) == "empty_bundle"
 
 
 def test_the_assembler_bounds_what_one_datagram_can_do():
@@ -111,6 +114,12 @@ def test_the_assembler_bounds_what_one_datagram_can_do():
     (f,) = a.add(args(6, huge))
     assert np.isnan(f.positions[0]).all() and np.array_equal(f.positions[1], [1, 2, 3])
     assert a.dropped["bad_value"] == 1
+    # A signalling NaN is a missing sample, without a RuntimeWarning (a line on the console per datagram).
+    signalling = struct.pack("<I", 0x7F800001) + np.array([0, 0, 1, 2, 3], "<f4").tobytes()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        (f,) = a.add(args(7, signalling))
+    assert np.isnan(f.positions[0, 0]) and np.array_equal(f.positions[1], [1, 2, 3])
     # A sender that starts again from 0: after three agreeing frames, a new take.
     got = []
     for i in range(4):

@@ -14,6 +14,7 @@ import struct
 import subprocess
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -113,6 +114,34 @@ def test_the_source_keeps_the_timeline_through_losses_rollovers_and_other_rates(
     src = LlfSource(["jawOpen"], fps=30.0)
     frames = [f for k in range(6) for f in src.feed(_packet(200 + 2 * k), 0.0)]
     assert [f.index for f in frames] == list(range(6)) and not any(np.isnan(f.positions).any() for f in frames)
+
+
+def test_lost_packets_after_one_without_a_usable_frame_time_come_in_and_go_out() -> None:
+    """Lost frames after a packet whose rate has a zero denominator or whose subframe is NaN or infinite
+    (ZeroDivisionError, ValueError, OverflowError), or near int32's last frame (the sink could not send the stand-in:
+    ValueError), are counted by frame number; a signalling NaN weight is a missing sample, without a warning."""
+    sink = LlfSink(("127.0.0.1", 9), ["jawOpen"], 60.0)
+    cases = [
+        ((0, 0.0, (60, 0)), 3),
+        ((0, np.nan, (60, 1)), 3),
+        ((0, np.inf, (60, 1)), 3),
+        ((2_147_483_500, 0.0, (6000, 1)), 21_474_838),  # 3 frames on at 60 fps: 2_147_483_800 at 6000
+    ]
+    for first, after in cases:
+        src = LlfSource(["jawOpen"], fps=60.0)
+        assert len(src.feed(_packet(*first), 0.0)) == 1
+        got = src.feed(_packet(after), 0.0)
+        assert [f.index for f in got] == [1, 2, 3] and np.isnan(got[0].positions).all(), first
+        for f in got:
+            decode(sink.packet(Emitted(f.index, 0.0, f.positions, np.zeros(1), [], extra=f.extra)))
+    src = LlfSource(["jawOpen"], fps=60.0)
+    signalling = bytearray(_packet(0))
+    signalling[-4 * 61 + 4 * 17 : -4 * 61 + 4 * 18] = struct.pack(">I", 0x7F800001)  # jawOpen
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        (f,) = src.feed(memoryview(bytes(signalling)), 0.0)
+    assert np.isnan(f.positions).all() and src.dropped == {}
+    sink.close()
 
 
 def test_the_sink_keeps_the_input_frames_time_rotations_and_other_channels(packets) -> None:

@@ -192,6 +192,7 @@ def test_hostile_input_is_counted_and_never_stalls() -> None:
         ],
         "too_deep": [nested],
         "too_many_messages": [bundle(*[val("A", 0.5)] * 300)],
+        "empty_bundle": [bundle(), bundle(bundle(), bundle())],  # a datagram that carries nothing is counted too
         "oversized": [b"\x00" * 65508],
         "empty_apply": [bundle(APPLY)],
         "too_many_names": [bundle(*[val(f"clip{k}", 0.5) for k in range(6)])],
@@ -205,6 +206,7 @@ def test_hostile_input_is_counted_and_never_stalls() -> None:
         "unparsable": 5,
         "too_deep": 1,
         "too_many_messages": 1,
+        "empty_bundle": 2,
         "oversized": 1,
         "empty_apply": 1,
         "too_many_names": 2,
@@ -262,3 +264,20 @@ def test_root_and_bone_messages_are_sent_on_as_they_came() -> None:
     a = VmcAssembler()
     frames = [f for d in [*out, bundle(val("jawOpen", 0.5), APPLY)] for f in a.add_datagram(d)]
     assert a.dropped == {} and frames[0].passthrough == back
+
+
+def test_bone_arguments_past_the_spec_of_any_type_go_on_without_an_exception() -> None:
+    """A bone message may carry arguments past the spec's (the assembler keeps them all); nil and MIDI go on as they
+    came, and what python-osc reads but cannot write (a time tag, an array) is left out with what follows it
+    (building the message raised BuildError in the sink, L frames after the input had taken it)."""
+    pose = struct.pack(">7f", *range(7))
+    nil_midi = message("/VMC/Ext/Bone/Pos", ",sfffffffNm", osc_string("Neck"), pose, bytes([0, 144, 60, 100]))
+    timetag = message("/VMC/Ext/Bone/Pos", ",sfffffffti", osc_string("Neck"), pose, struct.pack(">Qi", 5, 7))
+    array = message("/VMC/Ext/Bone/Pos", ",sfffffff[i]", osc_string("Neck"), pose, struct.pack(">i", 7))
+    a = VmcAssembler()
+    (frame,) = a.add_datagram(bundle(nil_midi, timetag, array, val("jawOpen", 0.5), APPLY))
+    assert a.dropped == {} and len(frame.passthrough) == 3
+    out = vmc.encode_messages(frame.passthrough)
+    back = [list(m.message.params) for d in out for m in OscPacket(d).messages]
+    pose_back = [float(k) for k in range(7)]
+    assert back == [["Neck", *pose_back, None, (0, 144, 60, 100)], ["Neck", *pose_back], ["Neck", *pose_back]]

@@ -145,11 +145,14 @@ class LlfSource:
         the head, the eyes and the other channels held, its frame time ``k`` frames after the last one."""
         last = self.last if self.last is not None else packet
         numerator, denominator = last.rate
-        if self.fps and numerator:
+        t = math.nan
+        if self.fps and numerator and denominator:
             t = (last.frame + last.subframe) + k * numerator / (denominator * self.fps)
+        if math.isfinite(t):
             frame, subframe = int(math.floor(t)), float(t - math.floor(t))
-        else:
+        else:  # no rate, or a subframe that is NaN or infinite: count frames
             frame, subframe = last.frame + k, 0.0
+        frame = (frame + 2**31) % 2**32 - 2**31  # an int32, as the packet has it (the output sends it on)
         stand_in = replace(last, frame=frame, subframe=subframe, weights=np.full(len(ARKIT_NAMES), np.nan))
         time_s = stand_in.time_s if math.isfinite(stand_in.time_s) else now - (self._t0 or now)
         carried = Carried(self.other_names, self._others.copy(), last.rotations, stand_in)

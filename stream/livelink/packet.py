@@ -145,7 +145,8 @@ def decode_packet(data: bytes | bytearray | memoryview) -> LiveLinkFrame:
         raise PacketError(
             f"{len(view) - end} bytes after the values (a packet of {end} bytes expected)", "trailing_bytes"
         )
-    values = values.astype(np.float64)
+    with np.errstate(invalid="ignore"):  # a signalling NaN is a NaN, quietly
+        values = values.astype(np.float64)
     return LiveLinkFrame(
         subject,
         device_id,

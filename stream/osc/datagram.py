@@ -41,7 +41,8 @@ def elements(
     ------
     Dropped
         ``unparsable`` (a size outside the datagram, not a multiple of 4, a bundle shorter than its header),
-        ``too_deep`` (more than ``MAX_DEPTH`` bundles inside each other), ``too_many_messages``.
+        ``too_deep`` (more than ``MAX_DEPTH`` bundles inside each other), ``too_many_messages``, ``empty_bundle``
+        (a bundle, and the bundles inside it, without a message: a datagram that carries nothing is counted too).
     """
     out = [] if out is None else out
     if bytes(data[:8]) != BUNDLE:
@@ -62,6 +63,8 @@ def elements(
             raise Dropped("unparsable")
         elements(data[pos + 4 : pos + 4 + size], max_messages, depth + 1, out)
         pos += 4 + size
+    if depth == 0 and not out:
+        raise Dropped("empty_bundle")
     return out
 
 

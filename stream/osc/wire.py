@@ -44,6 +44,7 @@ DROP_REASONS = (
     "unparsable",
     "too_deep",
     "too_many_messages",
+    "empty_bundle",
     "bad_address",
     "unknown_address",
     "bad_arguments",
@@ -297,7 +298,8 @@ class FrameAssembler:
             return ready
         self._have.add(chunk)
         self._got[first : first + count] = True
-        values = np.frombuffer(blob, dtype="<f4").reshape(count, 3)
+        with np.errstate(invalid="ignore"):  # a signalling NaN is a NaN, quietly
+            values: np.ndarray = np.frombuffer(blob, dtype="<f4").reshape(count, 3).astype(np.float64)
         if not (np.abs(values) <= self.limit).all():  # NaN stays a missing sample; Inf and 1e38 become one
             bad = (np.abs(values) > self.limit).any(axis=1)
             if bad.any():

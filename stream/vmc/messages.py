@@ -35,7 +35,7 @@ from collections.abc import Sequence
 
 import numpy as np
 from pythonosc.osc_message import OscMessage
-from pythonosc.osc_message_builder import OscMessageBuilder
+from pythonosc.osc_message_builder import BuildError, OscMessageBuilder
 
 from offline.blendshapes import ARKIT_INDEX, EPIC_NAMES, canonical, dialect_of
 from stream.osc.datagram import BUNDLE, MAX_ADDRESS, Dropped, osc_string
@@ -60,6 +60,7 @@ DROP_REASONS = (
     "unparsable",
     "too_deep",
     "too_many_messages",
+    "empty_bundle",
     "bad_address",
     "unknown_address",
     "bad_arguments",
@@ -222,6 +223,10 @@ def is_float(value: object) -> bool:
 
 
 def _arg_type(value: object) -> str:
+    if value is None:
+        return OscMessageBuilder.ARG_TYPE_NIL
+    if isinstance(value, tuple) and len(value) == 4 and all(isinstance(v, int) for v in value):
+        return OscMessageBuilder.ARG_TYPE_MIDI
     if isinstance(value, bool):
         return OscMessageBuilder.ARG_TYPE_TRUE if value else OscMessageBuilder.ARG_TYPE_FALSE
     if isinstance(value, int):
@@ -239,7 +244,9 @@ def message_dgram(address: str, args: Sequence) -> bytes:
 
     ``string name, float ...`` (every root and bone message) is laid out from a cached head and the big-endian
     float32 values; anything else through python-osc's builder, each argument by its Python type (str, float as
-    float32, or float64 beyond its range, int as int32 or int64, bool, bytes).
+    float32, or float64 beyond its range, int as int32 or int64, bool, bytes, None as nil, MIDI). Arguments
+    python-osc reads but cannot write back (a time tag, an array) are left out with all after them: the name and
+    the floats before them go on (the spec's arguments come first).
     """
     if args and isinstance(args[0], str) and all(map(is_float, args[1:])):
         floats = [float(a) for a in args[1:]]
@@ -248,7 +255,13 @@ def message_dgram(address: str, args: Sequence) -> bytes:
     b = OscMessageBuilder(address)
     for a in args:
         b.add_arg(a, _arg_type(a))
-    return b.build().dgram
+    try:
+        return b.build().dgram
+    except BuildError:
+        spec = next((k for k, a in enumerate(args) if k and not is_float(a)), len(args))
+        if spec == len(args):
+            raise
+        return message_dgram(address, args[:spec])
 
 
 def encode_messages(messages: Sequence[tuple[str, Sequence]], max_bundle: int = MAX_BUNDLE) -> list[bytes]:
