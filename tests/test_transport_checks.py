@@ -14,7 +14,8 @@ import pytest
 
 from offline import learn, read_take
 from offline.options import SAMPLE_REFS, sample_path
-from stream.checks import CheckData, check_data, yield_checks
+from stream.checks import yield_checks
+from stream.checks.common import CheckData, check_data
 from stream.transports import SINKS, SOURCES
 from tests.weight_takes import csv_take
 
