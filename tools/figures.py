@@ -1,0 +1,863 @@
+"""Every measured figure of the README and docs/: the commands that make them run, and the values written in.
+
+A figure is a value in README.md or docs/*.md between two marks that do not render on GitHub:
+``<!-- fig:NAME -->VALUE<!-- /fig -->`` inline, or a whole table between a mark line, a blank line, the table,
+a blank line and the closing mark. Each figure comes from one job: one or more commands, run from the
+repository root exactly as written (``python`` is this interpreter, ``$OUT`` a scratch folder, ``cd $OUT &&``
+runs the rest there), whose output a parser here reads. ``docs/figures.json`` keeps, per figure, its value, the
+command, when it was measured, the machine (``platform.machine()``) and its CPU model.
+
+Cheap jobs (under a minute each: the demos, ``python -m offline`` on the bundled takes, the quality and
+latency-quality tables) run every time. Expensive ones (the benchmarks, the soak and the fuzz run, minutes to an
+hour on a shared machine) run only with ``--all``; otherwise their figures keep what ``docs/figures.json``
+holds (``"measured": "carried over"`` when they were not measured by this script). Jobs that need the real
+recordings in ``../shared/data`` are carried over when those are absent.
+
+    python -m tools.figures             # run the cheap jobs, rewrite docs/figures.json and the marked values
+    python -m tools.figures --all       # every job, the benchmarks too (an hour and more)
+    python -m tools.figures --only quality,demo
+    python -m tools.figures --images    # also copy the README's picture from the run that makes it
+    python -m tools.figures --check     # run nothing: exit 1 when a marked value differs from figures.json
+    python -m tools.figures --list      # the jobs and their commands
+
+``tests/test_figures.py`` checks every marked value against ``docs/figures.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import json
+import os
+import platform
+import re
+import shlex
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+DATA = ROOT.parent / "shared" / "data"
+FIGURES_JSON = ROOT / "docs" / "figures.json"
+MARK = re.compile(r"<!-- fig:([a-z0-9_]+) -->(.*?)<!-- /fig -->", re.S)
+ABOUT = (
+    "Every measured figure of README.md and docs/*.md, written by python -m tools.figures (see tools/figures.py). "
+    "Commands run from the repository root; python is the project's interpreter, $OUT a scratch folder. "
+    "'measured': 'run' was measured by that command at 'when' on 'machine' / 'cpu'; 'carried over' was measured "
+    "before, by the same tool, and is kept until python -m tools.figures --all (or --only JOB) runs it again."
+)
+
+
+def documents(root: Path = ROOT) -> list[Path]:
+    """The files whose figures are marked: the README and every page of docs/."""
+    return [root / "README.md", *sorted((root / "docs").glob("*.md"))]
+
+
+def marks(text: str) -> list[tuple[str, str]]:
+    """``(name, value)`` of every marked figure in ``text``, in order (a name may appear more than once)."""
+    return [(m.group(1), m.group(2).strip()) for m in MARK.finditer(text)]
+
+
+def rewrite(text: str, values: dict[str, str]) -> str:
+    """``text`` with every marked figure set to ``values[name]`` (a table stays between blank lines)."""
+
+    def put(m: re.Match) -> str:
+        name, inner = m.group(1), m.group(2)
+        if name not in values:
+            raise KeyError(f"figure {name!r} is marked but no job makes it")
+        value = values[name]
+        body = f"\n\n{value}\n\n" if "\n" in value or inner.startswith("\n") else value
+        return f"<!-- fig:{name} -->{body}<!-- /fig -->"
+
+    return MARK.sub(put, text)
+
+
+def machine() -> dict[str, str]:
+    cpu = ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text(encoding="utf-8").splitlines():
+            key, _, value = line.partition(":")
+            if key.strip() in ("model name", "Model", "cpu model") and value.strip():
+                cpu = value.strip()
+                break
+    except OSError:
+        pass
+    return {"machine": platform.machine(), "cpu": cpu or platform.processor() or "unknown"}
+
+
+# --- formatting ------------------------------------------------------------------------------------------------
+
+
+def table(head: list[str], rows: list[list[str]], right_from: int = 1) -> str:
+    align = ["---" if i < right_from else "---:" for i in range(len(head))]
+    lines = ["| " + " | ".join(head) + " |", "|" + "|".join(align) + "|"]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def share(v: float | None, n: int) -> str:
+    return "n/a" if v is None else f"{100 * v:.0f}% ({round(v * n)}/{n})"
+
+
+def times(v: float | None) -> str:
+    return "inf" if v is None else f"{v:.2f}x"
+
+
+def load(path: Path) -> dict:
+    return json.loads(path.read_text(encoding="utf-8"))
+
+
+def grab(pattern: str, text: str) -> re.Match:
+    m = re.search(pattern, text)
+    if m is None:
+        raise ValueError(f"no {pattern!r} in the output:\n{text[-2000:]}")
+    return m
+
+
+# --- the quality tables (tools/quality.py --json) ------------------------------------------------------------
+
+TAKE_NAMES = {"wolfgang_mediapipe468": "MediaPipe (wolfgang)", "MySlate_15_Vislabs_iPhone": "MySlate_15"}
+TITLES = {
+    "targets": "targets",
+    "opposite": "opposite",
+    "reach": "median reach",
+    "peak_kept": "peak kept",
+    "acceleration": "accel",
+    "steps": "steps",
+    "retimed": "re-timed",
+    "main_action": "main action (reach)",
+    "in_range": "outside [0, max]",
+    "still": "others still",
+}
+REGIONS = {"cheeks_nose": "cheeks and nose", "left_eye": "left eye", "right_eye": "right eye"}
+
+
+def take_name(row: dict) -> str:
+    stem = Path(row["name"]).stem
+    return TAKE_NAMES.get(stem, stem)
+
+
+def quality_cells(m: dict, goals: dict[str, str], gated: bool = True) -> list[str]:
+    n = m["targets"]
+    main = m["main_action"]
+    cell = {
+        "targets": str(n),
+        "opposite": share(m["opposite"], n),
+        "reach": "n/a" if m["reach"] is None else f"{m['reach']:.3f}",
+        "peak_kept": share(m["peak_kept"], n),
+        "acceleration": times(m["acceleration"]),
+        "steps": times(m["steps"]),
+        "retimed": f"{100 * m['retimed']:.0f}%",
+        "main_action": "none" if main is None else (f"{main['reach']:.2f}" if main["anticipated"] else "missed"),
+        "in_range": "none" if m.get("in_range") == 0 else f"{m.get('in_range')} (by {m.get('worst_outside', 0):.3g})",
+        "still": share(m.get("still"), n),
+    }
+    failed = [TITLES[k].removesuffix(" (reach)") for k in goals if not m["goals"].get(k, False)]
+    met = f"{len(goals) - len(failed)}/{len(goals)}"
+    if failed and gated:
+        met += f" (not: {', '.join(failed)})"
+    return [cell[k] for k in goals] + [met]
+
+
+def quality_table(rows: list[dict], meta: dict, kind: str, live: bool = False) -> str:
+    """The tool's table of ``kind`` takes ("points" or "weights"): per take, both methods and the goals they met
+    (only the refined method is held to them: the goals it misses are named), then the goals. ``live``: the
+    refined method as the stream decides, with its lookahead, and the whole-take goals but the main action."""
+    goals = meta["weight_goals"] if kind == "weights" else meta["goals"]
+    shown = {k: v for k, v in goals.items() if not (live and k == "main_action")}
+    head = ["take", "lookahead" if live else "method", *(TITLES[k] for k in shown)] + ([] if live else ["goals met"])
+    body = []
+    for row in rows:
+        if row.get("kind", "points") != kind:
+            continue
+        name = take_name(row)
+        if kind == "weights":
+            name += f" ({row['frames'] / row['fps']:.1f} s, {row['fps']:.0f} fps)"
+        for i, method in enumerate(("refined",) if live else ("paper", "refined")):
+            m = row["methods"][method]
+            cells = quality_cells(m, goals, method == "refined")
+            cells = [c for k, c in zip(goals, cells, strict=False) if k in shown] + ([] if live else cells[-1:])
+            what = f"{row['horizon']} ({row['horizon'] / row['fps']:.2f} s)" if live else method
+            body.append([name if i == 0 else take_name(row), what, *cells])
+    body.append(
+        (["goal (refined)", ""] if live else ["goal", "refined"]) + list(shown.values()) + ([] if live else [""])
+    )
+    return table(head, body, right_from=2)
+
+
+def short_channel(name: str) -> str:
+    return f"`{name.replace('Left/Right', '*')}`"
+
+
+def _listed(counts: dict[str, int], most: int) -> str:
+    """``"`mouthFrown*` up 18, ..."``: the ``most`` frequent channel moves (``"<channel> <up|down>": count``)."""
+    items = [(k.rsplit(" ", 1), n) for k, n in list(counts.items())[:most]]
+    return ", ".join(f"{short_channel(channel)} {way} {n}" for (channel, way), n in items)
+
+
+def antagonists_table(rows: list[dict]) -> str:
+    body = []
+    for row in rows:
+        found = row["methods"]["refined"].get("antagonists") if row.get("kind") == "weights" else None
+        for region, entry in (found or {}).items():
+            body.append(
+                [
+                    take_name(row),
+                    f"{REGIONS.get(region, region)} ({entry['targets']})",
+                    _listed(entry["expression"], 2),
+                    _listed(entry["windup"], 3) or "none",
+                ]
+            )
+    return table(["take", "trigger region (targets)", "expression", "wind-up"], body, right_from=99)
+
+
+def findings_table(rows: list[dict]) -> str:
+    body = []
+    for row in rows:
+        m = row["methods"]["refined"]
+        if row.get("kind") != "weights" or "two_expressions" not in m:
+            continue
+        body.append(
+            [
+                take_name(row),
+                f"{m['two_expressions']}/{m['targets']}",
+                f"{m['half_rise_delay_s']:.2f} s",
+                str(m["participants_along"]),
+            ]
+        )
+    head = ["take", "windows holding two expressions", "half rise delayed at most", "wind-ups pre-playing a region"]
+    return table(head, body)
+
+
+def parse_quality(out: Path, _: list[str]) -> dict[str, str]:
+    q = load(out / "quality.json")
+    rows, meta = q["rows"], q["meta"]
+    by = {Path(r["name"]).stem: r["methods"]["refined"] for r in rows}
+    return {
+        "quality_points": quality_table(rows, meta, "points"),
+        "quality_weights": quality_table(rows, meta, "weights"),
+        "quality_antagonists": antagonists_table(rows),
+        "quality_findings": findings_table(rows),
+        "quality_openface_targets": str(by["OpenFace_Test"]["targets"]),
+        "quality_sampletest01_no_room": str(by["SampleTest01"]["skipped"].get("no_room", 0)),
+        "quality_sampletest01_reach": f"{by['SampleTest01']['main_action']['reach']:.2f}",
+    }
+
+
+def parse_quality_live(out: Path, _: list[str]) -> dict[str, str]:
+    parts = [load(out / f"live_{k}.json") for k in ("animface", "mediapipe", "openface", "arkit60", "arkit30")]
+    rows = [r for q in parts for r in q["rows"]]
+    meta = parts[0]["meta"]
+    return {
+        "quality_live_points": quality_table(rows, meta, "points", live=True),
+        "quality_live_weights": quality_table(rows, meta, "weights", live=True),
+    }
+
+
+def parse_quality_sample(out: Path, _: list[str]) -> dict[str, str]:
+    (row,) = load(out / "sample.json")["rows"]
+    m = row["methods"]["refined"]
+    met = sum(m["goals"].values())
+    return {
+        "weights_sample_reach": f"{m['reach']:.2f}",
+        "weights_sample_goals": f"{met} of {len(m['goals'])}",
+    }
+
+
+# --- latency against quality (tools/latency_quality.py --json) -----------------------------------------------
+
+LATENCY_RUNS = (
+    ("eyebrows", "Eyebrows through the Cheeks model"),
+    ("cheeks", "Cheeks through the Eyebrows model"),
+    ("sample", "bundled sample, its own model"),
+    ("paper", "paper's method, Eyebrows through the Cheeks model"),
+)
+LOOKAHEADS = "6,12,18,24,30,60,inf"
+DEFAULT_COLUMN = 18
+
+
+def parse_latency(out: Path, _: list[str]) -> dict[str, str]:
+    runs = {key: load(out / f"latency_{key}.json") for key, _ in LATENCY_RUNS}
+
+    def col(r: dict) -> str:
+        return "inf" if r["lookahead"] is None else str(r["lookahead"])
+
+    def bold(text: str, r: dict) -> str:
+        return f"**{text}**" if r["lookahead"] == DEFAULT_COLUMN else text
+
+    first = runs["eyebrows"]["rows"]
+    head = ["lookahead (frames, at 60 fps)", *(bold(col(r), r) for r in first)]
+    body = []
+    for key, label in LATENCY_RUNS:
+        run = runs[key]
+        cells = [bold(f"{r['triggered']}/{r['targets']}", r) for r in run["rows"]]
+        body.append([f"{label} ({run['reference_targets']} targets)", *cells])
+    return {"latency_quality": table(head, body)}
+
+
+# --- the bundled takes ---------------------------------------------------------------------------------------
+
+
+def parse_demo(prefix: str, example: bool = False) -> Callable[[Path, list[str]], dict[str, str]]:
+    """The plans a demo made; with ``example``, its first plan's log line too (as the docs quote it)."""
+
+    def parse(_: Path, outputs: list[str]) -> dict[str, str]:
+        found = {f"{prefix}_plans": grab(r"(\d+) anticipations planned", outputs[0]).group(1)}
+        if example:
+            line = grab(r"plan at frame [^\n]*", outputs[0]).group(0).strip()
+            found[f"{prefix}_plan_line"] = f"`{line}`"
+        return found
+
+    return parse
+
+
+def parse_offline(prefix: str, example: bool = False) -> Callable[[Path, list[str]], dict[str, str]]:
+    """The anticipations ``python -m offline`` planned; with ``example``, its first target's line as a code block."""
+
+    def parse(_: Path, outputs: list[str]) -> dict[str, str]:
+        m = grab(r"(\d+) components, (\d+) expressions \((\d+) complete\), (\d+) anticipations", outputs[0])
+        found = {f"{prefix}_targets": m.group(4)}
+        if example:
+            line = grab(r"\n\s*(target [^\n]*)", outputs[0]).group(1)
+            found[f"{prefix}_target_line"] = f"```\n{line}\n```"
+        return found
+
+    return parse
+
+
+# --- the benchmarks (expensive) ------------------------------------------------------------------------------
+
+
+def _versions(meta: dict) -> str:
+    load_ = meta.get("loadavg_before"), meta.get("loadavg_after")
+    text = f"numpy {meta.get('numpy')}, scipy {meta.get('scipy')}, {meta.get('cpus')} cores"
+    if all(load_):
+        text += f"; load average {load_[0][0]:.2f} before, {load_[1][0]:.2f} after"
+    return text
+
+
+def _gated(text: str, gated: bool) -> str:
+    return f"**{text}**" if gated else f"{text} (not gated)"
+
+
+def parse_bench_offline(out: Path, _: list[str]) -> dict[str, str]:
+    b = load(out / "bench_offline.json")
+    meta, body = b["meta"], []
+    for r in b["rows"]:
+        rss = "" if r["rss_mb"] is None else f"{r['rss_mb'] * 1e6 / 1024:,.0f} KiB"
+        rss_ratio = "" if r["rss_ratio"] is None else f"**{r['rss_ratio']:.2f}**"
+        body.append(
+            [
+                r["size"].replace("x", " x "),
+                f"{r['floor_s']:.3g}",
+                f"{r['e2e_s']:.4g}",
+                _gated(f"{r['time_ratio']:.1f}", r["gated"]),
+                f"{r['peak_mb']:.3g}",
+                _gated(f"{r['memory_ratio']:.2f}", r["gated"]),
+                rss,
+                rss_ratio,
+                str(r["components"]),
+                str(r["expressions"]),
+                str(r["targets"]),
+            ]
+        )
+    head = [
+        "size (frames x points)",
+        "floor s",
+        "end-to-end s",
+        "ratio (floor: <= 4x)",
+        "traced peak MB",
+        "traced / input (floor: <= 3x)",
+        "resident peak of `python -m offline`",
+        "resident / input (floor: <= 2x)",
+        "components",
+        "expressions",
+        "targets",
+    ]
+    return {"bench_offline": table(head, body) + f"\n\n({_versions(meta)}.)"}
+
+
+def parse_bench_stream(out: Path, _: list[str]) -> dict[str, str]:
+    b = load(out / "bench_stream.json")
+    body = []
+    for r in b["rows"]:
+        mem = "-"
+        if r["mem_bytes"]:
+            a, z = r["mem_bytes"][0], r["mem_bytes"][-1]
+            mem = f"{a / 1000:.1f} -> {z / 1000:.1f} KB ({r['mem_growth_bytes']:+d} B)"
+        body.append(
+            [
+                str(r["points"]),
+                f"{r['floor_p50_us']:.1f} / {r['floor_p99_us']:.0f}",
+                f"{r['push_p50_us']:.1f} / {r['push_p99_us']:.0f}",
+                f"{r['ratio_p50']:.1f}",
+                f"{r['push_p99_us'] / 1000:.2f} ms",
+                mem,
+            ]
+        )
+    checkpoints = next((r["mem_checkpoints"] for r in b["rows"] if r["mem_checkpoints"]), [10000, 100000])
+    head = [
+        "points",
+        "floor p50 / p99 (us)",
+        "push p50 / p99 (us)",
+        "p50 / floor (floor: <= 3x)",
+        "p99 (floor: < 1 ms at 5023)",
+        f"traced memory after {checkpoints[0]:,} -> {checkpoints[-1]:,} frames",
+    ]
+    return {"bench_stream": table(head, body) + f"\n\n({_versions(b['meta'])}.)"}
+
+
+def parse_bench_io(out: Path, _: list[str]) -> dict[str, str]:
+    b = load(out / "bench_io.json")
+
+    def pair(r: dict, key: str) -> str:
+        return f"{r[key + '_p50_us']:.0f} / {r[key + '_p99_us']:.0f}"
+
+    osc = [
+        [
+            str(r["points"]),
+            str(r["datagrams_per_frame"]),
+            pair(r, "echo"),
+            pair(r, "proc"),
+            f"{r['ratio_p50']:.1f} / {r['ratio_p99']:.1f}",
+            f"{r['proc_lost']}",
+        ]
+        for r in b["rows"]
+    ]
+    vmc = [
+        [
+            "VMC",
+            str(r["channels"]),
+            str(r["datagrams_per_frame"]),
+            pair(r, "echo"),
+            pair(r, "proc"),
+            f"{r['ratio_p50']:.1f}",
+            f"{r['proc_lost']}",
+        ]
+        for r in b.get("vmc_rows", [])
+    ]
+    return {
+        "bench_io_osc": table(
+            [
+                "points",
+                "datagrams / frame",
+                "echo p50 / p99 (us)",
+                "processor p50 / p99 (us)",
+                "ratio p50 / p99",
+                "lost",
+            ],
+            osc,
+        ),
+        "bench_io_vmc": table(
+            [
+                "path",
+                "channels",
+                "datagrams / frame",
+                "echo p50 / p99 (us)",
+                "processor p50 / p99 (us)",
+                "ratio p50",
+                "lost",
+            ],
+            vmc,
+        ),
+    }
+
+
+def parse_bench_batch(out: Path, _: list[str]) -> dict[str, str]:
+    b = load(out / "bench_batch.json")
+    f, meta = b["figures"], b["meta"]
+    return {
+        "batch_steady_ratio": f"{f['steady_ratio']:.3f}x",
+        "batch_steady_s": f"{f['steady_s']:.2f} s",
+        "batch_serial_s": f"{f['serial_s']:.2f} s",
+        "batch_wall_ratio": f"{f['wall_ratio']:.3f}x",
+        "batch_wall_s": f"{f['wall_s']:.2f} s",
+        "batch_cluster_start": f"{f['wall_phases_s']['start']:.1f} s",
+        "batch_cluster_stop": f"{f['wall_phases_s']['stop']:.1f} s",
+        "batch_take_slowdown": f"{f['per_take_slowdown']:.2f}x",
+        "batch_load": f"{meta['loadavg_before'][0]:.2f} to {meta['loadavg_after'][0]:.2f}",
+    }
+
+
+FUZZ_CHECKS = (
+    ("frames", "every valid frame equal to a clean run's"),
+    ("drops", "every drop counted by reason"),
+    ("time", "no datagram over 5 ms"),
+    ("memory", "memory flat"),
+    ("alive", "the processor stays up"),
+)
+
+
+def parse_fuzz(out: Path, _: list[str]) -> dict[str, str]:
+    b = load(out / "fuzz.json")
+    ulps, body = b["offline"]["max_float32_ulps"], []
+    for key, label in FUZZ_CHECKS:
+        c = b["checks"][key]
+        text = f"{'PASS' if c['pass'] else 'FAIL'}: {c['detail']}"
+        if key == "frames":
+            text += (
+                f"; the clean run against offline at the same horizon: at most {ulps:g} float32 ulps apart"
+                " on the machine it ran on"
+            )
+        body.append([label, text])
+    return {"fuzz": table(["check", "result"], body, right_from=99)}
+
+
+def _checkpoint_growth(s: dict) -> tuple[dict, dict, int]:
+    points = [c for c in s["checkpoints"] if c["frames"] > 0]
+    return points[0], points[-1], points[-1]["rss_kb"] - points[0]["rss_kb"]
+
+
+def parse_soak(out: Path, _: list[str]) -> dict[str, str]:
+    s = load(out / "soak.json")
+    first, _last, growth = _checkpoint_growth(s)
+    lat = s["latency_ms"]
+    return {
+        "soak_sent": f"{s['sent']:,}",
+        "soak_received": f"{s['received']:,}",
+        "soak_lost": str(s["lost"] + s["out_of_order"] + s["duplicated"]),
+        "soak_seconds": f"{s['wall_s']:.0f} s",
+        "soak_rss": f"{first['rss_kb']:,} kB",
+        "soak_rss_growth": f"{growth:+,} kB",
+        "soak_p50": f"{lat['p50']:.2f} ms",
+        "soak_p99": f"{lat['p99']:.1f} ms",
+        "soak_max": f"{lat['max']:.1f} ms",
+    }
+
+
+def parse_soak_realtime(out: Path, _: list[str]) -> dict[str, str]:
+    s = load(out / "soak_realtime.json")
+    return {
+        "soak_realtime_lost": str(s["lost"] + s["out_of_order"] + s["duplicated"]),
+        "soak_realtime_rss": f"{s['verdicts']['rss_spread_kb']} kB",
+        "soak_realtime_p99": f"{s['latency_ms']['p99']:.1f} ms",
+    }
+
+
+def parse_soak_inprocess(out: Path, _: list[str]) -> dict[str, str]:
+    s = load(out / "soak_inprocess.json")
+    return {"soak_inprocess_growth": f"{_checkpoint_growth(s)[2]:+,} kB"}
+
+
+# --- the jobs ------------------------------------------------------------------------------------------------
+
+ANIMFACE_REFS = "ForeHead_M,ForeHead_L,ForeHead_R,NoseTop"
+ANIMFACE = "../shared/data/animface"
+ARKIT = "../shared/data/arkit"
+
+
+@dataclass(frozen=True)
+class Job:
+    """Commands (``steps``) and what ``parse`` reads from their outputs: the figures named in ``makes``."""
+
+    name: str
+    steps: tuple[str, ...]
+    parse: Callable[[Path, list[str]], dict[str, str]]
+    makes: tuple[str, ...]
+    expensive: bool = False
+    needs_data: bool = False
+    images: tuple[tuple[str, str], ...] = field(default=())  # (under $OUT, under the repository root)
+
+    @property
+    def command(self) -> str:
+        return " && ".join(self.steps)
+
+
+def _q(*names: str) -> tuple[str, ...]:
+    return names
+
+
+LIVE = "$OUT/live_"
+JOBS: tuple[Job, ...] = (
+    Job("demo", ("cd $OUT && python -m stream demo --fast",), parse_demo("demo"), _q("demo_plans")),
+    Job(
+        "demo_weights",
+        ("cd $OUT && python -m stream demo --weights --fast",),
+        parse_demo("demo_weights", example=True),
+        _q("demo_weights_plans", "demo_weights_plan_line"),
+    ),
+    Job(
+        "offline_sample",
+        ("cd $OUT && python -m offline",),
+        parse_offline("offline_sample", example=True),
+        _q("offline_sample_targets", "offline_sample_target_line"),
+        images=(("anticipation-out/plots/target_00.png", "docs/images/anticipation_target.png"),),
+    ),
+    Job(
+        "offline_weights_sample",
+        ("python -m offline offline/data/alex_rom_3_sample.csv",),
+        parse_offline("offline_weights_sample"),
+        _q("offline_weights_sample_targets"),
+    ),
+    Job(
+        "quality_weights_sample",
+        ("python -m tools.quality offline/data/alex_rom_3_sample.csv --json $OUT/sample.json",),
+        parse_quality_sample,
+        _q("weights_sample_reach", "weights_sample_goals"),
+    ),
+    Job(
+        "quality",
+        ("python -m tools.quality --json $OUT/quality.json",),
+        parse_quality,
+        _q(
+            "quality_points",
+            "quality_weights",
+            "quality_antagonists",
+            "quality_findings",
+            "quality_openface_targets",
+            "quality_sampletest01_no_room",
+            "quality_sampletest01_reach",
+        ),
+        needs_data=True,
+    ),
+    Job(
+        "quality_live",
+        (
+            f"python -m tools.quality {ANIMFACE}/AnimFace_Cheeks.npz {ANIMFACE}/AnimFace_Eyebrows.npz "
+            f"--stabilize {ANIMFACE_REFS} --horizon 18 --json {LIVE}animface.json",
+            "python -m tools.quality ../shared/data/mediapipe468/wolfgang_mediapipe468.npz "
+            f"--stabilize 6,168,33,263,133,362,10,151 --horizon 8 --json {LIVE}mediapipe.json",
+            "python -m tools.quality ../shared/data/openface/OpenFace_Test.csv --fps 30 "
+            f"--stabilize 27,28,29,30,36,39,42,45 --horizon 9 --json {LIVE}openface.json",
+            f"python -m tools.quality {ARKIT}/MySlate_15_Vislabs_iPhone.csv {ARKIT}/SampleTest01.csv "
+            f"--horizon 18 --json {LIVE}arkit60.json",
+            f"python -m tools.quality {ARKIT}/alex_rom_3.csv --horizon 10 --json {LIVE}arkit30.json",
+        ),
+        parse_quality_live,
+        _q("quality_live_points", "quality_live_weights"),
+        needs_data=True,
+    ),
+    Job(
+        "latency_quality",
+        (
+            f"python -m stream calibrate {ANIMFACE}/AnimFace_Cheeks.npz -o $OUT/cheeks.npz --stabilize {ANIMFACE_REFS}",
+            f"python -m stream calibrate {ANIMFACE}/AnimFace_Eyebrows.npz -o $OUT/eyebrows.npz "
+            f"--stabilize {ANIMFACE_REFS}",
+            f"python -m tools.latency_quality {ANIMFACE}/AnimFace_Eyebrows.npz --model $OUT/cheeks.npz "
+            f"--lookaheads {LOOKAHEADS} --json $OUT/latency_eyebrows.json",
+            f"python -m tools.latency_quality {ANIMFACE}/AnimFace_Cheeks.npz --model $OUT/eyebrows.npz "
+            f"--lookaheads {LOOKAHEADS} --json $OUT/latency_cheeks.json",
+            f"python -m tools.latency_quality --lookaheads {LOOKAHEADS} --json $OUT/latency_sample.json",
+            f"python -m tools.latency_quality {ANIMFACE}/AnimFace_Eyebrows.npz --model $OUT/cheeks.npz "
+            f"--method paper --lookaheads {LOOKAHEADS} --json $OUT/latency_paper.json",
+        ),
+        parse_latency,
+        _q("latency_quality"),
+        needs_data=True,
+    ),
+    Job(
+        "bench_offline",
+        ("python -m tools.bench_offline --json $OUT/bench_offline.json",),
+        parse_bench_offline,
+        _q("bench_offline"),
+        expensive=True,
+    ),
+    Job(
+        "bench_stream",
+        ("python -m tools.bench_stream --memory-points 41,5023 --json $OUT/bench_stream.json",),
+        parse_bench_stream,
+        _q("bench_stream"),
+        expensive=True,
+    ),
+    Job(
+        "bench_io",
+        ("python -m tools.bench_io --json $OUT/bench_io.json",),
+        parse_bench_io,
+        _q("bench_io_osc", "bench_io_vmc"),
+        expensive=True,
+    ),
+    Job(
+        "bench_batch",
+        ("python -m tools.bench_batch --json $OUT/bench_batch.json",),
+        parse_bench_batch,
+        _q(
+            "batch_steady_ratio",
+            "batch_steady_s",
+            "batch_serial_s",
+            "batch_wall_ratio",
+            "batch_wall_s",
+            "batch_cluster_start",
+            "batch_cluster_stop",
+            "batch_take_slowdown",
+            "batch_load",
+        ),
+        expensive=True,
+    ),
+    Job("fuzz_osc", ("python -m tools.fuzz_osc --json $OUT/fuzz.json",), parse_fuzz, _q("fuzz"), expensive=True),
+    Job(
+        "soak",
+        ("python -m tools.soak --fast --json $OUT/soak.json",),
+        parse_soak,
+        _q(
+            "soak_sent",
+            "soak_received",
+            "soak_lost",
+            "soak_seconds",
+            "soak_rss",
+            "soak_rss_growth",
+            "soak_p50",
+            "soak_p99",
+            "soak_max",
+        ),
+        expensive=True,
+    ),
+    Job(
+        "soak_realtime",
+        ("python -m tools.soak --frames 18000 --json $OUT/soak_realtime.json",),
+        parse_soak_realtime,
+        _q("soak_realtime_lost", "soak_realtime_rss", "soak_realtime_p99"),
+        expensive=True,
+    ),
+    Job(
+        "soak_inprocess",
+        ("python -m tools.soak --inprocess --json $OUT/soak_inprocess.json",),
+        parse_soak_inprocess,
+        _q("soak_inprocess_growth"),
+        expensive=True,
+    ),
+)
+MAKER = {name: job for job in JOBS for name in job.makes}
+
+
+def run_job(job: Job, out: Path) -> list[str]:
+    """Each step's output (stdout and stderr); a step that fails raises with its output."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))}
+    outputs = []
+    for step in job.steps:
+        cwd, command = ROOT, step
+        if command.startswith("cd $OUT && "):
+            cwd, command = out, command.removeprefix("cd $OUT && ")
+        argv = [sys.executable if a == "python" else a.replace("$OUT", str(out)) for a in shlex.split(command)]
+        proc = subprocess.run(argv, cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        if proc.returncode != 0:
+            raise RuntimeError(f"{job.name}: {step!r} exited {proc.returncode}:\n{proc.stdout[-3000:]}")
+        outputs.append(proc.stdout)
+    return outputs
+
+
+def read_figures(path: Path = FIGURES_JSON) -> dict[str, dict]:
+    return load(path)["figures"] if path.exists() else {}
+
+
+def document_values(root: Path = ROOT) -> dict[str, str]:
+    found: dict[str, str] = {}
+    for doc in documents(root):
+        for name, value in marks(doc.read_text(encoding="utf-8")):
+            found.setdefault(name, value)
+    return found
+
+
+def check(root: Path = ROOT, path: Path = FIGURES_JSON) -> list[str]:
+    """What is wrong between the marked values and figures.json ([] when they agree)."""
+    figures, problems = read_figures(path), []
+    for doc in documents(root):
+        for name, value in marks(doc.read_text(encoding="utf-8")):
+            if name not in figures:
+                problems.append(f"{doc.relative_to(root)}: figure {name!r} is not in {path.name}")
+            elif figures[name]["value"] != value:
+                problems.append(
+                    f"{doc.relative_to(root)}: figure {name!r} is {value!r}, {path.name} says "
+                    f"{figures[name]['value']!r}"
+                )
+    for name, entry in figures.items():
+        if not str(entry.get("command", "")).strip():
+            problems.append(f"{path.name}: figure {name!r} names no command")
+    return problems
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--all", action="store_true", help="run the expensive jobs too (the benchmarks: an hour and more)")
+    p.add_argument("--only", default=None, metavar="JOB,...", help="run only these jobs (others are carried over)")
+    p.add_argument("--images", action="store_true", help="also copy the pictures the docs show from their runs")
+    p.add_argument("--check", action="store_true", help="run nothing; exit 1 when a marked value disagrees")
+    p.add_argument("--list", action="store_true", help="list the jobs and their commands")
+    args = p.parse_args(argv)
+    if args.list:
+        for job in JOBS:
+            print(f"{job.name}{' (expensive)' if job.expensive else ''}:\n  " + "\n  ".join(job.steps))
+        return 0
+    if args.check:
+        problems = check()
+        print("\n".join(problems) or "every marked figure agrees with docs/figures.json")
+        return 1 if problems else 0
+    names = {j.name for j in JOBS}
+    only = set(args.only.split(",")) if args.only else None
+    if only and only - names:
+        p.error(f"unknown job(s) {', '.join(sorted(only - names))}; known: {', '.join(sorted(names))}")
+
+    figures, current, where = read_figures(), document_values(), machine()
+    for job in JOBS:
+        wanted = job.name in only if only else (args.all or not job.expensive)
+        if wanted and job.needs_data and not DATA.is_dir():
+            print(f"{job.name}: no {DATA}, carried over", file=sys.stderr)
+            wanted = False
+        if not wanted:
+            continue
+        print(f"{job.name}: {job.command}", file=sys.stderr, flush=True)
+        start = time.monotonic()
+        with tempfile.TemporaryDirectory(prefix="figures_") as tmp:
+            values = job.parse(Path(tmp), run_job(job, Path(tmp)))
+            if set(values) != set(job.makes):
+                raise RuntimeError(f"{job.name} made {sorted(values)}, not {sorted(job.makes)}")
+            if args.images:
+                for src, dst in job.images:
+                    shutil.copyfile(Path(tmp) / src, ROOT / dst)
+                    print(f"  copied {dst}", file=sys.stderr)
+        when = dt.datetime.now(dt.UTC).isoformat(timespec="seconds")
+        seconds = round(time.monotonic() - start, 1)
+        for name, value in values.items():
+            old = figures.get(name, {}).get("value")
+            changed = "" if old is None or old == value else (f" (was {old})" if "\n" not in value else " (changed)")
+            if "\n" not in value:
+                print(f"  {name} = {value}{changed}", file=sys.stderr)
+            elif changed:
+                print(f"  {name}: table changed", file=sys.stderr)
+            figures[name] = {
+                "value": value,
+                "job": job.name,
+                "command": job.command,
+                "when": when,
+                **where,
+                "measured": "run",
+                "job_seconds": seconds,
+            }
+    for name, value in current.items():  # a figure marked in the docs that no run has recorded yet
+        if name not in MAKER:
+            raise SystemExit(f"figure {name!r} is marked in the docs but no job makes it")
+        if name not in figures:
+            job = MAKER[name]
+            figures[name] = {
+                "value": value,
+                "job": job.name,
+                "command": job.command,
+                "when": None,
+                "machine": None,
+                "cpu": None,
+                "measured": "carried over",
+            }
+    figures = {name: entry for name, entry in figures.items() if name in MAKER}  # no job makes it any more
+    unused = sorted(set(figures) - set(current))
+    if unused:
+        print(f"measured but marked nowhere: {', '.join(unused)}", file=sys.stderr)
+    FIGURES_JSON.write_text(
+        json.dumps({"about": ABOUT, "figures": dict(sorted(figures.items()))}, indent=1, ensure_ascii=False) + "\n",
+        encoding="utf-8",
+    )
+    values = {name: entry["value"] for name, entry in figures.items()}
+    for doc in documents():
+        text = doc.read_text(encoding="utf-8")
+        new = rewrite(text, values)
+        if new != text:
+            doc.write_text(new, encoding="utf-8")
+            print(f"rewrote {doc.relative_to(ROOT)}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
