@@ -1,10 +1,12 @@
 """The candidate pool (SPEC steps 10 and 14): the model's bank, plus the expressions confirmed along the take when
-live additions are on, which offline feeds in the order the stream confirms them."""
+live additions are on, which offline feeds in the order the stream confirms them. A pool's live part is a value too
+(`PoolState`), so a stream resumed from its state keeps its live bank."""
 
 from __future__ import annotations
 
 import math
 from collections import deque
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -29,6 +31,31 @@ def pool_of(bank: Bank) -> list[Candidate]:
         )
         for i in range(bank.size)
     ]
+
+
+@dataclass(frozen=True, eq=False)
+class PoolState:
+    """A pool's live additions (copies; the model's bank is the model's).
+
+    Attributes
+    ----------
+    capacity : int
+        Live additions kept per component and sign.
+    queues : tuple of ((component, sign), tuple of Candidate)
+        Each queue, oldest first, in the order the queues were opened.
+    faces : (Q, N, 3) float64
+        The face of each live candidate (``X_f~(t_i) - X0``), in the queues' order.
+    face_values : (Q, C) float64
+        Their graph values.
+    next_index : int
+        The index the next live candidate gets.
+    """
+
+    capacity: int
+    queues: tuple[tuple[tuple[int, int], tuple[Candidate, ...]], ...]
+    faces: np.ndarray
+    face_values: np.ndarray
+    next_index: int
 
 
 class Pool:
@@ -63,6 +90,37 @@ class Pool:
         if len(q) > self.capacity:
             gone = q.popleft().index
             del self.faces[gone], self.face_values[gone]
+        self._medians = {}
+
+    def state(self) -> PoolState:
+        """The live additions as a value (copies)."""
+        live = [c for q in self.queues.values() for c in q]
+        n, k = self.model.points, self.model.components
+        faces = np.array([self.faces[c.index] for c in live]).reshape(len(live), n, 3)
+        values = np.array([self.face_values[c.index] for c in live]).reshape(len(live), k)
+        queues = tuple((key, tuple(q)) for key, q in self.queues.items())
+        return PoolState(self.capacity, queues, faces, values, self.next_index)
+
+    def restore(self, state: PoolState) -> None:
+        """Take over ``state``'s live additions (copied); ValueError when it was made for another capacity or
+        model."""
+        if state.capacity != self.capacity:
+            raise ValueError(
+                f"the state keeps {state.capacity} live expressions per component and sign, not {self.capacity}"
+            )
+        live = [c for _, q in state.queues for c in q]
+        n, k = self.model.points, self.model.components
+        if np.shape(state.faces) != (len(live), n, 3) or np.shape(state.face_values) != (len(live), k):
+            raise ValueError(
+                f"the live bank's faces are {np.shape(state.faces)} and {np.shape(state.face_values)}, "
+                f"expected {(len(live), n, 3)} and {(len(live), k)}"
+            )
+        self.queues = {tuple(key): deque(q) for key, q in state.queues}  # type: ignore[misc]
+        faces = np.array(state.faces, dtype=np.float64)
+        values = np.array(state.face_values, dtype=np.float64)
+        self.faces = {c.index: faces[i] for i, c in enumerate(live)}
+        self.face_values = {c.index: values[i] for i, c in enumerate(live)}
+        self.next_index = state.next_index
         self._medians = {}
 
     def current(self) -> list[Candidate]:

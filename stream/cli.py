@@ -3,6 +3,8 @@
 - ``python -m stream``: the main job on the bundled sample (calibrate, replay in real time, write results).
 - ``python -m stream calibrate TAKE -o MODEL.npz [learning options]``
 - ``python -m stream run --model MODEL --replay TAKE --lookahead L [--realtime] [--out OUT.npz]``
+  ``[--state STATE [--state-every S]] [--resume STATE]``: the processor's state written as it runs, and a run
+  resumed from one (``stream.processor.state_file``).
 - ``python -m stream run --model MODEL --osc-in | --llf-in | --vmc-in [HOST:]PORT [--osc-out ...] [--llf-out ...]
   [--vmc-out ...] [--serial ...]``: live inputs and outputs (``stream.serve``, ``stream.livelink.link``,
   ``stream.vmc.link``).
@@ -140,7 +142,7 @@ def parser() -> argparse.ArgumentParser:
         default=None,
         metavar="L",
         help="output frame k leaves when input k + L arrives; at least r_f + 2 (default: "
-        f"{DEFAULT_LOOKAHEAD_S:g} s at the model's frame rate, 18 frames at 60 fps)",
+        f"{DEFAULT_LOOKAHEAD_S:g} s at the model's frame rate, 18 frames at 60 fps; with --resume, the state's)",
     )
     run.add_argument(
         "--realtime", action="store_true", help="push at the take's frame rate (default: as fast as possible)"
@@ -148,10 +150,30 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--live",
         type=int,
-        default=0,
+        default=None,
         metavar="N",
         help="add up to N confirmed expressions per component and sign to the bank as they "
-        "happen (default: %(default)s, off)",
+        "happen (default: 0, off; with --resume, the state's)",
+    )
+    run.add_argument(
+        "--state",
+        metavar="STATE",
+        help="write the processor's state there (atomically, .npz): every --state-every seconds and when the run "
+        "stops, before the last frames are flushed; after a crash the last one is on disk",
+    )
+    run.add_argument(
+        "--state-every",
+        type=float,
+        default=None,
+        metavar="S",
+        help="how often --state is written, in seconds (default: 1)",
+    )
+    run.add_argument(
+        "--resume",
+        metavar="STATE",
+        help="start from a state --state wrote (the live bank, the plans, the frames in flight): the stream goes "
+        "on as if uncut; with --replay, from the frame after the state's last input frame. The lookahead and "
+        "--live default to the state's; a state for another model, lookahead or --live is refused",
     )
     run.add_argument("--out", metavar="OUT.npz", help="record what left: positions and emitted_after_input")
     run.add_argument("--report", metavar="REPORT.json", help="write the plans and latency as JSON")

@@ -2,7 +2,9 @@
 
 ``run`` replays a take (``stream.replay``) or serves a live input (``stream.serve.serve``) with the lookahead asked
 for, else `default_lookahead`; a SIGINT or SIGTERM (`Stop`) asks it to flush the last frames and write what it has.
-What it opens and writes (the sinks, what they lost, the recording and the report) is ``stream.outputs``.
+What it opens and writes (the sinks, what they lost, the recording and the report) is ``stream.outputs``; with
+``--state`` it writes the processor's state as it goes (`stream.driver.Checkpoint`), and ``--resume`` starts from
+one (`resume_options`).
 """
 
 from __future__ import annotations
@@ -101,7 +103,45 @@ def live_source(args, model):
     return VmcSource(require_weight_model(model, "--vmc-in"), limit)
 
 
-def cmd_serve(args, model) -> int:
+def resume_options(args, model):
+    """The state to resume from (``--resume``, checked for the model, the lookahead and ``--live``, which default
+    to the state's) and the checkpoint to write (``--state``, ``--state-every``); each None when not asked."""
+    from offline.errors import TakeError
+    from stream.driver import Checkpoint
+    from stream.processor import Processor
+    from stream.processor.state import check_state
+    from stream.processor.state_file import load_state
+
+    if args.state_every is not None and not args.state:
+        raise ValueError("--state-every is how often --state is written, which is not given")
+    if args.state_every is not None and not args.state_every > 0:
+        raise ValueError(f"--state-every must be a positive number of seconds, got {args.state_every}")
+    if args.state and not Path(args.state).resolve().parent.is_dir():
+        raise ValueError(f"--state {args.state}: the folder {str(Path(args.state).parent)!r} does not exist")
+    state = None
+    if args.resume:
+        state = load_state(args.resume)
+        if args.lookahead is None:
+            args.lookahead = state.lookahead
+        if args.live is None:
+            args.live = state.live
+        try:
+            check_state(state, model, args.lookahead, args.live)
+        except ValueError as exc:
+            raise TakeError(args.resume, str(exc)) from None
+        try:  # every stage takes its part (sizes checked) before the run opens anything
+            Processor(model, args.lookahead, live=args.live, state=state)
+        except (ValueError, TypeError, AttributeError, IndexError, KeyError) as exc:
+            raise TakeError(args.resume, f"damaged state file ({' '.join(str(exc).split())})") from None
+        if state.closed:
+            raise TakeError(args.resume, f"the state is of a stream closed after {state.received} frames")
+    if args.live is None:
+        args.live = 0
+    checkpoint = Checkpoint(args.state, 1.0 if args.state_every is None else args.state_every) if args.state else None
+    return state, checkpoint
+
+
+def cmd_serve(args, model, state=None, checkpoint=None) -> int:
     from stream.net import parse_address
     from stream.report import Recorder, plan_json, report_json, write_recording
     from stream.serve import serve
@@ -130,6 +170,8 @@ def cmd_serve(args, model) -> int:
                 summarise=lambda e: plan_json(e.frame, e.plan, model),
                 on_status=status,
                 source=source,
+                state=state,
+                checkpoint=checkpoint,
             )
     finally:
         line.done()
@@ -165,6 +207,8 @@ def cmd_serve(args, model) -> int:
             ),
         )
         written.append(args.report)
+    if checkpoint is not None and checkpoint.written is not None:
+        written.append(f"the state {args.state}")
     dropped = ", ".join(f"{k} {v}" for k, v in sorted(result.dropped.items()) if v) or "none"
     print(
         f"{result.received} frames in, {result.emitted} out, {result.plan_count} anticipations"
@@ -204,6 +248,7 @@ def cmd_run(args) -> int:
         raise ValueError("--llf-subject names the subject of --llf-out, which is not given")
     if args.osc_layout != "blob" and not args.osc_out:
         raise ValueError(f"--osc-layout {args.osc_layout} is the layout of --osc-out, which is not given")
+    state, checkpoint = resume_options(args, model)  # the lookahead and --live default to a resumed state's
     if args.lookahead is None:
         args.lookahead = default_lookahead(model.fps, model.settings.filter.reach)
     if args.lookahead < model.settings.filter.reach + 2:
@@ -211,7 +256,7 @@ def cmd_run(args) -> int:
             f"the lookahead must be at least r_f + 2 = {model.settings.filter.reach + 2} frames, got {args.lookahead}"
         )
     if args.osc_in or args.llf_in or args.vmc_in:
-        return cmd_serve(args, model)
+        return cmd_serve(args, model, state, checkpoint)
     sinks = open_sinks(args, model)
     try:
         with Stop() as stop:
@@ -224,16 +269,23 @@ def cmd_run(args) -> int:
                 status=None if args.verbosity < 0 else sys.stderr,
                 sinks=sinks,
                 should_stop=stop,
+                state=state,
+                checkpoint=checkpoint,
             )
     finally:
         for s in sinks:
             s.close()
     write_run(args, result, take, model)
+    written = [args.out] if args.out else []
+    if checkpoint is not None and checkpoint.written is not None:
+        written.append(f"the state {args.state}")
     print(
-        f"{len(result.positions)} frames through, lookahead {args.lookahead} frames "
+        f"{len(result.positions)} frames through"
+        + (f" (resumed at frame {state.received}, frames {result.first} on out)" if state is not None else "")
+        + f", lookahead {args.lookahead} frames "
         f"({1000 * args.lookahead / take.fps:.0f} ms), {len(result.plans)} anticipations planned"
         + describe_sink_errors(sinks)
-        + (f"; wrote {args.out}" if args.out else "")
+        + (f"; wrote {', '.join(written)}" if written else "")
     )
     return 0
 

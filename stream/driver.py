@@ -1,8 +1,15 @@
-"""The driver: frames into the processor, what leaves handed to the sinks with its input index and time."""
+"""The driver: frames into the processor, what leaves handed to the sinks with its input index and time.
+
+A driver's state is its processor's (``stream.processor.state``) with the input index and time of each frame in
+flight; a `Checkpoint` writes it to a file (``--state``) every few seconds and when the run stops, and a driver
+resumed from it (``--resume``) goes on as the uncut run would have.
+"""
 
 from __future__ import annotations
 
+import dataclasses
 import logging
+import os
 import time
 from collections import deque
 
@@ -10,20 +17,86 @@ import numpy as np
 
 from offline.model import Model
 from stream.processor import Processor
+from stream.processor.state import ProcessorState
+from stream.processor.state_file import save_state
 from stream.receive import Emitted
 
 LOG = logging.getLogger("stream")
 
 
+class Checkpoint:
+    """Where and how often a run writes its driver's state (``--state STATE --state-every S``).
+
+    The state is written atomically (a crash, even ``kill -9``, leaves the last whole one), every ``every_s``
+    seconds while frames come and when the run stops, before the last frames are flushed (resumed, the stream
+    goes on as if it had not stopped). A write that fails is one warning; the run goes on.
+
+    Attributes
+    ----------
+    path : path
+    every_s : float
+    written : int | None
+        Input frames the processor had when the last state was written (None before the first).
+    failures : int
+        Writes that failed.
+    """
+
+    def __init__(self, path: str | os.PathLike[str], every_s: float = 1.0):
+        if not every_s > 0:
+            raise ValueError(f"the state is written every S > 0 seconds, got {every_s}")
+        self.path = path
+        self.every_s = float(every_s)
+        self.next = time.monotonic() + self.every_s
+        self.written: int | None = None
+        self.failures = 0
+
+    def due(self, received: int) -> bool:
+        """Whether a state of ``received`` frames is to be written now (one has come since the last write)."""
+        return received != self.written and time.monotonic() >= self.next
+
+    def write(self, driver: Driver) -> None:
+        """Write ``driver``'s state now."""
+        try:
+            save_state(self.path, driver.state())
+        except (OSError, ValueError) as exc:
+            self.failures += 1
+            if self.failures == 1:
+                LOG.warning("cannot write the state to %s (%s); the run goes on", self.path, exc)
+        else:
+            self.written = driver.proc.received
+        self.next = time.monotonic() + self.every_s
+
+
 class Driver:
-    """Feeds frames to the processor and hands what leaves to the sinks, keeping input indices and times."""
+    """Feeds frames to the processor and hands what leaves to the sinks, keeping input indices and times.
+
+    Parameters
+    ----------
+    state : ProcessorState | None
+        Resume from it (``Driver.state()`` or ``Processor.state()``): the frames it holds in flight leave first, with
+        their input index and time (the driver's, else their frame numbers at the model's rate).
+    checkpoint : Checkpoint | None
+        Where to write the state as frames come (when due) and before the last frames are flushed.
+    """
 
     def __init__(
-        self, model: Model, lookahead: int, sinks: list, live: int = 0, keep_plans: bool = True, summarise=None
+        self,
+        model: Model,
+        lookahead: int,
+        sinks: list,
+        live: int = 0,
+        keep_plans: bool = True,
+        summarise=None,
+        state: ProcessorState | None = None,
+        checkpoint: Checkpoint | None = None,
     ):
-        self.proc = Processor(model, lookahead, live=live)
+        self.proc = Processor(model, lookahead, live=live, state=state)
         self.sinks = sinks
         self.pending: deque[tuple[int, float, object]] = deque()
+        if state is not None:  # the frames in flight leave with their input index and time (no extra)
+            index, time_s = in_flight(state, model.fps)
+            self.pending.extend((int(i), float(t), None) for i, t in zip(index, time_s, strict=True))
+        self.checkpoint = checkpoint
         self.received = 0
         self.emitted = 0
         # A replay keeps its plans; a live show keeps a count, and each plan's summary (``summarise(event)``,
@@ -32,7 +105,19 @@ class Driver:
         self.summarise = summarise
         self.plans: list = []
         self.plan_count = 0
-        self.last_input = -1
+        self.last_input = self.pending[-1][0] if self.pending else -1
+
+    def state(self) -> ProcessorState:
+        """The processor's state, with the input index and time of each frame in flight (``driver``); changes
+        nothing."""
+        index = np.array([i for i, _, _ in self.pending], dtype=np.int64)
+        time_s = np.array([t for _, t, _ in self.pending], dtype=np.float64)
+        return dataclasses.replace(self.proc.state(), driver={"index": index, "time_s": time_s})
+
+    def tick(self) -> None:
+        """Write the state if the checkpoint is due (called between frames and while the input is idle)."""
+        if self.checkpoint is not None and self.checkpoint.due(self.proc.received):
+            self.checkpoint.write(self)
 
     def push(self, index: int, time_s: float, positions: np.ndarray, extra: object = None) -> None:
         """One input frame; ``extra`` leaves with it (``Emitted.extra``), ``L`` frames later."""
@@ -40,9 +125,13 @@ class Driver:
         self.received += 1
         self.last_input = index
         self._hand_on(self.proc.push(positions))
+        self.tick()
 
     def close(self, pace_s: float = 0.0) -> None:
-        """Flush the last frames; ``pace_s`` between them keeps a live receiver's socket from overflowing."""
+        """Flush the last frames; ``pace_s`` between them keeps a live receiver's socket from overflowing. With a
+        checkpoint, the state before the flush is written first."""
+        if self.checkpoint is not None and not self.proc.closed:
+            self.checkpoint.write(self)
         self._hand_on(self.proc.close(), pace_s)
 
     def _hand_on(self, frames: np.ndarray, pace_s: float = 0.0) -> None:
@@ -74,3 +163,18 @@ class Driver:
             for s in self.sinks:
                 s.send(out)
             self.emitted += 1
+
+
+def in_flight(state: ProcessorState, fps: float) -> tuple[np.ndarray, np.ndarray]:
+    """The input index (P,) int64 and time (P,) float64 of each frame ``state`` holds in flight (received, not yet
+    out): the driver's when it kept them, else the frame numbers at ``fps``."""
+    frames = np.arange(state.emitted, state.received)
+    index, time_s = state.driver.get("index"), state.driver.get("time_s")
+    if (
+        isinstance(index, np.ndarray)
+        and isinstance(time_s, np.ndarray)
+        and index.shape == time_s.shape == frames.shape
+        and index.dtype.kind in "iu"
+    ):
+        return index.astype(np.int64), time_s.astype(np.float64)
+    return frames, frames / fps

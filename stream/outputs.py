@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import sys
 
+import numpy as np
+
 from offline.options import write_json
 
 
@@ -142,6 +144,8 @@ def write_run(args, result, take, model) -> None:
             template=take,
             emitted_after_input=result.emitted_after_input,
             latency_s=result.latency_s,
+            # A resumed replay's recording starts at its first frame out: each frame's output index.
+            **({"index": result.first + np.arange(len(result.positions))} if result.first else {}),
         )
     if args.report:
         write_json(
@@ -153,6 +157,6 @@ def write_run(args, result, take, model) -> None:
                 args.lookahead,
                 [plan_json(f, p, model) for f, p in result.plans],
                 model,
-                result.latency_s,
+                result.latency_s[np.isfinite(result.latency_s)],
             ),
         )

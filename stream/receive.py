@@ -16,11 +16,14 @@ import socket
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
 from stream.processor import PlanEvent
+
+if TYPE_CHECKING:
+    from stream.driver import Driver
 
 LOG = logging.getLogger("stream")
 
@@ -104,7 +107,7 @@ def counts_of(source: Source) -> dict[str, int]:
 def receive(
     source: Source,
     sock: socket.socket,
-    new_driver: Callable[[], object],
+    new_driver: Callable[[], Driver],
     sinks: list,
     fps: float,
     idle_s: float | None = None,
@@ -174,6 +177,7 @@ def receive(
         except TimeoutError:
             if idle_s is not None and time.monotonic() - last_traffic > idle_s:
                 break
+            driver.tick()  # a state due is written while the input is idle too
             continue
         last_traffic = time.monotonic()
         hand_on(source.feed(view[:size], last_traffic))

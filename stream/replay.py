@@ -1,4 +1,5 @@
-"""Replaying a recorded take through the processor, as fast as possible or at its frame rate."""
+"""Replaying a recorded take through the processor, as fast as possible or at its frame rate; resumed from a state,
+from the frame after the state's last input frame."""
 
 from __future__ import annotations
 
@@ -28,12 +29,16 @@ class Replay:
         Wall time from an input frame's arrival to its output frame leaving.
     plans : list of (frame, Plan)
         Each plan with the output frame whose decisions made it.
+    first : int
+        The output frame ``positions[0]`` is: 0, or a resumed replay's first frame out (its latency is NaN for
+        the frames that came in before the resume).
     """
 
     positions: np.ndarray
     emitted_after_input: np.ndarray
     latency_s: np.ndarray
     plans: list[tuple[int, Plan]] = field(default_factory=list)
+    first: int = 0
 
 
 class Status:
@@ -71,6 +76,8 @@ def replay(
     status: TextIO | None = None,
     sinks: list | None = None,
     should_stop=None,
+    state=None,
+    checkpoint=None,
 ) -> Replay:
     """Push a take frame by frame through a :class:`Processor` and record what leaves.
 
@@ -84,20 +91,30 @@ def replay(
         Outputs (``stream.osc.sink.OscSink``, ``SerialFrames``) that get every frame as it leaves.
     should_stop : callable() -> bool | None
         Checked before each frame (a signal): the frames pushed so far are flushed and returned.
+    state : stream.processor.state.ProcessorState | None
+        Resume from it: the take's frames from the state's ``received`` on are pushed, and what leaves (from
+        the state's ``emitted`` on) is what the uncut replay gives.
+    checkpoint : stream.driver.Checkpoint | None
+        Write the state there every few seconds and before the last frames are flushed.
     """
     from stream.driver import Driver
     from stream.weight_frames import Carried, take_rotations
 
     check_fits(take, model)
     total = take.frames
-    record = _Record(take.positions.shape)
-    driver = Driver(model, lookahead, [record, *(sinks or [])], live=live)
+    begin, first = (0, 0) if state is None else (state.received, state.emitted)
+    if begin > total:
+        raise ValueError(f"the state has {begin} frames in; the take has only {total}")
+    if state is not None and state.closed and begin < total:
+        raise ValueError(f"the state is of a stream closed after {begin} frames; the take has {total}")
+    record = _Record((total - first, *take.positions.shape[1:]))
+    driver = Driver(model, lookahead, [record, *(sinks or [])], live=live, state=state, checkpoint=checkpoint)
     rotations = take_rotations(take)  # a Live Link Face take's head and eyes leave with their frames
-    arrival = np.empty(total)
+    arrival = np.full(total, np.nan)  # the frames in before a resume came in another run
     line = Status(status, total, take.fps, lookahead)
-    start = time.perf_counter()
-    pushed = 0
-    for j in range(total):
+    start = time.perf_counter() - begin / take.fps
+    pushed = begin
+    for j in range(begin, total):
         if should_stop is not None and should_stop():
             break
         pushed = j + 1
@@ -108,13 +125,15 @@ def replay(
         arrival[j] = time.perf_counter()
         driver.push(j, j / take.fps, take.positions[j], None if rotations is None else Carried(rotations=rotations[j]))
         done = record.count
-        latency = record.leave[done - 1] - arrival[done - 1] if done else 0.0
-        line.show(j, latency, driver.proc.expressions_seen, len(driver.plans))
+        # NaN (shown as 0) for a frame that came in before a resume, in another run.
+        latency = record.leave[done - 1] - arrival[first + done - 1] if done else 0.0
+        line.show(j, float(np.nan_to_num(latency)), driver.proc.expressions_seen, len(driver.plans))
     driver.close()
-    latency_s = record.leave[:pushed] - arrival[:pushed]
+    latency_s = record.leave[: pushed - first] - arrival[first:pushed]
+    measured = latency_s[np.isfinite(latency_s)]
     line.show(
         pushed - 1,
-        float(np.median(latency_s)) if pushed else 0.0,
+        float(np.median(measured)) if measured.size else 0.0,
         driver.proc.expressions_seen,
         len(driver.plans),
         force=True,
@@ -122,7 +141,11 @@ def replay(
     if status is not None and line.tty:
         status.write("\n")
     return Replay(
-        record.positions[:pushed], record.after[:pushed], latency_s, [(e.frame, e.plan) for e in driver.plans]
+        record.positions[: pushed - first],
+        record.after[: pushed - first],
+        latency_s,
+        [(e.frame, e.plan) for e in driver.plans],
+        first,
     )
 
 

@@ -30,6 +30,8 @@ def serve(
     restart_gap_s: float = 1.0,
     on_status=None,
     source=None,
+    state=None,
+    checkpoint=None,
 ) -> ServeResult:
     """Receive frames on ``listen`` until the sender ends the take (``/face/end``), ``idle_s`` without traffic
     (counted from the start too) or ``should_stop()`` (a signal), then flush the last ``L`` frames to every sink.
@@ -52,6 +54,11 @@ def serve(
     source : stream.receive.Source | None
         The input (``stream.livelink.link.LlfSource``, ``stream.vmc.link.VmcSource``); None: ``/face/frame``
         (:class:`FaceSource`).
+    state : stream.processor.state.ProcessorState | None
+        Resume the first take from it (its live bank, plans and frames in flight): the frames received go on
+        from the state's last input frame, as if the stream had not been cut.
+    checkpoint : stream.driver.Checkpoint | None
+        Write each take's state there every few seconds and before its last frames are flushed.
     """
     sock = listen_socket(listen)
     try:
@@ -64,8 +71,27 @@ def serve(
         if on_listening is not None:
             on_listening(host, port)
 
+        resume = [state]  # the first take only
+
         def new_driver() -> Driver:
-            return Driver(model, lookahead, sinks, live=live, keep_plans=keep_plans, summarise=summarise)
+            first, resume[0] = resume[0], None
+            if first is not None:
+                LOG.info(
+                    "resuming after input frame %d (%d frames in flight, %d live expressions in the bank)",
+                    first.received - 1,
+                    first.received - first.emitted,
+                    sum(len(q) for _, q in first.pool.queues),
+                )
+            return Driver(
+                model,
+                lookahead,
+                sinks,
+                live=live,
+                keep_plans=keep_plans,
+                summarise=summarise,
+                state=first,
+                checkpoint=checkpoint,
+            )
 
         return receive(source, sock, new_driver, sinks, model.fps, idle_s, stats_every_s, should_stop, on_status)
     finally:

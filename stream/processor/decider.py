@@ -2,11 +2,12 @@
 
 Each decider runs the offline functions on what the rings hold when output frame ``k`` is about to leave
 (``decide``), keeps its plans until their windows are past, and writes frame ``k`` with the same per-frame kernel
-offline blends with (``emit``).
+offline blends with (``emit``). ``state`` and ``restore`` take and give back the plans and what waits for a decision.
 """
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,6 +31,37 @@ class PlanEvent:
 
     frame: int  # the output frame whose decisions made it
     plan: Plan | RefinedPlan
+
+
+@dataclass(frozen=True, eq=False)
+class PaperDeciderState:
+    """What the paper's decider holds (copies): the plans whose windows are not past, and the held pose of the
+    plan being blended (``held_for``, its place in ``plans``, or None): ``X_f~(s)`` (N, 3), its graph values
+    and ``G(Delta)`` (C,)."""
+
+    plans: tuple[Plan, ...]
+    held_for: int | None
+    held: np.ndarray
+    held_g: np.ndarray
+    delta_g: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class RefinedDeciderState:
+    """What the refined decider holds (copies): the plans whose windows are not past, the segments waiting for
+    their decision (R11), and the planner's reservations ``[o, t_p + hold]`` and the largest end forgotten."""
+
+    plans: tuple[RefinedPlan, ...]
+    pending: tuple[Waiting, ...]
+    reserved: tuple[tuple[float, float], ...]
+    forgotten: float
+
+
+def _check_plans(plans, points: int) -> None:
+    """ValueError unless every plan's ``Delta`` is (N, 3)."""
+    for i, p in enumerate(plans):
+        if np.shape(p.displacement) != (points, 3):
+            raise ValueError(f"plan {i}'s displacement has shape {np.shape(p.displacement)}, expected {(points, 3)}")
 
 
 class PaperDecider:
@@ -84,6 +116,28 @@ class PaperDecider:
                 self.plans.append(out)
                 events.append(PlanEvent(k, out))
         return events
+
+    def state(self) -> PaperDeciderState:
+        """The decider's state as a value (copies)."""
+        plans = copy.deepcopy(self.plans)
+        held_for = next((i for i, p in enumerate(self.plans) if p is self._held_for), None)
+        return PaperDeciderState(tuple(plans), held_for, self._held.copy(), self._held_g.copy(), self._delta_g.copy())
+
+    def restore(self, state: PaperDeciderState) -> None:
+        """Take over ``state`` (copied); ValueError when it was made for another model's sizes."""
+        n, c = self.model.points, self.model.components
+        _check_plans(state.plans, n)
+        shapes = {"held": (state.held, (n, 3)), "held_g": (state.held_g, (c,)), "delta_g": (state.delta_g, (c,))}
+        for name, (a, shape) in shapes.items():
+            if np.shape(a) != shape:
+                raise ValueError(f"the decider's {name} has shape {np.shape(a)}, expected {shape}")
+        if state.held_for is not None and not 0 <= state.held_for < len(state.plans):
+            raise ValueError(f"the held pose is for plan {state.held_for} of {len(state.plans)}")
+        self.plans = copy.deepcopy(list(state.plans))
+        self._held_for = None if state.held_for is None else self.plans[state.held_for]
+        self._held = np.array(state.held, dtype=np.float64)
+        self._held_g = np.array(state.held_g, dtype=np.float64)
+        self._delta_g = np.array(state.delta_g, dtype=np.float64)
 
     def emit(self, k: int, out: np.ndarray) -> np.ndarray:
         """Output frame ``k`` (stabilised) into ``out`` (N, 3); returns its graph values (C,)."""
@@ -171,6 +225,24 @@ class RefinedDecider:
                 self.plans.append(out)
                 events.append(PlanEvent(k, out))
         return events
+
+    def state(self) -> RefinedDeciderState:
+        """The decider's state as a value (copies), with its planner's reservations."""
+        return RefinedDeciderState(
+            tuple(copy.deepcopy(self.plans)),
+            tuple(copy.deepcopy(self.pending)),
+            tuple(self.planner.reserved),
+            self.planner.forgotten,
+        )
+
+    def restore(self, state: RefinedDeciderState) -> None:
+        """Take over ``state`` (copied), the planner's reservations too; ValueError when it was made for another
+        model's sizes."""
+        _check_plans(state.plans, self.model.points)
+        self.plans = copy.deepcopy(list(state.plans))
+        self.pending = copy.deepcopy(list(state.pending))
+        self.planner.reserved = [(float(lo), float(hi)) for lo, hi in state.reserved]
+        self.planner.forgotten = float(state.forgotten)
 
     def emit(self, k: int, out: np.ndarray) -> np.ndarray:
         """Output frame ``k`` (stabilised) into ``out`` (N, 3); returns its graph values (C,)."""

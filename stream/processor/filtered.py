@@ -2,12 +2,14 @@
 
 ``FilterStage`` keeps rings of the filtered frames and of the component graphs, and reads them as offline reads
 the whole take: ``X_f~(t)`` and ``G~(t)`` by the same Hermite weights, the graphs' cubic pieces for peaks and
-crossings, ``numpy.gradient`` speeds for the refined method (``RingView``).
+crossings, ``numpy.gradient`` speeds for the refined method (``RingView``). ``state`` and ``restore`` take and give
+back the rings and counts as a `FilterState`.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -15,7 +17,18 @@ from offline.blend import gradient_at, hermite_into
 from offline.filtering import impulse_response
 from offline.graph import Pieces, local_pieces
 from offline.model import Model
-from stream.processor.ring import Ring
+from stream.processor.ring import Ring, RingState
+
+
+@dataclass(frozen=True, eq=False)
+class FilterState:
+    """What the filter stage holds (copies): the rings of ``X_f`` (N, 3) and ``G`` (C,), frames filtered so far,
+    and the take's length once it has ended (None before)."""
+
+    xf: RingState
+    g: RingState
+    filtered: int
+    frames: int | None
 
 
 def reflect(n: np.ndarray, frames: int | None) -> np.ndarray:
@@ -56,6 +69,22 @@ class FilterStage:
         self.project = model.projection
         self.filtered = 0
         self.frames: int | None = None
+
+    def state(self) -> FilterState:
+        """The stage's state as a value (copies)."""
+        return FilterState(self.xf.state(), self.g.state(), self.filtered, self.frames)
+
+    def restore(self, state: FilterState) -> None:
+        """Take over ``state`` (copied); ValueError when it was made for rings of other sizes."""
+        self.xf.restore(state.xf, "the filtered ring")
+        self.g.restore(state.g, "the graph ring")
+        if not state.xf.count == state.g.count == state.filtered:
+            raise ValueError(
+                f"the rings hold {state.xf.count} filtered frames and {state.g.count} graph samples, "
+                f"expected {state.filtered} of each"
+            )
+        self.filtered = state.filtered
+        self.frames = state.frames
 
     def run(self, t: int, raw: Ring) -> np.ndarray:
         """``X_f(t)`` from the raw frames around it, and its graph values (a view into the graph ring)."""

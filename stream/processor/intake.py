@@ -1,19 +1,49 @@
 """The processor's first stage (SPEC 1, 14): each raw frame in, missing samples held, the head's motion taken out.
 
 ``Intake`` keeps the raw frames the filter reads (mirrored, so the filter's window is always one view) and each
-frame's rigid motion until the frame leaves, when ``unstabilise`` puts the motion back.
+frame's rigid motion until the frame leaves, when ``unstabilise`` puts the motion back. ``state`` and ``restore``
+take and give back all of it as an `IntakeState`.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
 from offline.gaps import hold_frame
 from offline.model import Model
 from offline.stabilize import RigidMotion, kabsch, stabilise, unstabilise
-from stream.processor.ring import Ring
+from stream.processor.ring import Ring, RingState
+
+
+@dataclass(frozen=True, eq=False)
+class IntakeState:
+    """What the intake holds after ``received`` frames (copies).
+
+    Attributes
+    ----------
+    raw : RingState
+        The stabilised frames (N, 3).
+    rotation, centroid : RingState
+        Each frame's head motion, (3, 3) and (3,), until the frame leaves.
+    last_valid : (N, 3) float64
+        Every point's last valid sample (read when a stabilised frame has a missing one).
+    seen : (N,) bool
+        Points with a valid sample so far.
+    all_seen : bool
+    received : int
+        Frames taken in so far.
+    """
+
+    raw: RingState
+    rotation: RingState
+    centroid: RingState
+    last_valid: np.ndarray
+    seen: np.ndarray
+    all_seen: bool
+    received: int
 
 
 class Intake:
@@ -65,6 +95,36 @@ class Intake:
             self.centroid.put(j, motion.centroid[0])
         self.raw.put(j, x)
         self.received = j + 1
+
+    def state(self) -> IntakeState:
+        """The intake's state as a value (copies)."""
+        return IntakeState(
+            self.raw.state(),
+            self.rotation.state(),
+            self.centroid.state(),
+            self.last_valid.copy(),
+            self.seen.copy(),
+            self.all_seen,
+            self.received,
+        )
+
+    def restore(self, state: IntakeState) -> None:
+        """Take over ``state`` (copied): the rings, the held samples and the count; ValueError when it was made for
+        another number of points or another lookahead."""
+        self.raw.restore(state.raw, "the raw ring")
+        self.rotation.restore(state.rotation, "the rotation ring")
+        self.centroid.restore(state.centroid, "the centroid ring")
+        for name, have, want in (("last_valid", state.last_valid, self.last_valid), ("seen", state.seen, self.seen)):
+            if np.shape(have) != want.shape or np.asarray(have).dtype != want.dtype:
+                raise ValueError(
+                    f"{name} is {np.asarray(have).dtype} {np.shape(have)}, expected {want.dtype} {want.shape}"
+                )
+        if state.raw.count != state.received:
+            raise ValueError(f"the raw ring holds {state.raw.count} frames, but {state.received} were received")
+        np.copyto(self.last_valid, state.last_valid)
+        np.copyto(self.seen, state.seen)
+        self.all_seen = bool(state.all_seen)
+        self.received = state.received
 
     def unstabilise(self, k: int, out: np.ndarray) -> None:
         """Map output frame ``k`` (N, 3) back to its frame's head motion, in place."""

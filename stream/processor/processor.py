@@ -6,7 +6,8 @@ The processor is the loop that passes each frame along its stages, each with its
 ``RefinedDecider``: the decisions and the blend). Every decision runs the offline functions on what the rings
 hold, so the output for lookahead ``L`` equals ``offline.anticipate(take, model, horizon=L)`` (SPEC 17).
 Memory is fixed at construction: ring buffers of frames and graph samples, bounded lists of recent expressions,
-and a bank with a fixed capacity.
+and a bank with a fixed capacity. The processor's state is a value (``state()``, ``Processor(..., state=...)``,
+``stream.processor.state``): a stream cut at any frame and resumed from its state gives the uncut output.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from stream.processor.decider import PaperDecider, PlanEvent, RefinedDecider
 from stream.processor.filtered import FilterStage, RingView, reflect
 from stream.processor.intake import Intake
 from stream.processor.segmenter import Segmenter
+from stream.processor.state import ProcessorState, check_state, model_fingerprint
 
 __all__ = ["PlanEvent", "Processor", "RingView", "reflect"]
 
@@ -38,15 +40,19 @@ class Processor:
         ``L`` in frames, at least ``r_f + 2``: output frame ``k`` leaves when input ``k + L`` arrives.
     live : int
         Live additions to the bank: up to this many confirmed expressions per component and sign (0: off).
+    state : ProcessorState | None
+        Resume from a state ``state()`` gave (perhaps in another process, through ``state_file``): the frames
+        pushed next continue that stream, and what leaves is what the uncut stream gives. A state made for
+        another model, lookahead, live bank or method is refused (ValueError, one line naming what differs).
 
     Notes
     -----
     ``push(frames)`` returns the frames that leave (a new array); ``close()`` flushes the last ``L``.
     ``events`` lists the plans made since the last call, ``components`` the component values ``G_c`` (C,) of
-    each frame it returned (both replaced by each call).
+    each frame it returned (both replaced by each call; a resumed processor starts with both empty).
     """
 
-    def __init__(self, model: Model, lookahead: int, live: int = 0):
+    def __init__(self, model: Model, lookahead: int, live: int = 0, state: ProcessorState | None = None):
         reach = model.settings.filter.reach
         if lookahead < reach + 2:
             raise ValueError(f"the lookahead must be at least r_f + 2 = {reach + 2} frames, got {lookahead}")
@@ -87,6 +93,43 @@ class Processor:
         self.components: list[np.ndarray] = []
         self.emitted = 0
         self.closed = False
+        if state is not None:
+            self._restore(state)
+
+    def state(self) -> ProcessorState:
+        """Everything the processor holds, as a value (copies: pushing on does not change it); changes nothing.
+
+        ``Processor(model, lookahead, live, state=p.state())`` continues the stream exactly where ``p`` is.
+        """
+        return ProcessorState(
+            model_fingerprint(self.model),
+            self.model.settings.method,
+            self.lookahead,
+            self.pool.capacity,
+            self.emitted,
+            self.closed,
+            self.intake.state(),
+            self.filt.state(),
+            self.seg.state(),
+            self.pool.state(),
+            self.decider.state(),
+        )
+
+    def _restore(self, state: ProcessorState) -> None:
+        """Every stage takes over its part of ``state`` (checked for this model, lookahead and bank first)."""
+        check_state(state, self.model, self.lookahead, self.pool.capacity)
+        filtered = state.received if state.closed else max(0, state.received - self.reach)
+        if state.filter.filtered != filtered:
+            raise ValueError(
+                f"the state has {state.filter.filtered} frames filtered after {state.received} in, expected {filtered}"
+            )
+        self.intake.restore(state.intake)
+        self.filt.restore(state.filter)
+        self.seg.restore(state.segmenter)
+        self.pool.restore(state.pool)
+        self.decider.restore(state.decider)  # type: ignore[arg-type]  # its kind is checked with the method
+        self.emitted = state.emitted
+        self.closed = state.closed
 
     @property
     def received(self) -> int:

@@ -1,8 +1,26 @@
-"""Fixed-capacity ring buffers of frames, indexed by absolute frame number."""
+"""Fixed-capacity ring buffers of frames, indexed by absolute frame number, and their state as a value."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
+
+
+@dataclass(frozen=True, eq=False)
+class RingState:
+    """A ring's contents: its whole buffer (a copy, mirror included) and how many items were written.
+
+    Attributes
+    ----------
+    data : (capacity + mirror, *item) array
+        Item ``t`` (``count - capacity <= t < count``) at row ``t % capacity``; the other rows as they were.
+    count : int
+        Items written so far (absolute: the newest is item ``count - 1``).
+    """
+
+    data: np.ndarray
+    count: int
 
 
 class Ring:
@@ -56,3 +74,18 @@ class Ring:
     @property
     def oldest(self) -> int:
         return max(0, self.count - self.capacity)
+
+    def state(self) -> RingState:
+        """The ring's contents as a value (a copy: later writes do not change it)."""
+        return RingState(self.data.copy(), self.count)
+
+    def restore(self, state: RingState, what: str = "ring") -> None:
+        """Take over ``state`` (copied into this ring's buffer); ``what`` names the ring in the ValueError when it
+        was made for a ring of another size or item."""
+        data = np.asarray(state.data)
+        if data.shape != self.data.shape or data.dtype != self.data.dtype:
+            raise ValueError(f"{what} holds {data.dtype} {data.shape}, expected {self.data.dtype} {self.data.shape}")
+        if not isinstance(state.count, int) or state.count < 0:
+            raise ValueError(f"{what} has written {state.count!r} items, expected a count >= 0")
+        np.copyto(self.data, data)
+        self.count = state.count

@@ -3,13 +3,15 @@
 ``Segmenter`` classifies each new sample against the neutral band (in Python scalars: the per-frame path stays
 out of numpy), feeds every class change to the component's ``SegmentTracker`` (the one offline uses), records an
 expression once its capped view is known (for Eq. 1, the refined method's rises and the pool's live additions)
-and queues the starts of new signed segments for the decisions.
+and queues the starts of new signed segments for the decisions. ``state`` and ``restore`` take and give back all of
+it as a `SegmenterState`.
 """
 
 from __future__ import annotations
 
 import math
 from collections import deque
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -19,6 +21,67 @@ from offline.model import Model
 from offline.pool import Pool
 from offline.rise import Rise, key_pose
 from stream.processor.filtered import FilterStage, RingView
+
+
+@dataclass(frozen=True)
+class TrackerState:
+    """One component's ``SegmentTracker``: its band ``delta``, the open segment (class, start, whether it began at
+    a crossing) and the closed segments it still keeps."""
+
+    delta: float
+    sign: int
+    start: float
+    crossing: bool
+    closed: tuple[Segment, ...]
+
+    @classmethod
+    def of(cls, tracker: SegmentTracker) -> TrackerState:
+        return cls(tracker.delta, tracker.sign, tracker.start, tracker.crossing, tuple(tracker.closed))
+
+    def tracker(self) -> SegmentTracker:
+        """A new tracker in this state."""
+        out = SegmentTracker(self.delta, self.sign)
+        out.start, out.crossing, out.closed = self.start, self.crossing, list(self.closed)
+        return out
+
+
+@dataclass(frozen=True, eq=False)
+class SegmenterState:
+    """What the segment stage holds (copies; the expressions, segments and rises are frozen values).
+
+    Attributes
+    ----------
+    values, raw, at_level, classes : tuple of 4
+        The last four samples' graph values (C floats each), raw classes (C ints), "a value sits exactly at
+        +-delta" (bool) and classes after the at-level rule (C ints), at ``t % 4``; ``()`` for a slot not yet
+        written.
+    trackers : tuple of TrackerState | None
+        Each component's tracker (None before the first sample).
+    expressed, open_start : (C,) float64
+        Start of each component's last segment decided, and of its open signed segment that began at a crossing.
+    due : float
+        The earliest ``open_start + cap`` of a segment not yet an expression.
+    recent : tuple of tuple of Expression
+        Per component, the expressions decisions may still read; ``recent_rises`` their rises (refined).
+    undecided : tuple of (start, component)
+        Starts of new signed segments waiting for the decisions, in time order.
+    expressions_seen, segmented : int
+        Expressions recorded, and intervals ``[i, i + 1]`` cut so far.
+    """
+
+    values: tuple[tuple[float, ...], ...]
+    raw: tuple[tuple[int, ...], ...]
+    at_level: tuple[bool, ...]
+    classes: tuple[tuple[int, ...], ...]
+    trackers: tuple[TrackerState, ...] | None
+    expressed: np.ndarray
+    open_start: np.ndarray
+    due: float
+    recent: tuple[tuple[Expression, ...], ...]
+    recent_rises: tuple[tuple[Rise, ...], ...]
+    undecided: tuple[tuple[float, int], ...]
+    expressions_seen: int
+    segmented: int
 
 
 class Segmenter:
@@ -71,6 +134,56 @@ class Segmenter:
         self.undecided: deque[tuple[float, int]] = deque()
         self.expressions_seen = 0
         self.segmented = 0  # intervals [i, i+1] cut so far
+
+    def state(self) -> SegmenterState:
+        """The stage's state as a value (copies)."""
+        return SegmenterState(
+            tuple(tuple(v) for v in self._values),
+            tuple(tuple(v) for v in self._raw),
+            tuple(self._at_level),
+            tuple(tuple(v) for v in self._cls),
+            None if self.trackers is None else tuple(TrackerState.of(t) for t in self.trackers),
+            self.expressed.copy(),
+            self.open_start.copy(),
+            self._due,
+            tuple(tuple(per) for per in self.recent),
+            tuple(tuple(per) for per in self.recent_rises),
+            tuple(self.undecided),
+            self.expressions_seen,
+            self.segmented,
+        )
+
+    def restore(self, state: SegmenterState) -> None:
+        """Take over ``state`` (copied); ValueError when it was made for another number of components."""
+        c = self.expressed.size
+        per_component = {
+            "expressed": len(state.expressed),
+            "open_start": len(state.open_start),
+            "recent": len(state.recent),
+            "recent_rises": len(state.recent_rises),
+            **({} if state.trackers is None else {"trackers": len(state.trackers)}),
+        }
+        for name, n in per_component.items():
+            if n != c:
+                raise ValueError(f"the segmenter's {name} has {n} components, the model {c}")
+        rows = (*state.values, *state.raw, *state.classes)
+        if len(state.values) != 4 or len(state.raw) != 4 or len(state.classes) != 4 or len(state.at_level) != 4:
+            raise ValueError("the segmenter keeps its last 4 samples")
+        if any(len(row) not in (0, c) for row in rows):
+            raise ValueError(f"the segmenter's last samples are not of {c} components")
+        self._values = [list(v) for v in state.values]
+        self._raw = [list(v) for v in state.raw]
+        self._at_level = list(state.at_level)
+        self._cls = [list(v) for v in state.classes]
+        self.trackers = None if state.trackers is None else [t.tracker() for t in state.trackers]
+        self.expressed = np.array(state.expressed, dtype=np.float64)
+        self.open_start = np.array(state.open_start, dtype=np.float64)
+        self._due = float(state.due)
+        self.recent = [list(per) for per in state.recent]
+        self.recent_rises = [list(per) for per in state.recent_rises]
+        self.undecided = deque(state.undecided)
+        self.expressions_seen = state.expressions_seen
+        self.segmented = state.segmented
 
     def add(self, t: int, g: np.ndarray, emitted: int) -> None:
         """Sample ``t``'s graph values ``g`` (C,): its classes, then the interval it makes known."""
