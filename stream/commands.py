@@ -257,6 +257,8 @@ def cmd_run(args) -> int:
         )
     if args.osc_in or args.llf_in or args.vmc_in:
         return cmd_serve(args, model, state, checkpoint)
+    if take is None:  # the parser asks for one input; this says so to the type checker too
+        raise ValueError("run needs an input: --replay TAKE, --osc-in, --llf-in or --vmc-in")
     sinks = open_sinks(args, model)
     try:
         with Stop() as stop:

@@ -16,7 +16,7 @@ from collections import deque
 import numpy as np
 
 from offline.model import Model
-from stream.processor import Processor
+from stream.processor import PlanEvent, Processor
 from stream.processor.state import ProcessorState
 from stream.processor.state_file import save_state
 from stream.receive import Emitted
@@ -135,7 +135,7 @@ class Driver:
         self._hand_on(self.proc.close(), pace_s)
 
     def _hand_on(self, frames: np.ndarray, pace_s: float = 0.0) -> None:
-        events = {}
+        events: dict[int, list[PlanEvent]] = {}
         for e in self.proc.events:
             events.setdefault(e.frame, []).append(e)
             self.plan_count += 1
@@ -143,8 +143,8 @@ class Driver:
                 self.plans.append(e if self.summarise is None else self.summarise(e))
             if LOG.isEnabledFor(logging.INFO):
                 w = e.plan.window
-                source = e.plan.source_frame
-                source = "the counter-pose" if source is None else f"source frame {source:.2f}"
+                peak = e.plan.source_frame
+                source = "the counter-pose" if peak is None else f"source frame {peak:.2f}"
                 LOG.info(
                     "plan at frame %d: window %.2f-%.2f, winner %d, %s, alpha %.3f",
                     e.frame,

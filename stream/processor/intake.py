@@ -68,10 +68,13 @@ class Intake:
         self.seen = np.zeros(n, dtype=bool)  # points with a valid sample so far
         self.all_seen = False
         self.received = 0
-        self.stabilising = model.reference is not None
+        reference = model.reference
+        self.stabilising = reference is not None
+        # The references' neutral positions (K, 3) the head's motion is fitted to; none without stabilising.
+        self.reference = reference if reference is not None else np.empty((0, 3))
         if self.stabilising:
             self.ref_index = model.reference_index
-            self.ref_centroid = model.reference.mean(axis=0)
+            self.ref_centroid = self.reference.mean(axis=0)
 
     def take(self, x: np.ndarray) -> None:
         """Store frame ``received`` (N, 3), stabilised; a missing sample holds the point's last valid one."""
@@ -89,7 +92,7 @@ class Intake:
             if self.stabilising:
                 np.copyto(self.last_valid, x)
         if self.stabilising:
-            motion = kabsch(x[None, self.ref_index], self.model.reference)
+            motion = kabsch(x[None, self.ref_index], self.reference)
             x = stabilise(x[None], motion)[0]
             self.rotation.put(j, motion.rotation[0])
             self.centroid.put(j, motion.centroid[0])

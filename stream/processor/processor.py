@@ -86,7 +86,7 @@ class Processor:
         self.seg = Segmenter(model, self.filt, self.pool, planner, keep_back)
         self.decider = (
             RefinedDecider(model, self.pool, self.filt, self.seg, planner)
-            if refined
+            if planner is not None
             else PaperDecider(model, self.pool, self.filt, self.seg)
         )
         self.events: list[PlanEvent] = []
@@ -194,8 +194,9 @@ class Processor:
         self.seg.add(t, self.filt.run(t, self.intake.raw), self.emitted)
 
     def _knowledge(self, k: int) -> Knowledge:
-        if self.closed:
-            return Knowledge(self.filt.frames - 1, float(self.filt.frames - 1), True)
+        frames = self.filt.frames
+        if self.closed and frames is not None:  # the take's length is known once it is closed
+            return Knowledge(frames - 1, float(frames - 1), True)
         h = k + self.lookahead - self.reach
         return Knowledge(h, float(h - 1), False)
 

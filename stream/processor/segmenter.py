@@ -230,8 +230,10 @@ class Segmenter:
             g = self.filt.g
             coef = hermite_coefficients(g[i], g[i + 1], self.filt.tangent(i, last), self.filt.tangent(i + 1, last))
             starts = []
+            trackers = self.trackers
+            assert trackers is not None  # made at the first sample
             for c in changed:
-                tracker = self.trackers[c]
+                tracker = trackers[c]
                 before = (len(tracker.closed), tracker.start)
                 tracker.change(i, a[c], b[c], coef[:, c])
                 for seg in tracker.closed[max(0, before[0] - 1) :]:
@@ -250,12 +252,15 @@ class Segmenter:
         if self._due <= known_end:
             # A long segment is decided once its capped view is known: an expression or, below the amplitude
             # threshold, none (either way it is final, and never looked at again).
-            for c in np.flatnonzero((self.open_start + self.cap <= known_end) & (self.expressed != self.open_start)):
-                tracker = self.trackers[c]
+            trackers = self.trackers
+            assert trackers is not None  # made at the first sample
+            long = (self.open_start + self.cap <= known_end) & (self.expressed != self.open_start)
+            for q in np.flatnonzero(long):
+                tracker = trackers[q]
                 self.expression_from(
-                    int(c), Segment(tracker.sign, tracker.start, math.inf, True, False), known_end, emitted
+                    int(q), Segment(tracker.sign, tracker.start, math.inf, True, False), known_end, emitted
                 )
-                self.expressed[c] = tracker.start
+                self.expressed[q] = tracker.start
             self._update_due()
         self.segmented = i + 1
 
@@ -300,9 +305,10 @@ class Segmenter:
 
     def segment(self, c: int, start: float, known: Knowledge, frames: int | None) -> Segment | None:
         """Component ``c``'s segment starting at ``start`` as far as it is known (its end unknown while open)."""
+        assert self.trackers is not None  # made at the first sample
         tracker = self.trackers[c]
         if tracker.start == start:
-            end = float(frames - 1) if known.ended else math.inf
+            end = float(frames - 1) if known.ended and frames is not None else math.inf
             return Segment(tracker.sign, start, end, tracker.crossing, False)
         for seg in reversed(tracker.closed):
             if seg.start == start:
