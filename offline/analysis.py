@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.interpolate import CubicHermiteSpline
 
-from offline.blend import sample_take
+from offline.blend.sampling import sample_take
 from offline.blendshapes import REGIONS
 from offline.components import find_components, neighbours
 from offline.errors import TakeError
@@ -25,7 +25,6 @@ from offline.model import Bank, Model
 from offline.model_fit import check_fits
 from offline.pca import CovarianceOverflowError, moving_points, neutral_pose, principal_directions
 from offline.regions import channel_bounds, in_regions, is_weight_units, region_components
-from offline.release import largest_acceleration
 from offline.rise import ArrayView, key_pose, largest_size
 from offline.settings import Refinements, Settings
 from offline.stabilize import RigidMotion, check_references, kabsch, stabilise
@@ -159,6 +158,21 @@ def bank_of(analysis: Analysis, x0: np.ndarray, rf: Refinements) -> Bank:
         displacement=displacement,
         rise_peak=rise_peak.reshape(-1),
     )
+
+
+def largest_acceleration(x_f: np.ndarray, analysed: np.ndarray) -> float:
+    """``a_max``: the largest ``||X_f[t+1] - 2 X_f[t] + X_f[t-1]||`` over frames and analysed points (step 8, for
+    R6's acceleration bound)."""
+    if x_f.shape[0] < 3:
+        return 0.0
+    best = 0.0
+    idx = np.flatnonzero(analysed)
+    step = max(1, (1 << 22) // max(1, 3 * idx.size))
+    for lo in range(1, x_f.shape[0] - 1, step):
+        hi = min(lo + step, x_f.shape[0] - 1)
+        acc = x_f[lo + 1 : hi + 1, idx] - 2.0 * x_f[lo:hi, idx] + x_f[lo - 1 : hi - 1, idx]
+        best = max(best, float(np.sqrt(np.einsum("tnk,tnk->tn", acc, acc).max())))
+    return best
 
 
 def analyse(take: Take, model: Model) -> Analysis:

@@ -4,8 +4,8 @@
 >>> result = anticipate(take, model)         # steps 9-13 (the take is its own calibration when model is None)
 
 The steps are in ``offline.analysis`` (1-8, the model fitted to a take by ``offline.model_fit``),
-``offline.planning`` and ``offline.refined_planning`` (9-12, the pool in ``offline.pool``) and ``offline.consume``
-(12 in the take's memory); this module chains them.
+``offline.planning`` and ``offline.refined_planning`` (9-12, the pool in ``offline.pool``) and ``offline.blend`` (the
+blend of 12, into a copy or into the take's memory); this module chains them.
 """
 
 from __future__ import annotations
@@ -15,13 +15,14 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from offline.analysis import Analysis, analyse_fitted, learn_and_analyse, numerical_errors
-from offline.blend import blend_window
-from offline.consume import blend_in_place, consumable
+from offline.blend.consume import blend_paper_in_place, blend_refined_in_place, consumable
+from offline.blend.paper import blend_paper
+from offline.blend.release import blend_refined
 from offline.gaps import hold_missing
 from offline.model import Model
 from offline.model_fit import fit_to
 from offline.planning import Plan, plan_targets
-from offline.refined_planning import blend_refined, plan_refined
+from offline.refined_planning import plan_refined
 from offline.regions import WeightBounds
 from offline.settings import Settings
 from offline.stabilize import RigidMotion, unstabilise
@@ -148,20 +149,17 @@ def anticipate(
         plans, skipped = plan_targets(analysis, model, frames, horizon, live)
     if consume:
         y = x_f
-        blend_in_place(x_f, plans, model.settings.method, bounds)
+        if model.settings.method == "refined":
+            blend_refined_in_place(x_f, plans, bounds)
+        else:
+            blend_paper_in_place(x_f, plans, bounds)
         analysis = replace(analysis, x_f=None)
     else:
         y = x_f.copy()
         if model.settings.method == "refined":
             blend_refined(x_f, plans, y, bounds)
-        for p in plans if model.settings.method == "paper" else ():
-            # Windows are disjoint and read only x_f, so each is written as soon as it is blended.
-            f, frames_y = blend_window(x_f, p.window, p.displacement)
-            if bounds is not None:
-                for u, row in zip(f.tolist(), frames_y, strict=True):
-                    bounds.finish_whole(row, x_f[u])
-            y[f] = frames_y
-            del frames_y
+        else:
+            blend_paper(x_f, plans, y, bounds)
     if analysis.motion is not None:
         y = unstabilise(y, analysis.motion, out=y)
     if not analysis.analysed.all():

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from offline.analysis import Analysis
-from offline.blend import Window, gain
+from offline.blend.paper import Window, gain
 from offline.errors import TakeError
 from offline.graph import Expression, Segment
 from offline.horizon import expression_at, knowledge, known_by, trigger_frame

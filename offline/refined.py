@@ -4,7 +4,7 @@ It keeps steps 1-8, 10 and 11 of the paper and changes 9 and 12. Per trigger, in
 late test, the reservation, the participants, the moving test, Eq. 1-3, the direction, the gain and the
 counter-pose (``Planner.plan``); at a finite horizon, when a waiting segment is decided (``Waiting``,
 ``watch``). Offline and the stream call these same functions on their own ``GraphView``; an expression's own
-facts are in ``offline.rise``, the blend in ``offline.release``.
+facts are in ``offline.rise``, the blend in ``offline.blend.release``.
 """
 
 from __future__ import annotations
@@ -14,9 +14,10 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from offline.blend.release import Release
+from offline.falloff import Falloff, point_spacing
 from offline.graph import TIE, Expression, Segment
 from offline.regions import SIZE_SHARE, WeightBounds, project_on_axis
-from offline.release import Falloff, Release, point_spacing
 from offline.rise import GraphView, Rise, estimated_rise, onset, point_counts, rise_of
 from offline.search import Candidate, Choice, Trigger, choose, explicit_trigger, trigger_order
 

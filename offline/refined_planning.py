@@ -1,6 +1,6 @@
 """The refined method on a take (R1-R11): its decisions, on the whole take or as the stream makes them at a horizon
-(R8, R11), and their blend into a copy of ``X_f`` (R5, R7, R10). The rules of one trigger are in ``offline.refined``,
-the blend of one frame in ``offline.release``."""
+(R8, R11). The rules of one trigger are in ``offline.refined``, their blend (R5, R7, R10) in
+``offline.blend.release``."""
 
 from __future__ import annotations
 
@@ -9,15 +9,13 @@ import math
 import numpy as np
 
 from offline.analysis import Analysis
-from offline.blend import take_sampler
+from offline.blend.sampling import take_sampler
 from offline.errors import TakeError
 from offline.graph import Segment
 from offline.horizon import knowledge, known_by
 from offline.model import Model
 from offline.pool import Confirmations, Pool
 from offline.refined import Context, Planner, RefinedPlan, Waiting, explicit_rises, size_order, watch
-from offline.regions import WeightBounds
-from offline.release import release_frame
 from offline.rise import ArrayView
 
 
@@ -36,7 +34,7 @@ def plan_refined(
     planner = Planner(model, pool, horizon)
     total = analysis.graphs.shape[0]
     full = ArrayView(analysis.graphs)
-    sample = take_sampler(analysis.x_f) if total >= 2 else (lambda t, out: np.copyto(out, analysis.x_f[0]))
+    sample = take_sampler(analysis.x_f)
     st = model.settings
     # An expression's rise reads only frames its capped view covers and 0.5 s before: computed on the whole
     # graphs, it is what every horizon that knows the expression computes.
@@ -119,15 +117,3 @@ def plan_refined(
             ]
             keep(planner.plan_all(decided, Context(k, view, others, pool.current(), sample)))
     return sorted(plans, key=lambda p: p.window.onset), skipped
-
-
-def blend_refined(x_f: np.ndarray, plans: list[RefinedPlan], y: np.ndarray, bounds: WeightBounds | None = None) -> None:
-    """Write every refined plan's frames into ``y`` (T, N, 3), a copy of ``x_f`` (R5, R7, R10; with ``bounds``, a
-    blendshape model's B2)."""
-    if x_f.shape[0] < 2:
-        return
-    sample = take_sampler(x_f)
-    scratch = np.empty(x_f.shape[1:])
-    for p in plans:
-        for u in p.window.frames(x_f.shape[0]).tolist():
-            release_frame(sample, x_f[u], p.window, p.displacement, p.support, p.weight, u, y[u], scratch, bounds)

@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 from scipy.interpolate import CubicHermiteSpline
 
-from offline.blend import Window, blend_window, gain, sample_take, warp_at
+from offline.blend.paper import Window, blend_window, gain, warp_at
+from offline.blend.sampling import sample_take
 from offline.filtering import FilterSpec
 from offline.graph import Thresholds
 from offline.pipeline import anticipate

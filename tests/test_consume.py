@@ -11,12 +11,11 @@ import numpy as np
 import pytest
 
 from offline import anticipate, learn, read_take
-from offline.blend import Window, blend_window
-from offline.consume import blend_in_place, consumable
+from offline.blend.consume import blend_paper_in_place, blend_refined_in_place, consumable
+from offline.blend.paper import Window, blend_window
+from offline.blend.release import Release, blend_refined
 from offline.errors import TakeError
 from offline.options import sample_path
-from offline.refined_planning import blend_refined
-from offline.release import Release
 from offline.take import Take
 
 REFS = ("ForeHead_M", "ForeHead_L", "ForeHead_R", "NoseTop")
@@ -131,7 +130,7 @@ def test_windows_that_touch_read_the_frames_before_their_neighbours_wrote_them()
         f, frames_y = blend_window(x_f, p.window, p.displacement)
         expected[f] = frames_y
     got = x_f.copy()
-    blend_in_place(got, paper, "paper", None)
+    blend_paper_in_place(got, paper, None)
     assert got.tobytes() == expected.tobytes()
 
     support, weight = np.array([0, 2, 3]), np.array([1.0, 0.5, 0.25])
@@ -140,6 +139,6 @@ def test_windows_that_touch_read_the_frames_before_their_neighbours_wrote_them()
     expected = x_f.copy()
     blend_refined(x_f, refined, expected)  # type: ignore[arg-type]
     got = x_f.copy()
-    blend_in_place(got, refined, "refined", None)
+    blend_refined_in_place(got, refined, None)
     assert got.tobytes() == expected.tobytes()
     assert not np.array_equal(got, x_f)

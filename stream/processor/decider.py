@@ -2,7 +2,7 @@
 
 Each decider runs the offline functions on what the rings hold when output frame ``k`` is about to leave
 (``decide``), keeps its plans until their windows are past, and writes frame ``k`` with the same per-frame kernel
-offline blends with (``emit``).
+offline blends with (``emit``: ``offline.blend.paper.blend_frame``, ``offline.blend.release.release_frame``).
 """
 
 from __future__ import annotations
@@ -11,14 +11,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from offline.blend import blend_frame
+from offline.blend.paper import blend_frame
+from offline.blend.release import release_frame
 from offline.horizon import Knowledge, expression_at, trigger_frame
 from offline.model import Model
 from offline.planning import Plan, plan_one
 from offline.pool import Pool
 from offline.refined import Context, Planner, RefinedPlan, Waiting, watch
 from offline.regions import WeightBounds
-from offline.release import release_frame
 from offline.search import Trigger, trigger_order
 from stream.processor.filtered import FilterStage, RingView
 from stream.processor.segmenter import Segmenter
@@ -90,9 +90,10 @@ class PaperDecider:
         for p in self.plans:
             if p.window.start <= k < p.window.end:
                 held, g_held, g_delta = self._held_pose(p)
-                phi, f = blend_frame(self.filt.sample, held, p.window, p.displacement, k, out)
-                if self.bounds is not None:  # a blendshape model: B2, and G by projection of the clipped frame
-                    self.bounds.finish_whole(out, self.filt.xf[k])
+                phi, f = blend_frame(
+                    self.filt.sample, held, self.filt.xf[k], p.window, p.displacement, k, out, self.bounds
+                )
+                if self.bounds is not None:  # a blendshape model: G by projection of the clipped frame
                     return self.filt.project(out)
                 # G is linear in the pose: the output's graph values from the graphs', not another projection.
                 if phi == p.window.start:
@@ -116,7 +117,7 @@ class PaperDecider:
 
 class RefinedDecider:
     """R8, R11: every waiting segment decided at the first frame whose horizon knows it (``refined.watch``, then
-    ``Planner.plan_all`` in size order); the wind-up and release blend (``release.release_frame``)."""
+    ``Planner.plan_all`` in size order); the wind-up and release blend (``offline.blend.release.release_frame``)."""
 
     def __init__(self, model: Model, pool: Pool, filt: FilterStage, seg: Segmenter, planner: Planner):
         self.model, self.pool, self.filt, self.seg, self.planner = model, pool, filt, seg, planner

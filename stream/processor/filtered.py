@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from offline.blend import gradient_at, hermite_into
+from offline.blend.sampling import gradient_at, hermite_into
 from offline.filtering import impulse_response
 from offline.graph import Pieces, local_pieces
 from offline.model import Model
@@ -78,7 +78,7 @@ class FilterStage:
         return self.frames - 1 if self.frames is not None else self.filtered
 
     def sample(self, t: float, out: np.ndarray) -> None:
-        """``X_f~(t)`` into ``out`` (N, 3) from the ring, as ``offline.blend.sample_take`` reads the take."""
+        """``X_f~(t)`` into ``out`` (N, 3) from the ring, as ``offline.blend.sampling.sample_take`` reads the take."""
         hermite_into(self.xf.block, t, 0, self.last_known(), out)
 
     def graphs_at(self, t: float, out: np.ndarray) -> None:

@@ -1,17 +1,20 @@
 """The refined method's blend: the wind-up and release over a rise, where the expression is (R5, R7, R10).
 
 ``Y = X_f + w (B - X_f)`` with ``B(u) = X_f~(phi(u)) + alpha e(u) Delta`` over ``[o, t_p]``; ``w`` is R5's falloff
-around the participating components. Offline and the stream blend every frame through ``release_frame``.
+around the participating components (``offline.falloff``). Offline and the stream blend every frame through
+``release_frame``; ``blend_refined`` is offline's loop over a take's plans.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
-from scipy.spatial import cKDTree
+
+from offline.blend.sampling import Sampler, take_sampler
 
 if TYPE_CHECKING:
     from offline.regions import WeightBounds
@@ -57,7 +60,7 @@ class Release:
 
 
 def release_frame(
-    sample,
+    sample: Sampler,
     x_f_u: np.ndarray,
     window: Release,
     delta: np.ndarray,
@@ -97,64 +100,31 @@ def release_frame(
     return phi, e
 
 
-class Falloff:
-    """R5's weights for any set of participating components, from each component's distance table.
+class ReleasePlan(Protocol):
+    """What the blend reads of a refined plan (``offline.refined.RefinedPlan``)."""
 
-    ``distance[c, n]`` is the distance in ``X0`` from point ``n`` to the nearest point of component ``c``
-    (infinite beyond ``3 r``), computed once per model: a plan's weights are then a minimum over a few rows.
-    """
+    @property
+    def window(self) -> Release: ...
 
-    def __init__(
-        self, x0: np.ndarray, analysed: np.ndarray, label: np.ndarray, count: int, spacing: float, falloff: float
-    ):
-        self.label = label
-        self.analysed = analysed
-        self.r = falloff * spacing
-        self.distance = np.full((count, x0.shape[0]), np.inf)
-        if self.r > 0:
-            for c in range(count):
-                members = np.flatnonzero(label == c)
-                if members.size:
-                    d, _ = cKDTree(x0[members]).query(x0, distance_upper_bound=3.0 * self.r)
-                    self.distance[c] = d
+    @property
+    def displacement(self) -> np.ndarray: ...
 
-    def weights(self, components: list[int]) -> tuple[np.ndarray, np.ndarray]:
-        """1 on the components' points, ``exp(-(d / r)^2)`` up to ``d = 3 r`` on other analysed points, ``d``
-        the distance to the nearest participating point and ``r = falloff * spacing``; 0 elsewhere.
+    @property
+    def support(self) -> np.ndarray: ...
 
-        Returns
-        -------
-        support : (K,) int64, the points with ``w > 0``, ascending; weight : (K,) float64.
-        """
-        w = np.zeros(self.label.shape[0])
-        mine = np.isin(self.label, components)
-        w[mine] = 1.0
-        if self.r > 0 and components:
-            d = self.distance[components].min(axis=0)
-            near = self.analysed & ~mine & (d <= 3.0 * self.r)
-            w[near] = np.exp(-((d[near] / self.r) ** 2))
-        support = np.flatnonzero(w > 0.0)
-        return support, w[support]
+    @property
+    def weight(self) -> np.ndarray: ...
 
 
-def point_spacing(x0: np.ndarray, analysed: np.ndarray) -> float:
-    """The median distance in ``X0`` from an analysed point to its nearest other one (R5's unit)."""
-    pts = x0[analysed]
-    if pts.shape[0] < 2:
-        return 0.0
-    d, _ = cKDTree(pts).query(pts, k=2)
-    return float(np.median(d[:, 1]))
-
-
-def largest_acceleration(x_f: np.ndarray, analysed: np.ndarray) -> float:
-    """``a_max``: the largest ``||X_f[t+1] - 2 X_f[t] + X_f[t-1]||`` over frames and analysed points (R11)."""
-    if x_f.shape[0] < 3:
-        return 0.0
-    best = 0.0
-    idx = np.flatnonzero(analysed)
-    step = max(1, (1 << 22) // max(1, 3 * idx.size))
-    for lo in range(1, x_f.shape[0] - 1, step):
-        hi = min(lo + step, x_f.shape[0] - 1)
-        acc = x_f[lo + 1 : hi + 1, idx] - 2.0 * x_f[lo:hi, idx] + x_f[lo - 1 : hi - 1, idx]
-        best = max(best, float(np.sqrt(np.einsum("tnk,tnk->tn", acc, acc).max())))
-    return best
+def blend_refined(
+    x_f: np.ndarray, plans: Sequence[ReleasePlan], y: np.ndarray, bounds: WeightBounds | None = None
+) -> None:
+    """Write every refined plan's frames into ``y`` (T, N, 3), a copy of ``x_f`` (R5, R7, R10; with ``bounds``, a
+    blendshape model's B2)."""
+    if x_f.shape[0] < 2:
+        return
+    sample = take_sampler(x_f)
+    scratch = np.empty(x_f.shape[1:])
+    for p in plans:
+        for u in p.window.frames(x_f.shape[0]).tolist():
+            release_frame(sample, x_f[u], p.window, p.displacement, p.support, p.weight, u, y[u], scratch, bounds)
