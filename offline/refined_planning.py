@@ -5,6 +5,8 @@
 from __future__ import annotations
 
 import math
+from functools import partial
+from operator import getitem
 
 import numpy as np
 
@@ -15,7 +17,8 @@ from offline.graph import Segment
 from offline.horizon import knowledge, known_by
 from offline.model import Model
 from offline.pool import Confirmations, Pool
-from offline.refined import Context, Planner, RefinedPlan, Waiting, explicit_rises, size_order, watch
+from offline.refined import Context, Planner, RefinedPlan, explicit_rises, size_order
+from offline.refined_live import Waiting, watch
 from offline.rise import ArrayView
 
 
@@ -104,7 +107,7 @@ def plan_refined(
             if not w.may_decide(planner, seen, known):
                 waiting.append(item)
                 continue
-            got = watch(planner, seg, w.component, known, view, lambda c=w.component: analysis.splines[c])
+            got = watch(planner, seg, w.component, known, view, partial(getitem, analysis.splines, w.component))
             if got is None:
                 waiting.append(item)
             elif got is not False:

@@ -8,6 +8,7 @@ offline blends with (``emit``: ``offline.blend.paper.blend_frame``, ``offline.bl
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 
@@ -17,7 +18,8 @@ from offline.horizon import Knowledge, expression_at, trigger_frame
 from offline.model import Model
 from offline.planning import Plan, plan_one
 from offline.pool import Pool
-from offline.refined import Context, Planner, RefinedPlan, Waiting, watch
+from offline.refined import Context, Planner, RefinedPlan
+from offline.refined_live import Waiting, watch
 from offline.regions import WeightBounds
 from offline.search import Trigger, trigger_order
 from stream.processor.filtered import FilterStage, RingView
@@ -116,7 +118,7 @@ class PaperDecider:
 
 
 class RefinedDecider:
-    """R8, R11: every waiting segment decided at the first frame whose horizon knows it (``refined.watch``, then
+    """R8, R11: every waiting segment decided at the first frame whose horizon knows it (``refined_live.watch``, then
     ``Planner.plan_all`` in size order); the wind-up and release blend (``offline.blend.release.release_frame``)."""
 
     def __init__(self, model: Model, pool: Pool, filt: FilterStage, seg: Segmenter, planner: Planner):
@@ -146,16 +148,9 @@ class RefinedDecider:
             if not w.may_decide(self.planner, segment, known):
                 waiting.append(w)
                 continue
-            got = watch(
-                self.planner,
-                segment,
-                c,
-                known,
-                view,
-                lambda c=c, start=start: self.filt.pieces(
-                    c, start, min(start + self.cap, known.known_end), known.known_end
-                ),
-            )
+            # The pieces on the segment's capped view as far as known, built only when watch needs them.
+            pieces = partial(self.filt.pieces, c, start, min(start + self.cap, known.known_end), known.known_end)
+            got = watch(self.planner, segment, c, known, view, pieces)
             if got is None:
                 waiting.append(w)
             elif got is not False:
