@@ -20,7 +20,9 @@ from offline.components import find_components, neighbours
 from offline.errors import TakeError
 from offline.filtering import apply_filter
 from offline.gaps import fill_gaps
-from offline.graph import Expression, Segment, animation_graphs, expressions, interpolant
+from offline.graph.pieces import interpolant
+from offline.graph.projection import animation_graphs
+from offline.graph.segments import Expression, Segment, expressions
 from offline.model import Bank, Model
 from offline.model_fit import check_fits
 from offline.pca import CovarianceOverflowError, moving_points, neutral_pose, principal_directions

@@ -15,7 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.interpolate import CubicHermiteSpline
 
-from offline.graph import Expression, Pieces, Segment, Thresholds, expression_of, peak
+from offline.graph.pieces import Pieces, peak
+from offline.graph.segments import Expression, Segment, Thresholds, expression_of
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,7 @@ import numpy as np
 from offline.errors import TakeError
 from offline.formats.archive import Archive, ArchiveError, human
 from offline.formats.common import atomic_output
-from offline.graph import PoseProjection
+from offline.graph.projection import PoseProjection
 from offline.model_file import ARRAYS, FORMAT, VERSION, read_arrays, read_meta
 from offline.settings import Settings, is_int, is_number
 from offline.take import MAX_FPS

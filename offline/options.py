@@ -17,7 +17,7 @@ from pathlib import Path
 
 from offline.errors import TakeError
 from offline.filtering import FilterSpec
-from offline.graph import Thresholds
+from offline.graph.segments import Thresholds
 from offline.pca import parse_neutral
 from offline.settings import METHODS, Refinements, Settings
 

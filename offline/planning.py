@@ -11,7 +11,7 @@ import numpy as np
 from offline.analysis import Analysis
 from offline.blend.paper import Window, gain
 from offline.errors import TakeError
-from offline.graph import Expression, Segment
+from offline.graph.segments import Expression, Segment
 from offline.horizon import expression_at, knowledge, known_by, trigger_frame
 from offline.model import Model
 from offline.pool import Confirmations, Pool

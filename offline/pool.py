@@ -9,7 +9,7 @@ from collections import deque
 import numpy as np
 
 from offline.analysis import Analysis, bank_of
-from offline.graph import Expression
+from offline.graph.segments import Expression
 from offline.horizon import typical_durations
 from offline.model import Bank, Model
 from offline.search import Candidate

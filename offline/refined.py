@@ -19,7 +19,8 @@ import numpy as np
 from offline.blend.release import Release
 from offline.blend.sampling import Sampler
 from offline.falloff import Falloff, point_spacing
-from offline.graph import TIE, Expression, Segment
+from offline.graph.pieces import TIE
+from offline.graph.segments import Expression, Segment
 from offline.model import Model
 from offline.pool import Pool
 from offline.refined_source import Facts, source_of

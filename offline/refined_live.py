@@ -17,7 +17,8 @@ from typing import Literal
 import numpy as np
 from scipy.interpolate import CubicHermiteSpline
 
-from offline.graph import Expression, Pieces, Segment, expression_of
+from offline.graph.pieces import Pieces
+from offline.graph.segments import Expression, Segment, expression_of
 from offline.horizon import Knowledge, expression_at
 from offline.refined import Planner
 from offline.rise import GraphView, Rise

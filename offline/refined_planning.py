@@ -13,7 +13,7 @@ import numpy as np
 from offline.analysis import Analysis
 from offline.blend.sampling import take_sampler
 from offline.errors import TakeError
-from offline.graph import Segment
+from offline.graph.segments import Segment
 from offline.horizon import knowledge, known_by
 from offline.model import Model
 from offline.pool import Confirmations, Pool

@@ -16,7 +16,7 @@ from typing import Protocol
 import numpy as np
 
 from offline.blend.sampling import Sampler
-from offline.graph import TIE
+from offline.graph.pieces import TIE
 from offline.model import Model
 from offline.regions import SIZE_SHARE, WeightBounds, project_on_axis
 from offline.rise import Rise

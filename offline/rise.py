@@ -12,7 +12,7 @@ from typing import Protocol
 
 import numpy as np
 
-from offline.graph import Expression, Segment
+from offline.graph.segments import Expression, Segment
 
 
 class GraphView(Protocol):

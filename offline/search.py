@@ -10,7 +10,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from offline.graph import TIE, Expression
+from offline.graph.pieces import TIE
+from offline.graph.segments import Expression
 
 TIME_TIE = 1e-9  # starts within this many frames are equal (SPEC 9)
 

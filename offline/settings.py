@@ -8,7 +8,7 @@ from dataclasses import asdict, dataclass, field, fields
 from typing import TypeGuard
 
 from offline.filtering import FilterSpec
-from offline.graph import Thresholds
+from offline.graph.segments import Thresholds
 
 # Bounds on what settings may imply (a tampered or mistyped model must not make the stream allocate terabytes).
 MAX_SECONDS = 600.0  # every duration setting: 10 minutes at most

@@ -14,7 +14,7 @@ from scipy.interpolate import CubicHermiteSpline
 from offline.blend.paper import Window, blend_window, gain, warp_at
 from offline.blend.sampling import sample_take
 from offline.filtering import FilterSpec
-from offline.graph import Thresholds
+from offline.graph.segments import Thresholds
 from offline.pipeline import anticipate
 from offline.take import Take
 

@@ -11,7 +11,9 @@ import numpy as np
 import pytest
 
 from offline.filtering import FilterSpec
-from offline.graph import Thresholds, animation_graphs, expressions, interpolant, peak, segments
+from offline.graph.pieces import interpolant, peak
+from offline.graph.projection import animation_graphs
+from offline.graph.segments import Thresholds, expressions, segments
 from offline.pipeline import anticipate
 from offline.take import Take
 
@@ -522,7 +524,7 @@ def test_random_graphs_boundaries_are_earliest_level_crossings(seed):
 @pytest.mark.parametrize("dense_entries", [0, 1 << 30])
 def test_pose_projection_is_the_mean_projection_of_each_component(monkeypatch, dense_entries):
     # G_c = mean over the members of u_n . (x_n - X0_n), by a plain loop, for the gather and the dense branch.
-    from offline.graph import PoseProjection
+    from offline.graph.projection import PoseProjection
 
     monkeypatch.setattr(PoseProjection, "DENSE_ENTRIES", dense_entries)
     rng = np.random.default_rng(4)

@@ -8,7 +8,7 @@ import pytest
 from offline import anticipate, learn, read_take
 from offline.figures.run import write_plots
 from offline.filtering import apply_filter
-from offline.graph import animation_graphs
+from offline.graph.projection import animation_graphs
 from offline.model import Model
 from offline.stabilize import kabsch, stabilise
 

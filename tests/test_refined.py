@@ -19,7 +19,7 @@ from scipy.interpolate import CubicHermiteSpline
 
 import offline
 from offline.filtering import FilterSpec
-from offline.graph import animation_graphs
+from offline.graph.projection import animation_graphs
 from offline.stabilize import stabilise, unstabilise
 from stream.processor import Processor
 
@@ -522,7 +522,7 @@ def test_key_pose_lands_on_the_first_arrival_of_an_expression_that_relaxes_and_r
     g[200:240] = 0.1 + bump(frames, 200, 80, 0.9)[200:240]  # rises to 1.0 at frame 240
     g[240:300] = 1.0
     assert t[np.argmax(g[:130])] == 129
-    x = offline.graph.Expression(
+    x = offline.graph.segments.Expression(
         component=0, sign=1, start=101.0, end=300.0, peak=250.0, value=1.0, complete=True, duration=199.0
     )
     from offline.rise import ArrayView, key_pose

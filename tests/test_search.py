@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from offline.graph import Expression
+from offline.graph.segments import Expression
 from offline.search import (
     Candidate,
     Trigger,

@@ -11,7 +11,7 @@ import numpy as np
 import serial
 
 from offline import Take, anticipate, learn, read_take
-from offline.graph import animation_graphs
+from offline.graph.projection import animation_graphs
 from offline.options import SAMPLE_REFS, sample_path
 from offline.stabilize import stabilise
 from stream.replay import replay

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from offline import Take, anticipate, learn, read_take
-from offline.graph import animation_graphs
+from offline.graph.projection import animation_graphs
 from offline.model import Model
 from stream.processor import Processor
 
@@ -201,9 +201,9 @@ def test_state_does_not_grow_with_the_stream():
 
 
 def test_the_streams_at_level_rule_is_the_offline_one():
-    # The stream applies graph.lifted_classes component by component in Python: compare the two on every
+    # The stream applies segments.lifted_classes component by component in Python: compare the two on every
     # combination of neighbour classes, with values exactly at, inside and beyond the band.
-    from offline.graph import lifted_classes, raw_classes
+    from offline.graph.segments import lifted_classes, raw_classes
 
     model = learn(synthetic(200))
     proc = Processor(model, 12)
@@ -244,7 +244,7 @@ def test_stream_equals_offline_with_a_wide_filter(frames):
 
 
 def test_take_shorter_than_a_long_lookahead_with_a_wide_filter():
-    from offline.graph import Thresholds
+    from offline.graph.segments import Thresholds
 
     base = synthetic()
     from offline.filtering import FilterSpec

@@ -5,7 +5,7 @@ as written) and ``"refined"`` (SPEC R1-R11). Every figure is computed here from 
 space, on the analysed points only; from the report only where each target is (onset ``o``, anticipation end
 ``a``, key-pose time ``p``, the trigger's start and its peak ``t^``) and which component ``c`` triggered it
 are taken. ``X_f`` is the filtered stabilised input, ``Y`` the output stabilised again, ``G`` the input's
-component graphs and ``H`` the output's (``offline.graph.animation_graphs`` of ``Y``). Per target, with
+component graphs and ``H`` the output's (``offline.graph.projection.animation_graphs`` of ``Y``). Per target, with
 ``fo = ceil(o)``, ``sigma = sign(G_c[round(p)] - G_c[fo])`` and the rise ``R = |G_c~(t^) - G_c[fo]|``
 (``G_c~`` the cubic Hermite interpolant with ``numpy.gradient`` tangents, SPEC 6):
 
@@ -78,7 +78,7 @@ import numpy as np
 from offline import read_take
 from offline.blendshapes import is_weights, region_of
 from offline.errors import TakeError
-from offline.graph import animation_graphs
+from offline.graph.projection import animation_graphs
 from offline.options import SAMPLE_REFS, sample_path
 from offline.pipeline import Result, anticipate
 from offline.stabilize import stabilise

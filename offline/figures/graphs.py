@@ -32,7 +32,7 @@ from offline.figures.common import (
     target_marks,
     target_method,
 )
-from offline.graph import animation_graphs
+from offline.graph.projection import animation_graphs
 from offline.pipeline import Result
 from offline.stabilize import stabilise
 

@@ -10,7 +10,7 @@ from matplotlib.figure import Figure
 
 from offline.analysis import analyse
 from offline.figures.common import colour
-from offline.graph import animation_graphs
+from offline.graph.projection import animation_graphs
 from offline.model import Model
 from offline.stabilize import stabilise
 from offline.take import Take

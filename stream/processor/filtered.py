@@ -13,7 +13,7 @@ import numpy as np
 
 from offline.blend.sampling import gradient_at, hermite_into
 from offline.filtering import impulse_response
-from offline.graph import Pieces, local_pieces
+from offline.graph.pieces import Pieces, local_pieces
 from offline.model import Model
 from stream.processor.ring import Ring
 

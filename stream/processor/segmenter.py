@@ -13,7 +13,8 @@ from collections import deque
 
 import numpy as np
 
-from offline.graph import Expression, Segment, SegmentTracker, expression_of, hermite_coefficients
+from offline.graph.pieces import hermite_coefficients
+from offline.graph.segments import Expression, Segment, SegmentTracker, expression_of
 from offline.horizon import Knowledge
 from offline.model import Model
 from offline.pool import Pool
@@ -75,7 +76,7 @@ class Segmenter:
     def add(self, t: int, g: np.ndarray, emitted: int) -> None:
         """Sample ``t``'s graph values ``g`` (C,): its classes, then the interval it makes known."""
         values = g.tolist()
-        cls = [(v > d) - (v < -d) for v, d in zip(values, self._deltas, strict=True)]  # graph.raw_classes
+        cls = [(v > d) - (v < -d) for v, d in zip(values, self._deltas, strict=True)]  # segments.raw_classes
         # Some value sits exactly at a band's edge (rare: then the at-level rule is checked component by component).
         at_level = not self._levels.isdisjoint(values)
         self._values[t % 4], self._raw[t % 4], self._at_level[t % 4] = values, cls, at_level
@@ -95,7 +96,7 @@ class Segmenter:
                 self.expression_from(c, last, float(total - 1), emitted)
 
     def lifted(self, i: int) -> list[int]:
-        """Classes of sample ``i`` after the at-level rule (``graph.lifted_classes``): a value exactly at the level
+        """Classes of sample ``i`` after the at-level rule (``segments.lifted_classes``): a value exactly at the level
         between two samples of one signed class, on their side of zero, takes their class."""
         prev, cls, nxt = self._raw[(i - 1) % 4], self._raw[i % 4], self._raw[(i + 1) % 4]
         out = list(cls)

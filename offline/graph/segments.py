@@ -1,9 +1,9 @@
-"""Animation graphs, their segments and the expressions in them (paper 4.3, SPEC steps 6-7).
+"""Segments of a graph and the expressions in them (paper 4.3, SPEC step 7).
 
-A component's animation graph ``G_c(t)`` is the mean projection of its points' displacements on their
-axes. Its interpolant is the cubic Hermite spline through the samples with ``numpy.gradient`` tangents.
-The graph is cut into signed segments where it leaves or re-enters the neutral band ``|G| <= delta_c``;
-a signed segment that is large and long enough, and that starts at a crossing, is an expression.
+A graph is cut into signed segments where its interpolant leaves or re-enters the neutral band ``|G| <= delta_c``
+(sub-frame roots of its cubic pieces); a signed segment that is large and long enough, and that starts at a
+crossing, is an expression. Offline cuts a whole graph (``segments``, ``expressions``), the stream each class
+change as it becomes known, through the same ``SegmentTracker`` and ``expression_of``.
 """
 
 from __future__ import annotations
@@ -12,148 +12,11 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import sparse
 from scipy.interpolate import CubicHermiteSpline
 
-# Points per batch when projecting a take onto its axes.
-_CHUNK_VALUES = 1 << 22
+from offline.graph.pieces import Pieces, peak
+
 ROOT_TOL = 1e-9  # roots within this many frames are one root (SPEC 7)
-TIE = 1e-9  # relative tolerance of ties (SPEC preamble)
-
-
-def animation_graphs(x_f: np.ndarray, x0: np.ndarray, axis: np.ndarray, label: np.ndarray, count: int) -> np.ndarray:
-    """``G_c(t) = mean_{n in c} u_n . D_n(t)`` for every component (SPEC step 6).
-
-    Parameters
-    ----------
-    x_f : (T, N, 3) float
-        The filtered (stabilised) take.
-    x0 : (N, 3) float
-        Neutral pose.
-    axis : (N, 3) float
-        Signed axes ``u_n``.
-    label : (N,) int
-        Component of each point, -1 for none.
-    count : int
-        Number of components ``C``.
-
-    Returns
-    -------
-    (T, C) float64
-    """
-    project, offset = graph_projection(x0, axis, label, count)
-    frames, points, _ = x_f.shape
-    out = np.empty((frames, count))
-    step = max(1, _CHUNK_VALUES // (3 * points))
-    for lo in range(0, frames, step):
-        chunk = x_f[lo : lo + step].reshape(-1, 3 * points)
-        out[lo : lo + step] = (project @ chunk.T).T - offset
-    return out
-
-
-def graph_projection(x0: np.ndarray, axis: np.ndarray, label: np.ndarray, count: int):
-    """``G = P x - b`` for a pose ``x`` flattened to (3N,): ``P`` (C, 3N) sparse holds each member's axis
-    divided by its component's size, ``b = P x0``. Offline projects whole takes with it (``PoseProjection``
-    one pose at a time).
-
-    Returns
-    -------
-    (scipy.sparse.csr_matrix (C, 3N), (C,) float64)
-    """
-    points = axis.shape[0]
-    members = np.flatnonzero(label >= 0)
-    sizes = np.bincount(label[members], minlength=count).astype(np.float64)
-    rows = np.repeat(label[members], 3)
-    cols = (3 * members[:, None] + np.arange(3)).reshape(-1)
-    vals = (axis[members] / sizes[label[members]][:, None]).reshape(-1)
-    project = sparse.csr_matrix((vals, (rows, cols)), shape=(count, 3 * points))
-    return project, project @ np.asarray(x0, dtype=np.float64).reshape(-1)
-
-
-class PoseProjection:
-    """``G = P x - b`` for one pose at a time (the stream's every frame, a face's graph values).
-
-    scipy's sparse product costs fixed Python work per call and leaves a new method-name string in CPython's
-    type cache each time (memory that grows over thousands of calls): a pose is projected here with numpy
-    only, by one dense product for small models, else by each point's weighted axis summed per component.
-    """
-
-    DENSE_ENTRIES = 1 << 15  # a dense (C, 3N) product up to this many entries is the faster one
-
-    def __init__(self, x0: np.ndarray, axis: np.ndarray, label: np.ndarray, count: int):
-        project, self.offset = graph_projection(x0, axis, label, count)
-        self.count = count
-        self.dense = project.toarray() if project.shape[0] * project.shape[1] <= self.DENSE_ENTRIES else None
-        # P's entries laid out per point: each member's axis over its component's size, 0 elsewhere.
-        weights = np.zeros(project.shape[1])
-        weights[project.indices] = project.data
-        self.weights = weights.reshape(-1, 3)
-        self.bins = np.where(label >= 0, label, count)  # points in no component go to an extra bin, dropped
-
-    def __call__(self, x: np.ndarray, out: np.ndarray | None = None, offset: bool = True) -> np.ndarray:
-        """``G`` (C,) of a pose ``x`` (N, 3); without ``offset``, ``P x`` (for a displacement from neutral)."""
-        if self.dense is not None:
-            out = np.dot(self.dense, x.reshape(-1), out=out)
-        else:
-            per_point = np.einsum("nk,nk->n", x, self.weights)
-            sums = np.bincount(self.bins, weights=per_point, minlength=self.count + 1)[: self.count]
-            if out is None:
-                out = sums
-            else:
-                out[...] = sums
-        if offset:
-            out -= self.offset
-        return out
-
-
-def tangents(g: np.ndarray) -> np.ndarray:
-    """``numpy.gradient`` along time with first-order edges (the interpolant's tangents)."""
-    return np.gradient(g, axis=0, edge_order=1)
-
-
-def hermite_coefficients(y0, y1, m0, m1) -> np.ndarray:
-    """The local cubic ``c0 x^3 + c1 x^2 + c2 x + c3`` of one unit interval, as ``CubicHermiteSpline`` computes it.
-
-    Returns (4, ...) for values and tangents at the interval's two ends (the stream's per-frame path).
-    """
-    slope = (y1 - y0) / 1.0
-    t = (m0 + m1 - 2 * slope) / 1.0
-    return np.stack([t / 1.0, (slope - m0) / 1.0 - t, m0, y0])
-
-
-class Pieces:
-    """A stretch of a graph's interpolant as its cubic pieces, laid out as ``CubicHermiteSpline``'s ``c`` and ``x``.
-
-    ``c`` (4, n) holds the local cubics of the unit intervals starting at frames ``first .. first + n - 1``.
-    The stream builds the few pieces a decision reads from its ring buffer; ``peak`` reads either.
-    """
-
-    def __init__(self, c: np.ndarray, first: int):
-        self.c = c
-        self.x = np.arange(first, first + c.shape[1] + 1, dtype=np.float64)
-
-
-def local_pieces(g: np.ndarray, m: np.ndarray, first: int) -> Pieces:
-    """The pieces between samples ``g`` (K,) at frames ``first ..`` with tangents ``m`` (K,)."""
-    return Pieces(hermite_coefficients(g[:-1], g[1:], m[:-1], m[1:]), first)
-
-
-def evaluate(spline, times: np.ndarray) -> np.ndarray:
-    """The interpolant (a ``CubicHermiteSpline`` or ``Pieces``, 1-D) at ``times`` inside its knots, by Horner.
-
-    Offline and the stream both read values this way, so they agree to the last bit.
-    """
-    coefs = spline.c
-    first = int(spline.x[0])
-    i = np.clip(np.floor(times).astype(np.int64) - first, 0, coefs.shape[1] - 1)
-    s = times - (first + i)
-    c = coefs[:, i]
-    return ((c[0] * s + c[1]) * s + c[2]) * s + c[3]
-
-
-def interpolant(g: np.ndarray) -> CubicHermiteSpline:
-    """The cubic Hermite interpolant of samples ``g`` (T, ...) at frames 0..T-1, never extrapolated."""
-    return CubicHermiteSpline(np.arange(g.shape[0], dtype=np.float64), g, tangents(g), axis=0, extrapolate=False)
 
 
 @dataclass(frozen=True)
@@ -405,48 +268,6 @@ def segments(g: np.ndarray, spline: CubicHermiteSpline, delta: float, last: int 
     for i in np.flatnonzero(cls[1:] != cls[:-1]):
         tracker.change(int(i), int(cls[i]), int(cls[i + 1]), coefs[:, i])
     return tracker.finish(float(last))
-
-
-def _derivative_roots(coefs: np.ndarray, starts: np.ndarray) -> np.ndarray:
-    """Times where the local cubics (4, K) on intervals starting at ``starts`` (K,) have a horizontal tangent.
-
-    A flat piece gives its start (the earliest of its extrema). Roots outside the unit interval are dropped.
-    """
-    a, b, c = 3.0 * coefs[0], 2.0 * coefs[1], coefs[2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        flat = (a == 0.0) & (b == 0.0) & (c == 0.0)
-        linear = (a == 0.0) & (b != 0.0)
-        disc = b * b - 4 * a * c
-        quad = (a != 0.0) & (disc >= 0)
-        r = np.sqrt(np.where(quad, disc, 0.0))
-        q = -0.5 * (b + np.copysign(r, b))
-        x1 = np.where(flat, 0.0, np.where(linear, -c / b, np.where(quad, q / a, np.nan)))
-        x2 = np.where(quad & (q != 0), c / q, np.nan)
-    xs = np.concatenate([x1, x2])
-    ts = np.concatenate([starts, starts]) + xs
-    keep = (xs >= 0.0) & (xs <= 1.0)
-    return ts[keep]
-
-
-def peak(spline: CubicHermiteSpline | Pieces, lo: float, hi: float) -> tuple[float, float]:
-    """The extremum of ``|G|`` on ``[lo, hi]`` (derivative roots and the ends; ties: earliest).
-
-    Returns
-    -------
-    (t, G(t)) with G signed.
-    """
-    coefs = spline.c
-    n_int = coefs.shape[1]
-    first = int(spline.x[0])  # a local interpolant (the stream's) starts at its first known frame
-    i0, i1 = max(0, int(np.floor(lo)) - first), min(n_int, int(np.floor(hi)) - first + 1)
-    roots = _derivative_roots(coefs[:, i0:i1], np.arange(first + i0, first + i1, dtype=np.float64))
-    roots = roots[(roots >= lo) & (roots <= hi)]
-    times_a = np.unique(np.concatenate([[lo, hi], roots]))
-    values = evaluate(spline, times_a)
-    mag = np.abs(values)
-    best = mag.max()
-    k = int(np.flatnonzero(mag >= best - TIE * best)[0])
-    return float(times_a[k]), float(values[k])
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,106 @@
+"""A graph's interpolant as cubic pieces (paper 4.3, SPEC steps 6-7): building, evaluating, its extremum.
+
+The interpolant of a graph is the cubic Hermite spline through its samples with ``numpy.gradient`` tangents.
+Offline builds it over the whole take (``interpolant``, a ``CubicHermiteSpline``), the stream a few local pieces
+from its ring (``local_pieces``, ``Pieces``, laid out as the spline's ``c`` and ``x``); both are read by the same
+``evaluate`` and ``peak``, so they agree to the last bit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.interpolate import CubicHermiteSpline
+
+TIE = 1e-9  # relative tolerance of ties (SPEC preamble)
+
+
+def tangents(g: np.ndarray) -> np.ndarray:
+    """``numpy.gradient`` along time with first-order edges (the interpolant's tangents)."""
+    return np.gradient(g, axis=0, edge_order=1)
+
+
+def hermite_coefficients(y0, y1, m0, m1) -> np.ndarray:
+    """The local cubic ``c0 x^3 + c1 x^2 + c2 x + c3`` of one unit interval, as ``CubicHermiteSpline`` computes it.
+
+    Returns (4, ...) for values and tangents at the interval's two ends (the stream's per-frame path).
+    """
+    slope = (y1 - y0) / 1.0
+    t = (m0 + m1 - 2 * slope) / 1.0
+    return np.stack([t / 1.0, (slope - m0) / 1.0 - t, m0, y0])
+
+
+class Pieces:
+    """A stretch of a graph's interpolant as its cubic pieces, laid out as ``CubicHermiteSpline``'s ``c`` and ``x``.
+
+    ``c`` (4, n) holds the local cubics of the unit intervals starting at frames ``first .. first + n - 1``.
+    The stream builds the few pieces a decision reads from its ring buffer; ``peak`` reads either.
+    """
+
+    def __init__(self, c: np.ndarray, first: int):
+        self.c = c
+        self.x = np.arange(first, first + c.shape[1] + 1, dtype=np.float64)
+
+
+def local_pieces(g: np.ndarray, m: np.ndarray, first: int) -> Pieces:
+    """The pieces between samples ``g`` (K,) at frames ``first ..`` with tangents ``m`` (K,)."""
+    return Pieces(hermite_coefficients(g[:-1], g[1:], m[:-1], m[1:]), first)
+
+
+def evaluate(spline, times: np.ndarray) -> np.ndarray:
+    """The interpolant (a ``CubicHermiteSpline`` or ``Pieces``, 1-D) at ``times`` inside its knots, by Horner.
+
+    Offline and the stream both read values this way, so they agree to the last bit.
+    """
+    coefs = spline.c
+    first = int(spline.x[0])
+    i = np.clip(np.floor(times).astype(np.int64) - first, 0, coefs.shape[1] - 1)
+    s = times - (first + i)
+    c = coefs[:, i]
+    return ((c[0] * s + c[1]) * s + c[2]) * s + c[3]
+
+
+def interpolant(g: np.ndarray) -> CubicHermiteSpline:
+    """The cubic Hermite interpolant of samples ``g`` (T, ...) at frames 0..T-1, never extrapolated."""
+    return CubicHermiteSpline(np.arange(g.shape[0], dtype=np.float64), g, tangents(g), axis=0, extrapolate=False)
+
+
+def _derivative_roots(coefs: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """Times where the local cubics (4, K) on intervals starting at ``starts`` (K,) have a horizontal tangent.
+
+    A flat piece gives its start (the earliest of its extrema). Roots outside the unit interval are dropped.
+    """
+    a, b, c = 3.0 * coefs[0], 2.0 * coefs[1], coefs[2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        flat = (a == 0.0) & (b == 0.0) & (c == 0.0)
+        linear = (a == 0.0) & (b != 0.0)
+        disc = b * b - 4 * a * c
+        quad = (a != 0.0) & (disc >= 0)
+        r = np.sqrt(np.where(quad, disc, 0.0))
+        q = -0.5 * (b + np.copysign(r, b))
+        x1 = np.where(flat, 0.0, np.where(linear, -c / b, np.where(quad, q / a, np.nan)))
+        x2 = np.where(quad & (q != 0), c / q, np.nan)
+    xs = np.concatenate([x1, x2])
+    ts = np.concatenate([starts, starts]) + xs
+    keep = (xs >= 0.0) & (xs <= 1.0)
+    return ts[keep]
+
+
+def peak(spline: CubicHermiteSpline | Pieces, lo: float, hi: float) -> tuple[float, float]:
+    """The extremum of ``|G|`` on ``[lo, hi]`` (derivative roots and the ends; ties: earliest).
+
+    Returns
+    -------
+    (t, G(t)) with G signed.
+    """
+    coefs = spline.c
+    n_int = coefs.shape[1]
+    first = int(spline.x[0])  # a local interpolant (the stream's) starts at its first known frame
+    i0, i1 = max(0, int(np.floor(lo)) - first), min(n_int, int(np.floor(hi)) - first + 1)
+    roots = _derivative_roots(coefs[:, i0:i1], np.arange(first + i0, first + i1, dtype=np.float64))
+    roots = roots[(roots >= lo) & (roots <= hi)]
+    times_a = np.unique(np.concatenate([[lo, hi], roots]))
+    values = evaluate(spline, times_a)
+    mag = np.abs(values)
+    best = mag.max()
+    k = int(np.flatnonzero(mag >= best - TIE * best)[0])
+    return float(times_a[k]), float(values[k])
