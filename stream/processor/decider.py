@@ -2,24 +2,27 @@
 
 Each decider runs the offline functions on what the rings hold when output frame ``k`` is about to leave
 (``decide``), keeps its plans until their windows are past, and writes frame ``k`` with the same per-frame kernel
-offline blends with (``emit``). ``state`` and ``restore`` take and give back the plans and what waits for a decision.
+offline blends with (``emit``: ``offline.blend.paper.blend_frame``, ``offline.blend.release.release_frame``).
+``state`` and ``restore`` take and give back the plans and what waits for a decision.
 """
 
 from __future__ import annotations
 
 import copy
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 
-from offline.blend import blend_frame
+from offline.blend.paper import blend_frame
+from offline.blend.release import release_frame
 from offline.horizon import Knowledge, expression_at, trigger_frame
 from offline.model import Model
 from offline.planning import Plan, plan_one
 from offline.pool import Pool
-from offline.refined import Context, Planner, RefinedPlan, Waiting, watch
+from offline.refined import Context, Planner, RefinedPlan
+from offline.refined_live import Waiting, watch
 from offline.regions import WeightBounds
-from offline.release import release_frame
 from offline.search import Trigger, trigger_order
 from stream.processor.filtered import FilterStage, RingView
 from stream.processor.segmenter import Segmenter
@@ -144,9 +147,10 @@ class PaperDecider:
         for p in self.plans:
             if p.window.start <= k < p.window.end:
                 held, g_held, g_delta = self._held_pose(p)
-                phi, f = blend_frame(self.filt.sample, held, p.window, p.displacement, k, out)
-                if self.bounds is not None:  # a blendshape model: B2, and G by projection of the clipped frame
-                    self.bounds.finish_whole(out, self.filt.xf[k])
+                phi, f = blend_frame(
+                    self.filt.sample, held, self.filt.xf[k], p.window, p.displacement, k, out, self.bounds
+                )
+                if self.bounds is not None:  # a blendshape model: G by projection of the clipped frame
                     return self.filt.project(out)
                 # G is linear in the pose: the output's graph values from the graphs', not another projection.
                 if phi == p.window.start:
@@ -169,8 +173,8 @@ class PaperDecider:
 
 
 class RefinedDecider:
-    """R8, R11: every waiting segment decided at the first frame whose horizon knows it (``refined.watch``, then
-    ``Planner.plan_all`` in size order); the wind-up and release blend (``release.release_frame``)."""
+    """R8, R11: every waiting segment decided at the first frame whose horizon knows it (``refined_live.watch``, then
+    ``Planner.plan_all`` in size order); the wind-up and release blend (``offline.blend.release.release_frame``)."""
 
     def __init__(self, model: Model, pool: Pool, filt: FilterStage, seg: Segmenter, planner: Planner):
         self.model, self.pool, self.filt, self.seg, self.planner = model, pool, filt, seg, planner
@@ -199,16 +203,9 @@ class RefinedDecider:
             if not w.may_decide(self.planner, segment, known):
                 waiting.append(w)
                 continue
-            got = watch(
-                self.planner,
-                segment,
-                c,
-                known,
-                view,
-                lambda c=c, start=start: self.filt.pieces(
-                    c, start, min(start + self.cap, known.known_end), known.known_end
-                ),
-            )
+            # The pieces on the segment's capped view as far as known, built only when watch needs them.
+            pieces = partial(self.filt.pieces, c, start, min(start + self.cap, known.known_end), known.known_end)
+            got = watch(self.planner, segment, c, known, view, pieces)
             if got is None:
                 waiting.append(w)
             elif got is not False:

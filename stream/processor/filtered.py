@@ -13,9 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from offline.blend import gradient_at, hermite_into
+from offline.blend.sampling import gradient_at, hermite_into
 from offline.filtering import impulse_response
-from offline.graph import Pieces, local_pieces
+from offline.graph.pieces import Pieces, local_pieces
 from offline.model import Model
 from stream.processor.ring import Ring, RingState
 
@@ -107,7 +107,7 @@ class FilterStage:
         return self.frames - 1 if self.frames is not None else self.filtered
 
     def sample(self, t: float, out: np.ndarray) -> None:
-        """``X_f~(t)`` into ``out`` (N, 3) from the ring, as ``offline.blend.sample_take`` reads the take."""
+        """``X_f~(t)`` into ``out`` (N, 3) from the ring, as ``offline.blend.sampling.sample_take`` reads the take."""
         hermite_into(self.xf.block, t, 0, self.last_known(), out)
 
     def graphs_at(self, t: float, out: np.ndarray) -> None:

@@ -15,7 +15,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from offline.model import BANK_KEYS, Model
+from offline.bank import BANK_KEYS
+from offline.model import Model
 from offline.pool import PoolState
 from stream.processor.decider import PaperDeciderState, RefinedDeciderState
 from stream.processor.filtered import FilterState

@@ -23,15 +23,16 @@ from pathlib import Path
 
 import numpy as np
 
-from offline.blend import Window
+from offline.blend.paper import Window
+from offline.blend.release import Release
 from offline.errors import TakeError
 from offline.formats.archive import MAX_MEMBERS, Archive, ArchiveError, over_budget
 from offline.formats.common import atomic_output
-from offline.graph import Expression, Segment
+from offline.graph.segments import Expression, Segment
 from offline.planning import Plan
 from offline.pool import PoolState
-from offline.refined import RefinedPlan, Waiting
-from offline.release import Release
+from offline.refined import RefinedPlan
+from offline.refined_live import Waiting
 from offline.rise import Rise
 from offline.search import Candidate, Choice, Trigger
 from stream.processor.decider import PaperDeciderState, RefinedDeciderState
