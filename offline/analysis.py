@@ -56,7 +56,7 @@ class Analysis:
         Gaps filled by interpolation.
     """
 
-    x_f: np.ndarray
+    x_f: np.ndarray | None
     motion: RigidMotion | None
     graphs: np.ndarray
     splines: list[CubicHermiteSpline]
@@ -65,6 +65,12 @@ class Analysis:
     analysed: np.ndarray
     filled: list[tuple[int, int, int]] = field(default_factory=list)
     source: str | None = None
+
+    def filtered(self) -> np.ndarray:
+        """``X_f`` (T, N, 3); a ValueError once ``anticipate(..., consume=True)`` has blended into it."""
+        if self.x_f is None:
+            raise ValueError("anticipate(..., consume=True) blends into X_f: the filtered take is not kept")
+        return self.x_f
 
     def all_expressions(self) -> list[Expression]:
         return [x for per in self.expressions for x in per]
@@ -149,7 +155,7 @@ def bank_of(analysis: Analysis, x0: np.ndarray, rf: Refinements) -> Bank:
     view = ArrayView(analysis.graphs)
     rise_peak = np.array([key_pose(view, x, rf)[0] for x in done], dtype=np.float64)
     peaks = np.array([x.peak for x in done])
-    displacement = sample_take(analysis.x_f, peaks) - x0 if done else np.empty((0,) + x0.shape)
+    displacement = sample_take(analysis.filtered(), peaks) - x0 if done else np.empty((0,) + x0.shape)
     return Bank(
         component=np.array([x.component for x in done], dtype=np.int64),
         sign=np.array([x.sign for x in done], dtype=np.int64),

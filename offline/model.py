@@ -143,7 +143,7 @@ class Model:
         for key in BANK_KEYS:
             arrays[f"bank_{key}"] = getattr(self.bank, key)
         with atomic_output(path) as tmp, open(tmp, "wb") as fh:
-            np.savez(fh, **arrays)  # type: ignore[arg-type]
+            np.savez(fh, **arrays)  # type: ignore[arg-type]  # numpy's stub types **kwds as its bool options; every member here is an array
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> Model:

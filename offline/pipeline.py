@@ -10,6 +10,7 @@ blend of 12, into a copy or into the take's memory); this module chains them.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -22,6 +23,7 @@ from offline.gaps import hold_missing
 from offline.model import Model
 from offline.model_fit import fit_to
 from offline.planning import Plan, plan_targets
+from offline.refined import RefinedPlan
 from offline.refined_planning import plan_refined
 from offline.regions import WeightBounds
 from offline.settings import Settings
@@ -43,7 +45,7 @@ class Result:
         SPEC step 13's JSON.
     model : Model
     analysis : Analysis
-    plans : list[Plan]
+    plans : list of Plan (the paper's method) or of RefinedPlan (the refined method)
     before : sequence of (K, N, 3) float64
         ``before[i]``: plan ``i``'s window frames without anticipation (``X_f`` there, in the take's
         space), computed when asked for.
@@ -53,7 +55,7 @@ class Result:
     report: dict
     model: Model
     analysis: Analysis
-    plans: list[Plan]
+    plans: Sequence[Plan | RefinedPlan]
     before: _Before
 
 
@@ -141,25 +143,28 @@ def anticipate(
         seen = replace(take, positions=hold_missing(take.positions, model)) if held else take
         with numerical_errors(take, "the analysis"):
             analysis = analyse_fitted(seen, model, consume)
-    x_f = analysis.x_f
+    x_f = analysis.filtered()
     bounds = WeightBounds.of(model)
+    plans: list[Plan] | list[RefinedPlan]
+    # Each method plans on X_f, then blends into a copy of it, or into X_f itself when consuming.
     if model.settings.method == "refined":
-        plans, skipped = plan_refined(analysis, model, frames, horizon, live)
+        refined, skipped = plan_refined(analysis, model, frames, horizon, live)
+        y = x_f if consume else x_f.copy()
+        if consume:
+            blend_refined_in_place(x_f, refined, bounds)
+        else:
+            blend_refined(x_f, refined, y, bounds)
+        plans = refined
     else:
-        plans, skipped = plan_targets(analysis, model, frames, horizon, live)
+        paper, skipped = plan_targets(analysis, model, frames, horizon, live)
+        y = x_f if consume else x_f.copy()
+        if consume:
+            blend_paper_in_place(x_f, paper, bounds)
+        else:
+            blend_paper(x_f, paper, y, bounds)
+        plans = paper
     if consume:
-        y = x_f
-        if model.settings.method == "refined":
-            blend_refined_in_place(x_f, plans, bounds)
-        else:
-            blend_paper_in_place(x_f, plans, bounds)
         analysis = replace(analysis, x_f=None)
-    else:
-        y = x_f.copy()
-        if model.settings.method == "refined":
-            blend_refined(x_f, plans, y, bounds)
-        else:
-            blend_paper(x_f, plans, y, bounds)
     if analysis.motion is not None:
         y = unstabilise(y, analysis.motion, out=y)
     if not analysis.analysed.all():
@@ -173,7 +178,7 @@ def anticipate(
 class _Before:
     """``result.before[i]``: plan ``i``'s window frames without anticipation, computed on demand from ``X_f``."""
 
-    def __init__(self, analysis: Analysis, plans: list[Plan]):
+    def __init__(self, analysis: Analysis, plans: Sequence[Plan | RefinedPlan]):
         self._analysis = analysis
         self._plans = plans
 

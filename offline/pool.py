@@ -116,7 +116,7 @@ class Pool:
                 f"the live bank's faces are {np.shape(state.faces)} and {np.shape(state.face_values)}, "
                 f"expected {(len(live), n, 3)} and {(len(live), k)}"
             )
-        self.queues = {tuple(key): deque(q) for key, q in state.queues}  # type: ignore[misc]
+        self.queues = {tuple(key): deque(q) for key, q in state.queues}  # type: ignore[misc]  # keys are (component, sign) pairs
         faces = np.array(state.faces, dtype=np.float64)
         values = np.array(state.face_values, dtype=np.float64)
         self.faces = {c.index: faces[i] for i, c in enumerate(live)}

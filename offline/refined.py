@@ -193,8 +193,7 @@ class Planner:
                 out.append({"frame": frame, "trigger": describe(r), "reason": got})
             else:
                 if frame is not None:
-                    # An explicit frame may lie between frames (Trigger.frame says int).
-                    got.trigger = Trigger(r.expression, frame)  # type: ignore[arg-type]
+                    got.trigger = Trigger(r.expression, frame)  # an explicit frame may lie between frames
                 out.append(got)
         return out
 

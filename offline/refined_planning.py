@@ -37,7 +37,7 @@ def plan_refined(
     planner = Planner(model, pool, horizon)
     total = analysis.graphs.shape[0]
     full = ArrayView(analysis.graphs)
-    sample = take_sampler(analysis.x_f)
+    sample = take_sampler(analysis.filtered())
     st = model.settings
     # An expression's rise reads only frames its capped view covers and 0.5 s before: computed on the whole
     # graphs, it is what every horizon that knows the expression computes.

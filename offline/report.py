@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 from offline.blendshapes import region_of
@@ -11,10 +12,13 @@ if TYPE_CHECKING:
     from offline.analysis import Analysis
     from offline.model import Model
     from offline.planning import Plan
+    from offline.refined import RefinedPlan
     from offline.take import Take
 
 
-def build_report(take: Take, model: Model, analysis: Analysis, plans: list[Plan], skipped: list[dict]) -> dict:
+def build_report(
+    take: Take, model: Model, analysis: Analysis, plans: Sequence[Plan | RefinedPlan], skipped: list[dict]
+) -> dict:
     """SPEC step 13's report, with exactly its key names (and a few more)."""
     components = [
         {

@@ -221,7 +221,7 @@ def is_number(v: object) -> TypeGuard[int | float]:
 
 
 def is_int(v: object) -> bool:
-    return is_number(v) and float(v).is_integer()  # type: ignore[arg-type]
+    return is_number(v) and float(v).is_integer()  # type: ignore[arg-type]  # is_number has checked v
 
 
 def _json_object(d: object, where: str) -> dict:

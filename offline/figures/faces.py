@@ -152,7 +152,7 @@ def original_frames(result: Result, take: Take, frames: np.ndarray) -> np.ndarra
     (K, N, 3) float64
     """
     an = result.analysis
-    x = an.x_f[frames]
+    x = an.filtered()[frames]
     if an.motion is not None:
         x = unstabilise(
             x, RigidMotion(an.motion.rotation[frames], an.motion.centroid[frames], an.motion.target_centroid)

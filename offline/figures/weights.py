@@ -75,7 +75,7 @@ def plot_channels(result: Result, i: int, path: Path) -> Path:
     t = result.report["targets"][i]
     model = result.model
     names = model.names or [str(n) for n in range(model.points)]
-    x_f, y = result.analysis.x_f[:, :, 0], result.positions[:, :, 0]
+    x_f, y = result.analysis.filtered()[:, :, 0], result.positions[:, :, 0]
     m = target_marks(t)
     t = {**t, "onset": m.onset, "anticipation_end": m.anticipation_end, "peak": m.peak}
     fps = float(result.report.get("fps", model.fps))

@@ -154,4 +154,4 @@ def write(tmp: Path, take: Take) -> None:
     if take.names is not None:
         arrays["names"] = np.asarray(take.names, dtype=str)
     with open(tmp, "wb") as fh:
-        np.savez(fh, **arrays)  # type: ignore[arg-type]
+        np.savez(fh, **arrays)  # type: ignore[arg-type]  # numpy's stub types **kwds as its bool options; every member here is an array

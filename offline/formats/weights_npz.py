@@ -169,7 +169,7 @@ def write_npz(tmp: Path, take: WeightTake) -> None:
         arrays["rotations"] = take.rotations
         arrays["rotation_names"] = np.asarray(take.rotation_names, dtype=str)
     with open(tmp, "wb") as fh:
-        np.savez(fh, **arrays)  # type: ignore[arg-type]
+        np.savez(fh, **arrays)  # type: ignore[arg-type]  # numpy's stub types **kwds as its bool options; every member here is an array
 
 
 def read(file: Path, source: str, fps: float | None) -> Take:

@@ -99,7 +99,7 @@ def plot_weights_before_after(model: Model, take: Take, replay, path: str | Path
         The PNG to write.
     """
     path = Path(path)
-    x_f = analyse(take, model).x_f[:, :, 0]
+    x_f = analyse(take, model).filtered()[:, :, 0]
     y = np.asarray(replay.positions)[:, :, 0]
     frames, fps = x_f.shape[0], take.fps
     plans = [p for _, p in replay.plans]

@@ -67,7 +67,7 @@ def field_names(cls: type) -> tuple[str, ...]:
     ``__slots__``."""
     if dataclasses.is_dataclass(cls):
         return tuple(f.name for f in dataclasses.fields(cls) if f.init)
-    return tuple(cls.__slots__)  # type: ignore[attr-defined]
+    return tuple(cls.__slots__)  # type: ignore[attr-defined]  # the value types that are no dataclass have slots
 
 
 def encode(value: object, arrays: dict[str, np.ndarray], path: str) -> object:
@@ -190,7 +190,7 @@ def save_state(path: str | os.PathLike[str], state: ProcessorState) -> None:
     if len(arrays) + 1 > MAX_MEMBERS:
         raise ValueError(f"a state of {len(arrays)} arrays; a state file holds at most {MAX_MEMBERS - 1}")
     with atomic_output(path) as tmp, open(tmp, "wb") as fh:
-        np.savez(fh, meta=np.array(json.dumps(meta)), **arrays)  # type: ignore[arg-type]
+        np.savez(fh, meta=np.array(json.dumps(meta)), **arrays)  # type: ignore[arg-type]  # numpy's stub types **kwds as its bool options; every member here is an array
 
 
 def load_state(path: str | os.PathLike[str]) -> ProcessorState:
