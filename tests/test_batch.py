@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import contextlib
 import csv
-import importlib.util
 import json
 import os
 import queue
@@ -30,13 +29,10 @@ from offline.cli import main as offline_main  # noqa: E402
 from offline.cli import parser as offline_parser  # noqa: E402
 from offline.formats import read_take, write_take  # noqa: E402
 from offline.options import sample_path  # noqa: E402
+from tools import bench_batch  # noqa: E402
+from tools import bench_offline as bench  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-_spec = importlib.util.spec_from_file_location("bench_offline", ROOT / "tools" / "bench_offline.py")
-assert _spec is not None and _spec.loader is not None
-bench = importlib.util.module_from_spec(_spec)
-sys.modules.setdefault("bench_offline", bench)
-_spec.loader.exec_module(bench)
 
 WAIT_S = 60.0  # the longest any wait below may take
 
@@ -424,11 +420,7 @@ def test_a_worker_killed_for_memory_fails_its_take_and_the_run_goes_on(tmp_path)
 
 
 def test_bench_batch_runs_and_prints_the_ratio(capsys):
-    spec = importlib.util.spec_from_file_location("bench_batch", ROOT / "tools" / "bench_batch.py")
-    assert spec is not None and spec.loader is not None
-    tool = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(tool)
-    assert tool.main(["--takes", "2", "--size", "300x20", "--workers", "1", "--repeat", "1"]) == 0
+    assert bench_batch.main(["--takes", "2", "--size", "300x20", "--workers", "1", "--repeat", "1"]) == 0
     printed = capsys.readouterr().out
     assert "throughput" in printed and "outputs the same bytes" in printed
     assert "in the steady state" in printed and "cluster start and stop included" in printed

@@ -1,23 +1,14 @@
-"""Smoke tests of tools/bench_io.py: how it reads frames off the wire, and one tiny run over 127.0.0.1."""
+"""Smoke tests of tools.bench_io: how it reads frames off the wire, and one tiny run over 127.0.0.1."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 
 from stream.osc.wire import FRAME_OUT, encode_frame, plan_message
-
-_PATH = Path(__file__).resolve().parents[1] / "tools" / "bench_io.py"
-_spec = importlib.util.spec_from_file_location("bench_io", _PATH)
-assert _spec is not None and _spec.loader is not None
-bench = importlib.util.module_from_spec(_spec)
-sys.modules["bench_io"] = bench  # dataclasses look their module up
-_spec.loader.exec_module(bench)
+from tools import bench_io as bench
 
 
 def test_frame_arrivals_takes_each_frames_last_chunk_and_marks_plans():

@@ -1,23 +1,14 @@
-"""tools/bench_io.py's VMC path: how it finds a VMC frame's last datagram, and one tiny run over 127.0.0.1."""
+"""tools.bench_io's VMC path: how it finds a VMC frame's last datagram, and one tiny run over 127.0.0.1."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 
 from stream.vmc import messages as vmc
-
-_PATH = Path(__file__).resolve().parents[1] / "tools" / "bench_io.py"
-_spec = importlib.util.spec_from_file_location("bench_io", _PATH)
-assert _spec is not None and _spec.loader is not None
-bench = importlib.util.module_from_spec(_spec)
-sys.modules["bench_io"] = bench  # dataclasses look their module up
-_spec.loader.exec_module(bench)
+from tools import bench_io as bench
 
 
 def test_the_kth_apply_ends_frame_k():

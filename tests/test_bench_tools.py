@@ -1,24 +1,16 @@
-"""Smoke tests of tools/bench_offline.py: its synthetic takes, its floor, and one tiny run."""
+"""Smoke tests of tools.bench_offline: its synthetic takes, its floor, and one tiny run."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from offline.filtering import FilterSpec, apply_filter
 from offline.pca import covariances
-
-_PATH = Path(__file__).resolve().parents[1] / "tools" / "bench_offline.py"
-_spec = importlib.util.spec_from_file_location("bench_offline", _PATH)
-assert _spec is not None and _spec.loader is not None
-bench = importlib.util.module_from_spec(_spec)
-sys.modules["bench_offline"] = bench  # dataclasses look their module up
-_spec.loader.exec_module(bench)
+from tools import bench_offline as bench
+from tools.common import parse_sizes
 
 
 def test_synthetic_take_is_seeded_float64_and_starts_neutral():
@@ -39,9 +31,9 @@ def test_floor_does_the_pipelines_filter_and_covariance_work():
 
 
 def test_parse_sizes_rejects_what_is_not_frames_by_points():
-    assert bench.parse_sizes("1500x41, 10000x468") == [(1500, 41), (10000, 468)]
+    assert parse_sizes("1500x41, 10000x468") == [(1500, 41), (10000, 468)]
     with pytest.raises(Exception, match="FRAMESxPOINTS"):
-        bench.parse_sizes("1500-41")
+        parse_sizes("1500-41")
 
 
 def test_main_prints_a_table_and_saves_figures(tmp_path, capsys):

@@ -1,34 +1,20 @@
-"""Tests of ``tools/fuzz_osc.py``'s pure parts: each kind of hostile datagram has the intended shape, under the UDP
+"""Tests of ``tools.fuzz_osc``'s pure parts: each kind of hostile datagram has the intended shape, under the UDP
 limit, the same for the same seed; the schedule keeps its episodes apart; the drop ledger's arithmetic. No
 network (one loopback socket is bound, never sent to)."""
 
 from __future__ import annotations
 
-import importlib.util
 import os
 import socket
 import struct
 import sys
 from collections import Counter
-from pathlib import Path
 
 import numpy as np
 import pytest
 from pythonosc import osc_packet
 
-_TOOLS = Path(__file__).resolve().parents[1] / "tools"
-
-
-def _load(name: str):
-    spec = importlib.util.spec_from_file_location(name, _TOOLS / f"{name}.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module  # dataclasses look their module up
-    spec.loader.exec_module(module)
-    return module
-
-
-fz = _load("fuzz_osc")
+from tools import fuzz_osc as fz
 
 POINTS = 41
 LAYOUT = ((0, 13), (13, 13), (26, 13), (39, 2))

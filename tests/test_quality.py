@@ -1,25 +1,17 @@
-"""Tests of tools/quality.py: its metrics on hand-built arrays whose answers are worked out by hand, and one
+"""Tests of tools.quality: its metrics on hand-built arrays whose answers are worked out by hand, and one
 run on the bundled sample."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from offline.options import SAMPLE_REFS, sample_path
-
-_PATH = Path(__file__).resolve().parents[1] / "tools" / "quality.py"
-_spec = importlib.util.spec_from_file_location("quality", _PATH)
-assert _spec is not None and _spec.loader is not None
-quality = importlib.util.module_from_spec(_spec)
-sys.modules["quality"] = quality  # dataclasses look their module up
-_spec.loader.exec_module(quality)
+from tools import quality
 
 T = 60
 ONSET, A_END, PEAK = 10, 16, 35

@@ -1,18 +1,10 @@
-"""Smoke test of tools/soak.py: a few hundred frames through ``python -m stream run --osc-in`` on loopback."""
+"""Smoke test of tools.soak: a few hundred frames through ``python -m stream run --osc-in`` on loopback."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
-from pathlib import Path
 
-_PATH = Path(__file__).resolve().parents[1] / "tools" / "soak.py"
-_spec = importlib.util.spec_from_file_location("soak", _PATH)
-assert _spec is not None and _spec.loader is not None
-soak = importlib.util.module_from_spec(_spec)
-sys.modules["soak"] = soak  # dataclasses look their module up
-_spec.loader.exec_module(soak)
+from tools import soak
 
 
 def test_fast_soak_brings_every_frame_back_in_order(tmp_path, capsys):

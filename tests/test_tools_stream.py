@@ -1,34 +1,18 @@
-"""Smoke tests of the stream tools: ``tools/bench_stream.py`` and ``tools/latency_quality.py`` run on short
+"""Smoke tests of the stream tools: ``tools.bench_stream`` and ``tools.latency_quality`` run on short
 synthetic takes and write their JSON."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
-from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
+import tools.bench_offline as bench_offline
+import tools.bench_stream as bench
+import tools.latency_quality as quality
 from offline import write_take
-
-_TOOLS = Path(__file__).resolve().parents[1] / "tools"
-
-
-def _load(name: str):
-    spec = importlib.util.spec_from_file_location(name, _TOOLS / f"{name}.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module  # dataclasses look their module up
-    spec.loader.exec_module(module)
-    return module
-
-
-bench_offline = _load("bench_offline")
-bench = _load("bench_stream")
-quality = _load("latency_quality")
 
 
 def test_bench_stream_writes_its_figures(tmp_path, capsys):

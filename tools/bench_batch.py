@@ -1,6 +1,6 @@
 """Benchmark: ``python -m offline batch`` on the local Dask cluster against the same takes one after another.
 
-Writes ``--takes`` synthetic takes (``tools/bench_offline.py``'s, seeds 0, 1, ...) as ``.npz`` into a temporary
+Writes ``--takes`` synthetic takes (``tools.bench_offline``'s, seeds 0, 1, ...) as ``.npz`` into a temporary
 folder, then, in the same run, three ways:
 
 - **one process**: each take through :func:`offline.batch.run_take` (read, anticipate, write the output take and
@@ -20,12 +20,13 @@ reported beside the serial ones: their ratio is what running N takes at once cos
 shared caches), and the rest of the steady wall time is Dask's scheduling. With ``--repeat N`` (default 3) each
 way runs N times, in turn, and the best time of each counts (the machine may be shared).
 
-    PYTHONPATH=. python tools/bench_batch.py [--takes 24] [--size 3000x468] [--workers N] [--repeat N] [--json OUT]
+Run from the repository root (as a module: it imports ``tools.bench_offline`` and ``tools.common``)::
+
+    python -m tools.bench_batch [--takes 24] [--size 3000x468] [--workers N] [--repeat N] [--json OUT]
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import shutil
@@ -34,13 +35,11 @@ import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-from bench_offline import parse_sizes, run_meta, synthetic_take  # noqa: E402
-
-from offline import batch  # noqa: E402
-from offline.batch import engine  # noqa: E402
-from offline.formats import write_take  # noqa: E402
+from offline import batch
+from offline.batch import engine
+from offline.formats import write_take
+from tools.bench_offline import synthetic_take
+from tools.common import add_common_arguments, log, parse_sizes, run_meta, tool_parser, write_json
 
 FLOOR = 0.8  # throughput at least this many times the core count that of one process
 
@@ -101,7 +100,7 @@ def run_batch(argv: list[str], outdir: Path) -> tuple[float, dict]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = tool_parser(__doc__)
     p.add_argument("--takes", type=int, default=24, help="how many takes (default: %(default)s)")
     p.add_argument(
         "--size",
@@ -111,20 +110,17 @@ def main(argv: list[str] | None = None) -> int:
         help="frames x points of each take (default: 3000x468)",
     )
     p.add_argument("--workers", type=int, default=None, help="local workers (default: one per core)")
-    p.add_argument("--repeat", type=int, default=3, metavar="N", help="best of N runs of each (default: %(default)s)")
-    p.add_argument("--json", metavar="OUT", default=None, help="also save the figures as JSON")
-    p.add_argument(
-        "--check", action="store_true", help="exit 1 when the steady state is below the floor or the outputs differ"
+    add_common_arguments(
+        p,
+        repeat={"default": 3, "help": "best of N runs of each (default: %(default)s)"},
+        json=True,
+        check={"help": "exit 1 when the steady state is below the floor or the outputs differ"},
     )
     args = p.parse_args(argv)
     if args.takes < 1 or args.repeat < 1:
         p.error(f"--takes and --repeat must be at least 1, got {args.takes} and {args.repeat}")
     (frames, points), cores = args.size[0], len(os.sched_getaffinity(0))
     workers = args.workers or cores
-
-    def log(msg: str) -> None:
-        print(msg, file=sys.stderr, flush=True)
-
     meta = run_meta(
         "bench_batch.py",
         argv,
@@ -227,9 +223,7 @@ def main(argv: list[str] | None = None) -> int:
         + (f" (other jobs on the {cores} cores: the parallel runs lose most)" if max(before, after) > 0.5 else "")
     )
     if args.json:
-        with open(args.json, "w", encoding="utf-8") as fh:
-            json.dump({"meta": {**meta, "loadavg_after": os.getloadavg()}, "figures": figures}, fh, indent=2)
-            fh.write("\n")
+        write_json(args.json, {"meta": {**meta, "loadavg_after": os.getloadavg()}, "figures": figures})
     return 1 if args.check and not (figures["pass"] and same) else 0
 
 

@@ -1,11 +1,11 @@
 """Benchmark: end-to-end wall latency per frame of the live OSC path, beside a bare python-osc echo.
 
-For each point count this script makes a synthetic take (``tools/bench_offline.py``'s face-like motion,
+For each point count this tool makes a synthetic take (``tools.bench_offline``'s face-like motion,
 60 fps, seeded), learns a model from it with ``offline.learn`` and, in the same run, streams the take's
 ``/face/frame`` datagrams (``stream.osc.wire.encode_frame``, chunks of at most 8192 bytes) over 127.0.0.1 at
 the frame rate, paced with ``time.perf_counter``, to two processes in turn:
 
-- the echo: ``python tools/bench_io.py echo`` parses each datagram with python-osc (``OscPacket``) and sends
+- the echo: ``python -m tools.bench_io echo`` parses each datagram with python-osc (``OscPacket``) and sends
   the same bytes back. Its round trip is the floor: what one Python process costs on top of the loopback.
 - the processor, as users run it: ``python -m stream run --model M --osc-in 127.0.0.1:0 --osc-out
   127.0.0.1:PORT --lookahead L``.
@@ -30,15 +30,16 @@ in and out; output frame ``k`` is the ``k``-th ``Apply`` that comes back.
 ``BENCH_IO_PROFILE=DIR`` runs the processor under cProfile and leaves ``DIR/processor-<points>.prof``
 (profiling slows it: use it to see where the time goes, not for the figures).
 
-    PYTHONPATH=. python tools/bench_io.py --points 468,5023 --frames 600 --lookahead 6 --json bench_io.json
-    PYTHONPATH=. python tools/bench_io.py --paths vmc
+Run from the repository root (as a module: it imports ``tools.bench_offline`` and ``tools.common``)::
+
+    python -m tools.bench_io --points 468,5023 --frames 600 --lookahead 6 --json bench_io.json
+    python -m tools.bench_io --paths vmc
 """
 
 from __future__ import annotations
 
 import argparse
 import gc
-import json
 import os
 import platform
 import re
@@ -60,15 +61,9 @@ from offline.blendshapes import ARKIT_NAMES, WEIGHT_UNITS
 from offline.pipeline import learn
 from stream.osc.wire import END, FRAME_IN, FRAME_OUT, MAX_DATAGRAM, PLAN, encode_end, encode_frame
 from stream.vmc import messages as vmc
+from tools.bench_offline import synthetic_take
+from tools.common import ROOT, add_common_arguments, child_env, log, tool_parser, write_json
 
-try:
-    from tools.bench_offline import synthetic_take
-    from tools.bench_stream import parse_ints
-except ModuleNotFoundError:  # run as a script with only the package root on the path
-    from bench_offline import synthetic_take  # type: ignore[no-redef]
-    from bench_stream import parse_ints  # type: ignore[no-redef]
-
-ROOT = Path(__file__).resolve().parents[1]
 FPS = 60.0
 LOOKAHEAD = 6
 DEFAULT_POINTS = "468,5023"
@@ -472,9 +467,9 @@ def bench_points(
         f"{model.bank.size} expressions in the bank), {len(dgrams[0])} datagrams a frame; "
         f"echo pass ({frames / fps:.0f} s)"
     )
-    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    env = child_env()
     py = [sys.executable]
-    echo_cmd = [*py, str(Path(__file__).resolve()), "echo", "--to", str(receiver.port)]
+    echo_cmd = [*py, "-m", "tools.bench_io", "echo", "--to", str(receiver.port)]
     base = run_pass(echo_cmd, env, dgrams, fps, receiver, FRAME_IN, workdir / f"echo-{points}.log", 0.0)
     profile = os.environ.get(PROFILE_ENV)
     if profile:
@@ -630,8 +625,8 @@ def bench_vmc(
     model.save(model_path)
     dgrams = [vmc.encode_frame(take.names, take.positions[k, :, 0], k / fps) for k in range(frames)]
     log(f"VMC, {take.points} channels: {model.components} components, {len(dgrams[0])} datagrams a frame; echo pass")
-    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    echo_cmd = [sys.executable, str(Path(__file__).resolve()), "echo", "--to", str(receiver.port)]
+    env = child_env()
+    echo_cmd = [sys.executable, "-m", "tools.bench_io", "echo", "--to", str(receiver.port)]
     base = run_pass(echo_cmd, env, dgrams, fps, receiver, vmc.BLEND_APPLY, workdir / "echo-vmc.log", 0.0, vmc_arrivals)
     proc_cmd = [
         sys.executable,
@@ -784,36 +779,29 @@ def save_json(path: str, meta: dict, rows: list[Row], vmc_rows: list[VmcRow] | N
             {k: None if isinstance(v, float) and not np.isfinite(v) else v for k, v in asdict(r).items()} for r in rows
         ]
 
-    with open(path, "w", encoding="utf-8") as fh:
-        json.dump({"meta": meta, "rows": clean(rows), "vmc_rows": clean(vmc_rows or [])}, fh, indent=2, allow_nan=False)
-        fh.write("\n")
+    write_json(path, {"meta": meta, "rows": clean(rows), "vmc_rows": clean(vmc_rows or [])}, allow_nan=False)
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["echo"]:
         return echo_main(argv[1:])
-    p = argparse.ArgumentParser(
-        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    p.add_argument(
-        "--points",
-        type=parse_ints,
-        default=parse_ints(DEFAULT_POINTS),
-        metavar="N,...",
-        help=f"point counts (default: {DEFAULT_POINTS})",
-    )
+    p = tool_parser(__doc__)
     p.add_argument("--frames", type=int, default=600, help="frames sent per pass (default: %(default)s)")
     p.add_argument("--warmup", type=int, default=60, help="first input frames not counted (default: %(default)s)")
-    p.add_argument("--lookahead", type=int, default=LOOKAHEAD, help="L in frames (default: %(default)s)")
-    p.add_argument("--fps", type=float, default=FPS, help="send rate (default: %(default)s)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the synthetic takes (default: %(default)s)")
-    p.add_argument("--json", metavar="OUT", default=None, help="also save the figures as JSON")
     p.add_argument(
         "--paths",
         default=",".join(PATHS),
         metavar="PATH,...",
         help="osc (the point counts over /face/frame), vmc (52 weights over VMC) (default: %(default)s)",
+    )
+    add_common_arguments(
+        p,
+        fps={"default": FPS, "help": "send rate (default: %(default)s)"},
+        points={"default": DEFAULT_POINTS},
+        lookahead={"default": LOOKAHEAD},
+        seed=True,
+        json=True,
     )
     args = p.parse_args(argv)
     paths = [x.strip() for x in args.paths.split(",") if x.strip()]
@@ -827,10 +815,6 @@ def main(argv: list[str] | None = None) -> int:
         )
     if not 1.0 <= args.fps <= 1000.0:
         p.error(f"--fps must be 1 .. 1000, got {args.fps}")
-
-    def log(msg: str) -> None:
-        print(msg, file=sys.stderr, flush=True)
-
     meta = {
         "argv": ["bench_io.py", *argv],
         "python": platform.python_version(),

@@ -15,16 +15,15 @@ runs in a process of its own under ``/usr/bin/time -f %M`` (its maximum resident
 the interpreter, the libraries, every page the run touched). The floor: at most 2x the input as float64
 (``frames * points * 3 * 8`` bytes), checked at every size it is measured at.
 
-    PYTHONPATH=. python tools/bench_offline.py --sizes 1500x41,10000x468,5000x5023,10000x5023 --json bench.json
+Run from the repository root (as a module: it imports ``tools.common``)::
+
+    python -m tools.bench_offline --sizes 1500x41,10000x468,5000x5023,10000x5023 --json bench.json
 """
 
 from __future__ import annotations
 
-import argparse
 import gc
-import json
 import os
-import platform
 import shutil
 import subprocess
 import sys
@@ -32,16 +31,16 @@ import tempfile
 import time
 import tracemalloc
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import scipy
 from scipy import ndimage
 
 from offline.formats import write_take
 from offline.pipeline import anticipate
 from offline.take import Take
+from tools.common import ROOT, add_common_arguments, child_env, log, parse_sizes, run_meta, save_json, tool_parser
 
 FPS = 60.0
 W = np.array([1.0, 4.0, 6.0, 4.0, 1.0]) / 16.0
@@ -52,28 +51,8 @@ DEFAULT_SIZES = "1500x41,10000x468,5000x5023,10000x5023"
 DEFAULT_GATE = "10000x5023"
 DEFAULT_RSS = "5000x5023,10000x5023"
 TIME = "/usr/bin/time"
-ROOT = Path(__file__).resolve().parents[1]
 # Frames written at once when building a take: bounds its temporaries.
 _BUILD_FRAMES = 256
-
-
-def parse_sizes(text: str) -> list[tuple[int, int]]:
-    """``"1500x41,10000x468"`` -> ``[(1500, 41), (10000, 468)]`` (frames x points)."""
-    out = []
-    for item in text.split(","):
-        item = item.strip().lower()
-        if not item:
-            continue
-        parts = item.split("x")
-        if len(parts) != 2 or not all(p.isdigit() for p in parts):
-            raise argparse.ArgumentTypeError(f"a size is FRAMESxPOINTS, e.g. 1500x41, got {item!r}")
-        frames, points = int(parts[0]), int(parts[1])
-        if frames < 60 or points < 2:
-            raise argparse.ArgumentTypeError(f"a size needs at least 60 frames and 2 points, got {item!r}")
-        out.append((frames, points))
-    if not out:
-        raise argparse.ArgumentTypeError(f"no sizes in {text!r}")
-    return out
 
 
 def size_name(frames: int, points: int) -> str:
@@ -233,7 +212,7 @@ def command_peak(take: Take, folder: Path) -> tuple[int, str]:
     source, output = folder / "bench_take.npz", folder / "bench_out.npz"
     write_take(source, take.positions, take.fps, take.names, take.units)
     command = [sys.executable, "-m", "offline", str(source), "-o", str(output), "-q"]
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))}
+    env = child_env()
     try:
         if shutil.which(TIME):
             proc = subprocess.run([TIME, "-f", "%M", *command], capture_output=True, text=True, env=env, cwd=ROOT)
@@ -395,42 +374,14 @@ def format_table(rows: list[Row]) -> str:
     return "\n".join(lines)
 
 
-def run_meta(script: str, argv: list[str] | None, **extra) -> dict:
-    """What a benchmark's JSON records about its run: command, versions, machine, load, then ``extra``."""
-    return {
-        "argv": sys.argv if argv is None else [script, *argv],
-        "python": platform.python_version(),
-        "numpy": np.__version__,
-        "scipy": scipy.__version__,
-        "cpus": os.cpu_count(),
-        "loadavg_before": os.getloadavg(),
-        **extra,
-    }
-
-
-def save_json(path: str, meta: dict, rows: list[Row]) -> None:
-    with open(path, "w", encoding="utf-8") as fh:
-        json.dump({"meta": meta, "rows": [asdict(r) for r in rows]}, fh, indent=2)
-        fh.write("\n")
-
-
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(
-        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
-    )
+    p = tool_parser(__doc__)
     p.add_argument(
         "--sizes",
         type=parse_sizes,
         default=parse_sizes(DEFAULT_SIZES),
         metavar="TxN,...",
         help=f"frames x points per take (default: {DEFAULT_SIZES})",
-    )
-    p.add_argument(
-        "--repeat",
-        type=int,
-        default=None,
-        metavar="N",
-        help="best of N timings (default: 3, and 1 for takes of 100M values or more)",
     )
     p.add_argument(
         "--gate",
@@ -447,20 +398,19 @@ def main(argv: list[str] | None = None) -> int:
         help=f"sizes of --sizes at which python -m offline's peak resident memory is measured in a process of its "
         f"own (floor <= {RSS_FLOOR:g}x the input, checked wherever measured; default: {DEFAULT_RSS})",
     )
-    p.add_argument("--seed", type=int, default=0, help="seed of the synthetic takes (default: %(default)s)")
-    p.add_argument("--json", metavar="OUT", default=None, help="also save the figures as JSON")
-    p.add_argument(
-        "--check",
-        action="store_true",
-        help="exit 1 when a gated size misses a floor or plans nothing, or a measured resident peak is over its floor",
+    add_common_arguments(
+        p,
+        repeat={"help": "best of N timings (default: 3, and 1 for takes of 100M values or more)"},
+        seed=True,
+        json=True,
+        check={
+            "help": "exit 1 when a gated size misses a floor or plans nothing, or a measured resident peak is over "
+            "its floor"
+        },
     )
     args = p.parse_args(argv)
     if args.repeat is not None and args.repeat < 1:
         p.error(f"--repeat must be at least 1, got {args.repeat}")
-
-    def log(msg: str) -> None:
-        print(msg, file=sys.stderr, flush=True)
-
     meta = run_meta(
         "bench_offline.py",
         argv,

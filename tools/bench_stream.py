@@ -1,6 +1,6 @@
 """Benchmark: per-frame cost of ``stream.Processor.push`` and its memory over a long stream.
 
-Each point count gets a synthetic calibration take (``tools/bench_offline.py``'s: a neutral face whose
+Each point count gets a synthetic calibration take (``tools.bench_offline``'s: a neutral face whose
 regions move along their own directions with bumps of both signs, 60 fps, seeded), a model learned from it
 with ``offline.learn``, and a processor with lookahead 18 (the default, 0.3 s) that is pushed the take one frame
 at a time, looped forth and back (so the motion stays continuous). Each ``push`` is timed with
@@ -13,7 +13,9 @@ Floors to beat: ``push`` p50 at most 3x the floor's p50; ``push`` p99 under 1 ms
 over a long stream (tracemalloc's traced memory after 100,000 frames at most a few KB above the one after
 10,000). Garbage collection stays enabled while timing unless ``--gc off`` (the table says which).
 
-    PYTHONPATH=. python tools/bench_stream.py --points 41,468,5023 --frames 6000 --json bench_stream.json
+Run from the repository root (as a module: it imports ``tools.bench_offline`` and ``tools.common``)::
+
+    python -m tools.bench_stream --points 41,468,5023 --frames 6000 --json bench_stream.json
 """
 
 from __future__ import annotations
@@ -21,7 +23,6 @@ from __future__ import annotations
 import argparse
 import gc
 import os
-import sys
 import time
 import tracemalloc
 from collections.abc import Callable
@@ -32,11 +33,8 @@ import numpy as np
 from offline.model import Model
 from offline.pipeline import learn
 from stream.processor import Processor
-
-try:
-    from tools.bench_offline import W, run_meta, save_json, synthetic_take
-except ModuleNotFoundError:  # run as a script with only the package root on the path
-    from bench_offline import W, run_meta, save_json, synthetic_take  # type: ignore[no-redef]
+from tools.bench_offline import W, synthetic_take
+from tools.common import add_common_arguments, log, parse_ints, run_meta, save_json, tool_parser
 
 FPS = 60.0
 LOOKAHEAD = 18
@@ -48,21 +46,6 @@ MEMORY_CHECKPOINTS = (10_000, 100_000)
 DEFAULT_POINTS = "41,468,5023"
 CALIBRATION_FRAMES = 1800  # 30 s at 60 fps
 WARMUP_FRAMES = 600
-
-
-def parse_ints(text: str, what: str = "a point count", least: int = 2) -> list[int]:
-    """``"41,468"`` -> ``[41, 468]``; every value at least ``least``."""
-    out = []
-    for item in text.split(","):
-        item = item.strip()
-        if not item:
-            continue
-        if not item.isdigit() or int(item) < least:
-            raise argparse.ArgumentTypeError(f"{what} is an integer of at least {least}, got {item!r}")
-        out.append(int(item))
-    if not out:
-        raise argparse.ArgumentTypeError(f"no values in {text!r}")
-    return out
 
 
 def looped(j: int, frames: int) -> int:
@@ -341,20 +324,9 @@ def format_table(rows: list[Row], gc_on: bool) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(
-        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    p.add_argument(
-        "--points",
-        type=parse_ints,
-        default=parse_ints(DEFAULT_POINTS),
-        metavar="N,...",
-        help=f"point counts (default: {DEFAULT_POINTS})",
-    )
+    p = tool_parser(__doc__)
     p.add_argument("--frames", type=int, default=6000, help="timed pushes per point count (default: %(default)s)")
     p.add_argument("--warmup", type=int, default=WARMUP_FRAMES, help="untimed pushes first (default: %(default)s)")
-    p.add_argument("--lookahead", type=int, default=LOOKAHEAD, help="L in frames (default: %(default)s)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the synthetic takes (default: %(default)s)")
     p.add_argument(
         "--gc",
         choices=["on", "off"],
@@ -375,8 +347,14 @@ def main(argv: list[str] | None = None) -> int:
         metavar="A,B",
         help="the two memory checkpoints in frames (default: 10000,100000)",
     )
-    p.add_argument("--json", metavar="OUT", default=None, help="also save the figures as JSON")
-    p.add_argument("--check", action="store_true", help="exit 1 when a gated floor fails")
+    add_common_arguments(
+        p,
+        points={"default": DEFAULT_POINTS},
+        lookahead={"default": LOOKAHEAD},
+        seed=True,
+        json=True,
+        check={"help": "exit 1 when a gated floor fails"},
+    )
     args = p.parse_args(argv)
     if args.frames < 10:
         p.error(f"--frames must be at least 10, got {args.frames}")
@@ -395,10 +373,6 @@ def main(argv: list[str] | None = None) -> int:
         except argparse.ArgumentTypeError as exc:
             p.error(str(exc))
     gc_on = args.gc == "on"
-
-    def log(msg: str) -> None:
-        print(msg, file=sys.stderr, flush=True)
-
     meta = run_meta(
         "bench_stream.py",
         argv,
@@ -435,4 +409,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    raise SystemExit(main())

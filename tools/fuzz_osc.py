@@ -58,7 +58,9 @@ already has, taken into the frame being put together (``mid_frame``).
 Everything goes over 127.0.0.1; every wait is bounded, the processor is killed at the end in any case. Exit
 status 0 unless ``--check`` (then 1 when a check fails).
 
-    python tools/fuzz_osc.py [--hostile 100000] [--seed 0] [--kinds a,b] [--timeout 300] [--json OUT] [--check]
+Run from the repository root (as a module: it imports ``tools.common``)::
+
+    python -m tools.fuzz_osc [--hostile 100000] [--seed 0] [--kinds a,b] [--timeout 300] [--json OUT] [--check]
                              [--root CHECKOUT] [--take TAKE] [--model MODEL]
 """
 
@@ -87,9 +89,7 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:  # run as a script: the working tree's packages, not an installed copy
-    sys.path.insert(0, str(ROOT))
+from tools.common import ROOT, add_common_arguments, child_env, tool_parser
 
 SAMPLE = ROOT / "offline" / "data" / "animface_cheeks_sample.npz"
 SAMPLE_REFS = "ForeHead_M,ForeHead_L,ForeHead_R,NoseTop"
@@ -1121,10 +1121,6 @@ def last_error(text: str) -> str:
     return lines[-1][:300] if lines else ""
 
 
-def child_env(root: Path) -> dict:
-    return dict(os.environ, PYTHONPATH=str(root) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-
-
 class Child:
     """One ``python -m stream run --osc-in`` process (run in ``root``), its log in a file (never a pipe that could
     fill)."""
@@ -1134,7 +1130,7 @@ class Child:
         self.log_path = log_path
         self.log = open(log_path, "wb")
         self.proc = subprocess.Popen(
-            cmd, cwd=root, env=child_env(root), stdin=subprocess.DEVNULL, stdout=self.log, stderr=subprocess.STDOUT
+            cmd, cwd=root, env=child_env(root=root), stdin=subprocess.DEVNULL, stdout=self.log, stderr=subprocess.STDOUT
         )
         self.mon: Monitor | None = None
 
@@ -1745,7 +1741,9 @@ def calibrate(take: Path, out: Path, stabilize: str | None, timeout_s: float, ro
     if stabilize:
         cmd += ["--stabilize", stabilize]
     try:
-        done = subprocess.run(cmd, cwd=root, env=child_env(root), capture_output=True, text=True, timeout=timeout_s)
+        done = subprocess.run(
+            cmd, cwd=root, env=child_env(root=root), capture_output=True, text=True, timeout=timeout_s
+        )
     except subprocess.TimeoutExpired:
         return f"calibrate took more than {timeout_s:.0f} s"
     if done.returncode != 0 or not out.exists():
@@ -2102,9 +2100,7 @@ def parse_kinds(text: str | None) -> list[Kind]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(
-        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
-    )
+    p = tool_parser(__doc__)
     p.add_argument("--take", type=Path, default=SAMPLE, help="the real take streamed (default: the bundled sample)")
     p.add_argument(
         "--root",
@@ -2112,17 +2108,8 @@ def main(argv: list[str] | None = None) -> int:
         default=ROOT,
         help="the checkout whose 'python -m stream' is tested: run there, first on PYTHONPATH (default: this one)",
     )
-    p.add_argument(
-        "--model",
-        type=Path,
-        default=None,
-        help="a model from 'python -m stream calibrate' (default: calibrate one on the take)",
-    )
-    p.add_argument("--stabilize", default=None, help=f"calibration references (default for the sample: {SAMPLE_REFS})")
     p.add_argument("--hostile", type=int, default=100_000, help="hostile datagrams a round (default: %(default)s)")
     p.add_argument("--kinds", default=None, help="a subset of: " + ",".join(KIND_NAMES))
-    p.add_argument("--seed", type=int, default=0, help="(default: %(default)s)")
-    p.add_argument("--lookahead", type=int, default=None, help="L in frames (default: 0.3 s at the take's rate)")
     p.add_argument(
         "--chunk-bytes",
         type=int,
@@ -2150,8 +2137,15 @@ def main(argv: list[str] | None = None) -> int:
         "--kind-time", type=float, default=20.0, help="seconds one kind may take in a round (default: %(default)s)"
     )
     p.add_argument("--timeout", type=float, default=300.0, help="overall bound in seconds (default: %(default)s)")
-    p.add_argument("--json", type=Path, default=None, metavar="OUT", help="also write the figures as JSON")
-    p.add_argument("--check", action="store_true", help="exit 1 when a check fails")
+    add_common_arguments(
+        p,
+        model={"type": Path, "help": "a model from 'python -m stream calibrate' (default: calibrate one on the take)"},
+        stabilize={"help": f"calibration references (default for the sample: {SAMPLE_REFS})"},
+        lookahead={"help": "L in frames (default: 0.3 s at the take's rate)"},
+        seed={"help": "(default: %(default)s)"},
+        json={"type": Path, "help": "also write the figures as JSON"},
+        check=True,
+    )
     args = p.parse_args(argv)
     try:
         kinds = parse_kinds(args.kinds)

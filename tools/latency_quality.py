@@ -15,15 +15,16 @@ algorithm on the whole take):
 ``inf`` runs the stream with ``L = T`` (every decision at close, knowing the whole take): it must match the
 reference exactly, which checks the measurement itself.
 
-    PYTHONPATH=. python tools/latency_quality.py                                 # the bundled sample
-    PYTHONPATH=. python tools/latency_quality.py TAKE --stabilize A,B,C --plot q.png --json q.json
-    PYTHONPATH=. python tools/latency_quality.py TAKE --model MODEL.npz --lookaheads 6,12,30,60,inf
+Run from the repository root (as a module: it imports ``tools.common``)::
+
+    python -m tools.latency_quality                                 # the bundled sample
+    python -m tools.latency_quality TAKE --stabilize A,B,C --plot q.png --json q.json
+    python -m tools.latency_quality TAKE --model MODEL.npz --lookaheads 6,12,30,60,inf
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -39,6 +40,7 @@ from offline.planning import Plan
 from offline.refined import RefinedPlan
 from offline.take import Take
 from stream.replay import replay
+from tools.common import add_common_arguments, parse_refs, tool_parser, write_json
 
 START_TOL = 1e-6  # frames: a stream plan triggers a reference target when their starts are this close
 DEFAULT_LOOKAHEADS = "6,12,30,60,inf"
@@ -309,13 +311,11 @@ def save_json(path: str | Path, q: Quality, meta: dict) -> None:
         "motion": "RMS of X_f - mean_t X_f, the filtered input take (stabilised)",
         "rows": [asdict(r) for r in q.rows],
     }
-    Path(path).write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+    write_json(path, data)
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(
-        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
-    )
+    p = tool_parser(__doc__)
     p.add_argument(
         "take",
         nargs="?",
@@ -323,15 +323,6 @@ def main(argv: list[str] | None = None) -> int:
         metavar="TAKE",
         help="the take to push through (.npz, .csv including Live Link Face, .c3d; default: the bundled sample)",
     )
-    p.add_argument("--model", default=None, metavar="MODEL", help="a saved model (default: learn one from TAKE)")
-    p.add_argument(
-        "--stabilize",
-        default=None,
-        metavar="REFS",
-        help="reference points when learning from TAKE, comma-separated "
-        f"(default: none; for the bundled sample {SAMPLE_REFS})",
-    )
-    p.add_argument("--fps", type=float, default=None, help="frame rate; overrides the file's own")
     p.add_argument(
         "--lookaheads",
         type=parse_lookaheads,
@@ -353,7 +344,16 @@ def main(argv: list[str] | None = None) -> int:
         help="the method (default: the model's; refined when learning from TAKE)",
     )
     p.add_argument("--plot", default=None, metavar="OUT.png", help="also plot the figures")
-    p.add_argument("--json", default=None, metavar="OUT.json", help="also save the figures as JSON")
+    add_common_arguments(
+        p,
+        model={"help": "a saved model (default: learn one from TAKE)"},
+        stabilize={
+            "help": "reference points when learning from TAKE, comma-separated "
+            f"(default: none; for the bundled sample {SAMPLE_REFS})"
+        },
+        fps=True,
+        json={"metavar": "OUT.json"},
+    )
     args = p.parse_args(argv)
     if args.model is not None and args.stabilize is not None:
         p.error("--stabilize applies when learning from the take; a saved model has its own references")
@@ -368,7 +368,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.model is not None:
             model = Model.load(args.model)
         else:
-            model = learn(take, stabilize=tuple(r.strip() for r in refs.split(",") if r.strip()) if refs else ())
+            model = learn(take, stabilize=parse_refs(refs))
         if args.method is not None:
             model = replace(model, settings=replace(model.settings, method=args.method))
         q, _ = measure(take, model, args.lookaheads, args.live)

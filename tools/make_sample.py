@@ -5,22 +5,21 @@ stretch before the first smile and ends in the calm moment between the mouth-str
 frame 0 is a rest pose and the window holds whole smile / narrowing / stretch cycles. Positions, names, units
 and fps are copied unchanged; time_s is re-based to start at 0.
 
-Run from the repository root::
+Run from the repository root (as a module: it imports ``tools.common``)::
 
     python -m tools.make_sample [--source PATH] [--out PATH] [--start 60] [--frames 720]
 """
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 import numpy as np
 
 from offline.formats import atomic_output
+from tools.common import ROOT, SHARED_DATA, add_cut_arguments, tool_parser
 
-ROOT = Path(__file__).resolve().parents[1]
-SOURCE = ROOT.parent / "shared" / "data" / "animface" / "AnimFace_Cheeks.npz"
+SOURCE = SHARED_DATA / "animface" / "AnimFace_Cheeks.npz"
 OUT = ROOT / "offline" / "data" / "animface_cheeks_sample.npz"
 START, FRAMES = 60, 720
 
@@ -46,11 +45,7 @@ def cut_sample(source: Path, out: Path, start: int = START, frames: int = FRAMES
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--source", type=Path, default=SOURCE, help="AnimFace_Cheeks.npz")
-    parser.add_argument("--out", type=Path, default=OUT, help="the sample .npz to write")
-    parser.add_argument("--start", type=int, default=START, help="first frame of the cut")
-    parser.add_argument("--frames", type=int, default=FRAMES, help="number of frames")
+    parser = add_cut_arguments(tool_parser(__doc__), SOURCE, OUT, START, FRAMES)
     args = parser.parse_args(argv)
     arrays = cut_sample(args.source, args.out, args.start, args.frames)
     t, n, _ = arrays["positions"].shape

@@ -6,21 +6,20 @@ line and the rows of those frames copied byte for byte (timecodes, weights, head
 is also an example of the format, with one row the app did not write (source frame 2126, sample frame 236).
 Frames are counted as ``offline.read_take`` counts them (a missing row is a missing frame).
 
-Run from the repository root::
+Run from the repository root (as a module: it imports ``tools.common``)::
 
     python -m tools.make_weight_sample [--source PATH] [--out PATH] [--start 1890] [--frames 1050]
 """
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 from offline.formats import atomic_output
 from offline.formats.livelink_csv import read_csv
+from tools.common import ROOT, SHARED_DATA, add_cut_arguments, tool_parser
 
-ROOT = Path(__file__).resolve().parents[1]
-SOURCE = ROOT.parent / "shared" / "data" / "arkit" / "alex_rom_3.csv"
+SOURCE = SHARED_DATA / "arkit" / "alex_rom_3.csv"
 OUT = ROOT / "offline" / "data" / "alex_rom_3_sample.csv"
 START, FRAMES = 1890, 1050
 
@@ -49,11 +48,7 @@ def cut_weight_sample(source: Path, out: Path, start: int = START, frames: int =
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--source", type=Path, default=SOURCE, help="alex_rom_3.csv")
-    parser.add_argument("--out", type=Path, default=OUT, help="the sample .csv to write")
-    parser.add_argument("--start", type=int, default=START, help="first frame of the cut")
-    parser.add_argument("--frames", type=int, default=FRAMES, help="number of frames")
+    parser = add_cut_arguments(tool_parser(__doc__), SOURCE, OUT, START, FRAMES)
     args = parser.parse_args(argv)
     rows, missing = cut_weight_sample(args.source, args.out, args.start, args.frames)
     print(

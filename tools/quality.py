@@ -55,16 +55,16 @@ forehead and nose markers; the MediaPipe take on nose bridge 6, 168, eye corners
 take on the 68-point scheme's nose bridge 27-30 and eye corners 36, 39, 42, 45 (0.4 mm median; unstabilised,
 its one component is the head's motion).
 
-    python tools/quality.py                                     # the default real takes
-    python tools/quality.py TAKE... --stabilize A,B,C --json q.json --markdown --check
+Run from the repository root (as a module: it imports ``tools.common``)::
+
+    python -m tools.quality                                     # the default real takes
+    python -m tools.quality TAKE... --stabilize A,B,C --json q.json --markdown --check
 
 Exit status: 0, or 1 with ``--check`` when a refined goal fails, or 2 when a take cannot be read or run.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
 import os
 import sys
@@ -83,19 +83,14 @@ from offline.options import SAMPLE_REFS, sample_path
 from offline.pipeline import Result, anticipate
 from offline.stabilize import stabilise
 from offline.take import Take
-
-try:
-    from tools.bench_offline import run_meta
-except ModuleNotFoundError:  # run as a script with only tools/ on the path
-    from bench_offline import run_meta  # type: ignore[no-redef]
+from tools.common import SHARED_DATA, add_common_arguments, parse_refs, run_meta, tool_parser, write_json
 
 METHODS = ("paper", "refined")
 GATED = "refined"
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 ANIMFACE_REFS = ("ForeHead_M", "ForeHead_L", "ForeHead_R", "NoseTop")
 MEDIAPIPE_REFS = ("6", "168", "33", "263", "133", "362", "10", "151")
 OPENFACE_REFS = ("27", "28", "29", "30", "36", "39", "42", "45")
-# (path under DATA, references, fps override)
+# (path under SHARED_DATA, references, fps override)
 DEFAULT_TAKES: tuple[tuple[str, tuple[str, ...], float | None], ...] = (
     ("animface/AnimFace_Cheeks.npz", ANIMFACE_REFS, None),
     ("animface/AnimFace_Eyebrows.npz", ANIMFACE_REFS, None),
@@ -1050,31 +1045,18 @@ def _jsonable(v):
 
 
 def save_json(path: str, meta: dict, rows: list[dict]) -> None:
-    with open(path, "w", encoding="utf-8") as fh:
-        json.dump(_jsonable({"meta": meta, "rows": rows}), fh, indent=2)
-        fh.write("\n")
+    write_json(path, _jsonable({"meta": meta, "rows": rows}))
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(
-        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
-    )
+    p = tool_parser(__doc__)
     p.add_argument(
         "takes",
         nargs="*",
         metavar="TAKE",
-        help=f"takes to measure (.npz, .csv, .c3d; default: the real takes in {DATA}, else the sample)",
+        help=f"takes to measure (.npz, .csv, .c3d; default: the real takes in {SHARED_DATA}, else the sample)",
     )
-    p.add_argument(
-        "--stabilize",
-        default=None,
-        metavar="REFS",
-        help="reference points of the takes given, comma-separated names or indices (default: none)",
-    )
-    p.add_argument("--fps", type=float, default=None, help="frame rate of the takes given; overrides the file's")
-    p.add_argument("--json", default=None, metavar="OUT.json", help="also save every figure as JSON")
     p.add_argument("--markdown", action="store_true", help="also print a markdown table for the README")
-    p.add_argument("--check", action="store_true", help=f"exit 1 when a {GATED} goal fails")
     p.add_argument(
         "--horizon",
         type=int,
@@ -1083,16 +1065,23 @@ def main(argv: list[str] | None = None) -> int:
         help="measure the output the live processor with lookahead L frames emits (the stream equals "
         "offline at that horizon; default: the whole take known)",
     )
+    add_common_arguments(
+        p,
+        stabilize={"help": "reference points of the takes given, comma-separated names or indices (default: none)"},
+        fps={"help": "frame rate of the takes given; overrides the file's"},
+        json={"metavar": "OUT.json", "help": "also save every figure as JSON"},
+        check={"help": f"exit 1 when a {GATED} goal fails"},
+    )
     args = p.parse_args(argv)
     if args.takes:
-        refs = tuple(r.strip() for r in args.stabilize.split(",") if r.strip()) if args.stabilize else ()
+        refs = parse_refs(args.stabilize)
         jobs = [(Path(t), refs, args.fps) for t in args.takes]
     elif args.stabilize is not None or args.fps is not None:
         p.error("--stabilize and --fps apply to the takes given; the default takes have their own")
-    elif DATA.is_dir():
-        jobs = [(DATA / rel, refs, fps) for rel, refs, fps in DEFAULT_TAKES]
+    elif SHARED_DATA.is_dir():
+        jobs = [(SHARED_DATA / rel, refs, fps) for rel, refs, fps in DEFAULT_TAKES]
     else:
-        print(f"no real takes at {DATA}: measuring the bundled sample", file=sys.stderr)
+        print(f"no real takes at {SHARED_DATA}: measuring the bundled sample", file=sys.stderr)
         jobs = [(sample_path(), tuple(SAMPLE_REFS.split(",")), None)]
     meta = run_meta(
         "quality.py", argv, methods=list(METHODS), gated=GATED, goals=dict(GOALS), weight_goals=dict(WEIGHT_GOALS)

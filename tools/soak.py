@@ -26,17 +26,16 @@ first checkpoint: left to fault in as it is written (``--lazy-timings``, as an `
 array alone makes RSS creep 8 bytes a frame (156 KiB every 20,000 frames) with the heap and traced memory flat.
 ``--env NAME=VALUE`` sets the processor subprocess's environment (``MALLOC_ARENA_MAX=2``, ...).
 
-    PYTHONPATH=. python tools/soak.py --fast --json soak.json
-    PYTHONPATH=. python tools/soak.py --inprocess --trace --frames 60000
+Run from the repository root (as a module: it imports ``tools.common``)::
+
+    python -m tools.soak --fast --json soak.json
+    python -m tools.soak --inprocess --trace --frames 60000
 """
 
 from __future__ import annotations
 
-import argparse
 import ctypes
 import gc
-import json
-import os
 import re
 import select
 import socket
@@ -51,14 +50,10 @@ from pathlib import Path
 import numpy as np
 from pythonosc.osc_packet import OscPacket, ParseError
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:  # run as a script: the packages live beside tools/
-    sys.path.insert(0, str(ROOT))
+from offline.options import SAMPLE_REFS, sample_path
+from stream.osc.wire import FRAME_IN, FRAME_OUT, PLAN, STATS, encode_end, encode_frame
+from tools.common import ROOT, add_common_arguments, child_env, parse_refs, tool_parser, write_json
 
-from stream.osc.wire import FRAME_IN, FRAME_OUT, PLAN, STATS, encode_end, encode_frame  # noqa: E402
-
-SAMPLE = ROOT / "offline" / "data" / "animface_cheeks_sample.npz"
-REFS = "ForeHead_M,ForeHead_L,ForeHead_R,NoseTop"
 LOOKAHEAD = 18  # the default at 60 fps (0.3 s)
 RSS_FLAT_KB = 1024
 LISTENING = re.compile(r"listening for \S+ on ([\d.]+):(\d+)")
@@ -108,7 +103,7 @@ def base_take(points: int):
     markers were added."""
     from offline import read_take
 
-    take = read_take(str(SAMPLE))
+    take = read_take(str(sample_path()))
     positions, names = synthetic_face(take.positions, take.names or [], points)
     return positions.astype(np.float32), float(take.fps), names, take.units, positions.shape[1] > take.points
 
@@ -118,23 +113,16 @@ def prepare(points: int, work: Path, model: str | None) -> tuple[np.ndarray, flo
     positions, fps, names, units, synthetic = base_take(points)
     if model is not None:
         return positions, fps, Path(model)
-    source = SAMPLE
+    source = sample_path()
     if synthetic:
         source = work / "take.npz"
         np.savez(source, positions=positions, fps=fps, names=np.array(names), units=units)
     model_path = work / "model.npz"
-    cmd = [sys.executable, "-m", "stream", "calibrate", str(source), "-o", str(model_path), "--stabilize", REFS]
-    done = subprocess.run(cmd, cwd=ROOT, env=child_env({}), capture_output=True, text=True, timeout=600)
+    cmd = [sys.executable, "-m", "stream", "calibrate", str(source), "-o", str(model_path), "--stabilize", SAMPLE_REFS]
+    done = subprocess.run(cmd, cwd=ROOT, env=child_env(), capture_output=True, text=True, timeout=600)
     if done.returncode != 0:
         raise RuntimeError(f"calibration failed ({' '.join(cmd)}): {done.stderr.strip()[-2000:]}")
     return positions, fps, model_path
-
-
-def child_env(extra: dict[str, str]) -> dict[str, str]:
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(ROOT) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    env.update(extra)
-    return env
 
 
 def status_kb(pid: int | str = "self", fields: tuple[str, ...] = ("VmRSS",)) -> dict[str, int]:
@@ -452,7 +440,7 @@ def inprocess(
     from stream.processor import Processor
 
     base, fps, names, units, _ = base_take(points)
-    model = learn(Take(base.astype(np.float64), fps, names, units), stabilize=tuple(REFS.split(",")))
+    model = learn(Take(base.astype(np.float64), fps, names, units), stabilize=parse_refs(SAMPLE_REFS))
     frames64 = base.astype(np.float64)
     if stage == "driver":
         from stream.driver import Driver
@@ -612,11 +600,8 @@ def table(result: dict, verdict: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(
-        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
-    )
+    p = tool_parser(__doc__)
     p.add_argument("--frames", type=int, default=216_000, help="frames to send (default: %(default)s, an hour)")
-    p.add_argument("--fps", type=float, default=None, help="send rate (default: the take's, 60)")
     p.add_argument("--fast", action="store_true", help="send as fast as the processor keeps up")
     p.add_argument(
         "--window",
@@ -626,9 +611,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument("--points", type=int, default=0, help="a synthetic larger face of this many points")
     p.add_argument("--every", type=int, default=20_000, help="frames between RSS checkpoints (default: %(default)s)")
-    p.add_argument("--lookahead", type=int, default=LOOKAHEAD, help="L in frames (default: %(default)s)")
     p.add_argument("--max-datagram", type=int, default=8192, help="largest datagram (default: %(default)s)")
-    p.add_argument("--model", help="use this model instead of calibrating one on the take")
     p.add_argument(
         "--env",
         action="append",
@@ -652,7 +635,13 @@ def main(argv: list[str] | None = None) -> int:
         help="--inprocess: leave the per-push timing array's pages untouched until written (the RSS "
         "creep of a harness that allocates one with np.empty)",
     )
-    p.add_argument("--json", metavar="OUT", help="write the measurements as JSON")
+    add_common_arguments(
+        p,
+        model={"help": "use this model instead of calibrating one on the take"},
+        fps={"help": "send rate (default: the take's, 60)"},
+        lookahead={"default": LOOKAHEAD},
+        json={"help": "write the measurements as JSON"},
+    )
     args = p.parse_args(argv)
     if args.frames < args.lookahead + 1 or args.every < 1 or args.window < 1:
         p.error("need --frames > --lookahead, --every >= 1 and --window >= 1")
@@ -702,9 +691,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(table(result, verdict))
     if args.json:
-        with open(args.json, "w", encoding="utf-8") as fh:
-            json.dump({"argv": sys.argv if argv is None else argv, **result, "verdicts": verdict}, fh, indent=2)
-            fh.write("\n")
+        write_json(args.json, {"argv": sys.argv if argv is None else argv, **result, "verdicts": verdict})
     return 0 if all(v is not False for k, v in verdict.items() if k in ("rss_flat", "none_lost")) else 1
 
 
