@@ -182,6 +182,7 @@ def test_progress_bar_and_one_line_per_take():
 # --- on a real cluster ----------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_local_cluster_writes_every_take_as_offline_alone_and_reports_the_broken_one(tmp_path, capsys):
     folder = tmp_path / "takes"
     folder.mkdir()
@@ -219,6 +220,7 @@ def test_local_cluster_writes_every_take_as_offline_alone_and_reports_the_broken
     no_temporaries(out)
 
 
+@pytest.mark.slow
 def test_a_folder_of_point_and_weight_takes_goes_through_one_batch(shared_data, tmp_path, capsys):
     """Takes of points and of blendshape weights (a Live Link Face CSV, a weights .npz) side by side: each as
     python -m offline alone, its record and its line in points or channels."""
@@ -249,6 +251,7 @@ def test_a_folder_of_point_and_weight_takes_goes_through_one_batch(shared_data, 
     no_temporaries(out)
 
 
+@pytest.mark.slow
 def test_real_takes_through_batch_as_offline_alone(shared_data, tmp_path, capsys):
     patterns = [
         str(shared_data / d / f)
@@ -302,6 +305,7 @@ def dask_processes(tmp_path: Path):
                 p.wait()
 
 
+@pytest.mark.slow
 def test_a_scheduler_and_a_worker_in_their_own_processes_with_a_model(tmp_path, capsys):
     folder = tmp_path / "takes"
     synthetic(folder / "a.npz", seed=4)
@@ -339,6 +343,7 @@ def _lines(stream) -> queue.Queue:
     return lines
 
 
+@pytest.mark.slow
 def test_ctrl_c_leaves_no_partial_file_and_resume_writes_only_what_was_missing(tmp_path, capsys):
     folder = tmp_path / "takes"
     # Takes of about half a second each: the run is still going when the interrupt lands, whatever the machine.
@@ -400,6 +405,7 @@ def write_hog(path: Path, frames: int = 800, points: int = 4000) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_a_worker_killed_for_memory_fails_its_take_and_the_run_goes_on(tmp_path):
     import dask
 
@@ -419,6 +425,7 @@ def test_a_worker_killed_for_memory_fails_its_take_and_the_run_goes_on(tmp_path)
     no_temporaries(out)
 
 
+@pytest.mark.slow
 def test_bench_batch_runs_and_prints_the_ratio(capsys):
     assert bench_batch.main(["--takes", "2", "--size", "300x20", "--workers", "1", "--repeat", "1"]) == 0
     printed = capsys.readouterr().out

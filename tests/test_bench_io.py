@@ -6,6 +6,7 @@ import json
 import math
 
 import numpy as np
+import pytest
 
 from stream.osc.wire import FRAME_OUT, encode_frame, plan_message
 from tools import bench_io as bench
@@ -29,6 +30,7 @@ def test_frame_arrivals_takes_each_frames_last_chunk_and_marks_plans():
     assert largest == max(len(d) for d in data)
 
 
+@pytest.mark.slow
 def test_tiny_run_writes_its_figures(tmp_path, capsys):
     out = tmp_path / "bench_io.json"
     argv = ["--points", "41", "--frames", "60", "--warmup", "5", "--lookahead", "6", "--json", str(out)]

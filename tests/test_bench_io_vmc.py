@@ -6,6 +6,7 @@ import json
 import math
 
 import numpy as np
+import pytest
 
 from stream.vmc import messages as vmc
 from tools import bench_io as bench
@@ -25,6 +26,7 @@ def test_the_kth_apply_ends_frame_k():
     assert not plan.any() and not blended.any() and largest == max(len(d) for d in data)
 
 
+@pytest.mark.slow
 def test_tiny_vmc_run_writes_its_figures(tmp_path, capsys):
     out = tmp_path / "bench_io.json"
     argv = ["--paths", "vmc", "--frames", "60", "--warmup", "5", "--lookahead", "6", "--json", str(out)]

@@ -36,6 +36,7 @@ def test_parse_sizes_rejects_what_is_not_frames_by_points():
         parse_sizes("1500-41")
 
 
+@pytest.mark.slow
 def test_main_prints_a_table_and_saves_figures(tmp_path, capsys):
     out = tmp_path / "bench.json"
     assert bench.main(["--sizes", "900x30", "--gate", "900x30", "--repeat", "1", "--json", str(out)]) == 0
@@ -48,6 +49,7 @@ def test_main_prints_a_table_and_saves_figures(tmp_path, capsys):
     assert rows[0]["rss_mb"] is None  # not an --rss-sizes size
 
 
+@pytest.mark.slow
 def test_the_command_lines_resident_peak_is_measured_in_a_process_of_its_own(tmp_path, capsys):
     out = tmp_path / "bench.json"
     argv = [

@@ -132,6 +132,7 @@ def test_unknown_output_suffix_writes_nothing(tmp_path, capsys):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["in.npz"]
 
 
+@pytest.mark.slow
 def test_help_documents_every_option_with_its_default():
     proc = subprocess.run([sys.executable, "-m", "offline", "--help"], capture_output=True, text=True, check=True)
     text = " ".join(proc.stdout.split())
@@ -166,6 +167,7 @@ def test_help_documents_every_option_with_its_default():
     assert text.count("default") >= 20
 
 
+@pytest.mark.slow
 def test_module_runs_on_the_bundled_sample(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "offline"], cwd=tmp_path, capture_output=True, text=True, timeout=240)
     assert proc.returncode == 0, proc.stderr

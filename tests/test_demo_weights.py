@@ -29,6 +29,7 @@ def demo(tmp_path_factory):
     return proc, cwd / "stream-out-weights"
 
 
+@pytest.mark.slow
 def test_the_weight_demo_writes_its_outputs(demo):
     proc, out = demo
     assert proc.returncode == 0, proc.stderr
@@ -45,6 +46,7 @@ def test_the_weight_demo_writes_its_outputs(demo):
     assert model.units == "weight" and model.upper is not None
 
 
+@pytest.mark.slow
 def test_the_weight_demo_recording_is_the_stream_and_a_live_link_csv_in_the_inputs_layout(demo):
     proc, out = demo
     assert proc.returncode == 0, proc.stderr

@@ -81,6 +81,7 @@ def test_real_takes_read(shared_data: Path, name: str) -> None:
     assert take.meta["start_s"] == livelink_csv.timecode_seconds(take.original.timecodes[0])
 
 
+@pytest.mark.slow
 def test_real_take_details(shared_data: Path) -> None:
     alex = livelink_csv.read_csv(arkit(shared_data, "alex_rom_3.csv"), "alex", None)
     head = [alex.rotation_names.index(n) for n in ("headYaw", "headPitch", "headRoll")]
@@ -97,6 +98,7 @@ def physical_columns(path: Path, take: bs.WeightTake) -> list[str]:
     return [key for role, key in take.original.roles if role == "weight"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("performer_left", livelink_csv.PERFORMER_LEFT)
 def test_both_layouts_give_the_same_physical_sides(shared_data: Path, performer_left: str) -> None:
     """Column k of either layout is the same physical channel (the data README), so it must land on the same
@@ -117,6 +119,7 @@ def test_both_layouts_give_the_same_physical_sides(shared_data: Path, performer_
     assert [bs.canonical(c) for c in labels] == physical_columns(shared_data, trusted)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("performer_left", livelink_csv.PERFORMER_LEFT)
 @pytest.mark.parametrize("name", FILES)
 def test_eye_rotations_follow_the_same_eye_as_the_weights(shared_data: Path, name: str, performer_left: str) -> None:
@@ -142,6 +145,7 @@ def test_eye_rotations_follow_the_same_eye_as_the_weights(shared_data: Path, nam
         assert np.std(wrong) / abs(np.mean(wrong)) > 0.2
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("performer_left", livelink_csv.PERFORMER_LEFT)
 @pytest.mark.parametrize("name", FILES)
 def test_real_takes_round_trip(shared_data: Path, tmp_path: Path, name: str, performer_left: str) -> None:
@@ -282,6 +286,7 @@ def test_given_fps_places_the_rows(tmp_path: Path) -> None:
 # ---------------------------------------------------------------------------- through read_take and write_take
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", FILES)
 def test_read_take_gives_the_bridged_take(shared_data: Path, name: str) -> None:
     path = arkit(shared_data, name)
@@ -295,6 +300,7 @@ def test_read_take_gives_the_bridged_take(shared_data: Path, name: str) -> None:
     assert format_for(path, path.read_bytes()[:HEAD_BYTES]).name == "livelink_csv"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("performer_left", livelink_csv.PERFORMER_LEFT)
 def test_read_take_passes_the_performers_left(shared_data: Path, performer_left: str) -> None:
     older = read_take(arkit(shared_data, "SampleTest01.csv"), performer_left=performer_left)
@@ -374,6 +380,7 @@ def test_a_kind_without_a_writer_of_the_suffix(monkeypatch: pytest.MonkeyPatch, 
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("performer_left", livelink_csv.PERFORMER_LEFT)
 @pytest.mark.parametrize("name", FILES)
 def test_a_real_take_written_back_unchanged_is_the_same_file(
@@ -385,6 +392,7 @@ def test_a_real_take_written_back_unchanged_is_the_same_file(
     assert out.read_bytes() == source.read_bytes()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", FILES)
 def test_changed_weights_change_only_the_weight_cells(shared_data: Path, tmp_path: Path, name: str) -> None:
     """What python -m offline writes for a Live Link Face input: the same header, timecodes, BlendShapeCount,

@@ -116,6 +116,7 @@ GOOD = {
 }
 
 
+@pytest.mark.slow
 def test_a_weights_bomb_is_refused_before_it_is_inflated(tmp_path: Path, capsys) -> None:
     """A few MB that inflate to 4.66 GB of float32 weights, refused from the header (as a take they would be 37 GB
     of float64); weights whose header says (100, 2) over 4.66 GB, refused from the zip's directory."""

@@ -275,6 +275,7 @@ def low_memory(load: Callable[[], object]) -> None:
         tracemalloc.stop()
 
 
+@pytest.mark.slow
 def test_a_model_bomb_is_refused_before_it_is_inflated(calibrated, capsys, tmp_path):
     """A few MB on disk that inflate to 4.66 GB: a bank of 4.7 million faces (its headers agree with each other),
     refused from the headers and the metadata (15 components over 720 frames hold 10,800 expressions at most)."""
@@ -293,6 +294,7 @@ def test_a_model_bomb_is_refused_before_it_is_inflated(calibrated, capsys, tmp_p
     refused_everywhere(bomb, take, problem, capsys, tmp_path)
 
 
+@pytest.mark.slow
 def test_a_model_member_larger_than_its_header_or_unknown_is_never_inflated(calibrated, capsys, tmp_path):
     """Bank faces whose header says (110, 41, 3) but whose member inflates to 4.66 GB are refused from the zip
     directory; an unknown member of 4.66 GB is not read at all; x0's header claiming 24 TB is refused."""
@@ -366,6 +368,7 @@ def test_a_take_whose_header_claims_24_tb_is_refused_before_allocating(tmp_path,
         read_take(take_npz(tmp_path, "short.npz", small))
 
 
+@pytest.mark.slow
 def test_a_take_bomb_is_refused_before_it_is_inflated(tmp_path, capsys):
     """A few MB that inflate to 4.66 GB of float32 positions (9.3 GB as float64, beyond the budget), refused from
     the header; positions whose header says (100, 41, 3) but whose member inflates to 4.66 GB, from the directory.
@@ -502,6 +505,7 @@ def test_a_linear_algebra_failure_names_the_file(monkeypatch):
 # ------------------------------------------------------------------------------------- both CLIs, as programs
 
 
+@pytest.mark.slow
 def test_both_programs_exit_2_with_one_line(calibrated, tmp_path):
     _, take, arrays, meta = calibrated
     bad = tampered(tmp_path / "bad.npz", arrays, meta, label=np.full(41, 99))

@@ -156,6 +156,7 @@ def wait_listening(proc: subprocess.Popen) -> None:
     assert "listening" in line, line + proc.stderr.read()
 
 
+@pytest.mark.slow
 def test_hostile_traffic_between_real_frames_leaves_the_output_as_a_clean_run(model_file, tmp_path):
     path, take = model_file
     frames = 160
@@ -225,6 +226,7 @@ def test_hostile_traffic_between_real_frames_leaves_the_output_as_a_clean_run(mo
         assert f"dropping {word}" in err, err
 
 
+@pytest.mark.slow
 def test_ctrl_c_flushes_and_writes_the_recording_and_the_report(model_file, tmp_path):
     path, take = model_file
     port = free_port()
@@ -252,6 +254,7 @@ def test_ctrl_c_flushes_and_writes_the_recording_and_the_report(model_file, tmp_
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")], "no temporary file left"
 
 
+@pytest.mark.slow
 def test_idle_counts_from_the_start_and_bad_settings_are_one_line(model_file, tmp_path):
     path, _ = model_file
     port = free_port()
@@ -305,6 +308,7 @@ def test_a_chunk_that_disagrees_with_the_frame_being_put_together_is_dropped():
     assert f.complete and np.array_equal(f.positions, np.vstack([two, 2 * two]))
 
 
+@pytest.mark.slow
 def test_stabilised_stream_holds_dropped_samples_as_offline_does(shared_data):
     import offline
     from stream.processor import Processor

@@ -52,6 +52,7 @@ def run(*argv: str) -> subprocess.CompletedProcess:
     )
 
 
+@pytest.mark.slow
 def test_bad_settings_are_one_line(models, tmp_path) -> None:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as busy:
         busy.bind(("127.0.0.1", 0))
@@ -108,6 +109,7 @@ def test_bad_settings_are_one_line(models, tmp_path) -> None:
             assert lines[0].startswith("python -m stream: error:") and expected in lines[0], (argv, lines)
 
 
+@pytest.mark.slow
 def test_a_weight_model_runs_every_output_and_stops_when_idle(models, tmp_path) -> None:
     done = run(
         "--model",

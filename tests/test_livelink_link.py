@@ -140,6 +140,7 @@ def start(model_path: Path, lookahead: int, *extra: str) -> tuple[subprocess.Pop
     return start_run(model_path, "--llf-in", "listening for Live Link Face packets", lookahead, *extra)
 
 
+@pytest.mark.slow
 def test_the_real_capture_through_llf_in_and_out(shared_data, packets, tmp_path):
     # The model calibrated by the command line on another real take.
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))

@@ -200,6 +200,7 @@ def run_lockstep(model, model_path, take, lookahead, max_points=600):
     return peer
 
 
+@pytest.mark.slow
 def test_real_take_through_liblo(shared_data, tmp_path):
     cal = read_take(shared_data / "animface" / "AnimFace_Cheeks.npz")
     take = read_take(shared_data / "animface" / "AnimFace_Eyebrows.npz")
@@ -210,6 +211,7 @@ def test_real_take_through_liblo(shared_data, tmp_path):
     assert peer.plans, "the take should plan at least one anticipation"
 
 
+@pytest.mark.slow
 def test_5023_points_in_chunks_through_liblo(tmp_path):
     rng = np.random.default_rng(4)
     frames, points = 90, 5023

@@ -51,6 +51,7 @@ def check_invariants(take, result, refs):
             assert p.window.alpha * abs(g_source[q]) <= abs(own.value) * (1 + 1e-9)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("which", [0, 1, 2], ids=["cheeks", "eyebrows", "mediapipe"])
 def test_real_take_end_to_end(shared_data, tmp_path, which):
     path, refs = takes(shared_data)[which]

@@ -158,6 +158,7 @@ def test_target_marks_refuses_an_unknown_method() -> None:
         common.target_marks({"method": "magic", "window": [0.0, 1.0]})
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("units", "method"), [("cm", "paper"), ("px", "refined")])
 def test_write_plots_synthetic(tmp_path: Path, units: str, method: str) -> None:
     take = synthetic_take(units)
@@ -181,6 +182,7 @@ def test_output_graphs_change_only_inside_windows(synthetic: tuple[Result, Take]
     assert np.abs(after[inside] - before[inside]).max() > 1e-3
 
 
+@pytest.mark.slow
 def test_every_target_gets_a_figure(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     take = busy_take()
     result = anticipate(take, method="paper")
@@ -218,6 +220,7 @@ def test_filmstrips_go_to_the_largest_targets(synthetic: tuple[Result, Take], mo
     assert run.filmstrip_targets(many) == list(range(len(targets) + 1))
 
 
+@pytest.mark.slow
 def test_figures_of_refined_report_targets(synthetic: tuple[Result, Take], tmp_path: Path) -> None:
     result, take = synthetic
     refined = with_targets(result, [refined_target(t) for t in result.report["targets"]])
@@ -231,6 +234,7 @@ def test_figures_of_refined_report_targets(synthetic: tuple[Result, Take], tmp_p
     check_png(faces.plot_filmstrip(result, 0, take, tmp_path / "own_film.png", t=own))
 
 
+@pytest.mark.slow
 def test_no_targets_writes_the_overviews(synthetic: tuple[Result, Take], tmp_path: Path) -> None:
     result, take = synthetic
     files = run.write_plots(replace(with_targets(result, []), plans=[], before=[]), take, tmp_path)
@@ -252,6 +256,7 @@ def test_image_units() -> None:
     assert not faces.image_units("")
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not CHEEKS.exists(), reason=f"no real data at {DATA}")
 def test_write_plots_cheeks(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     d = np.load(CHEEKS)

@@ -189,6 +189,7 @@ def _real(shared_data, name):
     return take
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["MySlate_15_Vislabs_iPhone.csv", "SampleTest01.csv", "alex_rom_3.csv"])
 def test_real_weight_takes_both_methods_stream_equals_offline(shared_data, name):
     take = _real(shared_data, name)

@@ -10,10 +10,13 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from offline import anticipate, learn, read_take
 from offline.blendshapes import ROTATION_NAMES
 from tests.test_livelink_link import decode
+
+pytestmark = pytest.mark.slow  # every test here runs python -m stream on a real take
 
 ROOT = Path(__file__).resolve().parents[1]
 LOOKAHEAD = 18

@@ -320,6 +320,7 @@ def test_loop_port_gone_then_reopened_once_a_second():
 # --- pseudo-terminals, across processes ---------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_serial_dump_process_reads_a_pty(pty_pair, sample, tmp_path):
     """The sink writes the offline G_c into a pty; ``python -m stream.serial.dump`` (serial-dump) reads the
     other end in its own process; what it prints is the quantised offline values."""
@@ -372,6 +373,7 @@ def test_serial_dump_process_reads_a_pty(pty_pair, sample, tmp_path):
     assert np.allclose(g_back, graphs, rtol=1e-5, atol=model.amplitude.max() / 32767)
 
 
+@pytest.mark.slow
 def test_sink_on_a_pty_device_path_read_in_another_process(pty_pair):
     """The sink opens the slave by its path (as ``--serial /dev/pts/N`` would); a child process decodes the
     master side; bytes that a cooked tty would change (0x0A, 0x0D, 0x11, 0x13) pass."""
@@ -633,6 +635,7 @@ def test_missing_port_is_a_one_line_value_error_at_construction(tmp_path):
         SerialSink("loop://", np.ones(2), baud=0)
 
 
+@pytest.mark.slow
 def test_run_with_a_missing_serial_port_says_so_in_one_line(sample, tmp_path):
     model, _ = sample
     model.save(tmp_path / "model.npz")
@@ -702,6 +705,7 @@ def test_main_dump_options_in_any_order(feeding_pty, capsys, order):
     assert captured.err.startswith(f"serial-dump: reading {feeding_pty}")
 
 
+@pytest.mark.slow
 def test_serial_dump_help_in_a_process_of_its_own():
     proc = subprocess.run(
         [sys.executable, "-m", "stream.serial.dump", "--help"], capture_output=True, text=True, env=ENV, timeout=60
@@ -709,6 +713,7 @@ def test_serial_dump_help_in_a_process_of_its_own():
     assert proc.returncode == 0 and "--baud" in proc.stdout, proc.stderr
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("args", [["--help"], ["--count", "0", "loop://", "--timeout", "0.1"]])
 def test_python_m_stream_serial_dump_takes_options_first(args):
     proc = subprocess.run(

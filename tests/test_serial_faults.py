@@ -13,6 +13,7 @@ import tty
 from contextlib import contextmanager
 
 import numpy as np
+import pytest
 
 from stream.serial.dump import PacketReader
 from stream.serial.packet import quantise
@@ -147,6 +148,7 @@ def test_port_vanishes_and_comes_back_behind_a_symlink(tmp_path):
     assert worst < MAX_SEND_S, worst
 
 
+@pytest.mark.slow
 def test_a_stalled_serial_line_never_delays_the_osc_output_of_the_processor():
     """The processor with a serial sink whose reader stopped and an OSC sink: every push stays fast, every OSC
     frame goes out, serial drops are counted, and packets flow again once the reader reads."""

@@ -8,6 +8,7 @@ import sys
 import tty
 
 import numpy as np
+import pytest
 import serial
 
 from offline import Take, anticipate, learn, read_take
@@ -38,6 +39,7 @@ def sample(frames: int):
     return model, take
 
 
+@pytest.mark.slow
 def test_processor_into_a_pty_read_by_serial_dump_in_another_process(tmp_path):
     model, take = sample(240)
     np.savez(tmp_path / "take.npz", positions=take.positions, fps=take.fps, names=np.array(take.names))

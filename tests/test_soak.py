@@ -4,12 +4,18 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from tools import soak
 
 
-def test_fast_soak_brings_every_frame_back_in_order(tmp_path, capsys):
+def test_the_take_is_tiled_forth_and_back():
     # Forth and back without repeating the end frames: the motion stays continuous.
     assert [soak.tile_index(k, 4) for k in range(8)] == [0, 1, 2, 3, 2, 1, 0, 1]
+
+
+@pytest.mark.slow
+def test_fast_soak_brings_every_frame_back_in_order(tmp_path, capsys):
     out = tmp_path / "soak.json"
     assert soak.main(["--fast", "--frames", "300", "--every", "100", "--json", str(out)]) == 0
     result = json.loads(out.read_text())

@@ -76,9 +76,13 @@ def assert_same(model, take, lookahead, live=0):
     return len(want)
 
 
+# The quick loop (-m "not slow") keeps the shortest, a middle and a whole-take lookahead; the whole suite all five.
+LOOKAHEADS = [4, pytest.param(12, marks=pytest.mark.slow), 30, pytest.param(60, marks=pytest.mark.slow), 10_000]
+
+
 @pytest.mark.parametrize("method", ["paper", "refined"])
 @pytest.mark.parametrize("live", [0, 3])
-@pytest.mark.parametrize("lookahead", [4, 12, 30, 60, 10_000])
+@pytest.mark.parametrize("lookahead", LOOKAHEADS)
 def test_stream_equals_offline_on_synthetic_takes(lookahead, live, method):
     take = synthetic(head=True)
     calibration = synthetic(seed=12, head=True)
@@ -98,6 +102,7 @@ REAL = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", ["paper", "refined"])
 @pytest.mark.parametrize("calibration,replay", REAL)
 def test_stream_equals_offline_on_real_takes(shared_data, calibration, replay, method):

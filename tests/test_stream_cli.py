@@ -108,6 +108,7 @@ def test_run_refuses_a_take_that_does_not_fit(files, tmp_path, capsys):
     assert "at least r_f + 2" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_main_job_runs_on_the_bundled_sample(tmp_path):
     proc = subprocess.run(
         [sys.executable, "-m", "stream", "demo", "--fast"], cwd=tmp_path, capture_output=True, text=True, timeout=300

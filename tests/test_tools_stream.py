@@ -15,6 +15,7 @@ import tools.latency_quality as quality
 from offline import write_take
 
 
+@pytest.mark.slow
 def test_bench_stream_writes_its_figures(tmp_path, capsys):
     out = tmp_path / "bench.json"
     argv = [
@@ -73,6 +74,7 @@ def test_looped_frames_go_forth_and_back():
     assert [bench.looped(j, 4) for j in range(9)] == [0, 1, 2, 3, 2, 1, 0, 1, 2]
 
 
+@pytest.mark.slow
 def test_latency_quality_writes_its_figures_and_matches_at_infinity(tmp_path, capsys):
     take = bench_offline.synthetic_take(600, 24, seed=1)
     path = tmp_path / "take.npz"

@@ -139,6 +139,7 @@ class FloatsPeer:
             pass
 
 
+@pytest.mark.slow
 def test_real_take_through_liblo_vmc_in_and_out(shared_data, tmp_path):
     cal = csv_take(shared_data / "arkit" / "MySlate_15_Vislabs_iPhone.csv")
     take = float32_take(cal, 400)
@@ -205,6 +206,7 @@ def raw_val(name: bytes, tags: bytes, arg: bytes) -> bytes:
     return s(b"/VMC/Ext/Blend/Val") + s(tags) + s(name) + arg
 
 
+@pytest.mark.slow
 def test_bad_vmc_traffic_is_counted_by_reason_and_the_frames_go_on(tmp_path):
     rng = np.random.default_rng(3)
     t = np.arange(240)

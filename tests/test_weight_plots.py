@@ -13,6 +13,7 @@ from offline.figures.run import write_plots  # noqa: E402
 from tests.test_regions import brows_and_jaw, weight_take  # noqa: E402
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", ["refined", "paper"])
 def test_a_weight_run_draws_regions_and_channels_instead_of_faces(tmp_path, method):
     w, names = brows_and_jaw()
