@@ -1,6 +1,6 @@
 """Portable goldens of both methods: today's runs against ``tests/data/goldens.json`` and ``goldens.npz``.
 
-``tools/make_goldens.py`` wrote them (its docstring says when to re-run it). For ``method="paper"`` and the
+``python -m tools.make_goldens`` wrote them (its docstring says when to re-run it). For ``method="paper"`` and the
 refined default, on the bundled sample, offline over the whole take, offline at two horizons and the stream at
 the same horizons are each compared with what they decided and produced then: the decisions exactly, the
 output's decimated frames to 1e-9 of the motion range. No hash is compared: another CPU's numpy rounds eigh,
@@ -10,21 +10,11 @@ einsum and the splines differently in the last bits, so the output's bytes diffe
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 import offline
-
-_PATH = Path(__file__).resolve().parents[1] / "tools" / "make_goldens.py"
-_spec = importlib.util.spec_from_file_location("make_goldens", _PATH)
-assert _spec is not None and _spec.loader is not None
-goldens = importlib.util.module_from_spec(_spec)
-sys.modules["make_goldens"] = goldens  # dataclasses look their module up
-_spec.loader.exec_module(goldens)
+from tools import make_goldens as goldens
 
 SPECS = goldens.specs()
 STREAMS = [s for s in SPECS if s.kind == "stream"]

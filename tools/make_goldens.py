@@ -18,7 +18,7 @@ exactly (floats to ``DECISION_TOL``), frames to ``FRAME_TOL`` of the input's mot
 
 Run from the repository root::
 
-    python tools/make_goldens.py [--paper-changed]
+    python -m tools.make_goldens [--paper-changed]
 
 Re-run it when a change is meant to alter the refined method's output (a new default, a fixed bug) and commit
 the new files with that change: the diff of ``goldens.json`` shows which decisions moved. Nothing else calls
@@ -35,20 +35,15 @@ import json
 import math
 import platform
 import subprocess
-import sys
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import scipy
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:  # run as a script from anywhere
-    sys.path.insert(0, str(ROOT))
-
-import offline  # noqa: E402
-from offline.report import plan_target  # noqa: E402
-from stream.processor import Processor  # noqa: E402
+import offline
+from offline.report import plan_target
+from stream.processor import Processor
+from tools.common import ROOT
 
 SAMPLE = ROOT / "offline" / "data" / "animface_cheeks_sample.npz"
 JSON_PATH = ROOT / "tests" / "data" / "goldens.json"
@@ -263,7 +258,7 @@ def build() -> tuple[dict, dict[str, np.ndarray], dict[str, Run]]:
     models: dict[str, offline.Model] = {}
     runs = {s.name: run(s, take, models) for s in specs()}
     meta = {
-        "about": "tools/make_goldens.py: decisions exactly, frames decimated; the sha256 fields are information",
+        "about": "python -m tools.make_goldens: decisions exactly, frames decimated; the sha256 fields are information",
         "provenance": {
             "commit": _git("rev-parse", "HEAD"),
             # Changes to the code the runs go through, not yet committed at that commit.
