@@ -98,9 +98,18 @@ def frame_by_frame(model: Model, x: np.ndarray, lookahead: int, live: int):
     return np.concatenate(out), plans_of(events), cuts
 
 
-@pytest.mark.parametrize("live", [0, 3])
-@pytest.mark.parametrize("method", ["paper", "refined"])
-@pytest.mark.parametrize("kind", ["points", "weights"])
+# The quick loop keeps one case of the matrix (weights, paper, no live additions); the whole matrix is slow.
+@pytest.mark.parametrize(
+    ("kind", "method", "live"),
+    [
+        pytest.param(
+            kind, method, live, marks=() if (kind, method, live) == ("weights", "paper", 0) else pytest.mark.slow
+        )
+        for kind in ("points", "weights")
+        for method in ("paper", "refined")
+        for live in (0, 3)
+    ],
+)
 def test_a_stream_cut_anywhere_and_resumed_from_its_saved_state_is_the_uncut_stream(
     takes, models, kind, method, live, tmp_path
 ):
@@ -161,6 +170,7 @@ save_state(path, p.state())
 """
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["points", "weights"])
 def test_a_replay_resumed_in_a_new_process_is_the_uncut_replay(takes, model_files, kind, tmp_path):
     path = {"points": sample_path(), "weights": weight_sample_path()}[kind]
@@ -305,6 +315,7 @@ def start_run(model: Path, *extra: str) -> tuple[subprocess.Popen, int]:
     return proc, int(match.group(1))
 
 
+@pytest.mark.slow
 def test_a_show_killed_with_sigkill_resumes_from_its_last_state_as_the_uncut_show(takes, model_files, tmp_path):
     take, lk, k, total = takes["points"], 18, 290, 480
     x = take.positions[:total].astype("<f4").astype(np.float64)  # what the wire carries
