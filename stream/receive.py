@@ -16,14 +16,11 @@ import socket
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Protocol
+from typing import Protocol
 
 import numpy as np
 
 from stream.processor import PlanEvent
-
-if TYPE_CHECKING:
-    from stream.driver import Driver
 
 LOG = logging.getLogger("stream")
 
@@ -42,9 +39,24 @@ class Emitted:
 
 
 class Sink(Protocol):
+    """An output: each emitted frame sent, the counts once a second (``stats``), closed at the end."""
+
     def send(self, frame: Emitted) -> None: ...
     def stats(self, received: int, emitted: int, dropped: dict[str, int]) -> None: ...
     def close(self) -> None: ...
+
+
+class Drives(Protocol):
+    """What the receive loop asks of a driver (``stream.driver.Driver``): frames in, the counts, a flush."""
+
+    received: int
+    emitted: int
+    plan_count: int
+    plans: list
+
+    def push(self, index: int, time_s: float, positions: np.ndarray, extra: object = None) -> None: ...
+    def tick(self) -> None: ...
+    def close(self, pace_s: float = 0.0) -> None: ...
 
 
 @dataclass
@@ -110,7 +122,7 @@ def counts_of(source: Source) -> dict[str, int]:
 def receive(
     source: Source,
     sock: socket.socket,
-    new_driver: Callable[[], Driver],
+    new_driver: Callable[[], Drives],
     sinks: list,
     fps: float,
     idle_s: float | None = None,
