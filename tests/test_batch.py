@@ -346,13 +346,21 @@ def _lines(stream) -> queue.Queue:
 @pytest.mark.slow
 def test_ctrl_c_leaves_no_partial_file_and_resume_writes_only_what_was_missing(tmp_path, capsys):
     folder = tmp_path / "takes"
-    # 40 takes of about a quarter of a second each: the run is still going when the interrupt lands, however late
-    # a loaded machine hands the first result on (with 10 takes, all but one were done by then).
-    for seed in range(40):
-        synthetic(folder / f"take_{seed:02d}.npz", frames=1500, points=300, seed=seed)
+    # Takes of about half a second each: the run is still going when the interrupt lands, whatever the machine.
+    for seed in range(10):
+        synthetic(folder / f"take_{seed}.npz", frames=3000, points=300, seed=seed)
     out = tmp_path / "out"
     argv = [sys.executable, "-m", "offline", "batch", str(folder), "-o", str(out), "--workers", "2"]
-    p = subprocess.Popen(argv, cwd=ROOT, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    # Started with SIGINT ignored, as a script's background job is (Python then installs no KeyboardInterrupt): the
+    # run still stops on it.
+    p = subprocess.Popen(
+        argv,
+        cwd=ROOT,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
+    )
     try:
         lines = _lines(p.stderr)
         while True:
@@ -377,7 +385,7 @@ def test_ctrl_c_leaves_no_partial_file_and_resume_writes_only_what_was_missing(t
     no_temporaries(out)
     first = records(out)
     done = sorted(k for k, r in first.items() if r["status"] == "ok")
-    assert done and len(done) < 40
+    assert done and len(done) < 10
     assert {r["status"] for k, r in first.items() if k not in done} == {"cancelled"}
     stats = {k: os.stat(first[k]["output"]).st_mtime_ns for k in done}
     code = batch.main([str(folder), "-o", str(out), "--workers", "2", "--resume"])

@@ -24,7 +24,8 @@ JOURNAL_EVERY_S = 1.0  # batch.json is rewritten at most this often during a run
 
 @contextlib.contextmanager
 def _sigterm_interrupts():
-    """SIGTERM stops the run as Ctrl-C does."""
+    """SIGTERM stops the run as Ctrl-C does, and so does SIGINT even where it was ignored when the process started
+    (the background job of a script: Python then installs no KeyboardInterrupt of its own)."""
 
     def interrupt(signum, frame):
         raise KeyboardInterrupt
@@ -32,11 +33,12 @@ def _sigterm_interrupts():
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    old = signal.signal(signal.SIGTERM, interrupt)
+    old = {sig: signal.signal(sig, interrupt) for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, old)
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
 
 
 def run(args: argparse.Namespace, records: list[dict], job: dict, model: str | None, outdir: Path, meta: dict) -> int:
