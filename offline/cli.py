@@ -18,9 +18,11 @@ from offline.options import (
     SAMPLE_REFS,
     add_performer_left,
     add_settings_arguments,
+    add_take_budget,
     load_model,
     sample_path,
     settings_from,
+    take_budget,
     write_json,
 )
 from offline.regions import is_weight_units
@@ -71,6 +73,7 @@ def parser() -> argparse.ArgumentParser:
         help="frame rate; overrides the file's own (e.g. OpenFace's fake 1 ms timestamps) (default: from the file)",
     )
     add_performer_left(p)
+    add_take_budget(p)
     p.add_argument(
         "--model",
         metavar="MODEL",
@@ -115,6 +118,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = parser().parse_args(argv)
     setup_logging(args.verbosity)
+    from offline.files import Saved, check_output, check_output_folder, failure_line, save
     from offline.formats import described, format_for, read_take, take_kind, write_take
     from offline.pipeline import anticipate
     from offline.report import summary
@@ -131,21 +135,24 @@ def main(argv: list[str] | None = None) -> int:
         report_path = report_path or str(DEFAULT_OUT / "report.json")
         plots = plots or str(DEFAULT_OUT / "plots")
     written: list[Path] = []
+    saved: list[Saved] = []
     try:
         settings = settings_from(args, SAMPLE_REFS if demo else None)
-        for target in (output, args.save_model, report_path):
-            if target is not None and Path(target).is_dir():
-                raise TakeError(target, "is a folder, not a file")
         for target, suffixes in ((output, (".npz", ".csv", ".c3d")), (args.save_model, (".npz",))):
             if target is not None and Path(target).suffix.lower() not in suffixes:
                 suffix = Path(target).suffix.lower() or "(no suffix)"
                 known = described(writing=True) if target == output else ", ".join(suffixes)
                 raise TakeError(target, f"unknown output format {suffix!r}: use {known}")
+        for target in (output, args.save_model, report_path):
+            if target is not None:
+                check_output(target)  # a folder, a FIFO, a read-only folder: refused before the take is read
+        if plots is not None:
+            check_output_folder(plots)
         if (args.rescale or args.resample) and args.model is None:
             raise ValueError("--rescale and --resample convert a model (--model) to the take")
         t0 = time.perf_counter()
         say(f"reading {path}")
-        take = read_take(path, fps=args.fps, performer_left=args.performer_left)
+        take = read_take(path, fps=args.fps, performer_left=args.performer_left, max_bytes=take_budget(args))
         if output is not None:
             format_for(output, writing=True, kind=take_kind(take))  # a take of weights to .c3d: refused now
         if take.fps > 240 and args.fps is None:
@@ -171,20 +178,20 @@ def main(argv: list[str] | None = None) -> int:
             consume=plots is None,
         )
         say(f"analysed in {time.perf_counter() - t0:.2f} s")
-        # Every output is written to a temporary file and renamed; if one fails, the others of this run go too.
-        if output is not None:
-            Path(output).parent.mkdir(parents=True, exist_ok=True)
-            write_take(output, replace(take, positions=result.positions))  # a take of weights: its CSV layout
-            written.append(Path(output))
-            say(f"wrote {output}")
-        if args.save_model is not None:
-            result.model.save(args.save_model)
-            written.append(Path(args.save_model))
-            say(f"wrote {args.save_model}")
-        if report_path is not None:
-            write_json(report_path, result.report)
-            written.append(Path(report_path))
-            say(f"wrote {report_path}")
+        # Every output is written to a temporary file and renamed; one that cannot be written where asked goes to a
+        # fallback (offline.files.save), named in one line at the end (exit status 1): nothing computed is lost.
+        outputs = (
+            ("the take", output, _in_folder(lambda p: write_take(p, replace(take, positions=result.positions)))),
+            ("the model", args.save_model, _in_folder(result.model.save)),
+            ("the report", report_path, lambda p: write_json(p, result.report)),
+        )
+        for what, target, write in outputs:
+            if target is not None:
+                saved.append(save(what, target, write))
+                if saved[-1].wrote is not None:
+                    written.append(Path(saved[-1].wrote))
+                if not saved[-1].failed:
+                    say(f"wrote {target}")
         if plots is not None:
             from offline.figures.run import write_plots
 
@@ -200,15 +207,33 @@ def main(argv: list[str] | None = None) -> int:
         print(f"python -m offline: error: {line}", file=sys.stderr)
         return 2
     except (TakeError, ValueError, OSError) as exc:
-        for f in written:
-            f.unlink(missing_ok=True)
         if isinstance(exc, OSError) and not isinstance(exc, TakeError):
             where = exc.filename if exc.filename else "output"
             exc = TakeError(str(where), exc.strerror or str(exc))
+        if saved:  # the plots failed after the outputs were written: they stay, as the line says
+            line = failure_line(saved)
+            print(f"python -m offline: error: {exc}" + (f"; {line}" if line else ""), file=sys.stderr)
+            return 1
+        for f in written:
+            f.unlink(missing_ok=True)
         print(f"python -m offline: error: {exc}", file=sys.stderr)
         return 2
     if args.verbosity >= 0:
         print(summary(result.report))
         if output is None and report_path is None and plots is None:
             print("(nothing written: pass -o OUTPUT, --report or --plots)")
+    line = failure_line(saved)
+    if line is not None:
+        print(f"python -m offline: error: {line}", file=sys.stderr)
+        return 1
     return 0
+
+
+def _in_folder(write):
+    """`write` of a path whose folder is made first."""
+
+    def made(path: str) -> None:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        write(path)
+
+    return made

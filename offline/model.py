@@ -8,12 +8,12 @@ import json
 import math
 import os
 from dataclasses import dataclass, replace
-from pathlib import Path
 
 import numpy as np
 
 from offline.bank import BANK_KEYS, Bank
 from offline.errors import TakeError
+from offline.files import check_input
 from offline.formats.archive import Archive, ArchiveError, human
 from offline.formats.common import atomic_output
 from offline.graph.projection import PoseProjection
@@ -156,13 +156,12 @@ class Model:
         Raises
         ------
         TakeError
-            One line naming the file: no such file, not a model file (not a zip archive, no metadata, another
-            format), another version, or a damaged model (what is wrong: "label holds 99 at [5]; the model has
-            components 0..14 (or -1)").
+            One line naming the file: no such file, not a regular file (a FIFO, a device: refused before it is
+            opened), not a model file (not a zip archive, no metadata, another format), another version, or a
+            damaged model (what is wrong: "label holds 99 at [5]; the model has components 0..14 (or -1)").
         """
         source = str(path)
-        if not Path(path).exists():
-            raise TakeError(source, "no such model file")
+        check_input(path, missing="no such model file")  # a FIFO would block open() for ever
         try:
             archive = Archive(path)
         except ArchiveError as exc:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 from dataclasses import replace
 from importlib import resources
@@ -49,6 +50,28 @@ def add_performer_left(p: argparse.ArgumentParser) -> None:
         "UpperCamelCase one (EyeBlinkLeft, ...) or the older lowerCamelCase one (eyeBlinkLeft, "
         "...); the other layout's Left and Right are swapped (default: upper_camel)",
     )
+
+
+def add_take_budget(p: argparse.ArgumentParser) -> None:
+    """``--max-take-mb``: the memory reading a take may take (`take_budget`)."""
+    p.add_argument(
+        "--max-take-mb",
+        type=float,
+        default=None,
+        metavar="MB",
+        help="the memory reading a take may take, in MB (a .npz's arrays as float64, a CSV's cells as text); a "
+        "take that needs more is refused before it is read (default: 4 GiB, or half the free memory if less)",
+    )
+
+
+def take_budget(args: argparse.Namespace) -> int | None:
+    """``--max-take-mb`` in bytes for `offline.formats.read_take`'s ``max_bytes``; None when not given."""
+    mb = getattr(args, "max_take_mb", None)
+    if mb is None:
+        return None
+    if not (math.isfinite(mb) and mb > 0):
+        raise ValueError(f"--max-take-mb must be a positive number of MB, got {mb:g}")
+    return int(mb * 1e6)
 
 
 def add_settings_arguments(p: argparse.ArgumentParser) -> None:

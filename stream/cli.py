@@ -20,7 +20,7 @@ import sys
 
 from offline.errors import TakeError, missing_extra
 from offline.logs import add_verbosity, setup_logging
-from offline.options import add_choosing_arguments, add_performer_left, add_settings_arguments
+from offline.options import add_choosing_arguments, add_performer_left, add_settings_arguments, add_take_budget
 from stream.commands import DEFAULT_LOOKAHEAD_S, cmd_calibrate, cmd_run, cmd_send
 from stream.demo import DEFAULT_OUT, cmd_demo
 
@@ -42,6 +42,7 @@ def parser() -> argparse.ArgumentParser:
     cal.add_argument("-o", "--output", required=True, metavar="MODEL.npz", help="where to save the model")
     cal.add_argument("--fps", type=float, default=None, help="frame rate; overrides the file's own")
     add_performer_left(cal)
+    add_take_budget(cal)
     add_settings_arguments(cal)
     run = sub.add_parser("run", help="replay a recorded take, or serve OSC, through the processor")
     add_verbosity(run)
@@ -179,6 +180,7 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--report", metavar="REPORT.json", help="write the plans and latency as JSON")
     run.add_argument("--fps", type=float, default=None, help="frame rate; overrides the file's own")
     add_performer_left(run)
+    add_take_budget(run)
     add_choosing_arguments(run)
     send = sub.add_parser("send", help="stream a recorded take as /face/frame bundles")
     add_verbosity(send)
@@ -193,6 +195,7 @@ def parser() -> argparse.ArgumentParser:
         help="largest datagram; larger frames go in chunks (default: %(default)s)",
     )
     send.add_argument("--no-end", action="store_true", help="do not send /face/end after the last frame")
+    add_take_budget(send)
     dump = sub.add_parser("serial-dump", help="print decoded serial packets", add_help=False)
     dump.add_argument("rest", nargs=argparse.REMAINDER)
     demo = sub.add_parser("demo", help="the main job (also what no command does)")

@@ -17,15 +17,14 @@ from pathlib import Path
 
 import numpy as np
 
-from offline.options import load_model, settings_from, write_json
+from offline.options import load_model, settings_from, take_budget
 from stream.outputs import (
     check_outputs,
     describe_sink_errors,
     open_sinks,
     outputs_health,
-    passed_json,
-    sink_errors,
     weight_options,
+    write_live,
     write_run,
 )
 from stream.status import StatusLine, live_status
@@ -73,18 +72,35 @@ class Stop:
 
 
 def cmd_calibrate(args) -> int:
+    from offline.files import check_output, save
     from offline.formats import read_take
     from offline.pipeline import learn
 
-    take = read_take(args.take, fps=args.fps, performer_left=args.performer_left)
+    check_output(args.output)
+    take = read_take(args.take, fps=args.fps, performer_left=args.performer_left, max_bytes=take_budget(args))
     model = learn(take, settings_from(args))
-    Path(args.output).parent.mkdir(parents=True, exist_ok=True)
-    model.save(args.output)
+
+    def write(path: str) -> None:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        model.save(path)
+
+    saved = save("the model", args.output, write)
     print(
-        f"{args.output}: {model.components} components, {model.bank.size} expressions in the bank, "
+        f"{saved.wrote or args.output}: {model.components} components, {model.bank.size} expressions in the bank, "
         f"filter reach {model.settings.filter.reach} frames (lookahead at least {model.settings.filter.reach + 2})"
     )
-    return 0
+    return finish([saved])
+
+
+def finish(saved: list) -> int:
+    """0 when every output was written where asked; else the one line of `offline.files.failure_line` and 1."""
+    from offline.files import failure_line
+
+    line = failure_line(saved)
+    if line is None:
+        return 0
+    print(f"python -m stream: error: {line}", file=sys.stderr)
+    return 1
 
 
 def live_source(args, model):
@@ -116,7 +132,7 @@ def resume_options(args, model):
         raise ValueError("--state-every is how often --state is written, which is not given")
     if args.state_every is not None and not args.state_every > 0:
         raise ValueError(f"--state-every must be a positive number of seconds, got {args.state_every}")
-    if args.state and not Path(args.state).resolve().parent.is_dir():
+    if args.state and not Path(args.state).resolve().parent.is_dir():  # save_state makes no folder
         raise ValueError(f"--state {args.state}: the folder {str(Path(args.state).parent)!r} does not exist")
     state = None
     if args.resume:
@@ -142,8 +158,9 @@ def resume_options(args, model):
 
 
 def cmd_serve(args, model, state=None, checkpoint=None) -> int:
+    from offline.files import written
     from stream.net import parse_address
-    from stream.report import Recorder, plan_json, report_json, write_recording
+    from stream.report import Recorder, plan_json
     from stream.serve import serve
 
     listen = parse_address(args.osc_in or args.llf_in or args.vmc_in)
@@ -177,38 +194,10 @@ def cmd_serve(args, model, state=None, checkpoint=None) -> int:
         line.done()
         for s in sinks:
             s.close()
-    written = []
-    if recorder is not None and recorder.positions:
-        write_recording(
-            args.out,
-            np.array(recorder.positions),
-            model.fps,
-            model.names,
-            model.units,
-            index=np.array(recorder.index),
-            emitted_after_input=np.array(recorder.released_by),
-            components=np.array(recorder.components),
-        )
-        written.append(args.out)
-    if args.report:
-        write_json(
-            args.report,
-            report_json(
-                result.received,
-                model.points,
-                model.fps,
-                args.lookahead,
-                result.plans,
-                model,
-                dropped=result.dropped,
-                takes=result.takes,
-                sink_errors=sink_errors(sinks),
-                **passed_json(result),
-            ),
-        )
-        written.append(args.report)
+    saved = write_live(args, recorder, result, model, sinks)
+    done = written(saved)
     if checkpoint is not None and checkpoint.written is not None:
-        written.append(f"the state {args.state}")
+        done.append(f"the state {args.state}")
     dropped = ", ".join(f"{k} {v}" for k, v in sorted(result.dropped.items()) if v) or "none"
     print(
         f"{result.received} frames in, {result.emitted} out, {result.plan_count} anticipations"
@@ -216,10 +205,10 @@ def cmd_serve(args, model, state=None, checkpoint=None) -> int:
         + f"; dropped: {dropped}"
         + "".join(f"; passed through: {k.replace('_', ' ')} {v}" for k, v in result.passed.items())
         + describe_sink_errors(sinks)
-        + (f"; wrote {', '.join(written)}" if written else ""),
+        + (f"; wrote {', '.join(done)}" if done else ""),
         file=sys.stderr,
     )
-    return 0
+    return finish(saved)
 
 
 def cmd_run(args) -> int:
@@ -235,7 +224,7 @@ def cmd_run(args) -> int:
     if args.replay:
         from offline.model_fit import fit_to
 
-        take = read_take(args.replay, fps=args.fps, performer_left=args.performer_left)
+        take = read_take(args.replay, fps=args.fps, performer_left=args.performer_left, max_bytes=take_budget(args))
         # The model converted to the take (units, rate, point order) when asked; else a mismatch is one line.
         model = fit_to(take, model, rescale=args.rescale, resample=args.resample)
     elif args.rescale or args.resample:
@@ -273,12 +262,15 @@ def cmd_run(args) -> int:
                 should_stop=stop,
                 state=state,
                 checkpoint=checkpoint,
+                health=(lambda: outputs_health(sinks)) if sinks else None,
             )
     finally:
         for s in sinks:
             s.close()
-    write_run(args, result, take, model)
-    written = [args.out] if args.out else []
+    from offline.files import written as written_at
+
+    saved = write_run(args, result, take, model, sinks)
+    written = written_at(saved)
     if checkpoint is not None and checkpoint.written is not None:
         written.append(f"the state {args.state}")
     print(
@@ -289,7 +281,7 @@ def cmd_run(args) -> int:
         + describe_sink_errors(sinks)
         + (f"; wrote {', '.join(written)}" if written else "")
     )
-    return 0
+    return finish(saved)
 
 
 def cmd_send(args) -> int:
@@ -297,7 +289,7 @@ def cmd_send(args) -> int:
     from stream.net import parse_address
     from stream.osc.send import send_take
 
-    take = read_take(args.take)
+    take = read_take(args.take, max_bytes=take_budget(args))
     fps = args.fps or take.fps
     to = parse_address(args.to)
     print(f"sending {take.frames} frames x {take.points} points to {to[0]}:{to[1]} at {fps:g} fps", file=sys.stderr)

@@ -14,8 +14,9 @@ from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
+from offline.files import check_output_folder
 from offline.options import SAMPLE_REFS, add_settings_arguments, choosing_overrides, sample_path, settings_from
-from stream.commands import default_lookahead
+from stream.commands import default_lookahead, finish
 from stream.outputs import write_run
 
 DEFAULT_OUT = Path("stream-out")
@@ -40,8 +41,7 @@ def cmd_demo(args) -> int:
             f"the lookahead must be at least r_f + 2 = {settings.filter.reach + 2} frames, got {args.lookahead}"
         )
     out = Path(args.out_dir or (f"{DEFAULT_OUT}-weights" if weights else DEFAULT_OUT))
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"{out}: is not a folder")
+    check_output_folder(out)  # not a folder, or one where nothing can be written: refused before the run
     out.mkdir(parents=True, exist_ok=True)
     if weights:
         from stream import weight_demo
@@ -71,22 +71,22 @@ def cmd_demo(args) -> int:
     print(f"  {len(result.plans)} anticipations planned in {time.perf_counter() - t0:.1f} s")
     if weights:
         weight_demo.write_weight_recording(out, result, take)
-        write_run(
+        saved = write_run(
             argparse.Namespace(out=None, report=str(out / "report.json"), lookahead=args.lookahead), result, take, model
         )
         if weight_demo.plot(model, take, result, out / "before_after.png") is None:
             print("  (before_after.png skipped: matplotlib is not installed; pip install 'facial-anticipation[plots]')")
         print(f"wrote {out}/: {', '.join(weight_demo.OUTPUTS)}")
-        return 0
+        return finish(saved)
     write_take(out / "sample_anticipated.npz", result.positions, take.fps, take.names, take.units)
     demo = argparse.Namespace(out=str(out / "recording.npz"), report=str(out / "report.json"), lookahead=args.lookahead)
-    write_run(demo, result, take, model)
+    saved = write_run(demo, result, take, model)
     if plot_before_after is not None:
         plot_before_after(model, take, result, out / "before_after.png")
     else:
         print("  (before_after.png skipped: matplotlib is not installed; pip install 'facial-anticipation[plots]')")
     print(f"wrote {out}/: sample_anticipated.npz, recording.npz, report.json, model.npz, before_after.png")
-    return 0
+    return finish(saved)
 
 
 def parser_defaults() -> argparse.Namespace:

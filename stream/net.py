@@ -5,7 +5,10 @@ Every failure is a ValueError naming the address, one line for the operator.
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import socket
+import sys
 
 
 def parse_address(text: str, default_host: str = "127.0.0.1") -> tuple[str, int]:
@@ -29,6 +32,23 @@ def resolve(address: tuple[str, int]) -> tuple[str, int]:
     except socket.gaierror as exc:
         raise ValueError(f"cannot send to {host}:{port}: {exc.strerror}") from None
     return str(found[0]), int(found[1])  # AF_INET: (host, port)
+
+
+def udp_sender(address: tuple[str, int]) -> socket.socket:
+    """A non-blocking UDP socket for sending to the resolved `address`; on Linux connected to it, so that a port
+    where nothing listens is reported (the ICMP "port unreachable" an earlier datagram brought is a later send's
+    ECONNREFUSED: `is_refused`), which Linux tells a connected socket only. Sent with ``sendto`` as before."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.setblocking(False)
+    if sys.platform.startswith("linux"):  # elsewhere sendto on a connected socket is refused (EISCONN)
+        with contextlib.suppress(OSError):  # unroutable now: sendto says so per datagram, as unconnected
+            sock.connect(address)
+    return sock
+
+
+def is_refused(exc: OSError) -> bool:
+    """Whether a send failed because nothing listens at the destination's port (ECONNREFUSED)."""
+    return exc.errno == errno.ECONNREFUSED
 
 
 def listen_socket(listen: tuple[str, int]) -> socket.socket:

@@ -1,9 +1,11 @@
 """A run's outputs, as the command line asks for them (``run`` in ``stream.commands``, and ``stream.demo``).
 
-`check_outputs` refuses bad output paths before anything runs; `open_sinks` opens the outputs ``--osc-out``,
-``--llf-out``, ``--vmc-out`` and ``--serial`` ask for; `sink_errors`, `outputs_health` and `describe_sink_errors` say
-what each sent and lost (for the report, the status line and the last line); `write_run` writes a replay's
-recording and report (``stream.report``).
+`check_outputs` refuses bad output paths before anything runs (each proven writable: `offline.files.check_output`);
+`open_sinks` opens the outputs ``--osc-out``, ``--llf-out``, ``--vmc-out`` and ``--serial`` ask for; `sink_errors`,
+`outputs_health` and `describe_sink_errors` say what each sent and lost (for the report, the status line and the last
+line: send errors, and ``refused``, the datagrams a port where nothing listens refused); `write_run` and `write_live`
+write a run's recording and report (``stream.report``), each at a fallback when its own path fails at the end
+(`offline.files.save`, said by `offline.files.failure_line`).
 """
 
 from __future__ import annotations
@@ -16,15 +18,21 @@ from offline.options import write_json
 
 
 def check_outputs(args, model=None) -> None:
-    """Refuse bad output paths before anything runs (a recording's format, for the model's kind when given, and
-    folders)."""
+    """Refuse bad output paths before anything runs: a recording's format, folders, paths that are not regular
+    files and folders where nothing can be written (``--out``, ``--report``, ``--state``); given the model, only
+    whether the recording's format holds its kind."""
     from stream.report import check_output_path, check_recording_path
     from stream.weight_frames import is_weight_model
 
+    if model is not None:
+        if getattr(args, "out", None):
+            check_recording_path(args.out, "weights" if is_weight_model(model) else "points")
+        return
     if getattr(args, "out", None):
-        check_recording_path(args.out, None if model is None else ("weights" if is_weight_model(model) else "points"))
-    if getattr(args, "report", None):
-        check_output_path(args.report)
+        check_recording_path(args.out)
+    for path in (getattr(args, "report", None), getattr(args, "state", None)):
+        if path:
+            check_output_path(path)
 
 
 def weight_options(args) -> list[str]:
@@ -86,12 +94,16 @@ def passed_json(result) -> dict:
 
 
 def sink_errors(sinks) -> dict:
-    """What each output lost: OSC send errors, serial drops by reason."""
+    """What each output lost: UDP send errors and refusals (``refused``: nothing listens at the port), serial drops
+    by reason."""
     out = {}
     for s in sinks:
-        errors = getattr(s, "errors", 0)
-        if errors:
-            out[f"{getattr(s, 'label', 'osc')} {s.address[0]}:{s.address[1]}"] = {"send_errors": errors}
+        errors, refused = getattr(s, "errors", 0), getattr(s, "refused", 0)
+        if errors or refused:
+            lost = {"send_errors": errors} if errors else {}
+            out[f"{getattr(s, 'label', 'osc')} {s.address[0]}:{s.address[1]}"] = lost | (
+                {"refused": refused} if refused else {}
+            )
         counts = getattr(s, "counts", None)
         if callable(counts):
             from stream.serial.port import DROP_REASONS
@@ -110,6 +122,7 @@ def outputs_health(sinks) -> str:
             parts.append(
                 f"{getattr(s, 'label', 'osc')} {s.address[0]}:{s.address[1]} sent {s.sent}"
                 + (f" errors {s.errors}" if s.errors else "")
+                + (f" refused {s.refused}" if getattr(s, "refused", 0) else "")
             )
         counts = getattr(s, "counts", None)
         if callable(counts):
@@ -130,33 +143,83 @@ def describe_sink_errors(sinks) -> str:
     )
 
 
-def write_run(args, result, take, model) -> None:
-    """A replay's recording (``--out``, any take format) and report (``--report``)."""
+def write_run(args, result, take, model, sinks=()) -> list:
+    """A replay's recording (``--out``, any take format) and report (``--report``, with what `sinks` lost), each at
+    its path or, when that fails, at a fallback: the `offline.files.Saved` of each."""
+    from offline.files import save
     from stream.report import plan_json, report_json, write_recording
 
+    saved = []
     if args.out:
-        write_recording(
-            args.out,
-            result.positions,
-            take.fps,
-            take.names,
-            take.units,
-            template=take,
-            emitted_after_input=result.emitted_after_input,
-            latency_s=result.latency_s,
-            # A resumed replay's recording starts at its first frame out: each frame's output index.
-            **({"index": result.first + np.arange(len(result.positions))} if result.first else {}),
+        saved.append(
+            save(
+                "the recording",
+                args.out,
+                lambda path: write_recording(
+                    path,
+                    result.positions,
+                    take.fps,
+                    take.names,
+                    take.units,
+                    template=take,
+                    emitted_after_input=result.emitted_after_input,
+                    latency_s=result.latency_s,
+                    # A resumed replay's recording starts at its first frame out: each frame's output index.
+                    **({"index": result.first + np.arange(len(result.positions))} if result.first else {}),
+                ),
+            )
         )
     if args.report:
-        write_json(
-            args.report,
-            report_json(
-                len(result.positions),
-                take.points,
-                take.fps,
-                args.lookahead,
-                [plan_json(f, p, model) for f, p in result.plans],
-                model,
-                result.latency_s[np.isfinite(result.latency_s)],
-            ),
+        report = report_json(
+            len(result.positions),
+            take.points,
+            take.fps,
+            args.lookahead,
+            [plan_json(f, p, model) for f, p in result.plans],
+            model,
+            result.latency_s[np.isfinite(result.latency_s)],
+            **({"sink_errors": sink_errors(sinks)} if sinks else {}),
         )
+        saved.append(save("the report", args.report, lambda path: write_json(path, report)))
+    return saved
+
+
+def write_live(args, recorder, result, model, sinks) -> list:
+    """A live run's recording (what `recorder` kept, when frames left) and report, each at its path or, when that
+    fails, at a fallback: the `offline.files.Saved` of each."""
+    from offline.files import save
+    from stream.report import report_json, write_recording
+
+    saved = []
+    if recorder is not None and recorder.positions:
+        saved.append(
+            save(
+                "the recording",
+                args.out,
+                lambda path: write_recording(
+                    path,
+                    np.array(recorder.positions),
+                    model.fps,
+                    model.names,
+                    model.units,
+                    index=np.array(recorder.index),
+                    emitted_after_input=np.array(recorder.released_by),
+                    components=np.array(recorder.components),
+                ),
+            )
+        )
+    if args.report:
+        report = report_json(
+            result.received,
+            model.points,
+            model.fps,
+            args.lookahead,
+            result.plans,
+            model,
+            dropped=result.dropped,
+            takes=result.takes,
+            sink_errors=sink_errors(sinks),
+            **passed_json(result),
+        )
+        saved.append(save("the report", args.report, lambda path: write_json(path, report)))
+    return saved

@@ -44,8 +44,9 @@ class Replay:
 class Status:
     """A one-line live status on a terminal (frame, latency, expressions seen, anticipations planned)."""
 
-    def __init__(self, out: TextIO | None, frames: int, fps: float, lookahead: int):
+    def __init__(self, out: TextIO | None, frames: int, fps: float, lookahead: int, health=None):
         self.out = out
+        self.health = health  # () -> str: what the outputs sent and lost, or None
         self.frames = frames
         self.fps = fps
         self.lookahead = lookahead
@@ -62,7 +63,9 @@ class Status:
         self.out.write(
             ("\r" if self.tty else "") + f"frame {j + 1:6d}/{self.frames}  latency {self.lookahead} frames = "
             f"{1000 * self.lookahead / self.fps:.0f} ms (measured {1000 * latency_s:6.1f} ms)  "
-            f"expressions {expressions:4d}  anticipations {plans:3d}" + ("" if self.tty else "\n")
+            f"expressions {expressions:4d}  anticipations {plans:3d}"
+            + (f"  {self.health()}" if self.health is not None else "")
+            + ("" if self.tty else "\n")
         )
         self.out.flush()
 
@@ -78,6 +81,7 @@ def replay(
     should_stop=None,
     state=None,
     checkpoint=None,
+    health=None,
 ) -> Replay:
     """Push a take frame by frame through a :class:`Processor` and record what leaves.
 
@@ -96,6 +100,8 @@ def replay(
         the state's ``emitted`` on) is what the uncut replay gives.
     checkpoint : stream.driver.Checkpoint | None
         Write the state there every few seconds and before the last frames are flushed.
+    health : callable() -> str | None
+        What the outputs sent and lost (``stream.outputs.outputs_health``), shown at the end of the status line.
     """
     from stream.driver import Driver
     from stream.weight_frames import Carried, take_rotations
@@ -111,7 +117,7 @@ def replay(
     driver = Driver(model, lookahead, [record, *(sinks or [])], live=live, state=state, checkpoint=checkpoint)
     rotations = take_rotations(take)  # a Live Link Face take's head and eyes leave with their frames
     arrival = np.full(total, np.nan)  # the frames in before a resume came in another run
-    line = Status(status, total, take.fps, lookahead)
+    line = Status(status, total, take.fps, lookahead, health)
     start = time.perf_counter() - begin / take.fps
     pushed = begin
     for j in range(begin, total):

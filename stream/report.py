@@ -73,7 +73,9 @@ def report_json(
 
 def check_recording_path(path: str, kind: str | None = None) -> None:
     """Refuse, before anything runs, a recording path whose format is unknown, cannot hold a take of ``kind``
-    ("points" or "weights", when known) or that is a folder."""
+    ("points" or "weights", when known), that is a folder or not a regular file, or where no file can be written
+    (`offline.files.check_output`: a temporary file is created and removed beside it)."""
+    from offline.files import check_output
     from offline.formats import format_for, suffixes
 
     p = Path(path)
@@ -83,20 +85,15 @@ def check_recording_path(path: str, kind: str | None = None) -> None:
         raise ValueError(f"{path}: unknown output format {suffix!r}: use {', '.join(known)}")
     if kind is not None:
         format_for(path, writing=True, kind=kind)  # a TakeError naming the file: ".c3d cannot hold weights"
-    if p.is_dir():
-        raise ValueError(f"{path}: is a folder, not a file")
+    check_output(path)
 
 
 def check_output_path(path: str) -> None:
-    """Refuse, before anything runs, an output path that is a folder or whose folder cannot be made."""
-    p = Path(path)
-    if p.is_dir():
-        raise ValueError(f"{path}: is a folder, not a file")
-    parent = p.parent
-    while not parent.exists():
-        parent = parent.parent
-    if not parent.is_dir():
-        raise ValueError(f"{path}: {parent} is not a folder")
+    """Refuse, before anything runs, an output path that is a folder or not a regular file, below a file, or where
+    no file can be written (`offline.files.check_output`)."""
+    from offline.files import check_output
+
+    check_output(path)
 
 
 def write_recording(path: str, positions: np.ndarray, fps: float, names, units: str, template=None, **arrays) -> None:

@@ -16,13 +16,25 @@ from offline.batch.run import PROG, run
 from offline.batch.task import error_line
 from offline.cli import parser as offline_parser
 from offline.errors import TakeError
+from offline.files import check_output_folder
 from offline.formats import suffixes
 from offline.options import CHOOSING, REFINED_OPTIONS, add_settings_arguments
 
 # The options of python -m offline that the batch's layout replaces: the input, the outputs, plots and models.
 LAYOUT = ("help", "input", "output", "report", "plots", "save_model")
 # Those run_take applies besides the settings and the choosing options.
-APPLIED = ("model", "frame", "fps", "horizon", "live", "rescale", "resample", "performer_left", "verbosity")
+APPLIED = (
+    "model",
+    "frame",
+    "fps",
+    "horizon",
+    "live",
+    "rescale",
+    "resample",
+    "performer_left",
+    "max_take_mb",
+    "verbosity",
+)
 
 
 def parser() -> argparse.ArgumentParser:
@@ -124,8 +136,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.workers is not None and args.workers < 1:
             raise ValueError(f"--workers must be at least 1, got {args.workers}")
-        if outdir.exists() and not outdir.is_dir():
-            raise TakeError(str(outdir), "is not a folder")
+        check_output_folder(outdir)  # not a folder, or one where nothing can be written: refused before the run
         refused = unapplied(args)
         if refused:
             raise ValueError(f"{', '.join(refused)}: not applied by {PROG} yet")

@@ -15,7 +15,7 @@ from offline.batch.summary import SUMMARY_CSV, SUMMARY_JSON
 from offline.batch.task import model_with
 from offline.errors import TakeError
 from offline.formats import suffixes
-from offline.options import CHOOSING, REFINED_OPTIONS, settings_from
+from offline.options import CHOOSING, REFINED_OPTIONS, settings_from, take_budget
 
 REPORT_SUFFIX = ".report.json"
 DONE = ("ok", "skipped")  # statuses whose outputs are complete
@@ -118,6 +118,7 @@ def job_from(args: argparse.Namespace) -> tuple[dict, dict, str]:
         "rescale": args.rescale,
         "resample": args.resample,
         "performer_left": args.performer_left,
+        "max_bytes": take_budget(args),  # how much a take may take to read: not a setting, not hashed
     }
     recorded = {
         "settings": settings.to_json(),

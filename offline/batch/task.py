@@ -63,7 +63,9 @@ def run_take(source: str, outputs: dict[str, str], job: dict, model: str | None 
     }
     written: list[Path] = []
     try:
-        take = read_take(source, fps=job["fps"], performer_left=job.get("performer_left"))
+        take = read_take(
+            source, fps=job["fps"], performer_left=job.get("performer_left"), max_bytes=job.get("max_bytes")
+        )
         summary.update(frames=take.frames, fps=take.fps, **_extent(take))
         if take.fps > 240 and job["fps"] is None:
             summary["warning"] = f"{take.fps:g} fps from the file's timestamps; pass --fps if that is wrong"

@@ -39,8 +39,9 @@ import numpy as np
 
 from offline.blendshapes import WEIGHT_UNITS, is_weights
 from offline.errors import TakeError
+from offline.files import check_input
 from offline.formats import animface_csv, c3d, livelink_csv, npz, openface_csv, weights_npz
-from offline.formats.common import IO_ERRORS, atomic_output, one_line
+from offline.formats.common import IO_ERRORS, atomic_output, check_values, one_line
 from offline.take import Take
 
 # How much of a file a sniff sees: far more than the header of any CSV layout read here.
@@ -88,13 +89,15 @@ class Format:
 FORMATS: dict[str, Format] = {
     f.name: f
     for f in (
-        Format("npz", (".npz",), npz.read, npz.write, title="points"),
+        Format("npz", (".npz",), npz.read, npz.write, title="points", options=("max_bytes",)),
         Format("weights_npz", (".npz",), weights_npz.read, weights_npz.write, weights_npz.sniff, "weights",
-               "blendshape weights"),
+               "blendshape weights", ("max_bytes",)),
         Format("livelink_csv", (".csv",), livelink_csv.read, livelink_csv.write, livelink_csv.sniff, "weights",
-               "Live Link Face", ("performer_left",)),
-        Format("openface_csv", (".csv",), openface_csv.read, sniff=openface_csv.sniff, title="OpenFace 2.x"),
-        Format("animface_csv", (".csv",), animface_csv.read, animface_csv.write, title="AnimFace"),
+               "Live Link Face", ("performer_left", "max_bytes")),
+        Format("openface_csv", (".csv",), openface_csv.read, sniff=openface_csv.sniff, title="OpenFace 2.x",
+               options=("max_bytes",)),
+        Format("animface_csv", (".csv",), animface_csv.read, animface_csv.write, title="AnimFace",
+               options=("max_bytes",)),
         Format("c3d", (".c3d",), c3d.read, c3d.write),
     )
 }  # fmt: skip
@@ -199,7 +202,12 @@ def _head(file: Path) -> bytes:
         return fh.read(HEAD_BYTES)
 
 
-def read_take(path: str | os.PathLike[str], fps: float | None = None, performer_left: str | None = None) -> Take:
+def read_take(
+    path: str | os.PathLike[str],
+    fps: float | None = None,
+    performer_left: str | None = None,
+    max_bytes: int | None = None,
+) -> Take:
     """Read a take from a ``.npz``, ``.csv`` or ``.c3d`` file (chosen by suffix, case-insensitive).
 
     Parameters
@@ -220,6 +228,10 @@ def read_take(path: str | os.PathLike[str], fps: float | None = None, performer_
         For a Live Link Face CSV: which header layout's Left is the performer's left (the newer UpperCamelCase
         ``EyeBlinkLeft`` one, the default, or the older lowerCamelCase one); the other layout's sides are
         swapped. Other formats ignore it.
+    max_bytes : int | None
+        The memory reading the take may take: the ``.npz`` formats' arrays as float64, a CSV's cells as they are
+        read (`csv_table.read_table`); None is `archive.memory_budget` (4 GiB, or half the memory available if
+        less). ``--max-take-mb`` on the command lines.
 
     Returns
     -------
@@ -232,16 +244,15 @@ def read_take(path: str | os.PathLike[str], fps: float | None = None, performer_
     Raises
     ------
     TakeError
-        Missing file, unknown suffix, unreadable or corrupt file, wrong shape, no frames or points,
-        non-numeric cells, no frame rate, a `performer_left` that is neither layout.
+        Missing file, a path that is not a regular file (a FIFO, a device, a folder: refused before it is opened),
+        unknown suffix, unreadable or corrupt file, wrong shape, no frames or points, non-numeric cells, no frame
+        rate, a `performer_left` that is neither layout, a file larger than `max_bytes` allows, a sample larger
+        than `common.MAX_SAMPLE` in magnitude (`common.check_values`).
     """
     source = str(path)
     fitting = _fitting(source, writing=False)  # the suffix is checked before the file
     file = Path(path)
-    if not file.exists():
-        raise TakeError(source, "no such file")
-    if not file.is_file():
-        raise TakeError(source, "is not a regular file")
+    check_input(file)  # a FIFO would block open() for ever, a device never end
     given = None
     if fps is not None:
         try:
@@ -252,11 +263,17 @@ def read_take(path: str | os.PathLike[str], fps: float | None = None, performer_
             raise TakeError(source, f"fps must be a positive number, got {fps!r}")
     if performer_left is not None and performer_left not in PERFORMER_LEFT:
         raise TakeError(source, f"performer_left must be 'upper_camel' or 'lower_camel', got {performer_left!r}")
-    options = {"performer_left": performer_left} if performer_left is not None else {}
+    if max_bytes is not None and not max_bytes > 0:
+        raise TakeError(source, f"the memory budget must be positive, got {max_bytes} bytes")
+    options: dict = {"performer_left": performer_left} if performer_left is not None else {}
+    if max_bytes is not None:
+        options["max_bytes"] = int(max_bytes)
     try:
         head = _head(file) if len(fitting) > 1 else None  # only a shared suffix needs a look inside
         fmt = _pick(fitting, head)
-        return fmt.read(file, source, given, **{k: v for k, v in options.items() if k in fmt.options})
+        take = fmt.read(file, source, given, **{k: v for k, v in options.items() if k in fmt.options})
+        check_values(take)
+        return take
     except TakeError:
         raise
     except IO_ERRORS as exc:

@@ -19,8 +19,9 @@ from offline.formats.csv_table import read_table
 from offline.take import Take
 
 
-def read(file: Path, source: str, fps: float | None) -> Take:
-    """Read an AnimFace-layout CSV; `fps`, when given, overrides the ``time_s`` column's rate.
+def read(file: Path, source: str, fps: float | None, max_bytes: int | None = None) -> Take:
+    """Read an AnimFace-layout CSV; `fps`, when given, overrides the ``time_s`` column's rate; `max_bytes` is the
+    memory reading it may take (`csv_table.read_table`).
 
     Returns
     -------
@@ -28,7 +29,7 @@ def read(file: Path, source: str, fps: float | None) -> Take:
         positions : (T, N, 3) float64, one point per ``<name>_X, _Y, _Z`` triple, in the order in which each
         name's first column appears; ``meta["format"] == "csv"``.
     """
-    cells, index = read_table(file, source)
+    cells, index = read_table(file, source, max_bytes)
     points: dict[str, dict[str, int]] = {}
     for name, col in index.items():
         if name in ("frame", "time_s"):

@@ -14,12 +14,14 @@ from __future__ import annotations
 
 import math
 import os
+import stat
 import zipfile
 import zlib
 from dataclasses import dataclass
 
 import numpy as np
 
+from offline.files import file_type
 from offline.formats.common import one_line
 
 MAX_BYTES = 4 << 30  # the most array bytes one file may bring, whatever the machine
@@ -61,12 +63,19 @@ def memory_budget() -> int:
     return MAX_BYTES if avail is None else max(0, min(MAX_BYTES, avail // 2))
 
 
-def over_budget(what: str, nbytes: int, budget: int | None = None) -> str | None:
-    """The message refusing `nbytes` for `what` when they exceed `budget` (default `memory_budget()`), else None."""
+# What a take's refusal adds: the command lines' option that sets another budget.
+TAKE_HINT = "--max-take-mb sets another"
+
+
+def over_budget(what: str, nbytes: int, budget: int | None = None, hint: str = "") -> str | None:
+    """The message refusing `nbytes` for `what` when they exceed `budget` (default `memory_budget()`), else None;
+    `hint` ends the parenthesis (`TAKE_HINT`)."""
+    why = "4 GiB, or half the free memory" if budget is None else "the budget given"
     budget = memory_budget() if budget is None else budget
     if nbytes <= budget:
         return None
-    return f"{what} would take {human(nbytes)}; at most {human(budget)} can be read (4 GiB, or half the free memory)"
+    why += f"; {hint}" if hint else ""
+    return f"{what} would take {human(nbytes)}; at most {human(budget)} can be read ({why})"
 
 
 @dataclass(frozen=True)
@@ -122,11 +131,15 @@ class Archive:
     Raises
     ------
     ArchiveError
-        Not a zip file (a text file, a truncated archive: "not a zip file"), a single ``.npy`` array, too many
+        Not a regular file (a FIFO, a device), not a zip file (a text file, a truncated archive: "not a zip
+        file"), a single ``.npy`` array, too many
         members, a member whose ``.npy`` header cannot be read. ``OSError`` for a file that cannot be opened.
     """
 
     def __init__(self, file: str | os.PathLike[str]):
+        mode = os.stat(file).st_mode
+        if not stat.S_ISREG(mode):  # before open(): a FIFO would block it for ever, a device never end
+            raise ArchiveError(f"it is {file_type(mode)}, not a regular file")
         with open(file, "rb") as fh:
             head = fh.read(len(NPY_MAGIC))
         if head == NPY_MAGIC:

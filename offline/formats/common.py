@@ -9,7 +9,6 @@ from __future__ import annotations
 import contextlib
 import csv
 import os
-import secrets
 import signal
 import threading
 import zipfile
@@ -20,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from offline.errors import TakeError
+from offline.files import temporary_beside
 from offline.take import Take
 
 # Exceptions that mean "this file cannot be read/written" rather than a bug in a format module.
@@ -43,7 +43,7 @@ def atomic_output(path: str | os.PathLike[str]) -> Iterator[Path]:
     target = Path(path)
     if not target.parent.is_dir():
         raise TakeError(str(path), f"cannot write: directory {str(target.parent)!r} does not exist")
-    tmp = target.with_name(f".{target.name}.{secrets.token_hex(4)}.tmp{target.suffix.lower()}")
+    tmp = temporary_beside(target)
     created = False
     try:
         # A Ctrl-C between creating the file and knowing it was created would leave it behind: the signals wait.
@@ -109,3 +109,43 @@ def pick_fps(source: str, own: float | None, given: float | None, why_none: str)
 def point_names(take: Take) -> list[str]:
     """The take's point names, or ``p0, p1, ...`` for formats that need a name per point (CSV, C3D)."""
     return take.names if take.names is not None else [f"p{n}" for n in range(take.points)]
+
+
+# The largest sample a take may hold, in magnitude: float32's range, what every live input and output carries (a
+# value past it cannot come live). No capture comes near it, and the analysis of what is within never overflows.
+MAX_SAMPLE = float(np.finfo(np.float32).max)
+_CHUNK = 1 << 20  # samples looked at a time on the error path
+
+
+def check_values(take: Take) -> None:
+    """Refuse a take holding a finite sample larger than `MAX_SAMPLE` in magnitude, in one line naming the
+    point (or channel) and frame of the largest; non-finite samples are missing ones and pass.
+
+    Every reader's take goes through it (`offline.formats.read_take`), so calibrating, replaying, sending and
+    ``python -m offline`` refuse the same take with the same line."""
+    x = take.positions
+    if x.size == 0:
+        return
+    hi, lo = np.fmax.reduce(x, axis=None), np.fmin.reduce(x, axis=None)  # NaN ignored, no copy of the take
+    if not (hi > MAX_SAMPLE or lo < -MAX_SAMPLE):
+        return
+    flat = x.reshape(x.shape[0], -1)
+    step = max(1, _CHUNK // max(1, flat.shape[1]))
+    largest, where = 0.0, None
+    for start in range(0, flat.shape[0], step):
+        a = np.abs(flat[start : start + step])
+        a[~np.isfinite(a)] = 0.0
+        k = int(np.argmax(a))
+        if a.flat[k] > largest:
+            largest, where = float(a.flat[k]), (start + k // flat.shape[1], (k % flat.shape[1]) // 3)
+    if where is None or largest <= MAX_SAMPLE:
+        return  # only infinities: missing samples
+    from offline.blendshapes import WEIGHT_UNITS
+
+    t, n = where
+    what = "channel" if take.units == WEIGHT_UNITS else "point"
+    raise TakeError(
+        take.source,
+        f"{what} {take.point_name(n)!r} has samples too large to analyse (the largest is {largest:.3g}, at frame "
+        f"{t}; a take's samples are at most {MAX_SAMPLE:.3g} in magnitude, float32's range)",
+    )

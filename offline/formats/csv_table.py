@@ -8,13 +8,23 @@ from __future__ import annotations
 
 import csv
 import io
+import itertools
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from offline.errors import TakeError
+from offline.formats.archive import TAKE_HINT, human, memory_budget
 from offline.formats.common import one_line
+
+# Reading a CSV holds its cells as text, in Python's rows and then in numpy's table, before they are numbers. Before
+# the file is opened: at least this many bytes of memory a byte of file (the bundled sample as an AnimFace CSV takes
+# 8.8, a Live Link Face CSV 16, its short cells padded to its timecodes' width).
+BYTES_PER_BYTE = 8
+CELL_BYTES = 72  # a cell in Python's rows as the file is read: a short str (64 bytes, pymalloc's) and its slot
+_BLOCK = 1 << 20  # cells converted to numbers at a time
 
 
 @dataclass(frozen=True)
@@ -27,18 +37,27 @@ class Cells:
     source: str
 
     def numbers(self, cols: list[int]) -> np.ndarray:
-        """Columns `cols` as (T, len(cols)) float64; empty cells and ``nan`` are NaN."""
-        cells = np.char.strip(self.table[:, cols])
+        """Columns `cols` as (T, len(cols)) float64; empty cells and ``nan`` are NaN. Converted a block of rows at
+        a time, so what it takes beyond the table is the numbers and one block's text."""
+        out = np.empty((len(self.table), len(cols)))
+        step = max(1, _BLOCK // max(1, len(cols)))
+        for start in range(0, len(self.table), step):
+            out[start : start + step] = self._numbers(start, self.table[start : start + step, cols], cols)
+        return out
+
+    def _numbers(self, first: int, block: np.ndarray, cols: list[int]) -> np.ndarray:
+        cells = np.char.strip(block)
         cells = np.where(cells == "", "nan", cells)
         try:
             return cells.astype(np.float64)
         except ValueError:
             pass
-        for t, row in enumerate(cells):  # error path only: find the first offending cell for the message
+        for r, row in enumerate(cells):  # error path only: find the first offending cell for the message
             for j, cell in enumerate(row):
                 try:
                     float(cell)
                 except ValueError:
+                    t = first + r
                     where = f"line {self.lines[t]} (frame {t}), column {self.header[cols[j]]!r}"
                     raise TakeError(self.source, f"{where}: {str(cell)!r} is not a number") from None
         raise TakeError(self.source, "a cell is not a number")
@@ -49,8 +68,13 @@ class Cells:
         return fps_from_times(times, resolution(self.table[:, col]), self.header[col])
 
 
-def read_table(file: Path, source: str) -> tuple[Cells, dict[str, int]]:
+def read_table(file: Path, source: str, max_bytes: int | None = None) -> tuple[Cells, dict[str, int]]:
     """The file's body as `Cells` and its column index by name (see `columns`).
+
+    A CSV is read whole, its cells as text first: what that takes is bounded by `max_bytes` (None:
+    `archive.memory_budget`, 4 GiB or half the free memory), checked before the file is opened (its apparent size,
+    a sparse file's too, times `BYTES_PER_BYTE`), as its rows come in (`CELL_BYTES` a cell) and before the
+    table of text is made (its longest cell sets every cell's width).
 
     Blank lines, and rows whose every cell is blank (a spreadsheet's ``,,,`` padding), are skipped; the first
     other row is the header. Raises `TakeError` for a file that is not UTF-8 (naming the line and the byte, or
@@ -58,8 +82,18 @@ def read_table(file: Path, source: str) -> tuple[Cells, dict[str, int]]:
     tabs instead of commas (refused, not guessed: such files usually write decimal commas too), a row whose cell
     count is not the header's and a column name that appears twice.
     """
+    budget = memory_budget() if max_bytes is None else max_bytes
+    why = f"({'4 GiB, or half the free memory' if max_bytes is None else 'the budget given'}; {TAKE_HINT})"
+    size = os.stat(file).st_size  # the apparent size: what reading goes through, sparse or not
+    if size * BYTES_PER_BYTE > budget:
+        raise TakeError(
+            source,
+            f"a CSV of {human(size)} takes about {human(size * BYTES_PER_BYTE)} of memory to read; at most "
+            f"{human(budget)} can be read {why}",
+        )
     rows: list[list[str]] = []
     lines: list[int] = []
+    cells = 0
     with open(file, "rb") as fh:
         raw = fh.read(2)
     if raw in (b"\xff\xfe", b"\xfe\xff"):
@@ -75,6 +109,13 @@ def read_table(file: Path, source: str) -> tuple[Cells, dict[str, int]]:
                     if any(cell.strip() for cell in row):
                         rows.append(row)
                         lines.append(reader.line_num)
+                        cells += len(row)
+                        if cells * CELL_BYTES > budget:
+                            raise TakeError(
+                                source,
+                                f"line {reader.line_num}: {cells} cells so far, which take "
+                                f"{human(cells * CELL_BYTES)} as text; at most {human(budget)} can be read {why}",
+                            )
             except csv.Error as exc:
                 raise TakeError(source, f"line {reader.line_num}: malformed CSV ({one_line(exc)})") from exc
     except UnicodeDecodeError as exc:
@@ -97,7 +138,15 @@ def read_table(file: Path, source: str) -> tuple[Cells, dict[str, int]]:
     for row, line in zip(body, lines, strict=True):
         if len(row) != len(header):
             raise TakeError(source, f"line {line} has {len(row)} cells, the header has {len(header)}")
-    return Cells(np.array(body, dtype=str), header, lines, source), columns(header, source)
+    longest = max(1, max(map(len, itertools.chain.from_iterable(body))))
+    table = len(body) * len(header) * 4 * longest  # numpy's text: 4 bytes a character, as wide as the longest
+    if cells * CELL_BYTES + table > budget:
+        raise TakeError(
+            source,
+            f"its {len(body)} x {len(header)} cells take {human(cells * CELL_BYTES + table)} as text (the longest "
+            f"has {longest} characters, and sets every cell's width); at most {human(budget)} can be read {why}",
+        )
+    return Cells(np.array(body, dtype=f"<U{longest}"), header, lines, source), columns(header, source)
 
 
 def _bad_byte(file: Path) -> str:

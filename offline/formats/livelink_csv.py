@@ -106,10 +106,12 @@ def sniff(head: bytes) -> bool:
     return "timecode" in keys and ("blendshapecount" in keys or not keys.isdisjoint(CHANNEL_BY_KEY))
 
 
-def read(file: Path, source: str, fps: float | None, performer_left: str | None = None) -> Take:
+def read(
+    file: Path, source: str, fps: float | None, performer_left: str | None = None, max_bytes: int | None = None
+) -> Take:
     """The registry's reader: `read_csv` as a `Take` (`offline.blendshapes.take_of`); `performer_left` None is
     "upper_camel"."""
-    return take_of(read_csv(file, source, fps, performer_left=performer_left or "upper_camel"))
+    return take_of(read_csv(file, source, fps, performer_left=performer_left or "upper_camel", max_bytes=max_bytes))
 
 
 def write(tmp: Path, take: Take) -> None:
@@ -123,6 +125,7 @@ def read_csv(
     fps: float | None,
     performer_left: str = "upper_camel",
     timecode_rate: float = TIMECODE_RATE,
+    max_bytes: int | None = None,
 ) -> WeightTake:
     """Read a Live Link Face CSV.
 
@@ -136,6 +139,8 @@ def read_csv(
         Which header layout's Left is the performer's left; the other layout's sides are swapped on reading.
     timecode_rate : float
         What ``FF.fff`` counts per second (60 in every known file, whatever the take's rate).
+    max_bytes : int | None
+        The memory reading it may take (`csv_table.read_table`).
 
     Returns
     -------
@@ -151,7 +156,7 @@ def read_csv(
     """
     if performer_left not in PERFORMER_LEFT:
         raise ValueError(f"performer_left must be 'upper_camel' or 'lower_camel', got {performer_left!r}")
-    cells, _ = read_table(file, source)
+    cells, _ = read_table(file, source, max_bytes)
     header_line, newline, bom = _header_line(file)
     roles, layout, swapped, rot_swapped = _roles(cells.header, source, performer_left)
     if not any(role == "weight" for role, _ in roles):

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from offline.errors import TakeError
-from offline.formats.archive import ArchiveError, open_take_archive, over_budget
+from offline.formats.archive import TAKE_HINT, ArchiveError, open_take_archive, over_budget
 from offline.formats.common import pick_fps, unit_name, written_rate
 from offline.take import Take
 
@@ -24,8 +24,9 @@ FACES_PER_POINT = 16  # triangles per point at most (a closed triangle mesh has 
 EXTRA_BYTES = 1 << 12  # other scalar keys kept in meta["extra"] when at most this large
 
 
-def read(file: Path, source: str, fps: float | None) -> Take:
-    """Read an ``.npz`` take; `fps`, when given, overrides the archive's ``fps``.
+def read(file: Path, source: str, fps: float | None, max_bytes: int | None = None) -> Take:
+    """Read an ``.npz`` take; `fps`, when given, overrides the archive's ``fps``; `max_bytes`, when given, replaces
+    `archive.memory_budget`.
 
     Every key's shape, dtype and size is checked from the archive's directory and ``.npy`` headers before it
     is read (`archive.Archive`): ``positions`` at most `archive.memory_budget` bytes as float64, the other
@@ -62,7 +63,7 @@ def read(file: Path, source: str, fps: float | None) -> Take:
         if pos.dtype.kind not in "iuf":
             raise TakeError(source, f"'positions' must be numeric, got dtype {pos.dtype}")
         frames, points = pos.shape[:2]
-        refused = over_budget(f"'positions' ({pos.describe()}, as float64)", pos.size * 8)
+        refused = over_budget(f"'positions' ({pos.describe()}, as float64)", pos.size * 8, max_bytes, TAKE_HINT)
         if refused:
             raise TakeError(source, refused)
 

@@ -23,8 +23,9 @@ def sniff(head: bytes) -> bool:
     return {"X_0", "Y_0", "Z_0"} <= set(header_cells(head))
 
 
-def read(file: Path, source: str, fps: float | None) -> Take:
-    """Read an OpenFace 2.x CSV; `fps`, when given, overrides the ``timestamp`` column's rate.
+def read(file: Path, source: str, fps: float | None, max_bytes: int | None = None) -> Take:
+    """Read an OpenFace 2.x CSV; `fps`, when given, overrides the ``timestamp`` column's rate; `max_bytes` is the
+    memory reading it may take (`csv_table.read_table`).
 
     Returns
     -------
@@ -32,7 +33,7 @@ def read(file: Path, source: str, fps: float | None) -> Take:
         positions : (T, L, 3) float64 for landmarks ``0 .. L-1`` (as many as there are ``X_i`` columns from
         ``X_0`` on), units ``"mm"``; ``meta["format"] == "openface"``.
     """
-    cells, index = read_table(file, source)
+    cells, index = read_table(file, source, max_bytes)
     count = 0
     while f"X_{count}" in index:
         count += 1

@@ -16,7 +16,7 @@ import numpy as np
 
 from offline.blendshapes import WeightTake, identify, rotation_name, take_of, to_unit, weight_take_of
 from offline.errors import TakeError
-from offline.formats.archive import ArchiveError, Member, open_take_archive, over_budget
+from offline.formats.archive import TAKE_HINT, ArchiveError, Member, open_take_archive, over_budget
 from offline.formats.common import pick_fps, written_rate
 from offline.take import Take
 
@@ -71,10 +71,11 @@ def _zip64_size(extra: bytes) -> int | None:
     return None
 
 
-def read_npz(file: Path, source: str, fps: float | None) -> WeightTake:
+def read_npz(file: Path, source: str, fps: float | None, max_bytes: int | None = None) -> WeightTake:
     """Read an ``.npz`` weight take: ``weights`` (T, C), ``names`` (C,), ``fps``; optional ``rotations`` (T, K) with
     ``rotation_names`` (K,), and ``scale`` (what full activation reads, 1 when absent). Names of any dialect are
-    mapped to Apple's; other names are kept as they are. `fps`, when given, overrides the archive's.
+    mapped to Apple's; other names are kept as they are. `fps`, when given, overrides the archive's; `max_bytes`,
+    when given, replaces `archive.memory_budget`.
 
     As for a take of points (`offline.formats.npz`), every key's shape, dtype and size is checked from the
     archive's directory and ``.npy`` headers before anything is read (`archive.Archive`): the weights and
@@ -111,7 +112,7 @@ def read_npz(file: Path, source: str, fps: float | None) -> WeightTake:
                 raise TakeError(source, f"{key!r} must be one positive number, got {members[key].describe()}")
         # what the take will hold: (T, C, 3) float64 positions, the (T, C) weights and the rotations
         refused = over_budget(f"'weights' ({w.describe()}, as a take's float64 positions)",
-                              w.size * 8 * 4 + rotations_bytes)  # fmt: skip
+                              w.size * 8 * 4 + rotations_bytes, max_bytes, TAKE_HINT)  # fmt: skip
         if refused:
             raise TakeError(source, refused)
         try:
@@ -172,9 +173,9 @@ def write_npz(tmp: Path, take: WeightTake) -> None:
         np.savez(fh, **arrays)  # type: ignore[arg-type]  # numpy's stub types **kwds as its bool options; every member here is an array
 
 
-def read(file: Path, source: str, fps: float | None) -> Take:
+def read(file: Path, source: str, fps: float | None, max_bytes: int | None = None) -> Take:
     """The registry's reader: `read_npz` as a `Take` (`offline.blendshapes.take_of`)."""
-    return take_of(read_npz(file, source, fps))
+    return take_of(read_npz(file, source, fps, max_bytes))
 
 
 def write(tmp: Path, take: Take) -> None:

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import logging
 import math
-import socket
 from dataclasses import replace
 from fractions import Fraction
 
@@ -33,7 +32,7 @@ import numpy as np
 
 from offline.blendshapes import ARKIT_INDEX, ARKIT_NAMES, ROTATION_NAMES
 from stream.livelink.packet import PACKET_REASONS, LiveLinkFrame, PacketError, decode_packet, encode_packet
-from stream.net import resolve
+from stream.net import is_refused, resolve, udp_sender
 from stream.receive import Incoming
 from stream.weight_frames import Carried, carried_of, weight_frame
 
@@ -172,7 +171,7 @@ def frame_rate(fps: float) -> tuple[int, int]:
 
 class LlfSink:
     """Sends each emitted frame of weights as a Live Link Face packet over UDP (never blocking: a full socket
-    buffer or no listener loses the packet, counted in `errors`).
+    buffer or no listener loses the packet, counted in `errors`, or in `refused` when nothing listens at the port).
 
     Parameters
     ----------
@@ -191,10 +190,10 @@ class LlfSink:
         if subject is not None:
             encode_packet(LiveLinkFrame(subject, DEVICE_ID, 0, 0.0, (60, 1), np.zeros(52), np.zeros(9)))
         self.rate = frame_rate(fps)
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setblocking(False)
+        self.sock = udp_sender(self.address)
         self.sent = 0
         self.errors = 0
+        self.refused = 0  # packets a port where nothing listens refused
 
     def packet(self, frame) -> bytes:
         """The packet of an emitted frame (``stream.receive.Emitted``): pure, for tests and the sink."""
@@ -230,8 +229,11 @@ class LlfSink:
     def send(self, frame) -> None:
         try:
             self.sock.sendto(self.packet(frame), self.address)
-        except OSError:
-            self.errors += 1
+        except OSError as exc:
+            if is_refused(exc):
+                self.refused += 1
+            else:
+                self.errors += 1
             return
         self.sent += 1
 

@@ -5,10 +5,9 @@ engines read (``stream.osc.floats``), with ``/anticipation/info`` at start and o
 from __future__ import annotations
 
 import math
-import socket
 import time
 
-from stream.net import resolve
+from stream.net import is_refused, resolve, udp_sender
 from stream.osc.floats import ENGINE_DATAGRAM, channel_values, encode_floats
 from stream.osc.wire import (
     DROP_REASONS,
@@ -68,10 +67,10 @@ class OscSink:
         self.kind = kind
         self.info = list(info or [])
         self.info_every_s = info_every_s
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setblocking(False)
+        self.sock = udp_sender(self.address)
         self.sent = 0
         self.errors = 0
+        self.refused = 0  # datagrams a port where nothing listens refused
         self._next_info = -math.inf
         self._info_if_due()
 
@@ -109,9 +108,12 @@ class OscSink:
     def _sendto(self, dgram: bytes) -> None:
         try:
             self.sock.sendto(dgram, self.address)
-        except OSError:
+        except OSError as exc:
             # A full socket buffer or no listener: the frame is lost, the processor goes on.
-            self.errors += 1
+            if is_refused(exc):
+                self.refused += 1
+            else:
+                self.errors += 1
 
     def close(self) -> None:
         self.sock.close()

@@ -19,13 +19,13 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-from pathlib import Path
 
 import numpy as np
 
 from offline.blend.paper import Window
 from offline.blend.release import Release
 from offline.errors import TakeError
+from offline.files import check_input
 from offline.formats.archive import MAX_MEMBERS, Archive, ArchiveError, over_budget
 from offline.formats.common import atomic_output
 from offline.graph.segments import Expression, Segment
@@ -199,13 +199,13 @@ def load_state(path: str | os.PathLike[str]) -> ProcessorState:
     Raises
     ------
     TakeError
-        One line naming the file: no such file, not a state file (not an archive, another format or version), or
-        a damaged one (a truncated archive, an array whose header is not what the JSON says, a member that is
-        not what its header says, a tree that is not a state).
+        One line naming the file: no such file, not a regular file (a FIFO, a device: refused before it is
+        opened), not a state file (not an archive, another format or version), or a damaged one (a truncated
+        archive, an array whose header is not what the JSON says, a member that is not what its header says, a
+        tree that is not a state).
     """
     source = str(path)
-    if not Path(path).exists():
-        raise TakeError(source, "no such state file")
+    check_input(path, missing="no such state file")  # a FIFO would block open() for ever
     try:
         archive = Archive(path)
     except ArchiveError as exc:

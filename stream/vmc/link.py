@@ -20,11 +20,10 @@ Marionette (default ``127.0.0.1:39539``).
 from __future__ import annotations
 
 import logging
-import socket
 
 import numpy as np
 
-from stream.net import resolve
+from stream.net import is_refused, resolve, udp_sender
 from stream.receive import Incoming
 from stream.vmc import messages as vmc
 from stream.vmc.frames import VmcAssembler
@@ -95,7 +94,7 @@ class VmcSource:
 
 class VmcSink:
     """Sends each emitted frame of weights as VMC bundles over UDP (never blocking: a full socket buffer or no
-    listener loses the datagram, counted in `errors`).
+    listener loses the datagram, counted in `errors`, or in `refused` when nothing listens at the port).
 
     Parameters
     ----------
@@ -109,10 +108,10 @@ class VmcSink:
         self.address = resolve(address)
         self.channels = list(channels)
         self.max_bundle = max_bundle
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setblocking(False)
+        self.sock = udp_sender(self.address)
         self.sent = 0
         self.errors = 0
+        self.refused = 0  # frames a port where nothing listens refused
 
     def datagrams(self, frame) -> list[bytes]:
         """The datagrams of an emitted frame (``stream.receive.Emitted``): pure, for tests and the sink."""
@@ -128,13 +127,16 @@ class VmcSink:
         return out
 
     def send(self, frame) -> None:
-        lost = False
+        lost = refused = False
         for dgram in self.datagrams(frame):
             try:
                 self.sock.sendto(dgram, self.address)
-            except OSError:
+            except OSError as exc:
                 lost = True
-        if lost:
+                refused = refused or is_refused(exc)
+        if refused:
+            self.refused += 1
+        elif lost:
             self.errors += 1
         else:
             self.sent += 1
