@@ -2,8 +2,8 @@
 
 `check_outputs` refuses bad output paths before anything runs; `open_sinks` opens the outputs ``--osc-out``,
 ``--llf-out``, ``--vmc-out`` and ``--serial`` ask for; `sink_errors`, `outputs_health` and `describe_sink_errors` say
-what each sent and lost (for the report, the status line and the last line); `write_run` writes a replay's
-recording and report (``stream.report``).
+what each sent, lost and changed to fit its format (for the report, the status line and the last line); `write_run`
+writes a replay's recording and report (``stream.report``).
 """
 
 from __future__ import annotations
@@ -85,38 +85,53 @@ def passed_json(result) -> dict:
     return {"passed_through": dict(result.passed)} if result.passed else {}
 
 
+def _out_of_range(sink) -> dict[str, int]:
+    """What a UDP output's format could not carry, by reason (``stream.limits``), the reasons that occurred."""
+    return {k: v for k, v in getattr(sink, "out_of_range", {}).items() if v}
+
+
+def _serial_counted(counts: dict[str, int]) -> dict[str, int]:
+    """A serial output's drops by reason and what its packet could not carry, those that occurred."""
+    from stream.serial.port import DROP_REASONS
+    from stream.serial.sink import OUT_OF_RANGE
+
+    return {k: v for k, v in counts.items() if v and (k in DROP_REASONS or k in OUT_OF_RANGE)}
+
+
 def sink_errors(sinks) -> dict:
-    """What each output lost: OSC send errors, serial drops by reason."""
+    """What each output lost or changed: OSC send errors and what a format could not carry, serial drops by reason."""
     out = {}
     for s in sinks:
         errors = getattr(s, "errors", 0)
-        if errors:
-            out[f"{getattr(s, 'label', 'osc')} {s.address[0]}:{s.address[1]}"] = {"send_errors": errors}
+        changed = _out_of_range(s)
+        if errors or changed:
+            out[f"{getattr(s, 'label', 'osc')} {s.address[0]}:{s.address[1]}"] = {
+                **({"send_errors": errors} if errors else {}),
+                **changed,
+            }
         counts = getattr(s, "counts", None)
         if callable(counts):
-            from stream.serial.port import DROP_REASONS
-
-            lost = {k: v for k, v in counts().items() if v and k in DROP_REASONS}
+            lost = _serial_counted(counts())
             if lost:
                 out[getattr(s, "name", "serial")] = lost
     return out
 
 
 def outputs_health(sinks) -> str:
-    """The outputs' health for the status line: what each has sent and lost."""
+    """The outputs' health for the status line: what each has sent, lost and changed."""
     parts = []
     for s in sinks:
         if hasattr(s, "errors") and hasattr(s, "sent"):
+            changed = " ".join(f"{k} {v}" for k, v in _out_of_range(s).items())
             parts.append(
                 f"{getattr(s, 'label', 'osc')} {s.address[0]}:{s.address[1]} sent {s.sent}"
                 + (f" errors {s.errors}" if s.errors else "")
+                + (f" {changed}" if changed else "")
             )
         counts = getattr(s, "counts", None)
         if callable(counts):
-            from stream.serial.port import DROP_REASONS
-
             c = counts()
-            lost = " ".join(f"{k} {v}" for k, v in c.items() if v and k in DROP_REASONS)
+            lost = " ".join(f"{k} {v}" for k, v in _serial_counted(c).items())
             parts.append(f"{getattr(s, 'name', 'serial')} sent {c.get('sent', 0)}" + (f" {lost}" if lost else ""))
     return ", ".join(parts)
 
@@ -125,7 +140,7 @@ def describe_sink_errors(sinks) -> str:
     errors = sink_errors(sinks)
     if not errors:
         return ""
-    return "; outputs lost: " + ", ".join(
+    return "; outputs lost or changed: " + ", ".join(
         f"{name} " + " ".join(f"{k} {v}" for k, v in e.items()) for name, e in errors.items()
     )
 

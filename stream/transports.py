@@ -3,7 +3,7 @@
 A source is registered with a factory that builds it for a model and the valid traffic of its format, made by the
 transport's own encoder from frames of a take; a sink with a factory that opens it on a wire the checks can read
 back (an outlet of ``stream.readback``: a UDP socket on 127.0.0.1, a pseudo-terminal, memory), and what the wire
-should carry of an emitted frame.
+should carry of an emitted frame (``stream.expected``: the format's rules, with what the sink counts of it).
 ``stream.checks.yield_checks`` gives the checks of an entry, and ``tests/test_transport_checks.py`` runs them over
 `SOURCES` and `SINKS`. A new transport gets the whole suite by registering, here::
 
@@ -27,10 +27,21 @@ import numpy as np
 
 from offline.blendshapes import ARKIT_NAMES, ROTATION_NAMES
 from offline.model import Model
+from stream.expected import (
+    Expected,
+    expect_blob,
+    expect_floats,
+    expect_llf,
+    expect_recorder,
+    expect_serial,
+    expect_vmc,
+    float32_of,
+)
 from stream.livelink.link import LlfSink, LlfSource, arkit_columns, frame_rate
 from stream.livelink.packet import LiveLinkFrame
 from stream.livelink.packet import encode_packet as encode_llf
-from stream.osc.floats import ENGINE_DATAGRAM, channel_names, channel_values, encode_info
+from stream.osc.floats import ENGINE_DATAGRAM, channel_names, encode_info
+from stream.osc.sink import OUT_OF_RANGE as OSC_OUT_OF_RANGE
 from stream.osc.sink import OscSink
 from stream.osc.source import FaceSource
 from stream.osc.wire import FRAME_IN, MAX_DATAGRAM, encode_frame, points_per_chunk
@@ -52,14 +63,6 @@ from stream.vmc.link import VmcSink, VmcSource
 from stream.weight_frames import weight_frame
 
 KINDS = ("points", "weights")
-FLOAT32_MAX = float(np.finfo(np.float32).max)
-
-
-def float32_of(values) -> np.ndarray:
-    """What a float32 wire carries of `values`, as float64: the nearest float32 (rounding to nearest even, so the
-    comparison is exact), infinite beyond float32's range, NaN as NaN."""
-    with np.errstate(over="ignore"):
-        return np.asarray(values, dtype=np.float64).astype(np.float32).astype(np.float64)
 
 
 def weight_frames(frames: np.ndarray) -> np.ndarray:
@@ -229,18 +232,6 @@ register_source(
 
 
 @dataclass(frozen=True)
-class Expected:
-    """What a sink's wire should carry of a frame: `values` to within ``atol + rtol * |values|`` (NaN as NaN, an
-    infinity as itself; 0: exactly, as a float32 wire carries `float32_of` the values), and its time when the wire
-    has one (exactly)."""
-
-    values: np.ndarray
-    atol: np.ndarray | float = 0.0
-    rtol: float = 0.0
-    time_s: float | None = None
-
-
-@dataclass(frozen=True)
 class SinkEntry:
     """A registered sink (see `register_sink`)."""
 
@@ -298,42 +289,7 @@ def _osc_sink(model: Model, address: tuple[str, int], layout: str, kind: str) ->
 
 
 def _udp_counts(sink: Any) -> dict[str, int]:
-    return {"sent": sink.sent, "errors": sink.errors}
-
-
-def _expect_blob(model: Model, frame: Emitted) -> Expected:
-    values = np.concatenate([frame.positions.reshape(-1), frame.components])
-    return Expected(float32_of(values), time_s=frame.time_s)
-
-
-def _expect_floats(kind: str) -> Callable[[Model, Emitted], Expected]:
-    def expect(model: Model, frame: Emitted) -> Expected:
-        return Expected(float32_of(channel_values(kind, frame.positions)), time_s=float(float32_of(frame.time_s)))
-
-    return expect
-
-
-def _expect_vmc(model: Model, frame: Emitted) -> Expected:
-    """Float32 weights; a value that is not finite at float32 is not sent (the receiver has none of it)."""
-    w = float32_of(frame.positions[:, 0])
-    return Expected(np.where(np.isfinite(w), w, np.nan))
-
-
-def _expect_llf(model: Model, frame: Emitted) -> Expected:
-    return Expected(float32_of(frame.positions[:, 0]))
-
-
-def _expect_serial(model: Model, frame: Emitted) -> Expected:
-    """``G_c`` saturated at ``±A_c``, 0 for NaN and where ``A_c = 0``, to half a quantisation step
-    (``stream.serial.packet``)."""
-    a = model.amplitude
-    g = np.nan_to_num(np.clip(frame.components, -a, a), nan=0.0)
-    g[a == 0] = 0.0
-    return Expected(g, atol=a / (2 * 32767) * (1 + 1e-9) + 1e-12, rtol=0.0)
-
-
-def _expect_recorder(model: Model, frame: Emitted) -> Expected:
-    return Expected(np.concatenate([frame.positions.reshape(-1), frame.components]))
+    return {"sent": sink.sent, "errors": sink.errors, **sink.out_of_range}
 
 
 def _floats_outlet(kind: str) -> Callable[[Model], Outlet]:
@@ -348,47 +304,47 @@ for _kind in KINDS:
         "osc-floats" if _kind == "points" else "osc-floats-weights",
         _kind,
         _floats_outlet(_kind),
-        _expect_floats(_kind),
+        expect_floats(_kind),
         counts=_udp_counts,
-        count_names=("sent", "errors"),
+        count_names=("sent", "errors", *OSC_OUT_OF_RANGE["floats"]),
         lost=("errors",),
     )
 register_sink(
     "osc-blob",
     "points",
     lambda m: UdpOutlet(lambda a: _osc_sink(m, a, "blob", "points"), BlobDecoder(m.points)),
-    _expect_blob,
+    expect_blob,
     counts=_udp_counts,
-    count_names=("sent", "errors"),
+    count_names=("sent", "errors", *OSC_OUT_OF_RANGE["blob"]),
     lost=("errors",),
 )
 register_sink(
     "vmc",
     "weights",
     lambda m: UdpOutlet(lambda a: VmcSink(a, _channels(m)), VmcDecoder(_channels(m))),
-    _expect_vmc,
+    expect_vmc,
     counts=_udp_counts,
-    count_names=("sent", "errors"),
+    count_names=("sent", "errors", *VmcSink.out_of_range_reasons),
     lost=("errors",),
 )
 register_sink(
     "livelink",
     "weights",
     lambda m: UdpOutlet(lambda a: LlfSink(a, _channels(m), m.fps), LlfDecoder(arkit_columns(_channels(m), "checks"))),
-    _expect_llf,
+    expect_llf,
     counts=_udp_counts,
-    count_names=("sent", "errors"),
+    count_names=("sent", "errors", *LlfSink.out_of_range_reasons),
     lost=("errors",),
 )
 register_sink(
     "serial",
     "points",
     PtyOutlet,
-    _expect_serial,
+    expect_serial,
     counts=lambda s: s.counts(),
     count_names=COUNTS,
     lost=SERIAL_DROPS,
 )
 register_sink(
-    "recorder", "points", lambda m: RecorderOutlet(), _expect_recorder, counts=lambda s: {}, count_names=(), sent=None
+    "recorder", "points", lambda m: RecorderOutlet(), expect_recorder, counts=lambda s: {}, count_names=(), sent=None
 )

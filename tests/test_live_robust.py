@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import signal
 import socket
@@ -22,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from pythonosc.osc_bundle import OscBundle
+from pythonosc.osc_message import OscMessage
 
 from offline import anticipate, learn, read_take
 from offline.options import SAMPLE_REFS, sample_path
@@ -294,6 +296,76 @@ def test_ctrl_c_flushes_and_writes_the_recording_and_the_report(model_file, tmp_
     data = json.loads(report.read_text())
     assert data["frames"] == 100 and data["fps"] == take.fps
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")], "no temporary file left"
+
+
+class FloatsOutputs:
+    """The processor's ``--osc-out --osc-layout floats`` on a socket of this process: each frame's index and time."""
+
+    def __init__(self) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+        self.sock.bind(("127.0.0.1", 0))
+        self.port = self.sock.getsockname()[1]
+        self.times: dict[int, float] = {}
+
+    def wait_for(self, index: int, proc: subprocess.Popen, timeout: float = WAIT_S) -> None:
+        """Read until output frame ``index`` has come; fail at once when `proc` has ended first."""
+        deadline = time.monotonic() + timeout
+        while index not in self.times:
+            left = deadline - time.monotonic()
+            assert left > 0, f"output frame {index} did not come (those that came: {sorted(self.times)[-3:]})"
+            self.sock.settimeout(min(left, 0.5))
+            try:
+                message = OscMessage(self.sock.recv(1 << 16))
+            except TimeoutError:
+                assert proc.poll() is None, f"the processor ended before frame {index}: {proc.stderr.read()}"
+                continue
+            if message.address == "/anticipation/floats":
+                self.times[int(message.params[0])] = float(message.params[1])
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+@pytest.mark.slow
+def test_a_frame_time_past_float32_in_the_floats_layout_leaves_the_show_running(model_file, tmp_path):
+    """A ``/face/frame`` whose time float32 cannot hold (1e308, an infinity) once stopped ``--osc-layout floats``
+    with an OverflowError, losing the recording and the report: now that frame's time goes out as NaN, counted
+    (``bad_time``), and the run goes on to a clean end with everything written."""
+    path, take = model_file
+    frames, lookahead, port = 40, 12, free_port()
+    past = {5: 1e308, 9: -math.inf}
+    receiver = FloatsOutputs()
+    rec, report = tmp_path / "rec.npz", tmp_path / "run.json"
+    proc = start(
+        ["run", "--model", str(path), "--osc-in", str(port), "--osc-layout", "floats"]
+        + ["--osc-out", f"127.0.0.1:{receiver.port}", "--lookahead", str(lookahead), "--idle", "20"]
+        + ["--out", str(rec), "--report", str(report)]
+    )
+    try:
+        wait_listening(proc)
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sender:
+            for k in range(frames):
+                for dgram in encode_frame(FRAME_IN, k, past.get(k, k / take.fps), take.positions[k]):
+                    sender.sendto(dgram, ("127.0.0.1", port))
+                if k >= lookahead:  # output k - L is released by frame k
+                    receiver.wait_for(k - lookahead, proc)
+            sender.sendto(bundle(s(b"/face/end") + s(b",")), ("127.0.0.1", port))
+        for k in range(frames - lookahead, frames):  # the flush
+            receiver.wait_for(k, proc)
+        assert proc.wait(timeout=WAIT_S) == 0, proc.stderr.read()
+        err = proc.stderr.read()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        receiver.close()
+    assert f"{frames} frames in, {frames} out" in err and "bad_time 2" in err, err
+    assert all(math.isnan(receiver.times[k]) for k in past)
+    assert receiver.times[6] == pytest.approx(6 / take.fps)
+    with np.load(rec) as r:
+        assert r["index"].tolist() == list(range(frames))
+    errors = json.loads(report.read_text())["sink_errors"]
+    assert errors == {f"osc 127.0.0.1:{receiver.port}": {"bad_time": 2}}
 
 
 @pytest.mark.slow

@@ -164,6 +164,33 @@ def test_the_sink_keeps_the_input_frames_time_rotations_and_other_channels(packe
     named.close()
 
 
+def test_the_sink_fits_what_the_packet_cannot_carry_and_counts_it() -> None:
+    """A frame number past int32 wraps, a subframe that is not finite is 0, weights and rotations past float32 are
+    clamped, a subject past 1024 bytes is cut: byte for byte (the decoder here), counted by reason."""
+    sink = LlfSink(("127.0.0.1", 9), ["jawOpen"], 60.0)
+    rotations = np.zeros(9)
+    rotations[2] = -np.inf
+    packet = llu.LiveLinkFrame("s" * 1500, "dev", 2**31 + 2, np.nan, (60, 1), np.zeros(52), np.zeros(9))
+    carried = Carried(["eyeBlinkLeft", "Joy"], np.array([1e39, 5.0]), rotations, packet)
+    frame = Emitted(0, 0.0, np.array([[3e300, 0.0, 0.0]]), np.zeros(1), [], extra=carried)
+    data, counts = sink.encoded(frame)
+    out = decode(data)
+    big = float(np.finfo(np.float32).max)
+    assert out["subject"] == "s" * 1024 and out["time"] == (2, 0.0, 60, 1)
+    assert out["weights"][ARKIT_NAMES.index("eyeBlinkLeft")] == big and out["weights"][17] == big
+    assert out["rotations"][2] == -big
+    assert counts == {"clamped_value": 3, "wrapped_index": 1, "bad_time": 1, "truncated_name": 1}
+    bare = Emitted(2**32 + 9, 0.0, np.array([[0.5, 0.0, 0.0]]), np.zeros(1), [])
+    assert decode(sink.packet(bare))["time"] == (9, 0.0, 60, 1)
+    sink.send(frame)
+    sink.send(bare)
+    assert sink.out_of_range == {"clamped_value": 3, "wrapped_index": 2, "bad_time": 1, "truncated_name": 1}
+    assert sink.sent == 2
+    with pytest.raises(ValueError, match="llf-subject"):
+        LlfSink(("127.0.0.1", 9), ["jawOpen"], 60.0, subject="\ud800")
+    sink.close()
+
+
 def start(model_path: Path, lookahead: int, *extra: str) -> tuple[subprocess.Popen, int]:
     return start_run(model_path, "--llf-in", "listening for Live Link Face packets", lookahead, *extra)
 

@@ -105,13 +105,42 @@ def test_encode_checks_its_frame() -> None:
     for bad in (
         llu.LiveLinkFrame("s", "d", 0, 0.0, (60, 1), np.zeros(51), np.zeros(9)),
         llu.LiveLinkFrame("s", "d", 0, 0.0, (60, 1), np.zeros(52), np.zeros(6)),
-        llu.LiveLinkFrame("s" * 2000, "d", 0, 0.0, (60, 1), np.zeros(52), np.zeros(9)),
-        llu.LiveLinkFrame("s", "d", 2**31, 0.0, (60, 1), np.zeros(52), np.zeros(9)),
         llu.LiveLinkFrame("s", "d", 0, 0.0, (60, 1), np.zeros(52), np.zeros(9), version=300),
     ):
         with pytest.raises(ValueError):
             llu.encode_packet(bad)
     assert llu.decode_packet(llu.encode_packet(frame)).subject == "Face"
+
+
+def test_what_the_packet_cannot_carry_is_fitted_byte_for_byte() -> None:
+    """Weights and rotations past float32 (infinities too) clamped to float32's largest, NaN kept; the frame number
+    wrapped modulo 2**31; a subframe that is not finite at float32 sent as 0; a subject and a device id past 1024
+    bytes cut at a character (a lone surrogate as ?); the rate saturated. Nothing raises."""
+    weights = np.zeros(52)
+    weights[:4] = [1e39, -np.inf, np.nan, 3.4e38]
+    rotations = np.zeros(9)
+    rotations[0] = -1e300
+    for subframe in (np.nan, np.inf, 1e39):
+        frame = llu.LiveLinkFrame("\u00e9" * 600, "d\ud800", 2**31 + 5, subframe, (2**40, 1), weights, rotations)
+        values = np.zeros(61, dtype=">f4")
+        values[:4] = [np.finfo(np.float32).max, -np.finfo(np.float32).max, np.nan, 3.4e38]
+        values[52] = -np.finfo(np.float32).max
+        by_hand = (
+            bytes([6])
+            + struct.pack(">i", 2)
+            + b"d?"  # the lone surrogate as ?
+            + struct.pack(">i", 1024)
+            + "\u00e9".encode() * 512
+            + struct.pack(">ifii", 5, 0.0, 2**31 - 1, 1)
+            + bytes([61])
+            + values.tobytes()
+        )
+        assert llu.encode_packet(frame) == by_hand
+    back = llu.decode_packet(by_hand)
+    assert back.subject == "\u00e9" * 512 and back.frame == 5 and np.isnan(back.weights[2])
+    # cut at a character: 1023 bytes of two-byte characters and one more byte does not split one
+    odd = llu.LiveLinkFrame("a" + "\u00e9" * 600, "d", 0, 0.0, (60, 1), np.zeros(52), np.zeros(9))
+    assert llu.decode_packet(llu.encode_packet(odd)).subject == "a" + "\u00e9" * 511
 
 
 def test_capture_round_trip_and_bad_captures(packets: list[bytes]) -> None:

@@ -12,6 +12,7 @@ import termios
 import threading
 import time
 import tty
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -34,7 +35,7 @@ from stream.serial.packet import (
     quantise,
 )
 from stream.serial.port import DROP_REASONS, line_load, line_warning
-from stream.serial.sink import SerialSink
+from stream.serial.sink import COUNTS, SerialSink
 from tests.waits import Waits
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -138,6 +139,22 @@ def test_encode_exact_bytes_by_hand():
     assert HAND_PACKET.count(0) == 1
     p = decode_packet(HAND_PACKET)
     assert p.index == 1 and p.values.dtype == np.int16 and p.values.tolist() == [0, 256, -2]
+
+
+def test_an_index_past_uint32_wraps_and_values_past_float32_saturate_byte_for_byte():
+    """Frame 2**32 + 1 is sent as frame 1 and counted (``wrapped_index``); 1e308, an infinity and a value over a
+    subnormal amplitude saturate at ±32767 without a warning (the packet's rule, not counted)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        q = quantise(np.array([1e308, -np.inf, 1.0]), np.array([1.0, 1.0, 1e-320]))
+    assert q.tolist() == [32767, -32767, 32767]
+    assert encode_packet(2**32 + 1, np.array([0, 256, -2], dtype=np.int16)) == HAND_PACKET
+    with SerialSink("loop://", np.ones(3)) as sink:
+        assert sink.send(2**32 + 1, np.array([0.0, 256 / 32767, -2 / 32767]))
+        assert sink.send(2**32 - 1, np.zeros(3))
+        assert sink.counts()["wrapped_index"] == 1
+        sink.port.timeout = 2.0  # a read that waits, at most this long
+        assert sink.port.read(len(HAND_PACKET)) == HAND_PACKET
     assert decode_packet(HAND_PACKET[:-1]).values.tolist() == [0, 256, -2]
 
 
@@ -151,8 +168,6 @@ def test_encode_decode_round_trip_and_limits():
         p = decode_packet(frame)
         assert p.index == index and np.array_equal(p.values, q)
     assert decode_packet(encode_packet(2**32 - 1, np.zeros(2, np.int16))).index == 2**32 - 1
-    with pytest.raises(ValueError, match="uint32"):
-        encode_packet(2**32, np.zeros(2, np.int16))
     with pytest.raises(ValueError, match="int16"):
         encode_packet(0, np.zeros(2, np.int32))
 
@@ -311,7 +326,14 @@ def test_loop_port_gone_then_reopened_once_a_second():
     assert sink.counters["port_gone"] == 2 and sink.counters["reopen_attempts"] == 0
     now[0] = 1.0
     assert sink.send(3, np.array([1.0, 0.25]))  # reopened (loop:// reopens empty)
-    assert sink.counts() == {"sent": 2, "line_full": 0, "port_gone": 2, "write_error": 0, "reopened": 1}
+    assert sink.counts() == {
+        "sent": 2,
+        "line_full": 0,
+        "port_gone": 2,
+        "write_error": 0,
+        "wrapped_index": 0,
+        "reopened": 1,
+    }
     assert sink.counters["reopen_attempts"] == 1
     got = read_packets(PacketReader(port), 1)
     assert got[0].index == 3 and got[0].values.tolist() == [32767, 8192]
@@ -518,7 +540,7 @@ def test_counts_on_loop_url_nobody_reading():
     c = 40
     n_fit = 4096 // frame_bytes(c)
     with SerialSink("loop://", np.ones(c)) as sink:
-        assert sink.counts() == {"sent": 0, "line_full": 0, "port_gone": 0, "write_error": 0, "reopened": 0}
+        assert sink.counts() == dict.fromkeys(COUNTS, 0)
         with Waits() as waits:
             for k in range(200):
                 sink.send(k, np.full(c, 0.5))
@@ -549,7 +571,7 @@ def test_counts_port_gone_and_reopened_on_loop():
         now[0] = 0.25
         assert sink.send(3, np.zeros(2))
         counts = sink.counts()
-    assert counts == {"sent": 2, "line_full": 0, "port_gone": 2, "write_error": 0, "reopened": 1}
+    assert counts == {"sent": 2, "line_full": 0, "port_gone": 2, "write_error": 0, "wrapped_index": 0, "reopened": 1}
 
 
 class FlakyPort:

@@ -21,15 +21,8 @@ from tests.weight_takes import csv_take
 
 WEIGHT_SAMPLE = Path(__file__).resolve().parents[1] / "offline" / "data" / "alex_rom_3_sample.csv"
 
-# (entry, check): the fault, for the hardening issue.
-KNOWN = {
-    ("osc-blob", "check_values_past_float32_go_out"): (
-        "OscSink's blob layout raises OverflowError on a component past float32 (python-osc packs it as 'f')"
-    ),
-    ("vmc", "check_values_past_float32_go_out"): (
-        "VmcSink raises ValueError on a weight past float32 (stream.vmc.messages.encode_frame refuses it)"
-    ),
-}
+# (entry, check): the fault, for the hardening issue. None known.
+KNOWN: dict[tuple[str, str], str] = {}
 
 
 def _params(registry: dict) -> list:

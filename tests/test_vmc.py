@@ -228,13 +228,50 @@ def test_hostile_input_is_counted_and_never_stalls() -> None:
 def test_encode_checks_its_arguments() -> None:
     with pytest.raises(ValueError, match="shape"):
         vmc.encode_frame(["a", "b"], np.zeros(3), 0.0)
-    with pytest.raises(ValueError, match="clip name"):
-        vmc.encode_frame([""], np.zeros(1), 0.0)
-    with pytest.raises(ValueError, match="float32"):
-        vmc.encode_frame(["a"], np.array([1e39]), 0.0)
     out = vmc.encode_frame(["Joy", "eyeBlink_L"], np.array([np.nan, 0.5]), 0.0, perfect_sync=False)
     names = [m.message.params[0] for m in OscPacket(out[0]).messages if m.message.address == vmc.BLEND_VAL]
     assert names == ["eyeBlink_L"]
+
+
+def test_what_vmc_cannot_carry_is_not_sent_byte_for_byte() -> None:
+    """A value infinite or past float32, a clip name empty, longer than 128 characters, with NUL or a lone surrogate,
+    and a time past float32 are left out of the bundle, which is otherwise as a clean frame's; nothing raises."""
+    names = ["jawOpen", "", "x" * 129, "nul\x00", "\ud800", "Joy", "mouthClose", "cheekPuff"]
+    values = np.array([0.5, 0.5, 0.5, 0.5, 0.5, 1e39, -np.inf, np.nan])
+    apply = message("/VMC/Ext/Blend/Apply", ",")
+    ok = message("/VMC/Ext/OK", ",i", struct.pack(">i", 1))
+    jaw = message("/VMC/Ext/Blend/Val", ",sf", osc_string("JawOpen"), struct.pack(">f", 0.5))
+    for time_s in (1e308, 3.5e38, np.inf, -np.inf, np.nan):
+        assert vmc.encode_frame(names, values, time_s) == [bundle(jaw, apply, ok)], time_s
+    clock = message("/VMC/Ext/T", ",f", struct.pack(">f", 3.4e38))
+    assert vmc.encode_frame(names, values, 3.4e38) == [bundle(jaw, apply, clock, ok)]
+    assert vmc.clip_name("x" * 128) == "x" * 128 and vmc.clip_name("x" * 129) is None
+    assert vmc.clip_name("eyeBlink_L") == "EyeBlinkLeft" and vmc.clip_name(None) is None
+    assert vmc.time_message(1e308).dgram == message("/VMC/Ext/T", ",f", b"\x7f\x7f\xff\xff")
+
+
+def test_root_and_bone_messages_vmc_cannot_carry_are_left_out_and_counted() -> None:
+    """A bone whose name is not a string VMC carries, whose spec floats are not float32's, or that does not fit a
+    bundle is left out (``encode_passthrough`` counts it); one with a nil or an array past the spec goes on, the
+    array and what follows left out, and an infinity goes as it came."""
+    pose = [float(k) for k in range(7)]
+    messages = [
+        (vmc.BONE_POS, ["b" * 1300, *pose]),
+        (vmc.BONE_POS, [None, *pose]),
+        (vmc.BONE_POS, [["x"], *pose]),
+        (vmc.BONE_POS, ["Head", 1e39, *pose[1:]]),
+        (vmc.BONE_POS, ["Head", 1, *pose[1:]]),
+        (vmc.BONE_POS, ["Head", *pose[:6]]),
+        (vmc.BONE_POS, ["Big", *pose, b"\x00" * 1200]),
+        (vmc.BLEND_VAL, ["jawOpen", 0.5]),
+        (vmc.BONE_POS, ["Neck", *pose, None, [1, 2], 7]),
+        (vmc.ROOT_POS, ["root", np.inf, *pose[1:]]),
+    ]
+    out, left_out = vmc.encode_passthrough(messages)
+    assert left_out == 8
+    neck = message("/VMC/Ext/Bone/Pos", ",sfffffffN", osc_string("Neck"), struct.pack(">7f", *pose))
+    root = message("/VMC/Ext/Root/Pos", ",sfffffff", osc_string("root"), struct.pack(">7f", np.inf, *pose[1:]))
+    assert out == [bundle(neck, root)] == vmc.encode_messages(messages)
 
 
 def test_presets_are_kept_with_the_name_they_came_under() -> None:

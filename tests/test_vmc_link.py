@@ -70,6 +70,39 @@ def test_the_sink_sends_the_output_then_the_carried_clips_and_bones() -> None:
     sink.close()
 
 
+def test_the_sink_leaves_out_what_vmc_cannot_carry_and_counts_it() -> None:
+    """A weight past float32 or infinite, a clip or preset name VMC cannot carry, a bone with a 1300-byte name, a nil
+    name or an array for a name, a time past float32: left out, the rest sent; counted by reason."""
+    sink = VmcSink(("127.0.0.1", 9), ["eyeBlinkLeft", "jawOpen"])
+    pose = [0.5] * 7
+    carried = Carried(
+        ["Joy", "x" * 200, "Fun"],
+        np.array([1.0, 1.0, np.inf]),
+        messages=[
+            (vmc.BONE_POS, ["b" * 1300, *pose]),
+            (vmc.BONE_POS, [None, *pose]),
+            (vmc.BONE_POS, [["x"], *pose]),
+            (vmc.BONE_POS, ["Neck", *pose, None, [1.0]]),
+        ],
+        presets={"eyeBlinkLeft": "p" * 129},
+    )
+    positions = np.array([[0.25, 0, 0], [1e39, 0, 0]], dtype=float)
+    out, counts = sink.encoded(Emitted(3, 3e38 * 10, positions, np.zeros(1), [], extra=carried))
+    messages = [(m.message.address, m.message.params) for d in out for m in OscPacket(d).messages]
+    assert messages == [
+        (vmc.BLEND_VAL, ["Joy", 1.0]),
+        (vmc.BLEND_APPLY, []),
+        (vmc.OK, [1]),
+        (vmc.BONE_POS, ["Neck", *pose, None]),
+    ]
+    assert counts == {"dropped_value": 2, "bad_time": 1, "dropped_message": 5}
+    sink.send(Emitted(3, 3e38 * 10, positions, np.zeros(1), [], extra=carried))
+    assert sink.out_of_range == counts and sink.sent == 1
+    with pytest.raises(ValueError, match="vmc-out: the model's channel"):
+        VmcSink(("127.0.0.1", 9), ["jawOpen", "n" * 200])
+    sink.close()
+
+
 # ------------------------------------------------------------------------------------- against liblo, live
 
 lo = pytest.importorskip("pyliblo3")

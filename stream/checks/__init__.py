@@ -13,11 +13,13 @@ datagram given is never changed. The counts are the source's own, per message (`
 datagram may count several drops.
 
 Sinks: the frames a processor emitted on a take (plans included) decode back from the wire to what the format
-carries of them (`stream.transports.Expected`); NaN, infinities and values past float32 go out without an exception
-or a warning; ``close()`` leaves nothing behind; the frame's arrays are not changed; the counts are reported under
-the declared names, every frame sent and nothing lost; the frames every registered source of the sink's kind gives
-(with what they carry: packets, rotations, clips, bones) go out, from valid and garbled traffic alike. Every wait
-is on a socket or descriptor with a timeout.
+carries of them (`stream.transports.Expected`); NaN, infinities and values past float32, times of 1e308 or
+infinite, indices past int32 and uint32, and, where a sink carries them, names and messages past what its format
+holds go out without an exception or a warning, come back as the format's rules say and are counted under the
+rules' reasons (``stream.limits``); ``close()`` leaves nothing behind; the frame's arrays are not changed; the
+counts are reported under the declared names, every frame sent and nothing lost; the frames every registered
+source of the sink's kind gives (with what they carry: packets, rotations, clips, bones) go out, from valid and
+garbled traffic alike. Every wait is on a socket or descriptor with a timeout.
 """
 
 from __future__ import annotations

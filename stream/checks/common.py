@@ -11,8 +11,9 @@ import numpy as np
 from offline.model import Model
 from stream.commands import default_lookahead
 from stream.driver import Driver
+from stream.limits import FLOAT32_MAX
 from stream.receive import Emitted, Incoming, Source, counts_of
-from stream.transports import FLOAT32_MAX, SourceEntry, Traffic
+from stream.transports import SourceEntry, Traffic
 
 NOW = 1000.0  # the arrival time of the first datagram fed (time.monotonic seconds)
 TRAFFIC_FRAMES = 24  # frames of valid traffic a check sends
@@ -21,6 +22,9 @@ TIMEOUT_S = 2.0  # the longest wait for what a sink sent
 NON_FINITE = (np.nan, np.inf, -np.inf)
 EDGE_VALUES = (-0.0, 1e-45, 1e-320, 3.4e38)  # a signed zero, subnormals (float32, float64), near float32's largest
 PAST_FLOAT32 = (1e39, -1e39, 1e300, 1.5 * FLOAT32_MAX)
+# Times and indices past what a format's fields hold (float32, float64, int32, uint32), one per hostile frame.
+PAST_TIMES = (1e308, np.nan, -np.inf, np.inf, 1e39, -3.5e38, 3.4e38, -0.0)
+PAST_INDICES = (2**31 - 2, 2**31 - 1, 2**31, 2**31 + 1, 2**32 - 1, 2**32, 2**32 + 5, 2**40)
 
 
 @dataclass(frozen=True)

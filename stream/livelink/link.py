@@ -14,7 +14,10 @@ timecode rolled over or was jammed again) is followed as the next frame.
 Out (`LlfSink`): each output frame as a packet, to Unreal's Live Link (its Apple ARKit source listens on 11111): the
 model's channels from the output, the others, the rotations and the frame time those of the same input frame (zero
 rotations and the output's index as frame time when the input was not Live Link Face). The subject is
-``--llf-subject``, else the input's, else ``Anticipation``.
+``--llf-subject``, else the input's, else ``Anticipation``. What the packet's fields cannot carry is fitted to them
+(``stream.livelink.packet``) and counted in ``out_of_range``: ``clamped_value`` (a weight or rotation past float32,
+infinities included), ``wrapped_index`` (a frame number outside int32), ``bad_time`` (a subframe not finite at
+float32, sent as 0), ``truncated_name`` (a subject or device id longer than 1024 bytes).
 
 Drops (`DROP_REASONS`): ``oversized`` (more than `MAX_PACKET_IN` bytes), the packet's own faults
 (``stream.livelink.packet.PACKET_REASONS``), ``other_subject``, ``stale``, ``bad_value`` (a weight beyond `limit` in
@@ -32,7 +35,16 @@ from fractions import Fraction
 import numpy as np
 
 from offline.blendshapes import ARKIT_INDEX, ARKIT_NAMES, ROTATION_NAMES
-from stream.livelink.packet import PACKET_REASONS, LiveLinkFrame, PacketError, decode_packet, encode_packet
+from stream.limits import add_counts, fits_utf8, past_float32, wrap_int32
+from stream.livelink.packet import (
+    MAX_STRING,
+    PACKET_REASONS,
+    LiveLinkFrame,
+    PacketError,
+    decode_packet,
+    encode_packet,
+    subframe_of,
+)
 from stream.net import resolve
 from stream.receive import Incoming
 from stream.weight_frames import Carried, carried_of, weight_frame
@@ -183,21 +195,40 @@ class LlfSink:
     """
 
     label = "llf"
+    out_of_range_reasons = ("clamped_value", "wrapped_index", "bad_time", "truncated_name")
 
     def __init__(self, address: tuple[str, int], channels: list[str], fps: float, subject: str | None = None):
         self.columns = arkit_columns(channels, "--llf-out")
+        if subject is not None and not fits_utf8(subject, MAX_STRING):
+            raise ValueError(f"--llf-subject must be UTF-8 of at most {MAX_STRING} bytes, got {subject[:40]!r}...")
         self.address = resolve(address)
         self.subject = subject
-        if subject is not None:
-            encode_packet(LiveLinkFrame(subject, DEVICE_ID, 0, 0.0, (60, 1), np.zeros(52), np.zeros(9)))
         self.rate = frame_rate(fps)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setblocking(False)
         self.sent = 0
         self.errors = 0
+        self.out_of_range = dict.fromkeys(self.out_of_range_reasons, 0)
 
     def packet(self, frame) -> bytes:
         """The packet of an emitted frame (``stream.receive.Emitted``): pure, for tests and the sink."""
+        return self.encoded(frame)[0]
+
+    def encoded(self, frame) -> tuple[bytes, dict[str, int]]:
+        """The packet of an emitted frame and what its fields could not carry of it, by reason (only those that
+        occurred): pure."""
+        out = self._frame_of(frame)
+        counts = {
+            "clamped_value": past_float32(out.weights) + past_float32(out.rotations),
+            "wrapped_index": int(wrap_int32(out.frame) != out.frame),
+            "bad_time": int(subframe_of(out.subframe) != out.subframe),  # NaN too: NaN != 0
+            "truncated_name": sum(not fits_utf8(t, MAX_STRING) for t in (out.subject, out.device_id)),
+        }
+        return encode_packet(out), {k: n for k, n in counts.items() if n}
+
+    def _frame_of(self, frame) -> LiveLinkFrame:
+        """The packet's fields of an emitted frame, before they are fitted to the packet: the model's channels
+        from the output, the rest, the rotations and the frame time the input packet's."""
         carried = carried_of(frame)
         weights = np.zeros(len(ARKIT_NAMES))
         rotations = np.zeros(len(ROTATION_NAMES))
@@ -207,11 +238,11 @@ class LlfSink:
                 if name in ARKIT_INDEX:
                     weights[ARKIT_INDEX[name]] = value
             if carried.rotations is not None and len(carried.rotations) == len(ROTATION_NAMES):
-                rotations = carried.rotations
+                rotations = np.asarray(carried.rotations, dtype=np.float64)
             packet = carried.packet if isinstance(carried.packet, LiveLinkFrame) else None
         weights[self.columns] = frame.positions[:, 0]
         if packet is not None:
-            out = LiveLinkFrame(
+            return LiveLinkFrame(
                 self.subject or packet.subject,
                 packet.device_id,
                 packet.frame,
@@ -221,15 +252,15 @@ class LlfSink:
                 rotations,
                 packet.version,
             )
-        else:
-            out = LiveLinkFrame(
-                self.subject or DEFAULT_SUBJECT, DEVICE_ID, frame.index, 0.0, self.rate, weights, rotations
-            )
-        return encode_packet(out)
+        return LiveLinkFrame(
+            self.subject or DEFAULT_SUBJECT, DEVICE_ID, frame.index, 0.0, self.rate, weights, rotations
+        )
 
     def send(self, frame) -> None:
+        packet, counts = self.encoded(frame)
+        add_counts(self.out_of_range, counts)
         try:
-            self.sock.sendto(self.packet(frame), self.address)
+            self.sock.sendto(packet, self.address)
         except OSError:
             self.errors += 1
             return

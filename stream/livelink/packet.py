@@ -22,6 +22,12 @@ count, then per packet a uint32 size and the packet, big-endian too.
 Decoding never trusts a length field: every length is checked against the bytes that are there before anything is
 read or allocated, and every malformed packet is a `PacketError` (a `ValueError`) saying why, with the reason a live
 input counts it under (`DROP_REASONS`).
+
+Encoding never raises for a value (``stream.limits``): a weight or rotation past float32's largest, an infinity
+included, is sent clamped to ``±FLOAT32_MAX`` (NaN stays NaN); a frame number outside int32 wraps modulo
+``2**31`` (what a frame counter that runs long does), a rate outside int32 saturates; a subframe that is not finite
+at float32 is 0; a device id or subject name longer than `MAX_STRING` bytes is cut at a character, a character
+UTF-8 cannot write becomes ``?``.
 """
 
 from __future__ import annotations
@@ -38,6 +44,7 @@ from typing import BinaryIO
 import numpy as np
 
 from offline.blendshapes import ARKIT_NAMES, ROTATION_NAMES
+from stream.limits import FLOAT32_MAX, clamp_float32, saturate_int32, utf8_within, wrap_int32
 
 VERSION = 6
 COUNT = len(ARKIT_NAMES) + len(ROTATION_NAMES)  # 61
@@ -159,20 +166,25 @@ def decode_packet(data: bytes | bytearray | memoryview) -> LiveLinkFrame:
     )
 
 
-def _encoded_string(text: str, what: str) -> bytes:
-    raw = text.encode("utf-8")
-    if len(raw) > MAX_STRING:
-        raise ValueError(f"the {what} takes {len(raw)} bytes, at most {MAX_STRING} are allowed")
+def _encoded_string(text: str) -> bytes:
+    raw = utf8_within(text, MAX_STRING)
     return struct.pack(">i", len(raw)) + raw
 
 
+def subframe_of(subframe: float) -> float:
+    """The subframe a packet carries: itself when float32 holds it as a finite number, else 0."""
+    subframe = float(subframe)
+    return subframe if abs(subframe) <= FLOAT32_MAX else 0.0
+
+
 def encode_packet(frame: LiveLinkFrame) -> bytes:
-    """The packet of `frame` (pure: the inverse of `decode_packet`, byte for byte on the app's packets).
+    """The packet of `frame` (pure: the inverse of `decode_packet`, byte for byte on the app's packets; what the
+    fields cannot carry is fitted to them as the module says).
 
     Raises
     ------
     ValueError
-        Weights not (52,) or rotations not (9,), a string longer than `MAX_STRING` bytes, a number outside int32.
+        Weights not (52,) or rotations not (9,), a version outside uint8.
     """
     weights = np.asarray(frame.weights, dtype=np.float64)
     rotations = np.asarray(frame.rotations, dtype=np.float64)
@@ -183,17 +195,14 @@ def encode_packet(frame: LiveLinkFrame) -> bytes:
         )
     if not 0 <= frame.version <= 255:
         raise ValueError(f"version must fit a uint8, got {frame.version}")
-    try:
-        time = _TIME.pack(frame.frame, frame.subframe, *frame.rate)
-    except struct.error as exc:
-        raise ValueError(f"frame time {frame.frame}, {frame.rate}: {exc}") from None
-    with np.errstate(over="ignore"):  # beyond float32 is inf, as a float32 sender would have it
-        values = np.concatenate([weights, rotations]).astype(_VALUES).tobytes()
+    numerator, denominator = (saturate_int32(r) for r in frame.rate)
+    time = _TIME.pack(wrap_int32(frame.frame), subframe_of(frame.subframe), numerator, denominator)
+    values = clamp_float32(np.concatenate([weights, rotations])).astype(_VALUES).tobytes()
     return b"".join(
         [
             bytes([frame.version]),
-            _encoded_string(frame.device_id, "device id"),
-            _encoded_string(frame.subject, "subject name"),
+            _encoded_string(frame.device_id),
+            _encoded_string(frame.subject),
             time,
             bytes([COUNT]),
             values,

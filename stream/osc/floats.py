@@ -17,6 +17,11 @@ one message of 312 bytes, 808 channels fit a part. ``/anticipation/info`` names 
 or ``<point>_X``, ``_Y``, ``_Z``), split the same way, each part repeating the header; it is sent at start and once
 a second, so a receiver started late still learns the layout. A missing sample is NaN.
 
+What the fields carry (``stream.limits``): a channel past float32's largest, an infinity included, is sent as NaN,
+a missing sample (an engine's receiver holds the channel's last value; clamped, ``100 * value`` would overflow
+there); a time that float32 cannot hold as a finite number is NaN; an index outside int32 wraps modulo ``2**31``.
+So no value makes an encoder raise.
+
 Encoding is pure: `encode_floats` and `encode_info` return the datagrams' bytes.
 """
 
@@ -27,6 +32,8 @@ import struct
 
 import numpy as np
 from pythonosc.osc_message_builder import OscMessageBuilder
+
+from stream.limits import float32_time, missing_past_float32, wrap_int32
 
 FLOATS = "/anticipation/floats"
 INFO = "/anticipation/info"
@@ -66,11 +73,11 @@ def encode_floats(index: int, time_s: float, values: np.ndarray, max_datagram: i
     Parameters
     ----------
     index : int
-        The frame index (int32).
+        The frame index (int32: wrapped modulo ``2**31`` outside it).
     time_s : float
-        The frame's time (float32).
+        The frame's time (float32: NaN when float32 cannot hold it as a finite number).
     values : (K,) float
-        The channels, sent as big-endian float32 (beyond float32 they are infinite; NaN stays NaN).
+        The channels, sent as big-endian float32 (NaN past float32's largest, infinities included; NaN stays NaN).
     max_datagram : int
         Bytes per message, at most.
 
@@ -79,11 +86,11 @@ def encode_floats(index: int, time_s: float, values: np.ndarray, max_datagram: i
     list[bytes]
         The parts in order (one for a frame that fits).
     """
-    with np.errstate(over="ignore"):
-        wire = np.ascontiguousarray(values, dtype=">f4")
+    wire = missing_past_float32(values).astype(">f4")
     per = floats_per_part(max_datagram)
     count = wire.shape[0]
     parts = max(1, -(-count // per))
+    index, time_s = wrap_int32(index), float32_time(time_s)
     out = []
     for p in range(parts):
         first = p * per

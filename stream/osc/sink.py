@@ -1,6 +1,7 @@
 """The OSC output: each emitted frame over UDP in the blob layout (``stream.osc.wire``) or the floats layout game
 engines read (``stream.osc.floats``), with ``/anticipation/info`` at start and once a second and
-``/anticipation/stats`` with the drops by reason."""
+``/anticipation/stats`` with the drops by reason. What the layouts' fields could not carry of a frame is counted by
+reason (``stream.limits``) in the sink's ``out_of_range``."""
 
 from __future__ import annotations
 
@@ -8,6 +9,9 @@ import math
 import socket
 import time
 
+import numpy as np
+
+from stream.limits import INT32_MAX, add_counts, is_bad_time, past_float32, wrap_int32
 from stream.net import resolve
 from stream.osc.floats import ENGINE_DATAGRAM, channel_values, encode_floats
 from stream.osc.wire import (
@@ -22,17 +26,32 @@ from stream.osc.wire import (
 )
 from stream.receive import Emitted
 
+# What each layout may count in `OscSink.out_of_range` (``stream.limits.REASONS``).
+OUT_OF_RANGE = {
+    "blob": ("clamped_value", "wrapped_index", "dropped_message"),
+    "floats": ("clamped_value", "dropped_value", "wrapped_index", "bad_time", "dropped_message"),
+}
 
-def _plan_messages(frame: Emitted) -> list:
+
+def _count(counts: dict[str, int], reason: str, n: int) -> None:
+    if n:
+        counts[reason] = counts.get(reason, 0) + n
+
+
+def _plan_messages(frame: Emitted, counts: dict[str, int]) -> list:
+    """The frame's ``/anticipation/plan`` messages; what their fields cannot carry is added to `counts` (a plan
+    whose window is not finite is not sent)."""
     out = []
     for event in frame.plans:
         w = event.plan.window
-        source = event.plan.source_frame
-        out.append(
-            plan_message(
-                math.ceil(w.start), math.ceil(w.end), math.nan if source is None else source, event.plan.winner, w.alpha
-            )
-        )
+        source = math.nan if event.plan.source_frame is None else float(event.plan.source_frame)
+        if not (math.isfinite(w.start) and math.isfinite(w.end)):
+            _count(counts, "dropped_message", 1)
+            continue
+        start, end = math.ceil(w.start), math.ceil(w.end)
+        _count(counts, "wrapped_index", sum(wrap_int32(i) != i for i in (start, end, event.plan.winner)))
+        _count(counts, "clamped_value", past_float32(np.array([source, w.alpha], dtype=np.float64)))
+        out.append(plan_message(start, end, source, event.plan.winner, w.alpha))
     return out
 
 
@@ -72,26 +91,45 @@ class OscSink:
         self.sock.setblocking(False)
         self.sent = 0
         self.errors = 0
+        self.out_of_range = dict.fromkeys(OUT_OF_RANGE[layout], 0)
         self._next_info = -math.inf
         self._info_if_due()
 
-    def send(self, frame: Emitted) -> None:
-        self._info_if_due()
+    def encoded(self, frame: Emitted) -> tuple[list[bytes], dict[str, int]]:
+        """The datagrams of an emitted frame (``stream.receive.Emitted``) and what their fields could not carry of
+        it, by reason (only those that occurred): pure, for tests and the sink.
+
+        Blob: positions and components past float32 clamped (``clamped_value``, per value), an index outside int32
+        wrapped (``wrapped_index``). Floats: channels past float32 sent as NaN (``dropped_value``, per value), a
+        time float32 cannot hold as a finite number sent as NaN (``bad_time``), the index as in the blob layout.
+        Both: a plan's floats clamped, its frame numbers wrapped, a plan with no finite window not sent
+        (``dropped_message``).
+        """
+        counts: dict[str, int] = {}
+        _count(counts, "wrapped_index", int(wrap_int32(frame.index) != frame.index))
+        plans = _plan_messages(frame, counts)
         if self.layout == "floats":
             values = channel_values(self.kind, frame.positions)
-            for dgram in encode_floats(frame.index, frame.time_s, values, min(self.max_datagram, ENGINE_DATAGRAM)):
-                self._sendto(dgram)
-            for message in _plan_messages(frame):
-                self._sendto(message.dgram)
-        else:
-            extra = (components_message(frame.index, frame.components), *_plan_messages(frame))
-            for dgram in encode_frame(FRAME_OUT, frame.index, frame.time_s, frame.positions, self.max_datagram, extra):
-                self._sendto(dgram)
+            _count(counts, "dropped_value", past_float32(values))
+            _count(counts, "bad_time", int(is_bad_time(frame.time_s)))
+            out = encode_floats(frame.index, frame.time_s, values, min(self.max_datagram, ENGINE_DATAGRAM))
+            return out + [message.dgram for message in plans], counts
+        _count(counts, "clamped_value", past_float32(frame.positions) + past_float32(frame.components))
+        extra = (components_message(frame.index, frame.components), *plans)
+        return encode_frame(FRAME_OUT, frame.index, frame.time_s, frame.positions, self.max_datagram, extra), counts
+
+    def send(self, frame: Emitted) -> None:
+        self._info_if_due()
+        datagrams, counts = self.encoded(frame)
+        for dgram in datagrams:
+            self._sendto(dgram)
+        add_counts(self.out_of_range, counts)
         self.sent += 1
 
     def stats(self, received: int, emitted: int, dropped: dict[str, int]) -> None:
         """``/anticipation/stats`` with every reason of `dropped` in its order (a bundle, or a plain message in
-        the floats layout)."""
+        the floats layout); a count past int32 goes as ``2**31 - 1`` (``clamped_value``)."""
+        _count(self.out_of_range, "clamped_value", sum(n > INT32_MAX for n in (received, emitted, *dropped.values())))
         reasons = tuple(dropped) or DROP_REASONS
         if self.layout == "floats":
             self._sendto(stats_message(received, emitted, dropped, reasons).dgram)

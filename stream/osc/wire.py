@@ -18,6 +18,11 @@ The blob holds float32 little-endian positions ``x y z`` of points ``first_point
 datagram (``max_datagram`` bytes, default 8192) is split into ``chunks`` bundles; a small frame is chunk 0 of 1.
 The first datagram of an output frame also carries its components and, when one was made, the plan.
 
+What the fields carry (``stream.limits``): a float32 value past float32's largest, an infinity included, is sent
+clamped to ``±FLOAT32_MAX`` (NaN stays NaN, a missing sample); the time is float64 and goes as it is; an index or
+frame number outside int32 wraps modulo ``2**31``; a count past int32 is sent as ``2**31 - 1``. So no value makes
+an encoder raise.
+
 Encoding is pure (``encode_*`` return bytes); sockets only send them.
 """
 
@@ -30,6 +35,8 @@ import numpy as np
 from pythonosc.osc_bundle_builder import IMMEDIATELY, OscBundleBuilder
 from pythonosc.osc_message import OscMessage
 from pythonosc.osc_message_builder import OscMessageBuilder
+
+from stream.limits import clamp_float, clamp_float32, saturate_int32, wrap_int32
 
 FRAME_IN = "/face/frame"
 FRAME_OUT = "/anticipation/frame"
@@ -70,32 +77,35 @@ def points_per_chunk(max_datagram: int = MAX_DATAGRAM) -> int:
 def frame_message(
     address: str, index: int, time_s: float, chunk: int, chunks: int, first: int, positions: np.ndarray
 ) -> OscMessage:
-    """One chunk's message; ``positions`` (n, 3) are sent as float32 little-endian."""
+    """One chunk's message; ``positions`` (n, 3) are sent as float32 little-endian (clamped to ``±FLOAT32_MAX``),
+    the index wrapped into int32."""
     b = OscMessageBuilder(address)
-    b.add_arg(int(index), OscMessageBuilder.ARG_TYPE_INT)
+    b.add_arg(wrap_int32(index), OscMessageBuilder.ARG_TYPE_INT)
     b.add_arg(float(time_s), OscMessageBuilder.ARG_TYPE_DOUBLE)
     b.add_arg(int(chunk), OscMessageBuilder.ARG_TYPE_INT)
     b.add_arg(int(chunks), OscMessageBuilder.ARG_TYPE_INT)
     b.add_arg(int(first), OscMessageBuilder.ARG_TYPE_INT)
-    b.add_arg(np.ascontiguousarray(positions, dtype="<f4").tobytes(), OscMessageBuilder.ARG_TYPE_BLOB)
+    b.add_arg(clamp_float32(positions).astype("<f4").tobytes(), OscMessageBuilder.ARG_TYPE_BLOB)
     return b.build()
 
 
 def components_message(index: int, values: np.ndarray) -> OscMessage:
+    """``/anticipation/components``: the index wrapped into int32, each value a float32 clamped to ``±FLOAT32_MAX``."""
     b = OscMessageBuilder(COMPONENTS)
-    b.add_arg(int(index), OscMessageBuilder.ARG_TYPE_INT)
-    for v in np.asarray(values, dtype=np.float64):
-        b.add_arg(float(v), OscMessageBuilder.ARG_TYPE_FLOAT)
+    b.add_arg(wrap_int32(index), OscMessageBuilder.ARG_TYPE_INT)
+    for v in clamp_float32(values).tolist():
+        b.add_arg(v, OscMessageBuilder.ARG_TYPE_FLOAT)
     return b.build()
 
 
 def plan_message(trigger_start: int, window_end: int, source_frame: float, winner: int, alpha: float) -> OscMessage:
+    """``/anticipation/plan``: frame numbers wrapped into int32, the floats clamped to ``±FLOAT32_MAX``."""
     b = OscMessageBuilder(PLAN)
-    b.add_arg(int(trigger_start), OscMessageBuilder.ARG_TYPE_INT)
-    b.add_arg(int(window_end), OscMessageBuilder.ARG_TYPE_INT)
-    b.add_arg(float(source_frame), OscMessageBuilder.ARG_TYPE_FLOAT)
-    b.add_arg(int(winner), OscMessageBuilder.ARG_TYPE_INT)
-    b.add_arg(float(alpha), OscMessageBuilder.ARG_TYPE_FLOAT)
+    b.add_arg(wrap_int32(trigger_start), OscMessageBuilder.ARG_TYPE_INT)
+    b.add_arg(wrap_int32(window_end), OscMessageBuilder.ARG_TYPE_INT)
+    b.add_arg(clamp_float(source_frame), OscMessageBuilder.ARG_TYPE_FLOAT)
+    b.add_arg(wrap_int32(winner), OscMessageBuilder.ARG_TYPE_INT)
+    b.add_arg(clamp_float(alpha), OscMessageBuilder.ARG_TYPE_FLOAT)
     return b.build()
 
 
@@ -142,13 +152,14 @@ def stats_message(
     received: int, emitted: int, dropped: dict[str, int], reasons: tuple[str, ...] = DROP_REASONS
 ) -> OscMessage:
     """``/anticipation/stats``: frames received and emitted, then each of `reasons` with its count in `dropped`
-    (the input's reasons: ``DROP_REASONS`` for ``/face/frame``, ``stream.vmc.messages.DROP_REASONS``, ...)."""
+    (the input's reasons: ``DROP_REASONS`` for ``/face/frame``, ``stream.vmc.messages.DROP_REASONS``, ...); a count
+    past int32 is sent as ``2**31 - 1``."""
     b = OscMessageBuilder(STATS)
-    b.add_arg(int(received), OscMessageBuilder.ARG_TYPE_INT)
-    b.add_arg(int(emitted), OscMessageBuilder.ARG_TYPE_INT)
+    b.add_arg(saturate_int32(received), OscMessageBuilder.ARG_TYPE_INT)
+    b.add_arg(saturate_int32(emitted), OscMessageBuilder.ARG_TYPE_INT)
     for reason in reasons:
         b.add_arg(reason, OscMessageBuilder.ARG_TYPE_STRING)
-        b.add_arg(int(dropped.get(reason, 0)), OscMessageBuilder.ARG_TYPE_INT)
+        b.add_arg(saturate_int32(dropped.get(reason, 0)), OscMessageBuilder.ARG_TYPE_INT)
     return b.build()
 
 

@@ -4,8 +4,9 @@ The per-component values ``G_c`` of a frame are quantised to int16 by the model'
 
     q_c = clip(round(32767 * G_c / A_c), -32767, 32767)
 
-rounding half to even (``numpy.rint``). Values beyond ``±A_c`` saturate at ``±32767``; ``A_c = 0`` and a NaN
-``G_c`` give 0; ``-32768`` is never sent. ``dequantise`` inverts it: ``G_c ≈ q_c * A_c / 32767``.
+rounding half to even (``numpy.rint``). Values beyond ``±A_c`` saturate at ``±32767`` (infinities and values past
+float32 too); ``A_c = 0`` and a NaN ``G_c`` give 0; ``-32768`` is never sent. ``dequantise`` inverts it:
+``G_c ≈ q_c * A_c / 32767``. A frame index past uint32 wraps modulo ``2**32``.
 
 Packet (all fields little-endian), before framing:
 
@@ -37,6 +38,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from cobs import cobs
+
+from stream.limits import wrap_uint32
 
 MAGIC = b"AF"
 VERSION = 1
@@ -77,7 +80,7 @@ def quantise(values: np.ndarray, amplitude: np.ndarray) -> np.ndarray:
     a = np.asarray(amplitude, dtype=np.float64)
     if g.shape != a.shape or g.ndim != 1:
         raise ValueError(f"values and amplitude must both have shape (C,), got {g.shape} and {a.shape}")
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # 1e308 / A_c is infinite: saturated
         scaled = np.rint(Q_MAX * g / a)
     scaled[(a == 0) | np.isnan(scaled)] = 0.0
     return np.clip(scaled, -Q_MAX, Q_MAX).astype(np.int16)
@@ -98,15 +101,13 @@ def encode_packet(index: int, q: np.ndarray) -> bytes:
     Parameters
     ----------
     index : int
-        Frame index, 0 … 2**32 - 1.
+        Frame index, sent modulo 2**32 (uint32).
     q : (C,) int16
         Quantised values (``quantise``), C ≤ 65535.
     """
     if q.dtype != np.int16 or q.ndim != 1 or q.size > MAX_COUNT:
         raise ValueError(f"q must be (C,) int16 with C <= {MAX_COUNT}, got {q.shape} {q.dtype}")
-    if not 0 <= index <= MAX_INDEX:
-        raise ValueError(f"frame index must be in 0 … {MAX_INDEX} (uint32), got {index}")
-    body = HEADER.pack(MAGIC, VERSION, index, q.size) + q.astype("<i2", copy=False).tobytes()
+    body = HEADER.pack(MAGIC, VERSION, wrap_uint32(index), q.size) + q.astype("<i2", copy=False).tobytes()
     return cobs.encode(body + CRC.pack(crc16(body))) + DELIMITER
 
 

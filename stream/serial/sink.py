@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 import serial
 
+from stream.limits import wrap_uint32
 from stream.receive import Emitted
 from stream.serial.packet import (
     DELIMITER,
@@ -39,7 +40,8 @@ from stream.serial.port import (
 
 __all__ = ["COUNTS", "SerialFrames", "SerialSink"]
 
-COUNTS = ("sent", *DROP_REASONS, "reopened")  # what SerialSink.counts() reports
+OUT_OF_RANGE = ("wrapped_index",)  # what the packet changes and counts (``stream.limits``): an index past uint32
+COUNTS = ("sent", *DROP_REASONS, *OUT_OF_RANGE, "reopened")  # what SerialSink.counts() reports
 
 
 def _is_open(port: Any) -> bool:
@@ -79,7 +81,8 @@ class SerialSink:
     counters : dict[str, int]
         ``sent``; the drops by reason (``DROP_REASONS``): ``line_full`` (no room, write timed out or went out in
         part), ``port_gone`` (closed, unplugged, hung up, or not reopened yet), ``write_error`` (any other failed
-        write; the port is kept); ``reopen_attempts``, ``reopened``. ``counts()`` gives a copy for reports.
+        write; the port is kept); ``wrapped_index`` (a frame index past uint32, sent modulo ``2**32``);
+        ``reopen_attempts``, ``reopened``. ``counts()`` gives a copy for reports.
     """
 
     def __init__(
@@ -105,7 +108,13 @@ class SerialSink:
         self.write_timeout = write_timeout
         self.reopen_interval = reopen_interval
         self.clock = clock
-        self.counters = {"sent": 0, **dict.fromkeys(DROP_REASONS, 0), "reopen_attempts": 0, "reopened": 0}
+        self.counters = {
+            "sent": 0,
+            **dict.fromkeys(DROP_REASONS, 0),
+            **dict.fromkeys(OUT_OF_RANGE, 0),
+            "reopen_attempts": 0,
+            "reopened": 0,
+        }
         self.url: str | None = url_or_port if isinstance(url_or_port, str) else None
         self.port: Any = None if self.url is not None else url_or_port
         self._fd: int | None = None
@@ -118,6 +127,8 @@ class SerialSink:
 
         Updates ``counters``; when the port is gone, tries to reopen it if ``reopen_interval`` has passed.
         """
+        if wrap_uint32(index) != index:
+            self.counters["wrapped_index"] += 1
         return self.send_bytes(encode_packet(index, quantise(values, self.amplitude)))
 
     def send_bytes(self, data: bytes) -> bool:
@@ -150,7 +161,8 @@ class SerialSink:
         return True
 
     def counts(self) -> dict[str, int]:
-        """A snapshot: ``sent``, ``line_full``, ``port_gone``, ``write_error``, ``reopened`` (frames and reopens)."""
+        """A snapshot: ``sent``, ``line_full``, ``port_gone``, ``write_error``, ``wrapped_index``, ``reopened``
+        (frames and reopens)."""
         return {k: self.counters[k] for k in COUNTS}
 
     def close(self) -> None:

@@ -13,8 +13,10 @@ malformed datagrams ...).
 Out (`VmcSink`): per frame the bundles of `stream.vmc.messages.encode_frame` (``Blend/Val`` of the model's channels
 from the output and of the clips carried, under the name they came: Perfect Sync's for ARKit channels, a VRM
 preset's when it came as one; then ``Blend/Apply``, ``/VMC/Ext/T`` and ``/VMC/Ext/OK 1``), then the frame's root and
-bone messages as they came (`stream.vmc.messages.encode_messages`), every datagram at most 1200 bytes, to a
-Marionette (default ``127.0.0.1:39539``).
+bone messages as they came (`stream.vmc.messages.encode_passthrough`), every datagram at most 1200 bytes, to a
+Marionette (default ``127.0.0.1:39539``). What VMC cannot carry is not sent (``stream.vmc.messages``), counted in
+``out_of_range``: ``dropped_value`` (a weight infinite or past float32), ``dropped_message`` (a clip or bone
+whose name, floats or size VMC cannot carry), ``bad_time`` (a time infinite or past float32: no ``/VMC/Ext/T``).
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ import socket
 
 import numpy as np
 
+from stream.limits import FLOAT32_MAX, add_counts, is_bad_time, past_float32
 from stream.net import resolve
 from stream.receive import Incoming
 from stream.vmc import messages as vmc
@@ -100,12 +103,21 @@ class VmcSink:
     Parameters
     ----------
     address : (host, port), resolved once here.
-    channels : the model's channel names.
+    channels : the model's channel names (each one VMC carries: a ValueError, one line, names the first that is not).
     """
 
     label = "vmc"
+    out_of_range_reasons = ("dropped_value", "bad_time", "dropped_message")
 
     def __init__(self, address: tuple[str, int], channels: list[str], max_bundle: int = vmc.MAX_BUNDLE):
+        bad = [n for n in channels if vmc.clip_name(n) is None]
+        if bad:
+            raise ValueError(
+                f"--vmc-out: the model's channel {bad[0][:40]!r} cannot be a VMC clip name "
+                f"(1 to {vmc.MAX_NAME} characters of UTF-8 without NUL; {len(bad)} of {len(channels)} are not)"
+            )
+        if max_bundle < vmc.MIN_BUNDLE:
+            raise ValueError(f"a VMC bundle must hold at least {vmc.MIN_BUNDLE} bytes, got {max_bundle}")
         self.address = resolve(address)
         self.channels = list(channels)
         self.max_bundle = max_bundle
@@ -113,23 +125,45 @@ class VmcSink:
         self.sock.setblocking(False)
         self.sent = 0
         self.errors = 0
+        self.out_of_range = dict.fromkeys(self.out_of_range_reasons, 0)
 
     def datagrams(self, frame) -> list[bytes]:
         """The datagrams of an emitted frame (``stream.receive.Emitted``): pure, for tests and the sink."""
+        return self.encoded(frame)[0]
+
+    def encoded(self, frame) -> tuple[list[bytes], dict[str, int]]:
+        """The datagrams of an emitted frame and what VMC could not carry of it, by reason (only those that
+        occurred): pure. A weight that is NaN is a missing sample, not sent and not counted."""
         carried = carried_of(frame)
         names, values = self.channels, frame.positions[:, 0]
+        checked: list[int] = []  # the clips whose names did not come from the model (checked at start)
         if carried is not None and (carried.names or carried.presets):
             presets = carried.presets
             names = [presets.get(n, n) for n in self.channels] + [presets.get(n, n) for n in carried.names]
             values = np.concatenate([values, carried.values])
+            checked = [k for k, n in enumerate(self.channels) if n in presets]
+            checked += range(len(self.channels), len(names))
+        counts: dict[str, int] = {}
+        past = past_float32(values)
+        if past:
+            counts["dropped_value"] = past
+        unnamed = sum(1 for k in checked if abs(values[k]) <= FLOAT32_MAX and vmc.clip_name(names[k]) is None)
+        if is_bad_time(frame.time_s):
+            counts["bad_time"] = 1
         out = vmc.encode_frame(names, values, frame.time_s, max_bundle=self.max_bundle)
         if carried is not None and carried.messages:
-            out += vmc.encode_messages(carried.messages, self.max_bundle)
-        return out
+            bones, left_out = vmc.encode_passthrough(carried.messages, self.max_bundle)
+            out += bones
+            unnamed += left_out
+        if unnamed:
+            counts["dropped_message"] = unnamed
+        return out, counts
 
     def send(self, frame) -> None:
         lost = False
-        for dgram in self.datagrams(frame):
+        datagrams, counts = self.encoded(frame)
+        add_counts(self.out_of_range, counts)
+        for dgram in datagrams:
             try:
                 self.sock.sendto(dgram, self.address)
             except OSError:

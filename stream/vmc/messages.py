@@ -19,6 +19,12 @@ says names are case-sensitive); other names as they are given. The messages are 
 byte for byte as python-osc's `OscBundleBuilder` lays them out, without its parse of every bundle it builds
 (52 channels took 3 ms a frame through the builders, about 0.09 ms this way).
 
+What VMC cannot carry is not sent, as a missing sample is not, so the receiver keeps what it had: a clip whose value
+is NaN, infinite or past float32's largest, or whose name is not 1 to `MAX_NAME` characters of UTF-8 without NUL;
+``/VMC/Ext/T`` when the time is not finite at float32; a root or bone message whose name is not such a string,
+whose spec floats are not floats within float32, or that does not fit a bundle. `encode_frame` and
+`encode_messages` never raise for a value or a name; `encode_passthrough` also says how many messages it left out.
+
 In: `vmc_message` checks one message as `stream.osc.datagram` checks ``/face/frame`` (address read as bytes and matched
 by exact string, never as a pattern; the leading type tags of each address checked before python-osc parses the
 arguments; more arguments than the spec's are allowed and ignored, as the spec asks); `elements` walks a datagram
@@ -38,6 +44,7 @@ from pythonosc.osc_message import OscMessage
 from pythonosc.osc_message_builder import BuildError, OscMessageBuilder
 
 from offline.blendshapes import ARKIT_INDEX, EPIC_NAMES, canonical, dialect_of
+from stream.limits import FLOAT32_MAX
 from stream.osc.datagram import BUNDLE, MAX_ADDRESS, Dropped, osc_string
 from stream.osc.datagram import elements as osc_elements
 
@@ -49,6 +56,7 @@ TIME = "/VMC/Ext/T"
 OK = "/VMC/Ext/OK"
 PASSTHROUGH = (ROOT_POS, BONE_POS)
 MAX_BUNDLE = 1200  # bytes per datagram sent (the spec: bundles within 1500 bytes)
+MIN_BUNDLE = 256  # the least a bundle sent may hold: a clip's message of MAX_NAME characters takes 164
 MAX_DATAGRAM_IN = 8192  # bytes per datagram received (senders put every bone in one bundle: about 4.5 KB)
 MAX_MESSAGES = 256  # messages in one datagram received (55 bones, or 52 Perfect Sync clips and the presets)
 MAX_NAME = 128  # characters of a clip or bone name
@@ -81,7 +89,6 @@ _TAGS = {
 }
 _ADDRESSES = {a.encode(): a for a in _TAGS}
 _BUNDLE_HEADER = 16  # "#bundle\0" and the timetag
-_FLOAT32_MAX = 3.4028234663852886e38
 _FLOAT32 = struct.Struct(">f")
 _IMMEDIATELY = b"\x00\x00\x00\x00\x00\x00\x00\x01"  # the OSC timetag "immediately"
 
@@ -96,6 +103,23 @@ def perfect_sync_name(name: str) -> str:
     return EPIC_NAMES[ARKIT_INDEX[found]] if found is not None and dialect_of(name) != "vrm" else name
 
 
+def sendable_name(name: object) -> bool:
+    """Whether VMC carries `name` as a clip or bone name: a string of 1 to `MAX_NAME` characters, UTF-8, no NUL."""
+    return (
+        isinstance(name, str)
+        and 0 < len(name) <= MAX_NAME
+        and "\x00" not in name
+        and (name.isascii() or _utf8(name) is not None)
+    )
+
+
+def _utf8(text: str) -> bytes | None:
+    try:
+        return text.encode("utf-8")
+    except UnicodeEncodeError:  # a lone surrogate
+        return None
+
+
 def blend_message(name: str, value: float) -> OscMessage:
     """``/VMC/Ext/Blend/Val name value`` (the value as float32)."""
     b = OscMessageBuilder(BLEND_VAL)
@@ -104,15 +128,22 @@ def blend_message(name: str, value: float) -> OscMessage:
     return b.build()
 
 
+def clip_name(name: object, perfect_sync: bool = True) -> str | None:
+    """The name a clip is sent under (Perfect Sync's spelling of an ARKit channel, unless not `perfect_sync`), or
+    None when VMC does not carry it (`sendable_name`)."""
+    return _clip_name(name, perfect_sync) if isinstance(name, str) else None
+
+
+@functools.lru_cache(maxsize=1024)
+def _clip_name(name: str, perfect_sync: bool) -> str | None:
+    sent = perfect_sync_name(name) if perfect_sync else name
+    return sent if sendable_name(sent) else None
+
+
 @functools.lru_cache(maxsize=1024)
 def _blend_head(name: str) -> bytes:
     """The bytes of `name`'s ``Blend/Val`` message before its float32 (built once by python-osc's builder)."""
     return blend_message(name, 0.0).dgram[:-4]
-
-
-def _blend_dgram(name: str, value: float) -> bytes:
-    """The bytes of `blend_message(name, value)`, from the cached head and the big-endian float32."""
-    return _blend_head(name) + _FLOAT32.pack(value)
 
 
 def apply_message() -> OscMessage:
@@ -120,8 +151,11 @@ def apply_message() -> OscMessage:
 
 
 def time_message(time_s: float) -> OscMessage:
+    """``/VMC/Ext/T time_s`` (float32: a time past its range is clamped to ``±FLOAT32_MAX``; `encode_frame` leaves
+    the message out instead)."""
     b = OscMessageBuilder(TIME)
-    b.add_arg(float(time_s), OscMessageBuilder.ARG_TYPE_FLOAT)
+    t = float(time_s)
+    b.add_arg(t if not abs(t) > FLOAT32_MAX else math.copysign(FLOAT32_MAX, t), OscMessageBuilder.ARG_TYPE_FLOAT)
     return b.build()
 
 
@@ -133,6 +167,11 @@ def ok_message(args: Sequence[int] = (1,)) -> OscMessage:
     return b.build()
 
 
+def fits_bundle(message: bytes, max_bundle: int = MAX_BUNDLE) -> bool:
+    """Whether one message's bytes fit a bundle of `max_bundle` bytes on their own."""
+    return _BUNDLE_HEADER + 4 + len(message) <= max_bundle
+
+
 def _pack(messages: list[bytes], max_bundle: int) -> list[bytes]:
     """Message datagrams in order into as few bundles (timetag "immediately") of at most `max_bundle` bytes as
     they fit; each element takes its size and 4 bytes for the size, as `OscBundleBuilder` lays it out."""
@@ -140,7 +179,7 @@ def _pack(messages: list[bytes], max_bundle: int) -> list[bytes]:
     parts = [BUNDLE, _IMMEDIATELY]
     used = _BUNDLE_HEADER
     for m in messages:
-        if _BUNDLE_HEADER + 4 + len(m) > max_bundle:
+        if not fits_bundle(m, max_bundle):
             raise ValueError(f"a message of {len(m)} bytes does not fit a bundle of {max_bundle} bytes")
         if used + 4 + len(m) > max_bundle:
             out.append(b"".join(parts))
@@ -169,12 +208,13 @@ def encode_frame(
     names : C channel names; ARKit channels are spelled as Perfect Sync's (``EyeBlinkLeft``) unless
         `perfect_sync` is False, other names are sent as they are.
     values : (C,) float
-        The weights (sent as float32). A non-finite value (a missing sample) is not sent: the receiver keeps the
-        channel's last value.
+        The weights (sent as float32). A value that is NaN (a missing sample), infinite or past float32's largest
+        is not sent: the receiver keeps the channel's last value. So is a clip whose name VMC does not carry
+        (`clip_name`).
     time_s : float
-        The sender's time in seconds, for ``/VMC/Ext/T`` (float32).
+        The sender's time in seconds, for ``/VMC/Ext/T`` (float32); left out when it is not finite at float32.
     max_bundle : int
-        Bytes per datagram, at most.
+        Bytes per datagram, at most (at least `MIN_BUNDLE`).
     ok : ints
         ``/VMC/Ext/OK``'s arguments: ``(1,)`` (loaded), or v2.5's ``(1, calibration state, calibration mode)``.
 
@@ -186,8 +226,7 @@ def encode_frame(
     Raises
     ------
     ValueError
-        `values` not of shape (C,), an empty or overlong name, a value beyond float32, a message larger than a
-        bundle.
+        `values` not of shape (C,), or a message larger than `max_bundle` (only below `MIN_BUNDLE`).
     """
     names = list(names)
     values = np.asarray(values, dtype=np.float64)
@@ -195,14 +234,13 @@ def encode_frame(
         raise ValueError(f"values must have shape ({len(names)},), got {values.shape}")
     messages = []
     for name, value in zip(names, values.tolist(), strict=True):
-        if not isinstance(name, str) or not 0 < len(name) <= MAX_NAME or "\x00" in name:
-            raise ValueError(f"a clip name must be 1 to {MAX_NAME} characters without NUL, got {name!r}")
-        if not math.isfinite(value):
-            continue
-        if abs(value) > _FLOAT32_MAX:
-            raise ValueError(f"{name}: {value!r} does not fit a float32")
-        messages.append(_blend_dgram(perfect_sync_name(name) if perfect_sync else name, value))
-    messages += [apply_message().dgram, time_message(time_s).dgram, ok_message(ok).dgram]
+        sent = clip_name(name, perfect_sync) if abs(value) <= FLOAT32_MAX else None  # not NaN, infinite or past
+        if sent is not None:
+            messages.append(_blend_head(sent) + _FLOAT32.pack(value))
+    messages.append(apply_message().dgram)
+    if abs(float(time_s)) <= FLOAT32_MAX:
+        messages.append(time_message(time_s).dgram)
+    messages.append(ok_message(ok).dgram)
     return _pack(messages, max_bundle)
 
 
@@ -222,52 +260,82 @@ def is_float(value: object) -> bool:
     return isinstance(value, float)
 
 
-def _arg_type(value: object) -> str:
+def _arg_type(value: object) -> str | None:
+    """The OSC type python-osc writes `value` as, or None when it cannot write it (an array, a time tag, an int past
+    int64, a string UTF-8 cannot write ...)."""
     if value is None:
         return OscMessageBuilder.ARG_TYPE_NIL
-    if isinstance(value, tuple) and len(value) == 4 and all(isinstance(v, int) for v in value):
-        return OscMessageBuilder.ARG_TYPE_MIDI
     if isinstance(value, bool):
         return OscMessageBuilder.ARG_TYPE_TRUE if value else OscMessageBuilder.ARG_TYPE_FALSE
     if isinstance(value, int):
-        return OscMessageBuilder.ARG_TYPE_INT if -(2**31) <= value < 2**31 else OscMessageBuilder.ARG_TYPE_INT64
+        if -(2**31) <= value < 2**31:
+            return OscMessageBuilder.ARG_TYPE_INT
+        return OscMessageBuilder.ARG_TYPE_INT64 if -(2**63) <= value < 2**63 else None
     if isinstance(value, float):
-        fits = not math.isfinite(value) or abs(value) <= _FLOAT32_MAX
+        fits = not math.isfinite(value) or abs(value) <= FLOAT32_MAX
         return OscMessageBuilder.ARG_TYPE_FLOAT if fits else OscMessageBuilder.ARG_TYPE_DOUBLE
     if isinstance(value, bytes | bytearray):
         return OscMessageBuilder.ARG_TYPE_BLOB
-    return OscMessageBuilder.ARG_TYPE_STRING
+    if isinstance(value, str):
+        return OscMessageBuilder.ARG_TYPE_STRING if _utf8(value) is not None else None
+    if (
+        isinstance(value, tuple)
+        and len(value) == 4
+        and all(isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= 255 for v in value)
+    ):
+        return OscMessageBuilder.ARG_TYPE_MIDI
+    return None
 
 
-def message_dgram(address: str, args: Sequence) -> bytes:
-    """The bytes of one received message sent on (a root or bone message: its address and parsed arguments).
+def _is_float32(value: object) -> bool:
+    """Whether a parsed argument is a float that float32 holds (NaN and the infinities included)."""
+    return isinstance(value, float) and not (math.isfinite(value) and abs(value) > FLOAT32_MAX)
+
+
+def message_dgram(address: str, args: Sequence, max_bundle: int = MAX_BUNDLE) -> bytes | None:
+    """The bytes of one received root or bone message sent on (its address and parsed arguments), or None when VMC
+    cannot carry it: another address, a name that is not `sendable_name`, a spec float (the seven of
+    ``p.x ... q.w``) that is not a float float32 holds, a message larger than a bundle of `max_bundle` bytes.
 
     ``string name, float ...`` (every root and bone message) is laid out from a cached head and the big-endian
     float32 values; anything else through python-osc's builder, each argument by its Python type (str, float as
-    float32, or float64 beyond its range, int as int32 or int64, bool, bytes, None as nil, MIDI). Arguments
-    python-osc reads but cannot write back (a time tag, an array) are left out with all after them: the name and
-    the floats before them go on (the spec's arguments come first).
+    float32, or float64 beyond its range, int as int32 or int64, bool, bytes, None as nil, MIDI). Arguments past the
+    spec's that python-osc reads but cannot write back (a time tag, an array) are left out with all after them: the
+    name and the floats before them go on (the spec's arguments come first).
     """
-    if args and isinstance(args[0], str) and all(map(is_float, args[1:])):
+    spec = len(_TAGS[address]) - 2 if address in PASSTHROUGH else 0
+    if not spec or len(args) < 1 + spec or not sendable_name(args[0]) or not all(map(_is_float32, args[1 : 1 + spec])):
+        return None
+    if all(map(_is_float32, args[1:])):
         floats = [float(a) for a in args[1:]]
-        if all(abs(f) <= _FLOAT32_MAX for f in floats):
-            return _pose_head(address, args[0], len(floats)) + struct.pack(f">{len(floats)}f", *floats)
-    b = OscMessageBuilder(address)
-    for a in args:
-        b.add_arg(a, _arg_type(a))
-    try:
-        return b.build().dgram
-    except BuildError:
-        spec = next((k for k, a in enumerate(args) if k and not is_float(a)), len(args))
-        if spec == len(args):
-            raise
-        return message_dgram(address, args[:spec])
+        dgram = _pose_head(address, args[0], len(floats)) + struct.pack(f">{len(floats)}f", *floats)
+    else:
+        b = OscMessageBuilder(address)
+        for a in args:
+            tag = _arg_type(a)
+            if tag is None:
+                break
+            b.add_arg(a, tag)
+        try:
+            dgram = b.build().dgram
+        except BuildError:  # what python-osc still refuses: the message is not sent
+            return None
+    return dgram if fits_bundle(dgram, max_bundle) else None
+
+
+def encode_passthrough(
+    messages: Sequence[tuple[str, Sequence]], max_bundle: int = MAX_BUNDLE
+) -> tuple[list[bytes], int]:
+    """Received messages (``(address, arguments)``, e.g. a frame's root and bone messages) sent on, in order, in as
+    few bundles of at most `max_bundle` bytes as they fit; and how many were left out (`message_dgram`)."""
+    dgrams = [message_dgram(address, args, max_bundle) for address, args in messages]
+    kept = [d for d in dgrams if d is not None]
+    return _pack(kept, max_bundle), len(dgrams) - len(kept)
 
 
 def encode_messages(messages: Sequence[tuple[str, Sequence]], max_bundle: int = MAX_BUNDLE) -> list[bytes]:
-    """Received messages (``(address, arguments)``, e.g. a frame's root and bone messages) sent on, in order, in as
-    few bundles of at most `max_bundle` bytes as they fit."""
-    return _pack([message_dgram(address, args) for address, args in messages], max_bundle)
+    """`encode_passthrough`'s bundles: the messages VMC carries, in order."""
+    return encode_passthrough(messages, max_bundle)[0]
 
 
 # ------------------------------------------------------------------------------------------------- decoding
