@@ -3,10 +3,9 @@ version, and every array's shape and dtype checked from the archive's headers be
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 
+from offline import bounded_json
 from offline.errors import TakeError
 from offline.formats.archive import Archive, ArchiveError, over_budget
 from offline.settings import is_int, is_number
@@ -14,6 +13,7 @@ from offline.settings import is_int, is_number
 FORMAT = "facial-anticipation-model"
 VERSION = 1
 MAX_META_CHARS = 1 << 22  # the model's JSON metadata
+MAX_DEPTH = 32  # its nesting (a model's is 4)
 
 
 # Each array of a model file: its shape in the model's sizes (N points, C components, B bank entries, K references)
@@ -47,8 +47,10 @@ def read_meta(archive: Archive, source: str) -> dict:
     except ArchiveError as exc:
         raise TakeError(source, f"damaged model file ({exc})") from None
     try:
-        meta = json.loads(text)
-    except json.JSONDecodeError as exc:
+        meta = bounded_json.loads(text, MAX_DEPTH)
+    except bounded_json.TooDeepError as exc:
+        raise TakeError(source, f"not a model file (its metadata is {exc})") from None
+    except ValueError as exc:  # json.JSONDecodeError
         raise TakeError(source, f"not a model file (its metadata is not JSON: {exc})") from None
     if not isinstance(meta, dict):
         raise TakeError(source, f"not a model file (its metadata is a JSON {type(meta).__name__}, not an object)")

@@ -162,6 +162,14 @@ def with_meta(meta: dict, **changes) -> dict:
     return out
 
 
+def nested(depth: int) -> list:
+    """A list `depth` lists deep, ``[[...[]...]]``."""
+    out: list = []
+    for _ in range(depth - 1):
+        out = [out]
+    return out
+
+
 def one_line_error(err: str, path: Path, problem: str) -> None:
     lines = err.strip().splitlines()
     assert len(lines) == 1, err
@@ -190,6 +198,14 @@ MODEL_CASES: dict[str, tuple[Callable[[dict, dict], dict], str]] = {
     # name: (the arrays to save, given the good arrays and metadata; what the message says)
     "metadata is a list": (lambda a, m: {**a, "meta": np.array(json.dumps([1, 2]))}, "metadata is a JSON list"),
     "metadata is a number": (lambda a, m: {**a, "meta": np.array("3")}, "metadata is a JSON int"),
+    "a member nested 100000 deep": (  # json.loads raised RecursionError on it
+        lambda a, m: {**a, "meta": np.array(json.dumps(m)[:-1] + ', "deep": ' + "[" * 100_000 + "]" * 100_000 + "}")},
+        "its metadata is JSON nested 100001 levels deep, at most 32 are read",
+    ),
+    "settings nested 33 deep": (
+        lambda a, m: {**a, "meta": np.array(json.dumps(with_meta(m, settings__deep=nested(31))))},
+        "its metadata is JSON nested 33 levels deep, at most 32 are read",
+    ),
     "fps is text": (lambda a, m: {**a, "meta": np.array(json.dumps(with_meta(m, fps="sixty")))}, "'fps' is 'sixty'"),
     "fps 1e7": (lambda a, m: {**a, "meta": np.array(json.dumps(with_meta(m, fps=1e7)))}, "fps must lie in (0, 10000]"),
     "fps NaN": (lambda a, m: {**a, "meta": np.array(json.dumps(with_meta(m, fps=math.nan)))}, "fps must lie in"),

@@ -244,6 +244,10 @@ def test_damaged_state_files_are_refused_in_one_line_naming_the_file(takes, mode
     meta["arrays"][key] = [dtype, [shape[0] + 1, *shape[1:]]]
     with open(lying, "wb") as fh:
         np.savez(fh, meta=np.array(json.dumps(meta)), **arrays)
+    deep = tmp_path / "deep.state"  # json.loads raised RecursionError on it
+    with open(deep, "wb") as fh:
+        text = json.dumps(meta)[:-1] + ', "deep": ' + "[" * 100_000 + "]" * 100_000 + "}"
+        np.savez(fh, meta=np.array(text), **arrays)
     middle = data.index(b"intake.raw.data.npy") + 200  # inside the raw ring's bytes
     files = {
         "truncated": (data[: len(data) // 2], "not a state file (a damaged or truncated zip file"),
@@ -259,6 +263,8 @@ def test_damaged_state_files_are_refused_in_one_line_naming_the_file(takes, mode
         assert str(exc.value).startswith(f"{path}: {message}") and "\n" not in str(exc.value), str(exc.value)
     with pytest.raises(TakeError, match=r"lying.state: damaged state file \(intake"):
         load_state(lying)
+    with pytest.raises(TakeError, match=r"deep.state: damaged state file \(its metadata is JSON nested 100001 levels"):
+        load_state(deep)
     with pytest.raises(TakeError, match="no such state file"):
         load_state(tmp_path / "absent.state")
     # The command line says the same in one line, and refuses a state for another lookahead by the file's name.

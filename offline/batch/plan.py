@@ -11,6 +11,7 @@ import json
 import os
 from pathlib import Path
 
+from offline import bounded_json
 from offline.batch.summary import SUMMARY_CSV, SUMMARY_JSON
 from offline.batch.task import model_with
 from offline.errors import TakeError
@@ -19,6 +20,7 @@ from offline.options import CHOOSING, REFINED_OPTIONS, settings_from
 
 REPORT_SUFFIX = ".report.json"
 DONE = ("ok", "skipped")  # statuses whose outputs are complete
+MAX_SUMMARY_DEPTH = 16  # the nesting of a batch.json read back (its own is 4)
 
 
 def find_takes(inputs: list[str], outdir: Path) -> tuple[list[Path], Path]:
@@ -167,7 +169,7 @@ def resumable(previous: dict | None, take: dict, digest: str) -> bool:
 def previous_records(outdir: Path) -> dict[str, dict]:
     """The records of the last run into `outdir` (its batch.json) by source path; none when unreadable."""
     try:
-        data = json.loads((outdir / SUMMARY_JSON).read_text())
+        data = bounded_json.loads((outdir / SUMMARY_JSON).read_text(), MAX_SUMMARY_DEPTH)
         return {r["source"]: r for r in data["takes"]}
     except (OSError, ValueError, KeyError, TypeError):
         return {}

@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from offline import bounded_json
 from offline.blend.paper import Window
 from offline.blend.release import Release
 from offline.errors import TakeError
@@ -45,7 +46,7 @@ from stream.processor.state import ProcessorState
 FORMAT = "facial-anticipation-state"
 VERSION = 1
 MAX_META_CHARS = 1 << 22  # the state's JSON
-MAX_DEPTH = 64  # nesting of the tree (a state's is about 10)
+MAX_DEPTH = 64  # nesting of the JSON text and of its tree (a state's JSON nests 13 deep)
 
 # Every type a state holds, by name: the stages' states and the offline values inside them.
 TYPES: dict[str, type] = {
@@ -238,8 +239,10 @@ def _read_meta(archive: Archive, source: str) -> dict:
         raise TakeError(source, f"not a state file (its metadata is {m.describe()}, not one JSON text)")
     text = str(archive.read("meta"))
     try:
-        meta = json.loads(text)
-    except (json.JSONDecodeError, RecursionError) as exc:
+        meta = bounded_json.loads(text, MAX_DEPTH)
+    except bounded_json.TooDeepError as exc:
+        raise TakeError(source, f"damaged state file (its metadata is {exc})") from None
+    except ValueError as exc:  # json.JSONDecodeError
         raise TakeError(source, f"damaged state file (its metadata is not JSON: {exc})") from None
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         what = meta.get("format") if isinstance(meta, dict) else type(meta).__name__
