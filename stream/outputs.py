@@ -2,10 +2,10 @@
 
 `check_outputs` refuses bad output paths before anything runs (each proven writable: `offline.files.check_output`);
 `open_sinks` opens the outputs ``--osc-out``, ``--llf-out``, ``--vmc-out`` and ``--serial`` ask for; `sink_errors`,
-`outputs_health` and `describe_sink_errors` say what each sent and lost (for the report, the status line and the last
-line: send errors, and ``refused``, the datagrams a port where nothing listens refused); `write_run` and `write_live`
-write a run's recording and report (``stream.report``), each at a fallback when its own path fails at the end
-(`offline.files.save`, said by `offline.files.failure_line`).
+`outputs_health` and `describe_sink_errors` say what each sent, lost and changed to fit its format (for the report,
+the status line and the last line: send errors, ``refused``, the datagrams a port where nothing listens refused);
+`write_run` and `write_live` write a run's recording and report (``stream.report``), each at a fallback when its own
+path fails at the end (`offline.files.save`, said by `offline.files.failure_line`).
 """
 
 from __future__ import annotations
@@ -93,43 +93,56 @@ def passed_json(result) -> dict:
     return {"passed_through": dict(result.passed)} if result.passed else {}
 
 
+def _out_of_range(sink) -> dict[str, int]:
+    """What a UDP output's format could not carry, by reason (``stream.limits``), the reasons that occurred."""
+    return {k: v for k, v in getattr(sink, "out_of_range", {}).items() if v}
+
+
+def _serial_counted(counts: dict[str, int]) -> dict[str, int]:
+    """A serial output's drops by reason and what its packet could not carry, those that occurred."""
+    from stream.serial.port import DROP_REASONS
+    from stream.serial.sink import OUT_OF_RANGE
+
+    return {k: v for k, v in counts.items() if v and (k in DROP_REASONS or k in OUT_OF_RANGE)}
+
+
 def sink_errors(sinks) -> dict:
-    """What each output lost: UDP send errors and refusals (``refused``: nothing listens at the port), serial drops
-    by reason."""
+    """What each output lost or changed: UDP send errors and refusals (``refused``: nothing listens at the port),
+    what a format could not carry, serial drops by reason."""
     out = {}
     for s in sinks:
         errors, refused = getattr(s, "errors", 0), getattr(s, "refused", 0)
-        if errors or refused:
-            lost = {"send_errors": errors} if errors else {}
-            out[f"{getattr(s, 'label', 'osc')} {s.address[0]}:{s.address[1]}"] = lost | (
-                {"refused": refused} if refused else {}
-            )
+        changed = _out_of_range(s)
+        if errors or refused or changed:
+            out[f"{getattr(s, 'label', 'osc')} {s.address[0]}:{s.address[1]}"] = {
+                **({"send_errors": errors} if errors else {}),
+                **({"refused": refused} if refused else {}),
+                **changed,
+            }
         counts = getattr(s, "counts", None)
         if callable(counts):
-            from stream.serial.port import DROP_REASONS
-
-            lost = {k: v for k, v in counts().items() if v and k in DROP_REASONS}
+            lost = _serial_counted(counts())
             if lost:
                 out[getattr(s, "name", "serial")] = lost
     return out
 
 
 def outputs_health(sinks) -> str:
-    """The outputs' health for the status line: what each has sent and lost."""
+    """The outputs' health for the status line: what each has sent, lost and changed."""
     parts = []
     for s in sinks:
         if hasattr(s, "errors") and hasattr(s, "sent"):
+            changed = " ".join(f"{k} {v}" for k, v in _out_of_range(s).items())
             parts.append(
                 f"{getattr(s, 'label', 'osc')} {s.address[0]}:{s.address[1]} sent {s.sent}"
                 + (f" errors {s.errors}" if s.errors else "")
                 + (f" refused {s.refused}" if getattr(s, "refused", 0) else "")
+                + (f" {changed}" if changed else "")
             )
         counts = getattr(s, "counts", None)
         if callable(counts):
-            from stream.serial.port import DROP_REASONS
-
             c = counts()
-            lost = " ".join(f"{k} {v}" for k, v in c.items() if v and k in DROP_REASONS)
+            lost = " ".join(f"{k} {v}" for k, v in _serial_counted(c).items())
             parts.append(f"{getattr(s, 'name', 'serial')} sent {c.get('sent', 0)}" + (f" {lost}" if lost else ""))
     return ", ".join(parts)
 
@@ -138,7 +151,7 @@ def describe_sink_errors(sinks) -> str:
     errors = sink_errors(sinks)
     if not errors:
         return ""
-    return "; outputs lost: " + ", ".join(
+    return "; outputs lost or changed: " + ", ".join(
         f"{name} " + " ".join(f"{k} {v}" for k, v in e.items()) for name, e in errors.items()
     )
 
