@@ -294,5 +294,5 @@ def test_a_replay_to_a_port_where_nothing_listens_counts_refused_in_the_summary_
     assert proc.returncode == 0, proc.stderr
     refused = json.loads(report.read_text())["sink_errors"][f"osc 127.0.0.1:{port}"]["refused"]
     assert refused >= 50
-    assert f"outputs lost: osc 127.0.0.1:{port} refused {refused}" in proc.stdout
+    assert f"outputs lost or changed: osc 127.0.0.1:{port} refused {refused}" in proc.stdout
     assert f"osc 127.0.0.1:{port} sent 180 refused {refused}" in proc.stderr  # the status line's last show
