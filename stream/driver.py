@@ -161,8 +161,36 @@ class Driver:
             if pace_s and i:
                 time.sleep(pace_s)
             for s in self.sinks:
-                s.send(out)
+                try:
+                    s.send(out)
+                except Exception as exc:  # a fault of one output must not end the show: its frame is counted lost
+                    self._failed(s, out.index, exc)
             self.emitted += 1
+
+    def _failed(self, sink: object, index: int, exc: Exception) -> None:
+        """Count an output's failed send on the sink (``failed``, shown with its losses), logged the first time."""
+        failed = getattr(sink, "failed", 0)
+        try:
+            setattr(sink, "failed", failed + 1)  # noqa: B010  (a sink of ours; any other keeps no count)
+        except AttributeError:
+            pass
+        if failed == 0:
+            LOG.error(
+                "output %s failed on frame %d (%s: %s); the show goes on, its failed frames are counted",
+                sink_label(sink),
+                index,
+                type(exc).__name__,
+                " ".join(str(exc).split()),
+                exc_info=LOG.isEnabledFor(logging.DEBUG),
+            )
+
+
+def sink_label(sink: object) -> str:
+    """An output as the summary names it: ``osc 127.0.0.1:9001``, ``serial /dev/ttyUSB0``, ``recording``."""
+    address = getattr(sink, "address", None)
+    if address is not None:
+        return f"{getattr(sink, 'label', 'osc')} {address[0]}:{address[1]}"
+    return str(getattr(sink, "name", None) or getattr(sink, "label", None) or type(sink).__name__.lower())
 
 
 def in_flight(state: ProcessorState, fps: float) -> tuple[np.ndarray, np.ndarray]:

@@ -15,6 +15,7 @@ import sys
 import numpy as np
 
 from offline.options import write_json
+from stream.driver import sink_label
 
 
 def check_outputs(args, model=None) -> None:
@@ -124,6 +125,9 @@ def sink_errors(sinks) -> dict:
             lost = _serial_counted(counts())
             if lost:
                 out[getattr(s, "name", "serial")] = lost
+        failed = getattr(s, "failed", 0)  # sends that raised (stream.driver): the frame lost, the show went on
+        if failed:
+            out.setdefault(sink_label(s), {})["failed"] = failed
     return out
 
 
@@ -144,6 +148,8 @@ def outputs_health(sinks) -> str:
             c = counts()
             lost = " ".join(f"{k} {v}" for k, v in _serial_counted(c).items())
             parts.append(f"{getattr(s, 'name', 'serial')} sent {c.get('sent', 0)}" + (f" {lost}" if lost else ""))
+        if getattr(s, "failed", 0):
+            parts.append(f"{sink_label(s)} failed {s.failed}")
     return ", ".join(parts)
 
 
