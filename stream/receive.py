@@ -4,9 +4,11 @@ An input is a `Source`: it turns each datagram into the frames it completes (`In
 by reason; ``stream.osc.source.FaceSource`` (``/face/frame``), ``stream.livelink.link.LlfSource`` (Live Link Face) and
 ``stream.vmc.link.VmcSource`` (VMC) are the three. `receive` runs one until the sender ends the take, the input is
 idle too long or a signal asks it to stop, and always flushes the last ``L`` frames to every sink, at the frame rate.
-Once a second every sink gets the counts (``stats``, the ``/anticipation/stats`` message on OSC outputs), and the
-first drop of each reason is one log line. Nothing here grows with the stream: one receive buffer for every
-datagram, counts by reason, and the driver's fixed buffers.
+Each datagram is fed with who sent it: a take follows one sender (``stream.senders``), so a flood from elsewhere
+costs a read and a lookup a datagram. Once a
+second every sink gets the counts (``stats``, the ``/anticipation/stats`` message on OSC outputs), and the first
+drop of each reason is one log line. Nothing here grows with the stream: one receive buffer for every datagram,
+counts by reason, and the driver's fixed buffers.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ from __future__ import annotations
 import logging
 import socket
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Hashable
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -85,9 +87,12 @@ class Incoming:
 
 
 class Source(Protocol):
+    """A live input: datagrams in, with who sent each (``stream.senders``: a take follows one sender), frames out."""
+
     what: str  # what it listens for, in the "listening for ... on HOST:PORT" line
     buffer_size: int  # bytes of the receive buffer (one more than the largest datagram it accepts)
     ended: bool  # the sender said the take is over
+    heard: float | None  # when the last valid frame came (time.monotonic)
 
     @property
     def reasons(self) -> tuple[str, ...]:  # every reason it may drop for, in the order the stats list them
@@ -96,7 +101,15 @@ class Source(Protocol):
     @property
     def dropped(self) -> dict[str, int]: ...
 
-    def feed(self, data: memoryview, now: float) -> list[Incoming]: ...
+    def feed(self, data: memoryview, sender: Hashable, now: float) -> list[Incoming]:
+        """One datagram (a view of the receive buffer, valid during the call), from `sender` (the address
+        ``recvfrom`` gave), arrived at `now`; the frames it lets go on."""
+        ...
+
+    def tick(self, now: float) -> list[Incoming]:
+        """Between datagrams: the frames time lets go on (a window that waited long enough), ``ended`` set once an
+        end is due."""
+        ...
 
     def finish(self) -> list[Incoming]: ...
 
@@ -132,6 +145,9 @@ def receive(
 ) -> ServeResult:
     """Receive on `sock` (a bound UDP socket with a short timeout) until `source` ends, `idle_s` passes without a
     datagram (counted from the start too) or `should_stop()`; then flush the last ``L`` frames at `fps`.
+
+    Each datagram is fed with who sent it (the address ``recvfrom`` gives: a take follows one sender, see
+    ``stream.senders``), and the source's `tick` runs after each and at every timeout of `sock`.
 
     Parameters
     ----------
@@ -188,14 +204,16 @@ def receive(
         if on_status is not None:
             on_status(received(), emitted(), totals["plans"] + driver.plan_count, source.dropped)
         try:
-            size, _ = sock.recvfrom_into(buffer)
+            size, sender = sock.recvfrom_into(buffer)
         except TimeoutError:
             if idle_s is not None and time.monotonic() - last_traffic > idle_s:
                 break
+            hand_on(source.tick(time.monotonic()))
             driver.tick()  # a state due is written while the input is idle too
             continue
         last_traffic = time.monotonic()
-        hand_on(source.feed(view[:size], last_traffic))
+        hand_on(source.feed(view[:size], sender, last_traffic))
+        hand_on(source.tick(last_traffic))
         for reason, count in source.dropped.items():
             if count and reason not in reported:
                 reported.add(reason)

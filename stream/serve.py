@@ -36,10 +36,11 @@ def serve(
     """Receive frames on ``listen`` until the sender ends the take (``/face/end``), ``idle_s`` without traffic
     (counted from the start too) or ``should_stop()`` (a signal), then flush the last ``L`` frames to every sink.
 
-    Every datagram is checked before it is parsed: ``/face/frame`` by ``stream.osc.datagram`` (at most a few dozen
-    messages, each matched by exact address). A sender that starts again from an earlier index after
-    ``restart_gap_s`` without frames starts a new take: the processor is flushed and a fresh one takes over, the
-    sinks go on.
+    A take follows one sender, chosen by agreement (``stream.senders``); every datagram of it is checked before it
+    is parsed: ``/face/frame`` by ``stream.osc.datagram`` (at most a few dozen messages, each matched by exact
+    address), its frames handed on in order (``stream.sequence``). A sender that starts again from an earlier index
+    (after agreeing frames, or ``restart_gap_s`` without frames), or another sender followed after that silence,
+    starts a new take: the processor is flushed and a fresh one takes over, the sinks go on.
 
     Parameters
     ----------

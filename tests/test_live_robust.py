@@ -104,36 +104,34 @@ def test_the_assembler_bounds_what_one_datagram_can_do():
     args = lambda i, b=blob, chunk=0, chunks=1: [i, 0.0, chunk, chunks, 0, b]  # noqa: E731
     out = []
     for i in range(5):
-        out += a.add(args(i))
+        out += a.add(args(i), i / 60)
     assert [f.index for f in out] == [0, 1, 2, 3, 4]
-    # One frame far ahead is dropped, and the stream goes on.
-    assert a.add(args(2**31 - 1)) == [] and a.dropped["far_index"] == 1
-    assert [f.index for f in a.add(args(5))] == [5]
+    # One frame far ahead is held (it could be a jump) and dropped once the stream goes on: it froze nothing.
+    assert a.add(args(2**31 - 1), 5 / 60) == []
+    assert [f.index for f in a.add(args(5), 5.5 / 60)] == [5] and a.dropped["far_index"] == 1
     # A negative index, more chunks than points, a value of 1e38.
-    assert a.add(args(-1)) == [] and a.dropped["bad_index"] == 1
-    assert a.add(args(6, chunks=10**9)) == [] and a.dropped["wrong_point_count"] == 1
+    assert a.add(args(-1), 6 / 60) == [] and a.dropped["bad_index"] == 1
+    assert a.add(args(6, chunks=10**9), 6 / 60) == [] and a.dropped["wrong_point_count"] == 1
     huge = np.array([[1e38, 0, 0], [1, 2, 3]], "<f4").tobytes()
-    (f,) = a.add(args(6, huge))
+    (f,) = a.add(args(6, huge), 6 / 60)
     assert np.isnan(f.positions[0]).all() and np.array_equal(f.positions[1], [1, 2, 3])
     assert a.dropped["bad_value"] == 1
     # A signalling NaN is a missing sample, without a RuntimeWarning (a line on the console per datagram).
     signalling = struct.pack("<I", 0x7F800001) + np.array([0, 0, 1, 2, 3], "<f4").tobytes()
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        (f,) = a.add(args(7, signalling))
+        (f,) = a.add(args(7, signalling), 7 / 60)
     assert np.isnan(f.positions[0, 0]) and np.array_equal(f.positions[1], [1, 2, 3])
-    # A sender that starts again from 0: after three agreeing frames, a new take.
-    got = []
-    for i in range(4):
-        got += a.add(args(i))
-    assert a.dropped["old_frame"] == 2 and a.new_takes == 1
-    assert [(f.index, f.take) for f in got] == [(2, 1), (3, 1)]
+    # Frames sent again at once are stale, never a restart; after a second of silence, 0 is a new take.
+    assert [f for i in range(4) for f in a.add(args(i), 8 / 60)] == [] and a.dropped["old_frame"] == 4
+    got = [f for i in range(3) for f in a.add(args(i), 2.0 + i / 60)]
+    assert [(f.index, f.take) for f in got] == [(0, 1), (1, 1), (2, 1)] and a.new_takes == 1
     # A million chunks of one frame cannot grow memory: chunk ids are bounded by the frame's chunk count.
     b = FrameAssembler(4)
     one = np.ones((1, 3), "<f4").tobytes()
     for k in range(2000):
-        b.add([0, 0.0, k % 4, 4, k % 4, one])
-    assert len(b._have) <= 4
+        b.add([0, 0.0, k % 4, 4, k % 4, one], 0.0)
+    assert all(len(slot.have) <= 4 for slot in b.window.slots.values())
 
 
 @pytest.fixture(scope="module")
@@ -340,12 +338,12 @@ def test_a_chunk_that_disagrees_with_the_frame_being_put_together_is_dropped():
     points = 4
     a = FrameAssembler(points)
     two = np.ones((2, 3), "<f4")
-    assert a.add([0, 0.0, 0, 2, 0, two.tobytes()]) == []
+    assert a.add([0, 0.0, 0, 2, 0, two.tobytes()], 0.0) == []
     # Another chunk count, or points the frame already has: dropped, the frame stays as its sender made it.
-    assert a.add([0, 0.0, 1, 3, 2, (9 * two).tobytes()]) == []
-    assert a.add([0, 0.0, 1, 2, 0, (9 * two).tobytes()]) == []
+    assert a.add([0, 0.0, 1, 3, 2, (9 * two).tobytes()], 0.0) == []
+    assert a.add([0, 0.0, 1, 2, 0, (9 * two).tobytes()], 0.0) == []
     assert a.dropped["wrong_point_count"] == 2
-    (f,) = a.add([0, 0.0, 1, 2, 2, (2 * two).tobytes()])
+    (f,) = a.add([0, 0.0, 1, 2, 2, (2 * two).tobytes()], 0.0)
     assert f.complete and np.array_equal(f.positions, np.vstack([two, 2 * two]))
 
 

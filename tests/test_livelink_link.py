@@ -29,6 +29,7 @@ from tests.weight_takes import capture_take, start_run
 
 ROOT = Path(__file__).resolve().parents[1]
 F32 = 4 * np.finfo(np.float32).eps
+PHONE = ("192.168.1.20", 52000)  # the sender's address, as recvfrom gives it
 
 
 def decode(data: bytes) -> dict:
@@ -68,8 +69,8 @@ def packets(shared_data: Path) -> list[bytes]:
 
 def test_the_source_reads_weights_by_position_and_carries_the_rest(packets) -> None:
     channels = ["jawOpen", "eyeBlinkLeft"]
-    src = LlfSource(channels)
-    (f,) = src.feed(memoryview(packets[0]), 5.0)
+    src = LlfSource(channels, agree=1)  # the first packet is followed at once (agreement: test_live_senders)
+    (f,) = src.feed(memoryview(packets[0]), PHONE, 5.0)
     first = llu.decode_packet(packets[0])
     np.testing.assert_array_equal(f.positions[:, 0], [first.weights[17], first.weights[0]])
     assert (f.positions[:, 1:] == 0).all() and f.index == 0 and f.time_s == first.time_s
@@ -78,10 +79,10 @@ def test_the_source_reads_weights_by_position_and_carries_the_rest(packets) -> N
     other = llu.encode_packet(llu.LiveLinkFrame("Other", "d", 1, 0.0, (60, 1), np.zeros(52), np.zeros(9)))
     huge = bytearray(packets[1])
     huge[-4 * 61 : -4 * 60] = struct.pack(">f", 3e38)  # eyeBlinkLeft beyond any weight
-    assert src.feed(memoryview(other), 5.1) == [] and src.feed(memoryview(packets[0][:-1]), 5.1) == []
-    (g,) = src.feed(memoryview(bytes(huge)), 5.2)
+    assert src.feed(memoryview(other), PHONE, 5.1) == [] and src.feed(memoryview(packets[0][:-1]), PHONE, 5.1) == []
+    (g,) = src.feed(memoryview(bytes(huge)), PHONE, 5.2)
     assert np.isnan(g.positions[1]).all() and g.index == 1  # a missing sample, the frame goes on
-    assert src.feed(memoryview(b"\x06" * 5000), 5.3) == []
+    assert src.feed(memoryview(b"\x06" * 5000), PHONE, 5.3) == []
     assert src.dropped == {"other_subject": 1, "truncated": 1, "bad_value": 1, "oversized": 1}
     with pytest.raises(ValueError, match="'Joy' is no ARKit channel"):
         LlfSource(["jawOpen", "Joy"])
@@ -93,25 +94,34 @@ def _packet(frame: int, subframe: float = 0.0, rate=(60, 1), weights=None) -> me
 
 
 def test_the_source_keeps_the_timeline_through_losses_rollovers_and_other_rates() -> None:
-    # Lost packets come in as missing frames; their channels outside the model hold their last values.
+    clock = iter(np.arange(1000) / 60)  # a packet every 1/60 s
+
+    def feed(src: LlfSource, *frames: int) -> list:
+        return [f for n in frames for f in src.feed(_packet(n), PHONE, next(clock))]
+
+    # Lost packets come in as missing frames, once the window (8 frames) has waited for them; their channels
+    # outside the model hold their last values.
     src = LlfSource(["jawOpen"], fps=60.0)
-    got = [f for n in (100, 101, 104) for f in src.feed(_packet(n), 0.0)]
-    assert [f.index for f in got] == [0, 1, 2, 3, 4]
-    assert np.isnan(got[2].positions).all() and np.isnan(got[3].positions).all()
-    assert [f.extra.packet.frame for f in got] == [100, 101, 102, 103, 104]
-    assert np.isfinite(got[2].extra.values).all() and (got[2].extra.values == 0.25).all()
-    # A duplicate is stale; a timecode that rolls over (or a restarted app) is followed as the next frame.
-    assert src.feed(_packet(103), 0.0) == [] and src.dropped == {"stale": 1}
-    (after,) = src.feed(_packet(3), 0.0)
-    assert after.index == 5
-    (more,) = src.feed(_packet(4), 0.0)
-    assert more.index == 6
+    assert [f.index for f in feed(src, 100, 101, 102)] == [0, 1, 2]  # three packets agree: followed
+    assert feed(src, 105, 106, 107, 108, 109, 110) == []  # 103, 104 may still come
+    assert [f.index for f in feed(src, 111)] == [3]  # 8 frames on: the window gives 103 up
+    got = feed(src, 112)  # and 104: what waited behind them goes on
+    assert [f.index for f in got] == [4, 5, 6, 7, 8, 9, 10, 11, 12]
+    assert np.isnan(got[0].positions).all() and not np.isnan(got[1].positions).any()
+    assert [f.extra.packet.frame for f in got] == list(range(104, 113))
+    assert np.isfinite(got[0].extra.values).all() and (got[0].extra.values == 0.25).all()
+    # A duplicate is stale; a timecode that rolls over (or a restarted app) is followed as the next frame once
+    # three packets agree on it.
+    assert feed(src, 110) == [] and src.dropped == {"stale": 1}
+    assert feed(src, 3, 4) == []
+    assert [f.index for f in feed(src, 5)] == [13, 14, 15]
+    assert [f.index for f in feed(src, 6)] == [16]
     # 60 fps frames numbered in 30ths (frame, subframe 0 / 0.5) are each a frame; 30 fps in 60ths lose none.
     src = LlfSource(["jawOpen"], fps=60.0)
-    frames = [f for k in range(6) for f in src.feed(_packet(50 + k // 2, 0.5 * (k % 2), (30, 1)), 0.0)]
+    frames = [f for k in range(6) for f in src.feed(_packet(50 + k // 2, 0.5 * (k % 2), (30, 1)), PHONE, k / 60)]
     assert [f.index for f in frames] == list(range(6)) and src.dropped == {}
     src = LlfSource(["jawOpen"], fps=30.0)
-    frames = [f for k in range(6) for f in src.feed(_packet(200 + 2 * k), 0.0)]
+    frames = [f for k in range(6) for f in src.feed(_packet(200 + 2 * k), PHONE, k / 30)]
     assert [f.index for f in frames] == list(range(6)) and not any(np.isnan(f.positions).any() for f in frames)
 
 
@@ -127,18 +137,19 @@ def test_lost_packets_after_one_without_a_usable_frame_time_come_in_and_go_out()
         ((2_147_483_500, 0.0, (6000, 1)), 21_474_838),  # 3 frames on at 60 fps: 2_147_483_800 at 6000
     ]
     for first, after in cases:
-        src = LlfSource(["jawOpen"], fps=60.0)
-        assert len(src.feed(_packet(*first), 0.0)) == 1
-        got = src.feed(_packet(after), 0.0)
+        src = LlfSource(["jawOpen"], fps=60.0, agree=1)
+        assert len(src.feed(_packet(*first), PHONE, 0.0)) == 1
+        assert src.feed(_packet(after), PHONE, 0.05) == []  # frames 1 and 2 may still come
+        got = src.tick(2.0)  # they did not: after a silent second, what the window holds goes on
         assert [f.index for f in got] == [1, 2, 3] and np.isnan(got[0].positions).all(), first
         for f in got:
             decode(sink.packet(Emitted(f.index, 0.0, f.positions, np.zeros(1), [], extra=f.extra)))
-    src = LlfSource(["jawOpen"], fps=60.0)
+    src = LlfSource(["jawOpen"], fps=60.0, agree=1)
     signalling = bytearray(_packet(0))
     signalling[-4 * 61 + 4 * 17 : -4 * 61 + 4 * 18] = struct.pack(">I", 0x7F800001)  # jawOpen
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        (f,) = src.feed(memoryview(bytes(signalling)), 0.0)
+        (f,) = src.feed(memoryview(bytes(signalling)), PHONE, 0.0)
     assert np.isnan(f.positions).all() and src.dropped == {}
     sink.close()
 

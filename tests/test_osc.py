@@ -61,7 +61,7 @@ def test_large_frames_are_chunked_under_the_datagram_size():
     ready = []
     for d in reversed(dgrams):  # any order of chunks
         for timed in OscPacket(d).messages:
-            ready += assembler.add(list(timed.message.params))
+            ready += assembler.add(list(timed.message.params), 0.0)
     assert len(ready) == 1 and ready[0].complete
     np.testing.assert_array_equal(ready[0].positions, pos.astype("<f4").astype(np.float64))
 
@@ -249,6 +249,7 @@ def test_bad_traffic_is_counted_and_never_stops_the_processor(tmp_path):
     try:
         for j in range(20):
             good(j)
+        assert peer.wait(lambda: 15 in peer.complete(), timeout=30.0)  # liblo's socket is the sender followed
         blob = np.zeros((6, 3), "<f4").tobytes()
         lo.send(target, lo.Message("/face/nonsense", ("i", 1)))  # unknown address
         lo.send(
@@ -262,8 +263,9 @@ def test_bad_traffic_is_counted_and_never_stops_the_processor(tmp_path):
         )  # 5 of 6 points
         good(5)  # old frame
         good(19)  # repeated frame
-        raw.sendto(b"\x00\x01garbage that is not OSC", ("127.0.0.1", port))  # unparsable
-        raw.sendto(b"#bundle\x00" + b"\x00" * 7, ("127.0.0.1", port))  # broken bundle
+        # From another socket: another sender, counted unread (the take follows liblo's).
+        raw.sendto(b"\x00\x01garbage that is not OSC", ("127.0.0.1", port))
+        raw.sendto(b"#bundle\x00" + b"\x00" * 7, ("127.0.0.1", port))
         # A bundle timed 100 s ahead must not stall the server.
         future = lo.Bundle(
             lo.time() + 100.0,
@@ -305,7 +307,7 @@ def test_bad_traffic_is_counted_and_never_stops_the_processor(tmp_path):
     assert counts["bad_blob"] == 1
     assert counts["wrong_point_count"] == 1
     assert counts["old_frame"] == 2
-    assert counts["unparsable"] >= 1
+    assert counts["other_sender"] == 2
     err = proc.stderr.read()
     for reason in ("unknown address", "bad arguments", "bad blob", "wrong point count", "old frame"):
         assert err.count(f"dropping {reason} traffic") == 1, err
@@ -349,5 +351,5 @@ def test_datagrams_with_components_and_plans_stay_under_the_limit():
     for d in dgrams:
         for timed in OscPacket(d).messages:
             if timed.message.address == "/anticipation/frame":
-                ready += assembler.add(list(timed.message.params))
+                ready += assembler.add(list(timed.message.params), 0.0)
     assert len(ready) == 1 and ready[0].complete

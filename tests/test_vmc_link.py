@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from pythonosc.osc_message_builder import OscMessageBuilder
 from pythonosc.osc_packet import OscPacket
 
 from offline import Take, anticipate, learn
@@ -30,13 +31,14 @@ from tests.weight_takes import csv_take, float32_take, start_run
 
 ROOT = Path(__file__).resolve().parents[1]
 F32 = 4 * np.finfo(np.float32).eps
+SENDER = ("127.0.0.1", 39540)  # the sender's address, as recvfrom gives it
 
 
 def test_the_source_maps_names_and_carries_the_rest() -> None:
-    src = VmcSource(["eyeBlinkLeft", "jawOpen", "mouthClose"])
+    src = VmcSource(["eyeBlinkLeft", "jawOpen", "mouthClose"], agree=1)  # followed at its first frame
     data = vmc.encode_frame(["EyeBlinkLeft", "JawOpen", "Joy", "tongueOut"], np.array([0.25, 0.5, 1.0, 0.125]), 0.0)
     bone = vmc.encode_messages([(vmc.BONE_POS, ["Head", 1.0, 2.0, 3.0, 0.0, 0.0, 0.0, 1.0])])
-    frames = [f for d in [*bone, *data] for f in src.feed(memoryview(d), 10.0)]
+    frames = [f for d in [*bone, *data] for f in src.feed(memoryview(d), SENDER, 10.0)]
     (f,) = frames
     assert f.index == 0 and f.time_s == 0.0
     np.testing.assert_array_equal(f.positions[:2], [[0.25, 0, 0], [0.5, 0, 0]])
@@ -44,7 +46,9 @@ def test_the_source_maps_names_and_carries_the_rest() -> None:
     assert f.extra.names == ["Joy", "tongueOut"] and f.extra.values.tolist() == [1.0, 0.125]
     assert f.extra.messages == [(vmc.BONE_POS, ["Head", 1.0, 2.0, 3.0, 0.0, 0.0, 0.0, 1.0])]
     assert src.passed == {"unknown_names": 2} and src.dropped == {}
-    (g,) = [g for d in vmc.encode_frame(["jawOpen"], np.array([0.75]), 0.0) for g in src.feed(memoryview(d), 10.5)]
+    (g,) = [
+        g for d in vmc.encode_frame(["jawOpen"], np.array([0.75]), 0.0) for g in src.feed(memoryview(d), SENDER, 10.5)
+    ]
     assert g.index == 1 and g.time_s == 0.5
 
 
@@ -206,6 +210,13 @@ def raw_val(name: bytes, tags: bytes, arg: bytes) -> bytes:
     return s(b"/VMC/Ext/Blend/Val") + s(tags) + s(name) + arg
 
 
+def _osc(address: str, *args: tuple) -> bytes:
+    b = OscMessageBuilder(address)
+    for value, tag in args:
+        b.add_arg(value, tag)
+    return b.build().dgram
+
+
 @pytest.mark.slow
 def test_bad_vmc_traffic_is_counted_by_reason_and_the_frames_go_on(tmp_path):
     rng = np.random.default_rng(3)
@@ -239,9 +250,17 @@ def test_bad_vmc_traffic_is_counted_by_reason_and_the_frames_go_on(tmp_path):
         lo.Bundle(lo.Message(vmc.BLEND_APPLY)),  # Apply without values
         lo.Message(vmc.BLEND_VAL, ("s", "EyeBlinkLeft"), ("f", float("inf"))),  # not a weight
     ]
+    # The same from the frames' socket (liblo sends from one of its own: another sender, counted unread).
+    by_python_osc = [
+        _osc("/VMC/Ext/Blend/Nonsense", ("x", "s"), (1.0, "f")),
+        _osc(vmc.BLEND_VAL, ("EyeBlinkLeft", "s"), (1, "i")),
+        _osc(vmc.BLEND_VAL, (1.0, "f"), ("EyeBlinkLeft", "s")),
+        vmc._pack([_osc(vmc.BLEND_APPLY)], 1200)[0],
+        _osc(vmc.BLEND_VAL, ("EyeBlinkLeft", "s"), (float("inf"), "f")),
+    ]
     (oversized,) = vmc.encode_frame([f"Clip{k}" for k in range(240)], np.full(240, 0.5), 0.0, max_bundle=65000)
-    by_hand = [oversized, b"\x00\x01 garbage"]  # 11 KB in one datagram; unparsable
-    assert len(by_hand[0]) > vmc.MAX_DATAGRAM_IN
+    by_hand = [*by_python_osc, oversized, b"\x00\x01 garbage"]  # 11 KB in one datagram; unparsable
+    assert len(oversized) > vmc.MAX_DATAGRAM_IN
     try:
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as raw:
             for j in range(take.frames):
@@ -271,6 +290,7 @@ def test_bad_vmc_traffic_is_counted_by_reason_and_the_frames_go_on(tmp_path):
         "oversized": rounds,
         "unparsable": rounds,
         "bad_value": rounds,
+        "other_sender": len(by_liblo) * rounds,
     }, dropped
     assert f"{take.frames} frames in, {take.frames} out" in err, err
     for reason in ("unknown address", "bad arguments", "empty apply", "oversized", "unparsable", "bad value"):

@@ -3,8 +3,10 @@ estimator: `yield_checks(entry)` gives the checks of a source or sink registered
 called as ``check(entry, data)`` with a `CheckData` of the entry's kind (``stream.checks.common.check_data``); the
 checks are in ``sources`` and ``sinks``.
 
-Sources: what they declare (``reasons``, ``what``, ``buffer_size``); valid traffic, by the format's own encoder,
-gives the frames it encodes (to the format's rounding) and counts no drop, through one reused receive buffer as
+Sources: what they declare (``reasons``, ``what``, ``buffer_size``, ``other_sender`` among the reasons); valid
+traffic, by the format's own encoder, gives the frames it encodes (to the format's rounding) and counts no drop, and
+the same beside a copy of each datagram from another sender (a take follows one sender: each of the other's is
+counted once, ``other_sender``), through one reused receive buffer as
 ``stream.receive.receive`` has it (a source that keeps a view of a datagram sees the next overwrite it); random
 bytes, every truncation of a valid datagram and garbled ones never raise, and each is accounted for: it yields a
 frame, counts a drop under a declared reason, or is held towards a later frame (what `SourceEntry.complete` and

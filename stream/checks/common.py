@@ -15,6 +15,8 @@ from stream.receive import Emitted, Incoming, Source, counts_of
 from stream.transports import FLOAT32_MAX, SourceEntry, Traffic
 
 NOW = 1000.0  # the arrival time of the first datagram fed (time.monotonic seconds)
+SENDER = ("127.0.0.1", 50000)  # who sends the traffic (the address recvfrom gives)
+OTHER = ("127.0.0.1", 50001)  # another sender on the same port
 TRAFFIC_FRAMES = 24  # frames of valid traffic a check sends
 SINK_FRAMES = 48  # emitted frames a sink check sends, around the first plan
 TIMEOUT_S = 2.0  # the longest wait for what a sink sent
@@ -88,7 +90,7 @@ def assert_close(actual, expected, atol, rtol, what: str) -> None:
 
 class Wire:
     """One receive buffer for every datagram, as `stream.receive.receive` has it; checks that `feed` leaves the
-    datagram it was given as it was."""
+    datagram it was given as it was. Each datagram comes from `SENDER` unless told, 1/60 s after the one before."""
 
     def __init__(self, source: Source):
         self.source = source
@@ -96,13 +98,13 @@ class Wire:
         self.view = memoryview(self.buffer)
         self.now = NOW
 
-    def feed(self, data: bytes) -> list[Incoming]:
+    def feed(self, data: bytes, sender: tuple[str, int] = SENDER) -> list[Incoming]:
         size = len(data)
         assert size <= len(self.buffer), f"a datagram of {size} bytes, the source's buffer holds {len(self.buffer)}"
         self.buffer[:size] = data
         with warnings.catch_warnings():
             warnings.simplefilter("error")  # a warning per hostile datagram is a line on the show's console
-            out = self.source.feed(self.view[:size], self.now)
+            out = self.source.feed(self.view[:size], sender, self.now)
         assert bytes(self.buffer[:size]) == data, "feed() changed the datagram it was given"
         self.now += 1 / 60
         return out

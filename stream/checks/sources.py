@@ -9,6 +9,8 @@ import numpy as np
 
 from stream.checks.common import (
     NOW,
+    OTHER,
+    SENDER,
     CheckData,
     Wire,
     accounted,
@@ -32,8 +34,9 @@ def check_source_declares_its_reasons(entry: SourceEntry, data: CheckData) -> No
     assert isinstance(reasons, tuple) and reasons and all(isinstance(r, str) and r for r in reasons), reasons
     assert len(set(reasons)) == len(reasons), f"a reason declared twice: {reasons}"
     assert isinstance(source.what, str) and source.what
-    assert source.ended is False
+    assert source.ended is False and source.heard is None
     assert counts_of(source) == dict.fromkeys(reasons, 0)
+    assert "other_sender" in reasons, "a take follows one sender: another's datagrams are counted as other_sender"
     largest = max(len(d) for d in valid_traffic(entry, data).datagrams)
     assert largest < source.buffer_size, f"a valid datagram of {largest} bytes, a buffer of {source.buffer_size}"
 
@@ -143,15 +146,32 @@ def check_source_leaves_its_input_unchanged(entry: SourceEntry, data: CheckData)
     datagrams += [rng.bytes(int(n)) for n in rng.integers(0, 256, 16)]
     source = entry.build(data.model)
     for d in datagrams:
-        source.feed(memoryview(d), NOW)  # read-only: writing into it raises
+        source.feed(memoryview(d), SENDER, NOW)  # read-only: writing into it raises
     wire = Wire(entry.build(data.model))
     for d in datagrams:
         wire.feed(d)
 
 
+def check_other_senders_change_nothing(entry: SourceEntry, data: CheckData) -> None:
+    """The traffic from one sender, with a copy of each datagram from another (and one more before the first, so
+    the other is heard first), gives the traffic's frames: a take follows the sender whose frames agree, not the
+    first datagram, and each of the other's datagrams is counted once, as ``other_sender``."""
+    traffic = valid_traffic(entry, data)
+    source = entry.build(data.model)
+    wire = Wire(source)
+    got = wire.feed(traffic.datagrams[0], OTHER)
+    for d in traffic.datagrams:
+        got += wire.feed(d)
+        got += wire.feed(d, OTHER)
+    got += source.finish()
+    assert_frames(got, traffic, f"{entry.name}: valid traffic beside another sender's copy")
+    assert source.dropped == {"other_sender": len(traffic.datagrams) + 1}, source.dropped
+
+
 SOURCE_CHECKS: tuple[Callable[[SourceEntry, CheckData], None], ...] = (
     check_source_declares_its_reasons,
     check_valid_datagrams_give_their_frames,
+    check_other_senders_change_nothing,
     check_random_bytes_are_counted,
     check_truncated_datagrams_are_counted,
     check_garbled_datagrams_are_counted,

@@ -24,12 +24,14 @@ Encoding is pure (``encode_*`` return bytes); sockets only send them.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from pythonosc.osc_bundle_builder import IMMEDIATELY, OscBundleBuilder
 from pythonosc.osc_message import OscMessage
 from pythonosc.osc_message_builder import OscMessageBuilder
+
+from stream.sequence import AGREE, MAX_LOST, QUIET_S, SILENCE_S, WINDOW, Released, Window
 
 FRAME_IN = "/face/frame"
 FRAME_OUT = "/anticipation/frame"
@@ -57,6 +59,8 @@ DROP_REASONS = (
     "bad_value",
     "incomplete_frame",
     "lost_frame",
+    "other_sender",
+    "early_end",
 )
 
 
@@ -170,86 +174,120 @@ class Frame:
     take: int = 0  # the sender's take: a new one each time it starts again
 
 
-@dataclass
+class _Chunks:
+    """A frame of the window (a ``stream.sequence.Slot``), put together from its chunks: the points that came,
+    the rest NaN."""
+
+    __slots__ = ("assembler", "time_s", "chunks", "have", "filled", "buf", "got")
+
+    def __init__(self, assembler: FrameAssembler, time_s: float, chunks: int):
+        points = assembler.points
+        self.assembler = assembler
+        self.time_s, self.chunks = time_s, chunks
+        self.have: set[int] = set()
+        self.filled = 0
+        self.buf = np.full((points, 3), np.nan)
+        self.got = np.zeros(points, dtype=bool)
+
+    @property
+    def complete(self) -> bool:
+        return len(self.have) == self.chunks
+
+    def add(self, item: tuple) -> str | None:
+        _, chunk, chunks, first, blob = item
+        if chunk in self.have:
+            return "repeated_chunk"
+        count = len(blob) // 12
+        # A chunk must agree with its frame: the same chunk count, points not yet had.
+        if chunks != self.chunks or self.got[first : first + count].any():
+            return "wrong_point_count"
+        self.have.add(chunk)
+        self.got[first : first + count] = True
+        limit = self.assembler.limit
+        with np.errstate(invalid="ignore"):  # a signalling NaN is a NaN, quietly
+            values: np.ndarray = np.frombuffer(blob, dtype="<f4").reshape(count, 3).astype(np.float64)
+        if not (np.abs(values) <= limit).all():  # NaN stays a missing sample; Inf and 1e38 become one
+            bad = (np.abs(values) > limit).any(axis=1)
+            if bad.any():
+                self.assembler.drop("bad_value")
+            values = np.where(bad[:, None], np.nan, values)
+        self.buf[first : first + count] = values
+        self.filled += count
+        if self.complete and self.filled != self.buf.shape[0]:
+            self.assembler.drop("wrong_point_count")
+        return None
+
+
 class FrameAssembler:
-    """Collects ``/face/frame`` chunks into frames, in index order, and counts what it drops.
+    """Collects ``/face/frame`` chunks into frames and hands them on in index order, counting what it drops.
 
-    A frame is ready once all its chunks are in, or when the next frame's first chunk arrives (it then goes on
-    with the points it has, the rest missing). Indices skipped by the sender come out as missing frames (all
-    NaN, at most ``max_lost`` in a row), so output index ``k`` stays input index ``k``.
+    The order is a ``stream.sequence.Window``'s: a frame goes on once all its chunks are in and every frame before
+    it has gone on; a gap (a frame lost or overtaken, a chunk lost) holds the frames behind it until it fills or the
+    window (`stream.sequence.WINDOW` frames) passes, and then goes on as it is (the points it lacks missing, a frame
+    that never came all NaN: ``lost_frame``, at most ``max_lost`` in a row), so output index ``k`` stays input index
+    ``k``. A frame at or before the last handed on is ``old_frame``; a jump ahead (``far_index`` until followed) or
+    a restart is followed once ``resync`` frames agree on it while the sequence is quiet, or after ``silence_s``
+    without frames (`new_takes` counts the restarts, which the caller turns into a new take): so one datagram cannot
+    freeze, restart or shift the output.
 
-    What a hostile or broken sender cannot do: a frame far ahead (more than ``max_lost`` past the last) is dropped
-    (``far_index``), so one datagram cannot freeze the output; a frame has at most as many chunks as points; a
-    coordinate beyond ``limit`` in magnitude is a missing sample (``bad_value``). A sender that really jumps or
-    restarts is followed once ``resync`` consecutive frames agree on the new indices (``new_takes`` counts the
-    restarts, which the caller turns into a new take).
+    What else a hostile or broken sender cannot do: a frame has at most as many chunks as points, a chunk that
+    disagrees with its frame is dropped, a coordinate beyond ``limit`` in magnitude is a missing sample
+    (``bad_value``).
     """
 
-    points: int
-    max_lost: int = 60
-    limit: float = 1e9
-    resync: int = 3
-    dropped: dict[str, int] = field(default_factory=dict)
-    new_takes: int = 0
-    _index: int | None = None  # the frame being put together
-    _last: int | None = None  # the last frame handed on
-    _time: float = 0.0
-    _have: set = field(default_factory=set)
-    _chunks: int = 0
-    _filled: int = 0
-    # The frame being put together and which of its points arrived (new arrays at each frame's start).
-    _buf: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))
-    _got: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
-    _run: tuple[int, int] | None = None  # (last index, count) of consecutive frames out of the sequence
+    def __init__(
+        self,
+        points: int,
+        max_lost: int = MAX_LOST,
+        limit: float = 1e9,
+        resync: int = AGREE,
+        window: int = WINDOW,
+        silence_s: float = SILENCE_S,
+        quiet_s: float = QUIET_S,
+    ):
+        self.points = points
+        self.max_lost = max_lost
+        self.limit = limit
+        self.dropped: dict[str, int] = {}
+        self.window: Window[_Chunks, tuple] = Window(
+            lambda index, item: _Chunks(self, item[0], item[2]),
+            self.drop,
+            "old_frame",
+            "far_index",
+            size=window,
+            agree=resync,
+            behind=max_lost,
+            max_lost=max_lost,
+            quiet_s=quiet_s,
+            silence_s=silence_s,
+        )
 
     @property
     def last(self) -> int | None:
         """The index of the last frame handed on, or None before the first."""
-        return self._last
+        nxt = self.window.next
+        return None if nxt is None else nxt - 1
+
+    @property
+    def newest(self) -> int | None:
+        """The highest index taken (held or handed on), or None before the first."""
+        return self.window.newest
+
+    @property
+    def new_takes(self) -> int:
+        """The restarts followed (each a new take)."""
+        return self.window.take
+
+    @property
+    def heard(self) -> float | None:
+        """When the last frame was taken (held or handed on)."""
+        return self.window.heard
 
     def drop(self, reason: str) -> None:
         self.dropped[reason] = self.dropped.get(reason, 0) + 1
 
-    def new_take(self) -> list[Frame]:
-        """The sender starts again (after ``/face/end`` or an idle gap): forget the indices seen."""
-        ready = self.finish()
-        self._index = self._last = None
-        self._run = None
-        self.new_takes += 1
-        return ready
-
-    def _out_of_sequence(self, index: int) -> bool:
-        """Whether a frame's index leaves the sequence (old, or far ahead), until ``resync`` consecutive frames
-        agree on a new sequence (then a jump back is a new take)."""
-        if self._last is None:
-            return False
-        newest = self._last if self._index is None else max(self._last, self._index)
-        if self._last < index <= newest + self.max_lost:
-            self._run = None
-            return False
-        if self._run is not None and index == self._run[0]:
-            count = self._run[1]  # another chunk of the same frame
-        elif self._run is not None and index == self._run[0] + 1:
-            count = self._run[1] + 1
-        else:
-            count = 1
-        self._run = (index, count)
-        if count < self.resync:
-            self.drop("old_frame" if index <= self._last else "far_index")
-            return True
-        self._run = None
-        self._flush_pending()
-        if index <= self._last:
-            self.new_takes += 1
-        self._last = index - 1
-        return False
-
-    def _flush_pending(self) -> None:
-        if self._index is not None:
-            self._pending += self._flush(incomplete=True)
-
-    def add(self, params: list) -> list[Frame]:
-        """One ``/face/frame`` message's arguments; returns the frames that became ready."""
+    def check(self, params: list) -> str | None:
+        """Why a ``/face/frame`` message's arguments cannot be a chunk (types, blob, chunk header, index), or None."""
         if (
             len(params) != 6
             or not all(
@@ -258,12 +296,10 @@ class FrameAssembler:
             or not isinstance(params[1], float)
             or not isinstance(params[5], bytes | bytearray)
         ):
-            self.drop("bad_arguments")
-            return []
-        index, time_s, chunk, chunks, first, blob = params
+            return "bad_arguments"
+        index, _, chunk, chunks, first, blob = params
         if len(blob) % 12 != 0:
-            self.drop("bad_blob")
-            return []
+            return "bad_blob"
         count = len(blob) // 12
         if (
             not 1 <= chunks <= self.points
@@ -273,75 +309,42 @@ class FrameAssembler:
             or first + count > self.points
             or (chunks == 1 and count != self.points)
         ):
-            self.drop("wrong_point_count")
-            return []
+            return "wrong_point_count"
         if index < 0:
-            self.drop("bad_index")
+            return "bad_index"
+        return None
+
+    def add(self, params: list, now: float) -> list[Frame]:
+        """One ``/face/frame`` message's arguments, arrived at `now` (seconds); returns the frames that go on."""
+        reason = self.check(params)
+        if reason is not None:
+            self.drop(reason)
             return []
-        self._pending: list[Frame] = []
-        if self._out_of_sequence(index):
-            return self._pending
-        ready: list[Frame] = self._pending
-        if self._index is not None and index != self._index:
-            if index < self._index:
-                self.drop("old_frame")
-                return ready
-            ready += self._flush(incomplete=True)
-        if self._index is None:
-            ready += self._lost_before(index)
-            self._start(index, time_s, chunks)
-        if chunk in self._have:
-            self.drop("repeated_chunk")
-            return ready
-        # A chunk of the frame being put together must agree with it: the same chunk count, points not yet had.
-        if chunks != self._chunks or self._got[first : first + count].any():
-            self.drop("wrong_point_count")
-            return ready
-        self._have.add(chunk)
-        self._got[first : first + count] = True
-        with np.errstate(invalid="ignore"):  # a signalling NaN is a NaN, quietly
-            values: np.ndarray = np.frombuffer(blob, dtype="<f4").reshape(count, 3).astype(np.float64)
-        if not (np.abs(values) <= self.limit).all():  # NaN stays a missing sample; Inf and 1e38 become one
-            bad = (np.abs(values) > self.limit).any(axis=1)
-            if bad.any():
-                self.drop("bad_value")
-            values = np.where(bad[:, None], np.nan, values)
-        self._buf[first : first + count] = values
-        self._filled += count
-        if len(self._have) == self._chunks:
-            if self._filled != self.points:
-                self.drop("wrong_point_count")
-            ready += self._flush(incomplete=self._filled != self.points)
-        return ready
+        index, time_s, chunk, chunks, first, blob = params
+        return self._frames(self.window.add(index, (time_s, chunk, chunks, first, blob), now))
+
+    def tick(self, now: float) -> list[Frame]:
+        """Between datagrams (`stream.sequence.Window.tick`): what time lets go on."""
+        return self._frames(self.window.tick(now))
+
+    def new_take(self) -> list[Frame]:
+        """Another sender is followed: what is held goes on, and its frames are a new take."""
+        return self._frames(self.window.restart())
 
     def finish(self) -> list[Frame]:
-        """The stream is over: the frame being put together goes on as it is."""
-        return self._flush(incomplete=True) if self._index is not None else []
+        """The stream is over: what is held goes on as it is."""
+        return self._frames(self.window.finish())
 
-    def _lost_before(self, index: int) -> list[Frame]:
-        if self._last is None:
-            return []
-        gap = index - self._last - 1
+    def _frames(self, released: list[Released[_Chunks]]) -> list[Frame]:
         out = []
-        for k in range(self._last + 1, self._last + 1 + min(gap, self.max_lost)):
-            self.drop("lost_frame")
-            out.append(Frame(k, math.nan, np.full((self.points, 3), np.nan), False, self.new_takes))
-        self._last = out[-1].index if out else self._last
+        for r in released:
+            slot = r.slot
+            if slot is None:
+                self.drop("lost_frame")
+                out.append(Frame(r.index, math.nan, np.full((self.points, 3), np.nan), False, r.take))
+                continue
+            whole = slot.filled == self.points
+            if not whole:
+                self.drop("incomplete_frame")
+            out.append(Frame(r.index, slot.time_s, slot.buf, whole, r.take))
         return out
-
-    def _start(self, index: int, time_s: float, chunks: int) -> None:
-        self._index, self._time, self._chunks = index, time_s, chunks
-        self._have = set()
-        self._filled = 0
-        self._buf = np.full((self.points, 3), np.nan)
-        self._got = np.zeros(self.points, dtype=bool)
-
-    def _flush(self, incomplete: bool) -> list[Frame]:
-        index = self._index
-        assert index is not None  # called only while a frame is being put together
-        if incomplete and self._filled != self.points:
-            self.drop("incomplete_frame")
-        frame = Frame(index, self._time, self._buf.astype(np.float64), not incomplete, self.new_takes)
-        self._last = self._index
-        self._index = None
-        return [frame]

@@ -6,9 +6,10 @@ the VRM presets ``Blink_L``/``Blink_R``), mapped onto the model's channels by na
 missing sample (the processor holds its last value). A clip the model has not (``Joy``, ``A``, an ARKit channel
 outside the model) is no drop: it travels with the frame, as do the root and bone messages that came before its
 ``Apply`` (``stream.weight_frames.Carried``), and all leave with it ``L`` frames later, so the head stays in sync
-with the face. Those clips are counted (`passed`) and each new name is one log line. Drops are
-`stream.vmc.messages.DROP_REASONS` (unknown addresses, wrong argument types, an ``Apply`` without values, oversized or
-malformed datagrams ...).
+with the face. Those clips are counted (`passed`) and each new name is one log line. A take follows one sender, the
+first to complete a few frames; another's datagrams are ``other_sender``. Drops are `stream.vmc.messages.DROP_REASONS`
+(another sender, unknown addresses, wrong argument types, an ``Apply`` without values, oversized or malformed
+datagrams ...).
 
 Out (`VmcSink`): per frame the bundles of `stream.vmc.messages.encode_frame` (``Blend/Val`` of the model's channels
 from the output and of the clips carried, under the name they came: Perfect Sync's for ARKit channels, a VRM
@@ -21,13 +22,17 @@ from __future__ import annotations
 
 import logging
 import socket
+from collections.abc import Hashable
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from stream.net import resolve
 from stream.receive import Incoming
+from stream.senders import FOLLOWED, OTHER, Senders, describe
+from stream.sequence import AGREE, SILENCE_S, SPAN_S
 from stream.vmc import messages as vmc
-from stream.vmc.frames import VmcAssembler
+from stream.vmc.frames import VmcAssembler, VmcFrame
 from stream.weight_frames import Carried, carried_of, channel_slots, weight_frame
 
 LOG = logging.getLogger("stream")
@@ -36,61 +41,140 @@ DEFAULT_OUT = f"127.0.0.1:{vmc.MARIONETTE_PORT}"
 MAX_LOGGED_NAMES = 64  # distinct passed-through clip names logged, at most
 
 
+@dataclass
+class _Candidate:
+    """A sender not followed yet: its own assembler and the frames it completed (at most `stream.sequence.AGREE`)."""
+
+    assembler: VmcAssembler
+    frames: list[tuple[VmcFrame, float]] = field(default_factory=list)
+    datagrams: int = 0
+
+    @property
+    def agreed(self) -> int:
+        return len(self.frames)
+
+
 class VmcSource:
     """The VMC input (a ``stream.receive.Source``): a frame at each ``Blend/Apply``.
+
+    A take follows one sender (``stream.senders``): the first to complete `stream.sequence.AGREE` frames over
+    `stream.sequence.SPAN_S` at least (each sender has its assembler until then), not the first datagram; while it
+    is heard, another sender's datagrams are ``other_sender``, counted unread (VMC frames have no number: nothing
+    else is re-sequenced).
 
     Parameters
     ----------
     channels : the model's channel names.
     limit : a value beyond this in magnitude is dropped (``bad_value``).
+    agree, silence_s : `stream.sequence.AGREE`, `stream.sequence.SILENCE_S`.
 
-    State: the assembler (bounded: see `stream.vmc.frames.VmcAssembler`), where each clip name goes (a bounded cache),
-    the first time of a frame and the names logged.
+    State: the followed sender's assembler (bounded: see `stream.vmc.frames.VmcAssembler`) and the candidates'
+    (``stream.senders.TABLE`` at most), the first time of a frame and the names logged.
     """
 
     what = vmc.BLEND_VAL
     reasons = vmc.DROP_REASONS
     buffer_size = vmc.MAX_DATAGRAM_IN + 1  # one byte more, to see an oversized datagram
 
-    def __init__(self, channels: list[str], limit: float = 1000.0):
+    def __init__(self, channels: list[str], limit: float = 1000.0, agree: int = AGREE, silence_s: float = SILENCE_S):
         self.channels = list(channels)
-        self.assembler = VmcAssembler(limit=limit)
+        self.limit = limit
+        self.agree = agree
+        self.dropped: dict[str, int] = {}  # every assembler's counts
+        self.assembler: VmcAssembler | None = None  # the followed sender's
+        self.senders: Senders[_Candidate] = Senders(silence_s)
         self.ended = False
+        self.heard: float | None = None  # the last frame of the followed sender or a candidate
+        self.frames = 0
         self.passed_names = 0
         self._t0: float | None = None
         self._logged: set[str] = set()
-
-    @property
-    def dropped(self) -> dict[str, int]:
-        return self.assembler.dropped
 
     @property
     def passed(self) -> dict[str, int]:
         """Clip values passed through unanalysed (clips the model has not), counted."""
         return {"unknown_names": self.passed_names} if self.passed_names else {}
 
-    def feed(self, data: memoryview, now: float) -> list[Incoming]:
-        """One datagram; returns the frames its ``Apply`` messages complete."""
-        out = []
-        for f in self.assembler.add_datagram(data):
-            if self._t0 is None:
-                self._t0 = now
-            slots, others = channel_slots(f.names, self.channels)
-            values = np.full(len(self.channels), np.nan)
-            inside = slots >= 0
-            values[slots[inside]] = f.values[inside]
-            names = [f.names[i] for i in others]
-            self.passed_names += len(names)
-            for name in names:
-                if name not in self._logged and len(self._logged) < MAX_LOGGED_NAMES:
-                    self._logged.add(name)
-                    LOG.info("passing VMC clip %r through unchanged (no channel of the model)", name)
-            carried = Carried(names, f.values[others], messages=f.passthrough, presets=f.presets)
-            out.append(Incoming(f.index, now - self._t0, weight_frame(values), extra=carried))
-        return out
+    def drop(self, reason: str, count: int = 1) -> None:
+        self.dropped[reason] = self.dropped.get(reason, 0) + count
+
+    def feed(self, data: memoryview, sender: Hashable, now: float) -> list[Incoming]:
+        """One datagram from `sender` (its address), arrived at `now` (seconds); returns the frames its ``Apply``
+        messages complete."""
+        role = self.senders.role(sender, now)
+        if role == OTHER:
+            self.drop("other_sender")
+            return []
+        if role == FOLLOWED:
+            assert self.assembler is not None
+            frames = self.assembler.add_datagram(data)
+            if frames:
+                self.heard = self.senders.heard = now
+            return [self._incoming(f, now) for f in frames]
+        candidate = self.senders.get(sender)
+        if candidate is None:
+            candidate = _Candidate(VmcAssembler(limit=self.limit, dropped=self.dropped))
+            for pushed_out in self.senders.put(sender, candidate, now):
+                self.drop("other_sender", pushed_out.datagrams)
+        else:
+            self.senders.touch(sender, now)
+        candidate.datagrams += 1
+        frames = candidate.assembler.add_datagram(data)
+        if frames:
+            self.heard = now
+        candidate.frames += [(f, now) for f in frames]
+        return self._follow(sender, now) if self._agrees(candidate, now) else []
+
+    def tick(self, now: float) -> list[Incoming]:
+        """Between datagrams: a sender whose frames agree once their span has passed is followed, if no other sent
+        since."""
+        for sender, (candidate, _) in self.senders.candidates.items():
+            if self._agrees(candidate, now) and self.senders.uncontested(sender):
+                return self._follow(sender, now)
+        return []
+
+    def _agrees(self, candidate: _Candidate, now: float) -> bool:
+        if candidate.agreed < self.agree:
+            return False
+        return self.agree <= 1 or now - candidate.frames[0][1] >= SPAN_S
 
     def finish(self) -> list[Incoming]:
-        return []
+        """The stream is over: a sender whose frames were too few to agree is followed if none was."""
+        out: list[Incoming] = []
+        best = self.senders.best() if self.senders.followed is None else None
+        if best is not None:
+            out = self._follow(best, self.heard or 0.0)
+        for candidate, _ in self.senders.candidates.values():
+            self.drop("other_sender", candidate.datagrams)
+        self.senders.candidates.clear()
+        return out
+
+    def _follow(self, sender: Hashable, now: float) -> list[Incoming]:
+        candidate, others = self.senders.follow(sender, now)
+        assert candidate is not None
+        for other in others:
+            self.drop("other_sender", other.datagrams)
+        self.assembler = candidate.assembler
+        LOG.info("following %s from %s", vmc.BLEND_VAL, describe(sender))
+        return [self._incoming(f, t) for f, t in candidate.frames]
+
+    def _incoming(self, f: VmcFrame, now: float) -> Incoming:
+        if self._t0 is None:
+            self._t0 = now
+        slots, others = channel_slots(f.names, self.channels)
+        values = np.full(len(self.channels), np.nan)
+        inside = slots >= 0
+        values[slots[inside]] = f.values[inside]
+        names = [f.names[i] for i in others]
+        self.passed_names += len(names)
+        for name in names:
+            if name not in self._logged and len(self._logged) < MAX_LOGGED_NAMES:
+                self._logged.add(name)
+                LOG.info("passing VMC clip %r through unchanged (no channel of the model)", name)
+        carried = Carried(names, f.values[others], messages=f.passthrough, presets=f.presets)
+        index = self.frames
+        self.frames += 1
+        return Incoming(index, now - self._t0, weight_frame(values), extra=carried)
 
 
 class VmcSink:

@@ -68,6 +68,7 @@ DROP_REASONS = (
     "too_many_names",
     "too_many_passthrough",
     "empty_apply",
+    "other_sender",
 )
 
 # The leading type tags each address must have (more arguments are allowed and ignored).
