@@ -5,7 +5,7 @@ by reason; ``stream.osc.source.FaceSource`` (``/face/frame``), ``stream.livelink
 ``stream.vmc.link.VmcSource`` (VMC) are the three. `receive` runs one until the sender ends the take, the input is
 idle too long or a signal asks it to stop, and always flushes the last ``L`` frames to every sink, at the frame rate.
 Each datagram is fed with who sent it: a take follows one sender (``stream.senders``), so a flood from elsewhere
-costs a read and a lookup a datagram. Once a
+costs a read and a lookup a datagram, and the socket is drained before the loop looks at anything else. Once a
 second every sink gets the counts (``stats``, the ``/anticipation/stats`` message on OSC outputs), and the first
 drop of each reason is one log line. Nothing here grows with the stream: one receive buffer for every datagram,
 counts by reason, and the driver's fixed buffers.
@@ -14,6 +14,7 @@ counts by reason, and the driver's fixed buffers.
 from __future__ import annotations
 
 import logging
+import select
 import socket
 import time
 from collections.abc import Callable, Hashable
@@ -25,6 +26,7 @@ import numpy as np
 from stream.processor import PlanEvent
 
 LOG = logging.getLogger("stream")
+DRAIN = 256  # datagrams read in a row at most before the loop looks at the clock, the stats and a stop
 
 
 @dataclass
@@ -142,19 +144,22 @@ def receive(
     stats_every_s: float = 1.0,
     should_stop: Callable[[], bool] | None = None,
     on_status: Callable | None = None,
+    wait_s: float = 0.05,
 ) -> ServeResult:
-    """Receive on `sock` (a bound UDP socket with a short timeout) until `source` ends, `idle_s` passes without a
+    """Receive on `sock` (a bound UDP socket; made non-blocking here) until `source` ends, `idle_s` passes without a
     datagram (counted from the start too) or `should_stop()`; then flush the last ``L`` frames at `fps`.
 
-    Each datagram is fed with who sent it (the address ``recvfrom`` gives: a take follows one sender, see
-    ``stream.senders``), and the source's `tick` runs after each and at every timeout of `sock`.
+    The socket is drained: every datagram waiting is read and fed at once (the source classifies it, another
+    sender's unread, see ``stream.senders``), and only then does the loop look at the clock, the stats, the status,
+    the source's `tick` and `should_stop` (at least every `DRAIN` datagrams under a flood), and wait for more (at
+    most `wait_s`).
 
     Parameters
     ----------
     new_driver : callable() -> stream.driver.Driver
         A fresh driver (processor and sinks), for the first take and each new one.
     should_stop : callable() -> bool | None
-        Checked between datagrams and at least at every timeout of `sock`.
+        Checked between datagrams and at least every `wait_s`.
     on_status : callable(received, emitted, plans, dropped) | None
         Called with the running counts between datagrams (for a status line; it decides how often to draw).
     """
@@ -168,6 +173,10 @@ def receive(
     last_traffic = time.monotonic()
     next_stats = last_traffic + stats_every_s
     stopped = False
+    sock.setblocking(False)
+    poller = select.poll()
+    poller.register(sock, select.POLLIN)
+    wait_ms = max(1, round(wait_s * 1000))
 
     def received() -> int:
         return totals["received"] + driver.received
@@ -193,27 +202,19 @@ def receive(
             driver.push(frame.index, frame.time_s, frame.positions, frame.extra)
 
     while not source.ended:
-        if should_stop is not None and should_stop():
-            stopped = True
-            break
-        now = time.monotonic()
-        if now >= next_stats:
-            for s in sinks:
-                s.stats(received(), emitted(), counts_of(source))
-            next_stats = now + stats_every_s
-        if on_status is not None:
-            on_status(received(), emitted(), totals["plans"] + driver.plan_count, source.dropped)
-        try:
-            size, sender = sock.recvfrom_into(buffer)
-        except TimeoutError:
-            if idle_s is not None and time.monotonic() - last_traffic > idle_s:
+        drained = False
+        for _ in range(DRAIN):
+            try:
+                size, sender = sock.recvfrom_into(buffer)
+            except BlockingIOError:
+                drained = True
                 break
-            hand_on(source.tick(time.monotonic()))
-            driver.tick()  # a state due is written while the input is idle too
-            continue
-        last_traffic = time.monotonic()
-        hand_on(source.feed(view[:size], sender, last_traffic))
-        hand_on(source.tick(last_traffic))
+            last_traffic = time.monotonic()
+            hand_on(source.feed(view[:size], sender, last_traffic))
+            if source.ended:
+                break
+        now = time.monotonic()
+        hand_on(source.tick(now))
         for reason, count in source.dropped.items():
             if count and reason not in reported:
                 reported.add(reason)
@@ -222,6 +223,22 @@ def receive(
                     reason.replace("_", " "),
                     received(),
                 )
+        if source.ended:
+            break
+        if should_stop is not None and should_stop():
+            stopped = True
+            break
+        if now >= next_stats:
+            for s in sinks:
+                s.stats(received(), emitted(), counts_of(source))
+            next_stats = now + stats_every_s
+        if on_status is not None:
+            on_status(received(), emitted(), totals["plans"] + driver.plan_count, source.dropped)
+        if idle_s is not None and now - last_traffic > idle_s:
+            break
+        driver.tick()  # a state due is written while the input is idle too
+        if drained:
+            poller.poll(wait_ms)
     hand_on(source.finish())
     # The last L frames leave at the frame rate, as they would have had the take gone on.
     retire(pace=True)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import logging
 
 import numpy as np
@@ -63,7 +64,6 @@ def serve(
     """
     sock = listen_socket(listen)
     try:
-        sock.settimeout(0.05)
         host, port = sock.getsockname()
         if source is None:
             limit = 1e3 * max(1.0, float(np.abs(model.x0).max())) if model.x0.size else 1e9
@@ -94,6 +94,10 @@ def serve(
                 checkpoint=checkpoint,
             )
 
+        # What is made so far (the imports, the model, the sinks) lives for the whole show: out of the collector's
+        # way, a full collection during the show scans only what the show made (milliseconds less, at any datagram).
+        gc.collect()
+        gc.freeze()
         return receive(source, sock, new_driver, sinks, model.fps, idle_s, stats_every_s, should_stop, on_status)
     finally:
         sock.close()

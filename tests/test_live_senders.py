@@ -11,6 +11,7 @@ silence. So one datagram can neither end, restart, freeze nor shift the take.
 from __future__ import annotations
 
 import socket
+import struct
 import time
 
 import numpy as np
@@ -194,6 +195,29 @@ def test_a_flood_from_another_sender_is_counted_unread():
     assert calls == [] and run.source.dropped == {"other_sender": 1000}
 
 
+def test_a_bundle_of_empty_bundles_is_counted_after_a_bounded_walk(monkeypatch):
+    header = b"#bundle\x00" + struct.pack(">Q", 1)
+    empties = header + (struct.pack(">i", 16) + header) * ((65000 - 16) // 20)
+    steps = []
+    real = osc_in._SIZE
+
+    class Counting:
+        def unpack_from(self, data, pos):
+            steps.append(pos)
+            return real.unpack_from(data, pos)
+
+    monkeypatch.setattr(osc_in, "_SIZE", Counting())
+    with pytest.raises(osc_in.Dropped, match="too_many_messages"):
+        osc_in.elements(empties)
+    assert len(steps) <= osc_in.MAX_BUNDLES  # a few element sizes read, not 3,249
+    with pytest.raises(osc_in.Dropped, match="empty_bundle"):
+        osc_in.elements(header + (struct.pack(">i", 16) + header) * 3)
+    steps.clear()
+    with pytest.raises(osc_in.Dropped, match="too_many_messages"):
+        osc_in.elements(header + (struct.pack(">i", 8) + b"/a\x00\x00,\x00\x00\x00") * 5000)
+    assert len(steps) == osc_in.MAX_MESSAGES + 1
+
+
 # --- Live Link Face ---------------------------------------------------------------------------------------------
 
 
@@ -249,6 +273,31 @@ def test_vmc_follows_one_sender():
     for d in vmc.encode_frame(["jawOpen"], np.array([0.9]), 0.0):
         run.send(d, OTHER)  # another sender's frame: counted, unread
     assert run.source.dropped == {"other_sender": 1}
+
+
+def test_vmc_bounds_the_names_it_analyses_and_the_bundles_it_walks(monkeypatch):
+    run = Run(VmcSource(["jawOpen"]))
+    for k in range(3):
+        for d in vmc.encode_frame(["jawOpen", "Joy"], np.array([k / 10, 1.0]), k * DT):
+            run.send(d, dt=DT)
+    # 10,000 names never seen: each looked up at most once, the table bounded, past it counted and dropped.
+    from stream.vmc import frames as vmc_frames
+
+    looked = []
+    real = vmc_frames._spelled
+    monkeypatch.setattr(vmc_frames, "_spelled", lambda n: looked.append(n) or real(n))
+    names = [f"clip{k}" for k in range(10_000)]
+    for j in range(0, len(names), 80):
+        for d in vmc.encode_frame(["jawOpen", *names[j : j + 80]], np.full(81, 0.5), 0.0, max_bundle=8192):
+            run.send(d, dt=DT / 100)
+            assert len(looked) <= vmc.MAX_NEW * (j // 80 + 1)  # a few new names a datagram, the rest later
+    assert len(looked) == vmc.MAX_KNOWN - 1  # Joy was known already
+    assert run.source.dropped["name_table_full"] == 10_000 - len(looked)
+    assert np.isfinite(run.out[-1].positions[0, 0])  # the model's channel still comes
+    # An 8 KB bundle of 200 messages is refused after a bounded walk.
+    flood = vmc._pack([vmc.blend_message(f"x{k}", 0.5).dgram for k in range(200)], 8192)[0]
+    run.send(flood)
+    assert run.source.dropped["too_many_messages"] == 1 and len(flood) > 7000
 
 
 # --- python -m stream run over 127.0.0.1 ----------------------------------------------------------------------------

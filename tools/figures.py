@@ -508,6 +508,63 @@ def parse_fuzz(out: Path, _: list[str]) -> dict[str, str]:
     return {"fuzz": table(["check", "result"], body, right_from=99)}
 
 
+FLOOD_CHECKS = (
+    ("frames", "every valid frame equal to a clean run's"),
+    ("on_time", "latency p99 within 2 frames of the clean run's"),
+    ("cost", "no hostile datagram over 0.5 ms of CPU"),
+    ("counted", "every datagram counted"),
+)
+FLOOD_KINDS = (
+    "valid_frame",
+    "random_bytes",
+    "nested_bundle",
+    "star_pattern",
+    "datagram_64k",
+    "address_64k",
+    "big_bundle",
+    "empty_bundles",
+    "old_index",
+    "future_index",
+    "mid_frame",
+    "vmc_valid_frame",
+    "vmc_new_names",
+    "vmc_8k_clips",
+    "vmc_8k_bones",
+    "vmc_widest_clips",
+    "vmc_widest_bones",
+)
+
+
+def parse_flood(out: Path, _: list[str]) -> dict[str, str]:
+    b = load(out / "flood.json")
+    checks = [[label, f"{'PASS' if b['checks'][k]['pass'] else 'FAIL'}: {b['checks'][k]['detail']}"]
+              for k, label in FLOOD_CHECKS]  # fmt: skip
+    runs = []
+    for r in (b["clean"], b["flood"]):
+        p50, p99, top = r["latency_ms"]
+        runs.append([r["name"], f"{r['hostile_sent']:,}", str(r["frames_out"]), f"{p50:.2f} / {p99:.2f} / {top:.2f}",
+                     f"{r['cpu_s']:.2f}", str(r["kernel_drops"]), f"{r['counted']:,}"])  # fmt: skip
+    costs, base = [], b["costs"]
+    worst_read = max(c["read"]["max"] for name, c in base.items() if name not in ("valid_frame", "vmc_valid_frame"))
+    worst_unread = max(c["unread"]["max"] for c in base.values() if c["unread"])
+    for name in FLOOD_KINDS:
+        c = base[name]
+        ref = base["vmc_valid_frame" if name.startswith("vmc") else "valid_frame"]["read"]["p50"]
+        unread = f"{c['unread']['p50']:.1f} / {c['unread']['max']:.1f}" if c["unread"] else "-"
+        read = f"{c['read']['p50']:.1f} / {c['read']['max']:.1f}"
+        costs.append([name, read, unread, f"{c['read']['p50'] / ref:.2f}"])
+    head = ["run", "hostile sent", "frames out", "latency p50 / p99 / max ms", "CPU s", "kernel drops", "counted"]
+    return {
+        "flood": table(["check", "result"], checks, right_from=99),
+        "flood_runs": table(head, runs),
+        "flood_costs": table(["kind", "read: p50 / max µs", "unread: p50 / max µs", "read / valid"], costs),
+        "flood_cpu_per_datagram": f"{b['cpu_per_hostile_us']:.1f} µs",
+        "flood_worst_read": f"{worst_read:.0f} µs",
+        "flood_worst_unread": f"{worst_unread:.0f} µs",
+        "flood_load": f"{b['meta']['loadavg'][0]:.2f}",
+    }
+
+
 def _checkpoint_growth(s: dict) -> tuple[dict, dict, int]:
     points = [c for c in s["checkpoints"] if c["frames"] > 0]
     return points[0], points[-1], points[-1]["rss_kb"] - points[0]["rss_kb"]
@@ -689,6 +746,21 @@ JOBS: tuple[Job, ...] = (
         expensive=True,
     ),
     Job("fuzz_osc", ("python -m tools.fuzz_osc --json $OUT/fuzz.json",), parse_fuzz, _q("fuzz"), expensive=True),
+    Job(
+        "fuzz_flood",
+        ("python -m tools.fuzz_osc --flood 20000 --seconds 4 --json $OUT/flood.json",),
+        parse_flood,
+        _q(
+            "flood",
+            "flood_runs",
+            "flood_costs",
+            "flood_cpu_per_datagram",
+            "flood_worst_read",
+            "flood_worst_unread",
+            "flood_load",
+        ),
+        expensive=True,
+    ),
     Job(
         "soak",
         ("python -m tools.soak --fast --json $OUT/soak.json",),

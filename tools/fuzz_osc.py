@@ -117,6 +117,9 @@ DROP_REASONS = (
     "bad_index",
     "far_index",
     "bad_value",
+    "empty_bundle",
+    "other_sender",
+    "early_end",
 )
 MAX_UDP = 65507  # the largest UDP payload over IPv4
 INT32_MAX = 2**31 - 1
@@ -598,6 +601,18 @@ def big_bundle(rng: np.random.Generator, ctx: Context) -> Hostile:
     return Hostile(data, ("unknown_address", "unparsable", "too_many_messages"), 1, count, variant=f"{count}_messages")
 
 
+def empty_bundles(rng: np.random.Generator, ctx: Context) -> Hostile:
+    """One 64 KB bundle of as many empty bundles as fit (3,249), or of empty bundles then one message at its end:
+    walked one by one, each costs a step (3.5 ms a datagram before issue 16)."""
+    header = osc_bundle([])
+    count = (MAX_UDP - 16) // 20
+    if rng.random() < 0.5:
+        return Hostile(osc_bundle([header] * count), ("too_many_messages", "empty_bundle"), variant="empty")
+    tail = osc_message(b"/" + _letters(rng, 1))
+    data = osc_bundle([header] * (count - 1) + [tail])
+    return Hostile(data, ("too_many_messages", "unknown_address"), variant="then_a_message")
+
+
 def absurd_chunks(rng: np.random.Generator, ctx: Context) -> Hostile:
     """``/face/frame`` for the next frame whose chunk header cannot be: no chunks, a negative or past-the-end chunk,
     more chunks than points, first points out of range, a short single chunk, an empty chunk."""
@@ -788,6 +803,7 @@ KINDS = (
     Kind("datagram_64k", datagram_64k, cap=2000),
     Kind("address_64k", address_64k, cap=100),
     Kind("big_bundle", big_bundle, cap=100),
+    Kind("empty_bundles", empty_bundles, cap=100),
     Kind("absurd_chunks", absurd_chunks),
     Kind("nan_values", nan_values),
     Kind("old_index", old_index),
@@ -2113,16 +2129,34 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--chunk-bytes",
         type=int,
-        default=256,
-        help="largest input datagram of a valid frame, so frames come in chunks (default: %(default)s)",
+        default=None,
+        help="largest input datagram of a valid frame, so frames come in chunks (default: 256; with --flood 8192, "
+        "a frame a datagram)",
     )
     p.add_argument(
-        "--flood",
+        "--chunk-flood",
         type=int,
         default=40_000,
         help="chunk_flood's datagrams (at most half of --hostile; default: %(default)s)",
     )
-    p.add_argument("--limit-ms", type=float, default=5.0, help="CPU per datagram allowed (default: %(default)s)")
+    p.add_argument(
+        "--flood",
+        type=float,
+        default=None,
+        metavar="RATE",
+        help="instead of the rounds: RATE hostile datagrams a second of every kind beside a 60 fps sender, against a "
+        "clean run (tools.fuzz_flood)",
+    )
+    p.add_argument("--seconds", type=float, default=4.0, help="with --flood: seconds of stream (default: %(default)s)")
+    p.add_argument(
+        "--flood-from",
+        choices=("other", "sender"),
+        default="other",
+        help="with --flood: the flood from another socket, or from the sender's own (default: %(default)s)",
+    )
+    p.add_argument(
+        "--limit-ms", type=float, default=None, help="CPU per datagram allowed (default: 5; with --flood 0.5)"
+    )
     p.add_argument("--memory-mb", type=float, default=1.0, help="VmRSS growth allowed (default: %(default)s)")
     p.add_argument(
         "--stall", type=float, default=3.0, help="seconds busy on one datagram that make a stall (default: %(default)s)"
@@ -2147,6 +2181,16 @@ def main(argv: list[str] | None = None) -> int:
         check=True,
     )
     args = p.parse_args(argv)
+    if args.limit_ms is None:
+        args.limit_ms = 0.5 if args.flood is not None else 5.0
+    if args.chunk_bytes is None:
+        args.chunk_bytes = 8192 if args.flood is not None else 256
+    if args.flood is not None:
+        if not args.flood > 0 or not args.seconds > 0:
+            p.error("--flood and --seconds must be positive")
+        from tools import fuzz_flood
+
+        return fuzz_flood.run(args)
     try:
         kinds = parse_kinds(args.kinds)
     except argparse.ArgumentTypeError as exc:
@@ -2175,7 +2219,7 @@ def main(argv: list[str] | None = None) -> int:
             if why:
                 print(f"fuzz_osc: cannot learn a model: {why}", file=sys.stderr)
                 return 1 if args.check else 0
-        plan1 = build_plan(kinds, args.hostile, args.flood, lookahead, args.seed)
+        plan1 = build_plan(kinds, args.hostile, args.chunk_flood, lookahead, args.seed)
         frames = plan1.frames
         dgrams, layouts, stream_positions, times = stream_frames(positions, frames, fps, encode, args.chunk_bytes)
         if any(len(layout) < 2 for layout in layouts) and any(k.mid_frame for k in kinds):
@@ -2213,7 +2257,7 @@ def main(argv: list[str] | None = None) -> int:
         rounds: list[RoundResult] = []
         active = list(kinds)
         while active:
-            plan = build_plan(active, args.hostile, args.flood, lookahead, args.seed, frames)
+            plan = build_plan(active, args.hostile, args.chunk_flood, lookahead, args.seed, frames)
             r = RoundRunner(setup, plan, active, clean.reference, len(rounds) + 1, deadline).run()
             rounds.append(r)
             e = r.event

@@ -8,8 +8,8 @@ outside the model) is no drop: it travels with the frame, as do the root and bon
 ``Apply`` (``stream.weight_frames.Carried``), and all leave with it ``L`` frames later, so the head stays in sync
 with the face. Those clips are counted (`passed`) and each new name is one log line. A take follows one sender, the
 first to complete a few frames; another's datagrams are ``other_sender``. Drops are `stream.vmc.messages.DROP_REASONS`
-(another sender, unknown addresses, wrong argument types, an ``Apply`` without values, oversized or malformed
-datagrams ...).
+(another sender, unknown addresses, wrong argument types, an ``Apply`` without values, a clip name past the names
+a sender may use, oversized or malformed datagrams ...).
 
 Out (`VmcSink`): per frame the bundles of `stream.vmc.messages.encode_frame` (``Blend/Val`` of the model's channels
 from the output and of the clips carried, under the name they came: Perfect Sync's for ARKit channels, a VRM

@@ -38,7 +38,7 @@ from pythonosc.osc_message import OscMessage
 from pythonosc.osc_message_builder import BuildError, OscMessageBuilder
 
 from offline.blendshapes import ARKIT_INDEX, EPIC_NAMES, canonical, dialect_of
-from stream.osc.datagram import BUNDLE, MAX_ADDRESS, Dropped, osc_string
+from stream.osc.datagram import BUNDLE, MAX_ADDRESS, Dropped, osc_string, printable_address
 from stream.osc.datagram import elements as osc_elements
 
 BLEND_VAL = "/VMC/Ext/Blend/Val"
@@ -50,8 +50,10 @@ OK = "/VMC/Ext/OK"
 PASSTHROUGH = (ROOT_POS, BONE_POS)
 MAX_BUNDLE = 1200  # bytes per datagram sent (the spec: bundles within 1500 bytes)
 MAX_DATAGRAM_IN = 8192  # bytes per datagram received (senders put every bone in one bundle: about 4.5 KB)
-MAX_MESSAGES = 256  # messages in one datagram received (55 bones, or 52 Perfect Sync clips and the presets)
+MAX_MESSAGES = 96  # messages in one datagram received (55 bones and the root, or 52 clips, presets, Apply, T, OK)
 MAX_NAME = 128  # characters of a clip or bone name
+MAX_KNOWN = 512  # distinct clip names a sender's input analyses (ARKit's 52 in a dialect or two, presets, clips)
+MAX_NEW = 8  # names never seen a datagram may bring (ARKit's usual spellings are not new; the rest come later)
 MAX_TAGS = 64  # bytes of a type tag string
 MARIONETTE_PORT = 39539  # where a Marionette (the avatar's renderer) listens
 PERFORMER_PORT = 39540  # where a Performer listens for an Assistant
@@ -68,6 +70,7 @@ DROP_REASONS = (
     "too_many_names",
     "too_many_passthrough",
     "empty_apply",
+    "name_table_full",
     "other_sender",
 )
 
@@ -274,13 +277,16 @@ def encode_messages(messages: Sequence[tuple[str, Sequence]], max_bundle: int = 
 # ------------------------------------------------------------------------------------------------- decoding
 
 
-def elements(data: memoryview, max_messages: int = MAX_MESSAGES) -> list[memoryview]:
+def elements(data: bytes | bytearray | memoryview, max_messages: int = MAX_MESSAGES) -> list[bytes]:
     """The messages of a datagram in order (``stream.osc.datagram.elements`` with room for ``max_messages``)."""
     return osc_elements(data, max_messages)
 
 
-def vmc_message(data: memoryview) -> tuple[str, list]:
+def vmc_message(data: bytes | memoryview) -> tuple[str, list]:
     """One message element of a VMC datagram: its address (one of the table's) and arguments.
+
+    ``Blend/Val``'s ``s f`` and every ``s f f ...`` (root and bone poses) are read here with `struct`, as python-osc
+    would read them (in a tenth of its time); other arguments by python-osc.
 
     Raises
     ------
@@ -289,34 +295,40 @@ def vmc_message(data: memoryview) -> tuple[str, list]:
         included: they are never expanded), ``bad_arguments`` (leading type tags other than the address's),
         ``unparsable`` (python-osc cannot read it, a name that is not UTF-8).
     """
-    if len(data) % 4 or len(data) < 4:
+    raw = data if isinstance(data, bytes) else bytes(data)
+    if len(raw) % 4 or len(raw) < 4:
         raise Dropped("unparsable")
-    raw, pos = osc_string(data, 0, MAX_ADDRESS)
-    address = _ADDRESSES.get(raw)
+    name, pos = osc_string(raw, 0, MAX_ADDRESS)
+    address = _ADDRESSES.get(name)
     if address is None:  # (the table's addresses are printable: only another one needs the check)
-        if not raw.startswith(b"/") or not all(0x21 <= b <= 0x7E for b in raw):
-            raise Dropped("bad_address")
-        raise Dropped("unknown_address")
+        raise Dropped("unknown_address" if printable_address(name) else "bad_address")
     if address == BLEND_APPLY:
         return address, []  # its arguments, if any, mean nothing
-    tags, at = osc_string(data, pos, MAX_TAGS) if pos < len(data) else (b"", pos)
+    tags, at = osc_string(raw, pos, MAX_TAGS) if pos < len(raw) else (b"", pos)
     if not tags.startswith(_TAGS[address]):
         raise Dropped("bad_arguments")
-    if tags == b",sf":  # Blend/Val, most of the traffic: read here, as python-osc would (a third of its time)
-        return address, _name_value(data, at)
+    if tags == b",sf":  # Blend/Val, most of the traffic
+        return address, _name_floats(raw, at, 1)
+    if tags.startswith(b",s") and tags.count(b"f") == len(tags) - 2:  # root and bone poses
+        return address, _name_floats(raw, at, len(tags) - 2)
     try:
-        return address, list(OscMessage(bytes(data)).params)
+        return address, list(OscMessage(raw).params)
     except Exception:  # noqa: BLE001 - hostile input: whatever python-osc raises, the message is dropped
         raise Dropped("unparsable") from None
 
 
-def _name_value(data: memoryview, pos: int) -> list:
-    """The ``s f`` arguments at `pos`: a UTF-8 name and a big-endian float32 (``unparsable`` when not)."""
+def _name_floats(data: bytes, pos: int, count: int) -> list:
+    """The ``s f ...`` arguments at `pos`: a UTF-8 name and `count` big-endian float32 (``unparsable`` when not)."""
     raw, at = osc_string(data, pos, len(data) - pos)
-    if at + 4 > len(data):
+    if at + 4 * count > len(data):
         raise Dropped("unparsable")
     try:
         name = raw.decode("utf-8")
     except UnicodeDecodeError:
         raise Dropped("unparsable") from None
-    return [name, _FLOAT32.unpack_from(data, at)[0]]
+    return [name, *_floats(count).unpack_from(data, at)]
+
+
+@functools.lru_cache(maxsize=64)
+def _floats(count: int) -> struct.Struct:
+    return struct.Struct(f">{count}f")
