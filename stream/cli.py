@@ -134,7 +134,7 @@ def parser() -> argparse.ArgumentParser:
         type=float,
         default=None,
         metavar="SECONDS",
-        help="with a live input: stop after this long without traffic (default: wait for /face/end, or Ctrl-C)",
+        help="with a live input: stop after this long without a valid frame (default: wait for /face/end, or Ctrl-C)",
     )
     run.add_argument(
         "--lookahead",

@@ -94,7 +94,7 @@ class Source(Protocol):
     what: str  # what it listens for, in the "listening for ... on HOST:PORT" line
     buffer_size: int  # bytes of the receive buffer (one more than the largest datagram it accepts)
     ended: bool  # the sender said the take is over
-    heard: float | None  # when the last valid frame came (time.monotonic)
+    heard: float | None  # when the last valid frame came (time.monotonic): what keeps a run from being idle
 
     @property
     def reasons(self) -> tuple[str, ...]:  # every reason it may drop for, in the order the stats list them
@@ -147,7 +147,8 @@ def receive(
     wait_s: float = 0.05,
 ) -> ServeResult:
     """Receive on `sock` (a bound UDP socket; made non-blocking here) until `source` ends, `idle_s` passes without a
-    datagram (counted from the start too) or `should_stop()`; then flush the last ``L`` frames at `fps`.
+    valid frame (``source.heard``; counted from the start too, so junk does not keep a run alive) or
+    `should_stop()`; then flush the last ``L`` frames at `fps`.
 
     The socket is drained: every datagram waiting is read and fed at once (the source classifies it, another
     sender's unread, see ``stream.senders``), and only then does the loop look at the clock, the stats, the status,
@@ -170,8 +171,8 @@ def receive(
     buffer = bytearray(source.buffer_size)  # one buffer for every datagram: hostile traffic does not fragment the heap
     view = memoryview(buffer)
     reported: set[str] = set()
-    last_traffic = time.monotonic()
-    next_stats = last_traffic + stats_every_s
+    start = time.monotonic()
+    next_stats = start + stats_every_s
     stopped = False
     sock.setblocking(False)
     poller = select.poll()
@@ -209,8 +210,7 @@ def receive(
             except BlockingIOError:
                 drained = True
                 break
-            last_traffic = time.monotonic()
-            hand_on(source.feed(view[:size], sender, last_traffic))
+            hand_on(source.feed(view[:size], sender, time.monotonic()))
             if source.ended:
                 break
         now = time.monotonic()
@@ -234,7 +234,8 @@ def receive(
             next_stats = now + stats_every_s
         if on_status is not None:
             on_status(received(), emitted(), totals["plans"] + driver.plan_count, source.dropped)
-        if idle_s is not None and now - last_traffic > idle_s:
+        heard = source.heard
+        if idle_s is not None and now - (start if heard is None else max(start, heard)) > idle_s:
             break
         driver.tick()  # a state due is written while the input is idle too
         if drained:

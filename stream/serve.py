@@ -34,7 +34,7 @@ def serve(
     state=None,
     checkpoint=None,
 ) -> ServeResult:
-    """Receive frames on ``listen`` until the sender ends the take (``/face/end``), ``idle_s`` without traffic
+    """Receive frames on ``listen`` until the sender ends the take (``/face/end``), ``idle_s`` without a valid frame
     (counted from the start too) or ``should_stop()`` (a signal), then flush the last ``L`` frames to every sink.
 
     A take follows one sender, chosen by agreement (``stream.senders``); every datagram of it is checked before it

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import socket
 import struct
+import subprocess
 import time
 
 import numpy as np
@@ -300,6 +301,44 @@ def test_vmc_bounds_the_names_it_analyses_and_the_bundles_it_walks(monkeypatch):
     assert run.source.dropped["too_many_messages"] == 1 and len(flood) > 7000
 
 
+# --- --idle ---------------------------------------------------------------------------------------------------------
+
+
+class NoDriver:
+    """A driver that keeps nothing (``stream.receive.Drives``)."""
+
+    received = emitted = plan_count = 0
+    plans: list = []
+
+    def push(self, index, time_s, positions, extra=None) -> None:
+        self.received += 1
+
+    def tick(self) -> None:
+        pass
+
+    def close(self, pace_s: float = 0.0) -> None:
+        pass
+
+
+def test_the_receive_loop_idles_on_valid_frames_only():
+    from stream.receive import receive
+
+    with (
+        socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock,
+        socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as junk,
+    ):
+        sock.bind(("127.0.0.1", 0))
+        turns = []
+
+        def should_stop() -> bool:  # every turn of the loop: junk on the socket, so it is never quiet for long
+            junk.sendto(b"\x00 junk", sock.getsockname())
+            turns.append(1)
+            return len(turns) > 10**6
+
+        result = receive(FaceSource(POINTS), sock, NoDriver, [], 60.0, idle_s=0.3, should_stop=should_stop)
+    assert not result.stopped and result.received == 0 and result.dropped["unparsable"] > 2
+
+
 # --- python -m stream run over 127.0.0.1 ----------------------------------------------------------------------------
 
 WAIT_S = 60.0  # the ceiling of a wait on an event, never a pace
@@ -416,3 +455,26 @@ def test_the_phone_stays_followed_beside_another_subject_and_spoofed_packets(tmp
             proc.kill()
     assert "300 frames in, 300 out" in err and "dropped: other_sender 3" in err, err
     assert [g.frame for g in got] == [1000 + k for k in range(300)] and {g.subject for g in got} == {"iPhone"}
+
+
+@pytest.mark.slow
+def test_idle_counts_valid_frames_only(model_file):
+    path, take = model_file
+    proc, port = start_run(path, "--osc-in", "listening for /face/frame", 12, "--idle", "2")
+    started = time.monotonic()
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as junk:
+        for k in range(3):
+            for d in encode_frame(FRAME_IN, k, k / take.fps, take.positions[k]):
+                junk.sendto(d, ("127.0.0.1", port))
+        other = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        while proc.poll() is None and time.monotonic() - started < WAIT_S:
+            junk.sendto(b"\x00 junk", ("127.0.0.1", port))  # every half second: it keeps nothing alive,
+            other.sendto(encode_frame(FRAME_IN, 7, 0.0, take.positions[7])[0], ("127.0.0.1", port))  # nor this
+            try:
+                proc.wait(timeout=0.5)
+            except subprocess.TimeoutExpired:
+                pass
+        other.close()
+    assert proc.wait(timeout=WAIT_S) == 0
+    err = proc.stderr.read()
+    assert "3 frames in, 3 out" in err and "unparsable" in err and "other_sender" in err, err
