@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import logging
 
 import numpy as np
@@ -33,13 +34,14 @@ def serve(
     state=None,
     checkpoint=None,
 ) -> ServeResult:
-    """Receive frames on ``listen`` until the sender ends the take (``/face/end``), ``idle_s`` without traffic
+    """Receive frames on ``listen`` until the sender ends the take (``/face/end``), ``idle_s`` without a valid frame
     (counted from the start too) or ``should_stop()`` (a signal), then flush the last ``L`` frames to every sink.
 
-    Every datagram is checked before it is parsed: ``/face/frame`` by ``stream.osc.datagram`` (at most a few dozen
-    messages, each matched by exact address). A sender that starts again from an earlier index after
-    ``restart_gap_s`` without frames starts a new take: the processor is flushed and a fresh one takes over, the
-    sinks go on.
+    A take follows one sender, chosen by agreement (``stream.senders``); every datagram of it is checked before it
+    is parsed: ``/face/frame`` by ``stream.osc.datagram`` (at most a few dozen messages, each matched by exact
+    address), its frames handed on in order (``stream.sequence``). A sender that starts again from an earlier index
+    (after agreeing frames, or ``restart_gap_s`` without frames), or another sender followed after that silence,
+    starts a new take: the processor is flushed and a fresh one takes over, the sinks go on.
 
     Parameters
     ----------
@@ -62,7 +64,6 @@ def serve(
     """
     sock = listen_socket(listen)
     try:
-        sock.settimeout(0.05)
         host, port = sock.getsockname()
         if source is None:
             limit = 1e3 * max(1.0, float(np.abs(model.x0).max())) if model.x0.size else 1e9
@@ -93,6 +94,10 @@ def serve(
                 checkpoint=checkpoint,
             )
 
+        # What is made so far (the imports, the model, the sinks) lives for the whole show: out of the collector's
+        # way, a full collection during the show scans only what the show made (milliseconds less, at any datagram).
+        gc.collect()
+        gc.freeze()
         return receive(source, sock, new_driver, sinks, model.fps, idle_s, stats_every_s, should_stop, on_status)
     finally:
         sock.close()
