@@ -48,7 +48,8 @@ STATS = "/anticipation/stats"
 MAX_DATAGRAM = 8192
 # Bundle header, element size, address, type tags and the five scalars: well under this.
 _OVERHEAD = 96
-DROP_REASONS = (
+# Why a datagram is dropped before its messages are read: every OSC input's first reasons (also VMC's).
+PARSE_REASONS = (
     "unparsable",
     "too_deep",
     "too_many_messages",
@@ -56,6 +57,9 @@ DROP_REASONS = (
     "bad_address",
     "unknown_address",
     "bad_arguments",
+)
+DROP_REASONS = (
+    *PARSE_REASONS,
     "bad_blob",
     "wrong_point_count",
     "bad_index",

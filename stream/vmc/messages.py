@@ -47,6 +47,7 @@ from offline.blendshapes import ARKIT_INDEX, EPIC_NAMES, canonical, dialect_of
 from stream.limits import FLOAT32_MAX
 from stream.osc.datagram import BUNDLE, MAX_ADDRESS, Dropped, osc_string, printable_address
 from stream.osc.datagram import elements as osc_elements
+from stream.osc.wire import PARSE_REASONS
 
 BLEND_VAL = "/VMC/Ext/Blend/Val"
 BLEND_APPLY = "/VMC/Ext/Blend/Apply"
@@ -67,13 +68,7 @@ MARIONETTE_PORT = 39539  # where a Marionette (the avatar's renderer) listens
 PERFORMER_PORT = 39540  # where a Performer listens for an Assistant
 DROP_REASONS = (
     "oversized",
-    "unparsable",
-    "too_deep",
-    "too_many_messages",
-    "empty_bundle",
-    "bad_address",
-    "unknown_address",
-    "bad_arguments",
+    *PARSE_REASONS,
     "bad_value",
     "too_many_names",
     "too_many_passthrough",
