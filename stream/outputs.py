@@ -68,7 +68,7 @@ def open_sinks(args, model) -> list:
         )
         sinks += [OscSink(parse_address(a), args.max_datagram, args.osc_layout, info, kind) for a in args.osc_out]
     if args.llf_out or args.vmc_out:
-        from stream.livelink.link import LlfSink
+        from stream.livelink.sink import LlfSink
         from stream.vmc.link import VmcSink
         from stream.weight_frames import require_weight_model
 

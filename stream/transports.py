@@ -37,9 +37,10 @@ from stream.expected import (
     expect_vmc,
     float32_of,
 )
-from stream.livelink.link import LlfSink, LlfSource, arkit_columns, frame_rate
+from stream.livelink.link import LlfSource, arkit_columns
 from stream.livelink.packet import LiveLinkFrame
 from stream.livelink.packet import encode_packet as encode_llf
+from stream.livelink.sink import LlfSink, frame_rate
 from stream.osc.floats import ENGINE_DATAGRAM, channel_names, encode_info
 from stream.osc.sink import OUT_OF_RANGE as OSC_OUT_OF_RANGE
 from stream.osc.sink import OscSink

@@ -22,7 +22,8 @@ import pytest
 from offline import Model, anticipate
 from offline.blendshapes import ARKIT_NAMES
 from stream.livelink import packet as llu
-from stream.livelink.link import LlfSink, LlfSource, frame_rate
+from stream.livelink.link import LlfSource
+from stream.livelink.sink import LlfSink, frame_rate
 from stream.receive import Emitted
 from stream.weight_frames import Carried
 from tests.weight_takes import capture_take, start_run

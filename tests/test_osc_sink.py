@@ -114,7 +114,7 @@ def test_the_floats_sink_sends_what_float32_cannot_carry_as_nan_and_counts_it(pe
 
 def test_every_sink_counts_under_its_declared_reasons() -> None:
     from stream.limits import REASONS
-    from stream.livelink.link import LlfSink
+    from stream.livelink.sink import LlfSink
     from stream.osc.sink import OUT_OF_RANGE
     from stream.serial.sink import OUT_OF_RANGE as SERIAL
     from stream.vmc.link import VmcSink

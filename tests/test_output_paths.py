@@ -252,7 +252,7 @@ def test_python_m_offline_whose_outputs_fail_at_the_end_saves_them_to_the_fallba
 def test_every_udp_sink_counts_what_a_port_where_nothing_listens_refuses():
     """Linux reports the ICMP "port unreachable" of one datagram as the next send's ECONNREFUSED: counted as
     ``refused``, apart from other send errors."""
-    from stream.livelink.link import LlfSink
+    from stream.livelink.sink import LlfSink
     from stream.osc.sink import OscSink
     from stream.outputs import outputs_health, sink_errors
     from stream.vmc.link import VmcSink
