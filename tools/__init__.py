@@ -12,7 +12,7 @@ quality``. The package is not installed with ``offline`` and ``stream``: it live
 - ``quality``: does the anticipation read as anticipation; both methods on the real takes, from the arrays.
 - ``soak``: an hour of a real take through ``python -m stream run`` on loopback: memory, latency, frames lost.
 - ``fuzz_osc``: the live OSC input under hostile traffic, the processor as a black box in its own process.
-- ``fuzz_flood``: ``fuzz_osc --flood RATE``: a flood of every kind beside a 60 fps sender, against a clean run.
+- ``fuzz_flood``: ``--flood RATE`` hostile datagrams a second of every kind beside a 60 fps sender, against a clean run.
 - ``make_sample``: cut the bundled sample take out of the shared AnimFace recording.
 - ``make_weight_sample``: cut the bundled blendshape sample out of the shared Live Link Face recording.
 - ``make_goldens``: write the conformance goldens under ``tests/data/`` (both methods, offline and the stream).

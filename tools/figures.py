@@ -748,7 +748,7 @@ JOBS: tuple[Job, ...] = (
     Job("fuzz_osc", ("python -m tools.fuzz_osc --json $OUT/fuzz.json",), parse_fuzz, _q("fuzz"), expensive=True),
     Job(
         "fuzz_flood",
-        ("python -m tools.fuzz_osc --flood 20000 --seconds 4 --json $OUT/flood.json",),
+        ("python -m tools.fuzz_flood --flood 20000 --seconds 4 --json $OUT/flood.json",),
         parse_flood,
         _q(
             "flood",

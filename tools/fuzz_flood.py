@@ -1,4 +1,4 @@
-"""Benchmark: a flood of hostile datagrams beside a 60 fps sender (issue 16), ``python -m tools.fuzz_osc --flood RATE``.
+"""Benchmark: a flood of hostile datagrams beside a 60 fps sender, ``python -m tools.fuzz_flood --flood RATE``.
 
 Two measurements, each against a clean baseline taken in the same run:
 
@@ -22,7 +22,7 @@ frames of the clean run's; no hostile datagram over ``--limit-ms`` (0.5) of CPU,
 counted.
 Everything goes over 127.0.0.1, every wait is bounded and the processor is killed at the end in any case.
 
-    python -m tools.fuzz_osc --flood 20000 [--seconds 4] [--flood-from other|sender] [--json OUT] [--check]
+    python -m tools.fuzz_flood --flood 20000 [--seconds 4] [--flood-from other|sender] [--json OUT] [--check]
 """
 
 from __future__ import annotations
@@ -42,6 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from tools import fuzz_osc as fz
+from tools.common import add_common_arguments, tool_parser
 
 SENDER = ("127.0.0.1", 40000)  # the followed sender, in this process's measurements
 OTHER = ("127.0.0.1", 40001)
@@ -320,12 +321,47 @@ def print_report(report: dict, out) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m tools.fuzz_flood [OPTIONS]``: ``python -m tools.fuzz_osc --flood 20000 [OPTIONS]``."""
-    return fz.main(["--flood", "20000", *(sys.argv[1:] if argv is None else argv)])
+    """``python -m tools.fuzz_flood [--flood RATE] [--seconds S] [--flood-from other|sender] [OPTIONS]``."""
+    p = tool_parser(__doc__)
+    p.add_argument("--take", type=Path, default=fz.SAMPLE, help="the real take streamed (default: the bundled sample)")
+    p.add_argument(
+        "--flood",
+        type=float,
+        default=20_000.0,
+        metavar="RATE",
+        help="hostile datagrams a second, of every kind, beside a 60 fps sender (default: %(default)g)",
+    )
+    p.add_argument("--seconds", type=float, default=4.0, help="seconds of stream (default: %(default)s)")
+    p.add_argument(
+        "--flood-from",
+        choices=("other", "sender"),
+        default="other",
+        help="the flood from another socket, or from the sender's own (default: %(default)s)",
+    )
+    p.add_argument("--limit-ms", type=float, default=0.5, help="CPU per datagram allowed (default: %(default)s)")
+    p.add_argument(
+        "--chunk-bytes",
+        type=int,
+        default=8192,
+        help="largest input datagram of a valid frame (default: %(default)s, a frame a datagram)",
+    )
+    add_common_arguments(
+        p,
+        model={"type": Path, "help": "a model from 'python -m stream calibrate' (default: calibrate one on the take)"},
+        stabilize={"help": f"calibration references (default for the sample: {fz.SAMPLE_REFS})"},
+        lookahead={"help": "L in frames (default: 0.3 s at the take's rate)"},
+        seed={"help": "(default: %(default)s)"},
+        json={"type": Path, "help": "also write the figures as JSON"},
+        check=True,
+    )
+    args = p.parse_args(argv)
+    if not args.flood > 0 or not args.seconds > 0:
+        p.error("--flood and --seconds must be positive")
+    return run(args)
 
 
 def run(args) -> int:
-    """The flood benchmark with `args` parsed by ``tools.fuzz_osc`` (``--flood``, ``--seconds``, ``--flood-from``,
+    """The flood benchmark with `args` as `main` parses them (``--flood``, ``--seconds``, ``--flood-from``,
     ``--take``, ``--model``, ``--stabilize``, ``--lookahead``, ``--seed``, ``--limit-ms``, ``--json``, ``--check``)."""
     import tempfile
 
@@ -343,7 +379,7 @@ def run(args) -> int:
             refs = args.stabilize or (fz.SAMPLE_REFS if args.take.resolve() == fz.SAMPLE.resolve() else None)
             why = fz.calibrate(args.take, model, refs, 120.0)
             if why:
-                print(f"fuzz_osc --flood: cannot learn a model: {why}", file=sys.stderr)
+                print(f"fuzz_flood: cannot learn a model: {why}", file=sys.stderr)
                 return 1 if args.check else 0
         frames, _, stream_positions, _ = fz.stream_frames(positions, count, fps_take, encode, args.chunk_bytes)
         fz_log = lambda msg: print(f"[{time.monotonic() - started:6.1f} s] {msg}", file=sys.stderr, flush=True)  # noqa: E731

@@ -2129,9 +2129,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--chunk-bytes",
         type=int,
-        default=None,
-        help="largest input datagram of a valid frame, so frames come in chunks (default: 256; with --flood 8192, "
-        "a frame a datagram)",
+        default=256,
+        help="largest input datagram of a valid frame, so frames come in chunks (default: %(default)s)",
     )
     p.add_argument(
         "--chunk-flood",
@@ -2139,24 +2138,7 @@ def main(argv: list[str] | None = None) -> int:
         default=40_000,
         help="chunk_flood's datagrams (at most half of --hostile; default: %(default)s)",
     )
-    p.add_argument(
-        "--flood",
-        type=float,
-        default=None,
-        metavar="RATE",
-        help="instead of the rounds: RATE hostile datagrams a second of every kind beside a 60 fps sender, against a "
-        "clean run (tools.fuzz_flood)",
-    )
-    p.add_argument("--seconds", type=float, default=4.0, help="with --flood: seconds of stream (default: %(default)s)")
-    p.add_argument(
-        "--flood-from",
-        choices=("other", "sender"),
-        default="other",
-        help="with --flood: the flood from another socket, or from the sender's own (default: %(default)s)",
-    )
-    p.add_argument(
-        "--limit-ms", type=float, default=None, help="CPU per datagram allowed (default: 5; with --flood 0.5)"
-    )
+    p.add_argument("--limit-ms", type=float, default=5.0, help="CPU per datagram allowed (default: %(default)s)")
     p.add_argument("--memory-mb", type=float, default=1.0, help="VmRSS growth allowed (default: %(default)s)")
     p.add_argument(
         "--stall", type=float, default=3.0, help="seconds busy on one datagram that make a stall (default: %(default)s)"
@@ -2181,16 +2163,6 @@ def main(argv: list[str] | None = None) -> int:
         check=True,
     )
     args = p.parse_args(argv)
-    if args.limit_ms is None:
-        args.limit_ms = 0.5 if args.flood is not None else 5.0
-    if args.chunk_bytes is None:
-        args.chunk_bytes = 8192 if args.flood is not None else 256
-    if args.flood is not None:
-        if not args.flood > 0 or not args.seconds > 0:
-            p.error("--flood and --seconds must be positive")
-        from tools import fuzz_flood
-
-        return fuzz_flood.run(args)
     try:
         kinds = parse_kinds(args.kinds)
     except argparse.ArgumentTypeError as exc:
