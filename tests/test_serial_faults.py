@@ -150,6 +150,25 @@ def test_port_vanishes_and_comes_back_behind_a_symlink(tmp_path):
     assert worst == 0, f"a send waited {worst} times"
 
 
+class Watched:
+    """A sink whose sends are watched for waits (`tests.waits`): the most any one send waited."""
+
+    def __init__(self, sink) -> None:
+        self.sink = sink
+        self.worst = 0
+
+    def send(self, frame) -> None:
+        with Waits() as waits:
+            self.sink.send(frame)
+        self.worst = max(self.worst, waits.count)
+
+    def stats(self, received: int, emitted: int, dropped: dict[str, int]) -> None:
+        self.sink.stats(received, emitted, dropped)
+
+    def close(self) -> None:
+        self.sink.close()
+
+
 @pytest.mark.slow
 def test_a_stalled_serial_line_never_delays_the_osc_output_of_the_processor():
     """The processor with a serial sink whose reader stopped and an OSC sink: every push stays fast, every OSC
@@ -171,15 +190,16 @@ def test_a_stalled_serial_line_never_delays_the_osc_output_of_the_processor():
     with raw_pty() as (master, slave):
         serial = SerialFrames(SerialSink(os.ttyname(slave), model.amplitude), "serial pty")
         osc = OscSink(receiver.getsockname())
-        driver = Driver(model, 18, [serial, osc], keep_plans=False)
-        worst = 0
+        # The outputs' sends are what a stalled line could hold up (the processor's own work may wait on the
+        # allocator or a library's threads, which says nothing of the line).
+        watched = [Watched(serial), Watched(osc)]
+        driver = Driver(model, 18, watched, keep_plans=False)
         for k in range(600):  # nobody reads the pty: its buffer fills within the first frames
-            with Waits() as waits:
-                driver.push(k, k / take.fps, take.positions[k])
-            worst = max(worst, waits.count)
+            driver.push(k, k / take.fps, take.positions[k])
         counts = serial.counts()
         assert counts["line_full"] > 0 and counts["sent"] + counts["line_full"] == driver.emitted
-        assert worst == 0, f"a push waited {worst} times behind a stalled line"
+        worst = max(w.worst for w in watched)
+        assert worst == 0, f"a send waited {worst} times behind a stalled line"
         frames = 0
         while True:
             try:
