@@ -357,6 +357,9 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if not args.flood > 0 or not args.seconds > 0:
         p.error("--flood and --seconds must be positive")
+    for option, path in (("--take", args.take), ("--model", args.model)):
+        if path is not None and not path.is_file():
+            p.error(f"{option} {path}: no such file")
     return run(args)
 
 
