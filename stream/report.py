@@ -16,30 +16,17 @@ from stream.receive import Emitted
 
 
 def plan_json(frame: int, plan, model=None) -> dict:
-    """One plan's entry in the report (the refined method's: ``offline.report.refined_target``)."""
-    if model is not None and model.settings.method == "refined":
-        from offline.report import refined_target
+    """One plan's entry in the report, as offline reports it (``offline.report.refined_target`` or
+    ``paper_target``, without what only a whole take knows of a paper plan), with the frame it was decided at."""
+    from offline.report import paper_target, refined_target
 
+    if model is not None and model.settings.method == "refined":
         return {"decided_at_frame": frame, **refined_target(plan, model)}
-    x = plan.trigger.expression
-    return {
-        "decided_at_frame": frame,
-        "trigger": {
-            "component": x.component,
-            "start": x.start,
-            "end": x.end if np.isfinite(x.end) else None,
-            "peak": x.peak,
-        },
-        "window": [plan.window.start, plan.window.end],
-        "winner": plan.choice.winner,
-        "source_frame": plan.source.peak,
-        "alpha": plan.window.alpha,
-        "candidates": [
-            {"component": q, "expression_peak": plan.choice.own[q].peak, "peak": c.peak, "cost": cost}
-            for q, (c, cost) in sorted(plan.choice.picked.items())
-        ],
-        "scores": {str(q): v for q, v in sorted(plan.choice.scores.items())},
-    }
+    entry = paper_target(plan)
+    return {"decided_at_frame": frame, **{k: v for k, v in entry.items() if k not in _OFFLINE_ONLY}}
+
+
+_OFFLINE_ONLY = ("frame", "anticipation_end", "participants", "method")  # a paper entry's keys the stream omits
 
 
 def report_json(
