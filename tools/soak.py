@@ -26,9 +26,15 @@ first checkpoint: left to fault in as it is written (``--lazy-timings``, as an `
 array alone makes RSS creep 8 bytes a frame (156 KiB every 20,000 frames) with the heap and traced memory flat.
 ``--env NAME=VALUE`` sets the processor subprocess's environment (``MALLOC_ARENA_MAX=2``, ...).
 
+``--flood RATE`` sends, beside the paced take, ``RATE`` hostile datagrams a second from a process of its own:
+every kind of ``tools.fuzz_osc.KINDS`` in turn (``tools.fuzz_flood``'s pool), from another socket or, with
+``--flood-from sender``, from the sender's own. The processor's last ``/anticipation/stats`` says how many it
+counted; with a flood from another socket every valid frame must still come back (0 lost) and RSS stay flat.
+
 Run from the repository root (as a module: it imports ``tools.common``)::
 
     python -m tools.soak --fast --json soak.json
+    python -m tools.soak --flood 20000 --json soak_flood.json
     python -m tools.soak --inprocess --trace --frames 60000
 """
 
@@ -248,12 +254,19 @@ def soak(
     max_datagram: int,
     env: dict[str, str],
     work: Path,
+    flood: float = 0.0,
+    flood_from: str = "other",
+    seed: int = 0,
 ) -> dict:
-    """Run the processor as a subprocess and send it ``frames`` tiled frames; returns the measurements."""
+    """Run the processor as a subprocess and send it ``frames`` tiled frames (with ``flood`` hostile datagrams a
+    second beside them, paced only); returns the measurements."""
     rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     log = work / "processor.log"
     proc = None
+    flooder = None
+    hostile = (0, 0)
+    kernel_drops = 0
     try:
         rx.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
         rx.bind(("127.0.0.1", 0))
@@ -279,12 +292,16 @@ def soak(
             proc = subprocess.Popen(
                 cmd, cwd=ROOT, env=child_env(env), stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err
             )
-        tx.connect(("127.0.0.1", wait_for_port(log, proc)))
+        target = ("127.0.0.1", wait_for_port(log, proc))
+        tx.connect(target)
         outputs = Outputs(frames)
         sent_at = np.full(frames, np.nan)
         buffer = bytearray(1 << 16)
         checkpoints = [checkpoint(0, proc.pid)]
         stalls = forgiven = 0
+        if flood > 0:
+            flooder, queue = start_flood(base, fps, max_datagram, flood, frames / fps, target,
+                                         tx if flood_from == "sender" else None, seed)  # fmt: skip
         start = time.perf_counter()
 
         def in_flight() -> int:
@@ -322,6 +339,10 @@ def soak(
         if checkpoints[-1].frames != frames:
             checkpoints.append(checkpoint(frames, proc.pid))
         wall = time.perf_counter() - start
+        if flooder is not None:
+            flooder.join(timeout=30)
+            hostile = queue.get(timeout=10)
+            kernel_drops = udp_drops(target[1])
         tx.send(encode_end())
         deadline = time.perf_counter() + 10.0 + lookahead / fps
         while outputs.count < frames and time.perf_counter() < deadline:
@@ -337,6 +358,8 @@ def soak(
         drain(rx, outputs, buffer)
         exit_status = proc.poll()
     finally:
+        if flooder is not None and flooder.is_alive():
+            flooder.kill()
         rx.close()
         tx.close()
         if proc is not None and proc.poll() is None:
@@ -362,12 +385,50 @@ def soak(
         "stalls": stalls,
         "anticipations": outputs.plans,
         "processor_stats": outputs.stats,
+        "flood": {"rate": flood, "from": flood_from, "sent": hostile[0], "send_errors": hostile[1],
+                  "kernel_drops": kernel_drops, "counted": counted(outputs.stats)} if flood > 0 else None,  # fmt: skip
         "processor_exit": exit_status,
         "processor_summary": summary[-1] if summary else "",
         "wall_s": wall,
         "checkpoints": [asdict(c) for c in checkpoints],
         "latency_ms": percentiles(1e3 * latency),
     }
+
+
+def start_flood(base: np.ndarray, fps: float, max_datagram: int, rate: float, seconds: float, target, sock, seed: int):
+    """A process of its own sending ``rate`` hostile datagrams a second to ``target`` for ``seconds`` from now
+    (from ``sock``, or a socket of its own when None): ``tools.fuzz_flood``'s pool of every kind, made for this
+    take. Returns the process and the queue it puts (sent, send errors) on at the end."""
+    import multiprocessing
+
+    from tools import fuzz_flood
+
+    frames = [encode_frame(FRAME_IN, k, k / fps, base[k], max_datagram) for k in range(min(len(base), 600))]
+    pool = fuzz_flood.hostile_pool(base[: len(frames)], frames, seed, max(1, min(400, int(rate) // 50)))
+    context = multiprocessing.get_context("fork")
+    queue = context.Queue()
+    begin = time.monotonic()
+    args = (pool, rate, begin, begin + seconds, target, sock, queue)
+    process = context.Process(target=fuzz_flood._flood_main, args=args, daemon=True)
+    process.start()
+    return process, queue
+
+
+def udp_drops(port: int) -> int:
+    """Datagrams the kernel dropped at the UDP socket bound to 127.0.0.1:``port`` (``/proc/net/udp``)."""
+    local = "0100007F:%04X" % port
+    with open("/proc/net/udp", encoding="ascii") as fh:
+        for line in fh:
+            fields = line.split()
+            if len(fields) > 2 and fields[1] == local:
+                return int(fields[-1])
+    return 0
+
+
+def counted(stats: list) -> int:
+    """Datagrams the processor counted as dropped, from its last ``/anticipation/stats`` (received, emitted, then
+    reason, count pairs)."""
+    return int(sum(stats[3::2])) if stats else 0
 
 
 def percentiles(values: np.ndarray) -> dict:
@@ -548,6 +609,9 @@ def verdicts(result: dict) -> dict:
         out["rss_slope_kb_per_20000"] = float(np.polyfit(frames, after, 1)[0] * 20000)
     if "lost" in result:
         out["none_lost"] = result["lost"] == 0 and result["out_of_order"] == 0 and result["duplicated"] == 0
+    flood = result.get("flood")
+    if flood:
+        out["flood_counted"] = flood["counted"] >= flood["sent"] - flood["send_errors"] - flood["kernel_drops"]
     return out
 
 
@@ -593,6 +657,14 @@ def table(result: dict, verdict: dict) -> str:
     lines += ["", f"verdict: RSS flat within 1 MB after the first checkpoint: {rss}"]
     if "none_lost" in verdict:
         lines.append(f"verdict: 0 lost: {'yes' if verdict['none_lost'] else 'NO'}")
+    flood = result.get("flood")
+    if flood:
+        lines.append(
+            f"verdict: every hostile datagram counted: {'yes' if verdict['flood_counted'] else 'NO'} "
+            f"({flood['counted']:,} counted of {flood['sent'] - flood['send_errors']:,} sent at {flood['rate']:g}/s "
+            f"from {flood['from']}, {flood['kernel_drops']} dropped by the kernel)"
+        )
+    if "none_lost" in verdict:
         lines.append(f"processor: {result['processor_summary']}")
     for g in result.get("traced_growth", []):
         lines.append(f"traced growth to {g['frames']}: " + "; ".join(g["top"]))
@@ -619,6 +691,19 @@ def main(argv: list[str] | None = None) -> int:
         metavar="NAME=VALUE",
         help="environment of the processor subprocess (repeatable)",
     )
+    p.add_argument(
+        "--flood",
+        type=float,
+        default=0.0,
+        metavar="RATE",
+        help="hostile datagrams a second beside the paced take, every kind in turn (default: none)",
+    )
+    p.add_argument(
+        "--flood-from",
+        choices=("other", "sender"),
+        default="other",
+        help="--flood from another socket or from the sender's own (default: %(default)s)",
+    )
     p.add_argument("--inprocess", action="store_true", help="the processor alone, in this process")
     p.add_argument(
         "--stage",
@@ -641,8 +726,11 @@ def main(argv: list[str] | None = None) -> int:
         fps={"help": "send rate (default: the take's, 60)"},
         lookahead={"default": LOOKAHEAD},
         json={"help": "write the measurements as JSON"},
+        seed={"help": "--flood's generators (default: %(default)s)"},
     )
     args = p.parse_args(argv)
+    if args.flood < 0 or (args.flood and (args.fast or args.inprocess)):
+        p.error("--flood is a positive rate beside the paced take (not with --fast or --inprocess)")
     if args.frames < args.lookahead + 1 or args.every < 1 or args.window < 1:
         p.error("need --frames > --lookahead, --every >= 1 and --window >= 1")
     env = {}
@@ -681,6 +769,9 @@ def main(argv: list[str] | None = None) -> int:
                 args.max_datagram,
                 env,
                 work,
+                args.flood,
+                args.flood_from,
+                args.seed,
             )
     result.update(points=int(points), fps=fps, lookahead=args.lookahead, env=env)
     verdict = verdicts(result)
@@ -688,11 +779,12 @@ def main(argv: list[str] | None = None) -> int:
         f"soak: {args.frames} frames x {points} points, lookahead {args.lookahead}, {result['mode']}"
         + (f" (window {args.window})" if result.get("window") else "")
         + (f", env {' '.join(args.env)}" if args.env else "")
+        + (f", flood {args.flood:g}/s from {args.flood_from}" if args.flood else "")
     )
     print(table(result, verdict))
     if args.json:
         write_json(args.json, {"argv": sys.argv if argv is None else argv, **result, "verdicts": verdict})
-    return 0 if all(v is not False for k, v in verdict.items() if k in ("rss_flat", "none_lost")) else 1
+    return 0 if all(v is not False for k, v in verdict.items() if k in ("rss_flat", "none_lost", "flood_counted")) else 1
 
 
 if __name__ == "__main__":
