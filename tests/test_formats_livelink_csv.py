@@ -216,6 +216,61 @@ def test_a_csv_by_hand_keeps_what_it_does_not_read(tmp_path: Path) -> None:
     assert lower.names == ["eyeBlinkRight", "jawOpen"] and lower.rotation_names == ["headYaw", "leftEyeYaw"]
 
 
+def test_rows_of_a_lost_face_are_missing_frames_written_back_as_they_were(tmp_path: Path) -> None:
+    # The app writes "TIMECODE,0" (a BlendShapeCount of 0, no other cell) while it has lost the face.
+    path = tmp_path / "lost.csv"
+    body = (
+        SHORT_HEADER + "\n"
+        "01:00:00:00.000,61,0.25,0.5,n,0.1,0.2\n"
+        "01:00:00:01.000,0\n"
+        "01:00:00:02.000,0\n"
+        "01:00:00:03.000,61,0.5,0.75,,0.1,0.3\n"
+    )
+    path.write_text(body)
+    take = livelink_csv.read_csv(path, "lost", None)
+    assert take.fps == 60.0 and take.frames == 4  # the lost rows keep their frames, from their timecodes
+    expected = np.array([[0.25, 0.5], [np.nan, np.nan], [np.nan, np.nan], [0.5, 0.75]])
+    assert np.array_equal(take.weights, expected, equal_nan=True)
+    assert np.isnan(take.rotations[1:3]).all()
+    out = tmp_path / "out.csv"
+    livelink_csv.write_csv(out, take)
+    assert out.read_text() == body
+    take.weights[1:3] = [[0.3, 0.6], [0.4, 0.7]]  # filled, as a gap is: the rows stay the app's
+    livelink_csv.write_csv(out, take)
+    assert out.read_text() == body
+    (tmp_path / "all.csv").write_text(SHORT_HEADER + "\n01:00:00:00.000,0\n01:00:00:01.000,0\n")
+    with pytest.raises(TakeError, match="every row is a lost face's"):
+        livelink_csv.read_csv(tmp_path / "all.csv", "all", None)
+    (tmp_path / "two.csv").write_text(SHORT_HEADER + "\n01:00:00:00.000,61,0.25,0.5,n,0.1,0.2\n01:00:00:01.000,3\n")
+    with pytest.raises(TakeError, match="line 3 has 2 cells, the header has 7"):
+        livelink_csv.read_csv(tmp_path / "two.csv", "two", None)
+
+
+def test_the_sample_with_lost_rows_runs_and_keeps_them(tmp_path: Path) -> None:
+    """The bundled take with rows 100-104 and 400 lost: python -m offline fills them as a gap and writes the
+    rows back as the app did, and every other row has its values."""
+    source = Path(formats.__file__).parents[1] / "data" / "alex_rom_3_sample.csv"
+    lines = source.read_text().splitlines(keepends=True)
+    lost = [100, 101, 102, 103, 104, 400]  # body rows (line = row + 2)
+    for r in lost:
+        lines[r + 1] = lines[r + 1].split(",", 1)[0] + ",0\n"
+    take_path = tmp_path / "lost.csv"
+    take_path.write_text("".join(lines))
+    out = tmp_path / "out.csv"
+    assert offline_main([str(take_path), "-o", str(out), "--quiet"]) == 0
+    written = out.read_text().splitlines(keepends=True)
+    assert len(written) == len(lines)
+    for r in lost:
+        assert written[r + 1] == lines[r + 1]
+    held = read_take(take_path).meta["weight_take"]
+    frames = held.original.rows[lost]
+    assert np.isnan(held.weights[frames]).all()
+    assert np.isfinite(held.weights[np.setdiff1d(held.original.rows, frames)]).all()
+    result = read_take(out).meta["weight_take"]
+    assert result.frames == held.frames and result.original.lost == tuple(lost)
+    assert np.isfinite(result.weights[np.setdiff1d(held.original.rows, frames)]).all()
+
+
 def test_a_take_of_another_source_is_written_in_the_newer_layout(tmp_path: Path) -> None:
     rng = np.random.default_rng(3)
     weights = rng.random((12, 52))

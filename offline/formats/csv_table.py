@@ -10,6 +10,7 @@ import csv
 import io
 import itertools
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -35,6 +36,7 @@ class Cells:
     header: list[str]
     lines: list[int]  # the file line of each row
     source: str
+    short: tuple[tuple[int, int], ...] = ()  # (row, cells it had) for the rows `read_table` padded with empty cells
 
     def numbers(self, cols: list[int]) -> np.ndarray:
         """Columns `cols` as (T, len(cols)) float64; empty cells and ``nan`` are NaN. Converted a block of rows at
@@ -68,7 +70,9 @@ class Cells:
         return fps_from_times(times, resolution(self.table[:, col]), self.header[col])
 
 
-def read_table(file: Path, source: str, max_bytes: int | None = None) -> tuple[Cells, dict[str, int]]:
+def read_table(
+    file: Path, source: str, max_bytes: int | None = None, short_row: Callable[[list[str]], bool] | None = None
+) -> tuple[Cells, dict[str, int]]:
     """The file's body as `Cells` and its column index by name (see `columns`).
 
     A CSV is read whole, its cells as text first: what that takes is bounded by `max_bytes` (None:
@@ -80,7 +84,9 @@ def read_table(file: Path, source: str, max_bytes: int | None = None) -> tuple[C
     other row is the header. Raises `TakeError` for a file that is not UTF-8 (naming the line and the byte, or
     saying it is UTF-16), malformed CSV, an empty file, a header without rows, a file separated by semicolons or
     tabs instead of commas (refused, not guessed: such files usually write decimal commas too), a row whose cell
-    count is not the header's and a column name that appears twice.
+    count is not the header's and a column name that appears twice. A row with fewer cells than the header for
+    which ``short_row(row)`` is true (a format's own short rows, such as Live Link Face's ``TIMECODE,0`` where the
+    app lost the face) is padded with empty cells instead, and listed in `Cells.short`.
     """
     budget = memory_budget() if max_bytes is None else max_bytes
     why = f"({'4 GiB, or half the free memory' if max_bytes is None else 'the budget given'}; {TAKE_HINT})"
@@ -135,8 +141,13 @@ def read_table(file: Path, source: str, max_bytes: int | None = None) -> tuple[C
     body, lines = rows[1:], lines[1:]
     if not body:
         raise TakeError(source, "the take has no frames (the file has only a header)")
-    for row, line in zip(body, lines, strict=True):
+    short: list[tuple[int, int]] = []
+    for r, (row, line) in enumerate(zip(body, lines, strict=True)):
         if len(row) != len(header):
+            if len(row) < len(header) and short_row is not None and short_row(row):
+                short.append((r, len(row)))
+                row.extend([""] * (len(header) - len(row)))
+                continue
             raise TakeError(source, f"line {line} has {len(row)} cells, the header has {len(header)}")
     longest = max(1, max(map(len, itertools.chain.from_iterable(body))))
     table = len(body) * len(header) * 4 * longest  # numpy's text: 4 bytes a character, as wide as the longest
@@ -146,7 +157,8 @@ def read_table(file: Path, source: str, max_bytes: int | None = None) -> tuple[C
             f"its {len(body)} x {len(header)} cells take {human(cells * CELL_BYTES + table)} as text (the longest "
             f"has {longest} characters, and sets every cell's width); at most {human(budget)} can be read {why}",
         )
-    return Cells(np.array(body, dtype=f"<U{longest}"), header, lines, source), columns(header, source)
+    cells_read = Cells(np.array(body, dtype=f"<U{longest}"), header, lines, source, tuple(short))
+    return cells_read, columns(header, source)
 
 
 def _bad_byte(file: Path) -> str:

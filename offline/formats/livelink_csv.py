@@ -51,6 +51,7 @@ from offline.formats.csv_table import header_cells, read_table
 from offline.formats.timecode import TIMECODE_RATE, format_timecode, timecode_resolution, timecode_seconds
 from offline.take import Take
 
+LOST_COUNT = "0"  # the BlendShapeCount of a row the app wrote while it had lost the face: "TIMECODE,0"
 MAX_GAP_S = 60.0  # a longer gap between two rows is two takes in one file, not missing frames
 PERFORMER_LEFT = ("upper_camel", "lower_camel")
 # Labels both layouts give to the same physical column (every other Left/Right label is swapped between them).
@@ -83,6 +84,8 @@ class LiveLinkCsv:
         Whether the weights' / the eye rotations' Left and Right labels were swapped on reading.
     newline : str
         The file's line end. ``bom``: whether it began with a UTF-8 byte-order mark.
+    lost : tuple[int, ...]
+        The rows the app wrote while it had lost the face (``TIMECODE,0``): missing frames, written back so.
     """
 
     header_line: str
@@ -97,6 +100,7 @@ class LiveLinkCsv:
     rotations_swapped: bool
     newline: str = "\n"
     bom: bool = False
+    lost: tuple[int, ...] = ()
 
 
 def sniff(head: bytes) -> bool:
@@ -142,11 +146,15 @@ def read_csv(
     max_bytes : int | None
         The memory reading it may take (`csv_table.read_table`).
 
+    A row of a timecode and a BlendShapeCount of 0 and nothing else (``TIMECODE,0``: the app lost the face) is a
+    missing frame at its timecode, like a frame without a row; it is written back as it was.
+
     Returns
     -------
     WeightTake
-        weights : (T, 52) in Apple's order, NaN rows at frames the file has no row for; rotations (T, K) for the
-        K rotation columns present; ``original`` the file's layout; ``meta["format"] == "livelink_csv"``.
+        weights : (T, 52) in Apple's order, NaN rows at frames the file has no row for and at lost rows;
+        rotations (T, K) for the K rotation columns present; ``original`` the file's layout;
+        ``meta["format"] == "livelink_csv"``.
 
     Raises
     ------
@@ -156,9 +164,16 @@ def read_csv(
     """
     if performer_left not in PERFORMER_LEFT:
         raise ValueError(f"performer_left must be 'upper_camel' or 'lower_camel', got {performer_left!r}")
-    cells, _ = read_table(file, source, max_bytes)
+    cells, _ = read_table(file, source, max_bytes, short_row=_lost_row)
     header_line, newline, bom = _header_line(file)
     roles, layout, swapped, rot_swapped = _roles(cells.header, source, performer_left)
+    if cells.short and [role for role, _ in roles[:2]] != ["timecode", "count"]:
+        r = cells.short[0][0]
+        raise TakeError(
+            source,
+            f"line {cells.lines[r]} has 2 cells (a lost face's row), but the header does not begin with "
+            "Timecode, BlendShapeCount",
+        )
     if not any(role == "weight" for role, _ in roles):
         raise TakeError(source, "no blendshape column (expected ARKit names such as EyeBlinkLeft)")
     tc_col = next((c for c, (role, _) in enumerate(roles) if role == "timecode"), None)
@@ -203,11 +218,19 @@ def read_csv(
         rotations_swapped=rot_swapped,
         newline=newline,
         bom=bom,
+        lost=tuple(r for r, _ in cells.short),
     )
+    if len(original.lost) == len(rows):
+        raise TakeError(source, "every row is a lost face's (TIMECODE,0): the take has no frame")
     _, dialect = identify([cells.header[c] for c in weight_cols])
     meta = {"format": "livelink_csv", "fps_from": fps_from, "start_s": float(times[0]), "layout": layout}
     names = [roles[c][1] for c in weight_cols]
     return WeightTake(weights, fps_used, names, rotations, rot_names, source, dialect, original=original, meta=meta)
+
+
+def _lost_row(row: list[str]) -> bool:
+    """Whether a row shorter than the header is the app's ``TIMECODE,0`` (it had lost the face)."""
+    return len(row) == 2 and row[1].strip() == LOST_COUNT
 
 
 def _header_line(file: Path) -> tuple[str, str, bool]:
@@ -309,9 +332,10 @@ def write_csv(tmp: Path, take: WeightTake) -> None:
     byte, the same rows with the same Timecode, BlendShapeCount and other cells, each weight and rotation column
     from the channel or rotation it was read into (its sides swapped back). A cell whose value is unchanged keeps
     the file's text; a changed one is the shortest text that reads back to the same float64. Frames the file had
-    no row for are not written. So a take written back unchanged is the file it was read from, byte for byte,
-    unless the file had what reading drops: blank rows, quotes around cells that need none, no line end after
-    the last row (then every cell is still the same). Any other take is written in the newer layout
+    no row for are not written, and a row the app wrote while it had lost the face (``TIMECODE,0``) is written
+    so again, whatever values that frame has now. So a take written back unchanged is the file it was read from,
+    byte for byte, unless the file had what reading drops: blank rows, quotes around cells that need none, no line
+    end after the last row (then every cell is still the same). Any other take is written in the newer layout
     (``Timecode, BlendShapeCount, <52 weights>, HeadYaw ... RightEyeRoll``) from ``00:00:00:00.000``, one row per
     frame that has a value, zeros for absent rotations (as the app writes with head tracking off) and empty cells
     for absent channels. Channels that are no ARKit channel have no column.
@@ -341,9 +365,12 @@ def write_csv(tmp: Path, take: WeightTake) -> None:
             columns.append(list(layout.counts) if layout.counts else [str(len(ARKIT_NAMES) + 9)] * rows.size)
         else:
             columns.append(original.tolist() if original is not None else [""] * rows.size)
+    lines: list = list(zip(*columns, strict=True))
+    for r in layout.lost:
+        lines[r] = (layout.timecodes[r], layout.counts[r] if layout.counts else LOST_COUNT)
     with open(tmp, "w", newline="", encoding="utf-8-sig" if layout.bom else "utf-8") as fh:
         fh.write(layout.header_line + layout.newline)
-        csv.writer(fh, lineterminator=layout.newline).writerows(zip(*columns, strict=True))
+        csv.writer(fh, lineterminator=layout.newline).writerows(lines)
 
 
 def _texts(values: np.ndarray, original: np.ndarray | None) -> list[str]:
