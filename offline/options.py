@@ -259,6 +259,16 @@ REFINED_OPTIONS = {
         "R10: or an earlier arrival at this share of the peak that then falls back (1: never)",
     ),
     "hump_drop": ("--hump-drop", "R10: by at least this share of its own value"),
+    "fast_rise_s": (
+        "--fast-rise",
+        "R1: a faster rise, down to this many seconds, is eligible when it holds (--min-rise or more: never)",
+    ),
+    "fast_hold_s": ("--fast-hold", "R1: seconds a fast rise stays above half of itself after its key pose"),
+    "lead_s": ("--lead", "a fast rise's wind-up: seconds before its onset, at rest, at most"),
+    "retime_min_s": (
+        "--retime-min",
+        "rises at least this many seconds long are re-timed; shorter ones wind up before their onset (0: always)",
+    ),
 }
 
 CHOOSING = {

@@ -211,10 +211,14 @@ def g_at(view: GraphView, c: int, f: int) -> float:
     return float(view.samples(c, f, f)[0])
 
 
-def onset_of(planner: Planner, trig: Rise, ctx: Context) -> tuple[int, float] | str:
+MIN_LEAD = 2  # frames: a fast rise's wind-up before its onset is at least this long
+
+
+def onset_of(planner: Planner, trig: Rise, ctx: Context) -> tuple[int, float, float] | str:
     """R2's onset ``o`` and ``G_c(o)``, never into a reservation (nor before the largest one forgotten), moved to
-    the decision frame ``k`` when that is later (R8); or why the trigger is skipped: ``inside_window`` (no onset),
-    ``late`` (``k`` at or past ``t_p``, or the rise already covered by more than ``late_fraction`` at ``k``)."""
+    the decision frame ``k`` when that is later (R8), and the lead (0; a fast rise's: `lead_of`); or why the
+    trigger is skipped: ``inside_window`` (no onset), ``late`` (``k`` at or past ``t_p``, or the rise already
+    covered by more than ``late_fraction`` at ``k``)."""
     rf, view = planner.rf, ctx.view
     c, x, t_p = trig.component, trig.expression, trig.peak
     after = max((hi for lo, hi in planner.reserved if hi <= x.start), default=planner.forgotten)
@@ -223,6 +227,10 @@ def onset_of(planner: Planner, trig: Rise, ctx: Context) -> tuple[int, float] | 
     if o is None:
         return "inside_window"
     g_o = g_at(view, c, o)
+    if trig.fast:
+        lead = lead_of(planner, trig, ctx, o, g_o, first)
+        if lead is not None:
+            return lead
     o_eff = max(o, ctx.k)
     if o_eff >= t_p:
         return "late"
@@ -230,7 +238,37 @@ def onset_of(planner: Planner, trig: Rise, ctx: Context) -> tuple[int, float] | 
         if (g_at(view, c, o_eff) - g_o) / (trig.value - g_o) > rf.late_fraction:
             return "late"
         o, g_o = o_eff, g_at(view, c, o_eff)
-    return o, g_o
+    return o, g_o, 0.0
+
+
+def lead_of(
+    planner: Planner, trig: Rise, ctx: Context, o: int, g_o: float, first: float
+) -> tuple[int, float, float] | str | None:
+    """A fast rise's wind-up before its onset ``o``: the longest run ``[o - lead, o]``, at most ``lead_s``, of
+    samples not beyond the neutral band on the rise's side (at rest, or on the other side for a swing) whose
+    steps towards the expression are at most ``onset_speed`` of the rise's fastest, from the decision frame ``k``
+    on and after the reservations (``first``).
+    Shorter than `MIN_LEAD` frames: None for a rise of at least ``min_rise_s`` (it is re-timed instead), else
+    skipped, ``late`` when ``k`` cut it, ``inside_window`` otherwise."""
+    view, c = ctx.view, trig.component
+    earliest = max(0, math.ceil(max(first, o - planner.rf.lead_s * planner.fps)))
+    lo = max(earliest, ctx.k)
+    if lo < o:
+        # Not beyond the band on the rise's side, and not already moving towards the expression: at rest, or on
+        # the other side for a swing, whose wind-up goes on the way the face is going there.
+        sign = math.copysign(1.0, trig.value - g_o)
+        g = sign * view.samples(c, lo, o)
+        top = math.floor(min(trig.peak, view.known_end))
+        v_max = float(view.speeds(c, o, top).max()) if top >= o else 0.0
+        bad = (g[:-1] > float(planner.delta[c])) | (np.diff(g) > planner.rf.onset_speed * v_max)
+        outside = np.flatnonzero(bad)
+        if outside.size:
+            lo += int(outside[-1]) + 1
+    if o - lo < MIN_LEAD:
+        if trig.peak - o >= planner.rf.min_rise_s * planner.fps:
+            return None  # no room before it: a rise long enough for R1 is re-timed instead
+        return "late" if ctx.k > o - MIN_LEAD and earliest <= o - MIN_LEAD else "inside_window"
+    return o, g_o, float(o - lo)
 
 
 def participants(trig: Rise, o: int, others: list[list[Rise]]) -> dict[int, Rise]:
@@ -270,12 +308,15 @@ def without_moving(
     return kept
 
 
-def facts_of(planner: Planner, trig: Rise, ctx: Context, o: int, g_o: float, rises: dict[int, Rise]) -> Facts:
-    """The trigger's ``Facts`` once its onset and participants are known: R3's ``a``, the rises from ``o``, R5's
-    weights and, for a blendshape model, ``X_f~(o)`` and the region's largest channel rise (B2)."""
+def facts_of(
+    planner: Planner, trig: Rise, ctx: Context, o: int, g_o: float, rises: dict[int, Rise], lead: float = 0.0
+) -> Facts:
+    """The trigger's ``Facts`` once its onset and participants are known: R3's ``a`` (``o`` itself for a fast
+    rise's ``lead``), the rises from ``o``, R5's weights and, for a blendshape model, ``X_f~(o)`` and the region's
+    largest channel rise (B2)."""
     model, rf, fps, c, t_p = planner.model, planner.rf, planner.fps, trig.component, trig.peak
     support, weight = planner.falloff.weights(sorted(rises))
-    a = o + min(planner.st.ratio * (t_p - o), rf.max_anticipation_s * fps)
+    a = float(o) if lead > 0 else o + min(planner.st.ratio * (t_p - o), rf.max_anticipation_s * fps)
     g_rise = {q: rises[q].value - g_at(ctx.view, q, o) for q in rises}
     held, rise_size = None, 0.0
     if planner.bounds is not None:
@@ -285,7 +326,7 @@ def facts_of(planner: Planner, trig: Rise, ctx: Context, o: int, g_o: float, ris
         ctx.sample(trig.mirror_time if not trig.known else t_p, at_p)
         mine = model.members(c)
         rise_size = float(np.abs(at_p[mine, 0] - held[mine, 0]).max())  # the region's largest channel rise
-    return Facts(trig, o, a, trig.value - g_o, rises, g_rise, support, weight, held, rise_size)
+    return Facts(trig, o, a, trig.value - g_o, rises, g_rise, support, weight, held, rise_size, lead)
 
 
 def plan_trigger(planner: Planner, trig: Rise, ctx: Context) -> RefinedPlan | str:
@@ -296,8 +337,8 @@ def plan_trigger(planner: Planner, trig: Rise, ctx: Context) -> RefinedPlan | st
     got = onset_of(planner, trig, ctx)
     if isinstance(got, str):
         return got
-    o, g_o = got
-    if planner.meets_reservation(o, trig.peak):
+    o, g_o, lead = got
+    if planner.meets_reservation(o - lead, trig.peak):
         return "inside_window"
     rises = without_moving(planner, trig, o, ctx.view, participants(trig, o, ctx.others))
     if rises is None:
@@ -307,18 +348,18 @@ def plan_trigger(planner: Planner, trig: Rise, ctx: Context) -> RefinedPlan | st
     choice = choose(
         trig.expression, [], ctx.candidates, planner.fps, st.select, st.vote_weight, st.w1, st.w2, st.eps_s, own=own
     )
-    facts = facts_of(planner, trig, ctx, o, g_o, rises)
+    facts = facts_of(planner, trig, ctx, o, g_o, rises, lead)
     best = source_of(planner, facts, choice, ctx.candidates, ctx.sample)
     if isinstance(best, str):
         return best
-    window = Release(float(o), float(facts.anticipation_end), float(trig.peak), float(best.alpha))
+    window = facts.window(float(best.alpha))
     return RefinedPlan(
         Trigger(trig.expression),
         trig,
         choice,
         window,
         best.source,
-        best.delta,
+        within_bounds(planner, facts, best.delta, float(best.alpha)),
         facts.support,
         facts.weight,
         best.bound,
@@ -329,6 +370,19 @@ def plan_trigger(planner: Planner, trig: Rise, ctx: Context) -> RefinedPlan | st
         best.owner,
         float(best.reach),
     )
+
+
+def within_bounds(planner: Planner, facts: Facts, delta: np.ndarray, alpha: float) -> np.ndarray:
+    """For a blendshape model (B2), ``Delta`` with each support channel's part cut to what its bounds leave at the
+    wind-up's extreme ``X_f~(o) + alpha Delta``: the extreme is the same pose, and a channel resting at 0 reaches
+    0 smoothly instead of being clipped there and kinked back up as the release lifts it (the clipped corner is an
+    acceleration no gain bound sees). ``delta`` itself for a model of points."""
+    if planner.bounds is None or facts.held is None or alpha <= 0:
+        return delta
+    out = delta.copy()
+    wound = planner.bounds.wind_up(facts.held, delta, alpha, facts.support)
+    out[facts.support] = wound[facts.support] / alpha
+    return out
 
 
 def describe(r: Rise) -> dict:

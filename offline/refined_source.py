@@ -15,6 +15,7 @@ from typing import Protocol
 
 import numpy as np
 
+from offline.blend.release import Release
 from offline.blend.sampling import Sampler
 from offline.graph.pieces import TIE
 from offline.model import Model
@@ -78,6 +79,8 @@ class Facts:
         ``X_f~(o)`` for a blendshape model (B2); None for a model of points.
     rise_size : float
         For a blendshape model, the largest rise of a channel of the trigger's region (B2's size bound); else 0.
+    lead : float
+        A fast rise's wind-up before its onset, in frames (then ``anticipation_end`` is ``o``); 0 otherwise.
     """
 
     rise: Rise
@@ -90,6 +93,7 @@ class Facts:
     weight: np.ndarray
     held: np.ndarray | None
     rise_size: float
+    lead: float = 0.0
 
     @property
     def component(self) -> int:
@@ -99,6 +103,14 @@ class Facts:
     def sign(self) -> float:
         """The sign of the trigger's rise."""
         return math.copysign(1.0, self.rise_c)
+
+    def window(self, alpha: float) -> Release:
+        """The wind-up and release these facts plan, with gain ``alpha``: over ``[o, t_p]``, re-timed; a fast
+        rise's over ``[o - lead, t_p]``, its wind-up ending at the onset ``o``, not re-timed."""
+        o, t_p = float(self.onset), float(self.rise.peak)
+        if self.lead > 0:
+            return Release(o - self.lead, o, t_p, alpha, retimed=False)
+        return Release(o, float(self.anticipation_end), t_p, alpha)
 
 
 @dataclass(frozen=True)
@@ -139,7 +151,7 @@ def gain(
     """R6: ``alpha = min(max_gain, rho |rise| / |G_c(Delta)|, accel, min_q |rise_q| / |G_q(Delta)|)`` (and B2's size
     bound for a blendshape model), with the name of the bound that set it (the first within ``TIE``).
 
-    ``accel = 2 a_max / (max|e''| max_n |w_n Delta_n|)``, ``max|e''| = pi^2 / (2 (a - o)^2)``. With ``clip_rho``,
+    ``accel = 2 a_max / (max|e''| max_n |w_n Delta_n|)`` (``Release.curvature``). With ``clip_rho``,
     a gain set by ``rho`` is found on what B2's clipping leaves (`clipped_gain`).
     """
     st, c, support = parts.st, facts.component, facts.support
@@ -149,8 +161,7 @@ def gain(
     norms = np.sqrt(np.einsum("nk,nk->n", delta[support], delta[support]))
     peak_w = float((norms * facts.weight).max()) if support.size else 0.0
     if peak_w > 0:
-        a, o = facts.anticipation_end, facts.onset
-        bounds.append((2.0 * parts.model.a_max / ((math.pi**2 / (2.0 * (a - o) ** 2)) * peak_w), "accel"))
+        bounds.append((2.0 * parts.model.a_max / (facts.window(1.0).curvature() * peak_w), "accel"))
     for q in sorted(facts.participants):
         if g_delta[q] != 0:
             bounds.append((abs(facts.g_rise[q]) / abs(g_delta[q]), str(q)))

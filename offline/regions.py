@@ -34,6 +34,20 @@ from offline.blendshapes import WEIGHT_UNITS, region_indices
 from offline.components import Components
 
 SIZE_SHARE = 0.5  # a wind-up moves no channel by more than this share of its trigger region's largest rise
+CLEAR_SHARE = 0.1  # a region axis coefficient under this share of the region's largest is (nearly) 0
+# The antagonists of each region: channels (by name prefix) that pull one way, and those that pull the other.
+# Sideways pairs (mouthLeft/Right, jawLeft/Right) stay out; the jaw region holds none of mouthClose's and
+# mouthPress's channels, so its wind-up is a small closing from its own rest.
+ANTAGONISTS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
+    "mouth": (
+        ("mouthSmile", "mouthStretch", "mouthLowerDown", "mouthUpperUp", "mouthDimple"),
+        ("mouthFrown", "mouthPress", "mouthPucker", "mouthFunnel", "mouthRoll", "mouthClose", "mouthShrug"),
+    ),
+    "brows": (("browInnerUp", "browOuterUp"), ("browDown",)),
+    "left_eye": (("eyeWideLeft",), ("eyeSquintLeft",)),
+    "right_eye": (("eyeWideRight",), ("eyeSquintRight",)),
+    "cheeks_nose": (("noseSneer", "cheekSquint"), ("cheekPuff",)),
+}
 
 
 def is_weight_units(units: str) -> bool:
@@ -77,7 +91,7 @@ def region_components(
     """
     count = x0.shape[0]
     found = []  # (m, order, members, u)
-    for order, idx in enumerate(region_indices(names or []).values()):
+    for order, (region, idx) in enumerate(region_indices(names or []).items()):
         idx = idx[analysed[idx]]
         if idx.size == 0:
             continue
@@ -85,7 +99,7 @@ def region_components(
         d = d - d.mean(axis=0)
         cov = d.T @ d / max(1, d.shape[0] - 1)
         values, vectors = np.linalg.eigh(np.atleast_2d(cov))
-        u = vectors[:, -1]
+        u = with_antagonists(vectors[:, -1], [names[n] for n in idx] if names else [], region)
         if u[np.argmax(np.abs(u))] < 0:
             u = -u
         found.append((float(np.sqrt(max(values[-1], 0.0))), order, idx, u))
@@ -112,6 +126,38 @@ def region_components(
         seeds=np.asarray(seeds, dtype=np.int64),
     )
     return comps, magnitude
+
+
+def with_antagonists(u: np.ndarray, names: list[str], region: str) -> np.ndarray:
+    """A region's unit axis ``u`` with its antagonists on it (`ANTAGONISTS`): where the take's own PCA gives a
+    channel a clear coefficient (at least `CLEAR_SHARE` of the largest) it stands, whatever its sign; a channel of
+    the table that it leaves (nearly) at 0 gets the table's sign, opposite to the channels it opposes, with the
+    region's typical clear coefficient (their median magnitude); then ``u`` is made unit again. The side that
+    leads is the one whose clear coefficients weigh more; a region with no clear coefficient of the table, or a
+    short take that moved only one side, gets both sides: then the graph reads a frown as the opposite of a
+    smile, and the counter-pose raises the antagonists by itself."""
+    table = ANTAGONISTS.get(region)
+    if table is None or not names or u.size < 2:
+        return u
+    side = np.zeros(u.size)
+    for sign, prefixes in ((1.0, table[0]), (-1.0, table[1])):
+        for n, name in enumerate(names):
+            if name.startswith(prefixes):
+                side[n] = sign
+    top = float(np.abs(u).max())
+    clear = np.abs(u) >= CLEAR_SHARE * top
+    if top == 0.0 or not (side != 0).any():
+        return u
+    weight = float(np.sum(side[clear] * u[clear]))
+    if weight == 0.0:
+        return u
+    lead = math.copysign(1.0, weight)  # the sign u gives the table's first side
+    fill = (side != 0) & ~clear
+    if not fill.any():
+        return u
+    out = u.copy()
+    out[fill] = lead * side[fill] * float(np.median(np.abs(u[clear])))
+    return out / float(np.linalg.norm(out))
 
 
 def project_on_axis(delta: np.ndarray, axis: np.ndarray, mine: np.ndarray) -> None:

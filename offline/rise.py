@@ -69,14 +69,19 @@ class Rise:
     onset_value : float
         ``G_c(o_0)`` (nan without an onset).
     size : float
-        ``|G_c(t_p) - G_c(o_0)| * |points(c)|``.
+        ``|G_c(t_p) - G_c(o_0)| * |points(c)|``; for a swing out of the opposite expression (``o_0`` beyond the
+        neutral band on the other side), ``(|G_c(t_p)| + delta) * |points(c)|``.
     eligible : bool
-        R1: enough points, an onset, and a rise ``t_p - o_0`` of at least ``min_rise_s``.
+        R1: enough points, an onset, and a rise ``t_p - o_0`` of at least ``min_rise_s``, or a fast one.
     known : bool
         ``t^`` is known (its capped view lies in the known frames); else ``t_p`` is estimated (R8).
     mirror_time : float
         Where the counter-pose reads the expression's extreme: ``t_p``, or the known sample with the largest
         ``|G_c|`` when ``t_p`` is estimated.
+    fast : bool
+        Eligible, with a known key pose, and covering its rise at its fastest speed in less than ``retime_min_s``:
+        its wind-up comes before its onset.
+        A rise shorter than ``min_rise_s`` is eligible when it lasts ``fast_rise_s`` and holds (`holds`).
     """
 
     expression: Expression
@@ -88,6 +93,7 @@ class Rise:
     eligible: bool
     known: bool = True
     mirror_time: float = math.nan
+    fast: bool = False
 
     @property
     def component(self) -> int:
@@ -133,17 +139,26 @@ def onset(
     to ``lo``: the largest of 0, ``s - onset_max_s * fps``, ``after`` (the first sample after a reservation) and
     one after the last sample before ``s`` outside the neutral band ``delta``. None qualifying: the slowest
     sample there (ties: latest); no sample there: None.
+
+    A swing comes from the other side of the band (that last sample outside it has the opposite sign) without
+    resting in between (no sample of the run inside the band is slow enough, or there is none): its onset is the
+    turning point on the other side, the latest slow sample back to the first three terms of ``lo``; with none
+    there, the rule above (None when the run inside the band is empty).
     """
     known = view.known_end
     hi = math.floor(start)
     lo = max(0.0, start - rf.onset_max_s * fps, after)
-    first = math.ceil(lo)
+    base = first = math.ceil(lo)
+    other_side = False
     if first <= hi:
         before = view.samples(c, first, math.ceil(start) - 1) if math.ceil(start) - 1 >= first else np.empty(0)
         outside = np.flatnonzero(np.abs(before) > delta)
         if outside.size:
-            first = max(first, first + int(outside[-1]) + 1)
-    if first > hi:
+            last = first + int(outside[-1])
+            rising = view.value(c, min(math.ceil(start), math.floor(known)))
+            other_side = math.copysign(1.0, float(before[outside[-1]])) != math.copysign(1.0, rising)
+            first = last + 1
+    if first > hi and not other_side:
         return None
     top = math.floor(min(peak, known))
     lo_v = math.ceil(start)
@@ -152,10 +167,17 @@ def onset(
     else:
         near = min(math.floor(peak + 0.5), math.floor(known))
         v_max = float(view.speeds(c, near, near)[0])
+    if first <= hi:
+        slow = np.flatnonzero(view.speeds(c, first, hi) <= rf.onset_speed * v_max)
+        if slow.size:
+            return first + int(slow[-1])
+    if other_side and base <= hi:
+        slow = np.flatnonzero(view.speeds(c, base, hi) <= rf.onset_speed * v_max)
+        if slow.size:
+            return base + int(slow[-1])
+    if first > hi:
+        return None
     v = view.speeds(c, first, hi)
-    slow = np.flatnonzero(v <= rf.onset_speed * v_max)
-    if slow.size:
-        return first + int(slow[-1])
     least = np.flatnonzero(v == v.min())
     return first + int(least[-1])
 
@@ -182,9 +204,34 @@ def rise_of(
     if o is None:
         return Rise(x, t_p, value, None, math.nan, 0.0, False, estimate is None, mirror)
     g_o = float(view.samples(x.component, o, o)[0])
-    size = abs(value - g_o) * points
-    eligible = points >= rf.min_trigger_points and t_p - o >= rf.min_rise_s * fps
-    return Rise(x, t_p, value, o, g_o, size, bool(eligible), estimate is None, mirror)
+    # A swing's size counts from the far edge of the neutral band: the opposite expression it leaves is not part
+    # of the action (it already moves against it), so a swing ranks by what it adds beyond rest.
+    swing = abs(g_o) > delta and math.copysign(1.0, g_o) != math.copysign(1.0, value)
+    size = (abs(value) + delta if swing else abs(value - g_o)) * points
+    eligible = False
+    if points >= rf.min_trigger_points:
+        eligible = t_p - o >= rf.min_rise_s * fps
+        if not eligible and estimate is None and t_p - o >= rf.fast_rise_s * fps:
+            eligible = holds(view, x, t_p, value, g_o, fps, rf)
+    fast = False
+    if eligible and estimate is None:
+        # How long the rise would take at its fastest: its slow start and slow arrival do not make it slow.
+        top = math.floor(min(t_p, view.known_end))
+        v_max = float(view.speeds(x.component, o, top).max()) if top >= o else 0.0
+        fast = v_max * rf.retime_min_s * fps > abs(value - g_o)
+    return Rise(x, t_p, value, o, g_o, size, bool(eligible), estimate is None, mirror, bool(fast))
+
+
+def holds(view: GraphView, x: Expression, t_p: float, value: float, g_o: float, fps: float, rf) -> bool:
+    """Whether a fast rise's expression holds: from its key pose ``t_p`` for ``fast_hold_s``, every sample of the
+    graph stays beyond half the rise from ``G(o)`` (a blink closes and opens again sooner). Only the expression's
+    capped view is read, so every horizon that knows the expression gives the same answer."""
+    lo, hi = math.ceil(t_p), math.floor(t_p + rf.fast_hold_s * fps)
+    if hi > math.floor(x.start + x.duration) or hi > view.known_end:
+        return False
+    rise = value - g_o
+    g = math.copysign(1.0, rise) * (view.samples(x.component, lo, hi) - g_o)
+    return bool((g >= 0.5 * abs(rise)).all())
 
 
 def estimated_rise(

@@ -31,7 +31,12 @@ class Refinements:
     at ``hump_fraction`` of it that falls back by ``hump_drop`` of itself; ``hump_fraction`` 1 turns that off)
     and ``min_size_ratio`` (R1: a trigger's size is at least this share of the calibration take's largest, so
     that a twitch of one marker never reserves the time of a large action that a live decision cannot see coming
-    yet).
+    yet). ``fast_rise_s`` and ``fast_hold_s``: a rise shorter than ``min_rise_s`` but at least ``fast_rise_s`` is
+    eligible when its expression holds (the graph stays above half the rise for ``fast_hold_s`` after the key
+    pose; a blink opens again sooner). A rise that its fastest speed would cover in less than ``retime_min_s``
+    winds up before its onset, at rest,
+    for at most ``lead_s``, and keeps its speed and its key pose (re-timing a fast rise a third shorter doubles
+    its peak speed and about quadruples its acceleration); a longer one is re-timed (R7, R10).
     """
 
     min_trigger_points: int = 1
@@ -47,6 +52,10 @@ class Refinements:
     peak_fraction: float = 0.95
     hump_fraction: float = 0.4
     hump_drop: float = 0.25
+    fast_rise_s: float = 0.06
+    fast_hold_s: float = 0.15
+    lead_s: float = 0.15
+    retime_min_s: float = 0.4
 
     def checks(self) -> list[tuple[bool, str]]:
         return [
@@ -73,6 +82,19 @@ class Refinements:
             (0 < self.peak_fraction <= 1, f"peak_fraction must lie in (0, 1], got {self.peak_fraction}"),
             (0 < self.hump_fraction <= 1, f"hump_fraction must lie in (0, 1], got {self.hump_fraction}"),
             (0 < self.hump_drop <= 1, f"hump_drop must lie in (0, 1], got {self.hump_drop}"),
+            (
+                0 <= self.fast_rise_s <= MAX_SECONDS,
+                f"fast_rise must lie in [0, {MAX_SECONDS:g}] s, got {self.fast_rise_s}",
+            ),
+            (
+                0 <= self.fast_hold_s <= MAX_SECONDS,
+                f"fast_hold must lie in [0, {MAX_SECONDS:g}] s, got {self.fast_hold_s}",
+            ),
+            (0 < self.lead_s <= MAX_SECONDS, f"lead must lie in (0, {MAX_SECONDS:g}] s, got {self.lead_s}"),
+            (
+                0 <= self.retime_min_s <= MAX_SECONDS,
+                f"retime_min must lie in [0, {MAX_SECONDS:g}] s, got {self.retime_min_s}",
+            ),
         ]
 
     def to_json(self) -> dict:

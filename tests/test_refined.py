@@ -434,15 +434,19 @@ def test_real_takes_targets_oppose_land_on_time_and_leave_unweighted_points(shar
         x = plan.trigger.expression
         w = plan.window
         o = int(w.onset)
-        sign = math.copysign(1.0, g_x[int(w.peak), c] - g_x[o, c])
-        # Against its expression: in [o, a] the trigger's graph goes the other way from the held pose.
+        # The rise starts at the window's onset, or (a fast rise, not re-timed) at the wind-up's end before it.
+        rise_o = o if w.retimed else int(w.anticipation_end)
+        sign = math.copysign(1.0, g_x[int(w.peak), c] - g_x[rise_o, c])
+        # Against its expression: in [o, a] the trigger's graph goes the other way from the held pose (not
+        # re-timed: from the input at the same frame, which is not held).
         f = np.arange(o, math.floor(w.anticipation_end) + 1)
-        dip = float(-(sign * (g_y[f, c] - g_y[o, c])).min())
+        base = g_y[o, c] if w.retimed else g_x[f, c]
+        dip = float(-(sign * (g_y[f, c] - base)).min())
         g_delta = graph_of(plan.displacement, m.axis, m.label, c)
         assert math.copysign(1.0, g_delta) == -sign, target
         assert dip >= 0.5 * w.alpha * abs(g_delta) > 0, (target, dip)
         # ... and no further than rho of its rise (R6: the trigger's reach is at most rho |G(t_p) - G(o)|).
-        rise = abs(g_x[int(w.peak), c] - g_x[o, c])
+        rise = abs(g_x[int(w.peak), c] - g_x[rise_o, c])
         assert w.alpha * abs(g_delta) <= RHO * rise * (1 + 1e-9), target
         assert dip <= RHO * rise * (1 + 1e-6), (target, dip, rise)
         # The key pose arrives on time: first frame at 95% of |G(t^)|, output against input, within 2 frames.

@@ -26,16 +26,28 @@ class Release:
 
     ``phi`` holds ``o`` on ``[o, a]`` and is the cubic Hermite from ``(a, o)`` to ``(t_p, t_p)`` with slopes 0
     and 1; ``e = sin^2(pi x / 2)`` on ``[o, a]``, ``1 - (3p^2 - 2p^3)`` after it, ``p`` the warp's progress.
+
+    Not ``retimed`` (a fast rise's wind-up before its onset): ``[o, a]`` is the lead at rest before the action's
+    onset ``a``, ``phi(u) = u`` everywhere (the action keeps its speed and key pose), and ``p = (u - a) / (t_p -
+    a)``. Either way ``e`` and ``e'`` are 0 at ``o`` and ``t_p``, ``e(a) = 1`` and ``e'(a) = 0``.
     """
 
     onset: float
     anticipation_end: float
     peak: float
     alpha: float
+    retimed: bool = True
 
     @property
     def start(self) -> float:
         return self.onset
+
+    def curvature(self) -> float:
+        """``max |e''|`` over the window (R6's ``accel``): ``pi^2 / (2 (a - o)^2)`` at ``o`` (the release part is
+        smaller whenever ``a - o <= (t_p - o) / 3``); not re-timed, also ``6 / (t_p - a)^2`` at ``a``."""
+        o, a, t_p = self.onset, self.anticipation_end, self.peak
+        wind = math.pi**2 / (2.0 * (a - o) ** 2)
+        return wind if self.retimed else max(wind, 6.0 / (t_p - a) ** 2)
 
     @property
     def end(self) -> float:
@@ -52,8 +64,10 @@ class Release:
         if u <= o or u >= t_p:
             return float(u), 0.0
         if u <= a:
-            return o, math.sin(0.5 * math.pi * (u - o) / (a - o)) ** 2
+            return (o if self.retimed else float(u)), math.sin(0.5 * math.pi * (u - o) / (a - o)) ** 2
         y = (u - a) / (t_p - a)
+        if not self.retimed:
+            return float(u), 1.0 - (3.0 - 2.0 * y) * y * y
         phi = o + (t_p - o) * (3.0 - 2.0 * y) * y * y + (t_p - a) * (y - 1.0) * y * y
         p = (phi - o) / (t_p - o)
         return phi, 1.0 - (3.0 - 2.0 * p) * p * p

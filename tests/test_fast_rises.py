@@ -1,0 +1,135 @@
+"""Fast rises, swings and antagonists: the refined method where short takes from rest need it.
+
+Expectations are derived by hand here (the release's curve written out, graphs built sample by sample, a region's
+axis from its definition), never from what the code printed before.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import offline
+from offline.blend.release import Release
+from offline.filtering import FilterSpec
+from offline.graph.segments import Expression
+from offline.regions import CLEAR_SHARE, with_antagonists
+from offline.rise import ArrayView, holds, onset
+from offline.settings import Refinements
+
+FPS = 60.0
+RF = Refinements()
+
+
+def expression(start: float, peak: float, value: float, end: float, c: int = 0) -> Expression:
+    return Expression(c, int(math.copysign(1, value)), start, end, peak, value, end - start, True)
+
+
+# --- the release without re-timing ----------------------------------------------------------------------------
+
+
+def test_a_lead_window_keeps_time_and_is_c1_at_its_joints():
+    w = Release(10.0, 19.0, 31.0, 0.5, retimed=False)
+    for u in (8.0, 10.0, 12.5, 19.0, 25.0, 31.0, 40.0):
+        assert w.at(u)[0] == u  # never re-timed
+    # e: sin^2 on the lead, the smoothstep's complement on the rise, written out here.
+    for u in np.linspace(10.0, 31.0, 43):
+        x = (u - 10.0) / 9.0
+        p = (u - 19.0) / 12.0
+        want = math.sin(0.5 * math.pi * x) ** 2 if u <= 19.0 else 1.0 - (3 * p**2 - 2 * p**3)
+        assert w.at(float(u))[1] == pytest.approx(want, abs=1e-12)
+    h = 1e-6
+    e = lambda u: w.at(u)[1]  # noqa: E731
+    assert e(10.0) == e(31.0) == 0.0 and e(19.0) == 1.0
+    for joint in (10.0, 19.0, 31.0):  # e' on both sides of each joint
+        assert abs(e(joint + h) - e(joint)) / h < 1e-4 and abs(e(joint) - e(joint - h)) / h < 1e-4
+    # max |e''|: pi^2 / (2 * 9^2) on the lead, 6 / 12^2 on the release.
+    assert w.curvature() == pytest.approx(max(math.pi**2 / 162.0, 6.0 / 144.0))
+    assert Release(10.0, 19.0, 31.0, 0.5).curvature() == pytest.approx(math.pi**2 / 162.0)
+
+
+# --- which fast rises are eligible ----------------------------------------------------------------------------
+
+
+def step_graph(rise_frames: int, hold_frames: int, frames: int = 200, start: int = 60) -> np.ndarray:
+    """Rest, a linear rise of ``rise_frames`` to 1, held ``hold_frames``, then back to rest at once."""
+    g = np.zeros(frames)
+    g[start : start + rise_frames + 1] = np.linspace(0.0, 1.0, rise_frames + 1)
+    g[start + rise_frames : start + rise_frames + hold_frames] = 1.0
+    return g
+
+
+def test_a_fast_rise_holds_when_it_stays_above_half_its_rise_for_the_hold():
+    hold = math.floor(RF.fast_hold_s * FPS)  # 9 frames at 60 fps
+    for held, want in ((hold + 1, True), (hold - 2, False)):
+        g = step_graph(6, held)[:, None]
+        end = 60 + 6 + held + 0.5
+        x = expression(60.5, 66.0, 1.0, end)
+        assert holds(ArrayView(g), x, 66.0, 1.0, 0.0, FPS, RF) is want, held
+
+
+def test_a_six_frame_rise_that_holds_is_a_target_and_a_blink_is_not():
+    # Four points along x moving together: a 0.1 s rise held 0.5 s (and a dip before, for the bank), then a
+    # blink-like rise of the same speed that falls straight back.
+    frames = 400
+    g = step_graph(6, 30, frames, 100) + step_graph(6, 2, frames, 260) - 0.6 * step_graph(20, 30, frames, 10)
+    base = np.stack([np.arange(4.0), np.zeros(4), np.zeros(4)], axis=1)
+    x = np.repeat(base[None], frames, axis=0)
+    x[:, :, 0] += g[:, None] * np.array([1.0, 0.8, 0.6, 0.4])
+    res = offline.anticipate(offline.Take(x, FPS), method="refined", filter=FilterSpec(kind="none"))
+    plans = [p for p in res.plans if 99 <= p.trigger.expression.start <= 106]
+    assert len(plans) == 1, (res.report["targets"], res.report["skipped"])
+    assert not any(255 <= p.trigger.expression.start <= 270 for p in res.plans)
+    w, rise = plans[0].window, plans[0].rise
+    assert rise.fast and not w.retimed
+    assert w.anticipation_end == rise.onset and w.onset <= rise.onset - 2  # the wind-up comes before the onset
+    # The action keeps its time: the output equals the input from the key pose on, and before the window.
+    y = res.positions
+    after = np.arange(math.ceil(w.peak), 250)
+    np.testing.assert_array_equal(y[after], x[after])
+    before = np.arange(60, math.floor(w.onset) + 1)
+    np.testing.assert_array_equal(y[before], x[before])
+
+
+# --- a swing's onset ------------------------------------------------------------------------------------------
+
+
+def test_a_swing_starts_at_its_turning_point_on_the_other_side():
+    # The graph rests at -0.7 (an opposite expression), turns at frame 50, and swings up through 0 to 1.
+    t = np.arange(120, dtype=np.float64)
+    y = np.clip((t - 50) / 12.0, 0, 1)
+    g = -0.7 + 1.7 * y**2 * (3 - 2 * y)  # a smoothstep from the turning point
+    view = ArrayView(g[:, None])
+    delta = 0.05
+    s = float(np.flatnonzero(g > delta)[0]) - 0.5  # the crossing out of the band, between samples
+    o = onset(view, 0, s, 62.0, delta, FPS, RF)
+    # The latest sample at most onset_speed of the fastest, back on the other side: computed here.
+    v = np.abs(np.gradient(g))
+    v_max = v[math.ceil(s) : 63].max()
+    slow = [f for f in range(max(0, math.ceil(s - RF.onset_max_s * FPS)), math.floor(s) + 1) if v[f] <= 0.1 * v_max]
+    assert o == slow[-1] and 49 <= o <= 52
+
+
+# --- antagonists on a region's axis ---------------------------------------------------------------------------
+
+
+def test_antagonists_the_take_left_at_zero_get_the_table_sign_and_the_typical_size():
+    names = ["mouthSmileLeft", "mouthSmileRight", "mouthFrownLeft", "mouthPucker", "mouthLeft"]
+    u = np.array([0.7, 0.7, 0.0, 0.01, 0.14])
+    u = u / np.linalg.norm(u)
+    out = with_antagonists(u, names, "mouth")
+    clear = np.abs(u) >= CLEAR_SHARE * np.abs(u).max()  # smiles and mouthLeft
+    typical = np.median(np.abs(u[clear]))
+    want = u.copy()
+    want[2] = want[3] = -typical  # the frown and the pucker against the smiles
+    want /= np.linalg.norm(want)
+    np.testing.assert_allclose(out, want, rtol=0, atol=1e-15)
+    assert out[4] == pytest.approx(u[4] / np.linalg.norm(np.r_[u[:2], -typical, -typical, u[4]]))  # sideways: kept
+    # A coefficient the take gave clearly stands, whatever its sign.
+    u2 = np.array([0.6, 0.6, 0.3, 0.0, 0.1])
+    out2 = with_antagonists(u2 / np.linalg.norm(u2), names, "mouth")
+    assert out2[2] > 0 and out2[3] < 0
+    # A region out of the table is left as it is.
+    np.testing.assert_array_equal(with_antagonists(u, names, "tongue"), u)
