@@ -84,6 +84,45 @@ def test_the_peak_is_kept_when_the_output_arrives_within_two_frames(delay, kept)
     h[delay:] = g[: T - delay]
     f = quality.target_figures(g, h, target())
     assert (f.arrival_in, f.arrival_out, f.kept) == (34, 34 + delay, kept)
+    # G = (u - 10) / 25 first reaches half the rise, 0.5, at u = 22.5: frame 23 in, 23 + delay out.
+    assert (f.half_in, f.half_out, f.half_delay) == (23, 23 + delay, delay)
+
+
+def test_a_half_rise_three_frames_late_is_late_at_10_fps_and_on_time_at_30():
+    g = rise_graph()
+    h = np.zeros_like(g)
+    h[3:] = g[: T - 3]
+    f = quality.target_figures(g, h, target())
+    assert (f.half_in, f.half_out, f.half_delay) == (23, 26, 3)
+    # At 10 fps the bound is max(2 frames, 0.2 s = 2 frames): 3 frames (0.3 s) are late.
+    assert quality.half_rise_figures([f, f], 10.0) == {
+        "half_rise_delay_median_s": pytest.approx(0.3),
+        "half_rise_delay_max_s": pytest.approx(0.3),
+        "half_rise_late": 2,
+    }
+    # At 30 fps the bound is 0.2 s = 6 frames; 3 frames are 0.1 s, the median's limit.
+    on_time = quality.target_figures(g, g, target())  # no delay
+    figures = quality.half_rise_figures([f, on_time, f], 30.0)
+    assert figures["half_rise_late"] == 0
+    assert figures["half_rise_delay_median_s"] == pytest.approx(0.1)
+    assert figures["half_rise_delay_max_s"] == pytest.approx(0.1)
+    # An output whose half rise never arrives is late; the delays are of the targets where both arrive.
+    never = quality.target_figures(g, np.minimum(g, 0.4), target())
+    assert never.half_delay is None
+    figures = quality.half_rise_figures([never, on_time], 30.0)
+    assert figures["half_rise_late"] == 1 and figures["half_rise_delay_max_s"] == 0.0
+    assert quality.half_rise_figures([], 30.0)["half_rise_delay_median_s"] is None
+    # The goal, on a run of three such targets: failed at 10 fps, met at 30 (the median at its limit), failed at
+    # 30 fps with 4 frames (0.133 s median, each within 6 frames).
+    x_f = np.repeat(g[:, :, None], 3, axis=2)
+    exprs = [{"component": 0, "sign": 1, "start": 10.0, "peak": 35.0, "value": 1.0}]
+    for shift, fps, met in ((3, 10.0, False), (3, 30.0, True), (4, 30.0, False)):
+        h = np.zeros_like(g)
+        h[shift:] = g[: T - shift]
+        y = np.repeat(h[:, :, None], 3, axis=2)
+        m = quality.metrics(x_f, y, g, h, [target()] * 3, exprs, np.array([1.0]), np.array([1]), 0.3, fps)
+        assert m["half_rise_delay_max_s"] == pytest.approx(shift / fps)
+        assert quality.goals(m)["half_rise"] is met
 
 
 def test_an_output_that_never_arrives_does_not_keep_the_peak():
@@ -189,6 +228,133 @@ def test_the_main_action_is_the_largest_rise_times_points_among_triggers():
     assert quality.main_action(g, exprs, amplitude * 10, points, 0.3, 10.0, [], []) is None
 
 
+def test_the_main_action_names_the_source_of_its_target():
+    g, exprs, amplitude, points = _two_component_take()
+    hit = quality.Target(1, 39.0, 41.0, 44.0, 44.0, 40.0, "antagonists", (1,))
+    fig = quality.TargetFigures(1, 39.0, -1, 0.5, 0.3, True, 44, 44, True)
+    main = quality.main_action(g, exprs, amplitude, points, 0.3, 10.0, [hit], [fig])
+    assert (main["via"], main["source"], main["target"]) == ("own target", "antagonists", 0)
+    missed = quality.main_action(g, exprs, amplitude, points, 0.3, 10.0, [], [])
+    assert (missed["anticipated"], missed["via"], missed["source"]) == (False, None, None)
+
+
+def _blink_take(back: int) -> tuple[np.ndarray, list[dict], np.ndarray, np.ndarray]:
+    """(40, 2) graphs at 20 fps: component 0 (10 points) closes from rest to 1 over frames 10..12 and is back at 0
+    at frame ``back``; component 1 (1 point) rises by 1 over frames 20..30 and holds."""
+    g = np.zeros((40, 2))
+    g[10:13, 0] = [0.0, 0.5, 1.0]
+    g[13:back, 0] = 1.0
+    g[20:31, 1] = np.linspace(0.0, 1.0, 11)
+    g[31:, 1] = 1.0
+    exprs = [
+        {"component": 0, "sign": 1, "start": 10.0, "peak": 12.0, "value": 1.0},
+        {"component": 1, "sign": 1, "start": 20.0, "peak": 30.0, "value": 1.0},
+    ]
+    return g, exprs, np.array([1.0, 1.0]), np.array([10, 1])
+
+
+def test_a_blink_is_not_the_main_action():
+    # Back at 0 at frame 14: within half its rise by 10 + 0.3 s * 20 fps = frame 16, a blink.
+    g, exprs, amplitude, points = _blink_take(back=14)
+    assert quality.is_blink(g[:, 0], 1, 10.0, 12.0, 1.0, 1.0, 20.0)
+    for blinking in (None, np.array([True, False])):  # a point take's every component; a weight take's eyes
+        main = quality.main_action(g, exprs, amplitude, points, 0.3, 20.0, [], [], blinking=blinking)
+        assert (main["component"], main["blinks_excluded"]) == (1, 1)  # 1 x 1 point, not 1 x 10
+    # A weight take's component outside the eyes' regions is never a blink.
+    main = quality.main_action(g, exprs, amplitude, points, 0.3, 20.0, [], [], blinking=np.array([False, False]))
+    assert (main["component"], main["size"], main["blinks_excluded"]) == (0, pytest.approx(10.0), 0)
+    # Still closed at frame 16 (back at 17): no blink, the main action.
+    g, exprs, amplitude, points = _blink_take(back=17)
+    assert not quality.is_blink(g[:, 0], 1, 10.0, 12.0, 1.0, 1.0, 20.0)
+    assert quality.main_action(g, exprs, amplitude, points, 0.3, 20.0, [], [])["component"] == 0
+
+
+def _participant_take(dip: float, at: int = 28) -> tuple[np.ndarray, np.ndarray, list[dict]]:
+    """(60, 2) graphs at 10 fps: component 1 rises by 1 over frames 30..40 (the main action, 5 points);
+    component 0 (1 point) has a small rise from 28. The output dips component 1 by ``dip`` at frame ``at``."""
+    g = np.zeros((60, 2))
+    g[30:41, 1] = np.linspace(0.0, 1.0, 11)
+    g[41:, 1] = 1.0
+    g[28:34, 0] = np.linspace(0.0, 0.5, 6)
+    g[34:, 0] = 0.5
+    h = g.copy()
+    h[at, 1] = -dip
+    exprs = [
+        {"component": 0, "sign": 1, "start": 28.0, "peak": 33.0, "value": 0.5},
+        {"component": 1, "sign": 1, "start": 30.0, "peak": 40.0, "value": 1.0},
+    ]
+    return g, h, exprs
+
+
+def test_the_main_action_is_anticipated_through_a_participant_of_another_target():
+    amplitude, points = np.array([0.5, 1.0]), np.array([1, 5])
+    # c0's target: window [25, 45] holds c1's start, 30; c1 takes part.
+    t0 = quality.Target(0, 25.0, 32.0, 45.0, 33.0, 28.0, "mirror", (0, 1))
+    f0 = quality.TargetFigures(0, 25.0, 1, 0.5, 0.3, True, 33, 33, True)
+    g, h, exprs = _participant_take(dip=0.25)
+    # On c1: fo = 25, G_1[25] = 0; the lowest of H_1 - 0 on 25..30 is -0.25 at 28, over a rise of 1.
+    assert quality.participant_reach(g[:, 1], h[:, 1], 1, 30.0, 1.0, t0) == pytest.approx(0.25)
+    main = quality.main_action(g, exprs, amplitude, points, 0.3, 10.0, [t0], [f0], h=h)
+    assert (main["component"], main["anticipated"]) == (1, True)
+    assert (main["via"], main["source"], main["target"]) == ("participant of c0's target", "mirror", 0)
+    assert main["reach"] == pytest.approx(0.25)
+    # Without the output's graphs, or not among the participants, or a window that ends before the start: missed.
+    assert not quality.main_action(g, exprs, amplitude, points, 0.3, 10.0, [t0], [f0])["anticipated"]
+    alone = quality.Target(0, 25.0, 32.0, 45.0, 33.0, 28.0, "mirror", (0,))
+    assert not quality.main_action(g, exprs, amplitude, points, 0.3, 10.0, [alone], [f0], h=h)["anticipated"]
+    short = quality.Target(0, 25.0, 27.0, 29.0, 33.0, 28.0, "mirror", (0, 1))
+    assert not quality.main_action(g, exprs, amplitude, points, 0.3, 10.0, [short], [f0], h=h)["anticipated"]
+    # A wind-up of 0.15 is under 0.2; one at frame 31, after ceil(30), comes too late.
+    for dip, at in ((0.15, 28), (0.5, 31)):
+        g, h, exprs = _participant_take(dip, at)
+        assert not quality.main_action(g, exprs, amplitude, points, 0.3, 10.0, [t0], [f0], h=h)["anticipated"]
+    # An own target with a reach under 0.2 gives way to a participant that winds it up enough ...
+    g, h, exprs = _participant_take(dip=0.25)
+    own = quality.Target(1, 29.0, 31.0, 40.0, 40.0, 30.0, "pool", (1,))
+    weak = quality.TargetFigures(1, 29.0, 1, 1.0, 0.1, True, 40, 40, True)
+    main = quality.main_action(g, exprs, amplitude, points, 0.3, 10.0, [own, t0], [weak, f0], h=h)
+    assert (main["via"], main["reach"]) == ("participant of c0's target", pytest.approx(0.25))
+    # ... and comes first when it reaches 0.2.
+    strong = quality.TargetFigures(1, 29.0, 1, 1.0, 0.3, True, 40, 40, True)
+    main = quality.main_action(g, exprs, amplitude, points, 0.3, 10.0, [own, t0], [strong, f0], h=h)
+    assert (main["via"], main["source"], main["reach"]) == ("own target", "pool", 0.3)
+
+
+def test_fast_actions_rise_from_the_last_frame_at_rest_in_under_a_quarter_second():
+    # 20 fps: 0.25 s is 5 frames.
+    g = np.zeros((60, 1))
+    g[5, 0] = -0.05  # the rest's lowest point, far before the start: the rise starts at frame 10 all the same
+    g[10:15, 0] = [0.0, 0.25, 0.5, 0.75, 1.0]  # 10 -> 14: 0.2 s
+    g[15:30, 0] = 0.0
+    g[30:41, 0] = np.linspace(0.0, 1.0, 11)  # 30 -> 40: 0.5 s
+    g[41:50, 0] = 0.0
+    g[50:54, 0] = [0.0, 0.4, 0.8, 1.0]  # 50 -> 53: 0.15 s
+    exprs = [
+        {"component": 0, "sign": 1, "start": 10.0, "peak": 14.0, "value": 1.0},
+        {"component": 0, "sign": 1, "start": 30.0, "peak": 40.0, "value": 1.0},
+        {"component": 0, "sign": 1, "start": 50.0, "peak": 53.0, "value": 1.0},
+        {"component": 0, "sign": 1, "start": 56.0, "peak": 57.0, "value": 0.1},  # under 0.3 * A
+    ]
+    # Frames 0..10 are all within 0.1 x 1.05 of the lowest, -0.05: the last of them is 10.
+    assert quality.rise_start(g[:, 0], 1, 10.0, 1.0, 20.0) == 10
+    at_10 = quality.Target(0, 9.0, 11.0, 14.0, 14.0, 10.0)
+    fast = quality.fast_actions(g, exprs, np.array([1.0]), 0.3, 20.0, [at_10])
+    assert fast == [
+        {"component": 0, "start": 10.0, "peak": 14.0, "rise_s": pytest.approx(0.2), "anticipated": True},
+        {"component": 0, "start": 50.0, "peak": 53.0, "rise_s": pytest.approx(0.15), "anticipated": False},
+    ]
+    x_f = np.repeat(g[:, :, None], 3, axis=2)
+    m = quality.metrics(x_f, x_f, g, g, [at_10], exprs, np.array([1.0]), np.array([1]), 0.3, 20.0)
+    assert (m["fast_actions"], m["fast_anticipated"]) == (2, 0.5)
+
+
+def test_the_no_room_share_is_over_targets_and_skipped_triggers():
+    skipped = [{"reason": r} for r in ("no_room", "inside_window", "no_room", "ineligible")]
+    assert quality.no_room_share(3, skipped) == pytest.approx(2 / 7)
+    assert quality.no_room_share(2, []) == 0.0
+    assert quality.no_room_share(0, []) is None
+
+
 def test_metrics_and_goals_of_a_run_that_meets_every_goal():
     g = rise_graph()
     h = g.copy()
@@ -204,14 +370,34 @@ def test_metrics_and_goals_of_a_run_that_meets_every_goal():
     assert m["main_action"]["anticipated"] and m["main_action"]["reach"] == pytest.approx(0.3)
     # The largest step is the dip's way back, -0.3 at 14 to G[15] = 0.2, against the rise's 0.04 a frame.
     assert m["steps"] == pytest.approx(0.5 / 0.04)
+    assert (m["half_rise_delay_median_s"], m["half_rise_delay_max_s"], m["half_rise_late"]) == (0.0, 0.0, 0)
+    # The one expression rises over 25 frames (2.5 s): no fast action.
+    assert (m["fast_actions"], m["fast_anticipated"], m["per_fast_action"]) == (0, None, [])
     verdict = quality.goals(m)
     assert not verdict["steps"] and not verdict["acceleration"]
     assert all(ok for k, ok in verdict.items() if k not in ("steps", "acceleration"))
     empty = quality.metrics(x_f, x_f, g, g, [], exprs, np.array([1.0]), np.array([1]), 0.3, 10.0)
     assert (empty["opposite"], empty["reach"], empty["peak_kept"]) == (None, None, None)
     verdict = quality.goals(empty)
-    assert not any(verdict[k] for k in ("targets", "opposite", "reach", "peak_kept", "main_action"))
+    assert not any(verdict[k] for k in ("opposite", "reach", "peak_kept", "half_rise", "main_action"))
     assert all(verdict[k] for k in ("acceleration", "steps", "retimed"))
+    # 60 frames at 10 fps are 6 s: the targets' goal does not apply.
+    assert empty["duration_s"] == 6.0 and quality.not_applicable(empty) == {"targets": "take under 8 s"}
+    assert verdict["targets"]
+
+
+def test_the_targets_goal_gates_takes_of_eight_seconds_or_more():
+    g = rise_graph()
+    x_f = np.repeat(g[:, :, None], 3, axis=2)
+    exprs = [{"component": 0, "sign": 1, "start": 10.0, "peak": 35.0, "value": 1.0}]
+    one = np.array([1.0]), np.array([1]), 0.3
+    for fps, gated in ((7.5, True), (7.6, False)):  # 60 frames: 8 s, then 7.9 s
+        m = quality.metrics(x_f, x_f, g, g, [target()] * 2, exprs, *one, fps)
+        assert m["duration_s"] == pytest.approx(60 / fps)
+        assert quality.goals(m)["targets"] is not gated  # 2 targets fail where the goal applies
+        assert ("targets" in quality.not_applicable(m)) is not gated
+        m = quality.metrics(x_f, x_f, g, g, [target()] * 3, exprs, *one, fps)
+        assert quality.goals(m)["targets"]
 
 
 def test_targets_are_read_off_the_report_by_method():
@@ -224,14 +410,18 @@ def test_targets_are_read_off_the_report_by_method():
                 "onset": 47.0,
                 "peak": 76.0,
                 "anticipation_end": 55.0,
+                "source": "antagonists",
+                "participants": [1, 3],
             },
         ]
     }
     paper = quality.targets_from_report(report, "paper")
     refined = quality.targets_from_report(report, "refined")
-    assert paper[0] == quality.Target(2, 5.5, 12.0, 30.0, 30.0, 5.5) == refined[0]
+    # Without a source or participants: none, and the trigger's component alone.
+    assert paper[0] == quality.Target(2, 5.5, 12.0, 30.0, 30.0, 5.5, None, (2,)) == refined[0]
     assert paper[1].peak == 80.0 and refined[1].peak == 76.0
     assert refined[1].onset == 47.0 and refined[1].trigger_start == 50.0
+    assert (refined[1].source, refined[1].participants) == ("antagonists", (1, 3))
 
 
 def test_a_live_targets_peak_is_the_takes_own_expression():
@@ -251,6 +441,20 @@ def test_a_live_targets_peak_is_the_takes_own_expression():
     assert quality.targets_from_report(report, "refined")[0].trigger_peak == 80.0
 
 
+NEW_KEYS = {
+    "duration_s",
+    "half_rise_delay_median_s",
+    "half_rise_delay_max_s",
+    "half_rise_late",
+    "fast_actions",
+    "fast_anticipated",
+    "per_fast_action",
+    "no_room",
+    "not_applicable",
+}
+MAIN_KEYS = {"via", "source", "target", "blinks_excluded"}
+
+
 def test_main_runs_both_methods_on_the_sample(tmp_path, capsys):
     out = tmp_path / "q.json"
     assert quality.main([str(sample_path()), "--stabilize", SAMPLE_REFS, "--json", str(out), "--markdown"]) == 0
@@ -266,6 +470,14 @@ def test_main_runs_both_methods_on_the_sample(tmp_path, capsys):
         assert "error" not in m
         assert m["targets"] == len(m["per_target"]) > 0
         assert set(m["goals"]) == {k for k, _ in quality.GOALS}
+        assert NEW_KEYS <= set(m) and MAIN_KEYS <= set(m["main_action"])
+        assert m["duration_s"] == 12.0 and m["not_applicable"] == {}
+    assert "half-rise delay" in text and "fast actions anticipated" in text and "| no_room |" in text
+    assert "refined: half rise delayed median" in text
+    # --check fails on a refined goal that fails (whichever it is on the sample).
+    refined = rows[0]["methods"]["refined"]
+    code = quality.main([str(sample_path()), "--stabilize", SAMPLE_REFS, "--check"])
+    assert code == (0 if all(refined["goals"].values()) else 1)
 
 
 # --- blendshape takes: measured in weight space ---------------------------------------------------------------
@@ -353,7 +565,7 @@ def test_a_brow_raise_wound_up_with_brows_down_is_measured_from_the_channels():
     fig = m["per_target"][0]
     assert fig["regions_moved"] == ["brows"] and fig["region"] == "brows"
     assert fig["antagonists"]["text"] == "browInnerUp, browOuterUpLeft/Right up; wind-up browDownLeft/Right up"
-    assert fig["inner_fall"] == 0.0 and fig["half_rise_delay"] == 0
+    assert fig["inner_fall"] == 0.0 and fig["half_delay"] == 0
     assert m["antagonists"] == {
         "brows": {
             "targets": 3,
@@ -398,7 +610,8 @@ def test_a_region_that_takes_no_part_and_moves_is_not_still_and_a_weight_below_z
     assert m["still"] == 0.0 and m["per_target"][0]["regions_moved"] == ["brows", "none"]
     assert (m["in_range"], m["worst_outside"]) == (1, pytest.approx(0.02))
     verdict = quality.weight_goals(m)
-    assert not verdict["still"] and not verdict["in_range"] and not verdict["targets"]
+    assert not verdict["still"] and not verdict["in_range"]
+    assert verdict["targets"] and quality.not_applicable(m) == {"targets": "take under 8 s"}  # 6 s, one target
 
 
 def test_a_window_over_two_expressions_and_a_participant_that_pre_plays_its_expression():
@@ -406,9 +619,9 @@ def test_a_window_over_two_expressions_and_a_participant_that_pre_plays_its_expr
     u = np.arange(40, dtype=float)
     g = np.interp(u, [0, 10, 20, 30, 39], [0.0, 1.0, 0.4, 1.2, 1.2])
     h = np.interp(u, [0, 5, 25, 30, 39], [0.0, -0.2, 0.6, 1.2, 1.2])  # reaches 0.6 at 25, the input at 6
-    shape = quality.window_shape(g, h, 0, 30, 1, 1.2)
-    assert shape["inner_fall"] == pytest.approx(0.5)
-    assert shape["half_rise_delay"] == 25 - 6
+    assert quality.window_shape(g, 0, 30, 1, 1.2) == {"inner_fall": pytest.approx(0.5)}
+    f = quality.target_figures(g[:, None], h[:, None], quality.Target(0, 0.0, 5.0, 30.0, 30.0, 0.0))
+    assert (f.rise, f.half_delay) == (pytest.approx(1.2), 25 - 6)  # the half rise, 0.6: frame 6 in, 25 out
     # A participant rising by 0.5 by frame 30 reaches 0.4 in the output's wind-up [0, 5] while its input has 0.1.
     g_q = np.interp(u, [0, 5, 30, 39], [0.0, 0.1, 0.5, 0.5])
     h_q = np.interp(u, [0, 5, 30, 39], [0.0, 0.4, 0.5, 0.5])
@@ -454,6 +667,8 @@ def test_main_measures_a_weight_take_in_weight_space(tmp_path, capsys):
         assert "error" not in m, m.get("error")
         assert set(m["goals"]) == {k for k, _ in quality.WEIGHT_GOALS}
         assert m["targets"] == len(m["per_target"]) > 0
+        assert NEW_KEYS <= set(m) and m["not_applicable"] == {}  # 30 s
+        assert {"half_in", "half_out", "half_delay", "source", "participants"} <= set(m["per_target"][0])
     refined = row["methods"]["refined"]
     assert refined["goals"]["opposite"] and refined["goals"]["in_range"] and refined["goals"]["still"]
     assert set(refined["antagonists"]) <= {"brows", "mouth", "left_eye"}

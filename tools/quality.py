@@ -3,9 +3,10 @@
 Each take runs through ``offline.anticipate(take, stabilize=refs, method=...)`` twice, ``"paper"`` (SPEC 9-12
 as written) and ``"refined"`` (SPEC R1-R11). Every figure is computed here from the arrays, in the stabilised
 space, on the analysed points only; from the report only where each target is (onset ``o``, anticipation end
-``a``, key-pose time ``p``, the trigger's start and its peak ``t^``) and which component ``c`` triggered it
-are taken. ``X_f`` is the filtered stabilised input, ``Y`` the output stabilised again, ``G`` the input's
-component graphs and ``H`` the output's (``offline.graph.projection.animation_graphs`` of ``Y``). Per target, with
+``a``, key-pose time ``p``, the trigger's start and its peak ``t^``), which component ``c`` triggered it, which
+components take part (``participants``), its ``source`` and the triggers ``skipped`` are taken. ``X_f`` is
+the filtered stabilised input, ``Y`` the output stabilised again, ``G`` the input's component graphs and ``H``
+the output's (``offline.graph.projection.animation_graphs`` of ``Y``). Per target, with
 ``fo = ceil(o)``, ``sigma = sign(G_c[round(p)] - G_c[fo])`` and the rise ``R = |G_c~(t^) - G_c[fo]|``
 (``G_c~`` the cubic Hermite interpolant with ``numpy.gradient`` tangents, SPEC 6):
 
@@ -14,19 +15,43 @@ component graphs and ``H`` the output's (``offline.graph.projection.animation_gr
 - reach: ``-min_u sigma (H_c[u] - G_c[fo]) / R``, the wind-up's depth as a share of the rise (median);
 - peak kept: the first integer ``u >= fo`` with ``sigma (G_c[u] - G_c[fo]) >= 0.95 R`` (the input's arrival)
   and the same with ``H`` (the output's, against the same level) exist and differ by at most 2 frames;
+- half-rise delay: the first integer ``u >= fo`` with ``sigma (G_c[u] - G_c[fo]) >= R / 2`` (the input's
+  arrival) and the same with ``H`` (the output's, against the same level); the output's minus the input's, in
+  seconds: the median and the largest over the targets where both arrive (``half_rise_delay_median_s``,
+  ``half_rise_delay_max_s``), and how many are late (``half_rise_late``: over ``max(2 frames, 0.2 s)``, or the
+  output never arrives);
 - acceleration: ``max ||Y[t+1] - 2 Y[t] + Y[t-1]||`` over frames and points, over the same of ``X_f``;
 - steps: ``max ||Y[t+1] - Y[t]||`` over the same of ``X_f``;
 - re-timed: the share of frames where some point's output differs from ``X_f`` by more than 1e-9 of the
   motion range (the largest peak-to-peak over frames of any coordinate of ``X_f``);
 - targets: how many;
-- main action: among the expressions with ``|G(t^)| >= trigger_ratio * A_c``, the one with the largest
-  ``rise * |points(c)|``, the rise measured from the lowest ``sigma G_c`` in the half second before its start;
-  anticipated when a target of its component starts where it does (within 1e-6 frames), with that reach.
+- main action: among the expressions with ``|G(t^)| >= trigger_ratio * A_c`` (``s`` the start, ``sigma`` the
+  sign) that are not blinks, the one with the largest ``rise * |points(c)|``, the rise measured from the lowest
+  ``sigma G_c`` in the half second before ``s`` (from after an opposite expression beyond the neutral band). A
+  blink closes and opens again within 0.3 s: ``sigma G_c[u] <= sigma G_c(t^) - rise / 2`` at some integer ``u``
+  in ``[ceil(t^), floor(s + 0.3 fps)]``; any component blinks on a point take, only the eyes' regions
+  (``left_eye``, ``right_eye``) on a blendshape take (``blinks_excluded``: how many were passed over).
+  Anticipated by its own target (``via`` "own target"), a target of its component starting at ``s`` (within
+  1e-6 frames), with that target's reach; or through a participant (``via`` "participant of cN's target"), a
+  target of another component ``N`` whose window ``[o, p]`` holds ``s``, whose participants include ``c``, and
+  whose output moves ``c`` against the action before it starts: ``-min_u sigma (H_c[u] - G_c[fo]) / rise``
+  over the integer ``u`` in ``[fo, ceil(s)]`` (``fo = ceil(o)`` of that target) is at least 0.2, its reach. An
+  own target reaching 0.2 comes first, then the participant reaching furthest, then an own target reaching
+  less. Printed with that target's ``source`` (``pool``, ``mirror``, or what the report says; none for the
+  paper's);
+- fast actions: the expressions with ``|G(t^)| >= trigger_ratio * A_c`` whose rise lasts under 0.25 s, from
+  its start (the last frame, among the main action's half second before ``s``, where ``sigma G_c`` is within a
+  tenth of the rise of its lowest there) to ``t^``; how many (``fast_actions``) and the share anticipated
+  (``fast_anticipated``: a target of its component starts at ``s``, within 1e-6 frames), each in
+  ``per_fast_action``;
+- no_room: the report's triggers skipped ``no_room`` over every trigger considered (targets and skipped).
 
 The project's goals (refined method, every real take): opposite 100%, median reach 0.2-0.45, peak kept 100%,
-acceleration <= 3x, steps <= 2.5x, re-timed <= 40%, at least 3 targets, the main action anticipated with reach
->= 0.2. A goal with nothing to measure (no targets) fails. The paper method's verdicts are printed beside, for
-comparison, and never gate.
+the half rise late on no target and its median delay at most 0.1 s, acceleration <= 3x, steps <= 2.5x,
+re-timed <= 40%, at least 3 targets on a take of 8 s or more (``T / fps``; on a shorter take the goal is n/a,
+listed in ``not_applicable``, and passes), the main action anticipated (own target or participant) with reach
+>= 0.2. A goal with nothing to measure (no targets) fails. Fast actions and no_room are figures, no goals. The
+paper method's verdicts are printed beside, for comparison, and never gate.
 
 Blendshape takes (a Live Link Face CSV, a weights ``.npz``: SPEC B1-B2) are measured in weight space, with no
 stabilisation. ``X_f`` and ``Y`` are the weights ``W`` (T, C), filtered input and output; the graphs are
@@ -44,9 +69,9 @@ re-timed share over every analysed channel. Each target's antagonists: the trigg
 most in the expression (``X_f[p] - X_f[fo]``) and those that moved the other way most in the wind-up (``Y[u*] -
 X_f[fo]``, ``u*`` the frame of the reach, among the channels whose own expression change is opposite or under a
 tenth of the largest), summarised per take. Weight goals: the points' goals plus ``in range`` (none outside) and
-``others still`` (100%). Three figures no goal covers are printed beside (`window_shape`, `participant_lead`):
-windows that hold two expressions (the input falls back a quarter of the rise inside ``[o, t_p]``), the largest
-delay of the half rise, and wind-ups that move a participating region along its own expression.
+``others still`` (100%). Two figures no goal covers are printed beside (`window_shape`, `participant_lead`):
+windows that hold two expressions (the input falls back a quarter of the rise inside ``[o, t_p]``) and wind-ups
+that move a participating region along its own expression.
 
 With no TAKE it runs on the real takes in ``../shared/data`` (README there; the three Live Link Face CSVs of
 ``arkit`` among them), or on the bundled sample when they are absent. Default references: AnimFace on its
@@ -108,6 +133,16 @@ KEPT_FRAMES = 2  # the output's arrival may differ from the input's by this many
 RETIMED_TOL = 1e-9  # of the motion range
 START_TOL = 1e-6  # frames: a target's trigger starts at an expression's start
 PRE_RISE_S = 0.5  # the main action's rise is measured from the lowest point this long before its start
+HALF_RISE = 0.5  # the arrival measured for the delay: this share of the rise
+HALF_DELAY_FRAMES = 2  # a target's half rise may arrive this many frames late ...
+HALF_DELAY_S = 0.2  # ... or this long, whichever is more
+HALF_MEDIAN_S = 0.1  # the take's median delay of the half rise, at most
+MAIN_REACH = 0.2  # the main action's wind-up, at least (own target or participant)
+FAST_S = 0.25  # an action rising in less than this is fast
+REST_TOL = 0.1  # a fast action's rise starts at the last frame within this share of the rise of its rest
+BLINK_S = 0.3  # an expression back within half its rise this soon after its start is a blink
+BLINK_REGIONS = ("left_eye", "right_eye")  # a blendshape take's blinks are on these regions only
+LONG_TAKE_S = 8.0  # the targets goal gates takes at least this long
 
 
 @dataclass(frozen=True)
@@ -120,11 +155,14 @@ class Target:
     peak: float  # p, the key pose: t_p in refined mode, t^ in paper mode
     trigger_peak: float  # t^, step 7's extremum
     trigger_start: float  # s
+    source: str | None = None  # the report's source ("pool", "mirror", ...; None for the paper's)
+    participants: tuple[int, ...] = ()  # the components the report says take part
 
 
 @dataclass(frozen=True)
 class TargetFigures:
-    """One target measured: ``sigma``, the rise ``R``, the reach and the arrivals (None: never)."""
+    """One target measured: ``sigma``, the rise ``R``, the reach, the arrivals at 95% of the rise and at half of
+    it (frames; None: never) and the half rise's delay (output's arrival minus input's, frames)."""
 
     component: int
     onset: float
@@ -135,6 +173,9 @@ class TargetFigures:
     arrival_in: int | None
     arrival_out: int | None
     kept: bool
+    half_in: int | None = None
+    half_out: int | None = None
+    half_delay: int | None = None
 
 
 GOALS: tuple[tuple[str, str], ...] = (
@@ -142,6 +183,7 @@ GOALS: tuple[tuple[str, str], ...] = (
     ("opposite", "100%"),
     ("reach", "0.2-0.45"),
     ("peak_kept", "100%"),
+    ("half_rise", "median <= 0.1 s, each <= max(2 fr, 0.2 s)"),
     ("acceleration", "<= 3x"),
     ("steps", "<= 2.5x"),
     ("retimed", "<= 40%"),
@@ -154,7 +196,8 @@ GOALS: tuple[tuple[str, str], ...] = (
 
 def targets_from_report(report: dict, method: str) -> list[Target]:
     """The targets of a SPEC 13 report: ``o = onset`` (else the window's start), ``a = anticipation_end``, ``p``
-    the refined ``peak`` (t_p; else the trigger's) or, for the paper, the trigger's peak ``t^``."""
+    the refined ``peak`` (t_p; else the trigger's) or, for the paper, the trigger's peak ``t^``; the report's
+    ``source`` (None when it has none) and ``participants`` (else the trigger's component alone)."""
     # A live decision (a finite horizon) may estimate its trigger's peak; the take's own expression (same
     # component and start) gives the real one.
     whole = {
@@ -166,6 +209,7 @@ def targets_from_report(report: dict, method: str) -> list[Target]:
         real = whole.get((int(trig["component"]), round(float(trig["start"]), 6)), float(trig["peak"]))
         trig = {**trig, "peak": real}
         peak = t.get("peak", trig["peak"]) if method == "refined" else trig["peak"]
+        source = t.get("source")
         out.append(
             Target(
                 component=int(trig["component"]),
@@ -174,6 +218,8 @@ def targets_from_report(report: dict, method: str) -> list[Target]:
                 peak=float(peak),
                 trigger_peak=float(trig["peak"]),
                 trigger_start=float(trig["start"]),
+                source=None if source is None else str(source),
+                participants=tuple(int(q) for q in t.get("participants", [trig["component"]])),
             )
         )
     return out
@@ -197,7 +243,7 @@ def _arrival(d: np.ndarray, first: int, level: float) -> int | None:
 
 
 def target_figures(g: np.ndarray, h: np.ndarray, target: Target) -> TargetFigures:
-    """Opposite, reach and peak kept of one target.
+    """Opposite, reach, peak kept and the half rise's delay of one target.
 
     Parameters
     ----------
@@ -218,7 +264,13 @@ def target_figures(g: np.ndarray, h: np.ndarray, target: Target) -> TargetFigure
     arrival_in = _arrival(sigma * (g[:, c] - g_o), fo, ARRIVAL * rise) if sigma != 0 else None
     arrival_out = _arrival(sigma * (h[:, c] - g_o), fo, ARRIVAL * rise) if sigma != 0 else None
     kept = arrival_in is not None and arrival_out is not None and abs(arrival_out - arrival_in) <= KEPT_FRAMES
-    return TargetFigures(c, target.onset, sigma, rise, reach, bool(opposite), arrival_in, arrival_out, kept)
+    half_in = _arrival(sigma * (g[:, c] - g_o), fo, HALF_RISE * rise) if sigma != 0 else None
+    half_out = _arrival(sigma * (h[:, c] - g_o), fo, HALF_RISE * rise) if sigma != 0 else None
+    half_delay = None if half_in is None or half_out is None else half_out - half_in
+    return TargetFigures(
+        c, target.onset, sigma, rise, reach, bool(opposite), arrival_in, arrival_out, kept,
+        half_in, half_out, half_delay,
+    )  # fmt: skip
 
 
 def _ratio(a: float, b: float) -> float:
@@ -258,17 +310,65 @@ def retimed_share(x_f: np.ndarray, y: np.ndarray) -> float:
     return float(moved.mean())
 
 
-def action_rise(g_c: np.ndarray, sign: int, start: float, value: float, fps: float, band: float = math.inf) -> float:
-    """``sign value - min sign G_c[f]`` over the integer ``f`` in ``[floor(start - 0.5 fps), floor(start)]``
-    (clipped at 0) after the last frame there of the opposite expression (``sign G_c < -band``): the rise from
-    the rest the expression leaves. A swing out of the opposite expression (a smile out of a pucker) counts from
-    the neutral band: the opposite expression before it already is its anticipation."""
+def _rest_frames(g_c: np.ndarray, sign: int, start: float, fps: float, band: float) -> tuple[int, int]:
+    """The frames ``lo .. hi`` :func:`action_rise` looks for the rest in."""
     hi = min(math.floor(start), g_c.size - 1)
     lo = min(max(math.floor(start - PRE_RISE_S * fps), 0), hi)
     opposite = np.flatnonzero(sign * g_c[lo : hi + 1] < -band)
     if opposite.size:
         lo = min(lo + int(opposite[-1]) + 1, hi)
+    return lo, hi
+
+
+def action_rise(g_c: np.ndarray, sign: int, start: float, value: float, fps: float, band: float = math.inf) -> float:
+    """``sign value - min sign G_c[f]`` over the integer ``f`` in ``[floor(start - 0.5 fps), floor(start)]``
+    (clipped at 0) after the last frame there of the opposite expression (``sign G_c < -band``): the rise from
+    the rest the expression leaves. A swing out of the opposite expression (a smile out of a pucker) counts from
+    the neutral band: the opposite expression before it already is its anticipation."""
+    lo, hi = _rest_frames(g_c, sign, start, fps, band)
     return float(sign * value - np.min(sign * g_c[lo : hi + 1]))
+
+
+def rise_start(g_c: np.ndarray, sign: int, start: float, value: float, fps: float, band: float = math.inf) -> int:
+    """Where an action's rise starts: the last frame of :func:`action_rise`'s frames at which ``sign G_c`` is
+    within ``REST_TOL`` of the rise above its lowest there (the last frame at the rest it leaves; the lowest
+    frame itself would wander over a still, noisy rest)."""
+    lo, hi = _rest_frames(g_c, sign, start, fps, band)
+    seg = sign * g_c[lo : hi + 1]
+    low = float(np.min(seg))
+    at_rest = np.flatnonzero(seg <= low + REST_TOL * max(sign * value - low, 0.0))
+    return lo + int(at_rest[-1])
+
+
+def is_blink(g_c: np.ndarray, sign: int, start: float, peak: float, value: float, rise: float, fps: float) -> bool:
+    """An expression that closes and opens again within ``BLINK_S``: at some integer frame ``u`` in
+    ``[ceil(peak), floor(start + BLINK_S fps)]``, ``sign G_c[u] <= sign value - rise / 2`` (back within half its
+    rise of its rest)."""
+    first = math.ceil(peak)
+    last = min(math.floor(start + BLINK_S * fps), g_c.size - 1)
+    if last < first or not rise > 0:
+        return False
+    return bool(np.any(sign * g_c[first : last + 1] <= sign * value - 0.5 * rise))
+
+
+def participant_reach(g_c: np.ndarray, h_c: np.ndarray, sign: int, start: float, rise: float, target: Target) -> float:
+    """How far ``target``'s output winds up another expression of a participating component, before it starts:
+    ``-min_u sign (h_c[u] - g_c[fo]) / rise`` over the integer ``u`` in ``[fo, ceil(start)]``, ``fo = ceil(o)``
+    (NaN without a rise).
+
+    Parameters
+    ----------
+    g_c, h_c : (T,) float
+        The participant's graph in and out.
+    sign, start, rise : the expression's direction, start (frames) and rise (:func:`action_rise`).
+    target : the target it takes part in.
+    """
+    last = g_c.size - 1
+    fo = min(math.ceil(target.onset), last)
+    end = min(math.ceil(start), last)
+    if not rise > 0 or end < fo:
+        return math.nan
+    return -float(np.min(sign * (h_c[fo : end + 1] - g_c[fo]))) / rise
 
 
 def main_action(
@@ -281,9 +381,17 @@ def main_action(
     targets: list[Target],
     figures: list[TargetFigures],
     neutral_band: float = math.inf,
+    h: np.ndarray | None = None,
+    blinking: np.ndarray | None = None,
 ) -> dict | None:
-    """The take's largest action and whether a target anticipates it (``neutral_band``: its rise counts from
-    the neutral band ``neutral_band * A_c`` when an opposite expression comes before it).
+    """The take's largest action that is not a blink, and whether a target anticipates it (``neutral_band``: its
+    rise counts from the neutral band ``neutral_band * A_c`` when an opposite expression comes before it).
+
+    A target anticipates it by its own component (the target's trigger starts at the action's start, within
+    ``START_TOL``) or through a participant: the target's window ``[o, p]`` holds the action's start, the action's
+    component is among its participants, and its :func:`participant_reach` on the action's graph is at least
+    ``MAIN_REACH``. An own target with that reach comes first, then the participant with the largest reach, then
+    an own target with less.
 
     Parameters
     ----------
@@ -292,42 +400,116 @@ def main_action(
     amplitude : (C,) float, ``A_c``
     points : (C,) int, the points of each component
     targets, figures : the targets and their figures, in the same order
+    h : (T, C) float, the output's graphs, for the participants (None: own targets only)
+    blinking : (C,) bool, the components whose quick expressions are blinks (:func:`is_blink`); None: every one
 
     Returns
     -------
-    ``{component, sign, start, peak, value, rise, size, anticipated, reach}``, or None when no expression
-    passes ``trigger_ratio``.
+    ``{component, sign, start, peak, value, rise, size, anticipated, reach, via, source, target,
+    blinks_excluded}`` (``via``: ``"own target"`` or ``"participant of cN's target"``, None when missed;
+    ``source``: that target's report source; ``target``: its index), or None when no expression passes
+    ``trigger_ratio``.
     """
-    best, best_size = None, -math.inf
+    best, best_size, blinks = None, -math.inf, 0
     for x in expressions:
         c = int(x["component"])
         if abs(x["value"]) < trigger_ratio * amplitude[c]:
             continue
-        rise = action_rise(
-            g[:, c], int(x["sign"]), float(x["start"]), float(x["value"]), fps, neutral_band * amplitude[c]
-        )
+        sign, start, value = int(x["sign"]), float(x["start"]), float(x["value"])
+        rise = action_rise(g[:, c], sign, start, value, fps, neutral_band * amplitude[c])
+        if (blinking is None or blinking[c]) and is_blink(g[:, c], sign, start, float(x["peak"]), value, rise, fps):
+            blinks += 1
+            continue
         size = rise * int(points[c])
         if size > best_size:
             best, best_size = {**x, "rise": rise}, size
     if best is None:
         return None
-    hits = [
-        f
-        for t, f in zip(targets, figures, strict=True)
-        if t.component == best["component"] and abs(t.trigger_start - best["start"]) <= START_TOL
+    c, sign, start = int(best["component"]), int(best["sign"]), float(best["start"])
+    own = [
+        (i, f.reach if math.isfinite(f.reach) else 0.0)
+        for i, (t, f) in enumerate(zip(targets, figures, strict=True))
+        if t.component == c and abs(t.trigger_start - start) <= START_TOL
     ]
-    reach = hits[0].reach if hits else 0.0
+    through = []
+    if h is not None:
+        for i, t in enumerate(targets):
+            if any(i == j for j, _ in own) or c not in t.participants or not t.onset <= start <= t.peak:
+                continue
+            reach = participant_reach(g[:, c], h[:, c], sign, start, best["rise"], t)
+            if reach >= MAIN_REACH:
+                through.append((i, reach))
+    good = [hit for hit in own if hit[1] >= MAIN_REACH]
+    if good:
+        (i, reach), via = good[0], "own target"
+    elif through:
+        i, reach = max(through, key=lambda hit: hit[1])
+        via = f"participant of c{targets[i].component}'s target"
+    elif own:
+        (i, reach), via = own[0], "own target"
+    else:
+        i, reach, via = -1, 0.0, None
     return {
-        "component": int(best["component"]),
-        "sign": int(best["sign"]),
-        "start": float(best["start"]),
+        "component": c,
+        "sign": sign,
+        "start": start,
         "peak": float(best["peak"]),
         "value": float(best["value"]),
         "rise": best["rise"],
         "size": best_size,
-        "anticipated": bool(hits),
-        "reach": reach if math.isfinite(reach) else 0.0,
+        "anticipated": via is not None,
+        "reach": reach,
+        "via": via,
+        "source": targets[i].source if via is not None else None,
+        "target": i if via is not None else None,
+        "blinks_excluded": blinks,
     }
+
+
+def fast_actions(
+    g: np.ndarray,
+    expressions: list[dict],
+    amplitude: np.ndarray,
+    trigger_ratio: float,
+    fps: float,
+    targets: list[Target],
+    neutral_band: float = math.inf,
+) -> list[dict]:
+    """The actions at trigger level (``|value| >= trigger_ratio * A_c``) that rise from :func:`rise_start` to
+    their key pose in under ``FAST_S``, each ``{component, start, peak, rise_s, anticipated}`` (anticipated: a
+    target of its component starts at its start, within ``START_TOL``)."""
+    out = []
+    for x in expressions:
+        c = int(x["component"])
+        if abs(x["value"]) < trigger_ratio * amplitude[c]:
+            continue
+        sign, start, peak = int(x["sign"]), float(x["start"]), float(x["peak"])
+        rise_s = (peak - rise_start(g[:, c], sign, start, float(x["value"]), fps, neutral_band * amplitude[c])) / fps
+        if rise_s >= FAST_S:
+            continue
+        hit = any(t.component == c and abs(t.trigger_start - start) <= START_TOL for t in targets)
+        out.append({"component": c, "start": start, "peak": peak, "rise_s": rise_s, "anticipated": hit})
+    return out
+
+
+def half_rise_figures(figures: list[TargetFigures], fps: float) -> dict:
+    """The half rise's delays in seconds: ``half_rise_delay_median_s`` and ``half_rise_delay_max_s`` over the
+    targets where both arrive (None when none does), and ``half_rise_late``, the targets whose delay is over
+    ``max(HALF_DELAY_FRAMES, HALF_DELAY_S fps)`` frames or whose half rise never arrives."""
+    bound = max(HALF_DELAY_FRAMES, HALF_DELAY_S * fps)
+    delays = [f.half_delay for f in figures if f.half_delay is not None]
+    return {
+        "half_rise_delay_median_s": float(np.median(delays)) / fps if delays else None,
+        "half_rise_delay_max_s": max(delays) / fps if delays else None,
+        "half_rise_late": sum(f.half_delay is None or f.half_delay > bound for f in figures),
+    }
+
+
+def no_room_share(targets: int, skipped: list[dict]) -> float | None:
+    """The triggers skipped ``no_room`` over every trigger considered (``targets`` and the report's ``skipped``);
+    None when there is none."""
+    total = targets + len(skipped)
+    return sum(k["reason"] == "no_room" for k in skipped) / total if total else None
 
 
 def metrics(
@@ -342,6 +524,7 @@ def metrics(
     trigger_ratio: float,
     fps: float,
     neutral_band: float = math.inf,
+    blinking: np.ndarray | None = None,
 ) -> dict:
     """Every figure of one run.
 
@@ -352,13 +535,16 @@ def metrics(
     g, h : (T, C) float
         Their component graphs.
     targets : the run's targets
-    expressions, amplitude, points, trigger_ratio, fps : for the main action (see :func:`main_action`)
+    expressions, amplitude, points, trigger_ratio, fps, neutral_band, blinking : for the main action (see
+        :func:`main_action`) and the fast actions (:func:`fast_actions`)
 
     Returns
     -------
-    dict with ``targets`` (count), ``opposite``, ``peak_kept`` (shares, None without targets), ``reach``
-    (median, None without targets), ``acceleration``, ``steps`` (ratios), ``retimed`` (share), ``main_action``
-    and the per-target figures ``per_target``.
+    dict with ``duration_s`` (``T / fps``), ``targets`` (count), ``opposite``, ``peak_kept`` (shares, None without
+    targets), ``reach`` (median, None without targets), the half rise's delays (:func:`half_rise_figures`),
+    ``acceleration``, ``steps`` (ratios), ``retimed`` (share), ``main_action``, ``fast_actions`` (count),
+    ``fast_anticipated`` (their share anticipated, None without any), and the per-target and per-fast-action
+    figures ``per_target`` and ``per_fast_action``.
     """
     if x_f.shape != y.shape:
         raise ValueError(f"x_f and y must have one shape, got {x_f.shape} and {y.shape}")
@@ -366,32 +552,51 @@ def metrics(
         raise ValueError(f"g and h must be (T, C) with T = {x_f.shape[0]}, got {g.shape} and {h.shape}")
     figs = [target_figures(g, h, t) for t in targets]
     reaches = [f.reach for f in figs if math.isfinite(f.reach)]
+    fast = fast_actions(g, expressions, amplitude, trigger_ratio, fps, targets, neutral_band)
+    main = main_action(
+        g, expressions, amplitude, points, trigger_ratio, fps, targets, figs, neutral_band, h=h, blinking=blinking
+    )
     return {
+        "duration_s": x_f.shape[0] / fps,
         "targets": len(figs),
         "opposite": float(np.mean([f.opposite for f in figs])) if figs else None,
         "reach": float(np.median(reaches)) if reaches else None,
         "peak_kept": float(np.mean([f.kept for f in figs])) if figs else None,
+        **half_rise_figures(figs, fps),
         "acceleration": acceleration_ratio(x_f, y),
         "steps": step_ratio(x_f, y),
         "retimed": retimed_share(x_f, y),
-        "main_action": main_action(g, expressions, amplitude, points, trigger_ratio, fps, targets, figs, neutral_band),
+        "main_action": main,
+        "fast_actions": len(fast),
+        "fast_anticipated": float(np.mean([x["anticipated"] for x in fast])) if fast else None,
         "per_target": [{**asdict(t), **asdict(f)} for t, f in zip(targets, figs, strict=True)],
+        "per_fast_action": fast,
     }
 
 
+def not_applicable(m: dict) -> dict[str, str]:
+    """The goals that do not gate one run's :func:`metrics`, and why: the targets' on a take under
+    ``LONG_TAKE_S``."""
+    return {"targets": f"take under {LONG_TAKE_S:g} s"} if m["duration_s"] < LONG_TAKE_S else {}
+
+
 def goals(m: dict) -> dict[str, bool]:
-    """PASS (True) or FAIL per project goal of one run's :func:`metrics`; nothing to measure fails."""
+    """PASS (True) or FAIL per project goal of one run's :func:`metrics`; nothing to measure fails, a goal that
+    does not apply (:func:`not_applicable`) passes."""
     main = m["main_action"]
-    return {
+    median = m["half_rise_delay_median_s"]
+    verdict = {
         "targets": m["targets"] >= 3,
         "opposite": m["opposite"] is not None and m["opposite"] >= 1.0,
         "reach": m["reach"] is not None and 0.2 <= m["reach"] <= 0.45,
         "peak_kept": m["peak_kept"] is not None and m["peak_kept"] >= 1.0,
+        "half_rise": m["targets"] > 0 and m["half_rise_late"] == 0 and median is not None and median <= HALF_MEDIAN_S,
         "acceleration": m["acceleration"] <= 3.0,
         "steps": m["steps"] <= 2.5,
         "retimed": m["retimed"] <= 0.4,
-        "main_action": main is not None and main["anticipated"] and main["reach"] >= 0.2,
+        "main_action": main is not None and main["anticipated"] and main["reach"] >= MAIN_REACH,
     }
+    return {k: ok or k in not_applicable(m) for k, ok in verdict.items()}
 
 
 # --- blendshape takes (SPEC B1-B2), measured in weight space ----------------------------------------
@@ -401,6 +606,7 @@ WEIGHT_GOALS: tuple[tuple[str, str], ...] = (
     ("opposite", "100%"),
     ("reach", "0.2-0.45"),
     ("peak_kept", "100%"),
+    ("half_rise", "median <= 0.1 s, each <= max(2 fr, 0.2 s)"),
     ("in_range", "none outside"),
     ("still", "100%"),
     ("acceleration", "<= 3x"),
@@ -621,16 +827,17 @@ def weight_metrics(
         says take part in each.
     members : per component, its channels (indices into the C channels); ``regions`` its region's name.
     names : the C channel names; ``in_regions`` (C,) bool, the channels of B1's regions (not gaze).
-    expressions, amplitude, trigger_ratio, fps, neutral_band : for the main action (`main_action`).
+    expressions, amplitude, trigger_ratio, fps, neutral_band : for the main action (`main_action`: only the eyes'
+        regions, `BLINK_REGIONS`, blink) and the fast actions.
 
     Returns
     -------
     The keys of :func:`metrics` plus ``in_range`` (samples outside), ``worst_outside``, ``still`` (share, None
-    without targets), ``antagonists`` (`summarise_antagonists`), and three figures that are no goals:
-    ``two_expressions`` (targets whose window holds two expressions, `window_shape`), ``half_rise_delay_s`` (the
-    largest delay of a half rise) and ``participants_along`` (targets with a participant's wind-up pre-playing
-    its expression, `participant_lead`); ``per_target`` adds ``region``, ``regions_moved``, ``still``,
-    ``antagonists``, ``inner_fall``, ``half_rise_delay`` and ``participants_lead`` (per region).
+    without targets), ``antagonists`` (`summarise_antagonists`), and two figures that are no goals:
+    ``two_expressions`` (targets whose window holds two expressions, `window_shape`) and ``participants_along``
+    (targets with a participant's wind-up pre-playing its expression, `participant_lead`); ``per_target`` adds
+    ``region``, ``regions_moved``, ``still``, ``antagonists``, ``inner_fall`` and ``participants_lead`` (per
+    region).
     """
     if x_f.shape != y.shape or raw.shape != y.shape:
         raise ValueError(f"x_f, y and raw must have one shape, got {x_f.shape}, {y.shape} and {raw.shape}")
@@ -651,6 +858,7 @@ def weight_metrics(
         trigger_ratio,
         fps,
         neutral_band,
+        np.array([r in BLINK_REGIONS for r in regions], dtype=bool),
     )
     m["retimed"] = retimed_share(pos, out)  # gaze and every analysed channel count here
     tol = RETIMED_TOL * motion_range(pos)
@@ -673,7 +881,7 @@ def weight_metrics(
         dip = fo + int(np.argmin(sigma * h[fo : last + 1, t.component])) if last >= fo else fo
         peak = min(round(t.peak), frames - 1)
         fig["antagonists"] = antagonists(x_f, y, names, members[t.component], fo, peak, dip)
-        fig.update(window_shape(g[:, t.component], h[:, t.component], fo, peak, fig["sigma"], fig["rise"]))
+        fig.update(window_shape(g[:, t.component], fo, peak, fig["sigma"], fig["rise"]))
         fig["participants_lead"] = {
             regions[q]: participant_lead(g[:, q], h[:, q], fo, last, peak) for q in parts if q != t.component
         }
@@ -686,7 +894,6 @@ def weight_metrics(
         antagonists=summarise_antagonists(per),
         # Not goals: what the goals above do not see (the README's findings).
         two_expressions=sum(f["inner_fall"] > TWO_EXPRESSIONS for f in per),
-        half_rise_delay_s=max((f["half_rise_delay"] for f in per if f["half_rise_delay"] is not None), default=0) / fps,
         participants_along=sum(any(ahead(v) for v in f["participants_lead"].values()) for f in per),
     )
     return m
@@ -697,13 +904,13 @@ ALONG = 0.5  # a participant reaching this share of its own rise in the wind-up 
 AHEAD = 0.25  # ... and this much further than the input by then pre-plays its expression
 
 
-def window_shape(g_c: np.ndarray, h_c: np.ndarray, fo: int, peak: int, sigma: int, rise: float) -> dict:
+def window_shape(g_c: np.ndarray, fo: int, peak: int, sigma: int, rise: float) -> dict:
     """Whether a window holds more than its expression's rise.
 
     Parameters
     ----------
-    g_c, h_c : (T,) float
-        The trigger's graph in and out.
+    g_c : (T,) float
+        The trigger's input graph.
     fo, peak : int
         The onset's frame and the key pose's.
     sigma, rise : the expression's direction and rise (`TargetFigures`).
@@ -712,17 +919,12 @@ def window_shape(g_c: np.ndarray, h_c: np.ndarray, fo: int, peak: int, sigma: in
     -------
     ``inner_fall``: the largest fall of ``sigma (g_c - g_c[fo])`` from its running maximum on ``[fo, peak]``, over
     the rise (0 for a monotone rise; about 0.5 when the input rises, falls back half-way and rises again: the
-    window then holds two expressions); ``half_rise_delay``: frames from the input's first arrival at half the
-    rise to the output's (None when either never arrives).
+    window then holds two expressions). (The half rise's delay is every target's: `TargetFigures`.)
     """
     if sigma == 0 or not rise > 0:
-        return {"inner_fall": 0.0, "half_rise_delay": None}
+        return {"inner_fall": 0.0}
     d = sigma * (g_c[fo : peak + 1] - g_c[fo])
-    fall = float((np.maximum.accumulate(d) - d).max()) / rise if d.size else 0.0
-    arrive_in = _arrival(sigma * (g_c - g_c[fo]), fo, 0.5 * rise)
-    arrive_out = _arrival(sigma * (h_c - g_c[fo]), fo, 0.5 * rise)
-    delay = None if arrive_in is None or arrive_out is None else arrive_out - arrive_in
-    return {"inner_fall": fall, "half_rise_delay": delay}
+    return {"inner_fall": float((np.maximum.accumulate(d) - d).max()) / rise if d.size else 0.0}
 
 
 def participant_lead(g_q: np.ndarray, h_q: np.ndarray, fo: int, last: int, peak: int) -> dict:
@@ -806,7 +1008,9 @@ def _finish(out: dict, res: Result, seconds: float, verdict) -> None:
         components=res.model.components,
         expressions=len(res.report["expressions"]),
         skipped=reasons,
+        no_room=no_room_share(out["targets"], res.report["skipped"]),
         goals=verdict(out),
+        not_applicable=not_applicable(out),
     )
 
 
@@ -894,7 +1098,19 @@ def _main(main: dict | None) -> str:
     if main is None:
         return "none"
     where = f"c{main['component']} @{main['start']:.1f}"
-    return f"{where}: {main['reach']:.2f}" if main["anticipated"] else f"{where}: missed"
+    if not main["anticipated"]:
+        return f"{where}: missed"
+    return f"{where}: {main['reach']:.2f} ({main['source'] or 'no source'}, {main['via']})"
+
+
+def _seconds(v: float | None) -> str:
+    return "n/a" if v is None else f"{v:.2f} s"
+
+
+def _half_rise(m: dict) -> str:
+    if m["half_rise_delay_median_s"] is None:
+        return "n/a"
+    return f"{_seconds(m['half_rise_delay_median_s'])}, max {_seconds(m['half_rise_delay_max_s'])}"
 
 
 def _outside(m: dict) -> str:
@@ -911,6 +1127,7 @@ def cells(m: dict, kind: str = "points") -> list[str]:
         "opposite": _share(m["opposite"], n),
         "reach": "n/a" if m["reach"] is None else f"{m['reach']:.3f}",
         "peak_kept": _share(m["peak_kept"], n),
+        "half_rise": _half_rise(m),
         "acceleration": _x(m["acceleration"]),
         "steps": _x(m["steps"]),
         "retimed": f"{100 * m['retimed']:.0f}%",
@@ -926,6 +1143,7 @@ TITLES = {
     "opposite": "opposite",
     "reach": "median reach",
     "peak_kept": "peak kept",
+    "half_rise": "half-rise delay",
     "acceleration": "accel",
     "steps": "steps",
     "retimed": "re-timed",
@@ -948,8 +1166,8 @@ def format_take(row: dict) -> str:
     body = [[method, *cells(row["methods"][method], kind)] for method in METHODS]
     body.append([f"goal ({GATED})", *(g for _, g in wanted)])
     for method in METHODS:
-        verdict = row["methods"][method]["goals"]
-        body.append([method, *("PASS" if verdict[k] else "FAIL" for k, _ in wanted)])
+        verdict, na = row["methods"][method]["goals"], row["methods"][method].get("not_applicable", {})
+        body.append([method, *(f"n/a ({na[k]})" if k in na else "PASS" if verdict[k] else "FAIL" for k, _ in wanted)])
     table = [["", *head_of(kind)], *body]
     widths = [max(len(line[i]) for line in table) for i in range(len(table[0]))]
     lines = [
@@ -961,6 +1179,7 @@ def format_take(row: dict) -> str:
     runs = row["methods"]
     ok = [runs[m] for m in METHODS if "error" not in runs[m]]
     failed = [k for k, passed in runs[GATED]["goals"].items() if not passed]
+    na = runs[GATED].get("not_applicable", {})
     what = "channels" if kind == "weights" else "points"
     title = f"{row['name']}: {row['frames']} frames x {row['points']} {what} at {row['fps']:g} fps, "
     title += "blendshape weights" if kind == "weights" else "stabilised on " + (",".join(row["stabilize"]) or "none")
@@ -974,10 +1193,33 @@ def format_take(row: dict) -> str:
             reasons = ", ".join(f"{n} {r}" for r, n in sorted(runs[method]["skipped"].items()))
             notes.append(f"{method} skipped {reasons or 'none'}")
     skipped = "; ".join(notes)
-    verdict = f"{GATED}: {len(wanted) - len(failed)}/{len(wanted)} goals" + (
-        f" (fails: {', '.join(failed)})" if failed else ""
+    verdict = (
+        f"{GATED}: {len(wanted) - len(failed)}/{len(wanted)} goals"
+        + (f" ({len(na)} n/a: {', '.join(na)})" if na else "")
+        + (f" (fails: {', '.join(failed)})" if failed else "")
     )
-    return "\n".join([title, *lines, skipped, verdict, *finding_lines(row), *antagonist_lines(row)])
+    return "\n".join([title, *lines, skipped, verdict, *figure_lines(row), *finding_lines(row), *antagonist_lines(row)])
+
+
+def figure_lines(row: dict) -> list[str]:
+    """Per method, the figures beside the table: the half rise's delays, the fast actions anticipated, the
+    ``no_room`` share and how the main action was anticipated."""
+    lines = []
+    for method in METHODS:
+        m = row["methods"][method]
+        if "error" in m:
+            continue
+        main = m["main_action"]
+        how = "none" if main is None else "missed"
+        if main is not None and main["anticipated"]:
+            how = f"by {main['via']}, source {main['source'] or 'none'}"
+        lines.append(
+            f"{method}: half rise delayed median {_seconds(m['half_rise_delay_median_s'])}, at most "
+            f"{_seconds(m['half_rise_delay_max_s'])} ({m['half_rise_late']}/{m['targets']} late); fast actions "
+            f"anticipated {_share(m['fast_anticipated'], m['fast_actions'])}; no_room "
+            f"{_share(m['no_room'], m['targets'] + sum(m['skipped'].values()))}; main action {how}"
+        )
+    return lines
 
 
 def finding_lines(row: dict) -> list[str]:
@@ -988,9 +1230,8 @@ def finding_lines(row: dict) -> list[str]:
         if "two_expressions" not in m:
             continue
         lines.append(
-            f"{method}: {m['two_expressions']}/{m['targets']} windows hold two expressions, half rise "
-            f"delayed up to {m['half_rise_delay_s']:.2f} s, {m['participants_along']} wind-ups pre-play a "
-            "participant"
+            f"{method}: {m['two_expressions']}/{m['targets']} windows hold two expressions, "
+            f"{m['participants_along']} wind-ups pre-play a participant"
         )
     return lines
 
@@ -1007,6 +1248,17 @@ def antagonist_lines(row: dict, bullet: str = "  ") -> list[str]:
     return lines
 
 
+EXTRA_HEAD = ["fast actions anticipated", "no_room"]
+
+
+def extra_cells(m: dict) -> list[str]:
+    """One run's figures that are no goals, under :data:`EXTRA_HEAD`."""
+    if "error" in m:
+        return [""] * len(EXTRA_HEAD)
+    considered = m["targets"] + sum(m["skipped"].values())
+    return [_share(m["fast_anticipated"], m["fast_actions"]), _share(m["no_room"], considered)]
+
+
 def format_markdown(rows: list[dict]) -> str:
     """Markdown tables over every take and method, for the README: one per kind of take (points, weights),
     then the antagonists of the blendshape takes."""
@@ -1016,15 +1268,18 @@ def format_markdown(rows: list[dict]) -> str:
         if not mine:
             continue
         wanted = goals_of(kind)
-        head = ["take", "method", *head_of(kind), "goals met"]
+        head = ["take", "method", *head_of(kind), *EXTRA_HEAD, "goals met"]
         lines = ["| " + " | ".join(head) + " |", "|" + "|".join(["---", "---"] + ["---:"] * (len(head) - 2)) + "|"]
         for row in mine:
             for method in METHODS:
                 m = row["methods"][method]
                 failed = [k for k, ok in m["goals"].items() if not ok]
                 met = f"{len(wanted) - len(failed)}/{len(wanted)}" + (f" (not: {', '.join(failed)})" if failed else "")
-                lines.append("| " + " | ".join([row["name"], method, *cells(m, kind), met]) + " |")
-        lines.append("| goal | " + GATED + " | " + " | ".join(g for _, g in wanted) + " | |")
+                na = m.get("not_applicable", {})
+                met += f" (n/a: {', '.join(na)})" if na else ""
+                lines.append("| " + " | ".join([row["name"], method, *cells(m, kind), *extra_cells(m), met]) + " |")
+        goal_row = ["goal", GATED, *(g for _, g in wanted), *([""] * len(EXTRA_HEAD)), ""]
+        lines.append("| " + " | ".join(goal_row) + " |")
         out.append("\n".join(lines))
     for row in rows:
         if row.get("kind") == "weights":
