@@ -339,13 +339,24 @@ def test_fast_actions_rise_from_the_last_frame_at_rest_in_under_a_quarter_second
     assert quality.rise_start(g[:, 0], 1, 10.0, 1.0, 20.0) == 10
     at_10 = quality.Target(0, 9.0, 11.0, 14.0, 14.0, 10.0)
     fast = quality.fast_actions(g, exprs, np.array([1.0]), 0.3, 20.0, [at_10])
+    # Both are back at rest within 0.3 s (6 frames) of their start: at 15 in [14, 16], at 54 in [53, 56]. Blinks
+    # where every component may blink (a point take), none where it may not.
     assert fast == [
-        {"component": 0, "start": 10.0, "peak": 14.0, "rise_s": pytest.approx(0.2), "anticipated": True},
-        {"component": 0, "start": 50.0, "peak": 53.0, "rise_s": pytest.approx(0.15), "anticipated": False},
+        {"component": 0, "start": 10.0, "peak": 14.0, "rise_s": pytest.approx(0.2), "anticipated": True, "blink": True},
+        {
+            "component": 0,
+            "start": 50.0,
+            "peak": 53.0,
+            "rise_s": pytest.approx(0.15),
+            "anticipated": False,
+            "blink": True,
+        },
     ]
+    no_blinks = quality.fast_actions(g, exprs, np.array([1.0]), 0.3, 20.0, [at_10], blinking=np.array([False]))
+    assert [x["blink"] for x in no_blinks] == [False, False]
     x_f = np.repeat(g[:, :, None], 3, axis=2)
     m = quality.metrics(x_f, x_f, g, g, [at_10], exprs, np.array([1.0]), np.array([1]), 0.3, 20.0)
-    assert (m["fast_actions"], m["fast_anticipated"]) == (2, 0.5)
+    assert (m["fast_actions"], m["fast_anticipated"], m["fast_blinks"]) == (2, 0.5, 2)
 
 
 def test_the_no_room_share_is_over_targets_and_skipped_triggers():
@@ -448,6 +459,7 @@ NEW_KEYS = {
     "half_rise_late",
     "fast_actions",
     "fast_anticipated",
+    "fast_blinks",
     "per_fast_action",
     "no_room",
     "not_applicable",

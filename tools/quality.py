@@ -42,8 +42,8 @@ the output's (``offline.graph.projection.animation_graphs`` of ``Y``). Per targe
 - fast actions: the expressions with ``|G(t^)| >= trigger_ratio * A_c`` whose rise lasts under 0.25 s, from
   its start (the last frame, among the main action's half second before ``s``, where ``sigma G_c`` is within a
   tenth of the rise of its lowest there) to ``t^``; how many (``fast_actions``) and the share anticipated
-  (``fast_anticipated``: a target of its component starts at ``s``, within 1e-6 frames), each in
-  ``per_fast_action``;
+  (``fast_anticipated``: a target of its component starts at ``s``, within 1e-6 frames; blinks count, and
+  ``fast_blinks`` says how many are), each in ``per_fast_action``;
 - no_room: the report's triggers skipped ``no_room`` over every trigger considered (targets and skipped).
 
 The project's goals (refined method, every real take): opposite 100%, median reach 0.2-0.45, peak kept 100%,
@@ -474,10 +474,12 @@ def fast_actions(
     fps: float,
     targets: list[Target],
     neutral_band: float = math.inf,
+    blinking: np.ndarray | None = None,
 ) -> list[dict]:
     """The actions at trigger level (``|value| >= trigger_ratio * A_c``) that rise from :func:`rise_start` to
-    their key pose in under ``FAST_S``, each ``{component, start, peak, rise_s, anticipated}`` (anticipated: a
-    target of its component starts at its start, within ``START_TOL``)."""
+    their key pose in under ``FAST_S``, each ``{component, start, peak, rise_s, anticipated, blink}``
+    (anticipated: a target of its component starts at its start, within ``START_TOL``; blink: :func:`is_blink`,
+    on the components ``blinking`` marks, every one when None)."""
     out = []
     for x in expressions:
         c = int(x["component"])
@@ -488,7 +490,9 @@ def fast_actions(
         if rise_s >= FAST_S:
             continue
         hit = any(t.component == c and abs(t.trigger_start - start) <= START_TOL for t in targets)
-        out.append({"component": c, "start": start, "peak": peak, "rise_s": rise_s, "anticipated": hit})
+        rise = action_rise(g[:, c], sign, start, float(x["value"]), fps, neutral_band * amplitude[c])
+        blink = (blinking is None or bool(blinking[c])) and is_blink(g[:, c], sign, start, peak, x["value"], rise, fps)
+        out.append({"component": c, "start": start, "peak": peak, "rise_s": rise_s, "anticipated": hit, "blink": blink})
     return out
 
 
@@ -543,7 +547,8 @@ def metrics(
     dict with ``duration_s`` (``T / fps``), ``targets`` (count), ``opposite``, ``peak_kept`` (shares, None without
     targets), ``reach`` (median, None without targets), the half rise's delays (:func:`half_rise_figures`),
     ``acceleration``, ``steps`` (ratios), ``retimed`` (share), ``main_action``, ``fast_actions`` (count),
-    ``fast_anticipated`` (their share anticipated, None without any), and the per-target and per-fast-action
+    ``fast_anticipated`` (their share anticipated, None without any), ``fast_blinks`` (how many of them are
+    blinks, as the main action's), and the per-target and per-fast-action
     figures ``per_target`` and ``per_fast_action``.
     """
     if x_f.shape != y.shape:
@@ -552,7 +557,7 @@ def metrics(
         raise ValueError(f"g and h must be (T, C) with T = {x_f.shape[0]}, got {g.shape} and {h.shape}")
     figs = [target_figures(g, h, t) for t in targets]
     reaches = [f.reach for f in figs if math.isfinite(f.reach)]
-    fast = fast_actions(g, expressions, amplitude, trigger_ratio, fps, targets, neutral_band)
+    fast = fast_actions(g, expressions, amplitude, trigger_ratio, fps, targets, neutral_band, blinking)
     main = main_action(
         g, expressions, amplitude, points, trigger_ratio, fps, targets, figs, neutral_band, h=h, blinking=blinking
     )
@@ -569,6 +574,7 @@ def metrics(
         "main_action": main,
         "fast_actions": len(fast),
         "fast_anticipated": float(np.mean([x["anticipated"] for x in fast])) if fast else None,
+        "fast_blinks": sum(x["blink"] for x in fast),
         "per_target": [{**asdict(t), **asdict(f)} for t, f in zip(targets, figs, strict=True)],
         "per_fast_action": fast,
     }
@@ -1216,7 +1222,7 @@ def figure_lines(row: dict) -> list[str]:
         lines.append(
             f"{method}: half rise delayed median {_seconds(m['half_rise_delay_median_s'])}, at most "
             f"{_seconds(m['half_rise_delay_max_s'])} ({m['half_rise_late']}/{m['targets']} late); fast actions "
-            f"anticipated {_share(m['fast_anticipated'], m['fast_actions'])}; no_room "
+            f"anticipated {_share(m['fast_anticipated'], m['fast_actions'])} ({m['fast_blinks']} blinks); no_room "
             f"{_share(m['no_room'], m['targets'] + sum(m['skipped'].values()))}; main action {how}"
         )
     return lines
