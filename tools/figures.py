@@ -127,6 +127,7 @@ TITLES = {
     "opposite": "opposite",
     "reach": "median reach",
     "peak_kept": "peak kept",
+    "half_rise": "half-rise delay",
     "acceleration": "accel",
     "steps": "steps",
     "retimed": "re-timed",
@@ -146,14 +147,15 @@ def quality_cells(m: dict, goals: dict[str, str], gated: bool = True) -> list[st
     n = m["targets"]
     main = m["main_action"]
     cell = {
-        "targets": str(n),
         "opposite": share(m["opposite"], n),
         "reach": "n/a" if m["reach"] is None else f"{m['reach']:.3f}",
         "peak_kept": share(m["peak_kept"], n),
+        "half_rise": half_rise_cell(m),
         "acceleration": times(m["acceleration"]),
         "steps": times(m["steps"]),
         "retimed": f"{100 * m['retimed']:.0f}%",
         "main_action": "none" if main is None else (f"{main['reach']:.2f}" if main["anticipated"] else "missed"),
+        "targets": str(n) + (" (n/a: under 8 s)" if m.get("not_applicable", {}).get("targets") else ""),
         "in_range": "none" if m.get("in_range") == 0 else f"{m.get('in_range')} (by {m.get('worst_outside', 0):.3g})",
         "still": share(m.get("still"), n),
     }
@@ -162,6 +164,12 @@ def quality_cells(m: dict, goals: dict[str, str], gated: bool = True) -> list[st
     if failed and gated:
         met += f" (not: {', '.join(failed)})"
     return [cell[k] for k in goals] + [met]
+
+
+def half_rise_cell(m: dict) -> str:
+    """``"0.05 s, max 0.12 s"``: the half rise's median and largest delay (``n/a`` without a target)."""
+    median, top = m.get("half_rise_delay_median_s"), m.get("half_rise_delay_max_s")
+    return "n/a" if median is None else f"{median:.2f} s, max {top:.2f} s"
 
 
 def quality_table(rows: list[dict], meta: dict, kind: str, live: bool = False) -> str:
@@ -226,7 +234,7 @@ def findings_table(rows: list[dict]) -> str:
             [
                 take_name(row),
                 f"{m['two_expressions']}/{m['targets']}",
-                f"{m['half_rise_delay_s']:.2f} s",
+                "n/a" if m.get("half_rise_delay_max_s") is None else f"{m['half_rise_delay_max_s']:.2f} s",
                 str(m["participants_along"]),
             ]
         )
