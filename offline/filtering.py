@@ -13,6 +13,8 @@ import numpy as np
 from scipy import ndimage
 
 W = np.array([1.0, 4.0, 6.0, 4.0, 1.0]) / 16.0
+BINOMIAL = np.array([1.0, 2.0, 1.0]) / 4.0  # reach 1: the live floor r_f + 2 is 3 frames (100 ms at 30 fps)
+KINDS = ("mrf", "gaussian", "binomial", "none")
 SLAB_VALUES = 1 << 22  # values filtered at once by apply_filter(out=...): bounds its temporary (32 MB)
 
 
@@ -23,7 +25,8 @@ class FilterSpec:
     Attributes
     ----------
     kind : str
-        "mrf" (multiresolution, the default), "gaussian" or "none".
+        "mrf" (multiresolution, the default), "gaussian", "binomial" (``[1 2 1] / 4``, reach 1: the smallest
+        smoothing filter, for a live lookahead of 3 frames) or "none".
     gains : tuple[float, ...]
         Band gains ``g_0 .. g_{K-1}`` for "mrf"; ``(0, 1)`` is one pass of the 5-tap kernel.
     sigma : float
@@ -35,8 +38,8 @@ class FilterSpec:
     sigma: float = 1.0
 
     def __post_init__(self) -> None:
-        if self.kind not in ("mrf", "gaussian", "none"):
-            raise ValueError(f"filter must be 'mrf', 'gaussian' or 'none', got {self.kind!r}")
+        if self.kind not in KINDS:
+            raise ValueError(f"filter must be one of {', '.join(map(repr, KINDS))}, got {self.kind!r}")
         if self.kind == "mrf" and len(self.gains) == 0:
             raise ValueError("mrf needs at least one gain")
         if self.kind == "gaussian" and not self.sigma > 0:
@@ -50,6 +53,8 @@ class FilterSpec:
             return 2 * (2 ** (changed[-1] + 1) - 1) if changed else 0
         if self.kind == "gaussian":
             return int(math.ceil(4.0 * self.sigma))
+        if self.kind == "binomial":
+            return 1
         return 0
 
     def to_json(self) -> dict:
@@ -95,6 +100,8 @@ def impulse_response(spec: FilterSpec) -> np.ndarray:
         response = _mrf(impulse, spec.gains)[:, 0]
     elif spec.kind == "gaussian":
         response = ndimage.gaussian_filter1d(impulse[:, 0], spec.sigma, mode="reflect", truncate=r / spec.sigma)
+    elif spec.kind == "binomial":
+        response = ndimage.correlate1d(impulse[:, 0], BINOMIAL, mode="reflect")
     else:
         response = impulse[:, 0]
     c = 2 * r + 1

@@ -17,7 +17,7 @@ from importlib import resources
 from pathlib import Path
 
 from offline.errors import TakeError
-from offline.filtering import FilterSpec
+from offline.filtering import KINDS, FilterSpec
 from offline.graph.segments import Thresholds
 from offline.pca import parse_neutral
 from offline.settings import METHODS, Refinements, Settings
@@ -93,9 +93,10 @@ def add_settings_arguments(p: argparse.ArgumentParser) -> None:
     )
     g.add_argument(
         "--filter",
-        choices=["mrf", "gaussian", "none"],
+        choices=list(KINDS),
         default=fl.kind,
-        help="multiresolution (Bruderlin-Williams), gaussian or none (default: %(default)s)",
+        help="multiresolution (Bruderlin-Williams, reach 2 frames), gaussian, binomial ([1 2 1]/4, reach 1: "
+        "the live lookahead can be 3 frames, 100 ms at 30 fps) or none (default: %(default)s)",
     )
     g.add_argument(
         "--gains",

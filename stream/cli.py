@@ -143,7 +143,7 @@ def parser() -> argparse.ArgumentParser:
         default=None,
         metavar="L",
         help="output frame k leaves when input k + L arrives; at least r_f + 2 (default: "
-        f"{DEFAULT_LOOKAHEAD_S:g} s at the model's frame rate, 18 frames at 60 fps; with --resume, the state's)",
+        f"{DEFAULT_LOOKAHEAD_S:g} s at the model's frame rate, 6 frames at 60 fps; with --resume, the state's)",
     )
     run.add_argument(
         "--realtime", action="store_true", help="push at the take's frame rate (default: as fast as possible)"
@@ -205,14 +205,14 @@ def parser() -> argparse.ArgumentParser:
         type=int,
         default=None,
         metavar="L",
-        help=f"lookahead in frames (default: {DEFAULT_LOOKAHEAD_S:g} s, 18 frames at the sample's 60 fps)",
+        help=f"lookahead in frames (default: {DEFAULT_LOOKAHEAD_S:g} s, 6 frames at the sample's 60 fps)",
     )
     demo.add_argument("--fast", action="store_true", help="replay as fast as possible instead of in real time")
     demo.add_argument(
         "--weights",
         action="store_true",
         help="run on the bundled blendshape take instead (35 s of a real Live Link Face CSV, ARKit's "
-        f"52 weights at 30 fps; lookahead {DEFAULT_LOOKAHEAD_S:g} s, 10 frames there)",
+        f"52 weights at 30 fps; lookahead {DEFAULT_LOOKAHEAD_S:g} s, at least the filter's floor: 4 frames there)",
     )
     demo.add_argument(
         "--out-dir",

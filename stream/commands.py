@@ -29,14 +29,16 @@ from stream.outputs import (
 )
 from stream.status import StatusLine, live_status
 
-# The refined method's latency-quality table (README): from 0.3 s on, more lookahead recovers no more of the
-# whole-take targets on held-out takes, and less (0.2 s) loses a sixth of them.
-DEFAULT_LOOKAHEAD_S = 0.3
+# What a live show accepts (capture crews call 40 ms noticeable and 100 ms unusable; lip sync is noticed from
+# about 125 ms late). The latency-quality table (docs/live.md) shows what more lookahead buys: a recording that
+# can wait runs with --lookahead at 0.3 s, or offline.
+DEFAULT_LOOKAHEAD_S = 0.1
 
 
 def default_lookahead(fps: float, reach: int) -> int:
-    """``ceil(0.3 s * fps)`` frames (18 at 60 fps), at least ``r_f + 2``."""
-    return max(int(math.ceil(DEFAULT_LOOKAHEAD_S * fps - 1e-9)), reach + 2)
+    """``round(0.1 s * fps)`` frames (6 at 60 fps), at least the floor ``r_f + 2`` (4 with the default filter, so
+    133 ms at 30 fps; a model calibrated with ``--filter binomial`` runs at 3 frames, 100 ms there)."""
+    return max(int(round(DEFAULT_LOOKAHEAD_S * fps)), reach + 2)
 
 
 class Stop:

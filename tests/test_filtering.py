@@ -137,6 +137,7 @@ def support(y: np.ndarray, centre: int) -> tuple[int, int]:
         FilterSpec(kind="gaussian", sigma=1.0),
         FilterSpec(kind="gaussian", sigma=1.3),
         FilterSpec(kind="gaussian", sigma=0.25),
+        FilterSpec(kind="binomial"),
     ],
 )
 def test_impulse_response_support_equals_reach(spec):
@@ -231,3 +232,12 @@ def test_filtering_into_a_wrong_array_is_refused():
         apply_filter(x, FilterSpec(), out=np.zeros((10, 2, 3), dtype=np.float32))
     with pytest.raises(ValueError, match="float64 array of shape"):
         apply_filter(x, FilterSpec(), out=np.zeros((10, 3, 3)))
+
+
+def test_binomial_is_one_two_one_over_four_with_reflected_edges():
+    spec = FilterSpec(kind="binomial")
+    assert spec.reach == 1
+    x = np.array([0.0, 1.0, 4.0, 9.0, 16.0, 25.0])
+    # By hand: (x[t-1] + 2 x[t] + x[t+1]) / 4, the edges half-sample symmetric (x[-1] = x[0], x[6] = x[5]).
+    want = np.array([0.25, 1.5, 4.5, 9.5, 16.5, 22.75])
+    np.testing.assert_allclose(apply_filter(x, spec), want, rtol=0, atol=1e-15)

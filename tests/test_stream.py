@@ -248,6 +248,17 @@ def test_stream_equals_offline_with_a_wide_filter(frames):
         assert_same(model, take, lookahead)
 
 
+def test_stream_equals_offline_with_the_binomial_filter_at_its_floor():
+    # Reach 1: the floor r_f + 2 is 3 frames, 100 ms at 30 fps.
+    from offline.filtering import FilterSpec
+
+    base = synthetic()
+    model = learn(base, filter=FilterSpec("binomial"))
+    assert model.settings.filter.reach == 1
+    for lookahead in (3, 6):
+        assert_same(model, base, lookahead)
+
+
 def test_take_shorter_than_a_long_lookahead_with_a_wide_filter():
     from offline.graph.segments import Thresholds
 

@@ -146,10 +146,10 @@ def test_run_takes_the_method_and_the_default_lookahead(files, capsys):
             )
             == 0
         )
-        # 0.3 s at the take's 60 fps: 18 frames, and the output equals offline at that horizon with that method.
-        assert "lookahead 18 frames (300 ms)" in capsys.readouterr().out
+        # 0.1 s at the take's 60 fps: 6 frames, and the output equals offline at that horizon with that method.
+        assert "lookahead 6 frames (100 ms)" in capsys.readouterr().out
         model = Model.load(model_path)
-        expected = anticipate(read_take(path), model, horizon=18, method=method)
+        expected = anticipate(read_take(path), model, horizon=6, method=method)
         with np.load(out) as rec:
             motion = np.ptp(expected.analysis.x_f)
             np.testing.assert_allclose(rec["positions"], expected.positions, rtol=0, atol=1e-9 * motion)

@@ -118,6 +118,10 @@ def test_latency_quality_refuses_a_lookahead_below_reach_plus_two(tmp_path, caps
     path = tmp_path / "take.npz"
     write_take(path, take.positions, take.fps)
     assert quality.main([str(path), "--lookaheads", "3"]) == 2
-    assert "at least r_f + 2" in capsys.readouterr().err
+    assert "every lookahead is under the filter's floor r_f + 2 = 4 frames (mrf)" in capsys.readouterr().err
+    assert quality.main([str(path), "--lookaheads", "3,inf"]) == 0  # the one that runs does
+    assert "lookaheads 3 are under the filter's floor" in capsys.readouterr().err
+    assert quality.main([str(path), "--lookaheads", "3", "--filter", "binomial"]) == 0  # reach 1: floor 3
+    assert "| 3 " in capsys.readouterr().out
     with pytest.raises(Exception, match="'inf'"):
         quality.parse_lookaheads("6,soon")

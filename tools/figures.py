@@ -280,32 +280,44 @@ def parse_quality_sample(out: Path, _: list[str]) -> dict[str, str]:
 # --- latency against quality (tools/latency_quality.py --json) -----------------------------------------------
 
 LATENCY_RUNS = (
-    ("eyebrows", "Eyebrows through the Cheeks model"),
-    ("cheeks", "Cheeks through the Eyebrows model"),
-    ("sample", "bundled sample, its own model"),
-    ("paper", "paper's method, Eyebrows through the Cheeks model"),
+    ("eyebrows", "points: Eyebrows through the Cheeks model, 60 fps"),
+    ("sample", "points: bundled sample, its own model, 60 fps"),
+    ("sample_binomial", "points: bundled sample, `--filter binomial`"),
+    ("sampletest01", "weights: SampleTest01, its own model, 60 fps"),
+    ("sampletest01_binomial", "weights: SampleTest01, `--filter binomial`"),
+    ("alex30", "weights: bundled weight sample, its own model, 30 fps"),
+    ("alex30_binomial", "weights: bundled weight sample, `--filter binomial`"),
+    ("paper", "paper's method: Eyebrows through the Cheeks model"),
 )
-LOOKAHEADS = "6,12,18,24,30,60,inf"
-DEFAULT_COLUMN = 18
+LOOKAHEADS = "2,3,4,6,10,18,inf"
+COLUMNS = (2, 3, 4, 6, 10, 18, None)  # frames; None: infinite
+DEFAULT_MS = 100.0  # stream.commands.DEFAULT_LOOKAHEAD_S
 
 
 def parse_latency(out: Path, _: list[str]) -> dict[str, str]:
     runs = {key: load(out / f"latency_{key}.json") for key, _ in LATENCY_RUNS}
-
-    def col(r: dict) -> str:
-        return "inf" if r["lookahead"] is None else str(r["lookahead"])
-
-    def bold(text: str, r: dict) -> str:
-        return f"**{text}**" if r["lookahead"] == DEFAULT_COLUMN else text
-
-    first = runs["eyebrows"]["rows"]
-    head = ["lookahead (frames, at 60 fps)", *(bold(col(r), r) for r in first)]
+    head = [
+        "whole-take targets the stream plans, at a lookahead of (frames)",
+        *("inf" if c is None else str(c) for c in COLUMNS),
+    ]
     body = []
     for key, label in LATENCY_RUNS:
         run = runs[key]
-        cells = [bold(f"{r['triggered']}/{r['targets']}", r) for r in run["rows"]]
+        by = {r["lookahead"]: r for r in run["rows"]}
+        cells = []
+        for c in COLUMNS:
+            r = by.get(c)
+            if r is None:
+                cells.append("under the floor")
+                continue
+            text = f"{r['triggered']}/{r['targets']}"
+            ms = r["lookahead_ms"]
+            if ms is not None:
+                text += f" ({ms:.0f} ms)"
+            cells.append(f"**{text}**" if ms is not None and abs(ms - DEFAULT_MS) < 1e-6 * DEFAULT_MS else text)
         body.append([f"{label} ({run['reference_targets']} targets)", *cells])
-    return {"latency_quality": table(head, body)}
+    text = table(head, body)
+    return {"latency_quality": text, "latency_table": text}
 
 
 # --- the bundled takes ---------------------------------------------------------------------------------------
@@ -684,14 +696,14 @@ JOBS: tuple[Job, ...] = (
         "quality_live",
         (
             f"python -m tools.quality {ANIMFACE}/AnimFace_Cheeks.npz {ANIMFACE}/AnimFace_Eyebrows.npz "
-            f"--stabilize {ANIMFACE_REFS} --horizon 18 --json {LIVE}animface.json",
+            f"--stabilize {ANIMFACE_REFS} --horizon 6 --json {LIVE}animface.json",
             "python -m tools.quality ../shared/data/mediapipe468/wolfgang_mediapipe468.npz "
-            f"--stabilize 6,168,33,263,133,362,10,151 --horizon 8 --json {LIVE}mediapipe.json",
+            f"--stabilize 6,168,33,263,133,362,10,151 --horizon 4 --json {LIVE}mediapipe.json",
             "python -m tools.quality ../shared/data/openface/OpenFace_Test.csv --fps 30 "
-            f"--stabilize 27,28,29,30,36,39,42,45 --horizon 9 --json {LIVE}openface.json",
+            f"--stabilize 27,28,29,30,36,39,42,45 --horizon 4 --json {LIVE}openface.json",
             f"python -m tools.quality {ARKIT}/MySlate_15_Vislabs_iPhone.csv {ARKIT}/SampleTest01.csv "
-            f"--horizon 18 --json {LIVE}arkit60.json",
-            f"python -m tools.quality {ARKIT}/alex_rom_3.csv --horizon 10 --json {LIVE}arkit30.json",
+            f"--horizon 6 --json {LIVE}arkit60.json",
+            f"python -m tools.quality {ARKIT}/alex_rom_3.csv --horizon 4 --json {LIVE}arkit30.json",
         ),
         parse_quality_live,
         _q("quality_live_points", "quality_live_weights"),
@@ -701,18 +713,24 @@ JOBS: tuple[Job, ...] = (
         "latency_quality",
         (
             f"python -m stream calibrate {ANIMFACE}/AnimFace_Cheeks.npz -o $OUT/cheeks.npz --stabilize {ANIMFACE_REFS}",
-            f"python -m stream calibrate {ANIMFACE}/AnimFace_Eyebrows.npz -o $OUT/eyebrows.npz "
-            f"--stabilize {ANIMFACE_REFS}",
             f"python -m tools.latency_quality {ANIMFACE}/AnimFace_Eyebrows.npz --model $OUT/cheeks.npz "
             f"--lookaheads {LOOKAHEADS} --json $OUT/latency_eyebrows.json",
-            f"python -m tools.latency_quality {ANIMFACE}/AnimFace_Cheeks.npz --model $OUT/eyebrows.npz "
-            f"--lookaheads {LOOKAHEADS} --json $OUT/latency_cheeks.json",
             f"python -m tools.latency_quality --lookaheads {LOOKAHEADS} --json $OUT/latency_sample.json",
+            f"python -m tools.latency_quality --filter binomial --lookaheads {LOOKAHEADS} "
+            "--json $OUT/latency_sample_binomial.json",
+            f"python -m tools.latency_quality {ARKIT}/SampleTest01.csv --lookaheads {LOOKAHEADS} "
+            "--json $OUT/latency_sampletest01.json",
+            f"python -m tools.latency_quality {ARKIT}/SampleTest01.csv --filter binomial --lookaheads {LOOKAHEADS} "
+            "--json $OUT/latency_sampletest01_binomial.json",
+            f"python -m tools.latency_quality offline/data/alex_rom_3_sample.csv --lookaheads {LOOKAHEADS} "
+            "--json $OUT/latency_alex30.json",
+            f"python -m tools.latency_quality offline/data/alex_rom_3_sample.csv --filter binomial "
+            f"--lookaheads {LOOKAHEADS} --json $OUT/latency_alex30_binomial.json",
             f"python -m tools.latency_quality {ANIMFACE}/AnimFace_Eyebrows.npz --model $OUT/cheeks.npz "
             f"--method paper --lookaheads {LOOKAHEADS} --json $OUT/latency_paper.json",
         ),
         parse_latency,
-        _q("latency_quality"),
+        _q("latency_quality", "latency_table"),
         needs_data=True,
     ),
     Job(

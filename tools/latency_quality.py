@@ -20,6 +20,7 @@ Run from the repository root (as a module: it imports ``tools.common``)::
     python -m tools.latency_quality                                 # the bundled sample
     python -m tools.latency_quality TAKE --stabilize A,B,C --plot q.png --json q.json
     python -m tools.latency_quality TAKE --model MODEL.npz --lookaheads 6,12,30,60,inf
+    python -m tools.latency_quality --filter binomial --lookaheads 3,4,6,inf     # reach 1: 3 frames run
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from offline.errors import TakeError
+from offline.filtering import KINDS, FilterSpec
 from offline.model import Model
 from offline.model_fit import check_fits
 from offline.options import SAMPLE_REFS, sample_path
@@ -343,6 +345,12 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="the method (default: the model's; refined when learning from TAKE)",
     )
+    p.add_argument(
+        "--filter",
+        choices=list(KINDS),
+        default=None,
+        help="the filter when learning from TAKE (default: mrf, reach 2; binomial, reach 1, runs at 3 frames)",
+    )
     p.add_argument("--plot", default=None, metavar="OUT.png", help="also plot the figures")
     add_common_arguments(
         p,
@@ -359,6 +367,8 @@ def main(argv: list[str] | None = None) -> int:
         p.error("--stabilize applies when learning from the take; a saved model has its own references")
     if args.live < 0:
         p.error(f"--live must be at least 0, got {args.live}")
+    if args.model is not None and args.filter is not None:
+        p.error("--filter applies when learning from the take; a saved model has its own filter")
     from offline import read_take
 
     path = Path(args.take) if args.take is not None else sample_path()
@@ -368,16 +378,27 @@ def main(argv: list[str] | None = None) -> int:
         if args.model is not None:
             model = Model.load(args.model)
         else:
-            model = learn(take, stabilize=parse_refs(refs))
+            extra = {"filter": FilterSpec(kind=args.filter)} if args.filter else {}
+            model = learn(take, stabilize=parse_refs(refs), **extra)
         if args.method is not None:
             model = replace(model, settings=replace(model.settings, method=args.method))
-        q, _ = measure(take, model, args.lookaheads, args.live)
+        least = model.settings.filter.reach + 2
+        short = [lk for lk in args.lookaheads if lk is not None and lk < least]
+        if short:
+            why = (
+                f"the filter's floor r_f + 2 = {least} frames ({model.settings.filter.kind}); a filter of smaller "
+                "reach runs there (--filter)"
+            )
+            if len(short) == len(args.lookaheads):
+                raise ValueError(f"every lookahead is under {why}")
+            print(f"lookaheads {', '.join(map(str, short))} are under {why}: left out", file=sys.stderr)
+        q, _ = measure(take, model, [lk for lk in args.lookaheads if lk not in short], args.live)
     except (TakeError, ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     source = f"model {args.model}" if args.model else f"model learned from the take (stabilise: {refs or 'none'})"
     live = f", live {args.live}" if args.live else ""
-    live += f", {model.settings.method} method"
+    live += f", {model.settings.method} method, filter {model.settings.filter.kind}"
     print(format_table(q, f"Quality against latency: {path.name}, {source}{live}"))
     if args.plot:
         plot_quality(q, args.plot, f"quality against latency: {path.name}{live}")
