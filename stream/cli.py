@@ -21,7 +21,7 @@ import sys
 from offline.errors import TakeError, missing_extra
 from offline.logs import add_verbosity, setup_logging
 from offline.options import add_choosing_arguments, add_performer_left, add_settings_arguments, add_take_budget
-from stream.commands import DEFAULT_LOOKAHEAD_S, cmd_calibrate, cmd_run, cmd_send
+from stream.commands import DEFAULT_LOOKAHEAD_S, REPLAY_LOOKAHEAD_S, cmd_calibrate, cmd_run, cmd_send
 from stream.demo import DEFAULT_OUT, cmd_demo
 
 LLF_PORT = 11111  # where the Live Link Face app sends (stream.livelink.packet.PORT)
@@ -205,14 +205,15 @@ def parser() -> argparse.ArgumentParser:
         type=int,
         default=None,
         metavar="L",
-        help=f"lookahead in frames (default: {DEFAULT_LOOKAHEAD_S:g} s, 6 frames at the sample's 60 fps)",
+        help=f"lookahead in frames (default: {REPLAY_LOOKAHEAD_S:g} s, a replay's, 18 frames at the sample's 60 fps; "
+        f"a show runs at {DEFAULT_LOOKAHEAD_S:g} s)",
     )
     demo.add_argument("--fast", action="store_true", help="replay as fast as possible instead of in real time")
     demo.add_argument(
         "--weights",
         action="store_true",
         help="run on the bundled blendshape take instead (35 s of a real Live Link Face CSV, ARKit's "
-        f"52 weights at 30 fps; lookahead {DEFAULT_LOOKAHEAD_S:g} s, at least the filter's floor: 4 frames there)",
+        f"52 weights at 30 fps; lookahead {REPLAY_LOOKAHEAD_S:g} s, 10 frames there)",
     )
     demo.add_argument(
         "--out-dir",

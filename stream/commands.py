@@ -35,6 +35,16 @@ from stream.status import StatusLine, live_status
 DEFAULT_LOOKAHEAD_S = 0.1
 
 
+# A replay that can wait (the demos, a rehearsal): the lookahead at which the live decisions recover most of what
+# the whole take gets (the latency-quality table).
+REPLAY_LOOKAHEAD_S = 0.3
+
+
+def replay_lookahead(fps: float, reach: int) -> int:
+    """``ceil(0.3 s * fps)`` frames (18 at 60 fps), at least ``r_f + 2``: the demos' lookahead."""
+    return max(int(math.ceil(REPLAY_LOOKAHEAD_S * fps - 1e-9)), reach + 2)
+
+
 def default_lookahead(fps: float, reach: int) -> int:
     """``round(0.1 s * fps)`` frames (6 at 60 fps), at least the floor ``r_f + 2`` (4 with the default filter, so
     133 ms at 30 fps; a model calibrated with ``--filter binomial`` runs at 3 frames, 100 ms there)."""

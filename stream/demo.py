@@ -16,7 +16,7 @@ from pathlib import Path
 
 from offline.files import check_output_folder
 from offline.options import SAMPLE_REFS, add_settings_arguments, choosing_overrides, sample_path, settings_from
-from stream.commands import default_lookahead, finish
+from stream.commands import DEFAULT_LOOKAHEAD_S, default_lookahead, finish, replay_lookahead
 from stream.outputs import write_run
 
 DEFAULT_OUT = Path("stream-out")
@@ -59,12 +59,18 @@ def cmd_demo(args) -> int:
         )
     model = learn(take, settings)
     model.save(out / "model.npz")
+    why = ""
     if args.lookahead is None:
-        args.lookahead = default_lookahead(model.fps, model.settings.filter.reach)
+        args.lookahead = replay_lookahead(model.fps, model.settings.filter.reach)
+        show = default_lookahead(model.fps, model.settings.filter.reach)
+        why = (
+            f": a replay's, which can wait; a show runs at the {DEFAULT_LOOKAHEAD_S:g} s default "
+            f"(--lookahead {show}), which plans fewer"
+        )
     print(f"  {model.components} components, {model.bank.size} expressions in the bank")
     print(
         f"replaying it {'as fast as possible' if args.fast else 'in real time'} with a lookahead of "
-        f"{args.lookahead} frames ({1000 * args.lookahead / take.fps:.0f} ms)"
+        f"{args.lookahead} frames ({1000 * args.lookahead / take.fps:.0f} ms{why})"
     )
     t0 = time.perf_counter()
     result = replay(model, take, args.lookahead, realtime=not args.fast, status=sys.stderr)

@@ -37,7 +37,7 @@ def test_the_weight_demo_writes_its_outputs(demo):
         assert (out / name).is_file(), name
     assert "anticipations planned" in proc.stdout and "blendshape take" in proc.stdout
     report = json.loads((out / "report.json").read_text())
-    assert report["method"] == "refined" and report["lookahead"] == 4  # 0.1 s at the take's 30.004 fps is 3 frames, under the filter's floor r_f + 2 = 4
+    assert report["method"] == "refined" and report["lookahead"] == 10  # a replay's 0.3 s at 30.004 fps: ceil(9.0012)
     assert len(report["targets"]) >= 3
     names = set(read_take(weight_sample_path()).names)
     for t in report["targets"]:

@@ -289,6 +289,7 @@ LATENCY_RUNS = (
     ("alex30_binomial", "weights: bundled weight sample, `--filter binomial`"),
     ("paper", "paper's method: Eyebrows through the Cheeks model"),
 )
+README_LATENCY = ("sample", "sample_binomial", "alex30", "alex30_binomial")  # the bundled takes: README's rows
 LOOKAHEADS = "2,3,4,6,10,18,inf"
 COLUMNS = (2, 3, 4, 6, 10, 18, None)  # frames; None: infinite
 DEFAULT_MS = 100.0  # stream.commands.DEFAULT_LOOKAHEAD_S
@@ -316,8 +317,8 @@ def parse_latency(out: Path, _: list[str]) -> dict[str, str]:
                 text += f" ({ms:.0f} ms)"
             cells.append(f"**{text}**" if ms is not None and abs(ms - DEFAULT_MS) < 1e-6 * DEFAULT_MS else text)
         body.append([f"{label} ({run['reference_targets']} targets)", *cells])
-    text = table(head, body)
-    return {"latency_quality": text, "latency_table": text}
+    short = [row for row, (key, _) in zip(body, LATENCY_RUNS, strict=True) if key in README_LATENCY]
+    return {"latency_quality": table(head, body), "latency_table": table(head, short)}
 
 
 # --- the bundled takes ---------------------------------------------------------------------------------------
