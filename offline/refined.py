@@ -250,10 +250,8 @@ def lead_of(
     on and after the reservations (``first``).
     Shorter than `MIN_LEAD` frames: None for a rise of at least ``min_rise_s`` (it is re-timed instead), else
     skipped, ``late`` when ``k`` cut it, ``inside_window`` otherwise."""
-    view, c, rf, fps = ctx.view, trig.component, planner.rf, planner.fps
-    # As long as a re-timed wind-up would last (rho of the rise, at most max_anticipation), and at least lead_s.
-    longest = max(rf.lead_s * fps, min(planner.st.ratio * (trig.peak - o), rf.max_anticipation_s * fps))
-    earliest = max(0, math.ceil(max(first, o - longest)))
+    view, c = ctx.view, trig.component
+    earliest = max(0, math.ceil(max(first, o - planner.rf.lead_s * planner.fps)))
     lo = max(earliest, ctx.k)
     if lo < o:
         # Not beyond the band on the rise's side, and not already moving towards the expression: at rest, or on

@@ -315,7 +315,7 @@ def parse_latency(out: Path, _: list[str]) -> dict[str, str]:
             ms = r["lookahead_ms"]
             if ms is not None:
                 text += f" ({ms:.0f} ms)"
-            cells.append(f"**{text}**" if ms is not None and abs(ms - DEFAULT_MS) < 1e-6 * DEFAULT_MS else text)
+            cells.append(f"**{text}**" if ms is not None and abs(ms - DEFAULT_MS) < 1.0 else text)
         body.append([f"{label} ({run['reference_targets']} targets)", *cells])
     short = [row for row, (key, _) in zip(body, LATENCY_RUNS, strict=True) if key in README_LATENCY]
     return {"latency_quality": table(head, body), "latency_table": table(head, short)}
