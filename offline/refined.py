@@ -323,7 +323,7 @@ def facts_of(
         held = np.empty_like(model.x0)
         ctx.sample(float(o), held)
         at_p = np.empty_like(model.x0)
-        ctx.sample(trig.mirror_time if not trig.known else t_p, at_p)
+        ctx.sample(trig.extreme_from(o), at_p)
         mine = model.members(c)
         rise_size = float(np.abs(at_p[mine, 0] - held[mine, 0]).max())  # the region's largest channel rise
     return Facts(trig, o, a, trig.value - g_o, rises, g_rise, support, weight, held, rise_size, lead)

@@ -246,10 +246,11 @@ def antagonist_option(
 def counter_pose(parts: PlannerParts, facts: Facts, sample: Sampler) -> Option | None:
     """R10's counter-pose: ``Delta = -(X_f~(t_p) - X_f~(o))`` on the trigger's points and 0 elsewhere (for a
     blendshape model, B1: its projection on the region's axis); None when it does not move the trigger against
-    its rise. An estimated ``t_p`` reads the expression's extreme at the rise's ``mirror_time``."""
+    its rise. An estimated ``t_p`` reads the expression's extreme at the rise's ``mirror_time``, never before the
+    onset."""
     model, trig, c = parts.model, facts.rise, facts.component
     at = np.empty_like(model.x0)
-    sample(trig.mirror_time if not trig.known else trig.peak, at)
+    sample(trig.extreme_from(facts.onset), at)
     held = facts.held
     if held is None:
         held = np.empty_like(model.x0)

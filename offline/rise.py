@@ -99,6 +99,12 @@ class Rise:
     def component(self) -> int:
         return self.expression.component
 
+    def extreme_from(self, o: float) -> float:
+        """Where the counter-pose reads the expression's extreme for a window from ``o``: ``t_p``, or, estimated,
+        ``mirror_time`` but never before ``o`` (at or after the decision frame, so the stream still holds it: a
+        top seen before it, on a rise decided late, can be older than the frames the stream keeps)."""
+        return self.peak if self.known else max(self.mirror_time, float(o))
+
     @property
     def start(self) -> float:
         return self.expression.start

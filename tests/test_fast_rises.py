@@ -133,3 +133,16 @@ def test_antagonists_the_take_left_at_zero_get_the_table_sign_and_the_typical_si
     assert out2[2] > 0 and out2[3] < 0
     # A region out of the table is left as it is.
     np.testing.assert_array_equal(with_antagonists(u, names, "tongue"), u)
+
+
+def test_an_estimated_rise_reads_its_extreme_from_the_window_onset_on():
+    from dataclasses import replace
+
+    from offline.rise import Rise
+
+    x = expression(10.5, 30.0, 1.0, 60.0)
+    known = Rise(x, 25.0, 0.95, 8, 0.0, 1.0, True, True, 25.0)
+    assert known.extreme_from(40.0) == 25.0  # a known key pose is read where it is
+    estimated = replace(known, known=False, mirror_time=18.0)
+    assert estimated.extreme_from(12.0) == 18.0
+    assert estimated.extreme_from(21.0) == 21.0  # never before the window's onset

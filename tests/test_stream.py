@@ -248,6 +248,19 @@ def test_stream_equals_offline_with_a_wide_filter(frames):
         assert_same(model, take, lookahead)
 
 
+def test_a_rise_decided_late_reads_its_extreme_inside_what_the_stream_holds():
+    # The bundled weight take played forth and back at L = 10: an estimated rise decided late had its top 39
+    # frames before the decision frame, older than the stream keeps, and the show stopped (IndexError).
+    from offline import read_take
+    from stream.weight_demo import weight_sample_path
+
+    take = read_take(weight_sample_path())
+    n = take.frames
+    order = list(range(n)) + list(range(n - 2, 0, -1)) + list(range(n // 2))
+    looped = Take(take.positions[order], take.fps, names=take.names, units=take.units)
+    assert_same(learn(take), looped, 10)
+
+
 def test_stream_equals_offline_with_the_binomial_filter_at_its_floor():
     # Reach 1: the floor r_f + 2 is 3 frames, 100 ms at 30 fps.
     from offline.filtering import FilterSpec
