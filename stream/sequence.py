@@ -42,7 +42,8 @@ WINDOW = 8  # frames a gap may hold behind it (reordering within it is re-sequen
 AGREE = 3  # agreeing frames that make a sender followed, or a jump or restart of its numbering
 BEHIND = 60  # frames at or before the last handed on that are stale, never a restart
 MAX_LOST = 60  # frames put back as missing at most in a row
-QUIET_S = 0.05  # the followed sequence quiet this long before an agreed jump or restart is followed
+QUIET_S = 0.25  # the followed sequence quiet this long before an agreed jump or restart is followed (a Wi-Fi gap of
+# a few frames must not let three spoofed frames take the stream over)
 SPAN_S = 0.01  # a sender's agreeing frames span this long at least before it is followed (a burst does not)
 SILENCE_S = 1.0  # silent this long: the next frame is followed wherever it goes
 MAX_HELD = 256  # datagrams a run holds at most (the oldest are dropped past it)

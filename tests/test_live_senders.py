@@ -27,7 +27,7 @@ from stream.livelink.link import LlfSource
 from stream.osc import datagram as osc_in
 from stream.osc.source import END_GRACE_S, FaceSource
 from stream.osc.wire import FRAME_IN, encode_end, encode_frame
-from stream.sequence import SILENCE_S
+from stream.sequence import QUIET_S, SILENCE_S
 from stream.vmc import messages as vmc
 from stream.vmc.link import VmcSource
 from tests.weight_takes import start_run
@@ -168,7 +168,7 @@ def test_a_sender_that_restarts_is_followed_after_agreement_or_silence():
     for k in range(200):
         run.send(frame(k), dt=DT)
     for k in range(3):  # it counts from 0 again, the old count quiet: a new take at the third agreeing frame
-        run.send(frame(k), dt=0.1 if k == 0 else DT)
+        run.send(frame(k), dt=QUIET_S + 0.01 if k == 0 else DT)
     assert [(f.index, f.take) for f in run.out[-3:]] == [(0, 1), (1, 1), (2, 1)]
     run.send(frame(0), dt=SILENCE_S + 0.1)  # after a silent second: at once
     assert (run.out[-1].index, run.out[-1].take) == (0, 2)

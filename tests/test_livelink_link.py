@@ -6,6 +6,7 @@ packets of ``dao.gesichter`` replayed into ``python -m stream run --llf-in`` in 
 from __future__ import annotations
 
 import json
+import math
 import os
 import select
 import signal
@@ -25,6 +26,7 @@ from stream.livelink import packet as llu
 from stream.livelink.link import LlfSource
 from stream.livelink.sink import LlfSink, frame_rate
 from stream.receive import Emitted
+from stream.sequence import QUIET_S
 from stream.weight_frames import Carried
 from tests.weight_takes import capture_take, start_run
 
@@ -112,11 +114,16 @@ def test_the_source_keeps_the_timeline_through_losses_rollovers_and_other_rates(
     assert [f.extra.packet.frame for f in got] == list(range(104, 113))
     assert np.isfinite(got[0].extra.values).all() and (got[0].extra.values == 0.25).all()
     # A duplicate is stale; a timecode that rolls over (or a restarted app) is followed as the next frame once
-    # three packets agree on it.
+    # three packets agree on it and the old numbering has been quiet for QUIET_S (16 packets at 60 fps from the
+    # last one followed, 112), with every packet held until then going on.
     assert feed(src, 110) == [] and src.dropped == {"stale": 1}
-    assert feed(src, 3, 4) == []
-    assert [f.index for f in feed(src, 5)] == [13, 14, 15]
-    assert [f.index for f in feed(src, 6)] == [16]
+    first = math.ceil(QUIET_S * 60) + 1  # packet n comes (n - 1) / 60 s after 112: quiet long enough from here
+    assert feed(src, *range(3, first)) == []
+    got = feed(src, first) or feed(src, first + 1)  # at the boundary, a rounding of the clock decides which
+    last = got[-1].extra.packet.frame
+    assert [f.index for f in got] == list(range(13, 13 + last - 2))  # every packet held goes on, in order
+    assert [f.extra.packet.frame for f in got] == list(range(3, last + 1))
+    assert [f.index for f in feed(src, last + 1)] == [13 + last - 2]
     # 60 fps frames numbered in 30ths (frame, subframe 0 / 0.5) are each a frame; 30 fps in 60ths lose none.
     src = LlfSource(["jawOpen"], fps=60.0)
     frames = [f for k in range(6) for f in src.feed(_packet(50 + k // 2, 0.5 * (k % 2), (30, 1)), PHONE, k / 60)]

@@ -92,12 +92,12 @@ def test_a_jump_is_followed_once_agreeing_frames_come_while_the_sequence_is_quie
     f = Feed()
     f.send(0, 1, 2)
     # The sender skipped 17 frames (lost on the way): quiet since 2, three agreeing frames, then it goes on.
-    assert f.send(20, 21, dt=0.1) == []
+    assert f.send(20, 21, dt=QUIET_S + 0.01) == []
     got = f.send(22)
     assert indices(got) == list(range(3, 23)) and all(item is None for _, item in got[:17])
     assert indices(f.send(23)) == [23] and f.dropped == {} and f.window.take == 0
     # Past MAX_LOST, nothing is filled: the index goes on from the jump.
-    assert indices(f.send(1000, 1001, 1002, dt=0.1)) == [1000, 1001, 1002]
+    assert indices(f.send(1000, 1001, 1002, dt=QUIET_S + 0.01)) == [1000, 1001, 1002]
 
 
 def test_agreeing_frames_in_a_burst_beside_a_running_sequence_are_not_a_jump():
@@ -112,7 +112,7 @@ def test_agreeing_frames_in_a_burst_beside_a_running_sequence_are_not_a_jump():
 def test_a_restart_far_back_is_a_new_take_after_agreement_or_at_once_after_silence():
     f = Feed()
     f.send(*range(200))
-    got = f.send(0, 1, 2, dt=0.1)  # the sender counts from 0 again
+    got = f.send(0, 1, 2, dt=QUIET_S + 0.01)  # the sender counts from 0 again
     assert indices(got) == [0, 1, 2] and f.window.take == 1
     f.send(3)
     # Silent for a second: the next frame is followed wherever it goes, a restart at once.
