@@ -126,6 +126,16 @@ def test_the_source_keeps_the_timeline_through_losses_rollovers_and_other_rates(
     assert [f.index for f in frames] == list(range(6)) and not any(np.isnan(f.positions).any() for f in frames)
 
 
+def test_a_sender_whose_rate_is_no_rate_is_followed_by_its_frame_numbers() -> None:
+    """A rate of 60/0 put every frame at 0 s (and -60/1 ran time backwards): every packet after the first two was
+    stale and the output froze. Without a positive rate the frame numbers count."""
+    for rate in ((60, 0), (0, 0), (-60, 1), (60, -1)):
+        src = LlfSource(["jawOpen"], fps=60.0)
+        got = [f for k in range(40) for f in src.feed(_packet(1000 + k, 0.0, rate), PHONE, k / 60)]
+        got += src.finish()
+        assert [f.extra.packet.frame for f in got] == list(range(1000, 1040)) and src.dropped == {}, rate
+
+
 def test_lost_packets_after_one_without_a_usable_frame_time_come_in_and_go_out() -> None:
     """Lost frames after a packet whose rate has a zero denominator or whose subframe is NaN or infinite
     (ZeroDivisionError, ValueError, OverflowError), or near int32's last frame (the sink could not send the stand-in:

@@ -101,9 +101,12 @@ class LiveLinkFrame:
 
     @property
     def time_s(self) -> float:
-        """The frame time in seconds, ``(frame + subframe) * denominator / numerator`` (NaN without a rate)."""
+        """The frame time in seconds, ``(frame + subframe) * denominator / numerator``; NaN without a rate (a
+        numerator or denominator that is not positive: a denominator of 0 would put every frame at 0 s)."""
         numerator, denominator = self.rate
-        return (self.frame + self.subframe) * denominator / numerator if numerator else float("nan")
+        if numerator > 0 and denominator > 0:
+            return (self.frame + self.subframe) * denominator / numerator
+        return float("nan")
 
 
 def _take(data: memoryview, pos: int, size: int, what: str) -> memoryview:
