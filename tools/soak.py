@@ -385,8 +385,16 @@ def soak(
         "stalls": stalls,
         "anticipations": outputs.plans,
         "processor_stats": outputs.stats,
-        "flood": {"rate": flood, "from": flood_from, "sent": hostile[0], "send_errors": hostile[1],
-                  "kernel_drops": kernel_drops, "counted": counted(outputs.stats)} if flood > 0 else None,  # fmt: skip
+        "flood": {
+            "rate": flood,
+            "from": flood_from,
+            "sent": hostile[0],
+            "send_errors": hostile[1],
+            "kernel_drops": kernel_drops,
+            "counted": counted(outputs.stats),
+        }
+        if flood > 0
+        else None,  # fmt: skip
         "processor_exit": exit_status,
         "processor_summary": summary[-1] if summary else "",
         "wall_s": wall,
@@ -416,7 +424,7 @@ def start_flood(base: np.ndarray, fps: float, max_datagram: int, rate: float, se
 
 def udp_drops(port: int) -> int:
     """Datagrams the kernel dropped at the UDP socket bound to 127.0.0.1:``port`` (``/proc/net/udp``)."""
-    local = "0100007F:%04X" % port
+    local = f"0100007F:{port:04X}"
     with open("/proc/net/udp", encoding="ascii") as fh:
         for line in fh:
             fields = line.split()
@@ -784,7 +792,9 @@ def main(argv: list[str] | None = None) -> int:
     print(table(result, verdict))
     if args.json:
         write_json(args.json, {"argv": sys.argv if argv is None else argv, **result, "verdicts": verdict})
-    return 0 if all(v is not False for k, v in verdict.items() if k in ("rss_flat", "none_lost", "flood_counted")) else 1
+    return (
+        0 if all(v is not False for k, v in verdict.items() if k in ("rss_flat", "none_lost", "flood_counted")) else 1
+    )
 
 
 if __name__ == "__main__":
