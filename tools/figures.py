@@ -565,6 +565,33 @@ def parse_flood(out: Path, _: list[str]) -> dict[str, str]:
     }
 
 
+def parse_links(out: Path, _: list[str]) -> dict[str, str]:
+    b = load(out / "links.json")
+    checks = [[k, f"{'PASS' if c['pass'] else 'FAIL'}: {c['detail']}"] for k, c in b["checks"].items()]
+    runs, kinds, sent, worst = [], [], 0, (0.0, "")
+    for name, r in b["inputs"].items():
+        for run_name in ("clean", "floats", "attacked"):
+            run = r[run_name]
+            o = run["outputs"]
+            runs.append([name, run_name, run["outcome"], f"{o['osc']} / {o['llf']} / {o['vmc']} / {o['serial']}",
+                         f"{run['cpu_s']:.1f}", str(run["exit"])])  # fmt: skip
+        for kind, k in r["kinds"].items():
+            counted = "yes" if k["counted"] is not None and k["counted"] >= k["expected"] else "no"
+            kinds.append([kind, f"{k['sent']:,}", f"{k['cpu_us_per_datagram']:.1f}", k["outcome"], counted])
+            worst = max(worst, (k["cpu_us_per_datagram"] or 0.0, kind))
+        sent += r["hostile_sent"]
+    return {
+        "links": table(["check", "result"], checks, right_from=99),
+        "links_runs": table(
+            ["input", "run", "outcome", "OSC / LLF / VMC messages / serial out", "CPU s", "exit"], runs, right_from=3
+        ),  # fmt: skip
+        "links_kinds": table(["kind", "sent", "CPU µs / datagram", "outcome", "every one counted"], kinds),
+        "links_sent": f"{sent:,}",
+        "links_worst_cpu": f"{worst[0]:.0f} µs ({worst[1]})",
+        "links_minutes": f"{b['meta']['seconds'] / 60:.1f}",
+    }
+
+
 def _checkpoint_growth(s: dict) -> tuple[dict, dict, int]:
     points = [c for c in s["checkpoints"] if c["frames"] > 0]
     return points[0], points[-1], points[-1]["rss_kb"] - points[0]["rss_kb"]
@@ -630,6 +657,8 @@ def _q(*names: str) -> tuple[str, ...]:
 
 
 LIVE = "$OUT/live_"
+LINKS_TAKE = "../shared/data/arkit/alex_rom_3.csv"  # the whole recording: the sample played forth and back crashes
+# the refined planner at frame 1584 (a rise's mirror time older than the ring holds)
 JOBS: tuple[Job, ...] = (
     Job("demo", ("cd $OUT && python -m stream demo --fast",), parse_demo("demo"), _q("demo_plans")),
     Job(
@@ -759,6 +788,14 @@ JOBS: tuple[Job, ...] = (
             "flood_worst_unread",
             "flood_load",
         ),
+        expensive=True,
+    ),
+    Job(
+        "fuzz_links",
+        (f"python -m tools.fuzz_links --take {LINKS_TAKE} --hostile 1000000 --per-frame 40 --json $OUT/links.json",),
+        parse_links,
+        _q("links", "links_runs", "links_kinds", "links_sent", "links_worst_cpu", "links_minutes"),
+        needs_data=True,
         expensive=True,
     ),
     Job(
