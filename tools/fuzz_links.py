@@ -31,7 +31,10 @@ datagrams sent, kind by kind (the tool waits for the next stats between two kind
 per kind: datagrams sent, the processor's CPU per datagram (its main thread's ``schedstat``), the outcome (ok,
 crashed, stalled, ended, frames differ, output stopped) and whether every datagram was counted.
 
-Everything goes over 127.0.0.1, every wait is bounded, the processor is killed at the end in any case.
+Everything goes over 127.0.0.1, every wait is bounded, the processor is killed at the end in any case. The bundled
+sample played forth and back for more than 1,584 frames crashes today's processor (the refined planner samples a
+rise's mirror time older than its ring holds: ``IndexError`` in ``stream.processor.ring``); long runs take the
+whole recording, ``--take ../shared/data/arkit/alex_rom_3.csv``.
 
 Run from the repository root (as a module: it imports ``tools.common``)::
 
@@ -914,7 +917,7 @@ def wait_listening(child: fz.Child, port: int, timeout_s: float) -> str | None:
 
 
 class _StoppedError(Exception):
-    pass
+    """The processor crashed, ended or stalled: the message says which, and on what."""
 
 
 def _counts(stats: list) -> dict[str, int]:
@@ -925,8 +928,11 @@ def _counts(stats: list) -> dict[str, int]:
 
 
 def plan_blocks(kinds: list[Kind], hostile: int, per_frame: int) -> list[Block]:
+    """The kinds' budgets: ``hostile`` datagrams in all (at least one each), by weight, the rounding's remainder
+    to the first kinds."""
     weights = np.array([k.weight for k in kinds])
     budgets = np.maximum(1, np.floor(hostile * weights / weights.sum()).astype(int))
+    budgets[: max(0, hostile - int(budgets.sum()))] += 1
     return [Block(k, int(b), 4 if k.once else per_frame) for k, b in zip(kinds, budgets, strict=True)]
 
 
@@ -1074,7 +1080,7 @@ def run(args, inputs: list[str], names: list[str] | None) -> int:
             log(f"{input_name}: {frames} valid frames; clean run")
             clean = Runner(setup | {"frames": frames, "before_first": False, "reorder_at": set()}, "clean", "blob",
                            [], False, args.seed).run()  # fmt: skip
-            seq = [Block(b.kind, b.kind.weight and 12, 4) for b in blocks if b.kind.once or "dup" in b.kind.name]
+            seq = [Block(b.kind, 12, 4) for b in blocks if b.kind.once or b.kind.name.endswith("_duplicates")]
             log(f"{input_name}: floats run (the sequence attacks, --osc-layout floats)")
             floats_setup = setup | {"frames": min(frames, FLOATS_FRAMES), "warmup": 12, "gap": 6}
             floats = Runner(floats_setup, "floats", "floats", seq, True, args.seed).run()
