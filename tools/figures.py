@@ -792,7 +792,7 @@ JOBS: tuple[Job, ...] = (
     ),
     Job(
         "fuzz_links",
-        (f"python -m tools.fuzz_links --take {LINKS_TAKE} --hostile 1000000 --per-frame 40 --json $OUT/links.json",),
+        (f"python -m tools.fuzz_links --take {LINKS_TAKE} --hostile 1000000 --per-frame 50 --json $OUT/links.json",),
         parse_links,
         _q("links", "links_runs", "links_kinds", "links_sent", "links_worst_cpu", "links_minutes"),
         needs_data=True,

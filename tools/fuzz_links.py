@@ -859,6 +859,7 @@ class Runner:
         """Up to the block's share after valid frame k, in bursts of at most `BURST`, each drained."""
         ctx = self._ctx(k)
         quota = min(block.per_frame, block.budget - r.sent)
+        self._drain("valid frame")  # so that the CPU measured is the hostile datagrams' own
         burst = 0
         while quota > 0:
             if self.realtime and time.monotonic() > until - 0.002 and r.sent > 0:
