@@ -6,7 +6,9 @@ or Live Link packets, VMC's frames), and the first whose frames agree (`stream.s
 the window of the one before, most of the sender's frames and over `stream.sequence.SPAN_S` at least: a flood of
 frames of any number never agrees, a burst that stops only if nobody else sends) is followed: its held frames go on, the
 others' are dropped as ``other_sender``. A sender's frames are held in up to `RUNS` runs (`Held`), so frames of
-other numbers from its address (strays, forgeries) do not undo what it has sent.
+other numbers from its address (strays, forgeries) do not undo what it has sent. A datagram of a candidate that is
+dropped unread (malformed, not a frame) counts as one of its frames that does not agree (`Held.noise`): a source
+that sends mostly junk beside a few consistent frames (a flood) is no sender, however its frames line up.
 While the followed sender is heard (a frame within `stream.sequence.SILENCE_S`), every other sender's datagram is
 ``other_sender`` at once, counted without being read: a flood from elsewhere costs a lookup a datagram. Once it has
 been silent that long, the others are candidates again and the next to agree is followed (``/face/frame``: as a
@@ -132,6 +134,10 @@ class Held(Generic[T]):
     @property
     def agreed(self) -> int:
         return max((r.agreed for r in self.runs), default=0)
+
+    def noise(self) -> None:
+        """One datagram of this sender's dropped unread: a frame of its that agrees with none of its runs."""
+        self.sent += 1
 
     def hold(
         self, index: int, item: T, now: float, window: int = WINDOW, tag: object = None

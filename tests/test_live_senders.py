@@ -196,6 +196,23 @@ def test_a_flood_from_another_sender_is_counted_unread():
     assert calls == [] and run.source.dropped == {"other_sender": 1000}
 
 
+def test_a_flood_of_junk_with_consistent_frames_in_it_is_no_sender():
+    # From the start, before the real sender: a source sending its own consistent frames 40..59 over 20 ms, each
+    # among nine junk datagrams. Its frames agree with one another, but most of what it sends is junk.
+    run = Run(FaceSource(POINTS))
+    for k in range(40, 60):
+        run.send(frame(k), OTHER, dt=0.001)
+        for _ in range(9):
+            run.send(b"\x00" * 64, OTHER)
+    assert run.out == []  # not followed
+    for k in range(100):
+        run.send(frame(k), dt=DT)
+        run.send(b"\x00" * 64, OTHER)  # it goes on sending junk: dropped unread once the real one is followed
+    run.out += run.source.finish()
+    assert_take(run.out, 100)
+    assert run.source.dropped["other_sender"] >= 20 + 97
+
+
 def test_a_bundle_of_empty_bundles_is_counted_after_a_bounded_walk(monkeypatch):
     header = b"#bundle\x00" + struct.pack(">Q", 1)
     empties = header + (struct.pack(">i", 16) + header) * ((65000 - 16) // 20)

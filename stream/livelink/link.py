@@ -177,6 +177,8 @@ class LlfSource:
             packet = decode_packet(data)
         except PacketError as exc:
             self.drop(exc.reason)
+            if role != FOLLOWED and (candidate := self.senders.get(sender)) is not None:
+                candidate.held.noise()  # a candidate's junk counts against its packets' agreement
             return []
         if role == FOLLOWED:
             if packet.subject != self.subject:

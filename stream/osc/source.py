@@ -85,13 +85,16 @@ class FaceSource:
             elements = osc_in.elements(data)
         except osc_in.Dropped as d:
             a.drop(d.reason)
+            self._noise(sender, role)
             return []
         frames: list[Frame] = []
+        noisy = False
         for element in elements:
             try:
                 address, args = osc_in.message(element)
             except osc_in.Dropped as d:
                 a.drop(d.reason)
+                noisy = True
                 continue
             if address == END:
                 frames += self._end_of_take(sender, role, now)
@@ -99,13 +102,21 @@ class FaceSource:
                 reason = a.check(args)
                 if reason is not None:
                     a.drop(reason)
+                    noisy = True
                     continue
                 if role == FOLLOWED:
                     frames += self._followed(args, now)
                 else:
                     frames += self._candidate(sender, args, now)
             role = self.senders.role(sender, now)
+        if noisy:
+            self._noise(sender, role)
         return _incoming(frames)
+
+    def _noise(self, sender: Hashable, role: str) -> None:
+        """A candidate's datagram held something dropped unread (`stream.senders.Held.noise`)."""
+        if role == CANDIDATE and (held := self.senders.get(sender)) is not None:
+            held.noise()
 
     def tick(self, now: float) -> list[Incoming]:
         """Between datagrams: what time lets go on (a sender whose frames agree once their span has passed, if no
