@@ -644,6 +644,22 @@ def parse_soak_realtime(out: Path, _: list[str]) -> dict[str, str]:
     }
 
 
+def parse_soak_flood(out: Path, _: list[str]) -> dict[str, str]:
+    s = load(out / "soak_flood.json")
+    flood, stats = s["flood"], s["processor_stats"]
+    dropped = dict(zip(stats[2::2], stats[3::2], strict=False))
+    return {
+        "soak_flood_sent": f"{s['sent']:,}",
+        "soak_flood_received": f"{s['received']:,}",
+        "soak_flood_missing": f"{dropped.get('lost_frame', 0):,}",
+        "soak_flood_hostile": f"{flood['sent']:,}",
+        "soak_flood_counted": f"{flood['counted']:,}",
+        "soak_flood_kernel": f"{flood['kernel_drops']:,}",
+        "soak_flood_rss": f"{s['verdicts']['rss_spread_kb']} kB",
+        "soak_flood_p99": f"{s['latency_ms']['p99']:.1f} ms",
+    }
+
+
 def parse_soak_inprocess(out: Path, _: list[str]) -> dict[str, str]:
     s = load(out / "soak_inprocess.json")
     return {"soak_inprocess_growth": f"{_checkpoint_growth(s)[2]:+,} kB"}
@@ -843,6 +859,22 @@ JOBS: tuple[Job, ...] = (
         expensive=True,
     ),
     Job(
+        "soak_flood",
+        ("python -m tools.soak --flood 20000 --json $OUT/soak_flood.json",),
+        parse_soak_flood,
+        _q(
+            "soak_flood_sent",
+            "soak_flood_received",
+            "soak_flood_missing",
+            "soak_flood_hostile",
+            "soak_flood_counted",
+            "soak_flood_kernel",
+            "soak_flood_rss",
+            "soak_flood_p99",
+        ),
+        expensive=True,
+    ),
+    Job(
         "soak_realtime",
         ("python -m tools.soak --frames 18000 --json $OUT/soak_realtime.json",),
         parse_soak_realtime,
@@ -913,6 +945,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--images", action="store_true", help="also copy the pictures the docs show from their runs")
     p.add_argument("--check", action="store_true", help="run nothing; exit 1 when a marked value disagrees")
     p.add_argument("--list", action="store_true", help="list the jobs and their commands")
+    p.add_argument(
+        "--outputs",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="with --only JOB: read what the job's commands wrote into DIR (its $OUT, from a run of those same "
+        "commands, e.g. an hour-long soak) instead of running them; the figures are dated by those files",
+    )
     args = p.parse_args(argv)
     if args.list:
         for job in JOBS:
@@ -926,6 +966,10 @@ def main(argv: list[str] | None = None) -> int:
     only = set(args.only.split(",")) if args.only else None
     if only and only - names:
         p.error(f"unknown job(s) {', '.join(sorted(only - names))}; known: {', '.join(sorted(names))}")
+    if args.outputs is not None and (only is None or len(only) != 1):
+        p.error("--outputs reads one job's outputs: give that job with --only")
+    if args.outputs is not None and not args.outputs.is_dir():
+        p.error(f"--outputs {args.outputs}: no such folder")
 
     figures, current, where = read_figures(), document_values(), machine()
     for job in JOBS:
@@ -937,16 +981,25 @@ def main(argv: list[str] | None = None) -> int:
             continue
         print(f"{job.name}: {job.command}", file=sys.stderr, flush=True)
         start = time.monotonic()
-        with tempfile.TemporaryDirectory(prefix="figures_") as tmp:
-            values = job.parse(Path(tmp), run_job(job, Path(tmp)))
-            if set(values) != set(job.makes):
-                raise RuntimeError(f"{job.name} made {sorted(values)}, not {sorted(job.makes)}")
-            if args.images:
-                for src, dst in job.images:
-                    shutil.copyfile(Path(tmp) / src, ROOT / dst)
-                    print(f"  copied {dst}", file=sys.stderr)
-        when = dt.datetime.now(dt.UTC).isoformat(timespec="seconds")
-        seconds = round(time.monotonic() - start, 1)
+        if args.outputs is not None:
+            try:
+                values = job.parse(args.outputs, [])
+            except (OSError, KeyError, IndexError, ValueError) as exc:
+                p.error(f"--outputs {args.outputs}: {job.name}'s outputs cannot be read there ({exc})")
+            newest = max(f.stat().st_mtime for f in args.outputs.iterdir() if f.is_file())
+            when = dt.datetime.fromtimestamp(newest, dt.UTC).isoformat(timespec="seconds")
+            seconds = None
+        else:
+            with tempfile.TemporaryDirectory(prefix="figures_") as tmp:
+                values = job.parse(Path(tmp), run_job(job, Path(tmp)))
+                if args.images:
+                    for src, dst in job.images:
+                        shutil.copyfile(Path(tmp) / src, ROOT / dst)
+                        print(f"  copied {dst}", file=sys.stderr)
+            when = dt.datetime.now(dt.UTC).isoformat(timespec="seconds")
+            seconds = round(time.monotonic() - start, 1)
+        if set(values) != set(job.makes):
+            raise RuntimeError(f"{job.name} made {sorted(values)}, not {sorted(job.makes)}")
         for name, value in values.items():
             old = figures.get(name, {}).get("value")
             changed = "" if old is None or old == value else (f" (was {old})" if "\n" not in value else " (changed)")

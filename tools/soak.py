@@ -385,6 +385,7 @@ def soak(
         "stalls": stalls,
         "anticipations": outputs.plans,
         "processor_stats": outputs.stats,
+        "missing": missing_frames(outputs.stats),
         "flood": {
             "rate": flood,
             "from": flood_from,
@@ -431,6 +432,12 @@ def udp_drops(port: int) -> int:
             if len(fields) > 2 and fields[1] == local:
                 return int(fields[-1])
     return 0
+
+
+def missing_frames(stats: list) -> int:
+    """Frames that came back as missing: the processor's ``lost_frame`` count (a valid frame's datagram lost on
+    the way, here to the kernel's drops at a full socket), from its last ``/anticipation/stats``."""
+    return int(dict(zip(stats[2::2], stats[3::2], strict=False)).get("lost_frame", 0)) if stats else 0
 
 
 def counted(stats: list) -> int:
@@ -616,7 +623,12 @@ def verdicts(result: dict) -> dict:
         frames = [c["frames"] for c in result["checkpoints"][1:]]
         out["rss_slope_kb_per_20000"] = float(np.polyfit(frames, after, 1)[0] * 20000)
     if "lost" in result:
-        out["none_lost"] = result["lost"] == 0 and result["out_of_order"] == 0 and result["duplicated"] == 0
+        out["none_lost"] = (
+            result["lost"] == 0
+            and result["out_of_order"] == 0
+            and result["duplicated"] == 0
+            and result.get("missing", 0) == 0
+        )
     flood = result.get("flood")
     if flood:
         out["flood_counted"] = flood["counted"] >= flood["sent"] - flood["send_errors"] - flood["kernel_drops"]
@@ -664,7 +676,10 @@ def table(result: dict, verdict: dict) -> str:
     )
     lines += ["", f"verdict: RSS flat within 1 MB after the first checkpoint: {rss}"]
     if "none_lost" in verdict:
-        lines.append(f"verdict: 0 lost: {'yes' if verdict['none_lost'] else 'NO'}")
+        lines.append(
+            f"verdict: 0 lost: {'yes' if verdict['none_lost'] else 'NO'} ({result.get('missing', 0)} came back as "
+            "missing frames: their datagrams were lost on the way)"
+        )
     flood = result.get("flood")
     if flood:
         lines.append(
