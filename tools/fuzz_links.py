@@ -31,10 +31,8 @@ datagrams sent, kind by kind (the tool waits for the next stats between two kind
 per kind: datagrams sent, the processor's CPU per datagram (its main thread's ``schedstat``), the outcome (ok,
 crashed, stalled, ended, frames differ, output stopped) and whether every datagram was counted.
 
-Everything goes over 127.0.0.1, every wait is bounded, the processor is killed at the end in any case. The bundled
-sample played forth and back for more than 1,584 frames crashes today's processor (the refined planner samples a
-rise's mirror time older than its ring holds: ``IndexError`` in ``stream.processor.ring``); long runs take the
-whole recording, ``--take ../shared/data/arkit/alex_rom_3.csv``.
+Everything goes over 127.0.0.1, every wait is bounded, the processor is killed at the end in any case. Long runs
+take the whole recording, ``--take ../shared/data/arkit/alex_rom_3.csv``.
 
 Run from the repository root (as a module: it imports ``tools.common``)::
 
