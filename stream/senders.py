@@ -6,9 +6,11 @@ or Live Link packets, VMC's frames), and the first whose frames agree (`stream.s
 the window of the one before, most of the sender's frames and over `stream.sequence.SPAN_S` at least: a flood of
 frames of any number never agrees, a burst that stops only if nobody else sends) is followed: its held frames go on, the
 others' are dropped as ``other_sender``. A sender's frames are held in up to `RUNS` runs (`Held`), so frames of
-other numbers from its address (strays, forgeries) do not undo what it has sent. A datagram of a candidate that is
-dropped unread (malformed, not a frame) counts as one of its frames that does not agree (`Held.noise`): a source
-that sends mostly junk beside a few consistent frames (a flood) is no sender, however its frames line up.
+other numbers from its address (strays, forgeries) do not undo what it has sent. While two or more candidates
+compete, a candidate's datagrams dropped unread (malformed, not a frame: `Held.noise`) count as its frames that do
+not agree: a source that sends mostly junk beside a few consistent frames (a flood from another socket) loses to
+the sender sending frames. Alone, a source is judged on its frames only (junk forged with its address does not
+stop it being followed).
 While the followed sender is heard (a frame within `stream.sequence.SILENCE_S`), every other sender's datagram is
 ``other_sender`` at once, counted without being read: a flood from elsewhere costs a lookup a datagram. Once it has
 been silent that long, the others are candidates again and the next to agree is followed (``/face/frame``: as a
@@ -104,6 +106,10 @@ class Senders(Generic[C]):
         held = self.candidates.get(sender)
         return held is not None and all(t <= held[1] for s, (_, t) in self.candidates.items() if s != sender)
 
+    def contested(self) -> bool:
+        """Whether two or more candidates compete to be followed."""
+        return len(self.candidates) > 1
+
     def best(self) -> Hashable | None:
         """The candidate with the most agreeing frames (the earliest of equals), or None: at the end of the stream,
         what a sender sent before it could agree is followed rather than lost."""
@@ -130,14 +136,16 @@ class Held(Generic[T]):
     def __init__(self) -> None:
         self.runs: list[Run[T]] = []
         self.sent = 0  # frame messages held so far
+        self.junk = 0  # datagrams dropped unread (`noise`)
 
     @property
     def agreed(self) -> int:
         return max((r.agreed for r in self.runs), default=0)
 
     def noise(self) -> None:
-        """One datagram of this sender's dropped unread: a frame of its that agrees with none of its runs."""
-        self.sent += 1
+        """One datagram of this sender's dropped unread: while candidates compete, a frame of its that agrees with
+        none of its runs."""
+        self.junk += 1
 
     def hold(
         self, index: int, item: T, now: float, window: int = WINDOW, tag: object = None
@@ -156,9 +164,15 @@ class Held(Generic[T]):
         self.sent += 1
         return run, pushed_out, run.add(index, item, now)
 
-    def agreeing(self, now: float, agree: int = AGREE, span_s: float = SPAN_S) -> Run[T] | None:
-        """The run whose frames agree (one frame spans nothing), or None."""
+    def agreeing(
+        self, now: float, agree: int = AGREE, span_s: float = SPAN_S, contested: bool = False
+    ) -> Run[T] | None:
+        """The run whose frames agree (one frame spans nothing), or None; `contested`: another candidate competes,
+        and this one's junk counts against it."""
+        junk = self.junk if contested else 0
         for r in self.runs:
-            if r.agreed >= agree and 2 * len(r.items) >= self.sent - r.base and (agree <= 1 or now - r.since >= span_s):
+            if r.agreed < agree or 2 * len(r.items) < self.sent - r.base + junk:
+                continue
+            if agree <= 1 or now - r.since >= span_s:
                 return r
         return None

@@ -196,21 +196,29 @@ def test_a_flood_from_another_sender_is_counted_unread():
     assert calls == [] and run.source.dropped == {"other_sender": 1000}
 
 
-def test_a_flood_of_junk_with_consistent_frames_in_it_is_no_sender():
-    # From the start, before the real sender: a source sending its own consistent frames 40..59 over 20 ms, each
-    # among nine junk datagrams. Its frames agree with one another, but most of what it sends is junk.
+def test_a_flood_of_junk_with_consistent_frames_in_it_loses_to_the_sender():
+    # From the show's start, beside the real sender: a source sending its own consistent frames (40, 41, ...), each
+    # among nine junk datagrams and a little ahead of the real one's. Its frames agree with one another, but while
+    # the two compete its junk counts against it.
     run = Run(FaceSource(POINTS))
-    for k in range(40, 60):
-        run.send(frame(k), OTHER, dt=0.001)
+    for k in range(100):
+        run.send(frame(40 + k), OTHER, dt=DT / 2)
         for _ in range(9):
             run.send(b"\x00" * 64, OTHER)
-    assert run.out == []  # not followed
-    for k in range(100):
-        run.send(frame(k), dt=DT)
-        run.send(b"\x00" * 64, OTHER)  # it goes on sending junk: dropped unread once the real one is followed
+        run.send(frame(k), dt=DT / 2)
     run.out += run.source.finish()
     assert_take(run.out, 100)
-    assert run.source.dropped["other_sender"] >= 20 + 97
+    assert run.source.dropped["other_sender"] >= 97 * 10
+
+
+def test_junk_from_the_senders_own_address_alone_does_not_stop_it_being_followed():
+    # Nobody competes: the sender is judged on its frames (junk forged with its address is counted and dropped).
+    run = Run(FaceSource(POINTS))
+    for k in range(30):
+        run.send(frame(k), dt=DT)
+        for _ in range(9):
+            run.send(b"\x00" * 64)
+    assert [f.index for f in run.out] == list(range(30 - len(run.out), 30)) and len(run.out) >= 27
 
 
 def test_a_bundle_of_empty_bundles_is_counted_after_a_bounded_walk(monkeypatch):

@@ -192,7 +192,7 @@ class LlfSource:
         other sent since; ``stream.sequence.Window.tick``)."""
         out = []
         for sender, (candidate, _) in self.senders.candidates.items():
-            run = candidate.held.agreeing(now, self.agree)
+            run = candidate.held.agreeing(now, self.agree, contested=self.senders.contested())
             if run is not None and self.senders.uncontested(sender):
                 out = self._follow(sender, run, now)
                 break
@@ -239,7 +239,7 @@ class LlfSource:
             self.drop("other_sender")
         if candidate.agreed > agreed:  # a frame it had not sent: a sender, maybe (one frame over and over is not)
             self.heard = now
-        ready = candidate.held.agreeing(now, self.agree)
+        ready = candidate.held.agreeing(now, self.agree, contested=self.senders.contested())
         return self._follow(sender, ready, now) if ready is not None else []
 
     def _follow(self, sender: Hashable, run: Run[tuple[LiveLinkFrame, float]], now: float) -> list[Incoming]:

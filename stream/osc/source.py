@@ -123,7 +123,7 @@ class FaceSource:
         other sent since); the end once its grace has passed."""
         frames = []
         for sender, (held, _) in self.senders.candidates.items():
-            run = held.agreeing(now, self.agree)
+            run = held.agreeing(now, self.agree, contested=self.senders.contested())
             if run is not None and self.senders.uncontested(sender):
                 frames += self._follow(sender, run, now)
                 break
@@ -177,7 +177,7 @@ class FaceSource:
             self.assembler.drop("other_sender")
         if held.agreed > agreed:  # a frame it had not sent: a sender, maybe (one frame over and over is not)
             self.heard = now
-        ready = held.agreeing(now, self.agree)
+        ready = held.agreeing(now, self.agree, contested=self.senders.contested())
         return self._follow(sender, ready, now) if ready is not None else []
 
     def _follow(self, sender: Hashable, run: Run[list], now: float) -> list[Frame]:
