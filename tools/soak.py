@@ -342,7 +342,7 @@ def soak(
         if flooder is not None:
             flooder.join(timeout=30)
             hostile = queue.get(timeout=10)
-            kernel_drops = udp_drops(target[1])
+            kernel_drops = kernel_drops_at(proc.pid, target[1])
         tx.send(encode_end())
         deadline = time.perf_counter() + 10.0 + lookahead / fps
         while outputs.count < frames and time.perf_counter() < deadline:
@@ -423,15 +423,16 @@ def start_flood(base: np.ndarray, fps: float, max_datagram: int, rate: float, se
     return process, queue
 
 
-def udp_drops(port: int) -> int:
-    """Datagrams the kernel dropped at the UDP socket bound to 127.0.0.1:``port`` (``/proc/net/udp``)."""
-    local = f"0100007F:{port:04X}"
-    with open("/proc/net/udp", encoding="ascii") as fh:
-        for line in fh:
-            fields = line.split()
-            if len(fields) > 2 and fields[1] == local:
-                return int(fields[-1])
-    return 0
+def kernel_drops_at(pid: int, port: int) -> int:
+    """Datagrams the kernel dropped at the processor's socket on 127.0.0.1:``port`` (``tools.fuzz_osc.Monitor``)."""
+    from tools.fuzz_osc import Monitor
+
+    mon = Monitor(pid, port)
+    try:
+        queue = mon.queue()
+    finally:
+        mon.close()
+    return queue[1] if queue else 0
 
 
 def missing_frames(stats: list) -> int:
@@ -811,5 +812,14 @@ def main(argv: list[str] | None = None) -> int:
     return 0 if all(v is not False for k, v in verdict.items() if k in gates) else 1
 
 
+def _main() -> int:
+    """`main`, with Ctrl-C one line: the processor and the flood are stopped on the way out, nothing is written."""
+    try:
+        return main()
+    except KeyboardInterrupt:
+        print("soak: interrupted; the processor and the flood are stopped, nothing written", file=sys.stderr)
+        return 130
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(_main())
