@@ -98,7 +98,7 @@ def run(args: argparse.Namespace, records: list[dict], job: dict, model: str | N
                     cluster.close()
                 marks.append(time.perf_counter())
         finally:
-            sweep(records)
+            sweep(records, outdir)
             for r in records:
                 if r["status"] == "pending":
                     r["status"] = "cancelled"

@@ -47,13 +47,15 @@ def write_summaries(outdir: Path, meta: dict, records: list[dict]) -> None:
         tmp.write_text(text.getvalue())
 
 
-def sweep(records: list[dict]) -> None:
-    """Remove what a killed writer left: the temporary files `atomic_output` makes beside each output."""
-    for r in records:
-        for key in ("output", "report"):
-            target = Path(r[key])
-            for tmp in target.parent.glob(f".{glob.escape(target.name)}.*.tmp{target.suffix.lower()}"):
-                tmp.unlink(missing_ok=True)
+def sweep(records: list[dict], outdir: Path | None = None) -> None:
+    """Remove what a killed writer left: the temporary files `atomic_output` makes beside each output, and with
+    `outdir` beside the summaries (an interrupt can land while one is written)."""
+    targets = [Path(r[key]) for r in records for key in ("output", "report")]
+    if outdir is not None:
+        targets += [outdir / SUMMARY_JSON, outdir / SUMMARY_CSV]
+    for target in targets:
+        for tmp in target.parent.glob(f".{glob.escape(target.name)}.*.tmp{target.suffix.lower()}"):
+            tmp.unlink(missing_ok=True)
 
 
 def progress_bar(done: int, failed: int, total: int, elapsed: float, width: int = 30) -> str:

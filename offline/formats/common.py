@@ -55,7 +55,7 @@ def atomic_output(path: str | os.PathLike[str]) -> Iterator[Path]:
         os.replace(tmp, target)
     except BaseException:
         if created:
-            with contextlib.suppress(OSError):
+            with contextlib.suppress(OSError), _signals_deferred():  # a second Ctrl-C must not leave it either
                 tmp.unlink()
         raise
 
