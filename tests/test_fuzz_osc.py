@@ -291,6 +291,19 @@ def test_the_plan_keeps_episodes_apart_and_is_the_same_for_a_seed():
     assert fz.build_plan([], 0, 0, lookahead, 5, frames=plan.frames).frames == plan.frames
 
 
+def test_the_plan_keeps_bursts_small_and_the_quiet_long_enough_for_the_stats():
+    """A sender held back by long bursts would be quiet long enough for three forged frames to pass for a
+    restart: bursts hold at most ``per_frame`` datagrams (the chunk flood's one index aside), episodes grow."""
+    plan = fz.build_plan(list(fz.KINDS), 100_000, 4000, 6, seed=2, per_frame=20, quiet=72)
+    assert sum(n for _, n in plan.bursts.values()) == 100_000
+    for kind, n in plan.bursts.values():
+        assert n <= 20 or kind == "chunk_flood"
+    for a, b in zip(plan.episodes, plan.episodes[1:], strict=False):
+        assert b.start - (a.start + a.frames) == 72
+    episode = next(e for e in plan.episodes if e.kind == "random_bytes")
+    assert episode.frames >= plan.counts["random_bytes"] / 2 / 20
+
+
 def test_pingpong_goes_forth_and_back():
     assert fz.pingpong(9, 4).tolist() == [0, 1, 2, 3, 2, 1, 0, 1, 2]
     assert fz.pingpong(3, 1).tolist() == [0, 0, 0]

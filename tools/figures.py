@@ -509,7 +509,7 @@ def parse_bench_batch(out: Path, _: list[str]) -> dict[str, str]:
 FUZZ_CHECKS = (
     ("frames", "every valid frame equal to a clean run's"),
     ("drops", "every drop counted by reason"),
-    ("time", "no datagram over 5 ms"),
+    ("time", "no datagram over 0.5 ms of CPU"),
     ("memory", "memory flat"),
     ("alive", "the processor stays up"),
 )
@@ -819,7 +819,13 @@ JOBS: tuple[Job, ...] = (
         ),
         expensive=True,
     ),
-    Job("fuzz_osc", ("python -m tools.fuzz_osc --json $OUT/fuzz.json",), parse_fuzz, _q("fuzz"), expensive=True),
+    Job(
+        "fuzz_osc",
+        ("python -m tools.fuzz_osc --hostile 1000000 --limit-ms 0.5 --timeout 5400 --json $OUT/fuzz.json",),
+        parse_fuzz,
+        _q("fuzz"),
+        expensive=True,
+    ),
     Job(
         "fuzz_flood",
         ("python -m tools.fuzz_flood --flood 20000 --seconds 4 --json $OUT/flood.json",),

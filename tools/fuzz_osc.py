@@ -18,11 +18,15 @@ with status 0). A hostile datagram after which output frames leave was taken as 
 A valid frame whose output does not leave when input ``k + L`` is in froze the output; an output frame that
 differs from the clean run's (positions, time, components and plans, to the bit) was corrupted.
 
-Hostile traffic comes in episodes: one kind for ``L + 1`` frames (a burst before each frame, or between its
-first and second chunks for ``mid_frame``), then ``L + 1`` quiet frames, so an output frame that differs can
-depend on one episode only: its kind is to blame. First every kind once (in seeded order), then every kind
-again. After each episode the tool waits for the processor's next ``/anticipation/stats`` (once a second), so
-each stretch between two of them holds one kind's datagrams. When a kind crashes, stalls, ends the stream, is
+Hostile traffic comes in episodes: one kind for at least ``L + 1`` frames, a burst of at most ``--per-frame``
+(20) datagrams before each frame (or between its first and second chunks for ``mid_frame``; the chunk flood is
+one burst, for one index), so an episode lasts as many frames as its datagrams need; then at least 1.2 s of quiet
+frames (and ``L + 1``), so an output frame that differs can depend on one episode only: its kind is to blame.
+First every kind once (in seeded order), then every kind again. The valid frames go in real time at the take's
+rate, the bursts between them: a sender held back for a whole burst would be quiet long enough (the processor's
+0.25 s) for three forged frames from its own socket, agreeing, to be followed as a restart, which is what a real
+restart looks like. Before the next episode the tool has seen the processor's next ``/anticipation/stats`` (once
+a second, within the quiet frames), so each stretch between two of them holds one kind's datagrams. When a kind crashes, stalls, ends the stream, is
 taken as a frame, freezes or corrupts the output, the round stops there (after ``/face/end``, to see how the
 processor ends), that kind is set aside and a new round starts with a fresh processor and the other kinds, until
 a round runs to its end (or ``--timeout``). Kinds that cost more than ``--limit-ms`` a datagram ``--max-slow``
@@ -60,7 +64,7 @@ status 0 unless ``--check`` (then 1 when a check fails).
 
 Run from the repository root (as a module: it imports ``tools.common``)::
 
-    python -m tools.fuzz_osc [--hostile 100000] [--seed 0] [--kinds a,b] [--timeout 300] [--json OUT] [--check]
+    python -m tools.fuzz_osc [--hostile 100000] [--per-frame 20] [--seed 0] [--kinds a,b] [--timeout 300] [--json OUT] [--check]
                              [--root CHECKOUT] [--take TAKE] [--model MODEL]
 """
 
@@ -128,6 +132,8 @@ IMMEDIATELY = 1  # OSC timetag
 START_TIMEOUT_S = 60.0
 LISTENING = re.compile(r"listening for \S+ on ([0-9.]+):(\d+)")
 SO_TIMESTAMPNS = 35  # Linux; Python's socket module does not name it
+PER_FRAME = 20  # hostile datagrams before one valid frame at most (but the chunk flood's one burst)
+STATS_GAP_S = 1.2  # quiet frames between episodes last this long: the once-a-second stats comes in them
 QUIET_NS = 2_000_000  # asleep with an empty socket this long after a send, and not scheduled: it was handled
 
 UNPARSABLE = ("unparsable",)
@@ -875,30 +881,51 @@ def budgets(kinds: list[Kind], total: int, flood: int) -> dict[str, int]:
     return out
 
 
-def build_plan(kinds: list[Kind], total: int, flood: int, lookahead: int, seed: int, frames: int = 0) -> Plan:
-    """Episodes of ``L + 1`` frames each, ``L + 1`` quiet frames before each; at least ``frames`` frames."""
+def build_plan(
+    kinds: list[Kind],
+    total: int,
+    flood: int,
+    lookahead: int,
+    seed: int,
+    frames: int = 0,
+    per_frame: int = PER_FRAME,
+    quiet: int = 0,
+) -> Plan:
+    """Episodes of at least ``L + 1`` frames, long enough that no burst but the chunk flood's holds more than
+    ``per_frame`` datagrams, and at least ``max(L + 1, quiet)`` quiet frames before each; at least ``frames``
+    frames in all."""
     rng = np.random.default_rng([seed, 1_000_003])
-    quiet = length = lookahead + 1
+    quiet = max(lookahead + 1, quiet)
     counts = budgets(kinds, total, flood)
+    by_name = {k.name: k for k in kinds}
     order = []
     for pass_no in (1, 2):
         names = [k.name for k in kinds if k.episodes >= pass_no]
         order += [(names[i], pass_no) for i in rng.permutation(len(names))]
-    episodes = [Episode(name, quiet + i * (length + quiet), length, p) for i, (name, p) in enumerate(order)]
-    pass1 = sum(1 for _, p in order if p == 1)
-    pass1_end = quiet + pass1 * (length + quiet)
-    frames = max(frames, quiet + len(order) * (length + quiet) + quiet)
-    bursts: dict[int, tuple[str, int]] = {}
+    shares: dict[tuple[str, int], int] = {}  # (kind, pass) -> its datagrams in that episode
     for name, count in counts.items():
-        mine = [e for e in episodes if e.kind == name]
-        if name == "chunk_flood":  # one burst: one index
-            slots = [mine[0].start]
-        else:
-            slots = [e.start + j for e in mine for j in range(e.frames)]
-        sizes = rng.multinomial(count, np.full(len(slots), 1.0 / len(slots))) if count else np.zeros(len(slots))
-        for frame, size in zip(slots, sizes, strict=True):
+        n = by_name[name].episodes
+        for p in range(1, n + 1):
+            shares[name, p] = count // n + (p <= count % n)
+    episodes, start = [], quiet
+    for name, p in order:
+        share = shares.get((name, p), 0)
+        length = lookahead + 1 if name == "chunk_flood" else max(lookahead + 1, -(-share // max(per_frame, 1)))
+        episodes.append(Episode(name, start, length, p))
+        start += length + quiet
+    pass1_end = next((e.start for e in episodes if e.pass_no == 2), start)
+    frames = max(frames, start + quiet)
+    bursts: dict[int, tuple[str, int]] = {}
+    for e in episodes:
+        share = shares.get((e.kind, e.pass_no), 0)
+        if e.kind == "chunk_flood":  # one burst: one index
+            sizes = [share]
+        else:  # spread evenly, the odd ones at random frames
+            sizes = [share // e.frames + (j < share % e.frames) for j in range(e.frames)]
+            sizes = [sizes[j] for j in rng.permutation(e.frames)]
+        for j, size in enumerate(sizes):
             if size:
-                bursts[frame] = (name, int(size))
+                bursts[e.start + j] = (e.kind, int(size))
     return Plan(frames, quiet, episodes, bursts, counts, pass1_end)
 
 
@@ -1424,6 +1451,7 @@ class RoundRunner:
         self.stats_read = 0
         # After each episode, wait for the next stats message: each stretch then holds one kind.
         self.episode_ends = {e.start + e.frames for e in plan.episodes}
+        self.episode_starts = {e.start for e in plan.episodes}
         self.completed = 0  # frames whose last chunk is sent
         self.sent_ns: dict[int, int] = {}  # per frame, when its last chunk was sent (CLOCK_REALTIME)
 
@@ -1462,19 +1490,35 @@ class RoundRunner:
         return res
 
     def _stream(self) -> None:
+        """The frames in real time at the take's rate when hostile traffic comes between them (a sender held back
+        by the bursts would be quiet long enough to make a restart of three forged frames look real); the clean
+        run as fast as the processor takes them."""
         s, plan, res = self.s, self.plan, self.res
         res.rss_kb["start"] = self.mon.rss_kb()
+        period, paced = 1.0 / s.fps, bool(self.kinds)
+        due = time.monotonic()
+        awaiting: int | None = None  # stats read when the last episode ended: the next one waits for a newer
         for k in range(plan.frames):
             if time.monotonic() > self.deadline:
                 raise _RoundStoppedError(self._timeout(k))
             if k == plan.pass1_end:
                 res.rss_kb["after_pass_1"] = self.mon.rss_kb()
             if k in self.episode_ends:
-                self._await_stats(1.5)
+                awaiting = self.stats_read
+            if k in self.episode_starts and awaiting is not None:
+                self._await_stats(awaiting, 1.5)  # each stretch between two stats holds one kind
+                awaiting, due = None, time.monotonic()
             burst = plan.bursts.get(k)
             kind, count = (self.kinds[burst[0]], burst[1]) if burst else (None, 0)
             if kind is not None and not kind.mid_frame:
                 self._burst(k, kind, count, mid=False)
+            if paced:
+                now = time.monotonic()
+                if now < due:
+                    time.sleep(due - now)
+                elif now - due > 4 * period:  # a long burst (the chunk flood): on from here, no rush to catch up
+                    due = now
+                due += period
             dgrams = s.frames[k]
             for c, data in enumerate(dgrams):
                 self._valid(k, data, last=c == len(dgrams) - 1)
@@ -1537,9 +1581,9 @@ class RoundRunner:
             self.ledger.stats(self.outputs.stats_log[self.stats_read], straddle)
             self.stats_read += 1
 
-    def _await_stats(self, timeout_s: float) -> None:
+    def _await_stats(self, seen: int, timeout_s: float) -> None:
+        """Until a stats message after the first ``seen`` has come (bounded)."""
         deadline = time.monotonic() + timeout_s
-        seen = self.stats_read
         while self.stats_read == seen and time.monotonic() < deadline:
             select.select([self.outputs.sock], [], [], 0.05)
             self._poll(straddle=False)
@@ -2138,6 +2182,12 @@ def main(argv: list[str] | None = None) -> int:
         default=40_000,
         help="chunk_flood's datagrams (at most half of --hostile; default: %(default)s)",
     )
+    p.add_argument(
+        "--per-frame",
+        type=int,
+        default=PER_FRAME,
+        help="hostile datagrams before one valid frame at most, the chunk flood's burst aside (default: %(default)s)",
+    )
     p.add_argument("--limit-ms", type=float, default=5.0, help="CPU per datagram allowed (default: %(default)s)")
     p.add_argument("--memory-mb", type=float, default=1.0, help="VmRSS growth allowed (default: %(default)s)")
     p.add_argument(
@@ -2167,8 +2217,18 @@ def main(argv: list[str] | None = None) -> int:
         kinds = parse_kinds(args.kinds)
     except argparse.ArgumentTypeError as exc:
         p.error(str(exc))
-    if args.hostile < 1 or args.chunk_bytes < 108 or args.chunk_bytes > MAX_UDP or args.stall <= 0 or args.timeout < 30:
-        p.error("--hostile must be at least 1, --chunk-bytes 108..65507, --stall positive, --timeout at least 30")
+    if (
+        args.hostile < 1
+        or args.per_frame < 1
+        or args.chunk_bytes < 108
+        or args.chunk_bytes > MAX_UDP
+        or args.stall <= 0
+        or args.timeout < 30
+    ):
+        p.error(
+            "--hostile and --per-frame must be at least 1, --chunk-bytes 108..65507, --stall positive, "
+            "--timeout at least 30"
+        )
     if not sys.platform.startswith("linux"):
         p.error("this benchmark watches the processor through Linux's /proc")
     signal.signal(signal.SIGTERM, _terminated)  # so that the processor is killed on the way out
@@ -2191,8 +2251,16 @@ def main(argv: list[str] | None = None) -> int:
             if why:
                 print(f"fuzz_osc: cannot learn a model: {why}", file=sys.stderr)
                 return 1 if args.check else 0
-        plan1 = build_plan(kinds, args.hostile, args.chunk_flood, lookahead, args.seed)
-        frames = plan1.frames
+        quiet = math.ceil(STATS_GAP_S * fps)
+
+        def plan_for(active: list[Kind], frames: int = 0) -> Plan:
+            return build_plan(
+                active, args.hostile, args.chunk_flood, lookahead, args.seed, frames, args.per_frame, quiet
+            )
+
+        # Room for every round: a round without a kind shares its datagrams among the others' longer episodes.
+        frames = max((plan_for(kinds[:i] + kinds[i + 1 :]).frames for i in range(len(kinds))), default=0)
+        frames = max(frames, plan_for(kinds).frames) * 11 // 10
         dgrams, layouts, stream_positions, times = stream_frames(positions, frames, fps, encode, args.chunk_bytes)
         if any(len(layout) < 2 for layout in layouts) and any(k.mid_frame for k in kinds):
             log("frames of one chunk have no middle: mid_frame is left out (a smaller --chunk-bytes keeps it)")
@@ -2229,7 +2297,18 @@ def main(argv: list[str] | None = None) -> int:
         rounds: list[RoundResult] = []
         active = list(kinds)
         while active:
-            plan = build_plan(active, args.hostile, args.chunk_flood, lookahead, args.seed, frames)
+            plan = plan_for(active, frames)
+            if plan.frames > frames:  # several kinds set aside: denser bursts, the same frames
+                plan = build_plan(
+                    active,
+                    args.hostile,
+                    args.chunk_flood,
+                    lookahead,
+                    args.seed,
+                    frames,
+                    math.ceil(args.per_frame * plan.frames / frames) + 1,
+                    quiet,
+                )
             r = RoundRunner(setup, plan, active, clean.reference, len(rounds) + 1, deadline).run()
             rounds.append(r)
             e = r.event
