@@ -25,7 +25,7 @@ from offline.model import Model
 from offline.pool import Pool
 from offline.refined_source import Facts, source_of
 from offline.regions import WeightBounds
-from offline.rise import GraphView, Rise, estimated_rise, onset, point_counts, rise_of
+from offline.rise import GraphView, Rise, Waiting, estimated_rise, onset, point_counts, rise_of
 from offline.search import Candidate, Choice, Trigger, choose, explicit_trigger, trigger_order
 
 
@@ -52,6 +52,8 @@ class RefinedPlan:
     rise_amplitude: float = math.nan  # G_c(t_p) - G_c(o), signed
     owner: int = -1  # the component whose candidate is the source (the trigger's for the counter-pose)
     reach: float = math.nan  # the wind-up's depth on the trigger's graph (after B2's clipping for weights)
+    watch: Waiting | None = None  # a predicted trigger's graph, followed until it reaches the trigger level (S5)
+    aborted: int | None = None  # the output frame whose decisions aborted the wind-up (S5)
 
     @property
     def source_kind(self) -> str:
@@ -124,6 +126,9 @@ class Planner:
         if lookahead is not None:
             wait = min(wait, lookahead - model.settings.filter.reach - 1.0)
         self.wait_frames = max(self.st.thresholds.min_frames, wait)
+        # S5: a rise whose speed predicts the trigger level is decided from this many frames past its crossing
+        # (sooner than ``wait_frames``; it is followed and aborted when it stops short).
+        self.predict_frames = min(PREDICT_FRAMES, self.wait_frames) if self.rf.predict_rises else self.wait_frames
 
     @staticmethod
     def check_model(model: Model) -> None:
@@ -211,6 +216,7 @@ def g_at(view: GraphView, c: int, f: int) -> float:
     return float(view.samples(c, f, f)[0])
 
 
+PREDICT_FRAMES = 1.0  # S5: a rise is predicted from this many frames past its crossing on
 MIN_LEAD = 2  # frames: a fast rise's wind-up before its onset is at least this long
 
 
@@ -308,6 +314,23 @@ def without_moving(
     return kept
 
 
+MAX_EXTREME_SCALE = 10.0  # an estimated extreme is read at most this much beyond the rise seen so far
+
+
+def extreme_scale(trig: Rise, view: GraphView, o: int, g_o: float) -> float:
+    """How far an estimated rise's extreme lies beyond what is seen of it (S5): its estimated rise from ``o`` over
+    the rise to ``extreme_from(o)``, at least 1 and at most `MAX_EXTREME_SCALE`; 1 for a known key pose. A rise
+    decided on its first frames has hardly moved at ``mirror_time``: read there, its counter-pose and its size
+    would be a sliver of the rise the bank predicts."""
+    if trig.known:
+        return 1.0
+    seen = g_at(view, trig.component, math.floor(trig.extreme_from(o)))  # a known sample: mirror_time or o
+    moved, rise = seen - g_o, trig.value - g_o
+    if moved == 0.0 or math.copysign(1.0, moved) != math.copysign(1.0, rise):
+        return 1.0
+    return min(max(rise / moved, 1.0), MAX_EXTREME_SCALE)
+
+
 def facts_of(
     planner: Planner, trig: Rise, ctx: Context, o: int, g_o: float, rises: dict[int, Rise], lead: float = 0.0
 ) -> Facts:
@@ -318,6 +341,7 @@ def facts_of(
     support, weight = planner.falloff.weights(sorted(rises))
     a = float(o) if lead > 0 else o + min(planner.st.ratio * (t_p - o), rf.max_anticipation_s * fps)
     g_rise = {q: rises[q].value - g_at(ctx.view, q, o) for q in rises}
+    scale = extreme_scale(trig, ctx.view, o, g_o)
     held, rise_size = None, 0.0
     if planner.bounds is not None:
         held = np.empty_like(model.x0)
@@ -325,8 +349,9 @@ def facts_of(
         at_p = np.empty_like(model.x0)
         ctx.sample(trig.extreme_from(o), at_p)
         mine = model.members(c)
-        rise_size = float(np.abs(at_p[mine, 0] - held[mine, 0]).max())  # the region's largest channel rise
-    return Facts(trig, o, a, trig.value - g_o, rises, g_rise, support, weight, held, rise_size, lead)
+        # the region's largest channel rise
+        rise_size = scale * float(np.abs(at_p[mine, 0] - held[mine, 0]).max())
+    return Facts(trig, o, a, trig.value - g_o, rises, g_rise, support, weight, held, rise_size, lead, scale)
 
 
 def plan_trigger(planner: Planner, trig: Rise, ctx: Context) -> RefinedPlan | str:
@@ -369,6 +394,7 @@ def plan_trigger(planner: Planner, trig: Rise, ctx: Context) -> RefinedPlan | st
         float(facts.rise_c),
         best.owner,
         float(best.reach),
+        Waiting(trig.expression.start, trig.component) if trig.predicted else None,
     )
 
 

@@ -3,8 +3,10 @@
 A signed segment that started at a crossing waits (``Waiting``) until ``watch`` decides it: at the first output frame
 whose horizon shows it passing the trigger level, lasting R1's shortest rise (or what the lookahead sees past its
 start) and eligible, with its key pose estimated from the pool while unknown (``Planner.estimated``); once its
-capped view is known, as offline decides it. Offline's ``refined_planning`` and the stream's decider run these same
-functions; the plans are then made by ``offline.refined.Planner.plan_all``.
+capped view is known, as offline decides it. Before its graph reaches the trigger level, a rise whose speed predicts
+it (``offline.rise.predicted_top``, S5) is decided on its first frames, and ``follow`` aborts its wind-up when it stops
+short. Offline's ``refined_planning`` and the stream's decider run these same functions; the plans are then made by
+``offline.refined.Planner.plan_all``.
 """
 
 from __future__ import annotations
@@ -20,50 +22,8 @@ from scipy.interpolate import CubicHermiteSpline
 from offline.graph.pieces import Pieces
 from offline.graph.segments import Expression, Segment, expression_of
 from offline.horizon import Knowledge, expression_at
-from offline.refined import Planner
-from offline.rise import GraphView, Rise
-
-
-class Waiting:
-    """A signed segment that started at a crossing and waits for its decision (R11), with the largest ``|G|``
-    seen on it so far (kept up to date one sample at a time, so a segment far below the trigger level costs a
-    comparison a frame)."""
-
-    __slots__ = ("start", "component", "seen", "upto")
-
-    def __init__(self, start: float, component: int):
-        self.start = start
-        self.component = component
-        self.seen = 0.0
-        self.upto = math.ceil(start) - 1
-
-    def update(self, view: GraphView) -> None:
-        hi = math.floor(view.known_end)
-        if hi == self.upto + 1:  # the usual case: one new sample
-            self.seen = max(self.seen, abs(view.value(self.component, hi)))
-            self.upto = hi
-        elif hi > self.upto:
-            g = view.samples(self.component, self.upto + 1, hi)
-            self.seen = max(self.seen, float(np.abs(g).max()))
-            self.upto = hi
-
-    def may_decide(self, planner: Planner, seg: Segment, known: Knowledge) -> bool:
-        """False when :func:`watch` would return None for certain: the segment's capped view is not known yet,
-        and it has not lasted ``min_frames`` or not reached the trigger level by the horizon."""
-        th = planner.st.thresholds
-        c = self.component
-        if (
-            known.ended
-            or seg.end <= known.known_end
-            or seg.start + th.max_expression_s * planner.fps <= known.known_end
-        ):
-            return True
-        # The onset lies in the neutral band, so the estimated size is at most (seen + delta) * points.
-        return (
-            known.known_end - seg.start >= planner.wait_frames
-            and self.seen >= th.trigger_ratio * float(planner.model.amplitude[c])
-            and (self.seen + float(planner.delta[c])) * int(planner.sizes[c]) >= planner.size_floor
-        )
+from offline.refined import Planner, RefinedPlan
+from offline.rise import GraphView, Rise, predicted_top
 
 
 def watch(
@@ -91,10 +51,15 @@ def watch(
         if x is None or abs(x.value) < th.trigger_ratio * amplitude:
             return False
         return planner.rise(view, x)
-    if known.known_end - seg.start < planner.wait_frames:
+    if known.known_end - seg.start < planner.predict_frames:
         return None
     lo, hi = math.ceil(seg.start), math.floor(known.known_end)
-    if hi < lo or np.abs(view.samples(c, lo, hi)).max() < th.trigger_ratio * amplitude:
+    if hi < lo:
+        return None
+    level = th.trigger_ratio * amplitude
+    seen = float(np.abs(view.samples(c, lo, hi)).max())
+    predicted = known.known_end - seg.start < planner.wait_frames or seen < level
+    if predicted and predicted_top(planner, seg, c, known.known_end, view) < planner.rf.predict_margin * level:
         return None
     # Eligibility reads the samples only: the expression (a peak search on the interpolant) is built for
     # the triggers that pass.
@@ -105,4 +70,38 @@ def watch(
     x = expression_at(seg, c, spline(), amplitude, model.fps, th, known, planner.pool.typical())
     if x is None:
         return None
-    return replace(r, expression=x)
+    return replace(r, expression=x, predicted=predicted)
+
+
+def follow(planner: Planner, plans: list[RefinedPlan], view: GraphView, known: Knowledge, k: int) -> list[RefinedPlan]:
+    """S5: the predicted plans' rises as output frame ``k`` knows them; returns the plans aborted now.
+
+    A predicted rise whose graph reaches the trigger level is confirmed (followed no more). One that falls back
+    by ``hump_drop`` of its largest ``|G|`` first, or has stopped rising at its estimated key pose, or is still
+    short of the level when the take ends, was a twitch: its window releases into the input from ``k`` over
+    ``abort_fade_s`` or twice the wind-up's length, whichever is longer. Plans whose windows are past (``end <= k - 1``) are followed no more."""
+    rf, th, amplitude = planner.rf, planner.st.thresholds, planner.model.amplitude
+    out = []
+    for p in plans:
+        w = p.watch
+        if w is None:
+            continue
+        if p.window.end <= k - 1:
+            p.watch = None
+            continue
+        w.update(view)
+        if w.seen >= th.trigger_ratio * float(amplitude[w.component]):
+            p.watch = None
+            continue
+        sign = p.rise.expression.sign
+        fell = sign * w.last <= (1.0 - rf.hump_drop) * w.seen
+        stopped = known.known_end >= p.rise.peak and sign * (w.last - w.before) <= 0.0
+        if not (fell or stopped or known.ended):
+            continue
+        p.watch = None
+        if k < p.window.peak:
+            w = p.window  # over at least twice the wind-up's length: e falls no faster than the wind-up raised it
+            p.window = w.aborted(k, max(rf.abort_fade_s * planner.fps, 2.0 * (w.anticipation_end - w.onset)))
+            p.aborted = k
+            out.append(p)
+    return out

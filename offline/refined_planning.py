@@ -18,8 +18,8 @@ from offline.horizon import knowledge, known_by
 from offline.model import Model
 from offline.pool import Confirmations, Pool
 from offline.refined import Context, Planner, RefinedPlan, explicit_rises, size_order
-from offline.refined_live import Waiting, watch
-from offline.rise import ArrayView
+from offline.refined_live import follow, watch
+from offline.rise import ArrayView, Waiting
 
 
 def plan_refined(
@@ -85,12 +85,16 @@ def plan_refined(
         if seg.sign != 0 and seg.start_crossing
     )
     pending: list[tuple[Waiting, Segment]] = []
+    followed: list[RefinedPlan] = []  # the predicted plans not yet confirmed or aborted (S5)
     i = 0
     for k in range(total):
         known = knowledge(k, horizon, reach, total)
         while i < len(starts) and starts[i][0] <= known.known_end:
             pending.append((Waiting(starts[i][0], starts[i][1]), starts[i][2]))
             i += 1
+        if followed:
+            follow(planner, followed, full.at(known.known_end), known, k)
+            followed = [p for p in followed if p.watch is not None]
         if not pending:
             continue
         confirmed.feed(pool, known.known_end)
@@ -118,5 +122,7 @@ def plan_refined(
                 [r for r in per if known.ended or known_by(r.expression, model.fps, st.thresholds) <= known.known_end]
                 for per in rises
             ]
+            made = len(plans)
             keep(planner.plan_all(decided, Context(k, view, others, pool.current(), sample)))
+            followed += [p for p in plans[made:] if p.watch is not None]
     return sorted(plans, key=lambda p: p.window.onset), skipped

@@ -81,6 +81,9 @@ class Facts:
         For a blendshape model, the largest rise of a channel of the trigger's region (B2's size bound); else 0.
     lead : float
         A fast rise's wind-up before its onset, in frames (then ``anticipation_end`` is ``o``); 0 otherwise.
+    extreme_scale : float
+        An estimated rise's extreme read this much beyond what is seen of it (``offline.refined.extreme_scale``);
+        1 for a known key pose.
     """
 
     rise: Rise
@@ -94,6 +97,7 @@ class Facts:
     held: np.ndarray | None
     rise_size: float
     lead: float = 0.0
+    extreme_scale: float = 1.0
 
     @property
     def component(self) -> int:
@@ -257,7 +261,7 @@ def counter_pose(parts: PlannerParts, facts: Facts, sample: Sampler) -> Option |
         sample(float(facts.onset), held)
     mine = model.members(c)
     delta = np.zeros_like(model.x0)
-    delta[mine] = held[mine] - at[mine]
+    delta[mine] = facts.extreme_scale * (held[mine] - at[mine])
     if parts.bounds is not None:
         project_on_axis(delta, model.axis, mine)  # B1: -(u u^T)(W(t_p) - W(o)) on the region
     g_delta = model.graph_values(delta)

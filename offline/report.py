@@ -128,6 +128,8 @@ def refined_target(p, model: Model) -> dict:
         "rise": p.rise_amplitude,
         "size": p.rise.size,
         "estimated_peak": not p.rise.known,
+        "predicted": p.rise.predicted,
+        "aborted": p.aborted,
         "candidates": [
             {"component": q, "expression_peak": p.choice.own[q].peak, "peak": cand.peak, "cost": cost}
             for q, (cand, cost) in sorted(p.choice.picked.items())
@@ -164,7 +166,9 @@ def summary(report: dict) -> str:
         f"{report['frames']} frames x {report['points']} {unit} at {report['fps']:g} fps: "
         f"{len(report['components'])} components, {len(report['expressions'])} expressions "
         f"({sum(x['complete'] for x in report['expressions'])} complete), "
-        f"{len(report['targets'])} anticipations, {len(report['skipped'])} skipped"
+        f"{len(report['targets'])} anticipations"
+        + (f" ({aborted} aborted)" if (aborted := sum(t.get("aborted") is not None for t in report["targets"])) else "")
+        + f", {len(report['skipped'])} skipped"
     ]
     for t in report["targets"]:
         s, e = t["window"]
@@ -178,6 +182,7 @@ def summary(report: dict) -> str:
                 f"  target {s:8.2f}-{e:8.2f} (component {t['trigger']['component']}, wind-up to "
                 f"{t['anticipation_end']:.2f}): {source}, alpha {t['alpha']:.3f} (bound {t['bound']}), "
                 f"{len(t['points_moved'])} {unit}"
+                + (f", aborted at {t['aborted']} (the rise stopped short)" if t.get("aborted") is not None else "")
             )
             continue
         lines.append(

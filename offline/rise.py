@@ -8,11 +8,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
 from offline.graph.segments import Expression, Segment
+
+if TYPE_CHECKING:
+    from offline.horizon import Knowledge
+    from offline.refined import Planner
 
 
 class GraphView(Protocol):
@@ -82,6 +86,9 @@ class Rise:
         Eligible, with a known key pose, and covering its rise at its fastest speed in less than ``retime_min_s``:
         its wind-up comes before its onset.
         A rise shorter than ``min_rise_s`` is eligible when it lasts ``fast_rise_s`` and holds (`holds`).
+    predicted : bool
+        Decided live on its first frames, before its graph reached the trigger level (S5): its plan is
+        aborted when the rise stops short.
     """
 
     expression: Expression
@@ -94,6 +101,7 @@ class Rise:
     known: bool = True
     mirror_time: float = math.nan
     fast: bool = False
+    predicted: bool = False
 
     @property
     def component(self) -> int:
@@ -299,3 +307,81 @@ def largest_size(model, graphs: np.ndarray, expressions: list[list[Expression]])
             if r.eligible:
                 best = max(best, r.size)
     return best
+
+
+class Waiting:
+    """A signed segment that started at a crossing and waits for its decision (R11), with the largest ``|G|``
+    seen on it so far (kept up to date one sample at a time, so a segment far below the trigger level costs a
+    comparison a frame)."""
+
+    __slots__ = ("start", "component", "seen", "upto", "last", "before")
+    DEFAULTS = {"last": 0.0, "before": 0.0}  # what a state saved before they existed lacks
+
+    def __init__(self, start: float, component: int):
+        self.start = start
+        self.component = component
+        self.seen = 0.0
+        self.upto = math.ceil(start) - 1
+        self.last = self.before = 0.0  # G at ``upto`` and the sample before it
+
+    def update(self, view: GraphView) -> None:
+        hi = math.floor(view.known_end)
+        if hi == self.upto + 1:  # the usual case: one new sample
+            self.before, self.last = view.value(self.component, hi - 1), view.value(self.component, hi)
+            self.seen = max(self.seen, abs(self.last))
+            self.upto = hi
+        elif hi > self.upto:
+            g = view.samples(self.component, self.upto + 1, hi)
+            self.seen = max(self.seen, float(np.abs(g).max()))
+            self.before, self.last = view.value(self.component, hi - 1), float(g[-1])
+            self.upto = hi
+
+    def may_decide(self, planner: Planner, seg: Segment, known: Knowledge) -> bool:
+        """False when `offline.refined_live.watch` would return None for certain: the segment's capped view is
+        not known yet, and it has not lasted ``min_frames``, or has neither reached the trigger level by the
+        horizon nor is predicted to (`predicted_top`)."""
+        th = planner.st.thresholds
+        c = self.component
+        if (
+            known.ended
+            or seg.end <= known.known_end
+            or seg.start + th.max_expression_s * planner.fps <= known.known_end
+        ):
+            return True
+        d = known.known_end - seg.start
+        if d < planner.predict_frames:
+            return False
+        level = th.trigger_ratio * float(planner.model.amplitude[c])
+        confirmed = d >= planner.wait_frames and self.seen >= level
+        top = (
+            self.seen
+            if confirmed
+            else predicted_top(planner, seg, c, known.known_end, self) / planner.rf.predict_margin
+        )
+        # The onset lies in the neutral band, so the estimated size is at most (top + delta) * points.
+        return top >= level and (top + float(planner.delta[c])) * int(planner.sizes[c]) >= planner.size_floor
+
+
+PREDICT_SHARE = 0.3  # S5: the share of its speed now times the time to its key pose that a rise still covers
+
+
+def predicted_top(planner: Planner, seg: Segment, c: int, known_end: float, view: GraphView | Waiting) -> float:
+    """S5: how far a rise on its first frames will go, ``|G|`` now plus half what its speed now would cover until
+    the bank's median key-pose delay of its component and sign (a rise slowing steadily to its key pose), or 0
+    when it is not rising, has no rises of its kind in the bank, is past that delay or prediction is off
+    (``predict_rises``). A rise is predicted when this reaches ``predict_margin`` times the trigger level.
+    ``view`` is the graph, or a `Waiting` that read the last two samples."""
+    if not planner.rf.predict_rises:
+        return 0.0
+    delay = planner.pool.delays().get((c, seg.sign))
+    hi = math.floor(known_end)
+    if delay is None or hi < math.ceil(seg.start) or known_end - seg.start >= delay:
+        return 0.0
+    if isinstance(view, Waiting):
+        g1, g0 = view.last, view.before
+    else:
+        g1, g0 = view.value(c, hi), view.value(c, hi - 1)
+    g1, speed = seg.sign * g1, seg.sign * (g1 - g0)
+    if speed <= 0.0:
+        return 0.0
+    return g1 + PREDICT_SHARE * speed * (delay - (known_end - seg.start))

@@ -37,6 +37,9 @@ class Refinements:
     winds up before its onset, at rest,
     for at most ``lead_s``, and keeps its speed and its key pose (re-timing a fast rise a third shorter doubles
     its peak speed and about quadruples its acceleration); a longer one is re-timed (R7, R10).
+    ``predict_rises`` (S5): at a finite horizon a rise is decided on its first frames when its speed predicts
+    ``predict_margin`` times the trigger level (`offline.rise.predicted_top`); when it stops short its wind-up is
+    aborted, released into the input over ``abort_fade_s``.
     """
 
     min_trigger_points: int = 1
@@ -56,6 +59,9 @@ class Refinements:
     fast_hold_s: float = 0.15
     lead_s: float = 0.15
     retime_min_s: float = 0.4
+    predict_rises: bool = True
+    predict_margin: float = 1.25
+    abort_fade_s: float = 0.1
 
     def checks(self) -> list[tuple[bool, str]]:
         return [
@@ -94,6 +100,11 @@ class Refinements:
             (
                 0 <= self.retime_min_s <= MAX_SECONDS,
                 f"retime_min must lie in [0, {MAX_SECONDS:g}] s, got {self.retime_min_s}",
+            ),
+            (self.predict_margin > 0, f"predict_margin must be positive, got {self.predict_margin}"),
+            (
+                0 < self.abort_fade_s <= MAX_SECONDS,
+                f"abort_fade must lie in (0, {MAX_SECONDS:g}] s, got {self.abort_fade_s}",
             ),
         ]
 
@@ -260,7 +271,11 @@ def _json_fields(cls: type, d: dict, where: str, skip: tuple[str, ...] = ()) -> 
         if f.name not in d or f.name in skip:
             continue
         value, default = d[f.name], getattr(defaults, f.name)
-        if isinstance(default, str) and isinstance(value, str):
+        if isinstance(default, bool):
+            if not isinstance(value, bool):
+                raise ValueError(f"{where}{f.name} must be true or false, got {value!r}")
+            out[f.name] = value
+        elif isinstance(default, str) and isinstance(value, str):
             out[f.name] = value
         elif isinstance(default, int) and not isinstance(default, bool) and is_int(value):
             out[f.name] = int(value)

@@ -213,6 +213,7 @@ def cmd_serve(args, model, state=None, checkpoint=None) -> int:
     dropped = ", ".join(f"{k} {v}" for k, v in sorted(result.dropped.items()) if v) or "none"
     print(
         f"{result.received} frames in, {result.emitted} out, {result.plan_count} anticipations"
+        + (f" ({result.aborted} aborted)" if result.aborted else "")
         + (f", {result.takes} takes" if result.takes > 1 else "")
         + f"; dropped: {dropped}"
         + "".join(f"; passed through: {k.replace('_', ' ')} {v}" for k, v in result.passed.items())
@@ -290,6 +291,11 @@ def cmd_run(args) -> int:
         + (f" (resumed at frame {state.received}, frames {result.first} on out)" if state is not None else "")
         + f", lookahead {args.lookahead} frames "
         f"({1000 * args.lookahead / take.fps:.0f} ms), {len(result.plans)} anticipations planned"
+        + (
+            f" ({aborted} aborted)"
+            if (aborted := sum(getattr(p, "aborted", None) is not None for _, p in result.plans))
+            else ""
+        )
         + describe_sink_errors(sinks)
         + (f"; wrote {', '.join(written)}" if written else "")
     )

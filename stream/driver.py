@@ -114,6 +114,11 @@ class Driver:
         time_s = np.array([t for _, t, _ in self.pending], dtype=np.float64)
         return dataclasses.replace(self.proc.state(), driver={"index": index, "time_s": time_s})
 
+    @property
+    def aborted(self) -> int:
+        """Wind-ups aborted so far (S5): their predicted rise stopped short."""
+        return self.proc.aborted
+
     def tick(self) -> None:
         """Write the state if the checkpoint is due (called between frames and while the input is idle)."""
         if self.checkpoint is not None and self.checkpoint.due(self.proc.received):

@@ -58,6 +58,9 @@ class Drives(Protocol):
     plan_count: int
     plans: list
 
+    @property
+    def aborted(self) -> int: ...
+
     def push(self, index: int, time_s: float, positions: np.ndarray, extra: object = None) -> None: ...
     def tick(self) -> None: ...
     def close(self, pace_s: float = 0.0) -> None: ...
@@ -126,6 +129,7 @@ class ServeResult:
     takes: int = 1
     stopped: bool = False  # by a signal, not by the sender's end or the idle time
     passed: dict[str, int] = field(default_factory=dict)  # what went through unanalysed, counted (VMC's names)
+    aborted: int = 0  # wind-ups whose predicted rise stopped short (S5)
 
 
 def counts_of(source: Source) -> dict[str, int]:
@@ -165,7 +169,7 @@ def receive(
         Called with the running counts between datagrams (for a status line; it decides how often to draw).
     """
     driver = new_driver()
-    totals = {"received": 0, "emitted": 0, "plans": 0}
+    totals = {"received": 0, "emitted": 0, "plans": 0, "aborted": 0}
     plans: list = []
     take = 0
     buffer = bytearray(source.buffer_size)  # one buffer for every datagram: hostile traffic does not fragment the heap
@@ -190,6 +194,7 @@ def receive(
         totals["received"] += driver.received
         totals["emitted"] += driver.emitted
         totals["plans"] += driver.plan_count
+        totals["aborted"] += driver.aborted
         plans.extend(driver.plans)
 
     def hand_on(frames: list[Incoming]) -> None:
@@ -254,4 +259,5 @@ def receive(
         take + 1,
         stopped,
         dict(getattr(source, "passed", {})),
+        totals["aborted"],
     )

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
@@ -30,6 +30,12 @@ class Release:
     Not ``retimed`` (a fast rise's wind-up before its onset): ``[o, a]`` is the lead at rest before the action's
     onset ``a``, ``phi(u) = u`` everywhere (the action keeps its speed and key pose), and ``p = (u - a) / (t_p -
     a)``. Either way ``e`` and ``e'`` are 0 at ``o`` and ``t_p``, ``e(a) = 1`` and ``e'(a) = 0``.
+
+    ``abort``: a wind-up whose prediction failed (S5) releases into the input from that frame on over ``fade``
+    frames: ``e`` and ``phi - u`` times ``1 - (3q^2 - 2q^3)``, ``q = (u - abort) / fade``, so the output goes on
+    from where it was, continuously, to the input. The fade adds at most ``1.5 / fade`` to ``e``'s own speed; with
+    ``fade`` at least ``2 (a - o)`` a re-timed window's ``e`` then falls no faster than its wind-up raised it
+    (``pi / (2 (a - o))``).
     """
 
     onset: float
@@ -37,6 +43,8 @@ class Release:
     peak: float
     alpha: float
     retimed: bool = True
+    abort: float = math.inf
+    fade: float = 0.0
 
     @property
     def start(self) -> float:
@@ -58,8 +66,22 @@ class Release:
         """The integer frames ``u`` in ``[o, t_p]`` of a take of ``total`` frames."""
         return np.arange(math.ceil(self.onset), min(total - 1, math.floor(self.peak)) + 1)
 
+    def aborted(self, at: float, fade: float) -> Release:
+        """This window released into the input from frame ``at`` on, over ``fade`` frames."""
+        return replace(self, abort=float(at), fade=float(max(fade, 1.0)))
+
     def at(self, u: float) -> tuple[float, float]:
         """``(phi(u), e(u))``."""
+        if u > self.abort:
+            q = (u - self.abort) / self.fade
+            if q >= 1.0:
+                return float(u), 0.0
+            phi, e = self._at(u)
+            keep = 1.0 - (3.0 - 2.0 * q) * q * q
+            return u + (phi - u) * keep, e * keep
+        return self._at(u)
+
+    def _at(self, u: float) -> tuple[float, float]:
         o, a, t_p = self.onset, self.anticipation_end, self.peak
         if u <= o or u >= t_p:
             return float(u), 0.0

@@ -21,8 +21,9 @@ from offline.model import Model
 from offline.planning import Plan, plan_one
 from offline.pool import Pool
 from offline.refined import Context, Planner, RefinedPlan
-from offline.refined_live import Waiting, watch
+from offline.refined_live import follow, watch
 from offline.regions import WeightBounds
+from offline.rise import Waiting
 from offline.search import Trigger, trigger_order
 from stream.processor.filtered import FilterStage, RingView
 from stream.processor.segmenter import Segmenter
@@ -181,12 +182,15 @@ class RefinedDecider:
         self.cap = model.settings.thresholds.max_expression_s * model.fps
         self.plans: list[RefinedPlan] = []
         self.pending: list[Waiting] = []
+        self.aborted = 0  # wind-ups aborted (S5)
         self._scratch = np.empty((model.points, 3))
 
     def decide(self, k: int, known: Knowledge) -> list[PlanEvent]:
         """The plans made for output frame ``k``."""
         if self.plans:
             self.plans = [p for p in self.plans if p.window.end > k - 1]
+            if any(p.watch is not None for p in self.plans):
+                self.aborted += len(follow(self.planner, self.plans, RingView(self.filt, known.known_end), known, k))
         undecided = self.seg.undecided
         while undecided:
             self.pending.append(Waiting(*undecided.popleft()))

@@ -140,6 +140,11 @@ class Processor:
         return self.seg.expressions_seen
 
     @property
+    def aborted(self) -> int:
+        """Wind-ups aborted so far (S5): their predicted rise stopped short (the refined method's)."""
+        return getattr(self.decider, "aborted", 0)
+
+    @property
     def plans(self) -> list:
         return self.decider.plans
 

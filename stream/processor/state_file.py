@@ -33,8 +33,7 @@ from offline.graph.segments import Expression, Segment
 from offline.planning import Plan
 from offline.pool import PoolState
 from offline.refined import RefinedPlan
-from offline.refined_live import Waiting
-from offline.rise import Rise
+from offline.rise import Rise, Waiting
 from offline.search import Candidate, Choice, Trigger
 from stream.processor.decider import PaperDeciderState, RefinedDeciderState
 from stream.processor.filtered import FilterState
@@ -149,14 +148,23 @@ def _key(k: object) -> object:
 
 
 def _build(cls: type, fields: dict[str, object]) -> object:
-    """An instance of ``cls`` (from `TYPES`) with exactly its fields."""
+    """An instance of ``cls`` (from `TYPES`) with its fields; a field added since the state was saved may be
+    missing when it has a default."""
     names = field_names(cls)
-    if set(fields) != set(names):
+    if dataclasses.is_dataclass(cls):
+        optional = {
+            f.name
+            for f in dataclasses.fields(cls)
+            if f.init and (f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING)
+        }
+    else:
+        optional = set(getattr(cls, "DEFAULTS", {}))
+    if not set(names) - optional <= set(fields) <= set(names):
         raise ValueError(f"a {cls.__name__} with fields {sorted(fields)}, expected {sorted(names)}")
     if dataclasses.is_dataclass(cls):
         return cls(**fields)
     obj: object = object.__new__(cls)
-    for name, value in fields.items():
+    for name, value in (getattr(cls, "DEFAULTS", {}) | fields).items():
         setattr(obj, name, value)
     return obj
 

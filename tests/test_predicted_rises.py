@@ -1,0 +1,131 @@
+"""Live decisions on a rise's first frames (S5): the prediction, the abort and its fade, stream == offline.
+
+Expectations are derived by hand (the fade's smoothstep written out, a linear graph's prediction computed from
+the formula's terms), or checked against a property the rule promises (continuity, speed), never against what the
+code printed before.
+"""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from offline import learn, read_take
+from offline.blend.release import Release
+from offline.graph.segments import Segment
+from offline.pipeline import anticipate
+from offline.rise import PREDICT_SHARE, ArrayView, Waiting, predicted_top
+from offline.settings import Refinements, Settings
+from stream.processor.state_file import _build
+from tests.test_stream import FACE_REFS, assert_same
+
+# --- the fade ---------------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("retimed", [True, False])
+def test_an_aborted_window_is_the_window_until_the_abort_then_fades_by_a_smoothstep(retimed):
+    w = Release(10.0, 16.0, 40.0, 0.7, retimed=retimed)
+    cut = w.aborted(19.0, 8.0)
+    for u in np.linspace(0.0, 19.0, 77):
+        assert cut.at(u) == w.at(u)
+    for u in np.linspace(19.0, 27.0, 33):
+        q = (u - 19.0) / 8.0
+        keep = 1.0 - 3.0 * q**2 + 2.0 * q**3
+        phi, e = w.at(u)
+        got_phi, got_e = cut.at(u)
+        assert got_e == pytest.approx(e * keep, abs=1e-12)
+        assert got_phi == pytest.approx(u + (phi - u) * keep, abs=1e-12)
+    for u in (27.0, 30.0, 39.0, 45.0):
+        assert cut.at(u) == (u, 0.0)  # the input again, well before the key pose
+
+
+@pytest.mark.parametrize("at", [11.0, 13.5, 16.0, 22.0, 30.0])
+def test_a_fade_twice_the_wind_up_long_never_moves_e_faster_than_the_wind_up(at):
+    w = Release(10.0, 16.0, 40.0, 0.7)
+    cut = w.aborted(at, 2.0 * (16.0 - 10.0))
+    u = np.linspace(0.0, 50.0, 5001)
+    e_w = np.array([w.at(x)[1] for x in u])
+    e_c = np.array([cut.at(x)[1] for x in u])
+    step = u[1] - u[0]
+    wind_up = math.pi / (2.0 * (16.0 - 10.0))  # the largest speed of sin^2 over [o, a]
+    assert np.abs(np.diff(e_w)).max() / step <= wind_up * (1 + 1e-3)
+    assert np.abs(np.diff(e_c)).max() / step <= wind_up * (1 + 1e-3)
+    assert np.abs(np.diff(e_c)).max() <= 0.01  # and continuous: no step at the abort
+
+
+# --- the prediction ---------------------------------------------------------------------------------------------
+
+
+def planner_stub(delay: float | None, predict: bool = True):
+    delays = {} if delay is None else {(0, 1): delay}
+    return SimpleNamespace(rf=Refinements(predict_rises=predict), pool=SimpleNamespace(delays=lambda: delays))
+
+
+def linear_view(speed: float, start: float, frames: int = 60) -> ArrayView:
+    t = np.arange(frames, dtype=np.float64)
+    g = np.clip(speed * (t - start), 0.0, None)[:, None]
+    return ArrayView(g)
+
+
+def test_a_steady_rise_is_predicted_from_its_speed_and_the_banks_delay():
+    seg = Segment(1, 10.0, math.inf, True, False)
+    view = linear_view(0.1, 10.0).at(12.0)
+    # G(12) = 0.2, speed 0.1 a frame, 10 - 2 frames left to the bank's key-pose delay.
+    want = 0.2 + PREDICT_SHARE * 0.1 * (10.0 - 2.0)
+    assert predicted_top(planner_stub(10.0), seg, 0, 12.0, view) == pytest.approx(want, abs=1e-12)
+    w = Waiting(10.0, 0)
+    w.update(view)
+    assert predicted_top(planner_stub(10.0), seg, 0, 12.0, w) == pytest.approx(want, abs=1e-12)
+
+
+def test_no_prediction_when_falling_past_the_delay_without_a_bank_or_when_off():
+    seg = Segment(1, 10.0, math.inf, True, False)
+    falling = ArrayView(np.linspace(1.0, 0.0, 60)[:, None]).at(12.0)
+    assert predicted_top(planner_stub(10.0), seg, 0, 12.0, falling) == 0.0
+    view = linear_view(0.1, 10.0).at(25.0)
+    assert predicted_top(planner_stub(10.0), seg, 0, 25.0, view) == 0.0  # 15 frames in: past the delay
+    assert predicted_top(planner_stub(None), seg, 0, 12.0, linear_view(0.1, 10.0).at(12.0)) == 0.0
+    assert predicted_top(planner_stub(10.0, predict=False), seg, 0, 12.0, linear_view(0.1, 10.0).at(12.0)) == 0.0
+
+
+def test_a_state_saved_before_the_prediction_loads_with_its_defaults():
+    w = _build(Waiting, {"start": 3.5, "component": 2, "seen": 0.4, "upto": 7})
+    assert (w.start, w.component, w.seen, w.upto, w.last, w.before) == (3.5, 2, 0.4, 7, 0.0, 0.0)
+    with pytest.raises(ValueError, match="fields"):
+        _build(Waiting, {"start": 3.5, "component": 2})  # seen and upto have no default
+
+
+# --- on real takes ----------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def eyebrows(shared_data):
+    take = read_take(shared_data / "animface" / "AnimFace_Eyebrows.npz")
+    return take, learn(take, stabilize=FACE_REFS)
+
+
+def test_predicted_plans_come_sooner_and_the_stream_equals_offline_with_their_aborts(eyebrows):
+    take, model = eyebrows
+    off = learn(take, settings=Settings(stabilize=FACE_REFS, refined=Refinements(predict_rises=False)))
+    aborted = 0
+    for lookahead in (6, 8):
+        res = anticipate(take, model, horizon=lookahead)
+        aborted += sum(p.aborted is not None for p in res.plans)
+        predicted = [p for p in res.plans if p.rise.predicted]
+        assert predicted, "no rise decided on its first frames"
+        for p in predicted:
+            # Decided from the first frame past the crossing its horizon knows, before the trigger level was seen.
+            assert p.decided_at + lookahead - model.settings.filter.reach - 1 >= p.rise.expression.start + 1 - 1e-9
+        for p in res.plans:
+            if p.aborted is not None:
+                assert p.window.abort == p.aborted and p.window.fade >= 2 * (p.window.anticipation_end - p.window.onset)
+        report = {t["trigger"]["start"]: t for t in res.report["targets"]}
+        assert sum(t["aborted"] is not None for t in report.values()) == sum(p.aborted is not None for p in res.plans)
+        assert_same(model, take, lookahead)
+        assert_same(off, take, lookahead)
+        without = anticipate(take, off, horizon=lookahead)
+        assert not any(p.rise.predicted or p.aborted is not None for p in without.plans)
+    assert aborted, "no wind-up aborted: the abort's path went untested"
