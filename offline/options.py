@@ -270,6 +270,11 @@ REFINED_OPTIONS = {
         "--retime-min",
         "rises at least this many seconds long are re-timed; shorter ones wind up before their onset (0: always)",
     ),
+    "predict_margin": (
+        "--predict-margin",
+        "live: a rise is decided on its first frames when its speed predicts this many times the trigger level",
+    ),
+    "abort_fade_s": ("--abort-fade", "live: seconds a wind-up whose rise stopped short fades into the input at least"),
 }
 
 CHOOSING = {

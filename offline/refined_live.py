@@ -74,12 +74,11 @@ def watch(
 
 
 def follow(planner: Planner, plans: list[RefinedPlan], view: GraphView, known: Knowledge, k: int) -> list[RefinedPlan]:
-    """S5: the predicted plans' rises as output frame ``k`` knows them; returns the plans aborted now.
-
-    A predicted rise whose graph reaches the trigger level is confirmed (followed no more). One that falls back
-    by ``hump_drop`` of its largest ``|G|`` first, or has stopped rising at its estimated key pose, or is still
-    short of the level when the take ends, was a twitch: its window releases into the input from ``k`` over
-    ``abort_fade_s`` or twice the wind-up's length, whichever is longer. Plans whose windows are past (``end <= k - 1``) are followed no more."""
+    """S5: the predicted plans' rises as output frame ``k`` knows them; returns the plans aborted now. A predicted rise
+    whose graph reaches the trigger level is confirmed (followed no more). One that falls back by ``hump_drop`` of
+    its largest ``|G|`` first, or has stopped rising at its estimated key pose, or is still short of the level when
+    the take ends, was a twitch: its window releases into the input from ``k`` over ``abort_fade_s`` or twice the
+    wind-up's length, whichever is longer. Plans whose windows are past (``end <= k - 1``) are followed no more."""
     rf, th, amplitude = planner.rf, planner.st.thresholds, planner.model.amplitude
     out = []
     for p in plans:

@@ -18,19 +18,19 @@ with status 0). A hostile datagram after which output frames leave was taken as 
 A valid frame whose output does not leave when input ``k + L`` is in froze the output; an output frame that
 differs from the clean run's (positions, time, components and plans, to the bit) was corrupted.
 
-Hostile traffic comes in episodes: one kind for at least ``L + 1`` frames, a burst of at most ``--per-frame``
-(20) datagrams before each frame (or between its first and second chunks for ``mid_frame``; the chunk flood is
-one burst, for one index), so an episode lasts as many frames as its datagrams need; then at least 1.2 s of quiet
-frames (and ``L + 1``), so an output frame that differs can depend on one episode only: its kind is to blame.
-First every kind once (in seeded order), then every kind again. The valid frames go in real time at the take's
-rate, the bursts between them: a sender held back for a whole burst would be quiet long enough (the processor's
-0.25 s) for three forged frames from its own socket, agreeing, to be followed as a restart, which is what a real
-restart looks like. Before the next episode the tool has seen the processor's next ``/anticipation/stats`` (once
-a second, within the quiet frames), so each stretch between two of them holds one kind's datagrams. When a kind crashes, stalls, ends the stream, is
-taken as a frame, freezes or corrupts the output, the round stops there (after ``/face/end``, to see how the
-processor ends), that kind is set aside and a new round starts with a fresh processor and the other kinds, until
-a round runs to its end (or ``--timeout``). Kinds that cost more than ``--limit-ms`` a datagram ``--max-slow``
-times are stopped for the rest of the round, and so is a kind that used up ``--kind-time`` seconds.
+Hostile traffic comes in episodes: one kind for at least ``L + 1`` frames, a burst of at most ``--per-frame`` (20)
+datagrams before each frame (or between its first and second chunks for ``mid_frame``; the chunk flood is one burst,
+for one index), so an episode lasts as many frames as its datagrams need; then at least 1.2 s of quiet frames (and
+``L + 1``), so an output frame that differs can depend on one episode only: its kind is to blame. First every kind
+once (in seeded order), then every kind again. The valid frames go in real time at the take's rate, the bursts
+between them: a sender held back for a whole burst would be quiet long enough (the processor's 0.25 s) for three
+forged frames from its own socket, agreeing, to be followed as a restart, which is what a real restart looks like.
+Before the next episode the tool has seen the processor's next ``/anticipation/stats`` (once a second, within the
+quiet frames), so each stretch between two of them holds one kind's datagrams. When a kind crashes, stalls, ends the
+stream, is taken as a frame, freezes or corrupts the output, the round stops there (after ``/face/end``, to see how
+the processor ends), that kind is set aside and a new round starts with a fresh processor and the other kinds, until
+a round runs to its end (or ``--timeout``). Kinds that cost more than ``--limit-ms`` a datagram ``--max-slow`` times
+are stopped for the rest of the round, and so is a kind that used up ``--kind-time`` seconds.
 
 The checks (the verdicts; today's processor is expected to fail several):
 
@@ -64,8 +64,8 @@ status 0 unless ``--check`` (then 1 when a check fails).
 
 Run from the repository root (as a module: it imports ``tools.common``)::
 
-    python -m tools.fuzz_osc [--hostile 100000] [--per-frame 20] [--seed 0] [--kinds a,b] [--timeout 300] [--json OUT] [--check]
-                             [--root CHECKOUT] [--take TAKE] [--model MODEL]
+    python -m tools.fuzz_osc [--hostile 100000] [--per-frame 20] [--seed 0] [--kinds a,b] [--timeout 300]
+                             [--json OUT] [--check] [--root CHECKOUT] [--take TAKE] [--model MODEL]
 """
 
 from __future__ import annotations

@@ -127,6 +127,7 @@ DEFAULT_TAKES: tuple[tuple[str, tuple[str, ...], float | None], ...] = (
     ("arkit/alex_rom_3.csv", (), None),
 )
 
+ABORTED_MAX = 0.1  # S5: at most this share of a live run's plans aborted
 OPPOSITE_TOL = 0.02  # a dip counts when deeper than this share of the rise
 ARRIVAL = 0.95  # the key pose has arrived at this share of the rise
 KEPT_FRAMES = 2  # the output's arrival may differ from the input's by this many frames
@@ -188,6 +189,7 @@ GOALS: tuple[tuple[str, str], ...] = (
     ("steps", "<= 2.5x"),
     ("retimed", "<= 40%"),
     ("main_action", "reach >= 0.2"),
+    ("aborted", "<= 10% of plans"),
 )
 
 
@@ -601,6 +603,7 @@ def goals(m: dict) -> dict[str, bool]:
         "steps": m["steps"] <= 2.5,
         "retimed": m["retimed"] <= 0.4,
         "main_action": main is not None and main["anticipated"] and main["reach"] >= MAIN_REACH,
+        "aborted": m.get("aborted_share") is None or m["aborted_share"] <= ABORTED_MAX,
     }
     return {k: ok or k in not_applicable(m) for k, ok in verdict.items()}
 
@@ -619,6 +622,7 @@ WEIGHT_GOALS: tuple[tuple[str, str], ...] = (
     ("steps", "<= 2.5x"),
     ("retimed", "<= 40%"),
     ("main_action", "reach >= 0.2"),
+    ("aborted", "<= 10% of plans"),
 )
 SMALL_CHANGE = 0.1  # a channel whose expression change is under this share of the largest counts as still
 SHOWN = 0.5  # channels within this share of the largest change are named
@@ -1006,6 +1010,9 @@ def run(take: Take, refs: tuple[str, ...], method: str, horizon: int | None = No
 
 
 def _finish(out: dict, res: Result, seconds: float, verdict) -> None:
+    plans = res.report["targets"]
+    aborted = sum(t.get("aborted") is not None for t in plans)
+    out.update(aborted=aborted, aborted_share=aborted / len(plans) if plans else None)
     reasons: dict[str, int] = {}
     for k in res.report["skipped"]:
         reasons[k["reason"]] = reasons.get(k["reason"], 0) + 1
@@ -1138,6 +1145,7 @@ def cells(m: dict, kind: str = "points") -> list[str]:
         "steps": _x(m["steps"]),
         "retimed": f"{100 * m['retimed']:.0f}%",
         "main_action": _main(m["main_action"]),
+        "aborted": "n/a" if m.get("aborted_share") is None else f"{m['aborted']} ({100 * m['aborted_share']:.0f}%)",
     }
     if kind == "weights":
         by_goal.update(in_range=_outside(m), still=_share(m["still"], n))
@@ -1154,6 +1162,7 @@ TITLES = {
     "steps": "steps",
     "retimed": "re-timed",
     "main_action": "main action (reach)",
+    "aborted": "aborted",
     "in_range": "outside [0, max]",
     "still": "others still",
 }
