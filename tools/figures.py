@@ -517,15 +517,17 @@ FUZZ_CHECKS = (
 
 def parse_fuzz(out: Path, _: list[str]) -> dict[str, str]:
     b = load(out / "fuzz.json")
-    ulps, body = b["offline"]["max_float32_ulps"], []
+    offline, body = b["offline"], []
     for key, label in FUZZ_CHECKS:
         c = b["checks"][key]
         text = f"{'PASS' if c['pass'] else 'FAIL'}: {c['detail']}"
-        if key == "frames":
+        if key == "frames" and "max_float32_ulps" in offline:
             text += (
-                f"; the clean run against offline at the same horizon: at most {ulps:g} float32 ulps apart"
-                " on the machine it ran on"
+                "; the clean run against offline at the same horizon: at most "
+                f"{offline['max_float32_ulps']:g} float32 ulps apart on the machine it ran on"
             )
+        elif key == "frames":
+            text += f"; the clean run against offline was not compared ({offline.get('skipped', 'no figures')})"
         body.append([label, text])
     return {"fuzz": table(["check", "result"], body, right_from=99)}
 
