@@ -77,8 +77,9 @@ def follow(planner: Planner, plans: list[RefinedPlan], view: GraphView, known: K
     """S5: the predicted plans' rises as output frame ``k`` knows them; returns the plans aborted now. A predicted rise
     whose graph reaches the trigger level is confirmed (followed no more). One that falls back by ``hump_drop`` of
     its largest ``|G|`` first, or has stopped rising at its estimated key pose, or is still short of the level when
-    the take ends, was a twitch: its window releases into the input from ``k`` over ``abort_fade_s`` or twice the
-    wind-up's length, whichever is longer. Plans whose windows are past (``end <= k - 1``) are followed no more."""
+    the take ends, was a twitch: its window releases into the input from ``k`` from where it is, over
+    ``abort_fade_s`` or twice the wind-up's length (`Release.aborted`), by the end of its reservation. Plans whose
+    windows are past (``end <= k - 1``) are followed no more."""
     rf, th, amplitude = planner.rf, planner.st.thresholds, planner.model.amplitude
     out = []
     for p in plans:
@@ -98,9 +99,11 @@ def follow(planner: Planner, plans: list[RefinedPlan], view: GraphView, known: K
         if not (fell or stopped or known.ended):
             continue
         p.watch = None
-        if k < p.window.peak:
+        if k < p.window.peak:  # else it is over already
             w = p.window  # over at least twice the wind-up's length: e falls no faster than the wind-up raised it
-            p.window = w.aborted(k, max(rf.abort_fade_s * planner.fps, 2.0 * (w.anticipation_end - w.onset)))
+            # It ends where R3's reservation does: the next window begins after it.
+            fade = max(rf.abort_fade_s * planner.fps, 2.0 * (w.anticipation_end - w.onset))
+            p.window = w.aborted(k, fade, planner.hold_end(w.peak))
             p.aborted = k
             out.append(p)
     return out

@@ -26,26 +26,39 @@ from tests.test_stream import FACE_REFS, assert_same
 
 
 @pytest.mark.parametrize("retimed", [True, False])
-def test_an_aborted_window_is_the_window_until_the_abort_then_fades_by_a_smoothstep(retimed):
+@pytest.mark.parametrize("at", [13.0, 19.0, 30.0])
+def test_an_aborted_window_goes_on_from_where_it_is_and_fades_by_a_smoothstep(retimed, at):
     w = Release(10.0, 16.0, 40.0, 0.7, retimed=retimed)
-    cut = w.aborted(19.0, 8.0)
-    for u in np.linspace(0.0, 19.0, 77):
+    cut = w.aborted(at, 8.0)
+    for u in np.linspace(0.0, at, 77):
         assert cut.at(u) == w.at(u)
-    for u in np.linspace(19.0, 27.0, 33):
-        q = (u - 19.0) / 8.0
+    # Where it is at the abort, and its speeds there (central differences here), held within the bounds.
+    h = 1e-4
+    phi0, e0 = w.at(at)
+    lag = phi0 - at
+    fade = max(8.0, 4.0 * abs(lag))
+    lag_speed = (w.at(at + h)[0] - w.at(at - h)[0]) / (2 * h) - 1.0
+    e_speed = (w.at(at + h)[1] - w.at(at - h)[1]) / (2 * h)
+    lag_speed = min(max(lag_speed, -abs(lag) / fade), abs(lag) / fade)
+    e_speed = min(max(e_speed, -e0 / fade), (1.0 - e0) / fade)
+    assert cut.fade == pytest.approx(fade)
+    for u in np.linspace(at, at + fade, 33):
+        q = (u - at) / fade
         keep = 1.0 - 3.0 * q**2 + 2.0 * q**3
-        phi, e = w.at(u)
         got_phi, got_e = cut.at(u)
-        assert got_e == pytest.approx(e * keep, abs=1e-12)
-        assert got_phi == pytest.approx(u + (phi - u) * keep, abs=1e-12)
-    for u in (27.0, 30.0, 39.0, 45.0):
-        assert cut.at(u) == (u, 0.0)  # the input again, well before the key pose
+        assert got_e == pytest.approx((e0 + e_speed * (u - at)) * keep, abs=1e-6)
+        assert got_phi == pytest.approx(u + (lag + lag_speed * (u - at)) * keep, abs=1e-6)
+        assert 0.0 <= got_e <= 1.0 and got_phi <= u + 1e-12  # never ahead of the input
+    for u in (at + fade, at + fade + 3.0, 60.0):
+        assert cut.at(u) == (u, 0.0)  # the input again
+    assert cut.last == max(40.0, at + fade)
+    assert w.aborted(at, 8.0, until=at + 5.0).fade == pytest.approx(5.0)  # by the end of its reservation
 
 
 @pytest.mark.parametrize("at", [11.0, 13.5, 16.0, 22.0, 30.0])
 def test_a_fade_twice_the_wind_up_long_never_moves_e_faster_than_the_wind_up(at):
     w = Release(10.0, 16.0, 40.0, 0.7)
-    cut = w.aborted(at, 2.0 * (16.0 - 10.0))
+    cut = w.aborted(at, 2.0 * (16.0 - 10.0))  # the fade `follow` gives it
     u = np.linspace(0.0, 50.0, 5001)
     e_w = np.array([w.at(x)[1] for x in u])
     e_c = np.array([cut.at(x)[1] for x in u])

@@ -452,6 +452,18 @@ def test_a_live_targets_peak_is_the_takes_own_expression():
     assert quality.targets_from_report(report, "refined")[0].trigger_peak == 80.0
 
 
+def test_an_aborted_wind_up_is_no_target_and_too_many_fail_the_aborted_goal():
+    kept = {"trigger": {"component": 1, "start": 50.0, "peak": 80.0}, "window": [47.0, 76.0], "anticipation_end": 55.0}
+    report = {"targets": [kept, {**kept, "aborted": 52}, {**kept, "aborted": None}]}
+    assert len(quality.targets_from_report(report, "refined")) == 2
+    assert quality.ABORTED_MAX == 0.1
+    base = {k: None for k in ("opposite", "reach", "peak_kept", "half_rise_delay_median_s", "main_action")}
+    base.update(targets=0, half_rise_late=0, acceleration=1.0, steps=1.0, retimed=0.0, duration_s=1.0)
+    for aborted, plans, ok in ((1, 10, True), (2, 10, False), (0, 0, True)):
+        m = {**base, "aborted": aborted, "aborted_share": aborted / plans if plans else None}
+        assert quality.goals(m)["aborted"] is ok
+
+
 NEW_KEYS = {
     "duration_s",
     "half_rise_delay_median_s",

@@ -134,6 +134,7 @@ TITLES = {
     "main_action": "main action (reach)",
     "in_range": "outside [0, max]",
     "still": "others still",
+    "aborted": "aborted",
 }
 REGIONS = {"cheeks_nose": "cheeks and nose", "left_eye": "left eye", "right_eye": "right eye"}
 
@@ -158,6 +159,7 @@ def quality_cells(m: dict, goals: dict[str, str], gated: bool = True) -> list[st
         "targets": str(n) + (" (n/a: under 8 s)" if m.get("not_applicable", {}).get("targets") else ""),
         "in_range": "none" if m.get("in_range") == 0 else f"{m.get('in_range')} (by {m.get('worst_outside', 0):.3g})",
         "still": share(m.get("still"), n),
+        "aborted": "n/a" if m.get("aborted_share") is None else f"{m['aborted']} ({100 * m['aborted_share']:.0f}%)",
     }
     failed = [TITLES[k].removesuffix(" (reach)") for k in goals if not m["goals"].get(k, False)]
     met = f"{len(goals) - len(failed)}/{len(goals)}"
@@ -177,7 +179,8 @@ def quality_table(rows: list[dict], meta: dict, kind: str, live: bool = False) -
     (only the refined method is held to them: the goals it misses are named), then the goals. ``live``: the
     refined method as the stream decides, with its lookahead, and the whole-take goals but the main action."""
     goals = meta["weight_goals"] if kind == "weights" else meta["goals"]
-    shown = {k: v for k, v in goals.items() if not (live and k == "main_action")}
+    # Live: the whole-take goals but the main action, and the aborted wind-ups; whole take: nothing is aborted.
+    shown = {k: v for k, v in goals.items() if k != ("main_action" if live else "aborted")}
     head = ["take", "lookahead" if live else "method", *(TITLES[k] for k in shown)] + ([] if live else ["goals met"])
     body = []
     for row in rows:
@@ -188,8 +191,9 @@ def quality_table(rows: list[dict], meta: dict, kind: str, live: bool = False) -
             name += f" ({row['frames'] / row['fps']:.1f} s, {row['fps']:.0f} fps)"
         for i, method in enumerate(("refined",) if live else ("paper", "refined")):
             m = row["methods"][method]
-            cells = quality_cells(m, goals, method == "refined")
-            cells = [c for k, c in zip(goals, cells, strict=False) if k in shown] + ([] if live else cells[-1:])
+            used = goals if live else shown  # a whole take's goals met: those shown
+            cells = quality_cells(m, used, method == "refined")
+            cells = [c for k, c in zip(used, cells, strict=False) if k in shown] + ([] if live else cells[-1:])
             what = f"{row['horizon']} ({row['horizon'] / row['fps']:.2f} s)" if live else method
             body.append([name if i == 0 else take_name(row), what, *cells])
     body.append(

@@ -199,7 +199,9 @@ GOALS: tuple[tuple[str, str], ...] = (
 def targets_from_report(report: dict, method: str) -> list[Target]:
     """The targets of a SPEC 13 report: ``o = onset`` (else the window's start), ``a = anticipation_end``, ``p``
     the refined ``peak`` (t_p; else the trigger's) or, for the paper, the trigger's peak ``t^``; the report's
-    ``source`` (None when it has none) and ``participants`` (else the trigger's component alone)."""
+    ``source`` (None when it has none) and ``participants`` (else the trigger's component alone). A wind-up
+    aborted live (its rise stopped short: there is no expression to anticipate) is no target; the ``aborted``
+    figure counts it."""
     # A live decision (a finite horizon) may estimate its trigger's peak; the take's own expression (same
     # component and start) gives the real one.
     whole = {
@@ -207,6 +209,8 @@ def targets_from_report(report: dict, method: str) -> list[Target]:
     }
     out = []
     for t in report["targets"]:
+        if t.get("aborted") is not None:
+            continue
         trig = t["trigger"]
         real = whole.get((int(trig["component"]), round(float(trig["start"]), 6)), float(trig["peak"]))
         trig = {**trig, "peak": real}

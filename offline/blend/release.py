@@ -31,11 +31,12 @@ class Release:
     onset ``a``, ``phi(u) = u`` everywhere (the action keeps its speed and key pose), and ``p = (u - a) / (t_p -
     a)``. Either way ``e`` and ``e'`` are 0 at ``o`` and ``t_p``, ``e(a) = 1`` and ``e'(a) = 0``.
 
-    ``abort``: a wind-up whose prediction failed (S5) releases into the input from that frame on over ``fade``
-    frames: ``e`` and ``phi - u`` times ``1 - (3q^2 - 2q^3)``, ``q = (u - abort) / fade``, so the output goes on
-    from where it was, continuously, to the input. The fade adds at most ``1.5 / fade`` to ``e``'s own speed; with
-    ``fade`` at least ``2 (a - o)`` a re-timed window's ``e`` then falls no faster than its wind-up raised it
-    (``pi / (2 (a - o))``).
+    ``abort``: a wind-up whose prediction failed (S5) is released from that frame on over ``fade`` frames, from
+    where it is, whatever the window would have done: its lag ``l = phi - u`` and its ``e`` go on at their speed
+    there (``lag_slope``, ``e_slope``, held within what keeps ``l`` between 0 and twice its value and ``e`` in
+    ``[0, 1]``) times ``1 - (3q^2 - 2q^3)``, ``q = (u - abort) / fade``: the output goes on continuously (and
+    smoothly, but where a speed had to be held back) into the input, and the re-timing's catch-up on the input,
+    ``1 + l'``, stays within ``1 +- 4 |l| / fade``.
     """
 
     onset: float
@@ -45,6 +46,10 @@ class Release:
     retimed: bool = True
     abort: float = math.inf
     fade: float = 0.0
+    lag: float = 0.0
+    lag_slope: float = 0.0
+    level: float = 0.0
+    e_slope: float = 0.0
 
     @property
     def start(self) -> float:
@@ -58,27 +63,40 @@ class Release:
         return wind if self.retimed else max(wind, 6.0 / (t_p - a) ** 2)
 
     @property
+    def last(self) -> float:
+        """The window's last time: ``t_p``, or the end of an abort's fade when later."""
+        return max(self.peak, self.abort + self.fade) if math.isfinite(self.abort) else self.peak
+
+    @property
     def end(self) -> float:
         """One past the last frame the window writes (for code that treats windows as ``[start, end)``)."""
-        return math.floor(self.peak) + 1.0
+        return math.floor(self.last) + 1.0
 
     def frames(self, total: int) -> np.ndarray:
-        """The integer frames ``u`` in ``[o, t_p]`` of a take of ``total`` frames."""
-        return np.arange(math.ceil(self.onset), min(total - 1, math.floor(self.peak)) + 1)
+        """The integer frames ``u`` in ``[o, last]`` of a take of ``total`` frames."""
+        return np.arange(math.ceil(self.onset), min(total - 1, math.floor(self.last)) + 1)
 
-    def aborted(self, at: float, fade: float) -> Release:
-        """This window released into the input from frame ``at`` on, over ``fade`` frames."""
-        return replace(self, abort=float(at), fade=float(max(fade, 1.0)))
+    def aborted(self, at: float, fade: float, until: float = math.inf) -> Release:
+        """This window released into the input from frame ``at`` on, over at least ``fade`` frames (and four
+        times its lag there), ending by ``until`` (where the next window may begin)."""
+        phi, e = self._at(at)
+        h = 1e-6
+        phi_h, e_h = self._at(at + h)
+        lag = phi - at
+        fade = max(min(max(fade, 4.0 * abs(lag)), until - at), 1.0)
+        lag_slope = min(max((phi_h - phi) / h - 1.0, -abs(lag) / fade), abs(lag) / fade)
+        e_slope = min(max((e_h - e) / h, -e / fade), (1.0 - e) / fade)
+        return replace(self, abort=float(at), fade=float(fade), lag=lag, lag_slope=lag_slope, level=e, e_slope=e_slope)
 
     def at(self, u: float) -> tuple[float, float]:
         """``(phi(u), e(u))``."""
         if u > self.abort:
-            q = (u - self.abort) / self.fade
+            t = u - self.abort
+            q = t / self.fade
             if q >= 1.0:
                 return float(u), 0.0
-            phi, e = self._at(u)
             keep = 1.0 - (3.0 - 2.0 * q) * q * q
-            return u + (phi - u) * keep, e * keep
+            return u + (self.lag + self.lag_slope * t) * keep, (self.level + self.e_slope * t) * keep
         return self._at(u)
 
     def _at(self, u: float) -> tuple[float, float]:

@@ -248,7 +248,7 @@ class RefinedDecider:
     def emit(self, k: int, out: np.ndarray) -> np.ndarray:
         """Output frame ``k`` (stabilised) into ``out`` (N, 3); returns its graph values (C,)."""
         for p in self.plans:
-            if p.window.onset <= k <= p.window.peak:
+            if p.window.onset <= k <= p.window.last:
                 release_frame(
                     self.filt.sample,
                     self.filt.xf[k],
