@@ -100,10 +100,11 @@ def follow(planner: Planner, plans: list[RefinedPlan], view: GraphView, known: K
             continue
         p.watch = None
         if k < p.window.peak:  # else it is over already
-            w = p.window  # over at least twice the wind-up's length: e falls no faster than the wind-up raised it
-            # It ends where R3's reservation does: the next window begins after it.
-            fade = max(rf.abort_fade_s * planner.fps, 2.0 * (w.anticipation_end - w.onset))
-            p.window = w.aborted(k, fade, planner.hold_end(w.peak))
+            # Over at least twice the wind-up's length (e falls no faster than the wind-up raised it), ending
+            # where R3's reservation does: the next window begins after it.
+            win = p.window
+            fade = max(rf.abort_fade_s * planner.fps, 2.0 * (win.anticipation_end - win.onset))
+            p.window = win.aborted(k, fade, planner.hold_end(win.peak))
             p.aborted = k
             out.append(p)
     return out

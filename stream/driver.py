@@ -147,7 +147,7 @@ class Driver:
             if self.keep_plans:
                 self.plans.append(e if self.summarise is None else self.summarise(e))
             if LOG.isEnabledFor(logging.INFO):
-                w = e.plan.window
+                w = e.window
                 peak = e.plan.source_frame
                 source = "the counter-pose" if peak is None else f"source frame {peak:.2f}"
                 LOG.info(

@@ -142,3 +142,24 @@ def test_predicted_plans_come_sooner_and_the_stream_equals_offline_with_their_ab
         without = anticipate(take, off, horizon=lookahead)
         assert not any(p.rise.predicted or p.aborted is not None for p in without.plans)
     assert aborted, "no wind-up aborted: the abort's path went untested"
+
+
+def test_a_plan_event_keeps_the_window_as_decided_whatever_the_batches(eyebrows):
+    """An abort changes the plan's window later; what the event says (the OSC plan message) must not depend on
+    how many frames one push brought (a fast sender's batch holds the decision and the abort)."""
+    from stream.processor import Processor
+
+    take, model = eyebrows
+    runs = []
+    for batch in (1, 40):
+        proc = Processor(model, 6)
+        events = []
+        for lo in range(0, take.frames, batch):
+            proc.push(take.positions[lo : lo + batch])
+            events += proc.events
+        proc.close()
+        events += proc.events
+        runs.append([(e.frame, e.window) for e in events])
+        aborted = [e for e in events if e.plan.aborted is not None]
+        assert aborted and all(e.window.abort == math.inf for e in aborted)  # as decided: not yet aborted
+    assert runs[0] == runs[1]

@@ -42,7 +42,7 @@ def _plan_messages(frame: Emitted, counts: dict[str, int]) -> list:
     whose window is not finite is not sent)."""
     out = []
     for event in frame.plans:
-        w = event.plan.window
+        w = event.window  # as decided: an abort changes the plan's own later
         source = math.nan if event.plan.source_frame is None else float(event.plan.source_frame)
         if not (math.isfinite(w.start) and math.isfinite(w.end)):
             _count(counts, "dropped_message", 1)

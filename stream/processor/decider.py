@@ -9,13 +9,13 @@ offline blends with (``emit``: ``offline.blend.paper.blend_frame``, ``offline.bl
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import partial
 
 import numpy as np
 
-from offline.blend.paper import blend_frame
-from offline.blend.release import release_frame
+from offline.blend.paper import Window, blend_frame
+from offline.blend.release import Release, release_frame
 from offline.horizon import Knowledge, expression_at, trigger_frame
 from offline.model import Model
 from offline.planning import Plan, plan_one
@@ -31,10 +31,16 @@ from stream.processor.segmenter import Segmenter
 
 @dataclass
 class PlanEvent:
-    """A plan made by the processor: for OSC ``/anticipation/plan`` and reports."""
+    """A plan made by the processor: for OSC ``/anticipation/plan`` and reports. ``window`` is the plan's window as
+    it was decided: an abort (S5) later changes the plan's own, and a sink that encodes the event later must still
+    send what was decided."""
 
     frame: int  # the output frame whose decisions made it
     plan: Plan | RefinedPlan
+    window: Window | Release = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.window = self.plan.window
 
 
 @dataclass(frozen=True, eq=False)
