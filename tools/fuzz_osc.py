@@ -1121,8 +1121,8 @@ class Outputs:
         for m in messages:
             if m.address == COMPONENTS:
                 out.components = tuple(m.params[1:])
-            elif m.address == PLAN:
-                out.plans += (tuple(m.params),)
+            elif m.address == PLAN:  # floats by their bits: a counter-pose's source frame is NaN
+                out.plans += (tuple(struct.pack("<f", v) if isinstance(v, float) else v for v in m.params),)
         if len(out.parts) >= out.chunks and out.done_ns is None:
             out.done_ns = stamp
 
@@ -1142,6 +1142,11 @@ class Outputs:
 
     def close(self) -> None:
         self.sock.close()
+
+
+def plans_text(plans: tuple) -> str:
+    """An output frame's plan messages as text, their floats (kept as float32 bits) as numbers."""
+    return repr(tuple(tuple(struct.unpack("<f", v)[0] if isinstance(v, bytes) else v for v in p) for p in plans))
 
 
 def log_tail(path: Path, size: int = 8192) -> str:
@@ -1717,7 +1722,7 @@ class RoundRunner:
             parts += [
                 "time" if want[0] != key[0] else "",
                 "components" if want[2] != key[2] else "",
-                "plans" if want[3] != key[3] else "",
+                f"plans: clean {plans_text(want[3])}, here {plans_text(key[3])}" if want[3] != key[3] else "",
             ]
             detail += " (" + ", ".join(p for p in parts if p) + ")"
         kind = self._blame(j, k)
