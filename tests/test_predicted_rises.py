@@ -163,3 +163,22 @@ def test_a_plan_event_keeps_the_window_as_decided_whatever_the_batches(eyebrows)
         aborted = [e for e in events if e.plan.aborted is not None]
         assert aborted and all(e.window.abort == math.inf for e in aborted)  # as decided: not yet aborted
     assert runs[0] == runs[1]
+
+
+def test_the_half_rise_is_the_first_frame_past_half_the_rise_from_the_onset():
+    from offline.figures.graphs import half_rise
+
+    t = np.arange(40, dtype=np.float64)
+    g = np.clip(0.25 + (t - 10.0) / 16.0, 0.25, 1.25)  # 1/16 a frame from frame 10 to 26: exact in binary
+    assert half_rise(g, 10.0, 26.0, 1.25) == 18.0  # 0.25 + 0.5 * 1.0 = 0.75, reached at 10 + 8
+    assert half_rise(g, 10.0, 26.0, 0.25) is None  # no rise
+    assert half_rise(-g, 10.0, 26.0, -1.25) == 18.0  # a falling graph the same
+
+
+def test_an_aborted_targets_window_covers_its_fade(eyebrows):
+    take, model = eyebrows
+    res = anticipate(take, model, horizon=6)
+    aborted = [p for p in res.plans if p.aborted is not None]
+    for p in aborted:
+        entry = next(t for t in res.report["targets"] if t["aborted"] == p.aborted)
+        assert entry["window"] == [p.window.onset, max(p.window.peak, p.window.abort + p.window.fade)]

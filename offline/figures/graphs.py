@@ -183,6 +183,31 @@ def _other_windows(ax: Axes, targets: list[dict], i: int, lo: float, hi: float) 
     return handles
 
 
+def half_rise(g: np.ndarray, onset: float, peak: float, level: float) -> float | None:
+    """The first frame from ``onset`` on at which ``g`` has covered half of ``level - g(onset)`` (S1's arrival),
+    or None when it never does by the take's end."""
+    o = max(0, math.floor(onset))
+    rise = level - float(g[o])
+    if rise == 0.0:
+        return None
+    covered = (g[o:] - g[o]) / rise
+    hits = np.flatnonzero(covered >= 0.5)
+    return float(o + hits[0]) if hits.size else None
+
+
+def _half_rises(ax: Axes, before: np.ndarray, after: np.ndarray, m: Marks) -> list:
+    """S1's arrivals on the trigger's graph: the input's half rise and the output's, each a dot on its curve."""
+    level = float(np.interp(m.peak, np.arange(before.size), before))
+    handles = []
+    for g, style, label in ((before, "o", "half rise, in"), (after, "D", "half rise, out")):
+        f = half_rise(g, m.onset, m.peak, level)
+        if f is None:
+            continue
+        ax.plot(f, g[int(f)], style, ms=6, mfc="white", mec="k", mew=1.2, zorder=5)
+        handles.append(Line2D([], [], ls="", marker=style, mfc="white", mec="k", label=f"{label} = {f:.0f}"))
+    return handles
+
+
 def _participants(t: dict) -> list[int]:
     """Component ids of a target's participants (ids, or dicts with a ``component``)."""
     out = []
@@ -242,6 +267,7 @@ def plot_target(result: Result, i: int, after: np.ndarray, path: Path, t: dict |
         Patch(color=_SHADE[0], label="anticipation [o, a]"),
         Patch(color=_SHADE[1], label="rest of the window"),
     ]
+    handles += _half_rises(top, before[:, c], after[:, c], m)
     handles += _mark_lines(top, m, t, fps, hi - lo, legend=True) + hatch
     top.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
     for ax in axes[1:]:
@@ -309,6 +335,9 @@ def plot_overview(result: Result, after: np.ndarray, name: str, path: Path) -> P
         for j, (t, m) in enumerate(zip(targets, marks, strict=True)):
             if int(t["trigger"]["component"]) != c:
                 continue
+            if t.get("aborted") is not None:  # S5: its rise stopped short; a cross where it was let go
+                f = float(t["aborted"])
+                ax.plot(f, float(np.interp(f, x, after[:, c])), "X", ms=8, mfc="red", mec="k", mew=0.8, zorder=5)
             y = float(np.interp(m.peak, x, after[:, c]))
             ax.plot(m.peak, y, "v" if y >= 0 else "^", ms=6, mfc=colour(c), mec="k", mew=0.8, zorder=4)
             ax.annotate(
@@ -341,6 +370,10 @@ def plot_overview(result: Result, after: np.ndarray, name: str, path: Path) -> P
     ]
     if len({int(t["trigger"]["component"]) for t in targets}) > 1:
         handles.append(Patch(color="0.6", alpha=0.25, label="another component's target"))
+    if any(t.get("aborted") is not None for t in targets):
+        handles.append(
+            Line2D([], [], ls="", marker="X", mfc="red", mec="k", label="aborted: the rise stopped short (live)")
+        )
     fig.legend(handles=handles, loc="outside lower center", ncols=6, fontsize=8, frameon=False)
     shown = "" if len(rows) == used or not used else f"; rows: {len(rows)} of {used} trigger components"
     fig.suptitle(
