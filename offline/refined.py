@@ -216,7 +216,7 @@ def g_at(view: GraphView, c: int, f: int) -> float:
     return float(view.samples(c, f, f)[0])
 
 
-PREDICT_FRAMES = 1.0  # S5: a rise is predicted from this many frames past its crossing on
+PREDICT_FRAMES = 0.0  # S5: a rise is predicted from this many frames past its crossing on (its crossing's)
 MIN_LEAD = 2  # frames: a fast rise's wind-up before its onset is at least this long
 
 

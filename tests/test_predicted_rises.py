@@ -130,8 +130,8 @@ def test_predicted_plans_come_sooner_and_the_stream_equals_offline_with_their_ab
         predicted = [p for p in res.plans if p.rise.predicted]
         assert predicted, "no rise decided on its first frames"
         for p in predicted:
-            # Decided from the first frame past the crossing its horizon knows, before the trigger level was seen.
-            assert p.decided_at + lookahead - model.settings.filter.reach - 1 >= p.rise.expression.start + 1 - 1e-9
+            # Decided once its horizon knows the crossing, before the trigger level was seen.
+            assert p.decided_at + lookahead - model.settings.filter.reach - 1 >= p.rise.expression.start - 1e-9
         for p in res.plans:
             if p.aborted is not None:
                 assert p.window.abort == p.aborted and p.window.fade >= 2 * (p.window.anticipation_end - p.window.onset)

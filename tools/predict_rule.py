@@ -3,7 +3,7 @@
 For every signed segment that starts at a neutral-band crossing in each take (the take its own calibration, the
 whole take known), the rise is *real* when its ``|G|`` reaches the trigger level (``trigger_ratio * A_c``) within
 the cap before falling back by a quarter from its largest value so far (the abort rule's twitch), and the rules are
-tried on the first frames a live decision sees: 1, 2 and 3 frames past the crossing, while the pool's median
+tried on the first frames a live decision sees: the crossing's frame and the next two, while the pool's median
 key-pose delay of that component and sign has not passed. A rule *fires* on a segment when it holds on one of
 those frames. Per rule: precision (the share of firings on real rises: ``1 -`` the share that would be aborted)
 and recall (the share of real rises caught), overall and on the whole-take targets.
@@ -35,7 +35,7 @@ from tools.common import SHARED_DATA, add_common_arguments, tool_parser, write_j
 from tools.quality import DEFAULT_TAKES
 
 FELL = 0.75  # a rise that falls to this share of its largest value before reaching the level is a twitch
-DAYS = (1, 2, 3)  # frames past the crossing a live decision looks at
+DAYS = (0, 1, 2)  # frames past the crossing a live decision looks at (the first three)
 
 
 @dataclass
