@@ -11,6 +11,7 @@ import dataclasses
 import logging
 import os
 import time
+import weakref
 from collections import deque
 
 import numpy as np
@@ -105,6 +106,8 @@ class Driver:
         self.summarise = summarise
         self.plans: list = []
         self.plan_count = 0
+        # A summary whose plan may still be aborted (S5), by the plan's id: updated when it is.
+        self._open: dict[int, tuple[weakref.ref, dict]] = {}
         self.last_input = self.pending[-1][0] if self.pending else -1
 
     def state(self) -> ProcessorState:
@@ -132,6 +135,19 @@ class Driver:
         self._hand_on(self.proc.push(positions))
         self.tick()
 
+    def _note_aborts(self) -> None:
+        """A kept summary of a plan aborted since (S5) says so, with the window its fade covers."""
+        for k, plan in self.proc.aborts:
+            ref, summary = self._open.pop(id(plan), (None, None))
+            live = ref() if ref is not None else None
+            if live is None or live is not plan or summary is None:
+                continue
+            summary["aborted"] = k
+            summary["window"] = [live.window.onset, live.window.last]
+        if self._open:  # the plans that can no longer be aborted (followed no more, or gone)
+            alive = {i: (r, s) for i, (r, s) in self._open.items() if (p := r()) is not None and p.watch is not None}
+            self._open = alive
+
     def close(self, pace_s: float = 0.0) -> None:
         """Flush the last frames; ``pace_s`` between them keeps a live receiver's socket from overflowing. With a
         checkpoint, the state before the flush is written first."""
@@ -146,6 +162,8 @@ class Driver:
             self.plan_count += 1
             if self.keep_plans:
                 self.plans.append(e if self.summarise is None else self.summarise(e))
+                if self.summarise is not None and getattr(e.plan, "watch", None) is not None:
+                    self._open[id(e.plan)] = (weakref.ref(e.plan), self.plans[-1])
             if LOG.isEnabledFor(logging.INFO):
                 w = e.window
                 peak = e.plan.source_frame
@@ -159,6 +177,9 @@ class Driver:
                     source,
                     w.alpha,
                 )
+        if self.proc.aborts:
+            LOG.info("aborted at frame %s: the rise stopped short", ", ".join(str(k) for k, _ in self.proc.aborts))
+        self._note_aborts()
         first = self.proc.emitted - len(frames)
         for i, y in enumerate(frames):
             index, time_s, extra = self.pending.popleft()

@@ -182,3 +182,23 @@ def test_an_aborted_targets_window_covers_its_fade(eyebrows):
     for p in aborted:
         entry = next(t for t in res.report["targets"] if t["aborted"] == p.aborted)
         assert entry["window"] == [p.window.onset, max(p.window.peak, p.window.abort + p.window.fade)]
+
+
+def test_a_live_shows_report_says_which_wind_ups_were_aborted(eyebrows):
+    """A show keeps each plan's summary as it is made; one aborted later says so, as offline's report does."""
+    from stream.driver import Driver
+    from stream.report import plan_json
+
+    take, model = eyebrows
+    driver = Driver(model, 6, [], summarise=lambda e: plan_json(e.frame, e.plan, model))
+    for i, frame in enumerate(take.positions):
+        driver.push(i, i / take.fps, frame)
+    driver.close()
+    live = sorted((s["trigger"]["start"], s["aborted"], s["window"]) for s in driver.plans)
+    offline = anticipate(take, model, horizon=6).report["targets"]
+    want = sorted((t["trigger"]["start"], t["aborted"], t["window"]) for t in offline)
+    assert any(a is not None for _, a, _ in want)
+    assert [a for _, a, _ in live] == [a for _, a, _ in want]
+    for (s_got, _, got), (s_want, _, w) in zip(live, want, strict=True):  # the stream's times within 1e-9
+        assert s_got == pytest.approx(s_want, abs=1e-9) and got == pytest.approx(w, abs=1e-9)
+    assert driver.aborted == sum(a is not None for _, a, _ in want)

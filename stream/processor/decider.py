@@ -189,6 +189,7 @@ class RefinedDecider:
         self.plans: list[RefinedPlan] = []
         self.pending: list[Waiting] = []
         self.aborted = 0  # wind-ups aborted (S5)
+        self._aborts: list[tuple[int, RefinedPlan]] = []
         self._scratch = np.empty((model.points, 3))
 
     def decide(self, k: int, known: Knowledge) -> list[PlanEvent]:
@@ -196,7 +197,9 @@ class RefinedDecider:
         if self.plans:
             self.plans = [p for p in self.plans if p.window.end > k - 1]
             if any(p.watch is not None for p in self.plans):
-                self.aborted += len(follow(self.planner, self.plans, RingView(self.filt, known.known_end), known, k))
+                gone = follow(self.planner, self.plans, RingView(self.filt, known.known_end), known, k)
+                self.aborted += len(gone)
+                self._aborts += [(k, p) for p in gone]
         undecided = self.seg.undecided
         while undecided:
             self.pending.append(Waiting(*undecided.popleft()))
@@ -232,6 +235,11 @@ class RefinedDecider:
                 self.plans.append(out)
                 events.append(PlanEvent(k, out))
         return events
+
+    def take_aborts(self) -> list[tuple[int, RefinedPlan]]:
+        """The (output frame, plan) of the wind-ups aborted since the last call."""
+        out, self._aborts = self._aborts, []
+        return out
 
     def state(self) -> RefinedDeciderState:
         """The decider's state as a value (copies), with its planner's reservations."""

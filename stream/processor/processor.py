@@ -13,6 +13,7 @@ and a bank with a fixed capacity. The processor's state is a value (``state()``,
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -90,6 +91,7 @@ class Processor:
             else PaperDecider(model, self.pool, self.filt, self.seg)
         )
         self.events: list[PlanEvent] = []
+        self.aborts: list[tuple[int, Any]] = []  # (output frame, plan) of the wind-ups aborted by the last push
         self.components: list[np.ndarray] = []
         self.emitted = 0
         self.closed = False
@@ -162,6 +164,7 @@ class Processor:
                 f"frames must have shape (N, 3) or (B, N, 3) with N = {self.model.points}, got {frames.shape}"
             )
         self.events = []
+        self.aborts = []
         self.components = []
         first = self.received
         out = np.empty((max(0, first + len(frames) - max(first, self.lookahead)), self.model.points, 3))
@@ -179,6 +182,7 @@ class Processor:
     def close(self) -> np.ndarray:
         """End of the stream: the last ``L`` frames (all of them for a take shorter than ``L``)."""
         self.events = []
+        self.aborts = []
         self.components = []
         if self.closed:
             return np.empty((0, self.model.points, 3))
@@ -208,6 +212,9 @@ class Processor:
     def _emit(self, k: int, out: np.ndarray) -> None:
         """Output frame ``k`` into ``out``: decided, blended, mapped back to the head's motion."""
         self.events += self.decider.decide(k, self._knowledge(k))
+        taken = getattr(self.decider, "take_aborts", None)
+        if taken is not None:
+            self.aborts += taken()
         self.components.append(self.decider.emit(k, out))
         self.intake.unstabilise(k, out)
         self.emitted = k + 1
