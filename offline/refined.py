@@ -126,9 +126,11 @@ class Planner:
         if lookahead is not None:
             wait = min(wait, lookahead - model.settings.filter.reach - 1.0)
         self.wait_frames = max(self.st.thresholds.min_frames, wait)
-        # S5: a rise whose speed predicts the trigger level is decided from this many frames past its crossing
-        # (sooner than ``wait_frames``; it is followed and aborted when it stops short).
-        self.predict_frames = min(PREDICT_FRAMES, self.wait_frames) if self.rf.predict_rises else self.wait_frames
+        # S5: where the lookahead cannot see R1's shortest rise past a crossing, a rise whose speed predicts the
+        # trigger level is decided from this many frames past it (followed, and aborted when it stops short). A
+        # longer lookahead waits: its decisions come in time, and early ones only take the time of larger ones.
+        self.predicting = self.rf.predict_rises and wait < self.rf.min_rise_s * self.fps
+        self.predict_frames = min(PREDICT_FRAMES, self.wait_frames) if self.predicting else self.wait_frames
 
     @staticmethod
     def check_model(model: Model) -> None:

@@ -369,9 +369,9 @@ def predicted_top(planner: Planner, seg: Segment, c: int, known_end: float, view
     """S5: how far a rise on its first frames will go, ``|G|`` now plus half what its speed now would cover until
     the bank's median key-pose delay of its component and sign (a rise slowing steadily to its key pose), or 0
     when it is not rising, has no rises of its kind in the bank, is past that delay or prediction is off
-    (``predict_rises``). A rise is predicted when this reaches ``predict_margin`` times the trigger level.
+    (``Planner.predicting``). A rise is predicted when this reaches ``predict_margin`` times the trigger level.
     ``view`` is the graph, or a `Waiting` that read the last two samples."""
-    if not planner.rf.predict_rises:
+    if not planner.predicting:
         return 0.0
     delay = planner.pool.delays().get((c, seg.sign))
     hi = math.floor(known_end)

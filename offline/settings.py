@@ -37,9 +37,10 @@ class Refinements:
     winds up before its onset, at rest,
     for at most ``lead_s``, and keeps its speed and its key pose (re-timing a fast rise a third shorter doubles
     its peak speed and about quadruples its acceleration); a longer one is re-timed (R7, R10).
-    ``predict_rises`` (S5): at a finite horizon a rise is decided on its first frames when its speed predicts
-    ``predict_margin`` times the trigger level (`offline.rise.predicted_top`); when it stops short its wind-up is
-    aborted, released into the input over ``abort_fade_s``.
+    ``predict_rises`` (S5): at a lookahead too short to see ``min_rise_s`` past a crossing, a rise is decided on
+    its first frames when its speed predicts ``predict_margin`` times the trigger level
+    (`offline.rise.predicted_top`); when it stops short its wind-up is aborted, faded into the input over
+    ``abort_fade_s`` at least.
     """
 
     min_trigger_points: int = 1

@@ -10,7 +10,6 @@ import pytest
 
 from offline.graph.segments import Segment
 from offline.rise import PREDICT_SHARE, ArrayView, predicted_top
-from offline.settings import Refinements
 from tools import predict_rule as pr
 
 
@@ -42,7 +41,7 @@ def test_the_tools_rule_is_the_products(speed, margin):
     t = np.arange(40, dtype=np.float64)
     g = np.clip(speed * (t - 5.0), 0.0, None)
     seg = Segment(1, 5.0, math.inf, True, False)
-    planner = SimpleNamespace(rf=Refinements(), pool=SimpleNamespace(delays=lambda: {(0, 1): delay}))
+    planner = SimpleNamespace(predicting=True, pool=SimpleNamespace(delays=lambda: {(0, 1): delay}))
     for d in (1, 2, 3):
         e = math.ceil(5.0 + d)
         product = predicted_top(planner, seg, 0, float(e), ArrayView(g[:, None]).at(float(e))) >= margin * level

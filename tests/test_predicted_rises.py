@@ -74,7 +74,7 @@ def test_a_fade_twice_the_wind_up_long_never_moves_e_faster_than_the_wind_up(at)
 
 def planner_stub(delay: float | None, predict: bool = True):
     delays = {} if delay is None else {(0, 1): delay}
-    return SimpleNamespace(rf=Refinements(predict_rises=predict), pool=SimpleNamespace(delays=lambda: delays))
+    return SimpleNamespace(predicting=predict, pool=SimpleNamespace(delays=lambda: delays))
 
 
 def linear_view(speed: float, start: float, frames: int = 60) -> ArrayView:

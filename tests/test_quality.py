@@ -495,7 +495,7 @@ def test_main_runs_both_methods_on_the_sample(tmp_path, capsys):
         assert m["targets"] == len(m["per_target"]) > 0
         assert set(m["goals"]) == {k for k, _ in quality.GOALS}
         assert NEW_KEYS <= set(m) and MAIN_KEYS <= set(m["main_action"])
-        assert m["duration_s"] == 12.0 and m["not_applicable"] == {}
+        assert m["duration_s"] == 12.0 and m["not_applicable"] == {"aborted": quality.NO_LIVE}  # a whole take
     assert "half-rise delay" in text and "fast actions anticipated" in text and "| no_room |" in text
     assert "refined: half rise delayed median" in text
     # --check fails on a refined goal that fails (whichever it is on the sample).
@@ -691,7 +691,7 @@ def test_main_measures_a_weight_take_in_weight_space(tmp_path, capsys):
         assert "error" not in m, m.get("error")
         assert set(m["goals"]) == {k for k, _ in quality.WEIGHT_GOALS}
         assert m["targets"] == len(m["per_target"]) > 0
-        assert NEW_KEYS <= set(m) and m["not_applicable"] == {}  # 30 s
+        assert NEW_KEYS <= set(m) and m["not_applicable"] == {"aborted": quality.NO_LIVE}  # 30 s, a whole take
         assert {"half_in", "half_out", "half_delay", "source", "participants"} <= set(m["per_target"][0])
     refined = row["methods"]["refined"]
     assert refined["goals"]["opposite"] and refined["goals"]["in_range"] and refined["goals"]["still"]

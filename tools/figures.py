@@ -275,10 +275,11 @@ def parse_quality_live(out: Path, _: list[str]) -> dict[str, str]:
 def parse_quality_sample(out: Path, _: list[str]) -> dict[str, str]:
     (row,) = load(out / "sample.json")["rows"]
     m = row["methods"]["refined"]
-    met = sum(m["goals"].values())
+    na = m.get("not_applicable", {})
+    met = sum(ok for k, ok in m["goals"].items() if k not in na)
     return {
         "weights_sample_reach": f"{m['reach']:.2f}",
-        "weights_sample_goals": f"{met} of {len(m['goals'])}",
+        "weights_sample_goals": f"{met} of {len(m['goals']) - len(na)}",
     }
 
 

@@ -128,6 +128,7 @@ DEFAULT_TAKES: tuple[tuple[str, tuple[str, ...], float | None], ...] = (
 )
 
 ABORTED_MAX = 0.1  # S5: at most this share of a live run's plans aborted
+NO_LIVE = "no live decision on a rise's first frames"  # why the aborted goal does not apply (a whole take)
 OPPOSITE_TOL = 0.02  # a dip counts when deeper than this share of the rise
 ARRIVAL = 0.95  # the key pose has arrived at this share of the rise
 KEPT_FRAMES = 2  # the output's arrival may differ from the input's by this many frames
@@ -588,8 +589,11 @@ def metrics(
 
 def not_applicable(m: dict) -> dict[str, str]:
     """The goals that do not gate one run's :func:`metrics`, and why: the targets' on a take under
-    ``LONG_TAKE_S``."""
-    return {"targets": f"take under {LONG_TAKE_S:g} s"} if m["duration_s"] < LONG_TAKE_S else {}
+    ``LONG_TAKE_S``, and the aborted wind-ups' where no rise was decided on its first frames (a whole take)."""
+    out = {"targets": f"take under {LONG_TAKE_S:g} s"} if m["duration_s"] < LONG_TAKE_S else {}
+    if "aborted_share" in m and m["aborted_share"] is None:  # measured (`_finish`), and nothing could be aborted
+        out["aborted"] = NO_LIVE
+    return out
 
 
 def goals(m: dict) -> dict[str, bool]:
@@ -1016,7 +1020,8 @@ def run(take: Take, refs: tuple[str, ...], method: str, horizon: int | None = No
 def _finish(out: dict, res: Result, seconds: float, verdict) -> None:
     plans = res.report["targets"]
     aborted = sum(t.get("aborted") is not None for t in plans)
-    out.update(aborted=aborted, aborted_share=aborted / len(plans) if plans else None)
+    predicted = any(t.get("predicted") for t in plans)  # else nothing could be aborted: a whole take, or none yet
+    out.update(aborted=aborted, aborted_share=aborted / len(plans) if predicted else None)
     reasons: dict[str, int] = {}
     for k in res.report["skipped"]:
         reasons[k["reason"]] = reasons.get(k["reason"], 0) + 1
