@@ -332,7 +332,7 @@ def test_vmc_bounds_the_names_it_analyses_and_the_bundles_it_walks(monkeypatch):
 class NoDriver:
     """A driver that keeps nothing (``stream.receive.Drives``)."""
 
-    received = emitted = plan_count = 0
+    received = emitted = plan_count = aborted = 0
     plans: list = []
 
     def push(self, index, time_s, positions, extra=None) -> None:
