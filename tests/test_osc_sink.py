@@ -41,7 +41,10 @@ def blob_frame(index: int, time_s: float, floats: list[float]) -> bytes:
 def plan(start: float, end: float, source: float | None, winner: int, alpha: float) -> SimpleNamespace:
     """A stand-in for a ``stream.processor.PlanEvent`` with the fields the sink reads."""
     window = SimpleNamespace(start=start, end=end, alpha=alpha)
-    return SimpleNamespace(frame=0, plan=SimpleNamespace(window=window, source_frame=source, winner=winner))
+    # A plan event carries the window as decided beside the plan (whose own an abort may change later).
+    return SimpleNamespace(
+        frame=0, window=window, plan=SimpleNamespace(window=None, source_frame=source, winner=winner)
+    )
 
 
 @pytest.fixture
