@@ -2,7 +2,7 @@
 
 Each point count gets a synthetic calibration take (``tools.bench_offline``'s: a neutral face whose
 regions move along their own directions with bumps of both signs, 60 fps, seeded), a model learned from it
-with ``offline.learn``, and a processor with lookahead 18 (the default, 0.3 s) that is pushed the take one frame
+with ``offline.learn``, and a processor with lookahead 6 (the default, 0.1 s) that is pushed the take one frame
 at a time, looped forth and back (so the motion stays continuous). Each ``push`` is timed with
 ``time.perf_counter_ns`` after a warm-up, and so is, in the same run and over the same frames, a floor:
 one frame's 5-tap filter ``[1, 4, 6, 4, 1]/16`` (``np.tensordot`` with a ``(5, N, 3)`` array), its
@@ -37,7 +37,7 @@ from tools.bench_offline import W, synthetic_take
 from tools.common import add_common_arguments, log, parse_ints, run_meta, save_json, tool_parser
 
 FPS = 60.0
-LOOKAHEAD = 18
+LOOKAHEAD = 6  # the default live lookahead at 60 fps (0.1 s), where rises are decided on their first frames
 TIME_FLOOR = 3.0  # push p50 at most this many floor p50s
 P99_LIMIT_MS = 1.0  # push p99 under this ...
 P99_GATE_POINTS = 5023  # ... at this many points (informational at the others)
