@@ -974,6 +974,15 @@ class Monitor:
         at = data.rfind(b")")
         return data[at + 2 : at + 3] if at >= 0 else None
 
+    def faults(self) -> int:
+        """The thread's page faults so far (minor and major)."""
+        try:
+            data = os.pread(self.fds[0], 4096, 0)
+            fields = data[data.rfind(b")") + 2 :].split()
+            return int(fields[7]) + int(fields[9])  # minflt, majflt (stat fields 10 and 12)
+        except (OSError, IndexError, ValueError):
+            return 0
+
     def sched(self) -> tuple[int, int]:
         try:
             fields = os.pread(self.fds[1], 256, 0).split()
@@ -1350,6 +1359,7 @@ class KindStats:
     rss_bursts_kb: int = 0  # over its bursts
     variants: Counter = field(default_factory=Counter)
     expected: Expected = field(default_factory=Expected)
+    slow: list = field(default_factory=list)  # (CPU us, page faults, variant) of each datagram over the limit
 
 
 @dataclass
@@ -1458,6 +1468,7 @@ class RoundRunner:
         self.episode_ends = {e.start + e.frames for e in plan.episodes}
         self.episode_starts = {e.start for e in plan.episodes}
         self.completed = 0  # frames whose last chunk is sent
+        self.last_faults = 0  # the processor thread's page faults while it handled the last datagram
         self.sent_ns: dict[int, int] = {}  # per frame, when its last chunk was sent (CLOCK_REALTIME)
 
     # --- the round ---
@@ -1596,6 +1607,7 @@ class RoundRunner:
     def _send(self, data: bytes, kind: str | None = None, h: Hostile | None = None) -> tuple[Handled, int]:
         self._poll(straddle=False)
         self.ledger.sent(kind, h)
+        faults = self.mon.faults() if self.mon.fds else 0
         before = self.mon.sched() if self.mon.fds else (0, 0)
         t0 = time.perf_counter_ns()
         wall = time.time_ns()
@@ -1606,7 +1618,9 @@ class RoundRunner:
             return Handled("idle", 0, 0), wall
         if self.child.proc.poll() is not None or not self.mon.fds:
             return Handled("dead", 0, 0), wall
-        return settle(self.mon, before, t0, self.s.stall_s), wall
+        handled = settle(self.mon, before, t0, self.s.stall_s)
+        self.last_faults = self.mon.faults() - faults if self.mon.fds else 0
+        return handled, wall
 
     def _burst(self, k: int, kind: Kind, count: int, mid: bool) -> None:
         s, res = self.s, self.res
@@ -1643,6 +1657,7 @@ class RoundRunner:
                 raise _RoundStoppedError(self._released(kind.name, k, ks.sent, h))
             if handled.cpu_ns > s.limit_ms * 1e6:
                 ks.over += 1
+                ks.slow.append((round(handled.cpu_ns / 1e3, 1), self.last_faults, h.variant))
                 if ks.over >= s.max_slow:
                     ks.stopped = f"stopped after {ks.over} datagrams over {s.limit_ms:g} ms"
             if ks.spent_s > s.kind_time_s and not ks.stopped:
@@ -2108,6 +2123,7 @@ def round_json(r: RoundResult) -> dict:
             "rss_bursts_kb": ks.rss_bursts_kb,
             "variants": dict(ks.variants),
             "expected": ks.expected.as_dict(),
+            "slow": ks.slow,  # (CPU us, the thread's page faults meanwhile, variant) of each over the limit
         }
     return {
         "round": r.number,
