@@ -353,3 +353,20 @@ def test_datagrams_with_components_and_plans_stay_under_the_limit():
             if timed.message.address == "/anticipation/frame":
                 ready += assembler.add(list(timed.message.params), 0.0)
     assert len(ready) == 1 and ready[0].complete
+
+
+def test_stats_bytes_packed_here_are_python_oscs():
+    """``/anticipation/stats`` is packed with struct (python-osc's builder took 0.1 ms on the receive thread): the
+    same bytes as python-osc's, bundle and all, counts past int32 saturated."""
+    from pythonosc.osc_bundle_builder import IMMEDIATELY, OscBundleBuilder
+
+    from stream.osc.wire import DROP_REASONS, encode_stats, stats_datagram, stats_message
+
+    cases = [({}, DROP_REASONS), ({r: i for i, r in enumerate(DROP_REASONS)}, DROP_REASONS)]
+    cases.append(({"unparsable": 2**40, "a_reason_of_seventeen": 3}, ("unparsable", "a_reason_of_seventeen", "x")))
+    for dropped, reasons in cases:
+        message = stats_message(12, 2**35, dropped, reasons)
+        assert stats_datagram(12, 2**35, dropped, reasons) == message.dgram
+        bundle = OscBundleBuilder(IMMEDIATELY)
+        bundle.add_content(message)
+        assert encode_stats(12, 2**35, dropped, reasons) == bundle.build().dgram

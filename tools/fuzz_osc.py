@@ -1359,7 +1359,7 @@ class KindStats:
     rss_bursts_kb: int = 0  # over its bursts
     variants: Counter = field(default_factory=Counter)
     expected: Expected = field(default_factory=Expected)
-    slow: list = field(default_factory=list)  # (CPU us, page faults, variant) of each datagram over the limit
+    slow: list = field(default_factory=list)  # (CPU us, page faults, a stats sent meanwhile, variant) of each over
 
 
 @dataclass
@@ -1641,6 +1641,7 @@ class RoundRunner:
                 rng,
                 Context(ctx.index, ctx.points, ctx.positions, ctx.time_s, ctx.previous, ctx.layout, ctx.mid_frame, i),
             )
+            stats_before = len(self.outputs.stats_log)
             handled, _ = self._send(h.data, kind.name, h)
             ks.sent += 1
             res.hostile_sent += 1
@@ -1657,7 +1658,8 @@ class RoundRunner:
                 raise _RoundStoppedError(self._released(kind.name, k, ks.sent, h))
             if handled.cpu_ns > s.limit_ms * 1e6:
                 ks.over += 1
-                ks.slow.append((round(handled.cpu_ns / 1e3, 1), self.last_faults, h.variant))
+                stats = len(self.outputs.stats_log) > stats_before  # a stats message went out meanwhile
+                ks.slow.append((round(handled.cpu_ns / 1e3, 1), self.last_faults, stats, h.variant))
                 if ks.over >= s.max_slow:
                     ks.stopped = f"stopped after {ks.over} datagrams over {s.limit_ms:g} ms"
             if ks.spent_s > s.kind_time_s and not ks.stopped:
@@ -2123,7 +2125,7 @@ def round_json(r: RoundResult) -> dict:
             "rss_bursts_kb": ks.rss_bursts_kb,
             "variants": dict(ks.variants),
             "expected": ks.expected.as_dict(),
-            "slow": ks.slow,  # (CPU us, the thread's page faults meanwhile, variant) of each over the limit
+            "slow": ks.slow,  # (CPU us, the thread's page faults meanwhile, stats sent meanwhile, variant) of each over
         }
     return {
         "round": r.number,

@@ -21,7 +21,7 @@ from stream.osc.wire import (
     encode_frame,
     encode_stats,
     plan_message,
-    stats_message,
+    stats_datagram,
 )
 from stream.receive import Emitted
 
@@ -131,7 +131,7 @@ class OscSink:
         _count(self.out_of_range, "clamped_value", sum(n > INT32_MAX for n in (received, emitted, *dropped.values())))
         reasons = tuple(dropped) or DROP_REASONS
         if self.layout == "floats":
-            self._sendto(stats_message(received, emitted, dropped, reasons).dgram)
+            self._sendto(stats_datagram(received, emitted, dropped, reasons))
         else:
             self._sendto(encode_stats(received, emitted, dropped, reasons))
         self._info_if_due()

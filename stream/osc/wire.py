@@ -28,7 +28,9 @@ Encoding is pure (``encode_*`` return bytes); sockets only send them.
 
 from __future__ import annotations
 
+import functools
 import math
+import struct
 from dataclasses import dataclass
 
 import numpy as np
@@ -155,6 +157,34 @@ def encode_end() -> bytes:
     return _bundle(OscMessageBuilder(END).build())
 
 
+def _osc_string(text: str) -> bytes:
+    """An OSC string: UTF-8, NUL-terminated, padded to a multiple of 4 bytes."""
+    data = text.encode()
+    return data + b"\0" * (4 - len(data) % 4)
+
+
+_STATS_ADDRESS = _osc_string(STATS)
+_BUNDLE_HEAD = b"#bundle\0" + struct.pack(">Q", 1)  # OSC's time tag "immediately"
+
+
+@functools.lru_cache(maxsize=16)
+def _stats_layout(reasons: tuple[str, ...]) -> tuple[bytes, tuple[bytes, ...]]:
+    """The type tags and each reason's OSC string of a stats message listing `reasons`."""
+    return _osc_string(",ii" + "si" * len(reasons)), tuple(_osc_string(r) for r in reasons)
+
+
+def stats_datagram(
+    received: int, emitted: int, dropped: dict[str, int], reasons: tuple[str, ...] = DROP_REASONS
+) -> bytes:
+    """`stats_message`'s bytes, packed here: python-osc's builder took 0.1 ms, once a second on the receive loop's
+    thread, on whatever datagram was being handled (the same bytes, tested against it)."""
+    tags, names = _stats_layout(reasons)
+    parts = [_STATS_ADDRESS, tags, struct.pack(">ii", saturate_int32(received), saturate_int32(emitted))]
+    for reason, name in zip(reasons, names, strict=True):
+        parts += (name, struct.pack(">i", saturate_int32(dropped.get(reason, 0))))
+    return b"".join(parts)
+
+
 def stats_message(
     received: int, emitted: int, dropped: dict[str, int], reasons: tuple[str, ...] = DROP_REASONS
 ) -> OscMessage:
@@ -173,8 +203,9 @@ def stats_message(
 def encode_stats(
     received: int, emitted: int, dropped: dict[str, int], reasons: tuple[str, ...] = DROP_REASONS
 ) -> bytes:
-    """`stats_message` in a bundle."""
-    return _bundle(stats_message(received, emitted, dropped, reasons))
+    """`stats_message` in a bundle (`stats_datagram`'s bytes)."""
+    message = stats_datagram(received, emitted, dropped, reasons)
+    return _BUNDLE_HEAD + struct.pack(">i", len(message)) + message
 
 
 @dataclass
