@@ -130,6 +130,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("takes", nargs="*", type=Path, help="takes (default: the real takes in ../shared/data)")
     add_common_arguments(p, json={"type": Path, "help": "also write the figures as JSON"})
     args = p.parse_args(argv)
+    if args.json is not None and not args.json.parent.is_dir():
+        p.error(f"--json {args.json}: no folder {args.json.parent}")
     jobs = [(t, (), None) for t in args.takes] or [(SHARED_DATA / r, refs, fps) for r, refs, fps in DEFAULT_TAKES]
     rows: list[Crossing] = []
     used = 0
@@ -163,4 +165,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    try:
+        sys.exit(main())
+    except KeyboardInterrupt:
+        print("predict_rule: interrupted, nothing written", file=sys.stderr)
+        sys.exit(130)

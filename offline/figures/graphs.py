@@ -268,6 +268,10 @@ def plot_target(result: Result, i: int, after: np.ndarray, path: Path, t: dict |
         Patch(color=_SHADE[1], label="rest of the window"),
     ]
     handles += _half_rises(top, before[:, c], after[:, c], m)
+    if t.get("aborted") is not None:  # S5: its rise stopped short; from here the wind-up fades into the input
+        f = float(t["aborted"])
+        top.axvline(f, color="red", ls=":", lw=1.5)
+        handles.append(Line2D([], [], color="red", ls=":", lw=1.5, label=f"aborted at {f:.0f}: the rise stopped short"))
     handles += _mark_lines(top, m, t, fps, hi - lo, legend=True) + hatch
     top.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
     for ax in axes[1:]:
