@@ -9,6 +9,7 @@ offline blends with (``emit``: ``offline.blend.paper.blend_frame``, ``offline.bl
 from __future__ import annotations
 
 import copy
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import partial
 
@@ -127,6 +128,12 @@ class PaperDecider:
                 events.append(PlanEvent(k, out))
         return events
 
+    aborted = 0  # the paper's method decides nothing on a rise's first frames: nothing to abort (S5)
+
+    def take_aborts(self) -> tuple:
+        """The wind-ups aborted since the last call: none."""
+        return ()
+
     def state(self) -> PaperDeciderState:
         """The decider's state as a value (copies)."""
         plans = copy.deepcopy(self.plans)
@@ -236,8 +243,11 @@ class RefinedDecider:
                 events.append(PlanEvent(k, out))
         return events
 
-    def take_aborts(self) -> list[tuple[int, RefinedPlan]]:
-        """The (output frame, plan) of the wind-ups aborted since the last call."""
+    def take_aborts(self) -> Sequence[tuple[int, RefinedPlan]]:
+        """The (output frame, plan) of the wind-ups aborted since the last call (called every frame: nothing new
+        allocated when there are none)."""
+        if not self._aborts:
+            return ()
         out, self._aborts = self._aborts, []
         return out
 

@@ -144,7 +144,7 @@ class Processor:
     @property
     def aborted(self) -> int:
         """Wind-ups aborted so far (S5): their predicted rise stopped short (the refined method's)."""
-        return getattr(self.decider, "aborted", 0)
+        return self.decider.aborted
 
     @property
     def plans(self) -> list:
@@ -212,9 +212,7 @@ class Processor:
     def _emit(self, k: int, out: np.ndarray) -> None:
         """Output frame ``k`` into ``out``: decided, blended, mapped back to the head's motion."""
         self.events += self.decider.decide(k, self._knowledge(k))
-        taken = getattr(self.decider, "take_aborts", None)
-        if taken is not None:
-            self.aborts += taken()
+        self.aborts += self.decider.take_aborts()
         self.components.append(self.decider.emit(k, out))
         self.intake.unstabilise(k, out)
         self.emitted = k + 1
