@@ -341,6 +341,36 @@ def test_the_ledger_cuts_at_each_stats_and_leaves_the_last_datagram_on_both_side
     assert not ledger.intervals[-1].problems()  # a reason this tool does not know stands for any
 
 
+def test_a_held_datagram_is_counted_when_the_next_valid_frame_is_handled_and_a_maybe_across_stats():
+    """The processor holds a frame far from the sequence as a possible jump (no count) and counts it when the
+    sequence goes on; hand-made stats stand for the processor's."""
+    far = fz.Hostile(b"f", ("far_index",), held=True)
+    ledger = fz.Ledger()
+    ledger.sent("future_index", far)
+    ledger.sent(None, None)  # the valid frame that makes it counted
+    ledger.sent(None, None)  # ... and has been handled
+    ledger.stats([0, 0, "far_index", 1], straddle=False)
+    assert not ledger.intervals[-1].problems() and ledger.intervals[-1].expected.total_low == 1
+    ledger.sent("future_index", far)
+    ledger.sent("future_index", far)
+    ledger.stats([0, 0, "far_index", 1], straddle=True)  # both held, not counted yet: a maybe here
+    ledger.sent(None, None)
+    ledger.sent(None, None)
+    ledger.stats([0, 0, "far_index", 3], straddle=False)  # ... and in the next stretch
+    before, after = ledger.intervals[-2:]
+    assert not before.problems() and not after.problems()
+    assert (before.expected.total_low, before.expected.total_high) == (0, 2)
+    assert (after.expected.total_low, after.expected.total_high) == (0, 2)
+    # Not held, the same datagrams must be counted in their own stretch.
+    ledger.sent("future_index", fz.Hostile(b"f", ("far_index",)))
+    ledger.sent(None, None)
+    ledger.stats([0, 0, "far_index", 3], straddle=False)
+    assert ledger.intervals[-1].problems() == ["far_index 0 (expected 1..1)", "0 in all (expected 1..1)"]
+    assert fz._held(fz.Context(100, 1, None, 0.0, (), (), False), 39)
+    assert not fz._held(fz.Context(100, 1, None, 0.0, (), (), False), 40)
+    assert fz._held(fz.Context(100, 1, None, 0.0, (), (), False), 108)
+
+
 def test_monitor_reads_a_thread_and_a_socket_from_proc():
     if not sys.platform.startswith("linux"):
         pytest.skip("Linux /proc")

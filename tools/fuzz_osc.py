@@ -103,6 +103,9 @@ COMPONENTS = "/anticipation/components"
 PLAN = "/anticipation/plan"
 STATS = "/anticipation/stats"
 END = "/face/end"
+# The followed sequence's reach (docs/live.md, "Order"): a frame up to BEHIND before the next one is stale, one
+# within WINDOW of it is taken; anything else is held as a possible jump or restart and counted later.
+BEHIND, WINDOW = 60, 8
 # The drop reasons the generators' expectations name (stream.osc.wire.DROP_REASONS once issue 9 was fixed; the
 # first nine are the older list). Counts under a reason not named here may stand for any expectation.
 DROP_REASONS = (
@@ -281,6 +284,8 @@ class Hostile:
     low: int = 1
     high: int = 1
     variant: str = ""
+    held: bool = False  # its index lies outside the followed sequence's reach: the processor holds it as a
+    # jump or restart that may come to agree, and counts it when the sequence goes on (the next valid frame)
 
 
 def _pick(rng: np.random.Generator, items):
@@ -301,6 +306,12 @@ def _garbage(rng: np.random.Generator, ctx: Context, count: int | None = None) -
 
 def _old_index(rng: np.random.Generator, ctx: Context, reach: int = 1000) -> int:
     return ctx.index - 1 - int(rng.integers(0, max(1, min(ctx.index, reach))))
+
+
+def _held(ctx: Context, index: int) -> bool:
+    """Whether a frame `index` sent before frame ``ctx.index`` is held as a jump or a restart (``stream.sequence``:
+    neither stale nor in the window) rather than dropped at once."""
+    return not ctx.index - BEHIND <= index < ctx.index + WINDOW
 
 
 _NOT_OSC = bytes(b for b in range(256) if b not in b"/#")
@@ -668,7 +679,7 @@ def nan_values(rng: np.random.Generator, ctx: Context) -> Hostile:
     )
     name, tags, values, reasons = _pick(rng, variants)
     message = osc_message(FRAME_IN.encode(), tags.encode(), osc_args(tags, values))
-    return Hostile(_wrap(rng, message), reasons, variant=name)
+    return Hostile(_wrap(rng, message), reasons, variant=name, held=name.startswith("old") and _held(ctx, old))
 
 
 def old_index(rng: np.random.Generator, ctx: Context) -> Hostile:
@@ -682,7 +693,7 @@ def old_index(rng: np.random.Generator, ctx: Context) -> Hostile:
     else:
         message = frame_message(old, ctx.time_s, 0, 1, 0, _garbage(rng, ctx))
         name = "whole"
-    return Hostile(_wrap(rng, message), OLD, variant=name)
+    return Hostile(_wrap(rng, message), OLD, variant=name, held=_held(ctx, old))
 
 
 def repeated_index(rng: np.random.Generator, ctx: Context) -> Hostile:
@@ -696,7 +707,9 @@ def negative_index(rng: np.random.Generator, ctx: Context) -> Hostile:
     """A whole frame with a negative index."""
     index = _pick(rng, (-1, -2, -(ctx.index + 1), INT32_MIN, int(rng.integers(INT32_MIN, 0))))
     message = frame_message(index, ctx.time_s, 0, 1, 0, _garbage(rng, ctx))
-    return Hostile(_wrap(rng, message), ("old_frame", "bad_index", "bad_arguments"), variant="negative")
+    return Hostile(
+        _wrap(rng, message), ("old_frame", "bad_index", "bad_arguments"), variant="negative", held=_held(ctx, index)
+    )
 
 
 def future_index(rng: np.random.Generator, ctx: Context) -> Hostile:
@@ -711,7 +724,7 @@ def future_index(rng: np.random.Generator, ctx: Context) -> Hostile:
         ),
     )
     message = frame_message(index, ctx.time_s, 0, 1, 0, _garbage(rng, ctx))
-    return Hostile(_wrap(rng, message), ("far_index", "bad_index", "old_frame"), variant="far_ahead")
+    return Hostile(_wrap(rng, message), ("far_index", "bad_index", "old_frame"), variant="far_ahead", held=True)
 
 
 def int64_index(rng: np.random.Generator, ctx: Context) -> Hostile:
@@ -1301,13 +1314,17 @@ class Ledger:
     beside the expected drops of the datagrams sent in it.
 
     A stats message read before a send follows every datagram sent so far; one read right after a datagram
-    was handled may have been sent just before it, so that datagram is a maybe on both sides.
+    was handled may have been sent just before it, so that datagram is a maybe on both sides. A datagram the
+    processor holds (``Hostile.held``) is counted once the next valid frame has been handled: until then each
+    stats message it waits across makes it a maybe on both of its sides.
     """
 
     def __init__(self):
         self.current = Expected()
         self.kinds: Counter[str | None] = Counter()
         self.pending: tuple[str | None, Hostile] | None = None
+        self.held: list[_Held] = []  # held datagrams no valid frame has come after yet
+        self.settling: list[_Held] = []  # held ones a valid frame was sent after: counted once it is handled
         self.previous: dict[str, int] = {}
         self.intervals: list[Interval] = []
         self.closed = False
@@ -1315,6 +1332,11 @@ class Ledger:
     def sent(self, kind: str | None, h: Hostile | None) -> None:
         """A datagram goes out (``h`` None: a valid one): what went before it is before any later stats."""
         self._commit()
+        for entry in self.settling:  # the valid frame sent after them has been handled since
+            self._place(entry)
+        self.settling = []
+        if h is None:
+            self.settling, self.held = self.held, []
         self.pending = None if h is None else (kind, h)
 
     def stats(self, params: list, straddle: bool) -> None:
@@ -1326,21 +1348,46 @@ class Ledger:
         following, kinds = Expected(), Counter[str | None]()
         if straddle and self.pending is not None:
             kind, h = self.pending
-            self.current.add_maybe(h)
-            following.add_maybe(h)
-            self.kinds[kind] += 1
-            kinds[kind] += 1
             self.pending = None
+            if h.held:
+                self.held.append(_Held(kind, h))  # a maybe on both sides, below
+            else:
+                self.current.add_maybe(h)
+                following.add_maybe(h)
+                self.kinds[kind] += 1
+                kinds[kind] += 1
         self._commit()
+        for entry in self.held + self.settling:
+            self.current.add_maybe(entry.h)
+            self.kinds[entry.kind] += 1
+            entry.split = True
         self.intervals.append(Interval(self.kinds, self.current, counted))
         self.current, self.kinds = following, kinds
 
     def _commit(self) -> None:
         if self.pending is not None:
             kind, h = self.pending
-            self.current.add(h)
-            self.kinds[kind] += 1
             self.pending = None
+            if h.held:
+                self.held.append(_Held(kind, h))
+            else:
+                self.current.add(h)
+                self.kinds[kind] += 1
+
+    def _place(self, entry: _Held) -> None:
+        """A held datagram counted in the current stretch: for certain when it waited across no stats message."""
+        if entry.split:
+            self.current.add_maybe(entry.h)
+        else:
+            self.current.add(entry.h)
+        self.kinds[entry.kind] += 1
+
+
+@dataclass
+class _Held:
+    kind: str | None
+    h: Hostile
+    split: bool = False  # a stats message came while it was held: a maybe in each stretch it waited across
 
 
 @dataclass
