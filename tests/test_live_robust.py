@@ -434,3 +434,47 @@ def test_stabilised_stream_holds_dropped_samples_as_offline_does(shared_data):
     proc = Processor(model, 18)
     out = np.concatenate([proc.push(x), proc.close()])
     np.testing.assert_allclose(out, off, rtol=0, atol=1e-9 * np.ptp(off, axis=0).max())
+
+
+def test_frame_arguments_read_what_python_osc_reads_on_every_hostile_kind():
+    """The frame's arguments are read with one struct call; python-osc's OscMessage is the second reader. Every
+    element of every fuzz kind's datagrams (and valid frames) that reaches the arguments gives the same values, or
+    both refuse it (python-osc takes a negative blob size for a slice from the end: refused here)."""
+    import tools.fuzz_osc as fz
+
+    rng = np.random.default_rng(7)
+    points = 41
+    positions = rng.normal(0.0, 10.0, (points, 3)).astype(np.float32)
+    valid = [frame_message(99, positions.tobytes()), frame_message(99, positions[:20].tobytes(), chunks=2)]
+    head = s(b"/face/frame") + s(b",idiiib")
+    compared = refused = 0
+    for kind in fz.KINDS:
+        ctx = fz.Context(100, points, positions, 1.5, tuple(valid), ((0, 20), (20, 21)), kind.mid_frame)
+        datagrams = [kind.make(rng, dataclasses.replace(ctx, position=i)).data for i in range(60)]
+        for data in datagrams + valid:
+            try:
+                elements = osc_in.elements(memoryview(data))
+            except osc_in.Dropped:
+                continue
+            for element in elements:
+                if not element.startswith(head) or len(element) % 4:
+                    continue
+                size = struct.unpack_from(">i", element, len(head) + 24)[0] if len(element) >= len(head) + 28 else 0
+                try:
+                    theirs = list(OscMessage(element).params)
+                except Exception:  # noqa: BLE001 - python-osc refuses it
+                    theirs = None
+                try:
+                    ours = osc_in.message(element)[1]
+                except osc_in.Dropped as d:
+                    assert d.reason == "unparsable" and (theirs is None or size < 0), kind.name
+                    refused += 1
+                    continue
+                assert theirs is not None and size >= 0, kind.name
+                assert [type(v) for v in ours] == [type(v) for v in theirs], kind.name
+                assert ours[:5] == theirs[:5] or all(
+                    a == b or (a != a and b != b) for a, b in zip(ours[:5], theirs[:5], strict=True)
+                ), kind.name
+                assert ours[5] == theirs[5], kind.name
+                compared += 1
+    assert compared > 300 and refused > 5

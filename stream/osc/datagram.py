@@ -5,14 +5,17 @@ python-osc's parser and dispatcher are not safe on hostile input (a bundle eleme
 tens of seconds, a non-UTF-8 address raises). So a datagram is walked here first, with every size checked against
 the datagram and the nesting, the bundles and the messages bounded, and each message's address and type tags are
 read as bytes and matched by exact string: only ``/face/frame`` with exactly the frame's type tags and ``/face/end``
-go on, to python-osc's ``OscMessage`` for the arguments. Everything else is a counted drop with a reason.
+go on. Everything else is a counted drop with a reason.
+
+A frame's arguments then sit at fixed places (int32, float64, three int32, a blob), so they are read with one
+``struct`` call (`frame_arguments`, the same values python-osc's ``OscMessage`` reads, tested on every kind of
+datagram): python-osc copies the rest of the datagram for each argument it reads, which made a 64 KB frame cost
+0.4 ms.
 """
 
 from __future__ import annotations
 
 import struct
-
-from pythonosc.osc_message import OscMessage
 
 from stream.osc.wire import END, FRAME_IN
 
@@ -27,6 +30,7 @@ _END = END.encode()
 _FRAME_TAGS = FRAME_TAGS + b"\x00"
 _PRINTABLE = bytes(range(0x21, 0x7F))  # what an address may hold (deleted by translate: what is left is not)
 _SIZE = struct.Struct(">i")
+_FRAME_HEAD = struct.Struct(">idiiii")  # index, time, chunk, chunks, first point, the blob's size
 
 
 class Dropped(Exception):  # noqa: N818 - a reason to drop, raised and counted
@@ -123,7 +127,22 @@ def message(data: bytes | memoryview) -> tuple[str, list]:
     if not raw.startswith(_FRAME_TAGS, pos):
         osc_string(raw, pos, 64)  # no type tags at all: unparsable
         raise Dropped("bad_arguments")
-    try:
-        return FRAME_IN, list(OscMessage(raw).params)
-    except Exception:  # noqa: BLE001 - hostile input: whatever python-osc raises, the datagram is dropped
-        raise Dropped("unparsable") from None
+    return FRAME_IN, frame_arguments(raw, pos + len(_FRAME_TAGS))
+
+
+def frame_arguments(raw: bytes, pos: int) -> list:
+    """A ``/face/frame`` message's arguments, ``raw[pos:]`` after its type tags: [index, time, chunk, chunks,
+    first, blob] (the blob a copy).
+
+    Raises
+    ------
+    Dropped
+        ``unparsable``: the message is shorter than its arguments, or the blob's size is negative.
+    """
+    if len(raw) < pos + _FRAME_HEAD.size:
+        raise Dropped("unparsable")
+    index, time_s, chunk, chunks, first, size = _FRAME_HEAD.unpack_from(raw, pos)
+    start = pos + _FRAME_HEAD.size
+    if size < 0 or start + size > len(raw):
+        raise Dropped("unparsable")
+    return [index, time_s, chunk, chunks, first, raw[start : start + size]]
