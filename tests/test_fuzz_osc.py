@@ -4,6 +4,7 @@ network (one loopback socket is bound, never sent to)."""
 
 from __future__ import annotations
 
+import json
 import os
 import socket
 import struct
@@ -394,3 +395,37 @@ def test_monitor_reads_a_thread_and_a_socket_from_proc():
 def test_unknown_kinds_are_refused_by_name():
     with pytest.raises(SystemExit):
         fz.main(["--kinds", "random_bytes,no_such_kind"])
+
+
+def test_the_bare_baseline_times_every_datagram_it_sends(tmp_path):
+    if not sys.platform.startswith("linux"):
+        pytest.skip("Linux /proc")
+    out = tmp_path / "bare.json"
+    # A limit of a nanosecond: every datagram costs more, so every one is over it.
+    assert fz.main(["--bare", "120", "--per-frame", "40", "--limit-ms", "1e-6", "--json", str(out)]) == 0
+    bare = json.loads(out.read_text())["bare"]
+    p50, p99, most = bare["cpu_us"]
+    assert bare["datagrams"] == 120 and bare["over_limit"] == 120
+    assert 0 < p50 <= p99 <= most
+
+
+def test_the_machine_allowance_is_the_bare_rate_scaled_plus_its_noise():
+    # 7 of a million for the bare receiver, the processor sent a million too: 7 + 2 sqrt(7) + 1 = 13.29.
+    assert fz.machine_allowance(7, 1_000_000, 1_000_000) == 13
+    # Half the datagrams: 3.5 + 2 sqrt(3.5) + 1 = 8.24; none over for the bare receiver: 1.
+    assert fz.machine_allowance(7, 1_000_000, 500_000) == 8
+    assert fz.machine_allowance(0, 1_000_000, 1_000_000) == 1
+
+
+def test_the_time_check_beside_a_bare_receiver_passes_as_often_and_fails_more_often():
+    def view(over: int) -> dict:
+        ks = fz.KindStats(sent=1000, over=over, cpu_us=[100.0] * (1000 - over) + [700.0] * over)
+        return {"random_bytes": (None, ks, None)}
+
+    bare = {"datagrams": 1000, "over_limit": 2, "cpu_us": [30.0, 90.0, 900.0]}
+    slow = [(0.7, "random_bytes")]
+    # 2 + 2 sqrt(2) + 1 = 5.83: five over passes, six do not.
+    assert fz.time_against_bare(view(5), bare, 0.5, slow)["pass"]
+    assert not fz.time_against_bare(view(6), bare, 0.5, slow)["pass"]
+    # A kind whose p99 is over the limit fails whatever the bare receiver did.
+    assert not fz.time_against_bare(view(20), bare | {"over_limit": 100}, 0.5, slow)["pass"]

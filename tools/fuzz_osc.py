@@ -1976,8 +1976,38 @@ def counting(r: RoundResult, name: str) -> str:
     return "WRONG" if any(iv.problems() for iv in mine) else "ok"
 
 
+def machine_allowance(bare_over: int, bare_sent: int, sent: int) -> int:
+    """How many of `sent` datagrams may go over the limit by the machine's doing alone: a bare receiver's rate
+    (`bare_over` of `bare_sent`) scaled to `sent`, plus two standard deviations of a Poisson count and one."""
+    expected = bare_over * sent / max(bare_sent, 1)
+    return math.floor(expected + 2.0 * math.sqrt(expected) + 1.0)
+
+
+def time_against_bare(view: dict, bare: dict, limit_ms: float, slow: list[tuple[float, str]]) -> dict:
+    """The time check beside the machine's own cost: datagrams over the limit no more often than a bare Python
+    receiver's, sent the same traffic in the same run (`bare_baseline`), and every kind's p99 under the limit."""
+    sent = sum(ks.sent for _, ks, _ in view.values())
+    over = sum(ks.over for _, ks, _ in view.values())
+    p99 = max((pct(ks.cpu_us, 99) / 1e3, name) for name, (_, ks, _) in view.items() if ks.cpu_us)
+    allowed = machine_allowance(bare["over_limit"], bare["datagrams"], sent)
+    ok = over <= allowed and p99[0] <= limit_ms
+    return {
+        "pass": ok,
+        "detail": f"{over} of {sent} hostile datagrams over {limit_ms:g} ms of CPU (worst {slow[0][1]} "
+        f"{slow[0][0]:.1f} ms), a bare Python receiver sent the same traffic {bare['over_limit']} of "
+        f"{bare['datagrams']} (worst {bare['cpu_us'][2] / 1e3:.1f} ms): "
+        + (f"as often, within its noise (at most {allowed})" if over <= allowed else f"more than its {allowed}")
+        + f"; every kind's p99 at most {p99[0]:.2f} ms ({p99[1]})",
+    }
+
+
 def verdicts(
-    rounds: list[RoundResult], names: list[str], frames: int, limit_ms: float, memory_mb: float
+    rounds: list[RoundResult],
+    names: list[str],
+    frames: int,
+    limit_ms: float,
+    memory_mb: float,
+    bare: dict | None = None,
 ) -> dict[str, dict]:
     final = rounds[-1]
     whole = final.event is None
@@ -2033,6 +2063,8 @@ def verdicts(
         )
         + (f"; stalled: {', '.join(stalls)}" if stalls else ""),
     }
+    if bare is not None and over and not stalls:
+        checks["time"] = time_against_bare(view, bare, limit_ms, slow)
 
     limit_kb = memory_mb * 1024
     grew = sorted(
@@ -2229,6 +2261,65 @@ def parse_kinds(text: str | None) -> list[Kind]:
     return [k for k in KINDS if k.name in names]
 
 
+BARE_RECEIVER = r"""
+import select, socket, sys
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+s.bind(("127.0.0.1", int(sys.argv[1])))
+s.setblocking(False)
+buffer = bytearray(1 << 16)
+view = memoryview(buffer)
+poller = select.poll()
+poller.register(s, select.POLLIN)
+print("listening", flush=True)
+while True:
+    while True:
+        try:
+            size, sender = s.recvfrom_into(buffer)
+        except BlockingIOError:
+            break
+        bytes(view[:size]).startswith(b"#bundle")
+    poller.poll(50)
+"""
+
+
+def bare_baseline(kinds: list[Kind], count: int, per_frame: int, fps: float, limit_ms: float, seed: int) -> dict:
+    """The machine's own share of a datagram's cost: a bare Python receiver (read, copy, poll; nothing else) in its
+    own process, sent `count` of the kinds' datagrams in turn, `per_frame` before each frame period, each timed as
+    the processor's are (`settle`)."""
+    positions = np.zeros((41, 3), np.float32)
+    ctx = Context(1000, 41, positions, 1000 / fps, (), ((0, 41),), False)
+    rngs = {k.name: kind_rng(seed, k.name) for k in kinds}
+    port = free_port()
+    proc = subprocess.Popen([sys.executable, "-c", BARE_RECEIVER, str(port)], stdout=subprocess.PIPE)
+    try:
+        assert proc.stdout is not None
+        proc.stdout.readline()
+        mon = Monitor(proc.pid, port)
+        cpu = []
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+            due = time.monotonic()
+            for i in range(count):
+                if i % per_frame == 0:
+                    due += 1.0 / fps
+                    time.sleep(max(0.0, due - time.monotonic()))
+                kind = kinds[i % len(kinds)]
+                data = kind.make(rngs[kind.name], ctx).data
+                before = mon.sched()
+                t0 = time.perf_counter_ns()
+                sock.sendto(data, ("127.0.0.1", port))
+                cpu.append(settle(mon, before, t0, 3.0).cpu_ns / 1e3)
+        mon.close()
+    finally:
+        proc.kill()
+        proc.wait()
+    return {
+        "datagrams": count,
+        "cpu_us": [pct(cpu, 50), pct(cpu, 99), max(cpu, default=math.nan)],
+        "over_limit": sum(c > limit_ms * 1e3 for c in cpu),
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     p = tool_parser(__doc__)
     p.add_argument("--take", type=Path, default=SAMPLE, help="the real take streamed (default: the bundled sample)")
@@ -2260,6 +2351,21 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument("--limit-ms", type=float, default=5.0, help="CPU per datagram allowed (default: %(default)s)")
     p.add_argument("--memory-mb", type=float, default=1.0, help="VmRSS growth allowed (default: %(default)s)")
+    p.add_argument(
+        "--bare",
+        type=int,
+        default=0,
+        metavar="N",
+        help="instead: the machine's own cost, N datagrams timed in a bare Python receiver (read, copy, poll)",
+    )
+    p.add_argument(
+        "--baseline",
+        type=int,
+        default=0,
+        metavar="N",
+        help="after the rounds, time N datagrams in a bare Python receiver too: datagrams over --limit-ms pass "
+        "when no more frequent than its (default: 0, none)",
+    )
     p.add_argument(
         "--stall", type=float, default=3.0, help="seconds busy on one datagram that make a stall (default: %(default)s)"
     )
@@ -2302,6 +2408,17 @@ def main(argv: list[str] | None = None) -> int:
     if not sys.platform.startswith("linux"):
         p.error("this benchmark watches the processor through Linux's /proc")
     signal.signal(signal.SIGTERM, _terminated)  # so that the processor is killed on the way out
+    if args.bare > 0:
+        fps = read_positions(args.take)[1]
+        bare = bare_baseline(kinds, args.bare, args.per_frame, fps, args.limit_ms, args.seed)
+        p50, p99, most = bare["cpu_us"]
+        print(
+            f"a bare Python receiver, {args.bare} datagrams of {len(kinds)} kinds: CPU p50 {p50:.0f} us, p99 "
+            f"{p99:.0f} us, max {most:.0f} us; {bare['over_limit']} over {args.limit_ms:g} ms"
+        )
+        if args.json:
+            args.json.write_text(json.dumps(_clean_floats({"bare": bare}), indent=1))
+        return 0
     started = time.monotonic()
     deadline = started + args.timeout - 10.0  # the last seconds are for the last /face/end and the report
 
@@ -2393,9 +2510,17 @@ def main(argv: list[str] | None = None) -> int:
             print("fuzz_osc: no kinds to send", file=sys.stderr)
             return 0
         offline = offline_difference(model, stream_positions, fps, names, lookahead, clean.reference)
+        bare = None
+        if args.baseline > 0:
+            bare = bare_baseline(kinds, args.baseline, args.per_frame, fps, args.limit_ms, args.seed)
+            log(
+                f"a bare Python receiver, {args.baseline} datagrams: CPU p50 / p99 / max "
+                + " / ".join(f"{v:.0f}" for v in bare["cpu_us"])
+                + f" us, {bare['over_limit']} over {args.limit_ms:g} ms"
+            )
     names_run = [k.name for k in kinds]
     view = kind_view(rounds, names_run)
-    checks = verdicts(rounds, names_run, frames, args.limit_ms, args.memory_mb)
+    checks = verdicts(rounds, names_run, frames, args.limit_ms, args.memory_mb, bare)
     final = rounds[-1]
     clean_lat = [v for vs in clean.latency_us.values() for v in vs]
     report = {
@@ -2410,6 +2535,7 @@ def main(argv: list[str] | None = None) -> int:
         },
         "config": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()}
         | {"lookahead": lookahead, "frames": frames, "kinds": names_run},
+        "bare": bare,
         "clean": {
             "chunk_cpu_us": [
                 pct(clean.chunk_cpu_us, 50),
