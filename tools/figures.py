@@ -828,7 +828,10 @@ JOBS: tuple[Job, ...] = (
     ),
     Job(
         "fuzz_osc",
-        ("python -m tools.fuzz_osc --hostile 1000000 --limit-ms 0.5 --baseline 1000000 --timeout 7200 --json $OUT/fuzz.json",),
+        (
+            "python -m tools.fuzz_osc --hostile 1000000 --limit-ms 0.5 --baseline 1000000 --timeout 7200 "
+            "--json $OUT/fuzz.json",
+        ),
         parse_fuzz,
         _q("fuzz"),
         expensive=True,
