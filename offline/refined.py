@@ -243,7 +243,11 @@ def onset_of(planner: Planner, trig: Rise, ctx: Context) -> tuple[int, float, fl
     if o_eff >= t_p:
         return "late"
     if o_eff > o:
-        if (g_at(view, c, o_eff) - g_o) / (trig.value - g_o) > rf.late_fraction:
+        # A swing's rise counts from the far edge of the neutral band, as its size does (`rise_of`): leaving the
+        # opposite expression is not the action, so a swing decided on its way through the band is not late.
+        delta = float(planner.delta[c])
+        base = math.copysign(delta, g_o) if abs(g_o) > delta and (g_o > 0) != (trig.value > 0) else g_o
+        if (g_at(view, c, o_eff) - base) / (trig.value - base) > rf.late_fraction:
             return "late"
         o, g_o = o_eff, g_at(view, c, o_eff)
     return o, g_o, 0.0

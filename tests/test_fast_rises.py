@@ -112,6 +112,35 @@ def test_a_swing_starts_at_its_turning_point_on_the_other_side():
     assert o == slow[-1] and 49 <= o <= 52
 
 
+def test_a_swing_decided_in_the_band_is_late_only_past_a_quarter_of_its_rise_from_the_far_edge():
+    # The same swing decided late (R8: the window starts at k): its rise counts from the band's far edge, -delta,
+    # to G(t_p) = 1, as its size does; leaving -0.7 is not the action. Planner and context as the rule reads them.
+    from types import SimpleNamespace
+
+    from offline.refined import onset_of
+
+    t = np.arange(120, dtype=np.float64)
+    y = np.clip((t - 50) / 12.0, 0, 1)
+    g = -0.7 + 1.7 * y**2 * (3 - 2 * y)
+    view = ArrayView(g[:, None])
+    delta = 0.05
+    s = float(np.flatnonzero(g > delta)[0]) - 0.5
+    planner = SimpleNamespace(rf=RF, reserved=[], forgotten=-math.inf, delta=np.array([delta]), fps=FPS)
+    trig = SimpleNamespace(component=0, expression=expression(s, 62.0, 1.0, 90.0), peak=62.0, value=1.0, fast=False)
+    o = onset(view, 0, s, 62.0, delta, FPS, RF)
+    for k in range(o + 1, 62):
+        covered = (g[k] + delta) / (1.0 + delta)  # from the far edge
+        got = onset_of(planner, trig, SimpleNamespace(k=k, view=view))
+        if covered > RF.late_fraction:
+            assert got == "late", k
+        else:
+            assert got == (k, g[k], 0.0), k
+    # Measured from the turning point (-0.7), frames inside the band would all be late: the first one in is not.
+    k_in = math.ceil(s) - 1  # the last sample before the crossing, inside the band
+    assert (g[k_in] + 0.7) / 1.7 > RF.late_fraction
+    assert onset_of(planner, trig, SimpleNamespace(k=k_in, view=view)) != "late"
+
+
 # --- antagonists on a region's axis ---------------------------------------------------------------------------
 
 

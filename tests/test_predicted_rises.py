@@ -114,6 +114,9 @@ def test_a_state_saved_before_the_prediction_loads_with_its_defaults():
 # --- on real takes ----------------------------------------------------------------------------------------------
 
 
+ABORTING = 5  # a lookahead (83 ms) at which a wind-up of the Eyebrows take is aborted: the abort's path is tested
+
+
 @pytest.fixture(scope="module")
 def eyebrows(shared_data):
     take = read_take(shared_data / "animface" / "AnimFace_Eyebrows.npz")
@@ -124,7 +127,7 @@ def test_predicted_plans_come_sooner_and_the_stream_equals_offline_with_their_ab
     take, model = eyebrows
     off = learn(take, settings=Settings(stabilize=FACE_REFS, refined=Refinements(predict_rises=False)))
     aborted = 0
-    for lookahead in (6, 8):
+    for lookahead in (ABORTING, 8):
         res = anticipate(take, model, horizon=lookahead)
         aborted += sum(p.aborted is not None for p in res.plans)
         predicted = [p for p in res.plans if p.rise.predicted]
@@ -152,7 +155,7 @@ def test_a_plan_event_keeps_the_window_as_decided_whatever_the_batches(eyebrows)
     take, model = eyebrows
     runs = []
     for batch in (1, 40):
-        proc = Processor(model, 6)
+        proc = Processor(model, ABORTING)
         events = []
         for lo in range(0, take.frames, batch):
             proc.push(take.positions[lo : lo + batch])
@@ -177,7 +180,7 @@ def test_the_half_rise_is_the_first_frame_past_half_the_rise_from_the_onset():
 
 def test_an_aborted_targets_window_covers_its_fade(eyebrows):
     take, model = eyebrows
-    res = anticipate(take, model, horizon=6)
+    res = anticipate(take, model, horizon=ABORTING)
     aborted = [p for p in res.plans if p.aborted is not None]
     for p in aborted:
         entry = next(t for t in res.report["targets"] if t["aborted"] == p.aborted)
@@ -190,12 +193,12 @@ def test_a_live_shows_report_says_which_wind_ups_were_aborted(eyebrows):
     from stream.report import plan_json
 
     take, model = eyebrows
-    driver = Driver(model, 6, [], summarise=lambda e: plan_json(e.frame, e.plan, model))
+    driver = Driver(model, ABORTING, [], summarise=lambda e: plan_json(e.frame, e.plan, model))
     for i, frame in enumerate(take.positions):
         driver.push(i, i / take.fps, frame)
     driver.close()
     live = sorted((s["trigger"]["start"], s["aborted"], s["window"]) for s in driver.plans)
-    offline = anticipate(take, model, horizon=6).report["targets"]
+    offline = anticipate(take, model, horizon=ABORTING).report["targets"]
     want = sorted((t["trigger"]["start"], t["aborted"], t["window"]) for t in offline)
     assert any(a is not None for _, a, _ in want)
     assert [a for _, a, _ in live] == [a for _, a, _ in want]
