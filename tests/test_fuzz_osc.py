@@ -409,12 +409,12 @@ def test_the_bare_baseline_times_every_datagram_it_sends(tmp_path):
     assert 0 < p50 <= p99 <= most
 
 
-def test_the_machine_allowance_is_the_bare_rate_scaled_plus_its_noise():
-    # 7 of a million for the bare receiver, the processor sent a million too: 7 + 2 sqrt(7) + 1 = 13.29.
-    assert fz.machine_allowance(7, 1_000_000, 1_000_000) == 13
-    # Half the datagrams: 3.5 + 2 sqrt(3.5) + 1 = 8.24; none over for the bare receiver: 1.
-    assert fz.machine_allowance(7, 1_000_000, 500_000) == 8
-    assert fz.machine_allowance(0, 1_000_000, 1_000_000) == 1
+def test_the_machine_allowance_is_the_bare_rate_per_cpu_second_scaled_plus_its_noise():
+    # 7 in 35 CPU seconds for the bare receiver, the processor 35 s too: 7 + 2 sqrt(7) + 1 = 13.29.
+    assert fz.machine_allowance(7, 35.0, 35.0) == 13
+    # Half the CPU time: 3.5 + 2 sqrt(3.5) + 1 = 8.24; none over for the bare receiver: 1.
+    assert fz.machine_allowance(7, 35.0, 17.5) == 8
+    assert fz.machine_allowance(0, 35.0, 100.0) == 1
 
 
 def test_the_time_check_beside_a_bare_receiver_passes_as_often_and_fails_more_often():
@@ -422,10 +422,11 @@ def test_the_time_check_beside_a_bare_receiver_passes_as_often_and_fails_more_of
         ks = fz.KindStats(sent=1000, over=over, cpu_us=[100.0] * (1000 - over) + [700.0] * over)
         return {"random_bytes": (None, ks, None)}
 
-    bare = {"datagrams": 1000, "over_limit": 2, "cpu_us": [30.0, 90.0, 900.0]}
+    # The bare receiver: 2 over in 0.1 CPU s; the processor's view(5): 0.103 s, 2.06 + 2 sqrt(2.06) + 1 = 5.93.
+    bare = {"datagrams": 1000, "over_limit": 2, "cpu_s": 0.1, "cpu_us": [30.0, 90.0, 900.0]}
     slow = [(0.7, "random_bytes")]
-    # 2 + 2 sqrt(2) + 1 = 5.83: five over passes, six do not.
     assert fz.time_against_bare(view(5), bare, 0.5, slow)["pass"]
+    # view(6): 0.1036 s, the same allowance of 5: six do not pass.
     assert not fz.time_against_bare(view(6), bare, 0.5, slow)["pass"]
     # A kind whose p99 is over the limit fails whatever the bare receiver did.
     assert not fz.time_against_bare(view(20), bare | {"over_limit": 100}, 0.5, slow)["pass"]

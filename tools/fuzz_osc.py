@@ -1976,26 +1976,30 @@ def counting(r: RoundResult, name: str) -> str:
     return "WRONG" if any(iv.problems() for iv in mine) else "ok"
 
 
-def machine_allowance(bare_over: int, bare_sent: int, sent: int) -> int:
-    """How many of `sent` datagrams may go over the limit by the machine's doing alone: a bare receiver's rate
-    (`bare_over` of `bare_sent`) scaled to `sent`, plus two standard deviations of a Poisson count and one."""
-    expected = bare_over * sent / max(bare_sent, 1)
+def machine_allowance(bare_over: int, bare_cpu_s: float, cpu_s: float) -> int:
+    """How many datagrams may go over the limit by the machine's doing alone in `cpu_s` seconds of the processor's
+    CPU: a bare receiver's rate of them per CPU second (`bare_over` in `bare_cpu_s`; an interrupt or a migration
+    lands on a datagram as often as the datagram is on the CPU) times `cpu_s`, plus two standard deviations of a
+    Poisson count and one."""
+    expected = bare_over * cpu_s / bare_cpu_s if bare_cpu_s > 0 else 0.0
     return math.floor(expected + 2.0 * math.sqrt(expected) + 1.0)
 
 
 def time_against_bare(view: dict, bare: dict, limit_ms: float, slow: list[tuple[float, str]]) -> dict:
-    """The time check beside the machine's own cost: datagrams over the limit no more often than a bare Python
-    receiver's, sent the same traffic in the same run (`bare_baseline`), and every kind's p99 under the limit."""
+    """The time check beside the machine's own cost: datagrams over the limit no more often per CPU second than a
+    bare Python receiver's, sent the same traffic in the same run (`bare_baseline`), and every kind's p99 under the
+    limit."""
     sent = sum(ks.sent for _, ks, _ in view.values())
     over = sum(ks.over for _, ks, _ in view.values())
+    cpu_s = sum(sum(ks.cpu_us) for _, ks, _ in view.values()) / 1e6
     p99 = max((pct(ks.cpu_us, 99) / 1e3, name) for name, (_, ks, _) in view.items() if ks.cpu_us)
-    allowed = machine_allowance(bare["over_limit"], bare["datagrams"], sent)
+    allowed = machine_allowance(bare["over_limit"], bare["cpu_s"], cpu_s)
     ok = over <= allowed and p99[0] <= limit_ms
     return {
         "pass": ok,
-        "detail": f"{over} of {sent} hostile datagrams over {limit_ms:g} ms of CPU (worst {slow[0][1]} "
-        f"{slow[0][0]:.1f} ms), a bare Python receiver sent the same traffic {bare['over_limit']} of "
-        f"{bare['datagrams']} (worst {bare['cpu_us'][2] / 1e3:.1f} ms): "
+        "detail": f"{over} of {sent} hostile datagrams over {limit_ms:g} ms of CPU in {cpu_s:.0f} CPU s (worst "
+        f"{slow[0][1]} {slow[0][0]:.1f} ms); a bare Python receiver sent the same traffic: {bare['over_limit']} of "
+        f"{bare['datagrams']} in {bare['cpu_s']:.0f} CPU s (worst {bare['cpu_us'][2] / 1e3:.1f} ms): "
         + (f"as often, within its noise (at most {allowed})" if over <= allowed else f"more than its {allowed}")
         + f"; every kind's p99 at most {p99[0]:.2f} ms ({p99[1]})",
     }
@@ -2316,6 +2320,7 @@ def bare_baseline(kinds: list[Kind], count: int, per_frame: int, fps: float, lim
     return {
         "datagrams": count,
         "cpu_us": [pct(cpu, 50), pct(cpu, 99), max(cpu, default=math.nan)],
+        "cpu_s": sum(cpu) / 1e6,
         "over_limit": sum(c > limit_ms * 1e3 for c in cpu),
     }
 
