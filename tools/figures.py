@@ -514,7 +514,7 @@ def parse_bench_batch(out: Path, _: list[str]) -> dict[str, str]:
 FUZZ_CHECKS = (
     ("frames", "every valid frame equal to a clean run's"),
     ("drops", "every drop counted by reason"),
-    ("time", "no datagram over 0.5 ms of CPU"),
+    ("time", "no datagram over 0.5 ms of CPU but as often as on a bare receiver"),
     ("memory", "memory flat"),
     ("alive", "the processor stays up"),
 )

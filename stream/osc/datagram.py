@@ -114,7 +114,7 @@ def message(data: bytes | memoryview) -> tuple[str, list]:
     Dropped
         ``bad_address`` (not a printable ASCII OSC address), ``unknown_address`` (any other address, patterns
         included: they are never expanded), ``bad_arguments`` (a frame whose type tags are not exactly the
-        frame's), ``unparsable`` (python-osc cannot read it).
+        frame's), ``unparsable`` (shorter than its arguments: `frame_arguments`).
     """
     raw = data if isinstance(data, bytes) else bytes(data)
     if len(raw) % 4 or len(raw) < 4:
