@@ -25,7 +25,7 @@ from offline.model import Model
 from offline.pool import Pool
 from offline.refined_source import Facts, source_of
 from offline.regions import WeightBounds
-from offline.rise import GraphView, Rise, Waiting, estimated_rise, onset, point_counts, rise_of
+from offline.rise import GraphView, Rise, Waiting, estimated_rise, is_swing, onset, point_counts, rise_of
 from offline.search import Candidate, Choice, Trigger, choose, explicit_trigger, trigger_order
 
 
@@ -246,7 +246,7 @@ def onset_of(planner: Planner, trig: Rise, ctx: Context) -> tuple[int, float, fl
         # A swing's rise counts from the far edge of the neutral band, as its size does (`rise_of`): leaving the
         # opposite expression is not the action, so a swing decided on its way through the band is not late.
         delta = float(planner.delta[c])
-        base = math.copysign(delta, g_o) if abs(g_o) > delta and (g_o > 0) != (trig.value > 0) else g_o
+        base = math.copysign(delta, g_o) if is_swing(g_o, trig.value, delta) else g_o
         if (g_at(view, c, o_eff) - base) / (trig.value - base) > rf.late_fraction:
             return "late"
         o, g_o = o_eff, g_at(view, c, o_eff)

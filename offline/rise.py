@@ -196,6 +196,12 @@ def onset(
     return first + int(least[-1])
 
 
+def is_swing(g_o: float, value: float, delta: float) -> bool:
+    """Whether a rise from ``G(o) = g_o`` to `value` is a swing: it leaves the opposite expression, beyond the
+    neutral band ``delta`` on the other side."""
+    return abs(g_o) > delta and math.copysign(1.0, g_o) != math.copysign(1.0, value)
+
+
 def rise_of(
     view: GraphView,
     x: Expression,
@@ -220,7 +226,7 @@ def rise_of(
     g_o = float(view.samples(x.component, o, o)[0])
     # A swing's size counts from the far edge of the neutral band: the opposite expression it leaves is not part
     # of the action (it already moves against it), so a swing ranks by what it adds beyond rest.
-    swing = abs(g_o) > delta and math.copysign(1.0, g_o) != math.copysign(1.0, value)
+    swing = is_swing(g_o, value, delta)
     size = (abs(value) + delta if swing else abs(value - g_o)) * points
     eligible = False
     if points >= rf.min_trigger_points:

@@ -34,6 +34,7 @@ import numpy as np
 from pythonosc.osc_message_builder import OscMessageBuilder
 
 from stream.limits import float32_time, missing_past_float32, wrap_int32
+from stream.osc.wire import pack_string
 
 FLOATS = "/anticipation/floats"
 INFO = "/anticipation/info"
@@ -41,11 +42,6 @@ ENGINE_DATAGRAM = 4096  # bytes: OscJack's receive buffer
 AXES = ("X", "Y", "Z")
 _HEADER = struct.Struct(">ifiii")  # index, time_s, part, parts, first
 _INFO_TAGS = ",ssfiiiii"  # kind, units, fps, lookahead, count, part, parts, first
-
-
-def _osc_string(text: str) -> bytes:
-    raw = text.encode("utf-8") + b"\x00"
-    return raw + b"\x00" * (-len(raw) % 4)
 
 
 def _padded(size: int) -> int:
@@ -64,7 +60,7 @@ def floats_per_part(max_datagram: int = ENGINE_DATAGRAM) -> int:
 @functools.lru_cache(maxsize=64)
 def _floats_head(count: int) -> bytes:
     """The address and type tags of a part of `count` channels."""
-    return _osc_string(FLOATS) + _osc_string(",ifiii" + "f" * count)
+    return pack_string(FLOATS) + pack_string(",ifiii" + "f" * count)
 
 
 def encode_floats(index: int, time_s: float, values: np.ndarray, max_datagram: int = ENGINE_DATAGRAM) -> list[bytes]:
@@ -115,7 +111,7 @@ def channel_values(kind: str, positions: np.ndarray) -> np.ndarray:
 def _info_size(kind: str, units: str, names: list[str]) -> int:
     tags = _padded(len(_INFO_TAGS) + len(names) + 1)
     strings = sum(_padded(len(s.encode("utf-8")) + 1) for s in (kind, units, *names))
-    return len(_osc_string(INFO)) + tags + strings + 4 * 6
+    return len(pack_string(INFO)) + tags + strings + 4 * 6
 
 
 def _info_message(kind, units, fps, lookahead, count, part, parts, first, names) -> bytes:

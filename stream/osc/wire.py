@@ -157,20 +157,20 @@ def encode_end() -> bytes:
     return _bundle(OscMessageBuilder(END).build())
 
 
-def _osc_string(text: str) -> bytes:
+def pack_string(text: str) -> bytes:
     """An OSC string: UTF-8, NUL-terminated, padded to a multiple of 4 bytes."""
     data = text.encode()
     return data + b"\0" * (4 - len(data) % 4)
 
 
-_STATS_ADDRESS = _osc_string(STATS)
+_STATS_ADDRESS = pack_string(STATS)
 _BUNDLE_HEAD = b"#bundle\0" + struct.pack(">Q", 1)  # OSC's time tag "immediately"
 
 
 @functools.lru_cache(maxsize=16)
 def _stats_layout(reasons: tuple[str, ...]) -> tuple[bytes, tuple[bytes, ...]]:
     """The type tags and each reason's OSC string of a stats message listing `reasons`."""
-    return _osc_string(",ii" + "si" * len(reasons)), tuple(_osc_string(r) for r in reasons)
+    return pack_string(",ii" + "si" * len(reasons)), tuple(pack_string(r) for r in reasons)
 
 
 def stats_datagram(
