@@ -2266,7 +2266,8 @@ def parse_kinds(text: str | None) -> list[Kind]:
 
 
 BARE_RECEIVER = r"""
-import select, socket, sys
+import select, signal, socket, sys
+signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's: it kills this one
 s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
 s.bind(("127.0.0.1", int(sys.argv[1])))
@@ -2410,6 +2411,10 @@ def main(argv: list[str] | None = None) -> int:
             "--hostile and --per-frame must be at least 1, --chunk-bytes 108..65507, --stall positive, "
             "--timeout at least 30"
         )
+    if args.bare < 0 or args.baseline < 0:
+        p.error("--bare and --baseline take a count of datagrams, 0 or more")
+    if not args.take.is_file():
+        p.error(f"{args.take}: no such file")
     if not sys.platform.startswith("linux"):
         p.error("this benchmark watches the processor through Linux's /proc")
     signal.signal(signal.SIGTERM, _terminated)  # so that the processor is killed on the way out
@@ -2580,4 +2585,8 @@ def _version(package: str) -> str:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    try:
+        sys.exit(main())
+    except KeyboardInterrupt:
+        print("fuzz_osc: interrupted; nothing written", file=sys.stderr)
+        sys.exit(130)
