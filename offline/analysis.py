@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import contextlib
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.interpolate import CubicHermiteSpline
@@ -19,7 +19,7 @@ from offline.blend.sampling import sample_take
 from offline.blendshapes import REGIONS
 from offline.components import find_components, neighbours
 from offline.errors import TakeError
-from offline.filtering import apply_filter
+from offline.filtering import apply_filter, motion_range
 from offline.gaps import fill_gaps
 from offline.graph.pieces import interpolant
 from offline.graph.projection import animation_graphs
@@ -98,7 +98,9 @@ def _learn_model(take: Take, settings: Settings, consume: bool = False) -> tuple
         except ValueError as exc:
             raise TakeError(take.source, str(exc)) from None
         x, motion = _stabilise(x, ref_index, reference, out=x if consume else None)
-    x_f = apply_filter(x, settings.filter, out=x if consume else None)
+    if settings.filter.causal:  # the One Euro filter's beta is per motion range: this take's
+        settings = replace(settings, filter=replace(settings.filter, scale=motion_range(x)))
+    x_f = apply_filter(x, settings.filter, out=x if consume else None, fps=take.fps)
     del x
     x0 = neutral_pose(x_f, settings.neutral)
     weights = is_weight_units(take.units)
@@ -213,7 +215,7 @@ def analyse_fitted(take: Take, model: Model, consume: bool = False) -> Analysis:
         if missing:
             raise TakeError(take.source, f"stabilisation reference {', '.join(missing)} is missing in most frames")
         x, motion = _stabilise(x, model.reference_index, model.reference, out=x if consume else None)
-    x_f = apply_filter(x, model.settings.filter, out=x if consume else None)
+    x_f = apply_filter(x, model.settings.filter, out=x if consume else None, fps=model.fps)
     del x
     graphs, splines, segs, exprs = _graph_parts(x_f, model, take.fps)
     if not np.isfinite(graphs).all():

@@ -1,7 +1,9 @@
 """Filtering the animation (paper 4.1, SPEC step 2).
 
 The default is Bruderlin and Williams' multiresolution filter: a dilated 5-tap binomial kernel applied
-level after level to the undecimated signal, each band ``L_k = G_k - G_{k+1}`` scaled by its gain.
+level after level to the undecimated signal, each band ``L_k = G_k - G_{k+1}`` scaled by its gain. Those are
+symmetric (zero phase), so a frame's value waits for ``r_f`` frames after it. The causal choice for a live show is
+the One Euro filter (Casiez, Roussel, Vogel, CHI 2012), reach 0: each frame's value from the frames up to it.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ from scipy import ndimage
 
 W = np.array([1.0, 4.0, 6.0, 4.0, 1.0]) / 16.0
 BINOMIAL = np.array([1.0, 2.0, 1.0]) / 4.0  # reach 1: the live floor r_f + 2 is 3 frames (100 ms at 30 fps)
-KINDS = ("mrf", "gaussian", "binomial", "none")
+KINDS = ("mrf", "gaussian", "binomial", "oneeuro", "none")
 SLAB_VALUES = 1 << 22  # values filtered at once by apply_filter(out=...): bounds its temporary (32 MB)
 
 
@@ -26,16 +28,27 @@ class FilterSpec:
     ----------
     kind : str
         "mrf" (multiresolution, the default), "gaussian", "binomial" (``[1 2 1] / 4``, reach 1: the smallest
-        smoothing filter, for a live lookahead of 3 frames) or "none".
+        smoothing filter, for a live lookahead of 3 frames), "oneeuro" (causal, reach 0: a live lookahead of 2
+        frames, and at a given lookahead ``r_f`` frames more seen) or "none".
     gains : tuple[float, ...]
         Band gains ``g_0 .. g_{K-1}`` for "mrf"; ``(0, 1)`` is one pass of the 5-tap kernel.
     sigma : float
         Standard deviation in frames for "gaussian".
+    min_cutoff, beta, d_cutoff : float
+        The One Euro filter's parameters: the cutoff at rest in Hz, how fast it opens with speed (Hz per motion
+        range per second: ``beta / scale`` is the filter's own beta), the cutoff of its speed estimate in Hz.
+    scale : float
+        The motion range ``beta`` is given in: the calibration take's largest peak-to-peak over frames of any
+        coordinate, set when a model is learned (1 until then).
     """
 
     kind: str = "mrf"
     gains: tuple[float, ...] = (0.0, 1.0)
     sigma: float = 1.0
+    min_cutoff: float = 10.0
+    beta: float = 30.0
+    d_cutoff: float = 1.0
+    scale: float = 1.0
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -44,6 +57,17 @@ class FilterSpec:
             raise ValueError("mrf needs at least one gain")
         if self.kind == "gaussian" and not self.sigma > 0:
             raise ValueError(f"sigma must be positive, got {self.sigma}")
+        for name in ("min_cutoff", "d_cutoff", "scale"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and 0 < value < math.inf):
+                raise ValueError(f"the One Euro filter's {name} must be a positive number, got {value!r}")
+        if not (isinstance(self.beta, int | float) and 0 <= self.beta < math.inf):
+            raise ValueError(f"the One Euro filter's beta must be a number at least 0, got {self.beta!r}")
+
+    @property
+    def causal(self) -> bool:
+        """Whether a frame's value comes from the frames up to it only (a state carried from frame to frame)."""
+        return self.kind == "oneeuro"
 
     @property
     def reach(self) -> int:
@@ -58,11 +82,77 @@ class FilterSpec:
         return 0
 
     def to_json(self) -> dict:
-        return {"kind": self.kind, "gains": list(self.gains), "sigma": self.sigma}
+        d: dict = {"kind": self.kind, "gains": list(self.gains), "sigma": self.sigma}
+        if self.causal:
+            d.update(min_cutoff=self.min_cutoff, beta=self.beta, d_cutoff=self.d_cutoff, scale=self.scale)
+        return d
 
     @classmethod
     def from_json(cls, d: dict) -> FilterSpec:
-        return cls(kind=d["kind"], gains=tuple(float(g) for g in d["gains"]), sigma=float(d["sigma"]))
+        extra = {k: float(d[k]) for k in ONE_EURO_FIELDS if k in d}
+        return cls(kind=d["kind"], gains=tuple(float(g) for g in d["gains"]), sigma=float(d["sigma"]), **extra)
+
+
+ONE_EURO_FIELDS = ("min_cutoff", "beta", "d_cutoff", "scale")
+
+
+def motion_range(x: np.ndarray) -> float:
+    """The largest peak-to-peak over frames of any coordinate of ``x`` (T, ...), 1 for a still take: the
+    One Euro filter's `FilterSpec.scale`."""
+    flat = np.asarray(x).reshape(len(x), -1)
+    top = float(np.ptp(flat, axis=0).max()) if flat.size else 0.0
+    return top if 0 < top < math.inf else 1.0
+
+
+class OneEuro:
+    """The One Euro filter over many coordinates at once, a frame at a time (Casiez's reference implementation,
+    vectorised): the speed ``dx = (x - y_prev) fps`` against the last output, low-passed at ``d_cutoff``; the
+    value low-passed at ``min_cutoff + beta |dx^|``; the first frame passes as it is.
+
+    Parameters
+    ----------
+    spec : FilterSpec
+        kind "oneeuro".
+    fps : float
+    speed : (M,) float64 | None
+        The low-passed speed to go on from (the state after some frames), None at the first frame.
+    """
+
+    def __init__(self, spec: FilterSpec, fps: float, speed: np.ndarray | None = None):
+        self.fps = float(fps)
+        self.min_cutoff = float(spec.min_cutoff)
+        self.beta = float(spec.beta) / float(spec.scale)
+        self.speed_alpha = _alpha(float(spec.d_cutoff), self.fps)
+        self.speed = speed
+
+    def step(self, x: np.ndarray, previous: np.ndarray | None, out: np.ndarray) -> None:
+        """The filtered frame into ``out`` (M,) from frame ``x`` (M,) and the previous output (None at the first
+        frame); ``out`` may be ``x``."""
+        if previous is None or self.speed is None:
+            self.speed = np.zeros_like(x)
+            np.copyto(out, x)
+            return
+        dx = (x - previous) * self.fps
+        self.speed = self.speed_alpha * dx + (1.0 - self.speed_alpha) * self.speed
+        cutoff = self.min_cutoff + self.beta * np.abs(self.speed)
+        a = _alpha(cutoff, self.fps)
+        np.add(a * x, (1.0 - a) * previous, out=out)
+
+
+def _alpha(cutoff, fps: float):
+    """The smoothing factor of a first-order low pass at ``cutoff`` Hz sampled at ``fps``, as the reference
+    writes it: ``1 / (1 + tau / T_e)``."""
+    tau = 1.0 / (2.0 * math.pi * cutoff)
+    return 1.0 / (1.0 + tau / (1.0 / fps))
+
+
+def _one_euro(x: np.ndarray, spec: FilterSpec, fps: float, out: np.ndarray) -> np.ndarray:
+    """The One Euro filter along axis 0 into ``out`` (which may be ``x``), a frame after the other."""
+    flat, dst = x.reshape(len(x), -1), out.reshape(len(x), -1)
+    f = OneEuro(spec, fps)
+    for t in range(len(x)):
+        f.step(flat[t], dst[t - 1] if t else None, dst[t])
+    return out
 
 
 def dilated_kernel(k: int) -> np.ndarray:
@@ -108,7 +198,9 @@ def impulse_response(spec: FilterSpec) -> np.ndarray:
     return np.array([response[c + r - i] for i in range(2 * r + 1)])
 
 
-def apply_filter(x: np.ndarray, spec: FilterSpec, out: np.ndarray | None = None) -> np.ndarray:
+def apply_filter(
+    x: np.ndarray, spec: FilterSpec, out: np.ndarray | None = None, fps: float | None = None
+) -> np.ndarray:
     """Filter a take along time with the filter's taps (edges half-sample symmetric, ``d c b a | a b c d``).
 
     Parameters
@@ -121,6 +213,8 @@ def apply_filter(x: np.ndarray, spec: FilterSpec, out: np.ndarray | None = None)
         written a slab of columns at a time (``x[:, lo:hi]``, at most `SLAB_VALUES` values), each filtered
         whole before it is written, so the only temporary is one slab; the values are those of ``out=None``,
         bit for bit (each time series is filtered on its own).
+    fps : float | None
+        The frame rate; needed by the One Euro filter (its cutoffs are in Hz).
 
     Returns
     -------
@@ -128,6 +222,12 @@ def apply_filter(x: np.ndarray, spec: FilterSpec, out: np.ndarray | None = None)
     gains 1, or "none").
     """
     x = np.asarray(x, dtype=np.float64)
+    if spec.causal:
+        if fps is None:
+            raise ValueError("the One Euro filter needs the frame rate")
+        if out is not None and (out.shape != x.shape or out.dtype != np.float64):
+            raise ValueError(f"out must be a float64 array of shape {x.shape}, got {out.dtype} {out.shape}")
+        return _one_euro(x, spec, fps, np.empty_like(x) if out is None else out)
     if out is None:
         if spec.reach == 0:
             return x.copy()

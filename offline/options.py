@@ -96,7 +96,8 @@ def add_settings_arguments(p: argparse.ArgumentParser) -> None:
         choices=list(KINDS),
         default=fl.kind,
         help="multiresolution (Bruderlin-Williams, reach 2 frames), gaussian, binomial ([1 2 1]/4, reach 1: "
-        "the live lookahead can be 3 frames, 100 ms at 30 fps) or none (default: %(default)s)",
+        "the live lookahead can be 3 frames, 100 ms at 30 fps), oneeuro (the One Euro filter, causal, reach 0: "
+        "a live stream sees 2 frames further at the same lookahead) or none (default: %(default)s)",
     )
     g.add_argument(
         "--gains",
@@ -106,6 +107,20 @@ def add_settings_arguments(p: argparse.ArgumentParser) -> None:
         help="mrf band gains (default: %(default)s = one pass of [1 4 6 4 1]/16)",
     )
     g.add_argument("--sigma", type=float, default=fl.sigma, help="gaussian sigma in frames (default: %(default)s)")
+    g.add_argument(
+        "--min-cutoff",
+        type=float,
+        default=fl.min_cutoff,
+        metavar="HZ",
+        help="oneeuro: the cutoff at rest, in Hz (lower: less jitter, more lag; default: %(default)s)",
+    )
+    g.add_argument(
+        "--beta",
+        type=float,
+        default=fl.beta,
+        help="oneeuro: how far the cutoff opens with speed, in Hz per motion range per second (higher: less lag "
+        "in fast motion; default: %(default)s)",
+    )
     g.add_argument(
         "--static-ratio",
         type=float,
@@ -315,7 +330,9 @@ def settings_from(args: argparse.Namespace, default_refs: str | None = None) -> 
         stabilize=stabilize,
         neutral=args.neutral,
         max_gap_s=args.max_gap,
-        filter=FilterSpec(kind=args.filter, gains=tuple(args.gains), sigma=args.sigma),
+        filter=FilterSpec(
+            kind=args.filter, gains=tuple(args.gains), sigma=args.sigma, min_cutoff=args.min_cutoff, beta=args.beta
+        ),
         static_ratio=args.static_ratio,
         theta=args.theta,
         linkage=args.linkage,

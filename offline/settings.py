@@ -7,7 +7,7 @@ import math
 from dataclasses import asdict, dataclass, field, fields
 from typing import TypeGuard
 
-from offline.filtering import FilterSpec
+from offline.filtering import ONE_EURO_FIELDS, FilterSpec
 from offline.graph.segments import Thresholds
 
 # Bounds on what settings may imply (a tampered or mistyped model must not make the stream allocate terabytes).
@@ -228,7 +228,15 @@ class Settings:
         kind, sigma = filt.get("kind"), filt.get("sigma")
         if not isinstance(kind, str) or not is_number(sigma):
             raise ValueError(f"the filter must have a kind (text) and a sigma (a number), got {filt!r}")
-        out["filter"] = FilterSpec(kind=kind, gains=tuple(float(g) for g in gains), sigma=float(sigma))
+        euro = {k: filt[k] for k in ONE_EURO_FIELDS if k in filt}
+        if not all(is_number(v) for v in euro.values()):
+            raise ValueError(f"the One Euro filter's parameters must be numbers, got {euro!r}")
+        out["filter"] = FilterSpec(
+            kind=kind,
+            gains=tuple(float(g) for g in gains),
+            sigma=float(sigma),
+            **{k: float(v) for k, v in euro.items()},
+        )
         out["thresholds"] = Thresholds(
             **_json_fields(Thresholds, _json_object(d["thresholds"], "thresholds"), "thresholds.")
         )

@@ -1,4 +1,4 @@
-"""Independent checks of SPEC step 2 (multiresolution, gaussian and no filtering).
+"""Independent checks of SPEC step 2 (multiresolution, gaussian, binomial, One Euro and no filtering).
 
 Expected values are worked by hand or by a plain-loop second implementation written here, never copied from
 the library's output.
@@ -241,3 +241,70 @@ def test_binomial_is_one_two_one_over_four_with_reflected_edges():
     # By hand: (x[t-1] + 2 x[t] + x[t+1]) / 4, the edges half-sample symmetric (x[-1] = x[0], x[6] = x[5]).
     want = np.array([0.25, 1.5, 4.5, 9.5, 16.5, 22.75])
     np.testing.assert_allclose(apply_filter(x, spec), want, rtol=0, atol=1e-15)
+
+
+# --- the One Euro filter (causal) --------------------------------------------------------------------------------
+
+
+def test_one_euro_equals_its_authors_implementation_coordinate_by_coordinate():
+    # Casiez and Roussel's own Python implementation (PyPI OneEuroFilter), a scalar at a time, against ours over
+    # a whole array at once; our beta is per motion range (``beta / scale`` is theirs).
+    from OneEuroFilter import OneEuroFilter
+
+    rng = np.random.default_rng(3)
+    x = np.cumsum(rng.normal(size=(400, 3, 3)), axis=0)
+    x[150:170] += 25.0  # a fast jump: the cutoff opens
+    for fps, spec in [
+        (60.0, FilterSpec(kind="oneeuro", scale=4.0)),
+        (30.0, FilterSpec(kind="oneeuro", min_cutoff=1.0, beta=0.5, d_cutoff=2.0, scale=1.0)),
+        (120.0, FilterSpec(kind="oneeuro", min_cutoff=3.0, beta=0.0)),
+    ]:
+        got = apply_filter(x, spec, fps=fps)
+        for n in range(3):
+            for d in range(3):
+                ref = OneEuroFilter(fps, spec.min_cutoff, spec.beta / spec.scale, spec.d_cutoff)
+                want = [ref(float(v)) for v in x[:, n, d]]
+                np.testing.assert_allclose(got[:, n, d], want, rtol=0, atol=1e-12 * np.ptp(x))
+
+
+def test_one_euro_first_frames_by_hand():
+    # Frame 0 passes; frame 1: the speed (1 - 0) * fps low-passed from 0 at d_cutoff gives a_d * fps, the cutoff
+    # min_cutoff + beta * a_d * fps, and the value a * 1 + (1 - a) * 0 with a = 1 / (1 + fps / (2 pi cutoff)).
+    fps, mc, beta, dc = 60.0, 2.0, 0.01, 1.0
+    spec = FilterSpec(kind="oneeuro", min_cutoff=mc, beta=beta, d_cutoff=dc)
+    y = apply_filter(np.array([0.0, 1.0]), spec, fps=fps)
+    a_d = 1.0 / (1.0 + fps / (2 * math.pi * dc))
+    cutoff = mc + beta * a_d * fps
+    a = 1.0 / (1.0 + fps / (2 * math.pi * cutoff))
+    np.testing.assert_allclose(y, [0.0, a], rtol=1e-14, atol=0)
+
+
+def test_one_euro_is_causal_with_reach_zero_and_does_not_overshoot_a_step():
+    spec = FilterSpec(kind="oneeuro")
+    assert spec.reach == 0 and spec.causal and not FilterSpec().causal
+    x = np.concatenate([np.zeros(20), np.ones(40)])
+    y = apply_filter(x, spec, fps=60.0)
+    later = x.copy()
+    later[35:] = -3.0  # what comes after frame 34 changes nothing before it
+    np.testing.assert_array_equal(apply_filter(later, spec, fps=60.0)[:35], y[:35])
+    assert np.all(np.diff(y) >= 0) and y.max() <= 1.0 and y[:20].max() == 0.0
+    assert y[-1] > 0.999  # it settles on the step
+
+
+def test_one_euro_in_place_gives_the_same_bits_and_needs_the_rate():
+    spec = FilterSpec(kind="oneeuro")
+    x = np.random.default_rng(5).normal(size=(50, 13, 3))
+    expected = apply_filter(x, spec, fps=30.0)
+    own = x.copy()
+    assert apply_filter(own, spec, out=own, fps=30.0) is own
+    assert own.tobytes() == expected.tobytes()
+    with pytest.raises(ValueError, match="frame rate"):
+        apply_filter(x, spec)
+    with pytest.raises(ValueError, match="float64 array of shape"):
+        apply_filter(x, spec, out=np.zeros((50, 13, 2)), fps=30.0)
+
+
+@pytest.mark.parametrize("field, value", [("min_cutoff", 0.0), ("d_cutoff", -1.0), ("scale", math.inf), ("beta", -0.1)])
+def test_one_euro_parameters_out_of_range_are_refused(field, value):
+    with pytest.raises(ValueError, match=field):
+        FilterSpec(kind="oneeuro", **{field: value})

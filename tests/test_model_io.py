@@ -81,3 +81,19 @@ def test_conversions_give_models_that_pass_the_checks_and_undo_each_other(model)
     np.testing.assert_allclose(back.bank.peak, model.bank.peak, rtol=1e-12)
     assert back.a_max == pytest.approx(model.a_max, rel=1e-12)
     assert (back.units, back.fps, back.names, back.frames) == (model.units, model.fps, model.names, model.frames)
+
+
+def test_a_one_euro_model_keeps_its_filter_and_the_calibration_scale(tmp_path):
+    from offline.filtering import FilterSpec
+    from stream.weight_demo import weight_sample_path
+
+    take = read_take(weight_sample_path())
+    model = learn(take, filter=FilterSpec("oneeuro", min_cutoff=4.0, beta=12.0))
+    spec = model.settings.filter
+    # The scale is the take's largest peak-to-peak of any coordinate (its gaps are filled between their ends,
+    # inside the range of the known values), computed here over the known values.
+    x = take.positions.reshape(take.frames, -1)
+    assert spec.scale == pytest.approx(float(np.nanmax(np.nanmax(x, axis=0) - np.nanmin(x, axis=0))))
+    model.save(tmp_path / "m.npz")
+    back = Model.load(tmp_path / "m.npz").settings.filter
+    assert (back.kind, back.min_cutoff, back.beta, back.d_cutoff, back.scale) == ("oneeuro", 4.0, 12.0, 1.0, spec.scale)

@@ -19,6 +19,7 @@ import pytest
 
 from offline import learn, read_take
 from offline.errors import TakeError
+from offline.filtering import FilterSpec
 from offline.model import Model
 from offline.options import SAMPLE_REFS, sample_path
 from offline.settings import Settings
@@ -47,6 +48,10 @@ def models(takes) -> dict[tuple[str, str], Model]:
         settings = dataclasses.replace(Settings(), method=method)
         out["points", method] = learn(takes["points"], settings, stabilize=REFS)
         out["weights", method] = learn(takes["weights"], settings)
+    # A causal filter's state (its low-passed speed) goes with the rest.
+    euro = Settings(filter=FilterSpec("oneeuro"))
+    out["points", "oneeuro"] = learn(takes["points"], euro, stabilize=REFS)
+    out["weights", "oneeuro"] = learn(takes["weights"], euro)
     return out
 
 
@@ -108,7 +113,8 @@ def frame_by_frame(model: Model, x: np.ndarray, lookahead: int, live: int):
         for kind in ("points", "weights")
         for method in ("paper", "refined")
         for live in (0, 3)
-    ],
+    ]
+    + [pytest.param("weights", "oneeuro", 3), pytest.param("points", "oneeuro", 0, marks=pytest.mark.slow)],
 )
 def test_a_stream_cut_anywhere_and_resumed_from_its_saved_state_is_the_uncut_stream(
     takes, models, kind, method, live, tmp_path

@@ -272,6 +272,30 @@ def test_stream_equals_offline_with_the_binomial_filter_at_its_floor():
         assert_same(model, base, lookahead)
 
 
+@pytest.mark.parametrize("live", [0, 3])
+def test_stream_equals_offline_with_the_one_euro_filter(live):
+    # Causal, reach 0: the floor is 2 frames, and at a lookahead L the stream sees L frames past the one it emits.
+    from offline.filtering import FilterSpec
+
+    base = synthetic(head=True)
+    model = learn(base, filter=FilterSpec("oneeuro"))
+    assert model.settings.filter.reach == 0
+    assert model.settings.filter.scale == pytest.approx(np.ptp(base.positions.reshape(base.frames, -1), axis=0).max())
+    for lookahead in (2, 6):
+        assert_same(model, base, lookahead, live=live)
+    out, _ = run_stream(model, base, 6, live=live, batches=[1, 5, 200, 3, base.frames - 209])
+    np.testing.assert_allclose(out, anticipate(base, model, horizon=6, live=live).positions, rtol=0, atol=1e-9)
+
+
+def test_stream_equals_offline_with_the_one_euro_filter_on_the_bundled_weight_take():
+    from offline.filtering import FilterSpec
+    from stream.weight_demo import weight_sample_path
+
+    take = read_take(weight_sample_path())
+    model = learn(take, filter=FilterSpec("oneeuro"))
+    assert assert_same(model, take, 3) > 0
+
+
 def test_take_shorter_than_a_long_lookahead_with_a_wide_filter():
     from offline.graph.segments import Thresholds
 

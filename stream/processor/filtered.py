@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from offline.blend.sampling import gradient_at, hermite_into
-from offline.filtering import impulse_response
+from offline.filtering import OneEuro, impulse_response
 from offline.graph.pieces import Pieces, local_pieces
 from offline.model import Model
 from stream.processor.ring import Ring, RingState
@@ -23,12 +23,14 @@ from stream.processor.ring import Ring, RingState
 @dataclass(frozen=True, eq=False)
 class FilterState:
     """What the filter stage holds (copies): the rings of ``X_f`` (N, 3) and ``G`` (C,), frames filtered so far,
-    and the take's length once it has ended (None before)."""
+    the take's length once it has ended (None before), and a causal filter's low-passed speed (N * 3,) (None for
+    a symmetric filter, and before its first frame)."""
 
     xf: RingState
     g: RingState
     filtered: int
     frames: int | None
+    speed: np.ndarray | None = None
 
 
 def reflect(n: np.ndarray, frames: int | None) -> np.ndarray:
@@ -64,6 +66,7 @@ class FilterStage:
     def __init__(self, model: Model, reads_back: int, history: int):
         self.reach = model.settings.filter.reach
         self.taps = impulse_response(model.settings.filter)
+        self.euro = OneEuro(model.settings.filter, model.fps) if model.settings.filter.causal else None
         self.xf = Ring(reads_back + 4, (model.points, 3))
         self.g = Ring(history, (model.components,))
         self.project = model.projection
@@ -72,7 +75,8 @@ class FilterStage:
 
     def state(self) -> FilterState:
         """The stage's state as a value (copies)."""
-        return FilterState(self.xf.state(), self.g.state(), self.filtered, self.frames)
+        speed = None if self.euro is None or self.euro.speed is None else self.euro.speed.copy()
+        return FilterState(self.xf.state(), self.g.state(), self.filtered, self.frames, speed)
 
     def restore(self, state: FilterState) -> None:
         """Take over ``state`` (copied); ValueError when it was made for rings of other sizes."""
@@ -83,18 +87,28 @@ class FilterStage:
                 f"the rings hold {state.xf.count} filtered frames and {state.g.count} graph samples, "
                 f"expected {state.filtered} of each"
             )
+        if (state.speed is not None) != (self.euro is not None and state.filtered > 0):
+            raise ValueError("the state was made with another filter (causal or not)")
+        if state.speed is not None and state.speed.shape != (self.xf.data[0].size,):
+            raise ValueError(f"the filter's speed has shape {state.speed.shape}, expected ({self.xf.data[0].size},)")
         self.filtered = state.filtered
         self.frames = state.frames
+        if self.euro is not None:
+            self.euro.speed = None if state.speed is None else np.array(state.speed, dtype=np.float64)
 
     def run(self, t: int, raw: Ring) -> np.ndarray:
         """``X_f(t)`` from the raw frames around it, and its graph values (a view into the graph ring)."""
         r = self.reach
         slot = self.xf.slot(t)
-        if t - r >= 0 and (self.frames is None or t + r <= self.frames - 1):
-            window = raw.block(t - r, t + r + 1)  # a view: no copy
+        if self.euro is not None:  # causal: frame t and the state, as offline.filtering filters the take
+            previous = self.xf[t - 1].reshape(-1) if t > 0 else None
+            self.euro.step(raw[t].reshape(-1), previous, slot.reshape(-1))
         else:
-            window = raw.data[reflect(np.arange(t - r, t + r + 1), self.frames) % raw.capacity]
-        np.dot(self.taps, window.reshape(2 * r + 1, -1), out=slot.reshape(-1))
+            if t - r >= 0 and (self.frames is None or t + r <= self.frames - 1):
+                window = raw.block(t - r, t + r + 1)  # a view: no copy
+            else:
+                window = raw.data[reflect(np.arange(t - r, t + r + 1), self.frames) % raw.capacity]
+            np.dot(self.taps, window.reshape(2 * r + 1, -1), out=slot.reshape(-1))
         g = self.g.slot(t)
         self.project(slot, out=g)
         self.filtered = t + 1
