@@ -350,10 +350,15 @@ class Model:
 
     def rescaled(self, factor: float, units: str) -> Model:
         """The model in other length units: every length (poses, ``m_n``, ``A_c``, the bank's values and faces,
-        ``a_max``, the size scale) times `factor` (10 from cm to mm); the settings are shares and seconds."""
+        ``a_max``, the size scale, the One Euro filter's motion range) times `factor` (10 from cm to mm); the other
+        settings are shares and seconds."""
         bank = replace(self.bank, value=self.bank.value * factor, displacement=self.bank.displacement * factor)
+        spec = self.settings.filter
         return replace(
             self,
+            settings=replace(self.settings, filter=replace(spec, scale=spec.scale * factor))
+            if spec.causal
+            else self.settings,
             x0=self.x0 * factor,
             magnitude=self.magnitude * factor,
             strength=self.strength * factor,
@@ -368,7 +373,7 @@ class Model:
     def retimed(self, fps: float) -> Model:
         """The model at another frame rate: the bank's frames and durations scaled by ``fps / self.fps``, ``a_max``
         (per frame squared) by its inverse square, and the calibration's length; thresholds are in seconds. The
-        filter keeps its taps (it is defined in frames)."""
+        filter keeps its taps (it is defined in frames; the One Euro filter's cutoffs are in Hz)."""
         r = fps / self.fps
         b = self.bank
         bank = replace(

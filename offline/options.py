@@ -256,6 +256,7 @@ REFINED_OPTIONS = {
     "onset_max_s": ("--onset-max", "R2: seconds the onset lies before the start at most"),
     "max_anticipation_s": ("--max-anticipation", "R3: seconds the wind-up lasts at most"),
     "hold_s": ("--hold", "R3: seconds after a peak before the next wind-up may start"),
+    "live_hold_s": ("--live-hold", "R3: the same where a live decision predicts (a lookahead under R1's rise)"),
     "falloff": (
         "--falloff",
         "R5: radius of the anticipation's falloff around the expression, in median point "

@@ -167,8 +167,9 @@ class Planner:
         return trig.eligible and trig.size >= self.size_floor
 
     def hold_end(self, t_p: float) -> float:
-        """The end of R3's reservation of a target keyed at ``t_p``: ``t_p + hold``."""
-        return t_p + self.rf.hold_s * self.fps
+        """The end of R3's reservation of a target keyed at ``t_p``: ``t_p + hold`` (``live_hold_s`` where S5
+        predicts)."""
+        return t_p + (self.rf.live_hold_s if self.predicting else self.rf.hold_s) * self.fps
 
     def meets_reservation(self, o: float, t_p: float) -> bool:
         """R3: whether ``[o, t_p + hold]`` meets a planned target's reservation."""
@@ -178,6 +179,17 @@ class Planner:
     def reserve(self, plan: RefinedPlan) -> None:
         """R3: a planned target reserves ``[o, t_p + hold]``."""
         self.reserved.append((plan.window.onset, self.hold_end(plan.window.peak)))
+
+    def fade_room(self, plan: RefinedPlan) -> float:
+        """Where an aborted window's fade may end at the latest: past its R3 reservation, up to a frame before the
+        next reservation's onset (no frame is blended twice)."""
+        later = min((lo for lo, _ in self.reserved if lo > plan.window.onset), default=math.inf)
+        return max(self.hold_end(plan.window.peak), later - 1.0)
+
+    def extend(self, plan: RefinedPlan) -> None:
+        """An aborted window's reservation reaches to its fade's end (`fade_room` bounds it)."""
+        onset, last = plan.window.onset, plan.window.last
+        self.reserved = [(lo, max(hi, last) if lo == onset else hi) for lo, hi in self.reserved]
 
     def forget(self, k: int) -> None:
         """Drop the reservations that end before output frame ``k`` minus a capped view and R2's search: no later

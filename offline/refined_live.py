@@ -100,11 +100,12 @@ def follow(planner: Planner, plans: list[RefinedPlan], view: GraphView, known: K
             continue
         p.watch = None
         if k < p.window.peak:  # else it is over already
-            # Over at least twice the wind-up's length (e falls no faster than the wind-up raised it), ending
-            # where R3's reservation does: the next window begins after it.
+            # Over at least twice the wind-up's length (e falls no faster than the wind-up raised it), past
+            # R3's reservation when the next window begins later (the reservation grows to the fade's end).
             win = p.window
             fade = max(rf.abort_fade_s * planner.fps, 2.0 * (win.anticipation_end - win.onset))
-            p.window = win.aborted(k, fade, planner.hold_end(win.peak))
+            p.window = win.aborted(k, fade, planner.fade_room(p))
+            planner.extend(p)
             p.aborted = k
             out.append(p)
     return out

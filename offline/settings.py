@@ -40,7 +40,9 @@ class Refinements:
     ``predict_rises`` (S5): at a lookahead too short to see ``min_rise_s`` past a crossing, a rise is decided on
     its first frames when its speed predicts ``predict_margin`` times the trigger level
     (`offline.rise.predicted_top`); when it stops short its wind-up is aborted, faded into the input over
-    ``abort_fade_s`` at least.
+    ``abort_fade_s`` at least. ``live_hold_s``: R3's hold where S5 predicts (a lookahead too short to see
+    ``min_rise_s`` past a crossing): a live decision comes on a rise's first frames, so a long hold after one keeps
+    the next action of fast speech from its wind-up.
     """
 
     min_trigger_points: int = 1
@@ -63,6 +65,7 @@ class Refinements:
     predict_rises: bool = True
     predict_margin: float = 1.25
     abort_fade_s: float = 0.1
+    live_hold_s: float = 0.4
 
     def checks(self) -> list[tuple[bool, str]]:
         return [
@@ -83,6 +86,10 @@ class Refinements:
                 f"max_anticipation must be at most {MAX_SECONDS:g} s, got {self.max_anticipation_s}",
             ),
             (0 <= self.hold_s <= MAX_SECONDS, f"hold must lie in [0, {MAX_SECONDS:g}] s, got {self.hold_s}"),
+            (
+                0 <= self.live_hold_s <= MAX_SECONDS,
+                f"live_hold must lie in [0, {MAX_SECONDS:g}] s, got {self.live_hold_s}",
+            ),
             (self.falloff >= 0, f"falloff must be at least 0, got {self.falloff}"),
             (0 < self.late_fraction <= 1, f"late_fraction must lie in (0, 1], got {self.late_fraction}"),
             (self.moving_ratio >= 0, f"moving_ratio must be at least 0, got {self.moving_ratio}"),

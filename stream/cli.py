@@ -21,7 +21,7 @@ import sys
 from offline.errors import TakeError, missing_extra
 from offline.logs import add_verbosity, setup_logging
 from offline.options import add_choosing_arguments, add_performer_left, add_settings_arguments, add_take_budget
-from stream.commands import DEFAULT_LOOKAHEAD_S, REPLAY_LOOKAHEAD_S, cmd_calibrate, cmd_run, cmd_send
+from stream.commands import DEFAULT_LOOKAHEAD_S, LIVE_FILTER, REPLAY_LOOKAHEAD_S, cmd_calibrate, cmd_run, cmd_send
 from stream.demo import DEFAULT_OUT, cmd_demo
 
 LLF_PORT = 11111  # where the Live Link Face app sends (stream.livelink.packet.PORT)
@@ -44,6 +44,8 @@ def parser() -> argparse.ArgumentParser:
     add_performer_left(cal)
     add_take_budget(cal)
     add_settings_arguments(cal)
+    # A live model filters causally: the One Euro filter (reach 0) lets a lookahead see r_f frames further.
+    cal.set_defaults(filter=LIVE_FILTER)
     run = sub.add_parser("run", help="replay a recorded take, or serve OSC, through the processor")
     add_verbosity(run)
     run.add_argument("--model", required=True, metavar="MODEL", help="a model from 'calibrate'")

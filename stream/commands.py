@@ -34,6 +34,10 @@ from stream.status import StatusLine, live_status
 # can wait runs with --lookahead at 0.3 s, or offline.
 DEFAULT_LOOKAHEAD_S = 0.1
 
+# What `calibrate` filters with unless told: causal (reach 0), so at the show's lookahead the decisions see every
+# frame up to the newest (a symmetric filter's r_f newest frames wait for their neighbours).
+LIVE_FILTER = "oneeuro"
+
 
 # A replay that can wait (the demos, a rehearsal): the lookahead at which the live decisions recover most of what
 # the whole take gets (the latency-quality table).

@@ -205,3 +205,29 @@ def test_a_live_shows_report_says_which_wind_ups_were_aborted(eyebrows):
     for (s_got, _, got), (s_want, _, w) in zip(live, want, strict=True):  # the stream's times within 1e-9
         assert s_got == pytest.approx(s_want, abs=1e-9) and got == pytest.approx(w, abs=1e-9)
     assert driver.aborted == sum(a is not None for _, a, _ in want)
+
+
+def test_where_a_live_decision_predicts_r3_holds_live_hold_and_an_aborted_fade_grows_its_reservation(eyebrows):
+    from offline.pool import Pool
+    from offline.refined import Planner
+
+    take, model = eyebrows
+    rf, fps = model.settings.refined, model.fps
+    pool = Pool(model)
+    live, whole = Planner(model, pool, 6), Planner(model, pool, None)
+    assert live.predicting and not whole.predicting
+    assert live.hold_end(100.0) == pytest.approx(100.0 + rf.live_hold_s * fps)
+    assert whole.hold_end(100.0) == pytest.approx(100.0 + rf.hold_s * fps)
+    # An aborted window's fade may pass its reservation up to a frame before the next onset, and its
+    # reservation then covers the fade: no frame is blended twice.
+    plan = SimpleNamespace(window=SimpleNamespace(onset=90.0, peak=100.0, last=140.0))
+    live.reserved = [(90.0, live.hold_end(100.0)), (150.0, 180.0)]
+    assert live.fade_room(plan) == 149.0
+    live.extend(plan)
+    assert live.reserved == [(90.0, 140.0), (150.0, 180.0)]
+    live.reserved = [(90.0, live.hold_end(100.0)), (110.0, 130.0)]  # the next onset inside the hold: the hold
+    assert live.fade_room(plan) == live.hold_end(100.0)
+    for lookahead in (ABORTING, 8):  # on the take, every reservation apart from the others
+        res = anticipate(take, model, horizon=lookahead)
+        spans = sorted((p.window.onset, max(p.window.last, p.window.peak)) for p in res.plans)
+        assert all(a[1] < b[0] for a, b in zip(spans, spans[1:], strict=False))

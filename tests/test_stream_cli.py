@@ -104,7 +104,7 @@ def test_run_refuses_a_take_that_does_not_fit(files, tmp_path, capsys):
     np.savez(renamed, positions=take.positions, fps=60.0, names=np.array(names))
     assert main(["run", "--model", str(model_path), "--replay", str(renamed), "--quiet"]) == 2
     assert "'Chin'" in capsys.readouterr().err
-    assert main(["run", "--model", str(model_path), "--replay", str(path), "--lookahead", "2", "--quiet"]) == 2
+    assert main(["run", "--model", str(model_path), "--replay", str(path), "--lookahead", "1", "--quiet"]) == 2
     assert "at least r_f + 2" in capsys.readouterr().err
 
 

@@ -103,6 +103,7 @@ import numpy as np
 from offline import read_take
 from offline.blendshapes import is_weights, region_of
 from offline.errors import TakeError
+from offline.filtering import KINDS, FilterSpec
 from offline.graph.projection import animation_graphs
 from offline.options import SAMPLE_REFS, sample_path
 from offline.pipeline import Result, anticipate
@@ -983,13 +984,16 @@ def weight_goals(m: dict) -> dict[str, bool]:
 # --- running a take --------------------------------------------------------------------------------
 
 
-def run(take: Take, refs: tuple[str, ...], method: str, horizon: int | None = None) -> tuple[dict, Result]:
+def run(
+    take: Take, refs: tuple[str, ...], method: str, horizon: int | None = None, filt: FilterSpec | None = None
+) -> tuple[dict, Result]:
     """Anticipate ``take`` with ``method`` (as the live processor with lookahead ``horizon`` decides, when
-    given) and measure it; the figures (with ``seconds``, ``components``, ``skipped``) and the result."""
+    given; learned with the filter ``filt``, else the default) and measure it; the figures (with ``seconds``,
+    ``components``, ``skipped``) and the result."""
     if is_weights(take):
-        return run_weights(take, method, horizon)
+        return run_weights(take, method, horizon, filt)
     t0 = time.perf_counter()
-    res = anticipate(take, stabilize=refs, method=method, horizon=horizon)
+    res = anticipate(take, stabilize=refs, method=method, horizon=horizon, filter=filt or FilterSpec())
     seconds = time.perf_counter() - t0
     a, m = res.analysis, res.model
     y = stabilise(res.positions, a.motion) if a.motion is not None else res.positions
@@ -1036,10 +1040,12 @@ def _finish(out: dict, res: Result, seconds: float, verdict) -> None:
     )
 
 
-def run_weights(take: Take, method: str, horizon: int | None = None) -> tuple[dict, Result]:
+def run_weights(
+    take: Take, method: str, horizon: int | None = None, filt: FilterSpec | None = None
+) -> tuple[dict, Result]:
     """:func:`run` for a blendshape take: measured in weight space (`weight_metrics`), no stabilisation."""
     t0 = time.perf_counter()
-    res = anticipate(take, method=method, horizon=horizon)
+    res = anticipate(take, method=method, horizon=horizon, filter=filt or FilterSpec())
     seconds = time.perf_counter() - t0
     a, m, rep = res.analysis, res.model, res.report
     keep = a.analysed
@@ -1054,10 +1060,11 @@ def run_weights(take: Take, method: str, horizon: int | None = None) -> tuple[di
     regions = [str(region_of(names[int(idx[0])])) if len(idx) else "none" for idx in members]
     inside = np.array([region_of(n) not in (None, "gaze") for n in names], dtype=bool)
     targets = targets_from_report(rep, method)
+    kept = [t for t in rep["targets"] if t.get("aborted") is None]  # the targets' own report entries
     out = weight_metrics(
         x_f, y, take.positions[:, keep, 0], g, h, targets,
-        [tuple(t["window"]) for t in rep["targets"]],
-        [list(t.get("participants", [t["trigger"]["component"]])) for t in rep["targets"]],
+        [tuple(t["window"]) for t in kept],
+        [list(t.get("participants", [t["trigger"]["component"]])) for t in kept],
         members, regions, names, inside, rep["expressions"], m.amplitude,
         m.settings.thresholds.trigger_ratio, take.fps, m.settings.thresholds.neutral_band,
     )  # fmt: skip
@@ -1065,7 +1072,9 @@ def run_weights(take: Take, method: str, horizon: int | None = None) -> tuple[di
     return out, res
 
 
-def measure_take(path: Path, refs: tuple[str, ...], fps: float | None, horizon: int | None = None) -> dict:
+def measure_take(
+    path: Path, refs: tuple[str, ...], fps: float | None, horizon: int | None = None, filt: FilterSpec | None = None
+) -> dict:
     """Both methods on one take: ``{take, kind, frames, points, fps, stabilize, methods: {method: figures}}``
     (``kind``: "points", or "weights" for a blendshape take, measured by :func:`run_weights`)."""
     take = read_take(path, fps=fps)
@@ -1080,11 +1089,12 @@ def measure_take(path: Path, refs: tuple[str, ...], fps: float | None, horizon: 
         "units": take.units,
         "stabilize": list(refs),
         "horizon": horizon,
+        "filter": (filt or FilterSpec()).kind,
         "methods": {},
     }
     for method in METHODS:
         try:
-            row["methods"][method], _ = run(take, refs, method, horizon)
+            row["methods"][method], _ = run(take, refs, method, horizon, filt)
         except (TakeError, OSError):
             raise
         except Exception as exc:  # a method that breaks on a take is a finding, not a crash of the benchmark
@@ -1344,6 +1354,12 @@ def main(argv: list[str] | None = None) -> int:
         help="measure the output the live processor with lookahead L frames emits (the stream equals "
         "offline at that horizon; default: the whole take known)",
     )
+    p.add_argument(
+        "--filter",
+        choices=list(KINDS),
+        default=FilterSpec().kind,
+        help="the filter the model is learned with (oneeuro: the causal one a live show runs; default: %(default)s)",
+    )
     add_common_arguments(
         p,
         stabilize={"help": "reference points of the takes given, comma-separated names or indices (default: none)"},
@@ -1368,7 +1384,7 @@ def main(argv: list[str] | None = None) -> int:
     rows, errors = [], 0
     for path, refs, fps in jobs:
         try:
-            rows.append(measure_take(path, refs, fps, args.horizon))
+            rows.append(measure_take(path, refs, fps, args.horizon, FilterSpec(kind=args.filter)))
         except (TakeError, ValueError, OSError) as exc:
             text = str(exc)
             print(f"error: {text}" if str(path) in text else f"error: {path}: {text}", file=sys.stderr)
