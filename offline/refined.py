@@ -186,10 +186,11 @@ class Planner:
         later = min((lo for lo, _ in self.reserved if lo > plan.window.onset), default=math.inf)
         return max(self.hold_end(plan.window.peak), later - 1.0)
 
-    def extend(self, plan: RefinedPlan) -> None:
-        """An aborted window's reservation reaches to its fade's end (`fade_room` bounds it)."""
+    def settle(self, plan: RefinedPlan) -> None:
+        """An aborted window reserves to its fade's end and no further (`fade_room` bounds it): its rise stopped
+        short, so there is no key pose to hold, and the time after the fade is free for the next action."""
         onset, last = plan.window.onset, plan.window.last
-        self.reserved = [(lo, max(hi, last) if lo == onset else hi) for lo, hi in self.reserved]
+        self.reserved = [(lo, last if lo == onset else hi) for lo, hi in self.reserved]
 
     def forget(self, k: int) -> None:
         """Drop the reservations that end before output frame ``k`` minus a capped view and R2's search: no later

@@ -101,11 +101,11 @@ def follow(planner: Planner, plans: list[RefinedPlan], view: GraphView, known: K
         p.watch = None
         if k < p.window.peak:  # else it is over already
             # Over at least twice the wind-up's length (e falls no faster than the wind-up raised it), past
-            # R3's reservation when the next window begins later (the reservation grows to the fade's end).
+            # R3's reservation when the next window begins later; the reservation then ends with the fade.
             win = p.window
             fade = max(rf.abort_fade_s * planner.fps, 2.0 * (win.anticipation_end - win.onset))
             p.window = win.aborted(k, fade, planner.fade_room(p))
-            planner.extend(p)
+            planner.settle(p)
             p.aborted = k
             out.append(p)
     return out

@@ -51,7 +51,7 @@ def test_an_aborted_window_goes_on_from_where_it_is_and_fades_by_a_smoothstep(re
         assert 0.0 <= got_e <= 1.0 and got_phi <= u + 1e-12  # never ahead of the input
     for u in (at + fade, at + fade + 3.0, 60.0):
         assert cut.at(u) == (u, 0.0)  # the input again
-    assert cut.last == max(40.0, at + fade)
+    assert cut.last == at + fade  # the input from there on, however far its key pose was expected
     assert w.aborted(at, 8.0, until=at + 5.0).fade == pytest.approx(5.0)  # by the end of its reservation
 
 
@@ -207,7 +207,7 @@ def test_a_live_shows_report_says_which_wind_ups_were_aborted(eyebrows):
     assert driver.aborted == sum(a is not None for _, a, _ in want)
 
 
-def test_where_a_live_decision_predicts_r3_holds_live_hold_and_an_aborted_fade_grows_its_reservation(eyebrows):
+def test_where_a_live_decision_predicts_r3_holds_live_hold_and_an_aborted_fade_settles_its_reservation(eyebrows):
     from offline.pool import Pool
     from offline.refined import Planner
 
@@ -219,12 +219,15 @@ def test_where_a_live_decision_predicts_r3_holds_live_hold_and_an_aborted_fade_g
     assert live.hold_end(100.0) == pytest.approx(100.0 + rf.live_hold_s * fps)
     assert whole.hold_end(100.0) == pytest.approx(100.0 + rf.hold_s * fps)
     # An aborted window's fade may pass its reservation up to a frame before the next onset, and its
-    # reservation then covers the fade: no frame is blended twice.
+    # reservation then ends with the fade, shorter or longer than it was: no frame is blended twice, and the
+    # time after the fade is free.
     plan = SimpleNamespace(window=SimpleNamespace(onset=90.0, peak=100.0, last=140.0))
     live.reserved = [(90.0, live.hold_end(100.0)), (150.0, 180.0)]
     assert live.fade_room(plan) == 149.0
-    live.extend(plan)
+    live.settle(plan)
     assert live.reserved == [(90.0, 140.0), (150.0, 180.0)]
+    live.settle(SimpleNamespace(window=SimpleNamespace(onset=90.0, peak=100.0, last=97.0)))
+    assert live.reserved == [(90.0, 97.0), (150.0, 180.0)]
     live.reserved = [(90.0, live.hold_end(100.0)), (110.0, 130.0)]  # the next onset inside the hold: the hold
     assert live.fade_room(plan) == live.hold_end(100.0)
     for lookahead in (ABORTING, 8):  # on the take, every reservation apart from the others

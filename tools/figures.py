@@ -287,15 +287,20 @@ def parse_quality_sample(out: Path, _: list[str]) -> dict[str, str]:
 
 LATENCY_RUNS = (
     ("eyebrows", "points: Eyebrows through the Cheeks model, 60 fps"),
+    ("eyebrows_oneeuro", "points: Eyebrows through the Cheeks model, `--filter oneeuro`"),
     ("sample", "points: bundled sample, its own model, 60 fps"),
     ("sample_binomial", "points: bundled sample, `--filter binomial`"),
+    ("sample_oneeuro", "points: bundled sample, `--filter oneeuro`"),
     ("sampletest01", "weights: SampleTest01, its own model, 60 fps"),
     ("sampletest01_binomial", "weights: SampleTest01, `--filter binomial`"),
+    ("sampletest01_oneeuro", "weights: SampleTest01, `--filter oneeuro`"),
     ("alex30", "weights: bundled weight sample, its own model, 30 fps"),
     ("alex30_binomial", "weights: bundled weight sample, `--filter binomial`"),
+    ("alex30_oneeuro", "weights: bundled weight sample, `--filter oneeuro`"),
     ("paper", "paper's method: Eyebrows through the Cheeks model"),
 )
-README_LATENCY = ("sample", "sample_binomial", "alex30", "alex30_binomial")  # the bundled takes: README's rows
+# The bundled takes: README's rows.
+README_LATENCY = ("sample", "sample_oneeuro", "alex30", "alex30_oneeuro")
 LOOKAHEADS = "2,3,4,6,10,18,inf"
 COLUMNS = (2, 3, 4, 6, 10, 18, None)  # frames; None: infinite
 DEFAULT_MS = 100.0  # stream.commands.DEFAULT_LOOKAHEAD_S
@@ -751,14 +756,14 @@ JOBS: tuple[Job, ...] = (
         "quality_live",
         (
             f"python -m tools.quality {ANIMFACE}/AnimFace_Cheeks.npz {ANIMFACE}/AnimFace_Eyebrows.npz "
-            f"--stabilize {ANIMFACE_REFS} --horizon 6 --json {LIVE}animface.json",
+            f"--stabilize {ANIMFACE_REFS} --filter oneeuro --horizon 6 --json {LIVE}animface.json",
             "python -m tools.quality ../shared/data/mediapipe468/wolfgang_mediapipe468.npz "
-            f"--stabilize 6,168,33,263,133,362,10,151 --horizon 4 --json {LIVE}mediapipe.json",
+            f"--stabilize 6,168,33,263,133,362,10,151 --filter oneeuro --horizon 2 --json {LIVE}mediapipe.json",
             "python -m tools.quality ../shared/data/openface/OpenFace_Test.csv --fps 30 "
-            f"--stabilize 27,28,29,30,36,39,42,45 --horizon 4 --json {LIVE}openface.json",
+            f"--stabilize 27,28,29,30,36,39,42,45 --filter oneeuro --horizon 3 --json {LIVE}openface.json",
             f"python -m tools.quality {ARKIT}/MySlate_15_Vislabs_iPhone.csv {ARKIT}/SampleTest01.csv "
-            f"--horizon 6 --json {LIVE}arkit60.json",
-            f"python -m tools.quality {ARKIT}/alex_rom_3.csv --horizon 4 --json {LIVE}arkit30.json",
+            f"--filter oneeuro --horizon 6 --json {LIVE}arkit60.json",
+            f"python -m tools.quality {ARKIT}/alex_rom_3.csv --filter oneeuro --horizon 3 --json {LIVE}arkit30.json",
         ),
         parse_quality_live,
         _q("quality_live_points", "quality_live_weights"),
@@ -767,9 +772,20 @@ JOBS: tuple[Job, ...] = (
     Job(
         "latency_quality",
         (
-            f"python -m stream calibrate {ANIMFACE}/AnimFace_Cheeks.npz -o $OUT/cheeks.npz --stabilize {ANIMFACE_REFS}",
+            f"python -m stream calibrate {ANIMFACE}/AnimFace_Cheeks.npz -o $OUT/cheeks.npz --stabilize {ANIMFACE_REFS} "
+            "--filter mrf",
+            f"python -m stream calibrate {ANIMFACE}/AnimFace_Cheeks.npz -o $OUT/cheeks_oneeuro.npz "
+            f"--stabilize {ANIMFACE_REFS}",
             f"python -m tools.latency_quality {ANIMFACE}/AnimFace_Eyebrows.npz --model $OUT/cheeks.npz "
             f"--lookaheads {LOOKAHEADS} --json $OUT/latency_eyebrows.json",
+            f"python -m tools.latency_quality {ANIMFACE}/AnimFace_Eyebrows.npz --model $OUT/cheeks_oneeuro.npz "
+            f"--lookaheads {LOOKAHEADS} --json $OUT/latency_eyebrows_oneeuro.json",
+            f"python -m tools.latency_quality --filter oneeuro --lookaheads {LOOKAHEADS} "
+            "--json $OUT/latency_sample_oneeuro.json",
+            f"python -m tools.latency_quality {ARKIT}/SampleTest01.csv --filter oneeuro --lookaheads {LOOKAHEADS} "
+            "--json $OUT/latency_sampletest01_oneeuro.json",
+            f"python -m tools.latency_quality offline/data/alex_rom_3_sample.csv --filter oneeuro "
+            f"--lookaheads {LOOKAHEADS} --json $OUT/latency_alex30_oneeuro.json",
             f"python -m tools.latency_quality --lookaheads {LOOKAHEADS} --json $OUT/latency_sample.json",
             f"python -m tools.latency_quality --filter binomial --lookaheads {LOOKAHEADS} "
             "--json $OUT/latency_sample_binomial.json",

@@ -64,8 +64,8 @@ class Release:
 
     @property
     def last(self) -> float:
-        """The window's last time: ``t_p``, or the end of an abort's fade when later."""
-        return max(self.peak, self.abort + self.fade) if math.isfinite(self.abort) else self.peak
+        """The window's last time: ``t_p``, or the end of an abort's fade (the input from there on)."""
+        return self.abort + self.fade if math.isfinite(self.abort) else self.peak
 
     @property
     def end(self) -> float:
