@@ -276,6 +276,10 @@ REFINED_OPTIONS = {
         "R10: or an earlier arrival at this share of the peak that then falls back (1: never)",
     ),
     "hump_drop": ("--hump-drop", "R10: by at least this share of its own value"),
+    "knee_ratio": (
+        "--knee-ratio",
+        "S1: or the first frame after the half rise slower than this share of the rise's fastest (0: never)",
+    ),
     "fast_rise_s": (
         "--fast-rise",
         "R1: a faster rise, down to this many seconds, is eligible when it holds (--min-rise or more: never)",

@@ -139,9 +139,27 @@ def key_pose(view: GraphView, x: Expression, rf) -> tuple[float, float]:
             hump = np.flatnonzero(top_here & (g >= rf.hump_fraction * top) & (later <= (1.0 - rf.hump_drop) * g))
             if hump.size and (first is None or hump[0] < first):
                 first = int(hump[0])
+        knee = _knee(g, top, rf.knee_ratio)
+        if knee is not None and (first is None or knee < first):
+            first = knee
         if first is not None:
             return float(lo + first), float(math.copysign(1.0, x.value) * g[first])
     return x.peak, x.value
+
+
+def _knee(g: np.ndarray, top: float, ratio: float) -> int | None:
+    """S1's knee on ``g``, the expression's samples from ``ceil(s)`` to ``floor(t^)`` times its sign: the first
+    sample after the half rise (half-way from ``g[0]`` to ``top``) whose speed towards the expression
+    (``numpy.gradient`` over these samples) is under ``ratio`` of its fastest there, or None (also for ``ratio``
+    0). A fall inside the segment (an earlier action relaxing) is no speed of this rise."""
+    if ratio <= 0.0 or g.size < 3:
+        return None
+    half = np.flatnonzero(g >= g[0] + 0.5 * (top - g[0]))
+    if not half.size:
+        return None
+    speed = np.gradient(g)
+    slow = np.flatnonzero(speed[half[0] + 1 :] < ratio * float(speed.max()))
+    return int(half[0] + 1 + slow[0]) if slow.size else None
 
 
 def onset(

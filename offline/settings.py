@@ -40,7 +40,9 @@ class Refinements:
     ``predict_rises`` (S5): at a lookahead too short to see ``min_rise_s`` past a crossing, a rise is decided on
     its first frames when its speed predicts ``predict_margin`` times the trigger level
     (`offline.rise.predicted_top`); when it stops short its wind-up is aborted, faded into the input over
-    ``abort_fade_s`` at least. ``live_hold_s``: R3's hold where S5 predicts (a lookahead too short to see
+    ``abort_fade_s`` at least. ``knee_ratio`` (S1): the key pose is also, when earlier, the first frame after the
+    half rise at which the graph's speed falls under this share of the rise's fastest (where the rise arrives,
+    not the end of a slow creep after it; 0 turns it off). ``live_hold_s``: R3's hold where S5 predicts (a lookahead too short to see
     ``min_rise_s`` past a crossing): a live decision comes on a rise's first frames, so a long hold after one keeps
     the next action of fast speech from its wind-up.
     """
@@ -66,6 +68,7 @@ class Refinements:
     predict_margin: float = 1.25
     abort_fade_s: float = 0.1
     live_hold_s: float = 0.4
+    knee_ratio: float = 0.25
 
     def checks(self) -> list[tuple[bool, str]]:
         return [
@@ -95,6 +98,7 @@ class Refinements:
             (self.moving_ratio >= 0, f"moving_ratio must be at least 0, got {self.moving_ratio}"),
             (0 < self.peak_fraction <= 1, f"peak_fraction must lie in (0, 1], got {self.peak_fraction}"),
             (0 < self.hump_fraction <= 1, f"hump_fraction must lie in (0, 1], got {self.hump_fraction}"),
+            (0 <= self.knee_ratio < 1, f"knee_ratio must lie in [0, 1), got {self.knee_ratio}"),
             (0 < self.hump_drop <= 1, f"hump_drop must lie in (0, 1], got {self.hump_drop}"),
             (
                 0 <= self.fast_rise_s <= MAX_SECONDS,

@@ -15,6 +15,7 @@ import pytest
 
 from offline import learn, read_take
 from offline.blend.release import Release
+from offline.filtering import FilterSpec
 from offline.graph.segments import Segment
 from offline.pipeline import anticipate
 from offline.rise import PREDICT_SHARE, ArrayView, Waiting, predicted_top
@@ -119,13 +120,17 @@ ABORTING = 5  # a lookahead (83 ms) at which a wind-up of the Eyebrows take is a
 
 @pytest.fixture(scope="module")
 def eyebrows(shared_data):
+    # A live model, as `stream calibrate` makes it (the One Euro filter): its first wind-up is aborted.
     take = read_take(shared_data / "animface" / "AnimFace_Eyebrows.npz")
-    return take, learn(take, stabilize=FACE_REFS)
+    return take, learn(take, stabilize=FACE_REFS, filter=FilterSpec("oneeuro"))
 
 
 def test_predicted_plans_come_sooner_and_the_stream_equals_offline_with_their_aborts(eyebrows):
     take, model = eyebrows
-    off = learn(take, settings=Settings(stabilize=FACE_REFS, refined=Refinements(predict_rises=False)))
+    off = learn(
+        take,
+        settings=Settings(stabilize=FACE_REFS, filter=FilterSpec("oneeuro"), refined=Refinements(predict_rises=False)),
+    )
     aborted = 0
     for lookahead in (ABORTING, 8):
         res = anticipate(take, model, horizon=lookahead)
@@ -184,7 +189,9 @@ def test_an_aborted_targets_window_covers_its_fade(eyebrows):
     aborted = [p for p in res.plans if p.aborted is not None]
     for p in aborted:
         entry = next(t for t in res.report["targets"] if t["aborted"] == p.aborted)
-        assert entry["window"] == [p.window.onset, max(p.window.peak, p.window.abort + p.window.fade)]
+        # To the fade's end, before or after the expected key pose: from there on the output is the input.
+        assert entry["window"] == [p.window.onset, p.window.abort + p.window.fade]
+    assert aborted
 
 
 def test_a_live_shows_report_says_which_wind_ups_were_aborted(eyebrows):

@@ -709,14 +709,14 @@ def test_the_default_takes_include_the_three_live_link_face_csvs_unstabilised():
 
 
 def test_a_weight_take_with_aborted_wind_ups_is_measured_on_the_others():
-    # The bundled weight take through a One Euro model at 3 frames (100 ms at 30 fps) aborts wind-ups; they are
+    # The bundled weight take through a One Euro model at 2 frames (67 ms at 30 fps) aborts a wind-up; it is
     # no targets, and each figure is of the others (the weight figures once zipped every window with the targets).
     from offline import read_take
     from offline.filtering import FilterSpec
     from stream.weight_demo import weight_sample_path
     from tools.quality import run_weights
 
-    out, res = run_weights(read_take(weight_sample_path()), "refined", 3, FilterSpec("oneeuro"))
+    out, res = run_weights(read_take(weight_sample_path()), "refined", 2, FilterSpec("oneeuro"))
     aborted = [p for p in res.plans if p.aborted is not None]
     assert aborted and out["aborted"] == len(aborted)
     assert out["targets"] == len(res.plans) - len(aborted) == len(out["per_target"])

@@ -71,14 +71,36 @@ def my_release(o: float, a: float, t_p: float, u: float) -> tuple[float, float]:
     return phi, 1.0 - (3 * p**2 - 2 * p**3)
 
 
+def my_knee(g: np.ndarray, lo: int, hi: int, sign: float, top: float, ratio: float = 0.25) -> int | None:
+    """S1's knee, a loop: the first sample after the one where ``sign G`` has gone half-way from ``G(lo)`` to
+    ``top``, whose speed towards the expression (central differences over ``[lo, hi]``, one-sided at its ends)
+    is under ``ratio`` of the fastest there."""
+    v = [sign * g[f] for f in range(lo, hi + 1)]
+    n = len(v)
+    speed = [(v[min(i + 1, n - 1)] - v[max(i - 1, 0)]) / (min(i + 1, n - 1) - max(i - 1, 0)) for i in range(n)]
+    fastest = max(speed)
+    half = None
+    for i in range(n):
+        if half is None and v[i] >= v[0] + 0.5 * (top - v[0]):
+            half = i
+        elif half is not None and speed[i] < ratio * fastest:
+            return lo + i
+    return None
+
+
 def my_key_pose(g: np.ndarray, start: float, peak: float) -> int:
     """R10's ``t_p`` on one graph (T,): the first sample in ``[ceil(s), floor(t^)]`` at 95% of ``|G(t^)|``, or an
-    earlier local maximum at 40% of it after which the graph falls to 75% of that maximum (a loop, sample by
-    sample)."""
+    earlier local maximum at 40% of it after which the graph falls to 75% of that maximum, or S1's earlier knee
+    (a loop, sample by sample)."""
     t = np.arange(g.size, dtype=np.float64)
     g_peak = float(CubicHermiteSpline(t, g, np.gradient(g))(peak))
     sign, top = math.copysign(1.0, g_peak), abs(g_peak)
     lo, hi = math.ceil(start), math.floor(peak)
+    knee = my_knee(g, lo, hi, sign, top) if hi - lo >= 2 else None
+    return min(f for f in (_r10_key_pose(g, lo, hi, sign, top), knee) if f is not None)
+
+
+def _r10_key_pose(g: np.ndarray, lo: int, hi: int, sign: float, top: float) -> int:
     for f in range(lo, hi + 1):
         v = sign * g[f]
         if v >= 0.95 * top:
@@ -486,3 +508,23 @@ def test_key_pose_lands_on_the_first_arrival_of_an_expression_that_relaxes_and_r
     # With the rule off (hump_fraction 1), the 95% sample of the second action.
     t_off, _ = key_pose(ArrayView(g[:, None]), x, offline.settings.Refinements(hump_fraction=1.0))
     assert t_off == int(np.flatnonzero(g[101:251] >= 0.95)[0]) + 101
+
+
+def test_key_pose_is_where_a_rise_arrives_not_the_end_of_a_slow_creep_after_it():
+    # S1: a rise of 1.0 over frames 10-20 (0.1 a frame) that creeps on to 1.2 by frame 100 (0.0025 a frame).
+    # By hand: the half rise is frame 15 (0.5); the speeds (central differences) are 0.1 up to frame 19, 0.05125
+    # at 20 (half the step's two sides) and 0.0025 from 21: the first under a quarter of 0.1 after the half rise
+    # is frame 21. R10's 95% of 1.2 alone would key it at frame 76, 0.9 s later.
+    g = np.zeros(130)
+    g[10:21] = np.linspace(0.0, 1.0, 11)
+    g[21:101] = 1.0 + 0.0025 * np.arange(1, 81)
+    g[101:] = 1.2
+    x = offline.graph.segments.Expression(
+        component=0, sign=1, start=10.0, end=129.0, peak=100.0, value=1.2, complete=True, duration=119.0
+    )
+    from offline.rise import ArrayView, key_pose
+
+    t_p, value = key_pose(ArrayView(g[:, None]), x, offline.settings.Refinements())
+    assert (t_p, value) == (21.0, g[21]) and my_key_pose(g, 10.0, 100.0) == 21
+    t_off, _ = key_pose(ArrayView(g[:, None]), x, offline.settings.Refinements(knee_ratio=0.0))
+    assert t_off == 76.0 == float(np.flatnonzero(g >= 0.95 * 1.2)[0])
