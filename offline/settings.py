@@ -42,9 +42,9 @@ class Refinements:
     (`offline.rise.predicted_top`); when it stops short its wind-up is aborted, faded into the input over
     ``abort_fade_s`` at least. ``knee_ratio`` (S1): the key pose is also, when earlier, the first frame after the
     half rise at which the graph's speed falls under this share of the rise's fastest (where the rise arrives,
-    not the end of a slow creep after it; 0 turns it off). ``live_hold_s``: R3's hold where S5 predicts (a lookahead too short to see
-    ``min_rise_s`` past a crossing): a live decision comes on a rise's first frames, so a long hold after one keeps
-    the next action of fast speech from its wind-up.
+    not the end of a slow creep after it; 0 turns it off). ``live_hold_s``: R3's hold where S5 predicts (a
+    lookahead too short to see ``min_rise_s`` past a crossing): a live decision comes on a rise's first frames,
+    so a long hold after one keeps the next action of fast speech from its wind-up.
     """
 
     min_trigger_points: int = 1
