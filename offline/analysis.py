@@ -28,7 +28,7 @@ from offline.model import Model
 from offline.model_fit import check_fits
 from offline.pca import CovarianceOverflowError, moving_points, neutral_pose, principal_directions
 from offline.regions import channel_bounds, in_regions, is_weight_units, region_components
-from offline.rise import ArrayView, key_pose, largest_size
+from offline.rise import ArrayView, largest_size, whole_rise_peak
 from offline.settings import Refinements, Settings
 from offline.stabilize import RigidMotion, check_references, kabsch, stabilise
 from offline.take import Take
@@ -152,10 +152,10 @@ def _learn_model(take: Take, settings: Settings, consume: bool = False) -> tuple
 
 def bank_of(analysis: Analysis, x0: np.ndarray, rf: Refinements) -> Bank:
     """Every complete expression of an analysed take, with the whole face at its peak (SPEC 8) and its key
-    pose ``t_p`` (R10)."""
+    pose ``t_p`` (R10, to the whole rise: `offline.rise.whole_rise_peak`)."""
     done = [x for x in analysis.all_expressions() if x.complete]
     view = ArrayView(analysis.graphs)
-    rise_peak = np.array([key_pose(view, x, rf)[0] for x in done], dtype=np.float64)
+    rise_peak = np.array([whole_rise_peak(view, x, rf) for x in done], dtype=np.float64)
     peaks = np.array([x.peak for x in done])
     displacement = sample_take(analysis.filtered(), peaks) - x0 if done else np.empty((0,) + x0.shape)
     return Bank(

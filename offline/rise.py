@@ -7,7 +7,7 @@ so offline (whole arrays) and the stream (its ring buffers) compute the same num
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
@@ -145,6 +145,12 @@ def key_pose(view: GraphView, x: Expression, rf) -> tuple[float, float]:
         if first is not None:
             return float(lo + first), float(math.copysign(1.0, x.value) * g[first])
     return x.peak, x.value
+
+
+def whole_rise_peak(view: GraphView, x: Expression, rf) -> float:
+    """R10's key pose without S1's knee: the bank keeps it (``rise_peak``) for the key-pose delays a live
+    decision predicts a rise's top and end from (S5, R8): those estimate the whole rise, not where it arrives."""
+    return key_pose(view, x, replace(rf, knee_ratio=0.0))[0]
 
 
 def _knee(g: np.ndarray, top: float, ratio: float) -> int | None:

@@ -528,3 +528,7 @@ def test_key_pose_is_where_a_rise_arrives_not_the_end_of_a_slow_creep_after_it()
     assert (t_p, value) == (21.0, g[21]) and my_key_pose(g, 10.0, 100.0) == 21
     t_off, _ = key_pose(ArrayView(g[:, None]), x, offline.settings.Refinements(knee_ratio=0.0))
     assert t_off == 76.0 == float(np.flatnonzero(g >= 0.95 * 1.2)[0])
+    # The bank keeps the whole rise's key pose: a live decision predicts the whole rise from its delay.
+    from offline.rise import whole_rise_peak
+
+    assert whole_rise_peak(ArrayView(g[:, None]), x, offline.settings.Refinements()) == 76.0

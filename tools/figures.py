@@ -256,7 +256,6 @@ def parse_quality(out: Path, _: list[str]) -> dict[str, str]:
         "quality_antagonists": antagonists_table(rows),
         "quality_findings": findings_table(rows),
         "quality_openface_targets": str(by["OpenFace_Test"]["targets"]),
-        "quality_eyebrows_reach": f"{by['AnimFace_Eyebrows']['reach']:.3f}",
         "quality_sampletest01_no_room": str(by["SampleTest01"]["skipped"].get("no_room", 0)),
         "quality_sampletest01_reach": f"{by['SampleTest01']['main_action']['reach']:.2f}",
     }
@@ -744,7 +743,6 @@ JOBS: tuple[Job, ...] = (
             "quality_points",
             "quality_weights",
             "quality_antagonists",
-            "quality_eyebrows_reach",
             "quality_findings",
             "quality_openface_targets",
             "quality_sampletest01_no_room",

@@ -20,7 +20,7 @@ from offline.graph.segments import Expression, Segment, SegmentTracker, expressi
 from offline.horizon import Knowledge
 from offline.model import Model
 from offline.pool import Pool
-from offline.rise import Rise, key_pose
+from offline.rise import Rise, whole_rise_peak
 from stream.processor.filtered import FilterStage, RingView
 
 
@@ -288,10 +288,7 @@ class Segmenter:
             face = np.empty((self.model.points, 3))
             self.filt.sample(x.peak, face)
             face -= self.model.x0
-            if rise is None:
-                rise_peak = key_pose(RingView(self.filt, known_end), x, self.model.settings.refined)[0]
-            else:
-                rise_peak = rise.peak
+            rise_peak = whole_rise_peak(RingView(self.filt, known_end), x, self.model.settings.refined)
             self.pool.add(x, face, rise_peak - x.start)
 
     def recent_for(self, c: int, k: int) -> list[Expression]:
