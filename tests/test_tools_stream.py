@@ -15,6 +15,21 @@ import tools.latency_quality as quality
 from offline import write_take
 
 
+def test_the_causal_floor_is_the_one_euro_filter_and_the_projection():
+    # The bench's floor for a One Euro model, written out plainly, against the library's filter and graphs.
+    from offline import learn
+    from offline.filtering import FilterSpec, apply_filter
+    from offline.graph.projection import animation_graphs
+
+    take = bench_offline.synthetic_take(300, 20, seed=2)
+    model = learn(take, filter=FilterSpec("oneeuro"))
+    floor = bench.CausalFloor(bench.floor_state(model), model)
+    got = np.array([floor.step(frame) for frame in take.positions])
+    x_f = apply_filter(take.positions, model.settings.filter, fps=model.fps)
+    want = animation_graphs(x_f, model.x0, model.axis, model.label, model.components)
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-9 * np.ptp(take.positions))
+
+
 @pytest.mark.slow
 def test_bench_stream_writes_its_figures(tmp_path, capsys):
     out = tmp_path / "bench.json"

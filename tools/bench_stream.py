@@ -9,7 +9,10 @@ one frame's 5-tap filter ``[1, 4, 6, 4, 1]/16`` (``np.tensordot`` with a ``(5, N
 projection on the model's axes (per-point dot product) and the per-component mean (``np.bincount``),
 written as the plainest numpy. That is the arithmetic a frame cannot do without.
 
-Floors to beat: ``push`` p50 at most 3x the floor's p50; ``push`` p99 under 1 ms at 5023 points; memory flat
+With ``--filter oneeuro`` (the default: what ``python -m stream calibrate`` makes) the floor's filter is one
+One Euro step over the frame (`CausalFloor`, written out plainly) instead of the 5-tap kernel.
+
+Floors to beat: ``push`` p50 at most 2x the floor's p50; ``push`` p99 under 1 ms at 5023 points; memory flat
 over a long stream (tracemalloc's traced memory after 100,000 frames at most a few KB above the one after
 10,000). Garbage collection stays enabled while timing unless ``--gc off`` (the table says which).
 
@@ -30,6 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from offline.filtering import FilterSpec
 from offline.model import Model
 from offline.pipeline import learn
 from stream.processor import Processor
@@ -38,7 +42,7 @@ from tools.common import add_common_arguments, log, parse_ints, run_meta, save_j
 
 FPS = 60.0
 LOOKAHEAD = 6  # the default live lookahead at 60 fps (0.1 s), where rises are decided on their first frames
-TIME_FLOOR = 3.0  # push p50 at most this many floor p50s
+TIME_FLOOR = 2.0  # push p50 at most this many floor p50s (issue 17's goal)
 P99_LIMIT_MS = 1.0  # push p99 under this ...
 P99_GATE_POINTS = 5023  # ... at this many points (informational at the others)
 MEMORY_GROWTH_BYTES = 4096  # traced growth allowed between the two memory checkpoints
@@ -94,9 +98,37 @@ def floor_step(state: FloorState, window: np.ndarray) -> np.ndarray:
     (C,) float64, ``G_c(t) = mean_{n in c} u_n . (X_f(t, n) - X0(n))``.
     """
     x_f = np.tensordot(W, window, axes=1)
+    return project(state, x_f)
+
+
+def project(state: FloorState, x_f: np.ndarray) -> np.ndarray:
+    """``G_c`` of one filtered frame (N, 3): the per-point dot product and the per-component mean."""
     proj = np.einsum("nk,nk->n", x_f, state.axis) - state.offset
     c = state.components
     return np.bincount(state.bins, weights=proj, minlength=c + 1)[:c] / state.count
+
+
+class CausalFloor:
+    """The floor of a model with the One Euro filter: one frame's filter step, written out plainly from Casiez's
+    definition (the speed against the last output, low-passed; a cutoff that opens with it; the value
+    low-passed at that cutoff), then the projection and the mean."""
+
+    def __init__(self, state: FloorState, model: Model):
+        spec = model.settings.filter
+        self.state, self.fps = state, model.fps
+        self.min_cutoff, self.beta = spec.min_cutoff, spec.beta / spec.scale
+        self.alpha_d = 1.0 / (1.0 + self.fps / (2.0 * np.pi * spec.d_cutoff))
+        self.previous: np.ndarray | None = None
+        self.speed = np.zeros(0)
+
+    def step(self, frame: np.ndarray) -> np.ndarray:
+        if self.previous is None:
+            self.previous, self.speed = frame.copy(), np.zeros_like(frame)
+        else:
+            self.speed = self.alpha_d * (frame - self.previous) * self.fps + (1.0 - self.alpha_d) * self.speed
+            alpha = 1.0 / (1.0 + self.fps / (2.0 * np.pi * (self.min_cutoff + self.beta * np.abs(self.speed))))
+            self.previous = alpha * frame + (1.0 - alpha) * self.previous
+        return project(self.state, self.previous)
 
 
 # --- measuring -------------------------------------------------------------------------------------
@@ -181,11 +213,13 @@ def bench_points(
     memory: bool,
     checkpoints: tuple[int, ...],
     log: Callable[[str], None],
+    filt: str = "mrf",
 ) -> Row:
-    """Learn on a synthetic take of ``points`` points; time ``push`` and the floor over the same frames."""
+    """Learn on a synthetic take of ``points`` points (with the filter ``filt``); time ``push`` and the floor over
+    the same frames."""
     t0 = time.perf_counter()
     take = synthetic_take(CALIBRATION_FRAMES, points, seed=seed, fps=FPS)
-    model = learn(take)
+    model = learn(take, filter=FilterSpec(filt))
     x = take.positions
     total = x.shape[0]
     log(
@@ -215,19 +249,26 @@ def bench_points(
 
     timed(run_push, gc_on)
     state = floor_state(model)
-    # The floor reads five consecutive raw frames of the take, cycling over its inner frames.
+    # The floor reads five consecutive raw frames of the take (or, causal, one), cycling over its inner frames.
     inner = total - 4
     windows = [x[t : t + 5] for t in range(inner)]
+    causal = CausalFloor(state, model) if model.settings.filter.causal else None
+
+    def floor(i: int) -> None:
+        if causal is not None:
+            causal.step(windows[i % inner][2])
+        else:
+            floor_step(state, windows[i % inner])
+
     for j in range(min(warmup, inner)):
-        floor_step(state, windows[j])
+        floor(j)
     floor_ns = np.empty(frames, dtype=np.int64)
 
     def run_floor() -> np.ndarray:
         clock = time.perf_counter_ns
         for i in range(frames):
-            window = windows[i % inner]
             t = clock()
-            floor_step(state, window)
+            floor(i)
             floor_ns[i] = clock() - t
         return floor_ns
 
@@ -272,7 +313,7 @@ def _word(ok: bool | None, gated: bool = True) -> str:
     return word if gated else f"({word.lower()})"
 
 
-def format_table(rows: list[Row], gc_on: bool) -> str:
+def format_table(rows: list[Row], gc_on: bool, filt: str = "mrf") -> str:
     """A markdown table, one row per point count; verdicts in parentheses are not gated."""
     head = (
         "points",
@@ -315,8 +356,8 @@ def format_table(rows: list[Row], gc_on: bool) -> str:
     checkpoints = next((r.mem_checkpoints for r in rows if r.mem_checkpoints), [])
     note = (
         f"push(one frame), lookahead {lookahead}, {frames} timed frames after a warm-up, gc "
-        f"{'enabled' if gc_on else 'disabled'} while timing; floor: one frame's 5-tap filter + projection "
-        f"+ per-component mean in plain numpy"
+        f"{'enabled' if gc_on else 'disabled'} while timing; floor: one frame's "
+        f"{'One Euro step' if filt == 'oneeuro' else '5-tap filter'} + projection + per-component mean in plain numpy"
     )
     if checkpoints:
         note += f"; traced memory after {' and '.join(f'{c:,}' for c in checkpoints)} frames"
@@ -332,6 +373,12 @@ def main(argv: list[str] | None = None) -> int:
         choices=["on", "off"],
         default="on",
         help="garbage collection while timing (default: %(default)s)",
+    )
+    p.add_argument(
+        "--filter",
+        choices=["mrf", "oneeuro"],
+        default="oneeuro",
+        help="the model's filter: oneeuro, what `stream calibrate` uses, or mrf (default: %(default)s)",
     )
     p.add_argument(
         "--memory-points",
@@ -378,6 +425,7 @@ def main(argv: list[str] | None = None) -> int:
         argv,
         seed=args.seed,
         fps=FPS,
+        filter=args.filter,
         gc="enabled" if gc_on else "disabled",
         warmup=args.warmup,
         time_floor=TIME_FLOOR,
@@ -398,12 +446,13 @@ def main(argv: list[str] | None = None) -> int:
                 points in memory_points,
                 checkpoints,
                 log,
+                args.filter,
             )
         )
         gc.collect()
         if args.json:  # after every size, so a run cut short keeps the sizes before
             save_json(args.json, {**meta, "loadavg_after": os.getloadavg()}, rows)
-    print(format_table(rows, gc_on))
+    print(format_table(rows, gc_on, args.filter))
     failed = [r for r in rows if not r.ratio_pass or (r.p99_gated and not r.p99_pass) or r.memory_pass is False]
     return 1 if (args.check and failed) else 0
 

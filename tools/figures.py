@@ -436,7 +436,7 @@ def parse_bench_stream(out: Path, _: list[str]) -> dict[str, str]:
         "points",
         "floor p50 / p99 (us)",
         "push p50 / p99 (us)",
-        "p50 / floor (floor: <= 3x)",
+        "p50 / floor (floor: <= 2x)",
         "p99 (floor: < 1 ms at 5023)",
         f"traced memory after {checkpoints[0]:,} -> {checkpoints[-1]:,} frames",
     ]
