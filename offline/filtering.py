@@ -120,23 +120,36 @@ class OneEuro:
 
     def __init__(self, spec: FilterSpec, fps: float, speed: np.ndarray | None = None):
         self.fps = float(fps)
-        self.min_cutoff = float(spec.min_cutoff)
-        self.beta = float(spec.beta) / float(spec.scale)
+        # The smoothing factor 1 / (1 + T_e^-1 tau) = k c / (k c + fps), with k c = 2 pi (min_cutoff + beta |dx^|).
+        self.k_min = 2.0 * math.pi * float(spec.min_cutoff)
+        self.k_beta = 2.0 * math.pi * float(spec.beta) / float(spec.scale)
         self.speed_alpha = _alpha(float(spec.d_cutoff), self.fps)
         self.speed = speed
+        self.scratch = np.empty((2, 0))
 
     def step(self, x: np.ndarray, previous: np.ndarray | None, out: np.ndarray) -> None:
         """The filtered frame into ``out`` (M,) from frame ``x`` (M,) and the previous output (None at the first
-        frame); ``out`` may be ``x``."""
+        frame); ``out`` may be ``x``, never ``previous``. In place, on two scratch rows: ``y = y_prev + a (x -
+        y_prev)`` and ``dx^ += a_d (dx - dx^)``, the reference's two low passes rearranged."""
         if previous is None or self.speed is None:
             self.speed = np.zeros_like(x)
             np.copyto(out, x)
             return
-        dx = (x - previous) * self.fps
-        self.speed = self.speed_alpha * dx + (1.0 - self.speed_alpha) * self.speed
-        cutoff = self.min_cutoff + self.beta * np.abs(self.speed)
-        a = _alpha(cutoff, self.fps)
-        np.add(a * x, (1.0 - a) * previous, out=out)
+        if self.scratch.shape[1] != x.size:
+            self.scratch = np.empty((2, x.size))
+        d, t = self.scratch
+        np.subtract(x, previous, out=d)
+        np.multiply(d, self.fps, out=t)
+        t -= self.speed
+        t *= self.speed_alpha
+        self.speed += t
+        np.abs(self.speed, out=t)
+        t *= self.k_beta
+        t += self.k_min  # k c
+        d *= t
+        t += self.fps
+        d /= t  # a (x - y_prev)
+        np.add(previous, d, out=out)
 
 
 def _alpha(cutoff, fps: float):
