@@ -120,16 +120,23 @@ ABORTING = 5  # a lookahead (83 ms) at which a wind-up of the Eyebrows take is a
 
 @pytest.fixture(scope="module")
 def eyebrows(shared_data):
-    # A live model, as `stream calibrate` makes it (the One Euro filter): its first wind-up is aborted.
+    # A live model, as `stream calibrate` makes it (the One Euro filter), predicting at a margin of 1.25: its
+    # first wind-up is aborted (at the default 1.5 it is not predicted).
     take = read_take(shared_data / "animface" / "AnimFace_Eyebrows.npz")
-    return take, learn(take, stabilize=FACE_REFS, filter=FilterSpec("oneeuro"))
+    return take, learn(
+        take, stabilize=FACE_REFS, filter=FilterSpec("oneeuro"), refined=Refinements(predict_margin=1.25)
+    )
 
 
 def test_predicted_plans_come_sooner_and_the_stream_equals_offline_with_their_aborts(eyebrows):
     take, model = eyebrows
     off = learn(
         take,
-        settings=Settings(stabilize=FACE_REFS, filter=FilterSpec("oneeuro"), refined=Refinements(predict_rises=False)),
+        settings=Settings(
+            stabilize=FACE_REFS,
+            filter=FilterSpec("oneeuro"),
+            refined=Refinements(predict_rises=False, predict_margin=1.25),
+        ),
     )
     aborted = 0
     for lookahead in (ABORTING, 8):
