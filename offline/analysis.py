@@ -105,7 +105,7 @@ def _learn_model(take: Take, settings: Settings, consume: bool = False) -> tuple
     x0 = neutral_pose(x_f, settings.neutral)
     weights = is_weight_units(take.units)
     if weights:
-        comps, magnitude = region_components(x_f, x0, take.names, analysed, settings.static_ratio)
+        comps, magnitude = region_components(x_f, x0, take.names, analysed, settings.static_ratio, settings.antagonists)
         if comps.count == 0:
             raise TakeError(
                 take.source,

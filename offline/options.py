@@ -20,6 +20,7 @@ from offline.errors import TakeError
 from offline.filtering import KINDS, FilterSpec
 from offline.graph.segments import Thresholds
 from offline.pca import parse_neutral
+from offline.regions import read_antagonists
 from offline.settings import METHODS, Refinements, Settings
 
 SAMPLE = "animface_cheeks_sample.npz"
@@ -90,6 +91,13 @@ def add_settings_arguments(p: argparse.ArgumentParser) -> None:
         type=_neutral,
         default=0,
         help="neutral pose: a frame, a range A:B (mean), or 'median' (default: %(default)s)",
+    )
+    g.add_argument(
+        "--antagonists",
+        metavar="FILE.json",
+        default=None,
+        help='blendshape takes: the antagonists of a region, {"mouth": [["mouthSmile", ...], ["mouthFrown", ...]]} '
+        "by channel name prefix (null takes a region out), in place of the default table's (docs/methods.md, B1)",
     )
     g.add_argument(
         "--filter",
@@ -334,6 +342,7 @@ def settings_from(args: argparse.Namespace, default_refs: str | None = None) -> 
     return Settings(
         stabilize=stabilize,
         neutral=args.neutral,
+        antagonists=read_antagonists(args.antagonists) if args.antagonists else None,
         max_gap_s=args.max_gap,
         filter=FilterSpec(
             kind=args.filter, gains=tuple(args.gains), sigma=args.sigma, min_cutoff=args.min_cutoff, beta=args.beta

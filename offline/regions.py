@@ -50,6 +50,65 @@ ANTAGONISTS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
 }
 
 
+# A table as a model keeps it: (region, the side that pulls one way, the side that pulls the other), by prefix.
+AntagonistTable = tuple[tuple[str, tuple[str, ...], tuple[str, ...]], ...]
+
+
+def antagonist_table(overrides: AntagonistTable | None = None) -> dict[str, tuple[tuple[str, ...], tuple[str, ...]]]:
+    """`ANTAGONISTS` with ``overrides`` (a model's ``Settings.antagonists``) in place of their regions' entries; an
+    override with both sides empty takes the region out of the table."""
+    table = dict(ANTAGONISTS)
+    for region, one, other in overrides or ():
+        if one or other:
+            table[region] = (tuple(one), tuple(other))
+        else:
+            table.pop(region, None)
+    return table
+
+
+def parse_antagonists(data: object, source: str) -> AntagonistTable:
+    """An antagonist table from JSON ``{"region": [["prefix", ...], ["prefix", ...]], ...}`` (``null`` or
+    ``[[], []]`` takes a region out); ValueError naming ``source`` and the entry for anything else."""
+    from offline.blendshapes import REGIONS
+
+    if not isinstance(data, dict):
+        raise ValueError(f"{source}: the antagonists must be a JSON object of regions, got {type(data).__name__}")
+    out = []
+    for region, sides in data.items():
+        if region not in REGIONS or region == "jaw" and sides:
+            known = ", ".join(r for r in REGIONS if r != "jaw")
+            raise ValueError(f"{source}: {region!r} is no region with antagonists (regions: {known})")
+        if sides is None:
+            sides = [[], []]
+        if not (
+            isinstance(sides, list)
+            and len(sides) == 2
+            and all(isinstance(s, list) and all(isinstance(n, str) and n for n in s) for s in sides)
+        ):
+            raise ValueError(f"{source}: {region!r} must be two lists of channel name prefixes, got {sides!r}")
+        both = set(sides[0]) & set(sides[1])
+        if both:
+            raise ValueError(f"{source}: {region!r} has {sorted(both)[0]!r} on both sides")
+        out.append((str(region), tuple(sides[0]), tuple(sides[1])))
+    return tuple(out)
+
+
+def read_antagonists(path: str) -> AntagonistTable:
+    """`parse_antagonists` of a JSON file; ValueError (one line naming the file) when it cannot be read."""
+    import json
+
+    try:
+        with open(path, encoding="utf-8") as f:
+            data = json.load(f)
+    except FileNotFoundError:
+        raise ValueError(f"{path}: no such antagonist file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path}: cannot read it ({exc.__class__.__name__})") from None
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: not JSON (line {exc.lineno}: {exc.msg})") from None
+    return parse_antagonists(data, path)
+
+
 def is_weight_units(units: str) -> bool:
     """Whether a take's or a model's ``units`` say it carries blendshape weights (`offline.blendshapes.take_of`)."""
     return units == WEIGHT_UNITS
@@ -64,7 +123,12 @@ def in_regions(names: list[str] | None, count: int) -> np.ndarray:
 
 
 def region_components(
-    x_f: np.ndarray, x0: np.ndarray, names: list[str] | None, analysed: np.ndarray, static_ratio: float
+    x_f: np.ndarray,
+    x0: np.ndarray,
+    names: list[str] | None,
+    analysed: np.ndarray,
+    static_ratio: float,
+    antagonists: AntagonistTable | None = None,
 ) -> tuple[Components, np.ndarray]:
     """B1's components of a weight take carried as points.
 
@@ -80,6 +144,8 @@ def region_components(
         Channels present in most frames; the others take no part.
     static_ratio : float
         A region whose ``m`` is at most this share of the largest region's is static.
+    antagonists : AntagonistTable | None
+        Overrides of the default antagonist table (`antagonist_table`).
 
     Returns
     -------
@@ -90,6 +156,7 @@ def region_components(
         Each channel's region's ``m`` (0 outside a region).
     """
     count = x0.shape[0]
+    table = antagonist_table(antagonists)
     found = []  # (m, order, members, u)
     for order, (region, idx) in enumerate(region_indices(names or []).items()):
         idx = idx[analysed[idx]]
@@ -99,7 +166,7 @@ def region_components(
         d = d - d.mean(axis=0)
         cov = d.T @ d / max(1, d.shape[0] - 1)
         values, vectors = np.linalg.eigh(np.atleast_2d(cov))
-        u = with_antagonists(vectors[:, -1], [names[n] for n in idx] if names else [], region)
+        u = with_antagonists(vectors[:, -1], [names[n] for n in idx] if names else [], region, table)
         if u[np.argmax(np.abs(u))] < 0:
             u = -u
         found.append((float(np.sqrt(max(values[-1], 0.0))), order, idx, u))
@@ -128,19 +195,25 @@ def region_components(
     return comps, magnitude
 
 
-def with_antagonists(u: np.ndarray, names: list[str], region: str) -> np.ndarray:
+def with_antagonists(
+    u: np.ndarray,
+    names: list[str],
+    region: str,
+    table: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = ANTAGONISTS,
+) -> np.ndarray:
     """A region's unit axis ``u`` with its antagonists on it (`ANTAGONISTS`): where the take's own PCA gives a
     channel a clear coefficient (at least `CLEAR_SHARE` of the largest) it stands, whatever its sign; a channel of
     the table that it leaves (nearly) at 0 gets the table's sign, opposite to the channels it opposes, with the
     region's typical clear coefficient (their median magnitude); then ``u`` is made unit again. The side that
     leads is the one whose clear coefficients weigh more; a region with no clear coefficient of the table, or a
     short take that moved only one side, gets both sides: then the graph reads a frown as the opposite of a
-    smile, and the counter-pose raises the antagonists by itself."""
-    table = ANTAGONISTS.get(region)
-    if table is None or not names or u.size < 2:
+    smile, and the counter-pose raises the antagonists by itself. ``table``: `ANTAGONISTS` or a model's
+    (`antagonist_table`)."""
+    entry = table.get(region)
+    if entry is None or not names or u.size < 2:
         return u
     side = np.zeros(u.size)
-    for sign, prefixes in ((1.0, table[0]), (-1.0, table[1])):
+    for sign, prefixes in ((1.0, entry[0]), (-1.0, entry[1])):
         for n, name in enumerate(names):
             if name.startswith(prefixes):
                 side[n] = sign

@@ -9,6 +9,7 @@ from typing import TypeGuard
 
 from offline.filtering import ONE_EURO_FIELDS, FilterSpec
 from offline.graph.segments import Thresholds
+from offline.regions import AntagonistTable, parse_antagonists
 
 # Bounds on what settings may imply (a tampered or mistyped model must not make the stream allocate terabytes).
 MAX_SECONDS = 600.0  # every duration setting: 10 minutes at most
@@ -129,7 +130,8 @@ class Settings:
     """Every choice of SPEC steps 1-12, with SPEC.md's defaults.
 
     Learning: ``stabilize`` (reference points, names or indices), ``neutral`` (frame, ``(a, b)`` range or
-    ``"median"``), ``filter``, ``static_ratio``, ``theta`` (degrees), ``linkage``, ``connectivity``, ``knn``
+    ``"median"``), ``antagonists`` (a blendshape take's overrides of the default antagonist table, S3; None:
+    the default), ``filter``, ``static_ratio``, ``theta`` (degrees), ``linkage``, ``connectivity``, ``knn``
     and the segment ``thresholds``. Choosing and blending: ``select``, ``vote_weight``, ``w1``, ``w2``,
     ``eps_s``, ``ratio`` (rho) and ``max_gain``; ``method`` (``"refined"``, the default, or ``"paper"``,
     SPEC 9-12 as written) and the refined method's thresholds ``refined``.
@@ -137,6 +139,7 @@ class Settings:
 
     stabilize: tuple[str, ...] = ()
     neutral: int | tuple[int, int] | str = 0
+    antagonists: AntagonistTable | None = None
     filter: FilterSpec = field(default_factory=FilterSpec)
     static_ratio: float = 0.05
     theta: float = 20.0
@@ -214,6 +217,7 @@ class Settings:
         d["thresholds"] = self.thresholds.to_json()
         d["refined"] = self.refined.to_json()
         d["stabilize"] = list(self.stabilize)
+        d["antagonists"] = None if self.antagonists is None else {r: [list(a), list(b)] for r, a, b in self.antagonists}
         d["neutral"] = list(self.neutral) if isinstance(self.neutral, tuple) else self.neutral
         return d
 
@@ -266,6 +270,8 @@ class Settings:
         elif not (is_int(neutral) or neutral == "median"):
             raise ValueError(f"neutral must be a frame, a pair of frames or 'median', got {neutral!r}")
         out["neutral"] = neutral
+        if d.get("antagonists") is not None:
+            out["antagonists"] = parse_antagonists(d["antagonists"], "the settings")
         return cls(**out)
 
 

@@ -164,6 +164,89 @@ def test_antagonists_the_take_left_at_zero_get_the_table_sign_and_the_typical_si
     np.testing.assert_array_equal(with_antagonists(u, names, "tongue"), u)
 
 
+def test_an_antagonist_file_replaces_a_regions_entry_or_takes_it_out():
+    from offline.regions import ANTAGONISTS, antagonist_table, parse_antagonists
+
+    names = ["mouthSmileLeft", "mouthSmileRight", "mouthFrownLeft", "mouthPucker", "mouthLeft"]
+    u = np.array([0.7, 0.7, 0.0, 0.01, 0.14])
+    u = u / np.linalg.norm(u)
+    # The pucker only against the smiles: the frown, left at 0 and out of the file's table, stays at 0.
+    own = antagonist_table(parse_antagonists({"mouth": [["mouthSmile"], ["mouthPucker"]]}, "f.json"))
+    out = with_antagonists(u, names, "mouth", own)
+    typical = np.median(np.abs(u[np.abs(u) >= CLEAR_SHARE * np.abs(u).max()]))
+    want = u.copy()
+    want[3] = -typical
+    np.testing.assert_allclose(out, want / np.linalg.norm(want), rtol=0, atol=1e-15)
+    gone = antagonist_table(parse_antagonists({"mouth": None, "brows": [[], []]}, "f.json"))
+    assert "mouth" not in gone and "brows" not in gone and gone["left_eye"] == ANTAGONISTS["left_eye"]
+    np.testing.assert_array_equal(with_antagonists(u, names, "mouth", gone), u)
+    assert antagonist_table(None) == ANTAGONISTS
+
+
+@pytest.mark.parametrize(
+    "data, message",
+    [
+        ([["mouthSmile"], ["mouthFrown"]], "a JSON object of regions"),
+        ({"mouht": None}, "'mouht' is no region"),
+        ({"jaw": [["jawOpen"], ["mouthClose"]]}, "'jaw' is no region"),
+        ({"mouth": [["mouthSmile"]]}, "two lists of channel name prefixes"),
+        ({"mouth": [["mouthSmile"], [3]]}, "two lists of channel name prefixes"),
+        ({"mouth": [["mouthSmile", "mouthFrown"], ["mouthFrown"]]}, "'mouthFrown' on both sides"),
+    ],
+)
+def test_a_wrong_antagonist_table_is_one_line_naming_the_file(data, message):
+    from offline.regions import parse_antagonists
+
+    with pytest.raises(ValueError, match=message) as err:
+        parse_antagonists(data, "take_table.json")
+    assert str(err.value).startswith("take_table.json: ") and "\n" not in str(err.value)
+
+
+def test_a_model_learned_with_an_antagonist_file_keeps_it_and_its_mouth_axis_is_the_takes_own(tmp_path):
+    import json
+
+    from offline import read_take
+    from offline.model import Model
+    from offline.regions import read_antagonists
+    from stream.cli import main
+    from stream.weight_demo import weight_sample_path
+
+    table = tmp_path / "table.json"
+    table.write_text(json.dumps({"mouth": None}))
+    model_path = tmp_path / "m.npz"
+    assert main(["calibrate", str(weight_sample_path()), "-o", str(model_path), "--filter", "mrf", "-q"]) == 0
+    default = Model.load(model_path)
+    assert (
+        main(
+            [
+                "calibrate",
+                str(weight_sample_path()),
+                "-o",
+                str(model_path),
+                "--filter",
+                "mrf",
+                "--antagonists",
+                str(table),
+                "-q",
+            ]
+        )
+        == 0
+    )
+    model = Model.load(model_path)
+    assert model.settings.antagonists == read_antagonists(str(table)) == (("mouth", (), ()),)
+    # A second path: the default table with the mouth taken out by hand gives the same axes.
+    import offline.regions as regions
+
+    take = read_take(weight_sample_path())
+    saved = regions.ANTAGONISTS.pop("mouth")
+    try:
+        by_hand = offline.learn(take)
+    finally:
+        regions.ANTAGONISTS["mouth"] = saved
+    np.testing.assert_allclose(model.axis, by_hand.axis, rtol=0, atol=1e-12)
+    assert not np.allclose(model.axis, default.axis)  # the table moved the mouth's axis on this take
+
+
 def test_an_estimated_rise_reads_its_extreme_from_the_window_onset_on():
     from dataclasses import replace
 
