@@ -88,6 +88,8 @@ def _learn_model(take: Take, settings: Settings, consume: bool = False) -> tuple
     reference = None
     ref_index = np.empty(0, dtype=np.int64)
     motion = None
+    if settings.antagonists is not None and not is_weight_units(take.units):
+        raise TakeError(take.source, "an antagonist table (--antagonists) applies to a take of blendshape weights")
     if settings.stabilize and is_weight_units(take.units):
         raise TakeError(take.source, "stabilisation (step 1) does not apply to a take of blendshape weights")
     if settings.stabilize:

@@ -17,6 +17,9 @@ from scipy import ndimage
 W = np.array([1.0, 4.0, 6.0, 4.0, 1.0]) / 16.0
 BINOMIAL = np.array([1.0, 2.0, 1.0]) / 4.0  # reach 1: the live floor r_f + 2 is 3 frames (100 ms at 30 fps)
 KINDS = ("mrf", "gaussian", "binomial", "oneeuro", "none")
+# The One Euro filter's parameters are bounded so that its cutoff 2 pi (min_cutoff + beta / scale |dx|) stays
+# finite for any finite speed a take can have.
+MAX_CUTOFF_HZ, MAX_BETA, MIN_SCALE, MAX_SCALE = 1e6, 1e6, 1e-9, 1e12
 SLAB_VALUES = 1 << 22  # values filtered at once by apply_filter(out=...): bounds its temporary (32 MB)
 
 
@@ -57,12 +60,18 @@ class FilterSpec:
             raise ValueError("mrf needs at least one gain")
         if self.kind == "gaussian" and not self.sigma > 0:
             raise ValueError(f"sigma must be positive, got {self.sigma}")
-        for name in ("min_cutoff", "d_cutoff", "scale"):
+        for name, lo, hi in (
+            ("min_cutoff", 0.0, MAX_CUTOFF_HZ),
+            ("d_cutoff", 0.0, MAX_CUTOFF_HZ),
+            ("scale", 0.0, MAX_SCALE),
+        ):
             value = getattr(self, name)
-            if not (isinstance(value, int | float) and 0 < value < math.inf):
-                raise ValueError(f"the One Euro filter's {name} must be a positive number, got {value!r}")
-        if not (isinstance(self.beta, int | float) and 0 <= self.beta < math.inf):
-            raise ValueError(f"the One Euro filter's beta must be a number at least 0, got {self.beta!r}")
+            if isinstance(value, bool) or not (isinstance(value, int | float) and lo < value <= hi):
+                raise ValueError(f"the One Euro filter's {name} must be a number in ({lo:g}, {hi:g}], got {value!r}")
+        if isinstance(self.beta, bool) or not (isinstance(self.beta, int | float) and 0 <= self.beta <= MAX_BETA):
+            raise ValueError(f"the One Euro filter's beta must be a number in [0, {MAX_BETA:g}], got {self.beta!r}")
+        if self.scale < MIN_SCALE:
+            raise ValueError(f"the One Euro filter's scale must be at least {MIN_SCALE:g}, got {self.scale!r}")
 
     @property
     def causal(self) -> bool:
@@ -101,7 +110,7 @@ def motion_range(x: np.ndarray) -> float:
     One Euro filter's `FilterSpec.scale`."""
     flat = np.asarray(x).reshape(len(x), -1)
     top = float(np.ptp(flat, axis=0).max()) if flat.size else 0.0
-    return top if 0 < top < math.inf else 1.0
+    return min(max(top, MIN_SCALE), MAX_SCALE) if 0 < top < math.inf else 1.0
 
 
 class OneEuro:
@@ -160,11 +169,16 @@ def _alpha(cutoff, fps: float):
 
 
 def _one_euro(x: np.ndarray, spec: FilterSpec, fps: float, out: np.ndarray) -> np.ndarray:
-    """The One Euro filter along axis 0 into ``out`` (which may be ``x``), a frame after the other."""
-    flat, dst = x.reshape(len(x), -1), out.reshape(len(x), -1)
+    """The One Euro filter along axis 0 into ``out`` (which may be ``x``), a frame after the other. Frames are
+    read and written as rows of C-ordered arrays (a strided or Fortran-ordered ``out`` is written through one)."""
+    src = np.ascontiguousarray(x)
+    dst = out if out.flags.c_contiguous else np.empty(x.shape)
+    flat, rows = src.reshape(len(x), -1), dst.reshape(len(x), -1)
     f = OneEuro(spec, fps)
     for t in range(len(x)):
-        f.step(flat[t], dst[t - 1] if t else None, dst[t])
+        f.step(flat[t], rows[t - 1] if t else None, rows[t])
+    if dst is not out:
+        np.copyto(out, dst)
     return out
 
 
@@ -240,7 +254,7 @@ def apply_filter(
             raise ValueError("the One Euro filter needs the frame rate")
         if out is not None and (out.shape != x.shape or out.dtype != np.float64):
             raise ValueError(f"out must be a float64 array of shape {x.shape}, got {out.dtype} {out.shape}")
-        return _one_euro(x, spec, fps, np.empty_like(x) if out is None else out)
+        return _one_euro(x, spec, fps, np.empty(x.shape) if out is None else out)
     if out is None:
         if spec.reach == 0:
             return x.copy()

@@ -75,7 +75,9 @@ def parse_antagonists(data: object, source: str) -> AntagonistTable:
         raise ValueError(f"{source}: the antagonists must be a JSON object of regions, got {type(data).__name__}")
     out = []
     for region, sides in data.items():
-        if region not in REGIONS or region == "jaw" and sides:
+        if sides == [[], []]:
+            sides = None
+        if region not in REGIONS or region == "jaw" and sides is not None:
             known = ", ".join(r for r in REGIONS if r != "jaw")
             raise ValueError(f"{source}: {region!r} is no region with antagonists (regions: {known})")
         if sides is None:
@@ -93,15 +95,29 @@ def parse_antagonists(data: object, source: str) -> AntagonistTable:
     return tuple(out)
 
 
+MAX_TABLE_BYTES = 1 << 20  # an antagonist table is a few hundred bytes
+MAX_TABLE_DEPTH = 4
+
+
 def read_antagonists(path: str) -> AntagonistTable:
-    """`parse_antagonists` of a JSON file; ValueError (one line naming the file) when it cannot be read."""
+    """`parse_antagonists` of a JSON file; ValueError (one line naming the file) when it is no regular file,
+    cannot be read, is larger than `MAX_TABLE_BYTES` or nests deeper than a table does."""
     import json
 
+    from offline import bounded_json
+    from offline.errors import TakeError
+    from offline.files import check_input
+
     try:
+        st = check_input(path, missing="no such antagonist file")  # a FIFO would block open() for ever
+        if st.st_size > MAX_TABLE_BYTES:
+            raise ValueError(f"{path}: {st.st_size} bytes; an antagonist table is at most {MAX_TABLE_BYTES}")
         with open(path, encoding="utf-8") as f:
-            data = json.load(f)
-    except FileNotFoundError:
-        raise ValueError(f"{path}: no such antagonist file") from None
+            data = bounded_json.loads(f.read(), MAX_TABLE_DEPTH)
+    except TakeError as exc:
+        raise ValueError(str(exc)) from None
+    except bounded_json.TooDeepError as exc:
+        raise ValueError(f"{path}: {exc}") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ValueError(f"{path}: cannot read it ({exc.__class__.__name__})") from None
     except json.JSONDecodeError as exc:

@@ -164,7 +164,10 @@ def _knee(g: np.ndarray, top: float, ratio: float) -> int | None:
     if not half.size:
         return None
     speed = np.gradient(g)
-    slow = np.flatnonzero(speed[half[0] + 1 :] < ratio * float(speed.max()))
+    fastest = float(speed.max())
+    if not fastest > 0.0:  # no motion towards the expression: no rise to arrive
+        return None
+    slow = np.flatnonzero(speed[half[0] + 1 :] < ratio * fastest)
     return int(half[0] + 1 + slow[0]) if slow.size else None
 
 

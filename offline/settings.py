@@ -160,6 +160,9 @@ class Settings:
 
     def __post_init__(self) -> None:
         self._check_filter()
+        if self.antagonists is not None:  # checked and made tuples as a saved model will read it back
+            as_json = {r: [list(a), list(b)] for r, a, b in self.antagonists}
+            object.__setattr__(self, "antagonists", parse_antagonists(as_json, "antagonists"))
         th = self.thresholds
         checks = [
             (self.linkage in ("seed", "chain"), f"linkage must be 'seed' or 'chain', got {self.linkage!r}"),
@@ -257,9 +260,11 @@ class Settings:
         )
         # A model saved before the refined method existed chose by the paper's rules.
         out.setdefault("method", "paper")
-        out["refined"] = Refinements(
-            **_json_fields(Refinements, _json_object(d.get("refined", {}), "refined"), "refined.")
-        )
+        refined = _json_fields(Refinements, _json_object(d.get("refined", {}), "refined"), "refined.")
+        # A model saved before S1's knee and the live hold decided without them.
+        refined.setdefault("knee_ratio", 0.0)
+        refined.setdefault("live_hold_s", refined.get("hold_s", Refinements.hold_s))
+        out["refined"] = Refinements(**refined)
         refs = d["stabilize"]
         if not isinstance(refs, list) or not all(isinstance(r, str) for r in refs):
             raise ValueError(f"stabilize must be a list of point names, got {refs!r}")

@@ -258,3 +258,22 @@ def test_an_estimated_rise_reads_its_extreme_from_the_window_onset_on():
     estimated = replace(known, known=False, mirror_time=18.0)
     assert estimated.extreme_from(12.0) == 18.0
     assert estimated.extreme_from(21.0) == 21.0  # never before the window's onset
+
+
+def test_an_antagonist_file_that_is_no_table_or_for_a_marker_take_is_one_line(tmp_path):
+    from offline.options import sample_path
+    from offline.regions import read_antagonists
+    from stream.cli import main
+
+    deep = tmp_path / "deep.json"
+    deep.write_text("[" * 100_000)
+    with pytest.raises(ValueError, match="deep.json: JSON nested 100000 levels deep"):
+        read_antagonists(str(deep))
+    with pytest.raises(ValueError, match="no such antagonist file"):
+        read_antagonists(str(tmp_path / "missing.json"))
+    table = tmp_path / "t.json"
+    table.write_text('{"jaw": [[], []], "mouth": null}')
+    assert read_antagonists(str(table)) == (("jaw", (), ()), ("mouth", (), ()))
+    model = tmp_path / "m.npz"
+    assert main(["calibrate", str(sample_path()), "-o", str(model), "--antagonists", str(table), "-q"]) == 2
+    assert not model.exists()

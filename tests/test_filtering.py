@@ -308,3 +308,22 @@ def test_one_euro_in_place_gives_the_same_bits_and_needs_the_rate():
 def test_one_euro_parameters_out_of_range_are_refused(field, value):
     with pytest.raises(ValueError, match=field):
         FilterSpec(kind="oneeuro", **{field: value})
+
+
+def test_one_euro_reads_and_writes_any_layout_as_the_c_ordered_take():
+    spec = FilterSpec(kind="oneeuro")
+    x = np.cumsum(np.random.default_rng(9).normal(size=(60, 6, 3)), axis=0)
+    want = apply_filter(x, spec, fps=30.0)
+    np.testing.assert_array_equal(apply_filter(np.asfortranarray(x), spec, fps=30.0), want)
+    np.testing.assert_array_equal(apply_filter(x[:, ::2], spec, fps=30.0), want[:, ::2])
+    own = np.asfortranarray(x.copy())
+    assert apply_filter(own, spec, out=own, fps=30.0) is own
+    np.testing.assert_array_equal(own, want)
+
+
+@pytest.mark.parametrize(
+    "field, value", [("min_cutoff", 1e308), ("scale", 1e-310), ("beta", True), ("beta", 1e308), ("d_cutoff", 2e6)]
+)
+def test_one_euro_parameters_that_would_overflow_its_cutoff_are_refused(field, value):
+    with pytest.raises(ValueError, match=field):
+        FilterSpec(kind="oneeuro", **{field: value})

@@ -97,3 +97,14 @@ def test_a_one_euro_model_keeps_its_filter_and_the_calibration_scale(tmp_path):
     model.save(tmp_path / "m.npz")
     back = Model.load(tmp_path / "m.npz").settings.filter
     assert (back.kind, back.min_cutoff, back.beta, back.d_cutoff, back.scale) == ("oneeuro", 4.0, 12.0, 1.0, spec.scale)
+
+
+def test_settings_saved_before_the_knee_and_the_live_hold_decide_without_them():
+    from offline.settings import Settings
+
+    d = Settings().to_json()
+    del d["refined"]["knee_ratio"], d["refined"]["live_hold_s"]
+    d["refined"]["hold_s"] = 0.6
+    old = Settings.from_json(d).refined
+    assert old.knee_ratio == 0.0 and old.live_hold_s == 0.6
+    assert Settings.from_json(Settings().to_json()) == Settings()
