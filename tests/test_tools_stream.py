@@ -140,3 +140,29 @@ def test_latency_quality_refuses_a_lookahead_below_reach_plus_two(tmp_path, caps
     assert "| 3 " in capsys.readouterr().out
     with pytest.raises(Exception, match="'inf'"):
         quality.parse_lookaheads("6,soon")
+
+
+def test_show_coverage_counts_what_latency_quality_counts_and_pools_the_takes(tmp_path, capsys):
+    from offline import learn, read_take
+    from offline.filtering import FilterSpec
+    from stream.weight_demo import weight_sample_path
+    from tools import show_coverage
+
+    path = weight_sample_path()
+    row = show_coverage.cover(path, None, (), "oneeuro", None)
+    take = read_take(path)
+    model = learn(take, filter=FilterSpec("oneeuro"))
+    assert row.lookahead == 3  # round(0.1 * 30 fps), over the One Euro filter's floor of 2
+    q, _ = quality.measure(take, model, [row.lookahead])
+    assert (row.targets, row.planned) == (q.rows[0].targets, q.rows[0].triggered)
+    assert row.plans == q.rows[0].plans
+    total = show_coverage.pooled([row, row])
+    assert (total.targets, total.planned, total.plans, total.aborted) == (
+        2 * row.targets, 2 * row.planned, 2 * row.plans, 2 * row.aborted
+    )  # fmt: skip
+    out = tmp_path / "cov.json"
+    missing = tmp_path / "missing.csv"
+    assert show_coverage.main([str(path), str(missing), "--json", str(out)]) == 2  # a take failed: said, not lost
+    captured = capsys.readouterr()
+    assert f"error: {missing}" in captured.err and "pooled, 1 takes" in captured.out
+    assert json.loads(out.read_text())["rows"][0]["planned"] == row.planned

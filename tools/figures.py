@@ -271,6 +271,37 @@ def parse_quality_live(out: Path, _: list[str]) -> dict[str, str]:
     }
 
 
+COVERAGE_RUNS = ("animface", "mediapipe", "openface", "arkit")
+
+
+def parse_coverage(out: Path, _: list[str]) -> dict[str, str]:
+    """tools.show_coverage: each take's live share at its show lookahead, and all of them pooled."""
+    rows = [r for k in COVERAGE_RUNS for r in load(out / f"coverage_{k}.json")["rows"]]
+    body = []
+    for r in rows:
+        name = Path(r["take"]).stem
+        body.append(
+            [
+                TAKE_NAMES.get(name, name),
+                f"{r['lookahead']} ({1000 * r['lookahead'] / r['fps']:.0f} ms)",
+                share(r["share"], r["targets"]),
+                share(r["aborted_share"], r["plans"]),
+            ]
+        )
+    targets, planned = sum(r["targets"] for r in rows), sum(r["planned"] for r in rows)
+    plans, aborted = sum(r["plans"] for r in rows), sum(r["aborted"] for r in rows)
+    body.append(
+        [
+            f"**all {len(rows)} takes**",
+            "",
+            f"**{share(planned / targets if targets else None, targets)}**",
+            f"**{share(aborted / plans if plans else None, plans)}**",
+        ]
+    )
+    head = ["take (its own calibration, One Euro filter)", "lookahead", "whole-take targets planned live", "aborted"]
+    return {"show_coverage": table(head, body)}
+
+
 def parse_quality_sample(out: Path, _: list[str]) -> dict[str, str]:
     (row,) = load(out / "sample.json")["rows"]
     m = row["methods"]["refined"]
@@ -765,6 +796,22 @@ JOBS: tuple[Job, ...] = (
         ),
         parse_quality_live,
         _q("quality_live_points", "quality_live_weights"),
+        needs_data=True,
+    ),
+    Job(
+        "show_coverage",
+        (
+            f"python -m tools.show_coverage {ANIMFACE}/AnimFace_Cheeks.npz {ANIMFACE}/AnimFace_Eyebrows.npz "
+            f"--stabilize {ANIMFACE_REFS} --json $OUT/coverage_animface.json",
+            "python -m tools.show_coverage ../shared/data/mediapipe468/wolfgang_mediapipe468.npz "
+            "--stabilize 6,168,33,263,133,362,10,151 --json $OUT/coverage_mediapipe.json",
+            "python -m tools.show_coverage ../shared/data/openface/OpenFace_Test.csv --fps 30 "
+            "--stabilize 27,28,29,30,36,39,42,45 --json $OUT/coverage_openface.json",
+            f"python -m tools.show_coverage {ARKIT}/MySlate_15_Vislabs_iPhone.csv {ARKIT}/SampleTest01.csv "
+            f"{ARKIT}/alex_rom_3.csv offline/data/alex_rom_3_sample.csv --json $OUT/coverage_arkit.json",
+        ),
+        parse_coverage,
+        _q("show_coverage"),
         needs_data=True,
     ),
     Job(
