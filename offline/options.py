@@ -302,6 +302,10 @@ REFINED_OPTIONS = {
         "--predict-margin",
         "live: a rise is decided on its first frames when its speed predicts this many times the trigger level",
     ),
+    "confirm_share": (
+        "--confirm-share",
+        "live: a rise decided on its first frames is confirmed once it reaches this share of the trigger level",
+    ),
     "abort_fade_s": ("--abort-fade", "live: seconds a wind-up whose rise stopped short fades into the input at least"),
 }
 

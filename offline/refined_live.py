@@ -75,11 +75,12 @@ def watch(
 
 def follow(planner: Planner, plans: list[RefinedPlan], view: GraphView, known: Knowledge, k: int) -> list[RefinedPlan]:
     """S5: the predicted plans' rises as output frame ``k`` knows them; returns the plans aborted now. A predicted rise
-    whose graph reaches the trigger level is confirmed (followed no more). One that falls back by ``hump_drop`` of
-    its largest ``|G|`` first, or has stopped rising at its estimated key pose, or is still short of the level when
-    the take ends, was a twitch: its window releases into the input from ``k`` from where it is, over
-    ``abort_fade_s`` or twice the wind-up's length (`Release.aborted`), by the end of its reservation. Plans whose
-    windows are past (``end <= k - 1``) are followed no more."""
+    whose graph reaches ``confirm_share`` of the trigger level is confirmed (followed no more: a visible action,
+    if not quite a trigger). One that falls back by ``hump_drop`` of its largest ``|G|`` first, or has stopped
+    rising at its estimated key pose, or is still short when the take ends, was a twitch: its window releases into
+    the input from ``k`` from where it is, over ``abort_fade_s`` or twice the wind-up's length
+    (`Release.aborted`), past its reservation up to the next one (`Planner.fade_room`). Plans whose windows are
+    past (``end <= k - 1``) are followed no more."""
     rf, th, amplitude = planner.rf, planner.st.thresholds, planner.model.amplitude
     out = []
     for p in plans:
@@ -90,8 +91,8 @@ def follow(planner: Planner, plans: list[RefinedPlan], view: GraphView, known: K
             p.watch = None
             continue
         w.update(view)
-        if w.seen >= th.trigger_ratio * float(amplitude[w.component]):
-            p.watch = None
+        if w.seen >= rf.confirm_share * th.trigger_ratio * float(amplitude[w.component]):
+            p.watch = None  # a visible action, if not quite a trigger: its wind-up stays
             continue
         sign = p.rise.expression.sign
         fell = sign * w.last <= (1.0 - rf.hump_drop) * w.seen

@@ -45,7 +45,8 @@ class Refinements:
     half rise at which the graph's speed falls under this share of the rise's fastest (where the rise arrives,
     not the end of a slow creep after it; 0 turns it off). ``live_hold_s``: R3's hold where S5 predicts (a
     lookahead too short to see ``min_rise_s`` past a crossing): a live decision comes on a rise's first frames,
-    so a long hold after one keeps the next action of fast speech from its wind-up.
+    so a long hold after one keeps the next action of fast speech from its wind-up. ``confirm_share``: a rise
+    decided on its first frames is confirmed (never aborted) once it reaches this share of the trigger level.
     """
 
     min_trigger_points: int = 1
@@ -69,6 +70,7 @@ class Refinements:
     predict_margin: float = 1.5
     abort_fade_s: float = 0.1
     live_hold_s: float = 0.4
+    confirm_share: float = 0.75
     knee_ratio: float = 0.25
 
     def checks(self) -> list[tuple[bool, str]]:
@@ -100,6 +102,7 @@ class Refinements:
             (0 < self.peak_fraction <= 1, f"peak_fraction must lie in (0, 1], got {self.peak_fraction}"),
             (0 < self.hump_fraction <= 1, f"hump_fraction must lie in (0, 1], got {self.hump_fraction}"),
             (0 <= self.knee_ratio < 1, f"knee_ratio must lie in [0, 1), got {self.knee_ratio}"),
+            (0 < self.confirm_share <= 1, f"confirm_share must lie in (0, 1], got {self.confirm_share}"),
             (0 < self.hump_drop <= 1, f"hump_drop must lie in (0, 1], got {self.hump_drop}"),
             (
                 0 <= self.fast_rise_s <= MAX_SECONDS,
@@ -263,6 +266,7 @@ class Settings:
         refined = _json_fields(Refinements, _json_object(d.get("refined", {}), "refined"), "refined.")
         # A model saved before S1's knee and the live hold decided without them.
         refined.setdefault("knee_ratio", 0.0)
+        refined.setdefault("confirm_share", 1.0)
         refined.setdefault("live_hold_s", refined.get("hold_s", Refinements.hold_s))
         out["refined"] = Refinements(**refined)
         refs = d["stabilize"]

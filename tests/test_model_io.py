@@ -103,8 +103,8 @@ def test_settings_saved_before_the_knee_and_the_live_hold_decide_without_them():
     from offline.settings import Settings
 
     d = Settings().to_json()
-    del d["refined"]["knee_ratio"], d["refined"]["live_hold_s"]
+    del d["refined"]["knee_ratio"], d["refined"]["live_hold_s"], d["refined"]["confirm_share"]
     d["refined"]["hold_s"] = 0.6
     old = Settings.from_json(d).refined
-    assert old.knee_ratio == 0.0 and old.live_hold_s == 0.6
+    assert old.knee_ratio == 0.0 and old.live_hold_s == 0.6 and old.confirm_share == 1.0
     assert Settings.from_json(Settings().to_json()) == Settings()

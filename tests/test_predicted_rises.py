@@ -248,3 +248,35 @@ def test_where_a_live_decision_predicts_r3_holds_live_hold_and_an_aborted_fade_s
         res = anticipate(take, model, horizon=lookahead)
         spans = sorted((p.window.onset, max(p.window.last, p.window.peak)) for p in res.plans)
         assert all(a[1] < b[0] for a, b in zip(spans, spans[1:], strict=False))
+
+
+def test_a_predicted_rise_that_reaches_three_quarters_of_the_level_is_kept_and_a_twitch_is_aborted():
+    # The bundled weight take through a One Euro model at 3 frames: read from the take's own graphs, every live
+    # plan decided on its first frames is aborted exactly when its rise never reaches confirm_share of the level.
+    from stream.weight_demo import weight_sample_path
+
+    take = read_take(weight_sample_path())
+    model = learn(take, filter=FilterSpec("oneeuro"))
+    res = anticipate(take, model, horizon=3)
+    rf, th = model.settings.refined, model.settings.thresholds
+    g = res.analysis.graphs
+    kept = aborted = 0
+    for p in res.plans:
+        if not p.rise.predicted:
+            continue
+        c, sign, start = p.rise.component, p.rise.expression.sign, p.rise.expression.start
+        level = th.trigger_ratio * float(model.amplitude[c])
+        # The rise's largest |G| from its start to the first frame it falls back by hump_drop (or its key pose).
+        lo, top = int(math.ceil(start)), 0.0
+        for f in range(lo, min(len(g), lo + int(th.max_expression_s * model.fps))):
+            v = sign * g[f, c]
+            if v < (1.0 - rf.hump_drop) * top:
+                break
+            top = max(top, v)
+        reached = top >= rf.confirm_share * level
+        if p.aborted is None:
+            kept += rf.confirm_share * level <= top < level  # a visible action short of the level, kept
+        else:
+            aborted += 1
+            assert not reached, f"c{c} at {start:.1f} reached {top:.3f} of a level {level:.3f} and was aborted"
+    assert kept and aborted  # both paths seen on this take

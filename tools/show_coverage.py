@@ -142,7 +142,7 @@ def main(argv: list[str] | None = None) -> int:
         stabilize={"help": "reference points when learning from each take (default: none)"},
         fps=True,
         json={"metavar": "OUT.json"},
-        check={"help": f"exit 1 when under {PLANNED_GOAL:.0%} planned or over {ABORTED_GOAL:.0%} aborted, pooled"},
+        check={"help": f"exit 1 when under {PLANNED_GOAL:.0%}% planned or over {ABORTED_GOAL:.0%}% aborted, pooled"},
     )
     args = p.parse_args(argv)
     if args.json is not None and not Path(args.json).parent.is_dir():
