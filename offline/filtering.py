@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TypeGuard
 
 import numpy as np
 from scipy import ndimage
@@ -98,8 +99,26 @@ class FilterSpec:
 
     @classmethod
     def from_json(cls, d: dict) -> FilterSpec:
-        extra = {k: float(d[k]) for k in ONE_EURO_FIELDS if k in d}
-        return cls(kind=d["kind"], gains=tuple(float(g) for g in d["gains"]), sigma=float(d["sigma"]), **extra)
+        """The spec :meth:`to_json` wrote (a model's settings); ValueError for a value of the wrong type."""
+        gains = d.get("gains")
+        if not isinstance(gains, list) or not all(_is_number(g) for g in gains):
+            raise ValueError(f"filter gains must be a list of numbers, got {gains!r}")
+        kind, sigma = d.get("kind"), d.get("sigma")
+        if not isinstance(kind, str) or not _is_number(sigma):
+            raise ValueError(f"the filter must have a kind (text) and a sigma (a number), got {d!r}")
+        euro = {k: d[k] for k in ONE_EURO_FIELDS if k in d}
+        if not all(_is_number(v) for v in euro.values()):
+            raise ValueError(f"the One Euro filter's parameters must be numbers, got {euro!r}")
+        return cls(
+            kind=kind,
+            gains=tuple(float(g) for g in gains),
+            sigma=float(sigma),
+            **{k: float(v) for k, v in euro.items()},
+        )
+
+
+def _is_number(v: object) -> TypeGuard[int | float]:
+    return isinstance(v, int | float) and not isinstance(v, bool)
 
 
 ONE_EURO_FIELDS = ("min_cutoff", "beta", "d_cutoff", "scale")

@@ -7,7 +7,7 @@ import math
 from dataclasses import asdict, dataclass, field, fields
 from typing import TypeGuard
 
-from offline.filtering import ONE_EURO_FIELDS, FilterSpec
+from offline.filtering import FilterSpec
 from offline.graph.segments import Thresholds
 from offline.regions import AntagonistTable, parse_antagonists
 
@@ -242,22 +242,7 @@ class Settings:
             if key not in d:
                 raise ValueError(f"the settings have no {key!r}")
         out = _json_fields(cls, d, "", skip=("neutral",))
-        filt = _json_object(d["filter"], "filter")
-        gains = filt.get("gains")
-        if not isinstance(gains, list) or not all(is_number(g) for g in gains):
-            raise ValueError(f"filter gains must be a list of numbers, got {gains!r}")
-        kind, sigma = filt.get("kind"), filt.get("sigma")
-        if not isinstance(kind, str) or not is_number(sigma):
-            raise ValueError(f"the filter must have a kind (text) and a sigma (a number), got {filt!r}")
-        euro = {k: filt[k] for k in ONE_EURO_FIELDS if k in filt}
-        if not all(is_number(v) for v in euro.values()):
-            raise ValueError(f"the One Euro filter's parameters must be numbers, got {euro!r}")
-        out["filter"] = FilterSpec(
-            kind=kind,
-            gains=tuple(float(g) for g in gains),
-            sigma=float(sigma),
-            **{k: float(v) for k, v in euro.items()},
-        )
+        out["filter"] = FilterSpec.from_json(_json_object(d["filter"], "filter"))
         out["thresholds"] = Thresholds(
             **_json_fields(Thresholds, _json_object(d["thresholds"], "thresholds"), "thresholds.")
         )

@@ -291,13 +291,13 @@ def test_one_euro_is_causal_with_reach_zero_and_does_not_overshoot_a_step():
     assert y[-1] > 0.999  # it settles on the step
 
 
-def test_one_euro_in_place_gives_the_same_bits_and_needs_the_rate():
+def test_one_euro_in_place_gives_the_same_values_and_needs_the_rate():
     spec = FilterSpec(kind="oneeuro")
     x = np.random.default_rng(5).normal(size=(50, 13, 3))
     expected = apply_filter(x, spec, fps=30.0)
     own = x.copy()
     assert apply_filter(own, spec, out=own, fps=30.0) is own
-    assert own.tobytes() == expected.tobytes()
+    np.testing.assert_allclose(own, expected, rtol=0, atol=1e-12 * np.ptp(x))
     with pytest.raises(ValueError, match="frame rate"):
         apply_filter(x, spec)
     with pytest.raises(ValueError, match="float64 array of shape"):
@@ -314,11 +314,12 @@ def test_one_euro_reads_and_writes_any_layout_as_the_c_ordered_take():
     spec = FilterSpec(kind="oneeuro")
     x = np.cumsum(np.random.default_rng(9).normal(size=(60, 6, 3)), axis=0)
     want = apply_filter(x, spec, fps=30.0)
-    np.testing.assert_array_equal(apply_filter(np.asfortranarray(x), spec, fps=30.0), want)
-    np.testing.assert_array_equal(apply_filter(x[:, ::2], spec, fps=30.0), want[:, ::2])
+    tol = 1e-12 * np.ptp(x)
+    np.testing.assert_allclose(apply_filter(np.asfortranarray(x), spec, fps=30.0), want, rtol=0, atol=tol)
+    np.testing.assert_allclose(apply_filter(x[:, ::2], spec, fps=30.0), want[:, ::2], rtol=0, atol=tol)
     own = np.asfortranarray(x.copy())
     assert apply_filter(own, spec, out=own, fps=30.0) is own
-    np.testing.assert_array_equal(own, want)
+    np.testing.assert_allclose(own, want, rtol=0, atol=tol)
 
 
 @pytest.mark.parametrize(

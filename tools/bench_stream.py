@@ -42,7 +42,7 @@ from tools.common import add_common_arguments, log, parse_ints, run_meta, save_j
 
 FPS = 60.0
 LOOKAHEAD = 6  # the default live lookahead at 60 fps (0.1 s), where rises are decided on their first frames
-TIME_FLOOR = 2.0  # push p50 at most this many floor p50s (issue 17's goal)
+TIME_FLOOR = 2.0  # push p50 at most this many floor p50s
 P99_LIMIT_MS = 1.0  # push p99 under this ...
 P99_GATE_POINTS = 5023  # ... at this many points (informational at the others)
 MEMORY_GROWTH_BYTES = 4096  # traced growth allowed between the two memory checkpoints

@@ -13,7 +13,7 @@ Run from the repository root (as a module: it imports ``tools.common``)::
     python -m tools.show_coverage TAKE [TAKE ...] [--filter oneeuro] [--json OUT.json] [--check]
     python -m tools.show_coverage ../shared/data/arkit/*.csv
 
-``--check`` exits 1 when the pooled share is under 60% or the pooled aborted share over 10% (issue 17's goals).
+``--check`` exits 1 when the pooled share is under 60% or the pooled aborted share over 10% (the live goals).
 """
 
 from __future__ import annotations
