@@ -97,11 +97,25 @@ def size_order(rises: list[Rise], amplitude: np.ndarray) -> list[Rise]:
     return out
 
 
+Reservation = tuple[float, float, tuple[int, ...]]  # R3's [o, t_p + hold] and the participants whose points it holds
+
+
+def footprints_touch(falloff: Falloff, components: int) -> np.ndarray:
+    """``(C, C)`` bool: whether the R5 supports of two components alone meet (a target of participants ``P`` holds
+    the points of ``P``'s supports, their union). For a blendshape model (no falloff, B1) two regions never do;
+    for points the falloff's reach decides."""
+    masks = np.zeros((components, falloff.label.shape[0]), dtype=bool)
+    for c in range(components):
+        masks[c, falloff.weights([c])[0]] = True
+    return (masks.astype(np.int64) @ masks.T.astype(np.int64)) > 0
+
+
 class Planner:
     """R2-R11 for the triggers decided at one output frame, with the reservations made so far.
 
     One planner serves a whole take (offline) or stream; ``reserved`` are the closed ``[o, t_p + hold]`` of the
-    targets planned, which never intersect (``plan_all`` adds to them and forgets the ones no decision can meet).
+    targets planned with their participants, of which two whose points meet never intersect (``plan_all`` adds to
+    them and forgets the ones no decision can meet).
     """
 
     def __init__(self, model: Model, pool: Pool, lookahead: int | None = None):
@@ -112,11 +126,12 @@ class Planner:
         self.fps = model.fps
         self.delta = model.settings.thresholds.neutral_band * model.amplitude
         self.sizes = point_counts(model)
-        self.reserved: list[tuple[float, float]] = []
+        self.reserved: list[Reservation] = []
         self.forgotten = -math.inf  # the largest end of the reservations no decision can meet any more
         self.bounds = WeightBounds.of(model)  # a blendshape model (B1-B2), else None
         self.spacing = 0.0 if self.bounds is not None else point_spacing(model.x0, model.analysed)  # B1: no falloff
         self.falloff = Falloff(model.x0, model.analysed, model.label, model.components, self.spacing, self.rf.falloff)
+        self.touch = footprints_touch(self.falloff, model.components)
         self.check_model(model)
         self.size_floor = self.rf.min_size_ratio * model.size_scale if math.isfinite(model.size_scale) else 0.0
         # A rise still under way is decided once it has lasted R1's shortest rise (at most what the lookahead sees
@@ -171,35 +186,48 @@ class Planner:
         predicts)."""
         return t_p + (self.rf.live_hold_s if self.predicting else self.rf.hold_s) * self.fps
 
-    def meets_reservation(self, o: float, t_p: float) -> bool:
-        """R3: whether ``[o, t_p + hold]`` meets a planned target's reservation."""
+    def shares_points(self, parts: tuple[int, ...], components: tuple[int, ...]) -> bool:
+        """Whether a target of participants ``parts`` moves a point (a channel) that ``components`` would move:
+        their R5 supports meet."""
+        return any(self.touch[p, q] for p in parts for q in components)
+
+    def meets_reservation(self, o: float, t_p: float, components: tuple[int, ...] | None = None) -> bool:
+        """R3: whether ``[o, t_p + hold]`` meets a planned target's reservation whose points ``components`` would
+        move too (None: any reservation)."""
         hold_end = self.hold_end(t_p)
-        return any(o <= hi and lo <= hold_end for lo, hi in self.reserved)
+        return any(
+            o <= hi and lo <= hold_end and (components is None or self.shares_points(parts, components))
+            for lo, hi, parts in self.reserved
+        )
 
     def reserve(self, plan: RefinedPlan) -> None:
-        """R3: a planned target reserves ``[o, t_p + hold]``."""
-        self.reserved.append((plan.window.onset, self.hold_end(plan.window.peak)))
+        """R3: a planned target reserves ``[o, t_p + hold]`` of the points its participants move."""
+        self.reserved.append((plan.window.onset, self.hold_end(plan.window.peak), tuple(plan.participants)))
 
     def fade_room(self, plan: RefinedPlan) -> float:
         """Where an aborted window's fade may end at the latest: past its R3 reservation, up to a frame before the
-        next reservation's onset (no frame is blended twice)."""
-        later = min((lo for lo, _ in self.reserved if lo > plan.window.onset), default=math.inf)
+        next reservation's onset on its points (no point is blended twice at a frame)."""
+        parts = tuple(plan.participants)
+        later = min(
+            (lo for lo, _, q in self.reserved if lo > plan.window.onset and self.shares_points(q, parts)),
+            default=math.inf,
+        )
         return max(self.hold_end(plan.window.peak), later - 1.0)
 
     def settle(self, plan: RefinedPlan) -> None:
         """An aborted window reserves to its fade's end and no further (`fade_room` bounds it): its rise stopped
         short, so there is no key pose to hold, and the time after the fade is free for the next action."""
-        onset, last = plan.window.onset, plan.window.last
-        self.reserved = [(lo, last if lo == onset else hi) for lo, hi in self.reserved]
+        onset, last, parts = plan.window.onset, plan.window.last, tuple(plan.participants)
+        self.reserved = [(lo, last if lo == onset and q == parts else hi, q) for lo, hi, q in self.reserved]
 
     def forget(self, k: int) -> None:
         """Drop the reservations that end before output frame ``k`` minus a capped view and R2's search: no later
         window can meet them (windows start at ``k`` or later), and their largest end, R2's bound, is kept."""
         th, rf = self.st.thresholds, self.rf
         old = k - (th.max_expression_s + rf.onset_max_s) * self.fps - 2.0
-        if self.reserved and self.reserved[0][1] < old:
+        if self.reserved and min(r[1] for r in self.reserved) < old:
             gone = [r for r in self.reserved if r[1] < old]
-            self.forgotten = max(self.forgotten, max(hi for _, hi in gone))
+            self.forgotten = max(self.forgotten, max(r[1] for r in gone))
             self.reserved = [r for r in self.reserved if r[1] >= old]
 
     def plan_all(self, rises: list[Rise], ctx: Context, frame: float | None = None) -> list[RefinedPlan | dict]:
@@ -242,7 +270,10 @@ def onset_of(planner: Planner, trig: Rise, ctx: Context) -> tuple[int, float, fl
     covered by more than ``late_fraction`` at ``k``)."""
     rf, view = planner.rf, ctx.view
     c, x, t_p = trig.component, trig.expression, trig.peak
-    after = max((hi for lo, hi in planner.reserved if hi <= x.start), default=planner.forgotten)
+    after = max(
+        (hi for _, hi, parts in planner.reserved if hi <= x.start and planner.shares_points(parts, (c,))),
+        default=planner.forgotten,
+    )
     first = math.floor(after) + 1.0 if math.isfinite(after) else -math.inf
     o = onset(view, c, x.start, t_p, float(planner.delta[c]), planner.fps, rf, first)
     if o is None:
@@ -382,9 +413,17 @@ def plan_trigger(planner: Planner, trig: Rise, ctx: Context) -> RefinedPlan | st
     if isinstance(got, str):
         return got
     o, g_o, lead = got
-    if planner.meets_reservation(o - lead, trig.peak):
+    c = trig.component
+    if planner.meets_reservation(o - lead, trig.peak, (c,)):
         return "inside_window"
-    rises = without_moving(planner, trig, o, ctx.view, participants(trig, o, ctx.others))
+    # A component whose points a reservation holds over the window does not take part (R3: no point is blended
+    # by two windows at once); the window's other points are free, so its expressions are its own targets.
+    free = {
+        q: r
+        for q, r in participants(trig, o, ctx.others).items()
+        if q == c or not planner.meets_reservation(o - lead, trig.peak, (q,))
+    }
+    rises = without_moving(planner, trig, o, ctx.view, free)
     if rises is None:
         return "moving"
     st = planner.st

@@ -235,19 +235,25 @@ def test_where_a_live_decision_predicts_r3_holds_live_hold_and_an_aborted_fade_s
     # An aborted window's fade may pass its reservation up to a frame before the next onset, and its
     # reservation then ends with the fade, shorter or longer than it was: no frame is blended twice, and the
     # time after the fade is free.
-    plan = SimpleNamespace(window=SimpleNamespace(onset=90.0, peak=100.0, last=140.0))
-    live.reserved = [(90.0, live.hold_end(100.0)), (150.0, 180.0)]
+    every = tuple(range(model.components))
+    plan = SimpleNamespace(window=SimpleNamespace(onset=90.0, peak=100.0, last=140.0), participants=list(every))
+    live.reserved = [(90.0, live.hold_end(100.0), every), (150.0, 180.0, every)]
     assert live.fade_room(plan) == 149.0
     live.settle(plan)
-    assert live.reserved == [(90.0, 140.0), (150.0, 180.0)]
-    live.settle(SimpleNamespace(window=SimpleNamespace(onset=90.0, peak=100.0, last=97.0)))
-    assert live.reserved == [(90.0, 97.0), (150.0, 180.0)]
-    live.reserved = [(90.0, live.hold_end(100.0)), (110.0, 130.0)]  # the next onset inside the hold: the hold
+    assert live.reserved == [(90.0, 140.0, every), (150.0, 180.0, every)]
+    short = SimpleNamespace(window=SimpleNamespace(onset=90.0, peak=100.0, last=97.0), participants=list(every))
+    live.settle(short)
+    assert live.reserved == [(90.0, 97.0, every), (150.0, 180.0, every)]
+    live.reserved = [(90.0, live.hold_end(100.0), every), (110.0, 130.0, every)]  # the next onset inside the hold
     assert live.fade_room(plan) == live.hold_end(100.0)
     for lookahead in (ABORTING, 8):  # on the take, every reservation apart from the others
         res = anticipate(take, model, horizon=lookahead)
-        spans = sorted((p.window.onset, max(p.window.last, p.window.peak)) for p in res.plans)
-        assert all(a[1] < b[0] for a, b in zip(spans, spans[1:], strict=False))
+        for i, p in enumerate(res.plans):  # two windows whose channels meet never run at once
+            for q in res.plans[i + 1 :]:
+                channels = [set(np.flatnonzero(np.isin(model.label, r.participants)).tolist()) for r in (p, q)]
+                if channels[0] & channels[1]:
+                    a, b = sorted([p, q], key=lambda r: r.window.onset)
+                    assert max(a.window.last, a.window.peak) < b.window.onset
 
 
 def test_a_predicted_rise_that_reaches_three_quarters_of_the_level_is_kept_and_a_twitch_is_aborted():

@@ -387,22 +387,36 @@ def random_take(seed: int = 5) -> np.ndarray:
     return x
 
 
-def test_frames_outside_windows_are_x_f_and_reservations_never_meet():
+def test_frames_outside_windows_are_x_f_and_reservations_of_one_group_never_meet():
+    # Three groups of points 20 apart (beyond R5's falloff): a group's reservations never meet, so no point is
+    # blended by two windows at once, while targets of other groups run beside them; each group's points are
+    # X_f outside the windows of the targets it takes part in.
     x = random_take()
     res = run(x)
     targets = res.report["targets"]
     assert len(targets) >= 4, res.report["skipped"]
     assert res.positions.shape == x.shape
-    inside = np.zeros(x.shape[0], dtype=bool)
-    for t in targets:
-        inside[math.ceil(t["onset"]) : math.floor(t["peak"]) + 1] = True
-    assert (~inside).sum() > 0
-    np.testing.assert_array_equal(res.positions[~inside], res.analysis.x_f[~inside])
     np.testing.assert_array_equal(res.analysis.x_f, x)
+    group_of = {
+        int(c): {int(n) // 4 for n in np.flatnonzero(res.model.label == c)} for c in range(res.model.components)
+    }
     hold = res.model.settings.refined.hold_s * FPS
-    spans = sorted((t["onset"], t["peak"] + hold) for t in targets)
-    for (lo0, hi0), (lo1, hi1) in zip(spans, spans[1:], strict=False):
-        assert lo0 <= hi0 and hi0 < lo1, (lo0, hi0, lo1, hi1)
+    spans = [(t["onset"], t["peak"] + hold, set().union(*(group_of[q] for q in t["participants"]))) for t in targets]
+    beside = 0
+    for i, (lo0, hi0, g0) in enumerate(spans):
+        for lo1, hi1, g1 in spans[i + 1 :]:
+            if lo0 <= hi1 and lo1 <= hi0:
+                assert not g0 & g1, (lo0, hi0, g0, lo1, hi1, g1)
+                beside += 1
+    assert beside > 0  # the take has actions of two groups at once, and both are planned
+    for g in range(3):
+        inside = np.zeros(x.shape[0], dtype=bool)
+        for t, (_, _, groups) in zip(targets, spans, strict=True):
+            if g in groups:
+                inside[math.ceil(t["onset"]) : math.floor(t["peak"]) + 1] = True
+        assert (~inside).sum() > 0
+        pts = slice(4 * g, 4 * g + 4)
+        np.testing.assert_array_equal(res.positions[~inside, pts], res.analysis.x_f[~inside, pts])
 
 
 def test_a_blink_neither_triggers_nor_takes_part():

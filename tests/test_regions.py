@@ -275,3 +275,32 @@ def test_stream_holds_a_channel_missing_at_the_start_and_later_as_offline_does()
     out = np.concatenate([proc.push(take.positions), proc.close()])
     np.testing.assert_allclose(out, off.positions, rtol=0, atol=1e-12)
     assert abs(w[449, 2] - model.x0[2, 0]) > 0.1  # so holding and the neutral pose differ there
+
+
+def test_two_regions_acting_at_once_are_each_anticipated_and_keep_to_their_channels():
+    # The brows rise while the jaw opens (R3 reserves a target's own channels): both are planned, their windows
+    # run at once, and each region's output is what the same model gives it on the take where only it moves.
+    w, names = brows_and_jaw()
+    both = w.copy()
+    both[:, 5:9] = 0.1 + (bump(len(w), 118, 40, 0.2) + bump(len(w), 500, 40, 0.15))[:, None] * V_JAW
+    model = offline.learn(weight_take(both, names))
+    res = offline.anticipate(weight_take(both, names), model)
+    plans = {p.trigger.expression.component: p for p in res.plans if p.window.onset < 160}
+    assert set(plans) == {0, 1}, res.report["skipped"]
+    brows, jaw = plans[0].window, plans[1].window
+    assert brows.onset <= jaw.peak and jaw.onset <= brows.peak  # at once
+    y = res.positions[:, :, 0]
+    for c, idx, other in ((0, slice(0, 5), slice(5, 9)), (1, slice(5, 9), slice(0, 5))):
+        alone = both.copy()
+        alone[:200, other] = both[0, other]  # the other region at rest through both windows
+        single = offline.anticipate(weight_take(alone, names), model).positions[:, :, 0]
+        f = plans[c].window.frames(len(y))
+        np.testing.assert_allclose(y[f, idx], single[f, idx], rtol=0, atol=1e-12)
+        assert np.abs(y[f, idx] - res.analysis.x_f[f, idx, 0]).max() > 1e-3  # it moved
+    for lookahead in (6, 60):  # the stream blends windows that run at once as offline does
+        off = offline.anticipate(weight_take(both, names), model, horizon=lookahead)
+        proc = Processor(model, lookahead)
+        out = np.concatenate([proc.push(weight_take(both, names).positions), proc.close()])
+        np.testing.assert_allclose(out, off.positions, rtol=0, atol=1e-12)
+        if lookahead == 60:
+            assert len({p.trigger.expression.component for p in off.plans if p.window.onset < 160}) == 2

@@ -885,10 +885,13 @@ def weight_metrics(
     for c, idx in enumerate(members):
         region_at[idx] = regions[c]
     still = []
-    for t, fig, window, parts in zip(targets, m["per_target"], windows, participants, strict=True):
+    for i, (t, fig, window, parts) in enumerate(zip(targets, m["per_target"], windows, participants, strict=True)):
         allowed = np.zeros(x_f.shape[1], dtype=bool)
-        for q in parts:
-            allowed[members[q]] = True
+        # Its own participants' channels, and those of the targets whose windows run beside it (over other regions).
+        for j, (other, theirs) in enumerate(zip(windows, participants, strict=True)):
+            if j == i or (other[0] <= window[1] and window[0] <= other[1]):
+                for q in theirs:
+                    allowed[members[q]] = True
         moved = moved_channels(x_f, y, window_frames(window, frames), tol)
         fig["regions_moved"] = sorted({str(r) or "none" for r in region_at[moved]})
         fig["still"] = bool(not (moved & ~allowed).any())

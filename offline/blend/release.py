@@ -125,16 +125,21 @@ def release_frame(
     scratch: np.ndarray,
     bounds: WeightBounds | None = None,
 ) -> tuple[float, float]:
-    """Output frame ``u`` into ``out`` (N, 3): ``X_f(u) + w (B(u) - X_f(u))`` on the points ``support`` (with
-    ``weight`` > 0), ``X_f(u)`` elsewhere; ``sample(t, out)`` writes ``X_f~(t)``. Offline and the stream both
-    blend through this. With ``bounds`` (a blendshape model), the support's weights are clipped (B2).
-    Returns ``(phi(u), e(u))``."""
+    """Output frame ``u`` into ``out`` (N, 3) on the points ``support`` (with ``weight`` > 0):
+    ``X_f(u) + w (B(u) - X_f(u))``; ``sample(t, out)`` writes ``X_f~(t)``. The other points of ``out`` are left as
+    they are: the caller's ``X_f(u)``, or the output of another window at ``u`` whose points do not meet these (R3).
+    Offline and the stream both blend through this. With ``bounds`` (a blendshape model), the support's weights are
+    clipped (B2). Returns ``(phi(u), e(u))``."""
     phi, e = window.at(u)
-    np.copyto(out, x_f_u)
+    whole = support.size == out.shape[0]
+    if whole:
+        np.copyto(out, x_f_u)
+    else:
+        out[support] = x_f_u[support]
     if phi == u and e == 0.0:
         return phi, e
     sample(phi, scratch)
-    if support.size == out.shape[0]:  # every point takes part: whole arrays, no gathering
+    if whole:  # every point takes part: whole arrays, no gathering
         b = scratch
         if e:
             b += (window.alpha * e) * delta
@@ -174,7 +179,8 @@ def blend_refined(
     x_f: np.ndarray, plans: Sequence[ReleasePlan], y: np.ndarray, bounds: WeightBounds | None = None
 ) -> None:
     """Write every refined plan's frames into ``y`` (T, N, 3), a copy of ``x_f`` (R5, R7, R10; with ``bounds``, a
-    blendshape model's B2)."""
+    blendshape model's B2): each plan writes its own points, so windows over other points at the same frames keep
+    theirs."""
     if x_f.shape[0] < 2:
         return
     sample = take_sampler(x_f)

@@ -60,11 +60,12 @@ class PaperDeciderState:
 @dataclass(frozen=True, eq=False)
 class RefinedDeciderState:
     """What the refined decider holds (copies): the plans whose windows are not past, the segments waiting for
-    their decision (R11), and the planner's reservations ``[o, t_p + hold]`` and the largest end forgotten."""
+    their decision (R11), and the planner's reservations ``[o, t_p + hold]`` with their participants, and the largest
+    end forgotten."""
 
     plans: tuple[RefinedPlan, ...]
     pending: tuple[Waiting, ...]
-    reserved: tuple[tuple[float, float], ...]
+    reserved: tuple[tuple[float, float, tuple[int, ...]], ...]
     forgotten: float
 
 
@@ -266,13 +267,22 @@ class RefinedDecider:
         _check_plans(state.plans, self.model.points)
         self.plans = copy.deepcopy(list(state.plans))
         self.pending = copy.deepcopy(list(state.pending))
-        self.planner.reserved = [(float(lo), float(hi)) for lo, hi in state.reserved]
+        everyone = tuple(range(self.model.components))
+        # A state saved before reservations named their participants: each held every point.
+        self.planner.reserved = [
+            (float(r[0]), float(r[1]), tuple(int(q) for q in r[2]) if len(r) > 2 else everyone) for r in state.reserved
+        ]
         self.planner.forgotten = float(state.forgotten)
 
     def emit(self, k: int, out: np.ndarray) -> np.ndarray:
-        """Output frame ``k`` (stabilised) into ``out`` (N, 3); returns its graph values (C,)."""
+        """Output frame ``k`` (stabilised) into ``out`` (N, 3); returns its graph values (C,). Every window at ``k``
+        writes its own points (R3: those of two windows at one frame never meet)."""
+        blended = False
         for p in self.plans:
             if p.window.onset <= k <= p.window.last:
+                if not blended and p.support.size != out.shape[0]:
+                    np.copyto(out, self.filt.xf[k])  # the points no window at k blends (a whole support copies)
+                blended = True
                 release_frame(
                     self.filt.sample,
                     self.filt.xf[k],
@@ -285,6 +295,7 @@ class RefinedDecider:
                     self._scratch,
                     self.planner.bounds,
                 )
-                return self.filt.project(out)
-        np.copyto(out, self.filt.xf[k])
-        return self.filt.g[k].copy()
+        if not blended:
+            np.copyto(out, self.filt.xf[k])
+            return self.filt.g[k].copy()
+        return self.filt.project(out)
