@@ -4,7 +4,8 @@ A signed segment that started at a crossing waits (``Waiting``) until ``watch`` 
 whose horizon shows it passing the trigger level, lasting R1's shortest rise (or what the lookahead sees past its
 start) and eligible, with its key pose estimated from the pool while unknown (``Planner.estimated``); once its
 capped view is known, as offline decides it. Before its graph reaches the trigger level, a rise whose speed predicts
-it (``offline.rise.predicted_top``, S5) is decided on its first frames, and ``follow`` aborts its wind-up when it stops
+it (``offline.rise.predicted_top``, S5) is decided on its first frames, one that has lasted the wait at
+``confirm_share`` of the level is decided then (a visible action), and ``follow`` aborts a wind-up whose rise stops
 short. Offline's ``refined_planning`` and the stream's decider run these same functions; the plans are then made by
 ``offline.refined.Planner.plan_all``.
 """
@@ -58,9 +59,14 @@ def watch(
         return None
     level = th.trigger_ratio * amplitude
     seen = float(np.abs(view.samples(c, lo, hi)).max())
-    predicted = known.known_end - seg.start < planner.wait_frames or seen < level
-    if predicted and predicted_top(planner, seg, c, known.known_end, view) < planner.rf.predict_margin * level:
-        return None
+    waited = known.known_end - seg.start >= planner.wait_frames
+    predicted = not waited or seen < level
+    # A rise that has lasted the wait and reached confirm_share of the level is a visible action: decided now (and
+    # followed as a predicted one, already confirmed), not when its graph at last creeps up to the level.
+    visible = planner.predicting and waited and seen >= planner.rf.confirm_share * level
+    if predicted and not visible:
+        if predicted_top(planner, seg, c, known.known_end, view) < planner.rf.predict_margin * level:
+            return None
     # Eligibility reads the samples only: the expression (a peak search on the interpolant) is built for
     # the triggers that pass.
     stand_in = Expression(c, seg.sign, seg.start, math.inf, math.nan, math.nan, math.nan, False)

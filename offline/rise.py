@@ -372,7 +372,8 @@ class Waiting:
     def may_decide(self, planner: Planner, seg: Segment, known: Knowledge) -> bool:
         """False when `offline.refined_live.watch` would return None for certain: the segment's capped view is
         not known yet, and it has not lasted ``min_frames``, or has neither reached the trigger level by the
-        horizon nor is predicted to (`predicted_top`)."""
+        horizon (``confirm_share`` of it, where S5 predicts, once it has lasted the wait) nor is predicted to
+        (`predicted_top`)."""
         th = planner.st.thresholds
         c = self.component
         if (
@@ -385,14 +386,15 @@ class Waiting:
         if d < planner.predict_frames:
             return False
         level = th.trigger_ratio * float(planner.model.amplitude[c])
-        confirmed = d >= planner.wait_frames and self.seen >= level
-        top = (
-            self.seen
-            if confirmed
-            else predicted_top(planner, seg, c, known.known_end, self) / planner.rf.predict_margin
-        )
+        share = planner.rf.confirm_share if planner.predicting else 1.0
+        if d >= planner.wait_frames and self.seen >= share * level:
+            top = self.seen  # a visible action (S5's confirmation), decided as a predicted one is kept
+        else:
+            top = predicted_top(planner, seg, c, known.known_end, self) / planner.rf.predict_margin
+            if top < level:
+                return False
         # The onset lies in the neutral band, so the estimated size is at most (top + delta) * points.
-        return top >= level and (top + float(planner.delta[c])) * int(planner.sizes[c]) >= planner.size_floor
+        return (top + float(planner.delta[c])) * int(planner.sizes[c]) >= planner.size_floor
 
 
 PREDICT_SHARE = 0.3  # S5: the share of its speed now times the time to its key pose that a rise still covers

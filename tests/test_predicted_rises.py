@@ -286,3 +286,31 @@ def test_a_predicted_rise_that_reaches_three_quarters_of_the_level_is_kept_and_a
             aborted += 1
             assert not reached, f"c{c} at {start:.1f} reached {top:.3f} of a level {level:.3f} and was aborted"
     assert kept and aborted  # both paths seen on this take
+
+
+def test_a_rise_that_lasts_the_wait_at_three_quarters_of_the_level_is_decided_then():
+    # S5: at a lookahead too short for R1's shortest rise, a rise that has lasted the wait and reached
+    # confirm_share of the trigger level is a visible action, decided then. Against the same model deciding only at
+    # the level (confirm_share 1), no rise is decided later, and some are decided sooner (or only so), before their
+    # graph (read here from the take's own graphs) reaches the level.
+    from dataclasses import replace
+
+    from stream.weight_demo import weight_sample_path
+
+    take = read_take(weight_sample_path())
+    model = learn(take, filter=FilterSpec("oneeuro"))
+    at_level = learn(take, filter=FilterSpec("oneeuro"), refined=replace(Refinements(), confirm_share=1.0))
+    lookahead = 3
+    runs = [anticipate(take, m, horizon=lookahead) for m in (model, at_level)]
+    decided = [{(p.rise.component, round(p.rise.expression.start, 6)): p.decided_at for p in r.plans} for r in runs]
+    th, g = model.settings.thresholds, runs[0].analysis.graphs
+    sooner = 0
+    for key, k in decided[0].items():
+        assert k <= decided[1].get(key, math.inf), key
+        if k < decided[1].get(key, math.inf):  # sooner, or planned only so (the level came too late for it)
+            c, start = key
+            level = th.trigger_ratio * float(model.amplitude[c])
+            known_end = k + lookahead - model.settings.filter.reach - 1
+            assert np.abs(g[math.ceil(start) : math.floor(known_end) + 1, c]).max() < level, key
+            sooner += 1
+    assert sooner

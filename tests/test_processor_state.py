@@ -153,6 +153,24 @@ def test_a_stream_cut_anywhere_and_resumed_from_its_saved_state_is_the_uncut_str
     assert plans_of(events + p.events) == ref_plans
 
 
+def test_a_state_saved_before_reservations_named_their_participants_holds_every_point(takes, models, tmp_path):
+    # Reservations were (onset, end) before a target held only its own points: such a state resumes with each of
+    # them holding every component, as they did when it was saved.
+    model, x, lk = models["weights", "refined"], takes["weights"].positions, LOOKAHEAD["weights"]
+    p = Processor(model, lk)
+    p.push(x[:600])
+    state = p.state()
+    assert state.decider.reserved and all(len(r) == 3 for r in state.decider.reserved)
+    old = dataclasses.replace(state.decider, reserved=tuple((lo, hi) for lo, hi, _ in state.decider.reserved))
+    q = Processor(model, lk, state=dataclasses.replace(state, decider=old))
+    every = tuple(range(model.components))
+    assert q.decider.planner.reserved == [(lo, hi, every) for lo, hi in old.reserved]
+    path = tmp_path / "now.state"
+    save_state(path, state)
+    r = Processor(model, lk, state=load_state(path))
+    assert r.decider.planner.reserved == [(lo, hi, tuple(parts)) for lo, hi, parts in state.decider.reserved]
+
+
 @pytest.fixture(scope="module")
 def model_files(models, tmp_path_factory) -> dict[str, Path]:
     folder = tmp_path_factory.mktemp("models")

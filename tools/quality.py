@@ -830,6 +830,7 @@ def weight_metrics(
     trigger_ratio: float,
     fps: float,
     neutral_band: float = math.inf,
+    beside: list[tuple[tuple[float, float], list[int]]] | None = None,
 ) -> dict:
     """Every figure of one run on a blendshape take (the point figures in weight space, B2's range, the others
     still, the antagonists).
@@ -848,6 +849,8 @@ def weight_metrics(
     names : the C channel names; ``in_regions`` (C,) bool, the channels of B1's regions (not gaze).
     expressions, amplitude, trigger_ratio, fps, neutral_band : for the main action (`main_action`: only the eyes'
         regions, `BLINK_REGIONS`, blink) and the fast actions.
+    beside : the windows and participants of the run's other windows, no targets (wind-ups aborted live): their
+        channels move beside a target's as another target's do.
 
     Returns
     -------
@@ -888,7 +891,8 @@ def weight_metrics(
     for i, (t, fig, window, parts) in enumerate(zip(targets, m["per_target"], windows, participants, strict=True)):
         allowed = np.zeros(x_f.shape[1], dtype=bool)
         # Its own participants' channels, and those of the targets whose windows run beside it (over other regions).
-        for j, (other, theirs) in enumerate(zip(windows, participants, strict=True)):
+        others = list(zip(windows, participants, strict=True)) + list(beside or [])
+        for j, (other, theirs) in enumerate(others):
             if j == i or (other[0] <= window[1] and window[0] <= other[1]):
                 for q in theirs:
                     allowed[members[q]] = True
@@ -1070,6 +1074,10 @@ def run_weights(
         [list(t.get("participants", [t["trigger"]["component"]])) for t in kept],
         members, regions, names, inside, rep["expressions"], m.amplitude,
         m.settings.thresholds.trigger_ratio, take.fps, m.settings.thresholds.neutral_band,
+        [
+            (tuple(t["window"]), list(t.get("participants", [t["trigger"]["component"]])))
+            for t in rep["targets"] if t.get("aborted") is not None
+        ],
     )  # fmt: skip
     _finish(out, res, seconds, weight_goals)
     return out, res
