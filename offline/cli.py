@@ -52,9 +52,14 @@ def parser() -> argparse.ArgumentParser:
         f"(default: none; for the sample {DEFAULT_OUT}/sample_anticipated.npz)",
     )
     p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="let an output replace an input file (refused otherwise: -o take.csv over take.csv loses the capture)",
+    )
+    p.add_argument(
         "--report",
         metavar="REPORT.json",
-        help=f"write the JSON report (SPEC step 13) (default: none; for the sample {DEFAULT_OUT}/report.json)",
+        help=f"write the JSON report of the decisions (default: none; for the sample {DEFAULT_OUT}/report.json)",
     )
     p.add_argument(
         "--plots", metavar="DIR", help=f"write PNG plots into DIR (default: none; for the sample {DEFAULT_OUT}/plots)"
@@ -118,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = parser().parse_args(argv)
     setup_logging(args.verbosity)
-    from offline.files import Saved, check_output, check_output_folder, failure_line, save
+    from offline.files import Saved, check_not_inputs, check_output, check_output_folder, failure_line, save
     from offline.formats import described, format_for, read_take, take_kind, write_take
     from offline.pipeline import anticipate
     from offline.report import summary
@@ -143,6 +148,11 @@ def main(argv: list[str] | None = None) -> int:
                 suffix = Path(target).suffix.lower() or "(no suffix)"
                 known = described(writing=True) if target == output else ", ".join(suffixes)
                 raise TakeError(target, f"unknown output format {suffix!r}: use {known}")
+        check_not_inputs(
+            [("the output take", output), ("the model", args.save_model), ("the report", report_path)],
+            [("the input take", path), ("the model read (--model)", args.model)],
+            args.overwrite,
+        )
         for target in (output, args.save_model, report_path):
             if target is not None:
                 check_output(target)  # a folder, a FIFO, a read-only folder: refused before the take is read

@@ -7,6 +7,8 @@ is proven writable before the run starts, and a final write that still fails goe
   that is not a regular file (a folder) is refused, and a real temporary file named as `atomic_output` names its
   own is created, written and removed beside the path (or in the nearest folder that exists, where the missing
   ones would be made), so a read-only folder, a full disk or an overlong name is one line before anything runs.
+- `check_not_inputs` refuses an output that is one of the run's inputs (the same file, through links too) unless
+  the user says ``--overwrite``, and two outputs asked at one file.
 - `save` writes one output at its path or, when that fails at the end of a run, at a fallback (the same name in
   the system's temporary folder, else in the current one; never over an existing file); `failure_line` says in
   one line what could not be written, why, and where each output went instead.
@@ -129,6 +131,38 @@ def check_output(path: str | os.PathLike[str]) -> None:
         if not stat.S_ISREG(st.st_mode):
             raise TakeError(source, f"is {file_type(st.st_mode)}, not a regular file (outputs are files)")
     _probe(_existing_folder(target.parent, source), target.name, source)
+
+
+def same_file(a: str | os.PathLike[str], b: str | os.PathLike[str]) -> bool:
+    """Whether two paths name one existing file (one inode: a symbolic or hard link to it too)."""
+    try:
+        return os.path.samefile(a, b)
+    except (OSError, ValueError):
+        return False
+
+
+def check_not_inputs(
+    outputs: list[tuple[str, str | None]], inputs: list[tuple[str, str | None]], overwrite: bool = False
+) -> None:
+    """Refuse, before a run, an output that is one of its inputs (``(what, path)`` pairs; None: not given), which
+    the run would replace (the capture lost), unless ``overwrite``; and two outputs given one file (never allowed:
+    one would replace the other). A `TakeError` naming the output and the input."""
+    outs = [(what, str(path)) for what, path in outputs if path]
+    ins = [(what, str(path)) for what, path in inputs if path]
+    for i, (what, path) in enumerate(outs):
+        for other, earlier in outs[:i]:
+            if same_file(path, earlier) or Path(path).resolve() == Path(earlier).resolve():
+                raise TakeError(path, f"is asked for both {other} and {what}: give each output its own file")
+        if overwrite:
+            continue
+        for source, given in ins:
+            if same_file(path, given):
+                also = "" if path == given else f" ({given}, the same file)"
+                raise TakeError(
+                    path,
+                    f"is {source}{also}: writing {what} there would replace it; choose another path, "
+                    "or pass --overwrite to replace it",
+                )
 
 
 def check_output_folder(path: str | os.PathLike[str]) -> None:

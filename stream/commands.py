@@ -88,10 +88,14 @@ class Stop:
 
 
 def cmd_calibrate(args) -> int:
-    from offline.files import check_output, save
+    from offline.files import check_not_inputs, check_output, save
     from offline.formats import read_take
     from offline.pipeline import learn
 
+    if Path(args.output).suffix.lower() != ".npz":
+        suffix = Path(args.output).suffix or "(no suffix)"
+        raise ValueError(f"{args.output}: a model is saved as .npz, not {suffix!r}: name it MODEL.npz")
+    check_not_inputs([("the model", args.output)], [("the calibration take", args.take)], args.overwrite)
     check_output(args.output)
     take = read_take(args.take, fps=args.fps, performer_left=args.performer_left, max_bytes=take_budget(args))
     model = learn(take, settings_from(args))
@@ -214,7 +218,14 @@ def cmd_serve(args, model, state=None, checkpoint=None) -> int:
     done = written(saved)
     if checkpoint is not None and checkpoint.written is not None:
         done.append(f"the state {args.state}")
-    dropped = ", ".join(f"{k} {v}" for k, v in sorted(result.dropped.items()) if v) or "none"
+    dropped = (
+        ", ".join(
+            f"{k} {v}" + (f" ({result.details[k]})" if k in result.details else "")
+            for k, v in sorted(result.dropped.items())
+            if v
+        )
+        or "none"
+    )
     print(
         f"{result.received} frames in, {result.emitted} out, {result.plan_count} anticipations"
         + (f" ({result.aborted} aborted)" if result.aborted else "")
@@ -225,13 +236,42 @@ def cmd_serve(args, model, state=None, checkpoint=None) -> int:
         + (f"; wrote {', '.join(done)}" if done else ""),
         file=sys.stderr,
     )
-    return finish(saved)
+    code = finish(saved)
+    if "rate" in result.details:
+        print(
+            f"python -m stream: error: {result.details['rate']}: its timing thresholds were off; calibrate at the "
+            "sender's rate (or set the sender to the model's)",
+            file=sys.stderr,
+        )
+        return 1
+    if result.received == 0 and not result.stopped:
+        what = "no valid frame" if any(result.dropped.values()) else "nothing"
+        until = "the sender ended" + (f" or --idle {args.idle:g} s passed" if args.idle is not None else "")
+        print(
+            f"python -m stream: error: {what} came in before {until}: "
+            "is the sender running, sending to this port, in this layout?",
+            file=sys.stderr,
+        )
+        return 1
+    return code
 
 
 def cmd_run(args) -> int:
+    from offline.files import check_not_inputs
     from offline.formats import read_take
     from stream.replay import replay
 
+    check_not_inputs(
+        [("the recording (--out)", args.out), ("the report", args.report), ("the state (--state)", args.state)],
+        # --state over --resume's file is how a resumed show goes on writing its state: no input lost
+        [("the take replayed", args.replay), ("the model", args.model)]
+        + (
+            []
+            if args.resume and args.state and Path(args.resume).resolve() == Path(args.state).resolve()
+            else [("the state resumed", args.resume)]
+        ),
+        args.overwrite,
+    )
     check_outputs(args)
     model = load_model(args.model, args)
     check_outputs(args, model)

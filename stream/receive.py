@@ -130,6 +130,7 @@ class ServeResult:
     stopped: bool = False  # by a signal, not by the sender's end or the idle time
     passed: dict[str, int] = field(default_factory=dict)  # what went through unanalysed, counted (VMC's names)
     aborted: int = 0  # wind-ups whose predicted rise stopped short (S5)
+    details: dict[str, str] = field(default_factory=dict)  # what the first drop of a reason saw
 
 
 def counts_of(source: Source) -> dict[str, int]:
@@ -223,9 +224,11 @@ def receive(
         for reason, count in source.dropped.items():
             if count and reason not in reported:
                 reported.add(reason)
+                detail = getattr(source, "details", {}).get(reason)
                 LOG.warning(
-                    "dropping %s traffic (first seen after %d frames); counted in /anticipation/stats",
+                    "dropping %s traffic%s (first seen after %d frames); counted in /anticipation/stats",
                     reason.replace("_", " "),
+                    f": {detail}" if detail else "",
                     received(),
                 )
         if source.ended:
@@ -260,4 +263,5 @@ def receive(
         stopped,
         dict(getattr(source, "passed", {})),
         totals["aborted"],
+        dict(getattr(source, "details", {})),
     )

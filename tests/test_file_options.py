@@ -304,3 +304,52 @@ def test_batch_applies_max_take_mb_to_every_take(files, tmp_path):
     summary = batch.run_take(str(csv), out, job)
     assert summary["status"] == "failed" and "at most 5 MB can be read" in summary["error"]
     assert not (tmp_path / "out.csv").exists()
+
+
+def _digest(path: Path) -> bytes:
+    import hashlib
+
+    return hashlib.sha256(path.read_bytes()).digest()
+
+
+def test_an_output_that_is_an_input_is_refused_through_links_and_kept_unless_overwrite(files, tmp_path, capsys):
+    # The capture is the one file a run must never lose: -o over the input (by its name, a symbolic link or a hard
+    # link: one inode) is one line naming both, exit status 2, and the file is byte for byte what it was.
+    model, csv = files
+    take = tmp_path / "take.csv"
+    take.write_bytes(csv.read_bytes())
+    (tmp_path / "soft.csv").symlink_to(take)
+    os.link(take, tmp_path / "hard.csv")
+    before = _digest(take)
+    cases = [
+        (offline_main, [str(take), "--stabilize", ",".join(REFS), "-o", str(take)], take),
+        (offline_main, [str(take), "--stabilize", ",".join(REFS), "-o", str(tmp_path / "soft.csv")], "soft.csv"),
+        (offline_main, [str(take), "--stabilize", ",".join(REFS), "-o", str(tmp_path / "hard.csv")], "hard.csv"),
+        (stream_main, ["run", "--model", str(model), "--replay", str(take), "--out", str(take)], take),
+        (stream_main, ["run", "--model", str(model), "--replay", str(take), "--report", str(model)], model),
+    ]
+    for main, argv, named in cases:
+        assert main(["-q", *argv] if main is offline_main else [argv[0], "-q", *argv[1:]]) == 2, argv
+        one_line(capsys.readouterr().err, named if isinstance(named, Path) else tmp_path / named, "would replace it")
+    assert _digest(take) == before
+    # Two outputs at one file: refused whatever --overwrite says.
+    out = tmp_path / "out.npz"
+    assert (
+        offline_main(
+            ["-q", str(take), "--stabilize", ",".join(REFS), "-o", str(out), "--save-model", str(out), "--overwrite"]
+        )
+        == 2
+    )
+    one_line(capsys.readouterr().err, out, "both the output take and the model")
+    # --overwrite: asked for, done.
+    assert offline_main(["-q", str(take), "--stabilize", ",".join(REFS), "-o", str(take), "--overwrite"]) == 0
+    capsys.readouterr()
+    assert _digest(take) != before and read_take(take).frames == read_take(csv).frames
+
+
+def test_calibrate_refuses_a_model_name_that_is_not_npz(files, tmp_path, capsys):
+    _, csv = files
+    for name in ("model.json", "model"):
+        assert stream_main(["calibrate", "-q", str(csv), "-o", str(tmp_path / name)]) == 2
+        one_line(capsys.readouterr().err, tmp_path / name, "a model is saved as .npz")
+        assert not (tmp_path / name).exists()

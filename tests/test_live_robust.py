@@ -371,7 +371,10 @@ def test_idle_counts_from_the_start_and_bad_settings_are_one_line(model_file, tm
     path, _ = model_file
     port = free_port()
     proc = start(["run", "--model", str(path), "--osc-in", str(port), "--idle", "1"])
-    assert proc.wait(timeout=WAIT_S) == 0  # idle from the start: it ends without a sender
+    # Idle from the start: it ends without a sender, and says so (a show whose sender never came did not run).
+    assert proc.wait(timeout=WAIT_S) == 1
+    last = proc.stderr.read().strip().splitlines()[-1]
+    assert last.startswith("python -m stream: error: nothing came in") and "--idle 1 s" in last, last
     cases = [
         ["--osc-in", str(port), "--osc-out", "nosuchhost.invalid:9001"],
         ["--replay", str(sample_path()), "--out", str(tmp_path / "rec")],

@@ -128,5 +128,5 @@ def test_a_weight_model_runs_every_output_and_stops_when_idle(models, tmp_path) 
         "--out",
         str(tmp_path / "r.npz"),
     )
-    assert done.returncode == 0, done.stderr
-    assert "0 frames in, 0 out" in done.stderr
+    assert done.returncode == 1, done.stderr  # no sender came: said, and a failed run
+    assert "0 frames in, 0 out" in done.stderr and "error: nothing came in" in done.stderr

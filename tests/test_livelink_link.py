@@ -305,3 +305,19 @@ def test_the_real_capture_through_llf_in_and_out(shared_data, packets, tmp_path)
         assert g["subject"] == f.subject and g["device"] == f.device_id
         assert g["time"] == (f.frame, np.float32(f.subframe), *f.rate)
         np.testing.assert_array_equal(g["rotations"], f.rotations.astype(np.float32))
+
+
+def test_a_sender_at_another_rate_than_the_model_is_said_once() -> None:
+    # 60 fps packets into a 30 fps model: measured on the packets' frame times (a timecode's rate field may differ
+    # from the capture's, as for 60 fps frames numbered in 30ths), said once; at the model's own rate nothing.
+    def run(fps: float, rate, step: float) -> LlfSource:
+        src = LlfSource(["jawOpen"], fps=fps, agree=1)
+        for k in range(40):
+            frame, sub = divmod(k * step, 1.0)
+            src.feed(_packet(100 + int(frame), sub, rate), PHONE, k / 60)
+        return src
+
+    assert "60 fps" in run(30.0, (60, 1), 1.0).details["rate"]
+    assert "rate" not in run(60.0, (60, 1), 1.0).details
+    assert "rate" not in run(60.0, (30, 1), 0.5).details  # 60 fps numbered in 30ths
+    assert "30 fps" in run(60.0, (30, 1), 1.0).details["rate"]

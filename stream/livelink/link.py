@@ -44,6 +44,8 @@ from stream.sequence import AGREE, SILENCE_S, WINDOW, Released, Run, Window
 from stream.weight_frames import Carried, weight_frame
 
 LOG = logging.getLogger("stream")
+RATE_TOLERANCE = 0.02  # a sender's rate this far from the model's is another rate (59.94 is 60)
+RATE_PACKETS = 30  # the followed packets a sender's rate is measured over
 
 DEFAULT_SUBJECT = "Anticipation"
 DEVICE_ID = "facial-anticipation"
@@ -152,6 +154,9 @@ class LlfSource:
         self._used = 0  # the window's index of the last packet used
         self._others = np.zeros(self.others.size)
         self._t0: float | None = None
+        self._rate_last: float | None = None  # the last frame time measured
+        self._rate_steps: list[float] | None = []  # its steps so far (None once measured)
+        self.details: dict[str, str] = {}  # a mismatch seen once ("rate": the packets' rate, not the model's)
 
     def drop(self, reason: str) -> None:
         self.dropped[reason] = self.dropped.get(reason, 0) + 1
@@ -213,7 +218,30 @@ class LlfSource:
         self.senders.candidates.clear()
         return out + self._frames(self.window.finish(), self.heard or 0.0)
 
+    def _check_rate(self, packet: LiveLinkFrame) -> None:
+        """Say once when the followed sender's packets come at another rate than the model's (every threshold in
+        seconds is then off): a warning now, the run's last line and its exit status at the end. The rate is the
+        median step of the packets' frame times over the first `RATE_PACKETS` followed (lost packets do not count;
+        a timecode's own rate may differ from the capture's: 60 fps frames numbered in 30ths)."""
+        if self._rate_steps is None or not self.fps or not math.isfinite(packet.time_s):
+            return
+        if self._rate_last is not None and packet.time_s > self._rate_last:
+            self._rate_steps.append(packet.time_s - self._rate_last)
+        self._rate_last = packet.time_s
+        if len(self._rate_steps) < RATE_PACKETS:
+            return
+        rate = 1.0 / float(np.median(self._rate_steps))
+        self._rate_steps = None  # measured: never again
+        if abs(rate - self.fps) > RATE_TOLERANCE * self.fps:
+            self.details["rate"] = f"the packets come at {rate:.4g} fps, the model is for {self.fps:g} fps"
+            LOG.warning(
+                "%s: calibrate at the sender's rate, or set the app to %g fps (frames are counted at the model's)",
+                self.details["rate"],
+                self.fps,
+            )
+
     def _followed(self, packet: LiveLinkFrame, now: float) -> list[Incoming]:
+        self._check_rate(packet)
         index = 0 if self.last is None else self._used + self._step(self.last, packet)
         frames = self._frames(self.window.add(index, (packet, now), now), now)
         if self.window.heard is not None:

@@ -74,6 +74,11 @@ class FaceSource:
     def dropped(self) -> dict[str, int]:
         return self.assembler.dropped
 
+    @property
+    def details(self) -> dict[str, str]:
+        """What the first drop of some reasons saw ("expected 41 points, got 30")."""
+        return self.assembler.details
+
     def feed(self, data: memoryview, sender: Hashable, now: float) -> list[Incoming]:
         """One datagram from `sender` (its address), arrived at `now` (seconds); returns the frames it lets go on."""
         a = self.assembler

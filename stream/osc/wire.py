@@ -259,7 +259,9 @@ class _Chunks:
         self.buf[first : first + count] = values
         self.filled += count
         if self.complete and self.filled != self.buf.shape[0]:
-            self.assembler.drop("wrong_point_count")
+            self.assembler.drop(
+                "wrong_point_count", f"expected {self.buf.shape[0]} points, got {self.filled} in its chunks"
+            )
         return None
 
 
@@ -294,6 +296,7 @@ class FrameAssembler:
         self.max_lost = max_lost
         self.limit = limit
         self.dropped: dict[str, int] = {}
+        self.details: dict[str, str] = {}  # what the first drop of a reason saw, for its log line and the summary
         self.window: Window[_Chunks, tuple] = Window(
             lambda index, item: _Chunks(self, item[0], item[2]),
             self.drop,
@@ -328,8 +331,10 @@ class FrameAssembler:
         """When the last frame was taken (held or handed on)."""
         return self.window.heard
 
-    def drop(self, reason: str) -> None:
+    def drop(self, reason: str, detail: str | None = None) -> None:
         self.dropped[reason] = self.dropped.get(reason, 0) + 1
+        if detail is not None:
+            self.details.setdefault(reason, detail)
 
     def check(self, params: list) -> str | None:
         """Why a ``/face/frame`` message's arguments cannot be a chunk (types, blob, chunk header, index), or None."""
@@ -354,6 +359,9 @@ class FrameAssembler:
             or first + count > self.points
             or (chunks == 1 and count != self.points)
         ):
+            if chunks == 1 or first + count > self.points:
+                got = count if chunks == 1 else f"points up to {first + count}"
+                self.details.setdefault("wrong_point_count", f"expected {self.points} points, got {got}")
             return "wrong_point_count"
         if index < 0:
             return "bad_index"
