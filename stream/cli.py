@@ -149,7 +149,15 @@ def parser() -> argparse.ArgumentParser:
         f"{DEFAULT_LOOKAHEAD_S:g} s at the model's frame rate, 6 frames at 60 fps; with --resume, the state's)",
     )
     run.add_argument(
-        "--realtime", action="store_true", help="push at the take's frame rate (default: as fast as possible)"
+        "--realtime",
+        action="store_true",
+        help="push at the take's frame rate (the default with a live output: --osc-out, --llf-out, --vmc-out, "
+        "--serial; else as fast as possible)",
+    )
+    run.add_argument(
+        "--fast",
+        action="store_true",
+        help="push as fast as possible, a live output too (a receiver then gets the whole take in about a second)"
     )
     run.add_argument(
         "--live",

@@ -256,6 +256,15 @@ def cmd_serve(args, model, state=None, checkpoint=None) -> int:
     return code
 
 
+def paced(args) -> bool:
+    """Whether a replay pushes at the take's rate: ``--realtime``, or a live output (a receiver expects a show's
+    pace, not the whole take in a second), unless ``--fast``."""
+    if args.realtime and args.fast:
+        raise ValueError("--realtime and --fast ask for opposite paces: give one")
+    live = any(getattr(args, name, None) for name in ("osc_out", "llf_out", "vmc_out", "serial"))
+    return bool(args.realtime or (live and not args.fast))
+
+
 def cmd_run(args) -> int:
     from offline.files import check_not_inputs
     from offline.formats import read_take
@@ -273,6 +282,7 @@ def cmd_run(args) -> int:
         args.overwrite,
     )
     check_outputs(args)
+    paced(args)  # --realtime with --fast: one line before anything runs
     model = load_model(args.model, args)
     check_outputs(args, model)
     if args.idle is not None and not args.idle > 0:
@@ -312,7 +322,7 @@ def cmd_run(args) -> int:
                 model,
                 take,
                 args.lookahead,
-                realtime=args.realtime,
+                realtime=paced(args),
                 live=args.live,
                 status=None if args.verbosity < 0 else sys.stderr,
                 sinks=sinks,

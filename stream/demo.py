@@ -16,7 +16,7 @@ from pathlib import Path
 
 from offline.files import check_output_folder
 from offline.options import SAMPLE_REFS, add_settings_arguments, choosing_overrides, sample_path, settings_from
-from stream.commands import DEFAULT_LOOKAHEAD_S, default_lookahead, finish, replay_lookahead
+from stream.commands import DEFAULT_LOOKAHEAD_S, Stop, default_lookahead, finish, replay_lookahead
 from stream.outputs import write_run
 
 DEFAULT_OUT = Path("stream-out")
@@ -73,8 +73,14 @@ def cmd_demo(args) -> int:
         f"{args.lookahead} frames ({1000 * args.lookahead / take.fps:.0f} ms{why})"
     )
     t0 = time.perf_counter()
-    result = replay(model, take, args.lookahead, realtime=not args.fast, status=sys.stderr)
+    with Stop() as stop:  # Ctrl-C: the frames through so far are flushed, and written like a whole run's
+        result = replay(model, take, args.lookahead, realtime=not args.fast, status=sys.stderr, should_stop=stop)
     print(f"  {len(result.plans)} anticipations planned in {time.perf_counter() - t0:.1f} s")
+    through = len(result.positions)
+    if through < take.frames:
+        print(f"  stopped: {through} of the take's {take.frames} frames went through; writing what they gave")
+        # The input cut where the output ends, its layout (a whole CSV's rows) left for a fresh one.
+        take = replace(take, positions=take.positions[:through], meta={})
     if weights:
         weight_demo.write_weight_recording(out, result, take)
         saved = write_run(

@@ -9,6 +9,7 @@ by a file (so it fails for root too). A folder nothing can be written to is a re
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -16,6 +17,7 @@ import socket
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -288,7 +290,7 @@ def test_a_replay_to_a_port_where_nothing_listens_counts_refused_in_the_summary_
     report = tmp_path / "run.json"
     proc = run(
         ["stream", "run", "--model", str(model), "--replay", str(short), "--osc-out", f"127.0.0.1:{port}"]
-        + ["--report", str(report)],
+        + ["--report", str(report), "--fast"],
         env=env_with(tmp_path),
     )
     assert proc.returncode == 0, proc.stderr
@@ -296,3 +298,46 @@ def test_a_replay_to_a_port_where_nothing_listens_counts_refused_in_the_summary_
     assert refused >= 50
     assert f"outputs lost or changed: osc 127.0.0.1:{port} refused {refused}" in proc.stdout
     assert f"osc 127.0.0.1:{port} sent 180 refused {refused}" in proc.stderr  # the status line's last show
+
+
+@pytest.mark.slow
+def test_a_replay_to_a_live_output_goes_at_the_takes_pace_unless_fast(files, tmp_path):
+    # A receiver of --osc-out expects a show, not the whole take in a second: the replay paces at the take's rate
+    # (its 180 frames over at least most of their 3 s; a loaded machine is only slower), and --fast does not.
+    import threading
+
+    model, short = files
+    take = read_take(short)
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", 0))
+    rx.settimeout(5.0)
+    arrivals: list[float] = []
+
+    def listen() -> None:
+        with contextlib.suppress(OSError):
+            while True:
+                rx.recv(65536)
+                arrivals.append(time.monotonic())
+
+    reader = threading.Thread(target=listen, daemon=True)
+    reader.start()
+    argv = [
+        "stream",
+        "run",
+        "--model",
+        str(model),
+        "--replay",
+        str(short),
+        "--osc-out",
+        f"127.0.0.1:{rx.getsockname()[1]}",
+        "-q",
+    ]
+    assert run(argv, env=env_with(tmp_path)).returncode == 0
+    paced = arrivals[-1] - arrivals[0]
+    assert paced >= 0.8 * (take.frames - 1) / take.fps, paced
+    arrivals.clear()
+    assert run([*argv, "--fast"], env=env_with(tmp_path)).returncode == 0
+    assert arrivals  # it went through; how fast is the machine's business
+    rx.close()
+    done = run([*argv, "--fast", "--realtime"], env=env_with(tmp_path))
+    assert done.returncode == 2 and "--realtime and --fast" in done.stderr

@@ -89,6 +89,7 @@ def test_replay_into_llf_out_sends_the_takes_rotations(shared_data, tmp_path):
             str(LOOKAHEAD),
             "--llf-out",
             f"127.0.0.1:{port}",
+            "--fast",
             "-q",
         ],
         cwd=ROOT,

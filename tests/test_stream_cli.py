@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,6 +15,8 @@ from offline.errors import TakeError
 from offline.model import Model
 from stream.cli import main
 from tests.test_stream import synthetic
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture()
@@ -120,6 +123,45 @@ def test_main_job_runs_on_the_bundled_sample(tmp_path):
     report = json.loads((out / "report.json").read_text())
     assert report["targets"]
     assert "anticipations" in proc.stderr
+
+
+@pytest.mark.slow
+def test_the_main_job_interrupted_keeps_what_went_through(tmp_path):
+    # Ctrl-C halfway through the real-time replay: the frames through are flushed and every result is written
+    # (exit 0, as run does), the recording as long as the summary says.
+    import os
+    import re
+    import signal
+    import time
+
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "stream"],
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+    try:
+        for line in proc.stdout:  # calibrated, now replaying in real time (12 s of take)
+            if line.startswith("replaying"):
+                break
+        time.sleep(1.5)
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    through = int(re.search(r"stopped: (\d+) of the take's 720 frames", out).group(1))
+    assert 0 < through < 720
+    folder = tmp_path / "stream-out"
+    for name in ("sample_anticipated.npz", "recording.npz", "report.json", "model.npz", "before_after.png"):
+        assert (folder / name).exists(), name
+    assert read_take(folder / "sample_anticipated.npz").frames == through
+    with np.load(folder / "recording.npz") as rec:
+        assert len(rec["positions"]) == through
 
 
 def test_run_takes_the_method_and_the_default_lookahead(files, capsys):
