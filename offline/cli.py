@@ -13,7 +13,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from offline.errors import TakeError, missing_extra
-from offline.logs import add_verbosity, setup_logging
+from offline.logs import add_verbosity, program, setup_logging
 from offline.options import (
     SAMPLE_REFS,
     add_performer_left,
@@ -34,14 +34,15 @@ def parser() -> argparse.ArgumentParser:
     from offline.formats import described
 
     p = argparse.ArgumentParser(
-        prog="python -m offline",
+        prog=program("offline", "anticipate-offline"),
         description="Insert anticipation before the expressions of a facial take "
         "(Choi, Kim, Lee: Anticipation for Facial Animation, CASA 2004).",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="With no INPUT, runs on the bundled sample take and writes the output take, the report and "
         f"the plots into ./{DEFAULT_OUT}/.\nFormats: {described()}; the output format follows the output "
         "file's suffix (a take of blendshape weights: .csv in the Live Link Face layout of its input, or "
-        ".npz).",
+        ".npz).\nA shoot of takes at once, in parallel (Dask): python -m offline batch TAKES... -o OUTDIR "
+        "(python -m offline batch --help).",
     )
     p.add_argument("input", nargs="?", metavar="INPUT", help="take to read (default: the bundled sample)")
     p.add_argument(

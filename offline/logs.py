@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import sys
+from pathlib import Path
 
 
 def setup_logging(verbosity: int) -> None:
@@ -32,3 +33,9 @@ def add_verbosity(p) -> None:
         const=-1,
         help="warnings and errors only, no status line",
     )
+
+
+def program(module: str, script: str) -> str:
+    """What a usage text calls the command: the console script's name when it was run as one (``anticipate-offline``),
+    else ``python -m MODULE``."""
+    return script if Path(sys.argv[0]).name == script else f"python -m {module}"

@@ -159,6 +159,30 @@ def region_of_component(model: Model, c: int) -> str | None:
     return region_of(names[int(members[0])]) if members.size else None
 
 
+def region_words(region: str) -> str:
+    """A blendshape region's name in words: ``cheeks_nose`` is "cheeks and nose", ``left_eye`` "left eye"."""
+    return "cheeks and nose" if region == "cheeks_nose" else region.replace("_", " ")
+
+
+def who(report: dict, c: int) -> str:
+    """A component in words: ``the mouth (component 0)`` for a blendshape region, else ``component 3``."""
+    region = report["components"][c].get("region")
+    return f"the {region_words(str(region))} (component {c})" if region else f"component {c}"
+
+
+def regions_moved(report: dict, t: dict) -> str:
+    """``" (the mouth and the jaw)"``: the regions of a weight target's participants, "" for points."""
+    names = [report["components"][q].get("region") for q in t.get("participants", [])]
+    names = [region_words(str(n)) for n in names if n]
+    if not names:
+        return ""
+    return (
+        " (the "
+        + (" and the ".join(names) if len(names) < 3 else ", the ".join(names[:-1]) + " and the " + names[-1])
+        + ")"
+    )
+
+
 def summary(report: dict) -> str:
     """A few lines for a person: components, expressions, each target with its window, winner and source."""
     unit = "channels" if report.get("kind") == "weights" else "points"
@@ -173,16 +197,23 @@ def summary(report: dict) -> str:
     for t in report["targets"]:
         s, e = t["window"]
         if t.get("method") == "refined":
+            moved = t.get("channels_moved", t["points_moved"])
             source = (
-                f"winner {t['winner']}, source frame {t['source_frame']:.2f}"
+                f"a pose of component {t['winner']}'s from the bank (its expression at frame {t['source_frame']:.0f})"
                 if t["source_frame"] is not None
-                else f"winner {t['winner']}, counter-pose"
+                else "its own rise mirrored (the counter-pose)"
+            )
+            what = (
+                f", then released: the rise stopped short (aborted at frame {t['aborted']})"
+                if t.get("aborted") is not None
+                else ""
             )
             lines.append(
-                f"  target {s:8.2f}-{e:8.2f} (component {t['trigger']['component']}, wind-up to "
-                f"{t['anticipation_end']:.2f}): {source}, alpha {t['alpha']:.3f} (bound {t['bound']}), "
-                f"{len(t['points_moved'])} {unit}"
-                + (f", aborted at {t['aborted']} (the rise stopped short)" if t.get("aborted") is not None else "")
+                f"  frames {s:.0f}-{e:.0f}: {who(report, t['trigger']['component'])} moves into an expression, its "
+                f"key pose at frame {t['peak']:.0f}; wound up the other way until frame {t['anticipation_end']:.0f} "
+                f"by {source}{what}; "
+                f"{len(moved)} {unit} moved{regions_moved(report, t)} "
+                f"(winner {t['winner']}, alpha {t['alpha']:.3f}, bound {t['bound']})"
             )
             continue
         lines.append(

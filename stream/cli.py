@@ -19,7 +19,7 @@ import argparse
 import sys
 
 from offline.errors import TakeError, missing_extra
-from offline.logs import add_verbosity, setup_logging
+from offline.logs import add_verbosity, program, setup_logging
 from offline.options import add_choosing_arguments, add_performer_left, add_settings_arguments, add_take_budget
 from stream.commands import DEFAULT_LOOKAHEAD_S, LIVE_FILTER, REPLAY_LOOKAHEAD_S, cmd_calibrate, cmd_run, cmd_send
 from stream.demo import DEFAULT_OUT, cmd_demo
@@ -30,7 +30,7 @@ VMC_OUT = "127.0.0.1:39539"  # a VMC Marionette's port (stream.vmc.messages.MARI
 
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog="python -m stream",
+        prog=program("stream", "anticipate-stream"),
         description="Live anticipation for facial capture: frames in, the same frames out a fixed number of "
         "frames later, with anticipation before each expression. With no command, calibrates on "
         f"the bundled sample, replays it in real time and writes the results into ./{DEFAULT_OUT}/.",
@@ -157,7 +157,7 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--fast",
         action="store_true",
-        help="push as fast as possible, a live output too (a receiver then gets the whole take in about a second)"
+        help="push as fast as possible, a live output too (a receiver then gets the whole take in about a second)",
     )
     run.add_argument(
         "--live",

@@ -177,6 +177,9 @@ def resume_options(args, model):
     return state, checkpoint
 
 
+PASSED_WORDS = {"unknown_names": "values of blendshape names the model has not (unknown_names)"}
+
+
 def cmd_serve(args, model, state=None, checkpoint=None) -> int:
     from offline.files import written
     from stream.net import parse_address
@@ -231,7 +234,7 @@ def cmd_serve(args, model, state=None, checkpoint=None) -> int:
         + (f" ({result.aborted} aborted)" if result.aborted else "")
         + (f", {result.takes} takes" if result.takes > 1 else "")
         + f"; dropped: {dropped}"
-        + "".join(f"; passed through: {k.replace('_', ' ')} {v}" for k, v in result.passed.items())
+        + "".join(f"; passed through unanalysed: {v} {PASSED_WORDS.get(k, k)}" for k, v in result.passed.items())
         + describe_sink_errors(sinks)
         + (f"; wrote {', '.join(done)}" if done else ""),
         file=sys.stderr,

@@ -167,14 +167,18 @@ class Driver:
             if LOG.isEnabledFor(logging.INFO):
                 w = e.window
                 peak = e.plan.source_frame
-                source = "the counter-pose" if peak is None else f"source frame {peak:.2f}"
+                source = "its own rise mirrored" if peak is None else f"a pose from the bank (frame {peak:.0f})"
                 LOG.info(
-                    "plan at frame %d: window %.2f-%.2f, winner %d, %s, alpha %.3f",
+                    "plan at frame %d: component %d's expression is wound up the other way over frames %.0f-%.0f "
+                    "by %s (window %.2f-%.2f, winner %d, alpha %.3f)",
                     e.frame,
+                    e.plan.trigger.expression.component,
+                    w.start,
+                    w.anticipation_end,
+                    source,
                     w.start,
                     w.end,
                     e.plan.winner,
-                    source,
                     w.alpha,
                 )
         if self.proc.aborts:

@@ -198,6 +198,9 @@ def test_local_cluster_writes_every_take_as_offline_alone_and_reports_the_broken
     err = capsys.readouterr().err
     assert code == 1
     assert "failed  broken.npz" in err and err.count("\n") >= 6  # a line per take when not on a terminal
+    # What it runs on, as Dask users expect: the local cluster, and its dashboard's link.
+    engine = next(line for line in err.splitlines() if "running on" in line)
+    assert "Dask's local cluster: 2 worker processes" in engine and "dashboard http://127.0.0.1:" in engine, engine
     got = records(out)
     assert sorted(got) == ["broken.npz", "gap.npz", "sample.npz", "synthetic/a.npz", "synthetic/b.csv",
                            "synthetic/deeper/c.c3d"]  # fmt: skip
@@ -319,6 +322,7 @@ def test_a_scheduler_and_a_worker_in_their_own_processes_with_a_model(tmp_path, 
         assert address.startswith("tcp://127.0.0.1:")
         code = batch.main([str(folder), "-o", str(out), "--scheduler", address, "--format", "csv", *options])
     assert code == 1
+    assert f"running on the Dask scheduler at {address}: 1 worker;" in capsys.readouterr().err
     got = records(out)
     assert sorted(got) == ["a.npz", "sample.npz", "sub/b.npz"]
     assert [k for k, r in got.items() if r["status"] == "failed"] == ["sample.npz"]

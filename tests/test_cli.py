@@ -76,7 +76,8 @@ def test_summary_names_targets(tmp_path, capsys):
     code, stdout, _ = run([str(src)], capsys)
     assert code == 0
     assert "3 components" in stdout
-    assert "winner" in stdout and "source frame" in stdout
+    assert "winner" in stdout and "from the bank (its expression at frame" in stdout
+    assert "moves into an expression, its key pose at frame" in stdout  # plain words before the figures
     assert "nothing written" in stdout
 
 

@@ -232,7 +232,8 @@ def test_real_take_through_liblo_vmc_in_and_out(shared_data, tmp_path):
     )
     assert floats.info and floats.info[0][:5] == ["weights", "weight", pytest.approx(model.fps), lookahead, 52]
     assert floats.info[0][8:] == names
-    assert f"{take.frames} frames in, {take.frames} out" in err and "passed through: unknown names" in err, err
+    assert f"{take.frames} frames in, {take.frames} out" in err, err
+    assert f"passed through unanalysed: {take.frames} values of blendshape names the model has not" in err, err
     report = json.loads((tmp_path / "run.json").read_text())
     assert report["passed_through"] == {"unknown_names": take.frames} and report["dropped"] == {}
     assert len(report["targets"]) == len(expected.plans)

@@ -19,6 +19,22 @@ def dask_setup(worker) -> None:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
+def describe(client, cluster, meta: dict) -> str:
+    """What the batch runs on, as a Dask user reads it: the local cluster's workers or the scheduler's address,
+    and the dashboard's link (none without Bokeh, Dask's dashboard server)."""
+    if cluster is None:
+        n = meta["workers"]
+        where = f"the Dask scheduler at {meta['scheduler']}: {n} worker{'' if n == 1 else 's'}"
+    else:
+        gb = meta["memory_limit_bytes"] / 1e9
+        where = f"Dask's local cluster: {meta['workers']} worker processes, 1 thread and {gb:.1f} GB each"
+    try:
+        import bokeh  # noqa: F401  # Dask serves its dashboard with it
+    except ModuleNotFoundError:
+        return where + "; no dashboard (pip install bokeh)"
+    return where + f"; dashboard {client.dashboard_link}"
+
+
 def start(args: argparse.Namespace):
     """(client, cluster or None, what batch.json records about them)."""
     import dask

@@ -54,6 +54,8 @@ def run(args: argparse.Namespace, records: list[dict], job: dict, model: str | N
         try:
             client, cluster, meta["engine"] = engine.start(args) if todo else (None, None, None)
             marks = [time.perf_counter()]  # the engine is up, the takes are done, the engine is down
+            if client is not None and args.verbosity >= 0:
+                print(f"{PROG}: running on {engine.describe(client, cluster, meta['engine'])}", file=sys.stderr)
         except KeyboardInterrupt:
             print(f"{PROG}: interrupted while starting", file=sys.stderr)
             return 130
@@ -118,5 +120,6 @@ def _finish(records: list[dict], outdir: Path, cancelled: bool, quiet: bool) -> 
         print(f"{PROG}: interrupted: {text}; {outdir / SUMMARY_JSON} lists what was done", file=sys.stderr)
         return 130
     if not quiet:
-        print(f"{len(records)} takes: {text}; wrote {outdir / SUMMARY_JSON} and {outdir / SUMMARY_CSV}")
+        takes = "1 take" if len(records) == 1 else f"{len(records)} takes"
+        print(f"{takes}: {text}; wrote {outdir / SUMMARY_JSON} and {outdir / SUMMARY_CSV}")
     return 1 if counts["failed"] else 0
