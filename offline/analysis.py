@@ -8,6 +8,7 @@ bank keeps a take's complete expressions (8). A numerical failure becomes a Take
 from __future__ import annotations
 
 import contextlib
+import logging
 from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 
@@ -27,11 +28,13 @@ from offline.graph.segments import Expression, Segment, expressions
 from offline.model import Model
 from offline.model_fit import check_fits
 from offline.pca import CovarianceOverflowError, moving_points, neutral_pose, principal_directions
-from offline.regions import channel_bounds, in_regions, is_weight_units, region_components
+from offline.regions import apply_gains, channel_bounds, gain_factors, in_regions, is_weight_units, region_components
 from offline.rise import ArrayView, largest_size, whole_rise_peak
 from offline.settings import Refinements, Settings
-from offline.stabilize import RigidMotion, check_references, kabsch, stabilise
+from offline.stabilize import HEAD_MOTION, RigidMotion, check_references, head_motion, kabsch, rigid_points, stabilise
 from offline.take import Take
+
+LOG = logging.getLogger("offline")
 
 
 @dataclass
@@ -92,6 +95,12 @@ def _learn_model(take: Take, settings: Settings, consume: bool = False) -> tuple
         raise TakeError(take.source, "an antagonist table (--antagonists) applies to a take of blendshape weights")
     if settings.stabilize and is_weight_units(take.units):
         raise TakeError(take.source, "stabilisation (step 1) does not apply to a take of blendshape weights")
+    if settings.region_gains:
+        if not is_weight_units(take.units):
+            raise TakeError(take.source, "a gain per region (--gain) applies to a take of blendshape weights")
+        x = _gain(x, take, take.names, settings.region_gains, consume)
+    if not settings.stabilize and not is_weight_units(take.units):
+        _suggest_references(take, x, analysed)
     if settings.stabilize:
         ref_index = _reference_indices(take, settings.stabilize, analysed)
         reference = neutral_pose(x[:, ref_index], settings.neutral)
@@ -212,6 +221,8 @@ def analyse_fitted(take: Take, model: Model, consume: bool = False) -> Analysis:
             f"component {int(model.label[n])} needs it",
         )
     motion = None
+    if model.settings.region_gains:
+        x = _gain(x, take, model.names, model.settings.region_gains, consume)
     if model.reference is not None:
         missing = [take.point_name(int(n)) for n in model.reference_index if not analysed[n]]
         if missing:
@@ -237,6 +248,39 @@ def _fill(take: Take, max_gap_s: float = 0.25) -> tuple[np.ndarray, np.ndarray, 
     work = gaps.positions
     work[:, ~gaps.analysed] = 0.0
     return work, gaps.analysed, list(gaps.filled)
+
+
+def _gain(x: np.ndarray, take: Take, names: list[str] | None, gains, consume: bool) -> np.ndarray:
+    """``--gain`` on the weights ``x`` (T, N, 3) (`offline.regions.apply_gains`): in place when ``x`` is a copy
+    or ``consume`` lets the take's own memory be worked in, else on a copy."""
+    factors = gain_factors(names, gains)
+    if factors is None:
+        return x
+    if x is take.positions and not consume:
+        x = x.copy()
+    apply_gains(x, factors)
+    return x
+
+
+def _suggest_references(take: Take, x: np.ndarray, analysed: np.ndarray) -> None:
+    """A marker take learned without stabilisation whose head moves: a warning naming the points that kept their
+    distances best in it, as references to check and pass (`offline.stabilize.rigid_points`)."""
+    index = rigid_points(x, analysed)
+    if index.size < 3:
+        return
+    moved = head_motion(x, index)
+    if moved <= HEAD_MOTION:
+        return
+    names = ",".join(take.point_name(int(n)) for n in index)
+    LOG.warning(
+        "%s: no --stabilize: the head moves %.1f%% of the face's size on average and its motion stays in the "
+        "components; the points that kept their distances best here are %s (if they are on the skull, not the jaw "
+        "or brows: --stabilize %s)",
+        take.source or "the take",
+        100.0 * moved,
+        names,
+        names,
+    )
 
 
 def _reference_indices(take: Take, refs: tuple[str, ...], analysed: np.ndarray) -> np.ndarray:

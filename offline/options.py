@@ -20,7 +20,7 @@ from offline.errors import TakeError
 from offline.filtering import KINDS, FilterSpec
 from offline.graph.segments import Thresholds
 from offline.pca import parse_neutral
-from offline.regions import read_antagonists
+from offline.regions import parse_region_gains, read_antagonists
 from offline.settings import METHODS, Refinements, Settings
 
 SAMPLE = "animface_cheeks_sample.npz"
@@ -91,6 +91,16 @@ def add_settings_arguments(p: argparse.ArgumentParser) -> None:
         type=_neutral,
         default=0,
         help="neutral pose: a frame, a range A:B (mean), or 'median' (default: %(default)s)",
+    )
+    g.add_argument(
+        "--gain",
+        dest="region_gains",
+        action="append",
+        metavar="REGION=K",
+        default=None,
+        help="blendshape takes: a region's weights times K before anything else, at most 1 unless they were "
+        "(more expressive: mouth=1.3; all=K for every region; repeat for more regions); kept in the model, so a "
+        "live run applies it too",
     )
     g.add_argument(
         "--antagonists",
@@ -347,6 +357,7 @@ def settings_from(args: argparse.Namespace, default_refs: str | None = None) -> 
         stabilize=stabilize,
         neutral=args.neutral,
         antagonists=read_antagonists(args.antagonists) if args.antagonists else None,
+        region_gains=parse_region_gains(getattr(args, "region_gains", None)),
         max_gap_s=args.max_gap,
         filter=FilterSpec(
             kind=args.filter, gains=tuple(args.gains), sigma=args.sigma, min_cutoff=args.min_cutoff, beta=args.beta

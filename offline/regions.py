@@ -305,3 +305,55 @@ class WeightBounds:
         """A frame of the paper's whole-face blend: channels in no component back to ``x_f_u``, the rest clipped."""
         out[self.still] = x_f_u[self.still]
         self.clip(out, self.moving)
+
+
+RegionGains = tuple[tuple[str, float], ...]  # (region, K): its channels' weights times K (a model's settings)
+MAX_REGION_GAIN = 10.0
+
+
+def parse_region_gains(texts: list[str] | tuple[str, ...] | None) -> RegionGains:
+    """``["mouth=1.5", "brows=0.8"]`` (``--gain REGION=K``, each region once) as ``(("mouth", 1.5), ...)``, or
+    ValueError naming the text: a region of B1's (`offline.blendshapes.REGIONS`, or ``all``) and a gain in
+    ``(0, MAX_REGION_GAIN]``."""
+    from offline.blendshapes import REGIONS
+
+    out: dict[str, float] = {}
+    for text in texts or ():
+        region, sep, value = str(text).partition("=")
+        region = region.strip()
+        try:
+            k = float(value) if sep else math.nan
+        except ValueError:
+            k = math.nan
+        if region not in REGIONS and region != "all":
+            raise ValueError(f"--gain {text}: {region!r} is no region (regions: all, {', '.join(REGIONS)})")
+        if not 0.0 < k <= MAX_REGION_GAIN:
+            raise ValueError(f"--gain {text}: the gain must be a number in (0, {MAX_REGION_GAIN:g}], as REGION=K")
+        if region in out:
+            raise ValueError(f"--gain {text}: {region!r} is given twice")
+        out[region] = k
+    return tuple(out.items())
+
+
+def gain_factors(names: list[str] | None, gains: RegionGains) -> np.ndarray | None:
+    """Each channel's factor (N,) for these gains (a region's own, else ``all``'s; gaze and names of no region keep
+    1: they are no expression), or None when every factor is 1."""
+    from offline.blendshapes import canonical, region_of
+
+    if not gains or names is None:
+        return None
+    table = dict(gains)
+    out = np.ones(len(names))
+    for n, name in enumerate(names):
+        region = region_of(canonical(name) or name)
+        if region is None or region == "gaze":
+            continue
+        out[n] = table.get(region, table.get("all", 1.0))
+    return None if (out == 1.0).all() else out
+
+
+def apply_gains(x: np.ndarray, factors: np.ndarray) -> None:
+    """``--gain`` on weights ``x`` (T, N, 3) or (N, 3), in place: ``min(K w, max(1, w))`` (a gain never takes a
+    weight past 1 that was not already; a missing sample stays missing)."""
+    w = x[..., 0]
+    np.minimum(w * factors, np.maximum(w, 1.0), out=w)

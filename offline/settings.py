@@ -9,7 +9,7 @@ from typing import TypeGuard
 
 from offline.filtering import FilterSpec
 from offline.graph.segments import Thresholds
-from offline.regions import AntagonistTable, parse_antagonists
+from offline.regions import AntagonistTable, RegionGains, parse_antagonists, parse_region_gains
 
 # Bounds on what settings may imply (a tampered or mistyped model must not make the stream allocate terabytes).
 MAX_SECONDS = 600.0  # every duration setting: 10 minutes at most
@@ -133,7 +133,8 @@ class Settings:
     """Every choice of SPEC steps 1-12, with SPEC.md's defaults.
 
     Learning: ``stabilize`` (reference points, names or indices), ``neutral`` (frame, ``(a, b)`` range or
-    ``"median"``), ``antagonists`` (a blendshape take's overrides of the default antagonist table, S3; None:
+    ``"median"``), ``region_gains`` (``--gain``: a blendshape region's weights times K, before everything else),
+    ``antagonists`` (a blendshape take's overrides of the default antagonist table, S3; None:
     the default), ``filter``, ``static_ratio``, ``theta`` (degrees), ``linkage``, ``connectivity``, ``knn``
     and the segment ``thresholds``. Choosing and blending: ``select``, ``vote_weight``, ``w1``, ``w2``,
     ``eps_s``, ``ratio`` (rho) and ``max_gain``; ``method`` (``"refined"``, the default, or ``"paper"``,
@@ -143,6 +144,7 @@ class Settings:
     stabilize: tuple[str, ...] = ()
     neutral: int | tuple[int, int] | str = 0
     antagonists: AntagonistTable | None = None
+    region_gains: RegionGains = ()
     filter: FilterSpec = field(default_factory=FilterSpec)
     static_ratio: float = 0.05
     theta: float = 20.0
@@ -166,6 +168,9 @@ class Settings:
         if self.antagonists is not None:  # checked and made tuples as a saved model will read it back
             as_json = {r: [list(a), list(b)] for r, a, b in self.antagonists}
             object.__setattr__(self, "antagonists", parse_antagonists(as_json, "antagonists"))
+        if self.region_gains:  # checked as --gain texts, as a saved model will read them back
+            texts = [f"{r}={k!r}" for r, k in self.region_gains]
+            object.__setattr__(self, "region_gains", parse_region_gains(texts))
         th = self.thresholds
         checks = [
             (self.linkage in ("seed", "chain"), f"linkage must be 'seed' or 'chain', got {self.linkage!r}"),
@@ -224,6 +229,7 @@ class Settings:
         d["refined"] = self.refined.to_json()
         d["stabilize"] = list(self.stabilize)
         d["antagonists"] = None if self.antagonists is None else {r: [list(a), list(b)] for r, a, b in self.antagonists}
+        d["region_gains"] = {r: k for r, k in self.region_gains}
         d["neutral"] = list(self.neutral) if isinstance(self.neutral, tuple) else self.neutral
         return d
 
@@ -266,6 +272,10 @@ class Settings:
         out["neutral"] = neutral
         if d.get("antagonists") is not None:
             out["antagonists"] = parse_antagonists(d["antagonists"], "the settings")
+        gains = d.get("region_gains") or {}  # a model saved before --gain had none
+        if not isinstance(gains, dict) or not all(isinstance(k, str) and is_number(v) for k, v in gains.items()):
+            raise ValueError(f"region_gains must map regions to numbers, got {gains!r}")
+        out["region_gains"] = parse_region_gains([f"{r}={float(k)!r}" for r, k in gains.items()])
         return cls(**out)
 
 

@@ -86,3 +86,64 @@ def unstabilise(positions: np.ndarray, motion: RigidMotion, out: np.ndarray | No
         part = positions[sl] - motion.target_centroid
         out[sl] = np.einsum("tji,tnj->tni", motion.rotation[sl], part) + motion.centroid[sl, None, :]
     return out
+
+
+RIGID_COUNT = 4  # reference points a suggestion names
+RIGID_SPREAD = 0.25  # of the face's size: the least distance between two suggested points
+HEAD_MOTION = 0.01  # of the face's size: the mean displacement of the head's motion worth a warning
+
+
+def rigid_points(x: np.ndarray, analysed: np.ndarray, frames: int = 40, most: int = 200) -> np.ndarray:
+    """The analysed points of ``x`` (T, N, 3) that move most as one rigid body (the skull's: forehead, nose
+    bridge): `RIGID_COUNT` points, at least `RIGID_SPREAD` of the face's size apart, whose distances to each
+    other vary least over the take (their standard deviation over the mean, over at most ``frames`` frames of it
+    and ``most`` points of it, evenly spaced). The pair that varies least first, then, one at a time, the point
+    whose largest variation to those chosen is least. Empty when fewer than 3 points qualify."""
+    t_idx = np.unique(np.linspace(0, x.shape[0] - 1, min(frames, x.shape[0])).round().astype(np.int64))
+    sample = x[t_idx]
+    cand = np.flatnonzero(analysed & np.isfinite(sample).all(axis=(0, 2)))
+    if cand.size > most:
+        cand = cand[np.unique(np.linspace(0, cand.size - 1, most).round().astype(np.int64))]
+    if cand.size < 3:
+        return np.empty(0, dtype=np.int64)
+    p = sample[:, cand]
+    d = np.linalg.norm(p[:, :, None, :] - p[:, None, :, :], axis=3)  # (F, M, M)
+    mean = d.mean(axis=0)
+    size = float(np.ptp(p.reshape(-1, 3), axis=0).max())
+    with np.errstate(invalid="ignore", divide="ignore"):
+        vary = d.std(axis=0) / mean
+    far = mean >= RIGID_SPREAD * size
+    vary = np.where(far & np.isfinite(vary), vary, np.inf)
+    np.fill_diagonal(vary, np.inf)
+    a, b = np.unravel_index(int(np.argmin(vary)), vary.shape)
+    if not np.isfinite(vary[a, b]):
+        return np.empty(0, dtype=np.int64)
+    chosen = [int(a), int(b)]
+    while len(chosen) < RIGID_COUNT:
+        worst = vary[:, chosen].max(axis=1)
+        worst[chosen] = np.inf
+        best = int(np.argmin(worst))
+        if not np.isfinite(worst[best]):
+            break
+        chosen.append(best)
+    return cand[np.array(chosen)] if len(chosen) >= 3 else np.empty(0, dtype=np.int64)
+
+
+def head_motion(x: np.ndarray, index: np.ndarray, frames: int = 200, most: int = 200) -> float:
+    """How far the rigid motion of the points ``index`` moves the face, on average over frames and points, as a
+    share of the face's size (its median frame's largest extent): what stabilising on them would remove. Read on
+    at most ``frames`` frames and ``most`` points of ``x`` (T, N, 3), evenly spaced."""
+    t_idx = np.unique(np.linspace(0, x.shape[0] - 1, min(frames, x.shape[0])).round().astype(np.int64))
+    xs = x[t_idx]
+    ok = np.isfinite(xs[:, index]).all(axis=(1, 2))
+    pts = np.flatnonzero(np.isfinite(xs[ok]).all(axis=(0, 2)))
+    if ok.sum() < 2 or pts.size == 0:
+        return 0.0
+    pts = pts[np.unique(np.linspace(0, pts.size - 1, min(most, pts.size)).round().astype(np.int64))]
+    xs = xs[ok]
+    reference = np.median(xs[:, index], axis=0)
+    motion = kabsch(xs[:, index], reference)
+    face = xs[:, pts]
+    still = stabilise(face, motion)
+    size = float(np.ptp(np.median(face, axis=0), axis=0).max()) or 1.0
+    return float(np.linalg.norm(still - face, axis=2).mean()) / size

@@ -94,6 +94,8 @@ class Take:
         out = []
         for r in refs:
             r = str(r)
+            if self.names is None and r.startswith("#"):  # as messages name an unnamed point
+                r = r[1:]
             if self.names is not None and r in self.names:
                 out.append(self.names.index(r))
             elif r.lstrip("-").isdigit() and 0 <= int(r) < self.points:

@@ -29,6 +29,7 @@ from offline.cli import main as offline_main  # noqa: E402
 from offline.cli import parser as offline_parser  # noqa: E402
 from offline.formats import read_take, write_take  # noqa: E402
 from offline.options import sample_path  # noqa: E402
+from offline.pipeline import anticipate  # noqa: E402
 from tools import bench_batch  # noqa: E402
 from tools import bench_offline as bench  # noqa: E402
 
@@ -117,7 +118,7 @@ def test_batch_takes_and_applies_every_option_of_python_m_offline(tmp_path, monk
     def flags(p):
         return {s for a in p._actions for s in a.option_strings}
 
-    layout = {"-o", "--output", "--report", "--plots", "--save-model"}
+    layout = {"-o", "--output", "--report", "--plots", "--save-model", "--overwrite"}
     assert flags(offline_parser()) - layout <= flags(batch.parser())
     assert {a.dest for a in offline_parser()._actions} - set(batch.LAYOUT) <= batch.applied()
     # An option python -m offline gains before run_take applies it is refused, not ignored.
@@ -252,6 +253,17 @@ def test_a_folder_of_point_and_weight_takes_goes_through_one_batch(shared_data, 
     for record in got.values():
         assert_as_offline_alone(record, tmp_path, capsys)
     no_temporaries(out)
+    # --stabilize names the markers' references: the weight takes go on without them, each said in its record.
+    again = tmp_path / "again"
+    refs = "0,1,2,3"
+    assert batch.main([str(folder), "-o", str(again), "--workers", "2", "--stabilize", refs, "--format", "npz"]) == 0
+    capsys.readouterr()
+    got = records(again)
+    assert all(r["status"] == "ok" for r in got.values()), got
+    assert "--stabilize applies to the marker takes" in got["phone/slate.csv"]["warning"]
+    assert not got["markers.npz"].get("warning")
+    stable = anticipate(read_take(folder / "markers.npz"), stabilize=tuple(refs.split(",")))
+    np.testing.assert_array_equal(read_take(again / "markers.npz").positions, stable.positions)
 
 
 @pytest.mark.slow

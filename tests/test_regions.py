@@ -304,3 +304,60 @@ def test_two_regions_acting_at_once_are_each_anticipated_and_keep_to_their_chann
         np.testing.assert_allclose(out, off.positions, rtol=0, atol=1e-12)
         if lookahead == 60:
             assert len({p.trigger.expression.component for p in off.plans if p.window.onset < 160}) == 2
+
+
+def test_a_region_gain_scales_its_weights_before_everything_live_too(tmp_path):
+    # --gain brows=1.5: the brows' weights times 1.5 (never past 1 unless they were), computed here from the
+    # take; the jaw's as they were; kept in the model; the stream applies it as offline does, held samples too.
+    from offline.filtering import FilterSpec
+    from offline.regions import parse_region_gains
+
+    w, names = brows_and_jaw()
+    w[:, 2] = np.where(np.arange(len(w)) % 97 == 0, 0.99, w[:, 2])  # a few near 1: the gain stops them at 1
+    w[[40, 41, 300], 2] = np.nan
+    take = weight_take(w, names)
+    gains = parse_region_gains(["brows=1.5"])
+    model = offline.learn(take, filter=FilterSpec("none"), region_gains=gains)
+    res = offline.anticipate(take, model)
+    want = w.copy()
+    want[:, :5] = np.minimum(1.5 * w[:, :5], np.maximum(w[:, :5], 1.0))
+    ok = np.isfinite(w).all(axis=1)
+    np.testing.assert_allclose(res.analysis.x_f[ok, :, 0], want[ok], rtol=0, atol=1e-12)
+    assert np.nanmax(res.analysis.x_f[:, :5, 0]) <= 1.0 + 1e-12
+    np.testing.assert_array_equal(take.positions[:, :, 0][ok], w[ok])  # the take itself untouched
+    model.save(tmp_path / "m.npz")
+    again = Model.load(tmp_path / "m.npz")
+    assert again.settings.region_gains == (("brows", 1.5),)
+    for lookahead in (6, 60):
+        off = offline.anticipate(take, again, horizon=lookahead)
+        proc = Processor(again, lookahead)
+        out = np.concatenate([proc.push(take.positions), proc.close()])
+        np.testing.assert_allclose(out, off.positions, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("texts", "problem"),
+    [
+        (["mouth"], "the gain must be a number"),
+        (["nose=2"], "'nose' is no region"),
+        (["mouth=0"], "the gain must be a number in (0, 10]"),
+        (["mouth=nan"], "the gain must be a number"),
+        (["mouth=1.2", "mouth=1.3"], "given twice"),
+    ],
+)
+def test_a_gain_that_is_no_region_and_number_is_one_line(texts, problem):
+    from offline.regions import parse_region_gains
+
+    with pytest.raises(ValueError, match=None) as err:
+        parse_region_gains(texts)
+    assert problem in str(err.value) and str(err.value).startswith("--gain ")
+
+
+def test_a_gain_on_a_marker_take_is_refused_naming_it():
+    from offline.regions import parse_region_gains
+
+    x = np.zeros((50, 4, 3))
+    x[:, :, 0] = np.arange(4)[None]
+    x[:, 0, 1] = np.sin(np.arange(50) / 5.0)
+    with pytest.raises(TakeError, match="applies to a take of blendshape weights"):
+        offline.learn(Take(x, FPS, source="markers.npz"), region_gains=parse_region_gains(["all=1.2"]))

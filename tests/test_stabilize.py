@@ -162,3 +162,32 @@ def test_pipeline_stabilisation_round_trip():
     for p in head.plans:
         inside[p.window.frames(frames)] = True
     np.testing.assert_allclose(head.positions[~inside], moved[~inside], atol=1e-9)
+
+
+def test_a_marker_take_learned_without_references_suggests_its_rigid_points(caplog):
+    # The face above with head motion: its four head points are the only ones whose distances to each other never
+    # change, so they are the suggestion; the motion they would remove is large enough to warn about, and with
+    # --stabilize given (or no head motion) nothing is said.
+    import logging
+
+    from offline.pipeline import learn
+    from offline.stabilize import HEAD_MOTION, head_motion, rigid_points
+
+    x, names = face_take()
+    t = np.arange(x.shape[0])
+    rot = np.stack([rotation_about_z(0.3 * np.sin(2 * np.pi * k / x.shape[0])) for k in t])
+    moved = np.einsum("tij,tnj->tni", rot, x) + np.stack([0.05 * t, 0 * t, 0 * t], axis=1)[:, None, :]
+    analysed = np.ones(x.shape[1], dtype=bool)
+    assert sorted(names[n] for n in rigid_points(moved, analysed)) == ["h0", "h1", "h2", "h3"]
+    assert head_motion(moved, rigid_points(moved, analysed)) > HEAD_MOTION
+    assert head_motion(x, rigid_points(x, analysed)) < 1e-12  # the head still: nothing to remove
+    none = FilterSpec(kind="none")
+    with caplog.at_level(logging.WARNING, logger="offline"):
+        learn(Take(moved, 30.0, names, source="moved.npz"), filter=none)
+    (line,) = [r.getMessage() for r in caplog.records if "no --stabilize" in r.getMessage()]
+    assert line.startswith("moved.npz: no --stabilize") and "h0" in line and "h3" in line
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="offline"):
+        learn(Take(moved, 30.0, names), filter=none, stabilize=("h0", "h1", "h2", "h3"))
+        learn(Take(x, 30.0, names), filter=none)
+    assert not [r for r in caplog.records if "no --stabilize" in r.getMessage()]

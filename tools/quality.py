@@ -107,6 +107,7 @@ from offline.filtering import KINDS, FilterSpec
 from offline.graph.projection import animation_graphs
 from offline.options import SAMPLE_REFS, sample_path
 from offline.pipeline import Result, anticipate
+from offline.regions import parse_region_gains
 from offline.stabilize import stabilise
 from offline.take import Take
 from tools.common import SHARED_DATA, add_common_arguments, parse_refs, run_meta, tool_parser, write_json
@@ -992,13 +993,20 @@ def weight_goals(m: dict) -> dict[str, bool]:
 
 
 def run(
-    take: Take, refs: tuple[str, ...], method: str, horizon: int | None = None, filt: FilterSpec | None = None
+    take: Take,
+    refs: tuple[str, ...],
+    method: str,
+    horizon: int | None = None,
+    filt: FilterSpec | None = None,
+    gains: tuple = (),
 ) -> tuple[dict, Result]:
     """Anticipate ``take`` with ``method`` (as the live processor with lookahead ``horizon`` decides, when
     given; learned with the filter ``filt``, else the default) and measure it; the figures (with ``seconds``,
-    ``components``, ``skipped``) and the result."""
+    ``components``, ``skipped``) and the result; ``gains`` the ``--gain`` of a blendshape take."""
     if is_weights(take):
-        return run_weights(take, method, horizon, filt)
+        return run_weights(take, method, horizon, filt, gains)
+    if gains:
+        raise TakeError(take.source, "a gain per region (--gain) applies to a take of blendshape weights")
     t0 = time.perf_counter()
     res = anticipate(take, stabilize=refs, method=method, horizon=horizon, filter=filt or FilterSpec())
     seconds = time.perf_counter() - t0
@@ -1048,11 +1056,11 @@ def _finish(out: dict, res: Result, seconds: float, verdict) -> None:
 
 
 def run_weights(
-    take: Take, method: str, horizon: int | None = None, filt: FilterSpec | None = None
+    take: Take, method: str, horizon: int | None = None, filt: FilterSpec | None = None, gains: tuple = ()
 ) -> tuple[dict, Result]:
     """:func:`run` for a blendshape take: measured in weight space (`weight_metrics`), no stabilisation."""
     t0 = time.perf_counter()
-    res = anticipate(take, method=method, horizon=horizon, filter=filt or FilterSpec())
+    res = anticipate(take, method=method, horizon=horizon, filter=filt or FilterSpec(), region_gains=gains)
     seconds = time.perf_counter() - t0
     a, m, rep = res.analysis, res.model, res.report
     keep = a.analysed
@@ -1084,7 +1092,12 @@ def run_weights(
 
 
 def measure_take(
-    path: Path, refs: tuple[str, ...], fps: float | None, horizon: int | None = None, filt: FilterSpec | None = None
+    path: Path,
+    refs: tuple[str, ...],
+    fps: float | None,
+    horizon: int | None = None,
+    filt: FilterSpec | None = None,
+    gains: tuple = (),
 ) -> dict:
     """Both methods on one take: ``{take, kind, frames, points, fps, stabilize, methods: {method: figures}}``
     (``kind``: "points", or "weights" for a blendshape take, measured by :func:`run_weights`)."""
@@ -1105,7 +1118,7 @@ def measure_take(
     }
     for method in METHODS:
         try:
-            row["methods"][method], _ = run(take, refs, method, horizon, filt)
+            row["methods"][method], _ = run(take, refs, method, horizon, filt, gains)
         except (TakeError, OSError):
             raise
         except Exception as exc:  # a method that breaks on a take is a finding, not a crash of the benchmark
@@ -1371,6 +1384,14 @@ def main(argv: list[str] | None = None) -> int:
         default=FilterSpec().kind,
         help="the filter the model is learned with (oneeuro: the causal one a live show runs; default: %(default)s)",
     )
+    p.add_argument(
+        "--gain",
+        dest="region_gains",
+        action="append",
+        metavar="REGION=K",
+        default=None,
+        help="blendshape takes: a region's weights times K first, as python -m offline --gain (repeat for more)",
+    )
     add_common_arguments(
         p,
         stabilize={"help": "reference points of the takes given, comma-separated names or indices (default: none)"},
@@ -1379,6 +1400,10 @@ def main(argv: list[str] | None = None) -> int:
         check={"help": f"exit 1 when a {GATED} goal fails"},
     )
     args = p.parse_args(argv)
+    try:
+        gains = parse_region_gains(args.region_gains)
+    except ValueError as exc:
+        p.error(str(exc))
     if args.takes:
         refs = parse_refs(args.stabilize)
         jobs = [(Path(t), refs, args.fps) for t in args.takes]
@@ -1395,7 +1420,7 @@ def main(argv: list[str] | None = None) -> int:
     rows, errors = [], 0
     for path, refs, fps in jobs:
         try:
-            rows.append(measure_take(path, refs, fps, args.horizon, FilterSpec(kind=args.filter)))
+            rows.append(measure_take(path, refs, fps, args.horizon, FilterSpec(kind=args.filter), gains))
         except (TakeError, ValueError, OSError) as exc:
             text = str(exc)
             print(f"error: {text}" if str(path) in text else f"error: {path}: {text}", file=sys.stderr)

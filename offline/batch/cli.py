@@ -21,7 +21,7 @@ from offline.formats import suffixes
 from offline.options import CHOOSING, REFINED_OPTIONS, add_settings_arguments
 
 # The options of python -m offline that the batch's layout replaces: the input, the outputs, plots and models.
-LAYOUT = ("help", "input", "output", "report", "plots", "save_model")
+LAYOUT = ("help", "input", "output", "report", "plots", "save_model", "overwrite")  # OUTDIR: no input written over
 # Those run_take applies besides the settings and the choosing options.
 APPLIED = (
     "model",

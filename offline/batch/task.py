@@ -23,6 +23,7 @@ from offline.formats.common import atomic_output, one_line
 from offline.model import Model
 from offline.options import CHOOSING, REFINED_OPTIONS, load_model
 from offline.pipeline import anticipate
+from offline.regions import is_weight_units
 from offline.settings import Settings
 
 
@@ -71,6 +72,12 @@ def run_take(source: str, outputs: dict[str, str], job: dict, model: str | None 
             summary["warning"] = f"{take.fps:g} fps from the file's timestamps; pass --fps if that is wrong"
         chosen = model_with(model, job["choosing"]) if model is not None else None
         settings = None if chosen is not None else Settings.from_json(job["settings"])
+        if settings is not None and settings.stabilize and is_weight_units(take.units):
+            # --stabilize over a shoot of markers and weights: the references are the markers'; weights have no
+            # head motion to remove (their rotations are apart), so they go on without them.
+            settings = replace(settings, stabilize=())
+            note = "--stabilize applies to the marker takes, not to this take of blendshape weights"
+            summary["warning"] = f"{summary['warning']}; {note}" if summary.get("warning") else note
         result = anticipate(
             take,
             chosen,

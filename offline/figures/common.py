@@ -47,8 +47,11 @@ def save_figure(fig: Figure, path: Path) -> Path:
     return path
 
 
-def points_text(n: int) -> str:
-    """``"1 pt"`` or ``"n pts"``: a component's size in a label."""
+def points_text(n: int, model=None) -> str:
+    """A component's size in a label: ``"1 pt"`` or ``"n pts"``; for a blendshape model (``model.upper`` set), its
+    channels, ``"1 ch"`` or ``"n ch"``."""
+    if model is not None and getattr(model, "upper", None) is not None:
+        return f"{n} ch"
     return f"{n} pt" if n == 1 else f"{n} pts"
 
 

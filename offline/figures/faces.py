@@ -116,7 +116,8 @@ def plot_components(model: Model, path: Path) -> Path:
             bbox={"boxstyle": "round,pad=0.15", "fc": colour(c), "ec": "none"},
         )
     handles: list = [
-        Patch(color=colour(c), label=f"{c}: {points_text(model.members(c).size)}") for c in range(model.components)
+        Patch(color=colour(c), label=f"{c}: {points_text(model.members(c).size, model)}")
+        for c in range(model.components)
     ]
     handles.append(Line2D([], [], ls="", marker="o", color=STATIC, label=f"static ({int(static.sum())})"))
     if flat.any():

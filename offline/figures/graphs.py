@@ -85,7 +85,7 @@ def plot_graphs(result: Result, path: Path) -> Path:
         for x in an.expressions[c]:
             ax.plot(x.peak, x.value, "o", ms=5, mec="k", mew=0.8, mfc=colour(c) if x.complete else "white")
         ax.set_ylabel(
-            f"G_{c}\n{points_text(m.members(c).size)}\nA={m.amplitude[c]:.3g}",
+            f"G_{c}\n{points_text(m.members(c).size, m)}\nA={m.amplitude[c]:.3g}",
             rotation=0,
             ha="right",
             va="center",
@@ -260,7 +260,7 @@ def plot_target(result: Result, i: int, after: np.ndarray, path: Path, t: dict |
     top.plot(x, before[lo : hi + 1, c], color="0.35", ls="--", lw=1.2)
     top.plot(x, after[lo : hi + 1, c], color=colour(c), lw=2.0)
     role = "trigger and winner" if c == winner else "trigger"
-    top.set_ylabel(f"G_{c} ({role})\n{points_text(result.model.members(c).size)}", fontsize=9)
+    top.set_ylabel(f"G_{c} ({role})\n{points_text(result.model.members(c).size, result.model)}", fontsize=9)
     handles = [
         Line2D([], [], color="0.35", ls="--", lw=1.2, label="before (X_f)"),
         Line2D([], [], color=colour(c), lw=2.0, label="after (output)"),
@@ -354,7 +354,11 @@ def plot_overview(result: Result, after: np.ndarray, name: str, path: Path) -> P
                 fontsize=7,
             )
         ax.set_ylabel(
-            f"G_{c}\n{points_text(result.model.members(c).size)}", rotation=0, ha="right", va="center", fontsize=8
+            f"G_{c}\n{points_text(result.model.members(c).size, result.model)}",
+            rotation=0,
+            ha="right",
+            va="center",
+            fontsize=8,
         )
         ax.tick_params(labelsize=7)
         ax.margins(y=0.15)  # room for the target ids by the markers

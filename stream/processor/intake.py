@@ -14,6 +14,7 @@ import numpy as np
 
 from offline.gaps import hold_frame
 from offline.model import Model
+from offline.regions import apply_gains, gain_factors
 from offline.stabilize import RigidMotion, kabsch, stabilise, unstabilise
 from stream.processor.ring import Ring, RingState
 
@@ -75,27 +76,33 @@ class Intake:
         if self.stabilising:
             self.ref_index = model.reference_index
             self.ref_centroid = self.reference.mean(axis=0)
+        # --gain (a blendshape model's): each channel's factor, applied as offline applies it to a take
+        self.gains = gain_factors(model.names, model.settings.region_gains) if model.settings.region_gains else None
 
     def take(self, x: np.ndarray) -> None:
         """Store frame ``received`` (N, 3), stabilised; a missing sample holds the point's last valid one."""
         j = self.received
+        keep = self.stabilising or self.gains is not None  # the frames stored are not the frames received
         if math.isfinite(x.sum()):  # a NaN or an infinity anywhere makes the sum non-finite
-            if self.stabilising:
+            if keep:
                 np.copyto(self.last_valid, x)
             if not self.all_seen:  # every point has a valid sample from now on (a point missing at first too)
                 self.seen[:] = True
                 self.all_seen = True
         else:
-            # Unstabilised, the last frame stored holds every point's last valid sample.
-            previous = self.last_valid if self.stabilising or j == 0 else self.raw[j - 1]
+            # Stored as received (unstabilised, no gain), the last frame stored holds every point's last valid sample.
+            previous = self.last_valid if keep or j == 0 else self.raw[j - 1]
             x = hold_frame(x, previous, self.seen, self.model)
-            if self.stabilising:
+            if keep:
                 np.copyto(self.last_valid, x)
         if self.stabilising:
             motion = kabsch(x[None, self.ref_index], self.reference)
             x = stabilise(x[None], motion)[0]
             self.rotation.put(j, motion.rotation[0])
             self.centroid.put(j, motion.centroid[0])
+        if self.gains is not None:
+            x = x.copy()  # the caller's frame stays as sent
+            apply_gains(x, self.gains)
         self.raw.put(j, x)
         self.received = j + 1
 
