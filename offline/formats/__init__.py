@@ -14,11 +14,13 @@ Takes of blendshape weights (SPEC "Blendshape takes"), read as `offline.blendsha
   HeadYaw ... RightEyeRoll`` in either header layout (``performer_left`` says which layout's Left is the
   performer's); written back with the input's header, timecodes, rotations and other columns.
 - `weights_npz` (``.npz``, read and write): ``weights`` (T, C), ``names``, ``fps``, optional rotations.
+- `weights_csv` (``.csv``, read only): a table of a time or frame column and ARKit or MediaPipe channel names.
 
 `read_take` and `write_take` pick the format from the path's suffix (case-insensitive); of the formats that
 share a suffix, the first whose ``sniff`` accepts the file's first bytes reads it, else the one without a
 ``sniff`` (so ``.csv`` is Live Link Face when its header has ``Timecode`` and ``BlendShapeCount`` or ARKit
-channel names, OpenFace when it names ``X_0, Y_0, Z_0``, AnimFace otherwise; ``.npz`` holds weights when it has a
+channel names, a weights table when at least half its columns but a time one are channel names, OpenFace when
+it names ``X_0, Y_0, Z_0``, AnimFace otherwise; ``.npz`` holds weights when it has a
 ``weights`` member and no ``positions``). A take is written by the first writer of its suffix for its kind
 (`take_kind`: points, or weights): a take of weights to ``.csv`` is a Live Link Face CSV, to ``.npz`` a weights
 archive. Every failure is a `TakeError` whose one-line message names the file and what is wrong. Writing is
@@ -40,7 +42,7 @@ import numpy as np
 from offline.blendshapes import WEIGHT_UNITS, is_weights
 from offline.errors import TakeError
 from offline.files import check_input
-from offline.formats import animface_csv, c3d, livelink_csv, npz, openface_csv, weights_npz
+from offline.formats import animface_csv, c3d, livelink_csv, npz, openface_csv, weights_csv, weights_npz
 from offline.formats.common import IO_ERRORS, atomic_output, check_values, one_line
 from offline.take import Take
 
@@ -94,6 +96,8 @@ FORMATS: dict[str, Format] = {
                "blendshape weights", ("max_bytes",)),
         Format("livelink_csv", (".csv",), livelink_csv.read, livelink_csv.write, livelink_csv.sniff, "weights",
                "Live Link Face", ("performer_left", "max_bytes")),
+        Format("weights_csv", (".csv",), weights_csv.read, sniff=weights_csv.sniff, kind="weights",
+               title="a table of time and blendshape weights", options=("max_bytes",)),
         Format("openface_csv", (".csv",), openface_csv.read, sniff=openface_csv.sniff, title="OpenFace 2.x",
                options=("max_bytes",)),
         Format("animface_csv", (".csv",), animface_csv.read, animface_csv.write, title="AnimFace",
