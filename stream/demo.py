@@ -88,6 +88,8 @@ def cmd_demo(args) -> int:
         )
         if weight_demo.plot(model, take, result, out / "before_after.png") is None:
             print("  (before_after.png skipped: matplotlib is not installed; pip install 'facial-anticipation[plots]')")
+        else:
+            animate(model, take, result, out / "before_after.gif")
         print(f"wrote {out}/: {', '.join(weight_demo.OUTPUTS)}")
         return finish(saved)
     write_take(out / "sample_anticipated.npz", result.positions, take.fps, take.names, take.units)
@@ -95,10 +97,30 @@ def cmd_demo(args) -> int:
     saved = write_run(demo, result, take, model)
     if plot_before_after is not None:
         plot_before_after(model, take, result, out / "before_after.png")
+        animate(model, take, result, out / "before_after.gif")
     else:
         print("  (before_after.png skipped: matplotlib is not installed; pip install 'facial-anticipation[plots]')")
-    print(f"wrote {out}/: sample_anticipated.npz, recording.npz, report.json, model.npz, before_after.png")
+    print(
+        f"wrote {out}/: sample_anticipated.npz, recording.npz, report.json, model.npz, before_after.png, "
+        "before_after.gif"
+    )
     return finish(saved)
+
+
+def animate(model, take, result, path: Path) -> Path:
+    """``before_after.gif`` of a replay (`offline.figures.animation`): the filtered input and what left the
+    stream, both stabilised, side by side."""
+    import numpy as np
+
+    from offline.analysis import analyse
+    from offline.figures.animation import plan_windows, write_before_after_gif
+    from offline.stabilize import stabilise
+
+    analysis = analyse(take, model)
+    out = np.asarray(result.positions)
+    if analysis.motion is not None:
+        out = stabilise(out, analysis.motion)
+    return write_before_after_gif(path, model, analysis.filtered(), out, plan_windows([p for _, p in result.plans]))
 
 
 def parser_defaults() -> argparse.Namespace:

@@ -19,7 +19,7 @@ from offline.model import Model
 from offline.take import Take
 
 WEIGHT_SAMPLE = "alex_rom_3_sample.csv"
-OUTPUTS = ("recording.csv", "recording.npz", "report.json", "model.npz", "before_after.png")
+OUTPUTS = ("recording.csv", "recording.npz", "report.json", "model.npz", "before_after.png", "before_after.gif")
 
 
 def weight_sample_path() -> Path:

@@ -93,7 +93,7 @@ def with_targets(result: Result, targets: list[dict]) -> Result:
 def expected_names(result: Result) -> set[str]:
     n = len(result.report["targets"])
     return (
-        {"components.png", "graphs.png", "overview.png", "README.txt"}
+        {"components.png", "graphs.png", "overview.png", "before_after.gif", "README.txt"}
         | {f"target_{i:02d}.png" for i in range(n)}
         | {f"filmstrip_{i:02d}.png" for i in run.filmstrip_targets(result)}
     )
@@ -238,7 +238,7 @@ def test_figures_of_refined_report_targets(synthetic: tuple[Result, Take], tmp_p
 def test_no_targets_writes_the_overviews(synthetic: tuple[Result, Take], tmp_path: Path) -> None:
     result, take = synthetic
     files = run.write_plots(replace(with_targets(result, []), plans=[], before=[]), take, tmp_path)
-    assert [p.name for p in files] == ["components.png", "graphs.png", "overview.png", "README.txt"]
+    assert [p.name for p in files] == ["components.png", "graphs.png", "overview.png", "before_after.gif", "README.txt"]
     check_png(tmp_path / "overview.png")
 
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from offline.figures.animation import SLOW, plan_windows, write_before_after_gif
 from offline.figures.common import (
     report_fps,
     report_method,
@@ -35,6 +36,7 @@ from offline.figures.graphs import (
 )
 from offline.figures.weights import plot_channels, plot_regions
 from offline.pipeline import Result
+from offline.stabilize import stabilise
 from offline.take import Take
 
 MAX_FILMSTRIPS = 12  # filmstrips written per run (the largest targets): each is a costly grid of faces
@@ -101,6 +103,12 @@ def write_plots(result: Result, take: Take, directory: str | os.PathLike[str]) -
         plot_graphs(result, out / "graphs.png"),
         plot_overview(result, after, name, out / "overview.png"),
     ]
+    stable = result.positions if result.analysis.motion is None else stabilise(result.positions, result.analysis.motion)
+    written.append(
+        write_before_after_gif(
+            out / "before_after.gif", result.model, result.analysis.filtered(), stable, plan_windows(result.plans)
+        )
+    )
     films = set(filmstrip_targets(result))
     for i in range(len(targets)):
         written.append(plot_target(result, i, after, out / f"target_{i:02d}.png"))
@@ -121,6 +129,8 @@ def write_plots(result: Result, take: Take, directory: str | os.PathLike[str]) -
         "  with the onset o, the anticipation end a and the key pose t_i (Fig. 5c); below, the other",
         "  participating components relative to their amplitude A_c.",
         "filmstrip_NN.png: the face across the window, original above, anticipated below (Figs. 9-10).",
+        "before_after.gif: the face before and after side by side, played at the take's pace and slowed "
+        f"{SLOW:g} times around each anticipation (points: the stabilised front view; weights: a drawn face).",
     ]
     if weights:
         lines[1] = "regions.png: each component's region axis u over its channels (B1); signs show the antagonists."

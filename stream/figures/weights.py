@@ -1,8 +1,9 @@
 """The stream's before/after picture for a blendshape take (SPEC B1-B2): a few ARKit channels in and out.
 
-The whole take first, one row per region that triggered plans (most plans first, at most `ROWS`), each with the
-channels the anticipations moved most there (at most `CHANNELS`); then the largest plans up close (at most
-`ZOOMS`), each with the channels its expression raises and those its wind-up moves. The filtered input is dashed,
+The whole take first as a strip, one row per region that triggered plans (most plans first, at most `ROWS`), each
+with the channels the anticipations moved most there (at most `CHANNELS`); then every plan up close (at most
+`stream.figures.points.MAX_CLOSEUPS`, in time order, half a second either side), each with the channels its
+expression raises and those its wind-up moves, an aborted one titled so. The filtered input is dashed,
 the stream's output solid, every planned window shaded (its wind-up darker). The point take's picture (component
 graphs) is `stream.figures.points`.
 """
@@ -19,11 +20,11 @@ from offline.analysis import analyse
 from offline.blendshapes import region_of
 from offline.model import Model
 from offline.take import Take
+from stream.figures.points import COLUMNS, MAX_CLOSEUPS, closeup_span, grid_rows
+from stream.figures.points import shade as shade_window
 
 ROWS = 2
 CHANNELS = 3
-ZOOMS = 3  # plans shown up close
-ZOOM_MARGIN_S = 0.7
 COLOURS = ["tab:blue", "tab:red", "tab:green", "tab:purple"]
 
 
@@ -108,14 +109,11 @@ def plot_weights_before_after(model: Model, take: Take, replay, path: str | Path
     supports = [np.asarray(getattr(p, "support", whole), dtype=np.int64) for p in plans]
     spans = [(int(np.ceil(p.window.start)), min(frames - 1, int(np.ceil(p.window.end)) - 1)) for p in plans]
     rows = pick_rows(model, [p.trigger.expression.component for p in plans], channel_scores(x_f, y, spans))
-    size = [
-        float(np.abs(x_f[last, sup] - x_f[first, sup]).sum())
-        for sup, (first, last) in zip(supports, spans, strict=True)
-    ]
-    zooms = sorted(np.argsort(size, kind="stable")[::-1][:ZOOMS].tolist())
-    fig = Figure(figsize=(12, 2.2 * len(rows) + (2.8 if zooms else 0) + 0.9), dpi=100)
+    zooms = sorted(range(len(plans)), key=lambda k: plans[k].window.start)[:MAX_CLOSEUPS]
+    below = grid_rows(len(plans))
+    fig = Figure(figsize=(12, 1.9 * len(rows) + 2.4 * below + 0.9), dpi=100)
     FigureCanvasAgg(fig)
-    grid = fig.add_gridspec(len(rows) + (1 if zooms else 0), max(1, len(zooms)))
+    grid = fig.add_gridspec(len(rows) + below, COLUMNS, height_ratios=[1.0] * len(rows) + [1.25] * below)
     t = np.arange(frames) / fps
 
     def shade(ax) -> None:
@@ -143,26 +141,28 @@ def plot_weights_before_after(model: Model, take: Take, replay, path: str | Path
         fig.axes[-1].set_xlabel("time (s)")
     for j, k in enumerate(zooms):
         p, (first, last) = plans[k], spans[k]
-        ax = fig.add_subplot(grid[len(rows), j])
-        margin = int(round(ZOOM_MARGIN_S * fps))
-        span = slice(max(0, first - margin), min(frames, last + margin + 1))
-        shade(ax)
+        ax = fig.add_subplot(grid[len(rows) + j // COLUMNS, j % COLUMNS])
+        lo, hi = closeup_span(p.window, fps, frames)
+        span = slice(lo, hi + 1)
+        shade_window(ax, p.window, 1.0 / fps)
         expression, windup = zoom_channels(x_f, y, supports[k], first, int(np.ceil(p.window.anticipation_end)), last)
         for n, colour in zip(expression + windup, COLOURS + COLOURS[::-1], strict=False):
             line(ax, n, colour, span)
         ax.set_xlim(t[span.start], t[span.stop - 1])
-        ax.set_title(f"{_region(model, p.trigger.expression.component)} at {first / fps:.1f} s", fontsize=8)
+        aborted = " (aborted)" if getattr(p, "aborted", None) is not None else ""
+        ax.set_title(f"{_region(model, p.trigger.expression.component)} at {first / fps:.1f} s{aborted}", fontsize=8)
         ax.legend(loc="upper left", fontsize=6)
-        ax.set_xlabel("time (s)", fontsize=8)
+        ax.tick_params(labelsize=6)
     if model.settings.method == "refined":
         shading = "orange: the wind-up [o, a], then its release up to the key pose [a, t_p]"
     else:
         shading = "orange: anticipation [s, a), then the faster replay [a, e)"
+    more = f" (the first {MAX_CLOSEUPS} up close)" if len(plans) > MAX_CLOSEUPS else ", each up close below"
     fig.suptitle(
         f"{len(plans)} anticipations ({model.settings.method} method) on ARKit weights: input (filtered, "
-        f"dashed) vs stream output (solid), the largest up close below\n{shading}",
+        f"dashed) vs stream output (solid){more}\n{shading}",
         fontsize=9,
     )
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.6 / fig.get_figheight()))  # the two-line title above the axes
     fig.savefig(path)
     return path
