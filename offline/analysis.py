@@ -35,6 +35,7 @@ from offline.stabilize import HEAD_MOTION, RigidMotion, check_references, head_m
 from offline.take import Take
 
 LOG = logging.getLogger("offline")
+SUGGEST_LIMIT = 1e100  # beyond this a take's squared distances overflow: no suggestion is made
 
 
 @dataclass
@@ -265,11 +266,14 @@ def _gain(x: np.ndarray, take: Take, names: list[str] | None, gains, consume: bo
 def _suggest_references(take: Take, x: np.ndarray, analysed: np.ndarray) -> None:
     """A marker take learned without stabilisation whose head moves: a warning naming the points that kept their
     distances best in it, as references to check and pass (`offline.stabilize.rigid_points`)."""
-    index = rigid_points(x, analysed)
-    if index.size < 3:
-        return
-    moved = head_motion(x, index)
-    if moved <= HEAD_MOTION:
+    if not np.isfinite(x).all() or np.abs(x).max() > SUGGEST_LIMIT:
+        return  # the analysis names such samples (too large to analyse) itself
+    with np.errstate(all="ignore"):
+        index = rigid_points(x, analysed)
+        if index.size < 3:
+            return
+        moved = head_motion(x, index)
+    if not moved > HEAD_MOTION:
         return
     names = ",".join(take.point_name(int(n)) for n in index)
     LOG.warning(

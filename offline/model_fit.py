@@ -40,7 +40,8 @@ def fit_to(take: Take, model: Model, rescale: bool = False, resample: bool = Fal
         kinds = ("blendshape weights", "points") if is_weight_units(take.units) else ("points", "blendshape weights")
         raise TakeError(take.source, f"the take holds {kinds[0]}, the model was learned from {kinds[1]}")
     if take.points != model.points:
-        raise TakeError(take.source, f"the take has {take.points} points, the model {model.points}")
+        unit = "channels" if is_weight_units(take.units) else "points"
+        raise TakeError(take.source, f"the take has {take.points} {unit}, the model {model.points}")
     fitted = model
     if take.names is not None and model.names is not None and list(take.names) != list(model.names):
         if set(take.names) != set(model.names):

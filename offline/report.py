@@ -47,7 +47,8 @@ def build_report(
     targets = [plan_target(p, model) for p in plans]
     return {
         "frames": take.frames,
-        "points": take.points,
+        "points": take.points,  # SPEC 13's name; a take of weights says it in channels too
+        **({"channels": take.points} if _weights(model) else {}),
         "kind": "weights" if _weights(model) else "points",
         "fps": take.fps,
         "source": take.source,
@@ -217,8 +218,10 @@ def summary(report: dict) -> str:
             )
             continue
         lines.append(
-            f"  target at {s:8.2f}-{e:8.2f} (component {t['trigger']['component']}, peak {t['trigger']['peak']:.2f}): "
-            f"winner {t['winner']}, source frame {t['source_frame']:.2f}, alpha {t['alpha']:.3f}"
+            f"  frames {s:.0f}-{e:.0f}: {who(report, t['trigger']['component'])} peaks at frame "
+            f"{t['trigger']['peak']:.0f}; anticipated until frame {t['anticipation_end']:.0f} by a pose of component "
+            f"{t['winner']}'s from the bank (its expression at frame {t['source_frame']:.0f}), then replayed faster "
+            f"(winner {t['winner']}, source frame {t['source_frame']:.2f}, alpha {t['alpha']:.3f})"
         )
     reasons: dict[str, int] = {}
     for k in report["skipped"]:

@@ -24,7 +24,7 @@ DEFAULT_OUT = Path("stream-out")
 
 def cmd_demo(args) -> int:
     from offline.formats import read_take, write_take
-    from offline.pipeline import learn
+    from offline.pipeline import anticipate, learn
 
     plot_before_after: Callable[..., Path] | None
     try:
@@ -77,6 +77,13 @@ def cmd_demo(args) -> int:
         result = replay(model, take, args.lookahead, realtime=not args.fast, status=sys.stderr, should_stop=stop)
     print(f"  {len(result.plans)} anticipations planned in {time.perf_counter() - t0:.1f} s")
     through = len(result.positions)
+    if through == take.frames:
+        whole = len(anticipate(take, model).plans)
+        if whole != len(result.plans):
+            print(
+                f"  (knowing the whole take, python -m offline plans {whole}: live, each rise is decided on the "
+                f"{args.lookahead} frames ahead it sees and the rises before it, not on its end, so the two differ)"
+            )
     if through < take.frames:
         print(f"  stopped: {through} of the take's {take.frames} frames went through; writing what they gave")
         # The input cut where the output ends, its layout (a whole CSV's rows) left for a fresh one.

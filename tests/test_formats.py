@@ -93,15 +93,19 @@ def test_read_take_reads_the_sniffed_csv_layout(tmp_path: Path) -> None:
 
 
 def test_the_registry_lists_every_format() -> None:
-    assert list(formats.FORMATS) == ["npz", "weights_npz", "livelink_csv", "openface_csv", "animface_csv", "c3d"]
+    assert list(formats.FORMATS) == [
+        "npz", "weights_npz", "livelink_csv", "weights_csv", "openface_csv", "animface_csv", "c3d"
+    ]  # fmt: skip
     assert formats.suffixes() == formats.suffixes(writing=True) == [".npz", ".csv", ".c3d"]
     assert formats.suffixes(writing=True, kind="weights") == [".npz", ".csv"]
-    assert formats.FORMATS["openface_csv"].write is None
-    sniffing = {"weights_npz", "livelink_csv", "openface_csv"}
+    assert formats.FORMATS["openface_csv"].write is None and formats.FORMATS["weights_csv"].write is None
+    sniffing = {"weights_npz", "livelink_csv", "weights_csv", "openface_csv"}
     assert all((f.sniff is None) == (name not in sniffing) for name, f in formats.FORMATS.items())
-    assert {name for name, f in formats.FORMATS.items() if f.kind == "weights"} == {"weights_npz", "livelink_csv"}
+    weights = {name for name, f in formats.FORMATS.items() if f.kind == "weights"}
+    assert weights == {"weights_npz", "livelink_csv", "weights_csv"}
     assert formats.described() == (
-        ".npz (points or blendshape weights), .csv (Live Link Face, OpenFace 2.x or AnimFace) or .c3d"
+        ".npz (points or blendshape weights), .csv (Live Link Face, a table of time and blendshape weights, "
+        "OpenFace 2.x or AnimFace) or .c3d"
     )
 
 
