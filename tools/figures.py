@@ -385,7 +385,7 @@ def parse_offline(prefix: str, example: bool = False) -> Callable[[Path, list[st
         m = grab(r"(\d+) components, (\d+) expressions \((\d+) complete\), (\d+) anticipations", outputs[0])
         found = {f"{prefix}_targets": m.group(4)}
         if example:
-            line = grab(r"\n\s*(target [^\n]*)", outputs[0]).group(1)
+            line = grab(r"\n\s*(frames \d+-\d+: [^\n]*)", outputs[0]).group(1)
             found[f"{prefix}_target_line"] = f"```\n{line}\n```"
         return found
 
