@@ -17,6 +17,9 @@ from stream.cli import main
 from tests.test_stream import synthetic
 
 ROOT = Path(__file__).resolve().parents[1]
+MAIN_JOB_FILES = (
+    "sample_anticipated.npz", "recording.npz", "report.json", "model.npz", "before_after.png", "before_after.gif"
+)  # fmt: skip
 
 
 @pytest.fixture()
@@ -118,14 +121,7 @@ def test_main_job_runs_on_the_bundled_sample(tmp_path):
     )
     assert proc.returncode == 0, proc.stderr
     out = tmp_path / "stream-out"
-    for name in (
-        "sample_anticipated.npz",
-        "recording.npz",
-        "report.json",
-        "model.npz",
-        "before_after.png",
-        "before_after.gif",
-    ):
+    for name in MAIN_JOB_FILES:
         assert (out / name).exists(), name
     report = json.loads((out / "report.json").read_text())
     assert report["targets"]
@@ -164,14 +160,7 @@ def test_the_main_job_interrupted_keeps_what_went_through(tmp_path):
     through = int(re.search(r"stopped: (\d+) of the take's 720 frames", out).group(1))
     assert 0 < through < 720
     folder = tmp_path / "stream-out"
-    for name in (
-        "sample_anticipated.npz",
-        "recording.npz",
-        "report.json",
-        "model.npz",
-        "before_after.png",
-        "before_after.gif",
-    ):
+    for name in MAIN_JOB_FILES:
         assert (folder / name).exists(), name
     assert read_take(folder / "sample_anticipated.npz").frames == through
     with np.load(folder / "recording.npz") as rec:

@@ -227,9 +227,15 @@ def fps_from_times(times: np.ndarray, resolution: float, column: str) -> tuple[f
     fps_est = (times.size - 1) / span
     if np.abs(steps * fps_est - 1.0).max() > 0.01 + resolution * fps_est:
         return None, f"column {column!r} is not regular (steps {steps.min():.6g} to {steps.max():.6g} s)"
+    return snap_rate(fps_est, resolution, span), ""
+
+
+def snap_rate(fps: float, resolution: float, span: float) -> float:
+    """A rate measured over ``span`` seconds of times printed to ``resolution``, snapped to the fewest decimals
+    within what those digits can tell apart (5-decimal times give 60, not 59.99999)."""
     rel_tol = max(resolution / span, 1e-12)
     for decimals in range(7):
-        snapped = round(fps_est, decimals)
-        if snapped > 0 and abs(snapped - fps_est) <= rel_tol * fps_est:
-            return snapped, ""
-    return fps_est, ""
+        snapped = round(fps, decimals)
+        if snapped > 0 and abs(snapped - fps) <= rel_tol * fps:
+            return snapped
+    return fps

@@ -19,7 +19,7 @@ import numpy as np
 from offline.blendshapes import ARKIT_INDEX, WeightTake, canonical, dialect_of, take_of
 from offline.errors import TakeError
 from offline.formats.common import pick_fps
-from offline.formats.csv_table import header_cells, read_table, resolution
+from offline.formats.csv_table import header_cells, read_table, resolution, snap_rate
 from offline.take import Take
 
 SECONDS = ("time_s", "time", "seconds", "timestamp")
@@ -125,10 +125,4 @@ def _rate(times: np.ndarray, step: float, column: str) -> tuple[float | None, st
     typical = float(np.median(np.diff(times)))
     span = float(times[-1] - times[0])
     frames = round(span / typical)  # the frames the span holds, at the typical step
-    fps = frames / span
-    tol = max(step / span, 1e-12)
-    for decimals in range(7):
-        snapped = round(fps, decimals)
-        if snapped > 0 and abs(snapped - fps) <= tol * fps:
-            return snapped, ""
-    return fps, ""
+    return snap_rate(frames / span, step, span), ""
