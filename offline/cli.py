@@ -159,6 +159,11 @@ def main(argv: list[str] | None = None) -> int:
                 check_output(target)  # a folder, a FIFO, a read-only folder: refused before the take is read
         if plots is not None:
             check_output_folder(plots)
+        if args.region_gains and args.model is not None:
+            raise ValueError(
+                "--gain is learned into a model: give it where the model is learned (calibrate, --save-model); "
+                f"{args.model} applies its own"
+            )
         if (args.rescale or args.resample) and args.model is None:
             raise ValueError("--rescale and --resample convert a model (--model) to the take")
         t0 = time.perf_counter()

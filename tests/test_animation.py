@@ -69,16 +69,20 @@ def test_the_gif_shows_the_frames_its_rule_names_and_the_faces_differ_in_the_win
     shown = expected_frames(before.shape[0], res.model.fps, windows)
     assert len(frames) == len(shown)
     fps = res.model.fps
+    moved: list[bool] = []  # for each frame the output moved visibly: whether the faces differ
+    motion = float(np.ptp(np.nan_to_num(before), axis=0).max())  # the take's largest motion of a coordinate
     for k, f in enumerate(shown):
         slow = any(math.floor(s - 0.25 * fps) <= f <= math.ceil(e + 0.25 * fps) for s, _, e in windows)
         nxt = shown[k + 1] if k + 1 < len(shown) else f + 1
         want = 1000.0 * (nxt - f) / fps * (animation.SLOW if slow else 1.0)
         assert abs(durations[k] - max(20, want)) <= 10, (f, durations[k], want)  # GIF keeps 10 ms steps
         left, right = halves(frames[k])
-        moved = np.abs(after[f] - before[f]).max() > 1e-6 * max(1.0, float(np.ptp(before)))
-        if moved:
-            assert (left != right).any(), f"frame {f}: the output moved, the faces are the same"
+        # Moved by a twentieth of the take's motion: a pixel or more of the drawing (which has no sub-pixel
+        # shading, so the least of these may round to the same pixels).
+        if np.abs(after[f] - before[f]).max() > 0.05 * motion:
+            moved.append(bool((left != right).any()))
         elif not any(s - 1 <= f <= e + 1 for s, _, e in windows):
             assert (left == right).all(), f"frame {f}: nothing moved, the faces differ"
+    assert moved and sum(moved) >= 0.8 * len(moved), f"{sum(moved)} of {len(moved)} moved frames differ"
     winding = [k for k, f in enumerate(shown) if any(s <= f <= a for s, a, _ in windows)]
     assert winding and any((halves(frames[k])[0] != halves(frames[k])[1]).any() for k in winding)

@@ -361,3 +361,18 @@ def test_a_gain_on_a_marker_take_is_refused_naming_it():
     x[:, 0, 1] = np.sin(np.arange(50) / 5.0)
     with pytest.raises(TakeError, match="applies to a take of blendshape weights"):
         offline.learn(Take(x, FPS, source="markers.npz"), region_gains=parse_region_gains(["all=1.2"]))
+
+
+def test_a_gain_with_a_model_is_refused_the_model_keeps_its_own(tmp_path, capsys):
+    from offline.cli import main as offline_main
+
+    w, names = brows_and_jaw()
+    path = tmp_path / "take.npz"
+    from offline.formats import write_take
+
+    write_take(path, weight_take(w, names))
+    model = tmp_path / "m.npz"
+    assert offline_main(["-q", str(path), "--gain", "brows=1.2", "--save-model", str(model)]) == 0
+    assert Model.load(model).settings.region_gains == (("brows", 1.2),)
+    assert offline_main(["-q", str(path), "--model", str(model), "--gain", "mouth=1.5"]) == 2
+    assert "--gain is learned into a model" in capsys.readouterr().err

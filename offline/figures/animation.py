@@ -4,7 +4,8 @@ A take of points is drawn as its face (the front view of its stabilised points, 
 a take of blendshape weights on a simple two-dimensional face its ARKit channels drive (brows, lids, eyes, cheeks,
 nose, jaw and lips), so a take without a rig can be watched. The GIF plays the take at its own pace, a frame every
 `BASE_STEP_S`, and every frame, `SLOW` times slower, from `AROUND_S` before each window to `AROUND_S` after it
-(`frame_plan`); each frame says whether a wind-up is playing. Pillow (matplotlib's own dependency) writes it.
+(`frame_plan`); each frame says whether a wind-up is playing. Pillow (matplotlib's own dependency) draws and
+writes it.
 """
 
 from __future__ import annotations
@@ -14,9 +15,6 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
-from matplotlib.patches import Circle, Ellipse, Polygon
 
 from offline.figures.common import colour
 
@@ -24,8 +22,6 @@ BASE_STEP_S = 0.1  # the take outside the windows: a frame every 0.1 s, at its o
 AROUND_S = 0.25  # every frame from this long before a window to this long after it ...
 SLOW = 4.0  # ... shown this many times slower
 MAX_FRAMES = 400  # a longer take is shown coarser outside its windows, then inside them
-SIZE = (6.4, 3.4)  # inches, at `DPI`
-DPI = 60
 
 
 def frame_plan(frames: int, fps: float, windows: Sequence[tuple[float, float]]) -> tuple[list[int], list[int]]:
@@ -62,21 +58,47 @@ def winding_up(f: int, windows: Sequence[tuple[float, float, float]]) -> bool:
     return any(s <= f <= a for s, a, _ in windows)
 
 
-class _Panels:
-    """The figure: two faces side by side and a caption; `draw(f)` updates both and returns the frame's pixels."""
+W, H = 480, 250  # pixels of a frame: two panels side by side under a caption
+TOP = 44  # the caption and the panels' labels above the faces
 
-    def __init__(self, title: str):
-        self.fig = Figure(figsize=SIZE, dpi=DPI)
-        self.canvas = FigureCanvasAgg(self.fig)
-        self.axes = [self.fig.add_axes((0.01 + 0.5 * i, 0.02, 0.48, 0.84)) for i in range(2)]
-        for ax, label in zip(self.axes, ("before (input)", "after (anticipated)"), strict=True):
-            ax.set_axis_off()
-            ax.set_title(label, fontsize=11)
-        self.caption = self.fig.text(0.5, 0.955, title, ha="center", va="center", fontsize=10)
+
+def _rgb(c) -> tuple[int, int, int]:
+    from matplotlib.colors import to_rgb
+
+    r, g, b = to_rgb(c)
+    return round(255 * r), round(255 * g), round(255 * b)
+
+
+class _Panels:
+    """A frame: a caption, two labelled panels; `panel(i)` maps a panel's own coordinates (``lo``..``hi`` on each
+    axis, y up) to pixels, the same in both, so equal drawings are equal pixels."""
+
+    def __init__(self, lo: tuple[float, float], hi: tuple[float, float]):
+        from PIL import Image, ImageDraw
+
+        self.lo, self.hi = lo, hi
+        self.image = Image.new("RGB", (W, H), (255, 255, 255))
+        self.draw = ImageDraw.Draw(self.image)
+        self.base = None
+        span = max(hi[0] - lo[0], hi[1] - lo[1]) or 1.0
+        self.scale = min((W / 2 - 16) / (hi[0] - lo[0] or 1.0), (H - TOP - 8) / (hi[1] - lo[1] or 1.0), 1e9 / span)
+
+    def clear(self, caption: str, hot: bool) -> None:
+        if self.base is None:  # the panels' labels, drawn once
+            for i, label in enumerate(("before (input)", "after (anticipated)")):
+                self.draw.text((W / 4 + i * W / 2, 30), label, fill=(20, 20, 20), anchor="mm")
+            self.base = self.image.copy()
+        self.image.paste(self.base)
+        self.draw.text((W / 2, 10), caption, fill=(230, 120, 20) if hot else (50, 50, 50), anchor="mm")
+
+    def xy(self, i: int, x, y):
+        """Pixels of panel ``i``'s points ``(x, y)`` (arrays or numbers)."""
+        cx = i * W / 2 + W / 4 + (np.asarray(x) - 0.5 * (self.lo[0] + self.hi[0])) * self.scale
+        cy = TOP + (H - TOP) / 2 - (np.asarray(y) - 0.5 * (self.lo[1] + self.hi[1])) * self.scale
+        return cx, cy
 
     def pixels(self) -> np.ndarray:
-        self.canvas.draw()
-        return np.asarray(self.canvas.buffer_rgba())[:, :, :3].copy()
+        return np.asarray(self.image).copy()
 
 
 def _face_view(x0: np.ndarray) -> tuple[int, int]:
@@ -101,23 +123,25 @@ def write_points_gif(
     u, v = _face_view(np.nanmedian(before, axis=0))
     both = np.concatenate([before[shown][:, :, [u, v]], after[shown][:, :, [u, v]]])
     lo, hi = np.nanmin(both, axis=(0, 1)), np.nanmax(both, axis=(0, 1))
-    pad = 0.05 * float((hi - lo).max())
-    panels = _Panels("")
-    colours = [colour(int(c)) if c >= 0 else "0.7" for c in label]
-    dots = []
-    for ax in panels.axes:
-        ax.set_xlim(lo[0] - pad, hi[0] + pad)
-        ax.set_ylim(lo[1] - pad, hi[1] + pad)
-        ax.set_aspect("equal")
-        dots.append(ax.scatter(before[0, :, u], before[0, :, v], s=14, c=colours, linewidths=0))
+    panels = _Panels((float(lo[0]), float(lo[1])), (float(hi[0]), float(hi[1])))
+    colours = np.array([_rgb(colour(int(c))) if c >= 0 else (180, 180, 180) for c in label], dtype=np.uint8)
     images = []
     for f in shown:
-        dots[0].set_offsets(np.nan_to_num(before[f][:, [u, v]], nan=-1e9))
-        dots[1].set_offsets(np.nan_to_num(after[f][:, [u, v]], nan=-1e9))
-        panels.caption.set_text(_caption(f, fps, windows))
-        panels.caption.set_color("tab:orange" if winding_up(f, windows) else "0.2")
-        images.append(panels.pixels())
+        panels.clear(_caption(f, fps, windows), winding_up(f, windows))
+        frame = panels.pixels()
+        for i, x in enumerate((before[f], after[f])):
+            px, py = panels.xy(i, x[:, u], x[:, v])
+            ok = np.isfinite(px) & np.isfinite(py)
+            cx, cy = np.round(px[ok]).astype(np.int64), np.round(py[ok]).astype(np.int64)
+            for dx, dy in DOT:  # a dot a point, stamped at once for all of them
+                x_, y_ = cx + dx, cy + dy
+                inside = (x_ >= 0) & (x_ < W) & (y_ >= 0) & (y_ < H)
+                frame[y_[inside], x_[inside]] = colours[ok][inside]
+        images.append(frame)
     return _save(path, images, ms)
+
+
+DOT = [(dx, dy) for dx in range(-2, 3) for dy in range(-2, 3) if dx * dx + dy * dy <= 5]  # a disc of 21 pixels
 
 
 def _caption(f: int, fps: float, windows: Sequence[tuple[float, float, float]]) -> str:
@@ -139,78 +163,68 @@ def write_weights_gif(
     windows: Sequence[tuple[float, float, float]],
 ) -> Path:
     """The GIF of a take of blendshape weights: ``before`` and ``after`` (T, C) on the two-dimensional face
-    `Face` (``names`` the channels, ARKit's); ``windows`` as `write_points_gif`'s."""
+    `draw_face` (``names`` the channels, ARKit's); ``windows`` as `write_points_gif`'s."""
     path = Path(path)
     shown, ms = frame_plan(before.shape[0], fps, [(s, e) for s, _, e in windows])
-    panels = _Panels("")
-    faces = [Face(ax) for ax in panels.axes]
-    index = {n: i for i, n in enumerate(names)}
+    panels = _Panels((-1.15, -1.5), (1.15, 1.35))
+    sides = [np.nan_to_num(np.asarray(x, dtype=np.float64)[shown]) for x in (before, after)]
     images = []
-    for f in shown:
-        for face, w in zip(faces, (before[f], after[f]), strict=True):
-            face.pose({n: float(np.nan_to_num(w[i])) for n, i in index.items()})
-        panels.caption.set_text(_caption(f, fps, windows))
-        panels.caption.set_color("tab:orange" if winding_up(f, windows) else "0.2")
+    for j, f in enumerate(shown):
+        panels.clear(_caption(f, fps, windows), winding_up(f, windows))
+        for i, w in enumerate(sides):
+            draw_face(panels, i, dict(zip(names, w[j].tolist(), strict=True)))
         images.append(panels.pixels())
     return _save(path, images, ms)
 
 
-class Face:
-    """A two-dimensional face on an axis, posed from ARKit weights (missing channels 0): the subject's Left is
+def draw_face(panels: _Panels, i: int, w: dict[str, float]) -> None:
+    """A two-dimensional face in panel ``i``, posed from ARKit weights (missing channels 0): the subject's Left is
     the viewer's right, as a camera sees it."""
+    d = panels.draw
 
-    def __init__(self, ax):
-        self.ax = ax
-        ax.set_xlim(-1.3, 1.3)
-        ax.set_ylim(-1.6, 1.4)
-        ax.set_aspect("equal")
-        ax.add_patch(Ellipse((0, -0.05), 2.1, 2.75, fc="#f3d9c4", ec="0.3", lw=1.5))
-        self.eyes = {}
-        self.pupils = {}
-        self.brows = {}
-        self.cheeks = {}
-        for side, x in (("Left", 0.42), ("Right", -0.42)):
-            self.cheeks[side] = ax.add_patch(Circle((1.3 * x, -0.3), 0.14, fc="#e8a090", ec="none", alpha=0.35))
-            self.eyes[side] = ax.add_patch(Ellipse((x, 0.25), 0.38, 0.2, fc="white", ec="0.2", lw=1.2))
-            self.pupils[side] = ax.add_patch(Circle((x, 0.25), 0.06, fc="0.15", ec="none"))
-            (self.brows[side],) = ax.plot([x - 0.18, x + 0.18], [0.55, 0.55], color="0.25", lw=3.0)
-        (self.nose,) = ax.plot([-0.1, 0.0, 0.1], [-0.2, -0.25, -0.2], color="0.35", lw=1.5)
-        self.mouth = ax.add_patch(Polygon(np.zeros((8, 2)), closed=True, fc="#8b2f3a", ec="#5a1a22", lw=1.5))
+    def g(name: str) -> float:
+        return min(max(w.get(name, 0.0), 0.0), 1.5)  # a missing channel is at rest
 
-    def pose(self, w: dict[str, float]) -> None:
-        g = lambda name: min(max(w.get(name, 0.0), 0.0), 1.5)  # noqa: E731  # a missing channel is at rest
-        for side, sign in (("Left", 1.0), ("Right", -1.0)):
-            x = 0.42 * sign
-            blink, wide, squint = g(f"eyeBlink{side}"), g(f"eyeWide{side}"), g(f"eyeSquint{side}")
-            height = 0.2 * max(0.03, 1.0 - blink) * (1.0 + 0.7 * wide) * (1.0 - 0.4 * squint)
-            self.eyes[side].set_height(height)
-            look_x = sign * (g(f"eyeLookOut{side}") - g(f"eyeLookIn{side}")) * 0.09
-            look_y = (g(f"eyeLookUp{side}") - g(f"eyeLookDown{side}")) * 0.05
-            self.pupils[side].center = (x + look_x, 0.25 + look_y)
-            self.pupils[side].set_radius(0.06 * min(1.0, height / 0.2 + 0.1))
-            down = g(f"browDown{side}")
-            inner = 0.55 + 0.18 * g("browInnerUp") - 0.12 * down
-            outer = 0.55 + 0.16 * g(f"browOuterUp{side}") - 0.06 * down
-            self.brows[side].set_data([x - 0.18 * sign, x + 0.18 * sign], [inner, outer])
-            self.cheeks[side].set_radius(0.14 + 0.08 * g("cheekPuff") + 0.03 * g(f"cheekSquint{side}"))
-            self.cheeks[side].set_alpha(0.25 + 0.4 * g(f"cheekSquint{side}"))
-        sneer = 0.5 * (g("noseSneerLeft") + g("noseSneerRight"))
-        self.nose.set_data([-0.1, 0.0, 0.1], [-0.2 + 0.06 * sneer, -0.25, -0.2 + 0.06 * sneer])
-        opening = (
-            max(0.0, g("jawOpen") - 0.8 * g("mouthClose"))
-            + 0.5 * (g("mouthLowerDownLeft") + g("mouthLowerDownRight")) * 0.3
-        )
-        smile = 0.5 * (g("mouthSmileLeft") + g("mouthSmileRight"))
-        frown = 0.5 * (g("mouthFrownLeft") + g("mouthFrownRight"))
-        stretch = 0.5 * (g("mouthStretchLeft") + g("mouthStretchRight"))
-        width = 0.34 * (1.0 + 0.35 * stretch + 0.25 * smile - 0.45 * g("mouthPucker") - 0.25 * g("mouthFunnel"))
-        corner = -0.72 + 0.14 * smile - 0.12 * frown
-        upper = -0.66 + 0.08 * 0.5 * (g("mouthUpperUpLeft") + g("mouthUpperUpRight")) - 0.02 * g("mouthRollUpper")
-        lower = -0.74 - 0.45 * opening - 0.06 * g("mouthFunnel") + 0.02 * g("mouthRollLower")
-        shift = 0.08 * (g("mouthLeft") - g("mouthRight") + 0.5 * (g("jawLeft") - g("jawRight")))
-        xs = np.array([-1.0, -0.5, 0.0, 0.5, 1.0, 0.5, 0.0, -0.5]) * width + shift
-        ys = [corner, upper + 0.01, upper, upper + 0.01, corner, lower + 0.02, lower, lower + 0.02]
-        self.mouth.set_xy(np.column_stack([xs, ys]))
+    def box(x: float, y: float, rx: float, ry: float) -> tuple[float, float, float, float]:
+        (cx, cy), r = panels.xy(i, x, y), panels.scale
+        return (float(cx) - rx * r, float(cy) - ry * r, float(cx) + rx * r, float(cy) + ry * r)
+
+    def points(xs, ys) -> list[tuple[float, float]]:
+        px, py = panels.xy(i, np.asarray(xs, dtype=float), np.asarray(ys, dtype=float))
+        return list(zip(px.tolist(), py.tolist(), strict=True))
+
+    d.ellipse(box(0.0, -0.05, 1.05, 1.37), fill=(243, 217, 196), outline=(80, 80, 80), width=2)
+    for side, sign in (("Left", 1.0), ("Right", -1.0)):
+        x = 0.42 * sign
+        cheek = 0.14 + 0.08 * g("cheekPuff") + 0.03 * g(f"cheekSquint{side}")
+        d.ellipse(box(1.3 * x, -0.3, cheek, cheek), fill=(236, 176, 160))
+        blink, wide, squint = g(f"eyeBlink{side}"), g(f"eyeWide{side}"), g(f"eyeSquint{side}")
+        height = 0.1 * max(0.03, 1.0 - blink) * (1.0 + 0.7 * wide) * (1.0 - 0.4 * squint)
+        d.ellipse(box(x, 0.25, 0.19, height), fill=(255, 255, 255), outline=(50, 50, 50), width=1)
+        look_x = sign * (g(f"eyeLookOut{side}") - g(f"eyeLookIn{side}")) * 0.09
+        look_y = (g(f"eyeLookUp{side}") - g(f"eyeLookDown{side}")) * 0.05
+        pupil = 0.06 * min(1.0, height / 0.1 + 0.1)
+        d.ellipse(box(x + look_x, 0.25 + look_y, pupil, min(pupil, height)), fill=(40, 40, 40))
+        down = g(f"browDown{side}")
+        inner = 0.55 + 0.3 * g("browInnerUp") - 0.2 * down
+        outer = 0.55 + 0.25 * g(f"browOuterUp{side}") - 0.1 * down
+        d.line(points([x - 0.18 * sign, x + 0.18 * sign], [inner, outer]), fill=(60, 60, 60), width=4)
+    sneer = 0.5 * (g("noseSneerLeft") + g("noseSneerRight"))
+    d.line(points([-0.1, 0.0, 0.1], [-0.2 + 0.06 * sneer, -0.25, -0.2 + 0.06 * sneer]), fill=(90, 90, 90), width=2)
+    opening = max(0.0, g("jawOpen") - 0.8 * g("mouthClose")) + 0.15 * (
+        g("mouthLowerDownLeft") + g("mouthLowerDownRight")
+    )
+    smile = 0.5 * (g("mouthSmileLeft") + g("mouthSmileRight"))
+    frown = 0.5 * (g("mouthFrownLeft") + g("mouthFrownRight"))
+    stretch = 0.5 * (g("mouthStretchLeft") + g("mouthStretchRight"))
+    width = 0.34 * (1.0 + 0.35 * stretch + 0.25 * smile - 0.45 * g("mouthPucker") - 0.25 * g("mouthFunnel"))
+    corner = -0.72 + 0.14 * smile - 0.12 * frown
+    upper = -0.66 + 0.04 * (g("mouthUpperUpLeft") + g("mouthUpperUpRight")) - 0.02 * g("mouthRollUpper")
+    lower = -0.74 - 0.45 * opening - 0.06 * g("mouthFunnel") + 0.02 * g("mouthRollLower")
+    shift = 0.08 * (g("mouthLeft") - g("mouthRight") + 0.5 * (g("jawLeft") - g("jawRight")))
+    xs = np.array([-1.0, -0.5, 0.0, 0.5, 1.0, 0.5, 0.0, -0.5]) * width + shift
+    ys = [corner, upper + 0.01, upper, upper + 0.01, corner, lower + 0.02, lower, lower + 0.02]
+    d.polygon(points(xs, ys), fill=(139, 47, 58), outline=(90, 26, 34))
 
 
 def _save(path: Path, images: list[np.ndarray], ms: list[int]) -> Path:
@@ -241,7 +255,7 @@ def write_before_after_gif(
     windows: Sequence[tuple[float, float, float]],
 ) -> Path:
     """``before_after.gif`` of a run: ``before`` the filtered input and ``after`` the output, both stabilised
-    (T, N, 3); a blendshape model's (``model.upper`` set) on `Face`, else its points' front view. ``windows``:
+    (T, N, 3); a blendshape model's (``model.upper`` set) on `draw_face`, else its points' front view. ``windows``:
     each plan's ``(start, anticipation_end, end)`` in frames."""
     if model.upper is not None:
         names = model.names or [f"c{n}" for n in range(before.shape[1])]
