@@ -79,15 +79,13 @@ class _Panels:
         self.lo, self.hi = lo, hi
         self.image = Image.new("RGB", (W, H), (255, 255, 255))
         self.draw = ImageDraw.Draw(self.image)
-        self.base = None
+        for i, label in enumerate(("before (input)", "after (anticipated)")):  # the panels' labels, drawn once
+            self.draw.text((W / 4 + i * W / 2, 30), label, fill=(20, 20, 20), anchor="mm")
+        self.base = self.image.copy()
         span = max(hi[0] - lo[0], hi[1] - lo[1]) or 1.0
         self.scale = min((W / 2 - 16) / (hi[0] - lo[0] or 1.0), (H - TOP - 8) / (hi[1] - lo[1] or 1.0), 1e9 / span)
 
     def clear(self, caption: str, hot: bool) -> None:
-        if self.base is None:  # the panels' labels, drawn once
-            for i, label in enumerate(("before (input)", "after (anticipated)")):
-                self.draw.text((W / 4 + i * W / 2, 30), label, fill=(20, 20, 20), anchor="mm")
-            self.base = self.image.copy()
         self.image.paste(self.base)
         self.draw.text((W / 2, 10), caption, fill=(230, 120, 20) if hot else (50, 50, 50), anchor="mm")
 

@@ -97,7 +97,8 @@ def read(file: Path, source: str, fps: float | None, max_bytes: int | None = Non
         rows = (times - times[0]) * fps_used
     if not np.isfinite(rows).all():
         r = int(np.flatnonzero(~np.isfinite(rows))[0])
-        raise TakeError(source, f"line {cells.lines[r]}: the time column {cells.header[t_col]!r} has no number")
+        column = cells.header[t_col] if t_col is not None else "time"
+        raise TakeError(source, f"line {cells.lines[r]}: the time column {column!r} has no number")
     rows = np.round(rows).astype(np.int64)
     if (np.diff(rows) <= 0).any():
         r = int(np.flatnonzero(np.diff(rows) <= 0)[0]) + 1
