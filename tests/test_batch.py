@@ -128,6 +128,14 @@ def test_batch_takes_and_applies_every_option_of_python_m_offline(tmp_path, monk
     assert not (tmp_path / "out").exists()
 
 
+def test_a_gain_with_a_model_is_refused_before_the_run(tmp_path, capsys):
+    model = tmp_path / "m.npz"
+    model.write_bytes(b"")  # refused before it is read
+    code = batch.main([str(tmp_path), "-o", str(tmp_path / "out"), "--model", str(model), "--gain", "mouth=1.2"])
+    assert code == 2 and "--gain is learned into a model" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
 def test_settings_hash_follows_the_settings_the_options_and_the_model(tmp_path):
     def digest(*argv):
         return batch.job_from(batch.parser().parse_args(["in", "-o", "out", *argv]))[2]

@@ -140,6 +140,8 @@ def main(argv: list[str] | None = None) -> int:
         refused = unapplied(args)
         if refused:
             raise ValueError(f"{', '.join(refused)}: not applied by {PROG} yet")
+        if getattr(args, "region_gains", None) and args.model is not None:
+            raise ValueError(f"--gain is learned into a model: {args.model} applies its own")
         job, recorded, digest = job_from(args)
         takes, root = find_takes(args.inputs, outdir)
         plan = layout(takes, root, outdir, args.format)
