@@ -50,19 +50,22 @@ _MARK_STYLE = {
 _SHADE = ("0.78", "0.92")  # the anticipation [o, a], the rest of the window
 
 
-def output_graphs(result: Result) -> np.ndarray:
-    """``G_c`` of the output take, measured as SPEC 6 measures the input.
+def stable_output(result: Result) -> np.ndarray:
+    """The output take (T, N, 3) in the analysis' stabilised frame: mapped back to the head motion, it is
+    stabilised again with the analysis' motion (the output itself when the take was not stabilised)."""
+    y = result.positions
+    return y if result.analysis.motion is None else stabilise(y, result.analysis.motion)
 
-    The output is mapped back to the head motion, so it is stabilised again with the analysis' motion
-    before it is projected on the model's axes.
+
+def output_graphs(result: Result, stable: np.ndarray | None = None) -> np.ndarray:
+    """``G_c`` of the output take, measured as SPEC 6 measures the input, on `stable_output` (``stable`` when
+    the caller has it already).
 
     Returns
     -------
     (T, C) float64
     """
-    y = result.positions
-    if result.analysis.motion is not None:
-        y = stabilise(y, result.analysis.motion)
+    y = stable_output(result) if stable is None else stable
     m = result.model
     return animation_graphs(y, m.x0, m.axis, m.label, m.components)
 

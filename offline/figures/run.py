@@ -33,10 +33,10 @@ from offline.figures.graphs import (
     plot_graphs,
     plot_overview,
     plot_target,
+    stable_output,
 )
 from offline.figures.weights import plot_channels, plot_regions
 from offline.pipeline import Result
-from offline.stabilize import stabilise
 from offline.take import Take
 
 MAX_FILMSTRIPS = 12  # filmstrips written per run (the largest targets): each is a costly grid of faces
@@ -92,7 +92,8 @@ def write_plots(result: Result, take: Take, directory: str | os.PathLike[str]) -
         )
     out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)
-    after = output_graphs(result)
+    stable = stable_output(result)
+    after = output_graphs(result, stable)
     targets = report_targets(result)
     name = _take_name(result, take)
     weights = result.model.upper is not None  # a blendshape run: channels, not a face (offline.figures.weights)
@@ -103,7 +104,6 @@ def write_plots(result: Result, take: Take, directory: str | os.PathLike[str]) -
         plot_graphs(result, out / "graphs.png"),
         plot_overview(result, after, name, out / "overview.png"),
     ]
-    stable = result.positions if result.analysis.motion is None else stabilise(result.positions, result.analysis.motion)
     written.append(
         write_before_after_gif(
             out / "before_after.gif", result.model, result.analysis.filtered(), stable, plan_windows(result.plans)
