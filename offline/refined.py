@@ -417,6 +417,25 @@ def extreme_scale(trig: Rise, view: GraphView, o: int, g_o: float) -> float:
     return min(max(rise / moved, 1.0), MAX_EXTREME_SCALE)
 
 
+def half_time(view: GraphView, trig: Rise, o: int) -> float:
+    """When the trigger's graph passes half-way from ``G(o)`` to its key pose's value: the first sample there (up
+    to ``t_p`` as far as known), else, on a rise not known that far yet, estimated from its last known speed (inf
+    when it is not rising)."""
+    c, value = trig.component, trig.value
+    g_o = g_at(view, c, o)
+    sign = math.copysign(1.0, value - g_o)
+    hi = math.floor(min(view.known_end, trig.peak))
+    if hi <= o:
+        return math.inf
+    g = sign * (view.samples(c, o, hi) - g_o)
+    half = 0.5 * abs(value - g_o)
+    hit = np.flatnonzero(g >= half)
+    if hit.size:
+        return float(o + hit[0])
+    speed = float(g[-1] - g[-2]) if g.size >= 2 else 0.0
+    return hi + (half - float(g[-1])) / speed if speed > 0.0 else math.inf
+
+
 def facts_of(
     planner: Planner, trig: Rise, ctx: Context, o: int, g_o: float, rises: dict[int, Rise], lead: float = 0.0
 ) -> Facts:
@@ -425,7 +444,13 @@ def facts_of(
     largest channel rise (B2)."""
     model, rf, fps, c, t_p = planner.model, planner.rf, planner.fps, trig.component, trig.peak
     support, weight = planner.falloff.weights(sorted(rises))
-    a = float(o) if lead > 0 else o + min(planner.st.ratio * (t_p - o), rf.max_anticipation_s * fps)
+    if lead > 0:
+        a = float(o)
+    else:
+        # R3's a, but the re-timing's hold ends by the input's half rise: holding on past it delays the output's
+        # arrival by at least as much (a rise decided on its first frames has an estimated key pose).
+        a = o + min(planner.st.ratio * (t_p - o), rf.max_anticipation_s * fps)
+        a = min(a, max(o + 1.0, half_time(ctx.view, trig, o)))
     g_rise = {q: rises[q].value - g_at(ctx.view, q, o) for q in rises}
     scale = extreme_scale(trig, ctx.view, o, g_o)
     held, rise_size = None, 0.0

@@ -303,10 +303,11 @@ def estimated_rise(
     """R8 / R11 for a trigger whose capped view is not known yet: ``t_p = s + max(the pool's median peak
     delay, h - s)`` (at most the cap; the cap when the pool has none) and ``|G(t_p)|`` the larger of the
     largest ``|G|`` seen so far and ``peak_fraction`` of the pool's median ``|G(t^)|`` of that component and
-    sign (a rise just begun is sized like the ones before it). A rise already past its top, the known samples
-    fallen back by ``hump_drop`` of it (a blink, a twitch), has its key pose there instead (R10's hump), so R1's
-    shortest rise judges it. ``x`` may be a stand-in carrying only the component and start (eligibility reads
-    nothing else)."""
+    sign (a rise just begun is sized like the ones before it); ``t_p`` then comes sooner where the rise, going on at
+    its last speed, covers what is left of that size sooner (R1 still judges it by the bank's delay). A rise already
+    past its top, the known samples fallen back by ``hump_drop`` of it (a blink, a twitch), has its key pose there
+    instead (R10's hump), so R1's shortest rise judges it. ``x`` may be a stand-in carrying only the component and
+    start (eligibility reads nothing else)."""
     c = x.component
     s = seg.start
     t_p = s + min(cap, max(delays.get((c, seg.sign), cap), horizon - s))
@@ -319,7 +320,16 @@ def estimated_rise(
         f = int(np.flatnonzero(np.abs(g[: i + 1]) >= rf.peak_fraction * abs(float(g[i])))[0])
         return rise_of(view, x, delta, points, fps, rf, (float(lo + f), float(g[f]), float(lo + i)))
     value = seg.sign * max(abs(float(g[i])), rf.peak_fraction * peaks.get((c, seg.sign), 0.0))
-    return rise_of(view, x, delta, points, fps, rf, (t_p, value, float(lo + i)))
+    r = rise_of(view, x, delta, points, fps, rf, (t_p, value, float(lo + i)))
+    if g.size >= 2:
+        # Where the rise arrives, going on at its last speed over what is left of its estimated size, when that
+        # is sooner (S1: the bank's median delay is that of whole rises, and a fast one arrives long before it).
+        # R1 has judged the rise on the bank's delay: the arrival keys its window and reservation only.
+        speed = seg.sign * float(g[-1] - g[-2])
+        left = abs(value) - seg.sign * float(g[-1])
+        if speed > 0.0 and left > 0.0 and hi + left / speed < r.peak:
+            r = replace(r, peak=hi + left / speed)
+    return r
 
 
 def point_counts(model) -> np.ndarray:

@@ -16,9 +16,10 @@ import pytest
 from offline import learn, read_take
 from offline.blend.release import Release
 from offline.filtering import FilterSpec
-from offline.graph.segments import Segment
+from offline.graph.segments import Expression, Segment
 from offline.pipeline import anticipate
-from offline.rise import PREDICT_SHARE, ArrayView, Waiting, predicted_top
+from offline.refined import half_time
+from offline.rise import PREDICT_SHARE, ArrayView, Rise, Waiting, estimated_rise, predicted_top
 from offline.settings import Refinements, Settings
 from stream.processor.state_file import _build
 from tests.test_stream import FACE_REFS, assert_same
@@ -314,3 +315,58 @@ def test_a_rise_that_lasts_the_wait_at_three_quarters_of_the_level_is_decided_th
             assert np.abs(g[math.ceil(start) : math.floor(known_end) + 1, c]).max() < level, key
             sooner += 1
     assert sooner
+
+
+# --- an estimated rise's arrival, and the hold that ends by the half rise -------------------------------------------
+
+
+def stand_in(start: float) -> Expression:
+    return Expression(0, 1, start, math.inf, math.nan, math.nan, math.nan, False)
+
+
+@pytest.mark.parametrize(
+    ("speed", "known_end", "delay", "want"),
+    [
+        (0.1, 14.0, 40.0, 14.0 + (0.95 * 2.0 - 0.4) / 0.1),  # G(14) = 0.4; 1.5 left at 0.1 a frame: frame 29
+        (0.1, 14.0, 10.0, 20.0),  # the bank's delay comes sooner: s + max(delay, h - s) = 10 + 10
+        (0.5, 12.0, 40.0, 12.0 + (0.95 * 2.0 - 1.0) / 0.5),  # a fast rise: 0.9 left at 0.5 a frame
+    ],
+)
+def test_an_estimated_rise_arrives_where_its_last_speed_covers_the_rest_of_its_size(speed, known_end, delay, want):
+    rf = Refinements()
+    view = linear_view(speed, 10.0).at(known_end)
+    r = estimated_rise(view, Segment(1, 10.0, math.inf, True, False), stand_in(10.0), 14, {(0, 1): delay},
+                       {(0, 1): 2.0}, 120.0, 0.05, 10, 60.0, rf)  # fmt: skip
+    assert r.peak == pytest.approx(want, abs=1e-9)
+    assert r.value == pytest.approx(0.95 * 2.0, abs=1e-12)  # sized by the bank's rises of its kind
+    # R1 judged it by the bank's delay (a rise of 0.25 s or more from its onset at 10), not by the arrival.
+    assert r.eligible == (10.0 + max(delay, 4.0) - 10.0 >= rf.min_rise_s * 60.0)
+
+
+def test_the_half_rise_is_read_where_known_and_estimated_from_the_last_speed_where_not():
+    view = ArrayView(np.clip(0.1 * (np.arange(60.0) - 10.0), 0.0, 1.0)[:, None])
+    x = Expression(0, 1, 10.0, 40.0, 20.0, 1.0, 30.0, True)
+    known = Rise(x, 20.0, 1.0, 10, 0.0, 1.0, True)
+    assert half_time(view, known, 10) == 15.0  # G(15) = 0.5, the first sample at half of the rise from G(10) = 0
+    estimated = Rise(x, 30.0, 1.0, 10, 0.0, 1.0, True, known=False)
+    assert half_time(view.at(13.0), estimated, 10) == pytest.approx(13.0 + (0.5 - 0.3) / 0.1, abs=1e-12)
+    assert half_time(ArrayView(np.zeros((60, 1))).at(13.0), estimated, 10) == math.inf  # not rising
+
+
+def test_no_retimed_hold_outlasts_the_inputs_half_rise():
+    from stream.weight_demo import weight_sample_path
+
+    take = read_take(weight_sample_path())
+    res = anticipate(take)
+    g = res.analysis.graphs
+    checked = 0
+    for p in res.plans:
+        w, c = p.window, p.rise.component
+        if not w.retimed or w.anticipation_end <= w.onset + 1.0:
+            continue
+        o = math.ceil(w.onset)
+        rise = p.rise.value - g[o, c]
+        moved = math.copysign(1.0, rise) * (g[o : math.ceil(w.anticipation_end), c] - g[o, c])
+        assert (moved < 0.5 * abs(rise)).all(), (c, w)  # the input is not half-way up before the hold ends
+        checked += 1
+    assert checked >= 3
