@@ -444,13 +444,16 @@ def facts_of(
     largest channel rise (B2)."""
     model, rf, fps, c, t_p = planner.model, planner.rf, planner.fps, trig.component, trig.peak
     support, weight = planner.falloff.weights(sorted(rises))
-    if lead > 0:
-        a = float(o)
-    else:
+    a, end = float(o), float(t_p)
+    if lead == 0:
         # R3's a, but the re-timing's hold ends by the input's half rise: holding on past it delays the output's
-        # arrival by at least as much (a rise decided on its first frames has an estimated key pose).
+        # arrival by at least as much (a rise decided on its first frames has an estimated key pose). A hold cut
+        # there is released over what R3 gives such a hold, (a - o) / rho, and no longer: the re-timing's lag is
+        # caught up where the eye sees the rise, the slow rest of a far key pose left as it is.
         a = o + min(planner.st.ratio * (t_p - o), rf.max_anticipation_s * fps)
-        a = min(a, max(o + 1.0, half_time(ctx.view, trig, o)))
+        half = max(o + 1.0, half_time(ctx.view, trig, o))
+        if half < a:
+            a, end = half, min(end, o + (half - o) / planner.st.ratio)
     g_rise = {q: rises[q].value - g_at(ctx.view, q, o) for q in rises}
     scale = extreme_scale(trig, ctx.view, o, g_o)
     held, rise_size = None, 0.0
@@ -469,8 +472,9 @@ def facts_of(
         g = math.copysign(1.0, trig.value - g_o) * ctx.view.samples(c, lo, o)
         natural = max(0.0, float(g[0] - g.min()))
     return Facts(
-        trig, o, a, trig.value - g_o, rises, g_rise, support, weight, held, rise_size, lead, scale, whole - g_o, natural
-    )
+        trig, o, a, trig.value - g_o, rises, g_rise, support, weight, held, rise_size, lead, scale, whole - g_o,
+        natural, end,
+    )  # fmt: skip
 
 
 def plan_trigger(planner: Planner, trig: Rise, ctx: Context) -> RefinedPlan | str:

@@ -94,6 +94,9 @@ class Facts:
         ``max_u -sign (G_c(u) - G_c(ceil(o - lead)))`` over the lead's samples, at least 0 (0 without a lead):
         there the input plays under the wind-up (it is not held), so the wind-up the eye sees is this and the
         blend's together.
+    release_end : float
+        Where the window's release ends: ``t_p``, or sooner for a re-timing whose hold the input's half rise cut
+        (``offline.refined.facts_of``); NaN reads as ``t_p``.
     """
 
     rise: Rise
@@ -110,6 +113,7 @@ class Facts:
     extreme_scale: float = 1.0
     whole_c: float = math.nan
     natural: float = 0.0
+    release_end: float = math.nan
 
     @property
     def sized_by(self) -> float:
@@ -133,7 +137,8 @@ class Facts:
     def window(self, alpha: float) -> Release:
         """The wind-up and release these facts plan, with gain ``alpha``: over ``[o, t_p]``, re-timed; a fast
         rise's over ``[o - lead, t_p]``, its wind-up ending at the onset ``o``, not re-timed."""
-        o, t_p = float(self.onset), float(self.rise.peak)
+        o = float(self.onset)
+        t_p = float(self.rise.peak) if math.isnan(self.release_end) else float(self.release_end)
         if self.lead > 0:
             return Release(o - self.lead, o, t_p, alpha, retimed=False)
         return Release(o, float(self.anticipation_end), t_p, alpha)

@@ -359,7 +359,7 @@ def test_no_retimed_hold_outlasts_the_inputs_half_rise():
     take = read_take(weight_sample_path())
     res = anticipate(take)
     g = res.analysis.graphs
-    checked = 0
+    checked = cut = 0
     for p in res.plans:
         w, c = p.window, p.rise.component
         if not w.retimed or w.anticipation_end <= w.onset + 1.0:
@@ -368,5 +368,12 @@ def test_no_retimed_hold_outlasts_the_inputs_half_rise():
         rise = p.rise.value - g[o, c]
         moved = math.copysign(1.0, rise) * (g[o : math.ceil(w.anticipation_end), c] - g[o, c])
         assert (moved < 0.5 * abs(rise)).all(), (c, w)  # the input is not half-way up before the hold ends
+        rho, longest = res.model.settings.ratio, res.model.settings.refined.max_anticipation_s * take.fps
+        r3 = w.onset + min(rho * (p.rise.peak - w.onset), longest)
+        if w.anticipation_end < r3 - 1e-9:  # cut at the half rise: released over (a - o) / rho, no later than t_p
+            assert w.peak == pytest.approx(min(p.rise.peak, w.onset + (w.anticipation_end - w.onset) / rho))
+            cut += 1
+        else:
+            assert w.peak == p.rise.peak
         checked += 1
-    assert checked >= 3
+    assert checked >= 3 and cut >= 1
