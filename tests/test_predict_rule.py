@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from offline.graph.segments import Segment
-from offline.rise import PREDICT_SHARE, ArrayView, predicted_top
+from offline.rise import PREDICT_FLOOR, PREDICT_SHARE, ArrayView, predicted_top
 from tools import predict_rule as pr
 
 
@@ -41,10 +41,15 @@ def test_the_tools_rule_is_the_products(speed, margin):
     t = np.arange(40, dtype=np.float64)
     g = np.clip(speed * (t - 5.0), 0.0, None)
     seg = Segment(1, 5.0, math.inf, True, False)
-    planner = SimpleNamespace(predicting=True, pool=SimpleNamespace(delays=lambda: {(0, 1): delay}))
+    planner = SimpleNamespace(
+        predicting=True,
+        pool=SimpleNamespace(delays=lambda: {(0, 1): delay}),
+        st=SimpleNamespace(thresholds=SimpleNamespace(trigger_ratio=level)),
+        model=SimpleNamespace(amplitude=np.array([1.0])),
+    )
     for d in (1, 2, 3):
         e = math.ceil(5.0 + d)
         product = predicted_top(planner, seg, 0, float(e), ArrayView(g[:, None]).at(float(e))) >= margin * level
         x = pr.Crossing(True, False, delay, [])
-        tool = pr.project_rule(PREDICT_SHARE, margin)(x, e - 5.0, g[e] / level, g[e - 1] / level)
+        tool = pr.project_rule(PREDICT_SHARE, margin, PREDICT_FLOOR)(x, e - 5.0, g[e] / level, g[e - 1] / level)
         assert product == tool

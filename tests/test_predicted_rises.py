@@ -19,7 +19,7 @@ from offline.filtering import FilterSpec
 from offline.graph.segments import Expression, Segment
 from offline.pipeline import anticipate
 from offline.refined import half_time
-from offline.rise import PREDICT_SHARE, ArrayView, Rise, Waiting, estimated_rise, predicted_top
+from offline.rise import PREDICT_FLOOR, PREDICT_SHARE, ArrayView, Rise, Waiting, estimated_rise, predicted_top
 from offline.settings import Refinements, Settings
 from stream.processor.state_file import _build
 from tests.test_stream import FACE_REFS, assert_same
@@ -74,9 +74,15 @@ def test_a_fade_twice_the_wind_up_long_never_moves_e_faster_than_the_wind_up(at)
 # --- the prediction ---------------------------------------------------------------------------------------------
 
 
-def planner_stub(delay: float | None, predict: bool = True):
+def planner_stub(delay: float | None, predict: bool = True, level: float = 0.3):
+    """What `predicted_top` reads of a planner: prediction on, the pool's delays, a trigger level of ``level``."""
     delays = {} if delay is None else {(0, 1): delay}
-    return SimpleNamespace(predicting=predict, pool=SimpleNamespace(delays=lambda: delays))
+    return SimpleNamespace(
+        predicting=predict,
+        pool=SimpleNamespace(delays=lambda: delays),
+        st=SimpleNamespace(thresholds=SimpleNamespace(trigger_ratio=level)),
+        model=SimpleNamespace(amplitude=np.array([1.0])),
+    )
 
 
 def linear_view(speed: float, start: float, frames: int = 60) -> ArrayView:
@@ -104,6 +110,10 @@ def test_no_prediction_when_falling_past_the_delay_without_a_bank_or_when_off():
     assert predicted_top(planner_stub(10.0), seg, 0, 25.0, view) == 0.0  # 15 frames in: past the delay
     assert predicted_top(planner_stub(None), seg, 0, 12.0, linear_view(0.1, 10.0).at(12.0)) == 0.0
     assert predicted_top(planner_stub(10.0, predict=False), seg, 0, 12.0, linear_view(0.1, 10.0).at(12.0)) == 0.0
+    # G(12) = 0.2 is under PREDICT_FLOOR of a level of 0.5 (0.25): a rise this small is not predicted yet.
+    assert PREDICT_FLOOR * 0.5 > 0.2
+    assert predicted_top(planner_stub(10.0, level=0.5), seg, 0, 12.0, linear_view(0.1, 10.0).at(12.0)) == 0.0
+    assert predicted_top(planner_stub(10.0, level=0.5), seg, 0, 13.0, linear_view(0.1, 10.0).at(13.0)) > 0.0
 
 
 def test_a_state_saved_before_the_prediction_loads_with_its_defaults():
@@ -116,16 +126,17 @@ def test_a_state_saved_before_the_prediction_loads_with_its_defaults():
 # --- on real takes ----------------------------------------------------------------------------------------------
 
 
-ABORTING = 5  # a lookahead (83 ms) at which a wind-up of the Eyebrows take is aborted: the abort's path is tested
+ABORTING = 8  # a lookahead (133 ms) at which a wind-up of the Eyebrows take is aborted: the abort's path is tested
+MARGIN = 0.8  # the prediction's margin that makes it abort there (at the default 1.5 none is)
 
 
 @pytest.fixture(scope="module")
 def eyebrows(shared_data):
-    # A live model, as `stream calibrate` makes it (the One Euro filter), predicting at a margin of 1.25: its
-    # first wind-up is aborted (at the default 1.5 it is not predicted).
+    # A live model, as `stream calibrate` makes it (the One Euro filter), predicting at a margin of `MARGIN`: one
+    # of its wind-ups is aborted at `ABORTING` (at the default margin it is not predicted).
     take = read_take(shared_data / "animface" / "AnimFace_Eyebrows.npz")
     return take, learn(
-        take, stabilize=FACE_REFS, filter=FilterSpec("oneeuro"), refined=Refinements(predict_margin=1.25)
+        take, stabilize=FACE_REFS, filter=FilterSpec("oneeuro"), refined=Refinements(predict_margin=MARGIN)
     )
 
 
@@ -136,11 +147,11 @@ def test_predicted_plans_come_sooner_and_the_stream_equals_offline_with_their_ab
         settings=Settings(
             stabilize=FACE_REFS,
             filter=FilterSpec("oneeuro"),
-            refined=Refinements(predict_rises=False, predict_margin=1.25),
+            refined=Refinements(predict_rises=False, predict_margin=MARGIN),
         ),
     )
     aborted = 0
-    for lookahead in (ABORTING, 8):
+    for lookahead in (5, ABORTING):
         res = anticipate(take, model, horizon=lookahead)
         aborted += sum(p.aborted is not None for p in res.plans)
         predicted = [p for p in res.plans if p.rise.predicted]

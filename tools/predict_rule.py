@@ -8,8 +8,9 @@ key-pose delay of that component and sign has not passed. A rule *fires* on a se
 those frames. Per rule: precision (the share of firings on real rises: ``1 -`` the share that would be aborted)
 and recall (the share of real rises caught), overall and on the whole-take targets.
 
-The rules: the project's (``offline.rise.predicted_top`` at ``--margin`` times the level, ``PREDICT_SHARE``),
-the same with other shares and margins, the speed alone and the value alone at several thresholds.
+The rules: the project's (``offline.rise.predicted_top`` at ``predict_margin`` times the level, ``PREDICT_SHARE``,
+from ``PREDICT_FLOOR`` of the level on), the same with other shares, margins and no floor, the speed alone and the
+value alone at several thresholds.
 
 Run from the repository root (as a module: it imports ``tools.common``)::
 
@@ -29,7 +30,7 @@ import numpy as np
 from offline.formats import read_take
 from offline.pipeline import anticipate
 from offline.pool import Pool
-from offline.rise import PREDICT_SHARE
+from offline.rise import PREDICT_FLOOR, PREDICT_SHARE
 from offline.settings import Refinements, Settings
 from tools.common import SHARED_DATA, add_common_arguments, tool_parser, write_json
 from tools.quality import DEFAULT_TAKES
@@ -81,9 +82,9 @@ def crossings(path: Path, refs: tuple[str, ...], fps: float | None) -> list[Cros
     return out
 
 
-def project_rule(share: float, margin: float):
+def project_rule(share: float, margin: float, floor: float = 0.0):
     def rule(x: Crossing, since: float, now: float, before: float) -> bool:
-        if x.delay is None or since >= x.delay or now <= before:
+        if x.delay is None or since >= x.delay or now <= before or now < floor:
             return False
         return now + share * (now - before) * (x.delay - since) >= margin
 
@@ -114,12 +115,15 @@ def score(rows: list[Crossing], rule) -> dict:
 
 
 def rules() -> list[tuple[str, object]]:
+    margin = Refinements().predict_margin
     out: list[tuple[str, object]] = [
-        (f"project: share {PREDICT_SHARE:g}, margin {Refinements().predict_margin:g}", None)
+        (f"project: share {PREDICT_SHARE:g}, margin {margin:g}, from {PREDICT_FLOOR:g} of the level", None)
     ]
-    for share in (0.3, 0.5, 1.0):
-        for margin in (1.0, 1.25, 1.5, 2.0):
-            out.append((f"speed to the key pose: share {share:g}, margin {margin:g}", project_rule(share, margin)))
+    for floor in (0.0, PREDICT_FLOOR):
+        for share in (0.3, 0.5, 1.0):
+            for m in (1.0, 1.25, 1.5, 2.0):
+                name = f"speed to the key pose: share {share:g}, margin {m:g}" + (f", from {floor:g}" if floor else "")
+                out.append((name, project_rule(share, m, floor)))
     out += [(f"speed alone >= {v:g} of the level a frame", speed_rule(v)) for v in (0.1, 0.2, 0.3)]
     out += [(f"value alone >= {a:g} of the level", value_rule(a)) for a in (0.5, 0.7)]
     return out
@@ -149,7 +153,7 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     table = []
     for name, rule in rules():
-        r = score(rows, rule or project_rule(PREDICT_SHARE, Refinements().predict_margin))
+        r = score(rows, rule or project_rule(PREDICT_SHARE, Refinements().predict_margin, PREDICT_FLOOR))
         table.append({"rule": name, **r})
     real = sum(x.real for x in rows)
     print(f"{len(rows)} crossings of {used} takes, {real} real rises (reach the trigger level before falling back)")
