@@ -381,8 +381,9 @@ def test_no_retimed_hold_outlasts_the_inputs_half_rise():
         assert (moved < 0.5 * abs(rise)).all(), (c, w)  # the input is not half-way up before the hold ends
         rho, longest = res.model.settings.ratio, res.model.settings.refined.max_anticipation_s * take.fps
         r3 = w.onset + min(rho * (p.rise.peak - w.onset), longest)
-        if w.anticipation_end < r3 - 1e-9:  # cut at the half rise: released over (a - o) / rho, no later than t_p
-            assert w.peak == pytest.approx(min(p.rise.peak, w.onset + (w.anticipation_end - w.onset) / rho))
+        if abs(w.anticipation_end - r3) > 1e-9:  # cut at the half rise, or lengthened to two frames
+            assert w.peak == pytest.approx(w.onset + (w.anticipation_end - w.onset) / rho)  # released over (a - o)/rho
+            assert w.anticipation_end < r3 or w.anticipation_end <= w.onset + 2.0 + 1e-9
             cut += 1
         else:
             assert w.peak == p.rise.peak
