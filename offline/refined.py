@@ -193,6 +193,7 @@ class Planner:
             int(self.sizes[c]),
             self.fps,
             self.rf,
+            self.st.thresholds.trigger_ratio * float(self.model.amplitude[c]),
         )
 
     def triggers(self, trig: Rise) -> bool:

@@ -299,11 +299,13 @@ def estimated_rise(
     points: int,
     fps: float,
     rf,
+    level: float = 0.0,
 ) -> Rise:
     """R8 / R11 for a trigger whose capped view is not known yet: ``t_p = s + max(the pool's median peak
-    delay, h - s)`` (at most the cap; the cap when the pool has none) and ``|G(t_p)|`` the larger of the
-    largest ``|G|`` seen so far and ``peak_fraction`` of the pool's median ``|G(t^)|`` of that component and
-    sign (a rise just begun is sized like the ones before it); ``t_p`` then comes sooner where the rise, going on at
+    delay, h - s)`` (at most the cap; the cap when the pool has none) and ``|G(t_p)|`` the largest of the
+    largest ``|G|`` seen so far, ``peak_fraction`` of the pool's median ``|G(t^)|`` of that component and sign (a
+    rise just begun is sized like the ones before it) and the trigger ``level`` (a trigger reaches it, whatever
+    the smaller expressions of its kind in the bank); ``t_p`` then comes sooner where the rise, going on at
     its last speed, covers what is left of that size sooner (R1 still judges it by the bank's delay). A rise already
     past its top, the known samples fallen back by ``hump_drop`` of it (a blink, a twitch), has its key pose there
     instead (R10's hump), so R1's shortest rise judges it. ``x`` may be a stand-in carrying only the component and
@@ -319,7 +321,7 @@ def estimated_rise(
         # sample at peak_fraction of that top.
         f = int(np.flatnonzero(np.abs(g[: i + 1]) >= rf.peak_fraction * abs(float(g[i])))[0])
         return rise_of(view, x, delta, points, fps, rf, (float(lo + f), float(g[f]), float(lo + i)))
-    value = seg.sign * max(abs(float(g[i])), rf.peak_fraction * peaks.get((c, seg.sign), 0.0))
+    value = seg.sign * max(abs(float(g[i])), rf.peak_fraction * peaks.get((c, seg.sign), 0.0), level)
     r = rise_of(view, x, delta, points, fps, rf, (t_p, value, float(lo + i)))
     if g.size >= 2:
         # Where the rise arrives, going on at its last speed over what is left of its estimated size, when that

@@ -389,3 +389,12 @@ def test_no_retimed_hold_outlasts_the_inputs_half_rise():
             assert w.peak == p.rise.peak
         checked += 1
     assert checked >= 3 and cut >= 1
+
+
+def test_an_estimated_trigger_is_sized_at_least_by_the_trigger_level():
+    view = linear_view(0.1, 10.0).at(14.0)  # G(14) = 0.4
+    seg = Segment(1, 10.0, math.inf, True, False)
+    small_bank = {(0, 1): 0.2}  # the bank's rises of its kind are small: 0.95 of their median is 0.19
+    args = (view, seg, stand_in(10.0), 14, {(0, 1): 40.0}, small_bank, 120.0, 0.05, 10, 60.0, Refinements())
+    assert estimated_rise(*args).value == pytest.approx(0.4, abs=1e-12)  # the largest seen, without a level
+    assert estimated_rise(*args, 0.9).value == pytest.approx(0.9, abs=1e-12)  # a trigger reaches its level
