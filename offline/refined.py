@@ -280,6 +280,7 @@ def g_at(view: GraphView, c: int, f: int) -> float:
 
 PREDICT_FRAMES = 0.0  # S5: a rise is predicted from this many frames past its crossing on (its crossing's)
 MIN_LEAD = 2  # frames: a fast rise's wind-up before its onset is at least this long
+LEAD_ABOVE = 0.1  # a fast rise's lead starts at most this share of its rise above the onset (a counter-motion)
 
 
 def onset_of(planner: Planner, trig: Rise, ctx: Context) -> tuple[int, float, float] | str:
@@ -320,22 +321,28 @@ def lead_of(
     planner: Planner, trig: Rise, ctx: Context, o: int, g_o: float, first: float
 ) -> tuple[int, float, float] | str | None:
     """A fast rise's wind-up before its onset ``o``: the longest run ``[o - lead, o]``, at most ``lead_s``, of
-    samples not beyond the neutral band on the rise's side (at rest, or on the other side for a swing) whose
-    steps towards the expression are at most ``onset_speed`` of the rise's fastest, from the decision frame ``k``
-    on and after the reservations (``first``).
+    samples not beyond the neutral band on the rise's side (at rest, or on the other side for a swing), or beyond it
+    but moving against the expression and at most `LEAD_ABOVE` of the rise above ``G(o)`` (the performer's own
+    counter-motion), whose steps towards the expression are at most ``onset_speed`` of the rise's fastest, from
+    the decision frame ``k`` on and after the reservations (``first``).
     Shorter than `MIN_LEAD` frames: None for a rise of at least ``min_rise_s`` (it is re-timed instead), else
     skipped, ``late`` when ``k`` cut it, ``inside_window`` otherwise."""
     view, c = ctx.view, trig.component
     earliest = max(0, math.ceil(max(first, o - planner.rf.lead_s * planner.fps)))
     lo = max(earliest, ctx.k)
     if lo < o:
-        # Not beyond the band on the rise's side, and not already moving towards the expression: at rest, or on
-        # the other side for a swing, whose wind-up goes on the way the face is going there.
+        # Not already moving towards the expression: at rest, on the other side for a swing (whose wind-up goes on
+        # the way the face is going there), or beyond the band on the rise's side only where the face moves
+        # against the expression, at most `LEAD_ABOVE` of the rise above the onset: the performer's own
+        # counter-motion, which the wind-up joins.
         sign = math.copysign(1.0, trig.value - g_o)
         g = sign * view.samples(c, lo, o)
         top = math.floor(min(trig.peak, view.known_end))
         v_max = float(view.speeds(c, o, top).max()) if top >= o else 0.0
-        bad = (g[:-1] > float(planner.delta[c])) | (np.diff(g) > planner.rf.onset_speed * v_max)
+        steps = np.diff(g)
+        high = g[:-1] - g[-1] > LEAD_ABOVE * abs(trig.value - g_o)
+        beyond = (g[:-1] > float(planner.delta[c])) & ((steps >= 0.0) | high)
+        bad = beyond | (steps > planner.rf.onset_speed * v_max)
         outside = np.flatnonzero(bad)
         if outside.size:
             lo += int(outside[-1]) + 1

@@ -277,3 +277,32 @@ def test_an_antagonist_file_that_is_no_table_or_for_a_marker_take_is_one_line(tm
     model = tmp_path / "m.npz"
     assert main(["calibrate", str(sample_path()), "-o", str(model), "--antagonists", str(table), "-q"]) == 2
     assert not model.exists()
+
+
+def test_a_fast_rises_lead_may_be_the_performers_own_counter_motion_beyond_the_band():
+    """Before a fast rise from frame 20 to 0.66 the graph falls from 0.07 to 0.02 over 20..15 (beyond the band of
+    0.03 on the rise's side, against the expression, under a tenth of the rise above G(o)): the lead may lie there.
+    Held at 0.07 instead (beyond the band, not moving against it), it may not."""
+    from types import SimpleNamespace
+
+    from offline.refined import LEAD_ABOVE, MIN_LEAD, lead_of
+    from offline.rise import Rise
+
+    def lead(before: np.ndarray) -> object:
+        g = np.zeros(60)
+        g[12:21] = before
+        g[21:27] = np.linspace(0.15, 0.66, 6)
+        g[27:] = 0.66
+        view = ArrayView(g[:, None])
+        x = expression(20.5, 27.0, 0.66, 50.0)
+        trig = Rise(x, 27.0, 0.66, 20, float(g[20]), 1.0, True, True, 27.0, True)
+        planner = SimpleNamespace(rf=RF, fps=FPS, delta=np.array([0.03]))
+        return lead_of(planner, trig, SimpleNamespace(view=view, k=0), 20, float(g[20]), -math.inf)
+
+    falling = np.array([0.07, 0.07, 0.07, 0.065, 0.055, 0.045, 0.035, 0.025, 0.02])  # frames 12..20
+    assert 0.07 - 0.02 < LEAD_ABOVE * (0.66 - 0.02)
+    got = lead(falling)
+    # frames 14..20 qualify (from 14 the steps fall); the lead is at most lead_s long
+    assert got == (20, 0.02, min(6.0, math.floor(RF.lead_s * FPS)))
+    held = np.array([0.07] * 8 + [0.02])
+    assert lead(held) == "inside_window" and 1 < MIN_LEAD  # only [19, 20]: one frame

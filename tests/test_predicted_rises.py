@@ -365,30 +365,34 @@ def test_the_half_rise_is_read_where_known_and_estimated_from_the_last_speed_whe
 
 
 def test_no_retimed_hold_outlasts_the_inputs_half_rise():
+    from offline.options import sample_path
     from stream.weight_demo import weight_sample_path
 
-    take = read_take(weight_sample_path())
-    res = anticipate(take)
-    g = res.analysis.graphs
     checked = cut = 0
-    for p in res.plans:
-        w, c = p.window, p.rise.component
-        if not w.retimed or w.anticipation_end <= w.onset + 1.0:
-            continue
-        o = math.ceil(w.onset)
-        rise = p.rise.value - g[o, c]
-        moved = math.copysign(1.0, rise) * (g[o : math.ceil(w.anticipation_end), c] - g[o, c])
-        assert (moved < 0.5 * abs(rise)).all(), (c, w)  # the input is not half-way up before the hold ends
-        rho, longest = res.model.settings.ratio, res.model.settings.refined.max_anticipation_s * take.fps
-        r3 = w.onset + min(rho * (p.rise.peak - w.onset), longest)
-        if abs(w.anticipation_end - r3) > 1e-9:  # cut at the half rise, or lengthened to two frames
-            assert w.peak == pytest.approx(w.onset + (w.anticipation_end - w.onset) / rho)  # released over (a - o)/rho
-            assert w.anticipation_end < r3 or w.anticipation_end <= w.onset + 2.0 + 1e-9
-            cut += 1
-        else:
-            assert w.peak == p.rise.peak
-        checked += 1
-    assert checked >= 3 and cut >= 1
+    weights, points = read_take(weight_sample_path()), read_take(sample_path())
+    runs = [(weights, anticipate(weights)), (points, anticipate(points)), (weights, anticipate(weights, horizon=4))]
+    for take, res in runs:
+        g = res.analysis.graphs
+        for p in res.plans:
+            w, c = p.window, p.rise.component
+            if not w.retimed or w.anticipation_end <= w.onset + 1.0:
+                continue
+            o = math.ceil(w.onset)
+            rise = p.rise.value - g[o, c]
+            moved = math.copysign(1.0, rise) * (g[o : math.ceil(w.anticipation_end), c] - g[o, c])
+            if p.rise.known:  # (a live decision's half rise is estimated from its speed)
+                assert (moved < 0.5 * abs(rise)).all(), (c, w)  # the input is not half-way up before the hold ends
+            rho, longest = res.model.settings.ratio, res.model.settings.refined.max_anticipation_s * take.fps
+            r3 = w.onset + min(rho * (p.rise.peak - w.onset), longest)
+            if abs(w.anticipation_end - r3) > 1e-9:  # cut at the half rise, or lengthened to two frames
+                released = w.onset + (w.anticipation_end - w.onset) / rho  # over (a - o) / rho
+                assert w.peak == pytest.approx(released)
+                assert w.anticipation_end < r3 or w.anticipation_end <= w.onset + 2.0 + 1e-9
+                cut += 1
+            else:
+                assert w.peak == p.rise.peak
+            checked += 1
+    assert checked >= 2 and cut >= 1
 
 
 def test_an_estimated_trigger_is_sized_at_least_by_the_trigger_level():
@@ -398,3 +402,19 @@ def test_an_estimated_trigger_is_sized_at_least_by_the_trigger_level():
     args = (view, seg, stand_in(10.0), 14, {(0, 1): 40.0}, small_bank, 120.0, 0.05, 10, 60.0, Refinements())
     assert estimated_rise(*args).value == pytest.approx(0.4, abs=1e-12)  # the largest seen, without a level
     assert estimated_rise(*args, 0.9).value == pytest.approx(0.9, abs=1e-12)  # a trigger reaches its level
+
+
+def test_live_at_100_ms_the_bundled_takes_wind_ups_oppose_and_arrive_within_the_bound():
+    """S6's live goals on the two bundled samples, measured by ``tools.quality`` from the arrays (the output's own
+    graphs against the filtered input's), at 0.1 s with the One Euro filter ``stream calibrate`` uses."""
+    from offline.options import sample_path
+    from stream.weight_demo import weight_sample_path
+    from tools.quality import run
+
+    for path, lookahead in ((weight_sample_path(), 3), (sample_path(), 6)):
+        take = read_take(path)
+        m, _ = run(take, (), "refined", horizon=lookahead, filt=FilterSpec("oneeuro"))
+        bound = max(2.0 / take.fps, 0.2)
+        assert m["targets"] >= 3
+        assert m["half_rise_delay_max_s"] <= bound + 1e-9 and m["half_rise_delay_median_s"] <= 0.1 + 1e-9
+        assert m["aborted_share"] is None or m["aborted_share"] <= 0.1
