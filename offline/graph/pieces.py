@@ -8,6 +8,8 @@ from its ring (``local_pieces``, ``Pieces``, laid out as the spline's ``c`` and 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.interpolate import CubicHermiteSpline
 
@@ -22,11 +24,17 @@ def tangents(g: np.ndarray) -> np.ndarray:
 def hermite_coefficients(y0, y1, m0, m1) -> np.ndarray:
     """The local cubic ``c0 x^3 + c1 x^2 + c2 x + c3`` of one unit interval, as ``CubicHermiteSpline`` computes it.
 
-    Returns (4, ...) for values and tangents at the interval's two ends (the stream's per-frame path).
+    Returns (4, ...) for values and tangents at the interval's two ends (the stream's per-frame path). scipy
+    divides by the interval's length, here 1, which changes no bit, so the divisions are left out.
     """
-    slope = (y1 - y0) / 1.0
-    t = (m0 + m1 - 2 * slope) / 1.0
-    return np.stack([t / 1.0, (slope - m0) / 1.0 - t, m0, y0])
+    slope = y1 - y0
+    t = m0 + m1 - 2 * slope
+    out = np.empty((4,) + np.shape(t))
+    out[0] = t
+    np.subtract(slope - m0, t, out=out[1])
+    out[2] = m0
+    out[3] = y0
+    return out
 
 
 class Pieces:
@@ -70,6 +78,22 @@ def _derivative_roots(coefs: np.ndarray, starts: np.ndarray) -> np.ndarray:
     A flat piece gives its start (the earliest of its extrema). Roots outside the unit interval are dropped.
     """
     a, b, c = 3.0 * coefs[0], 2.0 * coefs[1], coefs[2]
+    if not a.all():
+        return _roots_with_flat_pieces(a, b, c, starts)
+    # Every piece a true cubic (the usual case): only those with real roots are solved, by the same arithmetic
+    # as `_roots_with_flat_pieces`, and the roots come in its order.
+    disc = b * b - 4 * a * c
+    j = np.flatnonzero(disc >= 0)
+    a, b, c, s = a[j], b[j], c[j], starts[j]
+    q = -0.5 * (b + np.copysign(np.sqrt(disc[j]), b))
+    nz = q != 0
+    xs = np.concatenate([q / a, c[nz] / q[nz]])
+    ts = np.concatenate([s, s[nz]]) + xs
+    return ts[(xs >= 0.0) & (xs <= 1.0)]
+
+
+def _roots_with_flat_pieces(a: np.ndarray, b: np.ndarray, c: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """`_derivative_roots` from the derivatives' coefficients ``a x^2 + b x + c`` (K,) when some ``a`` is 0."""
     with np.errstate(divide="ignore", invalid="ignore"):
         flat = (a == 0.0) & (b == 0.0) & (c == 0.0)
         linear = (a == 0.0) & (b != 0.0)
@@ -95,12 +119,17 @@ def peak(spline: CubicHermiteSpline | Pieces, lo: float, hi: float) -> tuple[flo
     coefs = spline.c
     n_int = coefs.shape[1]
     first = int(spline.x[0])  # a local interpolant (the stream's) starts at its first known frame
-    i0, i1 = max(0, int(np.floor(lo)) - first), min(n_int, int(np.floor(hi)) - first + 1)
+    i0, i1 = max(0, math.floor(lo) - first), min(n_int, math.floor(hi) - first + 1)
     roots = _derivative_roots(coefs[:, i0:i1], np.arange(first + i0, first + i1, dtype=np.float64))
-    roots = roots[(roots >= lo) & (roots <= hi)]
-    times_a = np.unique(np.concatenate([[lo, hi], roots]))
-    values = evaluate(spline, times_a)
-    mag = np.abs(values)
-    best = mag.max()
-    k = int(np.flatnonzero(mag >= best - TIE * best)[0])
-    return float(times_a[k]), float(values[k])
+    # The candidates are few (the ends and the roots inside): each is evaluated as `evaluate` does, in Python
+    # floats (the same arithmetic, without an array call per step), in time order.
+    times = sorted({lo, hi, *(t for t in roots.tolist() if lo <= t <= hi)})
+    index = [min(max(math.floor(t) - first, 0), n_int - 1) for t in times]
+    values = []
+    for t, i, (c0, c1, c2, c3) in zip(times, index, coefs[:, index].T.tolist(), strict=True):
+        s = t - (first + i)
+        values.append(((c0 * s + c1) * s + c2) * s + c3)
+    mag = [abs(v) for v in values]
+    best = max(mag)
+    k = next(j for j, m in enumerate(mag) if m >= best - TIE * best)
+    return float(times[k]), float(values[k])
