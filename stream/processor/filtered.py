@@ -131,6 +131,8 @@ class FilterStage:
     def tangent(self, t: int, last: int) -> np.ndarray:
         """``numpy.gradient`` of the graphs at sample ``t`` when samples ``0 .. last`` exist."""
         data, cap = self.g.data, self.g.capacity
+        if 0 < t < last:  # central, as numpy.gradient inside: (G[t + 1] - G[t - 1]) / 2
+            return (data[(t + 1) % cap] - data[(t - 1) % cap]) / 2.0
         return gradient_at(lambda f: data[f % cap], np.array([t]), 0, last)[0]
 
     def pieces(self, c: int, lo: float, hi: float, known_end: float) -> Pieces:
@@ -143,8 +145,13 @@ class FilterStage:
         g_ext = self.g.block(ext_lo, ext_hi + 1)[:, c]
         # numpy.gradient over the known samples around the knots: central inside, first-order only at the
         # take's own ends (frame 0, and the last frame once closed); a horizon's newest sample is no knot.
-        m = np.gradient(g_ext, edge_order=1)[first - ext_lo : end - ext_lo + 1]
-        return local_pieces(g_ext[first - ext_lo : end - ext_lo + 1], m, first)
+        # Written out as numpy.gradient computes it (edges (g[1] - g[0]) / 1, inside (g[i + 1] - g[i - 1]) / 2).
+        m = np.empty(g_ext.shape[0])
+        np.subtract(g_ext[2:], g_ext[:-2], out=m[1:-1])
+        m[1:-1] /= 2.0
+        m[0] = g_ext[1] - g_ext[0]
+        m[-1] = g_ext[-1] - g_ext[-2]
+        return local_pieces(g_ext[first - ext_lo : end - ext_lo + 1], m[first - ext_lo : end - ext_lo + 1], first)
 
 
 class RingView:
@@ -164,5 +171,10 @@ class RingView:
     def speeds(self, c: int, lo: int, hi: int) -> np.ndarray:
         s = self.stage
         last = s.frames - 1 if s.frames is not None else s.filtered - 1
+        if 0 < lo <= hi < last:  # central at every sample, as numpy.gradient inside: |G[f + 1] - G[f - 1]| / 2
+            g = s.g.block(lo - 1, hi + 2)[:, c]
+            out = np.subtract(g[2:], g[:-2])
+            out /= 2.0
+            return np.abs(out, out=out)
         data, cap = s.g.data, s.g.capacity
         return np.abs(gradient_at(lambda f: data[f % cap, c], np.arange(lo, hi + 1), 0, last))
