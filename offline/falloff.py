@@ -52,7 +52,9 @@ class Falloff:
         support : (K,) int64, the points with ``w > 0``, ascending; weight : (K,) float64.
         """
         w = np.zeros(self.label.shape[0])
-        mine = np.isin(self.label, components)
+        mine = np.zeros(self.label.shape[0], dtype=bool)
+        for c in components:  # a few components: a comparison each is cheaper than numpy.isin's sort
+            mine |= self.label == c
         w[mine] = 1.0
         if self.r > 0 and components:
             d = self.distance[components].min(axis=0)
