@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from offline.filtering import FilterSpec
-from offline.graph.pieces import interpolant, peak
+from offline.graph.pieces import Pieces, _derivative_roots, interpolant, local_pieces, peak, piece_roots
 from offline.graph.projection import animation_graphs
 from offline.graph.segments import Thresholds, expressions, segments
 from offline.pipeline import anticipate
@@ -323,6 +323,28 @@ def test_peak_of_overshooting_hold_ties_earliest():
     g = np.array([0.0, 0, 0, 1, 1, 1, 0, 0, 0])
     tp, v = peak(interpolant(g), 2.0, 6.0)
     assert tp == pytest.approx(10 / 3, abs=1e-9) and v == pytest.approx(1 + 2 / 27, abs=1e-12)
+
+
+def test_peak_reads_given_critical_times_as_it_would_solve_them():
+    # The stream keeps each piece's horizontal-tangent times (piece_roots) and peak reads them instead of solving:
+    # the same roots in the same order, the same peak to the bit, with flat stretches and exact ties too.
+    rng = np.random.default_rng(5)
+    for trial in range(300):
+        n = int(rng.integers(3, 130))
+        g = np.cumsum(rng.normal(size=n)) * 0.1
+        if trial % 3 == 0:
+            g[: n // 2] = 0.0  # flat pieces (degree 0)
+        if trial % 4 == 0:
+            g = np.round(g, 1)  # holds and exact ties
+        first = int(rng.integers(0, 400))
+        pieces = local_pieces(g, np.gradient(g), first)
+        starts = np.arange(first, first + n - 1, dtype=np.float64)
+        critical = piece_roots(pieces.c, starts)
+        solved = critical.reshape(-1)
+        assert _derivative_roots(pieces.c, starts).tobytes() == solved[~np.isnan(solved)].tobytes()
+        lo = first + rng.uniform(0, n - 2)
+        hi = min(first + n - 1.0, lo + rng.uniform(0, n))
+        assert peak(Pieces(pieces.c, first, critical), lo, hi) == peak(pieces, lo, hi)
 
 
 # --- expressions -------------------------------------------------------------------------------------------

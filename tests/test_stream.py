@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from offline import Take, anticipate, learn, read_take
+from offline.graph.pieces import local_pieces, piece_roots
 from offline.graph.projection import animation_graphs
 from offline.model import Model
 from stream.processor import Processor
@@ -203,6 +204,36 @@ def test_state_does_not_grow_with_the_stream():
     assert max(s[1] for s in sizes) <= 3 * model.components * 8
     assert max(s[4] for s in sizes) <= 2 * 2 * model.components
     assert sizes[-1][0] <= sizes[1][0] + 3 * model.components
+
+
+def test_the_rings_pieces_are_built_once_as_they_would_be_built_each_time():
+    # FilterStage keeps each graph piece once its tangents are final; what a decision reads is the pieces built
+    # from the ring's samples with numpy.gradient tangents, to the bit, across the ring's wrap.
+    take = synthetic(900)
+    model = learn(take)
+    proc = Processor(model, 6)
+    filt = proc.filt
+    rng = np.random.default_rng(3)
+    checked = 0
+    for frame in take.positions:
+        proc.push(frame)
+        known_end = filt.filtered - 2
+        lo_held = filt.g.oldest + 2
+        if known_end - lo_held < 4 or rng.uniform() > 0.3:
+            continue
+        c = int(rng.integers(model.components))
+        lo = rng.uniform(lo_held, known_end - 2)
+        hi = rng.uniform(lo, known_end)
+        got = filt.pieces(c, lo, hi, known_end)
+        first = int(got.x[0])
+        end = first + got.c.shape[1]
+        g = filt.g.block(first - 1, end + 2)[:, c]
+        want = local_pieces(g[1:-1], np.gradient(g)[1:-1], first)
+        assert got.c.tobytes() == want.c.tobytes()
+        critical = piece_roots(want.c, np.arange(first, end, dtype=np.float64))
+        assert got.critical is not None and got.critical.tobytes() == critical.tobytes()
+        checked += 1
+    assert checked > 100 and filt.filtered > 2 * filt.g.capacity
 
 
 def test_the_streams_at_level_rule_is_the_offline_one():

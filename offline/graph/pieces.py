@@ -41,12 +41,15 @@ class Pieces:
     """A stretch of a graph's interpolant as its cubic pieces, laid out as ``CubicHermiteSpline``'s ``c`` and ``x``.
 
     ``c`` (4, n) holds the local cubics of the unit intervals starting at frames ``first .. first + n - 1``.
-    The stream builds the few pieces a decision reads from its ring buffer; ``peak`` reads either.
+    The stream builds the few pieces a decision reads from its ring buffer; ``peak`` reads either. ``critical``
+    (2, n), when given, holds each piece's horizontal-tangent times as `piece_roots` finds them (the stream keeps
+    them with the pieces, which never change once their samples are known), so ``peak`` need not solve again.
     """
 
-    def __init__(self, c: np.ndarray, first: int):
+    def __init__(self, c: np.ndarray, first: int, critical: np.ndarray | None = None):
         self.c = c
         self.x = np.arange(first, first + c.shape[1] + 1, dtype=np.float64)
+        self.critical = critical
 
 
 def local_pieces(g: np.ndarray, m: np.ndarray, first: int) -> Pieces:
@@ -78,10 +81,11 @@ def _derivative_roots(coefs: np.ndarray, starts: np.ndarray) -> np.ndarray:
     A flat piece gives its start (the earliest of its extrema). Roots outside the unit interval are dropped.
     """
     a, b, c = 3.0 * coefs[0], 2.0 * coefs[1], coefs[2]
-    if not a.all():
-        return _roots_with_flat_pieces(a, b, c, starts)
-    # Every piece a true cubic (the usual case): only those with real roots are solved, by the same arithmetic
-    # as `_roots_with_flat_pieces`, and the roots come in its order.
+    if not a.all():  # a piece of degree 2 or less: `piece_roots`' cases, its roots in its order
+        ts = piece_roots(coefs, starts).reshape(-1)
+        return ts[~np.isnan(ts)]
+    # Every piece a true cubic (the usual case): only those with real roots are solved, by `piece_roots`'
+    # arithmetic, and the roots come in its order (the first of each piece, then the second).
     disc = b * b - 4 * a * c
     j = np.flatnonzero(disc >= 0)
     a, b, c, s = a[j], b[j], c[j], starts[j]
@@ -92,21 +96,33 @@ def _derivative_roots(coefs: np.ndarray, starts: np.ndarray) -> np.ndarray:
     return ts[(xs >= 0.0) & (xs <= 1.0)]
 
 
-def _roots_with_flat_pieces(a: np.ndarray, b: np.ndarray, c: np.ndarray, starts: np.ndarray) -> np.ndarray:
-    """`_derivative_roots` from the derivatives' coefficients ``a x^2 + b x + c`` (K,) when some ``a`` is 0."""
+def piece_roots(coefs: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """The times where each local cubic (4, K, ...) on an interval starting at ``starts`` (K, ...) has a
+    horizontal tangent, two per piece (2, K, ...), nan where it has none: the times `_derivative_roots` gives,
+    by the same arithmetic, one array element for one piece's root."""
+    a, b, c = 3.0 * coefs[0], 2.0 * coefs[1], coefs[2]
     with np.errstate(divide="ignore", invalid="ignore"):
-        flat = (a == 0.0) & (b == 0.0) & (c == 0.0)
-        linear = (a == 0.0) & (b != 0.0)
         disc = b * b - 4 * a * c
-        quad = (a != 0.0) & (disc >= 0)
-        r = np.sqrt(np.where(quad, disc, 0.0))
-        q = -0.5 * (b + np.copysign(r, b))
-        x1 = np.where(flat, 0.0, np.where(linear, -c / b, np.where(quad, q / a, np.nan)))
-        x2 = np.where(quad & (q != 0), c / q, np.nan)
-    xs = np.concatenate([x1, x2])
-    ts = np.concatenate([starts, starts]) + xs
-    keep = (xs >= 0.0) & (xs <= 1.0)
-    return ts[keep]
+        if a.all():
+            # Every piece a true cubic (the usual case): a negative discriminant gives nan through the square root,
+            # and q = 0 a c / q outside [0, 1] (infinite, or nan), so neither needs a mask.
+            q = -0.5 * (b + np.copysign(np.sqrt(disc), b))
+            xs = np.stack([q / a, c / q])
+        else:
+            flat = (a == 0.0) & (b == 0.0) & (c == 0.0)
+            linear = (a == 0.0) & (b != 0.0)
+            quad = (a != 0.0) & (disc >= 0)
+            r = np.sqrt(np.where(quad, disc, 0.0))
+            q = -0.5 * (b + np.copysign(r, b))
+            xs = np.stack(
+                [
+                    np.where(flat, 0.0, np.where(linear, -c / b, np.where(quad, q / a, np.nan))),
+                    np.where(quad & (q != 0), c / q, np.nan),
+                ]
+            )
+    ts = starts + xs
+    ts[~((xs >= 0.0) & (xs <= 1.0))] = np.nan
+    return ts
 
 
 def peak(spline: CubicHermiteSpline | Pieces, lo: float, hi: float) -> tuple[float, float]:
@@ -120,7 +136,11 @@ def peak(spline: CubicHermiteSpline | Pieces, lo: float, hi: float) -> tuple[flo
     n_int = coefs.shape[1]
     first = int(spline.x[0])  # a local interpolant (the stream's) starts at its first known frame
     i0, i1 = max(0, math.floor(lo) - first), min(n_int, math.floor(hi) - first + 1)
-    roots = _derivative_roots(coefs[:, i0:i1], np.arange(first + i0, first + i1, dtype=np.float64))
+    if isinstance(spline, Pieces) and spline.critical is not None:
+        roots = spline.critical[:, i0:i1]
+        roots = roots[(roots >= lo) & (roots <= hi)]  # nan (no root) is neither
+    else:
+        roots = _derivative_roots(coefs[:, i0:i1], np.arange(first + i0, first + i1, dtype=np.float64))
     # The candidates are few (the ends and the roots inside): each is evaluated as `evaluate` does, in Python
     # floats (the same arithmetic, without an array call per step), in time order.
     times = sorted({lo, hi, *(t for t in roots.tolist() if lo <= t <= hi)})

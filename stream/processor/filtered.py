@@ -15,7 +15,7 @@ import numpy as np
 
 from offline.blend.sampling import gradient_at, hermite_into
 from offline.filtering import OneEuro, impulse_response
-from offline.graph.pieces import Pieces, local_pieces
+from offline.graph.pieces import Pieces, hermite_coefficients, local_pieces, piece_roots
 from offline.model import Model
 from stream.processor.ring import Ring, RingState
 
@@ -72,6 +72,14 @@ class FilterStage:
         self.project = model.projection
         self.filtered = 0
         self.frames: int | None = None
+        # The graphs' cubic pieces and their horizontal-tangent times (`piece_roots`), per component, the piece on
+        # [i, i + 1] at i % history: a piece never changes once sample i + 2 is known (its tangents are central,
+        # or first-order at frame 0), so it is built once, when a decision first reads it. Pieces below `_built`
+        # are built (those still held).
+        c = model.components
+        self._coefs = np.empty((c, 4, history))
+        self._roots = np.empty((c, 2, history))
+        self._built = 0
 
     def state(self) -> FilterState:
         """The stage's state as a value (copies)."""
@@ -93,6 +101,7 @@ class FilterStage:
             raise ValueError(f"the filter's speed has shape {state.speed.shape}, expected ({self.xf.data[0].size},)")
         self.filtered = state.filtered
         self.frames = state.frames
+        self._built = 0  # the pieces are built again from the restored ring as decisions read them
         if self.euro is not None:
             self.euro.speed = None if state.speed is None else np.array(state.speed, dtype=np.float64)
 
@@ -141,6 +150,8 @@ class FilterStage:
         first = max(0, int(math.floor(lo)) - 1, self.g.oldest + 1 if self.g.oldest > 0 else 0)
         end = min(int(known_end), int(math.ceil(hi)) + 1)
         end = max(end, first + 1)
+        if end + 1 <= last_sample:  # every piece on [first, end] has its final tangents: read the built ones
+            return self._built_pieces(c, first, end)
         ext_lo, ext_hi = max(first - 1, 0), min(end + 1, last_sample)
         g_ext = self.g.block(ext_lo, ext_hi + 1)[:, c]
         # numpy.gradient over the known samples around the knots: central inside, first-order only at the
@@ -152,6 +163,39 @@ class FilterStage:
         m[0] = g_ext[1] - g_ext[0]
         m[-1] = g_ext[-1] - g_ext[-2]
         return local_pieces(g_ext[first - ext_lo : end - ext_lo + 1], m[first - ext_lo : end - ext_lo + 1], first)
+
+    def _built_pieces(self, c: int, first: int, end: int) -> Pieces:
+        """Component ``c``'s pieces on ``[first, end]`` (sample ``end + 1`` known), built first where they are not
+        (then every piece whose tangents are final, of every component: a decision often reads several)."""
+        g, cap = self.g, self.g.capacity
+        lo = max(self._built, g.oldest + 1 if g.oldest > 0 else 0)
+        if lo < end:
+            end_read, end = end, self.filtered - 2
+            # numpy.gradient's tangents at knots lo .. end, from samples lo - 1 .. end + 1 (first-order at frame 0),
+            # then the pieces on [lo, end] of every component at once.
+            ext = g.block(max(lo - 1, 0), end + 2)
+            m = np.empty((end + 1 - lo, ext.shape[1]))
+            if lo == 0:
+                m[0] = ext[1] - ext[0]
+                np.subtract(ext[2:], ext[:-2], out=m[1:])
+                m[1:] /= 2.0
+                y = ext[: end + 1]
+            else:
+                np.subtract(ext[2:], ext[:-2], out=m)
+                m /= 2.0
+                y = ext[1:-1]
+            coefs = hermite_coefficients(y[:-1], y[1:], m[:-1], m[1:])
+            roots = piece_roots(coefs, np.arange(lo, end, dtype=np.float64)[:, None])
+            slots = np.arange(lo, end) % cap
+            self._coefs[:, :, slots] = coefs.transpose(2, 0, 1)
+            self._roots[:, :, slots] = roots.transpose(2, 0, 1)
+            self._built = end
+            end = end_read
+        a, b = first % cap, first % cap + end - first
+        if b <= cap:
+            return Pieces(self._coefs[c, :, a:b], first, self._roots[c, :, a:b])
+        slots = np.arange(first, end) % cap
+        return Pieces(self._coefs[c][:, slots], first, self._roots[c][:, slots])
 
 
 class RingView:
