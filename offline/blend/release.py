@@ -134,26 +134,29 @@ def release_frame(
     whole = support.size == out.shape[0]
     if whole:
         np.copyto(out, x_f_u)
-    else:
-        out[support] = x_f_u[support]
-    if phi == u and e == 0.0:
-        return phi, e
-    sample(phi, scratch)
-    if whole:  # every point takes part: whole arrays, no gathering
-        b = scratch
+        if phi == u and e == 0.0:
+            return phi, e
+        sample(phi, scratch)
+        b = scratch  # every point takes part: whole arrays, no gathering
         if e:
             b += (window.alpha * e) * delta
         b -= x_f_u
-    else:
-        b = scratch[support]
-        if e:
-            b += (window.alpha * e) * delta[support]
-        b -= x_f_u[support]
-    b *= weight[:, None]
-    if b is scratch:
+        b *= weight[:, None]
         out += b
     else:
-        out[support] += b
+        # Rows gathered with numpy.take and written back once (each much cheaper than indexing rows by an array).
+        x_s = np.take(x_f_u, support, axis=0)
+        if phi == u and e == 0.0:
+            out[support] = x_s
+            return phi, e
+        sample(phi, scratch)
+        b = np.take(scratch, support, axis=0)
+        if e:
+            b += (window.alpha * e) * np.take(delta, support, axis=0)
+        b -= x_s
+        b *= weight[:, None]
+        b += x_s
+        out[support] = b
     if bounds is not None:
         bounds.clip(out, support)
     return phi, e
