@@ -562,3 +562,21 @@ def test_pose_projection_is_the_mean_projection_of_each_component(monkeypatch, d
     assert proj(x - x0, out=out, offset=False) is out
     np.testing.assert_allclose(out, want, rtol=0, atol=1e-12)
     np.testing.assert_allclose(proj(x), animation_graphs(x[None], x0, axis, label, count)[0], rtol=0, atol=1e-12)
+
+
+def test_pose_projection_terms_of_a_few_points_are_those_of_the_whole_pose():
+    # The stream re-projects a blended frame from the leaving frame's per-point terms, recomputing only the points
+    # a window wrote: those rows' terms, and the sums from them, must be the whole pose's to the bit.
+    from offline.graph.projection import PoseProjection
+
+    rng = np.random.default_rng(6)
+    for points in (50, 700, 5023):
+        count = 7
+        label = rng.integers(-1, count, size=points)
+        x0, axis, x = rng.normal(size=(3, points, 3)) * rng.uniform(0.1, 100.0)
+        proj = PoseProjection(x0, axis, label, count)
+        terms = proj.products(x)
+        rows = np.sort(rng.choice(points, size=points // 9, replace=False))
+        assert proj.products(x, rows=rows).tobytes() == terms[rows].tobytes()
+        if proj.dense is None:
+            assert proj.summed(terms).tobytes() == proj(x).tobytes()

@@ -176,6 +176,26 @@ def test_components_are_the_graph_values_of_the_frames_that_leave(lookahead):
     assert offline.plans, "the take must have blended frames for this to test them"
 
 
+def test_blended_frames_projected_point_by_point_are_projected_whole():
+    # A model projected point by point (a large face) keeps each frame's per-point terms and re-projects a blended
+    # frame only where its windows wrote: its graph values are those of the whole frame's projection, to the bit.
+    take = synthetic()
+    model = learn(take)
+    model.projection.dense = None  # the per-point path, as for thousands of points
+    proc = Processor(model, 6)
+    blended = 0
+    frames = [*take.positions, None]
+    for frame in frames:
+        out = proc.push(frame) if frame is not None else proc.close()
+        blended += sum(
+            any(p.window.onset <= proc.emitted - len(out) + i <= p.window.last for p in proc.plans)
+            for i in range(len(out))
+        )
+        for y, g in zip(out, proc.components, strict=True):
+            assert g.tobytes() == model.projection(y).tobytes()
+    assert blended > 20
+
+
 def test_lookahead_below_reach_plus_two_is_refused():
     model = learn(synthetic(200))
     with pytest.raises(ValueError, match="at least r_f \\+ 2"):

@@ -86,13 +86,26 @@ class PoseProjection:
         """``G`` (C,) of a pose ``x`` (N, 3); without ``offset``, ``P x`` (for a displacement from neutral)."""
         if self.dense is not None:
             out = np.dot(self.dense, x.reshape(-1), out=out)
+            if offset:
+                out -= self.offset
+            return out
+        return self.summed(self.products(x), out, offset)
+
+    def products(self, x: np.ndarray, out: np.ndarray | None = None, rows: np.ndarray | None = None) -> np.ndarray:
+        """Each point's weighted axis times its position (N,), the terms `summed` adds per component (a model
+        without the dense product); with ``rows`` (K,), the terms of those points only (K,). A point's term reads
+        only its own row, so the terms of a few rows are those rows' terms of the whole pose, to the bit."""
+        if rows is None:
+            return np.einsum("nk,nk->n", x, self.weights, out=out)
+        return np.einsum("nk,nk->n", np.take(x, rows, axis=0), np.take(self.weights, rows, axis=0), out=out)
+
+    def summed(self, per_point: np.ndarray, out: np.ndarray | None = None, offset: bool = True) -> np.ndarray:
+        """``G`` (C,) from the pose's `products` (N,), as ``__call__`` gives it."""
+        sums = np.bincount(self.bins, weights=per_point, minlength=self.count + 1)[: self.count]
+        if out is None:
+            out = sums
         else:
-            per_point = np.einsum("nk,nk->n", x, self.weights)
-            sums = np.bincount(self.bins, weights=per_point, minlength=self.count + 1)[: self.count]
-            if out is None:
-                out = sums
-            else:
-                out[...] = sums
+            out[...] = sums
         if offset:
             out -= self.offset
         return out

@@ -277,12 +277,12 @@ class RefinedDecider:
     def emit(self, k: int, out: np.ndarray) -> np.ndarray:
         """Output frame ``k`` (stabilised) into ``out`` (N, 3); returns its graph values (C,). Every window at ``k``
         writes its own points (R3: those of two windows at one frame never meet)."""
-        blended = False
+        supports: list[np.ndarray] = []
         for p in self.plans:
             if p.window.onset <= k <= p.window.last:
-                if not blended and p.support.size != out.shape[0]:
+                if not supports and p.support.size != out.shape[0]:
                     np.copyto(out, self.filt.xf[k])  # the points no window at k blends (a whole support copies)
-                blended = True
+                supports.append(p.support)
                 release_frame(
                     self.filt.sample,
                     self.filt.xf[k],
@@ -295,7 +295,7 @@ class RefinedDecider:
                     self._scratch,
                     self.planner.bounds,
                 )
-        if not blended:
+        if not supports:
             np.copyto(out, self.filt.xf[k])
             return self.filt.g[k].copy()
-        return self.filt.project(out)
+        return self.filt.project_blend(out, k, supports)

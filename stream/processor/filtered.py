@@ -63,7 +63,7 @@ class FilterStage:
         The take's length once it has ended (then its right edge reflects and tangents are one-sided there).
     """
 
-    def __init__(self, model: Model, reads_back: int, history: int):
+    def __init__(self, model: Model, reads_back: int, history: int, products: int = 0):
         self.reach = model.settings.filter.reach
         self.taps = impulse_response(model.settings.filter)
         self.euro = OneEuro(model.settings.filter, model.fps) if model.settings.filter.causal else None
@@ -80,6 +80,12 @@ class FilterStage:
         self._coefs = np.empty((c, 4, history))
         self._roots = np.empty((c, 2, history))
         self._built = 0
+        # A model projected point by point (not by one dense product) keeps the last `products` frames' per-point
+        # terms, so a blended frame's graph values project again only the points a window wrote (`project_blend`).
+        sparse = products > 0 and self.project.dense is None
+        self._products = np.empty((products, model.points)) if sparse else None
+        self._product_of = np.full(products, -1)  # the frame whose terms each row holds
+        self._terms = np.empty(model.points)
 
     def state(self) -> FilterState:
         """The stage's state as a value (copies)."""
@@ -102,6 +108,7 @@ class FilterStage:
         self.filtered = state.filtered
         self.frames = state.frames
         self._built = 0  # the pieces are built again from the restored ring as decisions read them
+        self._product_of[:] = -1  # and the frames' graph values are projected whole until new terms are kept
         if self.euro is not None:
             self.euro.speed = None if state.speed is None else np.array(state.speed, dtype=np.float64)
 
@@ -119,9 +126,26 @@ class FilterStage:
                 window = raw.data[reflect(np.arange(t - r, t + r + 1), self.frames) % raw.capacity]
             np.dot(self.taps, window.reshape(2 * r + 1, -1), out=slot.reshape(-1))
         g = self.g.slot(t)
-        self.project(slot, out=g)
+        if self._products is None:
+            self.project(slot, out=g)
+        else:
+            row = t % self._products.shape[0]
+            self.project.summed(self.project.products(slot, out=self._products[row]), out=g)
+            self._product_of[row] = t
         self.filtered = t + 1
         return g
+
+    def project_blend(self, out: np.ndarray, k: int, supports: list[np.ndarray]) -> np.ndarray:
+        """``G`` (C,) of output frame ``out`` (N, 3), which is ``X_f(k)`` but on the points ``supports`` (each
+        (K,) int): the projection of ``out`` (a new array), from frame ``k``'s kept per-point terms where it
+        has them, projecting only those points again."""
+        if self._products is None or self._product_of[k % self._products.shape[0]] != k:
+            return self.project(out)
+        terms = self._terms
+        np.copyto(terms, self._products[k % self._products.shape[0]])
+        rows = supports[0] if len(supports) == 1 else np.concatenate(supports)
+        terms[rows] = self.project.products(out, rows=rows)
+        return self.project.summed(terms)
 
     def last_known(self) -> int:
         """The last frame for tangents: the take's once ended; else ``filtered`` (not an end: the newest frame's

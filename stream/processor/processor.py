@@ -80,7 +80,8 @@ class Processor:
             reads_back = max(reads_back, math.ceil(cap) + 6)
         self.pool = Pool(model, live)
         self.intake = Intake(model, self.lookahead, reach)
-        self.filt = FilterStage(model, reads_back, history)
+        # A frame's per-point graph terms are read back when it leaves: at most L + 1 frames after it is filtered.
+        self.filt = FilterStage(model, reads_back, history, products=self.lookahead + 2 if refined else 0)
         planner = Planner(model, self.pool, self.lookahead) if refined else None
         # A refined decision may wait a capped view for a segment that started before the next frame to leave.
         keep_back = 2 + (int(math.ceil(cap)) + 2 if refined else 0)
