@@ -231,16 +231,23 @@ class RingView:
         self.known_end = float(known_end)
 
     def samples(self, c: int, lo: int, hi: int) -> np.ndarray:
-        return self.stage.g.block(lo, hi + 1)[:, c]
+        g = self.stage.g
+        a = lo % g.capacity
+        if a + hi - lo < g.capacity and g.count - g.capacity <= lo <= hi < g.count:  # held and not wrapped: a view
+            return g.data[a : a + hi + 1 - lo, c]
+        return g.block(lo, hi + 1)[:, c]
 
     def value(self, c: int, f: int) -> float:
-        return float(self.stage.g[f][c])
+        g = self.stage.g
+        if not g.count - g.capacity <= f < g.count:
+            raise IndexError(f"item {f} is not held (have {g.count - g.capacity}..{g.count - 1})")
+        return float(g.data[f % g.capacity, c])
 
     def speeds(self, c: int, lo: int, hi: int) -> np.ndarray:
         s = self.stage
         last = s.frames - 1 if s.frames is not None else s.filtered - 1
         if 0 < lo <= hi < last:  # central at every sample, as numpy.gradient inside: |G[f + 1] - G[f - 1]| / 2
-            g = s.g.block(lo - 1, hi + 2)[:, c]
+            g = self.samples(c, lo - 1, hi + 1)
             out = np.subtract(g[2:], g[:-2])
             out /= 2.0
             return np.abs(out, out=out)
