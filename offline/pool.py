@@ -15,7 +15,7 @@ from offline.bank import Bank
 from offline.graph.segments import Expression
 from offline.horizon import typical_durations
 from offline.model import Model
-from offline.search import Candidate
+from offline.search import Candidate, Candidates, by_component
 
 
 def pool_of(bank: Bank) -> list[Candidate]:
@@ -76,6 +76,7 @@ class Pool:
         self.face_values: dict[int, np.ndarray] = {}
         self.next_index = model.bank.size
         self._medians: dict[str, dict] = {}
+        self._current: tuple[list[Candidate], dict[int, list[Candidate]]] | None = None
 
     def add(self, x: Expression | Candidate, displacement: np.ndarray, delay: float = math.nan) -> None:
         """A confirmed expression, the whole face at its peak (``X_f~(t_i) - X0``) and its key pose's delay
@@ -92,6 +93,7 @@ class Pool:
             gone = q.popleft().index
             del self.faces[gone], self.face_values[gone]
         self._medians = {}
+        self._current = None
 
     def state(self) -> PoolState:
         """The live additions as a value (copies)."""
@@ -123,10 +125,15 @@ class Pool:
         self.face_values = {c.index: values[i] for i, c in enumerate(live)}
         self.next_index = state.next_index
         self._medians = {}
+        self._current = None
 
-    def current(self) -> list[Candidate]:
-        """The candidates now, bank first, then live ones in the order they were confirmed."""
-        return self.fixed + sorted((c for q in self.queues.values() for c in q), key=lambda c: c.index)
+    def current(self) -> Candidates:
+        """The candidates now, bank first, then live ones in the order they were confirmed (with each component's
+        grouped, `Candidates`)."""
+        if self._current is None:  # grouped once until the pool changes
+            cands = self.fixed + sorted((c for q in self.queues.values() for c in q), key=lambda c: c.index)
+            self._current = (cands, by_component(cands))
+        return Candidates(*self._current)
 
     def _median(self, key: str, value) -> dict[tuple[int, int], float]:
         """The median of ``value(candidate)`` per (component, sign) of the current candidates, cached until the

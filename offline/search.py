@@ -37,6 +37,27 @@ class Candidate:
     delay: float = float("nan")  # t_p - s, the key pose's delay after the start (R8's median)
 
 
+class Candidates(list):
+    """The candidates of a pool in its order, with each component's own (in the same order) looked up once: Eq. 1
+    reads one component's at a time, and a scan of the whole bank per participant was most of a decision's
+    search. ``by_component`` is the pool's grouping when the list was made (`offline.pool.Pool.current`)."""
+
+    def __init__(self, candidates: list[Candidate], by_component: dict[int, list[Candidate]]):
+        super().__init__(candidates)
+        self.by_component = by_component
+
+    def of_component(self, c: int) -> list[Candidate]:
+        return self.by_component.get(c, [])
+
+
+def by_component(candidates: list[Candidate]) -> dict[int, list[Candidate]]:
+    """Each component's candidates, in their order."""
+    out: dict[int, list[Candidate]] = {}
+    for k in candidates:
+        out.setdefault(k.component, []).append(k)
+    return out
+
+
 @dataclass(frozen=True)
 class Trigger:
     """An expression to anticipate, and the explicit frame that chose it (None when automatic)."""
@@ -156,7 +177,8 @@ def participants(trigger: Expression, by_component: list[list[Expression]]) -> d
 
 def best_candidate(own: Expression, pool: list[Candidate], w1: float, w2: float) -> tuple[Candidate, float] | None:
     """Eq. 1: the pool expression of the same component, of opposite sign, with the least cost (ties: earlier)."""
-    opposite = [k for k in pool if k.component == own.component and own.value * k.value < 0]
+    same = pool.of_component(own.component) if isinstance(pool, Candidates) else pool
+    opposite = [k for k in same if k.component == own.component and own.value * k.value < 0]
     if not opposite:
         return None
     costs = np.array([eq1_cost(own, k, w1, w2) for k in opposite])

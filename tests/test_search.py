@@ -11,9 +11,11 @@ import pytest
 from offline.graph.segments import Expression
 from offline.search import (
     Candidate,
+    Candidates,
     Trigger,
     automatic_triggers,
     best_candidate,
+    by_component,
     choose,
     eq1_cost,
     explicit_trigger,
@@ -100,6 +102,28 @@ def test_no_opposite_candidate_gives_none():
 
 
 # --- participants -------------------------------------------------------------------------------------------
+
+
+def test_eq1_reads_a_grouped_pool_as_the_whole_list():
+    # The pool hands decisions its candidates grouped by component (Candidates): Eq. 1 then reads only the
+    # trigger's component, and picks what a scan of the whole list picks, ties and order included.
+    rng = np.random.default_rng(8)
+    for _trial in range(200):
+        pool = [
+            cand(
+                i,
+                int(rng.integers(4)),
+                float(rng.choice([-1, 1]) * rng.choice([0.5, 1.0, rng.uniform(0.1, 2)])),
+                float(rng.choice([10.0, rng.uniform(0, 50)])),
+                float(rng.choice([20.0, rng.uniform(3, 60)])),
+            )
+            for i in range(int(rng.integers(0, 30)))
+        ]
+        grouped = Candidates(pool, by_component(pool))
+        assert list(grouped) == pool
+        for c in range(5):
+            own = expr(c, float(rng.choice([-1.0, 1.0])), 3.0, float(rng.choice([20.0, rng.uniform(3, 60)])))
+            assert best_candidate(own, grouped, 1.0, 1.0) == best_candidate(own, pool, 1.0, 1.0)
 
 
 def test_participants_rule():
