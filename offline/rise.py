@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
+from offline.graph.pieces import gradient
 from offline.graph.segments import Expression, Segment
 
 if TYPE_CHECKING:
@@ -135,7 +136,8 @@ def key_pose(view: GraphView, x: Expression, rf) -> tuple[float, float]:
             # The least value still to come after each sample, and the samples that are local maxima.
             after = np.minimum.accumulate(g[::-1])[::-1]
             later = np.append(after[1:], np.inf)
-            top_here = np.r_[False, (g[1:-1] >= g[:-2]) & (g[1:-1] >= g[2:]), False]
+            top_here = np.zeros(g.size, dtype=bool)
+            top_here[1:-1] = (g[1:-1] >= g[:-2]) & (g[1:-1] >= g[2:])
             hump = np.flatnonzero(top_here & (g >= rf.hump_fraction * top) & (later <= (1.0 - rf.hump_drop) * g))
             if hump.size and (first is None or hump[0] < first):
                 first = int(hump[0])
@@ -169,7 +171,7 @@ def _knee(g: np.ndarray, top: float, ratio: float) -> int | None:
     half = np.flatnonzero(g >= g[0] + 0.5 * (top - g[0]))
     if not half.size:
         return None
-    speed = np.gradient(g)
+    speed = gradient(g)  # numpy.gradient's, written out
     fastest = float(speed.max())
     if not fastest > 0.0:  # no motion towards the expression: no rise to arrive
         return None

@@ -21,6 +21,18 @@ def tangents(g: np.ndarray) -> np.ndarray:
     return np.gradient(g, axis=0, edge_order=1)
 
 
+def gradient(g: np.ndarray) -> np.ndarray:
+    """``numpy.gradient(g)`` of samples ``g`` (K,), K >= 2, written out with its arithmetic (``(g[i + 1] -
+    g[i - 1]) / 2`` inside, one-sided differences at both ends), for the short stretches the per-frame path
+    reads, where numpy.gradient's general setup costs more than the differences."""
+    out = np.empty(g.shape[0])
+    np.subtract(g[2:], g[:-2], out=out[1:-1])
+    out[1:-1] /= 2.0
+    out[0] = g[1] - g[0]
+    out[-1] = g[-1] - g[-2]
+    return out
+
+
 def hermite_coefficients(y0, y1, m0, m1) -> np.ndarray:
     """The local cubic ``c0 x^3 + c1 x^2 + c2 x + c3`` of one unit interval, as ``CubicHermiteSpline`` computes it.
 

@@ -15,7 +15,7 @@ import numpy as np
 
 from offline.blend.sampling import gradient_at, hermite_into
 from offline.filtering import OneEuro, impulse_response
-from offline.graph.pieces import Pieces, hermite_coefficients, local_pieces, piece_roots
+from offline.graph.pieces import Pieces, gradient, hermite_coefficients, local_pieces, piece_roots
 from offline.model import Model
 from stream.processor.ring import Ring, RingState
 
@@ -180,12 +180,7 @@ class FilterStage:
         g_ext = self.g.block(ext_lo, ext_hi + 1)[:, c]
         # numpy.gradient over the known samples around the knots: central inside, first-order only at the
         # take's own ends (frame 0, and the last frame once closed); a horizon's newest sample is no knot.
-        # Written out as numpy.gradient computes it (edges (g[1] - g[0]) / 1, inside (g[i + 1] - g[i - 1]) / 2).
-        m = np.empty(g_ext.shape[0])
-        np.subtract(g_ext[2:], g_ext[:-2], out=m[1:-1])
-        m[1:-1] /= 2.0
-        m[0] = g_ext[1] - g_ext[0]
-        m[-1] = g_ext[-1] - g_ext[-2]
+        m = gradient(g_ext)
         return local_pieces(g_ext[first - ext_lo : end - ext_lo + 1], m[first - ext_lo : end - ext_lo + 1], first)
 
     def _built_pieces(self, c: int, first: int, end: int) -> Pieces:
