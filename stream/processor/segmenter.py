@@ -135,6 +135,7 @@ class Segmenter:
         self.undecided: deque[tuple[float, int]] = deque()
         self.expressions_seen = 0
         self.segmented = 0  # intervals [i, i+1] cut so far
+        self._open: dict[int, Segment] = {}  # the open segment last handed out per component (a frozen value)
 
     def state(self) -> SegmenterState:
         """The stage's state as a value (copies)."""
@@ -266,8 +267,12 @@ class Segmenter:
         self.segmented = i + 1
 
     def _update_due(self) -> None:
-        waiting = self.expressed != self.open_start
-        self._due = float((self.open_start[waiting] + self.cap).min()) if waiting.any() else math.inf
+        # In Python floats (a dozen components): the same sums and minimum as on the arrays.
+        cap = self.cap
+        self._due = min(
+            (o + cap for o, e in zip(self.open_start.tolist(), self.expressed.tolist(), strict=True) if e != o),
+            default=math.inf,
+        )
 
     def expression_from(self, c: int, seg: Segment, known_end: float, emitted: int) -> None:
         """Record the expression a segment makes once its capped view is known (for Eq. 1 and the bank)."""
@@ -307,7 +312,15 @@ class Segmenter:
         tracker = self.trackers[c]
         if tracker.start == start:
             end = float(frames - 1) if known.ended and frames is not None else math.inf
-            return Segment(tracker.sign, start, end, tracker.crossing, False)
+            seg = self._open.get(c)  # the open segment asked for every frame: made again only when it changes
+            if seg is None or (seg.sign, seg.start, seg.end, seg.start_crossing) != (
+                tracker.sign,
+                start,
+                end,
+                tracker.crossing,
+            ):
+                seg = self._open[c] = Segment(tracker.sign, start, end, tracker.crossing, False)
+            return seg
         for seg in reversed(tracker.closed):
             if seg.start == start:
                 return seg
