@@ -184,7 +184,8 @@ def gain(
     bounds = [(st.max_gain, "max_gain")]
     if g_delta[c] != 0:
         bounds.append((facts.depth(st.ratio) / abs(g_delta[c]), "rho"))
-    norms = np.sqrt(np.einsum("nk,nk->n", delta[support], delta[support]))
+    d = np.take(delta, support, axis=0)  # one gather (indexing rows by an array twice cost more than the sum)
+    norms = np.sqrt(np.einsum("nk,nk->n", d, d))
     peak_w = float((norms * facts.weight).max()) if support.size else 0.0
     if peak_w > 0:
         bounds.append((2.0 * parts.model.a_max / (facts.window(1.0).curvature() * peak_w), "accel"))
