@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from offline.filtering import FilterSpec
-from offline.graph.pieces import interpolant, peak
+from offline.graph.pieces import Pieces, _derivative_roots, interpolant, local_pieces, peak, piece_roots
 from offline.graph.projection import animation_graphs
 from offline.graph.segments import Thresholds, expressions, segments
 from offline.pipeline import anticipate
@@ -325,6 +325,28 @@ def test_peak_of_overshooting_hold_ties_earliest():
     assert tp == pytest.approx(10 / 3, abs=1e-9) and v == pytest.approx(1 + 2 / 27, abs=1e-12)
 
 
+def test_peak_reads_given_critical_times_as_it_would_solve_them():
+    # The stream keeps each piece's horizontal-tangent times (piece_roots) and peak reads them instead of solving:
+    # the same roots in the same order, the same peak to the bit, with flat stretches and exact ties too.
+    rng = np.random.default_rng(5)
+    for trial in range(300):
+        n = int(rng.integers(3, 130))
+        g = np.cumsum(rng.normal(size=n)) * 0.1
+        if trial % 3 == 0:
+            g[: n // 2] = 0.0  # flat pieces (degree 0)
+        if trial % 4 == 0:
+            g = np.round(g, 1)  # holds and exact ties
+        first = int(rng.integers(0, 400))
+        pieces = local_pieces(g, np.gradient(g), first)
+        starts = np.arange(first, first + n - 1, dtype=np.float64)
+        critical = piece_roots(pieces.c, starts)
+        solved = critical.reshape(-1)
+        assert _derivative_roots(pieces.c, starts).tobytes() == solved[~np.isnan(solved)].tobytes()
+        lo = first + rng.uniform(0, n - 2)
+        hi = min(first + n - 1.0, lo + rng.uniform(0, n))
+        assert peak(Pieces(pieces.c, first, critical), lo, hi) == peak(pieces, lo, hi)
+
+
 # --- expressions -------------------------------------------------------------------------------------------
 
 
@@ -540,3 +562,21 @@ def test_pose_projection_is_the_mean_projection_of_each_component(monkeypatch, d
     assert proj(x - x0, out=out, offset=False) is out
     np.testing.assert_allclose(out, want, rtol=0, atol=1e-12)
     np.testing.assert_allclose(proj(x), animation_graphs(x[None], x0, axis, label, count)[0], rtol=0, atol=1e-12)
+
+
+def test_pose_projection_terms_of_a_few_points_are_those_of_the_whole_pose():
+    # The stream re-projects a blended frame from the leaving frame's per-point terms, recomputing only the points
+    # a window wrote: those rows' terms, and the sums from them, must be the whole pose's to the bit.
+    from offline.graph.projection import PoseProjection
+
+    rng = np.random.default_rng(6)
+    for points in (50, 700, 5023):
+        count = 7
+        label = rng.integers(-1, count, size=points)
+        x0, axis, x = rng.normal(size=(3, points, 3)) * rng.uniform(0.1, 100.0)
+        proj = PoseProjection(x0, axis, label, count)
+        terms = proj.products(x)
+        rows = np.sort(rng.choice(points, size=points // 9, replace=False))
+        assert proj.products(x, rows=rows).tobytes() == terms[rows].tobytes()
+        if proj.dense is None:
+            assert proj.summed(terms).tobytes() == proj(x).tobytes()

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from offline import Take, anticipate, learn, read_take
+from offline.graph.pieces import local_pieces, piece_roots
 from offline.graph.projection import animation_graphs
 from offline.model import Model
 from stream.processor import Processor
@@ -175,6 +176,26 @@ def test_components_are_the_graph_values_of_the_frames_that_leave(lookahead):
     assert offline.plans, "the take must have blended frames for this to test them"
 
 
+def test_blended_frames_projected_point_by_point_are_projected_whole():
+    # A model projected point by point (a large face) keeps each frame's per-point terms and re-projects a blended
+    # frame only where its windows wrote: its graph values are those of the whole frame's projection, to the bit.
+    take = synthetic()
+    model = learn(take)
+    model.projection.dense = None  # the per-point path, as for thousands of points
+    proc = Processor(model, 6)
+    blended = 0
+    frames = [*take.positions, None]
+    for frame in frames:
+        out = proc.push(frame) if frame is not None else proc.close()
+        blended += sum(
+            any(p.window.onset <= proc.emitted - len(out) + i <= p.window.last for p in proc.plans)
+            for i in range(len(out))
+        )
+        for y, g in zip(out, proc.components, strict=True):
+            assert g.tobytes() == model.projection(y).tobytes()
+    assert blended > 20
+
+
 def test_lookahead_below_reach_plus_two_is_refused():
     model = learn(synthetic(200))
     with pytest.raises(ValueError, match="at least r_f \\+ 2"):
@@ -203,6 +224,36 @@ def test_state_does_not_grow_with_the_stream():
     assert max(s[1] for s in sizes) <= 3 * model.components * 8
     assert max(s[4] for s in sizes) <= 2 * 2 * model.components
     assert sizes[-1][0] <= sizes[1][0] + 3 * model.components
+
+
+def test_the_rings_pieces_are_built_once_as_they_would_be_built_each_time():
+    # FilterStage keeps each graph piece once its tangents are final; what a decision reads is the pieces built
+    # from the ring's samples with numpy.gradient tangents, to the bit, across the ring's wrap.
+    take = synthetic(900)
+    model = learn(take)
+    proc = Processor(model, 6)
+    filt = proc.filt
+    rng = np.random.default_rng(3)
+    checked = 0
+    for frame in take.positions:
+        proc.push(frame)
+        known_end = filt.filtered - 2
+        lo_held = filt.g.oldest + 2
+        if known_end - lo_held < 4 or rng.uniform() > 0.3:
+            continue
+        c = int(rng.integers(model.components))
+        lo = rng.uniform(lo_held, known_end - 2)
+        hi = rng.uniform(lo, known_end)
+        got = filt.pieces(c, lo, hi, known_end)
+        first = int(got.x[0])
+        end = first + got.c.shape[1]
+        g = filt.g.block(first - 1, end + 2)[:, c]
+        want = local_pieces(g[1:-1], np.gradient(g)[1:-1], first)
+        assert got.c.tobytes() == want.c.tobytes()
+        critical = piece_roots(want.c, np.arange(first, end, dtype=np.float64))
+        assert got.critical is not None and got.critical.tobytes() == critical.tobytes()
+        checked += 1
+    assert checked > 100 and filt.filtered > 2 * filt.g.capacity
 
 
 def test_the_streams_at_level_rule_is_the_offline_one():
