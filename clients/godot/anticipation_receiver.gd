@@ -24,11 +24,15 @@ var _parts_seen := {}  # the parts of that frame come so far (a part sent twice 
 
 const MAX_VALUES := 65536  # a frame's floats at most (5023 points are 15069): a datagram cannot make it allocate more
 const MAX_PARTS := 4096
+# Bytes the socket holds between two polls: Godot's default (64 KB) holds about 200 frames of 52 weights, which a replay
+# sent with --fast fills in a fraction of a second while the engine is busy.
+const RECEIVE_BUFFER := 1 << 22
 
 
-func listen(port: int, address := "*") -> int:
-	# Binds the UDP port (address "*": every interface, "127.0.0.1": this machine only); OK or an error.
-	return _udp.listen(port, address)
+func listen(port: int, address := "*", buffer := RECEIVE_BUFFER) -> int:
+	# Binds the UDP port (address "*": every interface, "127.0.0.1": this machine only) with a receive buffer of
+	# `buffer` bytes; OK or an error.
+	return _udp.listen(port, address, buffer)
 
 
 func close() -> void:
