@@ -191,8 +191,8 @@ def onset(
 
     A swing comes from the other side of the band (that last sample outside it has the opposite sign) without
     resting in between (no sample of the run inside the band is slow enough, or there is none): its onset is the
-    turning point on the other side, the latest slow sample back to the first three terms of ``lo``; with none
-    there, the rule above (None when the run inside the band is empty).
+    turning point on the other side, the latest slow sample back to the first three terms of ``lo``, or, with none
+    slow enough there, the slowest (ties: latest).
     """
     known = view.known_end
     hi = math.floor(start)
@@ -221,9 +221,15 @@ def onset(
         if slow.size:
             return first + int(slow[-1])
     if other_side and base <= hi:
-        slow = np.flatnonzero(view.speeds(c, base, hi) <= rf.onset_speed * v_max)
+        v = view.speeds(c, base, hi)
+        slow = np.flatnonzero(v <= rf.onset_speed * v_max)
         if slow.size:
             return base + int(slow[-1])
+        # None slow enough since the search began: the swing's turning point is the slowest sample there (a
+        # swing that leaves the other side slowly and is fastest late would otherwise start at its crossing,
+        # already moving).
+        least = np.flatnonzero(v == v.min())
+        return base + int(least[-1])
     if first > hi:
         return None
     v = view.speeds(c, first, hi)

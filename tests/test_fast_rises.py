@@ -306,3 +306,20 @@ def test_a_fast_rises_lead_may_be_the_performers_own_counter_motion_beyond_the_b
     assert got == (20, 0.02, min(6.0, math.floor(RF.lead_s * FPS)))
     held = np.array([0.07] * 8 + [0.02])
     assert lead(held) == "inside_window" and 1 < MIN_LEAD  # only [19, 20]: one frame
+
+
+def test_a_swing_that_leaves_the_other_side_slowly_starts_at_the_slowest_frame_of_r2s_search():
+    """A swing from -1.3 (the opposite expression) to +0.9 leaves the other side speeding up (0.02, 0.04, ... a
+    frame) and crosses the band's edge at +0.1 at 27.8. At 10 fps R2 searches back 0.5 s, to frame 23, where it is
+    already moving at 0.14 a frame, over a tenth of its fastest (0.38): no sample there is slow enough, and its
+    onset is the slowest one, frame 23, not its crossing."""
+    steps = [0.02, 0.04, 0.08, 0.12, 0.16, 0.2, 0.24, 0.28, 0.32, 0.44, 0.25, 0.05]
+    g = np.full(60, -1.3)
+    g[20:32] = -1.3 + np.cumsum(steps)
+    g[32:] = g[31]
+    view = ArrayView(g[:, None])
+    crossing = 27.0 + (0.1 - g[27]) / (g[28] - g[27])
+    speeds = np.abs(np.gradient(g))
+    assert 27.0 < crossing < 28.0 and g[27] < -0.1  # every sample before the crossing is on the other side
+    assert speeds[23:28].min() > RF.onset_speed * speeds.max() and speeds[23:28].argmin() == 0
+    assert onset(view, 0, crossing, 31.0, 0.1, 10.0, RF) == 23
