@@ -456,13 +456,15 @@ def facts_of(
     if lead == 0:
         # R3's a, but the re-timing's hold lasts `MIN_LEAD` frames at least and ends by the input's half rise:
         # holding on past it delays the output's arrival by at least as much (a rise decided on its first frames
-        # has an estimated key pose, often close). A hold R3 did not size is released over what R3 gives such a
-        # hold, (a - o) / rho: the lag is caught up where the eye sees the rise, the slow rest of a far key pose
-        # left as it is, and a close key pose's release is not a snap.
-        r3 = o + min(planner.st.ratio * (t_p - o), rf.max_anticipation_s * fps)
+        # has an estimated key pose, often close). A hold that is not rho of the rise (cut there, lengthened, or
+        # capped by max_anticipation) is released over what R3 gives such a hold, (a - o) / rho: the lag is
+        # caught up where the eye sees the rise, the slow rest of a far key pose left as it is, and a close key
+        # pose's release is not a snap.
+        rho = planner.st.ratio
+        r3 = o + min(rho * (t_p - o), rf.max_anticipation_s * fps)
         a = min(max(r3, o + MIN_LEAD), max(o + 1.0, half_time(ctx.view, trig, o)))
-        if a != r3:
-            end = o + (a - o) / planner.st.ratio
+        if a != o + rho * (t_p - o):
+            end = o + (a - o) / rho
     g_rise = {q: rises[q].value - g_at(ctx.view, q, o) for q in rises}
     scale = extreme_scale(trig, ctx.view, o, g_o)
     held, rise_size = None, 0.0

@@ -384,10 +384,10 @@ def test_no_retimed_hold_outlasts_the_inputs_half_rise():
                 assert (moved < 0.5 * abs(rise)).all(), (c, w)  # the input is not half-way up before the hold ends
             rho, longest = res.model.settings.ratio, res.model.settings.refined.max_anticipation_s * take.fps
             r3 = w.onset + min(rho * (p.rise.peak - w.onset), longest)
-            if abs(w.anticipation_end - r3) > 1e-9:  # cut at the half rise, or lengthened to two frames
+            if abs(w.anticipation_end - (w.onset + rho * (p.rise.peak - w.onset))) > 1e-9:  # not rho of the rise
                 released = w.onset + (w.anticipation_end - w.onset) / rho  # over (a - o) / rho
                 assert w.peak == pytest.approx(released)
-                assert w.anticipation_end < r3 or w.anticipation_end <= w.onset + 2.0 + 1e-9
+                assert w.anticipation_end <= r3 + 1e-9 or w.anticipation_end <= w.onset + 2.0 + 1e-9
                 cut += 1
             else:
                 assert w.peak == p.rise.peak
