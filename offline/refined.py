@@ -220,8 +220,10 @@ class Planner:
         )
 
     def reserve(self, plan: RefinedPlan) -> None:
-        """R3: a planned target reserves ``[o, t_p + hold]`` of the points its participants move."""
-        self.reserved.append((plan.window.onset, self.hold_end(plan.window.peak), tuple(plan.participants)))
+        """R3: a planned target reserves ``[o, t_p + hold]`` of the points its participants move (``t_p`` or its
+        release's end when later, `hold_of`)."""
+        last = max(plan.rise.peak, plan.window.peak)
+        self.reserved.append((plan.window.onset, self.hold_end(last), tuple(plan.participants)))
 
     def fade_room(self, plan: RefinedPlan) -> float:
         """Where an aborted window's fade may end at the latest: past its R3 reservation, up to a frame before the
@@ -231,7 +233,7 @@ class Planner:
             (lo for lo, _, q in self.reserved if lo > plan.window.onset and self.shares_points(q, parts)),
             default=math.inf,
         )
-        return max(self.hold_end(plan.window.peak), later - 1.0)
+        return max(self.hold_end(max(plan.rise.peak, plan.window.peak)), later - 1.0)
 
     def settle(self, plan: RefinedPlan) -> None:
         """An aborted window reserves to its fade's end and no further (`fade_room` bounds it): its rise stopped
@@ -279,7 +281,7 @@ def g_at(view: GraphView, c: int, f: int) -> float:
 
 
 PREDICT_FRAMES = 0.0  # S5: a rise is predicted from this many frames past its crossing on (its crossing's)
-MIN_LEAD = 2  # frames: a fast rise's wind-up before its onset is at least this long
+MIN_LEAD = 2  # frames: a fast rise's wind-up before its onset, and a re-timing's hold, is at least this long
 LEAD_ABOVE = 0.1  # a fast rise's lead starts at most this share of its rise above the onset (a counter-motion)
 
 
@@ -427,8 +429,8 @@ def extreme_scale(trig: Rise, view: GraphView, o: int, g_o: float) -> float:
 
 def half_time(view: GraphView, trig: Rise, o: int) -> float:
     """When the trigger's graph passes half-way from ``G(o)`` to its key pose's value: the first sample there (up
-    to ``t_p`` as far as known), else, on a rise not known that far yet, estimated from its last known speed (inf
-    when it is not rising)."""
+    to ``t_p`` as far as known), else, on a rise not known that far yet, estimated from its last known speed; inf
+    when it is not rising there, or nothing past ``o`` is known."""
     c, value = trig.component, trig.value
     g_o = g_at(view, c, o)
     sign = math.copysign(1.0, value - g_o)
@@ -440,31 +442,46 @@ def half_time(view: GraphView, trig: Rise, o: int) -> float:
     hit = np.flatnonzero(g >= half)
     if hit.size:
         return float(o + hit[0])
-    speed = float(g[-1] - g[-2]) if g.size >= 2 else 0.0
+    speed = float(g[-1] - g[-2])  # hi > o: two samples at least
     return hi + (half - float(g[-1])) / speed if speed > 0.0 else math.inf
 
 
+def hold_of(planner: Planner, trig: Rise, view: GraphView, o: int, lead: float) -> tuple[float, float]:
+    """R3's ``(a, end)``: where the wind-up reaches its extreme and where the window's release ends.
+
+    A fast rise's lead: ``(o, t_p)``. A re-timing: ``a = o + min(rho (t_p - o), max_anticipation)``, but at least
+    `MIN_LEAD` frames past ``o`` and no later than the input's half rise (`half_time`, and at least ``o + 1``):
+    holding on past it delays the output's arrival by at least as much, and a rise decided on its first frames
+    has an estimated key pose, often close. A hold that is not rho of the rise (so cut or lengthened, or capped by
+    ``max_anticipation``) is released over what R3 gives such a hold, ``(a - o) / rho`` (three times the hold at
+    least, so that the release is never a sharper curve than the wind-up R6 bounds): the lag is caught up where
+    the eye sees the rise, the slow rest of a far key pose is left as it is, and a close key pose's release is not
+    a snap. Else ``end = t_p``."""
+    t_p = trig.peak
+    if lead > 0:
+        return float(o), float(t_p)
+    rho, rf = planner.st.ratio, planner.rf
+    r3 = o + min(rho * (t_p - o), rf.max_anticipation_s * planner.fps)
+    a = min(max(r3, o + MIN_LEAD), max(o + 1.0, half_time(view, trig, o)))
+    if a == o + rho * (t_p - o):
+        return a, float(t_p)
+    return a, o + (a - o) * max(1.0 / rho, 3.0)
+
+
 def facts_of(
-    planner: Planner, trig: Rise, ctx: Context, o: int, g_o: float, rises: dict[int, Rise], lead: float = 0.0
+    planner: Planner,
+    trig: Rise,
+    ctx: Context,
+    o: int,
+    g_o: float,
+    rises: dict[int, Rise],
+    lead: float,
+    hold: tuple[float, float],
 ) -> Facts:
-    """The trigger's ``Facts`` once its onset and participants are known: R3's ``a`` (``o`` itself for a fast
-    rise's ``lead``), the rises from ``o``, R5's weights and, for a blendshape model, ``X_f~(o)`` and the region's
-    largest channel rise (B2)."""
-    model, rf, fps, c, t_p = planner.model, planner.rf, planner.fps, trig.component, trig.peak
+    """The trigger's ``Facts`` once its onset, participants and `hold_of` are known: the rises from ``o``, R5's
+    weights and, for a blendshape model, ``X_f~(o)`` and the region's largest channel rise (B2)."""
+    model, rf, c = planner.model, planner.rf, trig.component
     support, weight = planner.falloff.weights(sorted(rises))
-    a, end = float(o), float(t_p)
-    if lead == 0:
-        # R3's a, but the re-timing's hold lasts `MIN_LEAD` frames at least and ends by the input's half rise:
-        # holding on past it delays the output's arrival by at least as much (a rise decided on its first frames
-        # has an estimated key pose, often close). A hold that is not rho of the rise (cut there, lengthened, or
-        # capped by max_anticipation) is released over what R3 gives such a hold, (a - o) / rho: the lag is
-        # caught up where the eye sees the rise, the slow rest of a far key pose left as it is, and a close key
-        # pose's release is not a snap.
-        rho = planner.st.ratio
-        r3 = o + min(rho * (t_p - o), rf.max_anticipation_s * fps)
-        a = min(max(r3, o + MIN_LEAD), max(o + 1.0, half_time(ctx.view, trig, o)))
-        if a != o + rho * (t_p - o):
-            end = o + (a - o) / rho
     g_rise = {q: rises[q].value - g_at(ctx.view, q, o) for q in rises}
     scale = extreme_scale(trig, ctx.view, o, g_o)
     held, rise_size = None, 0.0
@@ -483,9 +500,22 @@ def facts_of(
         g = math.copysign(1.0, trig.value - g_o) * ctx.view.samples(c, lo, o)
         natural = max(0.0, float(g[0] - g.min()))
     return Facts(
-        trig, o, a, trig.value - g_o, rises, g_rise, support, weight, held, rise_size, lead, scale, whole - g_o,
-        natural, end,
-    )  # fmt: skip
+        rise=trig,
+        onset=o,
+        anticipation_end=hold[0],
+        rise_c=trig.value - g_o,
+        participants=rises,
+        g_rise=g_rise,
+        support=support,
+        weight=weight,
+        held=held,
+        rise_size=rise_size,
+        lead=lead,
+        extreme_scale=scale,
+        whole_c=whole - g_o,
+        natural=natural,
+        release_end=hold[1],
+    )
 
 
 def plan_trigger(planner: Planner, trig: Rise, ctx: Context) -> RefinedPlan | str:
@@ -498,14 +528,16 @@ def plan_trigger(planner: Planner, trig: Rise, ctx: Context) -> RefinedPlan | st
         return got
     o, g_o, lead = got
     c = trig.component
-    if planner.meets_reservation(o - lead, trig.peak, (c,)):
+    hold = hold_of(planner, trig, ctx.view, o, lead)
+    last = max(trig.peak, hold[1])  # the key pose, or the release's end when later (what the reservation holds)
+    if planner.meets_reservation(o - lead, last, (c,)):
         return "inside_window"
     # A component whose points a reservation holds over the window does not take part (R3: no point is blended
     # by two windows at once); the window's other points are free, so its expressions are its own targets.
     free = {
         q: r
         for q, r in participants(trig, o, ctx.others).items()
-        if q == c or not planner.meets_reservation(o - lead, trig.peak, (q,))
+        if q == c or not planner.meets_reservation(o - lead, last, (q,))
     }
     rises = without_moving(planner, trig, o, ctx.view, free)
     if rises is None:
@@ -515,7 +547,7 @@ def plan_trigger(planner: Planner, trig: Rise, ctx: Context) -> RefinedPlan | st
     choice = choose(
         trig.expression, [], ctx.candidates, planner.fps, st.select, st.vote_weight, st.w1, st.w2, st.eps_s, own=own
     )
-    facts = facts_of(planner, trig, ctx, o, g_o, rises, lead)
+    facts = facts_of(planner, trig, ctx, o, g_o, rises, lead, hold)
     best = source_of(planner, facts, choice, ctx.candidates, ctx.sample)
     if isinstance(best, str):
         return best

@@ -83,7 +83,8 @@ def follow(planner: Planner, plans: list[RefinedPlan], view: GraphView, known: K
     """S5: the predicted plans' rises as output frame ``k`` knows them; returns the plans aborted now. A predicted rise
     whose graph reaches ``confirm_share`` of the trigger level is confirmed (followed no more: a visible action,
     if not quite a trigger). One that falls back by ``hump_drop`` of its largest ``|G|`` first, or has stopped
-    rising at its estimated key pose, or is still short when the take ends, was a twitch: its window releases into
+    rising at its estimated key pose (or at its window's release end, when sooner), or is still short when the take
+    ends, was a twitch: its window releases into
     the input from ``k`` from where it is, over ``abort_fade_s`` or twice the wind-up's length
     (`Release.aborted`), past its reservation up to the next one (`Planner.fade_room`). Plans whose windows are
     past (``end <= k - 1``) are followed no more."""
@@ -102,7 +103,7 @@ def follow(planner: Planner, plans: list[RefinedPlan], view: GraphView, known: K
             continue
         sign = p.rise.expression.sign
         fell = sign * w.last <= (1.0 - rf.hump_drop) * w.seen
-        stopped = known.known_end >= p.rise.peak and sign * (w.last - w.before) <= 0.0
+        stopped = known.known_end >= min(p.rise.peak, p.window.peak) and sign * (w.last - w.before) <= 0.0
         if not (fell or stopped or known.ended):
             continue
         p.watch = None

@@ -64,7 +64,7 @@ class Facts:
     onset : int
         ``o``, R2's onset (moved to the decision frame when that is later, R8).
     anticipation_end : float
-        ``a = o + min(rho (t_p - o), max_anticipation)`` (R3).
+        R3's ``a`` (``offline.refined.hold_of``; ``o`` for a fast rise's lead).
     rise_c : float
         ``G_c(t_p) - G_c(o)``, signed.
     whole_c : float
@@ -95,8 +95,8 @@ class Facts:
         there the input plays under the wind-up (it is not held), so the wind-up the eye sees is this and the
         blend's together.
     release_end : float
-        Where the window's release ends: ``t_p``, or sooner for a re-timing whose hold the input's half rise cut
-        (``offline.refined.facts_of``); NaN reads as ``t_p``.
+        Where the window's release ends (``offline.refined.hold_of``): ``t_p``, or ``o + (a - o) / rho`` for a
+        re-timing whose hold is not rho of the rise; NaN reads as ``t_p``.
     """
 
     rise: Rise
@@ -135,8 +135,8 @@ class Facts:
         return math.copysign(1.0, self.rise_c)
 
     def window(self, alpha: float) -> Release:
-        """The wind-up and release these facts plan, with gain ``alpha``: over ``[o, t_p]``, re-timed; a fast
-        rise's over ``[o - lead, t_p]``, its wind-up ending at the onset ``o``, not re-timed."""
+        """The wind-up and release these facts plan, with gain ``alpha``: over ``[o, release_end]``, re-timed; a
+        fast rise's over ``[o - lead, t_p]``, its wind-up ending at the onset ``o``, not re-timed."""
         o = float(self.onset)
         t_p = float(self.rise.peak) if math.isnan(self.release_end) else float(self.release_end)
         if self.lead > 0:

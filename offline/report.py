@@ -116,7 +116,8 @@ def refined_target(p, model: Model) -> dict:
         },
         "onset": w.onset,
         "anticipation_end": w.anticipation_end,
-        "peak": w.peak,
+        "peak": p.rise.peak,
+        "release_end": w.peak,
         "window": [w.onset, w.last],  # an aborted wind-up writes to its fade's end, before or past t_p
         "decided_at": p.decided_at,
         "winner": p.winner,

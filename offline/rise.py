@@ -192,7 +192,8 @@ def onset(
     A swing comes from the other side of the band (that last sample outside it has the opposite sign) without
     resting in between (no sample of the run inside the band is slow enough, or there is none): its onset is the
     turning point on the other side, the latest slow sample back to the first three terms of ``lo``, or, with none
-    slow enough there, the slowest (ties: latest).
+    slow enough there, the slowest (ties: latest) when it moves at most ``moving_ratio`` of the fastest; else the
+    rule above (None when the run inside the band is empty).
     """
     known = view.known_end
     hi = math.floor(start)
@@ -225,11 +226,12 @@ def onset(
         slow = np.flatnonzero(v <= rf.onset_speed * v_max)
         if slow.size:
             return base + int(slow[-1])
-        # None slow enough since the search began: the swing's turning point is the slowest sample there (a
-        # swing that leaves the other side slowly and is fastest late would otherwise start at its crossing,
-        # already moving).
-        least = np.flatnonzero(v == v.min())
-        return base + int(least[-1])
+        # None slow enough since the search began: the swing's turning point is the slowest sample there, when
+        # it does not move by R10's test (a swing that leaves the other side slowly and is fastest late would
+        # otherwise have no onset, or one at its crossing, already moving).
+        if v.min() <= rf.moving_ratio * v_max:
+            least = np.flatnonzero(v == v.min())
+            return base + int(least[-1])
     if first > hi:
         return None
     v = view.speeds(c, first, hi)
@@ -335,10 +337,12 @@ def estimated_rise(
         # Where the rise arrives, going on at its last speed over what is left of its estimated size, when that
         # is sooner (S1: the bank's median delay is that of whole rises, and a fast one arrives long before it).
         # R1 has judged the rise on the bank's delay: the arrival keys its window and reservation only.
+        # One rising past its estimated size arrives a frame on at least (not at the bank's delay).
         speed = seg.sign * float(g[-1] - g[-2])
-        left = abs(value) - seg.sign * float(g[-1])
-        if speed > 0.0 and left > 0.0 and hi + left / speed < r.peak:
-            r = replace(r, peak=hi + left / speed)
+        if speed > 0.0:
+            left = max(abs(value) - seg.sign * float(g[-1]), speed)
+            if hi + left / speed < r.peak:
+                r = replace(r, peak=hi + left / speed)
     return r
 
 

@@ -280,9 +280,9 @@ def test_an_antagonist_file_that_is_no_table_or_for_a_marker_take_is_one_line(tm
 
 
 def test_a_fast_rises_lead_may_be_the_performers_own_counter_motion_beyond_the_band():
-    """Before a fast rise from frame 20 to 0.66 the graph falls from 0.07 to 0.02 over 20..15 (beyond the band of
-    0.03 on the rise's side, against the expression, under a tenth of the rise above G(o)): the lead may lie there.
-    Held at 0.07 instead (beyond the band, not moving against it), it may not."""
+    """Before a fast rise from frame 20 to 0.66 the graph falls from 0.07 to 0.02 over frames 14-20 (beyond the
+    band of 0.03 on the rise's side, against the expression, under a tenth of the rise above G(o)): the lead may lie
+    there. Held at 0.07 instead (beyond the band, not moving against it), it may not."""
     from types import SimpleNamespace
 
     from offline.refined import LEAD_ABOVE, MIN_LEAD, lead_of
@@ -306,20 +306,33 @@ def test_a_fast_rises_lead_may_be_the_performers_own_counter_motion_beyond_the_b
     assert got == (20, 0.02, min(6.0, math.floor(RF.lead_s * FPS)))
     held = np.array([0.07] * 8 + [0.02])
     assert lead(held) == "inside_window" and 1 < MIN_LEAD  # only [19, 20]: one frame
+    # Falling from 0.3, the counter-motion counts only from where it is under a tenth of the rise above G(o):
+    # 0.02 + 0.064; frames 18 (0.08) to 20.
+    high = np.array([0.3, 0.28, 0.25, 0.2, 0.16, 0.12, 0.08, 0.05, 0.02])
+    assert high[5] - 0.02 > LEAD_ABOVE * (0.66 - 0.02) >= high[6] - 0.02
+    assert lead(high) == (20, 0.02, 2.0)
+
+
+def swing(steps: list[float]) -> tuple[ArrayView, float, np.ndarray]:
+    """A swing from -1.3 (the opposite expression) taking ``steps`` from frame 20, held after them: its graph, where
+    it crosses the band's edge at +0.1, and its speeds."""
+    g = np.full(60, -1.3)
+    g[20 : 20 + len(steps)] = -1.3 + np.cumsum(steps)
+    g[20 + len(steps) :] = g[19 + len(steps)]
+    f = int(np.flatnonzero(g > 0.1)[0])
+    return ArrayView(g[:, None]), f - 1 + (0.1 - g[f - 1]) / (g[f] - g[f - 1]), np.abs(np.gradient(g))
 
 
 def test_a_swing_that_leaves_the_other_side_slowly_starts_at_the_slowest_frame_of_r2s_search():
-    """A swing from -1.3 (the opposite expression) to +0.9 leaves the other side speeding up (0.02, 0.04, ... a
-    frame) and crosses the band's edge at +0.1 at 27.8. At 10 fps R2 searches back 0.5 s, to frame 23, where it is
-    already moving at 0.14 a frame, over a tenth of its fastest (0.38): no sample there is slow enough, and its
-    onset is the slowest one, frame 23, not its crossing."""
-    steps = [0.02, 0.04, 0.08, 0.12, 0.16, 0.2, 0.24, 0.28, 0.32, 0.44, 0.25, 0.05]
-    g = np.full(60, -1.3)
-    g[20:32] = -1.3 + np.cumsum(steps)
-    g[32:] = g[31]
-    view = ArrayView(g[:, None])
-    crossing = 27.0 + (0.1 - g[27]) / (g[28] - g[27])
-    speeds = np.abs(np.gradient(g))
-    assert 27.0 < crossing < 28.0 and g[27] < -0.1  # every sample before the crossing is on the other side
-    assert speeds[23:28].min() > RF.onset_speed * speeds.max() and speeds[23:28].argmin() == 0
-    assert onset(view, 0, crossing, 31.0, 0.1, 10.0, RF) == 23
+    """A swing that leaves the other side speeding up and crosses the band's edge at 28.4: at 10 fps R2 searches
+    back 0.5 s, to frame 24, where it already moves at 0.11 a frame, over a tenth of its fastest (0.7) but under
+    R10's moving share (a quarter): its onset is that slowest frame. A swing that moves at 0.37 of its fastest
+    there has none (R10 would read it as moving)."""
+    view, crossing, speeds = swing([0.02, 0.04, 0.06, 0.08, 0.1, 0.12, 0.14, 0.2, 0.3, 0.9, 0.5, 0.05])
+    search = speeds[24 : math.floor(crossing) + 1]
+    assert RF.onset_speed * speeds.max() < search.min() <= RF.moving_ratio * speeds.max() and search.argmin() == 0
+    assert onset(view, 0, crossing, 32.0, 0.1, 10.0, RF) == 24
+    view, crossing, speeds = swing([0.02, 0.04, 0.08, 0.12, 0.16, 0.2, 0.24, 0.28, 0.32, 0.44, 0.25, 0.05])
+    lo = math.ceil(crossing - 5.0)
+    assert speeds[lo : math.floor(crossing) + 1].min() > RF.moving_ratio * speeds.max()
+    assert onset(view, 0, crossing, 32.0, 0.1, 10.0, RF) is None

@@ -165,19 +165,19 @@ def test_the_endpoint_serves_the_frames_that_left_their_inputs_and_the_plans(sam
 
 def test_an_aborted_wind_up_is_marked_where_offline_aborts_it(shared_data):
     from offline.settings import Refinements
-    from tests.test_predicted_rises import ABORTING, MARGIN
     from tests.test_stream import FACE_REFS
 
     take = read_take(shared_data / "animface" / "AnimFace_Eyebrows.npz")
-    # Predicting at a margin of MARGIN at ABORTING frames, a wind-up is aborted (tests/test_predicted_rises.py).
-    model = learn(take, stabilize=FACE_REFS, filter=FilterSpec("oneeuro"), refined=Refinements(predict_margin=MARGIN))
-    recorder = Recorder(model.components, model.fps, ABORTING, [str(c) for c in range(model.components)], seconds=20.0)
-    driver = Driver(model, ABORTING, [], monitor=recorder)
+    # Predicting at a margin of 0.8 at 8 frames, a wind-up is aborted (as in tests/test_predicted_rises.py).
+    aborting, margin = 8, 0.8
+    model = learn(take, stabilize=FACE_REFS, filter=FilterSpec("oneeuro"), refined=Refinements(predict_margin=margin))
+    recorder = Recorder(model.components, model.fps, aborting, [str(c) for c in range(model.components)], seconds=20.0)
+    driver = Driver(model, aborting, [], monitor=recorder)
     for j in range(take.frames):
         driver.push(j, j / take.fps, take.positions[j])
     driver.close()
     snap = recorder.snapshot()
-    offline = anticipate(take, model, horizon=ABORTING)
+    offline = anticipate(take, model, horizon=aborting)
     aborted = [p for p in offline.plans if p.aborted is not None]
     assert aborted
     np.testing.assert_allclose(shown_plans(snap["plans"]), offline_plans(offline.plans), rtol=0, atol=1e-9)

@@ -248,17 +248,22 @@ def test_where_a_live_decision_predicts_r3_holds_live_hold_and_an_aborted_fade_s
     # reservation then ends with the fade, shorter or longer than it was: no frame is blended twice, and the
     # time after the fade is free.
     every = tuple(range(model.components))
-    plan = SimpleNamespace(window=SimpleNamespace(onset=90.0, peak=100.0, last=140.0), participants=list(every))
+    key = SimpleNamespace(peak=100.0)  # the rise's key pose
+    plan = SimpleNamespace(
+        rise=key, window=SimpleNamespace(onset=90.0, peak=100.0, last=140.0), participants=list(every)
+    )
     live.reserved = [(90.0, live.hold_end(100.0), every), (150.0, 180.0, every)]
     assert live.fade_room(plan) == 149.0
     live.settle(plan)
     assert live.reserved == [(90.0, 140.0, every), (150.0, 180.0, every)]
-    short = SimpleNamespace(window=SimpleNamespace(onset=90.0, peak=100.0, last=97.0), participants=list(every))
+    short = SimpleNamespace(
+        rise=key, window=SimpleNamespace(onset=90.0, peak=100.0, last=97.0), participants=list(every)
+    )
     live.settle(short)
     assert live.reserved == [(90.0, 97.0, every), (150.0, 180.0, every)]
     live.reserved = [(90.0, live.hold_end(100.0), every), (110.0, 130.0, every)]  # the next onset inside the hold
     assert live.fade_room(plan) == live.hold_end(100.0)
-    for lookahead in (ABORTING, 8):  # on the take, every reservation apart from the others
+    for lookahead in (5, ABORTING):  # on the take, every reservation apart from the others
         res = anticipate(take, model, horizon=lookahead)
         for i, p in enumerate(res.plans):  # two windows whose channels meet never run at once
             for q in res.plans[i + 1 :]:
@@ -345,9 +350,19 @@ def stand_in(start: float) -> Expression:
 )
 def test_an_estimated_rise_arrives_where_its_last_speed_covers_the_rest_of_its_size(speed, known_end, delay, want):
     rf = Refinements()
-    view = linear_view(speed, 10.0).at(known_end)
-    r = estimated_rise(view, Segment(1, 10.0, math.inf, True, False), stand_in(10.0), 14, {(0, 1): delay},
-                       {(0, 1): 2.0}, 120.0, 0.05, 10, 60.0, rf)  # fmt: skip
+    r = estimated_rise(
+        view=linear_view(speed, 10.0).at(known_end),
+        seg=Segment(1, 10.0, math.inf, True, False),
+        x=stand_in(10.0),
+        horizon=14,
+        delays={(0, 1): delay},
+        peaks={(0, 1): 2.0},
+        cap=120.0,
+        delta=0.05,
+        points=10,
+        fps=60.0,
+        rf=rf,
+    )
     assert r.peak == pytest.approx(want, abs=1e-9)
     assert r.value == pytest.approx(0.95 * 2.0, abs=1e-12)  # sized by the bank's rises of its kind
     # R1 judged it by the bank's delay (a rise of 0.25 s or more from its onset at 10), not by the arrival.
@@ -399,9 +414,10 @@ def test_an_estimated_trigger_is_sized_at_least_by_the_trigger_level():
     view = linear_view(0.1, 10.0).at(14.0)  # G(14) = 0.4
     seg = Segment(1, 10.0, math.inf, True, False)
     small_bank = {(0, 1): 0.2}  # the bank's rises of its kind are small: 0.95 of their median is 0.19
-    args = (view, seg, stand_in(10.0), 14, {(0, 1): 40.0}, small_bank, 120.0, 0.05, 10, 60.0, Refinements())
-    assert estimated_rise(*args).value == pytest.approx(0.4, abs=1e-12)  # the largest seen, without a level
-    assert estimated_rise(*args, 0.9).value == pytest.approx(0.9, abs=1e-12)  # a trigger reaches its level
+    known = {"view": view, "seg": seg, "x": stand_in(10.0), "horizon": 14, "delays": {(0, 1): 40.0}}
+    known |= {"peaks": small_bank, "cap": 120.0, "delta": 0.05, "points": 10, "fps": 60.0, "rf": Refinements()}
+    assert estimated_rise(**known).value == pytest.approx(0.4, abs=1e-12)  # the largest seen, without a level
+    assert estimated_rise(**known, level=0.9).value == pytest.approx(0.9, abs=1e-12)  # a trigger reaches its level
 
 
 def test_live_at_100_ms_the_bundled_takes_wind_ups_oppose_and_arrive_within_the_bound():

@@ -24,8 +24,9 @@ var _parts_seen := {}  # the parts of that frame come so far (a part sent twice 
 
 const MAX_VALUES := 65536  # a frame's floats at most (5023 points are 15069): a datagram cannot make it allocate more
 const MAX_PARTS := 4096
-# Bytes the socket holds between two polls: Godot's default (64 KB) holds about 200 frames of 52 weights, which a replay
-# sent with --fast fills in a fraction of a second while the engine is busy.
+# Bytes of received datagrams Godot's PacketPeerUDP keeps between two polls (its own ring, filled from the socket
+# as it polls): the default (64 KB) holds about 200 frames of 52 weights, which a replay sent with --fast fills in a
+# fraction of a second while the engine is busy.
 const RECEIVE_BUFFER := 1 << 22
 
 
