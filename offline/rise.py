@@ -426,8 +426,11 @@ class Waiting:
             top = predicted_top(planner, seg, c, known.known_end, self) / planner.rf.predict_margin
             if top < level:
                 return False
-        # The onset lies in the neutral band, so the estimated size is at most (top + delta) * points.
-        return (top + float(planner.delta[c])) * int(planner.sizes[c]) >= planner.size_floor
+        # The onset lies in the neutral band, so the estimated size is at most (value + delta) * points, the value
+        # being `estimated_rise`'s: the largest seen, the bank's typical peak or the level, whichever is largest.
+        typical = planner.rf.peak_fraction * planner.pool.peaks().get((c, seg.sign), 0.0)
+        value = max(top, self.seen, typical, level)
+        return (value + float(planner.delta[c])) * int(planner.sizes[c]) >= planner.size_floor
 
 
 PREDICT_SHARE = 1.0  # S5: the share of its speed now times the time to its key pose that a rise still covers

@@ -434,3 +434,22 @@ def test_live_at_100_ms_the_bundled_takes_wind_ups_oppose_and_arrive_within_the_
         assert m["targets"] >= 3
         assert m["half_rise_delay_max_s"] <= bound + 1e-9 and m["half_rise_delay_median_s"] <= 0.1 + 1e-9
         assert m["aborted_share"] is None or m["aborted_share"] <= 0.1
+
+
+@pytest.mark.parametrize("lookahead", [3, 6])
+def test_the_waiting_pre_check_never_holds_back_a_decision(monkeypatch, lookahead):
+    """``Waiting.may_decide`` only saves work: with it always True (every waiting segment handed to ``watch``),
+    the live plans on the bundled samples are the same."""
+    from offline.options import sample_path
+    from offline.rise import Waiting
+    from stream.weight_demo import weight_sample_path
+
+    for path in (weight_sample_path(), sample_path()):
+        take = read_take(path)
+        model = learn(take, filter=FilterSpec("oneeuro"))
+        checked = anticipate(take, model, horizon=lookahead).plans
+        with monkeypatch.context() as m:
+            m.setattr(Waiting, "may_decide", lambda self, planner, seg, known: True)
+            every = anticipate(take, model, horizon=lookahead).plans
+        assert [(p.rise.component, p.window) for p in checked] == [(p.rise.component, p.window) for p in every]
+        assert checked
