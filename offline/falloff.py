@@ -12,6 +12,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+MEMO_SIZE = 256  # sets of participants whose weights are kept (all of them are forgotten when it is full)
+
 
 class Falloff:
     """R5's weights for any set of participating components, from each component's distance table.
@@ -41,6 +43,7 @@ class Falloff:
                 if members.size:
                     d, _ = cKDTree(x0[members]).query(x0, distance_upper_bound=3.0 * self.r)
                     self.distance[c] = d
+        self._memo: dict[tuple[int, ...], tuple[np.ndarray, np.ndarray]] = {}
 
     def weights(self, components: list[int]) -> tuple[np.ndarray, np.ndarray]:
         """1 on the components' points, ``exp(-(d / r)^2)`` up to ``d = 3 r`` on other analysed points, ``d``
@@ -49,8 +52,18 @@ class Falloff:
 
         Returns
         -------
-        support : (K,) int64, the points with ``w > 0``, ascending; weight : (K,) float64.
+        support : (K,) int64, the points with ``w > 0``, ascending; weight : (K,) float64. Both read-only, and
+        the same arrays for the same components (a live plan's weights are made once per set of participants).
         """
+        key = tuple(components)
+        got = self._memo.get(key)
+        if got is None:
+            if len(self._memo) >= MEMO_SIZE:
+                self._memo.clear()
+            got = self._memo[key] = self._weights(components)
+        return got
+
+    def _weights(self, components: list[int]) -> tuple[np.ndarray, np.ndarray]:
         w = np.zeros(self.label.shape[0])
         mine = np.zeros(self.label.shape[0], dtype=bool)
         for c in components:  # a few components: a comparison each is cheaper than numpy.isin's sort
@@ -62,7 +75,9 @@ class Falloff:
             w[near] = np.exp(-((d[near] / self.r) ** 2))
         w[self.fixed] = 0.0
         support = np.flatnonzero(w > 0.0)
-        return support, w[support]
+        weight = w[support]
+        support.flags.writeable = weight.flags.writeable = False
+        return support, weight
 
 
 def point_spacing(x0: np.ndarray, analysed: np.ndarray) -> float:

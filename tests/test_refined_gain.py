@@ -71,3 +71,17 @@ def test_the_references_keep_weight_zero_and_count_no_point() -> None:
     assert support.tolist() == [0, 2] and weight.tolist() == [1.0, 1.0]
     model = SimpleNamespace(upper=None, label=label, reference_index=np.array([1, 3]), components=2)
     assert point_counts(model).tolist() == [2, 0]  # component 1 is its reference alone: it never triggers
+
+
+def test_the_weights_of_a_set_of_participants_are_made_once_and_read_only() -> None:
+    rng = np.random.default_rng(3)
+    x0 = rng.normal(size=(40, 3))
+    label = rng.integers(-1, 4, size=40)
+    falloff = Falloff(x0, label >= 0, label, 4, 0.5, 2.0)
+    support, weight = falloff.weights([0, 2])
+    assert falloff.weights([0, 2])[0] is support and falloff.weights([0, 2])[1] is weight
+    assert not support.flags.writeable and not weight.flags.writeable
+    # The same values a new Falloff (nothing kept yet) gives, and another set's are its own.
+    again = Falloff(x0, label >= 0, label, 4, 0.5, 2.0).weights([0, 2])
+    assert np.array_equal(again[0], support) and again[1].tobytes() == weight.tobytes()
+    assert falloff.weights([1])[1].tobytes() != weight.tobytes()
