@@ -118,8 +118,14 @@ def piece_roots(coefs: np.ndarray, starts: np.ndarray) -> np.ndarray:
         if a.all():
             # Every piece a true cubic (the usual case): a negative discriminant gives nan through the square root,
             # and q = 0 a c / q outside [0, 1] (infinite, or nan), so neither needs a mask.
-            q = -0.5 * (b + np.copysign(np.sqrt(disc), b))
-            xs = np.stack([q / a, c / q])
+            # In place, to the same bits as ``q = -0.5 * (b + copysign(sqrt(disc), b))``; ``xs = [q / a, c / q]``.
+            q = np.sqrt(disc)
+            np.copysign(q, b, out=q)
+            q += b
+            q *= -0.5
+            xs = np.empty((2, *q.shape))
+            np.divide(q, a, out=xs[0])
+            np.divide(c, q, out=xs[1])
         else:
             flat = (a == 0.0) & (b == 0.0) & (c == 0.0)
             linear = (a == 0.0) & (b != 0.0)
