@@ -6,6 +6,7 @@ stream can run the same functions on what it knows at its horizon.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -181,11 +182,14 @@ def best_candidate(own: Expression, pool: list[Candidate], w1: float, w2: float)
     opposite = [k for k in same if k.component == own.component and own.value * k.value < 0]
     if not opposite:
         return None
-    costs = np.array([eq1_cost(own, k, w1, w2) for k in opposite])
-    best = costs.min()
-    tied = (np.abs(costs - best) <= TIE * abs(best)) | (np.abs(costs - best) <= TIE)
-    k = min((i for i in np.flatnonzero(tied)), key=lambda i: opposite[i].peak)
-    return opposite[k], float(costs[k])
+    costs = [float(eq1_cost(own, k, w1, w2)) for k in opposite]
+    if any(math.isnan(v) for v in costs):  # as on an array: a nan minimum ties with nothing
+        raise ValueError(f"Eq. 1 costs of component {own.component} are nan")
+    # In Python floats (a few candidates): the same minimum and ties as on an array.
+    best = min(costs)
+    tie = max(TIE * abs(best), TIE)
+    k = min((i for i, v in enumerate(costs) if abs(v - best) <= tie), key=lambda i: opposite[i].peak)
+    return opposite[k], costs[k]
 
 
 def choose(
