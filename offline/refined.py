@@ -343,7 +343,7 @@ def lead_of(
         high = g[:-1] - g[-1] > LEAD_ABOVE * abs(trig.value - g_o)
         beyond = (g[:-1] > float(planner.delta[c])) & ((steps >= 0.0) | high)
         bad = beyond | (steps > planner.rf.onset_speed * v_max)
-        outside = np.flatnonzero(bad)
+        outside = bad.nonzero()[0]
         if outside.size:
             lo += int(outside[-1]) + 1
     if o - lo < MIN_LEAD:
@@ -437,7 +437,7 @@ def half_time(view: GraphView, trig: Rise, o: int) -> float:
         return math.inf
     g = sign * (view.samples(c, o, hi) - g_o)
     half = 0.5 * abs(value - g_o)
-    hit = np.flatnonzero(g >= half)
+    hit = (g >= half).nonzero()[0]
     if hit.size:
         return float(o + hit[0])
     speed = float(g[-1] - g[-2]) if g.size >= 2 else 0.0

@@ -130,7 +130,7 @@ def key_pose(view: GraphView, x: Expression, rf) -> tuple[float, float]:
     if hi >= lo:
         g = math.copysign(1.0, x.value) * view.samples(x.component, lo, hi)
         top = abs(x.value)
-        hit = np.flatnonzero(g >= rf.peak_fraction * top)
+        hit = (g >= rf.peak_fraction * top).nonzero()[0]
         first = int(hit[0]) if hit.size else None
         if rf.hump_fraction < rf.peak_fraction and g.size >= 3:
             # The least value still to come after each sample, and the samples that are local maxima.
@@ -138,7 +138,7 @@ def key_pose(view: GraphView, x: Expression, rf) -> tuple[float, float]:
             later = np.append(after[1:], np.inf)
             top_here = np.zeros(g.size, dtype=bool)
             top_here[1:-1] = (g[1:-1] >= g[:-2]) & (g[1:-1] >= g[2:])
-            hump = np.flatnonzero(top_here & (g >= rf.hump_fraction * top) & (later <= (1.0 - rf.hump_drop) * g))
+            hump = (top_here & (g >= rf.hump_fraction * top) & (later <= (1.0 - rf.hump_drop) * g)).nonzero()[0]
             if hump.size and (first is None or hump[0] < first):
                 first = int(hump[0])
         knee = _knee(g, top, rf.knee_ratio)
@@ -168,14 +168,14 @@ def _knee(g: np.ndarray, top: float, ratio: float) -> int | None:
     0). A fall inside the segment (an earlier action relaxing) is no speed of this rise."""
     if ratio <= 0.0 or g.size < 3:
         return None
-    half = np.flatnonzero(g >= g[0] + 0.5 * (top - g[0]))
+    half = (g >= g[0] + 0.5 * (top - g[0])).nonzero()[0]
     if not half.size:
         return None
     speed = gradient(g)  # numpy.gradient's, written out
     fastest = float(speed.max())
     if not fastest > 0.0:  # no motion towards the expression: no rise to arrive
         return None
-    slow = np.flatnonzero(speed[half[0] + 1 :] < ratio * fastest)
+    slow = (speed[half[0] + 1 :] < ratio * fastest).nonzero()[0]
     return int(half[0] + 1 + slow[0]) if slow.size else None
 
 
@@ -201,7 +201,7 @@ def onset(
     other_side = False
     if first <= hi:
         before = view.samples(c, first, math.ceil(start) - 1) if math.ceil(start) - 1 >= first else np.empty(0)
-        outside = np.flatnonzero(np.abs(before) > delta)
+        outside = (np.abs(before) > delta).nonzero()[0]
         if outside.size:
             last = first + int(outside[-1])
             rising = view.value(c, min(math.ceil(start), math.floor(known)))
@@ -217,17 +217,17 @@ def onset(
         near = min(math.floor(peak + 0.5), math.floor(known))
         v_max = float(view.speeds(c, near, near)[0])
     if first <= hi:
-        slow = np.flatnonzero(view.speeds(c, first, hi) <= rf.onset_speed * v_max)
+        slow = (view.speeds(c, first, hi) <= rf.onset_speed * v_max).nonzero()[0]
         if slow.size:
             return first + int(slow[-1])
     if other_side and base <= hi:
-        slow = np.flatnonzero(view.speeds(c, base, hi) <= rf.onset_speed * v_max)
+        slow = (view.speeds(c, base, hi) <= rf.onset_speed * v_max).nonzero()[0]
         if slow.size:
             return base + int(slow[-1])
     if first > hi:
         return None
     v = view.speeds(c, first, hi)
-    least = np.flatnonzero(v == v.min())
+    least = (v == v.min()).nonzero()[0]
     return first + int(least[-1])
 
 
@@ -321,7 +321,7 @@ def estimated_rise(
     if i < g.size - 1 and abs(float(g[-1])) <= (1.0 - rf.hump_drop) * abs(float(g[i])):
         # Already past its top and falling back (a blink, a twitch): its key pose is R10's, the first known
         # sample at peak_fraction of that top.
-        f = int(np.flatnonzero(np.abs(g[: i + 1]) >= rf.peak_fraction * abs(float(g[i])))[0])
+        f = int((np.abs(g[: i + 1]) >= rf.peak_fraction * abs(float(g[i]))).nonzero()[0][0])
         return rise_of(view, x, delta, points, fps, rf, (float(lo + f), float(g[f]), float(lo + i)))
     value = seg.sign * max(abs(float(g[i])), rf.peak_fraction * peaks.get((c, seg.sign), 0.0), level)
     r = rise_of(view, x, delta, points, fps, rf, (t_p, value, float(lo + i)))

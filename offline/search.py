@@ -230,14 +230,14 @@ def choose(
         # Eq. 2
         scores = difference
         best = scores.max()
-        winner = ids[int(np.flatnonzero(ties_best(scores, best))[0])]
+        winner = ids[int(ties_best(scores, best).nonzero()[0][0])]
     else:
         # Eq. 3
         d_g = difference if vote_weight == "difference" else np.abs(np.abs(g_i) - np.abs(g_j))
         eps = eps_s * fps
         near = np.abs(t_j[:, None] - t_j[None, :]) < eps
         scores = near.astype(np.float64) @ d_g
-        tied = np.flatnonzero(scores >= (1.0 - TIE) * scores.max())
+        tied = (scores >= (1.0 - TIE) * scores.max()).nonzero()[0]
         own_best = d_g[tied].max()
         tied = tied[ties_best(d_g[tied], own_best)]
         winner = ids[int(tied[0])]

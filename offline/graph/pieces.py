@@ -99,7 +99,7 @@ def _derivative_roots(coefs: np.ndarray, starts: np.ndarray) -> np.ndarray:
     # Every piece a true cubic (the usual case): only those with real roots are solved, by `piece_roots`'
     # arithmetic, and the roots come in its order (the first of each piece, then the second).
     disc = b * b - 4 * a * c
-    j = np.flatnonzero(disc >= 0)
+    j = (disc >= 0).nonzero()[0]
     a, b, c, s = a[j], b[j], c[j], starts[j]
     q = -0.5 * (b + np.copysign(np.sqrt(disc[j]), b))
     nz = q != 0

@@ -257,7 +257,7 @@ class Segmenter:
             trackers = self.trackers
             assert trackers is not None  # made at the first sample
             long = (self.open_start + self.cap <= known_end) & (self.expressed != self.open_start)
-            for q in np.flatnonzero(long):
+            for q in long.nonzero()[0]:
                 tracker = trackers[q]
                 self.expression_from(
                     int(q), Segment(tracker.sign, tracker.start, math.inf, True, False), known_end, emitted
