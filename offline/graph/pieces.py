@@ -162,11 +162,15 @@ def peak(spline: CubicHermiteSpline | Pieces, lo: float, hi: float) -> tuple[flo
     # The candidates are few (the ends and the roots inside): each is evaluated as `evaluate` does, in Python
     # floats (the same arithmetic, without an array call per step), in time order.
     times = sorted({lo, hi, *(t for t in roots.tolist() if lo <= t <= hi)})
-    index = [min(max(math.floor(t) - first, 0), n_int - 1) for t in times]
-    values = []
-    for t, i, (c0, c1, c2, c3) in zip(times, index, coefs[:, index].T.tolist(), strict=True):
-        s = t - (first + i)
-        values.append(((c0 * s + c1) * s + c2) * s + c3)
+    last = n_int - 1
+    index = []
+    for t in times:  # min(max(floor(t) - first, 0), last), without the calls
+        i = math.floor(t) - first
+        i = 0 if i < 0 else i
+        index.append(last if i > last else i)
+    c0, c1, c2, c3 = coefs[:, index].tolist()
+    offsets = [t - (first + i) for t, i in zip(times, index, strict=True)]
+    values = [((a * s + b) * s + c) * s + d for a, b, c, d, s in zip(c0, c1, c2, c3, offsets, strict=True)]
     mag = [abs(v) for v in values]
     best = max(mag)
     k = next(j for j, m in enumerate(mag) if m >= best - TIE * best)
