@@ -36,14 +36,16 @@ def gradient(g: np.ndarray) -> np.ndarray:
 def hermite_coefficients(y0, y1, m0, m1) -> np.ndarray:
     """The local cubic ``c0 x^3 + c1 x^2 + c2 x + c3`` of one unit interval, as ``CubicHermiteSpline`` computes it.
 
-    Returns (4, ...) for values and tangents at the interval's two ends (the stream's per-frame path). scipy
-    divides by the interval's length, here 1, which changes no bit, so the divisions are left out.
+    Returns (4, ...) for values and tangents of one shape at the interval's two ends (the stream's per-frame
+    path). scipy divides by the interval's length, here 1, which changes no bit, so the divisions are left out.
     """
     slope = y1 - y0
-    t = m0 + m1 - 2 * slope
-    out = np.empty((4,) + np.shape(t))
-    out[0] = t
-    np.subtract(slope - m0, t, out=out[1])
+    out = np.empty((4, *np.shape(slope)))
+    # In place, to the same bits: out[0] = m0 + m1 - 2 slope, out[1] = (slope - m0) - out[0].
+    np.add(m0, m1, out=out[0])
+    out[0] -= 2 * slope
+    np.subtract(slope, m0, out=out[1])
+    out[1] -= out[0]
     out[2] = m0
     out[3] = y0
     return out
@@ -115,7 +117,7 @@ def piece_roots(coefs: np.ndarray, starts: np.ndarray) -> np.ndarray:
     a, b, c = 3.0 * coefs[0], 2.0 * coefs[1], coefs[2]
     with np.errstate(divide="ignore", invalid="ignore"):
         disc = b * b - 4 * a * c
-        if a.all():
+        if np.count_nonzero(a) == a.size:  # a.all(), for less
             # Every piece a true cubic (the usual case): a negative discriminant gives nan through the square root,
             # and q = 0 a c / q outside [0, 1] (infinite, or nan), so neither needs a mask.
             # In place, to the same bits as ``q = -0.5 * (b + copysign(sqrt(disc), b))``; ``xs = [q / a, c / q]``.
