@@ -205,7 +205,8 @@ class FilterStage:
                 y = ext[1:-1]
             coefs = hermite_coefficients(y[:-1], y[1:], m[:-1], m[1:])
             roots = piece_roots(coefs, np.arange(lo, end, dtype=np.float64)[:, None])
-            slots = np.arange(lo, end) % cap
+            a = lo % cap
+            slots = slice(a, a + end - lo) if a + end - lo <= cap else np.arange(lo, end) % cap
             self._coefs[:, :, slots] = coefs.transpose(2, 0, 1)
             self._roots[:, :, slots] = roots.transpose(2, 0, 1)
             self._built = end
