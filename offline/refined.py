@@ -275,7 +275,7 @@ class Planner:
 
 def g_at(view: GraphView, c: int, f: int) -> float:
     """``G_c`` at frame ``f``, as the samples give it."""
-    return float(view.samples(c, f, f)[0])
+    return view.value(c, f)
 
 
 PREDICT_FRAMES = 0.0  # S5: a rise is predicted from this many frames past its crossing on (its crossing's)

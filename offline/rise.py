@@ -258,7 +258,7 @@ def rise_of(
     o = onset(view, x.component, x.start, t_p, delta, fps, rf)
     if o is None:
         return Rise(x, t_p, value, None, math.nan, 0.0, False, estimate is None, mirror)
-    g_o = float(view.samples(x.component, o, o)[0])
+    g_o = view.value(x.component, o)
     # A swing's size counts from the far edge of the neutral band: the opposite expression it leaves is not part
     # of the action (it already moves against it), so a swing ranks by what it adds beyond rest.
     swing = is_swing(g_o, value, delta)
