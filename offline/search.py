@@ -6,6 +6,7 @@ stream can run the same functions on what it knows at its horizon.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -181,11 +182,14 @@ def best_candidate(own: Expression, pool: list[Candidate], w1: float, w2: float)
     opposite = [k for k in same if k.component == own.component and own.value * k.value < 0]
     if not opposite:
         return None
-    costs = np.array([eq1_cost(own, k, w1, w2) for k in opposite])
-    best = costs.min()
-    tied = (np.abs(costs - best) <= TIE * abs(best)) | (np.abs(costs - best) <= TIE)
-    k = min((i for i in np.flatnonzero(tied)), key=lambda i: opposite[i].peak)
-    return opposite[k], float(costs[k])
+    costs = [float(eq1_cost(own, k, w1, w2)) for k in opposite]
+    if any(math.isnan(v) for v in costs):  # as on an array: a nan minimum ties with nothing
+        raise ValueError(f"Eq. 1 costs of component {own.component} are nan")
+    # In Python floats (a few candidates): the same minimum and ties as on an array.
+    best = min(costs)
+    tie = max(TIE * abs(best), TIE)
+    k = min((i for i, v in enumerate(costs) if abs(v - best) <= tie), key=lambda i: opposite[i].peak)
+    return opposite[k], costs[k]
 
 
 def choose(
@@ -226,14 +230,14 @@ def choose(
         # Eq. 2
         scores = difference
         best = scores.max()
-        winner = ids[int(np.flatnonzero(ties_best(scores, best))[0])]
+        winner = ids[int(ties_best(scores, best).nonzero()[0][0])]
     else:
         # Eq. 3
         d_g = difference if vote_weight == "difference" else np.abs(np.abs(g_i) - np.abs(g_j))
         eps = eps_s * fps
         near = np.abs(t_j[:, None] - t_j[None, :]) < eps
         scores = near.astype(np.float64) @ d_g
-        tied = np.flatnonzero(scores >= (1.0 - TIE) * scores.max())
+        tied = (scores >= (1.0 - TIE) * scores.max()).nonzero()[0]
         own_best = d_g[tied].max()
         tied = tied[ties_best(d_g[tied], own_best)]
         winner = ids[int(tied[0])]

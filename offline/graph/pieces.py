@@ -36,14 +36,16 @@ def gradient(g: np.ndarray) -> np.ndarray:
 def hermite_coefficients(y0, y1, m0, m1) -> np.ndarray:
     """The local cubic ``c0 x^3 + c1 x^2 + c2 x + c3`` of one unit interval, as ``CubicHermiteSpline`` computes it.
 
-    Returns (4, ...) for values and tangents at the interval's two ends (the stream's per-frame path). scipy
-    divides by the interval's length, here 1, which changes no bit, so the divisions are left out.
+    Returns (4, ...) for values and tangents of one shape at the interval's two ends (the stream's per-frame
+    path). scipy divides by the interval's length, here 1, which changes no bit, so the divisions are left out.
     """
     slope = y1 - y0
-    t = m0 + m1 - 2 * slope
-    out = np.empty((4,) + np.shape(t))
-    out[0] = t
-    np.subtract(slope - m0, t, out=out[1])
+    out = np.empty((4, *np.shape(slope)))
+    # In place, to the same bits: out[0] = m0 + m1 - 2 slope, out[1] = (slope - m0) - out[0].
+    np.add(m0, m1, out=out[0])
+    out[0] -= 2 * slope
+    np.subtract(slope, m0, out=out[1])
+    out[1] -= out[0]
     out[2] = m0
     out[3] = y0
     return out
@@ -99,7 +101,7 @@ def _derivative_roots(coefs: np.ndarray, starts: np.ndarray) -> np.ndarray:
     # Every piece a true cubic (the usual case): only those with real roots are solved, by `piece_roots`'
     # arithmetic, and the roots come in its order (the first of each piece, then the second).
     disc = b * b - 4 * a * c
-    j = np.flatnonzero(disc >= 0)
+    j = (disc >= 0).nonzero()[0]
     a, b, c, s = a[j], b[j], c[j], starts[j]
     q = -0.5 * (b + np.copysign(np.sqrt(disc[j]), b))
     nz = q != 0
@@ -115,11 +117,17 @@ def piece_roots(coefs: np.ndarray, starts: np.ndarray) -> np.ndarray:
     a, b, c = 3.0 * coefs[0], 2.0 * coefs[1], coefs[2]
     with np.errstate(divide="ignore", invalid="ignore"):
         disc = b * b - 4 * a * c
-        if a.all():
+        if np.count_nonzero(a) == a.size:  # a.all(), for less
             # Every piece a true cubic (the usual case): a negative discriminant gives nan through the square root,
             # and q = 0 a c / q outside [0, 1] (infinite, or nan), so neither needs a mask.
-            q = -0.5 * (b + np.copysign(np.sqrt(disc), b))
-            xs = np.stack([q / a, c / q])
+            # In place, to the same bits as ``q = -0.5 * (b + copysign(sqrt(disc), b))``; ``xs = [q / a, c / q]``.
+            q = np.sqrt(disc)
+            np.copysign(q, b, out=q)
+            q += b
+            q *= -0.5
+            xs = np.empty((2, *q.shape))
+            np.divide(q, a, out=xs[0])
+            np.divide(c, q, out=xs[1])
         else:
             flat = (a == 0.0) & (b == 0.0) & (c == 0.0)
             linear = (a == 0.0) & (b != 0.0)
@@ -156,11 +164,15 @@ def peak(spline: CubicHermiteSpline | Pieces, lo: float, hi: float) -> tuple[flo
     # The candidates are few (the ends and the roots inside): each is evaluated as `evaluate` does, in Python
     # floats (the same arithmetic, without an array call per step), in time order.
     times = sorted({lo, hi, *(t for t in roots.tolist() if lo <= t <= hi)})
-    index = [min(max(math.floor(t) - first, 0), n_int - 1) for t in times]
-    values = []
-    for t, i, (c0, c1, c2, c3) in zip(times, index, coefs[:, index].T.tolist(), strict=True):
-        s = t - (first + i)
-        values.append(((c0 * s + c1) * s + c2) * s + c3)
+    last = n_int - 1
+    index = []
+    for t in times:  # min(max(floor(t) - first, 0), last), without the calls
+        i = math.floor(t) - first
+        i = 0 if i < 0 else i
+        index.append(last if i > last else i)
+    c0, c1, c2, c3 = coefs[:, index].tolist()
+    offsets = [t - (first + i) for t, i in zip(times, index, strict=True)]
+    values = [((a * s + b) * s + c) * s + d for a, b, c, d, s in zip(c0, c1, c2, c3, offsets, strict=True)]
     mag = [abs(v) for v in values]
     best = max(mag)
     k = next(j for j, m in enumerate(mag) if m >= best - TIE * best)
