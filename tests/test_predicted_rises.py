@@ -431,7 +431,7 @@ def test_live_at_100_ms_the_bundled_takes_wind_ups_oppose_and_arrive_within_the_
         take = read_take(path)
         m, _ = run(take, (), "refined", horizon=lookahead, filt=FilterSpec("oneeuro"))
         bound = max(2.0 / take.fps, 0.2)
-        assert m["targets"] >= 3
+        assert m["targets"] >= 3 and m["opposite"] == 1.0
         assert m["half_rise_delay_max_s"] <= bound + 1e-9 and m["half_rise_delay_median_s"] <= 0.1 + 1e-9
         assert m["aborted_share"] is None or m["aborted_share"] <= 0.1
 
