@@ -357,9 +357,10 @@ def lead_of(
 
 def knee_retimed(planner: Planner, trig: Rise, view: GraphView, o: int) -> bool:
     """Whether a fast rise with no room for a lead before it is re-timed all the same: keyed at its knee (S1)
-    sooner than R1's shortest rise, its whole rise (the key pose without the knee) lasts it, and it starts at rest
-    (moving at ``o`` at most ``onset_speed`` of its fastest; a take that opens on a smile). One already moving at
-    ``o`` would be stopped there by the hold and started again: skipped, as before."""
+    sooner than R1's shortest rise, its whole rise (the key pose without the knee) lasts it, and it does not move
+    towards the expression at ``o`` (by more than ``onset_speed`` of its fastest: a take that opens on a smile, or a
+    counter-motion that turns at ``o``). One already moving towards it at ``o`` would be stopped there by the hold
+    and started again: skipped, as before."""
     rf, c = planner.rf, trig.component
     if not trig.known or rf.knee_ratio <= 0:
         return False
@@ -370,7 +371,11 @@ def knee_retimed(planner: Planner, trig: Rise, view: GraphView, o: int) -> bool:
     if top <= o:
         return False
     speeds = view.speeds(c, o, top)
-    return bool(speeds[0] <= rf.onset_speed * speeds.max())
+    # Moving towards the expression at ``o`` (numpy.gradient's step, signed); one moving against it there (the
+    # end of the performer's own counter-motion) turns at ``o`` and is not stopped by the hold.
+    g = view.samples(c, max(o - 1, 0), o + 1)
+    towards = math.copysign(1.0, trig.value - trig.onset_value) * float(g[-1] - g[0]) / (g.size - 1)
+    return bool(towards <= rf.onset_speed * speeds.max())
 
 
 def participants(trig: Rise, o: int, others: list[list[Rise]]) -> dict[int, Rise]:

@@ -336,3 +336,29 @@ def test_a_swing_that_leaves_the_other_side_slowly_starts_at_the_slowest_frame_o
     lo = math.ceil(crossing - 5.0)
     assert speeds[lo : math.floor(crossing) + 1].min() > RF.moving_ratio * speeds.max()
     assert onset(view, 0, crossing, 32.0, 0.1, 10.0, RF) is None
+
+
+def test_a_fast_rise_keyed_at_its_knee_is_re_timed_from_the_end_of_a_counter_motion_but_not_when_moving_on():
+    """At 30 fps a rise from frame 26 arrives at 0.64 by frame 31 (its knee, 5 frames: under R1's shortest rise of
+    7.5) and goes on slowly to 0.95 at 36 (its whole rise, 10 frames, lasts it). Before it the face falls from 0.2
+    to 0.03 (its own counter-motion, too high for a lead): numpy.gradient at 26 is (0.05 - 0.10) / 2 < 0, against
+    the expression, so holding 26 stops nothing and the rise is re-timed. Rising into 26 instead (0.0, 0.03, 0.05:
+    +0.025 a frame, over a tenth of its fastest, 0.17) it is already moving there and is not."""
+    from types import SimpleNamespace
+
+    from offline.refined import knee_retimed
+    from offline.rise import Rise
+
+    def retimed(before: list[float]) -> bool:
+        g = np.zeros(60)
+        g[20:26] = before
+        g[26:37] = [0.03, 0.05, 0.2, 0.37, 0.52, 0.6, 0.64, 0.73, 0.82, 0.9, 0.95]
+        g[37:] = 0.95
+        view = ArrayView(g[:, None])
+        x = expression(26.5, 36.0, 0.95, 59.0)
+        trig = Rise(x, 31.0, 0.64, 26, 0.03, 0.61, True, True, 31.0, True)
+        return knee_retimed(SimpleNamespace(rf=RF, fps=30.0), trig, view, 26)
+
+    assert 36 - 26 >= RF.min_rise_s * 30.0 > 31 - 26
+    assert retimed([0.2, 0.18, 0.16, 0.14, 0.12, 0.1])
+    assert not retimed([0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
