@@ -29,7 +29,7 @@ from offline.model import Model
 from offline.model_fit import check_fits
 from offline.pca import CovarianceOverflowError, moving_points, neutral_pose, principal_directions
 from offline.regions import apply_gains, channel_bounds, gain_factors, in_regions, is_weight_units, region_components
-from offline.rise import ArrayView, largest_size, whole_rise_peak
+from offline.rise import ArrayView, holds, key_pose, largest_size, onset, whole_rise_peak
 from offline.settings import Refinements, Settings
 from offline.stabilize import HEAD_MOTION, RigidMotion, check_references, head_motion, kabsch, rigid_points, stabilise
 from offline.take import Take
@@ -154,7 +154,7 @@ def _learn_model(take: Take, settings: Settings, consume: bool = False) -> tuple
     model.amplitude = np.abs(graphs).max(axis=0) if graphs.size else np.zeros(comps.count)
     graphs, splines, segs, exprs = _graph_parts(x_f, model, take.fps, graphs)
     analysis = Analysis(x_f, motion, graphs, splines, segs, exprs, analysed, filled, take.source)
-    model.bank = bank_of(analysis, x0, settings.refined)
+    model.bank = bank_of(analysis, model)
     model.a_max = largest_acceleration(x_f, analysed & in_regions(take.names, take.points) if weights else analysed)
     if weights:
         model.upper = channel_bounds(take.positions[:, :, 0])
@@ -162,14 +162,17 @@ def _learn_model(take: Take, settings: Settings, consume: bool = False) -> tuple
     return model, analysis
 
 
-def bank_of(analysis: Analysis, x0: np.ndarray, rf: Refinements) -> Bank:
-    """Every complete expression of an analysed take, with the whole face at its peak (SPEC 8) and its key
-    pose ``t_p`` (R10, to the whole rise: `offline.rise.whole_rise_peak`)."""
+def bank_of(analysis: Analysis, model: Model) -> Bank:
+    """Every complete expression of an analysed take, with the whole face at its peak (SPEC 8), its key pose ``t_p``
+    (R10, to the whole rise: `offline.rise.whole_rise_peak`) and whether it holds after its key pose (`held_of`)."""
+    rf = model.settings.refined
     done = [x for x in analysis.all_expressions() if x.complete]
     view = ArrayView(analysis.graphs)
     rise_peak = np.array([whole_rise_peak(view, x, rf) for x in done], dtype=np.float64)
     peaks = np.array([x.peak for x in done])
+    x0 = model.x0
     displacement = sample_take(analysis.filtered(), peaks) - x0 if done else np.empty((0,) + x0.shape)
+    delta = model.settings.thresholds.neutral_band * model.amplitude
     return Bank(
         component=np.array([x.component for x in done], dtype=np.int64),
         sign=np.array([x.sign for x in done], dtype=np.int64),
@@ -180,7 +183,16 @@ def bank_of(analysis: Analysis, x0: np.ndarray, rf: Refinements) -> Bank:
         duration=np.array([x.duration for x in done], dtype=np.float64),
         displacement=displacement,
         rise_peak=rise_peak.reshape(-1),
+        held=np.array([held_of(view, x, float(delta[x.component]), model.fps, rf) for x in done], dtype=bool),
     )
+
+
+def held_of(view: ArrayView, x: Expression, delta: float, fps: float, rf: Refinements) -> bool:
+    """Whether an expression holds after its key pose as R1 tests a fast rise (`offline.rise.holds`, from its
+    onset ``G(o)``): False without an onset."""
+    t_p, value = key_pose(view, x, rf)
+    o = onset(view, x.component, x.start, t_p, delta, fps, rf)
+    return o is not None and holds(view, x, t_p, value, view.value(x.component, o), fps, rf)
 
 
 def largest_acceleration(x_f: np.ndarray, analysed: np.ndarray) -> float:

@@ -192,7 +192,8 @@ class Model:
         arrays.setdefault("bank_rise_peak", arrays["bank_peak"])
         dtypes = {"iu": np.int64, "b": np.bool_, "f": np.float64}
         arrays = {k: v.astype(dtypes[ARRAYS[k][1]]) if k in ARRAYS else v for k, v in arrays.items()}
-        bank = Bank(**{k: arrays[f"bank_{k}"] for k in BANK_KEYS})
+        # One saved before the bank kept which expressions hold knows none to (`Bank.held`).
+        bank = Bank(**{k: arrays[f"bank_{k}"] for k in BANK_KEYS if f"bank_{k}" in arrays})
         reference = arrays["reference"] if arrays["reference"].size else None
         return cls(
             x0=arrays["x0"],

@@ -17,16 +17,18 @@ MAX_DEPTH = 32  # its nesting (a model's is 4)
 
 
 # Each array of a model file: its shape in the model's sizes (N points, C components, B bank entries, K references)
-# and the dtype kinds it may have. "bank_rise_peak" is absent from models saved before the refined method.
+# and the dtype kinds it may have. "bank_rise_peak" is absent from models saved before the refined method, "bank_held"
+# from those saved before it was kept.
 ARRAYS: dict[str, tuple[tuple[str | int, ...], str]] = {
     "x0": (("N", 3), "f"), "axis": (("N", 3), "f"), "magnitude": (("N",), "f"), "label": (("N",), "iu"),
     "analysed": (("N",), "b"), "strength": (("C",), "f"), "amplitude": (("C",), "f"), "seeds": (("C",), "iu"),
     "reference": (("K", 3), "f"), "reference_index": (("K",), "iu"),
     "bank_component": (("B",), "iu"), "bank_sign": (("B",), "iu"), "bank_displacement": (("B", "N", 3), "f"),
     **{f"bank_{k}": (("B",), "f") for k in ("start", "end", "peak", "value", "duration", "rise_peak")},
-    "upper": (("N",), "f"),
+    "bank_held": (("B",), "b"), "upper": (("N",), "f"),
 }  # fmt: skip
-OPTIONAL_ARRAYS = ("bank_rise_peak", "upper")  # absent from models saved before the refined method / of points
+# absent from models saved before the refined method / before the bank kept which expressions hold / of points
+OPTIONAL_ARRAYS = ("bank_rise_peak", "bank_held", "upper")
 SIZE_OF = {"N": "x0", "C": "amplitude", "B": "bank_component", "K": "reference_index"}  # the array giving each size
 
 

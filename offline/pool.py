@@ -175,7 +175,7 @@ class Confirmations:
     """A take's complete expressions in the order the stream confirms them (capped view known), for offline."""
 
     def __init__(self, analysis: Analysis, model: Model, capacity: int):
-        self.bank = bank_of(analysis, model.x0, model.settings.refined) if capacity > 0 else Bank.empty(model.points)
+        self.bank = bank_of(analysis, model) if capacity > 0 else Bank.empty(model.points)
         cap = model.settings.thresholds.max_expression_s * model.fps
         known = np.minimum(self.bank.end, self.bank.start + cap)
         self.order = np.argsort(known, kind="stable")

@@ -110,6 +110,23 @@ def size_order(rises: list[Rise], amplitude: np.ndarray) -> list[Rise]:
 Reservation = tuple[float, float, tuple[int, ...]]  # R3's [o, t_p + hold] and the participants whose points it holds
 
 
+def holding_kinds(model: Model) -> frozenset[tuple[int, int]]:
+    """S5: the (component, sign) whose fast rises are actions in the calibration take: of its expressions there
+    that reach the trigger level and rise in less than R1's shortest rise, at least `HOLDING_SHARE` hold after
+    their key pose (`Bank.held`). A live decision sees a rise's first frames only, never whether it holds; the
+    calibration tells a mouth that opens fast and stays open from a blink."""
+    b, rf = model.bank, model.settings.refined
+    level = model.settings.thresholds.trigger_ratio * model.amplitude
+    fast = (b.rise_peak - b.start < rf.min_rise_s * model.fps) & (np.abs(b.value) >= level[b.component])
+    kinds: dict[tuple[int, int], list[bool]] = {}
+    for i in fast.nonzero()[0]:
+        kinds.setdefault((int(b.component[i]), int(b.sign[i])), []).append(bool(b.held[i]))
+    return frozenset(k for k, held in kinds.items() if sum(held) >= HOLDING_SHARE * len(held))
+
+
+HOLDING_SHARE = 2 / 3  # S5: a kind of fast rise is an action when at least this share of the calibration's hold
+
+
 def footprints_touch(falloff: Falloff, components: int) -> np.ndarray:
     """``(C, C)`` bool: whether the R5 supports of two components alone meet (a target of participants ``P`` holds
     the points of ``P``'s supports, their union). For a blendshape model (no falloff, B1) two regions never do;
@@ -152,6 +169,7 @@ class Planner:
         self.touch = footprints_touch(self.falloff, model.components)
         self.check_model(model)
         self.size_floor = self.rf.min_size_ratio * model.size_scale if math.isfinite(model.size_scale) else 0.0
+        self.holding = holding_kinds(model)
         # A rise still under way is decided once it has lasted R1's shortest rise (at most what the lookahead sees
         # past a segment's start by the frame it starts at): one over sooner (a blink, a twitch) is then decided
         # on its own peak, not on the bank's estimate, and is ineligible.
@@ -194,6 +212,7 @@ class Planner:
             self.fps,
             self.rf,
             self.st.thresholds.trigger_ratio * float(self.model.amplitude[c]),
+            self.holding,
         )
 
     def triggers(self, trig: Rise) -> bool:

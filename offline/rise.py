@@ -310,13 +310,15 @@ def estimated_rise(
     fps: float,
     rf,
     level: float = 0.0,
+    holding: frozenset[tuple[int, int]] = frozenset(),
 ) -> Rise:
     """R8 / R11 for a trigger whose capped view is not known yet: ``t_p = s + max(the pool's median peak
     delay, h - s)`` (at most the cap; the cap when the pool has none) and ``|G(t_p)|`` the largest of the
     largest ``|G|`` seen so far, ``peak_fraction`` of the pool's median ``|G(t^)|`` of that component and sign (a
     rise just begun is sized like the ones before it) and the trigger ``level`` (a trigger reaches it, whatever
     the smaller expressions of its kind in the bank); ``t_p`` then comes sooner where the rise, going on at
-    its last speed, covers what is left of that size sooner (R1 still judges it by the bank's delay). A rise already
+    its last speed, covers what is left of that size sooner (R1 still judges it by the bank's delay; a fast one of a
+    kind in ``holding``, whose rises hold in the calibration, is eligible as one that holds). A rise already
     past its top, the known samples fallen back by ``hump_drop`` of it (a blink, a twitch), has its key pose there
     instead (R10's hump), so R1's shortest rise judges it. ``x`` may be a stand-in carrying only the component and
     start (eligibility reads nothing else)."""
@@ -333,6 +335,16 @@ def estimated_rise(
         return rise_of(view, x, delta, points, fps, rf, (float(lo + f), float(g[f]), float(lo + i)))
     value = seg.sign * max(abs(float(g[i])), rf.peak_fraction * peaks.get((c, seg.sign), 0.0), level)
     r = rise_of(view, x, delta, points, fps, rf, (t_p, value, float(lo + i)))
+    if (
+        not r.eligible
+        and (c, seg.sign) in holding
+        and r.onset is not None
+        and points >= rf.min_trigger_points
+        and r.peak - r.onset >= rf.fast_rise_s * fps
+    ):
+        # A fast rise of a kind that holds in the calibration (`offline.refined.holding_kinds`): R1's hold cannot
+        # be seen on its first frames, so the calibration's rises of its kind stand in for it.
+        r = replace(r, eligible=True)
     if g.size >= 2:
         # Where the rise arrives, going on at its last speed over what is left of its estimated size, when that
         # is sooner (S1: the bank's median delay is that of whole rises, and a fast one arrives long before it).

@@ -66,6 +66,20 @@ def test_round_trip_keeps_every_array_and_passes_the_checks(model, tmp_path):
     )
 
 
+def test_the_bank_keeps_which_expressions_hold_and_a_file_from_before_knows_none(model, tmp_path):
+    from offline.bank import BANK_KEYS
+
+    assert model.bank.held.dtype == bool and model.bank.held.any() and not model.bank.held.all()
+    model.save(tmp_path / "m.npz")
+    for key in BANK_KEYS:
+        np.testing.assert_array_equal(getattr(Model.load(tmp_path / "m.npz").bank, key), getattr(model.bank, key))
+    with np.load(tmp_path / "m.npz") as f:
+        arrays = {k: f[k] for k in f.files if k != "bank_held"}
+    np.savez(tmp_path / "before.npz", **arrays)
+    old = Model.load(tmp_path / "before.npz")
+    assert old.bank.held.shape == model.bank.held.shape and not old.bank.held.any()
+
+
 def test_conversions_give_models_that_pass_the_checks_and_undo_each_other(model):
     names = list(reversed(model.names))
     there = model.reordered(names).rescaled(10.0, "mm").retimed(30.0)

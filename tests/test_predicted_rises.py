@@ -453,3 +453,66 @@ def test_the_waiting_pre_check_never_holds_back_a_decision(monkeypatch, lookahea
             every = anticipate(take, model, horizon=lookahead).plans
         assert [(p.rise.component, p.window) for p in checked] == [(p.rise.component, p.window) for p in every]
         assert checked
+
+
+# --- fast rises of a kind that holds (the calibration's evidence) -------------------------------------------------
+
+
+def test_the_bank_keeps_whether_an_expression_holds_after_its_key_pose():
+    """At 30 fps R1's hold is 4.5 frames: a mouth that rises from frame 10 to 1.0 at 14 and stays there holds; a
+    blink that is back at rest by frame 16 does not."""
+    from offline.analysis import held_of
+
+    rf = Refinements()
+    t = np.arange(40, dtype=np.float64)
+    rise = np.interp(t, [0, 10, 14, 40], [0, 0, 1, 1])
+    blink = np.interp(t, [0, 10, 13, 16, 40], [0, 0, 1, 0, 0])
+    for g, end, want in ((rise, 39.0, True), (blink, 15.9, False)):
+        x = Expression(0, 1, 10.2, end, 14.0 if want else 13.0, 1.0, end - 10.2, True)
+        assert held_of(ArrayView(g[:, None]), x, 0.05, 30.0, rf) is want
+
+
+def test_a_kind_of_fast_rise_holds_when_two_thirds_of_the_calibrations_reaching_the_level_hold():
+    from offline.bank import Bank
+    from offline.refined import HOLDING_SHARE, holding_kinds
+    from offline.settings import Settings
+
+    st = Settings()
+    fps, fast, slow = 60.0, 5.0, st.refined.min_rise_s * 60.0 + 1.0
+    level = st.thresholds.trigger_ratio  # amplitude 1
+    rows = [  # component, delay from start to key pose, |value|, held
+        (0, fast, 1.0, True), (0, fast, 1.0, True), (0, fast, 1.0, False),  # 2 of 3: holds
+        (0, fast, 0.5 * level, False),  # under the level: not counted
+        (1, fast, 1.0, True), (1, fast, 1.0, False), (1, fast, 1.0, False),  # 1 of 3: a blink
+        (2, slow, 1.0, False),  # no fast rise: no evidence
+    ]  # fmt: skip
+    n = len(rows)
+    start = np.full(n, 10.0)
+    bank = Bank(
+        component=np.array([r[0] for r in rows]),
+        sign=np.ones(n, dtype=np.int64),
+        start=start,
+        end=start + 40.0,
+        peak=start + np.array([r[1] for r in rows]),
+        value=np.array([r[2] for r in rows]),
+        duration=np.full(n, 40.0),
+        displacement=np.zeros((n, 1, 3)),
+        rise_peak=start + np.array([r[1] for r in rows]),
+        held=np.array([r[3] for r in rows]),
+    )
+    model = SimpleNamespace(bank=bank, settings=st, amplitude=np.ones(3), fps=fps)
+    assert HOLDING_SHARE == pytest.approx(2 / 3)
+    assert holding_kinds(model) == {(0, 1)}
+
+
+def test_an_estimated_fast_rise_is_eligible_only_where_its_kind_holds():
+    """The bank's rises of its kind reach their key pose 6 frames after the start at 60 fps: under R1's shortest
+    rise (15 frames), over its fast rise (3.6). Seen on its first frames, the rise cannot show that it holds."""
+    rf = Refinements()
+    known = {"view": linear_view(0.1, 10.0).at(14.0), "seg": Segment(1, 10.0, math.inf, True, False)}
+    known |= {"x": stand_in(10.0), "horizon": 14, "delays": {(0, 1): 6.0}, "peaks": {(0, 1): 1.0}, "cap": 120.0}
+    known |= {"delta": 0.05, "points": 10, "fps": 60.0, "rf": rf}
+    r = estimated_rise(**known)
+    assert rf.fast_rise_s * 60.0 <= 6.0 < rf.min_rise_s * 60.0 and not r.eligible
+    assert estimated_rise(**known, holding=frozenset({(0, 1)})).eligible
+    assert not estimated_rise(**known, holding=frozenset({(0, -1), (1, 1)})).eligible

@@ -49,6 +49,19 @@ def test_a_dip_of_a_tenth_before_a_rise_of_one_reaches_a_tenth_the_opposite_way(
     assert (f.arrival_in, f.arrival_out, f.kept) == (34, 34, True)
 
 
+def test_the_expressions_direction_is_its_extremes_not_that_of_a_late_estimated_key_pose():
+    """A live plan's key pose is estimated: here at frame 40, where the input, up to 1 at frame 35, has turned back
+    to -0.5. The expression is the rise to its extreme at 35, so the wind-up is measured against +1."""
+    g = rise_graph()
+    g[35:, 0] = 1.0 - 1.5 * np.clip((np.arange(35, T) - 35) / 5.0, 0.0, 1.0)
+    assert g[40, 0] == pytest.approx(-0.5)
+    h = g.copy()
+    h[12:15, 0] = -0.1
+    f = quality.target_figures(g, h, target(peak=40.0))
+    assert f.sigma == 1 and f.opposite
+    assert f.reach == pytest.approx(0.1, abs=1e-12)
+
+
 def test_a_dip_shallower_than_two_percent_of_the_rise_is_not_opposite():
     g = rise_graph()
     h = g.copy()

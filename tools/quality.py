@@ -7,7 +7,7 @@ space, on the analysed points only; from the report only where each target is (o
 components take part (``participants``), its ``source`` and the triggers ``skipped`` are taken. ``X_f`` is
 the filtered stabilised input, ``Y`` the output stabilised again, ``G`` the input's component graphs and ``H``
 the output's (``offline.graph.projection.animation_graphs`` of ``Y``). Per target, with
-``fo = ceil(o)``, ``sigma = sign(G_c[round(p)] - G_c[fo])`` and the rise ``R = |G_c~(t^) - G_c[fo]|``
+``fo = ceil(o)``, ``sigma = sign(G_c~(t^) - G_c[fo])`` and the rise ``R = |G_c~(t^) - G_c[fo]|``
 (``G_c~`` the cubic Hermite interpolant with ``numpy.gradient`` tangents, SPEC 6):
 
 - opposite: ``min_u sigma (H_c[u] - G_c[fo]) < -0.02 R`` over the integer ``u`` in ``[fo, ceil(a)]``: the
@@ -265,8 +265,10 @@ def target_figures(g: np.ndarray, h: np.ndarray, target: Target) -> TargetFigure
     fo = min(math.ceil(target.onset), frames - 1)
     last = min(math.ceil(target.anticipation_end), frames - 1)
     g_o = float(g[fo, c])
-    sigma = int(np.sign(g[min(round(target.peak), frames - 1), c] - g_o))
-    rise = abs(hermite_at(g[:, c], target.trigger_peak) - g_o)
+    # The expression's direction is its extreme's: a live key pose, estimated, may lie past where it turned back.
+    top = hermite_at(g[:, c], target.trigger_peak) - g_o
+    sigma = int(np.sign(top))
+    rise = abs(top)
     dip = float(np.min(sigma * (h[fo : last + 1, c] - g_o))) if last >= fo else 0.0
     reach = -dip / rise if rise > 0 and sigma != 0 else float("nan")
     opposite = sigma != 0 and rise > 0 and dip < -OPPOSITE_TOL * rise

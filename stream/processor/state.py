@@ -45,7 +45,9 @@ def model_fingerprint(model: Model) -> str:
     }
     h.update(json.dumps(meta, sort_keys=True).encode())
     arrays = [(name, getattr(model, name)) for name in MODEL_ARRAYS]
-    arrays += [(f"bank_{key}", getattr(model.bank, key)) for key in BANK_KEYS]
+    # ``held`` is read from the calibration the other arrays come from; a model file saved before it was kept (none
+    # held) keeps the fingerprint of the states its streams saved.
+    arrays += [(f"bank_{key}", getattr(model.bank, key)) for key in BANK_KEYS if key != "held"]
     for name, a in arrays:
         if a is None:
             h.update(f"{name}:none;".encode())
