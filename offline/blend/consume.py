@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Protocol
 import numpy as np
 
 from offline.blend.paper import WindowPlan, blend_frames
-from offline.blend.release import ReleasePlan, release_frame
+from offline.blend.release import ReleasePlan, release_frame, support_rows
 from offline.blend.sampling import Sampler, hermite_into
 from offline.regions import is_weight_units
 from offline.take import Take
@@ -51,9 +51,10 @@ def blend_refined_in_place(x_f: np.ndarray, plans: Sequence[ReleasePlan], bounds
         return
     scratch = np.empty(x_f.shape[1:])
     for p, (lo, local, sample, frames) in zip(plans, window_copies(x_f, [p.window for p in plans]), strict=True):
+        rows = support_rows(p.support, p.weight, p.displacement)
         for u in frames.tolist():
             release_frame(
-                sample, local[u - lo], p.window, p.displacement, p.support, p.weight, u, x_f[u], scratch, bounds
+                sample, local[u - lo], p.window, p.displacement, p.support, p.weight, u, x_f[u], scratch, bounds, rows
             )
 
 

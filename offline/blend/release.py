@@ -113,6 +113,39 @@ class Release:
         return phi, 1.0 - (3.0 - 2.0 * p) * p * p
 
 
+@dataclass(frozen=True, eq=False)
+class SupportRows:
+    """A plan's support laid out once for every frame `release_frame` blends: its points' coordinates as flat
+    indices into an (N, 3) frame and, per coordinate, the plan's weight and ``Delta``.
+
+    Gathering a frame's coordinates by ``flat`` and multiplying by ``weight`` gives the numbers the (K, 3) rows
+    and ``weight[:, None]`` give, element for element (the same operands of the same operations), at a fraction
+    of the cost of gathering and writing rows by an array of points.
+
+    Attributes
+    ----------
+    points : (K,) int
+        The support (each point once).
+    flat : (3K,) int64
+        ``3 n + j`` for every point ``n`` of the support and coordinate ``j``, in the rows' order.
+    weight : (3K,) float64
+        ``w_n`` repeated for the three coordinates.
+    delta : (3K,) float64
+        ``Delta`` at ``flat``.
+    """
+
+    points: np.ndarray
+    flat: np.ndarray
+    weight: np.ndarray
+    delta: np.ndarray
+
+
+def support_rows(support: np.ndarray, weight: np.ndarray, delta: np.ndarray) -> SupportRows:
+    """`SupportRows` of a plan: its ``support`` (K,), ``weight`` (K,) and ``Delta`` (N, 3)."""
+    flat = (3 * np.asarray(support, dtype=np.int64)[:, None] + np.arange(3)).reshape(-1)
+    return SupportRows(support, flat, np.repeat(weight, 3), np.asarray(delta, dtype=np.float64).reshape(-1)[flat])
+
+
 def release_frame(
     sample: Sampler,
     x_f_u: np.ndarray,
@@ -124,12 +157,14 @@ def release_frame(
     out: np.ndarray,
     scratch: np.ndarray,
     bounds: WeightBounds | None = None,
+    rows: SupportRows | None = None,
 ) -> tuple[float, float]:
     """Output frame ``u`` into ``out`` (N, 3) on the points ``support`` (with ``weight`` > 0):
     ``X_f(u) + w (B(u) - X_f(u))``; ``sample(t, out)`` writes ``X_f~(t)``. The other points of ``out`` are left as
     they are: the caller's ``X_f(u)``, or the output of another window at ``u`` whose points do not meet these (R3).
     Offline and the stream both blend through this. With ``bounds`` (a blendshape model), the support's weights are
-    clipped (B2). Returns ``(phi(u), e(u))``."""
+    clipped (B2). ``rows``: the plan's `support_rows`, made once by a caller that blends many frames of a plan
+    (made here when None). Returns ``(phi(u), e(u))``."""
     phi, e = window.at(u)
     whole = support.size == out.shape[0]
     if whole:
@@ -144,22 +179,33 @@ def release_frame(
         b *= weight[:, None]
         out += b
     else:
-        # Rows gathered with numpy.take and written back once (each much cheaper than indexing rows by an array).
-        x_s = np.take(x_f_u, support, axis=0)
+        # The support's coordinates gathered by flat index and written back once (each much cheaper than indexing
+        # rows by an array of points).
+        if rows is None:
+            rows = support_rows(support, weight, delta)
+        x_s = x_f_u.reshape(-1)[rows.flat]
         if phi == u and e == 0.0:
-            out[support] = x_s
+            _put(out, rows, x_s)
             return phi, e
         sample(phi, scratch)
-        b = np.take(scratch, support, axis=0)
+        b = scratch.reshape(-1)[rows.flat]
         if e:
-            b += (window.alpha * e) * np.take(delta, support, axis=0)
+            b += (window.alpha * e) * rows.delta
         b -= x_s
-        b *= weight[:, None]
+        b *= rows.weight
         b += x_s
-        out[support] = b
+        _put(out, rows, b)
     if bounds is not None:
         bounds.clip(out, support)
     return phi, e
+
+
+def _put(out: np.ndarray, rows: SupportRows, values: np.ndarray) -> None:
+    """``values`` (3K,) into the support's coordinates of ``out`` (N, 3), in place."""
+    if out.flags.c_contiguous:
+        out.reshape(-1)[rows.flat] = values  # a view of out's own memory
+    else:
+        out[rows.points] = values.reshape(-1, 3)
 
 
 class ReleasePlan(Protocol):
@@ -189,5 +235,6 @@ def blend_refined(
     sample = take_sampler(x_f)
     scratch = np.empty(x_f.shape[1:])
     for p in plans:
+        rows = support_rows(p.support, p.weight, p.displacement)
         for u in p.window.frames(x_f.shape[0]).tolist():
-            release_frame(sample, x_f[u], p.window, p.displacement, p.support, p.weight, u, y[u], scratch, bounds)
+            release_frame(sample, x_f[u], p.window, p.displacement, p.support, p.weight, u, y[u], scratch, bounds, rows)

@@ -16,7 +16,7 @@ from functools import partial
 import numpy as np
 
 from offline.blend.paper import Window, blend_frame
-from offline.blend.release import Release, release_frame
+from offline.blend.release import Release, SupportRows, release_frame, support_rows
 from offline.horizon import Knowledge, expression_at, trigger_frame
 from offline.model import Model
 from offline.planning import Plan, plan_one
@@ -199,11 +199,16 @@ class RefinedDecider:
         self.aborted = 0  # wind-ups aborted (S5)
         self._aborts: list[tuple[int, RefinedPlan]] = []
         self._scratch = np.empty((model.points, 3))
+        # Each plan's support laid out for the blend (`support_rows`), made at its first blended frame: id -> (plan,
+        # rows), the plan kept so that an id is never taken for another plan's.
+        self._rows: dict[int, tuple[RefinedPlan, SupportRows]] = {}
 
     def decide(self, k: int, known: Knowledge) -> list[PlanEvent]:
         """The plans made for output frame ``k``."""
         if self.plans:
             self.plans = [p for p in self.plans if p.window.end > k - 1]
+            if len(self._rows) > len(self.plans):
+                self._rows = {id(p): self._rows[id(p)] for p in self.plans if id(p) in self._rows}
             if any(p.watch is not None for p in self.plans):
                 gone = follow(self.planner, self.plans, RingView(self.filt, known.known_end), known, k)
                 self.aborted += len(gone)
@@ -294,8 +299,16 @@ class RefinedDecider:
                     out,
                     self._scratch,
                     self.planner.bounds,
+                    self._rows_of(p),
                 )
         if not supports:
             np.copyto(out, self.filt.xf[k])
             return self.filt.g[k].copy()
         return self.filt.project_blend(out, k, supports)
+
+    def _rows_of(self, plan: RefinedPlan) -> SupportRows:
+        """The plan's support laid out for the blend (`support_rows`), made at its first blended frame."""
+        got = self._rows.get(id(plan))
+        if got is None or got[0] is not plan:
+            got = self._rows[id(plan)] = (plan, support_rows(plan.support, plan.weight, plan.displacement))
+        return got[1]
