@@ -580,3 +580,18 @@ def test_pose_projection_terms_of_a_few_points_are_those_of_the_whole_pose():
         assert proj.products(x, rows=rows).tobytes() == terms[rows].tobytes()
         if proj.dense is None:
             assert proj.summed(terms).tobytes() == proj(x).tobytes()
+
+
+def test_pose_projection_terms_are_numpys_einsum_to_the_bit():
+    # PoseProjection's per-point terms are einsum("nk,nk->n")'s, summed as numpy's kernel sums them; if numpy
+    # changes that kernel this fails, and einsum_terms must follow it.
+    from offline.graph.projection import einsum_terms
+
+    rng = np.random.default_rng(7)
+    for points in (1, 2, 3, 7, 50, 701, 5023):
+        x, w = rng.normal(size=(2, points, 3)) * rng.uniform(1e-6, 1e6, size=(2, points, 3))
+        zero = rng.random((2, points, 3)) < 0.25  # products of +-0, and sums that cancel to zero
+        x[zero[0]] = rng.choice([0.0, -0.0], size=int(zero[0].sum()))
+        w[zero[1]] = rng.choice([0.0, -0.0], size=int(zero[1].sum()))
+        x[::5, 1] = -x[::5, 0] * w[::5, 0] / np.where(w[::5, 1] == 0, 1.0, w[::5, 1])
+        assert einsum_terms(x, w).tobytes() == np.einsum("nk,nk->n", x, w).tobytes()

@@ -81,6 +81,7 @@ class PoseProjection:
         weights[project.indices] = project.data
         self.weights = weights.reshape(-1, 3)
         self.bins = np.where(label >= 0, label, count)  # points in no component go to an extra bin, dropped
+        self._scratch = np.empty(self.weights.shape)  # a whole pose's products, before `einsum_terms` sums them
 
     def __call__(self, x: np.ndarray, out: np.ndarray | None = None, offset: bool = True) -> np.ndarray:
         """``G`` (C,) of a pose ``x`` (N, 3); without ``offset``, ``P x`` (for a displacement from neutral)."""
@@ -94,10 +95,20 @@ class PoseProjection:
     def products(self, x: np.ndarray, out: np.ndarray | None = None, rows: np.ndarray | None = None) -> np.ndarray:
         """Each point's weighted axis times its position (N,), the terms `summed` adds per component (a model
         without the dense product); with ``rows`` (K,), the terms of those points only (K,). A point's term reads
-        only its own row, so the terms of a few rows are those rows' terms of the whole pose, to the bit."""
+        only its own row, so the terms of a few rows are those rows' terms of the whole pose, to the bit.
+
+        Each term is ``numpy.einsum("nk,nk->n", x, weights)``'s, bit for bit, by whole-array operations instead of
+        einsum's loop of three products per point (several times faster): `einsum_terms`."""
         if rows is None:
-            return np.einsum("nk,nk->n", x, self.weights, out=out)
-        return np.einsum("nk,nk->n", np.take(x, rows, axis=0), np.take(self.weights, rows, axis=0), out=out)
+            return einsum_terms(x, self.weights, out, self._scratch)
+        return einsum_terms(np.take(x, rows, axis=0), np.take(self.weights, rows, axis=0), out)
+
+    def products_at(self, x: np.ndarray, flat: np.ndarray) -> np.ndarray:
+        """`products` of the points whose coordinates ``flat`` (3K,) indexes in a pose ``x`` (N, 3) (``3 n + j``,
+        the three of each point in turn, as ``offline.blend.release.SupportRows.flat``): (K,), gathered by flat
+        index (cheaper than by rows)."""
+        xs = x.reshape(-1)[flat].reshape(-1, 3)
+        return einsum_terms(xs, self.weights.reshape(-1)[flat].reshape(-1, 3))
 
     def summed(self, per_point: np.ndarray, out: np.ndarray | None = None, offset: bool = True) -> np.ndarray:
         """``G`` (C,) from the pose's `products` (N,), as ``__call__`` gives it."""
@@ -109,3 +120,26 @@ class PoseProjection:
         if offset:
             out -= self.offset
         return out
+
+
+def einsum_terms(
+    x: np.ndarray, w: np.ndarray, out: np.ndarray | None = None, scratch: np.ndarray | None = None
+) -> np.ndarray:
+    """``numpy.einsum("nk,nk->n", x, w)`` of ``x`` and ``w`` (K, 3), bit for bit, into ``out`` (K,) (a new array when
+    None); ``scratch`` (K, 3), if given, holds the products (overwritten).
+
+    numpy's kernel for it (``sum_of_products_contig_contig_outstride0_two``, built for numpy's baseline SIMD: on
+    x86-64 two lanes of float64, each product rounded, then added, no fused multiply-add) sums a row of
+    three as ``(x0 w0 + x2 w2) + x1 w1``, each lane started from 0.0 and the result added to a zeroed output;
+    the zeros change nothing but a negative zero into a positive one, which the last ``+ 0.0`` does here
+    (``tests/test_graph.py`` checks the two agree to the bit, negative zeros included). Einsum loops over the
+    points in C, three products each; these are four whole-array operations. Operands not C-contiguous go to
+    einsum itself (it runs another kernel for them).
+    """
+    if not (x.flags.c_contiguous and w.flags.c_contiguous):
+        return np.einsum("nk,nk->n", x, w, out=out)
+    p = np.multiply(x, w, out=scratch)
+    out = np.add(p[:, 0], p[:, 2], out=out)
+    out += p[:, 1]
+    out += 0.0
+    return out
