@@ -282,12 +282,13 @@ class RefinedDecider:
     def emit(self, k: int, out: np.ndarray) -> np.ndarray:
         """Output frame ``k`` (stabilised) into ``out`` (N, 3); returns its graph values (C,). Every window at ``k``
         writes its own points (R3: those of two windows at one frame never meet)."""
-        supports: list[np.ndarray] = []
+        supports: list[SupportRows] = []
         for p in self.plans:
             if p.window.onset <= k <= p.window.last:
                 if not supports and p.support.size != out.shape[0]:
                     np.copyto(out, self.filt.xf[k])  # the points no window at k blends (a whole support copies)
-                supports.append(p.support)
+                rows = self._rows_of(p)
+                supports.append(rows)
                 release_frame(
                     self.filt.sample,
                     self.filt.xf[k],
@@ -299,7 +300,7 @@ class RefinedDecider:
                     out,
                     self._scratch,
                     self.planner.bounds,
-                    self._rows_of(p),
+                    rows,
                 )
         if not supports:
             np.copyto(out, self.filt.xf[k])

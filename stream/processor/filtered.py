@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from offline.blend.release import SupportRows
 from offline.blend.sampling import gradient_at, hermite_into
 from offline.filtering import OneEuro, impulse_response
 from offline.graph.pieces import Pieces, gradient, hermite_coefficients, local_pieces, piece_roots
@@ -135,16 +136,16 @@ class FilterStage:
         self.filtered = t + 1
         return g
 
-    def project_blend(self, out: np.ndarray, k: int, supports: list[np.ndarray]) -> np.ndarray:
-        """``G`` (C,) of output frame ``out`` (N, 3), which is ``X_f(k)`` but on the points ``supports`` (each
-        (K,) int): the projection of ``out`` (a new array), from frame ``k``'s kept per-point terms where it
-        has them, projecting only those points again."""
+    def project_blend(self, out: np.ndarray, k: int, supports: list[SupportRows]) -> np.ndarray:
+        """``G`` (C,) of output frame ``out`` (N, 3), which is ``X_f(k)`` but on the points of ``supports``: the
+        projection of ``out`` (a new array), from frame ``k``'s kept per-point terms where it has them, projecting
+        only those points again."""
         if self._products is None or self._product_of[k % self._products.shape[0]] != k:
             return self.project(out)
         terms = self._terms
         np.copyto(terms, self._products[k % self._products.shape[0]])
-        rows = supports[0] if len(supports) == 1 else np.concatenate(supports)
-        terms[rows] = self.project.products(out, rows=rows)
+        for rows in supports:
+            terms[rows.points] = self.project.products_at(out, rows.flat)
         return self.project.summed(terms)
 
     def last_known(self) -> int:
