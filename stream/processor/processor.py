@@ -60,6 +60,7 @@ class Processor:
         self.model = model
         self.lookahead = int(lookahead)
         self.reach = reach
+        self._frame = (model.points, 3)  # a frame's shape, checked at every push
         cap = model.settings.thresholds.max_expression_s * model.fps
         refined = model.settings.method == "refined"
         rf = model.settings.refined
@@ -166,23 +167,24 @@ class Processor:
         frames = np.asarray(frames, dtype=np.float64)
         if frames.ndim == 2:
             frames = frames[None]
-        if frames.shape[1:] != (self.model.points, 3):
+        if frames.shape[1:] != self._frame:
             raise ValueError(
                 f"frames must have shape (N, 3) or (B, N, 3) with N = {self.model.points}, got {frames.shape}"
             )
         self.events = []
         self.aborts = []
         self.components = []
-        first = self.received
-        out = np.empty((max(0, first + len(frames) - max(first, self.lookahead)), self.model.points, 3))
+        intake, reach, lookahead = self.intake, self.reach, self.lookahead
+        first = intake.received
+        out = np.empty((max(0, first + len(frames) - max(first, lookahead)),) + self._frame)
         row = 0
         for x in frames:
-            self.intake.take(x)
-            j = self.received - 1
-            if j >= self.reach:
-                self._filter(j - self.reach)
-            if j >= self.lookahead:
-                self._emit(j - self.lookahead, out[row])
+            intake.take(x)
+            j = intake.received - 1
+            if j >= reach:
+                self._filter(j - reach)
+            if j >= lookahead:
+                self._emit(j - lookahead, out[row])
                 row += 1
         return out
 
@@ -218,8 +220,14 @@ class Processor:
 
     def _emit(self, k: int, out: np.ndarray) -> None:
         """Output frame ``k`` into ``out``: decided, blended, mapped back to the head's motion."""
-        self.events += self.decider.decide(k, self._knowledge(k))
-        self.aborts += self.decider.take_aborts()
-        self.components.append(self.decider.emit(k, out))
-        self.intake.unstabilise(k, out)
+        decider = self.decider
+        events = decider.decide(k, self._knowledge(k))
+        if events:
+            self.events += events
+        aborts = decider.take_aborts()
+        if aborts:
+            self.aborts += aborts
+        self.components.append(decider.emit(k, out))
+        if self.intake.stabilising:
+            self.intake.unstabilise(k, out)
         self.emitted = k + 1
