@@ -582,9 +582,10 @@ def test_pose_projection_terms_of_a_few_points_are_those_of_the_whole_pose():
             assert proj.summed(terms).tobytes() == proj(x).tobytes()
 
 
-def test_pose_projection_terms_are_numpys_einsum_to_the_bit():
-    # PoseProjection's per-point terms are einsum("nk,nk->n")'s, summed as numpy's kernel sums them; if numpy
-    # changes that kernel this fails, and einsum_terms must follow it.
+def test_pose_projection_terms_are_the_dot_products_of_the_points():
+    # PoseProjection's per-point terms: each point's three products summed, (x0 w0 + x2 w2) + x1 w1 (the order of
+    # numpy's einsum kernel on x86-64, so the stream kept its results), against einsum within the rounding of three
+    # products and two sums (the order einsum sums in depends on the build; the bits are not compared).
     from offline.graph.projection import einsum_terms
 
     rng = np.random.default_rng(7)
@@ -594,4 +595,9 @@ def test_pose_projection_terms_are_numpys_einsum_to_the_bit():
         x[zero[0]] = rng.choice([0.0, -0.0], size=int(zero[0].sum()))
         w[zero[1]] = rng.choice([0.0, -0.0], size=int(zero[1].sum()))
         x[::5, 1] = -x[::5, 0] * w[::5, 0] / np.where(w[::5, 1] == 0, 1.0, w[::5, 1])
-        assert einsum_terms(x, w).tobytes() == np.einsum("nk,nk->n", x, w).tobytes()
+        got = einsum_terms(x, w)
+        bound = 4.0 * np.finfo(float).eps * np.abs(x * w).sum(axis=1)
+        assert (np.abs(got - np.einsum("nk,nk->n", x, w)) <= bound).all()
+        by_hand = (x[:, 0] * w[:, 0] + x[:, 2] * w[:, 2]) + x[:, 1] * w[:, 1]
+        assert (np.abs(got - by_hand) <= bound).all()
+        assert not np.signbit(got[got == 0.0]).any()  # a sum of zeros is +0, as einsum's

@@ -125,16 +125,16 @@ class PoseProjection:
 def einsum_terms(
     x: np.ndarray, w: np.ndarray, out: np.ndarray | None = None, scratch: np.ndarray | None = None
 ) -> np.ndarray:
-    """``numpy.einsum("nk,nk->n", x, w)`` of ``x`` and ``w`` (K, 3), bit for bit, into ``out`` (K,) (a new array when
-    None); ``scratch`` (K, 3), if given, holds the products (overwritten).
+    """``numpy.einsum("nk,nk->n", x, w)`` of ``x`` and ``w`` (K, 3) into ``out`` (K,) (a new array when None):
+    ``(x0 w0 + x2 w2) + x1 w1 + 0.0`` per point; ``scratch`` (K, 3), if given, holds the products (overwritten).
 
-    numpy's kernel for it (``sum_of_products_contig_contig_outstride0_two``, built for numpy's baseline SIMD: on
-    x86-64 two lanes of float64, each product rounded, then added, no fused multiply-add) sums a row of
-    three as ``(x0 w0 + x2 w2) + x1 w1``, each lane started from 0.0 and the result added to a zeroed output;
-    the zeros change nothing but a negative zero into a positive one, which the last ``+ 0.0`` does here
-    (``tests/test_graph.py`` checks the two agree to the bit, negative zeros included). Einsum loops over the
-    points in C, three products each; these are four whole-array operations. Operands not C-contiguous go to
-    einsum itself (it runs another kernel for them).
+    That is the order numpy's kernel for it (``sum_of_products_contig_contig_outstride0_two``, built for numpy's
+    baseline SIMD: on x86-64 two lanes of float64, each product rounded, then added, no fused multiply-add) sums a
+    row of three in, each lane started from 0.0 and the result added to a zeroed output (the zeros change nothing
+    but a negative zero into a positive one, which the last ``+ 0.0`` does here), so on such a build the two agree
+    to the bit and the stream kept its results; elsewhere they agree within rounding (``tests/test_graph.py``).
+    Einsum loops over the points in C, three products each; these are four whole-array operations. Operands not
+    C-contiguous go to einsum itself.
     """
     if not (x.flags.c_contiguous and w.flags.c_contiguous):
         return np.einsum("nk,nk->n", x, w, out=out)
