@@ -67,7 +67,7 @@ class Refinements:
     lead_s: float = 0.15
     retime_min_s: float = 0.4
     predict_rises: bool = True
-    predict_margin: float = 1.5
+    predict_margin: float = 1.25
     abort_fade_s: float = 0.1
     live_hold_s: float = 0.4
     confirm_share: float = 0.75
