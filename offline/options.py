@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import math
 import os
 from dataclasses import replace
@@ -393,6 +394,11 @@ def load_model(path: str, args: argparse.Namespace):
     from offline.refined import Planner
 
     model = Model.load(path)
+    if model.settings.method == "refined" and model.bank.size and not _keeps_held(path):
+        logging.getLogger("offline").warning(
+            f"note: {path} was saved before models kept which calibration expressions hold: live, a fast rise is "
+            "decided as it was then (calibrate again to decide one of a kind that holds on its first frames)"
+        )
     chosen = choosing_overrides(args, model.settings)
     if chosen:
         model = replace(model, settings=replace(model.settings, **chosen))
@@ -402,6 +408,14 @@ def load_model(path: str, args: argparse.Namespace):
         except ValueError as exc:
             raise TakeError(path, str(exc)) from None
     return model
+
+
+def _keeps_held(path: str) -> bool:
+    """Whether a model file (already read by `Model.load`) has its bank's ``held`` member."""
+    import zipfile
+
+    with zipfile.ZipFile(path) as z:
+        return "bank_held.npy" in z.namelist()
 
 
 def write_json(path: str | os.PathLike, data: dict) -> None:

@@ -80,6 +80,25 @@ def test_the_bank_keeps_which_expressions_hold_and_a_file_from_before_knows_none
     assert old.bank.held.shape == model.bank.held.shape and not old.bank.held.any()
 
 
+def test_a_model_file_from_before_the_held_flags_is_named_when_loaded(model, tmp_path, caplog):
+    import argparse
+    import logging
+
+    from offline.options import CHOOSING, REFINED_OPTIONS, load_model
+
+    none = argparse.Namespace(**dict.fromkeys((*CHOOSING, *REFINED_OPTIONS)))
+
+    model.save(tmp_path / "m.npz")
+    with np.load(tmp_path / "m.npz") as f:
+        np.savez(tmp_path / "before.npz", **{k: f[k] for k in f.files if k != "bank_held"})
+    with caplog.at_level(logging.WARNING, logger="offline"):
+        load_model(str(tmp_path / "m.npz"), none)
+        assert not caplog.records
+        load_model(str(tmp_path / "before.npz"), none)
+    named = [r.getMessage().split(" was saved before")[0] for r in caplog.records]
+    assert named == [f"note: {tmp_path / 'before.npz'}"]
+
+
 def test_conversions_give_models_that_pass_the_checks_and_undo_each_other(model):
     names = list(reversed(model.names))
     there = model.reordered(names).rescaled(10.0, "mm").retimed(30.0)
