@@ -152,6 +152,7 @@ class Planner:
         self.rf = model.settings.refined
         self.fps = model.fps
         self.delta = model.settings.thresholds.neutral_band * model.amplitude
+        self.level = model.settings.thresholds.trigger_ratio * model.amplitude
         self.sizes = point_counts(model)
         self.reserved: list[Reservation] = []
         self.forgotten = -math.inf  # the largest end of the reservations no decision can meet any more
@@ -306,9 +307,11 @@ LEAD_ABOVE = 0.1  # a fast rise's lead starts at most this share of its rise abo
 
 def onset_of(planner: Planner, trig: Rise, ctx: Context) -> tuple[int, float, float] | str:
     """R2's onset ``o`` and ``G_c(o)``, never into a reservation (nor before the largest one forgotten), moved to
-    the decision frame ``k`` when that is later (R8), and the lead (0; a fast rise's: `lead_of`); or why the
-    trigger is skipped: ``inside_window`` (no onset), ``late`` (``k`` at or past ``t_p``, or the rise already
-    covered by more than ``late_fraction`` at ``k``)."""
+    the decision frame ``k`` when that is later (R8), and the lead (0; a fast rise's: `lead_of`, before its fast
+    part when it creeps up to a still plateau first, `fast_part`); or why the trigger is skipped:
+    ``inside_window`` (no onset), ``moving`` (a rise to be re-timed, its key pose known, already moving at ``o``
+    faster than ``moving_ratio`` of its fastest: the hold would stop the face there), ``late`` (``k`` at or past
+    ``t_p``, or the rise already covered by more than ``late_fraction`` at ``k``)."""
     rf, view = planner.rf, ctx.view
     c, x, t_p = trig.component, trig.expression, trig.peak
     after = max(
@@ -321,9 +324,21 @@ def onset_of(planner: Planner, trig: Rise, ctx: Context) -> tuple[int, float, fl
         return "inside_window"
     g_o = g_at(view, c, o)
     if trig.fast:
+        # A rise that creeps beyond the band to a still plateau and then snaps: the wind-up comes before the snap,
+        # the action the eye sees, not before the creep (which then plays as it is); with no room there, as before.
+        o2 = fast_part(planner, trig, view, o, g_o)
+        if o2 > o:
+            lead = lead_of(planner, trig, ctx, o2, g_at(view, c, o2), first, plateau=True)
+            if isinstance(lead, tuple):
+                return lead
         lead = lead_of(planner, trig, ctx, o, g_o, first)
         if lead is not None:
             return lead
+    top = math.floor(min(t_p, view.known_end))
+    if trig.known and top > o:
+        sp = view.speeds(c, o, top)
+        if sp[0] > rf.moving_ratio * sp.max():
+            return "moving"  # already moving at its onset: the re-timing's hold would stop the face there
     o_eff = max(o, ctx.k)
     if o_eff >= t_p:
         return "late"
@@ -338,8 +353,33 @@ def onset_of(planner: Planner, trig: Rise, ctx: Context) -> tuple[int, float, fl
     return o, g_o, 0.0
 
 
+def fast_part(planner: Planner, trig: Rise, view: GraphView, o: int, g_o: float) -> int:
+    """Where a fast rise's fast part starts after a creep: the last sample before its half rise (from ``G(o)``)
+    whose speed towards the expression (``numpy.gradient`` over ``[o, t_p]``) is at most ``onset_speed`` of its
+    fastest there, when the creep up to it has covered at least `LEAD_ABOVE` of the rise and left the neutral band on
+    the rise's side; else ``o`` (a rise that starts from rest and goes on, or one whose creep stays in the band)."""
+    c = trig.component
+    top = math.floor(min(trig.peak, view.known_end))
+    if top < o + 2:
+        return o
+    sign = math.copysign(1.0, trig.value - g_o)
+    g = sign * view.samples(c, o, top)
+    rise = sign * trig.value - g[0]
+    half = (g - g[0] >= 0.5 * rise).nonzero()[0]
+    if not half.size or half[0] < 2:
+        return o
+    speed = np.gradient(g)
+    slow = (speed[: half[0]] <= planner.rf.onset_speed * float(speed.max())).nonzero()[0]
+    if not slow.size or slow[-1] == 0:
+        return o
+    f = int(slow[-1])
+    if g[f] - g[0] < LEAD_ABOVE * rise or g[f] <= float(planner.delta[c]):
+        return o
+    return o + f
+
+
 def lead_of(
-    planner: Planner, trig: Rise, ctx: Context, o: int, g_o: float, first: float
+    planner: Planner, trig: Rise, ctx: Context, o: int, g_o: float, first: float, plateau: bool = False
 ) -> tuple[int, float, float] | str | None:
     """A fast rise's wind-up before its onset ``o``: the longest run ``[o - lead, o]``, at most ``lead_s``, of
     samples not beyond the neutral band on the rise's side (at rest, or on the other side for a swing), or beyond it
@@ -347,7 +387,8 @@ def lead_of(
     counter-motion), whose steps towards the expression are at most ``onset_speed`` of the rise's fastest, from
     the decision frame ``k`` on and after the reservations (``first``).
     Shorter than `MIN_LEAD` frames: None for a rise of at least ``min_rise_s`` (it is re-timed instead), else
-    skipped, ``late`` when ``k`` cut it, ``inside_window`` otherwise."""
+    skipped, ``late`` when ``k`` cut it, ``inside_window`` otherwise. ``plateau``: ``o`` is a creeping rise's
+    `fast_part`, and the band is read around ``G(o)`` (the plateau is its rest)."""
     view, c = ctx.view, trig.component
     earliest = max(0, math.ceil(max(first, o - planner.rf.lead_s * planner.fps)))
     lo = max(earliest, ctx.k)
@@ -362,7 +403,8 @@ def lead_of(
         v_max = float(view.speeds(c, o, top).max()) if top >= o else 0.0
         steps = np.diff(g)
         high = g[:-1] - g[-1] > LEAD_ABOVE * abs(trig.value - g_o)
-        beyond = (g[:-1] > float(planner.delta[c])) & ((steps >= 0.0) | high)
+        rest = g[-1] if plateau else 0.0
+        beyond = (g[:-1] - rest > float(planner.delta[c])) & ((steps >= 0.0) | high)
         bad = beyond | (steps > planner.rf.onset_speed * v_max)
         outside = bad.nonzero()[0]
         if outside.size:
@@ -397,13 +439,20 @@ def knee_retimed(planner: Planner, trig: Rise, view: GraphView, o: int) -> bool:
     return bool(towards <= rf.onset_speed * speeds.max())
 
 
-def participants(trig: Rise, o: int, others: list[list[Rise]]) -> dict[int, Rise]:
+def participants(trig: Rise, o: int, others: list[list[Rise]], level: np.ndarray | None = None) -> dict[int, Rise]:
     """R3's participants: the trigger's component first, then every other component with an eligible rise whose
-    ``t_p`` lies in ``[o, t_p]`` of the trigger's (the one nearest the trigger's ``t_p``; ties: the earlier)."""
+    ``t_p`` lies in ``[o, t_p]`` of the trigger's (the one nearest the trigger's ``t_p``; ties: the earlier). With
+    ``level`` (C,), the trigger levels, for a re-timed window: a component with an ineligible expression reaching
+    its level (a blink, a twitch) that starts and is keyed inside ``(o, t_p]`` does not take part (the window's
+    warp would compress the blink into fewer frames: an eye snapping shut)."""
     c, t_p = trig.component, trig.peak
     rises = {c: trig}
     for q, per in enumerate(others):
         if q == c:
+            continue
+        if level is not None and any(
+            not r.eligible and o < r.expression.start and r.peak <= t_p and abs(r.value) >= level[q] for r in per
+        ):
             continue
         inside = [r for r in per if r.eligible and o <= r.peak <= t_p]
         if inside:
@@ -560,7 +609,7 @@ def plan_trigger(planner: Planner, trig: Rise, ctx: Context) -> RefinedPlan | st
     # by two windows at once); the window's other points are free, so its expressions are its own targets.
     free = {
         q: r
-        for q, r in participants(trig, o, ctx.others).items()
+        for q, r in participants(trig, o, ctx.others, None if lead else planner.level).items()
         if q == c or not planner.meets_reservation(o - lead, last, (q,))
     }
     rises = without_moving(planner, trig, o, ctx.view, free)

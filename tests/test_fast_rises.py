@@ -93,6 +93,99 @@ def test_a_six_frame_rise_that_holds_is_a_target_and_a_blink_is_not():
     np.testing.assert_array_equal(y[before], x[before])
 
 
+def creep_then_snap(frames: int = 420) -> np.ndarray:
+    """Rest to 60, a slow creep to 0.3 by 120 (0.005 a frame), still at 0.3 to 150, a 10-frame smoothstep snap to 1.0,
+    held to 220, a slow return to rest by 280, and a dip to -0.6 later (an opposite expression for the bank)."""
+    t = np.arange(frames, dtype=np.float64)
+    g = np.interp(t, [0, 60, 120, 150], [0.0, 0.0, 0.3, 0.3])
+    y = np.clip((t - 150) / 10.0, 0, 1)
+    g = np.where(t >= 150, 0.3 + 0.7 * y**2 * (3 - 2 * y), g)
+    g = np.where(t >= 220, np.interp(t, [220, 280], [1.0, 0.0]), g)
+    return g - 0.6 * step_graph(20, 30, frames, 320)
+
+
+def test_a_rise_that_creeps_to_a_plateau_and_snaps_is_wound_up_before_the_snap():
+    # S2: the wind-up comes before the action the eye sees, the snap at 150, not before the creep that leaves the
+    # band at about 65; the creep plays as it is. Derived by hand: the snap's fastest speed is 0.7 * 1.5 / 10 =
+    # 0.105 a frame; numpy.gradient at 150 is 0.7 * smoothstep(0.1) / 2 = 0.0098, under onset_speed (0.1) of it,
+    # and at 151 it is 0.7 * smoothstep(0.2) / 2 = 0.036: the snap starts at 150. The plateau before it is still,
+    # so the lead is the whole of --lead (0.15 s, 9 frames): [141, 150].
+    frames = 420
+    g = creep_then_snap(frames)
+    base = np.stack([np.arange(4.0), np.zeros(4), np.zeros(4)], axis=1)
+    x = np.repeat(base[None], frames, axis=0)
+    x[:, :, 0] += g[:, None] * np.array([1.0, 0.8, 0.6, 0.4])
+    res = offline.anticipate(offline.Take(x, FPS), method="refined", filter=FilterSpec(kind="none"))
+    plans = [p for p in res.plans if 60 <= p.trigger.expression.start <= 150]
+    assert len(plans) == 1, (res.report["targets"], res.report["skipped"])
+    w = plans[0].window
+    assert not w.retimed
+    assert (w.onset, w.anticipation_end) == (141.0, 150.0)
+    y = res.positions
+    np.testing.assert_array_equal(y[:141], x[:141])  # the creep and the plateau's start are the input's
+    assert np.all(y[143:150, 0, 0] < x[143:150, 0, 0])  # the wind-up goes against the rise
+    after = np.arange(math.ceil(w.peak), 300)
+    np.testing.assert_array_equal(y[after], x[after])  # and the key pose on is the input's
+
+
+def test_a_re_timed_rise_already_moving_at_its_onset_is_skipped_as_moving():
+    # A take that opens in motion: a ramp from frame 0 to 1.0 at frame 40 has no sample at rest before it, so R2's
+    # onset is a sample moving at the ramp's full speed; the re-timing's hold would stop the face there. The same
+    # ramp after 20 frames at rest starts at rest and is planned from there.
+    from types import SimpleNamespace
+
+    from offline.refined import onset_of
+
+    delta = 0.05
+    planner = SimpleNamespace(rf=RF, reserved=[], forgotten=-math.inf, delta=np.array([delta]), fps=FPS)
+    for rest, want_moving in ((0, True), (20, False)):
+        t = np.arange(120, dtype=np.float64)
+        g = np.interp(t, [rest, rest + 40], [0.0, 1.0])
+        view = ArrayView(g[:, None])
+        s = float(np.flatnonzero(g > delta)[0]) - 0.5
+        peak = float(rest + 38)
+        trig = SimpleNamespace(
+            component=0, expression=expression(s, peak, 1.0, 100.0), peak=peak, value=1.0, fast=False, known=True
+        )
+        got = onset_of(planner, trig, SimpleNamespace(k=0, view=view))
+        if want_moving:
+            assert got == "moving"
+        else:
+            # numpy.gradient at the ramp's first frame is half its speed (over onset_speed of it), one before it 0.
+            assert got == (rest - 1, 0.0, 0.0)
+
+
+def test_a_component_that_blinks_inside_a_re_timed_window_takes_no_part_in_it():
+    # R3's participants with the trigger levels (a re-timed window): an ineligible expression reaching its level
+    # that starts and is keyed inside (o, t_p] keeps its component out (the warp would compress the blink); one
+    # under the level, or one that began before o, does not; a lead window (no levels) keeps every component.
+    from types import SimpleNamespace
+
+    from offline.refined import participants
+
+    def rise(c, start, peak, value, eligible):
+        return SimpleNamespace(
+            component=c,
+            expression=expression(start, peak, value, peak + 5.0, c),
+            peak=peak,
+            value=value,
+            eligible=eligible,
+        )
+
+    trig = rise(0, 20.0, 100.0, 1.0, True)
+    o = 10
+    others = [
+        [trig],
+        [rise(1, 40.0, 90.0, 0.5, True)],  # takes part, no blink
+        [rise(2, 30.0, 95.0, 0.5, True), rise(2, 60.0, 63.0, -0.4, False)],  # blinks inside the window
+        [rise(3, 30.0, 95.0, 0.5, True), rise(3, 60.0, 63.0, -0.05, False)],  # a twitch under its level
+        [rise(4, 30.0, 95.0, 0.5, True), rise(4, 5.0, 8.0, -0.4, False)],  # blinked before o
+    ]
+    level = np.full(5, 0.1)
+    assert sorted(participants(trig, o, others, level)) == [0, 1, 3, 4]
+    assert sorted(participants(trig, o, others)) == [0, 1, 2, 3, 4]
+
+
 # --- a swing's onset ------------------------------------------------------------------------------------------
 
 
@@ -126,7 +219,9 @@ def test_a_swing_decided_in_the_band_is_late_only_past_a_quarter_of_its_rise_fro
     delta = 0.05
     s = float(np.flatnonzero(g > delta)[0]) - 0.5
     planner = SimpleNamespace(rf=RF, reserved=[], forgotten=-math.inf, delta=np.array([delta]), fps=FPS)
-    trig = SimpleNamespace(component=0, expression=expression(s, 62.0, 1.0, 90.0), peak=62.0, value=1.0, fast=False)
+    trig = SimpleNamespace(
+        component=0, expression=expression(s, 62.0, 1.0, 90.0), peak=62.0, value=1.0, fast=False, known=False
+    )
     o = onset(view, 0, s, 62.0, delta, FPS, RF)
     for k in range(o + 1, 62):
         covered = (g[k] + delta) / (1.0 + delta)  # from the far edge
