@@ -302,6 +302,7 @@ def g_at(view: GraphView, c: int, f: int) -> float:
 
 PREDICT_FRAMES = 0.0  # S5: a rise is predicted from this many frames past its crossing on (its crossing's)
 MIN_LEAD = 2  # frames: a fast rise's wind-up before its onset, and a re-timing's hold, is at least this long
+LEAD_RELEASE = 1.5  # a fast rise's lead is released over at least this many leads (`hold_of`)
 LEAD_ABOVE = 0.1  # a fast rise's lead starts at most this share of its rise above the onset (a counter-motion)
 
 
@@ -522,8 +523,13 @@ def half_time(view: GraphView, trig: Rise, o: int) -> float:
 def hold_of(planner: Planner, trig: Rise, view: GraphView, o: int, lead: float) -> tuple[float, float]:
     """R3's ``(a, end)``: where the wind-up reaches its extreme and where the window's release ends.
 
-    A fast rise's lead: ``(o, t_p)``. A re-timing: ``a = o + min(rho (t_p - o), max_anticipation)``, but at least
-    `MIN_LEAD` frames past ``o`` and no later than the input's half rise (`half_time`, and at least ``o + 1``):
+    A fast rise's lead: ``(o, end)``, the release ending by the input's half rise (`half_time`) or `LEAD_RELEASE`
+    leads past ``o``, whichever is later (a release over less than about 1.1 leads would be a sharper curve than
+    the wind-up R6 bounds), and by ``t_p``: a key pose far past a fast start (a rise that goes on more slowly to a
+    late top) is not waited for, which held the wind-up's remainder over the whole rise and the arrival back.
+
+    A re-timing: ``a = o + min(rho (t_p - o), max_anticipation)``, but at least `MIN_LEAD` frames past ``o`` and no
+    later than the input's half rise (`half_time`, and at least ``o + 1``):
     holding on past it delays the output's arrival by at least as much, and a rise decided on its first frames
     has an estimated key pose, often close. A hold that is not rho of the rise (so cut or lengthened, or capped by
     ``max_anticipation``) is released over what R3 gives such a hold, ``(a - o) / rho`` (three times the hold at
@@ -532,7 +538,7 @@ def hold_of(planner: Planner, trig: Rise, view: GraphView, o: int, lead: float) 
     a snap. Else ``end = t_p``."""
     t_p = trig.peak
     if lead > 0:
-        return float(o), float(t_p)
+        return float(o), float(min(t_p, max(half_time(view, trig, o), o + LEAD_RELEASE * lead)))
     rho, rf = planner.st.ratio, planner.rf
     r3 = o + min(rho * (t_p - o), rf.max_anticipation_s * planner.fps)
     a = min(max(r3, o + MIN_LEAD), max(o + 1.0, half_time(view, trig, o)))

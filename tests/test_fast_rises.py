@@ -128,6 +128,30 @@ def test_a_rise_that_creeps_to_a_plateau_and_snaps_is_wound_up_before_the_snap()
     np.testing.assert_array_equal(y[after], x[after])  # and the key pose on is the input's
 
 
+def test_a_lead_is_released_by_the_half_rise_or_one_and_a_half_leads_not_at_a_far_key_pose():
+    # A fast start (0 to 0.5 in 6 frames from 100) that goes on at 0.3 of that speed to 1.0 (20 frames more): the
+    # key pose is late (no knee: the speed never falls under a quarter of the fastest before the top), the half
+    # rise early. By hand: numpy.gradient at 100 is 0.042 (over onset_speed of 0.083) and 0 at 99, so o = 99; the
+    # rest before it gives the whole lead of 9 frames (0.15 s); the half rise comes at 106, before 99 + 1.5 * 9, so
+    # the release ends at 112.5 and the rest of the rise plays as it is.
+    frames = 400
+    t = np.arange(frames, dtype=np.float64)
+    g = np.interp(t, [0, 100, 106, 126, 200, 260], [0.0, 0.0, 0.5, 1.0, 1.0, 0.0])
+    g = g - 0.6 * step_graph(20, 30, frames, 300)
+    base = np.stack([np.arange(4.0), np.zeros(4), np.zeros(4)], axis=1)
+    x = np.repeat(base[None], frames, axis=0)
+    x[:, :, 0] += g[:, None] * np.array([1.0, 0.8, 0.6, 0.4])
+    res = offline.anticipate(offline.Take(x, FPS), method="refined", filter=FilterSpec(kind="none"))
+    plans = [p for p in res.plans if 95 <= p.trigger.expression.start <= 106]
+    assert len(plans) == 1, (res.report["targets"], res.report["skipped"])
+    w, rise = plans[0].window, plans[0].rise
+    assert not w.retimed and (w.onset, w.anticipation_end) == (90.0, 99.0)
+    assert rise.peak > 120 and w.peak == 112.5
+    y = res.positions
+    np.testing.assert_array_equal(y[113:200], x[113:200])  # caught up by 112.5: the rest of the rise is the input's
+    assert np.all(y[92:99, 0, 0] < x[92:99, 0, 0])  # the wind-up goes against the rise
+
+
 def test_a_re_timed_rise_already_moving_at_its_onset_is_skipped_as_moving():
     # A take that opens in motion: a ramp from frame 0 to 1.0 at frame 40 has no sample at rest before it, so R2's
     # onset is a sample moving at the ramp's full speed; the re-timing's hold would stop the face there. The same
