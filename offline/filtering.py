@@ -154,6 +154,7 @@ class OneEuro:
         self.speed_alpha = _alpha(float(spec.d_cutoff), self.fps)
         self.speed = speed
         self.scratch = np.empty((2, 0))
+        self._rows = tuple(self.scratch)  # the scratch's two rows, as views made once
 
     def step(self, x: np.ndarray, previous: np.ndarray | None, out: np.ndarray) -> None:
         """The filtered frame into ``out`` (M,) from frame ``x`` (M,) and the previous output (None at the first
@@ -165,7 +166,8 @@ class OneEuro:
             return
         if self.scratch.shape[1] != x.size:
             self.scratch = np.empty((2, x.size))
-        d, t = self.scratch
+            self._rows = tuple(self.scratch)
+        d, t = self._rows
         np.subtract(x, previous, out=d)
         np.multiply(d, self.fps, out=t)
         t -= self.speed

@@ -283,16 +283,18 @@ class RefinedDecider:
         """Output frame ``k`` (stabilised) into ``out`` (N, 3); returns its graph values (C,). Every window at ``k``
         writes its own points (R3: those of two windows at one frame never meet)."""
         supports: list[SupportRows] = []
+        x_f = self.filt.xf[k]
         for p in self.plans:
-            if p.window.onset <= k <= p.window.last:
+            window = p.window
+            if window.onset <= k <= window.last:
                 if not supports and p.support.size != out.shape[0]:
-                    np.copyto(out, self.filt.xf[k])  # the points no window at k blends (a whole support copies)
+                    np.copyto(out, x_f)  # the points no window at k blends (a whole support copies)
                 rows = self._rows_of(p)
                 supports.append(rows)
                 release_frame(
                     self.filt.sample,
-                    self.filt.xf[k],
-                    p.window,
+                    x_f,
+                    window,
                     p.displacement,
                     p.support,
                     p.weight,
@@ -303,7 +305,7 @@ class RefinedDecider:
                     rows,
                 )
         if not supports:
-            np.copyto(out, self.filt.xf[k])
+            np.copyto(out, x_f)
             return self.filt.g[k].copy()
         return self.filt.project_blend(out, k, supports)
 

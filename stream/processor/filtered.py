@@ -116,10 +116,12 @@ class FilterStage:
     def run(self, t: int, raw: Ring) -> np.ndarray:
         """``X_f(t)`` from the raw frames around it, and its graph values (a view into the graph ring)."""
         r = self.reach
-        slot = self.xf.slot(t)
+        xf = self.xf
+        slot = xf.slot(t)
         if self.euro is not None:  # causal: frame t and the state, as offline.filtering filters the take
-            previous = self.xf[t - 1].reshape(-1) if t > 0 else None
-            self.euro.step(raw[t].reshape(-1), previous, slot.reshape(-1))
+            # Flat rows of the rings (frame t was just taken in, frame t - 1 filtered last).
+            previous = xf.flat[(t - 1) % xf.capacity] if t > 0 else None
+            self.euro.step(raw.flat[t % raw.capacity], previous, xf.flat[t % xf.capacity])
         else:
             if t - r >= 0 and (self.frames is None or t + r <= self.frames - 1):
                 window = raw.block(t - r, t + r + 1)  # a view: no copy

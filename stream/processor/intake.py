@@ -18,6 +18,8 @@ from offline.regions import apply_gains, gain_factors
 from offline.stabilize import RigidMotion, kabsch, stabilise, unstabilise
 from stream.processor.ring import Ring, RingState
 
+_sum = np.add.reduce
+
 
 @dataclass(frozen=True, eq=False)
 class IntakeState:
@@ -78,12 +80,14 @@ class Intake:
             self.ref_centroid = self.reference.mean(axis=0)
         # --gain (a blendshape model's): each channel's factor, applied as offline applies it to a take
         self.gains = gain_factors(model.names, model.settings.region_gains) if model.settings.region_gains else None
+        self._keep = self.stabilising or self.gains is not None  # the frames stored are not the frames received
 
     def take(self, x: np.ndarray) -> None:
         """Store frame ``received`` (N, 3), stabilised; a missing sample holds the point's last valid one."""
         j = self.received
-        keep = self.stabilising or self.gains is not None  # the frames stored are not the frames received
-        if math.isfinite(x.sum()):  # a NaN or an infinity anywhere makes the sum non-finite
+        keep = self._keep
+        # A NaN or an infinity anywhere makes the sum non-finite (``x.sum()``'s reduction, called without its wrapper).
+        if math.isfinite(_sum(x, None)):
             if keep:
                 np.copyto(self.last_valid, x)
             if not self.all_seen:  # every point has a valid sample from now on (a point missing at first too)

@@ -165,6 +165,19 @@ class Processor:
         if self.closed:
             raise RuntimeError("the stream is closed")
         frames = np.asarray(frames, dtype=np.float64)
+        if frames.shape == self._frame:  # one frame, the usual call: what the loop below does for it, unrolled
+            self.events = []
+            self.aborts = []
+            self.components = []
+            j = self.intake.received
+            self.intake.take(frames)
+            if j >= self.reach:
+                self._filter(j - self.reach)
+            if j < self.lookahead:
+                return np.empty((0,) + self._frame)
+            out = np.empty((1,) + self._frame)
+            self._emit(j - self.lookahead, out[0])
+            return out
         if frames.ndim == 2:
             frames = frames[None]
         if frames.shape[1:] != self._frame:
@@ -221,7 +234,12 @@ class Processor:
     def _emit(self, k: int, out: np.ndarray) -> None:
         """Output frame ``k`` into ``out``: decided, blended, mapped back to the head's motion."""
         decider = self.decider
-        events = decider.decide(k, self._knowledge(k))
+        if self.closed:
+            known = self._knowledge(k)
+        else:  # `_knowledge` while the stream is open
+            h = k + self.lookahead - self.reach
+            known = Knowledge(h, float(h - 1), False)
+        events = decider.decide(k, known)
         if events:
             self.events += events
         aborts = decider.take_aborts()

@@ -37,6 +37,8 @@ class Ring:
         self.capacity = int(capacity)
         self.mirror = int(mirror)
         self.data = np.zeros((self.capacity + self.mirror,) + tuple(item), dtype=dtype)
+        # The buffer's rows flattened (a view of ``data``, which is never replaced: ``restore`` copies into it).
+        self.flat = self.data.reshape(self.data.shape[0], -1)
         self.count = 0  # items written so far; the newest is count - 1
 
     def put(self, t: int, value: np.ndarray) -> None:
