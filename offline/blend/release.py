@@ -8,7 +8,7 @@ around the participating components (``offline.falloff``). Offline and the strea
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Protocol
 
@@ -158,13 +158,16 @@ def release_frame(
     scratch: np.ndarray,
     bounds: WeightBounds | None = None,
     rows: SupportRows | None = None,
+    frame: Callable[[int], np.ndarray] | None = None,
 ) -> tuple[float, float]:
     """Output frame ``u`` into ``out`` (N, 3) on the points ``support`` (with ``weight`` > 0):
     ``X_f(u) + w (B(u) - X_f(u))``; ``sample(t, out)`` writes ``X_f~(t)``. The other points of ``out`` are left as
     they are: the caller's ``X_f(u)``, or the output of another window at ``u`` whose points do not meet these (R3).
     Offline and the stream both blend through this. With ``bounds`` (a blendshape model), the support's weights are
     clipped (B2). ``rows``: the plan's `support_rows`, made once by a caller that blends many frames of a plan
-    (made here when None). Returns ``(phi(u), e(u))``."""
+    (made here when None). ``frame(t)``, if given, is ``X_f`` at an integer ``t`` (N, 3) as ``sample`` copies it
+    (e.g. a view into a ring): a partial support then reads its coordinates there instead of sampling the whole
+    frame (the same numbers). Returns ``(phi(u), e(u))``."""
     phi, e = window.at(u)
     whole = support.size == out.shape[0]
     if whole:
@@ -187,8 +190,11 @@ def release_frame(
         if phi == u and e == 0.0:
             _put(out, rows, x_s)
             return phi, e
-        sample(phi, scratch)
-        b = scratch.reshape(-1)[rows.flat]
+        if frame is not None and phi == math.floor(phi):  # X_f~ at a frame is that frame (`hermite_into`)
+            b = frame(int(phi)).reshape(-1)[rows.flat]
+        else:
+            sample(phi, scratch)
+            b = scratch.reshape(-1)[rows.flat]
         if e:
             b += (window.alpha * e) * rows.delta
         b -= x_s

@@ -205,12 +205,14 @@ class RefinedDecider:
 
     def decide(self, k: int, known: Knowledge) -> list[PlanEvent]:
         """The plans made for output frame ``k``."""
+        view = None  # the graphs as this frame knows them, made when read
         if self.plans:
             self.plans = [p for p in self.plans if p.window.end > k - 1]
             if len(self._rows) > len(self.plans):
                 self._rows = {id(p): self._rows[id(p)] for p in self.plans if id(p) in self._rows}
             if any(p.watch is not None for p in self.plans):
-                gone = follow(self.planner, self.plans, RingView(self.filt, known.known_end), known, k)
+                view = RingView(self.filt, known.known_end)
+                gone = follow(self.planner, self.plans, view, known, k)
                 self.aborted += len(gone)
                 self._aborts += [(k, p) for p in gone]
         undecided = self.seg.undecided
@@ -218,7 +220,8 @@ class RefinedDecider:
             self.pending.append(Waiting(*undecided.popleft()))
         if not self.pending:
             return []
-        view = RingView(self.filt, known.known_end)
+        if view is None:
+            view = RingView(self.filt, known.known_end)
         decided, waiting = [], []
         for w in self.pending:
             start, c = w.start, w.component
@@ -303,6 +306,7 @@ class RefinedDecider:
                     self._scratch,
                     self.planner.bounds,
                     rows,
+                    self.filt.xf.__getitem__,
                 )
         if not supports:
             np.copyto(out, x_f)
