@@ -142,8 +142,15 @@ class SupportRows:
 
 def support_rows(support: np.ndarray, weight: np.ndarray, delta: np.ndarray) -> SupportRows:
     """`SupportRows` of a plan: its ``support`` (K,), ``weight`` (K,) and ``Delta`` (N, 3)."""
-    flat = (3 * np.asarray(support, dtype=np.int64)[:, None] + np.arange(3)).reshape(-1)
-    return SupportRows(support, flat, np.repeat(weight, 3), np.asarray(delta, dtype=np.float64).reshape(-1)[flat])
+    # Column by column (a broadcast over rows of three runs numpy's inner loop once per row: several times slower).
+    rows = np.empty((np.size(support), 3), dtype=np.int64)
+    np.multiply(support, 3, out=rows[:, 0])
+    np.add(rows[:, 0], 1, out=rows[:, 1])
+    np.add(rows[:, 0], 2, out=rows[:, 2])
+    flat = rows.reshape(-1)
+    weights = np.empty((np.size(weight), 3))
+    weights[:, 0] = weights[:, 1] = weights[:, 2] = weight
+    return SupportRows(support, flat, weights.reshape(-1), np.asarray(delta, dtype=np.float64).reshape(-1)[flat])
 
 
 def release_frame(
