@@ -84,6 +84,9 @@ def hermite_weights(t: float, first: int, last: int) -> tuple[int, list[float]]:
     h10 = ((x - 2) * x + 1) * x
     h01 = (3 - 2 * x) * x * x
     h11 = (x - 1) * x * x
+    if first < i and i + 2 <= last:  # inside (the usual case): central tangents, each weight the one sum below
+        p, q = h10 / 2, h11 / 2
+        return i, [0.0 - p, h00 - q, h01 + p, 0.0 + q]
     after0, before0, after1 = min(i + 1, last), max(i - 1, first), min(i + 2, last)
     p, q = h10 / (after0 - before0), h11 / (after1 - i)
     w = [0.0, h00, h01, 0.0]
