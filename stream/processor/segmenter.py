@@ -15,7 +15,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from offline.graph.pieces import hermite_coefficients
 from offline.graph.segments import Expression, Segment, SegmentTracker, expression_of
 from offline.horizon import Knowledge
 from offline.model import Model
@@ -229,15 +228,14 @@ class Segmenter:
         known_end = float(i + 1)
         if a != b:
             changed = [c for c, (x, y) in enumerate(zip(a, b, strict=True)) if x != y]
-            g = self.filt.g
-            coef = hermite_coefficients(g[i], g[i + 1], self.filt.tangent(i, last), self.filt.tangent(i + 1, last))
+            coefs = self._cubics(i, last, changed)
             starts = []
             trackers = self.trackers
             assert trackers is not None  # made at the first sample
-            for c in changed:
+            for c, coef in zip(changed, coefs, strict=True):
                 tracker = trackers[c]
                 before = (len(tracker.closed), tracker.start)
-                tracker.change(i, a[c], b[c], coef[:, c])
+                tracker.change(i, a[c], b[c], coef)
                 for seg in tracker.closed[max(0, before[0] - 1) :]:
                     if seg.start >= before[1]:
                         self.expression_from(c, seg, known_end, emitted)
@@ -265,6 +263,29 @@ class Segmenter:
                 self.expressed[q] = tracker.start
             self._update_due()
         self.segmented = i + 1
+
+    def _cubics(self, i: int, last: int, changed: list[int]) -> list[np.ndarray]:
+        """The cubic (4,) of ``[i, i + 1]`` of each component in ``changed`` when samples ``0 .. last`` exist: what
+        `hermite_coefficients` gives for ``G[i]``, ``G[i + 1]`` and `FilterStage.tangent` at both ends, by the same
+        operations on the same numbers, in Python floats (a change comes one or two components at a time, for which
+        numpy's calls over every component cost more than the arithmetic)."""
+        g = self.filt.g
+        data, cap = g.data, g.capacity
+        y0, y1 = g[i].tolist(), g[i + 1].tolist()
+        if 0 < i and i + 1 < last:  # central at both ends, as FilterStage.tangent: (G[t + 1] - G[t - 1]) / 2
+            before, after = data[(i - 1) % cap].tolist(), data[(i + 2) % cap].tolist()
+            m0 = [(y1[c] - before[c]) / 2.0 for c in changed]
+            m1 = [(after[c] - y0[c]) / 2.0 for c in changed]
+        else:
+            t0, t1 = self.filt.tangent(i, last).tolist(), self.filt.tangent(i + 1, last).tolist()
+            m0, m1 = [t0[c] for c in changed], [t1[c] for c in changed]
+        out = []
+        for c, m0_c, m1_c in zip(changed, m0, m1, strict=True):
+            # hermite_coefficients: c0 = (m0 + m1) - 2 slope, c1 = (slope - m0) - c0, c2 = m0, c3 = y0
+            slope = y1[c] - y0[c]
+            c0 = (m0_c + m1_c) - 2 * slope
+            out.append(np.array((c0, (slope - m0_c) - c0, m0_c, y0[c])))
+        return out
 
     def _update_due(self) -> None:
         # In Python floats (a dozen components): the same sums and minimum as on the arrays.
