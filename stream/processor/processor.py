@@ -225,8 +225,8 @@ class Processor:
         self.seg.add(t, self.filt.run(t, self.intake.raw), self.emitted)
 
     def _knowledge(self, k: int) -> Knowledge:
-        frames = self.filt.frames
-        if self.closed and frames is not None:  # the take's length is known once it is closed
+        if self.closed and self.filt.frames is not None:  # the take's length is known once it is closed
+            frames = self.filt.frames
             return Knowledge(frames - 1, float(frames - 1), True)
         h = k + self.lookahead - self.reach
         return Knowledge(h, float(h - 1), False)
@@ -234,12 +234,7 @@ class Processor:
     def _emit(self, k: int, out: np.ndarray) -> None:
         """Output frame ``k`` into ``out``: decided, blended, mapped back to the head's motion."""
         decider = self.decider
-        if self.closed:
-            known = self._knowledge(k)
-        else:  # `_knowledge` while the stream is open
-            h = k + self.lookahead - self.reach
-            known = Knowledge(h, float(h - 1), False)
-        events = decider.decide(k, known)
+        events = decider.decide(k, self._knowledge(k))
         if events:
             self.events += events
         aborts = decider.take_aborts()
