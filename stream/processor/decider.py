@@ -205,12 +205,14 @@ class RefinedDecider:
 
     def decide(self, k: int, known: Knowledge) -> list[PlanEvent]:
         """The plans made for output frame ``k``."""
+        view = None  # the graphs as this frame knows them, made when read
         if self.plans:
             self.plans = [p for p in self.plans if p.window.end > k - 1]
             if len(self._rows) > len(self.plans):
                 self._rows = {id(p): self._rows[id(p)] for p in self.plans if id(p) in self._rows}
             if any(p.watch is not None for p in self.plans):
-                gone = follow(self.planner, self.plans, RingView(self.filt, known.known_end), known, k)
+                view = RingView(self.filt, known.known_end)
+                gone = follow(self.planner, self.plans, view, known, k)
                 self.aborted += len(gone)
                 self._aborts += [(k, p) for p in gone]
         undecided = self.seg.undecided
@@ -218,7 +220,8 @@ class RefinedDecider:
             self.pending.append(Waiting(*undecided.popleft()))
         if not self.pending:
             return []
-        view = RingView(self.filt, known.known_end)
+        if view is None:
+            view = RingView(self.filt, known.known_end)
         decided, waiting = [], []
         for w in self.pending:
             start, c = w.start, w.component
@@ -283,16 +286,18 @@ class RefinedDecider:
         """Output frame ``k`` (stabilised) into ``out`` (N, 3); returns its graph values (C,). Every window at ``k``
         writes its own points (R3: those of two windows at one frame never meet)."""
         supports: list[SupportRows] = []
+        x_f = self.filt.xf[k]
         for p in self.plans:
-            if p.window.onset <= k <= p.window.last:
+            window = p.window
+            if window.onset <= k <= window.last:
                 if not supports and p.support.size != out.shape[0]:
-                    np.copyto(out, self.filt.xf[k])  # the points no window at k blends (a whole support copies)
+                    np.copyto(out, x_f)  # the points no window at k blends (a whole support copies)
                 rows = self._rows_of(p)
                 supports.append(rows)
                 release_frame(
                     self.filt.sample,
-                    self.filt.xf[k],
-                    p.window,
+                    x_f,
+                    window,
                     p.displacement,
                     p.support,
                     p.weight,
@@ -301,9 +306,10 @@ class RefinedDecider:
                     self._scratch,
                     self.planner.bounds,
                     rows,
+                    self.filt.xf.__getitem__,
                 )
         if not supports:
-            np.copyto(out, self.filt.xf[k])
+            np.copyto(out, x_f)
             return self.filt.g[k].copy()
         return self.filt.project_blend(out, k, supports)
 

@@ -116,10 +116,12 @@ class FilterStage:
     def run(self, t: int, raw: Ring) -> np.ndarray:
         """``X_f(t)`` from the raw frames around it, and its graph values (a view into the graph ring)."""
         r = self.reach
-        slot = self.xf.slot(t)
+        xf = self.xf
+        slot = xf.slot(t)
         if self.euro is not None:  # causal: frame t and the state, as offline.filtering filters the take
-            previous = self.xf[t - 1].reshape(-1) if t > 0 else None
-            self.euro.step(raw[t].reshape(-1), previous, slot.reshape(-1))
+            # Flat rows of the rings (frame t was just taken in, frame t - 1 filtered last).
+            previous = xf.flat[(t - 1) % xf.capacity] if t > 0 else None
+            self.euro.step(raw.flat[t % raw.capacity], previous, xf.flat[t % xf.capacity])
         else:
             if t - r >= 0 and (self.frames is None or t + r <= self.frames - 1):
                 window = raw.block(t - r, t + r + 1)  # a view: no copy
@@ -156,7 +158,7 @@ class FilterStage:
 
     def sample(self, t: float, out: np.ndarray) -> None:
         """``X_f~(t)`` into ``out`` (N, 3) from the ring, as ``offline.blend.sampling.sample_take`` reads the take."""
-        hermite_into(self.xf.block, t, 0, self.last_known(), out)
+        hermite_into(self.xf.block, t, 0, self.frames - 1 if self.frames is not None else self.filtered, out)
 
     def graphs_at(self, t: float, out: np.ndarray) -> None:
         """``G~(t)`` into ``out`` (C,)."""

@@ -165,6 +165,19 @@ class Processor:
         if self.closed:
             raise RuntimeError("the stream is closed")
         frames = np.asarray(frames, dtype=np.float64)
+        if frames.shape == self._frame:  # one frame, the usual call: what the loop below does for it, unrolled
+            self.events = []
+            self.aborts = []
+            self.components = []
+            j = self.intake.received
+            self.intake.take(frames)
+            if j >= self.reach:
+                self._filter(j - self.reach)
+            if j < self.lookahead:
+                return np.empty((0,) + self._frame)
+            out = np.empty((1,) + self._frame)
+            self._emit(j - self.lookahead, out[0])
+            return out
         if frames.ndim == 2:
             frames = frames[None]
         if frames.shape[1:] != self._frame:
@@ -212,8 +225,8 @@ class Processor:
         self.seg.add(t, self.filt.run(t, self.intake.raw), self.emitted)
 
     def _knowledge(self, k: int) -> Knowledge:
-        frames = self.filt.frames
-        if self.closed and frames is not None:  # the take's length is known once it is closed
+        if self.closed and self.filt.frames is not None:  # the take's length is known once it is closed
+            frames = self.filt.frames
             return Knowledge(frames - 1, float(frames - 1), True)
         h = k + self.lookahead - self.reach
         return Knowledge(h, float(h - 1), False)
