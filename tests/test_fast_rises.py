@@ -61,6 +61,15 @@ def step_graph(rise_frames: int, hold_frames: int, frames: int = 200, start: int
     return g
 
 
+def four_points(g: np.ndarray) -> tuple[np.ndarray, offline.Result]:
+    """Four points along x moving together by ``g`` (T,) (scaled 1, 0.8, 0.6, 0.4), unfiltered, and the refined
+    method's result on them."""
+    base = np.stack([np.arange(4.0), np.zeros(4), np.zeros(4)], axis=1)
+    x = np.repeat(base[None], g.size, axis=0)
+    x[:, :, 0] += g[:, None] * np.array([1.0, 0.8, 0.6, 0.4])
+    return x, offline.anticipate(offline.Take(x, FPS), method="refined", filter=FilterSpec(kind="none"))
+
+
 def test_a_fast_rise_holds_when_it_stays_above_half_its_rise_for_the_hold():
     hold = math.floor(RF.fast_hold_s * FPS)  # 9 frames at 60 fps
     for held, want in ((hold + 1, True), (hold - 2, False)):
@@ -75,10 +84,7 @@ def test_a_six_frame_rise_that_holds_is_a_target_and_a_blink_is_not():
     # blink-like rise of the same speed that falls straight back.
     frames = 400
     g = step_graph(6, 30, frames, 100) + step_graph(6, 2, frames, 260) - 0.6 * step_graph(20, 30, frames, 10)
-    base = np.stack([np.arange(4.0), np.zeros(4), np.zeros(4)], axis=1)
-    x = np.repeat(base[None], frames, axis=0)
-    x[:, :, 0] += g[:, None] * np.array([1.0, 0.8, 0.6, 0.4])
-    res = offline.anticipate(offline.Take(x, FPS), method="refined", filter=FilterSpec(kind="none"))
+    x, res = four_points(g)
     plans = [p for p in res.plans if 99 <= p.trigger.expression.start <= 106]
     assert len(plans) == 1, (res.report["targets"], res.report["skipped"])
     assert not any(255 <= p.trigger.expression.start <= 270 for p in res.plans)
@@ -112,10 +118,7 @@ def test_a_rise_that_creeps_to_a_plateau_and_snaps_is_wound_up_before_the_snap()
     # so the lead is the whole of --lead (0.15 s, 9 frames): [141, 150].
     frames = 420
     g = creep_then_snap(frames)
-    base = np.stack([np.arange(4.0), np.zeros(4), np.zeros(4)], axis=1)
-    x = np.repeat(base[None], frames, axis=0)
-    x[:, :, 0] += g[:, None] * np.array([1.0, 0.8, 0.6, 0.4])
-    res = offline.anticipate(offline.Take(x, FPS), method="refined", filter=FilterSpec(kind="none"))
+    x, res = four_points(g)
     plans = [p for p in res.plans if 60 <= p.trigger.expression.start <= 150]
     assert len(plans) == 1, (res.report["targets"], res.report["skipped"])
     w = plans[0].window
@@ -138,10 +141,7 @@ def test_a_lead_is_released_by_the_half_rise_or_one_and_a_half_leads_not_at_a_fa
     t = np.arange(frames, dtype=np.float64)
     g = np.interp(t, [0, 100, 106, 126, 200, 260], [0.0, 0.0, 0.5, 1.0, 1.0, 0.0])
     g = g - 0.6 * step_graph(20, 30, frames, 300)
-    base = np.stack([np.arange(4.0), np.zeros(4), np.zeros(4)], axis=1)
-    x = np.repeat(base[None], frames, axis=0)
-    x[:, :, 0] += g[:, None] * np.array([1.0, 0.8, 0.6, 0.4])
-    res = offline.anticipate(offline.Take(x, FPS), method="refined", filter=FilterSpec(kind="none"))
+    x, res = four_points(g)
     plans = [p for p in res.plans if 95 <= p.trigger.expression.start <= 106]
     assert len(plans) == 1, (res.report["targets"], res.report["skipped"])
     w, rise = plans[0].window, plans[0].rise
