@@ -143,6 +143,27 @@ def test_match_counts_missed_moved_and_extra_targets():
     assert missed == [90.0] and moved == [50.0] and extra == 1
 
 
+def test_match_reads_a_refined_targets_rise_to_its_key_pose_not_only_its_window(monkeypatch):
+    # A refined reference released before its key pose (window [10, 16), key pose 24): a stream window over
+    # [18, 22) overlaps its rise [10, 24], so it is planned; one over [25, 30) is not.
+    class Refined(SimpleNamespace):
+        pass
+
+    monkeypatch.setattr(quality, "RefinedPlan", Refined)
+
+    def plan(start, end, peak):
+        return Refined(
+            window=SimpleNamespace(start=start, end=end),
+            rise=SimpleNamespace(peak=peak),
+            source_frame=None,
+            trigger=SimpleNamespace(expression=SimpleNamespace(start=start)),
+        )
+
+    reference = [plan(10.0, 16.0, 24.0)]
+    assert quality.match(reference, [plan(18.0, 22.0, 21.0)], eps=6.0)[0] == []
+    assert quality.match(reference, [plan(25.0, 30.0, 29.0)], eps=6.0)[0] == [10.0]
+
+
 def test_latency_quality_refuses_a_lookahead_below_reach_plus_two(tmp_path, capsys):
     take = bench_offline.synthetic_take(200, 12, seed=3)
     path = tmp_path / "take.npz"

@@ -26,6 +26,7 @@ Run from the repository root (as a module: it imports ``tools.common``)::
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -119,7 +120,8 @@ def match(reference: list[Plan], stream: list[Plan], eps: float) -> tuple[list[f
     # The paper's targets are their triggers' segments (whose start every horizon sees the same). The refined
     # method's target is the action's rise: a live decision may see the same action first on another of the
     # components that move in it (the jaw before the lips), so a rise [o, t_p] the stream also anticipates
-    # (windows that overlap) counts, whichever component triggered it.
+    # (a stream window that overlaps it) counts, whichever component triggered it. The rise, not the reference's
+    # window: a window released before its key pose (a lead released by the half rise) is not the whole rise.
     starts = np.array([p.trigger.expression.start for p in stream])
     spans = np.array([(p.window.start, p.window.end) for p in stream]).reshape(-1, 2)
     missed, moved = [], []
@@ -131,7 +133,7 @@ def match(reference: list[Plan], stream: list[Plan], eps: float) -> tuple[list[f
     for ref in reference:
         start = ref.trigger.expression.start
         if isinstance(ref, RefinedPlan):
-            lo, hi = ref.window.start, ref.window.end
+            lo, hi = ref.window.start, max(ref.window.end, math.floor(ref.rise.peak) + 1.0)
             hit = np.flatnonzero((spans[:, 0] < hi) & (spans[:, 1] > lo))
         else:
             hit = np.flatnonzero(np.abs(starts - start) <= START_TOL) if starts.size else np.empty(0, int)
