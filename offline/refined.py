@@ -212,7 +212,7 @@ class Planner:
             int(self.sizes[c]),
             self.fps,
             self.rf,
-            self.st.thresholds.trigger_ratio * float(self.model.amplitude[c]),
+            float(self.level[c]),
             self.holding,
         )
 
@@ -336,10 +336,8 @@ def onset_of(planner: Planner, trig: Rise, ctx: Context) -> tuple[int, float, fl
         if lead is not None:
             return lead
     top = math.floor(min(t_p, view.known_end))
-    if trig.known and top > o:
-        sp = view.speeds(c, o, top)
-        if sp[0] > rf.moving_ratio * sp.max():
-            return "moving"  # already moving at its onset: the re-timing's hold would stop the face there
+    if trig.known and top > o and moving_at(planner, view, c, o, top):
+        return "moving"  # already moving at its onset: the re-timing's hold would stop the face there
     o_eff = max(o, ctx.k)
     if o_eff >= t_p:
         return "late"
@@ -464,6 +462,13 @@ def participants(trig: Rise, o: int, others: list[list[Rise]], level: np.ndarray
     return rises
 
 
+def moving_at(planner: Planner, view: GraphView, c: int, o: int, top: int) -> bool:
+    """R10's moving test: component ``c`` moves at ``o`` faster than ``moving_ratio`` of its fastest on ``[o, top]``
+    (``[o, o]`` when ``top`` is sooner)."""
+    sp = view.speeds(c, o, max(top, o))
+    return bool(sp[0] > planner.rf.moving_ratio * sp.max())
+
+
 def without_moving(
     planner: Planner, trig: Rise, o: int, view: GraphView, rises: dict[int, Rise]
 ) -> dict[int, Rise] | None:
@@ -476,8 +481,7 @@ def without_moving(
     for q in sorted(rises):
         if q == c:
             continue
-        sp = view.speeds(q, o, top) if top >= o else view.speeds(q, o, o)
-        if sp[0] > planner.rf.moving_ratio * sp.max():
+        if moving_at(planner, view, q, o, top):
             if rises[q].size >= trig.size - TIE * trig.size:
                 return None
             del kept[q]

@@ -253,10 +253,13 @@ def rise_of(
     fps: float,
     rf,
     estimate: tuple[float, float, float] | None = None,
+    holding: bool = False,
 ) -> Rise:
     """An expression's ``Rise``: its key pose, its onset ``o_0`` (no reservation), size and eligibility.
 
-    ``estimate`` is ``(t_p, G(t_p), mirror_time)`` for a trigger whose ``t^`` is not known yet (R8, R11).
+    ``estimate`` is ``(t_p, G(t_p), mirror_time)`` for a trigger whose ``t^`` is not known yet (R8, R11). Its hold
+    (R1, for a rise shorter than ``min_rise_s``) cannot be seen yet: ``holding`` stands in for it (the calibration's
+    rises of its kind hold, `offline.refined.holding_kinds`).
     """
     if estimate is None:
         t_p, value = key_pose(view, x, rf)
@@ -274,8 +277,8 @@ def rise_of(
     eligible = False
     if points >= rf.min_trigger_points:
         eligible = t_p - o >= rf.min_rise_s * fps
-        if not eligible and estimate is None and t_p - o >= rf.fast_rise_s * fps:
-            eligible = holds(view, x, t_p, value, g_o, fps, rf)
+        if not eligible and t_p - o >= rf.fast_rise_s * fps:
+            eligible = holds(view, x, t_p, value, g_o, fps, rf) if estimate is None else holding
     fast = False
     if eligible and estimate is None:
         # How long the rise would take at its fastest: its slow start and slow arrival do not make it slow.
@@ -334,17 +337,8 @@ def estimated_rise(
         f = int((np.abs(g[: i + 1]) >= rf.peak_fraction * abs(float(g[i]))).nonzero()[0][0])
         return rise_of(view, x, delta, points, fps, rf, (float(lo + f), float(g[f]), float(lo + i)))
     value = seg.sign * max(abs(float(g[i])), rf.peak_fraction * peaks.get((c, seg.sign), 0.0), level)
-    r = rise_of(view, x, delta, points, fps, rf, (t_p, value, float(lo + i)))
-    if (
-        not r.eligible
-        and (c, seg.sign) in holding
-        and r.onset is not None
-        and points >= rf.min_trigger_points
-        and r.peak - r.onset >= rf.fast_rise_s * fps
-    ):
-        # A fast rise of a kind that holds in the calibration (`offline.refined.holding_kinds`): R1's hold cannot
-        # be seen on its first frames, so the calibration's rises of its kind stand in for it.
-        r = replace(r, eligible=True)
+    # A fast rise of a kind that holds in the calibration: R1's hold cannot be seen on its first frames.
+    r = rise_of(view, x, delta, points, fps, rf, (t_p, value, float(lo + i)), (c, seg.sign) in holding)
     if g.size >= 2:
         # Where the rise arrives, going on at its last speed over what is left of its estimated size, when that
         # is sooner (S1: the bank's median delay is that of whole rises, and a fast one arrives long before it).

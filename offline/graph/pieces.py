@@ -51,6 +51,15 @@ def hermite_coefficients(y0, y1, m0, m1) -> np.ndarray:
     return out
 
 
+def hermite_cubic(y0: float, y1: float, m0: float, m1: float) -> tuple[float, float, float, float]:
+    """`hermite_coefficients` of one interval of one graph, in Python floats, by the same operations on the same
+    numbers (the stream's segmenter needs the cubic of one or two components at a class change, for which numpy's
+    calls over arrays cost more than the arithmetic)."""
+    slope = y1 - y0
+    c0 = (m0 + m1) - 2 * slope
+    return c0, (slope - m0) - c0, m0, y0
+
+
 class Pieces:
     """A stretch of a graph's interpolant as its cubic pieces, laid out as ``CubicHermiteSpline``'s ``c`` and ``x``.
 

@@ -158,7 +158,7 @@ class FilterStage:
 
     def sample(self, t: float, out: np.ndarray) -> None:
         """``X_f~(t)`` into ``out`` (N, 3) from the ring, as ``offline.blend.sampling.sample_take`` reads the take."""
-        hermite_into(self.xf.block, t, 0, self.frames - 1 if self.frames is not None else self.filtered, out)
+        hermite_into(self.xf.block, t, 0, self.last_known(), out)
 
     def graphs_at(self, t: float, out: np.ndarray) -> None:
         """``G~(t)`` into ``out`` (C,)."""

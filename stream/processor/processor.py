@@ -165,18 +165,10 @@ class Processor:
         if self.closed:
             raise RuntimeError("the stream is closed")
         frames = np.asarray(frames, dtype=np.float64)
-        if frames.shape == self._frame:  # one frame, the usual call: what the loop below does for it, unrolled
-            self.events = []
-            self.aborts = []
-            self.components = []
-            j = self.intake.received
-            self.intake.take(frames)
-            if j >= self.reach:
-                self._filter(j - self.reach)
-            if j < self.lookahead:
-                return np.empty((0,) + self._frame)
-            out = np.empty((1,) + self._frame)
-            self._emit(j - self.lookahead, out[0])
+        if frames.shape == self._frame:  # one frame, the usual call
+            self._clear()
+            out = np.empty((1 if self.intake.received >= self.lookahead else 0,) + self._frame)
+            self._step(frames, out, 0)
             return out
         if frames.ndim == 2:
             frames = frames[None]
@@ -184,28 +176,35 @@ class Processor:
             raise ValueError(
                 f"frames must have shape (N, 3) or (B, N, 3) with N = {self.model.points}, got {frames.shape}"
             )
+        self._clear()
+        first = self.intake.received
+        out = np.empty((max(0, first + len(frames) - max(first, self.lookahead)),) + self._frame)
+        row = 0
+        for x in frames:
+            row = self._step(x, out, row)
+        return out
+
+    def _step(self, x: np.ndarray, out: np.ndarray, row: int) -> int:
+        """Frame ``x`` (N, 3) in: stored, the frame ``reach`` behind it filtered and segmented, and the frame
+        ``lookahead`` behind it decided and written into ``out[row]``; returns the next row."""
+        self.intake.take(x)
+        j = self.intake.received - 1
+        if j >= self.reach:
+            self._filter(j - self.reach)
+        if j < self.lookahead:
+            return row
+        self._emit(j - self.lookahead, out[row])
+        return row + 1
+
+    def _clear(self) -> None:
+        """A call's plans, aborts and per-frame graph values start empty."""
         self.events = []
         self.aborts = []
         self.components = []
-        intake, reach, lookahead = self.intake, self.reach, self.lookahead
-        first = intake.received
-        out = np.empty((max(0, first + len(frames) - max(first, lookahead)),) + self._frame)
-        row = 0
-        for x in frames:
-            intake.take(x)
-            j = intake.received - 1
-            if j >= reach:
-                self._filter(j - reach)
-            if j >= lookahead:
-                self._emit(j - lookahead, out[row])
-                row += 1
-        return out
 
     def close(self) -> np.ndarray:
         """End of the stream: the last ``L`` frames (all of them for a take shorter than ``L``)."""
-        self.events = []
-        self.aborts = []
-        self.components = []
+        self._clear()
         if self.closed:
             return np.empty((0, self.model.points, 3))
         self.closed = True

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from offline.graph.pieces import hermite_cubic
 from offline.graph.segments import Expression, Segment, SegmentTracker, expression_of
 from offline.horizon import Knowledge
 from offline.model import Model
@@ -265,10 +266,9 @@ class Segmenter:
         self.segmented = i + 1
 
     def _cubics(self, i: int, last: int, changed: list[int]) -> list[np.ndarray]:
-        """The cubic (4,) of ``[i, i + 1]`` of each component in ``changed`` when samples ``0 .. last`` exist: what
-        `hermite_coefficients` gives for ``G[i]``, ``G[i + 1]`` and `FilterStage.tangent` at both ends, by the same
-        operations on the same numbers, in Python floats (a change comes one or two components at a time, for which
-        numpy's calls over every component cost more than the arithmetic)."""
+        """The cubic (4,) of ``[i, i + 1]`` of each component in ``changed`` when samples ``0 .. last`` exist:
+        `offline.graph.pieces.hermite_cubic` of ``G[i]``, ``G[i + 1]`` and `FilterStage.tangent` at both ends, in
+        Python floats (a change comes one or two components at a time)."""
         g = self.filt.g
         data, cap = g.data, g.capacity
         y0, y1 = g[i].tolist(), g[i + 1].tolist()
@@ -279,13 +279,9 @@ class Segmenter:
         else:
             t0, t1 = self.filt.tangent(i, last).tolist(), self.filt.tangent(i + 1, last).tolist()
             m0, m1 = [t0[c] for c in changed], [t1[c] for c in changed]
-        out = []
-        for c, m0_c, m1_c in zip(changed, m0, m1, strict=True):
-            # hermite_coefficients: c0 = (m0 + m1) - 2 slope, c1 = (slope - m0) - c0, c2 = m0, c3 = y0
-            slope = y1[c] - y0[c]
-            c0 = (m0_c + m1_c) - 2 * slope
-            out.append(np.array((c0, (slope - m0_c) - c0, m0_c, y0[c])))
-        return out
+        return [
+            np.array(hermite_cubic(y0[c], y1[c], m0_c, m1_c)) for c, m0_c, m1_c in zip(changed, m0, m1, strict=True)
+        ]
 
     def _update_due(self) -> None:
         # In Python floats (a dozen components): the same sums and minimum as on the arrays.
